@@ -1,0 +1,7 @@
+//! # eepnet-host
+//!
+//! Everything of EEPNet-rs that needs an operating system: file formats, generated scenes,
+//! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
+//! `eepnet-core`; this crate only feeds them and reports on them.
+
+pub mod pnp_scene;

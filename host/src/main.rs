@@ -1,0 +1,36 @@
+//! `eepnet`: the EEPNet-rs command line.
+
+use clap::{Parser, Subcommand};
+
+mod cmd_pose;
+
+/// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
+#[derive(Parser)]
+#[command(name = "eepnet", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the pose-estimation stage (EPnP + RANSAC + LM) on a generated scene and print what it did.
+    Demo(cmd_pose::DemoArgs),
+    /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
+    PnpBench(cmd_pose::PnpBenchArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => cmd_pose::demo(&a),
+        Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
