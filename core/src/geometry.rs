@@ -224,13 +224,13 @@ mod tests {
         let p = Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.3), Vector3::new(1.0, 2.0, 3.0));
         let id = p.compose(&p.inverse());
         assert_relative_eq!(id.translation.norm(), 0.0, epsilon = 1e-12);
-        assert_relative_eq!(id.rotation.angle(), 0.0, epsilon = 1e-12);
+        assert!(crate::metrics::geodesic_deg(&Pose::identity(), &id) < 1e-9);
         let m = p.to_row_major_4x4();
         let back = Pose::from_row_major_3x4(&[
             m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11],
         ])
         .unwrap();
-        assert_relative_eq!(back.rotation.angle_to(&p.rotation), 0.0, epsilon = 1e-9);
+        assert!(crate::metrics::geodesic_deg(&back, &p) < 1e-9);
         assert_relative_eq!((back.translation - p.translation).norm(), 0.0);
     }
 
@@ -238,5 +238,65 @@ mod tests {
     fn from_3x4_rejects_garbage() {
         assert!(Pose::from_row_major_3x4(&[f64::NAN; 12]).is_none());
         assert!(Pose::from_row_major_3x4(&[0.0; 12]).is_none());
+    }
+}
+
+/// Which correspondences of a slice an estimator uses, without copying them.
+#[derive(Debug, Clone, Copy)]
+pub enum Subset<'a> {
+    /// Every correspondence.
+    All,
+    /// The correspondences at these indices (out-of-range indices are skipped).
+    Indices(&'a [usize]),
+    /// The correspondences whose mask entry is `true` (the mask may be shorter than the slice;
+    /// missing entries count as `false`).
+    Mask(&'a [bool]),
+}
+
+impl<'a> Subset<'a> {
+    /// Iterates over the selected correspondences of `corr`.
+    pub fn iter<'c>(self, corr: &'c [Correspondence]) -> SubsetIter<'a, 'c> {
+        SubsetIter {
+            subset: self,
+            corr,
+            pos: 0,
+        }
+    }
+}
+
+/// Iterator over the correspondences a [`Subset`] selects.
+#[derive(Debug, Clone)]
+pub struct SubsetIter<'a, 'c> {
+    subset: Subset<'a>,
+    corr: &'c [Correspondence],
+    pos: usize,
+}
+
+impl<'c> Iterator for SubsetIter<'_, 'c> {
+    type Item = &'c Correspondence;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match self.subset {
+            Subset::All => {
+                let c = self.corr.get(self.pos)?;
+                self.pos += 1;
+                Some(c)
+            }
+            Subset::Indices(idx) => loop {
+                let i = *idx.get(self.pos)?;
+                self.pos += 1;
+                if let Some(c) = self.corr.get(i) {
+                    return Some(c);
+                }
+            },
+            Subset::Mask(mask) => loop {
+                let c = self.corr.get(self.pos)?;
+                let keep = mask.get(self.pos).copied().unwrap_or(false);
+                self.pos += 1;
+                if keep {
+                    return Some(c);
+                }
+            },
+        }
     }
 }

@@ -1,1 +1,356 @@
-//! (being written)
+//! RANSAC over EPnP (Fischler and Bolles 1981), then a refit and Levenberg-Marquardt
+//! refinement on the inliers (paper section 3.5 uses EPnP + RANSAC; the refinement is ours and
+//! is the usual mend for EPnP's weak spots, see `../shared/paper/NOTES.md`).
+//!
+//! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) from a
+//! seeded [`SplitMix64`], solves it with [`epnp::solve`], and counts the correspondences whose
+//! squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
+//! inlier ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s)` (Hartley and Zisserman
+//! Eq. 4.18), under the cap `max_iterations`. Two cheap tests skip work: a hypothesis whose own
+//! sample does not reproject within the threshold is dropped before scoring, and scoring stops as
+//! soon as the hypothesis can no longer beat the best count.
+//!
+//! After the loop: an EPnP refit on all inliers, LM refinement on them, re-selection of the
+//! inliers under the refined pose, and (if the set changed) another refinement, up to three rounds.
+//! The caller owns the inlier mask; nothing else is stored, so memory is O(1) beyond the input.
+
+use crate::epnp;
+use crate::error::PoseError;
+use crate::geometry::{Correspondence, Intrinsics, Pose, Subset};
+use crate::refine::{self, LmConfig};
+use crate::rng::SplitMix64;
+
+/// Largest minimal sample the estimator accepts.
+pub const MAX_SAMPLE: usize = 8;
+
+/// RANSAC settings. `Default` gives the paper's threshold with a cap well above OpenCV's 100.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct RansacConfig {
+    /// Inlier threshold on the reprojection error, pixels (paper: 6).
+    pub threshold_px: f64,
+    /// Probability of drawing at least one all-inlier sample, in (0, 1).
+    pub confidence: f64,
+    /// Iteration cap.
+    pub max_iterations: u32,
+    /// Points per minimal sample, 4 to [`MAX_SAMPLE`] (default 5).
+    pub sample_size: usize,
+    /// Fewest inliers accepted as a consensus (at least `sample_size + 1`).
+    pub min_inliers: usize,
+    /// PRNG seed; the same seed and input give the same result.
+    pub seed: u64,
+    /// Refit and refine on the inliers (true by default).
+    pub refine: bool,
+    /// Levenberg-Marquardt settings for the refinement.
+    pub lm: LmConfig,
+}
+
+impl Default for RansacConfig {
+    fn default() -> Self {
+        Self {
+            threshold_px: 6.0,
+            confidence: 0.99,
+            max_iterations: 2000,
+            sample_size: 5,
+            min_inliers: 8,
+            seed: 0x00EE_F0E7,
+            refine: true,
+            lm: LmConfig::default(),
+        }
+    }
+}
+
+impl RansacConfig {
+    fn validate(&self) -> Result<(), PoseError> {
+        let ok = self.threshold_px.is_finite()
+            && self.threshold_px > 0.0
+            && self.confidence > 0.0
+            && self.confidence < 1.0
+            && self.max_iterations > 0
+            && (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size);
+        if ok {
+            Ok(())
+        } else {
+            Err(PoseError::InvalidConfig)
+        }
+    }
+}
+
+/// What RANSAC found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacOutcome {
+    /// The LiDAR-to-camera pose.
+    pub pose: Pose,
+    /// Correspondences within the threshold under `pose`.
+    pub inliers: usize,
+    /// Root mean square reprojection error over those inliers, pixels.
+    pub rms_px: f64,
+    /// Hypotheses drawn.
+    pub iterations: u32,
+}
+
+/// Iterations needed to draw an all-inlier sample of size `s` with probability `confidence`
+/// when a share `w` of the points are inliers, capped at `cap`.
+pub fn required_iterations(w: f64, s: usize, confidence: f64, cap: u32) -> u32 {
+    if w >= 1.0 {
+        return 1;
+    }
+    let p_good = libm::pow(w.max(0.0), s as f64);
+    if p_good <= 0.0 {
+        return cap;
+    }
+    let denom = libm::log1p(-p_good);
+    if denom >= 0.0 {
+        return cap;
+    }
+    let n = libm::ceil(libm::log1p(-confidence) / denom);
+    if n.is_finite() && n < cap as f64 {
+        (n as u32).max(1)
+    } else {
+        cap
+    }
+}
+
+/// Estimates the pose from `corr` with RANSAC, writing the final inlier mask into `inliers`
+/// (`inliers.len() >= corr.len()`).
+///
+/// Errors: [`PoseError::InvalidConfig`], [`PoseError::BufferTooSmall`],
+/// [`PoseError::NonFinite`] (any non-finite correspondence or intrinsic),
+/// [`PoseError::TooFewPoints`] (fewer than `min_inliers`), [`PoseError::NoConsensus`].
+pub fn estimate(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    inliers: &mut [bool],
+) -> Result<RansacOutcome, PoseError> {
+    cfg.validate()?;
+    if inliers.len() < corr.len() {
+        return Err(PoseError::BufferTooSmall {
+            needed: corr.len(),
+            got: inliers.len(),
+        });
+    }
+    if !k.is_valid() || corr.iter().any(|c| !c.is_finite()) {
+        return Err(PoseError::NonFinite);
+    }
+    let min_inliers = cfg.min_inliers.max(cfg.sample_size + 1);
+    if corr.len() < min_inliers {
+        return Err(PoseError::TooFewPoints {
+            needed: min_inliers,
+            got: corr.len(),
+        });
+    }
+    let mask = &mut inliers[..corr.len()];
+    let thr2 = cfg.threshold_px * cfg.threshold_px;
+    let (best, iterations) = search(corr, k, cfg, thr2).ok_or(PoseError::NoConsensus)?;
+    let mut count = mark_inliers(corr, k, &best, thr2, mask);
+    if count < min_inliers {
+        return Err(PoseError::NoConsensus);
+    }
+    let mut pose = best;
+    if cfg.refine {
+        (pose, count) = polish(corr, k, cfg, thr2, pose, count, mask);
+        if count < min_inliers {
+            return Err(PoseError::NoConsensus);
+        }
+    }
+    Ok(RansacOutcome {
+        pose,
+        inliers: count,
+        rms_px: rms(corr, k, &pose, mask),
+        iterations,
+    })
+}
+
+/// The hypothesis loop: the best pose by inlier count and the iterations drawn.
+fn search(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    thr2: f64,
+) -> Option<(Pose, u32)> {
+    let mut rng = SplitMix64::new(cfg.seed);
+    let mut sample_buf = [0usize; MAX_SAMPLE];
+    let sample = &mut sample_buf[..cfg.sample_size];
+    let mut best: Option<(Pose, usize)> = None;
+    let mut needed = cfg.max_iterations;
+    let mut it = 0;
+    while it < needed {
+        it += 1;
+        if !rng.distinct_indices(corr.len(), sample) {
+            return None;
+        }
+        let Ok(sol) = epnp::solve(corr, Subset::Indices(sample), k) else {
+            continue;
+        };
+        if !sample_consistent(corr, sample, k, &sol.pose, thr2) {
+            continue;
+        }
+        let floor = best.map_or(cfg.sample_size, |b| b.1);
+        let Some(count) = count_inliers(corr, k, &sol.pose, thr2, floor) else {
+            continue;
+        };
+        best = Some((sol.pose, count));
+        let w = count as f64 / corr.len() as f64;
+        needed = required_iterations(w, cfg.sample_size, cfg.confidence, cfg.max_iterations);
+    }
+    best.map(|b| (b.0, it))
+}
+
+/// True when every sample point reprojects within the threshold.
+fn sample_consistent(
+    corr: &[Correspondence],
+    sample: &[usize],
+    k: &Intrinsics,
+    pose: &Pose,
+    thr2: f64,
+) -> bool {
+    sample.iter().all(|&i| {
+        corr.get(i)
+            .and_then(|c| c.squared_error(pose, k))
+            .is_some_and(|e| e < thr2)
+    })
+}
+
+/// Inlier count if it beats `floor`, stopping early once it cannot.
+fn count_inliers(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    pose: &Pose,
+    thr2: f64,
+    floor: usize,
+) -> Option<usize> {
+    let n = corr.len();
+    let mut count = 0usize;
+    for (i, c) in corr.iter().enumerate() {
+        if c.squared_error(pose, k).is_some_and(|e| e < thr2) {
+            count += 1;
+        } else if count + (n - i - 1) <= floor {
+            return None;
+        }
+    }
+    (count > floor).then_some(count)
+}
+
+/// Writes the inlier mask of `pose` and returns its count.
+fn mark_inliers(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    pose: &Pose,
+    thr2: f64,
+    mask: &mut [bool],
+) -> usize {
+    let mut count = 0;
+    for (m, c) in mask.iter_mut().zip(corr) {
+        *m = c.squared_error(pose, k).is_some_and(|e| e < thr2);
+        count += usize::from(*m);
+    }
+    count
+}
+
+/// Refit on the inliers, refine, re-select; repeat while the inlier set grows (at most 3 rounds).
+/// Keeps the previous pose whenever a step would lose inliers.
+fn polish(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    thr2: f64,
+    mut pose: Pose,
+    mut count: usize,
+    mask: &mut [bool],
+) -> (Pose, usize) {
+    if let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) {
+        let refit_count = count_inliers(corr, k, &sol.pose, thr2, 0).unwrap_or(0);
+        if refit_count >= count {
+            pose = sol.pose;
+            count = mark_inliers(corr, k, &pose, thr2, mask);
+        }
+    }
+    for _ in 0..3 {
+        let Ok(r) = refine::refine_lm(corr, Subset::Mask(mask), k, &pose, &cfg.lm) else {
+            break;
+        };
+        let new_count = count_inliers(corr, k, &r.pose, thr2, 0).unwrap_or(0);
+        if new_count < count {
+            break;
+        }
+        pose = r.pose;
+        let grew = new_count > count;
+        count = mark_inliers(corr, k, &pose, thr2, mask);
+        if !grew {
+            break;
+        }
+    }
+    (pose, count)
+}
+
+/// RMS reprojection error over the masked correspondences, pixels.
+fn rms(corr: &[Correspondence], k: &Intrinsics, pose: &Pose, mask: &[bool]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for c in Subset::Mask(mask).iter(corr) {
+        if let Some(e) = c.squared_error(pose, k) {
+            sum += e;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        f64::INFINITY
+    } else {
+        libm::sqrt(sum / n as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iteration_formula() {
+        // 50 % inliers, 5-point samples, 99 %: log(0.01) / log(1 - 1/32) = 145.07 -> 146.
+        assert_eq!(required_iterations(0.5, 5, 0.99, 10_000), 146);
+        // 30 %: 1893 (NOTES.md: "about 1.9 k").
+        assert_eq!(required_iterations(0.3, 5, 0.99, 10_000), 1893);
+        assert_eq!(required_iterations(0.0, 5, 0.99, 777), 777);
+        assert_eq!(required_iterations(1.0, 5, 0.99, 777), 1);
+        assert_eq!(required_iterations(0.1, 5, 0.99, 100), 100);
+    }
+
+    #[test]
+    fn config_is_validated() {
+        let k = Intrinsics::new(700.0, 700.0, 600.0, 180.0);
+        let corr = [Correspondence::default(); 20];
+        let mut mask = [false; 20];
+        let bad = [
+            RansacConfig {
+                threshold_px: 0.0,
+                ..Default::default()
+            },
+            RansacConfig {
+                confidence: 1.0,
+                ..Default::default()
+            },
+            RansacConfig {
+                sample_size: 3,
+                ..Default::default()
+            },
+            RansacConfig {
+                max_iterations: 0,
+                ..Default::default()
+            },
+        ];
+        for cfg in bad {
+            assert_eq!(
+                estimate(&corr, &k, &cfg, &mut mask),
+                Err(PoseError::InvalidConfig)
+            );
+        }
+        assert_eq!(
+            estimate(&corr, &k, &RansacConfig::default(), &mut mask[..10]),
+            Err(PoseError::BufferTooSmall {
+                needed: 20,
+                got: 10
+            })
+        );
+    }
+}

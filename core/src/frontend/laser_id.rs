@@ -1,0 +1,401 @@
+//! Laser ids (the rows of the LaserID x azimuth map, paper section 3.1).
+//!
+//! Three sources, picked by [`LaserIdMethod`]:
+//!
+//! - **Ring field**: the driver's per-point ring number. Drivers disagree on whether ring 0 is the
+//!   top or the bottom beam, so the ids are flipped when the mean elevation rises with the ring.
+//! - **Point order** (KITTI): a raw HDL-64E sweep is stored ring by ring. With
+//!   `a_i = -atan2(y_i, -x_i)`, `a` rises within a ring and a new ring starts where
+//!   `a_{i+1} - a_i < -0.005 rad`; the ring of point `i` is the number of such jumps before it.
+//!   The result is validated: at most the sensor's ring count, at least half of it, and mean
+//!   elevation strictly falling from row to row (row 0 = top beam). A shuffled or
+//!   motion-compensated sweep fails these checks with a typed error.
+//! - **Elevation binning** (RangeNet++): `row = floor((up - elev) / (up - down) * rings)` over the
+//!   vertical field `[down, up]` (default +3 / -25 deg), clamped. Works for any sweep, but the
+//!   HDL-64E's uneven beam spacing leaves some rows empty and merges others.
+//!
+//! [`LaserIdMethod::Auto`] (the default) uses the ring field when there is one, else point order,
+//! and falls back to elevation binning when point order fails validation.
+
+use super::angle::fast_atan2;
+use super::error::FrontendError;
+
+/// The most rings (rows of laser ids) the front end handles.
+pub const MAX_RINGS: usize = 256;
+
+/// Where the laser ids come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum LaserIdMethod {
+    /// The sensor driver's ring field, one id per point.
+    RingField,
+    /// Recovery from the point order of a ring-by-ring sweep (KITTI).
+    PointOrder,
+    /// Binning of the elevation angle over the configured vertical field.
+    ElevationBins,
+    /// Ring field if given, else point order, else elevation bins if point order fails.
+    #[default]
+    Auto,
+}
+
+/// Settings of laser-id recovery.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LaserIdConfig {
+    /// Which source to use.
+    pub method: LaserIdMethod,
+    /// The sensor's ring count (64 for the HDL-64E), at most [`MAX_RINGS`].
+    pub rings: usize,
+    /// Azimuth drop, radians (positive), that starts a new ring in point order (0.005).
+    pub jump_rad: f32,
+    /// Upper edge of the vertical field for elevation binning, degrees (+3).
+    pub fov_up_deg: f32,
+    /// Lower edge of the vertical field for elevation binning, degrees (-25).
+    pub fov_down_deg: f32,
+}
+
+impl LaserIdConfig {
+    /// KITTI's Velodyne HDL-64E: 64 rings, 0.005 rad jump, +3 / -25 deg field, `Auto`.
+    pub const HDL64: Self = Self {
+        method: LaserIdMethod::Auto,
+        rings: 64,
+        jump_rad: 0.005,
+        fov_up_deg: 3.0,
+        fov_down_deg: -25.0,
+    };
+}
+
+impl Default for LaserIdConfig {
+    fn default() -> Self {
+        Self::HDL64
+    }
+}
+
+/// What laser-id recovery found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LaserIds {
+    /// Number of rings: one more than the largest id written.
+    pub rings: usize,
+    /// The source actually used (never `Auto`).
+    pub method: LaserIdMethod,
+}
+
+/// Writes the laser id of every point into `out[..points.len()]` (row 0 = top beam) and
+/// returns how many rings there are and which source was used.
+///
+/// `points` are `[x, y, z, reflectance]` in metres (LiDAR frame); `ring_field` is the driver's
+/// ring per point, if any. Non-finite points, an empty sweep, a short `out` or `ring_field`,
+/// and failed validation are typed errors.
+pub fn recover_laser_ids(
+    points: &[[f32; 4]],
+    ring_field: Option<&[u16]>,
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<LaserIds, FrontendError> {
+    check_input(points, cfg, out)?;
+    let out = &mut out[..points.len()];
+    let method = match (cfg.method, ring_field) {
+        (LaserIdMethod::Auto, Some(_)) => LaserIdMethod::RingField,
+        (LaserIdMethod::Auto, None) => {
+            return match from_point_order(points, cfg, out) {
+                Ok(rings) => Ok(LaserIds {
+                    rings,
+                    method: LaserIdMethod::PointOrder,
+                }),
+                Err(_) => Ok(LaserIds {
+                    rings: from_elevation(points, cfg, out),
+                    method: LaserIdMethod::ElevationBins,
+                }),
+            };
+        }
+        (m, _) => m,
+    };
+    let rings = match method {
+        LaserIdMethod::RingField => {
+            from_ring_field(points, ring_field.unwrap_or(&[]), cfg, out)?
+        }
+        LaserIdMethod::PointOrder => from_point_order(points, cfg, out)?,
+        _ => from_elevation(points, cfg, out),
+    };
+    Ok(LaserIds { rings, method })
+}
+
+fn check_input(
+    points: &[[f32; 4]],
+    cfg: &LaserIdConfig,
+    out: &[u16],
+) -> Result<(), FrontendError> {
+    if cfg.rings == 0 || cfg.rings > MAX_RINGS || !(cfg.fov_up_deg > cfg.fov_down_deg) {
+        return Err(FrontendError::InvalidConfig);
+    }
+    if points.is_empty() {
+        return Err(FrontendError::EmptyInput);
+    }
+    if out.len() < points.len() {
+        return Err(FrontendError::BufferTooSmall {
+            needed: points.len(),
+            got: out.len(),
+        });
+    }
+    match points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        Some(index) => Err(FrontendError::NonFinite { index }),
+        None => Ok(()),
+    }
+}
+
+/// Azimuth used by the point-order rule, `a = -atan2(y, -x)`, radians.
+#[inline]
+fn order_azimuth(p: &[f32; 4]) -> f32 {
+    -fast_atan2(p[1], -p[0])
+}
+
+/// The azimuth-jump rule; validated. Returns the ring count.
+fn from_point_order(
+    points: &[[f32; 4]],
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<usize, FrontendError> {
+    let mut ring = 0usize;
+    let mut prev = f32::INFINITY;
+    for (p, id) in points.iter().zip(out.iter_mut()) {
+        let a = order_azimuth(p);
+        if a - prev < -cfg.jump_rad {
+            ring += 1;
+            if ring >= cfg.rings {
+                return Err(FrontendError::TooManyRings {
+                    found: ring + 1,
+                    max: cfg.rings,
+                });
+            }
+        }
+        prev = a;
+        *id = ring as u16;
+    }
+    let rings = ring + 1;
+    if 2 * rings < cfg.rings {
+        return Err(FrontendError::TooFewRings {
+            found: rings,
+            max: cfg.rings,
+        });
+    }
+    match check_order(points, out, rings) {
+        RowOrder::Falling => Ok(rings),
+        RowOrder::Rising => Err(FrontendError::RingOrder { row: 0 }),
+        RowOrder::Broken(row) => Err(FrontendError::RingOrder { row }),
+    }
+}
+
+/// The driver's ring field, flipped when ring 0 is the bottom beam.
+fn from_ring_field(
+    points: &[[f32; 4]],
+    field: &[u16],
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<usize, FrontendError> {
+    if field.len() < points.len() {
+        return Err(FrontendError::BufferTooSmall {
+            needed: points.len(),
+            got: field.len(),
+        });
+    }
+    let mut rings = 0usize;
+    for (index, (&r, id)) in field.iter().zip(out.iter_mut()).enumerate() {
+        if usize::from(r) >= cfg.rings {
+            return Err(FrontendError::RingOutOfRange {
+                index,
+                ring: usize::from(r),
+            });
+        }
+        rings = rings.max(usize::from(r) + 1);
+        *id = r;
+    }
+    match check_order(points, out, rings) {
+        RowOrder::Falling => {}
+        RowOrder::Rising => out.iter_mut().for_each(|r| *r = (rings - 1) as u16 - *r),
+        RowOrder::Broken(row) => return Err(FrontendError::RingOrder { row }),
+    }
+    Ok(rings)
+}
+
+/// Elevation binning over `[fov_down, fov_up]`; returns the configured ring count.
+fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> usize {
+    let up = cfg.fov_up_deg.to_radians();
+    let span = up - cfg.fov_down_deg.to_radians();
+    let top = (cfg.rings - 1) as f32;
+    for (p, id) in points.iter().zip(out.iter_mut()) {
+        let rho = libm::sqrtf(p[0] * p[0] + p[1] * p[1]);
+        let elev = libm::atan2f(p[2], rho);
+        let row = libm::floorf((up - elev) / span * cfg.rings as f32);
+        *id = row.clamp(0.0, top) as u16;
+    }
+    cfg.rings
+}
+
+enum RowOrder {
+    Falling,
+    Rising,
+    Broken(usize),
+}
+
+/// Orders the rows by mean `tan(elevation) = z / rho` (monotone in elevation, no `atan`).
+/// Rows without points are skipped.
+fn check_order(points: &[[f32; 4]], ids: &[u16], rings: usize) -> RowOrder {
+    let mut sum = [0.0f64; MAX_RINGS];
+    let mut count = [0u32; MAX_RINGS];
+    for (p, &r) in points.iter().zip(ids) {
+        let rho = libm::sqrtf(p[0] * p[0] + p[1] * p[1]);
+        if rho > 0.0 {
+            let r = usize::from(r).min(MAX_RINGS - 1);
+            sum[r] += f64::from(p[2] / rho);
+            count[r] += 1;
+        }
+    }
+    let (mut falling, mut rising) = (true, true);
+    let mut first_break = None;
+    let mut prev: Option<f64> = None;
+    for row in 0..rings.min(MAX_RINGS) {
+        if count[row] == 0 {
+            continue;
+        }
+        let mean = sum[row] / f64::from(count[row]);
+        if let Some(p) = prev {
+            if mean >= p {
+                falling = false;
+                first_break.get_or_insert(row);
+            }
+            if mean <= p {
+                rising = false;
+            }
+        }
+        prev = Some(mean);
+    }
+    if falling {
+        RowOrder::Falling
+    } else if rising {
+        RowOrder::Rising
+    } else {
+        RowOrder::Broken(first_break.unwrap_or(0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three rings of four points each, stored ring by ring, top ring first.
+    fn three_rings() -> [[f32; 4]; 12] {
+        let mut pts = [[0.0f32; 4]; 12];
+        for ring in 0..3 {
+            for k in 0..4 {
+                // a = -atan2(y, -x) rises with k: az from -2.5 to 2.5 rad.
+                let a = -2.5 + 5.0 * k as f32 / 3.0;
+                let (x, y) = (-libm::cosf(-a), libm::sinf(-a));
+                let z = 0.1 - 0.1 * ring as f32;
+                pts[ring * 4 + k] = [10.0 * x, 10.0 * y, 10.0 * z, 0.5];
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn point_order_counts_jumps() {
+        let pts = three_rings();
+        let mut ids = [0u16; 12];
+        let cfg = LaserIdConfig {
+            rings: 4,
+            ..LaserIdConfig::HDL64
+        };
+        let got = recover_laser_ids(&pts, None, &cfg, &mut ids).unwrap();
+        assert_eq!(got.rings, 3);
+        assert_eq!(got.method, LaserIdMethod::PointOrder);
+        assert_eq!(ids, [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]);
+    }
+
+    #[test]
+    fn too_many_rings_is_an_error_and_auto_falls_back() {
+        let pts = three_rings();
+        let mut ids = [0u16; 12];
+        let cfg = LaserIdConfig {
+            rings: 2,
+            method: LaserIdMethod::PointOrder,
+            ..LaserIdConfig::HDL64
+        };
+        let e = recover_laser_ids(&pts, None, &cfg, &mut ids).unwrap_err();
+        assert_eq!(e, FrontendError::TooManyRings { found: 3, max: 2 });
+        let auto = LaserIdConfig {
+            method: LaserIdMethod::Auto,
+            ..cfg
+        };
+        let got = recover_laser_ids(&pts, None, &auto, &mut ids).unwrap();
+        assert_eq!(got.method, LaserIdMethod::ElevationBins);
+    }
+
+    #[test]
+    fn upside_down_rings_are_an_order_error() {
+        let mut pts = three_rings();
+        for p in pts.iter_mut() {
+            p[2] = -p[2];
+        }
+        let mut ids = [0u16; 12];
+        let cfg = LaserIdConfig {
+            rings: 4,
+            method: LaserIdMethod::PointOrder,
+            ..LaserIdConfig::HDL64
+        };
+        let e = recover_laser_ids(&pts, None, &cfg, &mut ids).unwrap_err();
+        assert_eq!(e, FrontendError::RingOrder { row: 0 });
+    }
+
+    #[test]
+    fn ring_field_is_flipped_when_ring_zero_is_the_bottom() {
+        let pts = three_rings();
+        let field = [2u16, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0];
+        let mut ids = [0u16; 12];
+        let got = recover_laser_ids(&pts, Some(&field), &LaserIdConfig::HDL64, &mut ids).unwrap();
+        assert_eq!(got.method, LaserIdMethod::RingField);
+        assert_eq!(ids, [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]);
+    }
+
+    #[test]
+    fn elevation_bins_by_hand() {
+        // +2 deg -> row 0 of 28 one-degree rows; -24.5 deg -> row 27.
+        let pts = [
+            [10.0, 0.0, 10.0 * libm::tanf(2.0f32.to_radians()), 0.0],
+            [10.0, 0.0, 10.0 * libm::tanf(-24.5f32.to_radians()), 0.0],
+            [10.0, 0.0, -50.0, 0.0],
+        ];
+        let cfg = LaserIdConfig {
+            rings: 28,
+            method: LaserIdMethod::ElevationBins,
+            ..LaserIdConfig::HDL64
+        };
+        let mut ids = [0u16; 3];
+        recover_laser_ids(&pts, None, &cfg, &mut ids).unwrap();
+        assert_eq!(ids, [1, 27, 27]);
+    }
+
+    #[test]
+    fn bad_input_is_typed() {
+        let mut ids = [0u16; 4];
+        let cfg = LaserIdConfig::HDL64;
+        assert_eq!(
+            recover_laser_ids(&[], None, &cfg, &mut ids),
+            Err(FrontendError::EmptyInput)
+        );
+        let nan = [[1.0, 0.0, 0.0, 0.1], [f32::NAN, 0.0, 0.0, 0.1]];
+        assert_eq!(
+            recover_laser_ids(&nan, None, &cfg, &mut ids),
+            Err(FrontendError::NonFinite { index: 1 })
+        );
+        let pts = [[1.0, 0.0, 0.0, 0.1]; 5];
+        assert_eq!(
+            recover_laser_ids(&pts, None, &cfg, &mut ids),
+            Err(FrontendError::BufferTooSmall { needed: 5, got: 4 })
+        );
+        assert_eq!(
+            recover_laser_ids(&pts[..2], Some(&[0, 70]), &cfg, &mut ids),
+            Err(FrontendError::RingOutOfRange { index: 1, ring: 70 })
+        );
+    }
+}
