@@ -128,7 +128,7 @@ pub fn edge_pixels(
     let mut candidates = 0usize;
     for (i, r) in resp.iter_mut().enumerate() {
         let fired = libm::fabsf(*r) > cfg.threshold;
-        let has_point = valid.is_none_or(|m| m.indices().get(i) != Some(&IndexMap::EMPTY));
+        let has_point = valid.map_or(true, |m| m.indices().get(i) != Some(&IndexMap::EMPTY));
         if fired && has_point {
             candidates += 1;
         } else {
@@ -330,14 +330,11 @@ mod tests {
     }
 
     fn stripes(px: &mut [f32; 16 * 32]) {
-        // Bright stripes every 4 columns in the left half, one weak edge column at u = 20.
+        // Bright stripes in u < 12 (response 800), one weak step 0 -> 30 at u = 20/21 (120).
         for v in 0..16 {
             for u in 0..32 {
-                let on = (u < 16 && (u / 2) % 2 == 1) || u > 20;
-                px[v * 32 + u] = if on { 200.0 } else { 0.0 };
-                if u > 20 {
-                    px[v * 32 + u] = 30.0;
-                }
+                let on = u < 12 && (u / 2) % 2 == 1;
+                px[v * 32 + u] = if on { 200.0 } else if u > 20 { 30.0 } else { 0.0 };
             }
         }
     }

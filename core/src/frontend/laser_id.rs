@@ -157,7 +157,7 @@ fn from_point_order(
     out: &mut [u16],
 ) -> Result<usize, FrontendError> {
     let mut ring = 0usize;
-    let mut prev = f32::INFINITY;
+    let mut prev = f32::NEG_INFINITY;
     for (p, id) in points.iter().zip(out.iter_mut()) {
         let a = order_azimuth(p);
         if a - prev < -cfg.jump_rad {
@@ -359,7 +359,7 @@ mod tests {
 
     #[test]
     fn elevation_bins_by_hand() {
-        // +2 deg -> row 0 of 28 one-degree rows; -24.5 deg -> row 27.
+        // One-degree rows from +3 deg: +2 deg -> row 1, -24.5 deg -> row 27, -78 deg clamps.
         let pts = [
             [10.0, 0.0, 10.0 * libm::tanf(2.0f32.to_radians()), 0.0],
             [10.0, 0.0, 10.0 * libm::tanf(-24.5f32.to_radians()), 0.0],
