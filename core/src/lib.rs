@@ -40,6 +40,7 @@ pub mod epnp;
 pub mod error;
 pub mod frontend;
 pub mod geometry;
+pub mod matching;
 pub mod metrics;
 pub mod ransac;
 pub mod refine;
