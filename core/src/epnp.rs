@@ -102,9 +102,9 @@ pub fn solve(
     let mut best: Option<EpnpSolution> = None;
     for init in initial_betas(&l, &rho, &null, &frame) {
         let betas = gauss_newton(&l, &rho, init, frame.count);
-        // Both signs: the distance constraints fix the betas only up to sign, and with few
-        // points the average-depth rule can pick the mirror image.
-        for sign in [1.0, -1.0] {
+        // The distance constraints fix the betas only up to sign: keep the sign that puts the
+        // reconstructed points in front of the camera, or try both when that is ambiguous.
+        for &sign in signs_to_try(corr, subset, &frame, &null, &betas) {
             let signed = betas.map(|b| b * sign);
             let Some(pose) = pose_from_betas(corr, subset, &frame, &null, &signed) else {
                 continue;
@@ -469,6 +469,30 @@ fn gauss_newton(l: &[[f64; 10]; 6], rho: &[f64; 6], init: [f64; 4], count: usize
         }
     }
     b
+}
+
+/// Signs of the betas worth trying: the one that puts every reconstructed point in front of the
+/// camera, or both when the reconstruction straddles the image plane.
+fn signs_to_try(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    frame: &ControlFrame,
+    null: &[Vec12; 4],
+    betas: &[f64; 4],
+) -> &'static [f64] {
+    let x: Vec12 = null[0] * betas[0] + null[1] * betas[1] + null[2] * betas[2] + null[3] * betas[3];
+    let (mut front, mut behind) = (false, false);
+    for c in subset.iter(corr) {
+        let a = frame.alphas(&c.point_vec());
+        let z = a[0] * x[2] + a[1] * x[5] + a[2] * x[8] + a[3] * x[11];
+        front |= z > 0.0;
+        behind |= z < 0.0;
+    }
+    match (front, behind) {
+        (true, false) => &[1.0],
+        (false, true) => &[-1.0],
+        _ => &[1.0, -1.0],
+    }
 }
 
 /// Camera-frame control points from betas, then the pose by orthogonal Procrustes between the

@@ -6,9 +6,10 @@
 //! seeded [`SplitMix64`], solves it with [`epnp::solve`], and counts the correspondences whose
 //! squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
 //! inlier ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s)` (Hartley and Zisserman
-//! Eq. 4.18), under the cap `max_iterations`. Two cheap tests skip work: a hypothesis whose own
-//! sample does not reproject within the threshold is dropped before scoring, and scoring stops as
-//! soon as the hypothesis can no longer beat the best count.
+//! Eq. 4.18), under the cap `max_iterations`. Scoring stops as soon as a hypothesis can no longer
+//! beat the best count. Every new best hypothesis is locally optimised (LO-RANSAC): refitted by
+//! EPnP on its inliers while that gains inliers, which is what makes low inlier ratios tractable:
+//! a sample with one outlier among five lands near the truth and the refit pulls it in.
 //!
 //! After the loop: an EPnP refit on all inliers, LM refinement on them, re-selection of the
 //! inliers under the refined pose, and (if the set changed) another refinement, up to three rounds.
@@ -16,7 +17,7 @@
 
 use crate::epnp;
 use crate::error::PoseError;
-use crate::geometry::{Correspondence, Intrinsics, Pose, Subset};
+use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
 use crate::refine::{self, LmConfig};
 use crate::rng::SplitMix64;
 
@@ -142,7 +143,7 @@ pub fn estimate(
     }
     let mask = &mut inliers[..corr.len()];
     let thr2 = cfg.threshold_px * cfg.threshold_px;
-    let (best, iterations) = search(corr, k, cfg, thr2).ok_or(PoseError::NoConsensus)?;
+    let (best, iterations) = search(corr, k, cfg, thr2, mask).ok_or(PoseError::NoConsensus)?;
     let mut count = mark_inliers(corr, k, &best, thr2, mask);
     if count < min_inliers {
         return Err(PoseError::NoConsensus);
@@ -162,12 +163,14 @@ pub fn estimate(
     })
 }
 
-/// The hypothesis loop: the best pose by inlier count and the iterations drawn.
+/// The hypothesis loop with local optimisation: the best pose by inlier count and the
+/// iterations drawn. `mask` is scratch here (its contents on return are unspecified).
 fn search(
     corr: &[Correspondence],
     k: &Intrinsics,
     cfg: &RansacConfig,
     thr2: f64,
+    mask: &mut [bool],
 ) -> Option<(Pose, u32)> {
     let mut rng = SplitMix64::new(cfg.seed);
     let mut sample_buf = [0usize; MAX_SAMPLE];
@@ -183,33 +186,87 @@ fn search(
         let Ok(sol) = epnp::solve(corr, Subset::Indices(sample), k) else {
             continue;
         };
-        if !sample_consistent(corr, sample, k, &sol.pose, thr2) {
-            continue;
-        }
         let floor = best.map_or(cfg.sample_size, |b| b.1);
         let Some(count) = count_inliers(corr, k, &sol.pose, thr2, floor) else {
             continue;
         };
-        best = Some((sol.pose, count));
-        let w = count as f64 / corr.len() as f64;
+        let improved = local_optimisation(corr, k, thr2, sol.pose, count, mask);
+        best = Some(improved);
+        let w = improved.1 as f64 / corr.len() as f64;
         needed = required_iterations(w, cfg.sample_size, cfg.confidence, cfg.max_iterations);
     }
     best.map(|b| (b.0, it))
 }
 
-/// True when every sample point reprojects within the threshold.
-fn sample_consistent(
+/// Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a new best hypothesis is
+/// refitted by EPnP on its own inliers while that gains inliers (at most four rounds). A sample
+/// with one outlier among five still lands near the truth, and the refit pulls it in, so far
+/// fewer samples are needed at low inlier ratios.
+fn local_optimisation(
     corr: &[Correspondence],
-    sample: &[usize],
     k: &Intrinsics,
-    pose: &Pose,
     thr2: f64,
-) -> bool {
-    sample.iter().all(|&i| {
-        corr.get(i)
-            .and_then(|c| c.squared_error(pose, k))
-            .is_some_and(|e| e < thr2)
-    })
+    mut pose: Pose,
+    mut count: usize,
+    mask: &mut [bool],
+) -> (Pose, usize) {
+    for _ in 0..4 {
+        mark_inliers(corr, k, &pose, thr2, mask);
+        let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) else {
+            break;
+        };
+        match count_inliers(corr, k, &sol.pose, thr2, count) {
+            Some(c) => {
+                pose = sol.pose;
+                count = c;
+            }
+            None => break,
+        }
+    }
+    (pose, count)
+}
+
+/// A pose flattened for the scoring loop, with the inlier test written without a division:
+/// `|K (R X + t) - z x|^2 < thr^2 z^2` for `z > 0`.
+struct Scorer {
+    r: [f64; 9],
+    t: [f64; 3],
+    k: Intrinsics,
+    thr2: f64,
+}
+
+impl Scorer {
+    fn new(pose: &Pose, k: &Intrinsics, thr2: f64) -> Self {
+        let m = pose.rotation.matrix();
+        Self {
+            r: [
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(0, 2)],
+                m[(1, 0)],
+                m[(1, 1)],
+                m[(1, 2)],
+                m[(2, 0)],
+                m[(2, 1)],
+                m[(2, 2)],
+            ],
+            t: [pose.translation.x, pose.translation.y, pose.translation.z],
+            k: *k,
+            thr2,
+        }
+    }
+
+    #[inline(always)]
+    fn is_inlier(&self, c: &Correspondence) -> bool {
+        let [x, y, z] = c.point;
+        let r = &self.r;
+        let px = r[0] * x + r[1] * y + r[2] * z + self.t[0];
+        let py = r[3] * x + r[4] * y + r[5] * z + self.t[1];
+        let pz = r[6] * x + r[7] * y + r[8] * z + self.t[2];
+        let du = self.k.fx * px + (self.k.cx - c.pixel[0]) * pz;
+        let dv = self.k.fy * py + (self.k.cy - c.pixel[1]) * pz;
+        pz > MIN_DEPTH_M && du * du + dv * dv < self.thr2 * pz * pz
+    }
 }
 
 /// Inlier count if it beats `floor`, stopping early once it cannot.
@@ -220,12 +277,14 @@ fn count_inliers(
     thr2: f64,
     floor: usize,
 ) -> Option<usize> {
+    let scorer = Scorer::new(pose, k, thr2);
     let n = corr.len();
     let mut count = 0usize;
-    for (i, c) in corr.iter().enumerate() {
-        if c.squared_error(pose, k).is_some_and(|e| e < thr2) {
-            count += 1;
-        } else if count + (n - i - 1) <= floor {
+    // Blocks of 64 keep the loop branch-free inside and the early exit cheap.
+    for (b, block) in corr.chunks(64).enumerate() {
+        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        let seen = (b * 64 + block.len()).min(n);
+        if count + (n - seen) <= floor {
             return None;
         }
     }
@@ -240,9 +299,10 @@ fn mark_inliers(
     thr2: f64,
     mask: &mut [bool],
 ) -> usize {
+    let scorer = Scorer::new(pose, k, thr2);
     let mut count = 0;
     for (m, c) in mask.iter_mut().zip(corr) {
-        *m = c.squared_error(pose, k).is_some_and(|e| e < thr2);
+        *m = scorer.is_inlier(c);
         count += usize::from(*m);
     }
     count

@@ -1,8 +1,189 @@
-//! (being written)
+//! `eepnet demo` (for now: the pose stage on a generated scene) and `eepnet pnp-bench`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
 use clap::Args;
-#[derive(Args)]
-pub struct DemoArgs {}
-#[derive(Args)]
-pub struct PnpBenchArgs {}
-pub fn demo(_: &DemoArgs) -> anyhow::Result<()> { anyhow::bail!("not yet") }
-pub fn pnp_bench(_: &PnpBenchArgs) -> anyhow::Result<()> { anyhow::bail!("not yet") }
+use eepnet_core::metrics::RegistrationError;
+use eepnet_core::ransac::{self, RansacConfig};
+use eepnet_core::Pose;
+use eepnet_host::pnp_scene::{self, PnpSet, SceneSpec};
+use serde_json::json;
+
+/// RANSAC settings shared by the pose subcommands.
+#[derive(Args, Debug, Clone)]
+pub struct RansacArgs {
+    /// Inlier threshold on the reprojection error, pixels (the paper's 6).
+    #[arg(long, default_value_t = 6.0)]
+    pub threshold_px: f64,
+    /// RANSAC confidence that one sample was all inliers.
+    #[arg(long, default_value_t = 0.99)]
+    pub confidence: f64,
+    /// Iteration cap (OpenCV's default is 100).
+    #[arg(long, default_value_t = 2000)]
+    pub max_iterations: u32,
+    /// Skip the refit and Levenberg-Marquardt refinement on the inliers.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// RANSAC seed.
+    #[arg(long, default_value_t = 0x00EE_F0E7)]
+    pub ransac_seed: u64,
+}
+
+impl RansacArgs {
+    fn config(&self) -> RansacConfig {
+        RansacConfig {
+            threshold_px: self.threshold_px,
+            confidence: self.confidence,
+            max_iterations: self.max_iterations,
+            refine: !self.no_refine,
+            seed: self.ransac_seed,
+            ..RansacConfig::default()
+        }
+    }
+}
+
+/// Arguments of `eepnet demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Seed of the generated scene.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Candidate matches in the scene.
+    #[arg(long, default_value_t = 3000)]
+    pub matches: usize,
+    /// Share of true matches among them.
+    #[arg(long, default_value_t = 0.4)]
+    pub inlier_ratio: f64,
+    /// Pixel noise on true matches (standard deviation), pixels.
+    #[arg(long, default_value_t = 1.0)]
+    pub noise_px: f64,
+    #[command(flatten)]
+    pub ransac: RansacArgs,
+    /// Print a JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `eepnet pnp-bench`.
+#[derive(Args, Debug)]
+pub struct PnpBenchArgs {
+    /// An EPNPSET1 file (written by bench/pnp_vs_opencv.py).
+    #[arg(long)]
+    pub sets: PathBuf,
+    /// Timed repeats per set (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    #[command(flatten)]
+    pub ransac: RansacArgs,
+}
+
+fn fmt_pose(p: &Pose) -> String {
+    let m = p.to_row_major_4x4();
+    (0..3)
+        .map(|r| {
+            format!(
+                "  [{:9.5} {:9.5} {:9.5} | {:9.4}]",
+                m[4 * r],
+                m[4 * r + 1],
+                m[4 * r + 2],
+                m[4 * r + 3]
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// `eepnet demo`: generate, estimate, report.
+pub fn demo(a: &DemoArgs) -> Result<()> {
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&a.inlier_ratio),
+        "--inlier-ratio must be in [0, 1], got {}",
+        a.inlier_ratio
+    );
+    let set = pnp_scene::generate(&SceneSpec {
+        n: a.matches,
+        inlier_ratio: a.inlier_ratio,
+        noise_px: a.noise_px,
+        seed: a.seed,
+    });
+    let cfg = a.ransac.config();
+    let mut mask = vec![false; set.corr.len()];
+    let t0 = Instant::now();
+    let out = ransac::estimate(&set.corr, &set.intrinsics, &cfg, &mut mask);
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let true_inliers = set.is_inlier.iter().filter(|b| **b).count();
+    println!(
+        "scene: {} candidate matches, {} true ({:.0} %), {:.1} px noise, seed {}",
+        set.corr.len(),
+        true_inliers,
+        100.0 * a.inlier_ratio,
+        a.noise_px,
+        a.seed
+    );
+    println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(&set.gt));
+    let out = out.context("pose estimation failed")?;
+    let e = RegistrationError::between(&set.gt, &out.pose);
+    println!("estimate:\n{}", fmt_pose(&out.pose));
+    println!(
+        "RRE {:.4} deg (geodesic {:.4} deg), RTE {:.4} m, {} inliers, {} RANSAC iterations, \
+         reprojection RMS {:.3} px, {:.2} ms",
+        e.rre_deg, e.geodesic_deg, e.rte_m, out.inliers, out.iterations, out.rms_px, ms
+    );
+    if a.json {
+        let j = json!({
+            "rre_deg": e.rre_deg, "rte_m": e.rte_m, "geodesic_deg": e.geodesic_deg,
+            "inliers": out.inliers, "matches": set.corr.len(), "iterations": out.iterations,
+            "rms_px": out.rms_px, "pose": out.pose.to_row_major_4x4(),
+            "gt_pose": set.gt.to_row_major_4x4(), "seed": a.seed,
+            "timings_ms": { "pose": ms },
+        });
+        println!("{j}");
+    }
+    Ok(())
+}
+
+fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::Value {
+    let mut mask = vec![false; set.corr.len()];
+    let mut times = Vec::with_capacity(repeats);
+    let mut result = None;
+    for _ in 0..repeats.max(1) {
+        let t0 = Instant::now();
+        let r = ransac::estimate(&set.corr, &set.intrinsics, cfg, &mut mask);
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+        result = Some(r);
+    }
+    times.sort_by(f64::total_cmp);
+    let ms = times[times.len() / 2];
+    match result {
+        Some(Ok(o)) => {
+            let e = RegistrationError::between(&set.gt, &o.pose);
+            json!({"ms": ms, "ok": true, "rre_deg": e.rre_deg, "rte_m": e.rte_m,
+                   "geodesic_deg": e.geodesic_deg, "inliers": o.inliers,
+                   "iterations": o.iterations, "accurate": e.is_accurate()})
+        }
+        Some(Err(err)) => json!({"ms": ms, "ok": false, "error": err.to_string(),
+                                 "accurate": false}),
+        None => json!({"ms": ms, "ok": false, "accurate": false}),
+    }
+}
+
+/// `eepnet pnp-bench`: solve every set of a file, timing each in-process; prints one JSON line.
+pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
+    let file = std::fs::File::open(&a.sets)
+        .with_context(|| format!("cannot open {}", a.sets.display()))?;
+    let sets = pnp_scene::read_sets(&mut std::io::BufReader::new(file))
+        .with_context(|| format!("cannot read {}", a.sets.display()))?;
+    let cfg = a.ransac.config();
+    // Warm caches and the allocator once, untimed.
+    if let Some(s) = sets.first() {
+        let _ = solve_timed(s, &cfg, 1);
+    }
+    let results: Vec<_> = sets
+        .iter()
+        .map(|s| solve_timed(s, &cfg, a.repeats))
+        .collect();
+    println!("{}", json!({ "results": results }));
+    Ok(())
+}
