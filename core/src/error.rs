@@ -4,6 +4,7 @@ use core::fmt;
 
 /// Why pose estimation (EPnP, RANSAC, refinement) produced no pose.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum PoseError {
     /// Fewer correspondences than the estimator needs.
     TooFewPoints {

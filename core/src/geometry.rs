@@ -11,6 +11,7 @@ pub const MIN_DEPTH_M: f64 = 1e-6;
 
 /// Pinhole intrinsics in pixels (no distortion; undistort before the core).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Intrinsics {
     /// Focal length along u, pixels.
     pub fx: f64,
@@ -168,6 +169,7 @@ impl Pose {
 
 /// One 3D-2D correspondence: a LiDAR point (metres, LiDAR frame) and the pixel it should land on.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Correspondence {
     /// Point in the LiDAR frame, metres.
     pub point: [f64; 3],

@@ -3,6 +3,7 @@
 
 /// SplitMix64 generator. The same seed gives the same stream on every platform.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct SplitMix64 {
     state: u64,
 }
