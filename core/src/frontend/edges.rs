@@ -125,16 +125,22 @@ pub fn edge_pixels(
     check(image, valid, cfg)?;
     sobel_left(image, scratch)?;
     let resp = &mut scratch[..image.height() * image.width()];
-    let mut candidates = 0usize;
-    for (i, r) in resp.iter_mut().enumerate() {
-        let fired = libm::fabsf(*r) > cfg.threshold;
-        let has_point = valid.map_or(true, |m| m.indices().get(i) != Some(&IndexMap::EMPTY));
-        if fired && has_point {
-            candidates += 1;
-        } else {
+    let t = cfg.threshold;
+    let keep = |r: &mut f32, has_point: bool| {
+        let fired = libm::fabsf(*r) > t && has_point;
+        if !fired {
             *r = 0.0;
         }
-    }
+        usize::from(fired)
+    };
+    let candidates = match valid {
+        Some(m) => resp
+            .iter_mut()
+            .zip(m.indices())
+            .map(|(r, &i)| keep(r, i != IndexMap::EMPTY))
+            .sum(),
+        None => resp.iter_mut().map(|r| keep(r, true)).sum(),
+    };
     let budget = cfg.max_pixels.min(out.len());
     let grid = Grid::new(image, cfg);
     let selected = select(resp, &grid, budget, out);
@@ -178,20 +184,43 @@ impl Grid {
         }
     }
 
-    /// Calls `f` with each cell's candidates `(strength, pixel index)` sorted best first.
-    fn for_each_cell(&self, resp: &[f32], mut f: impl FnMut(&[(f32, u32)])) {
-        let mut cell = [(0.0f32, 0u32); MAX_CELL_PIXELS];
+    /// Calls `f` with each cell's candidate count.
+    fn count_cells(&self, resp: &[f32], mut f: impl FnMut(usize)) {
         for y0 in (0..self.height).step_by(self.ch) {
+            let rows = y0..(y0 + self.ch).min(self.height);
             for x0 in (0..self.width).step_by(self.cw) {
-                let n = self.gather(resp, x0, y0, &mut cell);
-                let c = &mut cell[..n];
-                c.sort_unstable_by(|a, b| better(*a, *b));
-                f(c);
+                let x1 = (x0 + self.cw).min(self.width);
+                let n = rows.clone().map(|y| {
+                    let row = &resp[y * self.width + x0..y * self.width + x1];
+                    row.iter().filter(|&&r| r != 0.0).count()
+                });
+                f(n.sum());
             }
         }
     }
 
-    fn gather(&self, resp: &[f32], x0: usize, y0: usize, cell: &mut [(f32, u32)]) -> usize {
+    /// Calls `f` with the first `top` of each cell's candidate keys ([`key`]), best
+    /// first (partial selection sort: `top` is small), or with all of them in raster order when
+    /// the cell has fewer than `top`.
+    fn for_each_cell(&self, resp: &[f32], top: usize, mut f: impl FnMut(&[u64])) {
+        let mut cell = [0u64; MAX_CELL_PIXELS];
+        for y0 in (0..self.height).step_by(self.ch) {
+            for x0 in (0..self.width).step_by(self.cw) {
+                let n = self.gather(resp, x0, y0, &mut cell);
+                let c = &mut cell[..n];
+                // With fewer than `top` candidates all are taken whole: no order needed.
+                if top <= n {
+                    for r in 0..top {
+                        let best = (r..n).fold(r, |b, k| if c[k] > c[b] { k } else { b });
+                        c.swap(r, best);
+                    }
+                }
+                f(&c[..top.min(n)]);
+            }
+        }
+    }
+
+    fn gather(&self, resp: &[f32], x0: usize, y0: usize, cell: &mut [u64]) -> usize {
         let mut n = 0;
         let x1 = (x0 + self.cw).min(self.width);
         for y in y0..(y0 + self.ch).min(self.height) {
@@ -199,7 +228,7 @@ impl Grid {
             for (dx, &r) in row.iter().enumerate() {
                 if r != 0.0 {
                     if let Some(slot) = cell.get_mut(n) {
-                        *slot = (libm::fabsf(r), (y * self.width + x0 + dx) as u32);
+                        *slot = key(libm::fabsf(r), (y * self.width + x0 + dx) as u32);
                         n += 1;
                     }
                 }
@@ -209,16 +238,23 @@ impl Grid {
     }
 }
 
-/// Total order "a before b": stronger first, then lower pixel index.
-fn better(a: (f32, u32), b: (f32, u32)) -> core::cmp::Ordering {
-    b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+/// Selection key of a candidate: larger is better. The strength's bits (a non-negative finite
+/// `f32` orders like its bits) above the complemented pixel index (lower index wins ties).
+#[inline]
+fn key(strength: f32, index: u32) -> u64 {
+    (u64::from(strength.to_bits()) << 32) | u64::from(!index)
+}
+
+#[inline]
+fn index_of(key: u64) -> u32 {
+    !(key as u32)
 }
 
 /// Rank-by-rank selection (module doc) of up to `budget` candidates into `out`.
 fn select(resp: &[f32], grid: &Grid, budget: usize, out: &mut [EdgePixel]) -> usize {
     // hist[k] = number of cells with more than k candidates = candidates of rank k.
     let mut hist = [0usize; MAX_CELL_PIXELS];
-    grid.for_each_cell(resp, |c| hist[..c.len()].iter_mut().for_each(|h| *h += 1));
+    grid.count_cells(resp, |n| hist[..n].iter_mut().for_each(|h| *h += 1));
     let total: usize = hist.iter().sum();
     let take = total.min(budget);
     // Ranks below `full` are taken whole; rank `full` shares what is left.
@@ -231,7 +267,7 @@ fn select(resp: &[f32], grid: &Grid, budget: usize, out: &mut [EdgePixel]) -> us
     let (whole, partial) = out[..take].split_at_mut(before);
     let mut heap = Heap { items: partial, len: 0 };
     let mut n = 0usize;
-    grid.for_each_cell(resp, |c| {
+    grid.for_each_cell(resp, full + 1, |c| {
         for &cand in c.iter().take(full) {
             whole[n] = pixel(resp, grid.width, cand);
             n += 1;
@@ -245,8 +281,8 @@ fn select(resp: &[f32], grid: &Grid, budget: usize, out: &mut [EdgePixel]) -> us
     take
 }
 
-fn pixel(resp: &[f32], width: usize, (_, i): (f32, u32)) -> EdgePixel {
-    let i = i as usize;
+fn pixel(resp: &[f32], width: usize, k: u64) -> EdgePixel {
+    let i = index_of(k) as usize;
     EdgePixel {
         u: (i % width) as u16,
         v: (i / width) as u16,
@@ -261,17 +297,17 @@ struct Heap<'a> {
 }
 
 impl Heap<'_> {
-    fn key(p: &EdgePixel, width: usize) -> (f32, u32) {
-        (p.strength(), u32::from(p.v) * width as u32 + u32::from(p.u))
+    fn key(p: &EdgePixel, width: usize) -> u64 {
+        key(p.strength(), u32::from(p.v) * width as u32 + u32::from(p.u))
     }
 
-    fn offer(&mut self, cand: (f32, u32), resp: &[f32], width: usize) {
+    fn offer(&mut self, cand: u64, resp: &[f32], width: usize) {
         let cap = self.items.len();
         if self.len < cap {
             self.items[self.len] = pixel(resp, width, cand);
             self.len += 1;
             self.sift_up(self.len - 1, width);
-        } else if cap > 0 && better(cand, Self::key(&self.items[0], width)).is_lt() {
+        } else if cap > 0 && cand > Self::key(&self.items[0], width) {
             self.items[0] = pixel(resp, width, cand);
             self.sift_down(0, width);
         }
@@ -279,8 +315,7 @@ impl Heap<'_> {
 
     /// True when `i` should sit above `j` (it is the worse of the two).
     fn worse(&self, i: usize, j: usize, width: usize) -> bool {
-        let (a, b) = (&self.items[i], &self.items[j]);
-        better(Self::key(a, width), Self::key(b, width)).is_gt()
+        Self::key(&self.items[i], width) < Self::key(&self.items[j], width)
     }
 
     fn sift_up(&mut self, mut i: usize, width: usize) {

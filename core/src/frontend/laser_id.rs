@@ -158,6 +158,7 @@ fn from_point_order(
 ) -> Result<usize, FrontendError> {
     let mut ring = 0usize;
     let mut prev = f32::NEG_INFINITY;
+    let mut rows = RowElevation::new();
     for (p, id) in points.iter().zip(out.iter_mut()) {
         let a = order_azimuth(p);
         if a - prev < -cfg.jump_rad {
@@ -171,6 +172,7 @@ fn from_point_order(
         }
         prev = a;
         *id = ring as u16;
+        rows.add(p, ring);
     }
     let rings = ring + 1;
     if 2 * rings < cfg.rings {
@@ -179,7 +181,7 @@ fn from_point_order(
             max: cfg.rings,
         });
     }
-    match check_order(points, out, rings) {
+    match rows.order(rings) {
         RowOrder::Falling => Ok(rings),
         RowOrder::Rising => Err(FrontendError::RingOrder { row: 0 }),
         RowOrder::Broken(row) => Err(FrontendError::RingOrder { row }),
@@ -210,7 +212,9 @@ fn from_ring_field(
         rings = rings.max(usize::from(r) + 1);
         *id = r;
     }
-    match check_order(points, out, rings) {
+    let mut rows = RowElevation::new();
+    points.iter().zip(out.iter()).for_each(|(p, &r)| rows.add(p, usize::from(r)));
+    match rows.order(rings) {
         RowOrder::Falling => {}
         RowOrder::Rising => out.iter_mut().for_each(|r| *r = (rings - 1) as u16 - *r),
         RowOrder::Broken(row) => return Err(FrontendError::RingOrder { row }),
@@ -238,44 +242,58 @@ enum RowOrder {
     Broken(usize),
 }
 
-/// Orders the rows by mean `tan(elevation) = z / rho` (monotone in elevation, no `atan`).
-/// Rows without points are skipped.
-fn check_order(points: &[[f32; 4]], ids: &[u16], rings: usize) -> RowOrder {
-    let mut sum = [0.0f64; MAX_RINGS];
-    let mut count = [0u32; MAX_RINGS];
-    for (p, &r) in points.iter().zip(ids) {
-        let rho = libm::sqrtf(p[0] * p[0] + p[1] * p[1]);
-        if rho > 0.0 {
-            let r = usize::from(r).min(MAX_RINGS - 1);
-            sum[r] += f64::from(p[2] / rho);
-            count[r] += 1;
+/// Per-row sums of `tan(elevation) = z / rho` (monotone in elevation, no `atan`), to check
+/// that the mean elevation falls from row to row. Rows without points are skipped.
+struct RowElevation {
+    sum: [f32; MAX_RINGS],
+    count: [u32; MAX_RINGS],
+}
+
+impl RowElevation {
+    fn new() -> Self {
+        Self {
+            sum: [0.0; MAX_RINGS],
+            count: [0; MAX_RINGS],
         }
     }
-    let (mut falling, mut rising) = (true, true);
-    let mut first_break = None;
-    let mut prev: Option<f64> = None;
-    for row in 0..rings.min(MAX_RINGS) {
-        if count[row] == 0 {
-            continue;
+
+    #[inline]
+    fn add(&mut self, p: &[f32; 4], row: usize) {
+        let rho2 = p[0] * p[0] + p[1] * p[1];
+        if rho2 > 0.0 {
+            let r = row.min(MAX_RINGS - 1);
+            self.sum[r] += p[2] / libm::sqrtf(rho2);
+            self.count[r] += 1;
         }
-        let mean = sum[row] / f64::from(count[row]);
-        if let Some(p) = prev {
-            if mean >= p {
-                falling = false;
-                first_break.get_or_insert(row);
-            }
-            if mean <= p {
-                rising = false;
-            }
-        }
-        prev = Some(mean);
     }
-    if falling {
-        RowOrder::Falling
-    } else if rising {
-        RowOrder::Rising
-    } else {
-        RowOrder::Broken(first_break.unwrap_or(0))
+
+    fn order(&self, rings: usize) -> RowOrder {
+        let (mut falling, mut rising) = (true, true);
+        let mut first_break = None;
+        let mut prev: Option<f32> = None;
+        for row in 0..rings.min(MAX_RINGS) {
+            if self.count[row] == 0 {
+                continue;
+            }
+            let mean = self.sum[row] / self.count[row] as f32;
+            if let Some(p) = prev {
+                if mean >= p {
+                    falling = false;
+                    first_break.get_or_insert(row);
+                }
+                if mean <= p {
+                    rising = false;
+                }
+            }
+            prev = Some(mean);
+        }
+        if falling {
+            RowOrder::Falling
+        } else if rising {
+            RowOrder::Rising
+        } else {
+            RowOrder::Broken(first_break.unwrap_or(0))
+        }
     }
 }
 

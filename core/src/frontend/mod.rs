@@ -15,6 +15,7 @@
 //! 6. [`camera`]: red channel, x0.5 bilinear, centre crop 160 x 512, intrinsics and crop maps.
 //! 7. [`sampling`]: bilinear, L2-normalised descriptors at the edge pixels, at the CNN's true
 //!    stride 4.
+//! 8. [`visibility`]: which points the camera sees under a pose (no point in view is an error).
 //!
 //! Views over buffers ([`ReflectanceMap`], [`CameraImage`], [`IndexMap`], [`Grey`]) live in
 //! [`image`]; the fast `atan2` that keeps the per-point stages cheap in [`angle`].
@@ -45,6 +46,7 @@ pub mod laser_id;
 pub mod perturb;
 pub mod projection;
 pub mod sampling;
+pub mod visibility;
 pub mod wavelet;
 
 pub use camera::{preprocess_camera, CameraCrop, CROP_HEIGHT, CROP_WIDTH};
@@ -55,4 +57,5 @@ pub use laser_id::{recover_laser_ids, LaserIdConfig, LaserIdMethod, LaserIds, MA
 pub use perturb::{perturb_and_project, Perturbation, PerturbedFrame};
 pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, ProjectionStats};
 pub use sampling::{sample_descriptors, DenseDescriptors};
+pub use visibility::points_in_view;
 pub use wavelet::{wavelet_denoise, WaveletConfig, WaveletStats};

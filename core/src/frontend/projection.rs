@@ -20,6 +20,7 @@
 use super::angle::fast_atan2;
 use super::error::FrontendError;
 use super::image::{IndexMap, ReflectanceMap};
+use super::laser_id::MAX_RINGS;
 use core::f32::consts::PI;
 
 /// What each pixel of the projection map shows.
@@ -85,8 +86,9 @@ impl ProjectionStats {
 #[inline]
 pub fn column_of(x: f32, y: f32, width: usize) -> usize {
     let yaw = -fast_atan2(y, x);
-    let c = libm::floorf(0.5 * (yaw / PI + 1.0) * width as f32);
-    // `as` saturates negatives to 0; the clamp keeps yaw = pi off the end.
+    let c = 0.5 * (yaw / PI + 1.0) * width as f32;
+    // For c >= 0 truncation is floor; `as` saturates negatives (and NaN) to 0, which is what
+    // the clamp to [0, W-1] asks; `min` keeps yaw = pi off the end.
     (c as usize).min(width.saturating_sub(1))
 }
 
@@ -103,7 +105,7 @@ pub fn rows_of(ring: usize, rings: usize, height: usize) -> (usize, usize) {
 /// `points` are `[x, y, z, reflectance]` (metres, reflectance 0..1), `laser_ids` one per point
 /// from [`super::laser_id::recover_laser_ids`]. Errors: empty sweep, non-finite point, laser id
 /// not below `cfg.rings`, short `laser_ids`, map shapes unlike `cfg`, more than `u32::MAX - 1`
-/// points.
+/// points, `cfg.rings` above [`MAX_RINGS`].
 pub fn project(
     points: &[[f32; 4]],
     laser_ids: &[u16],
@@ -114,6 +116,13 @@ pub fn project(
     check(points, laser_ids, cfg, map, index)?;
     let idx = index.indices_mut();
     idx.fill(IndexMap::EMPTY);
+    // Row bands per ring, computed once (an integer division per point costs more than the
+    // rest of its projection).
+    let mut bands = [(0u32, 0u32); MAX_RINGS];
+    for (r, b) in bands.iter_mut().enumerate().take(cfg.rings) {
+        let (first, end) = rows_of(r, cfg.rings, cfg.height);
+        *b = ((first * cfg.width) as u32, (end * cfg.width) as u32);
+    }
     for (i, (p, &ring)) in points.iter().zip(laser_ids).enumerate() {
         if !p.iter().all(|v| v.is_finite()) {
             return Err(FrontendError::NonFinite { index: i });
@@ -122,11 +131,11 @@ pub fn project(
         if ring >= cfg.rings {
             return Err(FrontendError::RingOutOfRange { index: i, ring });
         }
-        let col = column_of(p[0], p[1], cfg.width);
+        let col = column_of(p[0], p[1], cfg.width) as u32;
         let r2 = range2(p);
-        let (first, end) = rows_of(ring, cfg.rings, cfg.height);
-        for row in first..end {
-            if let Some(slot) = idx.get_mut(row * cfg.width + col) {
+        let (first, end) = bands[ring];
+        for row_start in (first..end).step_by(cfg.width) {
+            if let Some(slot) = idx.get_mut((row_start + col) as usize) {
                 let wins = match points.get(*slot as usize) {
                     Some(old) => r2 < range2(old),
                     None => true,
@@ -151,7 +160,7 @@ fn check(
     map: &ReflectanceMap<'_>,
     index: &IndexMap<'_>,
 ) -> Result<(), FrontendError> {
-    if cfg.height == 0 || cfg.width == 0 || cfg.rings == 0 {
+    if cfg.height == 0 || cfg.width == 0 || cfg.rings == 0 || cfg.rings > MAX_RINGS {
         return Err(FrontendError::InvalidConfig);
     }
     if map.height() != cfg.height
@@ -164,7 +173,7 @@ fn check(
     if points.is_empty() {
         return Err(FrontendError::EmptyInput);
     }
-    if points.len() >= IndexMap::EMPTY as usize {
+    if points.len() >= IndexMap::EMPTY as usize || cfg.height * cfg.width >= u32::MAX as usize {
         return Err(FrontendError::InvalidConfig);
     }
     if laser_ids.len() < points.len() {

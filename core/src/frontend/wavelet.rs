@@ -35,9 +35,11 @@ pub struct WaveletConfig {
 }
 
 impl WaveletConfig {
-    /// The paper's threshold 50 with two Haar levels.
+    /// The paper's threshold 50 with one Haar level (the paper gives no level count). Two levels
+    /// turn the 64-row map into visible 4 x 4 blocks and remove real edges with the speckle
+    /// (`eepnet inspect --levels 2` shows it); one level removes the speckle and keeps structure.
     pub const PAPER: Self = Self {
-        levels: 2,
+        levels: 1,
         threshold: 50.0,
     };
 }
