@@ -14,7 +14,8 @@
 //! 1. **Front end** ([`frontend`]): laser ids, the LaserID x azimuth reflectance map and its index
 //!    map (paper section 3.1), the wavelet filter, directional Sobel edge pixels (section 3.2.1,
 //!    Eq. 3), camera preprocessing and descriptor sampling.
-//! 2. **Matching** (later): the matching optimization layer of section 3.3.
+//! 2. **Matching** ([`matching`]): the matching optimization layer of section 3.3 (LightGlue's
+//!    dual-softmax assignment, mutual argmax), in O(N_r + N_c) memory.
 //! 3. **Pose estimation** ([`epnp`], [`ransac`], [`refine`]): EPnP (Lepetit, Moreno-Noguer and
 //!    Fua 2009) inside a seeded RANSAC, then Levenberg-Marquardt refinement on the inliers
 //!    (paper section 3.5). Geometry types live in [`geometry`]; the seeded PRNG in [`rng`].

@@ -59,16 +59,25 @@
 //!
 //! Sizes: [`scratch_f32_len`] and [`scratch_u32_len`] give the caller-owned scratch for
 //! `(N_r, N_c, C)`; they depend on the tile shape, which follows the target features the core is
-//! compiled for (AVX-512, AVX2 or the SSE2 baseline). The results do not depend on it beyond
+//! compiled for (AVX2 / AVX-512 or the SSE2 baseline). The results do not depend on it beyond
 //! f32 rounding of the sums.
 //!
-//! ## Vectorisation and target features
+//! ## Vectorisation, target features and speed
 //!
 //! No `unsafe`, no intrinsics: the kernel is written over fixed-size arrays so that LLVM
 //! autovectorises it for whatever the build enables. The default `x86_64` target is SSE2 only
-//! (4 lanes, no FMA); `-C target-cpu=x86-64-v3` (AVX2) or `x86-64-v4` / `native` (AVX-512)
-//! widen it. Rust never contracts `a * b + c` into an FMA, and `core` has no vectorisable
-//! `mul_add`, so the kernel issues separate multiplies and adds on every target.
+//! (4 lanes, no FMA; tile 4 x 8); with AVX2 (`-C target-cpu=x86-64-v3`) or AVX-512
+//! (`x86-64-v4`, `native`) the tile is 4 x 16. Rust never contracts `a * b + c` into an FMA
+//! and `core` has no vectorisable `mul_add`, so the kernel issues separate multiplies and adds on
+//! every target, which halves the attainable peak. Measured at 3000 x 3000 x 64 on one core of
+//! a 2.4 GHz Xeon (Emerald Rapids), see `benches/matching.rs`: about 200 ms with the default
+//! SSE2 target (about 11 GFLOP/s of a 19 GFLOP/s no-FMA SSE2 peak) and about 82 ms with AVX2 or
+//! AVX-512 enabled (about 28 GFLOP/s of a 38 GFLOP/s no-FMA 256-bit peak; LLVM prefers 256-bit
+//! vectors on this core). The remaining gap to the kernel peak is the per-entry exponential of
+//! pass 1 and the compare-and-select of pass 2.
+
+// Index loops over fixed-size arrays are the shape LLVM's SLP vectoriser turns into lanes.
+#![allow(clippy::needless_range_loop)]
 
 use core::fmt;
 
@@ -83,19 +92,17 @@ pub const LIGHTGLUE_THRESHOLD: f32 = 0.1;
 /// overflow f32 nor drop the row or column maximum into subnormals.
 pub const DIRECT_EXP_BOUND: f32 = 40.0;
 
-/// Rows of `S` per register tile (the kernel's `M_R`), chosen from the target's vector width.
-#[cfg(target_feature = "avx512f")]
-pub const TILE_ROWS: usize = 8;
-/// Rows of `S` per register tile (the kernel's `M_R`), chosen from the target's vector width.
-#[cfg(not(target_feature = "avx512f"))]
+/// Rows of `S` per register tile (the kernel's `M_R`). With [`TILE_COLS`] it keeps the tile at
+/// no more than 64 accumulators, beyond which LLVM stops keeping them in registers (measured:
+/// 8 x 16 on AVX-512 runs 10x slower than 4 x 16).
 pub const TILE_ROWS: usize = 4;
 
-/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes), chosen from the
-/// target's vector width.
+/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes): 16 when the build
+/// enables AVX2 or AVX-512, 8 on the SSE2 baseline.
 #[cfg(any(target_feature = "avx2", target_feature = "avx512f"))]
 pub const TILE_COLS: usize = 16;
-/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes), chosen from the
-/// target's vector width.
+/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes): 16 when the build
+/// enables AVX2 or AVX-512, 8 on the SSE2 baseline.
 #[cfg(not(any(target_feature = "avx2", target_feature = "avx512f")))]
 pub const TILE_COLS: usize = 8;
 
@@ -129,7 +136,7 @@ const fn round_up(n: usize, m: usize) -> usize {
 
 /// Number of `f32` of scratch [`MatchingLayer::match_into`] needs for `n_r` reflectance and
 /// `n_c` camera descriptors of width `dim`:
-/// `(N_r' + N_c') C + 3 N_r' + 6 N_c'`, where `N_r'` and `N_c'` are `n_r` and `n_c` rounded up to
+/// `(N_r' + N_c') C + C^2 + C + 3 N_r' + 6 N_c'`, where `N_r'` and `N_c'` are `n_r` and `n_c` rounded up to
 /// [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side is empty). Linear in `N_r + N_c`; about
 /// 1.6 MB at 3000 x 3000 x 64.
 pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
@@ -138,7 +145,7 @@ pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
     }
     let nrp = round_up(n_r, MR);
     let ncp = round_up(n_c, NR);
-    (nrp + ncp) * dim + 3 * nrp + 6 * ncp
+    (nrp + ncp) * dim + dim * dim + dim + 3 * nrp + 6 * ncp
 }
 
 /// Number of `u32` of index scratch [`MatchingLayer::match_into`] needs: `N_r + N_c'`
@@ -306,6 +313,7 @@ pub struct MatchingLayer<'a> {
 
 /// How pass 1 normalises (chosen automatically; forced in tests).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(test), allow(dead_code))]
 enum Normaliser {
     Auto,
     Online,
@@ -430,6 +438,8 @@ impl<'a> MatchingLayer<'a> {
         let ncp = round_up(n_c, NR);
         let (mr, rest) = scratch.split_at_mut(nrp * c);
         let (mc, rest) = rest.split_at_mut(ncp * c);
+        let (wt, rest) = rest.split_at_mut(c * c);
+        let (row, rest) = rest.split_at_mut(c);
         let (lse_r, rest) = rest.split_at_mut(nrp);
         let (ls_r, rest) = rest.split_at_mut(nrp);
         let (h_r, rest) = rest.split_at_mut(nrp);
@@ -445,10 +455,10 @@ impl<'a> MatchingLayer<'a> {
         // Projections (packed for the kernel) and matchabilities.
         let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
         let (w, b, wz, bz) = self.side(Side::Reflectance);
-        let max_r2 = project(d_r, w, b, scale, MR, mr);
+        let max_r2 = project(d_r, w, b, scale, MR, wt, row, mr);
         matchability(d_r, wz, bz, ls_r);
         let (w, b, wz, bz) = self.side(Side::Camera);
-        let max_c2 = project(d_c, w, b, scale, NR, mc);
+        let max_c2 = project(d_c, w, b, scale, NR, wt, row, mc);
         matchability(d_c, wz, bz, ls_c);
         if !(max_r2.is_finite() && max_c2.is_finite()) {
             return Err(MatchError::ScoreOverflow);
@@ -528,6 +538,7 @@ impl<'a> MatchingLayer<'a> {
 
 /// Number of descriptors in `d` of width `c`.
 fn count(d: &[f32], c: usize, side: Side) -> Result<usize, MatchError> {
+    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; MSRV is 1.80
     if d.len() % c != 0 {
         return Err(MatchError::DescriptorLength {
             side,
@@ -570,27 +581,65 @@ fn dot8(a: &[f32], b: &[f32]) -> f32 {
 
 /// `m = (W d + b) * scale` for every descriptor, written `k`-major in blocks of `width`
 /// descriptors (`packed[(n / width) * width * C + k * width + n % width]`), padding zero.
-/// Returns the largest squared norm of a projected descriptor.
-fn project(d: &[f32], w: &[f32], b: &[f32], scale: f32, width: usize, packed: &mut [f32]) -> f32 {
+/// `wt` (`C x C` scratch) receives `W^T` so that each output row is a sum of scaled rows
+/// (`m = b + sum_k d_k W^T_k`, vectorised over the outputs). Returns the largest squared norm
+/// of a projected descriptor (non-finite if any projection overflowed).
+#[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its output
+fn project(
+    d: &[f32],
+    w: &[f32],
+    b: &[f32],
+    scale: f32,
+    width: usize,
+    wt: &mut [f32],
+    row: &mut [f32],
+    packed: &mut [f32],
+) -> f32 {
     let c = b.len();
+    for (o, wo) in w.chunks_exact(c).enumerate() {
+        for (k, &v) in wo.iter().enumerate() {
+            if let Some(t) = wt.get_mut(k * c + o) {
+                *t = v;
+            }
+        }
+    }
     packed.fill(0.0);
     let mut max2 = 0.0f32;
     for (dblk, pblk) in d.chunks(width * c).zip(packed.chunks_exact_mut(width * c)) {
         for (lane, di) in dblk.chunks_exact(c).enumerate() {
+            row.copy_from_slice(b);
+            for (&x, wk) in di.iter().zip(wt.chunks_exact(c)) {
+                axpy(row, x, wk);
+            }
             let mut n2 = 0.0f32;
-            for (k, (wk, bk)) in w.chunks_exact(c).zip(b).enumerate() {
-                let m = (dot8(wk, di) + bk) * scale;
+            for (k, &m) in row.iter().enumerate() {
+                let m = m * scale;
                 n2 += m * m;
                 if let Some(p) = pblk.get_mut(k * width + lane) {
                     *p = m;
                 }
             }
-            if !(n2 <= max2) {
+            if n2.is_nan() || n2 > max2 {
                 max2 = n2; // also propagates a non-finite norm
             }
         }
     }
     max2
+}
+
+/// `y += x a`, in 16-lane chunks so that it vectorises.
+#[inline(always)]
+fn axpy(y: &mut [f32], x: f32, a: &[f32]) {
+    let mut yc = y.chunks_exact_mut(16);
+    let mut ac = a.chunks_exact(16);
+    for (yv, av) in (&mut yc).zip(&mut ac) {
+        for (p, q) in yv.iter_mut().zip(av) {
+            *p += x * q;
+        }
+    }
+    for (p, q) in yc.into_remainder().iter_mut().zip(ac.remainder()) {
+        *p += x * q;
+    }
 }
 
 /// `logsigmoid(w_z . d + b_z)` per descriptor, written to `out[..n]`.
@@ -629,7 +678,7 @@ pub fn exp_approx(x: f32) -> f32 {
     let p = ((((1.987_569_2e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)
         * r
-        + 5.000_000_1e-1;
+        + 0.5;
     let y = p * r2 + r + 1.0;
     let scale = f32::from_bits(t.to_bits().wrapping_add(127) << 23);
     y * scale
@@ -645,16 +694,22 @@ struct Grid<'s> {
 }
 
 /// One `MR x NR` block of `S`: `acc[r][l] = sum_k a[k][r] b[k][l]`, `k` in order.
+///
+/// The `k` loop has an exit on a (never failing) length check: that keeps LLVM's loop
+/// vectoriser from vectorising across `k` with gathers (which it does on AVX-512 otherwise) and
+/// leaves the `r x l` body to the SLP vectoriser, which turns each row into `NR`-lane
+/// multiplies and adds on register-resident accumulators.
 #[inline(always)]
 fn kernel(a: &[f32], b: &[f32]) -> [[f32; NR]; MR] {
     let mut acc = [[0.0f32; NR]; MR];
     for (ak, bk) in a.chunks_exact(MR).zip(b.chunks_exact(NR)) {
-        if let (Ok(ak), Ok(bk)) = (<&[f32; MR]>::try_from(ak), <&[f32; NR]>::try_from(bk)) {
-            for r in 0..MR {
-                let x = ak[r];
-                for l in 0..NR {
-                    acc[r][l] += x * bk[l];
-                }
+        let (Ok(ak), Ok(bk)) = (<&[f32; MR]>::try_from(ak), <&[f32; NR]>::try_from(bk)) else {
+            break;
+        };
+        for r in 0..MR {
+            let x = ak[r];
+            for l in 0..NR {
+                acc[r][l] += x * bk[l];
             }
         }
     }

@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_match;
 mod cmd_pose;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
@@ -18,6 +19,8 @@ enum Command {
     Demo(cmd_pose::DemoArgs),
     /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
     PnpBench(cmd_pose::PnpBenchArgs),
+    /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
+    MatchBench(cmd_match::MatchBenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -25,6 +28,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Demo(a) => cmd_pose::demo(&a),
         Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
+        Command::MatchBench(a) => cmd_match::match_bench(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
