@@ -15,8 +15,8 @@
 //!   nothing of size `2n x 12` is ever stored and the cost is O(n) with no heap.
 //! - Null-space dimensions N = 1, 2, 3 plus OpenCV's four-beta linearisation, each followed by
 //!   five Gauss-Newton steps on the betas (Eq. 15), as OpenCV does; the candidate with the least
-//!   reprojection error over the input wins, trying both signs of the betas. With fewer than six
-//!   points (null space of dimension 2 to 4) Gauss-Newton also starts from each null vector alone:
+//!   reprojection error over the input wins, trying both signs of the betas. With four points
+//!   (a four-dimensional null space) Gauss-Newton also starts from each null vector alone:
 //!   on noise-free 4-point sets that lifts exact recoveries from 12/40 to 25/40 (and to 29/30
 //!   after LM refinement).
 //! - Planar (and near-planar) point sets, a known weak spot of OpenCV's EPnP, use three control
@@ -359,7 +359,7 @@ fn initial_betas(
         }
         // Four points leave a four-dimensional null space where the linearisations are poor
         // starts: also start Gauss-Newton from each remaining null vector alone.
-        if frame.points < 6 {
+        if frame.points < 5 {
             for (k, v) in null.iter().enumerate().skip(1) {
                 if let Some(b) = single_beta(v, frame) {
                     let mut init = [0.0; 4];
