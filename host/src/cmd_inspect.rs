@@ -10,7 +10,9 @@ use eepnet_core::frontend::{
     WaveletConfig,
 };
 use eepnet_core::rng::SplitMix64;
-use eepnet_host::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions, FrontendReport, StageMicros};
+use eepnet_host::frontend_run::{
+    run_frontend, FrontendBuffers, FrontendOptions, FrontendReport, StageMicros,
+};
 use eepnet_host::kitti::{load_frame, KittiFrame};
 use eepnet_host::picture::{draw_edges, grey, heat_map, save, stack};
 use serde_json::json;
@@ -166,7 +168,12 @@ fn write_pictures(
     let hole = |i: usize| b.index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
     let raw = grey(&b.map_raw, h, w, MAP_SCALE, 1.0, hole);
     let filtered = grey(&b.map, h, w, MAP_SCALE, 1.0, |_| false);
-    let diff: Vec<f32> = b.map_raw.iter().zip(&b.map).map(|(a, f)| (a - f).abs()).collect();
+    let diff: Vec<f32> = b
+        .map_raw
+        .iter()
+        .zip(&b.map)
+        .map(|(a, f)| (a - f).abs())
+        .collect();
     let removed = heat_map(&diff, h, w, MAP_SCALE, 3.0, |_| false);
     let depth = depth_map(frame, opts, r, b)?;
     let depth_img = heat_map(&depth, h, w, MAP_SCALE, 1.0, hole);
@@ -223,6 +230,12 @@ fn depth_map(
     project(&points, &b.laser_ids, &cfg, &mut map, &mut index).map_err(e)?;
     Ok(px
         .iter()
-        .map(|&v| if v > 0.0 { 255.0 * (1.0 - (v / 255.0).sqrt()) } else { 0.0 })
+        .map(|&v| {
+            if v > 0.0 {
+                255.0 * (1.0 - (v / 255.0).sqrt())
+            } else {
+                0.0
+            }
+        })
         .collect())
 }

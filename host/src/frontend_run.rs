@@ -117,9 +117,11 @@ impl FrontendBuffers {
         self.map_raw.resize(map, 0.0);
         self.index.resize(map, 0);
         self.scratch.resize(map.max(cam), 0.0);
-        self.edges_reflectance.resize(o.edges_reflectance.max_pixels, EdgePixel::default());
+        self.edges_reflectance
+            .resize(o.edges_reflectance.max_pixels, EdgePixel::default());
         self.camera.resize(cam, 0.0);
-        self.edges_camera.resize(o.edges_camera.max_pixels, EdgePixel::default());
+        self.edges_camera
+            .resize(o.edges_camera.max_pixels, EdgePixel::default());
     }
 }
 
@@ -154,11 +156,15 @@ pub fn run_frontend(
     let mut index = IndexMap::new(&mut b.index, h, w).map_err(e)?;
     let (projection, perturbed) = match perturb {
         Some((p, calib)) => {
-            let f = perturb_and_project(points, &b.laser_ids, &proj, &mut map, &mut index, p, &calib)
-                .map_err(e)?;
+            let f =
+                perturb_and_project(points, &b.laser_ids, &proj, &mut map, &mut index, p, &calib)
+                    .map_err(e)?;
             (f.stats, Some(f))
         }
-        None => (project(points, &b.laser_ids, &proj, &mut map, &mut index).map_err(e)?, None),
+        None => (
+            project(points, &b.laser_ids, &proj, &mut map, &mut index).map_err(e)?,
+            None,
+        ),
     };
     m.projection = us(t);
     b.map_raw.copy_from_slice(map.pixels());
@@ -193,7 +199,8 @@ pub fn run_frontend(
     )
     .map_err(e)?;
     m.edges_camera = us(t);
-    m.total = m.laser_ids + m.projection + m.wavelet + m.edges_reflectance + m.camera + m.edges_camera;
+    m.total =
+        m.laser_ids + m.projection + m.wavelet + m.edges_reflectance + m.camera + m.edges_camera;
 
     Ok(FrontendReport {
         laser_ids,

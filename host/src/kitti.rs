@@ -52,7 +52,7 @@ pub struct KittiFrame {
 /// Parses a velodyne `.bin` (see the module doc).
 pub fn parse_velodyne(bytes: &[u8]) -> Result<Vec<[f32; 4]>> {
     ensure!(
-        bytes.len() % 16 == 0,
+        bytes.len().is_multiple_of(16),
         "velodyne data is {} bytes, not a multiple of 16 (truncated?)",
         bytes.len()
     );
@@ -88,9 +88,15 @@ fn parse_row<const N: usize>(text: &str, key: &str) -> Result<[f64; N]> {
         .with_context(|| format!("calibration has no {key}"))?;
     let vals: Vec<f64> = line
         .split_whitespace()
-        .map(|v| v.parse::<f64>().with_context(|| format!("{key}: bad number {v}")))
+        .map(|v| {
+            v.parse::<f64>()
+                .with_context(|| format!("{key}: bad number {v}"))
+        })
         .collect::<Result<_>>()?;
-    ensure!(vals.iter().all(|v| v.is_finite()), "{key}: non-finite value");
+    ensure!(
+        vals.iter().all(|v| v.is_finite()),
+        "{key}: non-finite value"
+    );
     vals.try_into()
         .map_err(|v: Vec<f64>| anyhow::anyhow!("{key}: {} values, expected {N}", v.len()))
 }

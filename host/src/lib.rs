@@ -4,4 +4,7 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod frontend_run;
+pub mod kitti;
+pub mod picture;
 pub mod pnp_scene;

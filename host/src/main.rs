@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_inspect;
 mod cmd_match;
 mod cmd_pose;
 
@@ -19,6 +20,8 @@ enum Command {
     Demo(cmd_pose::DemoArgs),
     /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
     PnpBench(cmd_pose::PnpBenchArgs),
+    /// Run the front end on one KITTI frame: pictures of every stage and a JSON summary.
+    Inspect(cmd_inspect::InspectArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
     MatchBench(cmd_match::MatchBenchArgs),
 }
@@ -28,6 +31,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Demo(a) => cmd_pose::demo(&a),
         Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
+        Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
     };
     match result {

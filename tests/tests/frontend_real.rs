@@ -21,13 +21,22 @@ use eepnet_host::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
 use std::path::PathBuf;
 
 fn data() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/kitti"
+    ))
 }
 
 fn frames() -> Vec<KittiFrame> {
     let ids = frame_ids(&data()).expect("list frames");
-    assert_eq!(ids.len(), 28, "expected the 28 frames of ../shared/data/kitti");
-    ids.iter().map(|id| load_frame(&data(), id).expect("load frame")).collect()
+    assert_eq!(
+        ids.len(),
+        28,
+        "expected the 28 frames of ../shared/data/kitti"
+    );
+    ids.iter()
+        .map(|id| load_frame(&data(), id).expect("load frame"))
+        .collect()
 }
 
 #[test]
@@ -38,11 +47,23 @@ fn all_frames_rings_fill_edges_within_measured_bounds() {
         let mut pts = f.points.clone();
         let r = run_frontend(&mut pts, &f.image, &opts, None, &mut b).expect("front end");
         assert_eq!(r.laser_ids.rings, 64, "frame {}", f.id);
-        assert_eq!(r.laser_ids.method, LaserIdMethod::PointOrder, "frame {}", f.id);
+        assert_eq!(
+            r.laser_ids.method,
+            LaserIdMethod::PointOrder,
+            "frame {}",
+            f.id
+        );
         let fill = r.projection.fill_rate(&opts.projection);
         assert!((0.75..0.95).contains(&fill), "frame {}: fill {fill}", f.id);
-        for (st, px) in [(r.edges_reflectance, 64 * 1024), (r.edges_camera, 160 * 512)] {
-            assert!(st.candidates > 3000 && st.candidates < px * 2 / 5, "frame {}: {st:?}", f.id);
+        for (st, px) in [
+            (r.edges_reflectance, 64 * 1024),
+            (r.edges_camera, 160 * 512),
+        ] {
+            assert!(
+                st.candidates > 3000 && st.candidates < px * 2 / 5,
+                "frame {}: {st:?}",
+                f.id
+            );
             assert_eq!(st.selected, 3000, "frame {}", f.id);
         }
         // Every selected reflectance edge pixel leads back to a 3D point.
@@ -58,7 +79,11 @@ fn all_frames_rings_fill_edges_within_measured_bounds() {
 fn every_filled_pixel_maps_back_to_its_point() {
     let f = load_frame(&data(), "000000").unwrap();
     for (h, w) in [(64, 1024), (32, 512), (128, 2048)] {
-        let cfg = ProjectionConfig { height: h, width: w, ..ProjectionConfig::KITTI };
+        let cfg = ProjectionConfig {
+            height: h,
+            width: w,
+            ..ProjectionConfig::KITTI
+        };
         let mut ids = vec![0u16; f.points.len()];
         recover_laser_ids(&f.points, None, &LaserIdConfig::HDL64, &mut ids).unwrap();
         let (mut m, mut ix) = (vec![0.0f32; h * w], vec![0u32; h * w]);
@@ -75,7 +100,10 @@ fn every_filled_pixel_maps_back_to_its_point() {
                 let p = f.points[i];
                 assert_eq!(column_of(p[0], p[1], w), col);
                 let (first, end) = rows_of(usize::from(ids[i]), 64, h);
-                assert!((first..end).contains(&row), "{h}x{w}: row {row} not in {first}..{end}");
+                assert!(
+                    (first..end).contains(&row),
+                    "{h}x{w}: row {row} not in {first}..{end}"
+                );
                 assert!(map.get(row, col).unwrap() > 0.0);
             }
         }
@@ -100,7 +128,12 @@ fn rotating_the_sweep_shifts_the_map_by_whole_columns() {
     let k = 100usize;
     let yaw = k as f64 * std::f64::consts::TAU / w as f64;
     let mut rotated = f.points.clone();
-    Perturbation { yaw_rad: yaw, tx_m: 0.0, ty_m: 0.0 }.rotate(&mut rotated);
+    Perturbation {
+        yaw_rad: yaw,
+        tx_m: 0.0,
+        ty_m: 0.0,
+    }
+    .rotate(&mut rotated);
     let turned = run(&rotated);
     // Rotating by +yaw lowers -atan2(y, x) by yaw: column c of the turned map is c + k before.
     let (mut same, mut filled) = (0usize, 0usize);
@@ -114,7 +147,10 @@ fn rotating_the_sweep_shifts_the_map_by_whole_columns() {
         }
     }
     // Points within float rounding of a column border may change sides: allow 1 %.
-    assert!(same * 100 >= filled * 99, "{same} of {filled} pixels moved by exactly {k} columns");
+    assert!(
+        same * 100 >= filled * 99,
+        "{same} of {filled} pixels moved by exactly {k} columns"
+    );
 }
 
 #[test]
@@ -122,15 +158,24 @@ fn selection_reaches_every_cell_with_a_candidate() {
     let f = load_frame(&data(), "000003").unwrap();
     let mut cam_px = vec![0.0f32; 160 * 512];
     let mut cam = CameraImage::new(&mut cam_px, 160, 512).unwrap();
-    eepnet_core::frontend::preprocess_camera(&f.image.data, f.image.width, f.image.height, &mut cam)
-        .unwrap();
+    eepnet_core::frontend::preprocess_camera(
+        &f.image.data,
+        f.image.width,
+        f.image.height,
+        &mut cam,
+    )
+    .unwrap();
     let mut scratch = vec![0.0f32; 160 * 512];
     let mut out = vec![EdgePixel::default(); 3000];
     let cfg = EdgeConfig::CAMERA;
     let st = edge_pixels(cam.grey(), None, &cfg, &mut scratch, &mut out).unwrap();
     let cell = |i: usize| (i / 512 / 8) * 64 + (i % 512) / 8;
     let mut with_candidate = vec![false; 20 * 64];
-    scratch.iter().enumerate().filter(|(_, &r)| r != 0.0).for_each(|(i, _)| with_candidate[cell(i)] = true);
+    scratch
+        .iter()
+        .enumerate()
+        .filter(|(_, &r)| r != 0.0)
+        .for_each(|(i, _)| with_candidate[cell(i)] = true);
     let mut covered = vec![false; 20 * 64];
     for e in &out[..st.selected] {
         covered[cell(usize::from(e.v) * 512 + usize::from(e.u))] = true;
@@ -138,7 +183,10 @@ fn selection_reaches_every_cell_with_a_candidate() {
     }
     let n_cand = with_candidate.iter().filter(|&&c| c).count();
     assert!(n_cand <= 3000);
-    assert_eq!(with_candidate, covered, "every cell with a candidate gets a pixel");
+    assert_eq!(
+        with_candidate, covered,
+        "every cell with a candidate gets a pixel"
+    );
 }
 
 #[test]
@@ -150,7 +198,10 @@ fn bad_real_input_gives_typed_errors() {
     let mut ids = vec![0u16; f.points.len()];
     let cfg = LaserIdConfig::HDL64;
     // Empty.
-    assert_eq!(recover_laser_ids(&[], None, &cfg, &mut ids), Err(FrontendError::EmptyInput));
+    assert_eq!(
+        recover_laser_ids(&[], None, &cfg, &mut ids),
+        Err(FrontendError::EmptyInput)
+    );
     // NaN-laden.
     let mut nan = f.points.clone();
     for p in nan.iter_mut().skip(5000).step_by(7) {
@@ -166,7 +217,10 @@ fn bad_real_input_gives_typed_errors() {
     for i in (1..shuffled.len()).rev() {
         shuffled.swap(i, rng.below(i + 1));
     }
-    let po = LaserIdConfig { method: LaserIdMethod::PointOrder, ..cfg };
+    let po = LaserIdConfig {
+        method: LaserIdMethod::PointOrder,
+        ..cfg
+    };
     assert!(matches!(
         recover_laser_ids(&shuffled, None, &po, &mut ids),
         Err(FrontendError::TooManyRings { .. })
@@ -192,11 +246,20 @@ fn perturbation_ground_truth_projects_like_the_calibration() {
     let f = load_frame(&data(), "299000").unwrap();
     let calib = f.calib.velo_to_cam(2).unwrap();
     let k = f.calib.intrinsics(2).unwrap();
-    let p = Perturbation::draw(&mut SplitMix64::new(2024), Perturbation::PAPER_MAX_TRANSLATION_M);
+    let p = Perturbation::draw(
+        &mut SplitMix64::new(2024),
+        Perturbation::PAPER_MAX_TRANSLATION_M,
+    );
     let mut pts = f.points.clone();
     let mut b = FrontendBuffers::default();
-    let r = run_frontend(&mut pts, &f.image, &FrontendOptions::default(), Some((p, calib)), &mut b)
-        .unwrap();
+    let r = run_frontend(
+        &mut pts,
+        &f.image,
+        &FrontendOptions::default(),
+        Some((p, calib)),
+        &mut b,
+    )
+    .unwrap();
     let gt = r.perturbed.unwrap().ground_truth;
     let (mut n, w, h) = (0usize, f.image.width, f.image.height);
     let (mut va, mut vb) = (vec![0u32; pts.len()], vec![0u32; pts.len()]);

@@ -159,7 +159,10 @@ mod tests {
         assert_eq!(p, [kc.cx, kc.cy]);
         assert_eq!(
             CameraCrop::centred(1000, 375, 512, 160),
-            Err(FrontendError::ImageTooSmall { width: 1000, height: 375 })
+            Err(FrontendError::ImageTooSmall {
+                width: 1000,
+                height: 375
+            })
         );
     }
 
@@ -182,7 +185,16 @@ mod tests {
         // (0,0): mean of x 0,1 / y 0,1 = 5 + 50 = 55; (1,0): x 2,3 -> 25 + 50 = 75.
         assert_eq!(out.pixels(), &[55.0, 75.0]);
         let e = preprocess_camera(&rgb[..44], w, h, &mut out);
-        assert_eq!(e, Err(FrontendError::BufferTooSmall { needed: 45, got: 44 }));
-        assert_eq!(preprocess_camera(&[], 0, 0, &mut out), Err(FrontendError::EmptyInput));
+        assert_eq!(
+            e,
+            Err(FrontendError::BufferTooSmall {
+                needed: 45,
+                got: 44
+            })
+        );
+        assert_eq!(
+            preprocess_camera(&[], 0, 0, &mut out),
+            Err(FrontendError::EmptyInput)
+        );
     }
 }

@@ -150,7 +150,11 @@ pub fn edge_pixels(
     })
 }
 
-fn check(image: Grey<'_>, valid: Option<&IndexMap<'_>>, cfg: &EdgeConfig) -> Result<(), FrontendError> {
+fn check(
+    image: Grey<'_>,
+    valid: Option<&IndexMap<'_>>,
+    cfg: &EdgeConfig,
+) -> Result<(), FrontendError> {
     let cell = cfg.cell_width.saturating_mul(cfg.cell_height);
     if cell == 0 || cell > MAX_CELL_PIXELS || !cfg.threshold.is_finite() {
         return Err(FrontendError::InvalidConfig);
@@ -265,7 +269,10 @@ fn select(resp: &[f32], grid: &Grid, budget: usize, out: &mut [EdgePixel]) -> us
     }
     let rest = take - before;
     let (whole, partial) = out[..take].split_at_mut(before);
-    let mut heap = Heap { items: partial, len: 0 };
+    let mut heap = Heap {
+        items: partial,
+        len: 0,
+    };
     let mut n = 0usize;
     grid.for_each_cell(resp, full + 1, |c| {
         for &cand in c.iter().take(full) {
@@ -355,7 +362,9 @@ mod tests {
     #[test]
     fn sobel_by_hand() {
         // A vertical step 0 | 100 between columns 1 and 2 of a 3 x 4 image.
-        let px = [0.0, 0.0, 100.0, 100.0, 0.0, 0.0, 100.0, 100.0, 0.0, 0.0, 100.0, 100.0];
+        let px = [
+            0.0, 0.0, 100.0, 100.0, 0.0, 0.0, 100.0, 100.0, 0.0, 0.0, 100.0, 100.0,
+        ];
         let img = Grey::new(&px, 3, 4).unwrap();
         let mut r = [9.0f32; 12];
         sobel_left(img, &mut r).unwrap();
@@ -369,7 +378,13 @@ mod tests {
         for v in 0..16 {
             for u in 0..32 {
                 let on = u < 12 && (u / 2) % 2 == 1;
-                px[v * 32 + u] = if on { 200.0 } else if u > 20 { 30.0 } else { 0.0 };
+                px[v * 32 + u] = if on {
+                    200.0
+                } else if u > 20 {
+                    30.0
+                } else {
+                    0.0
+                };
             }
         }
     }
@@ -414,8 +429,20 @@ mod tests {
         let valid = IndexMap::new(&mut idx, 16, 32).unwrap();
         let mut scratch = [0.0f32; 16 * 32];
         let mut out = [EdgePixel::default(); 8];
-        let st = edge_pixels(img, Some(&valid), &EdgeConfig::REFLECTANCE, &mut scratch, &mut out);
-        assert_eq!(st, Ok(EdgeStats { candidates: 1, selected: 1 }));
+        let st = edge_pixels(
+            img,
+            Some(&valid),
+            &EdgeConfig::REFLECTANCE,
+            &mut scratch,
+            &mut out,
+        );
+        assert_eq!(
+            st,
+            Ok(EdgeStats {
+                candidates: 1,
+                selected: 1
+            })
+        );
         assert_eq!((out[0].u, out[0].v), (1, 5));
         assert!(out[0].response < 0.0);
     }

@@ -91,7 +91,10 @@ impl fmt::Display for FrontendError {
                 write!(f, "mean elevation not monotone across rows at row {row}")
             }
             FrontendError::RingOutOfRange { index, ring } => {
-                write!(f, "point {index} has laser id {ring}, not below the ring count")
+                write!(
+                    f,
+                    "point {index} has laser id {ring}, not below the ring count"
+                )
             }
             FrontendError::InvalidConfig => f.write_str("invalid front-end configuration"),
             FrontendError::ShapeMismatch => f.write_str("image shapes do not match"),

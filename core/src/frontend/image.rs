@@ -8,12 +8,17 @@ use super::error::FrontendError;
 
 /// Checks `len >= height * width` with both sides non-zero; returns `height * width`.
 pub(crate) fn check_shape(len: usize, height: usize, width: usize) -> Result<usize, FrontendError> {
-    let n = height.checked_mul(width).ok_or(FrontendError::InvalidConfig)?;
+    let n = height
+        .checked_mul(width)
+        .ok_or(FrontendError::InvalidConfig)?;
     if n == 0 {
         return Err(FrontendError::InvalidConfig);
     }
     if len < n {
-        return Err(FrontendError::BufferTooSmall { needed: n, got: len });
+        return Err(FrontendError::BufferTooSmall {
+            needed: n,
+            got: len,
+        });
     }
     Ok(n)
 }

@@ -112,21 +112,18 @@ pub fn recover_laser_ids(
         (m, _) => m,
     };
     let rings = match method {
-        LaserIdMethod::RingField => {
-            from_ring_field(points, ring_field.unwrap_or(&[]), cfg, out)?
-        }
+        LaserIdMethod::RingField => from_ring_field(points, ring_field.unwrap_or(&[]), cfg, out)?,
         LaserIdMethod::PointOrder => from_point_order(points, cfg, out)?,
         _ => from_elevation(points, cfg, out),
     };
     Ok(LaserIds { rings, method })
 }
 
-fn check_input(
-    points: &[[f32; 4]],
-    cfg: &LaserIdConfig,
-    out: &[u16],
-) -> Result<(), FrontendError> {
-    if cfg.rings == 0 || cfg.rings > MAX_RINGS || !(cfg.fov_up_deg > cfg.fov_down_deg) {
+fn check_input(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &[u16]) -> Result<(), FrontendError> {
+    let fov_ok = cfg.fov_up_deg.is_finite()
+        && cfg.fov_down_deg.is_finite()
+        && cfg.fov_up_deg > cfg.fov_down_deg;
+    if cfg.rings == 0 || cfg.rings > MAX_RINGS || !fov_ok {
         return Err(FrontendError::InvalidConfig);
     }
     if points.is_empty() {
@@ -213,7 +210,10 @@ fn from_ring_field(
         *id = r;
     }
     let mut rows = RowElevation::new();
-    points.iter().zip(out.iter()).for_each(|(p, &r)| rows.add(p, usize::from(r)));
+    points
+        .iter()
+        .zip(out.iter())
+        .for_each(|(p, &r)| rows.add(p, usize::from(r)));
     match rows.order(rings) {
         RowOrder::Falling => {}
         RowOrder::Rising => out.iter_mut().for_each(|r| *r = (rings - 1) as u16 - *r),

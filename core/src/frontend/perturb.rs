@@ -123,7 +123,8 @@ mod tests {
 
     #[test]
     fn ground_truth_undoes_the_perturbation() {
-        let calib = Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.5, 0.1, -0.3));
+        let calib =
+            Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.5, 0.1, -0.3));
         let mut rng = SplitMix64::new(7);
         let p = Perturbation::draw(&mut rng, 10.0);
         assert!((0.0..TAU).contains(&p.yaw_rad));

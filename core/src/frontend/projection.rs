@@ -21,7 +21,7 @@ use super::angle::fast_atan2;
 use super::error::FrontendError;
 use super::image::{IndexMap, ReflectanceMap};
 use super::laser_id::MAX_RINGS;
-use core::f32::consts::PI;
+use core::f32::consts::FRAC_1_PI;
 
 /// What each pixel of the projection map shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -86,7 +86,7 @@ impl ProjectionStats {
 #[inline]
 pub fn column_of(x: f32, y: f32, width: usize) -> usize {
     let yaw = -fast_atan2(y, x);
-    let c = 0.5 * (yaw / PI + 1.0) * width as f32;
+    let c = (yaw * FRAC_1_PI + 1.0) * (0.5 * width as f32);
     // For c >= 0 truncation is floor; `as` saturates negatives (and NaN) to 0, which is what
     // the clamp to [0, W-1] asks; `min` keeps yaw = pi off the end.
     (c as usize).min(width.saturating_sub(1))
@@ -116,6 +116,10 @@ pub fn project(
     check(points, laser_ids, cfg, map, index)?;
     let idx = index.indices_mut();
     idx.fill(IndexMap::EMPTY);
+    // While points land, the map's own pixels hold the squared range of each pixel's nearest
+    // point so far (no second buffer, no reads of the old winner); the values come after.
+    let nearest = map.pixels_mut();
+    nearest.fill(f32::INFINITY);
     // Row bands per ring, computed once (an integer division per point costs more than the
     // rest of its projection).
     let mut bands = [(0u32, 0u32); MAX_RINGS];
@@ -135,12 +139,10 @@ pub fn project(
         let r2 = range2(p);
         let (first, end) = bands[ring];
         for row_start in (first..end).step_by(cfg.width) {
-            if let Some(slot) = idx.get_mut((row_start + col) as usize) {
-                let wins = match points.get(*slot as usize) {
-                    Some(old) => r2 < range2(old),
-                    None => true,
-                };
-                if wins {
+            let at = (row_start + col) as usize;
+            if let (Some(slot), Some(best)) = (idx.get_mut(at), nearest.get_mut(at)) {
+                if r2 < *best {
+                    *best = r2;
                     *slot = i as u32;
                 }
             }

@@ -134,7 +134,11 @@ mod tests {
     use super::*;
 
     fn px(u: u16, v: u16) -> EdgePixel {
-        EdgePixel { u, v, response: 0.0 }
+        EdgePixel {
+            u,
+            v,
+            response: 0.0,
+        }
     }
 
     #[test]

@@ -64,7 +64,11 @@ mod tests {
     #[test]
     fn front_points_are_seen_and_behind_ones_are_not() {
         let k = Intrinsics::new(100.0, 100.0, 50.0, 25.0);
-        let pts = [[10.0, 0.0, 0.0, 0.1], [-10.0, 0.0, 0.0, 0.1], [10.0, 50.0, 0.0, 0.1]];
+        let pts = [
+            [10.0, 0.0, 0.0, 0.1],
+            [-10.0, 0.0, 0.0, 0.1],
+            [10.0, 50.0, 0.0, 0.1],
+        ];
         let mut vis = [0u32; 3];
         let n = points_in_view(&pts, &lidar_to_cam(), &k, 100, 50, &mut vis).unwrap();
         assert_eq!((n, vis[0]), (1, 0));

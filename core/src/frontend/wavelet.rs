@@ -173,7 +173,9 @@ mod tests {
     #[test]
     fn zero_threshold_is_the_identity() {
         let mut px = [0.0f32; 32];
-        px.iter_mut().enumerate().for_each(|(i, v)| *v = ((i * 37) % 251) as f32);
+        px.iter_mut()
+            .enumerate()
+            .for_each(|(i, v)| *v = ((i * 37) % 251) as f32);
         let orig = px;
         let cfg = WaveletConfig {
             levels: 2,
@@ -189,12 +191,28 @@ mod tests {
     fn one_block_by_hand() {
         // [100 110; 100 110]: HL = (100-110+100-110)/2 = -10, below 50: zeroed -> all 105.
         let mut px = [100.0, 110.0, 100.0, 110.0];
-        let st = run(&mut px, 2, 2, WaveletConfig { levels: 1, threshold: 50.0 });
+        let st = run(
+            &mut px,
+            2,
+            2,
+            WaveletConfig {
+                levels: 1,
+                threshold: 50.0,
+            },
+        );
         assert_eq!(px, [105.0; 4]);
         assert_eq!(st, WaveletStats { zeroed: 3, kept: 0 });
         // [0 200; 0 200]: HL = -200, kept: the edge survives untouched.
         let mut px = [0.0, 200.0, 0.0, 200.0];
-        let st = run(&mut px, 2, 2, WaveletConfig { levels: 1, threshold: 50.0 });
+        let st = run(
+            &mut px,
+            2,
+            2,
+            WaveletConfig {
+                levels: 1,
+                threshold: 50.0,
+            },
+        );
         assert_eq!(px, [0.0, 200.0, 0.0, 200.0]);
         assert_eq!(st, WaveletStats { zeroed: 2, kept: 1 });
     }
@@ -204,10 +222,16 @@ mod tests {
         let mut px = [0.0f32; 12];
         let mut map = ReflectanceMap::new(&mut px, 2, 6).unwrap();
         let mut scratch = [0.0f32; 12];
-        let cfg = WaveletConfig { levels: 2, threshold: 50.0 };
+        let cfg = WaveletConfig {
+            levels: 2,
+            threshold: 50.0,
+        };
         let e = wavelet_denoise(&mut map, &cfg, &mut scratch);
         assert_eq!(e, Err(FrontendError::InvalidConfig));
-        let cfg1 = WaveletConfig { levels: 1, threshold: 50.0 };
+        let cfg1 = WaveletConfig {
+            levels: 1,
+            threshold: 50.0,
+        };
         let e = wavelet_denoise(&mut map, &cfg1, &mut scratch[..4]);
         assert_eq!(e, Err(FrontendError::BufferTooSmall { needed: 12, got: 4 }));
     }
