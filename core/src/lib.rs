@@ -19,7 +19,10 @@
 //! 3. **Pose estimation** ([`epnp`], [`ransac`], [`refine`]): EPnP (Lepetit, Moreno-Noguer and
 //!    Fua 2009) inside a seeded RANSAC, then Levenberg-Marquardt refinement on the inliers
 //!    (paper section 3.5). Geometry types live in [`geometry`]; the seeded PRNG in [`rng`].
-//! 4. **Metrics** ([`metrics`]): RTE, RRE (sum of absolute Euler angles), geodesic angle, and the
+//! 4. **Pipeline** ([`pipeline`]): the [`pipeline::Workspace`] that owns every buffer for a
+//!    [`pipeline::Config`], and the [`pipeline::Registrar`] that runs a frame through all of the
+//!    above, split around the CNN.
+//! 5. **Metrics** ([`metrics`]): RTE, RRE (sum of absolute Euler angles), geodesic angle, and the
 //!    Acc / bad-rate predicates used by the paper and its baselines.
 //!
 //! ## Conventions
@@ -43,10 +46,13 @@ pub mod frontend;
 pub mod geometry;
 pub mod matching;
 pub mod metrics;
+pub mod pipeline;
 pub mod ransac;
 pub mod refine;
 pub mod rng;
 
+#[cfg(feature = "defmt")]
+mod defmt_impls;
 
 pub use error::PoseError;
 pub use geometry::{Correspondence, Intrinsics, Pose};

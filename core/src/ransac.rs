@@ -48,20 +48,24 @@ pub struct RansacConfig {
 
 impl Default for RansacConfig {
     fn default() -> Self {
-        Self {
-            threshold_px: 6.0,
-            confidence: 0.99,
-            max_iterations: 2000,
-            sample_size: 5,
-            min_inliers: 8,
-            seed: 0x00EE_F0E7,
-            refine: true,
-            lm: LmConfig::default(),
-        }
+        Self::PAPER
     }
 }
 
 impl RansacConfig {
+    /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples, at
+    /// least 8 inliers, LM refinement on.
+    pub const PAPER: Self = Self {
+        threshold_px: 6.0,
+        confidence: 0.99,
+        max_iterations: 2000,
+        sample_size: 5,
+        min_inliers: 8,
+        seed: 0x00EE_F0E7,
+        refine: true,
+        lm: LmConfig::DEFAULT,
+    };
+
     fn validate(&self) -> Result<(), PoseError> {
         let ok = self.threshold_px.is_finite()
             && self.threshold_px > 0.0

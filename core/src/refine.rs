@@ -25,13 +25,18 @@ pub struct LmConfig {
     pub initial_lambda: f64,
 }
 
+impl LmConfig {
+    /// 30 iterations, relative tolerance 1e-10, initial damping 1e-3.
+    pub const DEFAULT: Self = Self {
+        max_iterations: 30,
+        relative_tolerance: 1e-10,
+        initial_lambda: 1e-3,
+    };
+}
+
 impl Default for LmConfig {
     fn default() -> Self {
-        Self {
-            max_iterations: 30,
-            relative_tolerance: 1e-10,
-            initial_lambda: 1e-3,
-        }
+        Self::DEFAULT
     }
 }
 
@@ -103,7 +108,12 @@ pub fn refine_lm(
 }
 
 /// Sum of squared reprojection errors (pixels^2) and the number of points in front.
-fn sum_sq_error(corr: &[Correspondence], subset: Subset<'_>, k: &Intrinsics, pose: &Pose) -> (f64, usize) {
+fn sum_sq_error(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: &Pose,
+) -> (f64, usize) {
     let mut sum = 0.0;
     let mut n = 0;
     for c in subset.iter(corr) {
@@ -131,10 +141,7 @@ fn normal_equations(
         }
         let iz = 1.0 / p.z;
         let (x, y) = (p.x * iz, p.y * iz);
-        let r = [
-            k.fx * x + k.cx - c.pixel[0],
-            k.fy * y + k.cy - c.pixel[1],
-        ];
+        let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
         // Rows of dpi/dp * [ -[p]x | I ].
         let ju = [
             -k.fx * x * y,
@@ -222,7 +229,13 @@ mod tests {
         let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
         let behind = [Correspondence::new([0.0, 0.0, -5.0], [600.0, 180.0]); 8];
         assert_eq!(
-            refine_lm(&behind, Subset::All, &k, &Pose::identity(), &LmConfig::default()),
+            refine_lm(
+                &behind,
+                Subset::All,
+                &k,
+                &Pose::identity(),
+                &LmConfig::default()
+            ),
             Err(PoseError::TooFewPoints { needed: 3, got: 0 })
         );
         let mut bad = Pose::identity();

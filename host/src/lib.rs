@@ -6,5 +6,8 @@
 
 pub mod frontend_run;
 pub mod kitti;
+pub mod oracle;
 pub mod picture;
 pub mod pnp_scene;
+pub mod register;
+pub mod workspace;

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 mod cmd_inspect;
 mod cmd_match;
 mod cmd_pose;
+mod cmd_register;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
 #[derive(Parser)]
@@ -18,6 +19,8 @@ struct Cli {
 enum Command {
     /// Run the pose-estimation stage (EPnP + RANSAC + LM) on a generated scene and print what it did.
     Demo(cmd_pose::DemoArgs),
+    /// Register one KITTI frame through the whole pipeline (oracle features until the model ships).
+    Register(cmd_register::RegisterArgs),
     /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
     PnpBench(cmd_pose::PnpBenchArgs),
     /// Run the front end on one KITTI frame: pictures of every stage and a JSON summary.
@@ -31,6 +34,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Demo(a) => cmd_pose::demo(&a),
         Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
+        Command::Register(a) => cmd_register::register(&a),
         Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
     };

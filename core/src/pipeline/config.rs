@@ -1,0 +1,132 @@
+//! The whole-frame configuration, and the buffer sizes it implies.
+//!
+//! Every buffer of the pipeline has a length that is a `const fn` of [`Config`], so firmware can
+//! size a `static` workspace at compile time and assert it against a budget:
+//!
+//! ```
+//! use eepnet_core::pipeline::Config;
+//! const CFG: Config = Config::KITTI;
+//! const _: () = assert!(CFG.workspace_bytes() <= 8 * 1024 * 1024);
+//! ```
+
+use crate::frontend::EdgePixel;
+use crate::frontend::{
+    EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, CROP_HEIGHT, CROP_WIDTH,
+};
+use crate::matching::{self, Match, DEFAULT_THRESHOLD};
+use crate::ransac::RansacConfig;
+use crate::Correspondence;
+
+/// Everything that decides what the pipeline does and how much memory it needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Config {
+    /// Most points a sweep may hold (KITTI sweeps hold about 120 k).
+    pub max_points: usize,
+    /// Laser-id source and sensor ring count.
+    pub laser_ids: LaserIdConfig,
+    /// Map size and content (64 x 1024 reflectance by default).
+    pub projection: ProjectionConfig,
+    /// The wavelet filter on the map.
+    pub wavelet: WaveletConfig,
+    /// Edge pixels of the reflectance map (`T = 50`, `N_r = 3000`).
+    pub reflectance_edges: EdgeConfig,
+    /// Edge pixels of the camera crop (`T = 80`, `N_c = 3000`).
+    pub camera_edges: EdgeConfig,
+    /// Descriptor width `C` (64).
+    pub descriptor_dim: usize,
+    /// Threshold on `exp(log P)` for a match (0, the authors' choice).
+    pub match_threshold: f32,
+    /// Pose estimation.
+    pub ransac: RansacConfig,
+}
+
+impl Config {
+    /// The paper's configuration for KITTI (HDL-64E, 64 x 1024 map, 3000 + 3000 edge pixels,
+    /// C = 64, 6 px RANSAC threshold), with room for 150 000 points.
+    pub const KITTI: Self = Self {
+        max_points: 150_000,
+        laser_ids: LaserIdConfig::HDL64,
+        projection: ProjectionConfig::KITTI,
+        wavelet: WaveletConfig::PAPER,
+        reflectance_edges: EdgeConfig::REFLECTANCE,
+        camera_edges: EdgeConfig::CAMERA,
+        descriptor_dim: 64,
+        match_threshold: DEFAULT_THRESHOLD,
+        ransac: RansacConfig::PAPER,
+    };
+
+    /// Pixels of the reflectance map, `H x W`.
+    pub const fn map_len(&self) -> usize {
+        self.projection.height * self.projection.width
+    }
+
+    /// Pixels of the camera crop, `160 x 512`.
+    pub const fn crop_len(&self) -> usize {
+        CROP_HEIGHT * CROP_WIDTH
+    }
+
+    /// `N_r`, the most reflectance edge pixels.
+    pub const fn max_reflectance_edges(&self) -> usize {
+        self.reflectance_edges.max_pixels
+    }
+
+    /// `N_c`, the most camera edge pixels.
+    pub const fn max_camera_edges(&self) -> usize {
+        self.camera_edges.max_pixels
+    }
+
+    /// The most matches: `min(N_r, N_c)`.
+    pub const fn max_matches(&self) -> usize {
+        let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
+        if r < c {
+            r
+        } else {
+            c
+        }
+    }
+
+    /// `f32` scratch the matching layer needs.
+    pub const fn match_scratch_len(&self) -> usize {
+        matching::scratch_f32_len(
+            self.max_reflectance_edges(),
+            self.max_camera_edges(),
+            self.descriptor_dim,
+        )
+    }
+
+    /// `u32` scratch the matching layer needs.
+    pub const fn match_index_len(&self) -> usize {
+        matching::scratch_u32_len(self.max_reflectance_edges(), self.max_camera_edges())
+    }
+
+    /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment
+    /// padding between the buffers of a `static` storage not included; it is at most a few
+    /// bytes per buffer).
+    pub const fn workspace_bytes(&self) -> usize {
+        use core::mem::size_of;
+        let map = self.map_len();
+        let crop = self.crop_len();
+        let (nr, nc, m) = (
+            self.max_reflectance_edges(),
+            self.max_camera_edges(),
+            self.max_matches(),
+        );
+        self.max_points * size_of::<u16>()
+            + map * (2 * size_of::<f32>() + size_of::<u32>())
+            + crop * 2 * size_of::<f32>()
+            + (nr + nc) * (size_of::<EdgePixel>() + self.descriptor_dim * size_of::<f32>())
+            + self.match_scratch_len() * size_of::<f32>()
+            + self.match_index_len() * size_of::<u32>()
+            + m * (size_of::<Match>()
+                + size_of::<Correspondence>()
+                + size_of::<u32>()
+                + size_of::<bool>())
+    }
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self::KITTI
+    }
+}

@@ -1,0 +1,23 @@
+//! The whole-frame pipeline in one preallocated [`Workspace`] (paper sections 3.1 to 3.5).
+//!
+//! - [`config`]: the [`Config`] that decides every size, and the `const fn`s that give them.
+//! - [`workspace`]: the buffers, borrowed from the caller ([`Workspace`], [`WorkspaceParts`]) or
+//!   owned with capacities in the type ([`WorkspaceStorage`], for `static`s).
+//! - [`correspondences`]: 2D-2D matches to 3D-2D correspondences through the index map.
+//! - [`registrar`]: the [`Registrar`] that runs a frame: `front_end`, the CNN outside the core,
+//!   then `back_end` (matching, correspondences, pose).
+//! - [`error`]: [`RegisterError`], by stage.
+//!
+//! Memory is O(N_r + N_c) beyond the maps: the matching layer never stores the score matrix.
+
+pub mod config;
+pub mod correspondences;
+pub mod error;
+pub mod registrar;
+pub mod workspace;
+
+pub use config::Config;
+pub use correspondences::{build_correspondences, MatchSources};
+pub use error::RegisterError;
+pub use registrar::{CameraFrame, DenseFeatures, FrontEnd, Registrar, Registration, Sweep};
+pub use workspace::{Workspace, WorkspaceParts, WorkspaceStorage};

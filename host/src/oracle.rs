@@ -1,0 +1,188 @@
+//! Oracle features: dense descriptor maps built from the ground-truth geometry instead of a
+//! network, so the whole chain from sweep to pose can be checked before a model exists, and so a
+//! user can check that calibration files and conventions agree with the data.
+//!
+//! Every descriptor is a position code of a point in the camera crop: for crop pixel `q = (u, v)`,
+//! `e(q)_{2k} = cos(w_k . q)`, `e(q)_{2k+1} = sin(w_k . q)` over `C / 2` frequencies with
+//! directions at golden-angle steps and wavelengths log-spaced from 8 to 800 crop pixels,
+//! normalised to unit length. Then `e(q) . e(q') = (2 / C) sum_k cos(w_k . (q - q'))`, a kernel
+//! that peaks at `q = q'`, so the matching layer pairs each LiDAR edge point with the camera
+//! edge pixel nearest to where the point truly lands.
+//!
+//! - Camera side: the code of each crop pixel's own position.
+//! - Reflectance side: the code of where the pixel's 3D point projects under the ground-truth
+//!   pose; zero for empty pixels and for points outside the crop or behind the camera.
+//!
+//! Both maps are at stride 1 (full resolution of their inputs), so sampling adds no blur. The
+//! matching weights that go with them ([`oracle_weights`]) are a scaled identity projection and
+//! a matchability that always says yes.
+
+use eepnet_core::frontend::{CameraCrop, IndexMap, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::matching::weights_len;
+use eepnet_core::{Intrinsics, Pose};
+use nalgebra::Vector3;
+use std::sync::{Arc, Mutex};
+
+/// Shortest and longest wavelength of the position code, crop pixels.
+const WAVELENGTHS_PX: (f64, f64) = (8.0, 800.0);
+/// Gain of the identity projection: `S = GAIN^2 e . e' / sqrt(C)`, so `|S| <= 20` for C = 64.
+const GAIN2: f32 = 160.0;
+
+/// Dense oracle maps, channel-major (`C x H x W`), stride 1.
+#[derive(Debug, Clone)]
+pub struct OracleFeatures {
+    /// Descriptor width `C`.
+    pub dim: usize,
+    /// `C x H_map x W_map` over the reflectance map.
+    pub reflectance: Vec<f32>,
+    /// `C x 160 x 512` over the camera crop (shared: it depends only on `C`).
+    pub camera: Arc<Vec<f32>>,
+}
+
+/// The position code's frequencies `w_k` (radians per crop pixel).
+fn frequencies(dim: usize) -> Vec<[f64; 2]> {
+    let m = dim / 2;
+    let (lo, hi) = WAVELENGTHS_PX;
+    (0..m)
+        .map(|k| {
+            let t = if m > 1 {
+                k as f64 / (m - 1) as f64
+            } else {
+                0.0
+            };
+            let wavelength = lo * (hi / lo).powf(t);
+            let theta = k as f64 * 2.399_963_229_728_653;
+            let w = std::f64::consts::TAU / wavelength;
+            [w * theta.cos(), w * theta.sin()]
+        })
+        .collect()
+}
+
+/// Writes `e(q)` at pixel `pix` of every channel plane.
+fn write_code(out: &mut [f32], plane: usize, pix: usize, freqs: &[[f64; 2]], q: [f64; 2]) {
+    let norm = 1.0 / (freqs.len() as f64).sqrt();
+    for (k, w) in freqs.iter().enumerate() {
+        let (s, c) = (w[0] * q[0] + w[1] * q[1]).sin_cos();
+        out[(2 * k) * plane + pix] = (c * norm) as f32;
+        out[(2 * k + 1) * plane + pix] = (s * norm) as f32;
+    }
+}
+
+/// Builds both maps. `index` is the `map_h x map_w` index map into `points` (the sweep as the
+/// pose sees it), `gt` the true LiDAR -> camera pose, `k` the full-resolution intrinsics.
+pub fn oracle_features(
+    dim: usize,
+    index: &[u32],
+    map_h: usize,
+    map_w: usize,
+    points: &[[f32; 4]],
+    gt: &Pose,
+    k: &Intrinsics,
+    crop: &CameraCrop,
+) -> OracleFeatures {
+    let freqs = frequencies(dim);
+    let plane_r = map_h * map_w;
+    let mut reflectance = vec![0.0f32; dim * plane_r];
+    for (pix, &i) in index.iter().enumerate().take(plane_r) {
+        if i == IndexMap::EMPTY {
+            continue;
+        }
+        let Some(p) = points.get(i as usize) else {
+            continue;
+        };
+        let pc = gt.transform(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let Some(full) = k.project(&pc) else {
+            continue;
+        };
+        let q = crop.from_full(full);
+        let inside = q[0] >= -0.5
+            && q[1] >= -0.5
+            && q[0] < CROP_WIDTH as f64 - 0.5
+            && q[1] < CROP_HEIGHT as f64 - 0.5;
+        if inside {
+            write_code(&mut reflectance, plane_r, pix, &freqs, q);
+        }
+    }
+    OracleFeatures {
+        dim,
+        reflectance,
+        camera: camera_codes(dim),
+    }
+}
+
+/// The camera-side map depends only on `C`: computed once per process and width.
+fn camera_codes(dim: usize) -> std::sync::Arc<Vec<f32>> {
+    static CACHE: Mutex<Vec<(usize, Arc<Vec<f32>>)>> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, m)) = cache.iter().find(|(d, _)| *d == dim) {
+        return Arc::clone(m);
+    }
+    let freqs = frequencies(dim);
+    let plane_c = CROP_HEIGHT * CROP_WIDTH;
+    let mut camera = vec![0.0f32; dim * plane_c];
+    for v in 0..CROP_HEIGHT {
+        for u in 0..CROP_WIDTH {
+            write_code(
+                &mut camera,
+                plane_c,
+                v * CROP_WIDTH + u,
+                &freqs,
+                [u as f64, v as f64],
+            );
+        }
+    }
+    let m = Arc::new(camera);
+    cache.push((dim, Arc::clone(&m)));
+    m
+}
+
+/// Matching weights for the oracle (the layout of `eepnet_core::matching::weights_len`): per
+/// side `W = sqrt(GAIN2) I`, `b = 0`, `w_z = 0`, `b_z = 10` (matchability ~ 1).
+pub fn oracle_weights(dim: usize) -> Vec<f32> {
+    let mut w = vec![0.0f32; weights_len(dim)];
+    let side = dim * dim + 2 * dim + 1;
+    let g = GAIN2.sqrt();
+    for s in 0..2 {
+        let base = s * side;
+        for i in 0..dim {
+            w[base + i * dim + i] = g;
+        }
+        w[base + dim * dim + 2 * dim] = 10.0;
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn code_is_unit_and_peaks_at_its_own_position() {
+        let freqs = frequencies(64);
+        let mut a = vec![0.0f32; 64];
+        let mut b = vec![0.0f32; 64];
+        write_code(&mut a, 1, 0, &freqs, [100.0, 50.0]);
+        let dot = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f32>();
+        assert!((dot(&a, &a) - 1.0).abs() < 1e-5);
+        let mut best = (f32::MIN, 0.0, 0.0);
+        for du in -20..=20 {
+            for dv in -20..=20 {
+                write_code(&mut b, 1, 0, &freqs, [100.0 + du as f64, 50.0 + dv as f64]);
+                let d = dot(&a, &b);
+                if d > best.0 {
+                    best = (d, du as f64, dv as f64);
+                }
+                if du * du + dv * dv >= 4 {
+                    assert!(d < 0.95, "offset ({du}, {dv}) scores {d}");
+                }
+            }
+        }
+        assert_eq!((best.1, best.2), (0.0, 0.0));
+    }
+
+    #[test]
+    fn weights_fit_the_layer() {
+        let w = oracle_weights(64);
+        assert!(eepnet_core::matching::MatchingLayer::new(64, &w).is_ok());
+    }
+}

@@ -1,0 +1,209 @@
+//! One KITTI-style frame through the whole pipeline, with the paper's perturbation protocol and
+//! per-stage timings: the engine behind `eepnet register` and the oracle tests.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::matching::MatchingLayer;
+use eepnet_core::metrics::RegistrationError;
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Sweep,
+};
+use eepnet_core::ransac::RansacOutcome;
+use eepnet_core::rng::SplitMix64;
+use eepnet_core::{Intrinsics, Pose};
+
+use crate::kitti::KittiFrame;
+use crate::oracle::{oracle_features, oracle_weights};
+use crate::workspace::HostWorkspace;
+
+/// Where the dense descriptors come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeatureSource {
+    /// Ground-truth position codes ([`crate::oracle`]).
+    Oracle,
+}
+
+/// How to run a frame.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    /// Camera 2 (left colour, P2) or 3 (right colour, P3).
+    pub camera: usize,
+    /// Seed of the paper's perturbation; `None` registers the frame as recorded.
+    pub perturb_seed: Option<u64>,
+    /// Replace this share of the correspondences by random pixels before RANSAC (a robustness
+    /// check), with this seed.
+    pub corrupt: Option<(f64, u64)>,
+    /// The features.
+    pub features: FeatureSource,
+}
+
+/// Milliseconds per stage.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StageTimings {
+    /// Laser ids, projection, wavelet, both edge sets, camera preprocessing.
+    pub front_end: f64,
+    /// Producing the dense features (the oracle here; the CNN later).
+    pub features: f64,
+    /// Descriptor sampling and the matching layer.
+    pub matching: f64,
+    /// Matches to 3D-2D correspondences.
+    pub correspondences: f64,
+    /// EPnP + LO-RANSAC + LM.
+    pub pose: f64,
+    /// Everything above.
+    pub total: f64,
+}
+
+/// What a frame gave.
+#[derive(Debug, Clone)]
+pub struct FrameOutcome {
+    /// Ground-truth LiDAR (as given to the pose) -> camera.
+    pub gt: Pose,
+    /// The perturbation drawn, if any.
+    pub perturbation: Option<Perturbation>,
+    /// Front-end statistics, when the front end ran.
+    pub front: Option<FrontEnd>,
+    /// Matches and correspondences found (0 when the stage did not run).
+    pub matches: usize,
+    /// Correspondences handed to RANSAC.
+    pub correspondences: usize,
+    /// The pose stage, or why the frame failed.
+    pub result: std::result::Result<RansacOutcome, RegisterError>,
+    /// Errors against `gt` when a pose came out.
+    pub error: Option<RegistrationError>,
+    /// Per-stage timings.
+    pub timings_ms: StageTimings,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Runs `frame` through the pipeline of `config` in `ws` (which must be built for `config`).
+pub fn run_frame(
+    frame: &KittiFrame,
+    config: &Config,
+    ws: &mut HostWorkspace,
+    opts: &RunOptions,
+) -> Result<FrameOutcome> {
+    let k = frame.calib.intrinsics(opts.camera)?;
+    let calib = frame.calib.velo_to_cam(opts.camera)?;
+    let registrar = Registrar::new(*config).context("pipeline configuration")?;
+    let mut projected = frame.points.clone();
+    let perturbation = opts.perturb_seed.map(|s| {
+        Perturbation::draw(
+            &mut SplitMix64::new(s),
+            Perturbation::PAPER_MAX_TRANSLATION_M,
+        )
+    });
+    if let Some(p) = &perturbation {
+        p.rotate(&mut projected);
+    }
+    let mut posed = projected.clone();
+    if let Some(p) = &perturbation {
+        p.translate(&mut posed);
+    }
+    let gt = perturbation.map_or(calib, |p| p.ground_truth(&calib));
+    let mut out = FrameOutcome {
+        gt,
+        perturbation,
+        front: None,
+        matches: 0,
+        correspondences: 0,
+        result: Err(RegisterError::InvalidConfig),
+        error: None,
+        timings_ms: StageTimings::default(),
+    };
+    let t_all = Instant::now();
+    out.result = run_stages(
+        &registrar, ws, frame, &projected, &posed, &k, opts, &mut out,
+    );
+    out.timings_ms.total = ms(t_all);
+    if let Ok(r) = &out.result {
+        out.error = Some(RegistrationError::between(&gt, &r.pose));
+    }
+    Ok(out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_stages(
+    registrar: &Registrar,
+    host_ws: &mut HostWorkspace,
+    frame: &KittiFrame,
+    projected: &[[f32; 4]],
+    posed: &[[f32; 4]],
+    k: &Intrinsics,
+    opts: &RunOptions,
+    out: &mut FrameOutcome,
+) -> std::result::Result<RansacOutcome, RegisterError> {
+    let cfg = *registrar.config();
+    let mut ws = host_ws.view()?;
+    let camera = CameraFrame {
+        rgb: &frame.image.data,
+        width: frame.image.width,
+        height: frame.image.height,
+        intrinsics: *k,
+    };
+    let t = Instant::now();
+    let front = registrar.front_end(
+        &mut ws,
+        &Sweep {
+            points: projected,
+            rings: None,
+        },
+        &camera,
+    )?;
+    out.timings_ms.front_end = ms(t);
+    out.front = Some(front);
+
+    let t = Instant::now();
+    let (h, w) = (cfg.projection.height, cfg.projection.width);
+    let FeatureSource::Oracle = opts.features;
+    let feats = oracle_features(
+        cfg.descriptor_dim,
+        ws.index_map(),
+        h,
+        w,
+        posed,
+        &out.gt,
+        k,
+        &front.crop,
+    );
+    let weights = oracle_weights(cfg.descriptor_dim);
+    out.timings_ms.features = ms(t);
+
+    let c = cfg.descriptor_dim;
+    let features = DenseFeatures {
+        reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
+        camera: DenseDescriptors::new(&feats.camera, c, CROP_HEIGHT, CROP_WIDTH, 1)?,
+    };
+    let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
+    let t = Instant::now();
+    out.matches = registrar.match_features(&mut ws, &features, &layer)?;
+    out.timings_ms.matching = ms(t);
+
+    let t = Instant::now();
+    out.correspondences = registrar.correspondences(&mut ws, posed, &front)?;
+    if let Some((share, seed)) = opts.corrupt {
+        corrupt(ws.correspondences_mut(), share, seed, frame);
+    }
+    out.timings_ms.correspondences = ms(t);
+
+    let t = Instant::now();
+    let r = registrar.estimate_pose(&mut ws, k);
+    out.timings_ms.pose = ms(t);
+    r
+}
+
+/// Replaces the pixel of a `share` of the correspondences by a uniform random pixel.
+fn corrupt(corr: &mut [eepnet_core::Correspondence], share: f64, seed: u64, frame: &KittiFrame) {
+    let mut rng = SplitMix64::new(seed);
+    let (w, h) = (frame.image.width as f64, frame.image.height as f64);
+    for c in corr.iter_mut() {
+        if rng.next_f64() < share {
+            c.pixel = [rng.uniform(0.0, w), rng.uniform(0.0, h)];
+        }
+    }
+}

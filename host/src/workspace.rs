@@ -1,0 +1,82 @@
+//! A heap-backed [`Workspace`] for the host: the same checked view firmware builds over
+//! `static` storage, over `Vec`s sized from the [`Config`].
+
+use eepnet_core::frontend::EdgePixel;
+use eepnet_core::matching::Match;
+use eepnet_core::pipeline::{Config, RegisterError, Workspace, WorkspaceParts};
+use eepnet_core::Correspondence;
+
+/// Owned buffers of a [`Workspace`].
+#[derive(Debug)]
+pub struct HostWorkspace {
+    config: Config,
+    laser_ids: Vec<u16>,
+    map: Vec<f32>,
+    index: Vec<u32>,
+    map_scratch: Vec<f32>,
+    crop: Vec<f32>,
+    crop_scratch: Vec<f32>,
+    edges_r: Vec<EdgePixel>,
+    edges_c: Vec<EdgePixel>,
+    desc_r: Vec<f32>,
+    desc_c: Vec<f32>,
+    match_scratch: Vec<f32>,
+    match_index: Vec<u32>,
+    matches: Vec<Match>,
+    correspondences: Vec<Correspondence>,
+    origin: Vec<u32>,
+    inliers: Vec<bool>,
+}
+
+impl HostWorkspace {
+    /// Buffers for `config`, zeroed.
+    pub fn new(config: &Config) -> Self {
+        let (map, crop, m) = (config.map_len(), config.crop_len(), config.max_matches());
+        let (nr, nc) = (config.max_reflectance_edges(), config.max_camera_edges());
+        let c = config.descriptor_dim;
+        Self {
+            config: *config,
+            laser_ids: vec![0; config.max_points],
+            map: vec![0.0; map],
+            index: vec![0; map],
+            map_scratch: vec![0.0; map],
+            crop: vec![0.0; crop],
+            crop_scratch: vec![0.0; crop],
+            edges_r: vec![EdgePixel::default(); nr],
+            edges_c: vec![EdgePixel::default(); nc],
+            desc_r: vec![0.0; nr * c],
+            desc_c: vec![0.0; nc * c],
+            match_scratch: vec![0.0; config.match_scratch_len()],
+            match_index: vec![0; config.match_index_len()],
+            matches: vec![Match::default(); m],
+            correspondences: vec![Correspondence::default(); m],
+            origin: vec![0; m],
+            inliers: vec![false; m],
+        }
+    }
+
+    /// The checked view.
+    pub fn view(&mut self) -> Result<Workspace<'_>, RegisterError> {
+        Workspace::from_parts(
+            &self.config,
+            WorkspaceParts {
+                laser_ids: &mut self.laser_ids,
+                map: &mut self.map,
+                index: &mut self.index,
+                map_scratch: &mut self.map_scratch,
+                crop: &mut self.crop,
+                crop_scratch: &mut self.crop_scratch,
+                edges_r: &mut self.edges_r,
+                edges_c: &mut self.edges_c,
+                desc_r: &mut self.desc_r,
+                desc_c: &mut self.desc_c,
+                match_scratch: &mut self.match_scratch,
+                match_index: &mut self.match_index,
+                matches: &mut self.matches,
+                correspondences: &mut self.correspondences,
+                origin: &mut self.origin,
+                inliers: &mut self.inliers,
+            },
+        )
+    }
+}
