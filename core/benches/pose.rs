@@ -22,7 +22,10 @@ fn matches(n: usize, inliers: f64, seed: u64) -> (Intrinsics, Vec<Correspondence
             let [xn, yn] = k.normalise(px);
             let p = to_lidar.transform(&Vector3::new(xn * depth, yn * depth, depth));
             let seen = if rng.next_f64() < inliers {
-                [px[0] + rng.uniform(-1.0, 1.0), px[1] + rng.uniform(-1.0, 1.0)]
+                [
+                    px[0] + rng.uniform(-1.0, 1.0),
+                    px[1] + rng.uniform(-1.0, 1.0),
+                ]
             } else {
                 [rng.uniform(0.0, 1242.0), rng.uniform(0.0, 375.0)]
             };

@@ -330,7 +330,9 @@ fn solve_columns<const C: usize>(
         ata[(i, i)] += ridge;
     }
     let x = ata.cholesky()?.solve(&atb);
-    x.iter().all(|v| v.is_finite()).then(|| core::array::from_fn(|i| x[i]))
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| core::array::from_fn(|i| x[i]))
 }
 
 /// Initial betas: the closed form for N = 1 and the linearisations for N = 2, 3 and four betas.
@@ -403,7 +405,10 @@ fn two_betas(b11: f64, b12: f64, b22: f64) -> (f64, f64) {
             if b22 < 0.0 { libm::sqrt(-b22) } else { 0.0 },
         )
     } else {
-        (libm::sqrt(b11), if b22 > 0.0 { libm::sqrt(b22) } else { 0.0 })
+        (
+            libm::sqrt(b11),
+            if b22 > 0.0 { libm::sqrt(b22) } else { 0.0 },
+        )
     };
     if b12 < 0.0 {
         b1 = -b1;
@@ -480,7 +485,8 @@ fn signs_to_try(
     null: &[Vec12; 4],
     betas: &[f64; 4],
 ) -> &'static [f64] {
-    let x: Vec12 = null[0] * betas[0] + null[1] * betas[1] + null[2] * betas[2] + null[3] * betas[3];
+    let x: Vec12 =
+        null[0] * betas[0] + null[1] * betas[1] + null[2] * betas[2] + null[3] * betas[3];
     let (mut front, mut behind) = (false, false);
     for c in subset.iter(corr) {
         let a = frame.alphas(&c.point_vec());
@@ -504,7 +510,8 @@ fn pose_from_betas(
     null: &[Vec12; 4],
     betas: &[f64; 4],
 ) -> Option<Pose> {
-    let x: Vec12 = null[0] * betas[0] + null[1] * betas[1] + null[2] * betas[2] + null[3] * betas[3];
+    let x: Vec12 =
+        null[0] * betas[0] + null[1] * betas[1] + null[2] * betas[2] + null[3] * betas[3];
     let cc: [Vector3<f64>; 4] =
         core::array::from_fn(|j| Vector3::new(x[3 * j], x[3 * j + 1], x[3 * j + 2]));
     let mut n = 0usize;
@@ -553,7 +560,11 @@ mod tests {
                 rng.uniform(-0.5, 0.5),
                 rng.uniform(-3.0, 3.0),
             ),
-            Vector3::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)),
+            Vector3::new(
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+            ),
         );
         let inv = pose.inverse();
         let k = kitti_k();
@@ -562,14 +573,21 @@ mod tests {
             let z = rng.uniform(4.0, 40.0);
             let pc = Vector3::new(
                 (rng.uniform(0.0, 1242.0) - k.cx) / k.fx * z,
-                if planar { 1.6 } else { (rng.uniform(0.0, 375.0) - k.cy) / k.fy * z },
+                if planar {
+                    1.6
+                } else {
+                    (rng.uniform(0.0, 375.0) - k.cy) / k.fy * z
+                },
                 z,
             );
             let pw = inv.transform(&pc);
             let uv = k.project(&pc).unwrap();
             *c = Correspondence::new(
                 [pw.x, pw.y, pw.z],
-                [uv[0] + rng.uniform(-noise_px, noise_px), uv[1] + rng.uniform(-noise_px, noise_px)],
+                [
+                    uv[0] + rng.uniform(-noise_px, noise_px),
+                    uv[1] + rng.uniform(-noise_px, noise_px),
+                ],
             );
         }
         (pose, out)

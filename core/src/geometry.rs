@@ -191,7 +191,10 @@ impl Correspondence {
 
     /// True when every coordinate is finite.
     pub fn is_finite(&self) -> bool {
-        self.point.iter().chain(self.pixel.iter()).all(|v| v.is_finite())
+        self.point
+            .iter()
+            .chain(self.pixel.iter())
+            .all(|v| v.is_finite())
     }
 
     /// Squared reprojection error in pixels^2 under `pose`, or `None` if the point projects

@@ -143,7 +143,10 @@ mod tests {
     fn relative_to_ground_truth() {
         let gt = Pose::from_axis_angle(Vector3::new(0.3, -1.0, 2.0), Vector3::new(1.0, 2.0, 3.0));
         let delta = Rotation3::from_axis_angle(&Vector3::x_axis(), 4f64.to_radians());
-        let est = Pose::new(gt.rotation * delta, gt.translation + Vector3::new(0.0, 1.5, 0.0));
+        let est = Pose::new(
+            gt.rotation * delta,
+            gt.translation + Vector3::new(0.0, 1.5, 0.0),
+        );
         let e = RegistrationError::between(&gt, &est);
         assert_relative_eq!(e.rre_deg, 4.0, epsilon = 1e-9);
         assert_relative_eq!(e.geodesic_deg, 4.0, epsilon = 1e-9);

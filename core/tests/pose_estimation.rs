@@ -127,7 +127,11 @@ fn one_pixel_noise() {
         let e = RegistrationError::between(&gt, &out.pose);
         assert!(e.rre_deg < 0.05 && e.rte_m < 0.05, "seed {seed}: {e:?}");
         // 1 px Gaussian noise per axis: RMS of the 2-D residual is about sqrt(2).
-        assert!((out.rms_px - 2f64.sqrt()).abs() < 0.15, "rms {}", out.rms_px);
+        assert!(
+            (out.rms_px - 2f64.sqrt()).abs() < 0.15,
+            "rms {}",
+            out.rms_px
+        );
         assert!(out.inliers > 990);
     }
 }
@@ -266,7 +270,10 @@ fn degenerate_inputs_are_typed_errors() {
     let mut nan = collinear.clone();
     nan[17].pixel[0] = f64::NAN;
     assert_eq!(run(&nan, &k, &cfg), Err(PoseError::NonFinite));
-    assert_eq!(run(&[], &k, &cfg), Err(PoseError::TooFewPoints { needed: 8, got: 0 }));
+    assert_eq!(
+        run(&[], &k, &cfg),
+        Err(PoseError::TooFewPoints { needed: 8, got: 0 })
+    );
 }
 
 #[test]

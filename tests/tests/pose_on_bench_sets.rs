@@ -19,8 +19,12 @@ fn ninety_nine_percent_at_half_outliers() {
             seed: 10_000 + seed,
         });
         let mut mask = vec![false; set.corr.len()];
-        if let Ok(out) = estimate(&set.corr, &set.intrinsics, &RansacConfig::default(), &mut mask)
-        {
+        if let Ok(out) = estimate(
+            &set.corr,
+            &set.intrinsics,
+            &RansacConfig::default(),
+            &mut mask,
+        ) {
             let e = RegistrationError::between(&set.gt, &out.pose);
             accurate += usize::from(e.is_accurate());
             // Every reported inlier really reprojects within the threshold.
