@@ -175,7 +175,9 @@ fn control_frame(corr: &[Correspondence], subset: Subset<'_>) -> Result<ControlF
         eig.eigenvalues[order[2]],
     ];
     let scale2 = centroid.norm_squared().max(1.0);
-    if !(lam[0] > 1e-18 * scale2) || !(lam[1] > COLLINEAR_RATIO * lam[0]) {
+    // Written so that NaN variances count as degenerate too.
+    let at_most = |x: f64, floor: f64| x.is_nan() || x <= floor;
+    if at_most(lam[0], 1e-18 * scale2) || at_most(lam[1], COLLINEAR_RATIO * lam[0]) {
         return Err(PoseError::Degenerate);
     }
     let count = if lam[2] > PLANAR_RATIO * lam[0] { 4 } else { 3 };

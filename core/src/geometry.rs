@@ -43,7 +43,11 @@ impl Intrinsics {
     /// camera) or the point is not finite.
     #[inline]
     pub fn project(&self, p_cam: &Vector3<f64>) -> Option<[f64; 2]> {
-        if !(p_cam.z > MIN_DEPTH_M) || !p_cam.x.is_finite() || !p_cam.y.is_finite() {
+        if p_cam.z.is_nan()
+            || p_cam.z <= MIN_DEPTH_M
+            || !p_cam.x.is_finite()
+            || !p_cam.y.is_finite()
+        {
             return None;
         }
         let iz = 1.0 / p_cam.z;

@@ -136,7 +136,7 @@ fn normal_equations(
     let mut jtr = Vec6::zeros();
     for c in subset.iter(corr) {
         let p = pose.transform(&c.point_vec());
-        if !(p.z > MIN_DEPTH_M) {
+        if p.z.is_nan() || p.z <= MIN_DEPTH_M {
             continue;
         }
         let iz = 1.0 / p.z;

@@ -68,18 +68,35 @@ fn write_code(out: &mut [f32], plane: usize, pix: usize, freqs: &[[f64; 2]], q: 
     }
 }
 
-/// Builds both maps. `index` is the `map_h x map_w` index map into `points` (the sweep as the
-/// pose sees it), `gt` the true LiDAR -> camera pose, `k` the full-resolution intrinsics.
-pub fn oracle_features(
-    dim: usize,
-    index: &[u32],
-    map_h: usize,
-    map_w: usize,
-    points: &[[f32; 4]],
-    gt: &Pose,
-    k: &Intrinsics,
-    crop: &CameraCrop,
-) -> OracleFeatures {
+/// What the oracle needs to know about a frame.
+#[derive(Debug, Clone, Copy)]
+pub struct OracleScene<'a> {
+    /// The `map_height x map_width` index map into `points`.
+    pub index: &'a [u32],
+    /// Map rows.
+    pub map_height: usize,
+    /// Map columns.
+    pub map_width: usize,
+    /// The sweep as the pose sees it, `[x, y, z, reflectance]`, metres.
+    pub points: &'a [[f32; 4]],
+    /// The true LiDAR -> camera pose.
+    pub gt: Pose,
+    /// Full-resolution intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Where the camera crop sits.
+    pub crop: CameraCrop,
+}
+
+/// Builds both maps for a frame.
+pub fn oracle_features(dim: usize, scene: &OracleScene<'_>) -> OracleFeatures {
+    let (index, points, gt, k, crop) = (
+        scene.index,
+        scene.points,
+        &scene.gt,
+        &scene.intrinsics,
+        &scene.crop,
+    );
+    let (map_h, map_w) = (scene.map_height, scene.map_width);
     let freqs = frequencies(dim);
     let plane_r = map_h * map_w;
     let mut reflectance = vec![0.0f32; dim * plane_r];

@@ -15,7 +15,7 @@ use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
 
 use crate::kitti::KittiFrame;
-use crate::oracle::{oracle_features, oracle_weights};
+use crate::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::workspace::HostWorkspace;
 
 /// Where the dense descriptors come from.
@@ -163,13 +163,15 @@ fn run_stages(
     let FeatureSource::Oracle = opts.features;
     let feats = oracle_features(
         cfg.descriptor_dim,
-        ws.index_map(),
-        h,
-        w,
-        posed,
-        &out.gt,
-        k,
-        &front.crop,
+        &OracleScene {
+            index: ws.index_map(),
+            map_height: h,
+            map_width: w,
+            points: posed,
+            gt: out.gt,
+            intrinsics: *k,
+            crop: front.crop,
+        },
     );
     let weights = oracle_weights(cfg.descriptor_dim);
     out.timings_ms.features = ms(t);

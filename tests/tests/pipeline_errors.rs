@@ -7,7 +7,7 @@ use eepnet_core::frontend::{DenseDescriptors, FrontendError, CROP_HEIGHT, CROP_W
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Sweep};
 use eepnet_host::kitti::{load_frame, KittiFrame};
-use eepnet_host::oracle::{oracle_features, oracle_weights};
+use eepnet_host::oracle::{oracle_features, oracle_weights, OracleScene};
 use eepnet_host::workspace::HostWorkspace;
 
 fn frame() -> KittiFrame {
@@ -42,7 +42,16 @@ fn register(f: &KittiFrame, points: &[[f32; 4]], rgb: &[u8]) -> Result<(), Regis
         cfg.projection.width,
         cfg.descriptor_dim,
     );
-    let feats = oracle_features(c, ws.index_map(), h, w, points, &gt, &k, &front.crop);
+    let scene = OracleScene {
+        index: ws.index_map(),
+        map_height: h,
+        map_width: w,
+        points,
+        gt,
+        intrinsics: k,
+        crop: front.crop,
+    };
+    let feats = oracle_features(c, &scene);
     let weights = oracle_weights(c);
     let features = DenseFeatures {
         reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
