@@ -7,16 +7,17 @@
 use core::f32::consts::{FRAC_PI_2, PI};
 
 /// `atan2(y, x)` in radians, in `[-pi, pi]`, with absolute error below 2e-5 rad.
-/// Returns 0 for `(0, 0)`, like `atan2f`.
+/// Returns 0 for `(0, 0)`, like `atan2f`. Branch-free (selects only), so loops over many
+/// points vectorise.
 #[inline]
 pub fn fast_atan2(y: f32, x: f32) -> f32 {
     let ax = libm::fabsf(x);
     let ay = libm::fabsf(y);
-    let (num, den) = if ay > ax { (ax, ay) } else { (ay, ax) };
-    if den == 0.0 {
-        return if x < 0.0 { PI } else { 0.0 };
-    }
-    let t = num / den;
+    let swap = ay > ax;
+    let num = if swap { ax } else { ay };
+    let den = if swap { ay } else { ax };
+    // den == 0 only at (0, 0): 0 / MIN_POSITIVE = 0.
+    let t = num / den.max(f32::MIN_POSITIVE);
     let t2 = t * t;
     let p = -0.011_721_2_f32;
     let p = p * t2 + 0.052_653_32;
@@ -24,17 +25,22 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     let p = p * t2 + 0.193_543_46;
     let p = p * t2 - 0.332_623_47;
     let p = p * t2 + 0.999_977_26;
-    let mut r = p * t;
-    if ay > ax {
-        r = FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = PI - r;
-    }
+    let r = p * t;
+    let r = if swap { FRAC_PI_2 - r } else { r };
+    let r = if x < 0.0 { PI - r } else { r };
     if y < 0.0 {
         -r
     } else {
         r
+    }
+}
+
+/// [`fast_atan2`] of a block of points at once: `out[k] = atan2(sy * p[k][1], sx * p[k][0])`
+/// for `k < min(points.len(), out.len())`. A separate loop so that it vectorises.
+#[inline]
+pub fn atan2_block(points: &[[f32; 4]], sy: f32, sx: f32, out: &mut [f32]) {
+    for (o, p) in out.iter_mut().zip(points) {
+        *o = fast_atan2(sy * p[1], sx * p[0]);
     }
 }
 

@@ -230,12 +230,12 @@ impl Grid {
         for y in y0..(y0 + self.ch).min(self.height) {
             let row = &resp[y * self.width + x0..y * self.width + x1];
             for (dx, &r) in row.iter().enumerate() {
-                if r != 0.0 {
-                    if let Some(slot) = cell.get_mut(n) {
-                        *slot = key(libm::fabsf(r), (y * self.width + x0 + dx) as u32);
-                        n += 1;
-                    }
+                // Branch-free compaction: always write, advance only for a candidate (a cell
+                // has at most MAX_CELL_PIXELS pixels, so `n` stays in bounds).
+                if let Some(slot) = cell.get_mut(n) {
+                    *slot = key(libm::fabsf(r), (y * self.width + x0 + dx) as u32);
                 }
+                n += usize::from(r != 0.0);
             }
         }
         n

@@ -17,7 +17,7 @@
 //! [`LaserIdMethod::Auto`] (the default) uses the ring field when there is one, else point order,
 //! and falls back to elevation binning when point order fails validation.
 
-use super::angle::fast_atan2;
+use super::angle::atan2_block;
 use super::error::FrontendError;
 
 /// The most rings (rows of laser ids) the front end handles.
@@ -141,11 +141,8 @@ fn check_input(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &[u16]) -> Result<
     }
 }
 
-/// Azimuth used by the point-order rule, `a = -atan2(y, -x)`, radians.
-#[inline]
-fn order_azimuth(p: &[f32; 4]) -> f32 {
-    -fast_atan2(p[1], -p[0])
-}
+/// Points per block of the vectorised `atan2`.
+const BLOCK: usize = 64;
 
 /// The azimuth-jump rule; validated. Returns the ring count.
 fn from_point_order(
@@ -156,21 +153,30 @@ fn from_point_order(
     let mut ring = 0usize;
     let mut prev = f32::NEG_INFINITY;
     let mut rows = RowElevation::new();
-    for (p, id) in points.iter().zip(out.iter_mut()) {
-        let a = order_azimuth(p);
-        if a - prev < -cfg.jump_rad {
-            ring += 1;
-            if ring >= cfg.rings {
-                return Err(FrontendError::TooManyRings {
-                    found: ring + 1,
-                    max: cfg.rings,
-                });
+    // The current ring's sums live in registers (rings arrive one after the other).
+    let mut run = RingSums::default();
+    // atan2(y, -x) a block at a time (vectorised), then the sequential jump rule.
+    let mut atan = [0.0f32; BLOCK];
+    for (chunk, ids) in points.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
+        atan2_block(chunk, 1.0, -1.0, &mut atan);
+        for ((p, id), &t) in chunk.iter().zip(ids.iter_mut()).zip(&atan) {
+            let a = -t;
+            if a - prev < -cfg.jump_rad {
+                rows.flush(ring, &mut run);
+                ring += 1;
+                if ring >= cfg.rings {
+                    return Err(FrontendError::TooManyRings {
+                        found: ring + 1,
+                        max: cfg.rings,
+                    });
+                }
             }
+            prev = a;
+            *id = ring as u16;
+            run.add(p);
         }
-        prev = a;
-        *id = ring as u16;
-        rows.add(p, ring);
     }
+    rows.flush(ring, &mut run);
     let rings = ring + 1;
     if 2 * rings < cfg.rings {
         return Err(FrontendError::TooFewRings {
@@ -242,29 +248,61 @@ enum RowOrder {
     Broken(usize),
 }
 
-/// Per-row sums of `tan(elevation) = z / rho` (monotone in elevation, no `atan`), to check
-/// that the mean elevation falls from row to row. Rows without points are skipped.
+/// Sums over a run of consecutive points of one ring (see [`elevation_key`]).
+#[derive(Default)]
+struct RingSums {
+    key: f32,
+    count: f32,
+}
+
+impl RingSums {
+    #[inline]
+    fn add(&mut self, p: &[f32; 4]) {
+        let k = elevation_key(p);
+        self.key += k.unwrap_or(0.0);
+        self.count += if k.is_some() { 1.0 } else { 0.0 };
+    }
+}
+
+/// `tan(e) |tan(e)| = z |z| / (x^2 + y^2)` of a point at elevation `e`: monotone in `e`, with no
+/// `sqrt` (libm's is a legacy-SSE instruction that stalls next to AVX code) and no `atan`.
+/// `None` on the z axis.
+#[inline]
+fn elevation_key(p: &[f32; 4]) -> Option<f32> {
+    let rho2 = p[0] * p[0] + p[1] * p[1];
+    (rho2 > 0.0).then(|| p[2] * libm::fabsf(p[2]) / rho2)
+}
+
+/// Per-row sums of [`elevation_key`], to check that the mean elevation falls from row to row.
+/// Rows without points are skipped.
 struct RowElevation {
-    sum: [f32; MAX_RINGS],
-    count: [u32; MAX_RINGS],
+    key: [f32; MAX_RINGS],
+    count: [f32; MAX_RINGS],
 }
 
 impl RowElevation {
     fn new() -> Self {
         Self {
-            sum: [0.0; MAX_RINGS],
-            count: [0; MAX_RINGS],
+            key: [0.0; MAX_RINGS],
+            count: [0.0; MAX_RINGS],
         }
     }
 
     #[inline]
     fn add(&mut self, p: &[f32; 4], row: usize) {
-        let rho2 = p[0] * p[0] + p[1] * p[1];
-        if rho2 > 0.0 {
-            let r = row.min(MAX_RINGS - 1);
-            self.sum[r] += p[2] / libm::sqrtf(rho2);
-            self.count[r] += 1;
+        let r = row.min(MAX_RINGS - 1);
+        if let Some(k) = elevation_key(p) {
+            self.key[r] += k;
+            self.count[r] += 1.0;
         }
+    }
+
+    /// Adds a run of points of one row and clears the run.
+    fn flush(&mut self, row: usize, run: &mut RingSums) {
+        let r = row.min(MAX_RINGS - 1);
+        self.key[r] += run.key;
+        self.count[r] += run.count;
+        *run = RingSums::default();
     }
 
     fn order(&self, rings: usize) -> RowOrder {
@@ -272,10 +310,10 @@ impl RowElevation {
         let mut first_break = None;
         let mut prev: Option<f32> = None;
         for row in 0..rings.min(MAX_RINGS) {
-            if self.count[row] == 0 {
+            if self.count[row] == 0.0 {
                 continue;
             }
-            let mean = self.sum[row] / self.count[row] as f32;
+            let mean = self.key[row] / self.count[row];
             if let Some(p) = prev {
                 if mean >= p {
                     falling = false;

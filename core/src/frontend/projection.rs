@@ -17,7 +17,7 @@
 //! 255. Depth mode (the paper's depth-map ablation, Table 3): the range `sqrt(x^2+y^2+z^2)` in
 //! metres, scaled the same way. Empty pixels are 0 in both.
 
-use super::angle::fast_atan2;
+use super::angle::{atan2_block, fast_atan2};
 use super::error::FrontendError;
 use super::image::{IndexMap, ReflectanceMap};
 use super::laser_id::MAX_RINGS;
@@ -85,7 +85,16 @@ impl ProjectionStats {
 /// `floor(0.5 * (-atan2(y, x) / pi + 1) * width)`, clamped to `[0, width-1]`.
 #[inline]
 pub fn column_of(x: f32, y: f32, width: usize) -> usize {
-    let yaw = -fast_atan2(y, x);
+    column_from_atan2(fast_atan2(y, x), width)
+}
+
+/// Points per block of the vectorised `atan2`.
+const BLOCK: usize = 64;
+
+/// [`column_of`] from `atan2(y, x)` already computed.
+#[inline]
+fn column_from_atan2(atan2: f32, width: usize) -> usize {
+    let yaw = -atan2;
     let c = (yaw * FRAC_1_PI + 1.0) * (0.5 * width as f32);
     // For c >= 0 truncation is floor; `as` saturates negatives (and NaN) to 0, which is what
     // the clamp to [0, W-1] asks; `min` keeps yaw = pi off the end.
@@ -120,6 +129,7 @@ pub fn project(
     // point so far (no second buffer, no reads of the old winner); the values come after.
     let nearest = map.pixels_mut();
     nearest.fill(f32::INFINITY);
+    let width = cfg.width as u32;
     // Row bands per ring, computed once (an integer division per point costs more than the
     // rest of its projection).
     let mut bands = [(0u32, 0u32); MAX_RINGS];
@@ -127,24 +137,42 @@ pub fn project(
         let (first, end) = rows_of(r, cfg.rings, cfg.height);
         *b = ((first * cfg.width) as u32, (end * cfg.width) as u32);
     }
-    for (i, (p, &ring)) in points.iter().zip(laser_ids).enumerate() {
-        if !p.iter().all(|v| v.is_finite()) {
-            return Err(FrontendError::NonFinite { index: i });
+    let (mut atan, mut cols, mut r2s) = ([0.0f32; BLOCK], [0u32; BLOCK], [0.0f32; BLOCK]);
+    let blocks = points.chunks(BLOCK).zip(laser_ids.chunks(BLOCK));
+    for (b, (chunk, ids)) in blocks.enumerate() {
+        // Per-point arithmetic for the whole block first, in loops that vectorise; then the
+        // scatter into the map, which cannot.
+        if chunk.iter().fold(false, |bad, p| {
+            bad | p.iter().fold(false, |b, &v| b | not_finite(v))
+        }) {
+            let k = chunk.iter().position(|p| p.iter().any(|&v| not_finite(v)));
+            return Err(FrontendError::NonFinite {
+                index: b * BLOCK + k.unwrap_or(0),
+            });
         }
-        let ring = usize::from(ring);
-        if ring >= cfg.rings {
-            return Err(FrontendError::RingOutOfRange { index: i, ring });
+        atan2_block(chunk, 1.0, 1.0, &mut atan);
+        for ((c, r), (&a, p)) in cols.iter_mut().zip(&mut r2s).zip(atan.iter().zip(chunk)) {
+            *c = column_from_atan2(a, cfg.width) as u32;
+            *r = range2(p);
         }
-        let col = column_of(p[0], p[1], cfg.width) as u32;
-        let r2 = range2(p);
-        let (first, end) = bands[ring];
-        for row_start in (first..end).step_by(cfg.width) {
-            let at = (row_start + col) as usize;
-            if let (Some(slot), Some(best)) = (idx.get_mut(at), nearest.get_mut(at)) {
-                if r2 < *best {
-                    *best = r2;
-                    *slot = i as u32;
+        let per_point = ids.iter().zip(cols.iter().zip(&r2s));
+        for (k, (&ring, (&col, &r2))) in per_point.enumerate() {
+            let i = b * BLOCK + k;
+            let ring = usize::from(ring);
+            let Some(&(first, end)) = bands.get(ring).filter(|_| ring < cfg.rings) else {
+                return Err(FrontendError::RingOutOfRange { index: i, ring });
+            };
+            let mut at = first + col;
+            while at < end {
+                let (slot, best) = (idx.get_mut(at as usize), nearest.get_mut(at as usize));
+                if let (Some(slot), Some(best)) = (slot, best) {
+                    // Branch-free: which point wins is data, not a predictable pattern.
+                    // (the compiler turns an `if` back into a branch; masks it cannot).
+                    let mask = u32::from(r2 < *best).wrapping_neg();
+                    *slot = (i as u32 & mask) | (*slot & !mask);
+                    *best = best.min(r2);
                 }
+                at += width;
             }
         }
     }
@@ -185,6 +213,12 @@ fn check(
         });
     }
     Ok(())
+}
+
+/// NaN or infinite, by the exponent bits (a form that vectorises).
+#[inline]
+fn not_finite(v: f32) -> bool {
+    v.to_bits() & 0x7f80_0000 == 0x7f80_0000
 }
 
 #[inline]
