@@ -7,8 +7,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::metrics::RegistrationError;
 use eepnet_core::ransac::{self, RansacConfig};
-use eepnet_core::Pose;
 use eepnet_host::pnp_scene::{self, PnpSet, SceneSpec};
+use eepnet_host::report;
 use serde_json::json;
 
 /// RANSAC settings shared by the pose subcommands.
@@ -79,22 +79,6 @@ pub struct PnpBenchArgs {
     pub ransac: RansacArgs,
 }
 
-fn fmt_pose(p: &Pose) -> String {
-    let m = p.to_row_major_4x4();
-    (0..3)
-        .map(|r| {
-            format!(
-                "  [{:9.5} {:9.5} {:9.5} | {:9.4}]",
-                m[4 * r],
-                m[4 * r + 1],
-                m[4 * r + 2],
-                m[4 * r + 3]
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 /// `eepnet demo`: generate, estimate, report.
 pub fn demo(a: &DemoArgs) -> Result<()> {
     anyhow::ensure!(
@@ -122,10 +106,13 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         a.noise_px,
         a.seed
     );
-    println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(&set.gt));
+    println!(
+        "ground truth (LiDAR -> camera):\n{}",
+        report::fmt_pose(&set.gt)
+    );
     let out = out.context("pose estimation failed")?;
     let e = RegistrationError::between(&set.gt, &out.pose);
-    println!("estimate:\n{}", fmt_pose(&out.pose));
+    println!("estimate:\n{}", report::fmt_pose(&out.pose));
     println!(
         "RRE {:.4} deg (geodesic {:.4} deg), RTE {:.4} m, {} inliers, {} RANSAC iterations, \
          reprojection RMS {:.3} px, {:.2} ms",

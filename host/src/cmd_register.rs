@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use eepnet_core::pipeline::Config;
-use eepnet_core::Pose;
 use eepnet_host::kitti;
 use eepnet_host::register::{run_frame, FeatureSource, FrameOutcome, RunOptions};
+use eepnet_host::report;
 use eepnet_host::workspace::HostWorkspace;
 use serde_json::json;
 
@@ -48,22 +48,6 @@ pub struct RegisterArgs {
     pub json: bool,
 }
 
-fn fmt_pose(p: &Pose) -> String {
-    let m = p.to_row_major_4x4();
-    (0..3)
-        .map(|r| {
-            format!(
-                "  [{:9.5} {:9.5} {:9.5} | {:9.4}]",
-                m[4 * r],
-                m[4 * r + 1],
-                m[4 * r + 2],
-                m[4 * r + 3]
-            )
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 fn print_human(a: &RegisterArgs, o: &FrameOutcome) {
     println!(
         "frame {} of {}, camera P{}",
@@ -93,9 +77,12 @@ fn print_human(a: &RegisterArgs, o: &FrameOutcome) {
         "{} matches, {} correspondences",
         o.matches, o.correspondences
     );
-    println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(&o.gt));
+    println!(
+        "ground truth (LiDAR -> camera):\n{}",
+        report::fmt_pose(&o.gt)
+    );
     if let (Ok(r), Some(e)) = (&o.result, &o.error) {
-        println!("estimate:\n{}", fmt_pose(&r.pose));
+        println!("estimate:\n{}", report::fmt_pose(&r.pose));
         println!(
             "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m, {} inliers, RMS {:.2} px, {} iterations",
             e.rre_deg, e.geodesic_deg, e.rte_m, r.inliers, r.rms_px, r.iterations

@@ -10,4 +10,5 @@ pub mod oracle;
 pub mod picture;
 pub mod pnp_scene;
 pub mod register;
+pub mod report;
 pub mod workspace;
