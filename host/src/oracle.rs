@@ -4,7 +4,8 @@
 //!
 //! Every descriptor is a position code of a point in the camera crop: for crop pixel `q = (u, v)`,
 //! `e(q)_{2k} = cos(w_k . q)`, `e(q)_{2k+1} = sin(w_k . q)` over `C / 2` frequencies with
-//! directions at golden-angle steps and wavelengths log-spaced from 8 to 800 crop pixels,
+//! directions at golden-angle steps and wavelengths log-spaced from 3 to 800 crop pixels (the short ones make the peak
+//! sharp: 3 instead of 8 px took the worst oracle RRE over the 280 real cases from 0.70 to 0.60 deg),
 //! normalised to unit length. Then `e(q) . e(q') = (2 / C) sum_k cos(w_k . (q - q'))`, a kernel
 //! that peaks at `q = q'`, so the matching layer pairs each LiDAR edge point with the camera
 //! edge pixel nearest to where the point truly lands.
@@ -24,7 +25,7 @@ use nalgebra::Vector3;
 use std::sync::{Arc, Mutex};
 
 /// Shortest and longest wavelength of the position code, crop pixels.
-const WAVELENGTHS_PX: (f64, f64) = (8.0, 800.0);
+const WAVELENGTHS_PX: (f64, f64) = (3.0, 800.0);
 /// Gain of the identity projection: `S = GAIN^2 e . e' / sqrt(C)`, so `|S| <= 20` for C = 64.
 const GAIN2: f32 = 160.0;
 

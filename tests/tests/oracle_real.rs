@@ -6,8 +6,8 @@
 //! pairs each LiDAR edge point with the camera edge pixel nearest to its true projection, so the
 //! correspondences carry the map's quantisation (one map column is about 4.4 full-resolution
 //! pixels at KITTI's focal length) and the offset between LiDAR and image edges. Measured over
-//! these 280 cases: clean, median RRE 0.16 deg, worst 0.70 deg, worst RTE 0.13 m; with 50 %
-//! corrupted, median 0.24 deg, worst 1.21 deg, worst RTE 0.22 m. Every case must register.
+//! these 280 cases: clean, median RRE 0.135 deg, worst 0.60 deg, worst RTE 0.12 m; with 50 %
+//! corrupted, median 0.21 deg, worst 0.99 deg, worst RTE 0.24 m. Every case must register.
 
 use std::path::PathBuf;
 
