@@ -66,6 +66,16 @@ impl Config {
         CROP_HEIGHT * CROP_WIDTH
     }
 
+    /// Shared scratch of the wavelet filter and both Sobel passes: `max(H x W, 160 x 512)`.
+    pub const fn scratch_len(&self) -> usize {
+        let (m, c) = (self.map_len(), self.crop_len());
+        if m > c {
+            m
+        } else {
+            c
+        }
+    }
+
     /// `N_r`, the most reflectance edge pixels.
     pub const fn max_reflectance_edges(&self) -> usize {
         self.reflectance_edges.max_pixels
@@ -113,8 +123,9 @@ impl Config {
             self.max_matches(),
         );
         self.max_points * size_of::<u16>()
-            + map * (2 * size_of::<f32>() + size_of::<u32>())
-            + crop * 2 * size_of::<f32>()
+            + map * (size_of::<f32>() + size_of::<u32>())
+            + self.scratch_len() * size_of::<f32>()
+            + crop * size_of::<f32>()
             + (nr + nc) * (size_of::<EdgePixel>() + self.descriptor_dim * size_of::<f32>())
             + self.match_scratch_len() * size_of::<f32>()
             + self.match_index_len() * size_of::<u32>()

@@ -154,12 +154,12 @@ impl Registrar {
         let mut map = ReflectanceMap::new(ws.p.map, h, w)?;
         let mut index = IndexMap::new(ws.p.index, h, w)?;
         let projection = project(sweep.points, ids, &cfg.projection, &mut map, &mut index)?;
-        let wavelet = wavelet_denoise(&mut map, &cfg.wavelet, ws.p.map_scratch)?;
+        let wavelet = wavelet_denoise(&mut map, &cfg.wavelet, ws.p.scratch)?;
         let edges_r = edge_pixels(
             map.grey(),
             Some(&index),
             &cfg.reflectance_edges,
-            ws.p.map_scratch,
+            ws.p.scratch,
             ws.p.edges_r,
         )?;
         ws.n_edges_r = edges_r.selected;
@@ -169,7 +169,7 @@ impl Registrar {
             crop_img.grey(),
             None,
             &cfg.camera_edges,
-            ws.p.crop_scratch,
+            ws.p.scratch,
             ws.p.edges_c,
         )?;
         ws.n_edges_c = edges_c.selected;

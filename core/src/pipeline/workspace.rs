@@ -22,12 +22,10 @@ pub struct WorkspaceParts<'a> {
     pub map: &'a mut [f32],
     /// Index map, pixel -> point, `H x W`.
     pub index: &'a mut [u32],
-    /// Scratch of the wavelet filter and the map's Sobel pass, `H x W`.
-    pub map_scratch: &'a mut [f32],
+    /// Scratch of the wavelet filter and both Sobel passes, [`Config::scratch_len`].
+    pub scratch: &'a mut [f32],
     /// Camera crop (red channel, 160 x 512; CNN input).
     pub crop: &'a mut [f32],
-    /// Scratch of the camera Sobel pass, 160 x 512.
-    pub crop_scratch: &'a mut [f32],
     /// Reflectance edge pixels `O_r`, `N_r`.
     pub edges_r: &'a mut [EdgePixel],
     /// Camera edge pixels `O_c`, `N_c`.
@@ -86,9 +84,8 @@ impl<'a> Workspace<'a> {
         check(p.laser_ids, config.max_points)?;
         check(p.map, map)?;
         check(p.index, map)?;
-        check(p.map_scratch, map)?;
+        check(p.scratch, config.scratch_len())?;
         check(p.crop, crop)?;
-        check(p.crop_scratch, crop)?;
         check(p.edges_r, nr)?;
         check(p.edges_c, nc)?;
         check(p.desc_r, nr * c)?;
@@ -167,13 +164,14 @@ impl<'a> Workspace<'a> {
 
 /// Owned storage for a [`Workspace`] with its capacities in the type, for `static`s.
 ///
-/// The parameters are, in order: points, map pixels, crop pixels, `N_r`, `N_c`, descriptor
+/// The parameters are, in order: points, map pixels, scratch, crop pixels, `N_r`, `N_c`, descriptor
 /// floats per side (`N x C`, the larger side), matching `f32` scratch, matching `u32` scratch,
 /// matches. [`workspace_storage!`](crate::workspace_storage) spells them for a `Config` const.
 #[derive(Debug)]
 pub struct WorkspaceStorage<
     const P: usize,
     const MAP: usize,
+    const SCR: usize,
     const CROP: usize,
     const NR: usize,
     const NC: usize,
@@ -185,9 +183,8 @@ pub struct WorkspaceStorage<
     laser_ids: [u16; P],
     map: [f32; MAP],
     index: [u32; MAP],
-    map_scratch: [f32; MAP],
+    scratch: [f32; SCR],
     crop: [f32; CROP],
-    crop_scratch: [f32; CROP],
     edges_r: [EdgePixel; NR],
     edges_c: [EdgePixel; NC],
     desc_r: [f32; DESC],
@@ -203,6 +200,7 @@ pub struct WorkspaceStorage<
 impl<
         const P: usize,
         const MAP: usize,
+        const SCR: usize,
         const CROP: usize,
         const NR: usize,
         const NC: usize,
@@ -210,7 +208,7 @@ impl<
         const MSF: usize,
         const MSU: usize,
         const M: usize,
-    > WorkspaceStorage<P, MAP, CROP, NR, NC, DESC, MSF, MSU, M>
+    > WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DESC, MSF, MSU, M>
 {
     /// Zeroed storage; `const`, so it can initialise a `static`.
     pub const fn new() -> Self {
@@ -228,9 +226,8 @@ impl<
             laser_ids: [0; P],
             map: [0.0; MAP],
             index: [0; MAP],
-            map_scratch: [0.0; MAP],
+            scratch: [0.0; SCR],
             crop: [0.0; CROP],
-            crop_scratch: [0.0; CROP],
             edges_r: [EDGE; NR],
             edges_c: [EDGE; NC],
             desc_r: [0.0; DESC],
@@ -252,9 +249,8 @@ impl<
                 laser_ids: &mut self.laser_ids,
                 map: &mut self.map,
                 index: &mut self.index,
-                map_scratch: &mut self.map_scratch,
+                scratch: &mut self.scratch,
                 crop: &mut self.crop,
-                crop_scratch: &mut self.crop_scratch,
                 edges_r: &mut self.edges_r,
                 edges_c: &mut self.edges_c,
                 desc_r: &mut self.desc_r,
@@ -273,6 +269,7 @@ impl<
 impl<
         const P: usize,
         const MAP: usize,
+        const SCR: usize,
         const CROP: usize,
         const NR: usize,
         const NC: usize,
@@ -280,7 +277,7 @@ impl<
         const MSF: usize,
         const MSU: usize,
         const M: usize,
-    > Default for WorkspaceStorage<P, MAP, CROP, NR, NC, DESC, MSF, MSU, M>
+    > Default for WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DESC, MSF, MSU, M>
 {
     fn default() -> Self {
         Self::new()
@@ -295,6 +292,7 @@ macro_rules! workspace_storage {
         $crate::pipeline::WorkspaceStorage<
             { $cfg.max_points },
             { $cfg.map_len() },
+            { $cfg.scratch_len() },
             { $cfg.crop_len() },
             { $cfg.max_reflectance_edges() },
             { $cfg.max_camera_edges() },
@@ -370,9 +368,9 @@ mod tests {
             real >= counted && real <= counted + 16 * 8,
             "{real} vs {counted}"
         );
-        // The production configuration: about 5.2 MB (the matcher's scratch depends slightly
+        // The production configuration: about 4.9 MB (the matcher's scratch depends slightly
         // on the tile width the build's target features pick).
         let kitti = Config::KITTI.workspace_bytes();
-        assert!((5_000_000..5_400_000).contains(&kitti), "{kitti}");
+        assert!((4_700_000..5_100_000).contains(&kitti), "{kitti}");
     }
 }
