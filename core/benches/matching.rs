@@ -16,22 +16,10 @@ use eepnet_core::matching::{scratch_f32_len, scratch_u32_len, weights_len, Match
 const N: usize = 3000;
 const C: usize = 64;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn sym(&mut self) -> f32 {
-        ((self.next() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    }
-}
+type Rng = eepnet_core::rng::SplitMix64;
 
 fn unit_rows(rng: &mut Rng, n: usize) -> Vec<f32> {
-    let mut d: Vec<f32> = (0..n * C).map(|_| rng.sym()).collect();
+    let mut d: Vec<f32> = (0..n * C).map(|_| rng.symmetric_f32()).collect();
     for row in d.chunks_exact_mut(C) {
         let s = row.iter().map(|v| v * v).sum::<f32>().sqrt();
         row.iter_mut().for_each(|v| *v /= s);
@@ -40,16 +28,18 @@ fn unit_rows(rng: &mut Rng, n: usize) -> Vec<f32> {
 }
 
 fn bench(c: &mut Criterion) {
-    let mut rng = Rng(42);
+    let mut rng = Rng::new(42);
     let a = (3.0 / C as f32).sqrt();
-    let w: Vec<f32> = (0..weights_len(C)).map(|_| 3.0 * a * rng.sym()).collect();
+    let w: Vec<f32> = (0..weights_len(C))
+        .map(|_| 3.0 * a * rng.symmetric_f32())
+        .collect();
     let w_big: Vec<f32> = w.iter().map(|v| v * 30.0).collect();
     let d_r = unit_rows(&mut rng, N);
     let d_c = unit_rows(&mut rng, N);
     let mut d_m = d_c.clone();
     for j in 0..N / 2 {
         for k in 0..C {
-            d_m[j * C + k] = d_r[((j * 7) % N) * C + k] + 0.1 * rng.sym();
+            d_m[j * C + k] = d_r[((j * 7) % N) * C + k] + 0.1 * rng.symmetric_f32();
         }
     }
     let mut scratch = vec![0.0f32; scratch_f32_len(N, N, C)];

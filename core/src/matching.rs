@@ -951,25 +951,13 @@ mod tests {
     use std::vec;
     use std::vec::Vec;
 
-    /// SplitMix64, local so the tests do not depend on another module's stream.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        /// Uniform in [-1, 1).
-        fn sym(&mut self) -> f32 {
-            ((self.next() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        }
-    }
+    type Rng = crate::rng::SplitMix64;
 
     fn weights(rng: &mut Rng, c: usize, gain: f32) -> Vec<f32> {
         let a = gain * libm::sqrtf(3.0 / c as f32);
-        (0..weights_len(c)).map(|_| a * rng.sym()).collect()
+        (0..weights_len(c))
+            .map(|_| a * rng.symmetric_f32())
+            .collect()
     }
 
     fn normalise(d: &mut [f32], c: usize) {
@@ -982,13 +970,13 @@ mod tests {
     /// `n_r` random unit descriptors and `n_c` camera descriptors, the first half of which are
     /// noisy copies of reflectance descriptors (so there are true matches).
     fn descriptors(rng: &mut Rng, n_r: usize, n_c: usize, c: usize) -> (Vec<f32>, Vec<f32>) {
-        let mut d_r: Vec<f32> = (0..n_r * c).map(|_| rng.sym()).collect();
+        let mut d_r: Vec<f32> = (0..n_r * c).map(|_| rng.symmetric_f32()).collect();
         normalise(&mut d_r, c);
-        let mut d_c: Vec<f32> = (0..n_c * c).map(|_| rng.sym()).collect();
+        let mut d_c: Vec<f32> = (0..n_c * c).map(|_| rng.symmetric_f32()).collect();
         for j in 0..n_c.min(n_r) / 2 {
             let i = (j * 7 + 3) % n_r;
             for k in 0..c {
-                d_c[j * c + k] = d_r[i * c + k] + 0.2 * rng.sym();
+                d_c[j * c + k] = d_r[i * c + k] + 0.2 * rng.symmetric_f32();
             }
         }
         normalise(&mut d_c, c);
@@ -1100,7 +1088,7 @@ mod tests {
 
     #[test]
     fn matches_reference_on_random_inputs() {
-        let mut rng = Rng(1);
+        let mut rng = Rng::new(1);
         let mut total = 0;
         for &(n_r, n_c, c) in &[
             (37, 53, 16),
@@ -1122,7 +1110,7 @@ mod tests {
     fn matches_reference_with_large_scores_online_path() {
         // Gain 40 makes |S| reach hundreds: the direct path is not allowed and the online
         // normaliser runs for Auto too.
-        let mut rng = Rng(2);
+        let mut rng = Rng::new(2);
         let c = 32;
         let w = weights(&mut rng, c, 40.0);
         let layer = MatchingLayer::new(c, &w).unwrap();
@@ -1132,7 +1120,7 @@ mod tests {
 
     #[test]
     fn ties_go_to_the_lowest_index() {
-        let mut rng = Rng(3);
+        let mut rng = Rng::new(3);
         let c = 8;
         // One projection for both sides (LightGlue's sharing), so a copied descriptor scores
         // its own norm squared.
@@ -1170,7 +1158,7 @@ mod tests {
 
     #[test]
     fn one_element_and_empty_sides() {
-        let mut rng = Rng(4);
+        let mut rng = Rng::new(4);
         let c = 12;
         let w = weights(&mut rng, c, 3.0);
         let layer = MatchingLayer::new(c, &w).unwrap();
@@ -1219,7 +1207,7 @@ mod tests {
 
     #[test]
     fn lightglue_threshold_filters_like_the_reference() {
-        let mut rng = Rng(5);
+        let mut rng = Rng::new(5);
         let c = 16;
         let mut w = weights(&mut rng, c, 8.0);
         // Confident matchability on both sides (b_z = 4), so some scores pass 0.1.

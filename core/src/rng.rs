@@ -36,6 +36,12 @@ impl SplitMix64 {
         lo + (hi - lo) * self.next_f64()
     }
 
+    /// A uniform `f32` in `[-1, 1)` from the top 24 bits (test and benchmark inputs).
+    #[inline]
+    pub fn symmetric_f32(&mut self) -> f32 {
+        ((self.next_u64() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+
     /// A uniform integer in `[0, n)` (Lemire's multiply-shift; `n = 0` gives 0).
     #[inline]
     pub fn below(&mut self, n: usize) -> usize {

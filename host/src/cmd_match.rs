@@ -63,20 +63,7 @@ struct Inputs {
     d_c: Vec<f32>,
 }
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [-1, 1).
-    fn sym(&mut self) -> f32 {
-        ((self.next() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    }
-}
+type Rng = eepnet_core::rng::SplitMix64;
 
 fn normalise(d: &mut [f32], c: usize) {
     for row in d.chunks_exact_mut(c) {
@@ -90,17 +77,19 @@ fn generate(a: &MatchBenchArgs) -> Result<Inputs> {
     if c == 0 {
         bail!("--dim must be positive");
     }
-    let mut rng = Rng(a.seed);
+    let mut rng = Rng::new(a.seed);
     let amp = a.gain * (3.0 / c as f32).sqrt();
-    let weights = (0..weights_len(c)).map(|_| amp * rng.sym()).collect();
-    let mut d_r: Vec<f32> = (0..n_r * c).map(|_| rng.sym()).collect();
+    let weights = (0..weights_len(c))
+        .map(|_| amp * rng.symmetric_f32())
+        .collect();
+    let mut d_r: Vec<f32> = (0..n_r * c).map(|_| rng.symmetric_f32()).collect();
     normalise(&mut d_r, c);
-    let mut d_c: Vec<f32> = (0..n_c * c).map(|_| rng.sym()).collect();
+    let mut d_c: Vec<f32> = (0..n_c * c).map(|_| rng.symmetric_f32()).collect();
     let copies = ((n_c as f64 * a.matched_share.clamp(0.0, 1.0)) as usize).min(n_r);
     for j in 0..copies {
         let i = (j.wrapping_mul(7919) + 13) % n_r.max(1);
         for k in 0..c {
-            d_c[j * c + k] = d_r[i * c + k] + 0.1 * rng.sym();
+            d_c[j * c + k] = d_r[i * c + k] + 0.1 * rng.symmetric_f32();
         }
     }
     normalise(&mut d_c, c);

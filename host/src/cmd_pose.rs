@@ -15,19 +15,19 @@ use serde_json::json;
 #[derive(Args, Debug, Clone)]
 pub struct RansacArgs {
     /// Inlier threshold on the reprojection error, pixels (the paper's 6).
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.threshold_px)]
     pub threshold_px: f64,
     /// RANSAC confidence that one sample was all inliers.
-    #[arg(long, default_value_t = 0.99)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.confidence)]
     pub confidence: f64,
     /// Iteration cap (OpenCV's default is 100).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations)]
     pub max_iterations: u32,
     /// Skip the refit and Levenberg-Marquardt refinement on the inliers.
     #[arg(long)]
     pub no_refine: bool,
     /// RANSAC seed.
-    #[arg(long, default_value_t = 0x00EE_F0E7)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.seed)]
     pub ransac_seed: u64,
 }
 
@@ -133,26 +133,27 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
 
 fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::Value {
     let mut mask = vec![false; set.corr.len()];
-    let mut times = Vec::with_capacity(repeats);
-    let mut result = None;
-    for _ in 0..repeats.max(1) {
+    let mut times = Vec::with_capacity(repeats.max(1));
+    let mut solve = || {
         let t0 = Instant::now();
         let r = ransac::estimate(&set.corr, &set.intrinsics, cfg, &mut mask);
         times.push(t0.elapsed().as_secs_f64() * 1e3);
-        result = Some(r);
+        r
+    };
+    let mut result = solve();
+    for _ in 1..repeats {
+        result = solve();
     }
     times.sort_by(f64::total_cmp);
     let ms = times[times.len() / 2];
     match result {
-        Some(Ok(o)) => {
+        Ok(o) => {
             let e = RegistrationError::between(&set.gt, &o.pose);
             json!({"ms": ms, "ok": true, "rre_deg": e.rre_deg, "rte_m": e.rte_m,
                    "geodesic_deg": e.geodesic_deg, "inliers": o.inliers,
                    "iterations": o.iterations, "accurate": e.is_accurate()})
         }
-        Some(Err(err)) => json!({"ms": ms, "ok": false, "error": err.to_string(),
-                                 "accurate": false}),
-        None => json!({"ms": ms, "ok": false, "accurate": false}),
+        Err(err) => json!({"ms": ms, "ok": false, "error": err.to_string(), "accurate": false}),
     }
 }
 

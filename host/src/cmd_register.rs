@@ -41,7 +41,7 @@ pub struct RegisterArgs {
     #[arg(long)]
     pub corrupt_matches: Option<f64>,
     /// RANSAC inlier threshold, full-resolution pixels.
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
     pub threshold_px: f64,
     /// Print one JSON object as the last line.
     #[arg(long)]

@@ -75,9 +75,11 @@ fn bad_input_is_a_clear_error() {
 fn impossible_scene_fails_with_a_typed_reason() {
     let out = eepnet(&["demo", "--inlier-ratio", "0", "--max-iterations", "50"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    // Either no consensus, or (by chance alignment) a pose; never a crash.
-    assert!(
-        out.status.success() || err.contains("pose estimation failed"),
-        "{err}"
-    );
+    // Either no consensus (exit 1 with the reason), or by chance alignment a pose (exit 0);
+    // never a panic (exit 101) or a signal.
+    match out.status.code() {
+        Some(0) => {}
+        Some(1) => assert!(err.contains("pose estimation failed: "), "{err}"),
+        other => panic!("unexpected exit {other:?}: {err}"),
+    }
 }
