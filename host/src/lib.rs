@@ -4,8 +4,11 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod trainset;
 pub mod frontend_run;
 pub mod kitti;
+pub mod network;
+pub mod npz;
 pub mod oracle;
 pub mod picture;
 pub mod pnp_scene;

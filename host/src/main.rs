@@ -2,8 +2,10 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_dataset;
 mod cmd_inspect;
 mod cmd_match;
+mod cmd_network;
 mod cmd_pose;
 mod cmd_register;
 
@@ -25,6 +27,10 @@ enum Command {
     PnpBench(cmd_pose::PnpBenchArgs),
     /// Run the front end on one KITTI frame: pictures of every stage and a JSON summary.
     Inspect(cmd_inspect::InspectArgs),
+    /// Turn frames (synthetic or real) into perturbed, preprocessed, labelled training shards (.npz).
+    Dataset(cmd_dataset::DatasetArgs),
+    /// Run the CNN (tract) on raw inputs: writes the dense descriptors and prints timings as JSON.
+    Features(cmd_network::FeaturesArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
     MatchBench(cmd_match::MatchBenchArgs),
 }
@@ -37,6 +43,8 @@ fn main() -> std::process::ExitCode {
         Command::Register(a) => cmd_register::register(&a),
         Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
+        Command::Dataset(a) => cmd_dataset::dataset(&a),
+        Command::Features(a) => cmd_network::features(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

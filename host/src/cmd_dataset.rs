@@ -1,0 +1,142 @@
+//! `eepnet dataset`: frames -> perturbed, preprocessed, labelled training shards.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, ensure, Context, Result};
+use clap::Args;
+use eepnet_core::pipeline::{Config, Registrar};
+use eepnet_host::trainset::{build_sample, sample_seed, write_shard, Manifest, Sample, LABEL_RADIUS_PX};
+use eepnet_host::kitti;
+use eepnet_host::workspace::HostWorkspace;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+/// Arguments of `eepnet dataset`.
+#[derive(Args, Debug)]
+pub struct DatasetArgs {
+    /// Frames in the KITTI object layout (velodyne/, image_2/, calib/): synthetic or real.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output directory (created; must not already hold a dataset).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seeded perturbations per frame (the paper's protocol: yaw in [0, 2pi), x, y in [-10, 10] m).
+    #[arg(long, default_value_t = 4)]
+    pub perturbations: usize,
+    /// Dataset seed; every sample's perturbation seed derives from it and is in the manifest.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Colour camera: 2 (left, P2) or 3 (right, P3).
+    #[arg(long, default_value_t = 2)]
+    pub camera: usize,
+    /// Samples per shard file.
+    #[arg(long, default_value_t = 64)]
+    pub shard_size: usize,
+    /// Use only the first N frames (sorted by id).
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+}
+
+/// Runs `eepnet dataset`.
+pub fn dataset(a: &DatasetArgs) -> Result<()> {
+    ensure!(a.perturbations > 0, "--perturbations must be at least 1");
+    ensure!(a.shard_size > 0, "--shard-size must be at least 1");
+    let mut ids = kitti::frame_ids(&a.data)?;
+    if let Some(m) = a.max_frames {
+        ids.truncate(m);
+    }
+    if ids.is_empty() {
+        bail!("{}: no frames (velodyne/*.bin)", a.data.display());
+    }
+    let manifest_path = a.out.join("manifest.json");
+    if manifest_path.exists() {
+        bail!(
+            "{} already holds a dataset; choose another --out or remove it",
+            a.out.display()
+        );
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let cfg = Config::KITTI;
+    let registrar = Registrar::new(cfg).context("pipeline configuration")?;
+    let total = ids.len() * a.perturbations;
+    eprintln!(
+        "building {total} samples ({} frames x {} perturbations, seed {}) from {} into {}",
+        ids.len(),
+        a.perturbations,
+        a.seed,
+        a.data.display(),
+        a.out.display()
+    );
+    let bar = ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {per_sec}, eta {eta}")
+            .expect("static template"),
+    );
+    let t0 = Instant::now();
+    let mut manifest = Manifest {
+        format: "eepnet-dataset-1",
+        source: a.data.display().to_string(),
+        camera: a.camera,
+        seed: a.seed,
+        perturbations: a.perturbations,
+        max_edges: cfg.max_reflectance_edges().max(cfg.max_camera_edges()),
+        map: [cfg.projection.height, cfg.projection.width],
+        crop: [eepnet_core::frontend::CROP_HEIGHT, eepnet_core::frontend::CROP_WIDTH],
+        label_radius_px: LABEL_RADIUS_PX,
+        shards: Vec::new(),
+        samples: Vec::new(),
+    };
+    let frames_per_chunk = a.shard_size.div_ceil(a.perturbations).max(1);
+    let mut pending: Vec<Sample> = Vec::new();
+    let indexed: Vec<(usize, &String)> = ids.iter().enumerate().collect();
+    for chunk in indexed.chunks(frames_per_chunk) {
+        let made: Vec<Vec<Sample>> = chunk
+            .par_iter()
+            .map_init(
+                || HostWorkspace::new(&cfg),
+                |ws, &(fi, id)| -> Result<Vec<Sample>> {
+                    let frame = kitti::load_frame(&a.data, id)?;
+                    let out = (0..a.perturbations)
+                        .map(|k| {
+                            build_sample(&frame, a.camera, sample_seed(a.seed, fi, k), &registrar, ws)
+                        })
+                        .collect::<Result<Vec<_>>>()?;
+                    bar.inc(a.perturbations as u64);
+                    Ok(out)
+                },
+            )
+            .collect::<Result<_>>()?;
+        pending.extend(made.into_iter().flatten());
+        while pending.len() >= a.shard_size {
+            let rest = pending.split_off(a.shard_size);
+            flush(&a.out, &mut manifest, &pending, &cfg)?;
+            pending = rest;
+        }
+    }
+    if !pending.is_empty() {
+        flush(&a.out, &mut manifest, &pending, &cfg)?;
+    }
+    bar.finish_and_clear();
+    let positives: usize = manifest.samples.iter().map(|s| s.positives).sum();
+    let lidar: usize = manifest.samples.iter().map(|s| s.n_r).sum();
+    let text = serde_json::to_string_pretty(&manifest)?;
+    std::fs::write(&manifest_path, text)
+        .with_context(|| format!("writing {}", manifest_path.display()))?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "wrote {} samples in {} shards to {} in {secs:.1} s ({:.1} samples/s); {:.1} % of LiDAR edges have a true pair",
+        manifest.samples.len(),
+        manifest.shards.len(),
+        a.out.display(),
+        manifest.samples.len() as f64 / secs,
+        100.0 * positives as f64 / lidar.max(1) as f64
+    );
+    Ok(())
+}
+
+fn flush(out: &std::path::Path, m: &mut Manifest, samples: &[Sample], cfg: &Config) -> Result<()> {
+    let (name, lines) = write_shard(out, m.shards.len(), samples, cfg)?;
+    m.shards.push(name);
+    m.samples.extend(lines);
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! `eepnet features`: run the CNN (tract) on raw inputs, write raw outputs, time it.
+//!
+//! Used by the tract-vs-PyTorch parity test (`train/tests/test_parity.py`) and by
+//! `bench/tract_vs_onnxruntime.py`. Inputs and outputs are little-endian `f32` files in C order:
+//! `--camera` `160 x 512`, `--reflectance` `64 x 1024` (zeros when omitted);
+//! `OUT.camera.f32` `C x 40 x 128` and `OUT.reflectance.f32` `C x 16 x 256`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{ensure, Context, Result};
+use clap::Args;
+use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::pipeline::Config;
+use eepnet_host::network::{default_model_path, Network};
+use serde_json::json;
+
+/// Arguments of `eepnet features`.
+#[derive(Args, Debug)]
+pub struct FeaturesArgs {
+    /// ONNX model (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Camera crop, raw little-endian f32, 160 x 512.
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// Reflectance map, raw little-endian f32, 64 x 1024.
+    #[arg(long)]
+    pub reflectance: Option<PathBuf>,
+    /// Write OUT.camera.f32 and OUT.reflectance.f32.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Timed runs after one warm-up.
+    #[arg(long, default_value_t = 1)]
+    pub repeats: usize,
+}
+
+fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
+    let b = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    ensure!(
+        b.len() == 4 * n,
+        "{}: {} bytes, expected {} ({} f32)",
+        path.display(),
+        b.len(),
+        4 * n,
+        n
+    );
+    Ok(b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+fn write_f32(path: &Path, v: &[f32]) -> Result<()> {
+    let b: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(path, b).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Runs `eepnet features`.
+pub fn features(a: &FeaturesArgs) -> Result<()> {
+    let cfg = Config::KITTI;
+    let (mh, mw) = (cfg.projection.height, cfg.projection.width);
+    let path = a.model.clone().unwrap_or_else(default_model_path);
+    let t = Instant::now();
+    let net = Network::load(&path, mh, mw)?;
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let cam = match &a.camera {
+        Some(p) => read_f32(p, CROP_HEIGHT * CROP_WIDTH)?,
+        None => vec![0.0; CROP_HEIGHT * CROP_WIDTH],
+    };
+    let refl = match &a.reflectance {
+        Some(p) => read_f32(p, mh * mw)?,
+        None => vec![0.0; mh * mw],
+    };
+    let mut out = net.run(&cam, &refl)?;
+    let mut times = Vec::with_capacity(a.repeats);
+    for _ in 0..a.repeats {
+        let t = Instant::now();
+        out = net.run(&cam, &refl)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    if let Some(o) = &a.out {
+        let with = |ext: &str| PathBuf::from(format!("{}.{ext}", o.display()));
+        write_f32(&with("camera.f32"), &out.camera)?;
+        write_f32(&with("reflectance.f32"), &out.reflectance)?;
+    }
+    println!(
+        "{}",
+        json!({
+            "model": path.display().to_string(),
+            "config": net.config,
+            "dim": net.dim(),
+            "camera_shape": [out.camera_shape.0, out.camera_shape.1],
+            "reflectance_shape": [out.reflectance_shape.0, out.reflectance_shape.1],
+            "load_ms": load_ms,
+            "ms_min": times.first(),
+            "ms_median": times.get(times.len() / 2),
+        })
+    );
+    Ok(())
+}

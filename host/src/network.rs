@@ -1,0 +1,236 @@
+//! The CNN (paper 3.2.2-3.2.3) from ONNX with tract: the shipped model's dense descriptors, and
+//! the matching layer's weights stored beside them in the same file.
+//!
+//! The file (written by `train/export.py`) has two inputs, `camera` `1 x 1 x 160 x 512` and
+//! `reflectance` `1 x 1 x 64 x 1024` (the core's crop and reflectance map, `0..255`), and two
+//! outputs, `desc_camera` `1 x C x 40 x 128` and `desc_reflectance` `1 x C x 16 x 256` (stride
+//! 4). The matching weights are the float initializer [`WEIGHTS_INITIALIZER`] in the core's
+//! layout (`eepnet_core::matching::weights_len`). The model is optimised once for these fixed
+//! shapes at load time; [`Network::run`] is then safe to call from several threads at once.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, ensure, Context, Result};
+use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::matching::weights_len;
+use tract_onnx::pb::ModelProto;
+use tract_onnx::prelude::*;
+
+/// Name of the initializer that carries the matching layer's weights.
+pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
+
+/// The shipped model, relative to the workspace root.
+pub const DEFAULT_MODEL: &str = "models/eepnet-tiny.onnx";
+
+/// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
+/// binary was built from.
+pub fn default_model_path() -> PathBuf {
+    if let Some(p) = std::env::var_os("EEPNET_MODEL") {
+        return PathBuf::from(p);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(DEFAULT_MODEL)
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// One loaded, optimised feature extractor.
+#[derive(Debug, Clone)]
+pub struct Network {
+    plan: Plan,
+    weights: Vec<f32>,
+    dim: usize,
+    /// Input pixels per feature cell.
+    pub stride: usize,
+    /// Training config name from the file's metadata (`eepnet.config`), if present.
+    pub config: String,
+    /// Map (height, width) of the reflectance input.
+    pub map_shape: (usize, usize),
+    path: PathBuf,
+}
+
+/// Dense descriptor maps of one frame, channel-major (`C x H x W`).
+#[derive(Debug, Clone)]
+pub struct DenseMaps {
+    /// Camera branch, `C x 40 x 128`.
+    pub camera: Vec<f32>,
+    /// Reflectance branch, `C x 16 x 256`.
+    pub reflectance: Vec<f32>,
+    /// Camera map (height, width).
+    pub camera_shape: (usize, usize),
+    /// Reflectance map (height, width).
+    pub reflectance_shape: (usize, usize),
+}
+
+fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
+    let graph = proto.graph.as_ref().context("no graph")?;
+    let t = graph
+        .initializer
+        .iter()
+        .find(|t| t.name == WEIGHTS_INITIALIZER)
+        .with_context(|| format!("no initializer {WEIGHTS_INITIALIZER} (matching weights)"))?;
+    let w: Vec<f32> = if !t.raw_data.is_empty() {
+        ensure!(t.raw_data.len() % 4 == 0, "{WEIGHTS_INITIALIZER}: bad length");
+        t.raw_data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    } else {
+        t.float_data.clone()
+    };
+    ensure!(
+        w.iter().all(|v| v.is_finite()),
+        "{WEIGHTS_INITIALIZER} holds non-finite values"
+    );
+    Ok(w)
+}
+
+fn metadata(proto: &ModelProto, key: &str) -> Option<String> {
+    proto
+        .metadata_props
+        .iter()
+        .find(|p| p.key == key)
+        .map(|p| p.value.clone())
+}
+
+impl Network {
+    /// Loads and optimises `path` for a `map_height x map_width` reflectance map. Errors name the
+    /// file: not ONNX, wrong input or output shapes, missing matching weights.
+    pub fn load(path: &Path, map_height: usize, map_width: usize) -> Result<Self> {
+        let ctx = || format!("model {}", path.display());
+        let onnx = tract_onnx::onnx();
+        let proto = onnx
+            .proto_model_for_path(path)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
+        let weights = matching_weights(&proto).with_context(ctx)?;
+        let stride: usize = metadata(&proto, "eepnet.stride")
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(4);
+        let config = metadata(&proto, "eepnet.config").unwrap_or_else(|| "unknown".into());
+        let model = onnx
+            .model_for_proto_model(&proto)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(ctx)?;
+        ensure!(
+            model.inputs.len() == 2 && model.outputs.len() == 2,
+            "{}: expected 2 inputs (camera, reflectance) and 2 outputs, found {} and {}",
+            path.display(),
+            model.inputs.len(),
+            model.outputs.len()
+        );
+        let model = model
+            .with_input_fact(0, f32::fact([1, 1, CROP_HEIGHT, CROP_WIDTH]).into())
+            .and_then(|m| m.with_input_fact(1, f32::fact([1, 1, map_height, map_width]).into()))
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(|| {
+                format!(
+                    "{}: cannot run with inputs 1x1x{CROP_HEIGHT}x{CROP_WIDTH} and 1x1x{map_height}x{map_width}",
+                    path.display()
+                )
+            })?;
+        let mut net = Self {
+            plan: model,
+            weights,
+            dim: 0,
+            stride,
+            config,
+            map_shape: (map_height, map_width),
+            path: path.to_path_buf(),
+        };
+        let probe = net.run_raw(
+            &vec![0.0; CROP_HEIGHT * CROP_WIDTH],
+            &vec![0.0; map_height * map_width],
+        )?;
+        net.dim = probe.0;
+        let want = [
+            (CROP_HEIGHT / stride, CROP_WIDTH / stride),
+            (map_height / stride, map_width / stride),
+        ];
+        if [probe.1.camera_shape, probe.1.reflectance_shape] != want {
+            bail!(
+                "{}: outputs are {:?} and {:?}, expected {:?} and {:?} at stride {stride}",
+                path.display(),
+                probe.1.camera_shape,
+                probe.1.reflectance_shape,
+                want[0],
+                want[1]
+            );
+        }
+        ensure!(
+            net.weights.len() == weights_len(net.dim),
+            "{}: {WEIGHTS_INITIALIZER} has {} values, a {}-d matching layer needs {}",
+            path.display(),
+            net.weights.len(),
+            net.dim,
+            weights_len(net.dim)
+        );
+        Ok(net)
+    }
+
+    /// Descriptor width `C`.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The matching layer's weights, core layout.
+    pub fn matching_weights(&self) -> &[f32] {
+        &self.weights
+    }
+
+    /// The file this came from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs the CNN on the core's camera crop (`160 x 512`) and reflectance map.
+    pub fn run(&self, camera: &[f32], reflectance: &[f32]) -> Result<DenseMaps> {
+        Ok(self.run_raw(camera, reflectance)?.1)
+    }
+
+    fn run_raw(&self, camera: &[f32], reflectance: &[f32]) -> Result<(usize, DenseMaps)> {
+        let (mh, mw) = self.map_shape;
+        let cam = Tensor::from_shape(&[1, 1, CROP_HEIGHT, CROP_WIDTH], camera)
+            .map_err(|e| anyhow::anyhow!("camera input: {e}"))?;
+        let refl = Tensor::from_shape(&[1, 1, mh, mw], reflectance)
+            .map_err(|e| anyhow::anyhow!("reflectance input: {e}"))?;
+        let out = self
+            .plan
+            .run(tvec!(cam.into(), refl.into()))
+            .map_err(|e| anyhow::anyhow!("{}: inference failed: {e:?}", self.path.display()))?;
+        let shape = |t: &TValue| -> Result<(usize, usize, usize)> {
+            let s = t.shape();
+            ensure!(
+                s.len() == 4 && s[0] == 1,
+                "{}: output shape {s:?}, expected 1 x C x H x W",
+                self.path.display()
+            );
+            Ok((s[1], s[2], s[3]))
+        };
+        let (cc, ch, cw) = shape(&out[0])?;
+        let (rc, rh, rw) = shape(&out[1])?;
+        ensure!(
+            cc == rc,
+            "{}: descriptor widths differ ({cc} and {rc})",
+            self.path.display()
+        );
+        let data = |t: &TValue| -> Result<Vec<f32>> {
+            Ok(t.as_slice::<f32>()
+                .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?
+                .to_vec())
+        };
+        Ok((
+            cc,
+            DenseMaps {
+                camera: data(&out[0])?,
+                reflectance: data(&out[1])?,
+                camera_shape: (ch, cw),
+                reflectance_shape: (rh, rw),
+            },
+        ))
+    }
+}

@@ -1,0 +1,251 @@
+"""The feature extractor (paper 3.2.2-3.2.3, NOTES.md) and the matching layer (paper 3.3).
+
+Two branches with separate weights, one input channel each: a ResNet encoder trained from
+scratch, a U-Net decoder with bilinear x2 upsampling down to stride 4 and 64 channels, each
+pixel fused with the other branch's global vector (average pool of the last stage), then 1x1
+convolutions to 64 and L2 normalisation.
+
+The fusion is written as `conv1x1(local) + linear(global)` broadcast-added, which is exactly
+`conv1x1(concat(local, broadcast(global)))` with the weight split in two, but exports to ONNX
+without an Expand feeding a convolution (tract 0.23.10 fails on that in `into_optimized`).
+
+Inputs are the core's outputs as stored in the shards: the camera crop (1 x 160 x 512) and the
+reflectance map (1 x 64 x 1024), both 0..255; the network divides by 255 itself.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+    """Depth and width of one branch; `paper` is the paper's (ResNet34, 512-d global)."""
+
+    name: str
+    blocks: tuple[int, int, int, int]
+    widths: tuple[int, int, int, int]
+    stem: int
+    head: int
+    dec: int = 64
+    dim: int = 64
+
+
+CONFIGS = {
+    "paper": NetConfig("paper", (3, 4, 6, 3), (64, 128, 256, 512), 64, 256, 64),
+    "small": NetConfig("small", (2, 2, 2, 2), (32, 64, 128, 256), 32, 128, 48),
+    "tiny": NetConfig("tiny", (1, 1, 1, 1), (24, 48, 96, 192), 24, 96, 32),
+    "micro": NetConfig("micro", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24),
+}
+
+
+class BasicBlock(nn.Module):
+    """ResNet basic block (two 3x3 convolutions with batch norm and a residual)."""
+
+    def __init__(self, cin: int, cout: int, stride: int):
+        super().__init__()
+        self.c1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.b1 = nn.BatchNorm2d(cout)
+        self.c2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.b2 = nn.BatchNorm2d(cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout)
+            )
+
+    def forward(self, x):
+        y = F.relu(self.b1(self.c1(x)))
+        y = self.b2(self.c2(y))
+        return F.relu(y + (x if self.down is None else self.down(x)))
+
+
+def conv_bn_relu(cin: int, cout: int, k: int = 3) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, k, 1, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
+
+
+class Branch(nn.Module):
+    """One modality: encoder (stride 4..32), decoder to stride 4, global vector."""
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        w = cfg.widths
+        self.stem = nn.Sequential(
+            nn.Conv2d(1, cfg.stem, 7, 2, 3, bias=False),
+            nn.BatchNorm2d(cfg.stem),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2, 1),
+        )
+        layers, cin = [], cfg.stem
+        for i, (n, cout) in enumerate(zip(cfg.blocks, w)):
+            stride = 1 if i == 0 else 2
+            blocks = [BasicBlock(cin, cout, stride)] + [BasicBlock(cout, cout, 1) for _ in range(n - 1)]
+            layers.append(nn.Sequential(*blocks))
+            cin = cout
+        self.layers = nn.ModuleList(layers)
+        d = cfg.dec
+        self.lat = nn.ModuleList([nn.Conv2d(c, d, 1) for c in w])
+        self.smooth = nn.ModuleList([conv_bn_relu(d, d) for _ in range(3)])
+
+    def forward(self, x):
+        feats = []
+        x = self.stem(x)
+        for layer in self.layers:
+            x = layer(x)
+            feats.append(x)
+        glob = feats[-1].mean(dim=(2, 3))
+        y = self.lat[3](feats[3])
+        for i in (2, 1, 0):
+            # x2 exactly at the shipped shapes (160 x 512 and 64 x 1024 are multiples of 32).
+            y = F.interpolate(y, scale_factor=2.0, mode="bilinear", align_corners=False)
+            y = self.smooth[i](y + self.lat[i](feats[i]))
+        return y, glob
+
+
+class FusionHead(nn.Module):
+    """`relu(conv1x1([local, global]))` as `conv(local) + linear(global)`, then 1x1 convs, L2."""
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        self.local = nn.Conv2d(cfg.dec, cfg.head, 1)
+        self.glob = nn.Linear(cfg.widths[-1], cfg.head, bias=False)
+        self.c2 = nn.Conv2d(cfg.head, cfg.dim, 1)
+        self.c3 = nn.Conv2d(cfg.dim, cfg.dim, 1)
+
+    def forward(self, local, other_global):
+        y = self.local(local) + self.glob(other_global)[:, :, None, None]
+        y = self.c3(F.relu(self.c2(F.relu(y))))
+        return y / torch.sqrt((y * y).sum(dim=1, keepdim=True) + 1e-12)
+
+
+class FeatureNet(nn.Module):
+    """Camera crop and reflectance map -> dense 64-d descriptor maps at stride 4."""
+
+    STRIDE = 4
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.cam = Branch(cfg)
+        self.refl = Branch(cfg)
+        self.cam_head = FusionHead(cfg)
+        self.refl_head = FusionHead(cfg)
+
+    def forward(self, camera, reflectance):
+        c, gc = self.cam(camera * (1.0 / 255.0))
+        r, gr = self.refl(reflectance * (1.0 / 255.0))
+        return self.cam_head(c, gr), self.refl_head(r, gc)
+
+
+def sample_descriptors(dense: torch.Tensor, px: torch.Tensor, stride: int) -> torch.Tensor:
+    """Bilinear, L2-normalised descriptors at input pixels, as the core's `sample_descriptors`.
+
+    `dense` B x C x Hf x Wf, `px` B x N x 2 (u, v) input pixels. Feature position
+    `x = (u + 0.5) / s - 0.5` clamped to the map: `grid_sample` with `align_corners=False`,
+    `padding_mode="border"` and `g = 2 (u + 0.5) / (s Wf) - 1` is exactly that.
+    """
+    _, _, hf, wf = dense.shape
+    gx = 2.0 * (px[..., 0] + 0.5) / (stride * wf) - 1.0
+    gy = 2.0 * (px[..., 1] + 0.5) / (stride * hf) - 1.0
+    grid = torch.stack([gx, gy], dim=-1)[:, :, None, :]
+    d = F.grid_sample(dense, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    d = d[..., 0].transpose(1, 2)
+    n2 = (d * d).sum(-1, keepdim=True)
+    return torch.where(n2 > 0, d / torch.sqrt(n2.clamp_min(1e-30)), d)
+
+
+class MatchingLayer(nn.Module):
+    """LightGlue's assignment as `eepnet_core::matching` computes it, one projection per side.
+
+    `m_k = (W_k d_k + b_k) / C^(1/4)`, `S = m_r m_c^T`, `z_k = w_zk . d_k + b_zk`,
+    `log P = log_softmax_j S + log_softmax_i S + logsigmoid(z_r) + logsigmoid(z_c)`.
+    """
+
+    def __init__(self, dim: int = 64):
+        super().__init__()
+        self.dim = dim
+        self.proj_r = nn.Linear(dim, dim)
+        self.proj_c = nn.Linear(dim, dim)
+        self.z_r = nn.Linear(dim, 1)
+        self.z_c = nn.Linear(dim, 1)
+
+    def log_assignment(self, d_r, d_c):
+        """`d_r` B x Nr x C, `d_c` B x Nc x C -> (log P B x Nr x Nc, z_r B x Nr, z_c B x Nc)."""
+        s = self.dim ** 0.25
+        m_r = self.proj_r(d_r) / s
+        m_c = self.proj_c(d_c) / s
+        sim = m_r @ m_c.transpose(1, 2)
+        z_r = self.z_r(d_r)[..., 0]
+        z_c = self.z_c(d_c)[..., 0]
+        logp = (
+            F.log_softmax(sim, dim=2)
+            + F.log_softmax(sim, dim=1)
+            + F.logsigmoid(z_r)[:, :, None]
+            + F.logsigmoid(z_c)[:, None, :]
+        )
+        return logp, z_r, z_c
+
+    @torch.no_grad()
+    def matches(self, d_r, d_c, threshold: float = 0.0):
+        """Mutual argmax of log P (lowest index on ties), score exp(log P) > threshold.
+
+        One sample (`d_r` Nr x C, `d_c` Nc x C) -> list of (i, j, score)."""
+        logp, _, _ = self.log_assignment(d_r[None], d_c[None])
+        logp = logp[0]
+        j_of_i = logp.argmax(dim=1)
+        i_of_j = logp.argmax(dim=0)
+        out = []
+        for i in range(logp.shape[0]):
+            j = int(j_of_i[i])
+            if int(i_of_j[j]) == i:
+                sc = float(torch.exp(logp[i, j]))
+                if sc > threshold:
+                    out.append((i, j, sc))
+        return out
+
+    def flat_weights(self) -> torch.Tensor:
+        """The core's layout: `[W_r, b_r, w_zr, b_zr, W_c, b_c, w_zc, b_zc]` (rows `out x in`)."""
+        parts = []
+        for p, z in ((self.proj_r, self.z_r), (self.proj_c, self.z_c)):
+            parts += [p.weight.reshape(-1), p.bias, z.weight.reshape(-1), z.bias]
+        return torch.cat(parts).detach().float()
+
+    def load_flat(self, w: torch.Tensor) -> None:
+        c = self.dim
+        off = 0
+        with torch.no_grad():
+            for p, z in ((self.proj_r, self.z_r), (self.proj_c, self.z_c)):
+                p.weight.copy_(w[off : off + c * c].reshape(c, c)); off += c * c
+                p.bias.copy_(w[off : off + c]); off += c
+                z.weight.copy_(w[off : off + c].reshape(1, c)); off += c
+                z.bias.copy_(w[off : off + 1]); off += 1
+
+
+def count_params(m: nn.Module) -> int:
+    return sum(p.numel() for p in m.parameters())
+
+
+def gflops_estimate(cfg: NetConfig) -> float:
+    """Multiply-adds of one forward pass at the shipped shapes, in GMAC (via a hook count)."""
+    net = FeatureNet(cfg).eval()
+    total = [0]
+
+    def hook(mod, inp, out):
+        if isinstance(mod, nn.Conv2d):
+            k = mod.kernel_size[0] * mod.kernel_size[1] * mod.in_channels // mod.groups
+            total[0] += out.numel() * k
+        elif isinstance(mod, nn.Linear):
+            total[0] += out.numel() * mod.in_features
+
+    hs = [m.register_forward_hook(hook) for m in net.modules() if isinstance(m, (nn.Conv2d, nn.Linear))]
+    with torch.no_grad():
+        net(torch.zeros(1, 1, 160, 512), torch.zeros(1, 1, 64, 1024))
+    for h in hs:
+        h.remove()
+    return total[0] / 1e9
