@@ -1,30 +1,31 @@
 //! `eepnet register`: one frame through the whole pipeline.
+//!
+//! Exit status: 0 with a pose, 2 when the pipeline ran and found none (the reason is printed, and
+//! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the file).
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
-use clap::{Args, ValueEnum};
+use anyhow::{bail, Result};
+use clap::Args;
+use eepnet_core::metrics::RegistrationError;
 use eepnet_core::pipeline::Config;
-use eepnet_host::kitti;
-use eepnet_host::register::{run_frame, FeatureSource, FrameOutcome, RunOptions};
-use eepnet_host::report;
+use eepnet_host::dataset::{Dataset, Sample};
+use eepnet_host::figure::{registration_figure, Panel};
+use eepnet_host::register::{posed_points, run_sample, FrameOutcome, RunOptions};
 use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::{picture, report};
 use serde_json::json;
 
-/// Where descriptors come from.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Features {
-    /// Ground-truth position codes: checks the pipeline and the calibration, not a network.
-    Oracle,
-}
+use crate::cmd_common::{feature_source, Features, NoPose};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
 pub struct RegisterArgs {
-    /// A KITTI object-layout directory (velodyne/, image_2/, calib/).
+    /// A dataset directory: KITTI object, odometry or raw layout, or PCD files with a camera
+    /// intrinsics JSON (detected).
     #[arg(long)]
     pub data: PathBuf,
-    /// Frame id, e.g. 000000.
+    /// Frame id, e.g. 000000 (`eepnet eval` lists the ids it runs).
     #[arg(long)]
     pub frame: String,
     /// Seed of the paper's perturbation (yaw in [0, 2pi), x, y in [-10, 10] m); without it the
@@ -34,7 +35,10 @@ pub struct RegisterArgs {
     /// Descriptor source.
     #[arg(long, value_enum, default_value_t = Features::Oracle)]
     pub features: Features,
-    /// Colour camera: 2 (left, P2) or 3 (right, P3).
+    /// ONNX model for `--features model` (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Colour camera: 2 (left, P2 / image_2) or 3 (right, P3 / image_3); PCD data has one camera.
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
     /// Replace this share of the correspondences by random pixels before RANSAC (robustness check).
@@ -43,31 +47,46 @@ pub struct RegisterArgs {
     /// RANSAC inlier threshold, full-resolution pixels.
     #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
     pub threshold_px: f64,
+    /// Write the registration figure (input, estimate, ground truth on the image) to this PNG.
+    #[arg(long)]
+    pub picture: Option<PathBuf>,
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
 }
 
-fn print_human(a: &RegisterArgs, o: &FrameOutcome) {
+fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
     println!(
-        "frame {} of {}, camera P{}",
+        "frame {} of {}, camera {}",
         a.frame,
         a.data.display(),
         a.camera
     );
     match (&o.perturbation, a.perturb_seed) {
-        (Some(p), Some(s)) => println!(
-            "perturbation (seed {s}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
+        (Some(p), Some(seed)) => println!(
+            "perturbation (seed {seed}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
             p.yaw_rad.to_degrees(),
             p.tx_m,
             p.ty_m
         ),
         _ => println!("no perturbation: registering the frame as recorded"),
     }
+    println!(
+        "{} points{}, image {} x {}",
+        s.points.len(),
+        if s.rings.is_some() {
+            " with a ring field"
+        } else {
+            ""
+        },
+        s.image.width,
+        s.image.height
+    );
     if let Some(f) = &o.front {
         println!(
-            "front end: {} rings, fill {:.1} %, {} reflectance and {} camera edge pixels",
+            "front end: {} rings ({:?}), fill {:.1} %, {} reflectance and {} camera edge pixels",
             f.laser_ids.rings,
+            f.laser_ids.method,
             100.0 * f.projection.fill_rate(&Config::KITTI.projection),
             f.edges_r.selected,
             f.edges_c.selected
@@ -77,16 +96,25 @@ fn print_human(a: &RegisterArgs, o: &FrameOutcome) {
         "{} matches, {} correspondences",
         o.matches, o.correspondences
     );
-    println!(
-        "ground truth (LiDAR -> camera):\n{}",
-        report::fmt_pose(&o.gt)
-    );
-    if let (Ok(r), Some(e)) = (&o.result, &o.error) {
-        println!("estimate:\n{}", report::fmt_pose(&r.pose));
-        println!(
-            "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m, {} inliers, RMS {:.2} px, {} iterations",
-            e.rre_deg, e.geodesic_deg, e.rte_m, r.inliers, r.rms_px, r.iterations
-        );
+    match &o.gt {
+        Some(gt) => println!("ground truth (LiDAR -> camera):\n{}", report::fmt_pose(gt)),
+        None => println!("ground truth: unknown (no extrinsic given)"),
+    }
+    match &o.result {
+        Ok(r) => {
+            println!("estimate:\n{}", report::fmt_pose(&r.pose));
+            if let Some(e) = &o.error {
+                println!(
+                    "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m",
+                    e.rre_deg, e.geodesic_deg, e.rte_m
+                );
+            }
+            println!(
+                "{} inliers, RMS {:.2} px, {} iterations",
+                r.inliers, r.rms_px, r.iterations
+            );
+        }
+        Err(e) => println!("no pose: {e}"),
     }
     let t = &o.timings_ms;
     println!(
@@ -95,18 +123,48 @@ fn print_human(a: &RegisterArgs, o: &FrameOutcome) {
     );
 }
 
+/// The figure's three panels: input, estimate, ground truth.
+pub fn figure_panels(o: &FrameOutcome) -> Vec<Panel> {
+    let err = |p: &Option<eepnet_core::Pose>| match (p, &o.gt) {
+        (Some(p), Some(gt)) => Some(RegistrationError::between(gt, p)),
+        _ => None,
+    };
+    let est = o.result.as_ref().ok().map(|r| r.pose);
+    let mut panels = vec![
+        Panel {
+            title: "input".into(),
+            pose: o.input,
+            error: err(&o.input),
+        },
+        Panel {
+            title: "estimate".into(),
+            pose: est,
+            error: err(&est),
+        },
+    ];
+    if o.gt.is_some() {
+        panels.push(Panel {
+            title: "ground truth".into(),
+            pose: o.gt,
+            error: None,
+        });
+    }
+    panels
+}
+
 /// `eepnet register`.
 pub fn register(a: &RegisterArgs) -> Result<()> {
-    if a.camera != 2 && a.camera != 3 {
-        bail!("--camera must be 2 or 3, got {}", a.camera);
-    }
     if let Some(c) = a.corrupt_matches {
         if !(0.0..=1.0).contains(&c) {
             bail!("--corrupt-matches must be in [0, 1], got {c}");
         }
     }
-    let frame = kitti::load_frame(&a.data, &a.frame)
-        .with_context(|| format!("loading frame {} from {}", a.frame, a.data.display()))?;
+    let features = feature_source(a.features, a.model.as_deref())?;
+    let data = Dataset::open(&a.data, a.camera)?;
+    let sample = data.load(&a.frame)?;
+    for w in &sample.warnings {
+        eprintln!("warning: {w}");
+    }
     let mut config = Config::KITTI;
     config.ransac.threshold_px = a.threshold_px;
     let mut ws = HostWorkspace::new(&config);
@@ -116,46 +174,47 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         corrupt: a
             .corrupt_matches
             .map(|c| (c, a.perturb_seed.unwrap_or(0) ^ 0xC0)),
-        features: match a.features {
-            Features::Oracle => FeatureSource::Oracle,
-        },
+        features,
     };
-    let o = run_frame(&frame, &config, &mut ws, &opts)?;
-    print_human(a, &o);
-    let ok = o.result.is_ok();
+    let o = run_sample(&sample, &config, &mut ws, &opts)?;
+    print_human(a, &sample, &o);
+    if let Some(path) = &a.picture {
+        let posed = posed_points(&sample.points, o.perturbation.as_ref());
+        let fig = registration_figure(
+            &sample.image,
+            &sample.intrinsics,
+            &posed,
+            &figure_panels(&o),
+        );
+        picture::save(&fig, path)?;
+        println!("picture: {}", path.display());
+    }
     if a.json {
-        let mut j = json!({
+        let r = o.result.as_ref().ok();
+        let j = json!({
             "frame": a.frame, "camera": a.camera, "perturb_seed": a.perturb_seed,
-            "features": format!("{:?}", a.features).to_lowercase(),
+            "features": a.features.name(),
+            "ok": r.is_some(),
+            "error": o.result.as_ref().err().map(|e| e.to_string()),
+            "rre_deg": o.error.map(|e| e.rre_deg),
+            "rte_m": o.error.map(|e| e.rte_m),
+            "geodesic_deg": o.error.map(|e| e.geodesic_deg),
+            "inliers": r.map_or(0, |r| r.inliers),
+            "rms_px": r.map(|r| r.rms_px),
             "matches": o.matches, "correspondences": o.correspondences,
-            "gt_pose": o.gt.to_row_major_4x4(), "timings_ms": o.timings_ms,
-            "ok": ok,
+            "pose": r.map(|r| r.pose.to_row_major_4x4()),
+            "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
+            "timings_ms": o.timings_ms,
+            "points": sample.points.len(),
+            "ring_field": sample.rings.is_some(),
+            "edges_reflectance": o.front.map(|f| f.edges_r.selected),
+            "edges_camera": o.front.map(|f| f.edges_c.selected),
+            "rings": o.front.map(|f| f.laser_ids.rings),
         });
-        match (&o.result, &o.error) {
-            (Ok(r), Some(e)) => {
-                j["rre_deg"] = json!(e.rre_deg);
-                j["rte_m"] = json!(e.rte_m);
-                j["geodesic_deg"] = json!(e.geodesic_deg);
-                j["inliers"] = json!(r.inliers);
-                j["rms_px"] = json!(r.rms_px);
-                j["pose"] = json!(r.pose.to_row_major_4x4());
-            }
-            (Err(e), _) => {
-                j["error"] = json!(e.to_string());
-                j["inliers"] = json!(0);
-                j["pose"] = serde_json::Value::Null;
-            }
-            _ => {}
-        }
-        if let Some(f) = &o.front {
-            j["edges_reflectance"] = json!(f.edges_r.selected);
-            j["edges_camera"] = json!(f.edges_c.selected);
-            j["rings"] = json!(f.laser_ids.rings);
-        }
         println!("{j}");
     }
     if let Err(e) = &o.result {
-        bail!("registration failed: {e}");
+        return Err(NoPose(e.to_string()).into());
     }
     Ok(())
 }

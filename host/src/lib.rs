@@ -4,9 +4,14 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod dataset;
+pub mod eval;
+pub mod figure;
+pub mod font;
 pub mod frontend_run;
 pub mod kitti;
 pub mod oracle;
+pub mod pcd;
 pub mod picture;
 pub mod pnp_scene;
 pub mod register;

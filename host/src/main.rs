@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_common;
+mod cmd_eval;
 mod cmd_inspect;
 mod cmd_match;
 mod cmd_pose;
@@ -19,10 +21,12 @@ struct Cli {
 enum Command {
     /// Run the pose-estimation stage (EPnP + RANSAC + LM) on a generated scene and print what it did.
     Demo(cmd_pose::DemoArgs),
-    /// Register one KITTI frame through the whole pipeline (oracle features until the model ships).
+    /// Register one frame (KITTI object/odometry/raw, or PCD) through the whole pipeline.
     Register(cmd_register::RegisterArgs),
     /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
     PnpBench(cmd_pose::PnpBenchArgs),
+    /// The paper's evaluation over every frame of a dataset, K seeded perturbations each.
+    Eval(cmd_eval::EvalArgs),
     /// Run the front end on one KITTI frame: pictures of every stage and a JSON summary.
     Inspect(cmd_inspect::InspectArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
@@ -35,11 +39,16 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => cmd_pose::demo(&a),
         Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
         Command::Register(a) => cmd_register::register(&a),
+        Command::Eval(a) => cmd_eval::eval(&a),
         Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<cmd_common::NoPose>().is_some() => {
+            eprintln!("{e}");
+            std::process::ExitCode::from(2)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::metrics::RegistrationError;
@@ -14,6 +14,7 @@ use eepnet_core::ransac::RansacOutcome;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
 
+use crate::dataset::Sample;
 use crate::kitti::KittiFrame;
 use crate::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::workspace::HostWorkspace;
@@ -28,7 +29,8 @@ pub enum FeatureSource {
 /// How to run a frame.
 #[derive(Debug, Clone, Copy)]
 pub struct RunOptions {
-    /// Camera 2 (left colour, P2) or 3 (right colour, P3).
+    /// Camera 2 (left colour, P2) or 3 (right colour, P3); used by [`run_frame`] only (a
+    /// [`Sample`] has its camera chosen when loaded).
     pub camera: usize,
     /// Seed of the paper's perturbation; `None` registers the frame as recorded.
     pub perturb_seed: Option<u64>,
@@ -59,8 +61,11 @@ pub struct StageTimings {
 /// What a frame gave.
 #[derive(Debug, Clone)]
 pub struct FrameOutcome {
-    /// Ground-truth LiDAR (as given to the pose) -> camera.
-    pub gt: Pose,
+    /// Ground-truth LiDAR (as given to the pose) -> camera, when the calibration is known.
+    pub gt: Option<Pose>,
+    /// The extrinsic a user had before registering: the recorded calibration, applied to the
+    /// sweep as given to the pose (off by the perturbation when there is one).
+    pub input: Option<Pose>,
     /// The perturbation drawn, if any.
     pub perturbation: Option<Perturbation>,
     /// Front-end statistics, when the front end ran.
@@ -81,17 +86,52 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Runs `frame` through the pipeline of `config` in `ws` (which must be built for `config`).
+/// The sweep as the pose stage sees it: rotated and translated by `perturbation` (the paper's
+/// protocol), or as recorded.
+pub fn posed_points(points: &[[f32; 4]], perturbation: Option<&Perturbation>) -> Vec<[f32; 4]> {
+    let mut posed = points.to_vec();
+    if let Some(p) = perturbation {
+        p.rotate(&mut posed);
+        p.translate(&mut posed);
+    }
+    posed
+}
+
+/// Runs `frame` (camera `opts.camera`) through the pipeline of `config` in `ws` (which must be
+/// built for `config`); see [`run_sample`].
 pub fn run_frame(
     frame: &KittiFrame,
     config: &Config,
     ws: &mut HostWorkspace,
     opts: &RunOptions,
 ) -> Result<FrameOutcome> {
-    let k = frame.calib.intrinsics(opts.camera)?;
-    let calib = frame.calib.velo_to_cam(opts.camera)?;
+    let sample = Sample::from_kitti(frame, opts.camera)?;
+    run_sample(&sample, config, ws, opts)
+}
+
+/// Runs `sample` through the pipeline of `config` in `ws` (which must be built for `config`).
+///
+/// With `opts.perturb_seed` the sweep is perturbed by the paper's protocol and the ground truth
+/// is the recorded calibration composed with the inverse perturbation; without it the frame is
+/// registered as recorded and the ground truth is the recorded calibration, if any. A pipeline
+/// that finds no pose is an `Ok` outcome whose `result` says why; `Err` is for inputs the run
+/// cannot start on (oracle features without a known calibration, a bad configuration).
+pub fn run_sample(
+    sample: &Sample,
+    config: &Config,
+    ws: &mut HostWorkspace,
+    opts: &RunOptions,
+) -> Result<FrameOutcome> {
+    let k = sample.intrinsics;
+    let calib = sample.calib;
+    if opts.features == FeatureSource::Oracle && calib.is_none() {
+        bail!(
+            "{}: oracle features need the recorded LiDAR -> camera extrinsic, and none is given",
+            sample.sweep_path.display()
+        );
+    }
     let registrar = Registrar::new(*config).context("pipeline configuration")?;
-    let mut projected = frame.points.clone();
+    let mut projected = sample.points.clone();
     let perturbation = opts.perturb_seed.map(|s| {
         Perturbation::draw(
             &mut SplitMix64::new(s),
@@ -105,9 +145,10 @@ pub fn run_frame(
     if let Some(p) = &perturbation {
         p.translate(&mut posed);
     }
-    let gt = perturbation.map_or(calib, |p| p.ground_truth(&calib));
+    let gt = calib.map(|c| perturbation.map_or(c, |p| p.ground_truth(&c)));
     let mut out = FrameOutcome {
         gt,
+        input: calib,
         perturbation,
         front: None,
         matches: 0,
@@ -118,11 +159,11 @@ pub fn run_frame(
     };
     let t_all = Instant::now();
     out.result = run_stages(
-        &registrar, ws, frame, &projected, &posed, &k, opts, &mut out,
+        &registrar, ws, sample, &projected, &posed, &k, opts, &mut out,
     );
     out.timings_ms.total = ms(t_all);
-    if let Ok(r) = &out.result {
-        out.error = Some(RegistrationError::between(&gt, &r.pose));
+    if let (Ok(r), Some(gt)) = (&out.result, &gt) {
+        out.error = Some(RegistrationError::between(gt, &r.pose));
     }
     Ok(out)
 }
@@ -131,7 +172,7 @@ pub fn run_frame(
 fn run_stages(
     registrar: &Registrar,
     host_ws: &mut HostWorkspace,
-    frame: &KittiFrame,
+    frame: &Sample,
     projected: &[[f32; 4]],
     posed: &[[f32; 4]],
     k: &Intrinsics,
@@ -151,7 +192,7 @@ fn run_stages(
         &mut ws,
         &Sweep {
             points: projected,
-            rings: None,
+            rings: frame.rings.as_deref(),
         },
         &camera,
     )?;
@@ -161,6 +202,8 @@ fn run_stages(
     let t = Instant::now();
     let (h, w) = (cfg.projection.height, cfg.projection.width);
     let FeatureSource::Oracle = opts.features;
+    // run_sample refuses oracle features without a calibration.
+    let gt = out.gt.ok_or(RegisterError::InvalidConfig)?;
     let feats = oracle_features(
         cfg.descriptor_dim,
         &OracleScene {
@@ -168,7 +211,7 @@ fn run_stages(
             map_height: h,
             map_width: w,
             points: posed,
-            gt: out.gt,
+            gt,
             intrinsics: *k,
             crop: front.crop,
         },
@@ -200,7 +243,7 @@ fn run_stages(
 }
 
 /// Replaces the pixel of a `share` of the correspondences by a uniform random pixel.
-fn corrupt(corr: &mut [eepnet_core::Correspondence], share: f64, seed: u64, frame: &KittiFrame) {
+fn corrupt(corr: &mut [eepnet_core::Correspondence], share: f64, seed: u64, frame: &Sample) {
     let mut rng = SplitMix64::new(seed);
     let (w, h) = (frame.image.width as f64, frame.image.height as f64);
     for c in corr.iter_mut() {
