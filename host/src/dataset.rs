@@ -9,7 +9,7 @@
 //! | KITTI odometry root | `sequences/XX/...` | `XX/000000` |
 //! | KITTI raw drive | `velodyne_points/data/`, `image_02/data/` (`image_03`), calibration in `..` | `0000000000` |
 //! | KITTI raw date or root | one or more drives below (`calib_cam_to_cam.txt` beside them) | `DRIVE/0000000000` (or `0000000000` when there is one drive) |
-//! | PCD | `ID.pcd`, `ID.png` (or `.jpg`), a `*intrinsic*.json`, optionally a `*extrinsic*.json` | `ID` |
+//! | PCD | `ID.pcd`, `ID.png`, a `*intrinsic*.json`, optionally a `*extrinsic*.json` | `ID` |
 //!
 //! Calibrations:
 //! - Object: `[R0_rect | 0] Tr_velo_to_cam`, then camera k's baseline from `P_k` (NOTES.md; see
@@ -26,14 +26,14 @@
 //! **Lens distortion.** The pipeline is pinhole throughout (crop intrinsics, EPnP, the oracle),
 //! so a distorted image is undistorted on load to a pinhole image of the same size with the same
 //! `K` ([`undistort`]: inverse mapping through OpenCV's radial-tangential model, bilinear). Pixels
-//! that map outside the source are black; with the example's barrel distortion that is a thin
-//! border. The estimate is then the extrinsic of the pinhole camera `K`, which is the original
+//! that map outside the source are black (none do for the example's coefficients: its corners
+//! move inwards by about 2 %). The estimate is then the extrinsic of the pinhole camera `K`, which is the original
 //! camera's extrinsic (undistortion does not move the optical centre).
 //!
 //! **Checks on load**, each a one-line error naming the file: a velodyne file whose size is not a
 //! multiple of 16; an empty sweep (also after dropping non-finite points, which are dropped with
 //! a count in [`Sample::warnings`]); no point in front of the camera under the calibration; an
-//! image that is not a decodable PNG/JPEG; an image whose size differs from the calibration's (raw,
+//! image that is not a decodable PNG; an image whose size differs from the calibration's (raw,
 //! PCD) or whose principal point is outside the middle half of the image (object, odometry: their
 //! calibrations carry no size); a calibration missing a matrix; a frame id that does not exist.
 
@@ -339,15 +339,15 @@ fn read_sweep(path: &Path) -> Result<(Vec<[f32; 4]>, usize)> {
     Ok((kept, dropped))
 }
 
-/// Decodes an image (PNG or JPEG, by content) as RGB8; errors name the file.
+/// Decodes a PNG (recognised by its content, not its name) as RGB8; errors name the file.
 pub fn read_image(path: &Path) -> Result<RgbImage> {
     let reader = image::ImageReader::open(path)
         .with_context(|| format!("{}: cannot open the image", path.display()))?
         .with_guessed_format()
         .with_context(|| format!("{}: cannot read the image", path.display()))?;
     ensure!(
-        reader.format().is_some(),
-        "{}: not a PNG or JPEG image",
+        reader.format() == Some(image::ImageFormat::Png),
+        "{}: not a PNG image",
         path.display()
     );
     let img = reader
@@ -728,16 +728,12 @@ fn pcd_sample(id: &str, dir: &Path, stem: &str, sweep_path: &Path) -> Result<Sam
     let calib = json_beside(dir, "extrinsic")?
         .map(|p| read_extrinsic(&p))
         .transpose()?;
-    let image_path = ["png", "jpg", "jpeg"]
-        .iter()
-        .map(|e| dir.join(format!("{stem}.{e}")))
-        .find(|p| p.is_file())
-        .with_context(|| {
-            format!(
-                "{}: no image {stem}.png or {stem}.jpg beside it",
-                sweep_path.display()
-            )
-        })?;
+    let image_path = dir.join(format!("{stem}.png"));
+    ensure!(
+        image_path.is_file(),
+        "{}: no image {stem}.png beside it",
+        sweep_path.display()
+    );
     let sweep = crate::pcd::read_pcd(sweep_path)?;
     let raw = read_image(&image_path)?;
     check_image_size(&raw, &image_path, &model.k, model.size, &intr)?;

@@ -1,0 +1,104 @@
+//! The `eepnet` binary on all real frames with oracle features: `register` on every frame of
+//! `../shared/data/kitti` as recorded (and one perturbed), on the raw drive and on the PCD sweep,
+//! and `eval` with K = 1 over the 28 KITTI frames. Error bounds are the oracle's measured ones
+//! with room (tests/tests/oracle_real.rs): here the frames are registered as recorded.
+
+mod common;
+
+use common::{eepnet, last_json, shared, TempDir};
+
+fn register_ok(data: &str, frame: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["register", "--data", data, "--frame", frame, "--json"];
+    args.extend_from_slice(extra);
+    let out = eepnet(&args);
+    assert!(
+        out.status.success(),
+        "{frame}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = last_json(&out);
+    for key in ["rre_deg", "rte_m", "inliers", "matches", "timings_ms"] {
+        assert!(!j[key].is_null(), "{frame}: no {key} in {j}");
+    }
+    assert_eq!(j["pose"].as_array().map(Vec::len), Some(16));
+    assert_eq!(j["gt_pose"].as_array().map(Vec::len), Some(16));
+    assert!(j["rre_deg"].as_f64().unwrap() < 1.5, "{frame}: {j}");
+    assert!(j["rte_m"].as_f64().unwrap() < 0.3, "{frame}: {j}");
+    j
+}
+
+#[test]
+fn register_every_kitti_frame_as_recorded() {
+    let dir = shared("kitti");
+    let ids = eepnet_host::kitti::frame_ids(&dir).unwrap();
+    assert_eq!(ids.len(), 28);
+    let d = dir.to_str().unwrap();
+    // Two at a time: the binary is single-threaded per frame.
+    std::thread::scope(|s| {
+        for half in ids.chunks(14) {
+            s.spawn(move || half.iter().for_each(|id| drop(register_ok(d, id, &[]))));
+        }
+    });
+    let j = register_ok(d, "000010", &["--perturb-seed", "42"]);
+    assert_eq!(j["perturb_seed"].as_u64(), Some(42));
+}
+
+#[test]
+fn register_raw_drive_and_pcd_sweep() {
+    let raw = shared("kitti_raw");
+    register_ok(raw.to_str().unwrap(), "0000000152", &[]);
+    let pcd = shared("pcd_ring");
+    let t = TempDir::new("cli-pcd");
+    let pic = t.join("fig.png");
+    let j = register_ok(
+        pcd.to_str().unwrap(),
+        "calib",
+        &["--perturb-seed", "1", "--picture", pic.to_str().unwrap()],
+    );
+    assert_eq!(j["ring_field"], true);
+    let fig = image::open(&pic).unwrap();
+    // Input, estimate, ground truth, 6 px apart.
+    assert_eq!((fig.width(), fig.height()), (1920, 3 * 1206));
+}
+
+#[test]
+fn eval_over_the_kitti_frames() {
+    let t = TempDir::new("cli-eval");
+    let json = t.join("eval.json");
+    let out = eepnet(&[
+        "eval",
+        "--data",
+        shared("kitti").to_str().unwrap(),
+        "--perturbations",
+        "1",
+        "--seed",
+        "3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("| EEPNet-rs (oracle)"), "{text}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["cases"].as_u64(), Some(28));
+    assert_eq!(j["seed"].as_u64(), Some(3));
+    assert_eq!(j["acc"].as_f64(), Some(1.0), "{}", j["acc"]);
+    assert_eq!(j["bad_rate"].as_f64(), Some(0.0));
+    assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
+    let cases = j["per_case"].as_array().unwrap();
+    assert_eq!(cases[0]["seed"].as_u64(), Some(3));
+    assert_eq!(cases[27]["seed"].as_u64(), Some(30));
+    // Case seeds repeat through `register`.
+    let c = &cases[5];
+    let r = register_ok(
+        shared("kitti").to_str().unwrap(),
+        c["frame"].as_str().unwrap(),
+        &["--perturb-seed", &c["seed"].to_string()],
+    );
+    assert_eq!(r["rre_deg"].as_f64(), c["rre_deg"].as_f64());
+}
