@@ -7,10 +7,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Args;
-use eepnet_core::metrics::RegistrationError;
 use eepnet_core::pipeline::Config;
 use eepnet_host::dataset::{Dataset, Sample};
-use eepnet_host::figure::{registration_figure, Panel};
+use eepnet_host::figure::{outcome_panels, registration_figure};
 use eepnet_host::register::{posed_points, run_sample, FrameOutcome, RunOptions};
 use eepnet_host::workspace::HostWorkspace;
 use eepnet_host::{picture, report};
@@ -123,35 +122,6 @@ fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
     );
 }
 
-/// The figure's three panels: input, estimate, ground truth.
-pub fn figure_panels(o: &FrameOutcome) -> Vec<Panel> {
-    let err = |p: &Option<eepnet_core::Pose>| match (p, &o.gt) {
-        (Some(p), Some(gt)) => Some(RegistrationError::between(gt, p)),
-        _ => None,
-    };
-    let est = o.result.as_ref().ok().map(|r| r.pose);
-    let mut panels = vec![
-        Panel {
-            title: "input".into(),
-            pose: o.input,
-            error: err(&o.input),
-        },
-        Panel {
-            title: "estimate".into(),
-            pose: est,
-            error: err(&est),
-        },
-    ];
-    if o.gt.is_some() {
-        panels.push(Panel {
-            title: "ground truth".into(),
-            pose: o.gt,
-            error: None,
-        });
-    }
-    panels
-}
-
 /// `eepnet register`.
 pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(c) = a.corrupt_matches {
@@ -184,7 +154,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             &sample.image,
             &sample.intrinsics,
             &posed,
-            &figure_panels(&o),
+            &outcome_panels(&o),
         );
         picture::save(&fig, path)?;
         println!("picture: {}", path.display());

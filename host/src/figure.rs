@@ -11,6 +11,7 @@ use nalgebra::Vector3;
 use crate::font::{draw_text, GLYPH_H};
 use crate::kitti;
 use crate::picture::stack;
+use crate::register::FrameOutcome;
 
 /// Nearest and farthest depth of the colour ramp, metres (near red, far blue).
 pub const DEPTH_RANGE_M: (f64, f64) = (3.0, 40.0);
@@ -51,6 +52,38 @@ pub fn panel_title(p: &Panel) -> String {
         ),
         (Some(_), None) => p.title.clone(),
     }
+}
+
+/// The usual panels for a pipeline outcome: the input extrinsic (the recorded calibration, off
+/// by the perturbation when there is one), the estimate ("no pose" when there is none) and, when
+/// known, the ground truth; each titled with its errors against the ground truth. Draw them
+/// with the sweep as the pose saw it ([`crate::register::posed_points`]).
+pub fn outcome_panels(o: &FrameOutcome) -> Vec<Panel> {
+    let err = |p: &Option<Pose>| match (p, &o.gt) {
+        (Some(p), Some(gt)) => Some(RegistrationError::between(gt, p)),
+        _ => None,
+    };
+    let est = o.result.as_ref().ok().map(|r| r.pose);
+    let mut panels = vec![
+        Panel {
+            title: "input".into(),
+            pose: o.input,
+            error: err(&o.input),
+        },
+        Panel {
+            title: "estimate".into(),
+            pose: est,
+            error: err(&est),
+        },
+    ];
+    if o.gt.is_some() {
+        panels.push(Panel {
+            title: "ground truth".into(),
+            pose: o.gt,
+            error: None,
+        });
+    }
+    panels
 }
 
 /// Draws `points` (`[x, y, z, _]`, LiDAR frame, metres) projected through each panel's pose and

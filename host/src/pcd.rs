@@ -346,8 +346,8 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
     let mut points = Vec::with_capacity(n);
     let mut rings = ri.map(|_| Vec::with_capacity(n));
     let mut dropped = 0usize;
-    for p in 0..n {
-        let (x, y, z) = (values[xi][p], values[yi][p], values[zi][p]);
+    let xyz = values[xi].iter().zip(&values[yi]).zip(&values[zi]);
+    for (p, ((&x, &y), &z)) in xyz.enumerate() {
         let (x32, y32, z32) = (x as f32, y as f32, z as f32);
         if !(x32.is_finite() && y32.is_finite() && z32.is_finite()) {
             dropped += 1;

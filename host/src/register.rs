@@ -130,6 +130,19 @@ pub fn run_sample(
             sample.sweep_path.display()
         );
     }
+    if let Some(rings) = &sample.rings {
+        let max = config.laser_ids.rings;
+        if let Some((i, r)) = rings
+            .iter()
+            .enumerate()
+            .find(|(_, &r)| usize::from(r) >= max)
+        {
+            bail!(
+                "{}: point {i} has ring {r}, but the map has {max} rows (a sensor with more beams?)",
+                sample.sweep_path.display()
+            );
+        }
+    }
     let registrar = Registrar::new(*config).context("pipeline configuration")?;
     let mut projected = sample.points.clone();
     let perturbation = opts.perturb_seed.map(|s| {

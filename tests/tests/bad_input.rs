@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{copy_object_frame, eepnet, last_json, shared, TempDir};
+use common::{copy_object_frame, eepnet, last_json, shared, write_pcd, TempDir};
 use std::path::Path;
 
 const ID: &str = "000000";
@@ -286,5 +286,30 @@ fn no_pose_is_a_result() {
     assert_eq!(
         (j["bad_rate"].as_f64(), j["failed_rate"].as_f64()),
         (Some(1.0), Some(1.0))
+    );
+}
+
+#[test]
+fn rings_beyond_the_map_rows() {
+    let t = TempDir::new("rings");
+    let src = shared("pcd_ring");
+    for f in [
+        "calib.png",
+        "center_camera-intrinsic.json",
+        "top_center_lidar-to-center_camera-extrinsic.json",
+    ] {
+        std::fs::copy(src.join(f), t.join(f)).unwrap();
+    }
+    let s = eepnet_host::pcd::read_pcd(&src.join("calib.pcd")).unwrap();
+    let rings: Vec<u16> = s.rings.unwrap().iter().map(|r| r + 10).collect();
+    let pcd = t.join("calib.pcd");
+    std::fs::write(&pcd, write_pcd(&s.points, &rings, "binary")).unwrap();
+    let out = eepnet(&["register", "--data", t.s(), "--frame", "calib"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.contains("calib.pcd: point") && last.contains("the map has 64 rows"),
+        "{err}"
     );
 }

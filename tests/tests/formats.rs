@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{copy_object_frame, shared, TempDir};
+use common::{copy_object_frame, shared, write_pcd, TempDir};
 use eepnet_core::metrics::RegistrationError;
 use eepnet_host::dataset::{
     read_camera_model, read_extrinsic, read_image, read_odometry_calib, read_raw_calib, Dataset,
@@ -154,24 +154,6 @@ fn raw_drive_calibration() {
     std::fs::write(t.join("date/calib_cam_to_cam.txt"), "P_rect_02: 1 2\n").unwrap();
     let e = must_fail(read_raw_calib(&fake, 2), "read_raw_calib(&fake, 2)");
     assert!(e.contains("P_rect_02: 2 values, expected 12"), "{e}");
-}
-
-fn write_pcd(points: &[[f32; 4]], rings: &[u16], data: &str) -> Vec<u8> {
-    let n = points.len();
-    let mut f = format!(
-        "# written by the formats test\nVERSION 0.7\nFIELDS x y z intensity ring\nSIZE 4 4 4 4 2\n\
-         TYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
-    )
-    .into_bytes();
-    for (p, r) in points.iter().zip(rings) {
-        if data == "ascii" {
-            f.extend_from_slice(format!("{} {} {} {} {r}\n", p[0], p[1], p[2], p[3]).as_bytes());
-        } else {
-            p.iter().for_each(|v| f.extend_from_slice(&v.to_le_bytes()));
-            f.extend_from_slice(&r.to_le_bytes());
-        }
-    }
-    f
 }
 
 #[test]

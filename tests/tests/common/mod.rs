@@ -84,3 +84,22 @@ pub fn last_json(out: &Output) -> serde_json::Value {
     let last = text.lines().last().unwrap_or_default();
     serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {text}"))
 }
+
+/// A PCD file of `points` with fields `x y z intensity ring`, `DATA ascii` or `binary`.
+pub fn write_pcd(points: &[[f32; 4]], rings: &[u16], data: &str) -> Vec<u8> {
+    let n = points.len();
+    let mut f = format!(
+        "# written by the tests\nVERSION 0.7\nFIELDS x y z intensity ring\nSIZE 4 4 4 4 2\n\
+         TYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
+    )
+    .into_bytes();
+    for (p, r) in points.iter().zip(rings) {
+        if data == "ascii" {
+            f.extend_from_slice(format!("{} {} {} {} {r}\n", p[0], p[1], p[2], p[3]).as_bytes());
+        } else {
+            p.iter().for_each(|v| f.extend_from_slice(&v.to_le_bytes()));
+            f.extend_from_slice(&r.to_le_bytes());
+        }
+    }
+    f
+}
