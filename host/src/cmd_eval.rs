@@ -85,6 +85,10 @@ pub fn table(s: &Summary, label: &str) -> String {
 
 /// `eepnet eval`.
 pub fn eval(a: &EvalArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.perturbations >= 1,
+        "--perturbations must be at least 1, got 0"
+    );
     let features = feature_source(a.features, a.model.as_deref())?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;

@@ -766,3 +766,35 @@ fn pcd_sample(id: &str, dir: &Path, stem: &str, sweep_path: &Path) -> Result<Sam
         warnings,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gradient(w: usize, h: usize) -> RgbImage {
+        let mut data = Vec::with_capacity(3 * w * h);
+        for v in 0..h {
+            for u in 0..w {
+                data.extend_from_slice(&[(u % 256) as u8, (v % 256) as u8, 7]);
+            }
+        }
+        RgbImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn undistort_is_identity_without_distortion_and_keeps_the_principal_point() {
+        let img = gradient(200, 100);
+        let k = Intrinsics::new(150.0, 150.0, 100.0, 50.0);
+        assert_eq!(undistort(&img, &k, &[0.0; 5]).data, img.data);
+        let out = undistort(&img, &k, &[-0.3, 0.1, 0.0, 0.0, 0.0]);
+        let px = |i: &RgbImage, u: usize, v: usize| i.data[3 * (v * i.width + u)];
+        assert_eq!(px(&out, 100, 50), px(&img, 100, 50));
+        // Barrel (k1 < 0): an output pixel away from the centre samples the source nearer it.
+        let (u, src) = (190, px(&out, 190, 50));
+        assert!(src < u as u8 && src > 150, "{src}");
+    }
+}

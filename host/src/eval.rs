@@ -240,6 +240,11 @@ pub fn evaluate(
             || HostWorkspace::new(config),
             |ws, (f, id)| -> Result<Vec<CaseResult>> {
                 let sample = data.load(id)?;
+                anyhow::ensure!(
+                    sample.calib.is_some(),
+                    "{}: eval needs the recorded LiDAR -> camera extrinsic (the ground truth), and none is given",
+                    sample.sweep_path.display()
+                );
                 (0..k)
                     .map(|j| {
                         let seed = opts.seed.wrapping_add(k * f as u64 + j);
@@ -251,12 +256,13 @@ pub fn evaluate(
                         };
                         let o = run_sample(&sample, config, ws, &run)
                             .with_context(|| format!("frame {id}, seed {seed}"))?;
+                        // Both are known: the sample has a calibration (checked above).
                         let fallback = match (&o.gt, &o.input) {
                             (Some(gt), Some(input)) => RegistrationError::between(gt, input),
                             _ => RegistrationError {
-                                rte_m: f64::NAN,
-                                rre_deg: f64::NAN,
-                                geodesic_deg: f64::NAN,
+                                rte_m: f64::INFINITY,
+                                rre_deg: f64::INFINITY,
+                                geodesic_deg: f64::INFINITY,
                             },
                         };
                         let e = o.error.unwrap_or(fallback);

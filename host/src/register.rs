@@ -124,7 +124,7 @@ pub fn run_sample(
 ) -> Result<FrameOutcome> {
     let k = sample.intrinsics;
     let calib = sample.calib;
-    if opts.features == FeatureSource::Oracle && calib.is_none() {
+    if matches!(opts.features, FeatureSource::Oracle) && calib.is_none() {
         bail!(
             "{}: oracle features need the recorded LiDAR -> camera extrinsic, and none is given",
             sample.sweep_path.display()
