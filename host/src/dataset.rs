@@ -481,17 +481,15 @@ impl Sample {
 pub fn read_odometry_calib(path: &Path) -> Result<KittiCalib> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let adapted =
-        format!("{text}\nR0_rect: 1 0 0 0 1 0 0 0 1\n").replace("\nTr:", "\nTr_velo_to_cam:");
-    let adapted = adapted
-        .strip_prefix("Tr:")
-        .map_or(adapted.clone(), |r| format!("Tr_velo_to_cam:{r}"));
-    KittiCalib::parse(&adapted).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}",
-            path.display(),
-            e.to_string().replace("Tr_velo_to_cam", "Tr")
-        )
+    Ok(KittiCalib {
+        p: [
+            find_row(&text, "P0", path)?,
+            find_row(&text, "P1", path)?,
+            find_row(&text, "P2", path)?,
+            find_row(&text, "P3", path)?,
+        ],
+        r0_rect: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        tr_velo_to_cam: find_row(&text, "Tr", path)?,
     })
 }
 

@@ -1,7 +1,9 @@
 //! The `eepnet` binary on all real frames with oracle features: `register` on every frame of
 //! `../shared/data/kitti` as recorded (and one perturbed), on the raw drive and on the PCD sweep,
-//! and `eval` with K = 1 over the 28 KITTI frames. Error bounds are the oracle's measured ones
-//! with room (tests/tests/oracle_real.rs): here the frames are registered as recorded.
+//! and `eval` with K = 1 over the 28 KITTI frames. Error bounds leave room over what was
+//! measured: the 28 frames as recorded gave RRE at most 0.46 deg (median 0.135), RTE at most
+//! 0.073 m; perturbed cases stay within the bounds of tests/tests/oracle_real.rs. About 20 s in
+//! the dev profile on two shared cores, most of it the 28 + 1 `register` runs and `eval`.
 
 mod common;
 
