@@ -219,9 +219,10 @@ impl Network {
             self.path.display()
         );
         let data = |t: &TValue| -> Result<Vec<f32>> {
-            Ok(t.as_slice::<f32>()
-                .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?
-                .to_vec())
+            let a = t
+                .to_plain_array_view::<f32>()
+                .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?;
+            Ok(a.iter().copied().collect())
         };
         Ok((
             cc,

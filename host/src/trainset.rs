@@ -42,7 +42,8 @@ use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{CameraCrop, EdgePixel, IndexMap, Perturbation};
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use eepnet_core::rng::SplitMix64;
-use eepnet_core::{Intrinsics, Pose, MIN_DEPTH_M};
+use eepnet_core::geometry::MIN_DEPTH_M;
+use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use serde::Serialize;
 
