@@ -148,6 +148,32 @@ pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
     (nrp + ncp) * dim + dim * dim + dim + 3 * nrp + 6 * ncp
 }
 
+/// Length in `f32` of a reflectance descriptor buffer that [`MatchingLayer::match_in_place`]
+/// packs in place: `N_r' C`, with `N_r` rounded up to [`TILE_ROWS`].
+pub const fn packed_rows_len(n_r: usize, dim: usize) -> usize {
+    round_up(n_r, MR) * dim
+}
+
+/// Length in `f32` of a camera descriptor buffer that [`MatchingLayer::match_in_place`] packs in
+/// place: `N_c' C`, with `N_c` rounded up to [`TILE_COLS`].
+pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
+    round_up(n_c, NR) * dim
+}
+
+/// Number of `f32` of scratch [`MatchingLayer::match_in_place`] needs: everything
+/// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
+/// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
+/// `C^2 + C + TILE_COLS C + 3 N_r' + 6 N_c'` (zero when a side is empty). About 43 kB at
+/// 3000 x 3000 x 64, against 1.66 MB for [`scratch_f32_len`].
+pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
+    if n_r == 0 || n_c == 0 {
+        return 0;
+    }
+    let nrp = round_up(n_r, MR);
+    let ncp = round_up(n_c, NR);
+    dim * dim + dim + NR * dim + 3 * nrp + 6 * ncp
+}
+
 /// Number of `u32` of index scratch [`MatchingLayer::match_into`] needs: `N_r + N_c'`
 /// (`n_c` rounded up to [`TILE_COLS`]; zero when a side is empty).
 pub const fn scratch_u32_len(n_r: usize, n_c: usize) -> usize {
@@ -217,6 +243,16 @@ pub enum MatchError {
         /// Index of the first bad descriptor (row).
         index: usize,
     },
+    /// A descriptor buffer of [`MatchingLayer::match_in_place`] is shorter than its packed
+    /// length ([`packed_rows_len`] or [`packed_cols_len`]).
+    PackedTooSmall {
+        /// Which side.
+        side: Side,
+        /// Length needed, in `f32`.
+        needed: usize,
+        /// Length given.
+        got: usize,
+    },
     /// The `f32` scratch is shorter than [`scratch_f32_len`].
     ScratchTooSmall {
         /// Length needed.
@@ -265,6 +301,12 @@ impl fmt::Display for MatchError {
             }
             MatchError::NonFiniteDescriptor { side, index } => {
                 write!(f, "{side} descriptor {index} is not finite")
+            }
+            MatchError::PackedTooSmall { side, needed, got } => {
+                write!(
+                    f,
+                    "{side} descriptor buffer too small to pack: need {needed} f32, got {got}"
+                )
             }
             MatchError::ScratchTooSmall { needed, got } => {
                 write!(
@@ -440,33 +482,16 @@ impl<'a> MatchingLayer<'a> {
         let (mc, rest) = rest.split_at_mut(ncp * c);
         let (wt, rest) = rest.split_at_mut(c * c);
         let (row, rest) = rest.split_at_mut(c);
-        let (lse_r, rest) = rest.split_at_mut(nrp);
-        let (ls_r, rest) = rest.split_at_mut(nrp);
-        let (h_r, rest) = rest.split_at_mut(nrp);
-        let (cmax, rest) = rest.split_at_mut(ncp);
-        let (csum, rest) = rest.split_at_mut(ncp);
-        let (ccomp, rest) = rest.split_at_mut(ncp);
-        let (ls_c, rest) = rest.split_at_mut(ncp);
-        let (g_c, rest) = rest.split_at_mut(ncp);
-        let (cbest, _) = rest.split_at_mut(ncp);
-        let (row_best, rest) = index_scratch.split_at_mut(n_r);
-        let (col_best, _) = rest.split_at_mut(ncp);
+        let mut st = Stats::split(rest, nrp, ncp);
 
         // Projections (packed for the kernel) and matchabilities.
         let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
         let (w, b, wz, bz) = self.side(Side::Reflectance);
         let max_r2 = project(d_r, w, b, scale, MR, wt, row, mr);
-        matchability(d_r, wz, bz, ls_r);
+        matchability(d_r, wz, bz, st.ls_r);
         let (w, b, wz, bz) = self.side(Side::Camera);
         let max_c2 = project(d_c, w, b, scale, NR, wt, row, mc);
-        matchability(d_c, wz, bz, ls_c);
-        if !(max_r2.is_finite() && max_c2.is_finite()) {
-            return Err(MatchError::ScoreOverflow);
-        }
-
-        // Pass 1: row and column log-sum-exp.
-        let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
-        let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
+        matchability(d_c, wz, bz, st.ls_c);
         let grid = Grid {
             mr,
             mc,
@@ -474,6 +499,150 @@ impl<'a> MatchingLayer<'a> {
             n_r,
             n_c,
         };
+        self.assign(
+            &grid,
+            max_r2,
+            max_c2,
+            &mut st,
+            index_scratch,
+            out,
+            normaliser,
+        )
+    }
+
+    /// Like [`MatchingLayer::match_into`], but the projected descriptors are packed for the
+    /// kernel into the descriptor buffers themselves, which saves `(N_r' + N_c') C` floats of
+    /// scratch (1.54 MB at 3000 x 3000 x 64). The results are bit-identical to `match_into`.
+    ///
+    /// `d_r` holds `n_r` descriptors (`n_r x C`, row-major) in its first `n_r C` values and must
+    /// be at least [`packed_rows_len`]`(n_r, C)` long; `d_c` likewise with `n_c` and
+    /// [`packed_cols_len`]. Both are overwritten (on return they hold the packed projections
+    /// `m_k`, or, on an error, whatever was written before it). `scratch` needs
+    /// [`scratch_f32_len_in_place`]`(n_r, n_c, C)` values; `index_scratch` and `out` as for
+    /// `match_into`.
+    #[allow(clippy::too_many_arguments)] // two sides, each a buffer and a count, and the scratch
+    pub fn match_in_place(
+        &self,
+        d_r: &mut [f32],
+        n_r: usize,
+        d_c: &mut [f32],
+        n_c: usize,
+        scratch: &mut [f32],
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+    ) -> Result<usize, MatchError> {
+        let c = self.dim;
+        for (side, n, len, needed) in [
+            (Side::Reflectance, n_r, d_r.len(), packed_rows_len(n_r, c)),
+            (Side::Camera, n_c, d_c.len(), packed_cols_len(n_c, c)),
+        ] {
+            if n > u32::MAX as usize - NR {
+                return Err(MatchError::TooManyDescriptors { side });
+            }
+            if len < needed {
+                return Err(MatchError::PackedTooSmall {
+                    side,
+                    needed,
+                    got: len,
+                });
+            }
+        }
+        let needed = scratch_f32_len_in_place(n_r, n_c, c);
+        if scratch.len() < needed {
+            return Err(MatchError::ScratchTooSmall {
+                needed,
+                got: scratch.len(),
+            });
+        }
+        let needed = scratch_u32_len(n_r, n_c);
+        if index_scratch.len() < needed {
+            return Err(MatchError::IndexScratchTooSmall {
+                needed,
+                got: index_scratch.len(),
+            });
+        }
+        let needed = n_r.min(n_c);
+        if out.len() < needed {
+            return Err(MatchError::OutputTooSmall {
+                needed,
+                got: out.len(),
+            });
+        }
+        check_finite(&d_r[..n_r * c], c, Side::Reflectance)?;
+        check_finite(&d_c[..n_c * c], c, Side::Camera)?;
+        if n_r == 0 || n_c == 0 {
+            return Ok(0);
+        }
+
+        let nrp = round_up(n_r, MR);
+        let ncp = round_up(n_c, NR);
+        let (wt, rest) = scratch.split_at_mut(c * c);
+        let (row, rest) = rest.split_at_mut(c);
+        let (block, rest) = rest.split_at_mut(NR * c);
+        let mut st = Stats::split(rest, nrp, ncp);
+
+        // Matchabilities first: they read the raw descriptors that packing overwrites.
+        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+        let (w, b, wz, bz) = self.side(Side::Reflectance);
+        matchability(&d_r[..n_r * c], wz, bz, st.ls_r);
+        let mr = &mut d_r[..nrp * c];
+        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, wt, row, block);
+        let (w, b, wz, bz) = self.side(Side::Camera);
+        matchability(&d_c[..n_c * c], wz, bz, st.ls_c);
+        let mc = &mut d_c[..ncp * c];
+        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, wt, row, block);
+        let grid = Grid {
+            mr,
+            mc,
+            dim: c,
+            n_r,
+            n_c,
+        };
+        self.assign(
+            &grid,
+            max_r2,
+            max_c2,
+            &mut st,
+            index_scratch,
+            out,
+            Normaliser::Auto,
+        )
+    }
+
+    /// Both passes over the packed projections, the mutual check and the scores.
+    #[allow(clippy::too_many_arguments)] // the grid, its statistics and the outputs
+    fn assign(
+        &self,
+        grid: &Grid<'_>,
+        max_r2: f32,
+        max_c2: f32,
+        st: &mut Stats<'_>,
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+        normaliser: Normaliser,
+    ) -> Result<usize, MatchError> {
+        let (n_r, n_c) = (grid.n_r, grid.n_c);
+        let ncp = round_up(n_c, NR);
+        let Stats {
+            lse_r,
+            ls_r,
+            h_r,
+            cmax,
+            csum,
+            ccomp,
+            ls_c,
+            g_c,
+            cbest,
+        } = st;
+        let (row_best, rest) = index_scratch.split_at_mut(n_r);
+        let (col_best, _) = rest.split_at_mut(ncp);
+        if !(max_r2.is_finite() && max_c2.is_finite()) {
+            return Err(MatchError::ScoreOverflow);
+        }
+
+        // Pass 1: row and column log-sum-exp.
+        let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
+        let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
         if direct {
             grid.lse_direct(lse_r, csum, ccomp);
             for (l, s) in cmax.iter_mut().zip(csum.iter()) {
@@ -579,6 +748,120 @@ fn dot8(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
+/// The per-row and per-column statistics of both passes, carved from the `f32` scratch.
+struct Stats<'s> {
+    lse_r: &'s mut [f32],
+    ls_r: &'s mut [f32],
+    h_r: &'s mut [f32],
+    cmax: &'s mut [f32],
+    csum: &'s mut [f32],
+    ccomp: &'s mut [f32],
+    ls_c: &'s mut [f32],
+    g_c: &'s mut [f32],
+    cbest: &'s mut [f32],
+}
+
+impl<'s> Stats<'s> {
+    /// `3 nrp + 6 ncp` values from the front of `rest` (the caller checked the length).
+    fn split(rest: &'s mut [f32], nrp: usize, ncp: usize) -> Self {
+        let (lse_r, rest) = rest.split_at_mut(nrp);
+        let (ls_r, rest) = rest.split_at_mut(nrp);
+        let (h_r, rest) = rest.split_at_mut(nrp);
+        let (cmax, rest) = rest.split_at_mut(ncp);
+        let (csum, rest) = rest.split_at_mut(ncp);
+        let (ccomp, rest) = rest.split_at_mut(ncp);
+        let (ls_c, rest) = rest.split_at_mut(ncp);
+        let (g_c, rest) = rest.split_at_mut(ncp);
+        let (cbest, _) = rest.split_at_mut(ncp);
+        Self {
+            lse_r,
+            ls_r,
+            h_r,
+            cmax,
+            csum,
+            ccomp,
+            ls_c,
+            g_c,
+            cbest,
+        }
+    }
+}
+
+/// `W^T` of a `C x C` row-major `w` into `wt`.
+fn transpose_into(w: &[f32], c: usize, wt: &mut [f32]) {
+    for (o, wo) in w.chunks_exact(c).enumerate() {
+        for (k, &v) in wo.iter().enumerate() {
+            if let Some(t) = wt.get_mut(k * c + o) {
+                *t = v;
+            }
+        }
+    }
+}
+
+/// Projects one descriptor `di` into lane `lane` of the packed block `pblk` (`width` lanes,
+/// `k`-major); returns its squared norm.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // one descriptor, its weights, its scratch and its slot
+fn project_one(
+    di: &[f32],
+    b: &[f32],
+    scale: f32,
+    wt: &[f32],
+    row: &mut [f32],
+    pblk: &mut [f32],
+    lane: usize,
+    width: usize,
+) -> f32 {
+    let c = b.len();
+    row.copy_from_slice(b);
+    for (&x, wk) in di.iter().zip(wt.chunks_exact(c)) {
+        axpy(row, x, wk);
+    }
+    let mut n2 = 0.0f32;
+    for (k, &m) in row.iter().enumerate() {
+        let m = m * scale;
+        n2 += m * m;
+        if let Some(p) = pblk.get_mut(k * width + lane) {
+            *p = m;
+        }
+    }
+    n2
+}
+
+/// [`project`] with the packed output over the input: `d` holds `n` descriptors in its first
+/// `n C` values and is `round_up(n, width) C` long. Each block of `width` descriptors occupies
+/// the same range before and after packing, so it is staged in `block` (`width x C`) and
+/// written back packed. Same operations in the same order as [`project`], so bit-identical.
+#[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its buffer
+fn project_in_place(
+    d: &mut [f32],
+    n: usize,
+    w: &[f32],
+    b: &[f32],
+    scale: f32,
+    width: usize,
+    wt: &mut [f32],
+    row: &mut [f32],
+    block: &mut [f32],
+) -> f32 {
+    let c = b.len();
+    transpose_into(w, c, wt);
+    let mut max2 = 0.0f32;
+    for (bi, pblk) in d.chunks_exact_mut(width * c).enumerate() {
+        let rows = n.saturating_sub(bi * width).min(width);
+        let staged = &mut block[..rows * c];
+        staged.copy_from_slice(&pblk[..rows * c]);
+        pblk.fill(0.0);
+        for (lane, di) in staged.chunks_exact(c).enumerate() {
+            let n2 = project_one(di, b, scale, wt, row, pblk, lane, width);
+            if n2.is_nan() || n2 > max2 {
+                max2 = n2; // also propagates a non-finite norm
+            }
+        }
+    }
+    max2
+}
+
 /// `m = (W d + b) * scale` for every descriptor, written `k`-major in blocks of `width`
 /// descriptors (`packed[(n / width) * width * C + k * width + n % width]`), padding zero.
 /// `wt` (`C x C` scratch) receives `W^T` so that each output row is a sum of scaled rows
@@ -596,29 +879,12 @@ fn project(
     packed: &mut [f32],
 ) -> f32 {
     let c = b.len();
-    for (o, wo) in w.chunks_exact(c).enumerate() {
-        for (k, &v) in wo.iter().enumerate() {
-            if let Some(t) = wt.get_mut(k * c + o) {
-                *t = v;
-            }
-        }
-    }
+    transpose_into(w, c, wt);
     packed.fill(0.0);
     let mut max2 = 0.0f32;
     for (dblk, pblk) in d.chunks(width * c).zip(packed.chunks_exact_mut(width * c)) {
         for (lane, di) in dblk.chunks_exact(c).enumerate() {
-            row.copy_from_slice(b);
-            for (&x, wk) in di.iter().zip(wt.chunks_exact(c)) {
-                axpy(row, x, wk);
-            }
-            let mut n2 = 0.0f32;
-            for (k, &m) in row.iter().enumerate() {
-                let m = m * scale;
-                n2 += m * m;
-                if let Some(p) = pblk.get_mut(k * width + lane) {
-                    *p = m;
-                }
-            }
+            let n2 = project_one(di, b, scale, wt, row, pblk, lane, width);
             if n2.is_nan() || n2 > max2 {
                 max2 = n2; // also propagates a non-finite norm
             }
@@ -1084,6 +1350,65 @@ mod tests {
             }
         }
         want.len()
+    }
+
+    fn in_place(layer: &MatchingLayer, d_r: &[f32], d_c: &[f32]) -> Result<Vec<Match>, MatchError> {
+        let c = layer.dim();
+        let (n_r, n_c) = (d_r.len() / c, d_c.len() / c);
+        let mut pr = vec![f32::NAN; packed_rows_len(n_r, c)];
+        let mut pc = vec![f32::NAN; packed_cols_len(n_c, c)];
+        pr[..d_r.len()].copy_from_slice(d_r);
+        pc[..d_c.len()].copy_from_slice(d_c);
+        let mut s = vec![f32::NAN; scratch_f32_len_in_place(n_r, n_c, c)];
+        let mut u = vec![7u32; scratch_u32_len(n_r, n_c)];
+        let mut out = vec![Match::default(); n_r.min(n_c)];
+        let n = layer.match_in_place(&mut pr, n_r, &mut pc, n_c, &mut s, &mut u, &mut out)?;
+        out.truncate(n);
+        Ok(out)
+    }
+
+    #[test]
+    fn in_place_is_bit_identical_to_match_into() {
+        let mut rng = Rng::new(11);
+        let mut total = 0;
+        for &(n_r, n_c, c, gain) in &[
+            (37, 53, 16, 3.0),
+            (130, 97, 64, 3.0),
+            (9, 300, 5, 3.0),
+            (3, 2, 3, 3.0),
+            (1, 1, 8, 3.0),
+            (70, 45, 32, 40.0), // large scores: the online normaliser
+        ] {
+            let w = weights(&mut rng, c, gain);
+            let layer = MatchingLayer::new(c, &w).unwrap();
+            let (d_r, d_c) = descriptors(&mut rng, n_r, n_c, c);
+            let a = ours(&layer, &d_r, &d_c, Normaliser::Auto).unwrap();
+            let b = in_place(&layer, &d_r, &d_c).unwrap();
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!((x.r, x.c, x.score.to_bits()), (y.r, y.c, y.score.to_bits()));
+            }
+            total += a.len();
+        }
+        assert!(total > 20, "too few matches to mean anything: {total}");
+        // Short buffers are typed errors.
+        let w = weights(&mut rng, 4, 1.0);
+        let layer = MatchingLayer::new(4, &w).unwrap();
+        let mut pr = vec![0.0; 4 * 5];
+        let mut pc = vec![0.0; 4 * 5];
+        let mut s = vec![0.0; scratch_f32_len_in_place(5, 5, 4)];
+        let mut u = vec![0; scratch_u32_len(5, 5)];
+        let mut out = vec![Match::default(); 5];
+        assert!(matches!(
+            layer.match_in_place(&mut pr, 5, &mut pc, 5, &mut s, &mut u, &mut out),
+            Err(MatchError::PackedTooSmall { .. })
+        ));
+        let mut pr = vec![f32::NAN; packed_rows_len(5, 4)];
+        let mut pc = vec![0.0; packed_cols_len(5, 4)];
+        assert!(matches!(
+            layer.match_in_place(&mut pr, 5, &mut pc, 5, &mut s, &mut u, &mut out),
+            Err(MatchError::NonFiniteDescriptor { .. })
+        ));
     }
 
     #[test]

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 mod cmd_inspect;
 mod cmd_match;
 mod cmd_pose;
+mod cmd_record;
 mod cmd_register;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
@@ -27,6 +28,8 @@ enum Command {
     Inspect(cmd_inspect::InspectArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
     MatchBench(cmd_match::MatchBenchArgs),
+    /// Record one frame's inputs (sweep, image, oracle features, weights) for the firmware simulator.
+    Record(cmd_record::RecordArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +40,7 @@ fn main() -> std::process::ExitCode {
         Command::Register(a) => cmd_register::register(&a),
         Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
+        Command::Record(a) => cmd_record::record(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -32,7 +32,6 @@ impl HostWorkspace {
     pub fn new(config: &Config) -> Self {
         let (map, crop, m) = (config.map_len(), config.crop_len(), config.max_matches());
         let (nr, nc) = (config.max_reflectance_edges(), config.max_camera_edges());
-        let c = config.descriptor_dim;
         Self {
             config: *config,
             laser_ids: vec![0; config.max_points],
@@ -42,8 +41,8 @@ impl HostWorkspace {
             crop: vec![0.0; crop],
             edges_r: vec![EdgePixel::default(); nr],
             edges_c: vec![EdgePixel::default(); nc],
-            desc_r: vec![0.0; nr * c],
-            desc_c: vec![0.0; nc * c],
+            desc_r: vec![0.0; config.desc_r_len()],
+            desc_c: vec![0.0; config.desc_c_len()],
             match_scratch: vec![0.0; config.match_scratch_len()],
             match_index: vec![0; config.match_index_len()],
             matches: vec![Match::default(); m],

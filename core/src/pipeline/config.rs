@@ -6,7 +6,7 @@
 //! ```
 //! use eepnet_core::pipeline::Config;
 //! const CFG: Config = Config::KITTI;
-//! const _: () = assert!(CFG.workspace_bytes() <= 8 * 1024 * 1024);
+//! const _: () = assert!(CFG.workspace_bytes() <= 4 * 1024 * 1024);
 //! ```
 
 use crate::frontend::EdgePixel;
@@ -96,9 +96,22 @@ impl Config {
         }
     }
 
-    /// `f32` scratch the matching layer needs.
+    /// `f32` of the reflectance descriptor buffer `d_r`: `N_r x C`, `N_r` rounded up to the
+    /// matcher's tile rows, because the matching layer packs its projections into it in place.
+    pub const fn desc_r_len(&self) -> usize {
+        matching::packed_rows_len(self.max_reflectance_edges(), self.descriptor_dim)
+    }
+
+    /// `f32` of the camera descriptor buffer `d_c`: `N_c x C`, `N_c` rounded up to the
+    /// matcher's tile columns (packed in place like `d_r`).
+    pub const fn desc_c_len(&self) -> usize {
+        matching::packed_cols_len(self.max_camera_edges(), self.descriptor_dim)
+    }
+
+    /// `f32` scratch the matching layer needs beside the descriptor buffers it packs in place
+    /// ([`matching::scratch_f32_len_in_place`]).
     pub const fn match_scratch_len(&self) -> usize {
-        matching::scratch_f32_len(
+        matching::scratch_f32_len_in_place(
             self.max_reflectance_edges(),
             self.max_camera_edges(),
             self.descriptor_dim,
@@ -126,7 +139,8 @@ impl Config {
             + map * (size_of::<f32>() + size_of::<u32>())
             + self.scratch_len() * size_of::<f32>()
             + crop * size_of::<f32>()
-            + (nr + nc) * (size_of::<EdgePixel>() + self.descriptor_dim * size_of::<f32>())
+            + (nr + nc) * size_of::<EdgePixel>()
+            + (self.desc_r_len() + self.desc_c_len()) * size_of::<f32>()
             + self.match_scratch_len() * size_of::<f32>()
             + self.match_index_len() * size_of::<u32>()
             + m * (size_of::<Match>()

@@ -219,9 +219,11 @@ impl Registrar {
             &ws.p.edges_c[..nc],
             &mut ws.p.desc_c[..nc * c],
         )?;
-        let n = layer.match_into(
-            &ws.p.desc_r[..nr * c],
-            &ws.p.desc_c[..nc * c],
+        let n = layer.match_in_place(
+            ws.p.desc_r,
+            nr,
+            ws.p.desc_c,
+            nc,
             ws.p.match_scratch,
             ws.p.match_index,
             ws.p.matches,

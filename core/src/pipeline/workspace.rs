@@ -30,9 +30,11 @@ pub struct WorkspaceParts<'a> {
     pub edges_r: &'a mut [EdgePixel],
     /// Camera edge pixels `O_c`, `N_c`.
     pub edges_c: &'a mut [EdgePixel],
-    /// Descriptors `d_r`, `N_r x C`.
+    /// Descriptors `d_r`, [`Config::desc_r_len`] (`N_r x C` plus tile padding; the matching
+    /// layer packs its projections into it in place).
     pub desc_r: &'a mut [f32],
-    /// Descriptors `d_c`, `N_c x C`.
+    /// Descriptors `d_c`, [`Config::desc_c_len`] (`N_c x C` plus tile padding, packed in
+    /// place like `d_r`).
     pub desc_c: &'a mut [f32],
     /// Matching-layer scratch, [`Config::match_scratch_len`].
     pub match_scratch: &'a mut [f32],
@@ -80,7 +82,6 @@ impl<'a> Workspace<'a> {
             config.max_camera_edges(),
             config.max_matches(),
         );
-        let c = config.descriptor_dim;
         check(p.laser_ids, config.max_points)?;
         check(p.map, map)?;
         check(p.index, map)?;
@@ -88,8 +89,8 @@ impl<'a> Workspace<'a> {
         check(p.crop, crop)?;
         check(p.edges_r, nr)?;
         check(p.edges_c, nc)?;
-        check(p.desc_r, nr * c)?;
-        check(p.desc_c, nc * c)?;
+        check(p.desc_r, config.desc_r_len())?;
+        check(p.desc_c, config.desc_c_len())?;
         check(p.match_scratch, config.match_scratch_len())?;
         check(p.match_index, config.match_index_len())?;
         check(p.matches, m)?;
@@ -165,7 +166,7 @@ impl<'a> Workspace<'a> {
 /// Owned storage for a [`Workspace`] with its capacities in the type, for `static`s.
 ///
 /// The parameters are, in order: points, map pixels, scratch, crop pixels, `N_r`, `N_c`, descriptor
-/// floats per side (`N x C`, the larger side), matching `f32` scratch, matching `u32` scratch,
+/// floats of each side ([`Config::desc_r_len`], [`Config::desc_c_len`]), matching `f32` scratch, matching `u32` scratch,
 /// matches. [`workspace_storage!`](crate::workspace_storage) spells them for a `Config` const.
 #[derive(Debug)]
 pub struct WorkspaceStorage<
@@ -175,7 +176,8 @@ pub struct WorkspaceStorage<
     const CROP: usize,
     const NR: usize,
     const NC: usize,
-    const DESC: usize,
+    const DR: usize,
+    const DC: usize,
     const MSF: usize,
     const MSU: usize,
     const M: usize,
@@ -187,8 +189,8 @@ pub struct WorkspaceStorage<
     crop: [f32; CROP],
     edges_r: [EdgePixel; NR],
     edges_c: [EdgePixel; NC],
-    desc_r: [f32; DESC],
-    desc_c: [f32; DESC],
+    desc_r: [f32; DR],
+    desc_c: [f32; DC],
     match_scratch: [f32; MSF],
     match_index: [u32; MSU],
     matches: [Match; M],
@@ -204,11 +206,12 @@ impl<
         const CROP: usize,
         const NR: usize,
         const NC: usize,
-        const DESC: usize,
+        const DR: usize,
+        const DC: usize,
         const MSF: usize,
         const MSU: usize,
         const M: usize,
-    > WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DESC, MSF, MSU, M>
+    > WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DR, DC, MSF, MSU, M>
 {
     /// Zeroed storage; `const`, so it can initialise a `static`.
     pub const fn new() -> Self {
@@ -230,8 +233,8 @@ impl<
             crop: [0.0; CROP],
             edges_r: [EDGE; NR],
             edges_c: [EDGE; NC],
-            desc_r: [0.0; DESC],
-            desc_c: [0.0; DESC],
+            desc_r: [0.0; DR],
+            desc_c: [0.0; DC],
             match_scratch: [0.0; MSF],
             match_index: [0; MSU],
             matches: [MATCH; M],
@@ -273,11 +276,12 @@ impl<
         const CROP: usize,
         const NR: usize,
         const NC: usize,
-        const DESC: usize,
+        const DR: usize,
+        const DC: usize,
         const MSF: usize,
         const MSU: usize,
         const M: usize,
-    > Default for WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DESC, MSF, MSU, M>
+    > Default for WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DR, DC, MSF, MSU, M>
 {
     fn default() -> Self {
         Self::new()
@@ -296,11 +300,8 @@ macro_rules! workspace_storage {
             { $cfg.crop_len() },
             { $cfg.max_reflectance_edges() },
             { $cfg.max_camera_edges() },
-            {
-                let r = $cfg.max_reflectance_edges();
-                let c = $cfg.max_camera_edges();
-                (if r > c { r } else { c }) * $cfg.descriptor_dim
-            },
+            { $cfg.desc_r_len() },
+            { $cfg.desc_c_len() },
             { $cfg.match_scratch_len() },
             { $cfg.match_index_len() },
             { $cfg.max_matches() },
@@ -352,8 +353,8 @@ mod tests {
 
     #[test]
     fn workspace_bytes_match_the_storage_type() {
-        // With N_r = N_c the storage holds exactly the buffers the const fn counts, plus
-        // alignment padding between fields.
+        // The storage holds exactly the buffers the const fn counts, plus alignment padding
+        // between fields.
         const EVEN: Config = Config {
             camera_edges: EdgeConfig {
                 max_pixels: 20,
@@ -368,9 +369,11 @@ mod tests {
             real >= counted && real <= counted + 16 * 8,
             "{real} vs {counted}"
         );
-        // The production configuration: about 4.9 MB (the matcher's scratch depends slightly
-        // on the tile width the build's target features pick).
+        // The production configuration: about 3.4 MB, within the 4 MiB firmware budget (the
+        // matcher's tile padding depends slightly on the tile width the build's target
+        // features pick).
         let kitti = Config::KITTI.workspace_bytes();
-        assert!((4_700_000..5_100_000).contains(&kitti), "{kitti}");
+        assert!((3_300_000..=4 * 1024 * 1024).contains(&kitti), "{kitti}");
+        assert!(core::mem::size_of::<crate::workspace_storage!(Config::KITTI)>() <= 4 << 20);
     }
 }
