@@ -9,6 +9,7 @@ pub mod kitti;
 pub mod oracle;
 pub mod picture;
 pub mod pnp_scene;
+pub mod record;
 pub mod register;
 pub mod report;
 pub mod workspace;

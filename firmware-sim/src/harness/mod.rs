@@ -1,0 +1,13 @@
+//! The simulator's harness (std): everything around the frame that an ECU would not have.
+//!
+//! - [`alloc`]: the counting global allocator.
+//! - [`stack`]: stack painting and high-water marks.
+//! - [`recording`]: reading `eepnet record` files into the input statics.
+//! - [`scenarios`]: the worst-case suite.
+//! - [`measure`]: one frame through the frame loop with simulated pins, measured.
+
+pub mod alloc;
+pub mod measure;
+pub mod recording;
+pub mod scenarios;
+pub mod stack;

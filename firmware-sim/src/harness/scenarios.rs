@@ -1,0 +1,221 @@
+//! The scenario suite: a recorded frame as it is, and frames built from a recording that drive
+//! every stage to its bound or feed it garbage.
+//!
+//! | scenario | what it is | what it drives |
+//! |---|---|---|
+//! | `recorded` | the recording as it is (real or synthetic frame, oracle features) | the normal path |
+//! | `worst` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m, so no residual is skipped as behind the camera | every stage at its bound |
+//! | `empty` | no points, a black image, zero features | the early exits |
+//! | `nan` | every point and every feature NaN, the recorded image | rejection of non-finite data |
+//!
+//! Scenario inputs are built here, before the frame, in the harness (std); the frame itself
+//! then runs as any other.
+
+#[allow(unused_imports)]
+use std::prelude::rust_2021::*;
+#[allow(unused_imports)]
+use std::{format, vec};
+
+use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::pipeline::Registrar;
+use eepnet_core::rng::SplitMix64;
+
+use super::recording::{load, RecordMeta};
+use crate::frame::FrameInputs;
+use crate::{InputStorage, Storage, CONFIG};
+
+/// One scenario of the suite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scenario {
+    /// The recording as it is.
+    Recorded,
+    /// Every stage at its bound (see the module doc).
+    Worst,
+    /// No points, a black image.
+    Empty,
+    /// NaN points and features.
+    Nan,
+}
+
+impl Scenario {
+    /// Every scenario.
+    pub const ALL: [Scenario; 4] = [
+        Scenario::Recorded,
+        Scenario::Worst,
+        Scenario::Empty,
+        Scenario::Nan,
+    ];
+
+    /// Its command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Recorded => "recorded",
+            Scenario::Worst => "worst",
+            Scenario::Empty => "empty",
+            Scenario::Nan => "nan",
+        }
+    }
+
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|x| x.name() == s)
+    }
+}
+
+/// The position code of crop pixel `q`: `C / 2` (cos, sin) pairs over wavelengths log-spaced
+/// from 3 to 800 px at golden-angle directions, unit length (the oracle's code).
+fn code(q: [f64; 2], out: &mut [f32]) {
+    let m = out.len() / 2;
+    let norm = 1.0 / (m as f64).sqrt();
+    for k in 0..m {
+        let t = if m > 1 {
+            k as f64 / (m - 1) as f64
+        } else {
+            0.0
+        };
+        let wavelength = 3.0 * (800.0f64 / 3.0).powf(t);
+        let theta = k as f64 * 2.399_963_229_728_653;
+        let w = std::f64::consts::TAU / wavelength;
+        let (s, c) = (w * theta.cos() * q[0] + w * theta.sin() * q[1]).sin_cos();
+        out[2 * k] = (c * norm) as f32;
+        out[2 * k + 1] = (s * norm) as f32;
+    }
+}
+
+/// Fills `inputs` (and uses `storage` as scratch for the worst case's front end) for scenario
+/// `s` from recording `bytes`; returns the frame's scalars.
+pub fn prepare(
+    s: Scenario,
+    bytes: &[u8],
+    inputs: &mut InputStorage,
+    storage: &mut Storage,
+) -> Result<RecordMeta, String> {
+    let mut meta = load(bytes, inputs)?;
+    match s {
+        Scenario::Recorded => {}
+        Scenario::Empty => {
+            meta.n_points = 0;
+            inputs.rgb.fill(0);
+            inputs.feat_r.fill(0.0);
+            inputs.feat_c.fill(0.0);
+        }
+        Scenario::Nan => {
+            let n = meta.n_points;
+            inputs.sweep[..n].fill([f32::NAN; 4]);
+            inputs.posed[..n].fill([f32::NAN; 4]);
+            inputs.feat_r.fill(f32::NAN);
+            inputs.feat_c.fill(f32::NAN);
+        }
+        Scenario::Worst => worst(&meta, inputs, storage)?,
+    }
+    Ok(meta)
+}
+
+fn worst(
+    meta: &RecordMeta,
+    inputs: &mut InputStorage,
+    storage: &mut Storage,
+) -> Result<(), String> {
+    let n = meta.n_points;
+    let mut rng = SplitMix64::new(0x00F1_4D5E);
+    // Random reflectance per point and a noise image: both edge sets fill up.
+    for (p, q) in inputs.sweep[..n]
+        .iter_mut()
+        .zip(inputs.posed[..n].iter_mut())
+    {
+        let r = rng.next_f64() as f32;
+        p[3] = r;
+        q[3] = r;
+    }
+    for b in inputs.rgb[..meta.width * meta.height * 3].iter_mut() {
+        *b = (rng.next_u64() >> 56) as u8;
+    }
+    // The front end once, to know the edge pixels the features must address.
+    let registrar = Registrar::new(CONFIG).map_err(|e| e.to_string())?;
+    let mut ws = storage.workspace(&CONFIG).map_err(|e| e.to_string())?;
+    let probe_inputs = FrameInputs {
+        sweep: &inputs.sweep[..n],
+        posed: &inputs.posed[..n],
+        rgb: &inputs.rgb[..meta.width * meta.height * 3],
+        width: meta.width,
+        height: meta.height,
+        intrinsics: meta.intrinsics,
+        feat_r: &inputs.feat_r,
+        feat_c: &inputs.feat_c,
+        weights: &inputs.weights,
+    };
+    // Through the registrar, not `fw_stage_front_end`: callgrind must see that one only in
+    // the measured frame.
+    registrar
+        .front_end(
+            &mut ws,
+            &eepnet_core::pipeline::Sweep {
+                points: probe_inputs.sweep,
+                rings: None,
+            },
+            &eepnet_core::pipeline::CameraFrame {
+                rgb: probe_inputs.rgb,
+                width: probe_inputs.width,
+                height: probe_inputs.height,
+                intrinsics: probe_inputs.intrinsics,
+            },
+        )
+        .map_err(|e| format!("worst case: front end failed: {e}"))?;
+    let er = ws.reflectance_edges();
+    let ec = ws.camera_edges();
+    if er.is_empty() || ec.is_empty() {
+        return Err("worst case: no edge pixels".into());
+    }
+    let c = CONFIG.descriptor_dim;
+    let mut v = vec![0.0f32; c];
+    // Camera map: every crop pixel's own code.
+    let plane_c = CROP_HEIGHT * CROP_WIDTH;
+    for y in 0..CROP_HEIGHT {
+        for x in 0..CROP_WIDTH {
+            code([x as f64, y as f64], &mut v);
+            for (k, &val) in v.iter().enumerate() {
+                inputs.feat_c[k * plane_c + y * CROP_WIDTH + x] = val;
+            }
+        }
+    }
+    // Reflectance map: zero but at the edge pixels, where edge i carries the code of camera
+    // edge sigma(i), a fixed pseudo-random permutation (a stride coprime to N_c).
+    let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
+    let plane_r = h * w;
+    inputs.feat_r.fill(0.0);
+    let nc = ec.len();
+    let mut stride = 1103 % nc.max(1);
+    while stride > 1 && gcd(stride, nc) != 1 {
+        stride += 1;
+    }
+    for (i, e) in er.iter().enumerate() {
+        let partner = &ec[(i * stride.max(1) + 17) % nc];
+        code([f64::from(partner.u), f64::from(partner.v)], &mut v);
+        let pix = usize::from(e.v) * w + usize::from(e.u);
+        for (k, &val) in v.iter().enumerate() {
+            inputs.feat_r[k * plane_r + pix] = val;
+        }
+    }
+    // Every posed point inside the camera view (under the true pose), 3 to 60 m deep.
+    let inv = meta.gt.inverse().to_row_major_4x4();
+    let k = meta.intrinsics;
+    for p in inputs.posed[..n].iter_mut() {
+        let u = rng.uniform(0.0, meta.width as f64);
+        let vv = rng.uniform(0.0, meta.height as f64);
+        let z = rng.uniform(3.0, 60.0);
+        let cam = [(u - k.cx) * z / k.fx, (vv - k.cy) * z / k.fy, z];
+        for r in 0..3 {
+            let m = &inv[4 * r..4 * r + 4];
+            p[r] = (m[0] * cam[0] + m[1] * cam[1] + m[2] * cam[2] + m[3]) as f32;
+        }
+    }
+    Ok(())
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}

@@ -1,0 +1,445 @@
+//! `eepnet-firmware-sim`: the firmware image's frame on static buffers, measured.
+//!
+//! ```text
+//! eepnet-firmware-sim report [--check] [--budget FILE] [--data DIR] [--recordings DIR]
+//! eepnet-firmware-sim frame --scenario NAME --record FILE      (one frame; what callgrind runs)
+//! ```
+//!
+//! `report` records two real frames with `eepnet record` if they are not there yet (building
+//! eepnet-host in the dev profile once), runs every scenario in-process (stack painted,
+//! allocations counted) and under `valgrind --tool=callgrind` (instructions per stage), and
+//! prints the table and, as the last line, one JSON object. `--check` exits 1 when a number
+//! exceeds a limit of `budget.toml`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+use std::sync::Mutex;
+
+use eepnet_firmware_sim::frame::{FrameOutcome, Stage};
+use eepnet_firmware_sim::harness::alloc::CountingAlloc;
+use eepnet_firmware_sim::harness::measure::{measure_frame, run_frame_plain, FrameRun};
+use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
+use eepnet_firmware_sim::{InputStorage, Storage, CONFIG, WORKSPACE_BUDGET_BYTES};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// The image's working memory: the workspace for `CONFIG`, in `.bss`.
+static WORKSPACE: Mutex<Storage> = Mutex::new(Storage::new());
+/// The image's input buffers (sweep, posed sweep, image, features, weights), in `.bss`.
+static INPUTS: Mutex<InputStorage> = Mutex::new(InputStorage::new());
+
+/// The real frames the report records: (id, perturbation seed).
+const FRAMES: [(&str, u64); 2] = [("000000", 7), ("000001", 8)];
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let r = match args.first().map(String::as_str) {
+        Some("report") => report(&args[1..]),
+        Some("frame") => frame_cmd(&args[1..]),
+        _ => Err(
+            "usage: eepnet-firmware-sim report [--check] [--budget FILE] [--data DIR] \
+                  [--recordings DIR] | frame --scenario NAME --record FILE"
+                .into(),
+        ),
+    };
+    match r {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn opt<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str)
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+fn prepare_static(
+    s: Scenario,
+    record: &Path,
+) -> Result<eepnet_firmware_sim::harness::recording::RecordMeta, String> {
+    let bytes = std::fs::read(record).map_err(|e| format!("{}: {e}", record.display()))?;
+    let mut inputs = INPUTS.lock().map_err(|_| "input lock poisoned")?;
+    let mut ws = WORKSPACE.lock().map_err(|_| "workspace lock poisoned")?;
+    prepare(s, &bytes, &mut inputs, &mut ws).map_err(|e| format!("{}: {e}", record.display()))
+}
+
+fn describe(o: &FrameOutcome) -> String {
+    match &o.result {
+        Ok(r) => format!(
+            "pose, {} inliers of {}, {} iterations",
+            r.ransac.inliers, r.correspondences, r.ransac.iterations
+        ),
+        Err(e) => format!("error after stage {}: {e}", o.stages_run),
+    }
+}
+
+/// `frame`: one frame of one scenario, on the statics, on this thread (for callgrind).
+fn frame_cmd(args: &[String]) -> Result<ExitCode, String> {
+    let s = opt(args, "--scenario")
+        .and_then(Scenario::parse)
+        .ok_or("--scenario must be one of recorded, worst, empty, nan")?;
+    let record = PathBuf::from(opt(args, "--record").ok_or("--record FILE is required")?);
+    let meta = prepare_static(s, &record)?;
+    let o = run_frame_plain(&WORKSPACE, &INPUTS, meta)?;
+    println!(
+        "{}: edges {} + {}, {} matches, {} correspondences, {}",
+        s.name(),
+        o.edges.0,
+        o.edges.1,
+        o.matches,
+        o.correspondences,
+        describe(&o)
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `key = value` lines of one `[section]` of a small TOML file.
+fn toml_section(text: &str, section: &str) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut inside = false;
+    for line in text.lines() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.starts_with('[') {
+            inside = line == format!("[{section}]");
+        } else if inside {
+            if let Some((k, v)) = line.split_once('=') {
+                out.push((k.trim().to_string(), v.trim().trim_matches('"').to_string()));
+            }
+        }
+    }
+    out
+}
+
+fn toml_f64(sec: &[(String, String)], key: &str, file: &Path) -> Result<f64, String> {
+    sec.iter()
+        .find(|(k, _)| k == key)
+        .ok_or_else(|| format!("{}: missing {key}", file.display()))?
+        .1
+        .parse()
+        .map_err(|_| format!("{}: {key} is not a number", file.display()))
+}
+
+/// Instructions per stage from one callgrind run of `frame`.
+fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[u64; 4], String> {
+    let out = out_dir.join(format!(
+        "callgrind.{}.{}.out",
+        s.name(),
+        record.file_stem().and_then(|f| f.to_str()).unwrap_or("rec")
+    ));
+    let status = Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", out.display()))
+        .arg(exe)
+        .args(["frame", "--scenario", s.name(), "--record"])
+        .arg(record)
+        .output()
+        .map_err(|e| format!("running valgrind (is it installed?): {e}"))?;
+    if !status.status.success() {
+        return Err(format!(
+            "valgrind on scenario {} failed: {}",
+            s.name(),
+            String::from_utf8_lossy(&status.stderr)
+        ));
+    }
+    let ann = Command::new("callgrind_annotate")
+        .args(["--inclusive=yes", "--threshold=100", "--auto=no"])
+        .arg(&out)
+        .output()
+        .map_err(|e| format!("running callgrind_annotate: {e}"))?;
+    let text = String::from_utf8_lossy(&ann.stdout);
+    let mut ir = [0u64; 4];
+    for st in Stage::ALL {
+        let needle = format!("::{}", st.function());
+        // One line per (source file, function) pair: inlined code is listed under the file
+        // it came from, so the function's inclusive count is the sum of its lines.
+        for l in text.lines().filter(|l| {
+            l.contains(&needle)
+                && !l.contains("=>")
+                && l.split(&needle)
+                    .nth(1)
+                    .is_some_and(|r| !r.starts_with(|c: char| c.is_alphanumeric() || c == '_'))
+        }) {
+            let n: String = l
+                .trim_start()
+                .chars()
+                .take_while(|c| c.is_ascii_digit() || *c == ',')
+                .filter(char::is_ascii_digit)
+                .collect();
+            ir[st.index()] += n.parse::<u64>().unwrap_or(0);
+        }
+    }
+    Ok(ir)
+}
+
+/// Sizes of ELF sections and of named symbols, via binutils `size` and `nm`.
+fn elf_sizes(exe: &Path) -> (Option<u64>, Option<u64>, Option<u64>, Option<u64>) {
+    let run = |cmd: &str, args: &[&str]| -> String {
+        Command::new(cmd)
+            .args(args)
+            .arg(exe)
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+            .unwrap_or_default()
+    };
+    let size = run("size", &["-A"]);
+    let sect = |name: &str| {
+        size.lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+    };
+    let nm = run("nm", &["-S", "--defined-only"]);
+    let sym = |name: &str| {
+        nm.lines()
+            .filter(|l| l.contains(name))
+            .filter_map(|l| l.split_whitespace().nth(1))
+            .filter_map(|v| u64::from_str_radix(v, 16).ok())
+            .max()
+    };
+    (
+        sect(".bss"),
+        sect(".data"),
+        sym("eepnet_firmware_sim9WORKSPACE"),
+        sym("eepnet_firmware_sim6INPUTS"),
+    )
+}
+
+/// Makes sure the recordings exist (running `eepnet record` through cargo, dev profile).
+fn ensure_recordings(dir: &Path, data: &Path) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut out = Vec::new();
+    for (id, seed) in FRAMES {
+        let f = dir.join(format!("kitti-{id}-seed{seed}.rec"));
+        if !f.exists() {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            eprintln!(
+                "recording frame {id} of {} into {}",
+                data.display(),
+                f.display()
+            );
+            let st = Command::new(cargo)
+                .current_dir(workspace_root())
+                .args([
+                    "run",
+                    "-q",
+                    "-p",
+                    "eepnet-host",
+                    "--bin",
+                    "eepnet",
+                    "--",
+                    "record",
+                ])
+                .arg("--data")
+                .arg(data)
+                .args(["--frame", id, "--perturb-seed", &seed.to_string(), "--out"])
+                .arg(&f)
+                .status()
+                .map_err(|e| format!("running cargo for eepnet record: {e}"))?;
+            if !st.success() {
+                return Err(format!("eepnet record of frame {id} failed"));
+            }
+        }
+        out.push(f);
+    }
+    Ok(out)
+}
+
+struct Row {
+    name: String,
+    run: FrameRun,
+    ir: [u64; 4],
+}
+
+fn report(args: &[String]) -> Result<ExitCode, String> {
+    let check = args.iter().any(|a| a == "--check");
+    let budget_path = opt(args, "--budget")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("budget.toml"));
+    let budget = std::fs::read_to_string(&budget_path)
+        .map_err(|e| format!("{}: {e}", budget_path.display()))?;
+    let limits = toml_section(&budget, "limits");
+    let targets = toml_section(&budget, "targets");
+    let core = toml_section(&budget, "target_core");
+    let clock_ghz = toml_f64(&core, "clock_ghz", &budget_path)?;
+    let ipc = toml_f64(&core, "ipc", &budget_path)?;
+    let isa = toml_f64(&core, "isa_factor", &budget_path)?;
+    let core_name = core
+        .iter()
+        .find(|(k, _)| k == "name")
+        .map_or("target core".to_string(), |(_, v)| v.clone());
+    let ms = |ir: u64| ir as f64 * isa / (ipc * clock_ghz * 1e6);
+
+    let exe = std::env::current_exe().map_err(|e| format!("own executable: {e}"))?;
+    let exe_dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    let data = opt(args, "--data")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("../shared/data/kitti"));
+    let rec_dir = opt(args, "--recordings")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| exe_dir.join("fwsim-recordings"));
+    let recs = ensure_recordings(&rec_dir, &data)?;
+
+    let mut jobs: Vec<(Scenario, PathBuf)> = recs
+        .iter()
+        .map(|r| (Scenario::Recorded, r.clone()))
+        .collect();
+    for s in [Scenario::Worst, Scenario::Empty, Scenario::Nan] {
+        jobs.push((s, recs[0].clone()));
+    }
+    let mut rows = Vec::new();
+    for (s, rec) in &jobs {
+        let meta = prepare_static(*s, rec)?;
+        let run = measure_frame(&WORKSPACE, &INPUTS, meta)?;
+        if *s == Scenario::Recorded && meta.host_ok {
+            // The replay must reproduce the host's result bit for bit.
+            let same = match &run.outcome.result {
+                Ok(r) => {
+                    let p = r.pose.to_row_major_4x4();
+                    p[..12] == meta.host_pose[..] && r.ransac.inliers == meta.host_inliers
+                }
+                Err(_) => false,
+            };
+            if !same {
+                return Err(format!(
+                    "{}: the simulator's result differs from the host's",
+                    rec.display()
+                ));
+            }
+        }
+        let ir = callgrind(&exe, *s, rec, &rec_dir)?;
+        let stem = rec.file_stem().and_then(|f| f.to_str()).unwrap_or("");
+        rows.push(Row {
+            name: format!("{} ({stem})", s.name()),
+            run,
+            ir,
+        });
+        eprintln!("measured {} on {stem}", s.name());
+    }
+
+    // Static memory.
+    let (bss, data_sec, ws_sym, in_sym) = elf_sizes(&exe);
+    let ws_bytes = ws_sym.unwrap_or(std::mem::size_of::<Mutex<Storage>>() as u64);
+    let input_bytes = in_sym.unwrap_or(std::mem::size_of::<Mutex<InputStorage>>() as u64);
+
+    println!("Firmware simulator: {} , Config::KITTI (64 x 1024 map, 160 x 512 crop, N_r = N_c = 3000, C = 64)", core_name);
+    println!(
+        "latency bound = x86-64 instructions (callgrind) x {isa} / ({ipc} IPC x {clock_ghz} GHz)"
+    );
+    println!();
+    println!("| scenario | result | matches | front end Ir | matching Ir | corr. Ir | pose Ir | total Ir | bound ms | peak stack B | heap calls |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        let total: u64 = r.ir.iter().sum();
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            r.name,
+            describe(&r.run.outcome),
+            r.run.outcome.matches,
+            r.ir[0],
+            r.ir[1],
+            r.ir[2],
+            r.ir[3],
+            total,
+            ms(total),
+            r.run.peak_stack_bytes,
+            r.run.heap_allocations
+        );
+    }
+    println!();
+    println!("| stage | worst Ir | bound ms | worst stack B | static memory |");
+    println!("|---|---|---|---|---|");
+    for st in Stage::ALL {
+        let i = st.index();
+        let wir = rows.iter().map(|r| r.ir[i]).max().unwrap_or(0);
+        let wst = rows
+            .iter()
+            .map(|r| r.run.stage_stack_bytes[i])
+            .max()
+            .unwrap_or(0);
+        let mem = if i == 0 {
+            format!("workspace {ws_bytes} B (shared by all stages)")
+        } else {
+            String::new()
+        };
+        println!("| {} | {wir} | {:.1} | {wst} | {mem} |", st.name(), ms(wir));
+    }
+    let worst_ir = rows
+        .iter()
+        .map(|r| r.ir.iter().sum::<u64>())
+        .max()
+        .unwrap_or(0);
+    let worst_ms = ms(worst_ir);
+    let peak_stack = rows
+        .iter()
+        .map(|r| r.run.peak_stack_bytes)
+        .max()
+        .unwrap_or(0);
+    let heap: u64 = rows.iter().map(|r| r.run.heap_allocations).sum();
+    println!();
+    println!(
+        "static: workspace {ws_bytes} B (const fn {} B, budget {WORKSPACE_BUDGET_BYTES} B), input buffers {input_bytes} B, image .bss {} B, .data {} B",
+        CONFIG.workspace_bytes(),
+        bss.map_or("?".into(), |v| v.to_string()),
+        data_sec.map_or("?".into(), |v| v.to_string()),
+    );
+
+    let measured = [
+        ("heap_allocations", heap as f64),
+        ("workspace_bytes", ws_bytes as f64),
+        ("peak_stack_bytes", peak_stack as f64),
+        ("worst_case_ms", worst_ms),
+    ];
+    let mut violations = Vec::new();
+    for (key, val) in measured {
+        let lim = toml_f64(&limits, key, &budget_path)?;
+        if val > lim {
+            violations.push(format!("{key} = {val} exceeds the limit {lim}"));
+        }
+        let tgt = toml_f64(&targets, key, &budget_path)?;
+        println!(
+            "target {key} <= {tgt}: {} ({val})",
+            if val <= tgt { "met" } else { "MISSED" }
+        );
+    }
+    for v in &violations {
+        println!("BUDGET EXCEEDED: {v}");
+    }
+    let scen: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            format!(
+                "{{\"name\":\"{}\",\"ok\":{},\"instructions\":{},\"ms\":{:.3},\"peak_stack_bytes\":{},\"heap_allocations\":{}}}",
+                r.name,
+                r.run.outcome.result.is_ok(),
+                r.ir.iter().sum::<u64>(),
+                ms(r.ir.iter().sum()),
+                r.run.peak_stack_bytes,
+                r.run.heap_allocations
+            )
+        })
+        .collect();
+    println!(
+        "{{\"heap_allocations\":{heap},\"static_bytes\":{ws_bytes},\"input_static_bytes\":{input_bytes},\"image_bss_bytes\":{},\"peak_stack_bytes\":{peak_stack},\"worst_case_instructions\":{worst_ir},\"worst_case_ms\":{worst_ms:.3},\"target_core\":\"{core_name}\",\"clock_ghz\":{clock_ghz},\"ipc\":{ipc},\"isa_factor\":{isa},\"budget_ok\":{},\"scenarios\":[{}]}}",
+        bss.unwrap_or(0),
+        violations.is_empty(),
+        scen.join(",")
+    );
+    Ok(if check && !violations.is_empty() {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
