@@ -163,7 +163,7 @@ pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
 /// Number of `f32` of scratch [`MatchingLayer::match_in_place`] needs: everything
 /// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
 /// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
-/// `C^2 + C + TILE_COLS C + 3 N_r' + 6 N_c'` (zero when a side is empty). About 43 kB at
+/// `C^2 + C + TILE_COLS C + 3 N_r' + 6 N_c'` (zero when a side is empty). About 129 kB at
 /// 3000 x 3000 x 64, against 1.66 MB for [`scratch_f32_len`].
 pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {

@@ -186,3 +186,32 @@ impl DelayNs for SimDelay {
         self.elapsed_ns = self.elapsed_ns.saturating_add(u64::from(ns));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_trigger_rises_once_per_period() {
+        let mut t = SimTrigger::new(10, 3);
+        let mut highs = [false; 30];
+        for h in highs.iter_mut() {
+            *h = t.is_high().unwrap();
+        }
+        let rising = (1..30).filter(|&i| highs[i] && !highs[i - 1]).count();
+        assert_eq!(rising, 3);
+        assert_eq!(highs.iter().filter(|&&h| h).count(), 9);
+        assert!(!SimTrigger::stuck_low().is_high().unwrap());
+    }
+
+    #[test]
+    fn the_loop_waits_for_a_rising_edge_and_sleeps_between_polls() {
+        let mut lp = FrameLoop::new(SimTrigger::new(10, 3), SimDelay::new(), 100, 50);
+        let polls = lp.wait_for_trigger::<()>().unwrap();
+        assert_eq!(polls, 8); // reads 0..=6 low, read 7 high
+        let polls = lp.wait_for_trigger::<()>().unwrap();
+        assert_eq!(polls, 10); // one period later
+        let (_, d) = lp.into_parts();
+        assert_eq!(d.elapsed_ns(), (7 + 9) * 100_000);
+    }
+}

@@ -5,8 +5,8 @@
 //! eepnet-firmware-sim frame --scenario NAME --record FILE      (one frame; what callgrind runs)
 //! ```
 //!
-//! `report` records two real frames with `eepnet record` if they are not there yet (building
-//! eepnet-host in the dev profile once), runs every scenario in-process (stack painted,
+//! `report` records two real frames with `eepnet record` (building eepnet-host in the dev
+//! profile once), runs every scenario in-process (stack painted,
 //! allocations counted) and under `valgrind --tool=callgrind` (instructions per stage), and
 //! prints the table and, as the last line, one JSON object. `--check` exits 1 when a number
 //! exceeds a limit of `budget.toml`.
@@ -217,13 +217,14 @@ fn elf_sizes(exe: &Path) -> (Option<u64>, Option<u64>, Option<u64>, Option<u64>)
     )
 }
 
-/// Makes sure the recordings exist (running `eepnet record` through cargo, dev profile).
+/// Records the frames afresh (running `eepnet record` through cargo, dev profile: about a second
+/// a frame once eepnet-host is built), so a recording never outlives the host code that made it.
 fn ensure_recordings(dir: &Path, data: &Path) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut out = Vec::new();
     for (id, seed) in FRAMES {
         let f = dir.join(format!("kitti-{id}-seed{seed}.rec"));
-        if !f.exists() {
+        {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             eprintln!(
                 "recording frame {id} of {} into {}",
