@@ -16,6 +16,7 @@ pub mod oracle;
 pub mod pcd;
 pub mod picture;
 pub mod pnp_scene;
+pub mod record;
 pub mod register;
 pub mod report;
 pub mod trainset;

@@ -9,6 +9,7 @@ mod cmd_inspect;
 mod cmd_match;
 mod cmd_network;
 mod cmd_pose;
+mod cmd_record;
 mod cmd_register;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
@@ -37,6 +38,8 @@ enum Command {
     Features(cmd_network::FeaturesArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
     MatchBench(cmd_match::MatchBenchArgs),
+    /// Record one frame's inputs (sweep, image, oracle features, weights) for the firmware simulator.
+    Record(cmd_record::RecordArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -50,6 +53,7 @@ fn main() -> std::process::ExitCode {
         Command::MatchBench(a) => cmd_match::match_bench(&a),
         Command::Dataset(a) => cmd_dataset::dataset(&a),
         Command::Features(a) => cmd_network::features(&a),
+        Command::Record(a) => cmd_record::record(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,51 @@
+//! `eepnet record`: one frame's inputs for the firmware simulator, in the format documented in
+//! [`eepnet_host::record`] (`EEPREC01`, little-endian).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use eepnet_host::record::record_frame;
+
+/// Arguments of `eepnet record`.
+#[derive(Args, Debug)]
+pub struct RecordArgs {
+    /// A KITTI object-layout directory (velodyne/, image_2/, calib/), real or from `eepnet synth`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Frame id, e.g. 000000.
+    #[arg(long)]
+    pub frame: String,
+    /// Seed of the paper's perturbation; without it the frame is recorded as it is.
+    #[arg(long)]
+    pub perturb_seed: Option<u64>,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `eepnet record`.
+pub fn record(a: &RecordArgs) -> Result<()> {
+    let r = record_frame(&a.data, &a.frame, a.perturb_seed)?;
+    // Written whole to a temporary name, then renamed: never a half-written recording.
+    let tmp = a.out.with_extension("partial");
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(&r.bytes)
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    drop(f);
+    std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "recorded frame {} of {} ({} points, {} x {} image, host {}) to {} ({} bytes)",
+        a.frame,
+        a.data.display(),
+        r.points,
+        r.image.0,
+        r.image.1,
+        if r.host_ok { "registered" } else { "failed" },
+        a.out.display(),
+        r.bytes.len()
+    );
+    Ok(())
+}
