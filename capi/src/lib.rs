@@ -1,0 +1,703 @@
+//! # eepnet-capi
+//!
+//! A C ABI for [`eepnet_core`], built as a static library (`libeepnet_capi.a`) with the header
+//! `include/eepnet.h` generated from this file by cbindgen. It serves the paper's KITTI
+//! configuration ([`Config::KITTI`]); the RANSAC seed is a per-call argument.
+//!
+//! ## Call sequence
+//!
+//! 1. `eepnet_workspace_size()` and `eepnet_workspace_align()`: reserve that many bytes at that
+//!    alignment (a `static` array, a linker section, or `aligned_alloc`). `eepnet_config()`
+//!    gives the dims the inputs must have (map and crop sizes, descriptor width, weight count).
+//! 2. `eepnet_workspace_init(memory, bytes, &ws)`: zeroes the memory, writes a small header,
+//!    and hands back the workspace handle (the same address). Once per memory block.
+//! 3. Per frame: the CNN (outside this library) turns the preprocessed inputs into the two dense
+//!    feature maps, then `eepnet_register(ws, &sweep, &image, &features, &weights, seed,
+//!    &result)`. The result is written completely on every return path once `result` itself
+//!    is valid: the pose and counts on success, zeros and the status with its detail otherwise.
+//!
+//! ## Safety at the boundary
+//!
+//! Every pointer is checked for NULL and for the alignment of its type; every length for
+//! overflow and against the sizes the configuration implies (the core checks the rest and its
+//! errors map one-to-one to [`EepnetStatus`] codes). What cannot be checked from inside is that a
+//! pointer really addresses as many elements as its length says; that is the caller's contract.
+//!
+//! ## Panics
+//!
+//! The core does not panic on data (a project rule, tested on real frames). As a second line of
+//! defence every entry point runs its body inside [`std::panic::catch_unwind`] and turns a panic
+//! into [`EepnetStatus::Panic`], so no unwind ever reaches C code (Rust 1.81+ would abort the
+//! process at an `extern "C"` boundary rather than unwind into C; catching it first gives the
+//! caller a status instead of an abort). That is why this crate links `std`, although the core is
+//! `no_std`: the static library is for hosted C programs (Linux ECUs, test benches). A bare-metal
+//! C image would need a `no_std` build of this crate with `panic = "abort"` and a
+//! `#[panic_handler]`; that variant is not provided yet.
+//!
+//! ## Threads
+//!
+//! No global state. One workspace serves one call at a time: a second concurrent call on the
+//! same workspace returns [`EepnetStatus::WorkspaceBusy`] (an atomic flag in the header), so
+//! threads that register in parallel each need their own workspace.
+
+use core::ffi::{c_char, c_void};
+use core::mem::{align_of, size_of};
+use core::sync::atomic::{AtomicU32, Ordering};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use eepnet_core::frontend::{DenseDescriptors, EdgePixel, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::matching::{weights_len, Match, MatchingLayer};
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep, Workspace, WorkspaceParts,
+};
+use eepnet_core::{Correspondence, Intrinsics};
+
+pub mod status;
+
+pub use status::EepnetStatus;
+use status::Failure;
+
+/// The configuration this library serves: the paper's KITTI setup.
+pub const CONFIG: Config = Config::KITTI;
+
+/// First 8 bytes of an initialised workspace ("EEPNETWS" in ASCII, little-endian).
+const MAGIC: u64 = u64::from_le_bytes(*b"EEPNETWS");
+
+/// The header at the start of the workspace memory.
+#[repr(C)]
+struct Header {
+    magic: u64,
+    bytes: usize,
+    busy: AtomicU32,
+}
+
+/// An initialised workspace (opaque to C: a pointer to the caller's memory).
+pub struct EepnetWorkspace {
+    _opaque: [u8; 0],
+}
+
+const fn max(a: usize, b: usize) -> usize {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+const fn align_up(x: usize, a: usize) -> usize {
+    x.div_ceil(a) * a
+}
+
+/// Alignment the workspace memory needs: the largest of its element types.
+const ALIGN: usize = {
+    let mut a = align_of::<Header>();
+    a = max(a, align_of::<u16>());
+    a = max(a, align_of::<f32>());
+    a = max(a, align_of::<u32>());
+    a = max(a, align_of::<EdgePixel>());
+    a = max(a, align_of::<Match>());
+    a = max(a, align_of::<Correspondence>());
+    max(a, align_of::<bool>())
+};
+
+/// Number of buffers of a [`Workspace`].
+const PARTS: usize = 15;
+
+/// Byte offsets of the 15 buffers after the header, and the total size.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    offsets: [usize; PARTS],
+    lens: [usize; PARTS],
+    total: usize,
+}
+
+const fn layout(cfg: &Config) -> Layout {
+    let (map, crop, m) = (cfg.map_len(), cfg.crop_len(), cfg.max_matches());
+    let (nr, nc, c) = (
+        cfg.max_reflectance_edges(),
+        cfg.max_camera_edges(),
+        cfg.descriptor_dim,
+    );
+    // (elements, element size, element alignment), in WorkspaceParts order.
+    let parts: [(usize, usize, usize); PARTS] = [
+        (cfg.max_points, size_of::<u16>(), align_of::<u16>()),
+        (map, size_of::<f32>(), align_of::<f32>()),
+        (map, size_of::<u32>(), align_of::<u32>()),
+        (cfg.scratch_len(), size_of::<f32>(), align_of::<f32>()),
+        (crop, size_of::<f32>(), align_of::<f32>()),
+        (nr, size_of::<EdgePixel>(), align_of::<EdgePixel>()),
+        (nc, size_of::<EdgePixel>(), align_of::<EdgePixel>()),
+        (nr * c, size_of::<f32>(), align_of::<f32>()),
+        (nc * c, size_of::<f32>(), align_of::<f32>()),
+        (cfg.match_scratch_len(), size_of::<f32>(), align_of::<f32>()),
+        (cfg.match_index_len(), size_of::<u32>(), align_of::<u32>()),
+        (m, size_of::<Match>(), align_of::<Match>()),
+        (m, size_of::<Correspondence>(), align_of::<Correspondence>()),
+        (m, size_of::<u32>(), align_of::<u32>()),
+        (m, size_of::<bool>(), align_of::<bool>()),
+    ];
+    let mut offsets = [0; PARTS];
+    let mut lens = [0; PARTS];
+    let mut at = size_of::<Header>();
+    let mut i = 0;
+    while i < PARTS {
+        let (n, size, align) = parts[i];
+        at = align_up(at, align);
+        offsets[i] = at;
+        lens[i] = n;
+        at += n * size;
+        i += 1;
+    }
+    Layout {
+        offsets,
+        lens,
+        total: align_up(at, ALIGN),
+    }
+}
+
+const LAYOUT: Layout = layout(&CONFIG);
+
+/// Size of the workspace memory: [`Config::workspace_bytes`] plus the header and the padding
+/// that aligns each buffer.
+pub const WORKSPACE_BYTES: usize = LAYOUT.total;
+const _: () = assert!(WORKSPACE_BYTES >= CONFIG.workspace_bytes());
+const _: () = assert!(WORKSPACE_BYTES <= CONFIG.workspace_bytes() + 128 + 16 * PARTS);
+
+/// The sizes of the library's configuration (KITTI) that a caller needs to build its inputs.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EepnetConfigInfo {
+    /// Bytes of workspace memory (`eepnet_workspace_size()`).
+    pub workspace_bytes: usize,
+    /// Alignment of the workspace memory, bytes (`eepnet_workspace_align()`).
+    pub workspace_align: usize,
+    /// Most points a sweep may hold.
+    pub max_points: usize,
+    /// Reflectance-map rows `H` (the LiDAR feature map covers `H x W` input pixels).
+    pub map_height: u32,
+    /// Reflectance-map columns `W`.
+    pub map_width: u32,
+    /// Camera-crop rows (160; the camera feature map covers the crop).
+    pub crop_height: u32,
+    /// Camera-crop columns (512).
+    pub crop_width: u32,
+    /// Descriptor width `C`: the channel count of both feature maps.
+    pub descriptor_dim: u32,
+    /// Sensor rings (laser ids must be below this).
+    pub rings: u32,
+    /// `f32` count of the matching weights, `2 (C^2 + 2C + 1)`.
+    pub weights_len: usize,
+    /// Most matches (and correspondences) a frame can give, `min(N_r, N_c)`.
+    pub max_matches: usize,
+}
+
+/// A LiDAR sweep as C holds it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetSweep {
+    /// `n_points x 4` floats, `x, y, z` (metres, LiDAR frame) and reflectance (0..1) per point,
+    /// in the sensor's order (KITTI `.bin` order: ring by ring).
+    pub points: *const f32,
+    /// Number of points (at most `max_points`).
+    pub n_points: usize,
+    /// Optional (NULL: same as `points`): the `n_points x 4` points the pose is estimated
+    /// against, for the paper's protocol where the map is projected from the rotated sweep and
+    /// the pose sees the rotated and translated one. Point `i` must be point `i` of `points`.
+    pub pose_points: *const f32,
+    /// Optional (NULL: recovered from point order): ring (laser id) per point, `n_points`.
+    pub rings: *const u16,
+}
+
+/// A camera image: interleaved RGB8, row-major, with its pinhole intrinsics.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetImage {
+    /// `height` rows of `stride` bytes.
+    pub rgb: *const u8,
+    /// Bytes readable at `rgb` (at least `stride * height`).
+    pub len: usize,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Bytes per row; must be `3 * width` (padded rows are not supported yet).
+    pub stride: u32,
+    /// Focal length x, pixels (full resolution).
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+/// One dense descriptor map, channel-major (`channels x height x width`, an NCHW output with
+/// N = 1), one cell per `stride` input pixels.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetFeatureMap {
+    /// The values.
+    pub data: *const f32,
+    /// Floats readable at `data` (at least `channels * height * width`).
+    pub len: usize,
+    /// Channels; must be the descriptor width `C`.
+    pub channels: u32,
+    /// Rows of the map.
+    pub height: u32,
+    /// Columns of the map.
+    pub width: u32,
+    /// Input pixels per cell (4 for the CNN, 1 for a full-resolution map).
+    pub stride: u32,
+}
+
+/// The CNN's two outputs.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetFeatures {
+    /// Over the `H x W` reflectance map.
+    pub reflectance: EepnetFeatureMap,
+    /// Over the 160 x 512 camera crop.
+    pub camera: EepnetFeatureMap,
+}
+
+/// The matching layer's weights: `weights_len` floats in the core's layout (`W_r, b_r, w_zr,
+/// b_zr`, then the same for the camera side; PyTorch `nn.Linear` order).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetWeights {
+    /// The floats.
+    pub data: *const f32,
+    /// Their number; must be `eepnet_config().weights_len`.
+    pub len: usize,
+}
+
+/// What `eepnet_register` found (all zeros except `status` and `detail` on failure).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EepnetResult {
+    /// LiDAR -> camera extrinsic, 4 x 4 row-major (`p_cam = R p_lidar + t`, metres).
+    pub pose: [f64; 16],
+    /// RMS reprojection error of the inliers, pixels.
+    pub rms_px: f64,
+    /// Matches from the matching layer.
+    pub matches: u32,
+    /// 3D-2D correspondences handed to RANSAC.
+    pub correspondences: u32,
+    /// RANSAC inliers.
+    pub inliers: u32,
+    /// RANSAC iterations run.
+    pub iterations: u32,
+    /// The call's status (also its return value).
+    pub status: EepnetStatus,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The error's numbers (see each status), zeros on success.
+    pub detail: [u64; 3],
+}
+
+impl EepnetResult {
+    fn failed(f: Failure) -> Self {
+        Self {
+            pose: [0.0; 16],
+            rms_px: 0.0,
+            matches: 0,
+            correspondences: 0,
+            inliers: 0,
+            iterations: 0,
+            status: f.status,
+            reserved: 0,
+            detail: f.detail,
+        }
+    }
+
+    fn from_registration(r: &Registration) -> Self {
+        let m = r.pose.rotation.matrix();
+        let t = &r.pose.translation;
+        let mut pose = [0.0; 16];
+        for i in 0..3 {
+            for j in 0..3 {
+                pose[4 * i + j] = m[(i, j)];
+            }
+            pose[4 * i + 3] = t[i];
+        }
+        pose[15] = 1.0;
+        let u32_sat = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+        Self {
+            pose,
+            rms_px: r.ransac.rms_px,
+            matches: u32_sat(r.matches),
+            correspondences: u32_sat(r.correspondences),
+            inliers: u32_sat(r.ransac.inliers),
+            iterations: r.ransac.iterations,
+            status: EepnetStatus::Ok,
+            reserved: 0,
+            detail: [0; 3],
+        }
+    }
+}
+
+/// Runs `f`, turning a panic into [`EepnetStatus::Panic`].
+fn guarded<T>(f: impl FnOnce() -> Result<T, Failure>) -> Result<T, Failure> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or(Err(Failure::new(EepnetStatus::Panic)))
+}
+
+fn status_of(r: Result<(), Failure>) -> EepnetStatus {
+    match r {
+        Ok(()) => EepnetStatus::Ok,
+        Err(f) => f.status,
+    }
+}
+
+/// Checks a pointer to one `T`: not NULL, aligned.
+fn check_ptr<T>(p: *const T) -> Result<(), Failure> {
+    if p.is_null() {
+        return Err(Failure::new(EepnetStatus::NullPointer));
+    }
+    let addr = p as usize;
+    if addr % align_of::<T>() != 0 {
+        return Err(Failure::with(
+            EepnetStatus::Misaligned,
+            [addr, align_of::<T>(), 0],
+        ));
+    }
+    Ok(())
+}
+
+/// Reads a `T` the caller passed by pointer.
+///
+/// # Safety
+/// `p`, if not NULL and aligned, points at a valid `T`.
+unsafe fn read<T: Copy>(p: *const T) -> Result<T, Failure> {
+    check_ptr(p)?;
+    // SAFETY: checked non-NULL and aligned; validity is the caller's contract.
+    Ok(unsafe { *p })
+}
+
+/// A slice of `len` elements at `p`, checked for NULL, alignment and size overflow.
+///
+/// # Safety
+/// `p`, if it passes the checks, addresses `len` initialised `T` that stay unchanged for `'a`.
+unsafe fn slice<'a, T>(p: *const T, len: usize) -> Result<&'a [T], Failure> {
+    check_ptr(p)?;
+    if len
+        .checked_mul(size_of::<T>())
+        .map_or(true, |b| b > isize::MAX as usize)
+    {
+        return Err(Failure::with(EepnetStatus::LengthOverflow, [len, 0, 0]));
+    }
+    // SAFETY: non-NULL, aligned, size within isize::MAX; extent is the caller's contract.
+    Ok(unsafe { core::slice::from_raw_parts(p, len) })
+}
+
+/// Bytes of workspace memory to reserve for the library's configuration.
+#[no_mangle]
+pub extern "C" fn eepnet_workspace_size() -> usize {
+    WORKSPACE_BYTES
+}
+
+/// Alignment, in bytes, the workspace memory must have.
+#[no_mangle]
+pub extern "C" fn eepnet_workspace_align() -> usize {
+    ALIGN
+}
+
+/// The sizes of the library's configuration (for building inputs).
+#[no_mangle]
+pub extern "C" fn eepnet_config() -> EepnetConfigInfo {
+    let u = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
+    EepnetConfigInfo {
+        workspace_bytes: WORKSPACE_BYTES,
+        workspace_align: ALIGN,
+        max_points: CONFIG.max_points,
+        map_height: u(CONFIG.projection.height),
+        map_width: u(CONFIG.projection.width),
+        crop_height: u(CROP_HEIGHT),
+        crop_width: u(CROP_WIDTH),
+        descriptor_dim: u(CONFIG.descriptor_dim),
+        rings: u(CONFIG.projection.rings),
+        weights_len: weights_len(CONFIG.descriptor_dim),
+        max_matches: CONFIG.max_matches(),
+    }
+}
+
+/// A static, NUL-terminated description of a status code (`"EEPNET_STATUS_...: meaning"`);
+/// `"unknown status"` for a value that is no status. Never NULL.
+#[no_mangle]
+pub extern "C" fn eepnet_status_str(status: i32) -> *const c_char {
+    match EepnetStatus::from_code(status) {
+        Some(s) => s.as_c_str(),
+        None => c"unknown status".as_ptr(),
+    }
+}
+
+/// Sets up a workspace in `memory` (`bytes` long, aligned to `eepnet_workspace_align()`):
+/// zeroes it, writes the header, and stores the handle (the same address) in `*out`.
+///
+/// Errors: `NULL_POINTER` (`memory` or `out`), `MISALIGNED`, `WORKSPACE_MEMORY_TOO_SMALL`.
+/// On error `*out` is left unchanged.
+///
+/// # Safety
+/// `memory` addresses `bytes` writable bytes that nothing else uses while the workspace lives;
+/// `out` addresses a writable pointer.
+#[no_mangle]
+pub unsafe extern "C" fn eepnet_workspace_init(
+    memory: *mut c_void,
+    bytes: usize,
+    out: *mut *mut EepnetWorkspace,
+) -> EepnetStatus {
+    status_of(guarded(|| {
+        check_ptr(out.cast_const())?;
+        let base = memory.cast::<u8>();
+        if base.is_null() {
+            return Err(Failure::new(EepnetStatus::NullPointer));
+        }
+        if (base as usize) % ALIGN != 0 {
+            return Err(Failure::with(
+                EepnetStatus::Misaligned,
+                [base as usize, ALIGN, 0],
+            ));
+        }
+        if bytes < WORKSPACE_BYTES {
+            return Err(Failure::with(
+                EepnetStatus::WorkspaceMemoryTooSmall,
+                [WORKSPACE_BYTES, bytes, 0],
+            ));
+        }
+        // SAFETY: `base` is non-NULL, aligned for `Header` (ALIGN >= its alignment) and
+        // addresses at least WORKSPACE_BYTES writable bytes (caller's contract, length
+        // checked). Zeroes are valid values of every element type, `bool` included.
+        unsafe {
+            core::ptr::write_bytes(base, 0, WORKSPACE_BYTES);
+            base.cast::<Header>().write(Header {
+                magic: MAGIC,
+                bytes: WORKSPACE_BYTES,
+                busy: AtomicU32::new(0),
+            });
+            out.write(memory.cast::<EepnetWorkspace>());
+        }
+        Ok(())
+    }))
+}
+
+/// Clears the busy flag when a call ends, also by a panic.
+struct BusyGuard<'a>(&'a AtomicU32);
+
+impl Drop for BusyGuard<'_> {
+    fn drop(&mut self) {
+        self.0.store(0, Ordering::Release);
+    }
+}
+
+/// A mutable slice of buffer `i` of the layout.
+///
+/// # Safety
+/// `base` is an initialised workspace; no other live reference covers buffer `i`.
+unsafe fn part<'a, T>(base: *mut u8, i: usize) -> &'a mut [T] {
+    // SAFETY: the layout places buffer `i` inside the WORKSPACE_BYTES checked at init, aligned
+    // for `T`, disjoint from the header and every other buffer; init zeroed it (valid `T`s).
+    unsafe {
+        core::slice::from_raw_parts_mut(base.add(LAYOUT.offsets[i]).cast::<T>(), LAYOUT.lens[i])
+    }
+}
+
+/// Registers one frame: front end on `sweep` and `image`, matching of the two feature maps
+/// with `weights`, then EPnP + LO-RANSAC (seeded with `seed`) + LM. Writes `*result` on every
+/// return path except a NULL or misaligned `result`, and returns the same status as
+/// `result->status`.
+///
+/// # Safety
+/// `ws` came from `eepnet_workspace_init` and its memory is still valid; every pointer in the
+/// structs addresses as many elements as its length field says (NULL where the field allows
+/// it), and nothing writes to them during the call; `result` addresses a writable
+/// `EepnetResult`.
+#[no_mangle]
+pub unsafe extern "C" fn eepnet_register(
+    ws: *mut EepnetWorkspace,
+    sweep: *const EepnetSweep,
+    image: *const EepnetImage,
+    features: *const EepnetFeatures,
+    weights: *const EepnetWeights,
+    seed: u64,
+    result: *mut EepnetResult,
+) -> EepnetStatus {
+    if let Err(f) = check_ptr(result.cast_const()) {
+        return f.status;
+    }
+    let out = guarded(|| {
+        // SAFETY: forwarded from this function's contract.
+        unsafe { register(ws, sweep, image, features, weights, seed) }
+    });
+    let r = match out {
+        Ok(r) => EepnetResult::from_registration(&r),
+        Err(f) => EepnetResult::failed(f),
+    };
+    // SAFETY: `result` checked non-NULL and aligned; writable by contract.
+    unsafe { result.write(r) };
+    r.status
+}
+
+/// The checked view of one feature map.
+///
+/// # Safety
+/// `m.data` addresses `m.len` floats that stay unchanged for `'a`.
+unsafe fn feature_map<'a>(m: &EepnetFeatureMap) -> Result<DenseDescriptors<'a>, Failure> {
+    // SAFETY: the caller's contract.
+    let data = unsafe { slice(m.data, m.len)? };
+    Ok(DenseDescriptors::new(
+        data,
+        m.channels as usize,
+        m.height as usize,
+        m.width as usize,
+        m.stride as usize,
+    )?)
+}
+
+/// The body of [`eepnet_register`].
+///
+/// # Safety
+/// As [`eepnet_register`].
+unsafe fn register(
+    ws: *mut EepnetWorkspace,
+    sweep: *const EepnetSweep,
+    image: *const EepnetImage,
+    features: *const EepnetFeatures,
+    weights: *const EepnetWeights,
+    seed: u64,
+) -> Result<Registration, Failure> {
+    let base = ws.cast::<u8>();
+    check_ptr(base.cast_const())?;
+    if (base as usize) % ALIGN != 0 {
+        return Err(Failure::with(
+            EepnetStatus::Misaligned,
+            [base as usize, ALIGN, 0],
+        ));
+    }
+    // SAFETY: non-NULL and aligned; the caller's contract says it is an initialised workspace,
+    // and the magic checks that much as far as it can.
+    let header = unsafe { &*base.cast::<Header>() };
+    if header.magic != MAGIC || header.bytes != WORKSPACE_BYTES {
+        return Err(Failure::new(EepnetStatus::NotAWorkspace));
+    }
+    if header
+        .busy
+        .compare_exchange(0, 1, Ordering::Acquire, Ordering::Relaxed)
+        .is_err()
+    {
+        return Err(Failure::new(EepnetStatus::WorkspaceBusy));
+    }
+    let _busy = BusyGuard(&header.busy);
+
+    // SAFETY (all `read`s and `slice`s): the caller's contract.
+    let (sw, img, feats, wts) = unsafe { (read(sweep)?, read(image)?, read(features)?, read(weights)?) };
+    let n = sw.n_points;
+    if n > CONFIG.max_points {
+        return Err(Failure::with(
+            EepnetStatus::WorkspaceTooSmall,
+            [n, CONFIG.max_points, 0],
+        ));
+    }
+    // `[f32; 4]` has the alignment of `f32` and no padding: `n` of them are the `4 n` floats.
+    let points: &[[f32; 4]] = unsafe { slice(sw.points.cast(), n)? };
+    let pose_points: &[[f32; 4]] = if sw.pose_points.is_null() {
+        points
+    } else {
+        unsafe { slice(sw.pose_points.cast(), n)? }
+    };
+    let rings = if sw.rings.is_null() {
+        None
+    } else {
+        Some(unsafe { slice(sw.rings, n)? })
+    };
+
+    let (w, h) = (img.width as usize, img.height as usize);
+    let row = w
+        .checked_mul(3)
+        .ok_or(Failure::with(EepnetStatus::LengthOverflow, [w, 0, 0]))?;
+    if img.stride as usize != row {
+        return Err(Failure::with(
+            EepnetStatus::ImageStride,
+            [img.stride as usize, row, 0],
+        ));
+    }
+    let rgb = unsafe { slice(img.rgb, img.len)? };
+    let camera = CameraFrame {
+        rgb,
+        width: w,
+        height: h,
+        intrinsics: Intrinsics::new(img.fx, img.fy, img.cx, img.cy),
+    };
+
+    let dense = DenseFeatures {
+        reflectance: unsafe { feature_map(&feats.reflectance)? },
+        camera: unsafe { feature_map(&feats.camera)? },
+    };
+    let wslice = unsafe { slice(wts.data, wts.len)? };
+    let layer = MatchingLayer::new(CONFIG.descriptor_dim, wslice)?
+        .with_threshold(CONFIG.match_threshold)?;
+
+    let mut cfg = CONFIG;
+    cfg.ransac.seed = seed;
+    let registrar = Registrar::new(cfg)?;
+    // SAFETY: `base` is an initialised workspace (magic checked) held exclusively by this call
+    // (busy flag); the 15 buffers are disjoint.
+    let mut ws = unsafe {
+        Workspace::from_parts(
+            &cfg,
+            WorkspaceParts {
+                laser_ids: part(base, 0),
+                map: part(base, 1),
+                index: part(base, 2),
+                scratch: part(base, 3),
+                crop: part(base, 4),
+                edges_r: part(base, 5),
+                edges_c: part(base, 6),
+                desc_r: part(base, 7),
+                desc_c: part(base, 8),
+                match_scratch: part(base, 9),
+                match_index: part(base, 10),
+                matches: part(base, 11),
+                correspondences: part(base, 12),
+                origin: part(base, 13),
+                inliers: part(base, 14),
+            },
+        )?
+    };
+    let sweep = Sweep { points, rings };
+    let front = registrar.front_end(&mut ws, &sweep, &camera)?;
+    Ok(registrar.back_end(&mut ws, pose_points, &front, &dense, &layer)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_is_aligned_disjoint_and_inside() {
+        let sizes = [
+            size_of::<u16>(),
+            4,
+            4,
+            4,
+            4,
+            size_of::<EdgePixel>(),
+            size_of::<EdgePixel>(),
+            4,
+            4,
+            4,
+            4,
+            size_of::<Match>(),
+            size_of::<Correspondence>(),
+            4,
+            1,
+        ];
+        let mut end = size_of::<Header>();
+        for i in 0..PARTS {
+            assert!(LAYOUT.offsets[i] >= end, "buffer {i} overlaps");
+            end = LAYOUT.offsets[i] + LAYOUT.lens[i] * sizes[i];
+        }
+        assert!(end <= WORKSPACE_BYTES);
+        assert_eq!(LAYOUT.offsets[12] % align_of::<Correspondence>(), 0);
+        assert_eq!(WORKSPACE_BYTES % ALIGN, 0);
+    }
+}
