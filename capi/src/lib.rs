@@ -589,7 +589,8 @@ unsafe fn register(
     let _busy = BusyGuard(&header.busy);
 
     // SAFETY (all `read`s and `slice`s): the caller's contract.
-    let (sw, img, feats, wts) = unsafe { (read(sweep)?, read(image)?, read(features)?, read(weights)?) };
+    let (sw, img, feats, wts) =
+        unsafe { (read(sweep)?, read(image)?, read(features)?, read(weights)?) };
     let n = sw.n_points;
     if n > CONFIG.max_points {
         return Err(Failure::with(
@@ -699,5 +700,34 @@ mod tests {
         assert!(end <= WORKSPACE_BYTES);
         assert_eq!(LAYOUT.offsets[12] % align_of::<Correspondence>(), 0);
         assert_eq!(WORKSPACE_BYTES % ALIGN, 0);
+    }
+
+    #[test]
+    fn a_busy_workspace_is_refused_and_a_panic_becomes_a_status() {
+        let mut mem = std::vec![0u64; WORKSPACE_BYTES / 8];
+        let mut ws = core::ptr::null_mut();
+        let s = unsafe { eepnet_workspace_init(mem.as_mut_ptr().cast(), WORKSPACE_BYTES, &mut ws) };
+        assert_eq!(s, EepnetStatus::Ok);
+        let header = unsafe { &*ws.cast::<Header>() };
+        let mut r = core::mem::MaybeUninit::<EepnetResult>::uninit();
+        let call = |r: &mut core::mem::MaybeUninit<EepnetResult>| unsafe {
+            let p = core::ptr::null();
+            eepnet_register(ws, p, p.cast(), p.cast(), p.cast(), 0, r.as_mut_ptr())
+        };
+        header.busy.store(1, Ordering::Release);
+        assert_eq!(call(&mut r), EepnetStatus::WorkspaceBusy);
+        header.busy.store(0, Ordering::Release);
+        // Free again: the call gets as far as the NULL sweep, and leaves the flag clear.
+        assert_eq!(call(&mut r), EepnetStatus::NullPointer);
+        assert_eq!(header.busy.load(Ordering::Acquire), 0);
+
+        // A panic inside the guarded body is a status, and the busy flag is released by unwind.
+        let got = guarded(|| -> Result<(), Failure> {
+            let _busy = BusyGuard(&header.busy);
+            header.busy.store(1, Ordering::Release);
+            panic!("injected");
+        });
+        assert_eq!(got, Err(Failure::new(EepnetStatus::Panic)));
+        assert_eq!(header.busy.load(Ordering::Acquire), 0);
     }
 }

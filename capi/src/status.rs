@@ -504,7 +504,8 @@ mod tests {
             .collect();
         assert_eq!(codes.len(), errors.len(), "two core errors share a code");
         // Every code of 20 and above is some core error; the rest are the boundary's own.
-        let core_codes: BTreeSet<i32> = ALL.iter().map(|s| *s as i32).filter(|c| *c >= 20).collect();
+        let core_codes: BTreeSet<i32> =
+            ALL.iter().map(|s| *s as i32).filter(|c| *c >= 20).collect();
         assert_eq!(codes, core_codes);
         // Payloads survive.
         let f = Failure::from(RegisterError::Matching(MatchError::DescriptorLength {
@@ -521,10 +522,7 @@ mod tests {
         use std::collections::BTreeSet;
         let codes: BTreeSet<i32> = ALL.iter().map(|s| *s as i32).collect();
         assert_eq!(codes.len(), ALL.len());
-        let msgs: BTreeSet<&str> = ALL
-            .iter()
-            .map(|s| s.message().to_str().unwrap())
-            .collect();
+        let msgs: BTreeSet<&str> = ALL.iter().map(|s| s.message().to_str().unwrap()).collect();
         assert_eq!(msgs.len(), ALL.len());
         for s in ALL {
             assert_eq!(EepnetStatus::from_code(s as i32), Some(s));
