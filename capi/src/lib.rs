@@ -355,7 +355,7 @@ fn check_ptr<T>(p: *const T) -> Result<(), Failure> {
         return Err(Failure::new(EepnetStatus::NullPointer));
     }
     let addr = p as usize;
-    if addr % align_of::<T>() != 0 {
+    if !addr.is_multiple_of(align_of::<T>()) {
         return Err(Failure::with(
             EepnetStatus::Misaligned,
             [addr, align_of::<T>(), 0],
@@ -382,7 +382,7 @@ unsafe fn slice<'a, T>(p: *const T, len: usize) -> Result<&'a [T], Failure> {
     check_ptr(p)?;
     if len
         .checked_mul(size_of::<T>())
-        .map_or(true, |b| b > isize::MAX as usize)
+        .is_none_or(|b| b > isize::MAX as usize)
     {
         return Err(Failure::with(EepnetStatus::LengthOverflow, [len, 0, 0]));
     }
@@ -452,7 +452,7 @@ pub unsafe extern "C" fn eepnet_workspace_init(
         if base.is_null() {
             return Err(Failure::new(EepnetStatus::NullPointer));
         }
-        if (base as usize) % ALIGN != 0 {
+        if !(base as usize).is_multiple_of(ALIGN) {
             return Err(Failure::with(
                 EepnetStatus::Misaligned,
                 [base as usize, ALIGN, 0],
@@ -567,7 +567,7 @@ unsafe fn register(
 ) -> Result<Registration, Failure> {
     let base = ws.cast::<u8>();
     check_ptr(base.cast_const())?;
-    if (base as usize) % ALIGN != 0 {
+    if !(base as usize).is_multiple_of(ALIGN) {
         return Err(Failure::with(
             EepnetStatus::Misaligned,
             [base as usize, ALIGN, 0],
@@ -693,9 +693,9 @@ mod tests {
             1,
         ];
         let mut end = size_of::<Header>();
-        for i in 0..PARTS {
+        for (i, size) in sizes.iter().enumerate() {
             assert!(LAYOUT.offsets[i] >= end, "buffer {i} overlaps");
-            end = LAYOUT.offsets[i] + LAYOUT.lens[i] * sizes[i];
+            end = LAYOUT.offsets[i] + LAYOUT.lens[i] * size;
         }
         assert!(end <= WORKSPACE_BYTES);
         assert_eq!(LAYOUT.offsets[12] % align_of::<Correspondence>(), 0);

@@ -97,7 +97,12 @@ fn write_f32(path: &Path, v: &[f32]) {
 #[test]
 fn c_program_registers_a_recorded_frame() {
     let p = prepare();
-    let dir = std::env::temp_dir().join(format!("eepnet-capi-c-{}", std::process::id()));
+    // EEPNET_CAPI_FRAME_DIR keeps the buffers and the program there (to rerun it by hand,
+    // for example against a release build of the library).
+    let keep = std::env::var_os("EEPNET_CAPI_FRAME_DIR").map(PathBuf::from);
+    let dir = keep.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("eepnet-capi-c-{}", std::process::id()))
+    });
     std::fs::create_dir_all(&dir).unwrap();
 
     let flat = |v: &[[f32; 4]]| v.iter().flatten().copied().collect::<Vec<f32>>();
@@ -181,5 +186,7 @@ fn c_program_registers_a_recorded_frame() {
         p.reference.ransac.iterations
     );
     assert!(line.starts_with(&want), "{line} vs {want}");
-    std::fs::remove_dir_all(&dir).ok();
+    if keep.is_none() {
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

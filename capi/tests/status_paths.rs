@@ -112,6 +112,7 @@ fn workspace_init_checks_its_arguments() {
     assert_eq!(ws.cast::<u8>(), mem.ptr());
     // The sizes: at least the core's count of the buffers, and little more.
     let core = Config::KITTI.workspace_bytes();
+    println!("workspace: {size} bytes, core buffers {core} bytes");
     assert!(size >= core && size < core + 1024, "{size} vs {core}");
     let cfg = eepnet_config();
     assert_eq!(cfg.workspace_bytes, size);
@@ -167,7 +168,6 @@ fn status_strings_cover_every_code() {
 fn every_reachable_status_on_a_real_frame() {
     let p = prepare();
     let mut mem = Memory::new();
-    let size = eepnet_workspace_size();
     use EepnetStatus as S;
 
     // Before init: the memory is zeros, not a workspace; NULL and misaligned handles.
@@ -226,7 +226,6 @@ fn every_reachable_status_on_a_real_frame() {
     }
 
     // Sweep.
-    let n = p.projected.len() as u64;
     let max = Config::KITTI.max_points as u64;
     expect(&p, ws, S::NullPointer, None, |i| {
         i.sweep.points = ptr::null()
@@ -367,5 +366,4 @@ fn every_reachable_status_on_a_real_frame() {
     assert_eq!(run(ws, &p.c_inputs()).pose, r.pose);
     unsafe { mem.ptr().write(0x55) };
     expect(&p, ws, S::NotAWorkspace, None, |_| {});
-    let _ = size;
 }

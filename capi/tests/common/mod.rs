@@ -107,7 +107,6 @@ pub fn prepare() -> Prepared {
     let reference = registrar
         .back_end(&mut ws, &posed, &front, &dense, &layer)
         .unwrap();
-    drop(ws);
     Prepared {
         frame,
         projected,
