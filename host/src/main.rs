@@ -6,6 +6,7 @@ mod cmd_inspect;
 mod cmd_match;
 mod cmd_pose;
 mod cmd_register;
+mod cmd_synth;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
 #[derive(Parser)]
@@ -27,6 +28,8 @@ enum Command {
     Inspect(cmd_inspect::InspectArgs),
     /// Time the matching layer on one input set and print JSON (used by bench/matching_vs_numpy.py).
     MatchBench(cmd_match::MatchBenchArgs),
+    /// Write synthetic street frames (simulated HDL-64E + camera) in the KITTI object layout.
+    Synth(cmd_synth::SynthArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +40,7 @@ fn main() -> std::process::ExitCode {
         Command::Register(a) => cmd_register::register(&a),
         Command::Inspect(a) => cmd_inspect::inspect(&a),
         Command::MatchBench(a) => cmd_match::match_bench(&a),
+        Command::Synth(a) => cmd_synth::synth(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,165 @@
+//! A simulated Velodyne HDL-64E as KITTI recorded it.
+//!
+//! - 64 lasers in two blocks. The elevations are the median per-ring elevations measured on the
+//!   real sweeps in `../shared/data/kitti` (points beyond 5 m, ring from point order): the upper
+//!   block from +2.58 deg down to -7.73 deg in steps of about 1/3 deg, the lower from -8.35 deg down
+//!   to -24.27 deg in steps of about 1/2 deg.
+//! - Azimuth step [`LidarConfig::azimuth_step_deg`]: 0.1795 deg by default, the median spacing
+//!   within a ring measured on the same real sweeps (about 2000 firings per ring and 115 k points
+//!   per sweep). The sensor's data sheet quotes 0.08-0.09 deg, but KITTI's files hold about half
+//!   that many points per ring, so the default follows the files.
+//! - Range noise N(0, 2 cm) along the beam; no return beyond 120 m, from the sky, from glass, or
+//!   from the ego vehicle's roof and mast (azimuth sectors per ring read off the real sweeps);
+//!   random dropouts, more through foliage and at grazing incidence on dark surfaces.
+//! - Intensity: `rho * (0.35 + 0.65 cos(theta))` (retroreflectors: `0.85 + 0.15 cos(theta)`),
+//!   times a slow fall with range, plus N(0, 0.03), minus a small floor (dark returns read 0 as
+//!   in KITTI), clamped to 0..1 and rounded to 2 decimals (KITTI's files hold about 70 distinct
+//!   values).
+//! - Order: ring by ring from the top beam; within a ring, the azimuth `a = -atan2(y, -x)` rises
+//!   from -pi (straight ahead, then turning left) to +pi, as in KITTI, so the core's point-order
+//!   laser-id recovery finds the rings.
+
+use super::geom::{dot, V3};
+use super::scene::Scene;
+use super::texture::{gauss, hash, unit};
+use rayon::prelude::*;
+
+/// Measured elevations of KITTI's 64 lasers, degrees, top first (module doc).
+pub const KITTI_ELEVATIONS_DEG: [f32; 64] = [
+    2.583, 2.234, 2.006, 1.549, 1.304, 0.892, 0.633, 0.248, -0.099, -0.5, -0.79, -1.128, -1.499,
+    -1.837, -2.159, -2.511, -2.808, -3.195, -3.458, -3.835, -4.127, -4.476, -4.79, -5.112,
+    -5.495, -5.817, -6.117, -6.394, -6.771, -7.138, -7.361, -7.734, -8.353, -8.873, -9.342,
+    -9.738, -10.202, -10.804, -11.298, -11.717, -12.171, -12.594, -13.119, -13.64, -14.209,
+    -14.649, -15.146, -15.506, -16.125, -16.65, -17.219, -17.679, -18.181, -18.585, -19.082,
+    -19.655, -20.197, -20.817, -21.347, -21.762, -22.209, -22.853, -23.694, -24.268,
+];
+
+/// LiDAR settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LidarConfig {
+    /// Azimuth step between firings, degrees.
+    pub azimuth_step_deg: f32,
+    /// Range noise standard deviation, metres.
+    pub range_sigma_m: f32,
+    /// Largest range with a return, metres.
+    pub max_range_m: f32,
+    /// Smallest range with a return, metres.
+    pub min_range_m: f32,
+    /// Share of pulses lost at random.
+    pub dropout: f32,
+    /// Intensity noise standard deviation (0..1 scale).
+    pub intensity_sigma: f32,
+}
+
+impl LidarConfig {
+    /// KITTI's HDL-64E as its files show it (module doc).
+    pub const KITTI: Self = Self {
+        azimuth_step_deg: 0.1795,
+        range_sigma_m: 0.02,
+        max_range_m: 120.0,
+        min_range_m: 2.5,
+        dropout: 0.02,
+        intensity_sigma: 0.03,
+    };
+}
+
+/// One simulated sweep.
+#[derive(Debug, Clone, Default)]
+pub struct Sweep {
+    /// `[x, y, z, intensity]`, LiDAR frame, metres and 0..1, KITTI order.
+    pub points: Vec<[f32; 4]>,
+    /// Laser (ring) of each point, 0 = top beam.
+    pub rings: Vec<u16>,
+}
+
+/// Whether the ego vehicle hides the beam of ring elevation `elev_deg` at KITTI azimuth `a`
+/// (radians; 0 = straight back, +-pi = ahead, +pi/2 = right). Sectors read off the real sweeps.
+fn ego_occluded(elev_deg: f32, a: f32) -> bool {
+    let a_deg = a.to_degrees();
+    // The roof behind the sensor: wider for lower beams.
+    if elev_deg < -13.0 {
+        let w = 3.0 + (-13.0 - elev_deg) * 2.2;
+        if a_deg.abs() < w && (elev_deg < -18.0 || a_deg.abs() > w - 4.0 || elev_deg < -15.0) {
+            return true;
+        }
+    }
+    // A mast on the right rear.
+    if elev_deg < -15.3 && (100.0..116.0).contains(&a_deg) {
+        return true;
+    }
+    // The bonnet ahead.
+    elev_deg < -20.5 && a_deg.abs() > 165.0
+}
+
+/// Casts one sweep of `scene` from its sensor pose.
+pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
+    let n = (360.0 / cfg.azimuth_step_deg).floor() as usize;
+    let step = std::f32::consts::TAU / n as f32;
+    let [sx, sy, yaw] = scene.sensor;
+    let (cy, sn) = (yaw.cos(), yaw.sin());
+    let rings: Vec<Vec<[f32; 4]>> = (0..64usize)
+        .into_par_iter()
+        .map(|ring| {
+            let elev = KITTI_ELEVATIONS_DEG[ring];
+            let (ce, se) = (elev.to_radians().cos(), elev.to_radians().sin());
+            let offset = unit(hash(key ^ 0xA11, ring as u64)) * step;
+            let mut out = Vec::with_capacity(n);
+            for k in 0..n {
+                let a = -std::f32::consts::PI + (k as f32 + 0.02) * step + 0.96 * offset;
+                if ego_occluded(elev, a) {
+                    continue;
+                }
+                let h = hash(key, ((ring as u64) << 20) | k as u64);
+                if unit(h) < cfg.dropout {
+                    continue;
+                }
+                // LiDAR frame direction with -atan2(y, -x) = a.
+                let d_l = [-a.cos() * ce, -a.sin() * ce, se];
+                let d_w = [cy * d_l[0] - sn * d_l[1], sn * d_l[0] + cy * d_l[1], d_l[2]];
+                let o = [sx, sy, 0.0];
+                let Some(hit) = scene.grid.trace(o, d_w, 0.05, cfg.max_range_m) else {
+                    continue;
+                };
+                if hit.t < cfg.min_range_m {
+                    continue;
+                }
+                let p = [o[0] + hit.t * d_w[0], o[1] + hit.t * d_w[1], o[2] + hit.t * d_w[2]];
+                let m = scene.sample(&hit, p);
+                if m.glass {
+                    continue;
+                }
+                let cos_i = (-dot(hit.n, d_w)).clamp(0.0, 1.0);
+                let h2 = hash(h, 77);
+                if m.porous > 0.0 && unit(h2) < m.porous {
+                    continue;
+                }
+                // Grazing returns from dark surfaces are often lost.
+                if cos_i < 0.15 && m.nir < 0.2 && unit(hash(h, 78)) < 0.5 {
+                    continue;
+                }
+                let shape = if m.retro {
+                    0.85 + 0.15 * cos_i
+                } else {
+                    0.35 + 0.65 * cos_i
+                };
+                let fall = 1.0 - 0.25 * (hit.t / 80.0).min(1.0);
+                let raw = m.nir * shape * fall + cfg.intensity_sigma * gauss(hash(h, 79)) - 0.04;
+                let intensity = (raw.clamp(0.0, 1.0) * 100.0).round() / 100.0;
+                let r = hit.t + cfg.range_sigma_m * gauss(hash(h, 80));
+                out.push([d_l[0] * r, d_l[1] * r, d_l[2] * r, intensity]);
+            }
+            out
+        })
+        .collect();
+    let mut s = Sweep::default();
+    for (ring, pts) in rings.into_iter().enumerate() {
+        s.rings.extend(std::iter::repeat_n(ring as u16, pts.len()));
+        s.points.extend(pts);
+    }
+    s
+}
+
+/// A point's direction `d` (unit, LiDAR frame) in KITTI azimuth (radians).
+pub fn kitti_azimuth(d: V3) -> f32 {
+    -d[1].atan2(-d[0])
+}

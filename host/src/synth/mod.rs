@@ -1,0 +1,246 @@
+//! The synthetic world: procedural streets seen by a simulated HDL-64E and KITTI's left colour
+//! camera, written in the KITTI object layout so every tool reads synthetic and real frames alike.
+//!
+//! - [`scene`]: layouts (street, junction, open road, alley, parking lot) and materials, each with
+//!   a near-infrared reflectance for the LiDAR and an RGB albedo for the camera.
+//! - [`geom`]: ray casting over boxes, cylinders, ellipsoids and the ground plane, indexed by a
+//!   uniform grid.
+//! - [`lidar`]: the sweep, ring by ring in KITTI's order, with an explicit ring per point.
+//! - [`camera`]: the image, with sun, sky, shadows, exposure, vignetting, blur and noise.
+//! - [`stats`]: the statistics that compare synthetic and real frames.
+//!
+//! [`render_frame`] makes frame `index` of the stream `seed`; the same pair always gives the same
+//! bytes, whatever the number of threads. [`write_frame`] writes it as `velodyne/ID.bin`,
+//! `image_2/ID.png`, `calib/ID.txt`.
+
+pub mod camera;
+pub mod geom;
+pub mod lidar;
+pub mod scene;
+pub mod stats;
+pub mod texture;
+
+use crate::kitti::{KittiCalib, KittiFrame, RgbImage};
+use anyhow::{Context, Result};
+use eepnet_core::Pose;
+use nalgebra::{Rotation3, Vector3};
+use std::path::Path;
+use texture::{gauss, hash};
+
+pub use lidar::LidarConfig;
+pub use scene::Layout;
+
+/// The KITTI calibration the synthetic rig starts from (object benchmark frame 000000).
+pub const KITTI_CALIB: &str = "\
+P0: 7.070493000000e+02 0.000000000000e+00 6.040814000000e+02 0.000000000000e+00 0.000000000000e+00 7.070493000000e+02 1.805066000000e+02 0.000000000000e+00 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 0.000000000000e+00
+P1: 7.070493000000e+02 0.000000000000e+00 6.040814000000e+02 -3.797842000000e+02 0.000000000000e+00 7.070493000000e+02 1.805066000000e+02 0.000000000000e+00 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 0.000000000000e+00
+P2: 7.070493000000e+02 0.000000000000e+00 6.040814000000e+02 4.575831000000e+01 0.000000000000e+00 7.070493000000e+02 1.805066000000e+02 -3.454157000000e-01 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 4.981016000000e-03
+P3: 7.070493000000e+02 0.000000000000e+00 6.040814000000e+02 -3.341081000000e+02 0.000000000000e+00 7.070493000000e+02 1.805066000000e+02 2.330660000000e+00 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 3.201153000000e-03
+R0_rect: 9.999128000000e-01 1.009263000000e-02 -8.511932000000e-03 -1.012729000000e-02 9.999406000000e-01 -4.037671000000e-03 8.470675000000e-03 4.123522000000e-03 9.999556000000e-01
+Tr_velo_to_cam: 6.927964000000e-03 -9.999722000000e-01 -2.757829000000e-03 -2.457729000000e-02 -1.162982000000e-03 2.749836000000e-03 -9.999955000000e-01 -6.127237000000e-02 9.999753000000e-01 6.931141000000e-03 -1.143899000000e-03 -3.321029000000e-01
+Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086759000000e-01 -7.854027000000e-04 9.998898000000e-01 -1.482298000000e-02 3.195559000000e-01 2.024406000000e-03 1.482454000000e-02 9.998881000000e-01 -7.997231000000e-01
+";
+
+/// KITTI's `Tr_imu_to_velo` of the same recording day (written unchanged; nothing here uses it).
+const TR_IMU_TO_VELO: [f64; 12] = [
+    9.999976e-01,
+    7.553071e-04,
+    -2.035826e-03,
+    -8.086759e-01,
+    -7.854027e-04,
+    9.998898e-01,
+    -1.482298e-02,
+    3.195559e-01,
+    2.024406e-03,
+    1.482454e-02,
+    9.998881e-01,
+    -7.997231e-01,
+];
+
+/// Settings of the synthetic rig.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SynthOptions {
+    /// Image width, pixels (KITTI: 1242).
+    pub width: usize,
+    /// Image height, pixels (KITTI: 375).
+    pub height: usize,
+    /// The LiDAR.
+    pub lidar: LidarConfig,
+    /// Standard deviation of the per-frame rotation jitter of `Tr_velo_to_cam`, degrees per axis
+    /// (0: KITTI's extrinsic exactly).
+    pub jitter_deg: f64,
+    /// Standard deviation of the per-frame translation jitter, metres per axis.
+    pub jitter_m: f64,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        Self {
+            width: 1242,
+            height: 375,
+            lidar: LidarConfig::KITTI,
+            jitter_deg: 0.0,
+            jitter_m: 0.0,
+        }
+    }
+}
+
+/// One synthetic frame.
+#[derive(Debug, Clone)]
+pub struct SynthFrame {
+    /// `[x, y, z, intensity]` in KITTI's order (metres, LiDAR frame; intensity 0..1 in steps of
+    /// 0.01).
+    pub points: Vec<[f32; 4]>,
+    /// The laser of each point, 0 = top beam (the same ids point-order recovery gives back).
+    pub rings: Vec<u16>,
+    /// The left colour camera's image (`image_2`).
+    pub image: RgbImage,
+    /// Calibration; `calib.velo_to_cam(2)` is the true extrinsic of this frame.
+    pub calib: KittiCalib,
+    /// The layout drawn.
+    pub layout: Layout,
+}
+
+impl SynthFrame {
+    /// The frame as [`crate::kitti::load_frame`] would give it back after [`write_frame`].
+    pub fn to_kitti(&self, id: &str) -> KittiFrame {
+        KittiFrame {
+            id: id.to_string(),
+            points: self.points.clone(),
+            image: self.image.clone(),
+            calib: self.calib.clone(),
+        }
+    }
+}
+
+/// The calibration of frame `index`: KITTI's, with `Tr_velo_to_cam` jittered as `opts` asks.
+pub fn frame_calib(seed: u64, index: u32, opts: &SynthOptions) -> KittiCalib {
+    let mut calib = KittiCalib::parse(KITTI_CALIB).expect("built-in calibration parses");
+    if opts.jitter_deg > 0.0 || opts.jitter_m > 0.0 {
+        let h = hash(seed ^ 0xCA11B, index as u64);
+        let g = |k: u64| f64::from(gauss(hash(h, k)));
+        let rot = Rotation3::new(Vector3::new(g(1), g(2), g(3)) * opts.jitter_deg.to_radians());
+        let tr = &calib.tr_velo_to_cam;
+        let r = nalgebra::Matrix3::new(tr[0], tr[1], tr[2], tr[4], tr[5], tr[6], tr[8], tr[9], tr[10]);
+        let r = rot.matrix() * r;
+        let t = Vector3::new(tr[3], tr[7], tr[11]) + Vector3::new(g(4), g(5), g(6)) * opts.jitter_m;
+        calib.tr_velo_to_cam = [
+            r[(0, 0)],
+            r[(0, 1)],
+            r[(0, 2)],
+            t.x,
+            r[(1, 0)],
+            r[(1, 1)],
+            r[(1, 2)],
+            t.y,
+            r[(2, 0)],
+            r[(2, 1)],
+            r[(2, 2)],
+            t.z,
+        ];
+    }
+    calib
+}
+
+/// Renders frame `index` of the stream `seed`: a new scene, its sweep and its image.
+pub fn render_frame(seed: u64, index: u32, opts: &SynthOptions) -> Result<SynthFrame> {
+    let scene = scene::generate(seed, index);
+    let calib = frame_calib(seed, index, opts);
+    let key = hash(seed, index as u64);
+    let pose: Pose = calib.velo_to_cam(2)?;
+    let k = calib.intrinsics(2)?;
+    // The image is rendered at the size asked; the intrinsics scale with it.
+    let (sx, sy) = (opts.width as f64 / 1242.0, opts.height as f64 / 375.0);
+    let k_img = eepnet_core::Intrinsics::new(k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
+    let (sweep, data) = rayon::join(
+        || lidar::sweep(&scene, &opts.lidar, key),
+        || camera::render(&scene, &k_img, &pose, opts.width, opts.height, key ^ 0xC4),
+    );
+    let mut calib = calib;
+    if (sx, sy) != (1.0, 1.0) {
+        for p in calib.p.iter_mut() {
+            for (c, s) in [(0, sx), (1, sx), (2, sx), (3, sx), (4, sy), (5, sy), (6, sy), (7, sy)] {
+                p[c] *= s;
+            }
+        }
+    }
+    Ok(SynthFrame {
+        points: sweep.points,
+        rings: sweep.rings,
+        image: RgbImage {
+            width: opts.width,
+            height: opts.height,
+            data,
+        },
+        calib,
+        layout: scene.layout,
+    })
+}
+
+fn sci(v: f64) -> String {
+    // KITTI's `%.12e`: mantissa, then a signed exponent of at least two digits.
+    let s = format!("{v:.12e}");
+    let (m, e) = s.split_once('e').unwrap_or((&s, "0"));
+    let e: i32 = e.parse().unwrap_or(0);
+    let sign = if e < 0 { '-' } else { '+' };
+    format!("{m}e{sign}{:02}", e.abs())
+}
+
+/// The calibration file's text, with KITTI's keys (`P0..P3`, `R0_rect`, `Tr_velo_to_cam`,
+/// `Tr_imu_to_velo`) and number format.
+pub fn calib_text(c: &KittiCalib) -> String {
+    let row = |key: &str, v: &[f64]| {
+        let vals: Vec<String> = v.iter().map(|&x| sci(x)).collect();
+        format!("{key}: {}\n", vals.join(" "))
+    };
+    let mut s = String::new();
+    for (k, p) in c.p.iter().enumerate() {
+        s += &row(&format!("P{k}"), p);
+    }
+    s += &row("R0_rect", &c.r0_rect);
+    s += &row("Tr_velo_to_cam", &c.tr_velo_to_cam);
+    s += &row("Tr_imu_to_velo", &TR_IMU_TO_VELO);
+    s
+}
+
+/// The velodyne file's bytes: little-endian `f32` quadruples.
+pub fn velodyne_bytes(points: &[[f32; 4]]) -> Vec<u8> {
+    points
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect()
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("part");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))
+}
+
+/// Writes `frame` as frame `id` of the object-layout directory `dir` (creating the folders).
+/// Each file is written under a temporary name and renamed, so no half-written file is left
+/// under its final name.
+pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
+    let [velo, img, calib] = crate::kitti::frame_paths(dir, id);
+    for p in [&velo, &img, &calib] {
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
+        }
+    }
+    let png = {
+        let im = image::RgbImage::from_raw(
+            frame.image.width as u32,
+            frame.image.height as u32,
+            frame.image.data.clone(),
+        )
+        .context("image buffer has the wrong size")?;
+        let mut buf = std::io::Cursor::new(Vec::new());
+        im.write_to(&mut buf, image::ImageFormat::Png)
+            .context("encoding PNG")?;
+        buf.into_inner()
+    };
+    write_atomic(&velo, &velodyne_bytes(&frame.points))?;
+    write_atomic(&img, &png)?;
+    write_atomic(&calib, calib_text(&frame.calib).as_bytes())
+}

@@ -1,0 +1,1117 @@
+//! Procedural street scenes: layout from a seed, and what every surface looks like to the LiDAR
+//! (near-infrared reflectance) and to the camera (linear RGB albedo).
+//!
+//! World frame: x, y on the ground, z up, the LiDAR at `(sensor.x, sensor.y, 0)` and the ground
+//! at `z = -1.73 m` (KITTI's sensor height). Streets run along x; a junction adds one along y.
+//!
+//! Materials follow how real surfaces look at 905 nm and in red light:
+//! - paint (lane lines, crosswalks, parking lines) and retroreflective sheeting (signs, plates,
+//!   tail-light reflectors) are bright in both, so their outlines are edges on both sides;
+//! - glass gives no LiDAR return (a hole, so a range/reflectance edge) and is dark in the camera;
+//! - vegetation is bright in near infrared but dark in red;
+//! - asphalt, concrete and bark carry multi-scale texture that moves both channels together;
+//! - facade and car colours vary freely while their near-infrared reflectance stays in a narrow
+//!   band (colour-only edges), and sun shadows exist only in the camera.
+
+use super::geom::{Grid, Hit, Prim, Shape, V3};
+use super::texture::{cell, fbm, hash, to_grid_line, unit, value2};
+use eepnet_core::rng::SplitMix64;
+
+/// KITTI's LiDAR height above the road, metres.
+pub const SENSOR_HEIGHT_M: f32 = 1.73;
+
+/// What a surface is made of (the `material` id of a [`Prim`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u16)]
+pub enum Surface {
+    /// Road surface.
+    Asphalt = 0,
+    /// Raised sidewalk (top: paving slabs; sides: the curb).
+    Sidewalk,
+    /// Grass verge or lawn.
+    Grass,
+    /// Building facade with windows and a door (param: pattern seed).
+    Facade,
+    /// Free-standing wall (param: colour seed).
+    Wall,
+    /// Fence posts and rails.
+    Fence,
+    /// Metal pole.
+    Pole,
+    /// Retroreflective sign plate (param: sign type).
+    Sign,
+    /// Car body (param: paint colour seed).
+    CarBody,
+    /// Car cabin: glass sides and a painted roof (param: paint colour seed).
+    CarCabin,
+    /// Tyres.
+    Tyre,
+    /// Licence plate (retroreflective, dark characters).
+    Plate,
+    /// Tail-light reflector.
+    TailLight,
+    /// Tree trunk.
+    Bark,
+    /// Tree crown, bush, hedge.
+    Foliage,
+    /// Concrete (bollards, barriers, bins).
+    Concrete,
+}
+
+impl Surface {
+    fn from_u16(v: u16) -> Self {
+        use Surface::*;
+        const ALL: [Surface; 16] = [
+            Asphalt, Sidewalk, Grass, Facade, Wall, Fence, Pole, Sign, CarBody, CarCabin, Tyre,
+            Plate, TailLight, Bark, Foliage, Concrete,
+        ];
+        ALL.get(v as usize).copied().unwrap_or(Concrete)
+    }
+}
+
+/// What a ray sees where it hits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Linear RGB albedo, 0..1.
+    pub rgb: V3,
+    /// Near-infrared (905 nm) reflectance, 0..1 (KITTI intensity scale before incidence and
+    /// range effects).
+    pub nir: f32,
+    /// Glass: no LiDAR return; the camera sees a dim reflection of the sky.
+    pub glass: bool,
+    /// Retroreflective: LiDAR intensity barely falls with incidence.
+    pub retro: bool,
+    /// Share of LiDAR pulses that pass through (foliage gaps, fence mesh).
+    pub porous: f32,
+}
+
+impl Sample {
+    fn new(rgb: V3, nir: f32) -> Self {
+        Self {
+            rgb,
+            nir,
+            glass: false,
+            retro: false,
+            porous: 0.0,
+        }
+    }
+}
+
+/// A painted rectangle on the ground (axis-aligned, world frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Paint {
+    /// `[x0, y0, x1, y1]`, metres.
+    pub rect: [f32; 4],
+    /// White (`false`) or yellow (`true`).
+    pub yellow: bool,
+}
+
+/// A ground region with its own surface (later regions win).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Region {
+    /// `[x0, y0, x1, y1]`, metres.
+    pub rect: [f32; 4],
+    /// Asphalt or grass.
+    pub surface: Surface,
+}
+
+/// The street layouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// A street with sidewalks and facades on both sides.
+    Street,
+    /// A street crossed by another, with crosswalks.
+    Junction,
+    /// A country road: grass verges, trees, fences, few buildings.
+    OpenRoad,
+    /// A narrow lane between walls and facades.
+    Alley,
+    /// A parking lot with rows of cars.
+    ParkingLot,
+}
+
+/// The sun and sky of a scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lighting {
+    /// Unit vector towards the sun (world).
+    pub sun: V3,
+    /// Sun irradiance (linear RGB).
+    pub sun_rgb: V3,
+    /// Sky irradiance on an upward surface (linear RGB).
+    pub sky_rgb: V3,
+    /// Sky colour at the horizon and at the zenith (radiance, linear RGB).
+    pub horizon: V3,
+    /// Zenith colour.
+    pub zenith: V3,
+    /// Exposure multiplier of the camera.
+    pub exposure: f32,
+}
+
+/// A generated scene.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The layout drawn.
+    pub layout: Layout,
+    /// Geometry.
+    pub grid: Grid,
+    /// Ground regions (default: [`Scene::ground_default`]).
+    pub regions: Vec<Region>,
+    /// Surface of the ground outside every region.
+    pub ground_default: Surface,
+    /// Road paint.
+    pub paint: Vec<Paint>,
+    paint_cells: PaintIndex,
+    /// Light.
+    pub light: Lighting,
+    /// Sensor position on the ground plane `(x, y)` and heading (radians), world frame.
+    pub sensor: [f32; 3],
+    /// Seed of the textures.
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone)]
+struct PaintIndex {
+    x0: f32,
+    y0: f32,
+    cell: f32,
+    nx: usize,
+    ny: usize,
+    cells: Vec<Vec<u32>>,
+}
+
+impl PaintIndex {
+    fn new(paint: &[Paint]) -> Self {
+        let cell = 4.0;
+        let (x0, y0, nx, ny) = (-150.0, -150.0, 75, 75);
+        let mut cells = vec![Vec::new(); nx * ny];
+        for (k, p) in paint.iter().enumerate() {
+            let r = p.rect;
+            let i0 = ((r[0] - x0) / cell).floor().max(0.0) as usize;
+            let i1 = (((r[2] - x0) / cell).floor().max(0.0) as usize).min(nx - 1);
+            let j0 = ((r[1] - y0) / cell).floor().max(0.0) as usize;
+            let j1 = (((r[3] - y0) / cell).floor().max(0.0) as usize).min(ny - 1);
+            for j in j0..=j1.max(j0) {
+                for i in i0..=i1.max(i0) {
+                    if i < nx && j < ny {
+                        cells[j * nx + i].push(k as u32);
+                    }
+                }
+            }
+        }
+        Self {
+            x0,
+            y0,
+            cell,
+            nx,
+            ny,
+            cells,
+        }
+    }
+
+    fn at(&self, x: f32, y: f32) -> &[u32] {
+        let i = ((x - self.x0) / self.cell).floor();
+        let j = ((y - self.y0) / self.cell).floor();
+        if i < 0.0 || j < 0.0 || i >= self.nx as f32 || j >= self.ny as f32 {
+            return &[];
+        }
+        &self.cells[j as usize * self.nx + i as usize]
+    }
+}
+
+fn lerp3(a: V3, b: V3, t: f32) -> V3 {
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
+}
+
+fn scale3(a: V3, s: f32) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// Paint colours of cars and facades (linear RGB) with their NIR reflectance.
+const CAR_PAINT: [(V3, f32); 8] = [
+    ([0.70, 0.70, 0.72], 0.30), // white
+    ([0.02, 0.02, 0.025], 0.06), // black
+    ([0.35, 0.36, 0.38], 0.22), // silver
+    ([0.45, 0.03, 0.03], 0.24), // red
+    ([0.03, 0.08, 0.30], 0.14), // blue
+    ([0.10, 0.10, 0.11], 0.10), // dark grey
+    ([0.15, 0.25, 0.10], 0.18), // green
+    ([0.55, 0.40, 0.08], 0.26), // gold
+];
+
+const WALL_PAINT: [(V3, f32); 7] = [
+    ([0.60, 0.55, 0.45], 0.42), // beige plaster
+    ([0.30, 0.09, 0.05], 0.36), // brick
+    ([0.70, 0.70, 0.68], 0.45), // white plaster
+    ([0.22, 0.22, 0.22], 0.30), // grey stone
+    ([0.50, 0.25, 0.12], 0.38), // ochre
+    ([0.12, 0.16, 0.22], 0.32), // slate blue
+    ([0.40, 0.38, 0.34], 0.35), // concrete
+];
+
+impl Scene {
+    /// The surface sample at a hit.
+    pub fn sample(&self, hit: &Hit, p: V3) -> Sample {
+        let s = self.seed;
+        let Some(k) = hit.prim else {
+            return self.ground(p[0], p[1]);
+        };
+        let prim = &self.grid.prims[k as usize];
+        let l = hit.local;
+        let n = hit.n;
+        let grain = fbm(s ^ 0x51, p[0] * 3.0 + p[2], p[1] * 3.0 + p[2] * 0.7, 1.0, 3);
+        match Surface::from_u16(prim.material) {
+            Surface::Sidewalk => {
+                if n[2] < 0.5 {
+                    // Curb face: light concrete, weathered.
+                    let v = 0.85 + 0.3 * grain;
+                    Sample::new(scale3([0.42, 0.41, 0.39], v), 0.36 * v)
+                } else {
+                    let slab = cell(s ^ 0x77, p[0], p[1], [0.6, 0.6]);
+                    let joint = to_grid_line(p[0], 0.6).min(to_grid_line(p[1], 0.6)) < 0.012;
+                    let stain = fbm(s ^ 0x78, p[0], p[1], 3.0, 3);
+                    let v = if joint {
+                        0.55
+                    } else {
+                        0.8 + 0.25 * slab + 0.3 * (stain - 0.5)
+                    };
+                    Sample::new(scale3([0.36, 0.35, 0.33], v), 0.31 * v)
+                }
+            }
+            Surface::Grass => self.grass(p[0], p[1]),
+            Surface::Facade => self.facade(prim, l, n),
+            Surface::Wall => {
+                let (c, nir) = WALL_PAINT[(prim.param % 7) as usize];
+                let v = 0.8 + 0.4 * grain;
+                Sample::new(scale3(c, v), nir * (0.85 + 0.3 * grain))
+            }
+            Surface::Fence => {
+                let mut m = Sample::new(scale3([0.16, 0.15, 0.14], 0.8 + 0.4 * grain), 0.22);
+                m.porous = 0.1;
+                m
+            }
+            Surface::Pole => Sample::new(scale3([0.28, 0.29, 0.30], 0.8 + 0.4 * grain), 0.30),
+            Surface::Concrete => Sample::new(scale3([0.40, 0.39, 0.36], 0.8 + 0.4 * grain), 0.34),
+            Surface::Sign => self.sign(prim, l, n),
+            Surface::CarBody => {
+                let (c, nir) = CAR_PAINT[(prim.param % 8) as usize];
+                Sample::new(c, nir)
+            }
+            Surface::CarCabin => {
+                let (c, nir) = CAR_PAINT[(prim.param % 8) as usize];
+                if n[2] > 0.5 {
+                    Sample::new(c, nir)
+                } else {
+                    glass()
+                }
+            }
+            Surface::Tyre => Sample::new([0.025, 0.025, 0.025], 0.05),
+            Surface::Plate => {
+                // Local x along the plate (boxes store local coords along their axes): characters
+                // are dark bars in the middle band.
+                let u = l[1];
+                let ch = (u * 18.0).floor() as i64;
+                let dark = l[2].abs() < 0.035 && u.abs() < 0.22 && hash(prim.param as u64, ch as u64) % 3 != 0;
+                let mut m = if dark {
+                    Sample::new([0.03, 0.03, 0.03], 0.08)
+                } else {
+                    Sample::new([0.75, 0.74, 0.62], 0.92)
+                };
+                m.retro = !dark;
+                m
+            }
+            Surface::TailLight => {
+                let mut m = Sample::new([0.40, 0.02, 0.02], 0.75);
+                m.retro = true;
+                m
+            }
+            Surface::Bark => {
+                let v = 0.6 + 0.8 * fbm(s ^ 0x99, l[2] * 4.0, (l[0] + l[1]) * 10.0, 1.0, 3);
+                Sample::new(scale3([0.10, 0.07, 0.045], v), 0.28 * v)
+            }
+            Surface::Foliage => {
+                let leaf = value2(s ^ 0xAB, p[0] * 9.0 + p[2] * 3.0, p[1] * 9.0 - p[2] * 5.0);
+                let blob = fbm(s ^ 0xAC, p[0] + p[2], p[1] - p[2], 1.5, 2);
+                let v = 0.5 + 0.7 * leaf * blob + 0.3 * blob;
+                let tint = unit(hash(prim.param as u64, 5));
+                let mut m = Sample::new(
+                    scale3([0.035 + 0.03 * tint, 0.09 + 0.04 * tint, 0.025], v),
+                    0.42 * (0.7 + 0.6 * leaf),
+                );
+                m.porous = 0.25;
+                m
+            }
+            Surface::Asphalt => self.ground(p[0], p[1]),
+        }
+    }
+
+    fn grass(&self, x: f32, y: f32) -> Sample {
+        let s = self.seed;
+        let v = fbm(s ^ 0x33, x, y, 2.0, 4);
+        let fine = value2(s ^ 0x34, x * 12.0, y * 12.0);
+        let dry = fbm(s ^ 0x35, x, y, 9.0, 2);
+        let rgb = lerp3([0.05, 0.13, 0.03], [0.16, 0.15, 0.06], dry);
+        let k = 0.7 + 0.5 * v + 0.25 * fine;
+        Sample::new(scale3(rgb, k), (0.40 + 0.2 * fine) * (0.8 + 0.4 * v))
+    }
+
+    /// The ground at `(x, y)`: regions, then paint on asphalt.
+    pub fn ground(&self, x: f32, y: f32) -> Sample {
+        let mut surf = self.ground_default;
+        for r in &self.regions {
+            if x >= r.rect[0] && x <= r.rect[2] && y >= r.rect[1] && y <= r.rect[3] {
+                surf = r.surface;
+            }
+        }
+        if surf == Surface::Grass {
+            return self.grass(x, y);
+        }
+        let s = self.seed;
+        // Asphalt: patches (metres), grain (centimetres), a few cracks and repairs.
+        let patch = fbm(s ^ 0x11, x, y, 6.0, 3);
+        let grain = value2(s ^ 0x12, x * 25.0, y * 25.0);
+        let repair = cell(s ^ 0x13, x, y, [7.0, 3.0]) > 0.93;
+        let crack = (fbm(s ^ 0x14, x, y, 2.0, 3) - 0.5).abs() < 0.006;
+        let mut v = 0.75 + 0.5 * patch + 0.2 * (grain - 0.5);
+        if repair {
+            v *= 0.7;
+        }
+        if crack {
+            v *= 0.5;
+        }
+        let wear = fbm(s ^ 0x15, x, y, 1.0, 2);
+        for &k in self.paint_cells.at(x, y) {
+            let p = &self.paint[k as usize];
+            let r = p.rect;
+            if x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3] && wear > 0.18 {
+                let w = 0.75 + 0.3 * wear;
+                let rgb = if p.yellow {
+                    [0.62, 0.45, 0.06]
+                } else {
+                    [0.72, 0.72, 0.70]
+                };
+                let mut m = Sample::new(scale3(rgb, w), 0.62 * w);
+                m.retro = true;
+                return m;
+            }
+        }
+        Sample::new(scale3([0.085, 0.085, 0.09], v), 0.16 + 0.12 * v * v)
+    }
+
+    fn facade(&self, prim: &Prim, l: V3, n: V3) -> Sample {
+        let seed = prim.param as u64;
+        let (c, nir) = WALL_PAINT[(hash(seed, 1) % 7) as usize];
+        let Shape::Box { h, cs, .. } = prim.shape else {
+            return Sample::new(c, nir);
+        };
+        // Position on the face: u along the face, v above the ground.
+        let ln_x = cs[0] * n[0] + cs[1] * n[1];
+        let u = if ln_x.abs() > 0.5 { l[1] } else { l[0] };
+        let v = l[2] + h[2];
+        let win_w = 0.9 + 0.8 * unit(hash(seed, 2));
+        let win_h = 1.2 + 0.6 * unit(hash(seed, 3));
+        let bay = win_w + 0.8 + 1.6 * unit(hash(seed, 4));
+        let floor = 2.9 + 0.6 * unit(hash(seed, 5));
+        let frame = 0.07 + 0.05 * unit(hash(seed, 6));
+        let ground_floor = floor + 0.4;
+        let grain = fbm(seed ^ 0x7A, u * 2.0, v * 2.0, 1.0, 3);
+        // Colour-only texture: posters and stains vary the colour, barely the NIR.
+        let blotch = fbm(seed ^ 0x7B, u, v, 2.5, 2);
+        let mut wall = Sample::new(
+            lerp3(scale3(c, 0.8 + 0.3 * grain), scale3(c, 0.55), blotch * blotch),
+            nir * (0.9 + 0.2 * grain),
+        );
+        // Brick courses on brick walls.
+        if hash(seed, 1) % 7 == 1 && to_grid_line(v, 0.075) < 0.008 {
+            wall.rgb = scale3(wall.rgb, 1.6);
+            wall.nir *= 1.1;
+        }
+        // A plinth band.
+        if v < 0.4 {
+            return Sample::new(scale3([0.2, 0.2, 0.19], 0.8 + 0.3 * grain), 0.25);
+        }
+        let uu = u + 1000.0;
+        let iu = (uu / bay).floor();
+        let fu = uu - iu * bay - (bay - win_w) / 2.0;
+        if v < ground_floor {
+            // Door or shop window every few bays.
+            let kind = hash(seed ^ 9, iu as u64) % 4;
+            let (dw, dh) = if kind == 0 {
+                (1.1, 2.2)
+            } else {
+                (win_w + 0.5, 2.3)
+            };
+            let fu2 = uu - iu * bay - (bay - dw) / 2.0;
+            if (-frame..dw + frame).contains(&fu2) && v < 0.4 + dh + frame {
+                if fu2 < 0.0 || fu2 > dw || v > 0.4 + dh {
+                    return frame_paint(seed);
+                }
+                if kind == 0 {
+                    let wood = 0.7 + 0.6 * fbm(seed ^ 3, fu2 * 8.0, v, 1.0, 2);
+                    return Sample::new(scale3([0.18, 0.09, 0.04], wood), 0.30);
+                }
+                return glass();
+            }
+            return wall;
+        }
+        let fv = (v - ground_floor) % floor - (floor - win_h) * 0.45;
+        let lit = hash(seed ^ 0x55, iu as u64 * 131 + ((v - ground_floor) / floor) as u64) % 9;
+        if (-frame..win_w + frame).contains(&fu) && (-frame..win_h + frame).contains(&fv) {
+            if fu < 0.0 || fu > win_w || fv < 0.0 || fv > win_h {
+                return frame_paint(seed);
+            }
+            // Window: glass, sometimes with a mullion.
+            if lit == 0 && (fu - win_w / 2.0).abs() < frame * 0.5 {
+                return frame_paint(seed);
+            }
+            return glass();
+        }
+        wall
+    }
+
+    fn sign(&self, prim: &Prim, l: V3, n: V3) -> Sample {
+        let Shape::Box { h, cs, .. } = prim.shape else {
+            return Sample::new([0.5, 0.5, 0.5], 0.5);
+        };
+        let ln_x = cs[0] * n[0] + cs[1] * n[1];
+        // The plate is thin along its local x; its face points along local +x.
+        if ln_x < 0.5 {
+            return Sample::new([0.30, 0.30, 0.31], 0.28); // back and edges: bare metal
+        }
+        let (u, v) = (l[1] / h[1], l[2] / h[2]);
+        let r = (u * u + v * v).sqrt();
+        let kind = prim.param % 4;
+        let (outer, inner): ((V3, f32), (V3, f32)) = match kind {
+            0 => (([0.50, 0.02, 0.02], 0.85), ([0.78, 0.78, 0.76], 0.95)), // red ring, white
+            1 => (([0.02, 0.10, 0.45], 0.80), ([0.78, 0.78, 0.76], 0.95)), // blue, white arrow
+            2 => (([0.80, 0.60, 0.02], 0.90), ([0.03, 0.03, 0.03], 0.10)), // yellow, black mark
+            _ => (([0.78, 0.78, 0.76], 0.95), ([0.50, 0.02, 0.02], 0.85)), // white, red
+        };
+        let m = if kind == 1 {
+            if u.abs() < 0.15 && v.abs() < 0.6 {
+                inner
+            } else {
+                outer
+            }
+        } else if (kind == 0 && r < 0.7) || (kind != 0 && u.abs().max(v.abs()) < 0.45) {
+            inner
+        } else {
+            outer
+        };
+        let mut s = Sample::new(m.0, m.1);
+        s.retro = m.1 > 0.5;
+        s
+    }
+}
+
+fn glass() -> Sample {
+    let mut m = Sample::new([0.02, 0.025, 0.03], 0.0);
+    m.glass = true;
+    m
+}
+
+fn frame_paint(seed: u64) -> Sample {
+    if hash(seed, 8) % 3 == 0 {
+        Sample::new([0.05, 0.05, 0.05], 0.12) // dark frames
+    } else {
+        Sample::new([0.72, 0.72, 0.70], 0.55) // white frames
+    }
+}
+
+/// Builds scenes; one per (seed, index).
+struct Builder {
+    rng: SplitMix64,
+    prims: Vec<Prim>,
+    paint: Vec<Paint>,
+    regions: Vec<Region>,
+    next_param: u32,
+}
+
+const GZ: f32 = -SENSOR_HEIGHT_M;
+
+impl Builder {
+    fn u(&mut self, lo: f32, hi: f32) -> f32 {
+        self.rng.uniform(lo as f64, hi as f64) as f32
+    }
+
+    fn chance(&mut self, p: f32) -> bool {
+        self.rng.next_f64() < p as f64
+    }
+
+    fn param(&mut self) -> u32 {
+        self.next_param = self.next_param.wrapping_add(1);
+        (self.rng.next_u64() as u32) ^ self.next_param
+    }
+
+    fn push(&mut self, shape: Shape, s: Surface) {
+        let param = self.param();
+        self.prims.push(Prim {
+            shape,
+            material: s as u16,
+            param,
+        });
+    }
+
+    fn push_p(&mut self, shape: Shape, s: Surface, param: u32) {
+        self.prims.push(Prim {
+            shape,
+            material: s as u16,
+            param,
+        });
+    }
+
+    /// A box standing on height `z0` with footprint centre `(x, y)`, size `(lx, ly, lz)`.
+    fn stand(&mut self, x: f32, y: f32, z0: f32, size: V3, yaw: f32, s: Surface) {
+        self.push(
+            Shape::yawed_box(
+                [x, y, z0 + size[2] / 2.0],
+                [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0],
+                yaw,
+            ),
+            s,
+        );
+    }
+
+    /// A car with its centre at `(x, y)`, heading `yaw`.
+    fn car(&mut self, x: f32, y: f32, yaw: f32) {
+        let colour = self.param();
+        let len = self.u(3.8, 4.9);
+        let wid = self.u(1.65, 1.9);
+        let body_h = self.u(0.65, 0.9);
+        let clear = 0.28;
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let at = |a: f32, b: f32| (x + a * c - b * s, y + a * s + b * c);
+        let z_body = GZ + clear;
+        self.push_p(
+            Shape::yawed_box(
+                [x, y, z_body + body_h / 2.0],
+                [len / 2.0, wid / 2.0, body_h / 2.0],
+                yaw,
+            ),
+            Surface::CarBody,
+            colour,
+        );
+        let cab_len = len * self.u(0.45, 0.6);
+        let cab_h = self.u(0.45, 0.65);
+        let (cx, cy) = at(-len * 0.08, 0.0);
+        self.push_p(
+            Shape::yawed_box(
+                [cx, cy, z_body + body_h + cab_h / 2.0],
+                [cab_len / 2.0, wid / 2.0 - 0.08, cab_h / 2.0],
+                yaw,
+            ),
+            Surface::CarCabin,
+            colour,
+        );
+        for (a, b) in [(0.33, 0.47), (0.33, -0.47), (-0.33, 0.47), (-0.33, -0.47)] {
+            let (wx, wy) = at(a * len, b * wid);
+            self.stand(wx, wy, GZ, [0.66, 0.22, 0.62], yaw, Surface::Tyre);
+        }
+        // Plates and tail lights at both ends.
+        for end in [1.0f32, -1.0] {
+            let (px, py) = at(end * (len / 2.0 + 0.01), 0.0);
+            let zp = z_body + body_h * 0.35;
+            self.push(
+                Shape::yawed_box([px, py, zp], [0.02, 0.26, 0.06], yaw),
+                Surface::Plate,
+            );
+            if end < 0.0 {
+                for side in [1.0f32, -1.0] {
+                    let (tx, ty) = at(-(len / 2.0 + 0.01), side * (wid / 2.0 - 0.2));
+                    self.push(
+                        Shape::yawed_box([tx, ty, z_body + body_h * 0.7], [0.02, 0.15, 0.06], yaw),
+                        Surface::TailLight,
+                    );
+                }
+            }
+        }
+    }
+
+    fn tree(&mut self, x: f32, y: f32, z0: f32) {
+        let trunk_h = self.u(1.8, 3.5);
+        let r = self.u(0.12, 0.28);
+        self.push(
+            Shape::Cylinder {
+                x,
+                y,
+                r,
+                z0,
+                z1: z0 + trunk_h + 0.5,
+            },
+            Surface::Bark,
+        );
+        let cr = self.u(1.4, 3.2);
+        let ch = cr * self.u(0.9, 1.5);
+        let ry = cr * self.u(0.85, 1.15);
+        self.push(
+            Shape::Ellipsoid {
+                c: [x, y, z0 + trunk_h + ch * 0.8],
+                r: [cr, ry, ch],
+            },
+            Surface::Foliage,
+        );
+    }
+
+    fn bush(&mut self, x: f32, y: f32, z0: f32) {
+        let r = self.u(0.5, 1.4);
+        let h = r * self.u(0.5, 0.9);
+        let ry = r * self.u(0.7, 1.3);
+        self.push(
+            Shape::Ellipsoid {
+                c: [x, y, z0 + h * 0.6],
+                r: [r, ry, h],
+            },
+            Surface::Foliage,
+        );
+    }
+
+    fn pole(&mut self, x: f32, y: f32, z0: f32, facing: f32) {
+        let h = self.u(4.0, 8.0);
+        let r = self.u(0.06, 0.14);
+        self.push(
+            Shape::Cylinder {
+                x,
+                y,
+                r,
+                z0,
+                z1: z0 + h,
+            },
+            Surface::Pole,
+        );
+        if self.chance(0.5) {
+            // Street lamp arm towards the road.
+            let arm = self.u(1.0, 2.2);
+            self.push(
+                Shape::yawed_box([x, y - facing * arm / 2.0, z0 + h - 0.1], [0.06, arm / 2.0, 0.05], 0.0),
+                Surface::Pole,
+            );
+        }
+    }
+
+    fn sign(&mut self, x: f32, y: f32, z0: f32, yaw: f32) {
+        let h = self.u(2.0, 2.6);
+        self.push(
+            Shape::Cylinder {
+                x,
+                y,
+                r: 0.04,
+                z0,
+                z1: z0 + h,
+            },
+            Surface::Pole,
+        );
+        let size = self.u(0.3, 0.45);
+        let (c, s) = (yaw.cos(), yaw.sin());
+        self.push(
+            Shape::yawed_box(
+                [x + 0.06 * c, y + 0.06 * s, z0 + h + size * 0.9],
+                [0.015, size, size],
+                yaw,
+            ),
+            Surface::Sign,
+        );
+    }
+
+    fn facade_row(&mut self, x0: f32, x1: f32, y_front: f32, side: f32, z0: f32) {
+        let mut x = x0;
+        while x < x1 {
+            let w = self.u(6.0, 22.0);
+            if self.chance(0.12) {
+                x += self.u(3.0, 10.0); // a gap between buildings
+                continue;
+            }
+            let h = self.u(5.0, 22.0);
+            let depth = self.u(8.0, 14.0);
+            let setback = self.u(0.0, 2.0);
+            let yc = y_front + side * (setback + depth / 2.0);
+            self.stand(x + w / 2.0, yc, z0, [w, depth, h], 0.0, Surface::Facade);
+            x += w;
+        }
+    }
+
+    fn sidewalk(&mut self, x0: f32, x1: f32, y0: f32, y1: f32) {
+        self.push(
+            Shape::yawed_box(
+                [(x0 + x1) / 2.0, (y0 + y1) / 2.0, GZ + 0.075],
+                [(x1 - x0) / 2.0, (y1 - y0) / 2.0, 0.075],
+                0.0,
+            ),
+            Surface::Sidewalk,
+        );
+    }
+
+    fn lane_lines(&mut self, x0: f32, x1: f32, half: f32, lanes: u32, yellow_centre: bool) {
+        // Edge lines.
+        for y in [-half + 0.3, half - 0.3] {
+            self.paint.push(Paint {
+                rect: [x0, y - 0.07, x1, y + 0.07],
+                yellow: false,
+            });
+        }
+        let lw = 2.0 * (half - 0.3) / lanes as f32;
+        for k in 1..lanes {
+            let y = -half + 0.3 + k as f32 * lw;
+            let centre = k == lanes / 2;
+            if centre && (yellow_centre || self.chance(0.3)) {
+                self.paint.push(Paint {
+                    rect: [x0, y - 0.07, x1, y + 0.07],
+                    yellow: yellow_centre,
+                });
+            } else {
+                let (dash, gap) = (self.u(2.0, 4.0), self.u(4.0, 8.0));
+                let mut x = x0 + self.u(0.0, gap);
+                while x < x1 {
+                    self.paint.push(Paint {
+                        rect: [x, y - 0.07, x + dash, y + 0.07],
+                        yellow: false,
+                    });
+                    x += dash + gap;
+                }
+            }
+        }
+    }
+
+    /// Crosswalk stripes across a road running along x at `x`, for `|y| < half`.
+    fn crosswalk_x(&mut self, x: f32, half: f32) {
+        let mut y = -half + 0.4;
+        while y < half - 0.4 {
+            self.paint.push(Paint {
+                rect: [x - 1.5, y, x + 1.5, y + 0.5],
+                yellow: false,
+            });
+            y += 1.0;
+        }
+        self.paint.push(Paint {
+            rect: [x - 2.3, -half, x - 2.0, half],
+            yellow: false,
+        });
+    }
+
+    fn crosswalk_y(&mut self, y: f32, x0: f32, x1: f32) {
+        let mut x = x0 + 0.4;
+        while x < x1 - 0.4 {
+            self.paint.push(Paint {
+                rect: [x, y - 1.5, x + 0.5, y + 1.5],
+                yellow: false,
+            });
+            x += 1.0;
+        }
+    }
+
+    /// Street furniture along a sidewalk at `y` (its centre line), `side` = +1 left, -1 right.
+    fn furniture(&mut self, x0: f32, x1: f32, y: f32, side: f32, z0: f32, trees: f32) {
+        let mut x = x0 + self.u(0.0, 6.0);
+        while x < x1 {
+            let r = self.rng.next_f64() as f32;
+            if r < trees {
+                self.tree(x, y, z0);
+            } else if r < trees + 0.2 {
+                self.pole(x, y, z0, side);
+            } else if r < trees + 0.32 {
+                let yaw = if self.chance(0.5) { std::f32::consts::PI } else { 0.0 };
+                let yaw = yaw + self.u(-0.3, 0.3);
+                self.sign(x, y, z0, yaw);
+            } else if r < trees + 0.42 {
+                self.bush(x, y + side * 0.5, z0);
+            } else if r < trees + 0.5 {
+                self.stand(x, y, z0, [0.25, 0.25, 0.9], 0.0, Surface::Concrete);
+            }
+            x += self.u(4.0, 14.0);
+        }
+    }
+
+    fn parked_cars(&mut self, x0: f32, x1: f32, y: f32, density: f32) {
+        let mut x = x0 + self.u(0.0, 5.0);
+        while x < x1 {
+            if self.chance(density) {
+                let yaw = self.u(-0.04, 0.04) + if self.chance(0.5) { 0.0 } else { std::f32::consts::PI };
+                let y = y + self.u(-0.15, 0.15);
+                self.car(x, y, yaw);
+            }
+            x += self.u(5.2, 7.5);
+        }
+    }
+
+    fn street(&mut self, half: f32, with_junction: bool) -> (f32, f32) {
+        let (x0, x1) = (-110.0, 110.0);
+        let walk = self.u(2.0, 5.0);
+        let lanes = if half > 5.0 { 4 } else { 2 };
+        let yellow = self.chance(0.2);
+        let jx = self.u(8.0, 35.0);
+        let jhalf = self.u(4.0, 7.0);
+        let segments: Vec<(f32, f32)> = if with_junction {
+            vec![(x0, jx - jhalf - walk), (jx + jhalf + walk, x1)]
+        } else {
+            vec![(x0, x1)]
+        };
+        for &(a, b) in &segments {
+            self.lane_lines(a, b, half, lanes, yellow);
+            for side in [1.0f32, -1.0] {
+                let yin = side * half;
+                let yout = side * (half + walk);
+                self.sidewalk(a, b, yin.min(yout), yin.max(yout));
+                self.facade_row(a, b, yout, side, GZ);
+                let trees = self.u(0.0, 0.45);
+                self.furniture(a, b, side * (half + 0.6), side, GZ + 0.15, trees);
+                let density = self.u(0.2, 0.8);
+                self.parked_cars(a, b, side * (half - 1.2), density);
+            }
+        }
+        if with_junction {
+            self.crosswalk_x(jx - jhalf - walk + 2.5, half);
+            self.crosswalk_x(jx + jhalf + walk - 2.5, half);
+            // The cross street along y.
+            for side in [1.0f32, -1.0] {
+                let (ya, yb) = if side > 0.0 { (half + walk, 110.0) } else { (-110.0, -half - walk) };
+                for xs in [jx - jhalf - walk, jx + jhalf] {
+                    self.sidewalk(xs, xs + walk, ya, yb);
+                }
+                self.crosswalk_y(side * (half + walk + 2.5), jx - jhalf, jx + jhalf);
+                // Facades along the cross street.
+                for (xs, dir) in [(jx - jhalf - walk, -1.0f32), (jx + jhalf + walk, 1.0)] {
+                    let mut y = ya;
+                    while y < yb {
+                        let w = self.u(8.0, 20.0);
+                        let h = self.u(5.0, 20.0);
+                        let depth = self.u(8.0, 14.0);
+                        self.stand(xs + dir * depth / 2.0, y + w / 2.0, GZ, [depth, w, h], 0.0, Surface::Facade);
+                        y += w + if self.chance(0.15) { self.u(3.0, 8.0) } else { 0.0 };
+                    }
+                }
+            }
+            // Traffic at the junction.
+            if self.chance(0.6) {
+                let y = self.u(-20.0, 20.0);
+                let x = jx + self.u(-2.0, 2.0);
+                self.car(x, y, std::f32::consts::FRAC_PI_2);
+            }
+        }
+        // Moving traffic in other lanes.
+        let n = self.rng.below(4);
+        for _ in 0..n {
+            let x = self.u(-40.0, 60.0);
+            let y = self.u(-half + 2.0, half - 2.0);
+            if x.abs() > 6.0 {
+                self.car(x, y, if y > 0.0 { std::f32::consts::PI } else { 0.0 });
+            }
+        }
+        (half, walk)
+    }
+
+    fn open_road(&mut self) {
+        let half = self.u(3.2, 4.5);
+        self.regions.push(Region {
+            rect: [-300.0, -half - 0.6, 300.0, half + 0.6],
+            surface: Surface::Asphalt,
+        });
+        let yellow = self.chance(0.3);
+        self.lane_lines(-120.0, 120.0, half, 2, yellow);
+        for side in [1.0f32, -1.0] {
+            // Verge: trees, bushes, a fence or hedge, poles, the odd building.
+            let mut x = -100.0 + self.u(0.0, 8.0);
+            while x < 100.0 {
+                let y = side * (half + self.u(2.0, 9.0));
+                match self.rng.below(6) {
+                    0 | 1 => self.tree(x, y, GZ),
+                    2 => self.bush(x, y, GZ),
+                    3 => self.pole(x, side * (half + 1.5), GZ, side),
+                    4 => {
+                        let yaw = if side > 0.0 { std::f32::consts::PI } else { 0.0 };
+                        self.sign(x, side * (half + 1.2), GZ, yaw)
+                    }
+                    _ => {}
+                }
+                x += self.u(3.0, 12.0);
+            }
+            if self.chance(0.6) {
+                let y = side * (half + self.u(4.0, 8.0));
+                let (x0, x1) = (self.u(-90.0, -10.0), self.u(10.0, 90.0));
+                let mut x = x0;
+                while x < x1 {
+                    self.stand(x, y, GZ, [0.08, 0.08, 1.3], 0.0, Surface::Fence);
+                    x += 2.5;
+                }
+                for z in [0.35f32, 1.1] {
+                    self.push(
+                        Shape::yawed_box([(x0 + x1) / 2.0, y, GZ + z], [(x1 - x0) / 2.0, 0.03, 0.04], 0.0),
+                        Surface::Fence,
+                    );
+                }
+            } else if self.chance(0.5) {
+                let y = side * (half + self.u(3.0, 7.0));
+                let x0 = self.u(-80.0, 0.0);
+                let len = self.u(20.0, 80.0);
+                let hh = self.u(1.2, 2.2);
+                self.stand(x0 + len / 2.0, y, GZ, [len, 0.9, hh], 0.0, Surface::Foliage);
+            }
+            for _ in 0..self.rng.below(3) {
+                let x = self.u(-60.0, 80.0);
+                let y = side * (half + self.u(12.0, 30.0));
+                let (w, d, h) = (self.u(8.0, 16.0), self.u(8.0, 12.0), self.u(4.0, 9.0));
+                let yaw = self.u(-0.2, 0.2);
+                self.stand(x, y, GZ, [w, d, h], yaw, Surface::Facade);
+            }
+        }
+        for _ in 0..self.rng.below(3) {
+            let x = self.u(-50.0, 70.0);
+            if x.abs() > 8.0 {
+                let y = if self.chance(0.5) { half / 2.0 } else { -half / 2.0 };
+                self.car(x, y, if y > 0.0 { std::f32::consts::PI } else { 0.0 });
+            }
+        }
+    }
+
+    fn alley(&mut self) {
+        let half = self.u(2.2, 3.2);
+        for side in [1.0f32, -1.0] {
+            let mut x = -80.0;
+            while x < 80.0 {
+                let w = self.u(5.0, 15.0);
+                if self.chance(0.35) {
+                    let h = self.u(1.8, 3.0);
+                    self.stand(x + w / 2.0, side * (half + 0.15), GZ, [w, 0.3, h], 0.0, Surface::Wall);
+                    // Something behind the wall.
+                    if self.chance(0.5) {
+                        self.tree(x + w / 2.0, side * (half + 3.0), GZ);
+                    }
+                } else {
+                    let h = self.u(6.0, 15.0);
+                    self.stand(x + w / 2.0, side * (half + 5.0), GZ, [w, 10.0, h], 0.0, Surface::Facade);
+                }
+                x += w;
+            }
+            let mut x = -40.0 + self.u(0.0, 6.0);
+            while x < 60.0 {
+                match self.rng.below(5) {
+                    0 => self.stand(x, side * (half - 0.5), GZ, [0.6, 0.6, 1.1], 0.0, Surface::Concrete),
+                    1 => self.pole(x, side * (half - 0.2), GZ, side),
+                    2 if x.abs() > 6.0 => self.car(x, side * (half - 1.0), 0.0),
+                    _ => {}
+                }
+                x += self.u(5.0, 12.0);
+            }
+        }
+    }
+
+    fn parking_lot(&mut self) {
+        let (x0, x1, y0, y1) = (-40.0, 60.0, -30.0, 30.0);
+        let mut yy = -22.0;
+        let row_gap = self.u(13.0, 16.0);
+        while yy < y1 - 5.0 {
+            // A row of bays with lines along y (bay depth 5 m), cars nose-in.
+            let mut x = x0 + 2.0;
+            let bay = self.u(2.4, 2.8);
+            let occ = self.u(0.3, 0.8);
+            while x < x1 - 2.0 {
+                for dir in [-1.0f32, 1.0] {
+                    let yc = yy + dir * 2.6;
+                    self.paint.push(Paint {
+                        rect: [x - 0.06, yc - 2.5, x + 0.06, yc + 2.5],
+                        yellow: false,
+                    });
+                    if self.chance(occ) && (x + bay / 2.0).abs() + (yc).abs() > 6.0 {
+                        let yaw = std::f32::consts::FRAC_PI_2 + self.u(-0.05, 0.05);
+                        self.car(x + bay / 2.0, yc, yaw);
+                    }
+                }
+                x += bay;
+            }
+            if self.chance(0.6) {
+                let x = x0 + self.u(10.0, 80.0);
+                self.pole(x, yy, GZ, 1.0);
+            }
+            yy += row_gap;
+        }
+        // Surrounding buildings, trees and bushes.
+        let mut x = x0 - 10.0;
+        while x < x1 + 10.0 {
+            let w = self.u(10.0, 25.0);
+            let h = self.u(5.0, 16.0);
+            self.stand(x + w / 2.0, y1 + 8.0, GZ, [w, 12.0, h], 0.0, Surface::Facade);
+            if self.chance(0.6) {
+                let (tx, ty) = (x + self.u(0.0, w), y0 - self.u(2.0, 6.0));
+                self.tree(tx, ty, GZ);
+            } else {
+                let bx = x + self.u(0.0, w);
+                self.bush(bx, y0 - 2.0, GZ);
+            }
+            x += w;
+        }
+        self.regions.push(Region {
+            rect: [x0 - 20.0, y0 - 2.0, x1 + 20.0, y1 + 2.0],
+            surface: Surface::Asphalt,
+        });
+    }
+}
+
+/// Generates scene `index` of the stream `seed`.
+pub fn generate(seed: u64, index: u32) -> Scene {
+    let scene_seed = hash(seed, index as u64 ^ 0x5EED);
+    let mut b = Builder {
+        rng: SplitMix64::new(scene_seed),
+        prims: Vec::new(),
+        paint: Vec::new(),
+        regions: Vec::new(),
+        next_param: 0,
+    };
+    let layout = match b.rng.below(10) {
+        0..=2 => Layout::Street,
+        3..=5 => Layout::Junction,
+        6 => Layout::OpenRoad,
+        7 => Layout::Alley,
+        _ => Layout::ParkingLot,
+    };
+    let mut ground_default = Surface::Asphalt;
+    let mut sensor_y = 0.0;
+    match layout {
+        Layout::Street | Layout::Junction => {
+            let half = b.u(3.5, 8.0);
+            b.street(half, layout == Layout::Junction);
+            sensor_y = -half / 2.0 + b.u(-0.5, 0.5);
+        }
+        Layout::OpenRoad => {
+            ground_default = Surface::Grass;
+            b.open_road();
+            sensor_y = -1.8;
+        }
+        Layout::Alley => b.alley(),
+        Layout::ParkingLot => {
+            b.parking_lot();
+            ground_default = Surface::Grass;
+            sensor_y = b.u(-2.0, 2.0) - 22.0 + 7.0;
+        }
+    }
+    let heading = b.u(-0.08, 0.08);
+    // Keep the ego vehicle's own footprint clear.
+    b.prims.retain(|p| {
+        let (r, _) = p.shape.bounds();
+        !(r[0] < 3.0 && r[2] > -3.5 && r[1] < sensor_y + 1.6 && r[3] > sensor_y - 1.6)
+    });
+    let elev = b.u(0.25, 1.1);
+    let az = b.u(0.0, std::f32::consts::TAU);
+    let cloudy = b.chance(0.3);
+    let sun_k = if cloudy { b.u(0.3, 0.8) } else { b.u(2.5, 3.6) };
+    let light = Lighting {
+        sun: [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()],
+        sun_rgb: [sun_k, sun_k * 0.96, sun_k * 0.88],
+        sky_rgb: if cloudy { [0.9, 0.95, 1.0] } else { [0.45, 0.55, 0.75] },
+        horizon: if cloudy { [0.85, 0.87, 0.9] } else { [0.75, 0.82, 0.92] },
+        zenith: if cloudy { [0.6, 0.63, 0.68] } else { [0.25, 0.42, 0.78] },
+        exposure: b.u(0.7, 1.3),
+    };
+    let paint_cells = PaintIndex::new(&b.paint);
+    Scene {
+        layout,
+        grid: Grid::new(b.prims, GZ, 2.0),
+        regions: b.regions,
+        ground_default,
+        paint: b.paint,
+        paint_cells,
+        light,
+        sensor: [0.0, sensor_y, heading],
+        seed: scene_seed,
+    }
+}
