@@ -25,7 +25,7 @@ use std::time::Instant;
 The same --seed (and --start, --frames, jitter) always gives byte-identical files.")]
 pub struct SynthArgs {
     /// Output directory (KITTI object layout: velodyne/, image_2/, calib/; created).
-    #[arg(long, required_unless_present_any = ["stats", "pictures"])]
+    #[arg(long, required_unless_present_any = ["stats", "pictures", "time_only"])]
     pub out: Option<PathBuf>,
     /// Number of frames.
     #[arg(long, default_value_t = 10)]
@@ -53,6 +53,9 @@ pub struct SynthArgs {
     /// and of the first real frame into this directory.
     #[arg(long)]
     pub pictures: Option<PathBuf>,
+    /// Render the frames and report the time per frame, writing nothing.
+    #[arg(long)]
+    pub time_only: bool,
 }
 
 fn options(a: &SynthArgs) -> Result<SynthOptions> {

@@ -5,7 +5,7 @@
 //! ray towards the sun; glass adds a dim reflection of the sky; rays that hit nothing see a sky
 //! graded from horizon to zenith with a sun disc. Then, in order: the scene's exposure, a
 //! filmic tone curve and the sRGB gamma, vignetting (`1 - 0.35 r^2`, `r` = distance from the
-//! principal point over the half diagonal), a 3 x 3 binomial blur (lens and demosaicing), and
+//! principal point over the half diagonal), a light 3 x 3 blur (weights 1 4 1: lens and demosaicing), and
 //! sensor noise (N(0, 1.5 + 2.5 sqrt(level)) levels of 255), rounded to 8 bits. Noise comes from a
 //! hash of the pixel, so rows render in parallel and frames are reproducible.
 
@@ -47,7 +47,7 @@ pub fn render(
         .collect();
     let (cam_x, cam_y, cam_z) = (cols[0], cols[1], cols[2]);
     let light = &scene.light;
-    let exposure = light.exposure;
+    let exposure = 0.55 * light.exposure;
     let mut linear = vec![[0.0f32; 3]; width * height];
     linear
         .par_chunks_mut(width)
@@ -88,7 +88,7 @@ pub fn render(
                 let mut acc = [0.0f32; 3];
                 for (a, &vv) in vs.iter().enumerate() {
                     for (b, &uu) in us.iter().enumerate() {
-                        let w = [1.0, 2.0, 1.0][a] * [1.0, 2.0, 1.0][b];
+                        let w = [1.0, 4.0, 1.0][a] * [1.0, 4.0, 1.0][b];
                         let p = srgb[vv * width + uu];
                         for ch in 0..3 {
                             acc[ch] += w * p[ch];
@@ -97,7 +97,7 @@ pub fn render(
                 }
                 let h = hash(key, (v * width + u) as u64);
                 for ch in 0..3 {
-                    let level = acc[ch] / 16.0;
+                    let level = acc[ch] / 36.0;
                     let sigma = 1.5 + 2.5 * (level / 255.0).sqrt();
                     let n = sigma * gauss(hash(h, ch as u64));
                     row[u * 3 + ch] = (level + n).round().clamp(0.0, 255.0) as u8;
@@ -126,7 +126,22 @@ fn sky(scene: &Scene, d: V3) -> V3 {
 }
 
 fn shade(scene: &Scene, o: V3, d: V3) -> V3 {
-    let Some(hit) = scene.grid.trace(o, d, 0.05, 2000.0) else {
+    let mut t0 = 0.05;
+    let mut found = None;
+    // Gaps between leaves: a crown seen from outside lets the view through in patches.
+    for _ in 0..3 {
+        let Some(hit) = scene.grid.trace(o, d, t0, 2000.0) else {
+            break;
+        };
+        let p = madd(o, d, hit.t);
+        if scene.see_through(&hit, p) {
+            t0 = hit.t + 0.05;
+            continue;
+        }
+        found = Some(hit);
+        break;
+    }
+    let Some(hit) = found else {
         return sky(scene, d);
     };
     let p = madd(o, d, hit.t);
@@ -136,7 +151,7 @@ fn shade(scene: &Scene, o: V3, d: V3) -> V3 {
     let ns = dot(n, l.sun);
     let lit = if ns > 0.0 {
         let q = madd(p, n, 0.01);
-        if scene.grid.occluded(q, l.sun, 0.0, 300.0) {
+        if scene.grid.occluded_by(q, l.sun, 0.0, 300.0, &|prim, x| scene.blocks_sun(prim, x)) {
             0.0
         } else {
             ns

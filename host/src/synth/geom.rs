@@ -311,7 +311,7 @@ impl Grid {
         if d[2] > 0.0 {
             t_end = t_end.min((self.z_top - o[2]) / d[2]);
         }
-        if let Some(h) = self.walk(o, d, t_min, t_end, false) {
+        if let Some(h) = self.walk(o, d, t_min, t_end, None) {
             return Some(h);
         }
         best
@@ -320,14 +320,34 @@ impl Grid {
     /// Whether anything (primitives only; the ground cannot shadow) blocks `o + t d` for `t` in
     /// `(t_min, t_max)`.
     pub fn occluded(&self, o: V3, d: V3, t_min: f32, t_max: f32) -> bool {
+        self.occluded_by(o, d, t_min, t_max, &|_, _| true)
+    }
+
+    /// Like [`Grid::occluded`], but a primitive hit at a point blocks only if `blocks(prim,
+    /// point)` says so (foliage lets light through in places).
+    pub fn occluded_by(
+        &self,
+        o: V3,
+        d: V3,
+        t_min: f32,
+        t_max: f32,
+        blocks: &dyn Fn(&Prim, V3) -> bool,
+    ) -> bool {
         let mut t_end = t_max;
         if d[2] > 0.0 {
             t_end = t_end.min((self.z_top - o[2]) / d[2]);
         }
-        self.walk(o, d, t_min, t_end, true).is_some()
+        self.walk(o, d, t_min, t_end, Some(blocks)).is_some()
     }
 
-    fn walk(&self, o: V3, d: V3, t_min: f32, t_max: f32, any: bool) -> Option<Hit> {
+    fn walk(
+        &self,
+        o: V3,
+        d: V3,
+        t_min: f32,
+        t_max: f32,
+        any: Option<&dyn Fn(&Prim, V3) -> bool>,
+    ) -> Option<Hit> {
         if t_max <= t_min {
             return None;
         }
@@ -390,7 +410,10 @@ impl Grid {
             for &n in &self.items[self.start[k] as usize..self.start[k + 1] as usize] {
                 let p = &self.prims[n as usize];
                 if let Some((t, nrm, local)) = p.shape.hit(o, d, t_min, limit) {
-                    if any {
+                    if let Some(blocks) = any {
+                        if !blocks(p, madd(o, d, t)) {
+                            continue;
+                        }
                         return Some(Hit {
                             t,
                             n: nrm,

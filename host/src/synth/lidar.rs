@@ -8,13 +8,16 @@
 //!   within a ring measured on the same real sweeps (about 2000 firings per ring and 115 k points
 //!   per sweep). The sensor's data sheet quotes 0.08-0.09 deg, but KITTI's files hold about half
 //!   that many points per ring, so the default follows the files.
-//! - Range noise N(0, 2 cm) along the beam; no return beyond 120 m, from the sky, from glass, or
+//! - Range noise N(0, 2 cm) along the beam; no return beyond 120 m, from the sky, or
 //!   from the ego vehicle's roof and mast (azimuth sectors per ring read off the real sweeps);
 //!   random dropouts, more through foliage and at grazing incidence on dark surfaces.
-//! - Intensity: `rho * (0.35 + 0.65 cos(theta))` (retroreflectors: `0.85 + 0.15 cos(theta)`),
-//!   times a slow fall with range, plus N(0, 0.03), minus a small floor (dark returns read 0 as
-//!   in KITTI), clamped to 0..1 and rounded to 2 decimals (KITTI's files hold about 70 distinct
-//!   values).
+//! - Intensity: `rho * (0.7 + 0.3 cos(theta))` (retroreflectors: `0.9 + 0.1 cos(theta)`), times
+//!   `clamp(1 - (r - 20 m) / 40 m, 0, 1)` (the real sweeps' mean intensity holds to about 20 m and
+//!   is near 0 beyond 60 m), plus N(0, 0.04), minus a floor of 0.05 (weak returns read 0: about
+//!   18 % of KITTI's points), clamped to 0..1 and rounded to 2 decimals (KITTI's files hold about
+//!   70 distinct values).
+//! - Glass: 60 % of pulses come back from the space behind (a room: up to 4 m deeper; a car's
+//!   cabin: up to 1 m), dim; the rest are lost.
 //! - Order: ring by ring from the top beam; within a ring, the azimuth `a = -atan2(y, -x)` rises
 //!   from -pi (straight ahead, then turning left) to +pi, as in KITTI, so the core's point-order
 //!   laser-id recovery finds the rings.
@@ -49,6 +52,10 @@ pub struct LidarConfig {
     pub dropout: f32,
     /// Intensity noise standard deviation (0..1 scale).
     pub intensity_sigma: f32,
+    /// Intensity subtracted before clamping at 0 (weak returns read 0, as in KITTI).
+    pub intensity_floor: f32,
+    /// Share of pulses into glass that return from behind it (0.5 .. 4.5 m deeper, dim).
+    pub glass_interior: f32,
 }
 
 impl LidarConfig {
@@ -57,9 +64,11 @@ impl LidarConfig {
         azimuth_step_deg: 0.1795,
         range_sigma_m: 0.02,
         max_range_m: 120.0,
-        min_range_m: 2.5,
-        dropout: 0.02,
-        intensity_sigma: 0.03,
+        min_range_m: 1.5,
+        dropout: 0.01,
+        intensity_sigma: 0.04,
+        intensity_floor: 0.06,
+        glass_interior: 0.6,
     };
 }
 
@@ -125,27 +134,41 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
                 }
                 let p = [o[0] + hit.t * d_w[0], o[1] + hit.t * d_w[1], o[2] + hit.t * d_w[2]];
                 let m = scene.sample(&hit, p);
-                if m.glass {
-                    continue;
-                }
-                let cos_i = (-dot(hit.n, d_w)).clamp(0.0, 1.0);
                 let h2 = hash(h, 77);
-                if m.porous > 0.0 && unit(h2) < m.porous {
-                    continue;
-                }
-                // Grazing returns from dark surfaces are often lost.
-                if cos_i < 0.15 && m.nir < 0.2 && unit(hash(h, 78)) < 0.5 {
-                    continue;
-                }
-                let shape = if m.retro {
-                    0.85 + 0.15 * cos_i
+                let (mut t, mut nir, mut retro) = (hit.t, m.nir, m.retro);
+                let cos_i = (-dot(hit.n, d_w)).clamp(0.0, 1.0);
+                if m.glass {
+                    // Most pulses through a window come back from the room behind it.
+                    if unit(h2) > cfg.glass_interior {
+                        continue;
+                    }
+                    t += m.behind_m * (0.1 + 0.9 * unit(hash(h, 81)));
+                    nir = 0.05 + 0.3 * unit(hash(h, 82) >> 3);
+                    retro = false;
                 } else {
-                    0.35 + 0.65 * cos_i
+                    if m.porous > 0.0 && unit(h2) < m.porous {
+                        continue;
+                    }
+                    // Grazing returns from dark surfaces are often lost.
+                    if cos_i < 0.15 && m.nir < 0.2 && unit(hash(h, 78)) < 0.5 {
+                        continue;
+                    }
+                }
+                if t > cfg.max_range_m {
+                    continue;
+                }
+                let shape = if retro {
+                    0.9 + 0.1 * cos_i
+                } else {
+                    0.7 + 0.3 * cos_i
                 };
-                let fall = 1.0 - 0.25 * (hit.t / 80.0).min(1.0);
-                let raw = m.nir * shape * fall + cfg.intensity_sigma * gauss(hash(h, 79)) - 0.04;
+                // Intensity holds to about 20 m and is gone by about 60 m (real sweeps).
+                let fall = (1.0 - (t - 20.0) / 40.0).clamp(0.0, 1.0);
+                let fall = if retro { fall.max(0.5) } else { fall };
+                let raw = nir * shape * fall + cfg.intensity_sigma * gauss(hash(h, 79))
+                    - cfg.intensity_floor;
                 let intensity = (raw.clamp(0.0, 1.0) * 100.0).round() / 100.0;
-                let r = hit.t + cfg.range_sigma_m * gauss(hash(h, 80));
+                let r = t + cfg.range_sigma_m * gauss(hash(h, 80));
                 out.push([d_l[0] * r, d_l[1] * r, d_l[2] * r, intensity]);
             }
             out

@@ -244,3 +244,121 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
     write_atomic(&img, &png)?;
     write_atomic(&calib, calib_text(&frame.calib).as_bytes())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use eepnet_core::frontend::{recover_laser_ids, LaserIdConfig, LaserIdMethod};
+
+    fn small() -> SynthOptions {
+        SynthOptions {
+            width: 311,
+            height: 94,
+            ..SynthOptions::default()
+        }
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("eepnet-synth-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn same_seed_same_frame_whatever_the_threads() {
+        let a = render_frame(5, 1, &small()).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let b = pool.install(|| render_frame(5, 1, &small()).unwrap());
+        assert_eq!(velodyne_bytes(&a.points), velodyne_bytes(&b.points));
+        assert_eq!(a.rings, b.rings);
+        assert_eq!(a.image.data, b.image.data);
+        assert_eq!(calib_text(&a.calib), calib_text(&b.calib));
+        let c = render_frame(5, 2, &small()).unwrap();
+        assert_ne!(a.points.len(), c.points.len());
+    }
+
+    #[test]
+    fn point_order_recovery_gives_back_the_true_rings() {
+        for index in 0..2 {
+            let f = render_frame(11, index, &small()).unwrap();
+            assert!(f.points.len() > 60_000, "{} points", f.points.len());
+            let cfg = LaserIdConfig {
+                method: LaserIdMethod::PointOrder,
+                ..LaserIdConfig::HDL64
+            };
+            let mut ids = vec![0u16; f.points.len()];
+            let got = recover_laser_ids(&f.points, None, &cfg, &mut ids).unwrap();
+            assert_eq!(got.rings, 64);
+            assert_eq!(ids, f.rings);
+            // Intensities are KITTI-quantised and in range.
+            assert!(f
+                .points
+                .iter()
+                .all(|p| (0.0..=1.0).contains(&p[3]) && ((p[3] * 100.0).round() - p[3] * 100.0).abs() < 1e-3));
+        }
+    }
+
+    #[test]
+    fn written_frames_load_back_byte_identical_across_runs() {
+        let (d1, d2) = (scratch("a"), scratch("b"));
+        let opts = SynthOptions {
+            jitter_deg: 0.5,
+            jitter_m: 0.02,
+            ..small()
+        };
+        for d in [&d1, &d2] {
+            let f = render_frame(3, 7, &opts).unwrap();
+            write_frame(d, "000007", &f).unwrap();
+        }
+        let f = render_frame(3, 7, &opts).unwrap();
+        let k = crate::kitti::load_frame(&d1, "000007").unwrap();
+        assert_eq!(k.points, f.points);
+        assert_eq!((k.image.width, k.image.height), (311, 94));
+        assert_eq!(k.image.data, f.image.data);
+        let (a, b) = (k.calib.velo_to_cam(2).unwrap(), f.calib.velo_to_cam(2).unwrap());
+        assert!((a.translation - b.translation).norm() < 1e-9);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-6);
+        // Jitter moved the extrinsic away from KITTI's.
+        let base = KittiCalib::parse(KITTI_CALIB).unwrap().velo_to_cam(2).unwrap();
+        assert!(base.rotation.angle_to(&a.rotation) > 1e-4);
+        let text = std::fs::read_to_string(d1.join("calib/000007.txt")).unwrap();
+        for key in ["P0:", "P1:", "P2:", "P3:", "R0_rect:", "Tr_velo_to_cam:", "Tr_imu_to_velo:"] {
+            assert!(text.lines().any(|l| l.starts_with(key)), "{key}");
+        }
+        for sub in ["velodyne/000007.bin", "image_2/000007.png", "calib/000007.txt"] {
+            let (x, y) = (std::fs::read(d1.join(sub)).unwrap(), std::fs::read(d2.join(sub)).unwrap());
+            assert!(x == y, "{sub} differs between runs");
+        }
+        assert_eq!(crate::kitti::frame_ids(&d1).unwrap(), vec!["000007".to_string()]);
+        let _ = std::fs::remove_dir_all(&d1);
+        let _ = std::fs::remove_dir_all(&d2);
+    }
+
+    #[test]
+    fn unwritable_destination_is_a_clear_error() {
+        let d = scratch("file");
+        std::fs::write(&d, b"not a directory").unwrap();
+        let f = render_frame(1, 0, &small()).unwrap();
+        let e = write_frame(&d, "000000", &f).unwrap_err();
+        assert!(format!("{e:#}").contains("creating"), "{e:#}");
+        let _ = std::fs::remove_file(&d);
+    }
+
+    #[test]
+    fn sweep_looks_like_a_kitti_sweep() {
+        let f = render_frame(2, 0, &small()).unwrap();
+        let n = f.points.len();
+        assert!((60_000..140_000).contains(&n), "{n}");
+        // Every ring is present, and no point is beyond 120 m.
+        let mut per_ring = [0usize; 64];
+        for &r in &f.rings {
+            per_ring[r as usize] += 1;
+        }
+        assert!(per_ring.iter().all(|&c| c > 300), "{per_ring:?}");
+        assert!(f.points.iter().all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 121.0));
+        // The road is about 1.73 m below the sensor.
+        let mut zs: Vec<f32> = f.points.iter().map(|p| p[2]).collect();
+        zs.sort_by(f32::total_cmp);
+        assert!((zs[n / 10] + 1.73).abs() < 0.15, "10 % z {}", zs[n / 10]);
+    }
+}

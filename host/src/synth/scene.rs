@@ -83,6 +83,8 @@ pub struct Sample {
     pub retro: bool,
     /// Share of LiDAR pulses that pass through (foliage gaps, fence mesh).
     pub porous: f32,
+    /// Depth of the space behind glass, metres (a room; a car's cabin).
+    pub behind_m: f32,
 }
 
 impl Sample {
@@ -93,6 +95,7 @@ impl Sample {
             glass: false,
             retro: false,
             porous: 0.0,
+            behind_m: 4.0,
         }
     }
 }
@@ -253,6 +256,22 @@ const WALL_PAINT: [(V3, f32); 7] = [
 ];
 
 impl Scene {
+    /// Whether `prim` stops sunlight at `x`: foliage lets it through in patches (dappled
+    /// shadows), everything else blocks it.
+    pub fn blocks_sun(&self, prim: &Prim, x: V3) -> bool {
+        prim.material != Surface::Foliage as u16
+            || value2(self.seed ^ 0xDA, x[0] * 2.5 + x[2] * 1.3, x[1] * 2.5 - x[2] * 1.7) > 0.3
+    }
+
+    /// Whether the camera sees through foliage at this hit (a gap between leaves).
+    pub fn see_through(&self, hit: &Hit, x: V3) -> bool {
+        let Some(k) = hit.prim else { return false };
+        self.grid.prims[k as usize].material == Surface::Foliage as u16
+            && value2(self.seed ^ 0xDB, x[0] * 4.0 + x[2] * 2.1, x[1] * 4.0 - x[2] * 3.3)
+                * value2(self.seed ^ 0xDC, x[2] * 5.0 - x[0], x[1] * 1.3 + x[0] * 4.1)
+                > 0.33
+    }
+
     /// The surface sample at a hit.
     pub fn sample(&self, hit: &Hit, p: V3) -> Sample {
         let s = self.seed;
@@ -262,13 +281,13 @@ impl Scene {
         let prim = &self.grid.prims[k as usize];
         let l = hit.local;
         let n = hit.n;
-        let grain = fbm(s ^ 0x51, p[0] * 3.0 + p[2], p[1] * 3.0 + p[2] * 0.7, 1.0, 3);
+        let grain = || fbm(s ^ 0x51, p[0] * 3.0 + p[2], p[1] * 3.0 + p[2] * 0.7, 1.0, 3);
         match Surface::from_u16(prim.material) {
             Surface::Sidewalk => {
                 if n[2] < 0.5 {
                     // Curb face: light concrete, weathered.
-                    let v = 0.85 + 0.3 * grain;
-                    Sample::new(scale3([0.42, 0.41, 0.39], v), 0.36 * v)
+                    let v = 0.85 + 0.3 * grain();
+                    Sample::new(scale3([0.42, 0.41, 0.39], v), 0.45 * v)
                 } else {
                     let slab = cell(s ^ 0x77, p[0], p[1], [0.6, 0.6]);
                     let joint = to_grid_line(p[0], 0.6).min(to_grid_line(p[1], 0.6)) < 0.012;
@@ -278,23 +297,23 @@ impl Scene {
                     } else {
                         0.8 + 0.25 * slab + 0.3 * (stain - 0.5)
                     };
-                    Sample::new(scale3([0.36, 0.35, 0.33], v), 0.31 * v)
+                    Sample::new(scale3([0.36, 0.35, 0.33], v), 0.42 * v)
                 }
             }
             Surface::Grass => self.grass(p[0], p[1]),
             Surface::Facade => self.facade(prim, l, n),
             Surface::Wall => {
                 let (c, nir) = WALL_PAINT[(prim.param % 7) as usize];
-                let v = 0.8 + 0.4 * grain;
-                Sample::new(scale3(c, v), nir * (0.85 + 0.3 * grain))
+                let v = 0.8 + 0.4 * grain();
+                Sample::new(scale3(c, v), nir * (0.85 + 0.3 * grain()))
             }
             Surface::Fence => {
-                let mut m = Sample::new(scale3([0.16, 0.15, 0.14], 0.8 + 0.4 * grain), 0.22);
+                let mut m = Sample::new(scale3([0.16, 0.15, 0.14], 0.8 + 0.4 * grain()), 0.22);
                 m.porous = 0.1;
                 m
             }
-            Surface::Pole => Sample::new(scale3([0.28, 0.29, 0.30], 0.8 + 0.4 * grain), 0.30),
-            Surface::Concrete => Sample::new(scale3([0.40, 0.39, 0.36], 0.8 + 0.4 * grain), 0.34),
+            Surface::Pole => Sample::new(scale3([0.28, 0.29, 0.30], 0.8 + 0.4 * grain()), 0.30),
+            Surface::Concrete => Sample::new(scale3([0.40, 0.39, 0.36], 0.8 + 0.4 * grain()), 0.34),
             Surface::Sign => self.sign(prim, l, n),
             Surface::CarBody => {
                 let (c, nir) = CAR_PAINT[(prim.param % 8) as usize];
@@ -305,7 +324,9 @@ impl Scene {
                 if n[2] > 0.5 {
                     Sample::new(c, nir)
                 } else {
-                    glass()
+                    let mut g = glass();
+                    g.behind_m = 1.0;
+                    g
                 }
             }
             Surface::Tyre => Sample::new([0.025, 0.025, 0.025], 0.05),
@@ -335,13 +356,14 @@ impl Scene {
             Surface::Foliage => {
                 let leaf = value2(s ^ 0xAB, p[0] * 9.0 + p[2] * 3.0, p[1] * 9.0 - p[2] * 5.0);
                 let blob = fbm(s ^ 0xAC, p[0] + p[2], p[1] - p[2], 1.5, 2);
-                let v = 0.5 + 0.7 * leaf * blob + 0.3 * blob;
+                let speck = value2(s ^ 0xAD, p[0] * 23.0 - p[2] * 7.0, p[1] * 23.0 + p[2] * 11.0);
+                let v = 0.2 + 1.2 * leaf * blob + 0.4 * blob + 1.6 * (speck - 0.55).max(0.0);
                 let tint = unit(hash(prim.param as u64, 5));
                 let mut m = Sample::new(
-                    scale3([0.035 + 0.03 * tint, 0.09 + 0.04 * tint, 0.025], v),
-                    0.42 * (0.7 + 0.6 * leaf),
+                    scale3([0.08 + 0.06 * tint, 0.14 + 0.06 * tint, 0.04], v),
+                    0.40 * (0.6 + 0.8 * leaf),
                 );
-                m.porous = 0.25;
+                m.porous = 0.15;
                 m
             }
             Surface::Asphalt => self.ground(p[0], p[1]),
@@ -393,12 +415,12 @@ impl Scene {
                 } else {
                     [0.72, 0.72, 0.70]
                 };
-                let mut m = Sample::new(scale3(rgb, w), 0.62 * w);
+                let mut m = Sample::new(scale3(rgb, w), 0.75 * w);
                 m.retro = true;
                 return m;
             }
         }
-        Sample::new(scale3([0.085, 0.085, 0.09], v), 0.16 + 0.12 * v * v)
+        Sample::new(scale3([0.085, 0.085, 0.09], v), 0.26 + 0.2 * v * v)
     }
 
     fn facade(&self, prim: &Prim, l: V3, n: V3) -> Sample {
@@ -420,14 +442,36 @@ impl Scene {
         let grain = fbm(seed ^ 0x7A, u * 2.0, v * 2.0, 1.0, 3);
         // Colour-only texture: posters and stains vary the colour, barely the NIR.
         let blotch = fbm(seed ^ 0x7B, u, v, 2.5, 2);
+        let nir_k = 0.5 + 0.7 * unit(hash(seed, 10));
         let mut wall = Sample::new(
-            lerp3(scale3(c, 0.8 + 0.3 * grain), scale3(c, 0.55), blotch * blotch),
-            nir * (0.9 + 0.2 * grain),
+            lerp3(scale3(c, 0.7 + 0.6 * grain), scale3(c, 0.45), blotch * blotch),
+            nir * nir_k * (0.85 + 0.3 * grain),
         );
+        // Colour-only panels: posters, painted bands, signage (NIR unchanged).
+        let pu = ((u + 500.0) / 3.7).floor();
+        let pv = (v / 1.9).floor();
+        let ph = hash(seed ^ 0x9A, (pu as i64 * 977 + pv as i64) as u64);
+        if ph % 11 == 0 {
+            let fu = (u + 500.0) - pu * 3.7;
+            let fv = v - pv * 1.9;
+            if (0.4..2.4).contains(&fu) && (0.3..1.5).contains(&fv) {
+                let k = unit(ph >> 8);
+                wall.rgb = [0.1 + 0.7 * k, 0.1 + 0.6 * unit(ph >> 20), 0.1 + 0.6 * unit(ph >> 32)];
+            }
+        }
         // Brick courses on brick walls.
-        if hash(seed, 1) % 7 == 1 && to_grid_line(v, 0.075) < 0.008 {
-            wall.rgb = scale3(wall.rgb, 1.6);
-            wall.nir *= 1.1;
+        // Brick (and stone-block) walls: mortar joints, staggered, and brick-to-brick shade.
+        let kind = hash(seed, 1) % 7;
+        if kind == 1 || kind == 4 || hash(seed, 11) % 4 == 0 {
+            let (bh, bw) = if kind == 1 { (0.075, 0.24) } else { (0.3, 0.6) };
+            let row = (v / bh).floor();
+            let uo = u + if row as i64 % 2 == 0 { 0.0 } else { bw / 2.0 };
+            let shade = 0.8 + 0.4 * unit(hash(seed ^ 0x61, ((uo / bw).floor() as i64 * 7919 + row as i64) as u64));
+            wall.rgb = scale3(wall.rgb, shade);
+            if to_grid_line(v, bh) < 0.008 || to_grid_line(uo, bw) < 0.008 {
+                wall.rgb = scale3(wall.rgb, 1.8);
+                wall.nir *= 1.1;
+            }
         }
         // A plinth band.
         if v < 0.4 {
@@ -467,7 +511,13 @@ impl Scene {
             if lit == 0 && (fu - win_w / 2.0).abs() < frame * 0.5 {
                 return frame_paint(seed);
             }
-            return glass();
+            let room = hash(seed ^ 0x56, iu as u64 * 131 + ((v - ground_floor) / floor) as u64);
+            let k = if room % 3 == 0 { unit(room >> 8) } else { 0.0 };
+            // Curtains cover the top part of some windows.
+            if room % 5 == 1 && fv > win_h * 0.6 {
+                return glass_lit(0.5 + 0.5 * unit(room >> 16));
+            }
+            return glass_lit(k);
         }
         wall
     }
@@ -508,7 +558,12 @@ impl Scene {
 }
 
 fn glass() -> Sample {
-    let mut m = Sample::new([0.02, 0.025, 0.03], 0.0);
+    glass_lit(0.0)
+}
+
+/// Glass with a room behind it of brightness `k` (0..1: curtains, lit rooms; colour only).
+fn glass_lit(k: f32) -> Sample {
+    let mut m = Sample::new([0.02 + 0.3 * k, 0.025 + 0.27 * k, 0.03 + 0.2 * k], 0.0);
     m.glass = true;
     m
 }
@@ -646,13 +701,29 @@ impl Builder {
         let cr = self.u(1.4, 3.2);
         let ch = cr * self.u(0.9, 1.5);
         let ry = cr * self.u(0.85, 1.15);
+        let zc = z0 + trunk_h + ch * 0.8;
         self.push(
             Shape::Ellipsoid {
-                c: [x, y, z0 + trunk_h + ch * 0.8],
+                c: [x, y, zc],
                 r: [cr, ry, ch],
             },
             Surface::Foliage,
         );
+        // Lobes: a lumpy outline and self-shadowing.
+        for _ in 0..2 + self.rng.below(4) {
+            let a = self.u(0.0, std::f32::consts::TAU);
+            let (dr, dz) = (self.u(0.5, 0.95), self.u(-0.4, 0.7));
+            let lr = cr * self.u(0.35, 0.6);
+            let c = [x + a.cos() * cr * dr, y + a.sin() * ry * dr, zc + dz * ch];
+            let lz = lr * self.u(0.7, 1.1);
+            self.push(
+                Shape::Ellipsoid {
+                    c,
+                    r: [lr, lr, lz],
+                },
+                Surface::Foliage,
+            );
+        }
     }
 
     fn bush(&mut self, x: f32, y: f32, z0: f32) {
@@ -728,6 +799,39 @@ impl Builder {
             let setback = self.u(0.0, 2.0);
             let yc = y_front + side * (setback + depth / 2.0);
             self.stand(x + w / 2.0, yc, z0, [w, depth, h], 0.0, Surface::Facade);
+            if setback > 0.9 {
+                // A front garden: a hedge or bushes between the sidewalk and the house.
+                let yg = y_front + side * setback / 2.0;
+                if self.chance(0.5) {
+                    let hh = self.u(0.6, 1.6);
+                    self.stand(x + w / 2.0, yg, z0, [w - 0.6, setback * 0.6, hh], 0.0, Surface::Foliage);
+                } else {
+                    let mut bx = x + self.u(0.3, 1.5);
+                    while bx < x + w {
+                        self.bush(bx, yg, z0);
+                        bx += self.u(1.0, 3.0);
+                    }
+                }
+            }
+            if self.chance(0.35) && h > 7.0 {
+                // Balconies: a slab and a parapet in front of some bays of the upper floors.
+                let face = y_front + side * setback;
+                let floor = self.u(2.9, 3.4);
+                let bw = self.u(1.8, 3.5);
+                let pitch = bw + self.u(1.5, 4.0);
+                let mut fz = z0 + floor + 0.4;
+                while fz + 1.2 < z0 + h {
+                    let mut bx = x + self.u(0.5, 2.0);
+                    while bx + bw < x + w - 0.3 {
+                        let yb = face - side * 0.5;
+                        self.stand(bx + bw / 2.0, yb, fz, [bw, 1.0, 0.15], 0.0, Surface::Concrete);
+                        let ym = face - side * 0.97;
+                        self.stand(bx + bw / 2.0, ym, fz + 0.15, [bw, 0.06, 0.9], 0.0, Surface::Wall);
+                        bx += pitch;
+                    }
+                    fz += floor;
+                }
+            }
             x += w;
         }
     }
@@ -854,7 +958,7 @@ impl Builder {
                 let yout = side * (half + walk);
                 self.sidewalk(a, b, yin.min(yout), yin.max(yout));
                 self.facade_row(a, b, yout, side, GZ);
-                let trees = self.u(0.0, 0.45);
+                let trees = self.u(0.1, 0.55);
                 self.furniture(a, b, side * (half + 0.6), side, GZ + 0.15, trees);
                 let density = self.u(0.2, 0.8);
                 self.parked_cars(a, b, side * (half - 1.2), density);
@@ -965,7 +1069,7 @@ impl Builder {
     }
 
     fn alley(&mut self) {
-        let half = self.u(2.2, 3.2);
+        let half = self.u(3.0, 4.0);
         for side in [1.0f32, -1.0] {
             let mut x = -80.0;
             while x < 80.0 {
@@ -1022,6 +1126,14 @@ impl Builder {
             if self.chance(0.6) {
                 let x = x0 + self.u(10.0, 80.0);
                 self.pole(x, yy, GZ, 1.0);
+            }
+            // Trees on the islands between rows of bays.
+            if self.chance(0.6) {
+                let mut x = x0 + self.u(2.0, 10.0);
+                while x < x1 {
+                    self.tree(x, yy, GZ);
+                    x += self.u(8.0, 20.0);
+                }
             }
             yy += row_gap;
         }
@@ -1092,14 +1204,14 @@ pub fn generate(seed: u64, index: u32) -> Scene {
     });
     let elev = b.u(0.25, 1.1);
     let az = b.u(0.0, std::f32::consts::TAU);
-    let cloudy = b.chance(0.3);
+    let cloudy = b.chance(0.15);
     let sun_k = if cloudy { b.u(0.3, 0.8) } else { b.u(2.5, 3.6) };
     let light = Lighting {
         sun: [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()],
         sun_rgb: [sun_k, sun_k * 0.96, sun_k * 0.88],
         sky_rgb: if cloudy { [0.9, 0.95, 1.0] } else { [0.45, 0.55, 0.75] },
-        horizon: if cloudy { [0.85, 0.87, 0.9] } else { [0.75, 0.82, 0.92] },
-        zenith: if cloudy { [0.6, 0.63, 0.68] } else { [0.25, 0.42, 0.78] },
+        horizon: if cloudy { [1.0, 1.02, 1.05] } else { [1.15, 1.2, 1.3] },
+        zenith: if cloudy { [0.7, 0.73, 0.78] } else { [0.35, 0.6, 1.2] },
         exposure: b.u(0.7, 1.3),
     };
     let paint_cells = PaintIndex::new(&b.paint);
