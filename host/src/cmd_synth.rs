@@ -4,12 +4,12 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use eepnet_core::frontend::IndexMap;
 use eepnet_host::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
 use eepnet_host::kitti::{self, KittiFrame};
 use eepnet_host::picture::{grey, heat, heat_map, save, stack, EMPTY};
 use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats};
 use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
-use eepnet_core::frontend::IndexMap;
 use image::{Rgb, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
@@ -59,7 +59,11 @@ pub struct SynthArgs {
 }
 
 fn options(a: &SynthArgs) -> Result<SynthOptions> {
-    if !(a.jitter_deg.is_finite() && a.jitter_deg >= 0.0 && a.jitter_m.is_finite() && a.jitter_m >= 0.0) {
+    if !(a.jitter_deg.is_finite()
+        && a.jitter_deg >= 0.0
+        && a.jitter_m.is_finite()
+        && a.jitter_m >= 0.0)
+    {
         bail!("--jitter-deg and --jitter-m must be finite and not negative");
     }
     Ok(SynthOptions {
@@ -98,7 +102,10 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
     let mut stats = Vec::new();
     let mut bufs = FrontendBuffers::default();
     for i in 0..a.frames {
-        let index = a.start.checked_add(i).context("--start + --frames overflows")?;
+        let index = a
+            .start
+            .checked_add(i)
+            .context("--start + --frames overflows")?;
         let t = Instant::now();
         let frame = render_frame(a.seed, index, &opts)?;
         render_s += t.elapsed().as_secs_f64();
@@ -111,7 +118,11 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
             stats.push(frame_stats(&kf, &mut bufs)?);
         }
         if let Some(dir) = &a.pictures {
-            pictures(&kf, &dir.join(format!("synth_s{}_{id}.png", a.seed)), &mut bufs)?;
+            pictures(
+                &kf,
+                &dir.join(format!("synth_s{}_{id}.png", a.seed)),
+                &mut bufs,
+            )?;
         }
         pb.inc(1);
     }
@@ -178,7 +189,9 @@ fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<
     run_frontend(&mut pts, &frame.image, &opts, None, b)?;
     let (w, h) = (frame.image.width as u32, frame.image.height as u32);
     let cam = RgbImage::from_raw(w, h, frame.image.data.clone()).context("image size")?;
-    let half = |im: &RgbImage| image::imageops::resize(im, w / 2, h / 2, image::imageops::FilterType::Triangle);
+    let half = |im: &RgbImage| {
+        image::imageops::resize(im, w / 2, h / 2, image::imageops::FilterType::Triangle)
+    };
     // The sweep over the image, coloured by range (near = bright).
     let mut overlay = image::imageops::colorops::grayscale(&cam);
     let mut over = RgbImage::from_fn(w, h, |x, y| {

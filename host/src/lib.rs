@@ -10,6 +10,6 @@ pub mod oracle;
 pub mod picture;
 pub mod pnp_scene;
 pub mod register;
-pub mod synth;
 pub mod report;
+pub mod synth;
 pub mod workspace;

@@ -151,7 +151,10 @@ fn shade(scene: &Scene, o: V3, d: V3) -> V3 {
     let ns = dot(n, l.sun);
     let lit = if ns > 0.0 {
         let q = madd(p, n, 0.01);
-        if scene.grid.occluded_by(q, l.sun, 0.0, 300.0, &|prim, x| scene.blocks_sun(prim, x)) {
+        if scene
+            .grid
+            .occluded_by(q, l.sun, 0.0, 300.0, &|prim, x| scene.blocks_sun(prim, x))
+        {
             0.0
         } else {
             ns
@@ -160,24 +163,19 @@ fn shade(scene: &Scene, o: V3, d: V3) -> V3 {
         0.0
     };
     let amb = 0.6 + 0.4 * n[2];
-    let mut c = [0.0f32; 3];
-    for ch in 0..3 {
-        c[ch] = m.rgb[ch] * (l.sun_rgb[ch] * lit + l.sky_rgb[ch] * amb);
-    }
+    let mut c: V3 =
+        core::array::from_fn(|ch| m.rgb[ch] * (l.sun_rgb[ch] * lit + l.sky_rgb[ch] * amb));
     if m.glass {
         // Reflection of the sky (and, in dim form, the street) off the glass.
         let r = madd(d, n, -2.0 * dot(d, n));
         let s = sky(scene, normalise([r[0], r[1], r[2].max(0.02)]));
         let f = 0.08 + 0.25 * (1.0 + dot(d, n)).powi(4);
         let dark = 0.4 + 0.6 * super::texture::unit(hash(scene.seed, (p[2] * 0.3) as i64 as u64));
-        for ch in 0..3 {
-            c[ch] += f * s[ch] * dark;
+        for (cc, sc) in c.iter_mut().zip(s) {
+            *cc += f * sc * dark;
         }
     }
     // Haze with distance.
     let fog = 1.0 - (-hit.t / 900.0).exp();
-    for ch in 0..3 {
-        c[ch] = c[ch] * (1.0 - fog) + l.horizon[ch] * fog;
-    }
-    c
+    core::array::from_fn(|ch| c[ch] * (1.0 - fog) + l.horizon[ch] * fog)
 }

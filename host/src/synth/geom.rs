@@ -103,8 +103,16 @@ impl Shape {
             Shape::Box { c, h, cs } => {
                 let p = [o[0] - c[0], o[1] - c[1], o[2] - c[2]];
                 // World -> box: rotate by -yaw.
-                let lo = [cs[0] * p[0] + cs[1] * p[1], -cs[1] * p[0] + cs[0] * p[1], p[2]];
-                let ld = [cs[0] * d[0] + cs[1] * d[1], -cs[1] * d[0] + cs[0] * d[1], d[2]];
+                let lo = [
+                    cs[0] * p[0] + cs[1] * p[1],
+                    -cs[1] * p[0] + cs[0] * p[1],
+                    p[2],
+                ];
+                let ld = [
+                    cs[0] * d[0] + cs[1] * d[1],
+                    -cs[1] * d[0] + cs[0] * d[1],
+                    d[2],
+                ];
                 let (mut t0, mut t1) = (t_min, t_max);
                 let mut axis = 0usize;
                 let mut sign = 1.0f32;
@@ -131,7 +139,11 @@ impl Shape {
                 }
                 let mut ln = [0.0; 3];
                 ln[axis] = sign;
-                let n = [cs[0] * ln[0] - cs[1] * ln[1], cs[1] * ln[0] + cs[0] * ln[1], ln[2]];
+                let n = [
+                    cs[0] * ln[0] - cs[1] * ln[1],
+                    cs[1] * ln[0] + cs[0] * ln[1],
+                    ln[2],
+                ];
                 Some((t0, n, madd(lo, ld, t0)))
             }
             Shape::Cylinder { x, y, r, z0, z1 } => {
@@ -168,7 +180,11 @@ impl Shape {
                 best
             }
             Shape::Ellipsoid { c, r } => {
-                let p = [(o[0] - c[0]) / r[0], (o[1] - c[1]) / r[1], (o[2] - c[2]) / r[2]];
+                let p = [
+                    (o[0] - c[0]) / r[0],
+                    (o[1] - c[1]) / r[1],
+                    (o[2] - c[2]) / r[2],
+                ];
                 let q = [d[0] / r[0], d[1] / r[1], d[2] / r[2]];
                 let a = dot(q, q);
                 let b = dot(p, q);
@@ -188,6 +204,9 @@ impl Shape {
         }
     }
 }
+
+/// Whether a primitive hit at a point stops a shadow ray.
+pub type Blocks<'a> = &'a dyn Fn(&Prim, V3) -> bool;
 
 /// A placed primitive: its shape and its material id (an index the scene interprets).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -237,7 +256,12 @@ impl Grid {
         let (mut b, mut z_top) = ([f32::MAX, f32::MAX, f32::MIN, f32::MIN], ground_z + 0.1);
         for p in &prims {
             let (r, z) = p.shape.bounds();
-            b = [b[0].min(r[0]), b[1].min(r[1]), b[2].max(r[2]), b[3].max(r[3])];
+            b = [
+                b[0].min(r[0]),
+                b[1].min(r[1]),
+                b[2].max(r[2]),
+                b[3].max(r[3]),
+            ];
             z_top = z_top.max(z);
         }
         if prims.is_empty() {
@@ -325,14 +349,7 @@ impl Grid {
 
     /// Like [`Grid::occluded`], but a primitive hit at a point blocks only if `blocks(prim,
     /// point)` says so (foliage lets light through in places).
-    pub fn occluded_by(
-        &self,
-        o: V3,
-        d: V3,
-        t_min: f32,
-        t_max: f32,
-        blocks: &dyn Fn(&Prim, V3) -> bool,
-    ) -> bool {
+    pub fn occluded_by(&self, o: V3, d: V3, t_min: f32, t_max: f32, blocks: Blocks<'_>) -> bool {
         let mut t_end = t_max;
         if d[2] > 0.0 {
             t_end = t_end.min((self.z_top - o[2]) / d[2]);
@@ -340,14 +357,7 @@ impl Grid {
         self.walk(o, d, t_min, t_end, Some(blocks)).is_some()
     }
 
-    fn walk(
-        &self,
-        o: V3,
-        d: V3,
-        t_min: f32,
-        t_max: f32,
-        any: Option<&dyn Fn(&Prim, V3) -> bool>,
-    ) -> Option<Hit> {
+    fn walk(&self, o: V3, d: V3, t_min: f32, t_max: f32, any: Option<Blocks<'_>>) -> Option<Hit> {
         if t_max <= t_min {
             return None;
         }
@@ -479,10 +489,19 @@ mod tests {
         let (t, n, _) = b.hit([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.0, 100.0).unwrap();
         assert!((t - 9.0).abs() < 1e-5 && n == [-1.0, 0.0, 0.0]);
         // Turned by 90 degrees the long axis is along y: the near face is 2 m from the centre.
-        let b = Shape::yawed_box([10.0, 0.0, 0.0], [1.0, 2.0, 3.0], std::f32::consts::FRAC_PI_2);
+        let b = Shape::yawed_box(
+            [10.0, 0.0, 0.0],
+            [1.0, 2.0, 3.0],
+            std::f32::consts::FRAC_PI_2,
+        );
         let (t, n, _) = b.hit([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.0, 100.0).unwrap();
-        assert!((t - 8.0).abs() < 1e-4 && (n[0] + 1.0).abs() < 1e-5, "{t} {n:?}");
-        assert!(b.hit([0.0, 5.0, 0.0], [1.0, 0.0, 0.0], 0.0, 100.0).is_none());
+        assert!(
+            (t - 8.0).abs() < 1e-4 && (n[0] + 1.0).abs() < 1e-5,
+            "{t} {n:?}"
+        );
+        assert!(b
+            .hit([0.0, 5.0, 0.0], [1.0, 0.0, 0.0], 0.0, 100.0)
+            .is_none());
         let c = Shape::Cylinder {
             x: 5.0,
             y: 0.0,
@@ -492,8 +511,12 @@ mod tests {
         };
         let (t, n, _) = c.hit([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.0, 100.0).unwrap();
         assert!((t - 4.5).abs() < 1e-5 && (n[0] + 1.0).abs() < 1e-5);
-        assert!(c.hit([0.0, 0.0, 2.0], [1.0, 0.0, 0.0], 0.0, 100.0).is_none());
-        let (t, n, _) = c.hit([5.0, 0.0, 5.0], [0.0, 0.0, -1.0], 0.0, 100.0).unwrap();
+        assert!(c
+            .hit([0.0, 0.0, 2.0], [1.0, 0.0, 0.0], 0.0, 100.0)
+            .is_none());
+        let (t, n, _) = c
+            .hit([5.0, 0.0, 5.0], [0.0, 0.0, -1.0], 0.0, 100.0)
+            .unwrap();
         assert!((t - 4.0).abs() < 1e-5 && n == [0.0, 0.0, 1.0]);
         let e = Shape::Ellipsoid {
             c: [0.0, 0.0, 10.0],
@@ -556,7 +579,10 @@ mod tests {
             }
             // Shadow queries agree with tracing.
             let any = g.occluded(o, d, 1e-4, 1e4);
-            let prim_hit = g.prims.iter().any(|p| p.shape.hit(o, d, 1e-4, 1e4).is_some());
+            let prim_hit = g
+                .prims
+                .iter()
+                .any(|p| p.shape.hit(o, d, 1e-4, 1e4).is_some());
             assert_eq!(any, prim_hit);
         }
         assert!(hits > 2000, "{hits}");

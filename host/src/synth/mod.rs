@@ -121,7 +121,9 @@ pub fn frame_calib(seed: u64, index: u32, opts: &SynthOptions) -> KittiCalib {
         let g = |k: u64| f64::from(gauss(hash(h, k)));
         let rot = Rotation3::new(Vector3::new(g(1), g(2), g(3)) * opts.jitter_deg.to_radians());
         let tr = &calib.tr_velo_to_cam;
-        let r = nalgebra::Matrix3::new(tr[0], tr[1], tr[2], tr[4], tr[5], tr[6], tr[8], tr[9], tr[10]);
+        let r = nalgebra::Matrix3::new(
+            tr[0], tr[1], tr[2], tr[4], tr[5], tr[6], tr[8], tr[9], tr[10],
+        );
         let r = rot.matrix() * r;
         let t = Vector3::new(tr[3], tr[7], tr[11]) + Vector3::new(g(4), g(5), g(6)) * opts.jitter_m;
         calib.tr_velo_to_cam = [
@@ -159,7 +161,16 @@ pub fn render_frame(seed: u64, index: u32, opts: &SynthOptions) -> Result<SynthF
     let mut calib = calib;
     if (sx, sy) != (1.0, 1.0) {
         for p in calib.p.iter_mut() {
-            for (c, s) in [(0, sx), (1, sx), (2, sx), (3, sx), (4, sy), (5, sy), (6, sy), (7, sy)] {
+            for (c, s) in [
+                (0, sx),
+                (1, sx),
+                (2, sx),
+                (3, sx),
+                (4, sy),
+                (5, sy),
+                (6, sy),
+                (7, sy),
+            ] {
                 p[c] *= s;
             }
         }
@@ -267,7 +278,10 @@ mod tests {
     #[test]
     fn same_seed_same_frame_whatever_the_threads() {
         let a = render_frame(5, 1, &small()).unwrap();
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         let b = pool.install(|| render_frame(5, 1, &small()).unwrap());
         assert_eq!(velodyne_bytes(&a.points), velodyne_bytes(&b.points));
         assert_eq!(a.rings, b.rings);
@@ -291,10 +305,8 @@ mod tests {
             assert_eq!(got.rings, 64);
             assert_eq!(ids, f.rings);
             // Intensities are KITTI-quantised and in range.
-            assert!(f
-                .points
-                .iter()
-                .all(|p| (0.0..=1.0).contains(&p[3]) && ((p[3] * 100.0).round() - p[3] * 100.0).abs() < 1e-3));
+            assert!(f.points.iter().all(|p| (0.0..=1.0).contains(&p[3])
+                && ((p[3] * 100.0).round() - p[3] * 100.0).abs() < 1e-3));
         }
     }
 
@@ -315,21 +327,45 @@ mod tests {
         assert_eq!(k.points, f.points);
         assert_eq!((k.image.width, k.image.height), (311, 94));
         assert_eq!(k.image.data, f.image.data);
-        let (a, b) = (k.calib.velo_to_cam(2).unwrap(), f.calib.velo_to_cam(2).unwrap());
+        let (a, b) = (
+            k.calib.velo_to_cam(2).unwrap(),
+            f.calib.velo_to_cam(2).unwrap(),
+        );
         assert!((a.translation - b.translation).norm() < 1e-9);
         assert!(a.rotation.angle_to(&b.rotation) < 1e-6);
         // Jitter moved the extrinsic away from KITTI's.
-        let base = KittiCalib::parse(KITTI_CALIB).unwrap().velo_to_cam(2).unwrap();
+        let base = KittiCalib::parse(KITTI_CALIB)
+            .unwrap()
+            .velo_to_cam(2)
+            .unwrap();
         assert!(base.rotation.angle_to(&a.rotation) > 1e-4);
         let text = std::fs::read_to_string(d1.join("calib/000007.txt")).unwrap();
-        for key in ["P0:", "P1:", "P2:", "P3:", "R0_rect:", "Tr_velo_to_cam:", "Tr_imu_to_velo:"] {
+        for key in [
+            "P0:",
+            "P1:",
+            "P2:",
+            "P3:",
+            "R0_rect:",
+            "Tr_velo_to_cam:",
+            "Tr_imu_to_velo:",
+        ] {
             assert!(text.lines().any(|l| l.starts_with(key)), "{key}");
         }
-        for sub in ["velodyne/000007.bin", "image_2/000007.png", "calib/000007.txt"] {
-            let (x, y) = (std::fs::read(d1.join(sub)).unwrap(), std::fs::read(d2.join(sub)).unwrap());
+        for sub in [
+            "velodyne/000007.bin",
+            "image_2/000007.png",
+            "calib/000007.txt",
+        ] {
+            let (x, y) = (
+                std::fs::read(d1.join(sub)).unwrap(),
+                std::fs::read(d2.join(sub)).unwrap(),
+            );
             assert!(x == y, "{sub} differs between runs");
         }
-        assert_eq!(crate::kitti::frame_ids(&d1).unwrap(), vec!["000007".to_string()]);
+        assert_eq!(
+            crate::kitti::frame_ids(&d1).unwrap(),
+            vec!["000007".to_string()]
+        );
         let _ = std::fs::remove_dir_all(&d1);
         let _ = std::fs::remove_dir_all(&d2);
     }
@@ -355,7 +391,10 @@ mod tests {
             per_ring[r as usize] += 1;
         }
         assert!(per_ring.iter().all(|&c| c > 300), "{per_ring:?}");
-        assert!(f.points.iter().all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 121.0));
+        assert!(f
+            .points
+            .iter()
+            .all(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < 121.0));
         // The road is about 1.73 m below the sensor.
         let mut zs: Vec<f32> = f.points.iter().map(|p| p[2]).collect();
         zs.sort_by(f32::total_cmp);

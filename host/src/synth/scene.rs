@@ -235,14 +235,14 @@ fn scale3(a: V3, s: f32) -> V3 {
 
 /// Paint colours of cars and facades (linear RGB) with their NIR reflectance.
 const CAR_PAINT: [(V3, f32); 8] = [
-    ([0.70, 0.70, 0.72], 0.30), // white
+    ([0.70, 0.70, 0.72], 0.30),  // white
     ([0.02, 0.02, 0.025], 0.06), // black
-    ([0.35, 0.36, 0.38], 0.22), // silver
-    ([0.45, 0.03, 0.03], 0.24), // red
-    ([0.03, 0.08, 0.30], 0.14), // blue
-    ([0.10, 0.10, 0.11], 0.10), // dark grey
-    ([0.15, 0.25, 0.10], 0.18), // green
-    ([0.55, 0.40, 0.08], 0.26), // gold
+    ([0.35, 0.36, 0.38], 0.22),  // silver
+    ([0.45, 0.03, 0.03], 0.24),  // red
+    ([0.03, 0.08, 0.30], 0.14),  // blue
+    ([0.10, 0.10, 0.11], 0.10),  // dark grey
+    ([0.15, 0.25, 0.10], 0.18),  // green
+    ([0.55, 0.40, 0.08], 0.26),  // gold
 ];
 
 const WALL_PAINT: [(V3, f32); 7] = [
@@ -260,15 +260,22 @@ impl Scene {
     /// shadows), everything else blocks it.
     pub fn blocks_sun(&self, prim: &Prim, x: V3) -> bool {
         prim.material != Surface::Foliage as u16
-            || value2(self.seed ^ 0xDA, x[0] * 2.5 + x[2] * 1.3, x[1] * 2.5 - x[2] * 1.7) > 0.3
+            || value2(
+                self.seed ^ 0xDA,
+                x[0] * 2.5 + x[2] * 1.3,
+                x[1] * 2.5 - x[2] * 1.7,
+            ) > 0.3
     }
 
     /// Whether the camera sees through foliage at this hit (a gap between leaves).
     pub fn see_through(&self, hit: &Hit, x: V3) -> bool {
         let Some(k) = hit.prim else { return false };
         self.grid.prims[k as usize].material == Surface::Foliage as u16
-            && value2(self.seed ^ 0xDB, x[0] * 4.0 + x[2] * 2.1, x[1] * 4.0 - x[2] * 3.3)
-                * value2(self.seed ^ 0xDC, x[2] * 5.0 - x[0], x[1] * 1.3 + x[0] * 4.1)
+            && value2(
+                self.seed ^ 0xDB,
+                x[0] * 4.0 + x[2] * 2.1,
+                x[1] * 4.0 - x[2] * 3.3,
+            ) * value2(self.seed ^ 0xDC, x[2] * 5.0 - x[0], x[1] * 1.3 + x[0] * 4.1)
                 > 0.33
     }
 
@@ -335,7 +342,9 @@ impl Scene {
                 // are dark bars in the middle band.
                 let u = l[1];
                 let ch = (u * 18.0).floor() as i64;
-                let dark = l[2].abs() < 0.035 && u.abs() < 0.22 && hash(prim.param as u64, ch as u64) % 3 != 0;
+                let dark = l[2].abs() < 0.035
+                    && u.abs() < 0.22
+                    && !hash(prim.param as u64, ch as u64).is_multiple_of(3);
                 let mut m = if dark {
                     Sample::new([0.03, 0.03, 0.03], 0.08)
                 } else {
@@ -356,7 +365,11 @@ impl Scene {
             Surface::Foliage => {
                 let leaf = value2(s ^ 0xAB, p[0] * 9.0 + p[2] * 3.0, p[1] * 9.0 - p[2] * 5.0);
                 let blob = fbm(s ^ 0xAC, p[0] + p[2], p[1] - p[2], 1.5, 2);
-                let speck = value2(s ^ 0xAD, p[0] * 23.0 - p[2] * 7.0, p[1] * 23.0 + p[2] * 11.0);
+                let speck = value2(
+                    s ^ 0xAD,
+                    p[0] * 23.0 - p[2] * 7.0,
+                    p[1] * 23.0 + p[2] * 11.0,
+                );
                 let v = 0.2 + 1.2 * leaf * blob + 0.4 * blob + 1.6 * (speck - 0.55).max(0.0);
                 let tint = unit(hash(prim.param as u64, 5));
                 let mut m = Sample::new(
@@ -444,29 +457,42 @@ impl Scene {
         let blotch = fbm(seed ^ 0x7B, u, v, 2.5, 2);
         let nir_k = 0.5 + 0.7 * unit(hash(seed, 10));
         let mut wall = Sample::new(
-            lerp3(scale3(c, 0.7 + 0.6 * grain), scale3(c, 0.45), blotch * blotch),
+            lerp3(
+                scale3(c, 0.7 + 0.6 * grain),
+                scale3(c, 0.45),
+                blotch * blotch,
+            ),
             nir * nir_k * (0.85 + 0.3 * grain),
         );
         // Colour-only panels: posters, painted bands, signage (NIR unchanged).
         let pu = ((u + 500.0) / 3.7).floor();
         let pv = (v / 1.9).floor();
         let ph = hash(seed ^ 0x9A, (pu as i64 * 977 + pv as i64) as u64);
-        if ph % 11 == 0 {
+        if ph.is_multiple_of(11) {
             let fu = (u + 500.0) - pu * 3.7;
             let fv = v - pv * 1.9;
             if (0.4..2.4).contains(&fu) && (0.3..1.5).contains(&fv) {
                 let k = unit(ph >> 8);
-                wall.rgb = [0.1 + 0.7 * k, 0.1 + 0.6 * unit(ph >> 20), 0.1 + 0.6 * unit(ph >> 32)];
+                wall.rgb = [
+                    0.1 + 0.7 * k,
+                    0.1 + 0.6 * unit(ph >> 20),
+                    0.1 + 0.6 * unit(ph >> 32),
+                ];
             }
         }
         // Brick courses on brick walls.
         // Brick (and stone-block) walls: mortar joints, staggered, and brick-to-brick shade.
         let kind = hash(seed, 1) % 7;
-        if kind == 1 || kind == 4 || hash(seed, 11) % 4 == 0 {
+        if kind == 1 || kind == 4 || hash(seed, 11).is_multiple_of(4) {
             let (bh, bw) = if kind == 1 { (0.075, 0.24) } else { (0.3, 0.6) };
             let row = (v / bh).floor();
             let uo = u + if row as i64 % 2 == 0 { 0.0 } else { bw / 2.0 };
-            let shade = 0.8 + 0.4 * unit(hash(seed ^ 0x61, ((uo / bw).floor() as i64 * 7919 + row as i64) as u64));
+            let shade = 0.8
+                + 0.4
+                    * unit(hash(
+                        seed ^ 0x61,
+                        ((uo / bw).floor() as i64 * 7919 + row as i64) as u64,
+                    ));
             wall.rgb = scale3(wall.rgb, shade);
             if to_grid_line(v, bh) < 0.008 || to_grid_line(uo, bw) < 0.008 {
                 wall.rgb = scale3(wall.rgb, 1.8);
@@ -502,7 +528,10 @@ impl Scene {
             return wall;
         }
         let fv = (v - ground_floor) % floor - (floor - win_h) * 0.45;
-        let lit = hash(seed ^ 0x55, iu as u64 * 131 + ((v - ground_floor) / floor) as u64) % 9;
+        let lit = hash(
+            seed ^ 0x55,
+            iu as u64 * 131 + ((v - ground_floor) / floor) as u64,
+        ) % 9;
         if (-frame..win_w + frame).contains(&fu) && (-frame..win_h + frame).contains(&fv) {
             if fu < 0.0 || fu > win_w || fv < 0.0 || fv > win_h {
                 return frame_paint(seed);
@@ -511,8 +540,15 @@ impl Scene {
             if lit == 0 && (fu - win_w / 2.0).abs() < frame * 0.5 {
                 return frame_paint(seed);
             }
-            let room = hash(seed ^ 0x56, iu as u64 * 131 + ((v - ground_floor) / floor) as u64);
-            let k = if room % 3 == 0 { unit(room >> 8) } else { 0.0 };
+            let room = hash(
+                seed ^ 0x56,
+                iu as u64 * 131 + ((v - ground_floor) / floor) as u64,
+            );
+            let k = if room.is_multiple_of(3) {
+                unit(room >> 8)
+            } else {
+                0.0
+            };
             // Curtains cover the top part of some windows.
             if room % 5 == 1 && fv > win_h * 0.6 {
                 return glass_lit(0.5 + 0.5 * unit(room >> 16));
@@ -569,7 +605,7 @@ fn glass_lit(k: f32) -> Sample {
 }
 
 fn frame_paint(seed: u64) -> Sample {
-    if hash(seed, 8) % 3 == 0 {
+    if hash(seed, 8).is_multiple_of(3) {
         Sample::new([0.05, 0.05, 0.05], 0.12) // dark frames
     } else {
         Sample::new([0.72, 0.72, 0.70], 0.55) // white frames
@@ -716,13 +752,7 @@ impl Builder {
             let lr = cr * self.u(0.35, 0.6);
             let c = [x + a.cos() * cr * dr, y + a.sin() * ry * dr, zc + dz * ch];
             let lz = lr * self.u(0.7, 1.1);
-            self.push(
-                Shape::Ellipsoid {
-                    c,
-                    r: [lr, lr, lz],
-                },
-                Surface::Foliage,
-            );
+            self.push(Shape::Ellipsoid { c, r: [lr, lr, lz] }, Surface::Foliage);
         }
     }
 
@@ -756,7 +786,11 @@ impl Builder {
             // Street lamp arm towards the road.
             let arm = self.u(1.0, 2.2);
             self.push(
-                Shape::yawed_box([x, y - facing * arm / 2.0, z0 + h - 0.1], [0.06, arm / 2.0, 0.05], 0.0),
+                Shape::yawed_box(
+                    [x, y - facing * arm / 2.0, z0 + h - 0.1],
+                    [0.06, arm / 2.0, 0.05],
+                    0.0,
+                ),
                 Surface::Pole,
             );
         }
@@ -804,7 +838,14 @@ impl Builder {
                 let yg = y_front + side * setback / 2.0;
                 if self.chance(0.5) {
                     let hh = self.u(0.6, 1.6);
-                    self.stand(x + w / 2.0, yg, z0, [w - 0.6, setback * 0.6, hh], 0.0, Surface::Foliage);
+                    self.stand(
+                        x + w / 2.0,
+                        yg,
+                        z0,
+                        [w - 0.6, setback * 0.6, hh],
+                        0.0,
+                        Surface::Foliage,
+                    );
                 } else {
                     let mut bx = x + self.u(0.3, 1.5);
                     while bx < x + w {
@@ -824,9 +865,23 @@ impl Builder {
                     let mut bx = x + self.u(0.5, 2.0);
                     while bx + bw < x + w - 0.3 {
                         let yb = face - side * 0.5;
-                        self.stand(bx + bw / 2.0, yb, fz, [bw, 1.0, 0.15], 0.0, Surface::Concrete);
+                        self.stand(
+                            bx + bw / 2.0,
+                            yb,
+                            fz,
+                            [bw, 1.0, 0.15],
+                            0.0,
+                            Surface::Concrete,
+                        );
                         let ym = face - side * 0.97;
-                        self.stand(bx + bw / 2.0, ym, fz + 0.15, [bw, 0.06, 0.9], 0.0, Surface::Wall);
+                        self.stand(
+                            bx + bw / 2.0,
+                            ym,
+                            fz + 0.15,
+                            [bw, 0.06, 0.9],
+                            0.0,
+                            Surface::Wall,
+                        );
                         bx += pitch;
                     }
                     fz += floor;
@@ -915,7 +970,11 @@ impl Builder {
             } else if r < trees + 0.2 {
                 self.pole(x, y, z0, side);
             } else if r < trees + 0.32 {
-                let yaw = if self.chance(0.5) { std::f32::consts::PI } else { 0.0 };
+                let yaw = if self.chance(0.5) {
+                    std::f32::consts::PI
+                } else {
+                    0.0
+                };
                 let yaw = yaw + self.u(-0.3, 0.3);
                 self.sign(x, y, z0, yaw);
             } else if r < trees + 0.42 {
@@ -931,7 +990,12 @@ impl Builder {
         let mut x = x0 + self.u(0.0, 5.0);
         while x < x1 {
             if self.chance(density) {
-                let yaw = self.u(-0.04, 0.04) + if self.chance(0.5) { 0.0 } else { std::f32::consts::PI };
+                let yaw = self.u(-0.04, 0.04)
+                    + if self.chance(0.5) {
+                        0.0
+                    } else {
+                        std::f32::consts::PI
+                    };
                 let y = y + self.u(-0.15, 0.15);
                 self.car(x, y, yaw);
             }
@@ -969,7 +1033,11 @@ impl Builder {
             self.crosswalk_x(jx + jhalf + walk - 2.5, half);
             // The cross street along y.
             for side in [1.0f32, -1.0] {
-                let (ya, yb) = if side > 0.0 { (half + walk, 110.0) } else { (-110.0, -half - walk) };
+                let (ya, yb) = if side > 0.0 {
+                    (half + walk, 110.0)
+                } else {
+                    (-110.0, -half - walk)
+                };
                 for xs in [jx - jhalf - walk, jx + jhalf] {
                     self.sidewalk(xs, xs + walk, ya, yb);
                 }
@@ -981,8 +1049,19 @@ impl Builder {
                         let w = self.u(8.0, 20.0);
                         let h = self.u(5.0, 20.0);
                         let depth = self.u(8.0, 14.0);
-                        self.stand(xs + dir * depth / 2.0, y + w / 2.0, GZ, [depth, w, h], 0.0, Surface::Facade);
-                        y += w + if self.chance(0.15) { self.u(3.0, 8.0) } else { 0.0 };
+                        self.stand(
+                            xs + dir * depth / 2.0,
+                            y + w / 2.0,
+                            GZ,
+                            [depth, w, h],
+                            0.0,
+                            Surface::Facade,
+                        );
+                        y += w + if self.chance(0.15) {
+                            self.u(3.0, 8.0)
+                        } else {
+                            0.0
+                        };
                     }
                 }
             }
@@ -1023,7 +1102,11 @@ impl Builder {
                     2 => self.bush(x, y, GZ),
                     3 => self.pole(x, side * (half + 1.5), GZ, side),
                     4 => {
-                        let yaw = if side > 0.0 { std::f32::consts::PI } else { 0.0 };
+                        let yaw = if side > 0.0 {
+                            std::f32::consts::PI
+                        } else {
+                            0.0
+                        };
                         self.sign(x, side * (half + 1.2), GZ, yaw)
                     }
                     _ => {}
@@ -1040,7 +1123,11 @@ impl Builder {
                 }
                 for z in [0.35f32, 1.1] {
                     self.push(
-                        Shape::yawed_box([(x0 + x1) / 2.0, y, GZ + z], [(x1 - x0) / 2.0, 0.03, 0.04], 0.0),
+                        Shape::yawed_box(
+                            [(x0 + x1) / 2.0, y, GZ + z],
+                            [(x1 - x0) / 2.0, 0.03, 0.04],
+                            0.0,
+                        ),
                         Surface::Fence,
                     );
                 }
@@ -1062,7 +1149,11 @@ impl Builder {
         for _ in 0..self.rng.below(3) {
             let x = self.u(-50.0, 70.0);
             if x.abs() > 8.0 {
-                let y = if self.chance(0.5) { half / 2.0 } else { -half / 2.0 };
+                let y = if self.chance(0.5) {
+                    half / 2.0
+                } else {
+                    -half / 2.0
+                };
                 self.car(x, y, if y > 0.0 { std::f32::consts::PI } else { 0.0 });
             }
         }
@@ -1076,21 +1167,42 @@ impl Builder {
                 let w = self.u(5.0, 15.0);
                 if self.chance(0.35) {
                     let h = self.u(1.8, 3.0);
-                    self.stand(x + w / 2.0, side * (half + 0.15), GZ, [w, 0.3, h], 0.0, Surface::Wall);
+                    self.stand(
+                        x + w / 2.0,
+                        side * (half + 0.15),
+                        GZ,
+                        [w, 0.3, h],
+                        0.0,
+                        Surface::Wall,
+                    );
                     // Something behind the wall.
                     if self.chance(0.5) {
                         self.tree(x + w / 2.0, side * (half + 3.0), GZ);
                     }
                 } else {
                     let h = self.u(6.0, 15.0);
-                    self.stand(x + w / 2.0, side * (half + 5.0), GZ, [w, 10.0, h], 0.0, Surface::Facade);
+                    self.stand(
+                        x + w / 2.0,
+                        side * (half + 5.0),
+                        GZ,
+                        [w, 10.0, h],
+                        0.0,
+                        Surface::Facade,
+                    );
                 }
                 x += w;
             }
             let mut x = -40.0 + self.u(0.0, 6.0);
             while x < 60.0 {
                 match self.rng.below(5) {
-                    0 => self.stand(x, side * (half - 0.5), GZ, [0.6, 0.6, 1.1], 0.0, Surface::Concrete),
+                    0 => self.stand(
+                        x,
+                        side * (half - 0.5),
+                        GZ,
+                        [0.6, 0.6, 1.1],
+                        0.0,
+                        Surface::Concrete,
+                    ),
                     1 => self.pole(x, side * (half - 0.2), GZ, side),
                     2 if x.abs() > 6.0 => self.car(x, side * (half - 1.0), 0.0),
                     _ => {}
@@ -1142,7 +1254,14 @@ impl Builder {
         while x < x1 + 10.0 {
             let w = self.u(10.0, 25.0);
             let h = self.u(5.0, 16.0);
-            self.stand(x + w / 2.0, y1 + 8.0, GZ, [w, 12.0, h], 0.0, Surface::Facade);
+            self.stand(
+                x + w / 2.0,
+                y1 + 8.0,
+                GZ,
+                [w, 12.0, h],
+                0.0,
+                Surface::Facade,
+            );
             if self.chance(0.6) {
                 let (tx, ty) = (x + self.u(0.0, w), y0 - self.u(2.0, 6.0));
                 self.tree(tx, ty, GZ);
@@ -1209,9 +1328,21 @@ pub fn generate(seed: u64, index: u32) -> Scene {
     let light = Lighting {
         sun: [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()],
         sun_rgb: [sun_k, sun_k * 0.96, sun_k * 0.88],
-        sky_rgb: if cloudy { [0.9, 0.95, 1.0] } else { [0.45, 0.55, 0.75] },
-        horizon: if cloudy { [1.0, 1.02, 1.05] } else { [1.15, 1.2, 1.3] },
-        zenith: if cloudy { [0.7, 0.73, 0.78] } else { [0.35, 0.6, 1.2] },
+        sky_rgb: if cloudy {
+            [0.9, 0.95, 1.0]
+        } else {
+            [0.45, 0.55, 0.75]
+        },
+        horizon: if cloudy {
+            [1.0, 1.02, 1.05]
+        } else {
+            [1.15, 1.2, 1.3]
+        },
+        zenith: if cloudy {
+            [0.7, 0.73, 0.78]
+        } else {
+            [0.35, 0.6, 1.2]
+        },
         exposure: b.u(0.7, 1.3),
     };
     let paint_cells = PaintIndex::new(&b.paint);

@@ -61,7 +61,11 @@ pub fn fbm(seed: u64, x: f32, y: f32, scale: f32, octaves: u32) -> f32 {
 /// Per-cell random value of an integer lattice of `size` (e.g. paving slabs, bricks).
 #[inline]
 pub fn cell(seed: u64, x: f32, y: f32, size: [f32; 2]) -> f32 {
-    lattice(seed, (x / size[0]).floor() as i32, (y / size[1]).floor() as i32)
+    lattice(
+        seed,
+        (x / size[0]).floor() as i32,
+        (y / size[1]).floor() as i32,
+    )
 }
 
 /// Distance (in units of `x`) to the nearest multiple of `period`.
