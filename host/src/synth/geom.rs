@@ -248,6 +248,8 @@ pub struct Grid {
     /// Cell `k`'s primitives are `items[start[k]..start[k + 1]]`.
     start: Vec<u32>,
     items: Vec<u32>,
+    /// Highest point of any primitive in each cell (rays above it skip the cell).
+    cell_top: Vec<f32>,
 }
 
 impl Grid {
@@ -291,13 +293,16 @@ impl Grid {
         }
         let mut fill = counts.clone();
         let mut items = vec![0u32; *counts.last().unwrap_or(&0) as usize];
+        let mut cell_top = vec![f32::NEG_INFINITY; nx * ny];
         for (n, p) in prims.iter().enumerate() {
-            let (i0, i1, j0, j1) = cells(p.shape.bounds().0);
+            let (r, top) = p.shape.bounds();
+            let (i0, i1, j0, j1) = cells(r);
             for j in j0..=j1 {
                 for i in i0..=i1 {
                     let k = j * nx + i;
                     items[fill[k] as usize] = n as u32;
                     fill[k] += 1;
+                    cell_top[k] = cell_top[k].max(top);
                 }
             }
         }
@@ -312,6 +317,7 @@ impl Grid {
             z_top,
             start: counts,
             items,
+            cell_top,
         }
     }
 
@@ -412,12 +418,20 @@ impl Grid {
         );
         let mut ti = next(i, si, self.x0, o[0], d[0]);
         let mut tj = next(j, sj, self.y0, o[1], d[1]);
+        let mut t_enter = t0;
         loop {
             let cell_end = ti.min(tj).min(t1);
             let k = j as usize * self.nx + i as usize;
             let mut best: Option<Hit> = None;
             let mut limit = cell_end.min(t_max) + 1e-4;
-            for &n in &self.items[self.start[k] as usize..self.start[k + 1] as usize] {
+            let z_low = (o[2] + t_enter * d[2]).min(o[2] + cell_end * d[2]);
+            let list = if z_low > self.cell_top[k] {
+                &[][..]
+            } else {
+                &self.items[self.start[k] as usize..self.start[k + 1] as usize]
+            };
+            t_enter = cell_end;
+            for &n in list {
                 let p = &self.prims[n as usize];
                 if let Some((t, nrm, local)) = p.shape.hit(o, d, t_min, limit) {
                     if let Some(blocks) = any {
