@@ -7,7 +7,7 @@ use clap::Args;
 use eepnet_core::frontend::IndexMap;
 use eepnet_host::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
 use eepnet_host::kitti::{self, KittiFrame};
-use eepnet_host::picture::{grey, heat, heat_map, save, stack, EMPTY};
+use eepnet_host::picture::{grey, heat, heat_map, save, stack};
 use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats};
 use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
 use image::{Rgb, RgbImage};
@@ -50,9 +50,12 @@ pub struct SynthArgs {
     #[arg(long, default_value = "../shared/data/kitti")]
     pub real: PathBuf,
     /// Draw camera image, projected sweep, reflectance map and depth map of each synthetic frame
-    /// and of the first real frame into this directory.
+    /// and of the first real frame (or --real-frame) into this directory.
     #[arg(long)]
     pub pictures: Option<PathBuf>,
+    /// The real frame drawn by --pictures (default: the first).
+    #[arg(long)]
+    pub real_frame: Option<String>,
     /// Render the frames and report the time per frame, writing nothing.
     #[arg(long)]
     pub time_only: bool,
@@ -141,7 +144,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
     }
     if let Some(dir) = &a.pictures {
         let ids = kitti::frame_ids(&a.real)?;
-        if let Some(id) = ids.first() {
+        if let Some(id) = a.real_frame.as_ref().or(ids.first()) {
             let real = kitti::load_frame(&a.real, id)?;
             pictures(&real, &dir.join(format!("real_{id}.png")), &mut bufs)?;
         }
@@ -182,7 +185,9 @@ fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -
     Ok(())
 }
 
-/// Camera image, sweep projected on it, reflectance map and depth map, stacked.
+/// Two pictures beside `path`: `*_camera.png` (the camera image over the sweep projected on it
+/// with the frame's extrinsic, coloured by range), `*_maps.png` (the 64 x 1024 reflectance map
+/// over the depth map, rows drawn twice; navy = no point).
 fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<()> {
     let opts = FrontendOptions::default();
     let mut pts = frame.points.clone();
@@ -190,7 +195,12 @@ fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<
     let (w, h) = (frame.image.width as u32, frame.image.height as u32);
     let cam = RgbImage::from_raw(w, h, frame.image.data.clone()).context("image size")?;
     let half = |im: &RgbImage| {
-        image::imageops::resize(im, w / 2, h / 2, image::imageops::FilterType::Triangle)
+        image::imageops::resize(
+            im,
+            w * 2 / 5,
+            h * 2 / 5,
+            image::imageops::FilterType::Triangle,
+        )
     };
     // The sweep over the image, coloured by range (near = bright).
     let mut overlay = image::imageops::colorops::grayscale(&cam);
@@ -227,7 +237,8 @@ fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<
         })
         .collect();
     let depth_img = heat_map(&depth, mh, mw, (1, 2), 1.0, hole);
-    let _ = EMPTY;
-    let img = stack(&[&half(&cam), &half(&over), &refl, &depth_img]);
-    save(&img, path)
+    let stem = path.with_extension("");
+    let name = |part: &str| PathBuf::from(format!("{}_{part}.png", stem.display()));
+    save(&stack(&[&half(&cam), &half(&over)]), &name("camera"))?;
+    save(&stack(&[&refl, &depth_img]), &name("maps"))
 }

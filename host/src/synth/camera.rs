@@ -6,7 +6,7 @@
 //! graded from horizon to zenith with a sun disc. Then, in order: the scene's exposure, a
 //! filmic tone curve and the sRGB gamma, vignetting (`1 - 0.35 r^2`, `r` = distance from the
 //! principal point over the half diagonal), a light 3 x 3 blur (weights 1 4 1: lens and demosaicing), and
-//! sensor noise (N(0, 1.5 + 2.5 sqrt(level)) levels of 255), rounded to 8 bits. Noise comes from a
+//! sensor noise (N(0, 2 + 4 sqrt(level)) levels of 255), rounded to 8 bits. Noise comes from a
 //! hash of the pixel, so rows render in parallel and frames are reproducible.
 
 use super::geom::{dot, madd, normalise, V3};
@@ -47,7 +47,7 @@ pub fn render(
         .collect();
     let (cam_x, cam_y, cam_z) = (cols[0], cols[1], cols[2]);
     let light = &scene.light;
-    let exposure = 0.55 * light.exposure;
+    let exposure = 0.5 * light.exposure;
     let mut linear = vec![[0.0f32; 3]; width * height];
     linear
         .par_chunks_mut(width)
@@ -98,7 +98,7 @@ pub fn render(
                 let h = hash(key, (v * width + u) as u64);
                 for ch in 0..3 {
                     let level = acc[ch] / 36.0;
-                    let sigma = 1.5 + 2.5 * (level / 255.0).sqrt();
+                    let sigma = 2.0 + 4.0 * (level / 255.0).sqrt();
                     let n = sigma * gauss(hash(h, ch as u64));
                     row[u * 3 + ch] = (level + n).round().clamp(0.0, 255.0) as u8;
                 }

@@ -15,7 +15,10 @@
 //!   `clamp(1 - (r - 20 m) / 40 m, 0, 1)` (the real sweeps' mean intensity holds to about 20 m and
 //!   is near 0 beyond 60 m), plus N(0, 0.04), minus a floor of 0.05 (weak returns read 0: about
 //!   18 % of KITTI's points), clamped to 0..1 and rounded to 2 decimals (KITTI's files hold about
-//!   70 distinct values).
+//!   70 distinct values). Each laser has its own gain (0.8 .. 1.2) and offset (+-0.02), fixed
+//!   for the sensor, which gives the horizontal bands of real reflectance maps.
+//! - Car paint is glossy: a pulse returns with probability `0.15 + 0.85 cos^6(theta)`, so parked
+//!   cars are mostly holes with returns where the beam meets the body head-on, as in KITTI.
 //! - Glass: 60 % of pulses come back from the space behind (a room: up to 4 m deeper; a car's
 //!   cabin: up to 1 m), dim; the rest are lost.
 //! - Order: ring by ring from the top beam; within a ring, the azimuth `a = -atan2(y, -x)` rises
@@ -112,6 +115,9 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
             let elev = KITTI_ELEVATIONS_DEG[ring];
             let (ce, se) = (elev.to_radians().cos(), elev.to_radians().sin());
             let offset = unit(hash(key ^ 0xA11, ring as u64)) * step;
+            // Each laser has its own intensity calibration (horizontal bands in real maps).
+            let gain = 0.8 + 0.4 * unit(hash(0x1A5E, ring as u64));
+            let bias = 0.04 * (unit(hash(0x1A5F, ring as u64)) - 0.5);
             let mut out = Vec::with_capacity(n);
             for k in 0..n {
                 let a = -std::f32::consts::PI + (k as f32 + 0.02) * step + 0.96 * offset;
@@ -153,6 +159,11 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
                     if m.porous > 0.0 && unit(h2) < m.porous {
                         continue;
                     }
+                    // Car paint is a mirror for the laser except head-on (real sweeps show
+                    // parked cars as holes with a few returns).
+                    if m.glossy && unit(hash(h, 83)) > 0.15 + 0.85 * cos_i.powi(6) {
+                        continue;
+                    }
                     // Grazing returns from dark surfaces are often lost.
                     if cos_i < 0.15 && m.nir < 0.2 && unit(hash(h, 78)) < 0.5 {
                         continue;
@@ -169,8 +180,9 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
                 // Intensity holds to about 20 m and is gone by about 60 m (real sweeps).
                 let fall = (1.0 - (t - 20.0) / 40.0).clamp(0.0, 1.0);
                 let fall = if retro { fall.max(0.5) } else { fall };
-                let raw = nir * shape * fall + cfg.intensity_sigma * gauss(hash(h, 79))
-                    - cfg.intensity_floor;
+                let raw =
+                    gain * nir * shape * fall + bias + cfg.intensity_sigma * gauss(hash(h, 79))
+                        - cfg.intensity_floor;
                 let intensity = (raw.clamp(0.0, 1.0) * 100.0).round() / 100.0;
                 let r = t + cfg.range_sigma_m * gauss(hash(h, 80));
                 out.push([d_l[0] * r, d_l[1] * r, d_l[2] * r, intensity]);

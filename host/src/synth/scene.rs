@@ -85,6 +85,8 @@ pub struct Sample {
     pub porous: f32,
     /// Depth of the space behind glass, metres (a room; a car's cabin).
     pub behind_m: f32,
+    /// Glossy (car paint): pulses mostly glance off unless they meet the surface head-on.
+    pub glossy: bool,
 }
 
 impl Sample {
@@ -96,6 +98,7 @@ impl Sample {
             retro: false,
             porous: 0.0,
             behind_m: 4.0,
+            glossy: false,
         }
     }
 }
@@ -324,12 +327,16 @@ impl Scene {
             Surface::Sign => self.sign(prim, l, n),
             Surface::CarBody => {
                 let (c, nir) = CAR_PAINT[(prim.param % 8) as usize];
-                Sample::new(c, nir)
+                let mut m = Sample::new(c, nir);
+                m.glossy = true;
+                m
             }
             Surface::CarCabin => {
                 let (c, nir) = CAR_PAINT[(prim.param % 8) as usize];
                 if n[2] > 0.5 {
-                    Sample::new(c, nir)
+                    let mut m = Sample::new(c, nir);
+                    m.glossy = true;
+                    m
                 } else {
                     let mut g = glass();
                     g.behind_m = 1.0;
