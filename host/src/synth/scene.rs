@@ -299,13 +299,15 @@ impl Scene {
                     let v = 0.85 + 0.3 * grain();
                     Sample::new(scale3([0.42, 0.41, 0.39], v), 0.45 * v)
                 } else {
-                    let slab = cell(s ^ 0x77, p[0], p[1], [0.6, 0.6]);
-                    let joint = to_grid_line(p[0], 0.6).min(to_grid_line(p[1], 0.6)) < 0.012;
+                    // Paving: slabs or small setts (per scene), each stone its own shade.
+                    let size = if prim.param % 3 == 0 { 0.22 } else { 0.6 };
+                    let slab = cell(s ^ 0x77, p[0], p[1], [size, size]);
+                    let joint = to_grid_line(p[0], size).min(to_grid_line(p[1], size)) < 0.025;
                     let stain = fbm(s ^ 0x78, p[0], p[1], 3.0, 3);
                     let v = if joint {
-                        0.55
+                        0.45
                     } else {
-                        0.8 + 0.25 * slab + 0.3 * (stain - 0.5)
+                        0.7 + 0.5 * slab + 0.3 * (stain - 0.5)
                     };
                     Sample::new(scale3([0.36, 0.35, 0.33], v), 0.42 * v)
                 }
@@ -338,6 +340,17 @@ impl Scene {
                     m.glossy = true;
                     m
                 } else {
+                    // Pillars (painted) between the side and end windows.
+                    if let Shape::Box { h, cs, .. } = prim.shape {
+                        let side = n[2].abs() < 0.5 && (cs[0] * n[0] + cs[1] * n[1]).abs() < 0.5;
+                        let along = if side { l[0] / h[0] } else { l[1] / h[1] };
+                        let pillar = along.abs() > 0.9 || (side && along.abs() < 0.06);
+                        if pillar || l[2] < -0.8 * h[2] {
+                            let mut m = Sample::new(c, nir);
+                            m.glossy = true;
+                            return m;
+                        }
+                    }
                     let mut g = glass();
                     g.behind_m = 1.0;
                     g
@@ -560,6 +573,11 @@ impl Scene {
             if room % 5 == 1 && fv > win_h * 0.6 {
                 return glass_lit(0.5 + 0.5 * unit(room >> 16));
             }
+            // Curtains with vertical folds in some windows (colour only).
+            if room % 4 == 2 && (fu < win_w * 0.3 || fu > win_w * 0.7) {
+                let fold = 0.55 + 0.45 * (fu * 31.0).sin();
+                return glass_lit((0.4 + 0.6 * unit(room >> 24)) * fold);
+            }
             return glass_lit(k);
         }
         wall
@@ -741,7 +759,7 @@ impl Builder {
             },
             Surface::Bark,
         );
-        let cr = self.u(1.4, 3.2);
+        let cr = self.u(1.8, 4.0);
         let ch = cr * self.u(0.9, 1.5);
         let ry = cr * self.u(0.85, 1.15);
         let zc = z0 + trunk_h + ch * 0.8;
@@ -1029,7 +1047,7 @@ impl Builder {
                 let yout = side * (half + walk);
                 self.sidewalk(a, b, yin.min(yout), yin.max(yout));
                 self.facade_row(a, b, yout, side, GZ);
-                let trees = self.u(0.1, 0.55);
+                let trees = self.u(0.35, 0.8);
                 self.furniture(a, b, side * (half + 0.6), side, GZ + 0.15, trees);
                 let density = self.u(0.2, 0.8);
                 self.parked_cars(a, b, side * (half - 1.2), density);
