@@ -300,7 +300,11 @@ impl Scene {
                     Sample::new(scale3([0.42, 0.41, 0.39], v), 0.45 * v)
                 } else {
                     // Paving: slabs or small setts (per scene), each stone its own shade.
-                    let size = if prim.param % 3 == 0 { 0.22 } else { 0.6 };
+                    let size = if prim.param.is_multiple_of(3) {
+                        0.22
+                    } else {
+                        0.6
+                    };
                     let slab = cell(s ^ 0x77, p[0], p[1], [size, size]);
                     let joint = to_grid_line(p[0], size).min(to_grid_line(p[1], size)) < 0.025;
                     let stain = fbm(s ^ 0x78, p[0], p[1], 3.0, 3);
