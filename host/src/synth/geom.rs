@@ -250,6 +250,8 @@ pub struct Grid {
     items: Vec<u32>,
     /// Highest point of any primitive in each cell (rays above it skip the cell).
     cell_top: Vec<f32>,
+    /// Whether a primitive lies in more than one cell (those go through the mailbox).
+    big: Vec<bool>,
 }
 
 impl Grid {
@@ -294,9 +296,11 @@ impl Grid {
         let mut fill = counts.clone();
         let mut items = vec![0u32; *counts.last().unwrap_or(&0) as usize];
         let mut cell_top = vec![f32::NEG_INFINITY; nx * ny];
+        let mut big = vec![false; prims.len()];
         for (n, p) in prims.iter().enumerate() {
             let (r, top) = p.shape.bounds();
             let (i0, i1, j0, j1) = cells(r);
+            big[n] = i1 > i0 || j1 > j0;
             for j in j0..=j1 {
                 for i in i0..=i1 {
                     let k = j * nx + i;
@@ -318,6 +322,7 @@ impl Grid {
             start: counts,
             items,
             cell_top,
+            big,
         }
     }
 
@@ -419,6 +424,8 @@ impl Grid {
         let mut ti = next(i, si, self.x0, o[0], d[0]);
         let mut tj = next(j, sj, self.y0, o[1], d[1]);
         let mut t_enter = t0;
+        let mut seen: [(u32, Option<(f32, V3, V3)>); 8] = [(u32::MAX, None); 8];
+        let mut next_slot = 0usize;
         loop {
             let cell_end = ti.min(tj).min(t1);
             let k = j as usize * self.nx + i as usize;
@@ -433,7 +440,23 @@ impl Grid {
             t_enter = cell_end;
             for &n in list {
                 let p = &self.prims[n as usize];
-                if let Some((t, nrm, local)) = p.shape.hit(o, d, t_min, limit) {
+                let found = if self.big[n as usize] {
+                    // Mailbox: a primitive over several cells is intersected once per ray.
+                    let slot = seen.iter().position(|&(id, _)| id == n);
+                    let r = match slot {
+                        Some(s) => seen[s].1,
+                        None => {
+                            let r = p.shape.hit(o, d, t_min, t_max);
+                            seen[next_slot] = (n, r);
+                            next_slot = (next_slot + 1) % seen.len();
+                            r
+                        }
+                    };
+                    r.filter(|h| h.0 < limit)
+                } else {
+                    p.shape.hit(o, d, t_min, limit)
+                };
+                if let Some((t, nrm, local)) = found {
                     if let Some(blocks) = any {
                         if !blocks(p, madd(o, d, t)) {
                             continue;

@@ -13,13 +13,13 @@
 //!   random dropouts, more through foliage and at grazing incidence on dark surfaces.
 //! - Intensity: `rho * (0.7 + 0.3 cos(theta))` (retroreflectors: `0.9 + 0.1 cos(theta)`), times
 //!   `clamp(1 - (r - 20 m) / 40 m, 0, 1)` (the real sweeps' mean intensity holds to about 20 m and
-//!   is near 0 beyond 60 m), plus N(0, 0.04), minus a floor of 0.05 (weak returns read 0: about
+//!   is near 0 beyond 60 m), plus N(0, 0.04), minus a floor of 0.08 (weak returns read 0: about
 //!   18 % of KITTI's points), clamped to 0..1 and rounded to 2 decimals (KITTI's files hold about
-//!   70 distinct values). Each laser has its own gain (0.8 .. 1.2) and offset (+-0.02), fixed
+//!   70 distinct values). Each laser has its own gain (0.86 .. 1.26) and offset (+-0.02), fixed
 //!   for the sensor, which gives the horizontal bands of real reflectance maps.
 //! - Car paint is glossy: a pulse returns with probability `0.15 + 0.85 cos^6(theta)`, so parked
 //!   cars are mostly holes with returns where the beam meets the body head-on, as in KITTI.
-//! - Glass: 60 % of pulses come back from the space behind (a room: up to 4 m deeper; a car's
+//! - Glass: 75 % of pulses come back from the space behind (a room: up to 4 m deeper; a car's
 //!   cabin: up to 1 m), dim; the rest are lost.
 //! - Order: ring by ring from the top beam; within a ring, the azimuth `a = -atan2(y, -x)` rises
 //!   from -pi (straight ahead, then turning left) to +pi, as in KITTI, so the core's point-order
@@ -70,8 +70,8 @@ impl LidarConfig {
         min_range_m: 1.5,
         dropout: 0.01,
         intensity_sigma: 0.04,
-        intensity_floor: 0.06,
-        glass_interior: 0.6,
+        intensity_floor: 0.08,
+        glass_interior: 0.75,
     };
 }
 
@@ -116,7 +116,7 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
             let (ce, se) = (elev.to_radians().cos(), elev.to_radians().sin());
             let offset = unit(hash(key ^ 0xA11, ring as u64)) * step;
             // Each laser has its own intensity calibration (horizontal bands in real maps).
-            let gain = 0.8 + 0.4 * unit(hash(0x1A5E, ring as u64));
+            let gain = 0.86 + 0.4 * unit(hash(0x1A5E, ring as u64));
             let bias = 0.04 * (unit(hash(0x1A5F, ring as u64)) - 0.5);
             let mut out = Vec::with_capacity(n);
             for k in 0..n {

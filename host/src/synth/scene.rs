@@ -297,7 +297,7 @@ impl Scene {
                 if n[2] < 0.5 {
                     // Curb face: light concrete, weathered.
                     let v = 0.85 + 0.3 * grain();
-                    Sample::new(scale3([0.42, 0.41, 0.39], v), 0.45 * v)
+                    Sample::new(scale3([0.42, 0.41, 0.39], v), 0.5 * v)
                 } else {
                     // Paving: slabs or small setts (per scene), each stone its own shade.
                     let size = if prim.param.is_multiple_of(3) {
@@ -313,7 +313,7 @@ impl Scene {
                     } else {
                         0.7 + 0.5 * slab + 0.3 * (stain - 0.5)
                     };
-                    Sample::new(scale3([0.36, 0.35, 0.33], v), 0.42 * v)
+                    Sample::new(scale3([0.36, 0.35, 0.33], v), 0.47 * v)
                 }
             }
             Surface::Grass => self.grass(p[0], p[1]),
@@ -398,7 +398,7 @@ impl Scene {
                 let tint = unit(hash(prim.param as u64, 5));
                 let mut m = Sample::new(
                     scale3([0.08 + 0.06 * tint, 0.14 + 0.06 * tint, 0.04], v),
-                    0.40 * (0.6 + 0.8 * leaf),
+                    0.34 * (0.4 + 1.2 * leaf),
                 );
                 m.porous = 0.15;
                 m
@@ -414,7 +414,7 @@ impl Scene {
         let dry = fbm(s ^ 0x35, x, y, 9.0, 2);
         let rgb = lerp3([0.05, 0.13, 0.03], [0.16, 0.15, 0.06], dry);
         let k = 0.7 + 0.5 * v + 0.25 * fine;
-        Sample::new(scale3(rgb, k), (0.40 + 0.2 * fine) * (0.8 + 0.4 * v))
+        Sample::new(scale3(rgb, k), (0.44 + 0.22 * fine) * (0.8 + 0.4 * v))
     }
 
     /// The ground at `(x, y)`: regions, then paint on asphalt.
@@ -457,7 +457,7 @@ impl Scene {
                 return m;
             }
         }
-        Sample::new(scale3([0.085, 0.085, 0.09], v), 0.26 + 0.2 * v * v)
+        Sample::new(scale3([0.085, 0.085, 0.09], v), 0.29 + 0.22 * v * v)
     }
 
     fn facade(&self, prim: &Prim, l: V3, n: V3) -> Sample {
@@ -479,7 +479,7 @@ impl Scene {
         let grain = fbm(seed ^ 0x7A, u * 2.0, v * 2.0, 1.0, 3);
         // Colour-only texture: posters and stains vary the colour, barely the NIR.
         let blotch = fbm(seed ^ 0x7B, u, v, 2.5, 2);
-        let nir_k = 0.5 + 0.7 * unit(hash(seed, 10));
+        let nir_k = 0.3 + 0.9 * unit(hash(seed, 10));
         let mut wall = Sample::new(
             lerp3(
                 scale3(c, 0.7 + 0.6 * grain),
