@@ -205,6 +205,9 @@ impl Shape {
     }
 }
 
+/// A hit on one shape: distance, outward normal, local coordinates (see [`Shape::hit`]).
+pub type ShapeHit = (f32, V3, V3);
+
 /// Whether a primitive hit at a point stops a shadow ray.
 pub type Blocks<'a> = &'a dyn Fn(&Prim, V3) -> bool;
 
@@ -424,7 +427,7 @@ impl Grid {
         let mut ti = next(i, si, self.x0, o[0], d[0]);
         let mut tj = next(j, sj, self.y0, o[1], d[1]);
         let mut t_enter = t0;
-        let mut seen: [(u32, Option<(f32, V3, V3)>); 8] = [(u32::MAX, None); 8];
+        let mut seen: [(u32, Option<ShapeHit>); 8] = [(u32::MAX, None); 8];
         let mut next_slot = 0usize;
         loop {
             let cell_end = ti.min(tj).min(t1);
