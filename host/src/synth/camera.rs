@@ -63,7 +63,21 @@ pub fn render(
     // Tone map, vignette.
     let (hw, hh) = (width as f32 / 2.0, height as f32 / 2.0);
     let diag2 = hw * hw + hh * hh;
-    let tone = |x: f32| 1.0 - (-1.6 * x).exp();
+    // Tone curve and gamma, `255 (1 - exp(-1.6 x))^(1 / 2.2)`, tabulated over x in [0, 8]
+    // (linear interpolation; the curve is within 1e-3 of 255 beyond).
+    const STEPS: usize = 4096;
+    const X_MAX: f32 = 8.0;
+    let lut: Vec<f32> = (0..=STEPS)
+        .map(|k| {
+            let x = k as f32 * X_MAX / STEPS as f32;
+            (1.0 - (-1.6 * x).exp()).powf(1.0 / 2.2) * 255.0
+        })
+        .collect();
+    let tone = |x: f32| {
+        let f = (x.max(0.0) * (STEPS as f32 / X_MAX)).min(STEPS as f32 - 1.0);
+        let k = f as usize;
+        lut[k] + (lut[k + 1] - lut[k]) * (f - k as f32)
+    };
     let mut srgb = vec![[0.0f32; 3]; width * height];
     srgb.par_chunks_mut(width)
         .zip(linear.par_chunks(width))
@@ -73,7 +87,7 @@ pub fn render(
                 let (du, dv) = (u as f32 - k.cx as f32, v as f32 - k.cy as f32);
                 let vig = 1.0 - 0.35 * (du * du + dv * dv) / diag2;
                 for ch in 0..3 {
-                    o[ch] = tone(i[ch] * exposure * vig).powf(1.0 / 2.2) * 255.0;
+                    o[ch] = tone(i[ch] * exposure * vig);
                 }
             }
         });

@@ -441,11 +441,14 @@ impl Scene {
         if crack {
             v *= 0.5;
         }
-        let wear = fbm(s ^ 0x15, x, y, 1.0, 2);
         for &k in self.paint_cells.at(x, y) {
             let p = &self.paint[k as usize];
             let r = p.rect;
-            if x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3] && wear > 0.18 {
+            if !(x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3]) {
+                continue;
+            }
+            let wear = fbm(s ^ 0x15, x, y, 1.0, 2);
+            if wear > 0.18 {
                 let w = 0.75 + 0.3 * wear;
                 let rgb = if p.yellow {
                     [0.62, 0.45, 0.06]
