@@ -20,4 +20,5 @@ pub mod record;
 pub mod register;
 pub mod report;
 pub mod trainset;
+pub mod synth;
 pub mod workspace;

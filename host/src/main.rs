@@ -11,6 +11,7 @@ mod cmd_network;
 mod cmd_pose;
 mod cmd_record;
 mod cmd_register;
+mod cmd_synth;
 
 /// EEPNet-rs: LiDAR-to-camera registration with no initial guess.
 #[derive(Parser)]
@@ -40,6 +41,8 @@ enum Command {
     MatchBench(cmd_match::MatchBenchArgs),
     /// Record one frame's inputs (sweep, image, oracle features, weights) for the firmware simulator.
     Record(cmd_record::RecordArgs),
+    /// Write synthetic street frames (simulated HDL-64E + camera) in the KITTI object layout.
+    Synth(cmd_synth::SynthArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -54,6 +57,7 @@ fn main() -> std::process::ExitCode {
         Command::Dataset(a) => cmd_dataset::dataset(&a),
         Command::Features(a) => cmd_network::features(&a),
         Command::Record(a) => cmd_record::record(&a),
+        Command::Synth(a) => cmd_synth::synth(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
