@@ -5,7 +5,10 @@ use std::path::Path;
 
 use anyhow::{bail, Result};
 use clap::ValueEnum;
+use eepnet_core::pipeline::Config;
+use eepnet_host::network::{default_model_path, Network};
 use eepnet_host::register::FeatureSource;
+use std::sync::Arc;
 
 /// Where descriptors come from.
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -27,8 +30,7 @@ impl Features {
 }
 
 /// The feature source for `features`; `model` is the `--model` path, if given. Loading the
-/// network (and refusing a file that is not ONNX or has the wrong shapes) happens here once the
-/// network runner is part of the build.
+/// network (and refusing a file that is not ONNX or has the wrong shapes) happens here, once.
 pub fn feature_source(features: Features, model: Option<&Path>) -> Result<FeatureSource> {
     match features {
         Features::Oracle => {
@@ -40,9 +42,19 @@ pub fn feature_source(features: Features, model: Option<&Path>) -> Result<Featur
             }
             Ok(FeatureSource::Oracle)
         }
-        Features::Model => bail!(
-            "model features are not available in this build (no network runner yet); use --features oracle"
-        ),
+        Features::Model => {
+            let path = model.map_or_else(default_model_path, Path::to_path_buf);
+            let cfg = Config::KITTI;
+            let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?;
+            anyhow::ensure!(
+                net.dim() == cfg.descriptor_dim,
+                "{}: {}-d descriptors, the pipeline is built for {}",
+                path.display(),
+                net.dim(),
+                cfg.descriptor_dim
+            );
+            Ok(FeatureSource::Model(Arc::new(net)))
+        }
     }
 }
 

@@ -207,7 +207,7 @@ impl Summary {
 }
 
 /// What to evaluate.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct EvalOptions {
     /// Perturbations per frame `K` (at least 1).
     pub perturbations: usize,
@@ -252,7 +252,7 @@ pub fn evaluate(
                             camera: data.camera,
                             perturb_seed: Some(seed),
                             corrupt: None,
-                            features: opts.features,
+                            features: opts.features.clone(),
                         };
                         let o = run_sample(&sample, config, ws, &run)
                             .with_context(|| format!("frame {id}, seed {seed}"))?;

@@ -17,17 +17,21 @@ use eepnet_core::{Intrinsics, Pose};
 use crate::dataset::Sample;
 use crate::kitti::KittiFrame;
 use crate::oracle::{oracle_features, oracle_weights, OracleScene};
+use crate::network::Network;
 use crate::workspace::HostWorkspace;
+use std::sync::Arc;
 
 /// Where the dense descriptors come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 pub enum FeatureSource {
     /// Ground-truth position codes ([`crate::oracle`]).
     Oracle,
+    /// The CNN ([`crate::network`]), loaded once and shared by every worker.
+    Model(Arc<Network>),
 }
 
 /// How to run a frame.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct RunOptions {
     /// Camera 2 (left colour, P2) or 3 (right colour, P3); used by [`run_frame`] only (a
     /// [`Sample`] has its camera chosen when loaded).
@@ -214,28 +218,46 @@ fn run_stages(
 
     let t = Instant::now();
     let (h, w) = (cfg.projection.height, cfg.projection.width);
-    let FeatureSource::Oracle = opts.features;
-    // run_sample refuses oracle features without a calibration.
-    let gt = out.gt.ok_or(RegisterError::InvalidConfig)?;
-    let feats = oracle_features(
-        cfg.descriptor_dim,
-        &OracleScene {
-            index: ws.index_map(),
-            map_height: h,
-            map_width: w,
-            points: posed,
-            gt,
-            intrinsics: *k,
-            crop: front.crop,
-        },
-    );
-    let weights = oracle_weights(cfg.descriptor_dim);
+    let c = cfg.descriptor_dim;
+    let (dense_r, dense_c, stride, weights);
+    match &opts.features {
+        FeatureSource::Oracle => {
+            // run_sample refuses oracle features without a calibration.
+            let gt = out.gt.ok_or(RegisterError::InvalidConfig)?;
+            let feats = oracle_features(
+                c,
+                &OracleScene {
+                    index: ws.index_map(),
+                    map_height: h,
+                    map_width: w,
+                    points: posed,
+                    gt,
+                    intrinsics: *k,
+                    crop: front.crop,
+                },
+            );
+            (dense_r, dense_c, stride) = (feats.reflectance, feats.camera, 1);
+            weights = oracle_weights(c);
+        }
+        FeatureSource::Model(net) => {
+            let maps = net
+                .run(ws.camera_crop(), ws.reflectance_map())
+                .map_err(|_| RegisterError::FeatureShape)?;
+            (dense_r, dense_c, stride) = (maps.reflectance, Arc::new(maps.camera), net.stride);
+            weights = net.matching_weights().to_vec();
+        }
+    }
     out.timings_ms.features = ms(t);
 
-    let c = cfg.descriptor_dim;
     let features = DenseFeatures {
-        reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
-        camera: DenseDescriptors::new(&feats.camera, c, CROP_HEIGHT, CROP_WIDTH, 1)?,
+        reflectance: DenseDescriptors::new(&dense_r, c, h / stride, w / stride, stride)?,
+        camera: DenseDescriptors::new(
+            &dense_c,
+            c,
+            CROP_HEIGHT / stride,
+            CROP_WIDTH / stride,
+            stride,
+        )?,
     };
     let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
     let t = Instant::now();
