@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod cmd_dataset;
+mod cmd_demo;
 mod cmd_common;
 mod cmd_eval;
 mod cmd_inspect;
@@ -23,8 +24,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the pose-estimation stage (EPnP + RANSAC + LM) on a generated scene and print what it did.
-    Demo(cmd_pose::DemoArgs),
+    /// The main job: render a synthetic street, perturb it, register it with the shipped model, draw the result.
+    Demo(cmd_demo::DemoArgs),
+    /// Run the pose-estimation stage alone (EPnP + RANSAC + LM) on a generated correspondence set.
+    PoseDemo(cmd_pose::DemoArgs),
     /// Register one frame (KITTI object/odometry/raw, or PCD) through the whole pipeline.
     Register(cmd_register::RegisterArgs),
     /// Solve correspondence sets from a file and time the solver (used by bench/pnp_vs_opencv.py).
@@ -48,7 +51,8 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Demo(a) => cmd_pose::demo(&a),
+        Command::Demo(a) => cmd_demo::demo(&a),
+        Command::PoseDemo(a) => cmd_pose::demo(&a),
         Command::PnpBench(a) => cmd_pose::pnp_bench(&a),
         Command::Register(a) => cmd_register::register(&a),
         Command::Eval(a) => cmd_eval::eval(&a),

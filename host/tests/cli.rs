@@ -14,14 +14,14 @@ fn help_lists_the_subcommands() {
     let out = eepnet(&["--help"]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for cmd in ["demo", "pnp-bench"] {
+    for cmd in ["demo", "pose-demo", "pnp-bench"] {
         assert!(text.contains(cmd), "help lacks {cmd}:\n{text}");
     }
 }
 
 #[test]
 fn demo_registers_and_prints_json_last() {
-    let out = eepnet(&["demo", "--json", "--seed", "11"]);
+    let out = eepnet(&["pose-demo", "--json", "--seed", "11"]);
     assert!(
         out.status.success(),
         "{}",
@@ -40,8 +40,8 @@ fn demo_registers_and_prints_json_last() {
 
 #[test]
 fn demo_is_deterministic() {
-    let a = eepnet(&["demo", "--json", "--seed", "3"]);
-    let b = eepnet(&["demo", "--json", "--seed", "3"]);
+    let a = eepnet(&["pose-demo", "--json", "--seed", "3"]);
+    let b = eepnet(&["pose-demo", "--json", "--seed", "3"]);
     let pose = |o: &std::process::Output| {
         let t = String::from_utf8_lossy(&o.stdout).to_string();
         let j: serde_json::Value = serde_json::from_str(t.lines().last().unwrap()).unwrap();
@@ -66,14 +66,14 @@ fn bad_input_is_a_clear_error() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad magic"));
     std::fs::remove_dir_all(&dir).unwrap();
 
-    let out = eepnet(&["demo", "--inlier-ratio", "1.5"]);
+    let out = eepnet(&["pose-demo", "--inlier-ratio", "1.5"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--inlier-ratio"));
 }
 
 #[test]
 fn impossible_scene_fails_with_a_typed_reason() {
-    let out = eepnet(&["demo", "--inlier-ratio", "0", "--max-iterations", "50"]);
+    let out = eepnet(&["pose-demo", "--inlier-ratio", "0", "--max-iterations", "50"]);
     let err = String::from_utf8_lossy(&out.stderr);
     // Either no consensus (exit 1 with the reason), or by chance alignment a pose (exit 0);
     // never a panic (exit 101) or a signal.

@@ -1,0 +1,154 @@
+//! `eepnet demo`: the main job on the embedded default. Renders a synthetic street (or loads a
+//! real frame with `--data`), perturbs it by the paper's protocol, registers it with the
+//! shipped model, prints what it did and writes the registration figure.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use eepnet_core::pipeline::Config;
+use eepnet_host::dataset::{Dataset, Sample};
+use eepnet_host::figure::{outcome_panels, registration_figure};
+use eepnet_host::picture;
+use eepnet_host::register::{posed_points, run_sample, FrameOutcome, RunOptions};
+use eepnet_host::report;
+use eepnet_host::synth::{render_frame, SynthOptions};
+use eepnet_host::workspace::HostWorkspace;
+use serde_json::json;
+
+use crate::cmd_common::{feature_source, Features, NoPose};
+
+/// Arguments of `eepnet demo`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:\n  eepnet demo\n  eepnet demo --scene-seed 7 --perturb-seed 3 --out /tmp\n  eepnet demo --data ../shared/data/kitti --frame 000003")]
+pub struct DemoArgs {
+    /// Seed of the synthetic street (ignored with --data).
+    #[arg(long, default_value_t = 2027)]
+    pub scene_seed: u64,
+    /// Seed of the paper's perturbation (yaw in [0, 2pi), x, y in [-10, 10] m).
+    #[arg(long, default_value_t = 1)]
+    pub perturb_seed: u64,
+    /// A real dataset directory (any layout `eepnet register` reads) instead of a synthetic street.
+    #[arg(long, requires = "frame")]
+    pub data: Option<PathBuf>,
+    /// Frame id within --data.
+    #[arg(long)]
+    pub frame: Option<String>,
+    /// Descriptor source.
+    #[arg(long, value_enum, default_value_t = Features::Model)]
+    pub features: Features,
+    /// ONNX model (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Directory for the picture.
+    #[arg(long, default_value = ".")]
+    pub out: PathBuf,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn load(a: &DemoArgs) -> Result<(String, Sample)> {
+    match (&a.data, &a.frame) {
+        (Some(d), Some(f)) => {
+            let s = Dataset::open(d, 2)?.load(f)?;
+            Ok((format!("frame {f} of {}", d.display()), s))
+        }
+        _ => {
+            let frame = render_frame(a.scene_seed, 0, &SynthOptions::default())?;
+            let what = format!(
+                "synthetic street (seed {}, {:?})",
+                a.scene_seed, frame.layout
+            );
+            let s = Sample::from_kitti(&frame.to_kitti("synthetic"), 2)?;
+            Ok((what, s))
+        }
+    }
+}
+
+fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) {
+    println!("{what}: {} points, image {} x {}", s.points.len(), s.image.width, s.image.height);
+    if let Some(p) = &o.perturbation {
+        println!(
+            "perturbation (seed {}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
+            a.perturb_seed,
+            p.yaw_rad.to_degrees(),
+            p.tx_m,
+            p.ty_m
+        );
+    }
+    if let Some(f) = &o.front {
+        println!(
+            "front end: {} rings, {} reflectance and {} camera edge pixels; {} matches, {} correspondences",
+            f.laser_ids.rings, f.edges_r.selected, f.edges_c.selected, o.matches, o.correspondences
+        );
+    }
+    if let Some(gt) = &o.gt {
+        println!("ground truth (LiDAR -> camera):\n{}", report::fmt_pose(gt));
+    }
+    match &o.result {
+        Ok(r) => {
+            println!("estimate:\n{}", report::fmt_pose(&r.pose));
+            if let Some(e) = &o.error {
+                let ok = if e.is_accurate() { "accurate" } else { "NOT accurate" };
+                println!(
+                    "RRE {:.3} deg (geodesic {:.3}), RTE {:.3} m: {ok} by the paper's rule (RRE < 5 deg, RTE < 2 m)",
+                    e.rre_deg, e.geodesic_deg, e.rte_m
+                );
+            }
+            println!("{} inliers, RMS {:.2} px, {} RANSAC iterations", r.inliers, r.rms_px, r.iterations);
+        }
+        Err(e) => println!("no pose: {e}"),
+    }
+    let t = &o.timings_ms;
+    println!(
+        "ms: front end {:.1}, CNN {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
+        t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
+    );
+}
+
+/// `eepnet demo`.
+pub fn demo(a: &DemoArgs) -> Result<()> {
+    let features = feature_source(a.features, a.model.as_deref())?;
+    let (what, sample) = load(a)?;
+    for w in &sample.warnings {
+        eprintln!("warning: {w}");
+    }
+    let config = Config::KITTI;
+    let mut ws = HostWorkspace::new(&config);
+    let opts = RunOptions {
+        camera: 2,
+        perturb_seed: Some(a.perturb_seed),
+        corrupt: None,
+        features,
+    };
+    let o = run_sample(&sample, &config, &mut ws, &opts)?;
+    print(&what, a, &sample, &o);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let path = a.out.join("eepnet-demo.png");
+    let posed = posed_points(&sample.points, o.perturbation.as_ref());
+    let fig = registration_figure(&sample.image, &sample.intrinsics, &posed, &outcome_panels(&o));
+    picture::save(&fig, &path)?;
+    println!("picture: {}", path.display());
+    if a.json {
+        let r = o.result.as_ref().ok();
+        println!(
+            "{}",
+            json!({
+                "scene": what, "perturb_seed": a.perturb_seed, "features": a.features.name(),
+                "ok": r.is_some(),
+                "error": o.result.as_ref().err().map(|e| e.to_string()),
+                "rre_deg": o.error.map(|e| e.rre_deg), "rte_m": o.error.map(|e| e.rte_m),
+                "accurate": o.error.map(|e| e.is_accurate()),
+                "inliers": r.map_or(0, |r| r.inliers), "matches": o.matches,
+                "pose": r.map(|r| r.pose.to_row_major_4x4()),
+                "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
+                "timings_ms": o.timings_ms, "picture": path.display().to_string(),
+            })
+        );
+    }
+    if let Err(e) = &o.result {
+        return Err(NoPose(e.to_string()).into());
+    }
+    Ok(())
+}
