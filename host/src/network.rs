@@ -21,7 +21,7 @@ use tract_onnx::prelude::*;
 pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
 
 /// The shipped model, relative to the workspace root.
-pub const DEFAULT_MODEL: &str = "models/eepnet-tiny.onnx";
+pub const DEFAULT_MODEL: &str = "models/eepnet-micro.onnx";
 
 /// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
 /// binary was built from.

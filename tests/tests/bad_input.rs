@@ -211,33 +211,32 @@ fn frame_ids_and_directories() {
 }
 
 #[test]
-fn model_features_are_a_clear_error_until_the_network_is_in() {
+fn a_model_that_is_not_onnx_or_has_the_wrong_shapes_is_refused() {
     let t = TempDir::new("model");
     copy_object_frame(&t.0, ID);
     let junk = t.join("junk.onnx");
     std::fs::write(&junk, b"not onnx").unwrap();
-    let args = [
-        "register",
-        "--data",
-        t.s(),
-        "--frame",
-        ID,
-        "--features",
-        "model",
-    ];
-    let mut with_model = args.to_vec();
-    with_model.extend_from_slice(&["--model", junk.to_str().unwrap()]);
-    for a in [&args[..], &with_model[..]] {
-        let out = eepnet(a);
+    // A valid ONNX file with the right inputs and stride-8 outputs (made with the onnx package).
+    let wrong = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/wrong_stride.onnx");
+    for (model, want) in [
+        (junk.clone(), "junk.onnx: not a readable ONNX file"),
+        (wrong.clone(), "wrong_stride.onnx: outputs are (20, 64) and (8, 128), expected (40, 128) and (16, 256)"),
+    ] {
+        let out = eepnet(&[
+            "register",
+            "--data",
+            t.s(),
+            "--frame",
+            ID,
+            "--features",
+            "model",
+            "--model",
+            model.to_str().unwrap(),
+        ]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{err}");
         assert_eq!(err.lines().count(), 1, "{err}");
-        // Once the network runner is in, "junk.onnx" must be named as not being ONNX instead.
-        assert!(
-            err.contains("model features are not available in this build")
-                || err.contains("junk.onnx"),
-            "{err}"
-        );
+        assert!(err.contains(want), "{err}");
     }
 }
 

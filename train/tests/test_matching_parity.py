@@ -27,8 +27,11 @@ def test_same_matches_and_scores(eepnet, tmp_path):
     dim, nr, nc = 64, 700, 500
     layer = MatchingLayer(dim)
     with torch.no_grad():
-        for p in layer.parameters():
-            p.mul_(3.0)
+        # near-identity projections (as a trained layer), small matchability weights
+        for lin in (layer.proj_r, layer.proj_c):
+            lin.weight.copy_(3.0 * torch.eye(dim) + 0.1 * torch.randn(dim, dim))
+        for z in (layer.z_r, layer.z_c):
+            z.weight.mul_(0.5)
     d_r = torch.nn.functional.normalize(torch.randn(nr, dim), dim=1)
     d_c = torch.nn.functional.normalize(torch.randn(nc, dim), dim=1)
     d_c[:300] = torch.nn.functional.normalize(d_r[:300] + 0.3 * torch.randn(300, dim), dim=1)
