@@ -29,11 +29,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def eepnet_bin() -> str:
     if os.environ.get("EEPNET_BIN"):
         return os.environ["EEPNET_BIN"]
-    target = os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))
-    b = pathlib.Path(target) / "release" / "eepnet"
-    if not b.exists():
-        raise SystemExit(f"{b} missing: cargo build --release -p eepnet-host (or set EEPNET_BIN)")
-    return str(b)
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target")))
+    # The dev profile builds tract (every dependency) and eepnet-host at opt-level 3, so either
+    # binary runs the same optimised inference code.
+    for b in (target / "release" / "eepnet", target / "debug" / "eepnet"):
+        if b.exists():
+            return str(b)
+    raise SystemExit(f"no eepnet under {target}: cargo build -p eepnet-host (or set EEPNET_BIN)")
 
 
 def ort_ms(path, cam, refl, threads, repeats):

@@ -90,3 +90,77 @@ fn every_real_kitti_frame_goes_through_eval_with_the_model() {
     let acc = j["acc"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&acc), "{j}");
 }
+
+/// Share of the model's correspondences that are true (within the RANSAC threshold, 6 px, of
+/// the ground-truth projection) on 10 held-out synthetic cases, against chance. A random pairing
+/// of LiDAR edge points and camera edge pixels is true well under 0.1 % of the time (a 6 px disc
+/// against the ~330 k px^2 the camera edges cover, and most LiDAR edges outside the view).
+const MIN_TRUE_SHARE: f64 = 0.05;
+
+#[test]
+fn model_correspondences_are_far_above_chance() {
+    use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
+    use eepnet_core::matching::MatchingLayer;
+    use eepnet_core::pipeline::{CameraFrame, DenseFeatures, Registrar, Sweep};
+    use eepnet_core::rng::SplitMix64;
+
+    let cfg = Config::KITTI;
+    let (h, w) = (cfg.projection.height, cfg.projection.width);
+    let net = Network::load(&default_model_path(), h, w).expect("the shipped model loads");
+    let registrar = Registrar::new(cfg).unwrap();
+    let mut host_ws = HostWorkspace::new(&cfg);
+    let (mut good, mut total) = (0usize, 0usize);
+    for i in 0..10u32 {
+        let frame = render_frame(HELD_OUT_SEED, 100 + i, &SynthOptions::default()).unwrap();
+        let sample = Sample::from_kitti(&frame.to_kitti("t"), 2).unwrap();
+        let p = Perturbation::draw(
+            &mut SplitMix64::new(2000 + u64::from(i)),
+            Perturbation::PAPER_MAX_TRANSLATION_M,
+        );
+        let mut projected = sample.points.clone();
+        p.rotate(&mut projected);
+        let mut posed = projected.clone();
+        p.translate(&mut posed);
+        let gt = p.ground_truth(&sample.calib.unwrap());
+        let k = sample.intrinsics;
+        let mut ws = host_ws.view().unwrap();
+        let camera = CameraFrame {
+            rgb: &sample.image.data,
+            width: sample.image.width,
+            height: sample.image.height,
+            intrinsics: k,
+        };
+        let sweep = Sweep {
+            points: &projected,
+            rings: None,
+        };
+        let front = registrar.front_end(&mut ws, &sweep, &camera).unwrap();
+        let maps = net.run(ws.camera_crop(), ws.reflectance_map()).unwrap();
+        let (c, s) = (net.dim(), net.stride);
+        let features = DenseFeatures {
+            reflectance: DenseDescriptors::new(&maps.reflectance, c, h / s, w / s, s).unwrap(),
+            camera: DenseDescriptors::new(&maps.camera, c, CROP_HEIGHT / s, CROP_WIDTH / s, s)
+                .unwrap(),
+        };
+        let layer = MatchingLayer::new(c, net.matching_weights())
+            .unwrap()
+            .with_threshold(cfg.match_threshold)
+            .unwrap();
+        registrar.match_features(&mut ws, &features, &layer).unwrap();
+        let n = registrar.correspondences(&mut ws, &posed, &front).unwrap();
+        let t = ws
+            .correspondences()
+            .iter()
+            .filter(|c| c.squared_error(&gt, &k).is_some_and(|e| e < 36.0))
+            .count();
+        println!("case {i}: {t} of {n} correspondences true");
+        good += t;
+        total += n;
+    }
+    let share = good as f64 / total.max(1) as f64;
+    println!("true share {share:.4} ({good} of {total})");
+    assert!(
+        share >= MIN_TRUE_SHARE,
+        "{good} of {total} correspondences true ({share:.4}), expected at least {MIN_TRUE_SHARE}"
+    );
+}
