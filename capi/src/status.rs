@@ -401,9 +401,11 @@ impl From<MatchError> for Failure {
                 Failure::with(S::MatchOutputTooSmall, [needed, got, 0])
             }
             MatchError::ScoreOverflow => Failure::new(S::MatchScoreOverflow),
-            MatchError::PackedTooSmall { side: s, needed, got } => {
-                Failure::with(S::MatchPackedTooSmall, [side(s), needed, got])
-            }
+            MatchError::PackedTooSmall {
+                side: s,
+                needed,
+                got,
+            } => Failure::with(S::MatchPackedTooSmall, [side(s), needed, got]),
         }
     }
 }

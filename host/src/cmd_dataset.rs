@@ -6,8 +6,10 @@ use std::time::Instant;
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::{Config, Registrar};
-use eepnet_host::trainset::{build_sample, sample_seed, write_shard, Manifest, Sample, LABEL_RADIUS_PX};
 use eepnet_host::kitti;
+use eepnet_host::trainset::{
+    build_sample, sample_seed, write_shard, Manifest, Sample, LABEL_RADIUS_PX,
+};
 use eepnet_host::workspace::HostWorkspace;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -81,7 +83,10 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
         perturbations: a.perturbations,
         max_edges: cfg.max_reflectance_edges().max(cfg.max_camera_edges()),
         map: [cfg.projection.height, cfg.projection.width],
-        crop: [eepnet_core::frontend::CROP_HEIGHT, eepnet_core::frontend::CROP_WIDTH],
+        crop: [
+            eepnet_core::frontend::CROP_HEIGHT,
+            eepnet_core::frontend::CROP_WIDTH,
+        ],
         label_radius_px: LABEL_RADIUS_PX,
         shards: Vec::new(),
         samples: Vec::new(),
@@ -98,7 +103,13 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
                     let frame = kitti::load_frame(&a.data, id)?;
                     let out = (0..a.perturbations)
                         .map(|k| {
-                            build_sample(&frame, a.camera, sample_seed(a.seed, fi, k), &registrar, ws)
+                            build_sample(
+                                &frame,
+                                a.camera,
+                                sample_seed(a.seed, fi, k),
+                                &registrar,
+                                ws,
+                            )
                         })
                         .collect::<Result<Vec<_>>>()?;
                     bar.inc(a.perturbations as u64);

@@ -20,7 +20,9 @@ use crate::cmd_common::{feature_source, Features, NoPose};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
-#[command(after_help = "Examples:\n  eepnet demo\n  eepnet demo --scene-seed 7 --perturb-seed 3 --out /tmp\n  eepnet demo --data ../shared/data/kitti --frame 000003")]
+#[command(
+    after_help = "Examples:\n  eepnet demo\n  eepnet demo --scene-seed 7 --perturb-seed 3 --out /tmp\n  eepnet demo --data ../shared/data/kitti --frame 000003"
+)]
 pub struct DemoArgs {
     /// Seed of the synthetic street (ignored with --data).
     #[arg(long, default_value_t = 2027)]
@@ -67,7 +69,12 @@ fn load(a: &DemoArgs) -> Result<(String, Sample)> {
 }
 
 fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) {
-    println!("{what}: {} points, image {} x {}", s.points.len(), s.image.width, s.image.height);
+    println!(
+        "{what}: {} points, image {} x {}",
+        s.points.len(),
+        s.image.width,
+        s.image.height
+    );
     if let Some(p) = &o.perturbation {
         println!(
             "perturbation (seed {}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
@@ -90,13 +97,20 @@ fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) {
         Ok(r) => {
             println!("estimate:\n{}", report::fmt_pose(&r.pose));
             if let Some(e) = &o.error {
-                let ok = if e.is_accurate() { "accurate" } else { "NOT accurate" };
+                let ok = if e.is_accurate() {
+                    "accurate"
+                } else {
+                    "NOT accurate"
+                };
                 println!(
                     "RRE {:.3} deg (geodesic {:.3}), RTE {:.3} m: {ok} by the paper's rule (RRE < 5 deg, RTE < 2 m)",
                     e.rre_deg, e.geodesic_deg, e.rte_m
                 );
             }
-            println!("{} inliers, RMS {:.2} px, {} RANSAC iterations", r.inliers, r.rms_px, r.iterations);
+            println!(
+                "{} inliers, RMS {:.2} px, {} RANSAC iterations",
+                r.inliers, r.rms_px, r.iterations
+            );
         }
         Err(e) => println!("no pose: {e}"),
     }
@@ -127,7 +141,12 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let path = a.out.join("eepnet-demo.png");
     let posed = posed_points(&sample.points, o.perturbation.as_ref());
-    let fig = registration_figure(&sample.image, &sample.intrinsics, &posed, &outcome_panels(&o));
+    let fig = registration_figure(
+        &sample.image,
+        &sample.intrinsics,
+        &posed,
+        &outcome_panels(&o),
+    );
     picture::save(&fig, &path)?;
     println!("picture: {}", path.display());
     if a.json {

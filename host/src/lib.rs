@@ -19,6 +19,6 @@ pub mod pnp_scene;
 pub mod record;
 pub mod register;
 pub mod report;
-pub mod trainset;
 pub mod synth;
+pub mod trainset;
 pub mod workspace;

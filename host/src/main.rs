@@ -2,9 +2,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_common;
 mod cmd_dataset;
 mod cmd_demo;
-mod cmd_common;
 mod cmd_eval;
 mod cmd_inspect;
 mod cmd_match;

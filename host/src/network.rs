@@ -72,7 +72,10 @@ fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
         .find(|t| t.name == WEIGHTS_INITIALIZER)
         .with_context(|| format!("no initializer {WEIGHTS_INITIALIZER} (matching weights)"))?;
     let w: Vec<f32> = if !t.raw_data.is_empty() {
-        ensure!(t.raw_data.len() % 4 == 0, "{WEIGHTS_INITIALIZER}: bad length");
+        ensure!(
+            t.raw_data.len() % 4 == 0,
+            "{WEIGHTS_INITIALIZER}: bad length"
+        );
         t.raw_data
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))

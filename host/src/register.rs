@@ -16,8 +16,8 @@ use eepnet_core::{Intrinsics, Pose};
 
 use crate::dataset::Sample;
 use crate::kitti::KittiFrame;
-use crate::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::network::Network;
+use crate::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::workspace::HostWorkspace;
 use std::sync::Arc;
 

@@ -40,9 +40,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{CameraCrop, EdgePixel, IndexMap, Perturbation};
+use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use eepnet_core::rng::SplitMix64;
-use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -213,7 +213,9 @@ fn pair_labels(proj: &[[f32; 2]], edges_c: &[EdgePixel], crop: &CameraCrop) -> V
 /// Samples as one shard's arrays, padded to `n` edges a side.
 pub fn shard_arrays(samples: &[Sample], config: &Config) -> Vec<(&'static str, NpyArray)> {
     let s = samples.len();
-    let n = config.max_reflectance_edges().max(config.max_camera_edges());
+    let n = config
+        .max_reflectance_edges()
+        .max(config.max_camera_edges());
     let (mh, mw) = (config.projection.height, config.projection.width);
     let crop = config.crop_len();
     let pad_px = |e: &[EdgePixel]| {
@@ -258,17 +260,11 @@ pub fn shard_arrays(samples: &[Sample], config: &Config) -> Vec<(&'static str, N
         ),
         (
             "edges_r",
-            NpyArray::new(
-                &[s, n, 2],
-                samples.iter().flat_map(|x| pad_px(&x.edges_r)),
-            ),
+            NpyArray::new(&[s, n, 2], samples.iter().flat_map(|x| pad_px(&x.edges_r))),
         ),
         (
             "edges_c",
-            NpyArray::new(
-                &[s, n, 2],
-                samples.iter().flat_map(|x| pad_px(&x.edges_c)),
-            ),
+            NpyArray::new(&[s, n, 2], samples.iter().flat_map(|x| pad_px(&x.edges_c))),
         ),
         (
             "n_r",

@@ -16,7 +16,14 @@ fn python_training_suite() {
         .expect("running train/setup_venv.sh");
     assert!(setup.success(), "train/setup_venv.sh failed");
     let out = Command::new(root.join("train/.venv/bin/python"))
-        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "train/tests"])
+        .args([
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "train/tests",
+        ])
         .current_dir(&root)
         .env("EEPNET_BIN", env!("CARGO_BIN_EXE_eepnet"))
         .output()

@@ -50,7 +50,11 @@ fn synthetic_held_out_streets_register_with_the_shipped_model() {
             "frame {i}: {:?} matches {} {}",
             o.error.map(|e| (e.rre_deg, e.rte_m)),
             o.matches,
-            o.result.as_ref().err().map(|e| e.to_string()).unwrap_or_default()
+            o.result
+                .as_ref()
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
         ));
     }
     println!("{}", lines.join("\n"));
@@ -146,7 +150,9 @@ fn model_correspondences_are_far_above_chance() {
             .unwrap()
             .with_threshold(cfg.match_threshold)
             .unwrap();
-        registrar.match_features(&mut ws, &features, &layer).unwrap();
+        registrar
+            .match_features(&mut ws, &features, &layer)
+            .unwrap();
         let n = registrar.correspondences(&mut ws, &posed, &front).unwrap();
         let t = ws
             .correspondences()
