@@ -145,7 +145,7 @@ mod tests {
         )
         .unwrap();
         let mut z = zip::ZipArchive::new(std::fs::File::open(&p).unwrap()).unwrap();
-        let names: Vec<String> = z.file_names().map(String::from).collect();
+        let names: Vec<String> = z.file_names().map(|n| n.unwrap().to_string()).collect();
         assert_eq!(names, ["a.npy", "b.npy"]);
         let mut buf = Vec::new();
         std::io::Read::read_to_end(&mut z.by_name("a.npy").unwrap(), &mut buf).unwrap();
