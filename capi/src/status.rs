@@ -496,6 +496,11 @@ mod tests {
             R::Matching(M::IndexScratchTooSmall { needed: 1, got: 2 }),
             R::Matching(M::OutputTooSmall { needed: 1, got: 2 }),
             R::Matching(M::ScoreOverflow),
+            R::Matching(M::PackedTooSmall {
+                side: s,
+                needed: 1,
+                got: 2,
+            }),
             R::Pose(P::TooFewPoints { needed: 1, got: 2 }),
             R::Pose(P::Degenerate),
             R::Pose(P::NoConsensus),
