@@ -103,6 +103,9 @@ enum EepnetStatus
   EEPNET_STATUS_MATCH_OUTPUT_TOO_SMALL = 69,
   // `MatchError::ScoreOverflow`: the matching scores overflow f32 (features far too large).
   EEPNET_STATUS_MATCH_SCORE_OVERFLOW = 70,
+  // `MatchError::PackedTooSmall`: a descriptor buffer is too short to pack the matcher's
+  // projections in place; detail: side, needed, given.
+  EEPNET_STATUS_MATCH_PACKED_TOO_SMALL = 71,
   // `PoseError::TooFewPoints`: fewer correspondences than the estimator needs; detail:
   // needed, given.
   EEPNET_STATUS_POSE_TOO_FEW_POINTS = 80,

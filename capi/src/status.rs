@@ -451,7 +451,7 @@ mod tests {
     use super::*;
 
     /// One value of every leaf of the core's error enums.
-    fn every_core_error() -> [RegisterError; 34] {
+    fn every_core_error() -> [RegisterError; 35] {
         use FrontendError as F;
         use MatchError as M;
         use PoseError as P;
