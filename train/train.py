@@ -52,10 +52,16 @@ def parse(argv=None):
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--budget", type=int, default=768, help="edge pixels a side per sample in training")
+    p.add_argument("--sampling", default="balanced", choices=("balanced", "natural"),
+                   help="how edge pixels are subsampled (eepnet_train/data.py explains both)")
+    p.add_argument("--decay-from", type=int, default=0,
+                   help="cosine learning-rate decay from this step to --steps, down to lr/20 (0: constant lr)")
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="continue from OUT/ckpt.pt when present")
     p.add_argument("--ckpt-every", type=int, default=50)
     p.add_argument("--val-every", type=int, default=200)
+    p.add_argument("--val-budget", type=int, default=3000,
+                   help="edge pixels a side in validation, drawn naturally (3000: all, as at inference)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads per process (0: default)")
     p.add_argument("--max-minutes", type=float, default=0, help="stop (with a checkpoint) after this long")
@@ -94,18 +100,29 @@ def plot(log: list[dict], path: pathlib.Path):
     plt.close(fig)
 
 
+def learning_rate(a, step: int) -> float:
+    """Constant `--lr`, then (with `--decay-from`) a cosine to `lr / 20` at `--steps`; a function of
+    the step alone, so a resumed run follows the same schedule."""
+    if not a.decay_from or step < a.decay_from or a.steps <= a.decay_from:
+        return a.lr
+    t = min(1.0, (step - a.decay_from) / (a.steps - a.decay_from))
+    lo = a.lr / 20
+    return lo + 0.5 * (a.lr - lo) * (1 + math.cos(math.pi * t))
+
+
 def smooth(rows: list[dict]) -> dict:
     keys = [k for k in rows[0] if k not in ("kind", "step", "time_s")]
     return {k: float(np.mean([r[k] for r in rows])) for k in keys}
 
 
 @torch.no_grad()
-def validate(model, val: Shards, budget: int, device) -> dict:
+def validate(model, val: Shards, budget: int, sampling: str, device) -> dict:
+    """Mean loss and match statistics over `val`, one sample at a time."""
     model.eval()
     rng = np.random.default_rng(1234)
     rows = []
     for i in range(len(val)):
-        b = collate([val.item(i, budget, rng)], budget)
+        b = collate([val.item(i, budget, rng, sampling)], budget)
         b = {k: v.to(device) for k, v in b.items()}
         rows.append({k: float(v) for k, v in model(b).items()})
     model.train()
@@ -160,7 +177,9 @@ def main(argv=None):
 
     while step < a.steps:
         idx = rng.integers(0, len(train), per_rank)
-        batch = collate([train.item(int(i), a.budget, rng) for i in idx], a.budget)
+        batch = collate([train.item(int(i), a.budget, rng, a.sampling) for i in idx], a.budget)
+        for g in opt.param_groups:
+            g["lr"] = learning_rate(a, step)
         batch = {k: v.to(device) for k, v in batch.items()}
         res = ddp(batch)
         opt.zero_grad(set_to_none=True)
@@ -168,7 +187,8 @@ def main(argv=None):
         opt.step()
         step += 1
         row = {"kind": "train", "step": step, "time_s": elapsed0 + time.time() - t0}
-        row.update({k: float(v) for k, v in res.items()})
+        row.update({k: float(v.detach()) for k, v in res.items()})
+        row["lr"] = learning_rate(a, step - 1)
         window.append(row)
         if step % 10 == 0 or step == a.steps:
             s = smooth(window)
@@ -179,9 +199,10 @@ def main(argv=None):
                       f"precision {s['precision']:.3f} recall {s['recall']:.3f} matches {s['matches']:.0f} "
                       f"[{row['time_s'] / 60:.1f} min]", flush=True)
         if val is not None and rank == 0 and (step % a.val_every == 0 or step == a.steps):
-            v = validate(model, val, a.budget, device)
+            v = validate(model, val, a.val_budget, "natural", device)
             log.append({"kind": "val", "step": step, "time_s": row["time_s"], **v})
-            print(f"  val: loss {v['loss']:.3f} precision {v['precision']:.3f} recall {v['recall']:.3f}", flush=True)
+            print(f"  val: loss {v['loss']:.3f} precision {v['precision']:.3f} recall {v['recall']:.3f} "
+                  f"matches {v['matches']:.0f} true matches {v['true_matches']:.1f}", flush=True)
         if step % a.ckpt_every == 0:
             checkpoint()
         if a.max_minutes and time.time() - t0 > a.max_minutes * 60:

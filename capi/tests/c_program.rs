@@ -31,11 +31,11 @@ const NATIVE_LIBS: &[&str] = &[
 const MAX_RRE_DEG: f64 = 1.0;
 const MAX_RTE_M: f64 = 0.3;
 
-/// The `libeepnet_capi-<hash>.a` cargo built for this test: cargo compiles the library's
-/// `staticlib` and `rlib` in one rustc run but does not copy the archive out of `deps` for a
-/// test build, and the hash depends on feature unification. So ask cargo: the same command for
-/// the same profile and target dir finds the unit fresh (or rebuilds it from the current
-/// source) and names the archive in its JSON artifact messages.
+/// The `libeepnet_capi.a` the C program links. The library's only dependency is the core, so
+/// `cargo build -p eepnet-capi --lib` in the test's own profile and target dir builds (or finds
+/// fresh) just the core and this crate, in seconds: it never unifies features with the host's
+/// dependencies, so it never rebuilds tract. Cargo names the archive in its JSON artifact
+/// messages.
 fn staticlib() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let profile_dir = exe
@@ -49,14 +49,7 @@ fn staticlib() -> PathBuf {
         None => panic!("no profile dir above {}", exe.display()),
     };
     let out = Command::new(env!("CARGO"))
-        .args([
-            "test",
-            "-p",
-            "eepnet-capi",
-            "--test",
-            "c_program",
-            "--no-run",
-        ])
+        .args(["build", "-p", "eepnet-capi", "--lib"])
         .args(["--profile", &profile])
         .args(["--message-format=json-render-diagnostics", "--target-dir"])
         .arg(target_dir)

@@ -1,7 +1,12 @@
 """The shards `eepnet dataset` writes (`host/src/dataset.rs` documents every array), in memory.
 
-A training item is one sample with its edge sets subsampled to a fixed size (all true pairs up
-to half the budget, the rest drawn from the unpaired points), labels remapped to the subset.
+A training item is one sample with its edge sets subsampled to a fixed size, labels remapped to
+the subset. Two ways to subsample (`Shards.item(..., sampling=)`):
+
+- `balanced`: all true pairs up to half the budget, the rest drawn from the unpaired points. Many
+  positives per step, but a share of true pairs (about half) far above what inference sees.
+- `natural`: both sides drawn uniformly, so the share of true pairs and of distractors (LiDAR edges
+  outside the camera's view, most of the 3000) is the one `eepnet register` meets (about 4 %).
 """
 from __future__ import annotations
 
@@ -40,11 +45,15 @@ class Shards:
     def __len__(self) -> int:
         return len(self.a["n_r"])
 
-    def item(self, i: int, budget: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    def item(self, i: int, budget: int, rng: np.random.Generator, sampling: str = "balanced") -> dict[str, np.ndarray]:
         """Sample `i` with at most `budget` edges a side (see the module doc)."""
         a = self.a
         nr, nc = int(a["n_r"][i]), int(a["n_c"][i])
         lab = a["labels"][i, :nr]
+        if sampling == "natural":
+            return self._natural(i, nr, nc, lab, budget, rng)
+        if sampling != "balanced":
+            raise ValueError(f"unknown sampling {sampling!r} (balanced or natural)")
         pos = np.flatnonzero(lab >= 0)
         neg = np.flatnonzero(lab < 0)
         pos = rng.permutation(pos)[: budget // 2]
@@ -63,6 +72,22 @@ class Shards:
             "px_r": a["edges_r"][i, r_sel].astype(np.float32),
             "px_c": a["edges_c"][i, c_sel].astype(np.float32),
             "labels": labels,
+        }
+
+    def _natural(self, i, nr, nc, lab, budget, rng):
+        a = self.a
+        r_sel = rng.permutation(nr)[:budget]
+        c_sel = rng.permutation(nc)[:budget]
+        remap = np.full(nc, -1, np.int64)
+        remap[c_sel] = np.arange(len(c_sel))
+        lab_r = lab[r_sel]
+        labels = np.where(lab_r >= 0, remap[np.maximum(lab_r, 0)], -1)
+        return {
+            "camera": a["camera"][i][None],
+            "reflectance": a["reflectance"][i][None],
+            "px_r": a["edges_r"][i, r_sel].astype(np.float32),
+            "px_c": a["edges_c"][i, c_sel].astype(np.float32),
+            "labels": labels.astype(np.int64),
         }
 
 

@@ -58,4 +58,5 @@ def losses(layer: MatchingLayer, d_r, d_c, batch) -> dict[str, torch.Tensor]:
         "precision": correct.sum() / n_mut,
         "recall": correct.sum() / pos.sum().clamp_min(1),
         "matches": mutual.sum(dim=1).float().mean(),
+        "true_matches": correct.sum(dim=1).float().mean(),
     }
