@@ -4,10 +4,11 @@
     train/.venv/bin/python bench/tract_vs_onnxruntime.py [--models models/eepnet-tiny.onnx ...]
 
 Both run the feature extractor on the same inputs (a real-looking random crop and map) after a
-warm-up; the median over `--repeats` runs is reported. tract runs single-threaded (its
-default); onnxruntime is measured with 1 thread (the like-for-like figure) and with its default
-thread pool. The last line is one JSON object; `tract_ms` and `onnxruntime_ms` are the first
-model's (the shipped one) single-thread medians.
+warm-up; the median over `--repeats` runs is reported. each runtime is measured on 1 thread (the like-for-like figure) and on
+every core (tract's rayon executor, `eepnet features --threads 0`, as `demo` and `register` run
+it; onnxruntime's default thread pool). The last line is one JSON object; `tract_ms` and
+`onnxruntime_ms` are the first model's (the shipped one) single-thread medians,
+`tract_all_threads_ms` and `onnxruntime_default_threads_ms` the all-core ones.
 """
 from __future__ import annotations
 
@@ -30,12 +31,13 @@ def eepnet_bin() -> str:
     if os.environ.get("EEPNET_BIN"):
         return os.environ["EEPNET_BIN"]
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target")))
-    # The dev profile builds tract (every dependency) and eepnet-host at opt-level 3, so either
-    # binary runs the same optimised inference code.
-    for b in (target / "release" / "eepnet", target / "debug" / "eepnet"):
-        if b.exists():
-            return str(b)
-    raise SystemExit(f"no eepnet under {target}: cargo build -p eepnet-host (or set EEPNET_BIN)")
+    # The dev profile builds tract (every dependency: opt-level 3, no debug assertions) and
+    # eepnet-host at opt-level 3, so either binary runs the same optimised inference code; take
+    # the newer, so a stale one is not measured.
+    bins = [b for b in (target / "release" / "eepnet", target / "debug" / "eepnet") if b.exists()]
+    if not bins:
+        raise SystemExit(f"no eepnet under {target}: cargo build -p eepnet-host (or set EEPNET_BIN)")
+    return str(max(bins, key=lambda b: b.stat().st_mtime))
 
 
 def ort_ms(path, cam, refl, threads, repeats):
@@ -57,7 +59,7 @@ def ort_ms(path, cam, refl, threads, repeats):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--models", nargs="+", default=[str(ROOT / "models" / "eepnet-tiny.onnx")])
+    p.add_argument("--models", nargs="+", default=[str(ROOT / "models" / "eepnet-micro.onnx")])
     p.add_argument("--repeats", type=int, default=20)
     a = p.parse_args()
     rng = np.random.default_rng(0)
@@ -68,20 +70,28 @@ def main():
         tmp = pathlib.Path(tmp)
         (tmp / "c.f32").write_bytes(cam.tobytes())
         (tmp / "r.f32").write_bytes(refl.tobytes())
-        for m in a.models:
+        def tract(m, threads):
             out = subprocess.run([eepnet_bin(), "features", "--model", m, "--camera", str(tmp / "c.f32"),
-                                  "--reflectance", str(tmp / "r.f32"), "--repeats", str(a.repeats)],
+                                  "--reflectance", str(tmp / "r.f32"), "--repeats", str(a.repeats),
+                                  "--threads", str(threads)],
                                  check=True, capture_output=True, text=True)
-            t = json.loads(out.stdout.strip().splitlines()[-1])
+            return json.loads(out.stdout.strip().splitlines()[-1])
+
+        for m in a.models:
+            t = tract(m, 1)
             rows.append({"model": pathlib.Path(m).name, "config": t["config"], "tract_ms": t["ms_median"],
+                         "tract_all_threads_ms": tract(m, 0)["ms_median"],
                          "onnxruntime_ms": ort_ms(m, cam, refl, 1, a.repeats),
                          "onnxruntime_default_threads_ms": ort_ms(m, cam, refl, 0, a.repeats)})
-    print(f"{'model':28} {'config':8} {'tract 1T':>10} {'ort 1T':>10} {'ort all':>10} {'ratio 1T':>9}")
+    print(f"{'model':28} {'config':8} {'tract 1T':>10} {'tract all':>10} {'ort 1T':>10} {'ort all':>10} "
+          f"{'ratio 1T':>9}")
     for r in rows:
-        print(f"{r['model']:28} {r['config']:8} {r['tract_ms']:10.1f} {r['onnxruntime_ms']:10.1f} "
-              f"{r['onnxruntime_default_threads_ms']:10.1f} {r['tract_ms'] / r['onnxruntime_ms']:9.2f}")
+        print(f"{r['model']:28} {r['config']:8} {r['tract_ms']:10.1f} {r['tract_all_threads_ms']:10.1f} "
+              f"{r['onnxruntime_ms']:10.1f} {r['onnxruntime_default_threads_ms']:10.1f} "
+              f"{r['tract_ms'] / r['onnxruntime_ms']:9.2f}")
     first = rows[0]
     print(json.dumps({"tract_ms": first["tract_ms"], "onnxruntime_ms": first["onnxruntime_ms"],
+                      "tract_all_threads_ms": first["tract_all_threads_ms"],
                       "onnxruntime_default_threads_ms": first["onnxruntime_default_threads_ms"],
                       "model": first["model"], "models": rows, "cpu_count": os.cpu_count()}))
 

@@ -29,9 +29,14 @@ impl Features {
     }
 }
 
-/// The feature source for `features`; `model` is the `--model` path, if given. Loading the
-/// network (and refusing a file that is not ONNX or has the wrong shapes) happens here, once.
-pub fn feature_source(features: Features, model: Option<&Path>) -> Result<FeatureSource> {
+/// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
+/// frame on `cnn_threads` threads (0: one per core). Loading the network (and refusing a file
+/// that is not ONNX or has the wrong shapes) happens here, once.
+pub fn feature_source(
+    features: Features,
+    model: Option<&Path>,
+    cnn_threads: usize,
+) -> Result<FeatureSource> {
     match features {
         Features::Oracle => {
             if let Some(m) = model {
@@ -45,7 +50,8 @@ pub fn feature_source(features: Features, model: Option<&Path>) -> Result<Featur
         Features::Model => {
             let path = model.map_or_else(default_model_path, Path::to_path_buf);
             let cfg = Config::KITTI;
-            let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?;
+            let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
+                .with_threads(resolve_threads(cnn_threads));
             anyhow::ensure!(
                 net.dim() == cfg.descriptor_dim,
                 "{}: {}-d descriptors, the pipeline is built for {}",
@@ -55,6 +61,15 @@ pub fn feature_source(features: Features, model: Option<&Path>) -> Result<Featur
             );
             Ok(FeatureSource::Model(Arc::new(net)))
         }
+    }
+}
+
+/// `n`, or one per core when `n` is 0.
+pub fn resolve_threads(n: usize) -> usize {
+    if n > 0 {
+        n
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
     }
 }
 

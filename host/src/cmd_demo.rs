@@ -42,6 +42,9 @@ pub struct DemoArgs {
     /// ONNX model (default: the shipped one).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Threads the CNN runs the frame on (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub cnn_threads: usize,
     /// Directory for the picture.
     #[arg(long, default_value = ".")]
     pub out: PathBuf,
@@ -75,55 +78,12 @@ fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) {
         s.image.width,
         s.image.height
     );
-    if let Some(p) = &o.perturbation {
-        println!(
-            "perturbation (seed {}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
-            a.perturb_seed,
-            p.yaw_rad.to_degrees(),
-            p.tx_m,
-            p.ty_m
-        );
-    }
-    if let Some(f) = &o.front {
-        println!(
-            "front end: {} rings, {} reflectance and {} camera edge pixels; {} matches, {} correspondences",
-            f.laser_ids.rings, f.edges_r.selected, f.edges_c.selected, o.matches, o.correspondences
-        );
-    }
-    if let Some(gt) = &o.gt {
-        println!("ground truth (LiDAR -> camera):\n{}", report::fmt_pose(gt));
-    }
-    match &o.result {
-        Ok(r) => {
-            println!("estimate:\n{}", report::fmt_pose(&r.pose));
-            if let Some(e) = &o.error {
-                let ok = if e.is_accurate() {
-                    "accurate"
-                } else {
-                    "NOT accurate"
-                };
-                println!(
-                    "RRE {:.3} deg (geodesic {:.3}), RTE {:.3} m: {ok} by the paper's rule (RRE < 5 deg, RTE < 2 m)",
-                    e.rre_deg, e.geodesic_deg, e.rte_m
-                );
-            }
-            println!(
-                "{} inliers, RMS {:.2} px, {} RANSAC iterations",
-                r.inliers, r.rms_px, r.iterations
-            );
-        }
-        Err(e) => println!("no pose: {e}"),
-    }
-    let t = &o.timings_ms;
-    println!(
-        "ms: front end {:.1}, CNN {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
-        t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
-    );
+    report::print_outcome(o, Some(a.perturb_seed));
 }
 
 /// `eepnet demo`.
 pub fn demo(a: &DemoArgs) -> Result<()> {
-    let features = feature_source(a.features, a.model.as_deref())?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         eprintln!("warning: {w}");
@@ -150,21 +110,12 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     picture::save(&fig, &path)?;
     println!("picture: {}", path.display());
     if a.json {
-        let r = o.result.as_ref().ok();
-        println!(
-            "{}",
-            json!({
-                "scene": what, "perturb_seed": a.perturb_seed, "features": a.features.name(),
-                "ok": r.is_some(),
-                "error": o.result.as_ref().err().map(|e| e.to_string()),
-                "rre_deg": o.error.map(|e| e.rre_deg), "rte_m": o.error.map(|e| e.rte_m),
-                "accurate": o.error.map(|e| e.is_accurate()),
-                "inliers": r.map_or(0, |r| r.inliers), "matches": o.matches,
-                "pose": r.map(|r| r.pose.to_row_major_4x4()),
-                "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
-                "timings_ms": o.timings_ms, "picture": path.display().to_string(),
-            })
-        );
+        let mut j = report::outcome_json(&o);
+        j.insert("scene".into(), json!(what));
+        j.insert("perturb_seed".into(), json!(a.perturb_seed));
+        j.insert("features".into(), json!(a.features.name()));
+        j.insert("picture".into(), json!(path.display().to_string()));
+        println!("{}", serde_json::Value::Object(j));
     }
     if let Err(e) = &o.result {
         return Err(NoPose(e.to_string()).into());

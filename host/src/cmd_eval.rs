@@ -89,7 +89,8 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         a.perturbations >= 1,
         "--perturbations must be at least 1, got 0"
     );
-    let features = feature_source(a.features, a.model.as_deref())?;
+    // Frames run in parallel, one CNN thread each.
+    let features = feature_source(a.features, a.model.as_deref(), 1)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());

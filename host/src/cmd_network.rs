@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::cmd_common::resolve_threads;
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
@@ -33,6 +34,9 @@ pub struct FeaturesArgs {
     /// Timed runs after one warm-up.
     #[arg(long, default_value_t = 1)]
     pub repeats: usize,
+    /// Threads for one run (0: one per core).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
@@ -61,7 +65,7 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
     let (mh, mw) = (cfg.projection.height, cfg.projection.width);
     let path = a.model.clone().unwrap_or_else(default_model_path);
     let t = Instant::now();
-    let net = Network::load(&path, mh, mw)?;
+    let net = Network::load(&path, mh, mw)?.with_threads(resolve_threads(a.threads));
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let cam = match &a.camera {
         Some(p) => read_f32(p, CROP_HEIGHT * CROP_WIDTH)?,
@@ -93,6 +97,7 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
             "camera_shape": [out.camera_shape.0, out.camera_shape.1],
             "reflectance_shape": [out.reflectance_shape.0, out.reflectance_shape.1],
             "load_ms": load_ms,
+            "threads": net.threads(),
             "ms_min": times.first(),
             "ms_median": times.get(times.len() / 2),
         })

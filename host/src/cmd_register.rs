@@ -37,6 +37,9 @@ pub struct RegisterArgs {
     /// ONNX model for `--features model` (default: the shipped one).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Threads the CNN runs one frame on (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub cnn_threads: usize,
     /// Colour camera: 2 (left, P2 / image_2) or 3 (right, P3 / image_3); PCD data has one camera.
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
@@ -61,15 +64,6 @@ fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
         a.data.display(),
         a.camera
     );
-    match (&o.perturbation, a.perturb_seed) {
-        (Some(p), Some(seed)) => println!(
-            "perturbation (seed {seed}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
-            p.yaw_rad.to_degrees(),
-            p.tx_m,
-            p.ty_m
-        ),
-        _ => println!("no perturbation: registering the frame as recorded"),
-    }
     println!(
         "{} points{}, image {} x {}",
         s.points.len(),
@@ -81,45 +75,7 @@ fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
         s.image.width,
         s.image.height
     );
-    if let Some(f) = &o.front {
-        println!(
-            "front end: {} rings ({:?}), fill {:.1} %, {} reflectance and {} camera edge pixels",
-            f.laser_ids.rings,
-            f.laser_ids.method,
-            100.0 * f.projection.fill_rate(&Config::KITTI.projection),
-            f.edges_r.selected,
-            f.edges_c.selected
-        );
-    }
-    println!(
-        "{} matches, {} correspondences",
-        o.matches, o.correspondences
-    );
-    match &o.gt {
-        Some(gt) => println!("ground truth (LiDAR -> camera):\n{}", report::fmt_pose(gt)),
-        None => println!("ground truth: unknown (no extrinsic given)"),
-    }
-    match &o.result {
-        Ok(r) => {
-            println!("estimate:\n{}", report::fmt_pose(&r.pose));
-            if let Some(e) = &o.error {
-                println!(
-                    "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m",
-                    e.rre_deg, e.geodesic_deg, e.rte_m
-                );
-            }
-            println!(
-                "{} inliers, RMS {:.2} px, {} iterations",
-                r.inliers, r.rms_px, r.iterations
-            );
-        }
-        Err(e) => println!("no pose: {e}"),
-    }
-    let t = &o.timings_ms;
-    println!(
-        "ms: front end {:.1}, features {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
-        t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
-    );
+    report::print_outcome(o, a.perturb_seed);
 }
 
 /// `eepnet register`.
@@ -129,7 +85,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             bail!("--corrupt-matches must be in [0, 1], got {c}");
         }
     }
-    let features = feature_source(a.features, a.model.as_deref())?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {
@@ -160,28 +116,14 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         println!("picture: {}", path.display());
     }
     if a.json {
-        let r = o.result.as_ref().ok();
-        let j = json!({
-            "frame": a.frame, "camera": a.camera, "perturb_seed": a.perturb_seed,
-            "features": a.features.name(),
-            "ok": r.is_some(),
-            "error": o.result.as_ref().err().map(|e| e.to_string()),
-            "rre_deg": o.error.map(|e| e.rre_deg),
-            "rte_m": o.error.map(|e| e.rte_m),
-            "geodesic_deg": o.error.map(|e| e.geodesic_deg),
-            "inliers": r.map_or(0, |r| r.inliers),
-            "rms_px": r.map(|r| r.rms_px),
-            "matches": o.matches, "correspondences": o.correspondences,
-            "pose": r.map(|r| r.pose.to_row_major_4x4()),
-            "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
-            "timings_ms": o.timings_ms,
-            "points": sample.points.len(),
-            "ring_field": sample.rings.is_some(),
-            "edges_reflectance": o.front.map(|f| f.edges_r.selected),
-            "edges_camera": o.front.map(|f| f.edges_c.selected),
-            "rings": o.front.map(|f| f.laser_ids.rings),
-        });
-        println!("{j}");
+        let mut j = report::outcome_json(&o);
+        j.insert("frame".into(), json!(a.frame));
+        j.insert("camera".into(), json!(a.camera));
+        j.insert("perturb_seed".into(), json!(a.perturb_seed));
+        j.insert("features".into(), json!(a.features.name()));
+        j.insert("points".into(), json!(sample.points.len()));
+        j.insert("ring_field".into(), json!(sample.rings.is_some()));
+        println!("{}", serde_json::Value::Object(j));
     }
     if let Err(e) = &o.result {
         return Err(NoPose(e.to_string()).into());

@@ -7,6 +7,9 @@
 //! 4). The matching weights are the float initializer [`WEIGHTS_INITIALIZER`] in the core's
 //! layout (`eepnet_core::matching::weights_len`). The model is optimised once for these fixed
 //! shapes at load time; [`Network::run`] is then safe to call from several threads at once.
+//! [`Network::with_threads`] spreads one frame's matrix products over a private thread pool
+//! (tract's rayon executor); the default is one thread, which is what `eval` wants when it runs
+//! frames in parallel.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,6 +17,7 @@ use std::sync::Arc;
 use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::weights_len;
+use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::pb::ModelProto;
 use tract_onnx::prelude::*;
 
@@ -49,6 +53,8 @@ pub struct Network {
     /// Map (height, width) of the reflectance input.
     pub map_shape: (usize, usize),
     path: PathBuf,
+    executor: Executor,
+    threads: usize,
 }
 
 /// Dense descriptor maps of one frame, channel-major (`C x H x W`).
@@ -144,6 +150,8 @@ impl Network {
             config,
             map_shape: (map_height, map_width),
             path: path.to_path_buf(),
+            executor: Executor::SingleThread,
+            threads: 1,
         };
         let probe = net.run_raw(
             &vec![0.0; CROP_HEIGHT * CROP_WIDTH],
@@ -175,6 +183,22 @@ impl Network {
         Ok(net)
     }
 
+    /// Runs each frame on `threads` threads (a pool of its own; 0 or 1: the calling thread).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self.executor = if self.threads > 1 {
+            Executor::multithread_with_name(self.threads, "eepnet-cnn")
+        } else {
+            Executor::SingleThread
+        };
+        self
+    }
+
+    /// Threads one frame runs on.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
     /// Descriptor width `C`.
     pub fn dim(&self) -> usize {
         self.dim
@@ -201,10 +225,10 @@ impl Network {
             .map_err(|e| anyhow::anyhow!("camera input: {e}"))?;
         let refl = Tensor::from_shape(&[1, 1, mh, mw], reflectance)
             .map_err(|e| anyhow::anyhow!("reflectance input: {e}"))?;
-        let out = self
-            .plan
-            .run(tvec!(cam.into(), refl.into()))
-            .map_err(|e| anyhow::anyhow!("{}: inference failed: {e:?}", self.path.display()))?;
+        let out = multithread_tract_scope(self.executor.clone(), || {
+            self.plan.run(tvec!(cam.into(), refl.into()))
+        })
+        .map_err(|e| anyhow::anyhow!("{}: inference failed: {e:?}", self.path.display()))?;
         let shape = |t: &TValue| -> Result<(usize, usize, usize)> {
             let s = t.shape();
             ensure!(

@@ -38,12 +38,11 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{Perturbation, CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
-use eepnet_core::rng::SplitMix64;
 use eepnet_core::Pose;
 
 use crate::kitti;
 use crate::oracle::{oracle_features, oracle_weights, OracleScene};
-use crate::register::{run_frame, FeatureSource, RunOptions};
+use crate::register::{run_frame, FeatureSource, PerturbedSweep, RunOptions};
 use crate::workspace::HostWorkspace;
 
 /// The file's first 8 bytes.
@@ -98,28 +97,16 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
     let host = run_frame(&frame, &config, &mut ws, &opts)?;
 
     // The same perturbation run_frame drew, and the oracle features of that frame.
-    let perturbation = perturb_seed.map(|s| {
-        Perturbation::draw(
-            &mut SplitMix64::new(s),
-            Perturbation::PAPER_MAX_TRANSLATION_M,
-        )
-    });
-    let mut projected = frame.points.clone();
-    if let Some(p) = &perturbation {
-        p.rotate(&mut projected);
-    }
-    let mut posed = projected.clone();
-    if let Some(p) = &perturbation {
-        p.translate(&mut posed);
-    }
-    let gt = perturbation.map_or(calib, |p| p.ground_truth(&calib));
+    let sweep = PerturbedSweep::new(&frame.points, perturb_seed);
+    let (perturbation, projected, posed) = (sweep.perturbation, &sweep.projected, &sweep.posed);
+    let gt = sweep.ground_truth(&calib);
     let registrar = Registrar::new(config).context("pipeline configuration")?;
     let mut view = ws.view()?;
     let front = registrar
         .front_end(
             &mut view,
             &Sweep {
-                points: &projected,
+                points: projected,
                 rings: None,
             },
             &CameraFrame {
@@ -138,7 +125,7 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
             index: view.index_map(),
             map_height: h,
             map_width: w,
-            points: &posed,
+            points: posed,
             gt,
             intrinsics: k,
             crop: front.crop,

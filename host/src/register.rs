@@ -90,6 +90,52 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// The paper's perturbation drawn from `seed` (yaw in `[0, 2 pi)`, x and y in `[-10, 10]` m).
+pub fn draw_perturbation(seed: u64) -> Perturbation {
+    Perturbation::draw(
+        &mut SplitMix64::new(seed),
+        Perturbation::PAPER_MAX_TRANSLATION_M,
+    )
+}
+
+/// A sweep under the paper's protocol (NOTES.md): the copy the front end projects (rotated about
+/// z) and the copy the pose stage sees (rotated, then translated in x and y). Without a
+/// perturbation both are the sweep as recorded.
+#[derive(Debug, Clone)]
+pub struct PerturbedSweep {
+    /// The draw, if any.
+    pub perturbation: Option<Perturbation>,
+    /// Rotated points, LiDAR frame, metres: what the reflectance map shows.
+    pub projected: Vec<[f32; 4]>,
+    /// Rotated and translated points: what the index map hands to the pose.
+    pub posed: Vec<[f32; 4]>,
+}
+
+impl PerturbedSweep {
+    /// `points` perturbed by the draw of `seed`, or as recorded when `seed` is `None`.
+    pub fn new(points: &[[f32; 4]], seed: Option<u64>) -> Self {
+        let perturbation = seed.map(draw_perturbation);
+        let mut projected = points.to_vec();
+        if let Some(p) = &perturbation {
+            p.rotate(&mut projected);
+        }
+        let mut posed = projected.clone();
+        if let Some(p) = &perturbation {
+            p.translate(&mut posed);
+        }
+        Self {
+            perturbation,
+            projected,
+            posed,
+        }
+    }
+
+    /// The true LiDAR (as posed) -> camera transform, given the recorded calibration.
+    pub fn ground_truth(&self, calib: &Pose) -> Pose {
+        self.perturbation.map_or(*calib, |p| p.ground_truth(calib))
+    }
+}
+
 /// The sweep as the pose stage sees it: rotated and translated by `perturbation` (the paper's
 /// protocol), or as recorded.
 pub fn posed_points(points: &[[f32; 4]], perturbation: Option<&Perturbation>) -> Vec<[f32; 4]> {
@@ -148,25 +194,12 @@ pub fn run_sample(
         }
     }
     let registrar = Registrar::new(*config).context("pipeline configuration")?;
-    let mut projected = sample.points.clone();
-    let perturbation = opts.perturb_seed.map(|s| {
-        Perturbation::draw(
-            &mut SplitMix64::new(s),
-            Perturbation::PAPER_MAX_TRANSLATION_M,
-        )
-    });
-    if let Some(p) = &perturbation {
-        p.rotate(&mut projected);
-    }
-    let mut posed = projected.clone();
-    if let Some(p) = &perturbation {
-        p.translate(&mut posed);
-    }
-    let gt = calib.map(|c| perturbation.map_or(c, |p| p.ground_truth(&c)));
+    let sweep = PerturbedSweep::new(&sample.points, opts.perturb_seed);
+    let gt = calib.map(|c| sweep.ground_truth(&c));
     let mut out = FrameOutcome {
         gt,
         input: calib,
-        perturbation,
+        perturbation: sweep.perturbation,
         front: None,
         matches: 0,
         correspondences: 0,
@@ -176,7 +209,14 @@ pub fn run_sample(
     };
     let t_all = Instant::now();
     out.result = run_stages(
-        &registrar, ws, sample, &projected, &posed, &k, opts, &mut out,
+        &registrar,
+        ws,
+        sample,
+        &sweep.projected,
+        &sweep.posed,
+        &k,
+        opts,
+        &mut out,
     );
     out.timings_ms.total = ms(t_all);
     if let (Ok(r), Some(gt)) = (&out.result, &gt) {

@@ -1,6 +1,11 @@
-//! Text shown to people: poses as matrices.
+//! Text shown to people (poses as matrices, one registration's account) and the JSON fields
+//! every registering command shares.
 
+use eepnet_core::pipeline::Config;
 use eepnet_core::Pose;
+use serde_json::{json, Map, Value};
+
+use crate::register::FrameOutcome;
 
 /// A pose as three indented rows `[R | t]` (rotation to 5 decimals, translation in metres to 4).
 pub fn fmt_pose(p: &Pose) -> String {
@@ -17,4 +22,92 @@ pub fn fmt_pose(p: &Pose) -> String {
         })
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+/// One registration, as `eepnet register` and `eepnet demo` print it: the perturbation, the
+/// front end, the matches, the ground truth and the estimate with its errors and the paper's
+/// accuracy verdict, and the time of each stage.
+pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
+    match (&o.perturbation, perturb_seed) {
+        (Some(p), Some(seed)) => println!(
+            "perturbation (seed {seed}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
+            p.yaw_rad.to_degrees(),
+            p.tx_m,
+            p.ty_m
+        ),
+        _ => println!("no perturbation: registering the frame as recorded"),
+    }
+    if let Some(f) = &o.front {
+        println!(
+            "front end: {} rings ({:?}), fill {:.1} %, {} reflectance and {} camera edge pixels",
+            f.laser_ids.rings,
+            f.laser_ids.method,
+            100.0 * f.projection.fill_rate(&Config::KITTI.projection),
+            f.edges_r.selected,
+            f.edges_c.selected
+        );
+    }
+    println!(
+        "{} matches, {} correspondences",
+        o.matches, o.correspondences
+    );
+    match &o.gt {
+        Some(gt) => println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(gt)),
+        None => println!("ground truth: unknown (no extrinsic given)"),
+    }
+    match &o.result {
+        Ok(r) => {
+            println!("estimate:\n{}", fmt_pose(&r.pose));
+            if let Some(e) = &o.error {
+                let verdict = if e.is_accurate() {
+                    "accurate"
+                } else {
+                    "NOT accurate"
+                };
+                println!(
+                    "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m: {verdict} by the paper's rule (RRE < 5 deg, RTE < 2 m)",
+                    e.rre_deg, e.geodesic_deg, e.rte_m
+                );
+            }
+            println!(
+                "{} inliers, RMS {:.2} px, {} RANSAC iterations",
+                r.inliers, r.rms_px, r.iterations
+            );
+        }
+        Err(e) => println!("no pose: {e}"),
+    }
+    let t = &o.timings_ms;
+    println!(
+        "ms: front end {:.1}, CNN {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
+        t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
+    );
+}
+
+/// The JSON fields of one registration (`rre_deg`, `rte_m`, `inliers`, `matches`, `pose`,
+/// `gt_pose` as row-major 4 x 4 LiDAR -> camera matrices, `timings_ms`, ...); each command adds
+/// its own (frame, scene, picture).
+pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
+    let r = o.result.as_ref().ok();
+    let v = json!({
+        "ok": r.is_some(),
+        "error": o.result.as_ref().err().map(|e| e.to_string()),
+        "rre_deg": o.error.map(|e| e.rre_deg),
+        "rte_m": o.error.map(|e| e.rte_m),
+        "geodesic_deg": o.error.map(|e| e.geodesic_deg),
+        "accurate": o.error.map(|e| e.is_accurate()),
+        "inliers": r.map_or(0, |r| r.inliers),
+        "rms_px": r.map(|r| r.rms_px),
+        "matches": o.matches,
+        "correspondences": o.correspondences,
+        "pose": r.map(|r| r.pose.to_row_major_4x4()),
+        "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
+        "timings_ms": o.timings_ms,
+        "edges_reflectance": o.front.map(|f| f.edges_r.selected),
+        "edges_camera": o.front.map(|f| f.edges_c.selected),
+        "rings": o.front.map(|f| f.laser_ids.rings),
+    });
+    match v {
+        Value::Object(m) => m,
+        _ => Map::new(),
+    }
 }

@@ -39,7 +39,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use eepnet_core::frontend::{CameraCrop, EdgePixel, IndexMap, Perturbation};
+use eepnet_core::frontend::{CameraCrop, EdgePixel, IndexMap};
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use eepnet_core::rng::SplitMix64;
@@ -49,6 +49,7 @@ use serde::Serialize;
 
 use crate::kitti::KittiFrame;
 use crate::npz::{write_npz, NpyArray};
+use crate::register::PerturbedSweep;
 use crate::workspace::HostWorkspace;
 
 /// Pairing radius of the ground-truth labels, crop pixels (NOTES.md: 2 px).
@@ -106,21 +107,15 @@ pub fn build_sample(
 ) -> Result<Sample> {
     let k = frame.calib.intrinsics(camera)?;
     let calib = frame.calib.velo_to_cam(camera)?;
-    let p = Perturbation::draw(
-        &mut SplitMix64::new(seed),
-        Perturbation::PAPER_MAX_TRANSLATION_M,
-    );
-    let mut projected = frame.points.clone();
-    p.rotate(&mut projected);
-    let mut posed = projected.clone();
-    p.translate(&mut posed);
-    let gt = p.ground_truth(&calib);
+    let sweep = PerturbedSweep::new(&frame.points, Some(seed));
+    let (projected, posed) = (&sweep.projected, &sweep.posed);
+    let gt = sweep.ground_truth(&calib);
     let mut view = ws.view()?;
     let front = registrar
         .front_end(
             &mut view,
             &Sweep {
-                points: &projected,
+                points: projected,
                 rings: None,
             },
             &CameraFrame {
