@@ -42,8 +42,9 @@ pub struct DemoArgs {
     /// ONNX model (default: the shipped one).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Threads the CNN runs the frame on (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// Threads the CNN runs the frame on (0: one per core). One is as fast for the shipped
+    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
     /// Directory for the picture.
     #[arg(long, default_value = ".")]

@@ -37,8 +37,9 @@ pub struct RegisterArgs {
     /// ONNX model for `--features model` (default: the shipped one).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Threads the CNN runs one frame on (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// Threads the CNN runs the frame on (0: one per core). One is as fast for the shipped
+    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
     /// Colour camera: 2 (left, P2 / image_2) or 3 (right, P3 / image_3); PCD data has one camera.
     #[arg(long, default_value_t = 2)]
