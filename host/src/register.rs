@@ -78,6 +78,10 @@ pub struct FrameOutcome {
     pub matches: usize,
     /// Correspondences handed to RANSAC.
     pub correspondences: usize,
+    /// Of those, the ones within the RANSAC threshold of their ground-truth projection, when the
+    /// ground truth is known: the inliers a perfect RANSAC would find (a diagnostic of the
+    /// features; RANSAC itself never sees the ground truth).
+    pub true_correspondences: Option<usize>,
     /// The pose stage, or why the frame failed.
     pub result: std::result::Result<RansacOutcome, RegisterError>,
     /// Errors against `gt` when a pose came out.
@@ -203,6 +207,7 @@ pub fn run_sample(
         front: None,
         matches: 0,
         correspondences: 0,
+        true_correspondences: None,
         result: Err(RegisterError::InvalidConfig),
         error: None,
         timings_ms: StageTimings::default(),
@@ -310,6 +315,13 @@ fn run_stages(
         corrupt(ws.correspondences_mut(), share, seed, frame);
     }
     out.timings_ms.correspondences = ms(t);
+    let thr2 = cfg.ransac.threshold_px * cfg.ransac.threshold_px;
+    out.true_correspondences = out.gt.map(|gt| {
+        ws.correspondences()
+            .iter()
+            .filter(|c| c.squared_error(&gt, k).is_some_and(|e| e < thr2))
+            .count()
+    });
 
     let t = Instant::now();
     let r = registrar.estimate_pose(&mut ws, k);

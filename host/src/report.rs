@@ -47,10 +47,16 @@ pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
             f.edges_c.selected
         );
     }
-    println!(
-        "{} matches, {} correspondences",
-        o.matches, o.correspondences
-    );
+    match o.true_correspondences {
+        Some(t) => println!(
+            "{} matches, {} correspondences, {t} of them true (within the RANSAC threshold of the ground truth)",
+            o.matches, o.correspondences
+        ),
+        None => println!(
+            "{} matches, {} correspondences",
+            o.matches, o.correspondences
+        ),
+    }
     match &o.gt {
         Some(gt) => println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(gt)),
         None => println!("ground truth: unknown (no extrinsic given)"),
@@ -99,6 +105,7 @@ pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
         "rms_px": r.map(|r| r.rms_px),
         "matches": o.matches,
         "correspondences": o.correspondences,
+        "true_correspondences": o.true_correspondences,
         "pose": r.map(|r| r.pose.to_row_major_4x4()),
         "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
         "timings_ms": o.timings_ms,

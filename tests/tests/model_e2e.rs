@@ -14,7 +14,7 @@ use eepnet_host::register::{run_sample, FeatureSource, RunOptions};
 use eepnet_host::synth::{render_frame, SynthOptions};
 use eepnet_host::workspace::HostWorkspace;
 
-/// Frame-stream seed of the held-out synthetic test set (training used seeds 1 and 9).
+/// Frame-stream seed of the held-out synthetic test set (training used seeds 1, 2, 3 and 9).
 const HELD_OUT_SEED: u64 = 31;
 
 /// The target is 18 of 20 cases accurate; the shipped model (trained 64 minutes on two
@@ -108,65 +108,31 @@ const MIN_TRUE_SHARE: f64 = 0.03; // measured 0.059 (34 of 580) with the shipped
 
 #[test]
 fn model_correspondences_are_far_above_chance() {
-    use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
-    use eepnet_core::matching::MatchingLayer;
-    use eepnet_core::pipeline::{CameraFrame, DenseFeatures, Registrar, Sweep};
-    use eepnet_core::rng::SplitMix64;
-
     let cfg = Config::KITTI;
     let (h, w) = (cfg.projection.height, cfg.projection.width);
     let net = Network::load(&default_model_path(), h, w).expect("the shipped model loads");
-    let registrar = Registrar::new(cfg).unwrap();
-    let mut host_ws = HostWorkspace::new(&cfg);
+    let features = FeatureSource::Model(Arc::new(net));
+    let mut ws = HostWorkspace::new(&cfg);
     let (mut good, mut total) = (0usize, 0usize);
     for i in 0..10u32 {
         let frame = render_frame(HELD_OUT_SEED, 100 + i, &SynthOptions::default()).unwrap();
         let sample = Sample::from_kitti(&frame.to_kitti("t"), 2).unwrap();
-        let p = Perturbation::draw(
-            &mut SplitMix64::new(2000 + u64::from(i)),
-            Perturbation::PAPER_MAX_TRANSLATION_M,
+        let opts = RunOptions {
+            camera: 2,
+            perturb_seed: Some(2000 + u64::from(i)),
+            corrupt: None,
+            features: features.clone(),
+        };
+        let o = run_sample(&sample, &cfg, &mut ws, &opts).unwrap();
+        let t = o
+            .true_correspondences
+            .expect("synthetic frames have a ground truth");
+        println!(
+            "case {i}: {t} of {} correspondences true",
+            o.correspondences
         );
-        let mut projected = sample.points.clone();
-        p.rotate(&mut projected);
-        let mut posed = projected.clone();
-        p.translate(&mut posed);
-        let gt = p.ground_truth(&sample.calib.unwrap());
-        let k = sample.intrinsics;
-        let mut ws = host_ws.view().unwrap();
-        let camera = CameraFrame {
-            rgb: &sample.image.data,
-            width: sample.image.width,
-            height: sample.image.height,
-            intrinsics: k,
-        };
-        let sweep = Sweep {
-            points: &projected,
-            rings: None,
-        };
-        let front = registrar.front_end(&mut ws, &sweep, &camera).unwrap();
-        let maps = net.run(ws.camera_crop(), ws.reflectance_map()).unwrap();
-        let (c, s) = (net.dim(), net.stride);
-        let features = DenseFeatures {
-            reflectance: DenseDescriptors::new(&maps.reflectance, c, h / s, w / s, s).unwrap(),
-            camera: DenseDescriptors::new(&maps.camera, c, CROP_HEIGHT / s, CROP_WIDTH / s, s)
-                .unwrap(),
-        };
-        let layer = MatchingLayer::new(c, net.matching_weights())
-            .unwrap()
-            .with_threshold(cfg.match_threshold)
-            .unwrap();
-        registrar
-            .match_features(&mut ws, &features, &layer)
-            .unwrap();
-        let n = registrar.correspondences(&mut ws, &posed, &front).unwrap();
-        let t = ws
-            .correspondences()
-            .iter()
-            .filter(|c| c.squared_error(&gt, &k).is_some_and(|e| e < 36.0))
-            .count();
-        println!("case {i}: {t} of {n} correspondences true");
         good += t;
-        total += n;
+        total += o.correspondences;
     }
     let share = good as f64 / total.max(1) as f64;
     println!("true share {share:.4} ({good} of {total})");
