@@ -135,15 +135,26 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let s = Summary::of(&cases, ids.len(), a.perturbations, a.seed);
     let label = format!("EEPNet-rs ({})", a.features.name());
     print!("{}", table(&s, &label));
+    let registered = cases.iter().filter(|c| c.ok).count();
+    if registered == 0 {
+        println!("{} cases: none registered (no pose in any)", s.cases);
+    } else {
+        println!(
+            "{} cases: {registered} registered, {} with no pose; registered only: RTE {:.3} +- {:.3} m, RRE {:.3} +- {:.3} deg",
+            s.cases,
+            s.cases - registered,
+            s.rte_registered.mean,
+            s.rte_registered.std,
+            s.rre_registered.mean,
+            s.rre_registered.std
+        );
+    }
     println!(
-        "{} cases: {} registered, {} with no pose; registered only: RTE {:.3} +- {:.3} m, RRE {:.3} +- {:.3} deg",
-        s.cases,
-        cases.iter().filter(|c| c.ok).count(),
-        cases.iter().filter(|c| !c.ok).count(),
-        s.rte_registered.mean,
-        s.rte_registered.std,
-        s.rre_registered.mean,
-        s.rre_registered.std
+        "correspondences per case {:.1}, of them true (within {} px of the ground truth) {:.1}: {:.1} %",
+        s.correspondences_mean,
+        a.threshold_px,
+        s.true_correspondences_mean,
+        100.0 * s.true_share
     );
     println!("latency per stage (ms)   median       p99");
     let l = &s.latency_ms;

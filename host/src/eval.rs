@@ -43,6 +43,11 @@ pub struct CaseResult {
     pub inliers: usize,
     /// Matches of the matching layer.
     pub matches: usize,
+    /// Correspondences handed to RANSAC.
+    pub correspondences: usize,
+    /// Of those, the ones within the RANSAC threshold of the ground truth (a diagnostic of the
+    /// features: the inliers a perfect RANSAC would find).
+    pub true_correspondences: usize,
     /// Per-stage milliseconds.
     pub timings_ms: StageTimings,
 }
@@ -165,6 +170,12 @@ pub struct Summary {
     pub rte_registered: MeanStd,
     /// RRE over the registered cases only.
     pub rre_registered: MeanStd,
+    /// Correspondences per case, mean.
+    pub correspondences_mean: f64,
+    /// True correspondences (within the RANSAC threshold of the ground truth) per case, mean.
+    pub true_correspondences_mean: f64,
+    /// Share of all correspondences that are true.
+    pub true_share: f64,
     /// Per-stage latency.
     pub latency_ms: StageLatency,
 }
@@ -181,6 +192,8 @@ impl Summary {
         let lat = |f: &dyn Fn(&StageTimings) -> f64| {
             Latency::of(&cases.iter().map(|c| f(&c.timings_ms)).collect::<Vec<_>>())
         };
+        let corr: usize = cases.iter().map(|c| c.correspondences).sum();
+        let good: usize = cases.iter().map(|c| c.true_correspondences).sum();
         Self {
             cases: cases.len(),
             frames,
@@ -194,6 +207,9 @@ impl Summary {
             geodesic: MeanStd::of(&col(&|c| c.geodesic_deg, false)),
             rte_registered: MeanStd::of(&col(&|c| c.rte_m, true)),
             rre_registered: MeanStd::of(&col(&|c| c.rre_deg, true)),
+            correspondences_mean: corr as f64 / n,
+            true_correspondences_mean: good as f64 / n,
+            true_share: good as f64 / corr.max(1) as f64,
             latency_ms: StageLatency {
                 front_end: lat(&|t| t.front_end),
                 features: lat(&|t| t.features),
@@ -277,6 +293,8 @@ pub fn evaluate(
                             geodesic_deg: e.geodesic_deg,
                             inliers: o.result.as_ref().map_or(0, |r| r.inliers),
                             matches: o.matches,
+                            correspondences: o.correspondences,
+                            true_correspondences: o.true_correspondences.unwrap_or(0),
                             timings_ms: o.timings_ms,
                         })
                     })
@@ -302,6 +320,8 @@ mod tests {
             geodesic_deg: rre,
             inliers: 0,
             matches: 0,
+            correspondences: 0,
+            true_correspondences: 0,
             timings_ms: StageTimings::default(),
         }
     }
