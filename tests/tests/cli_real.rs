@@ -92,7 +92,14 @@ fn eval_over_the_kitti_frames() {
     assert_eq!(j["acc"].as_f64(), Some(1.0), "{}", j["acc"]);
     assert_eq!(j["bad_rate"].as_f64(), Some(0.0));
     assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
+    // Oracle features: about half the correspondences are true (52.8 % on frame 000000); a
+    // broken ground truth or count would give 0.
+    let true_share = j["true_share"].as_f64().unwrap();
+    assert!((0.3..=1.0).contains(&true_share), "true_share {true_share}");
     let cases = j["per_case"].as_array().unwrap();
+    assert!(cases
+        .iter()
+        .all(|c| c["true_correspondences"].as_u64().unwrap() <= c["matches"].as_u64().unwrap()));
     assert_eq!(cases[0]["seed"].as_u64(), Some(3));
     assert_eq!(cases[27]["seed"].as_u64(), Some(30));
     // Case seeds repeat through `register`.
