@@ -17,10 +17,10 @@ use eepnet_host::workspace::HostWorkspace;
 /// Frame-stream seed of the held-out synthetic test set (training used seeds 1, 2, 3 and 9).
 const HELD_OUT_SEED: u64 = 31;
 
-/// The target is 18 of 20 cases accurate; the shipped model (trained 64 minutes on two
-/// CPU cores) reaches 0 of these 20 (models/README.md). What this test holds it to instead:
+/// The target is 18 of 20 cases accurate; the shipped model (trained about 3.4 hours on
+/// two CPU cores) reaches 2 of these 20 (models/README.md). What this test holds it to instead:
 /// every case runs to a result (a pose or a typed "no pose"), and the model gives at least this
-/// many mutual matches in every case (the trained model gives 45..70; an untrained or broken one,
+/// many mutual matches in every case (the trained model gives 40..55; an untrained or broken one,
 /// whose descriptors collapse, gives 1 or 2).
 const MIN_MATCHES: usize = 20;
 
@@ -104,7 +104,7 @@ fn every_real_kitti_frame_goes_through_eval_with_the_model() {
 /// the ground-truth projection) on 10 held-out synthetic cases, against chance. A random pairing
 /// of LiDAR edge points and camera edge pixels is true well under 0.1 % of the time (a 6 px disc
 /// against the ~330 k px^2 the camera edges cover, and most LiDAR edges outside the view).
-const MIN_TRUE_SHARE: f64 = 0.03; // measured 0.059 (34 of 580) with the shipped model
+const MIN_TRUE_SHARE: f64 = 0.05; // measured 0.090 (46 of 509) with the shipped model
 
 #[test]
 fn model_correspondences_are_far_above_chance() {
