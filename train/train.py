@@ -54,6 +54,8 @@ def parse(argv=None):
     p.add_argument("--budget", type=int, default=768, help="edge pixels a side per sample in training")
     p.add_argument("--sampling", default="balanced", choices=("balanced", "natural"),
                    help="how edge pixels are subsampled (eepnet_train/data.py explains both)")
+    p.add_argument("--augment", action="store_true",
+                   help="roll the reflectance map (yaw) and vary gains per item (eepnet_train/data.py)")
     p.add_argument("--decay-from", type=int, default=0,
                    help="cosine learning-rate decay from this step to --steps, down to lr/20 (0: constant lr)")
     p.add_argument("--out", required=True)
@@ -177,7 +179,7 @@ def main(argv=None):
 
     while step < a.steps:
         idx = rng.integers(0, len(train), per_rank)
-        batch = collate([train.item(int(i), a.budget, rng, a.sampling) for i in idx], a.budget)
+        batch = collate([train.item(int(i), a.budget, rng, a.sampling, a.augment) for i in idx], a.budget)
         for g in opt.param_groups:
             g["lr"] = learning_rate(a, step)
         batch = {k: v.to(device) for k, v in batch.items()}

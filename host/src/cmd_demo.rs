@@ -91,12 +91,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     }
     let config = Config::KITTI;
     let mut ws = HostWorkspace::new(&config);
-    let opts = RunOptions {
-        camera: 2,
-        perturb_seed: Some(a.perturb_seed),
-        corrupt: None,
-        features,
-    };
+    let opts = RunOptions::perturbed(features, a.perturb_seed);
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
     print(&what, a, &sample, &o);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

@@ -136,6 +136,13 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let label = format!("EEPNet-rs ({})", a.features.name());
     print!("{}", table(&s, &label));
     let registered = cases.iter().filter(|c| c.ok).count();
+    println!(
+        "Acc {:.2} % of {} cases, 95 % interval {:.1} .. {:.1} % (Wilson)",
+        100.0 * s.acc,
+        s.cases,
+        100.0 * s.acc_ci95.0,
+        100.0 * s.acc_ci95.1
+    );
     if registered == 0 {
         println!("{} cases: none registered (no pose in any)", s.cases);
     } else {
@@ -175,7 +182,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     );
     if let Some(path) = &a.json {
         let j = json!({
-            "acc": s.acc, "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
+            "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
             "rte_mean": s.rte.mean, "rte_std": s.rte.std,
             "rre_mean": s.rre.mean, "rre_std": s.rre.std,
             "geodesic_mean": s.geodesic.mean, "geodesic_std": s.geodesic.std,

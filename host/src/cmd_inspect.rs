@@ -6,15 +6,14 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::frontend::{
-    project, FrontendError, IndexMap, MapMode, Perturbation, ProjectionConfig, ReflectanceMap,
-    WaveletConfig,
+    project, FrontendError, IndexMap, MapMode, ProjectionConfig, ReflectanceMap, WaveletConfig,
 };
-use eepnet_core::rng::SplitMix64;
 use eepnet_host::frontend_run::{
     run_frontend, FrontendBuffers, FrontendOptions, FrontendReport, StageMicros,
 };
 use eepnet_host::kitti::{load_frame, KittiFrame};
 use eepnet_host::picture::{draw_edges, grey, heat_map, save, stack};
+use eepnet_host::register::draw_perturbation;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -76,9 +75,7 @@ pub fn inspect(a: &InspectArgs) -> Result<()> {
     opts.projection.height = a.height;
     opts.projection.width = a.width;
     let calib = frame.calib.velo_to_cam(2)?;
-    let perturb = a
-        .seed
-        .map(|s| (Perturbation::draw(&mut SplitMix64::new(s), 10.0), calib));
+    let perturb = a.seed.map(|s| (draw_perturbation(s), calib));
     let mut bufs = FrontendBuffers::default();
     let mut times = Vec::new();
     let mut report = None;

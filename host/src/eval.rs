@@ -156,6 +156,9 @@ pub struct Summary {
     pub seed: u64,
     /// Acc, share 0..1.
     pub acc: f64,
+    /// 95 % Wilson score interval of Acc, shares 0..1: how far the true rate may lie from `acc`
+    /// given only `cases` draws (at 60 cases an Acc of 10 % spans about 5 to 20 %).
+    pub acc_ci95: (f64, f64),
     /// Bad rate, share 0..1.
     pub bad_rate: f64,
     /// Share of cases with no pose.
@@ -192,6 +195,7 @@ impl Summary {
         let lat = |f: &dyn Fn(&StageTimings) -> f64| {
             Latency::of(&cases.iter().map(|c| f(&c.timings_ms)).collect::<Vec<_>>())
         };
+        let accurate = cases.iter().filter(|c| c.accurate()).count();
         let corr: usize = cases.iter().map(|c| c.correspondences).sum();
         let good: usize = cases.iter().map(|c| c.true_correspondences).sum();
         Self {
@@ -200,6 +204,7 @@ impl Summary {
             perturbations,
             seed,
             acc: share(&CaseResult::accurate),
+            acc_ci95: wilson_interval(accurate, cases.len(), 1.959_964),
             bad_rate: share(&CaseResult::bad),
             failed_rate: share(&|c| !c.ok),
             rte: MeanStd::of(&col(&|c| c.rte_m, false)),
@@ -220,6 +225,21 @@ impl Summary {
             },
         }
     }
+}
+
+/// Wilson score interval of a binomial share with `k` successes in `n` draws, `z` standard
+/// normal quantiles wide (1.96 for 95 %); `(0, 1)` when `n = 0`. Unlike `p +- z sqrt(p(1-p)/n)` it
+/// stays inside `[0, 1]` and is not empty at `k = 0` or `k = n`.
+pub fn wilson_interval(k: usize, n: usize, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (k.min(n) as f64, n as f64);
+    let p = k / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
 /// What to evaluate.
@@ -266,9 +286,7 @@ pub fn evaluate(
                         let seed = opts.seed.wrapping_add(k * f as u64 + j);
                         let run = RunOptions {
                             camera: data.camera,
-                            perturb_seed: Some(seed),
-                            corrupt: None,
-                            features: opts.features.clone(),
+                            ..RunOptions::perturbed(opts.features.clone(), seed)
                         };
                         let o = run_sample(&sample, config, ws, &run)
                             .with_context(|| format!("frame {id}, seed {seed}"))?;
@@ -307,6 +325,24 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn wilson_interval_matches_published_values() {
+        // Newcombe (1998), Table I: 81 of 263 -> 0.2553 .. 0.3662; 0 of 10 -> 0 .. 0.2775.
+        let (lo, hi) = super::wilson_interval(81, 263, 1.959_964);
+        assert!(
+            (lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = super::wilson_interval(0, 10, 1.959_964);
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 5e-4, "{hi}");
+        let (lo, hi) = super::wilson_interval(10, 10, 1.959_964);
+        assert!(
+            (lo - 0.7225).abs() < 5e-4 && (hi - 1.0).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        assert_eq!(super::wilson_interval(0, 0, 1.96), (0.0, 1.0));
+    }
+
     use super::*;
 
     fn case(ok: bool, rre: f64, rte: f64) -> CaseResult {

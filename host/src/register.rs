@@ -45,6 +45,18 @@ pub struct RunOptions {
     pub features: FeatureSource,
 }
 
+impl RunOptions {
+    /// The paper's protocol on camera 2: the perturbation drawn from `seed`, no corruption.
+    pub fn perturbed(features: FeatureSource, seed: u64) -> Self {
+        Self {
+            camera: 2,
+            perturb_seed: Some(seed),
+            corrupt: None,
+            features,
+        }
+    }
+}
+
 /// Milliseconds per stage.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct StageTimings {

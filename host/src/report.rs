@@ -94,27 +94,32 @@ pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
 /// its own (frame, scene, picture).
 pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
     let r = o.result.as_ref().ok();
-    let v = json!({
-        "ok": r.is_some(),
-        "error": o.result.as_ref().err().map(|e| e.to_string()),
-        "rre_deg": o.error.map(|e| e.rre_deg),
-        "rte_m": o.error.map(|e| e.rte_m),
-        "geodesic_deg": o.error.map(|e| e.geodesic_deg),
-        "accurate": o.error.map(|e| e.is_accurate()),
-        "inliers": r.map_or(0, |r| r.inliers),
-        "rms_px": r.map(|r| r.rms_px),
-        "matches": o.matches,
-        "correspondences": o.correspondences,
-        "true_correspondences": o.true_correspondences,
-        "pose": r.map(|r| r.pose.to_row_major_4x4()),
-        "gt_pose": o.gt.map(|g| g.to_row_major_4x4()),
-        "timings_ms": o.timings_ms,
-        "edges_reflectance": o.front.map(|f| f.edges_r.selected),
-        "edges_camera": o.front.map(|f| f.edges_c.selected),
-        "rings": o.front.map(|f| f.laser_ids.rings),
-    });
-    match v {
-        Value::Object(m) => m,
-        _ => Map::new(),
-    }
+    let mut m = Map::new();
+    let mut put = |k: &str, v: Value| {
+        m.insert(k.to_string(), v);
+    };
+    put("ok", json!(r.is_some()));
+    put(
+        "error",
+        json!(o.result.as_ref().err().map(|e| e.to_string())),
+    );
+    put("rre_deg", json!(o.error.map(|e| e.rre_deg)));
+    put("rte_m", json!(o.error.map(|e| e.rte_m)));
+    put("geodesic_deg", json!(o.error.map(|e| e.geodesic_deg)));
+    put("accurate", json!(o.error.map(|e| e.is_accurate())));
+    put("inliers", json!(r.map_or(0, |r| r.inliers)));
+    put("rms_px", json!(r.map(|r| r.rms_px)));
+    put("matches", json!(o.matches));
+    put("correspondences", json!(o.correspondences));
+    put("true_correspondences", json!(o.true_correspondences));
+    put("pose", json!(r.map(|r| r.pose.to_row_major_4x4())));
+    put("gt_pose", json!(o.gt.map(|g| g.to_row_major_4x4())));
+    put("timings_ms", json!(o.timings_ms));
+    put(
+        "edges_reflectance",
+        json!(o.front.map(|f| f.edges_r.selected)),
+    );
+    put("edges_camera", json!(o.front.map(|f| f.edges_c.selected)));
+    put("rings", json!(o.front.map(|f| f.laser_ids.rings)));
+    m
 }

@@ -41,12 +41,7 @@ fn synthetic_held_out_streets_run_to_a_result_with_the_shipped_model() {
     for i in 0..20u32 {
         let frame = render_frame(HELD_OUT_SEED, i, &SynthOptions::default()).unwrap();
         let sample = Sample::from_kitti(&frame.to_kitti(&format!("{i:06}")), 2).unwrap();
-        let opts = RunOptions {
-            camera: 2,
-            perturb_seed: Some(1000 + u64::from(i)),
-            corrupt: None,
-            features: features.clone(),
-        };
+        let opts = RunOptions::perturbed(features.clone(), 1000 + u64::from(i));
         let o = run_sample(&sample, &cfg, &mut ws, &opts).unwrap();
         let ok = o.error.is_some_and(|e| e.is_accurate());
         accurate += usize::from(ok);
@@ -117,12 +112,7 @@ fn model_correspondences_are_far_above_chance() {
     for i in 0..10u32 {
         let frame = render_frame(HELD_OUT_SEED, 100 + i, &SynthOptions::default()).unwrap();
         let sample = Sample::from_kitti(&frame.to_kitti("t"), 2).unwrap();
-        let opts = RunOptions {
-            camera: 2,
-            perturb_seed: Some(2000 + u64::from(i)),
-            corrupt: None,
-            features: features.clone(),
-        };
+        let opts = RunOptions::perturbed(features.clone(), 2000 + u64::from(i));
         let o = run_sample(&sample, &cfg, &mut ws, &opts).unwrap();
         let t = o
             .true_correspondences

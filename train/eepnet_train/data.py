@@ -7,6 +7,11 @@ the subset. Two ways to subsample (`Shards.item(..., sampling=)`):
   positives per step, but a share of true pairs (about half) far above what inference sees.
 - `natural`: both sides drawn uniformly, so the share of true pairs and of distractors (LiDAR edges
   outside the camera's view, most of the 3000) is the one `eepnet register` meets (about 4 %).
+
+With `augment=True` an item is also changed in ways that keep every label true ([`augment`]): the
+reflectance map is rolled by a random number of columns (a yaw rotation of the sweep by a multiple
+of 360/W degrees, which the paper's protocol draws anyway), and both inputs get a random gain (and
+the camera a gamma), as another sensor or exposure would give.
 """
 from __future__ import annotations
 
@@ -45,8 +50,13 @@ class Shards:
     def __len__(self) -> int:
         return len(self.a["n_r"])
 
-    def item(self, i: int, budget: int, rng: np.random.Generator, sampling: str = "balanced") -> dict[str, np.ndarray]:
+    def item(self, i: int, budget: int, rng: np.random.Generator, sampling: str = "balanced",
+             augment: bool = False) -> dict[str, np.ndarray]:
         """Sample `i` with at most `budget` edges a side (see the module doc)."""
+        it = self._item(i, budget, rng, sampling)
+        return augmented(it, rng) if augment else it
+
+    def _item(self, i: int, budget: int, rng: np.random.Generator, sampling: str) -> dict[str, np.ndarray]:
         a = self.a
         nr, nc = int(a["n_r"][i]), int(a["n_c"][i])
         lab = a["labels"][i, :nr]
@@ -89,6 +99,31 @@ class Shards:
             "px_c": a["edges_c"][i, c_sel].astype(np.float32),
             "labels": labels.astype(np.int64),
         }
+
+
+def augmented(it: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """A copy of item `it` under a label-preserving change (module doc).
+
+    Yaw: the map's columns are rolled by `k` in [0, W), and each reflectance edge pixel `(u, v)`
+    moves to `((u + k) mod W, v)`, so it still shows the same point and keeps its camera partner.
+    (The front end's edges are not circular, so the seam of the original map, now at column `k`,
+    is the one place the rolled map differs from a projection of the rotated sweep.)
+    Photometric: camera `255 (x / 255)^gamma * g_c`, gamma in [0.8, 1.25], `g_c` in [0.7, 1.3];
+    reflectance `x * g_r`, `g_r` in [0.8, 1.25]; both clipped to 0..255 (holes stay 0).
+    """
+    w = it["reflectance"].shape[-1]
+    k = int(rng.integers(0, w))
+    px_r = it["px_r"].copy()
+    px_r[:, 0] = (px_r[:, 0] + k) % w
+    refl = np.roll(it["reflectance"], k, axis=-1) * np.float32(rng.uniform(0.8, 1.25))
+    gamma, g_c = rng.uniform(0.8, 1.25), rng.uniform(0.7, 1.3)
+    cam = 255.0 * (np.clip(it["camera"], 0, 255) / 255.0) ** gamma * g_c
+    return {
+        **it,
+        "camera": np.clip(cam, 0, 255).astype(np.float32),
+        "reflectance": np.clip(refl, 0, 255).astype(np.float32),
+        "px_r": px_r,
+    }
 
 
 def collate(items: list[dict[str, np.ndarray]], budget: int) -> dict[str, torch.Tensor]:
