@@ -18,7 +18,8 @@
 //!    dual-softmax assignment, mutual argmax), in O(N_r + N_c) memory.
 //! 3. **Pose estimation** ([`epnp`], [`ransac`], [`refine`]): EPnP (Lepetit, Moreno-Noguer and
 //!    Fua 2009) inside a seeded RANSAC, then Levenberg-Marquardt refinement on the inliers
-//!    (paper section 3.5). Geometry types live in [`geometry`]; the seeded PRNG in [`rng`].
+//!    (paper section 3.5). Geometry types live in [`geometry`]; the seeded PRNG in [`rng`]; the
+//!    minimal-sample draws (uniform, or PROSAC over score-sorted matches) in [`sampler`].
 //! 4. **Pipeline** ([`pipeline`]): the [`pipeline::Workspace`] that owns every buffer for a
 //!    [`pipeline::Config`], and the [`pipeline::Registrar`] that runs a frame through all of the
 //!    above, split around the CNN.
@@ -50,6 +51,7 @@ pub mod pipeline;
 pub mod ransac;
 pub mod refine;
 pub mod rng;
+pub mod sampler;
 
 #[cfg(feature = "defmt")]
 mod defmt_impls;

@@ -2,8 +2,9 @@
 //! refinement on the inliers (paper section 3.5 uses EPnP + RANSAC; the refinement is ours and
 //! is the usual mend for EPnP's weak spots, see `../shared/paper/NOTES.md`).
 //!
-//! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) from a
-//! seeded [`SplitMix64`], solves it with [`epnp::solve`], and counts the correspondences whose
+//! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) with a
+//! seeded [`Sampler`] (by default PROSAC, which draws first from the best-ranked
+//! correspondences: the caller's order, by match score in the pipeline), solves it with [`epnp::solve`], and counts the correspondences whose
 //! squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
 //! inlier ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s)` (Hartley and Zisserman
 //! Eq. 4.18), under the cap `max_iterations`. Scoring stops as soon as a hypothesis can no longer
@@ -19,7 +20,7 @@ use crate::epnp;
 use crate::error::PoseError;
 use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
 use crate::refine::{self, LmConfig};
-use crate::rng::SplitMix64;
+use crate::sampler::{Sampler, Sampling};
 
 /// Largest minimal sample the estimator accepts.
 pub const MAX_SAMPLE: usize = 8;
@@ -40,6 +41,9 @@ pub struct RansacConfig {
     pub min_inliers: usize,
     /// PRNG seed; the same seed and input give the same result.
     pub seed: u64,
+    /// How minimal samples are drawn. [`Sampling::PROSAC`] expects the correspondences sorted
+    /// best first, as the pipeline hands them over (by match score).
+    pub sampling: Sampling,
     /// Refit and refine on the inliers (true by default).
     pub refine: bool,
     /// Levenberg-Marquardt settings for the refinement.
@@ -53,8 +57,8 @@ impl Default for RansacConfig {
 }
 
 impl RansacConfig {
-    /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples, at
-    /// least 8 inliers, LM refinement on.
+    /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples drawn
+    /// by PROSAC, at least 8 inliers, LM refinement on.
     pub const PAPER: Self = Self {
         threshold_px: 6.0,
         confidence: 0.99,
@@ -62,6 +66,7 @@ impl RansacConfig {
         sample_size: 5,
         min_inliers: 8,
         seed: 0x00EE_F0E7,
+        sampling: Sampling::PROSAC,
         refine: true,
         lm: LmConfig::DEFAULT,
     };
@@ -176,7 +181,7 @@ fn search(
     thr2: f64,
     mask: &mut [bool],
 ) -> Option<(Pose, u32)> {
-    let mut rng = SplitMix64::new(cfg.seed);
+    let mut sampler = Sampler::new(cfg.sampling, corr.len(), cfg.sample_size, cfg.seed);
     let mut sample_buf = [0usize; MAX_SAMPLE];
     let sample = &mut sample_buf[..cfg.sample_size];
     let mut best: Option<(Pose, usize)> = None;
@@ -184,7 +189,7 @@ fn search(
     let mut it = 0;
     while it < needed {
         it += 1;
-        if !rng.distinct_indices(corr.len(), sample) {
+        if !sampler.draw(sample) {
             return None;
         }
         let Ok(sol) = epnp::solve(corr, Subset::Indices(sample), k) else {

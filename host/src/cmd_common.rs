@@ -6,6 +6,7 @@ use std::path::Path;
 use anyhow::{bail, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::Config;
+use eepnet_core::sampler::Sampling;
 use eepnet_host::network::{default_model_path, Network};
 use eepnet_host::register::FeatureSource;
 use std::sync::Arc;
@@ -84,3 +85,68 @@ impl std::fmt::Display for NoPose {
 }
 
 impl std::error::Error for NoPose {}
+
+/// Pose-stage settings shared by `register` and `eval`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PoseArgs {
+    /// RANSAC inlier threshold, full-resolution pixels.
+    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
+    pub threshold_px: f64,
+    /// RANSAC iteration cap (OpenCV's default is 100; fewer are drawn when the inlier share
+    /// found allows).
+    #[arg(long, default_value_t = Config::KITTI.ransac.max_iterations)]
+    pub max_iterations: u32,
+    /// Points per RANSAC sample, 4 (EPnP's least) to 8; OpenCV draws 5.
+    #[arg(long, default_value_t = Config::KITTI.ransac.sample_size)]
+    pub sample_size: usize,
+    /// How RANSAC draws its samples.
+    #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
+    pub sampling: SamplingArg,
+}
+
+/// `--sampling`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    /// PROSAC: the best-scored matches first, widening to all (Chum and Matas 2005).
+    Prosac,
+    /// Uniform over all correspondences, as OpenCV's solvePnPRansac.
+    Uniform,
+}
+
+impl SamplingArg {
+    /// The core's rule.
+    pub fn sampling(self) -> Sampling {
+        match self {
+            Self::Prosac => Sampling::PROSAC,
+            Self::Uniform => Sampling::Uniform,
+        }
+    }
+}
+
+impl PoseArgs {
+    /// Writes these settings into `config`; refuses values the pose stage cannot use.
+    pub fn apply(&self, config: &mut Config) -> Result<()> {
+        if !(self.threshold_px.is_finite() && self.threshold_px > 0.0) {
+            bail!(
+                "--threshold-px must be a positive number of pixels, not {}",
+                self.threshold_px
+            );
+        }
+        if self.max_iterations == 0 {
+            bail!("--max-iterations must be at least 1");
+        }
+        if !(4..=eepnet_core::ransac::MAX_SAMPLE).contains(&self.sample_size) {
+            bail!(
+                "--sample-size must be 4 to {}, not {}",
+                eepnet_core::ransac::MAX_SAMPLE,
+                self.sample_size
+            );
+        }
+        config.ransac.threshold_px = self.threshold_px;
+        config.ransac.max_iterations = self.max_iterations;
+        config.ransac.sample_size = self.sample_size;
+        config.ransac.sampling = self.sampling.sampling();
+        config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
+        Ok(())
+    }
+}

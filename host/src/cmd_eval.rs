@@ -12,7 +12,7 @@ use eepnet_host::eval::{evaluate, EvalOptions, Latency, Summary};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features};
+use crate::cmd_common::{feature_source, Features, PoseArgs};
 
 /// Arguments of `eepnet eval`.
 #[derive(Args, Debug)]
@@ -41,9 +41,8 @@ pub struct EvalArgs {
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// RANSAC inlier threshold, full-resolution pixels.
-    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
-    pub threshold_px: f64,
+    #[command(flatten)]
+    pub pose: PoseArgs,
     /// Write the figures and every case to this JSON file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -98,7 +97,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         ids.truncate(n);
     }
     let mut config = Config::KITTI;
-    config.ransac.threshold_px = a.threshold_px;
+    a.pose.apply(&mut config)?;
     let opts = EvalOptions {
         perturbations: a.perturbations,
         seed: a.seed,
@@ -159,7 +158,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     println!(
         "correspondences per case {:.1}, of them true (within {} px of the ground truth) {:.1}: {:.1} %",
         s.correspondences_mean,
-        a.threshold_px,
+        a.pose.threshold_px,
         s.true_correspondences_mean,
         100.0 * s.true_share
     );
@@ -192,6 +191,13 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             "true_share": s.true_share,
             "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
             "seed": s.seed, "camera": a.camera, "features": a.features.name(),
+            "ransac": {
+                "threshold_px": config.ransac.threshold_px,
+                "max_iterations": config.ransac.max_iterations,
+                "sample_size": config.ransac.sample_size,
+                "sampling": format!("{:?}", config.ransac.sampling),
+                "min_inliers": config.ransac.min_inliers,
+            },
             "data": a.data.display().to_string(),
             "latency_ms": s.latency_ms, "wall_s": wall,
             "per_case": cases,

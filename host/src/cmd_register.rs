@@ -15,7 +15,7 @@ use eepnet_host::workspace::HostWorkspace;
 use eepnet_host::{picture, report};
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features, NoPose};
+use crate::cmd_common::{feature_source, Features, NoPose, PoseArgs};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -47,9 +47,8 @@ pub struct RegisterArgs {
     /// Replace this share of the correspondences by random pixels before RANSAC (robustness check).
     #[arg(long)]
     pub corrupt_matches: Option<f64>,
-    /// RANSAC inlier threshold, full-resolution pixels.
-    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
-    pub threshold_px: f64,
+    #[command(flatten)]
+    pub pose: PoseArgs,
     /// Write the registration figure (input, estimate, ground truth on the image) to this PNG.
     #[arg(long)]
     pub picture: Option<PathBuf>,
@@ -93,7 +92,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         eprintln!("warning: {w}");
     }
     let mut config = Config::KITTI;
-    config.ransac.threshold_px = a.threshold_px;
+    a.pose.apply(&mut config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         camera: a.camera,

@@ -94,7 +94,10 @@ fn eval_over_the_kitti_frames() {
     let ci = &j["acc_ci95"];
     assert!((ci[0].as_f64().unwrap() - 0.879).abs() < 1e-3, "{ci}");
     assert!((ci[1].as_f64().unwrap() - 1.0).abs() < 1e-9, "{ci}");
-    assert!(text.contains("Acc 100.00 % of 28 cases, 95 % interval 87.9 .. 100.0 %"), "{text}");
+    assert!(
+        text.contains("Acc 100.00 % of 28 cases, 95 % interval 87.9 .. 100.0 %"),
+        "{text}"
+    );
     assert_eq!(j["bad_rate"].as_f64(), Some(0.0));
     assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
     // Oracle features: about half the correspondences are true (52.8 % on frame 000000); a

@@ -19,7 +19,7 @@ use crate::frontend::{
     wavelet_denoise, CameraCrop, CameraImage, DenseDescriptors, EdgeStats, IndexMap, LaserIds,
     ProjectionStats, ReflectanceMap, WaveletStats, CROP_HEIGHT, CROP_WIDTH,
 };
-use crate::matching::MatchingLayer;
+use crate::matching::{Match, MatchingLayer};
 use crate::ransac::{self, RansacOutcome};
 use crate::{Intrinsics, Pose};
 
@@ -185,7 +185,8 @@ impl Registrar {
     }
 
     /// Samples `d_r` and `d_c` at the edge pixels and runs the matching layer; returns the
-    /// number of matches (also in [`Workspace::matches`]).
+    /// number of matches (also in [`Workspace::matches`], best score first, so that the
+    /// correspondences built from them are in the order PROSAC draws from).
     pub fn match_features(
         &self,
         ws: &mut Workspace<'_>,
@@ -228,6 +229,7 @@ impl Registrar {
             ws.p.match_index,
             ws.p.matches,
         )?;
+        sort_by_score(&mut ws.p.matches[..n]);
         ws.n_matches = n;
         Ok(n)
     }
@@ -311,4 +313,14 @@ impl Registrar {
         let front = self.front_end(ws, sweep, camera)?;
         self.back_end(ws, sweep.points, &front, features, layer)
     }
+}
+/// Best score first; equal scores by reflectance, then camera index, so the order is a function
+/// of the match set alone.
+fn sort_by_score(matches: &mut [Match]) {
+    matches.sort_unstable_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.r.cmp(&b.r))
+            .then(a.c.cmp(&b.c))
+    });
 }
