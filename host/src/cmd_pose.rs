@@ -5,6 +5,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
+
+use crate::cmd_common::SamplingArg;
 use eepnet_core::metrics::RegistrationError;
 use eepnet_core::ransac::{self, RansacConfig};
 use eepnet_host::pnp_scene::{self, PnpSet, SceneSpec};
@@ -29,6 +31,9 @@ pub struct RansacArgs {
     /// RANSAC seed.
     #[arg(long, default_value_t = RansacConfig::PAPER.seed)]
     pub ransac_seed: u64,
+    /// How RANSAC draws its samples (PROSAC follows the file's order, best first).
+    #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
+    pub sampling: SamplingArg,
 }
 
 impl RansacArgs {
@@ -39,6 +44,7 @@ impl RansacArgs {
             max_iterations: self.max_iterations,
             refine: !self.no_refine,
             seed: self.ransac_seed,
+            sampling: self.sampling.sampling(),
             ..RansacConfig::default()
         }
     }
