@@ -58,7 +58,8 @@ impl Default for RansacConfig {
 
 impl RansacConfig {
     /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples drawn
-    /// by PROSAC, at least 8 inliers, LM refinement on.
+    /// by PROSAC with `T_N` equal to the cap (so the last draws are uniform over every
+    /// correspondence), at least 8 inliers, LM refinement on.
     pub const PAPER: Self = Self {
         threshold_px: 6.0,
         confidence: 0.99,
@@ -66,7 +67,9 @@ impl RansacConfig {
         sample_size: 5,
         min_inliers: 8,
         seed: 0x00EE_F0E7,
-        sampling: Sampling::PROSAC,
+        sampling: Sampling::Prosac {
+            growth_samples: 2000,
+        },
         refine: true,
         lm: LmConfig::DEFAULT,
     };

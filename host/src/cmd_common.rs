@@ -102,6 +102,10 @@ pub struct PoseArgs {
     /// How RANSAC draws its samples.
     #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
     pub sampling: SamplingArg,
+    /// PROSAC's T_N: the draws after which its samples are uniform over all correspondences
+    /// (default: the iteration cap).
+    #[arg(long)]
+    pub prosac_growth: Option<u32>,
 }
 
 /// `--sampling`.
@@ -114,10 +118,12 @@ pub enum SamplingArg {
 }
 
 impl SamplingArg {
-    /// The core's rule.
-    pub fn sampling(self) -> Sampling {
+    /// The core's rule, PROSAC with `T_N = growth` draws.
+    pub fn sampling(self, growth: u32) -> Sampling {
         match self {
-            Self::Prosac => Sampling::PROSAC,
+            Self::Prosac => Sampling::Prosac {
+                growth_samples: growth.max(1),
+            },
             Self::Uniform => Sampling::Uniform,
         }
     }
@@ -145,7 +151,8 @@ impl PoseArgs {
         config.ransac.threshold_px = self.threshold_px;
         config.ransac.max_iterations = self.max_iterations;
         config.ransac.sample_size = self.sample_size;
-        config.ransac.sampling = self.sampling.sampling();
+        let growth = self.prosac_growth.unwrap_or(self.max_iterations);
+        config.ransac.sampling = self.sampling.sampling(growth);
         config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
         Ok(())
     }

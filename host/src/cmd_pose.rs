@@ -44,7 +44,7 @@ impl RansacArgs {
             max_iterations: self.max_iterations,
             refine: !self.no_refine,
             seed: self.ransac_seed,
-            sampling: self.sampling.sampling(),
+            sampling: self.sampling.sampling(self.max_iterations),
             ..RansacConfig::default()
         }
     }
