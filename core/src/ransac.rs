@@ -41,8 +41,10 @@ pub struct RansacConfig {
     pub min_inliers: usize,
     /// PRNG seed; the same seed and input give the same result.
     pub seed: u64,
-    /// How minimal samples are drawn. [`Sampling::PROSAC`] expects the correspondences sorted
-    /// best first, as the pipeline hands them over (by match score).
+    /// How minimal samples are drawn. PROSAC expects the correspondences sorted best first, as
+    /// the pipeline hands them over (by match score). Keep its `growth_samples` (`T_N`) at or
+    /// below `max_iterations` when changing the cap, or the low-ranked correspondences are
+    /// never drawn ([`crate::sampler`]).
     pub sampling: Sampling,
     /// Refit and refine on the inliers (true by default).
     pub refine: bool,
