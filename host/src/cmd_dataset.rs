@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::{Config, Registrar};
-use eepnet_host::kitti;
+use eepnet_host::dataset::Dataset;
 use eepnet_host::trainset::{
     build_sample, sample_seed, write_shard, Manifest, Sample, LABEL_RADIUS_PX,
 };
@@ -17,7 +17,8 @@ use rayon::prelude::*;
 /// Arguments of `eepnet dataset`.
 #[derive(Args, Debug)]
 pub struct DatasetArgs {
-    /// Frames in the KITTI object layout (velodyne/, image_2/, calib/): synthetic or real.
+    /// Frames in any layout `eval` reads (KITTI object, odometry or raw, or PCD; detected), with
+    /// their LiDAR-camera calibration: synthetic or real.
     #[arg(long)]
     pub data: PathBuf,
     /// Output directory (created; must not already hold a dataset).
@@ -44,12 +45,13 @@ pub struct DatasetArgs {
 pub fn dataset(a: &DatasetArgs) -> Result<()> {
     ensure!(a.perturbations > 0, "--perturbations must be at least 1");
     ensure!(a.shard_size > 0, "--shard-size must be at least 1");
-    let mut ids = kitti::frame_ids(&a.data)?;
+    let data = Dataset::open(&a.data, a.camera)?;
+    let mut ids = data.frame_ids()?;
     if let Some(m) = a.max_frames {
         ids.truncate(m);
     }
     if ids.is_empty() {
-        bail!("{}: no frames (velodyne/*.bin)", a.data.display());
+        bail!("{}: no frames", a.data.display());
     }
     let manifest_path = a.out.join("manifest.json");
     if manifest_path.exists() {
@@ -100,17 +102,9 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
             .map_init(
                 || HostWorkspace::new(&cfg),
                 |ws, &(fi, id)| -> Result<Vec<Sample>> {
-                    let frame = kitti::load_frame(&a.data, id)?;
+                    let frame = data.load(id)?;
                     let out = (0..a.perturbations)
-                        .map(|k| {
-                            build_sample(
-                                &frame,
-                                a.camera,
-                                sample_seed(a.seed, fi, k),
-                                &registrar,
-                                ws,
-                            )
-                        })
+                        .map(|k| build_sample(&frame, sample_seed(a.seed, fi, k), &registrar, ws))
                         .collect::<Result<Vec<_>>>()?;
                     bar.inc(a.perturbations as u64);
                     Ok(out)

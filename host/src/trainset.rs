@@ -47,7 +47,7 @@ use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::kitti::KittiFrame;
+use crate::dataset::Sample as Frame;
 use crate::npz::{write_npz, NpyArray};
 use crate::register::PerturbedSweep;
 use crate::workspace::HostWorkspace;
@@ -97,16 +97,22 @@ impl Sample {
     }
 }
 
-/// Runs the front end on `frame` under perturbation `seed` and labels the edges.
+/// Runs the front end on `frame` (any layout `dataset::Dataset` reads, its camera chosen there)
+/// under perturbation `seed` and labels the edges. The frame must carry its LiDAR-camera
+/// calibration: the labels come from it.
 pub fn build_sample(
-    frame: &KittiFrame,
-    camera: usize,
+    frame: &Frame,
     seed: u64,
     registrar: &Registrar,
     ws: &mut HostWorkspace,
 ) -> Result<Sample> {
-    let k = frame.calib.intrinsics(camera)?;
-    let calib = frame.calib.velo_to_cam(camera)?;
+    let k = frame.intrinsics;
+    let calib = frame.calib.with_context(|| {
+        format!(
+            "frame {}: no LiDAR-camera calibration, so no ground truth to label a training sample",
+            frame.id
+        )
+    })?;
     let sweep = PerturbedSweep::new(&frame.points, Some(seed));
     let (projected, posed) = (&sweep.projected, &sweep.posed);
     let gt = sweep.ground_truth(&calib);
@@ -116,7 +122,7 @@ pub fn build_sample(
             &mut view,
             &Sweep {
                 points: projected,
-                rings: None,
+                rings: frame.rings.as_deref(),
             },
             &CameraFrame {
                 rgb: &frame.image.data,

@@ -64,6 +64,31 @@ fn register_raw_drive_and_pcd_sweep() {
 }
 
 #[test]
+fn dataset_reads_every_layout_eval_reads() {
+    // A PCD sweep with a ring field: `dataset` used to read only the KITTI object layout.
+    let t = TempDir::new("cli-dataset-pcd");
+    let out = t.join("ds");
+    let o = eepnet(&[
+        "dataset",
+        "--data",
+        shared("pcd_ring").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--perturbations",
+        "2",
+        "--seed",
+        "4",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let samples = m["samples"].as_array().unwrap();
+    assert_eq!(samples.len(), 2);
+    assert!(samples.iter().all(|s| s["frame"] == "calib"), "{m}");
+    assert!(out.join(m["shards"][0].as_str().unwrap()).is_file());
+}
+
+#[test]
 fn eval_over_the_kitti_frames() {
     let t = TempDir::new("cli-eval");
     let json = t.join("eval.json");
