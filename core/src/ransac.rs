@@ -4,8 +4,8 @@
 //!
 //! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) with a
 //! seeded [`Sampler`] (by default PROSAC, which draws first from the best-ranked
-//! correspondences: the caller's order, by match score in the pipeline), solves it with [`epnp::solve`], and counts the correspondences whose
-//! squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
+//! correspondences: the caller's order, by match score in the pipeline), solves it with
+//! [`epnp::solve`], and counts the correspondences whose squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
 //! inlier ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s)` (Hartley and Zisserman
 //! Eq. 4.18), under the cap `max_iterations`. Scoring stops as soon as a hypothesis can no longer
 //! beat the best count. Every new best hypothesis is locally optimised (LO-RANSAC): refitted by

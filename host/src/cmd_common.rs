@@ -122,7 +122,7 @@ impl SamplingArg {
     pub fn sampling(self, growth: u32) -> Sampling {
         match self {
             Self::Prosac => Sampling::Prosac {
-                growth_samples: growth.max(1),
+                growth_samples: growth,
             },
             Self::Uniform => Sampling::Uniform,
         }
@@ -140,6 +140,9 @@ impl PoseArgs {
         }
         if self.max_iterations == 0 {
             bail!("--max-iterations must be at least 1");
+        }
+        if self.prosac_growth == Some(0) {
+            bail!("--prosac-growth must be at least 1");
         }
         if !(4..=eepnet_core::ransac::MAX_SAMPLE).contains(&self.sample_size) {
             bail!(

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
+use eepnet_core::sampler::Sampling;
 use eepnet_host::dataset::Dataset;
 use eepnet_host::eval::{evaluate, EvalOptions, Latency, Summary};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -195,7 +196,11 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
                 "threshold_px": config.ransac.threshold_px,
                 "max_iterations": config.ransac.max_iterations,
                 "sample_size": config.ransac.sample_size,
-                "sampling": format!("{:?}", config.ransac.sampling),
+                "sampling": match config.ransac.sampling {
+                    Sampling::Uniform => json!({"kind": "uniform"}),
+                    Sampling::Prosac { growth_samples } =>
+                        json!({"kind": "prosac", "growth_samples": growth_samples}),
+                },
                 "min_inliers": config.ransac.min_inliers,
             },
             "data": a.data.display().to_string(),

@@ -5,13 +5,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
-
-use crate::cmd_common::SamplingArg;
 use eepnet_core::metrics::RegistrationError;
 use eepnet_core::ransac::{self, RansacConfig};
 use eepnet_host::pnp_scene::{self, PnpSet, SceneSpec};
 use eepnet_host::report;
 use serde_json::json;
+
+use crate::cmd_common::SamplingArg;
 
 /// RANSAC settings shared by the pose subcommands.
 #[derive(Args, Debug, Clone)]

@@ -203,7 +203,7 @@ impl Summary {
             frames,
             perturbations,
             seed,
-            acc: share(&CaseResult::accurate),
+            acc: accurate as f64 / n,
             acc_ci95: wilson_interval(accurate, cases.len(), 1.959_964),
             bad_rate: share(&CaseResult::bad),
             failed_rate: share(&|c| !c.ok),
@@ -325,25 +325,25 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn wilson_interval_matches_published_values() {
         // Newcombe (1998), Table I: 81 of 263 -> 0.2553 .. 0.3662; 0 of 10 -> 0 .. 0.2775.
-        let (lo, hi) = super::wilson_interval(81, 263, 1.959_964);
+        let (lo, hi) = wilson_interval(81, 263, 1.959_964);
         assert!(
             (lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4,
             "{lo} {hi}"
         );
-        let (lo, hi) = super::wilson_interval(0, 10, 1.959_964);
+        let (lo, hi) = wilson_interval(0, 10, 1.959_964);
         assert!(lo == 0.0 && (hi - 0.2775).abs() < 5e-4, "{hi}");
-        let (lo, hi) = super::wilson_interval(10, 10, 1.959_964);
+        let (lo, hi) = wilson_interval(10, 10, 1.959_964);
         assert!(
             (lo - 0.7225).abs() < 5e-4 && (hi - 1.0).abs() < 1e-12,
             "{lo} {hi}"
         );
-        assert_eq!(super::wilson_interval(0, 0, 1.96), (0.0, 1.0));
+        assert_eq!(wilson_interval(0, 0, 1.96), (0.0, 1.0));
     }
-
-    use super::*;
 
     fn case(ok: bool, rre: f64, rte: f64) -> CaseResult {
         CaseResult {

@@ -124,6 +124,11 @@ fn eval_over_the_kitti_frames() {
         "{text}"
     );
     assert_eq!(j["bad_rate"].as_f64(), Some(0.0));
+    // The defaults: PROSAC with T_N equal to the 2000-iteration cap.
+    let r = &j["ransac"];
+    assert_eq!(r["max_iterations"].as_u64(), Some(2000), "{r}");
+    assert_eq!(r["sampling"]["kind"], "prosac", "{r}");
+    assert_eq!(r["sampling"]["growth_samples"].as_u64(), Some(2000), "{r}");
     assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
     // Oracle features: about half the correspondences are true (52.8 % on frame 000000); a
     // broken ground truth or count would give 0.

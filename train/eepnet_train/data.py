@@ -8,7 +8,7 @@ the subset. Two ways to subsample (`Shards.item(..., sampling=)`):
 - `natural`: both sides drawn uniformly, so the share of true pairs and of distractors (LiDAR edges
   outside the camera's view, most of the 3000) is the one `eepnet register` meets (about 4 %).
 
-With `augment=True` an item is also changed in ways that keep every label true ([`augment`]): the
+With `augment=True` an item is also changed in ways that keep every label true (`augmented`): the
 reflectance map is rolled by a random number of columns (a yaw rotation of the sweep by a multiple
 of 360/W degrees, which the paper's protocol draws anyway), and both inputs get a random gain (and
 the camera a gamma), as another sensor or exposure would give.

@@ -314,6 +314,7 @@ impl Registrar {
         self.back_end(ws, sweep.points, &front, features, layer)
     }
 }
+
 /// Best score first; equal scores by reflectance, then camera index, so the order is a function
 /// of the match set alone.
 fn sort_by_score(matches: &mut [Match]) {
