@@ -7,7 +7,9 @@ The file holds the feature extractor at fixed shapes: inputs `camera` 1x1x160x51
 `reflectance` 1x1x64x1024 (the core's crop and map, 0..255), outputs `desc_camera` 1x64x40x128
 and `desc_reflectance` 1x64x16x256 (stride 4, L2-normalised). The matching layer's weights, in
 the core's layout (`eepnet_core::matching::weights_len`), are the float initializer
-`eepnet.matching_weights`; metadata keys `eepnet.*` give the config, stride and dim. The export
+`eepnet.matching_weights`; the view head's `C + 1` weights (`w`, then `b`;
+`eepnet_core::frontend::window`) are `eepnet.view_weights`; metadata keys `eepnet.*` give the
+config, stride and dim. The export
 is checked against onnxruntime (max |diff| < 1e-4) before it is written.
 """
 from __future__ import annotations
@@ -23,9 +25,10 @@ import torch
 from onnx import numpy_helper
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer  # noqa: E402
+from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, ViewHead  # noqa: E402
 
 WEIGHTS = "eepnet.matching_weights"
+VIEW_WEIGHTS = "eepnet.view_weights"
 
 
 def load(ckpt: str):
@@ -35,6 +38,12 @@ def load(ckpt: str):
     matcher = MatchingLayer(cfg.dim)
     net.load_state_dict({k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")})
     matcher.load_state_dict({k[8:]: v for k, v in ck["model"].items() if k.startswith("matcher.")})
+    view_sd = {k[5:]: v for k, v in ck["model"].items() if k.startswith("view.")}
+    view = None
+    if view_sd:
+        view = ViewHead(cfg.dim)
+        view.load_state_dict(view_sd)
+    matcher.view = view
     return ck, net.eval(), matcher.eval()
 
 
@@ -49,6 +58,10 @@ def export(net: FeatureNet, matcher: MatchingLayer, out: pathlib.Path, meta: dic
     m = onnx.load(str(tmp))
     w = matcher.flat_weights().numpy().astype(np.float32)
     m.graph.initializer.append(numpy_helper.from_array(w, WEIGHTS))
+    view = getattr(matcher, "view", None)
+    if view is not None:
+        vw = view.flat_weights().numpy().astype(np.float32)
+        m.graph.initializer.append(numpy_helper.from_array(vw, VIEW_WEIGHTS))
     for k, v in meta.items():
         p = m.metadata_props.add()
         p.key, p.value = f"eepnet.{k}", str(v)

@@ -9,6 +9,7 @@ use eepnet_core::pipeline::Config;
 use eepnet_core::sampler::Sampling;
 use eepnet_host::network::{default_model_path, Network};
 use eepnet_host::register::FeatureSource;
+use eepnet_host::register::WindowMode;
 use std::sync::Arc;
 
 /// Where descriptors come from.
@@ -85,6 +86,52 @@ impl std::fmt::Display for NoPose {
 }
 
 impl std::error::Error for NoPose {}
+
+/// Window-stage settings shared by `register`, `eval` and `demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WindowArgs {
+    /// Spend the LiDAR edge pixels inside the azimuth window the camera sees: `model` (the
+    /// network's view head; the whole map when unsure), `oracle` (the true window, a check) or
+    /// `off` (the whole map, as the paper).
+    #[arg(long, value_enum, default_value_t = WindowMode::Off)]
+    pub window: WindowMode,
+    /// Columns of the window (of the map's 1024).
+    #[arg(long, default_value_t = Config::KITTI.window.width)]
+    pub window_width: usize,
+    /// Most LiDAR edge pixels selected inside the window.
+    #[arg(long, default_value_t = Config::KITTI.window.max_edges)]
+    pub window_edges: usize,
+    /// Least view-head confidence (share of the view mass inside the window) to use it.
+    #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
+    pub window_min_confidence: f32,
+}
+
+impl WindowArgs {
+    /// Writes these settings into `config`; refuses values the window stage cannot use.
+    pub fn apply(&self, config: &mut Config) -> Result<()> {
+        let w = config.projection.width;
+        if self.window_width == 0 || self.window_width > w {
+            bail!(
+                "--window-width must be 1 to {w} columns, not {}",
+                self.window_width
+            );
+        }
+        let n = config.max_reflectance_edges();
+        if self.window_edges == 0 || self.window_edges > n {
+            bail!("--window-edges must be 1 to {n}, not {}", self.window_edges);
+        }
+        if !(0.0..=1.0).contains(&self.window_min_confidence) {
+            bail!(
+                "--window-min-confidence must be in [0, 1], not {}",
+                self.window_min_confidence
+            );
+        }
+        config.window.width = self.window_width;
+        config.window.max_edges = self.window_edges;
+        config.window.min_confidence = self.window_min_confidence;
+        Ok(())
+    }
+}
 
 /// Pose-stage settings shared by `register` and `eval`.
 #[derive(clap::Args, Debug, Clone)]

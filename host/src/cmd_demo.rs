@@ -16,7 +16,7 @@ use eepnet_host::synth::{render_frame, SynthOptions};
 use eepnet_host::workspace::HostWorkspace;
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features, NoPose};
+use crate::cmd_common::{feature_source, Features, NoPose, WindowArgs};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
@@ -46,6 +46,8 @@ pub struct DemoArgs {
     /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
     #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
+    #[command(flatten)]
+    pub window: WindowArgs,
     /// Directory for the picture.
     #[arg(long, default_value = ".")]
     pub out: PathBuf,
@@ -89,9 +91,13 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     for w in &sample.warnings {
         eprintln!("warning: {w}");
     }
-    let config = Config::KITTI;
+    let mut config = Config::KITTI;
+    a.window.apply(&mut config)?;
     let mut ws = HostWorkspace::new(&config);
-    let opts = RunOptions::perturbed(features, a.perturb_seed);
+    let opts = RunOptions {
+        window: a.window.window,
+        ..RunOptions::perturbed(features, a.perturb_seed)
+    };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
     print(&what, a, &sample, &o);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

@@ -13,7 +13,7 @@ use eepnet_host::eval::{evaluate, EvalOptions, Latency, Summary};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features, PoseArgs};
+use crate::cmd_common::{feature_source, Features, PoseArgs, WindowArgs};
 
 /// Arguments of `eepnet eval`.
 #[derive(Args, Debug)]
@@ -36,6 +36,8 @@ pub struct EvalArgs {
     /// Colour camera: 2 (left, P2) or 3 (right, P3).
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
+    #[command(flatten)]
+    pub window: WindowArgs,
     /// Only the first N frames (in id order).
     #[arg(long)]
     pub frames: Option<usize>,
@@ -99,10 +101,12 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     }
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
+    a.window.apply(&mut config)?;
     let opts = EvalOptions {
         perturbations: a.perturbations,
         seed: a.seed,
         features,
+        window: a.window.window,
     };
     let total = (ids.len() * a.perturbations) as u64;
     println!(
@@ -163,11 +167,23 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         s.true_correspondences_mean,
         100.0 * s.true_share
     );
+    if let Some(w) = &s.window {
+        println!(
+            "window ({:?}) in {} cases: used in {:.1} %; median {:.0} columns from the true window, within 32 columns in {:.1} % ({:.1} % of the used)",
+            a.window.window,
+            w.cases,
+            100.0 * w.used,
+            w.error_columns_median,
+            100.0 * w.within_32,
+            100.0 * w.used_within_32
+        );
+    }
     println!("latency per stage (ms)   median       p99");
     let l = &s.latency_ms;
     for (n, x) in [
         ("front end", &l.front_end),
         ("features", &l.features),
+        ("window", &l.window),
         ("matching", &l.matching),
         ("correspondences", &l.correspondences),
         ("pose", &l.pose),
@@ -190,6 +206,9 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             "correspondences_mean": s.correspondences_mean,
             "true_correspondences_mean": s.true_correspondences_mean,
             "true_share": s.true_share,
+            "window": {"mode": a.window.window, "width": config.window.width,
+                       "max_edges": config.window.max_edges,
+                       "min_confidence": config.window.min_confidence, "summary": s.window},
             "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
             "seed": s.seed, "camera": a.camera, "features": a.features.name(),
             "ransac": {

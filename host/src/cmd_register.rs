@@ -15,7 +15,7 @@ use eepnet_host::workspace::HostWorkspace;
 use eepnet_host::{picture, report};
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features, NoPose, PoseArgs};
+use crate::cmd_common::{feature_source, Features, NoPose, PoseArgs, WindowArgs};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -49,6 +49,8 @@ pub struct RegisterArgs {
     pub corrupt_matches: Option<f64>,
     #[command(flatten)]
     pub pose: PoseArgs,
+    #[command(flatten)]
+    pub window: WindowArgs,
     /// Write the registration figure (input, estimate, ground truth on the image) to this PNG.
     #[arg(long)]
     pub picture: Option<PathBuf>,
@@ -93,6 +95,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     }
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
+    a.window.apply(&mut config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         camera: a.camera,
@@ -101,6 +104,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             .corrupt_matches
             .map(|c| (c, a.perturb_seed.unwrap_or(0) ^ 0xC0)),
         features,
+        window: a.window.window,
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
     print_human(a, &sample, &o);

@@ -19,7 +19,9 @@ use eepnet_core::pipeline::Config;
 use rayon::prelude::*;
 
 use crate::dataset::Dataset;
-use crate::register::{run_sample, FeatureSource, RunOptions, StageTimings};
+use crate::register::{
+    run_sample, FeatureSource, RunOptions, StageTimings, WindowMode, WindowReport,
+};
 use crate::workspace::HostWorkspace;
 
 /// One frame under one perturbation.
@@ -48,6 +50,8 @@ pub struct CaseResult {
     /// Of those, the ones within the RANSAC threshold of the ground truth (a diagnostic of the
     /// features: the inliers a perfect RANSAC would find).
     pub true_correspondences: usize,
+    /// The window stage, when it ran.
+    pub window: Option<WindowReport>,
     /// Per-stage milliseconds.
     pub timings_ms: StageTimings,
 }
@@ -133,6 +137,8 @@ pub struct StageLatency {
     pub front_end: Latency,
     /// Features (oracle or CNN).
     pub features: Latency,
+    /// The window stage (0 when off).
+    pub window: Latency,
     /// Matching.
     pub matching: Latency,
     /// Correspondences.
@@ -179,8 +185,49 @@ pub struct Summary {
     pub true_correspondences_mean: f64,
     /// Share of all correspondences that are true.
     pub true_share: f64,
+    /// The window stage over the cases, when it ran.
+    pub window: Option<WindowSummary>,
     /// Per-stage latency.
     pub latency_ms: StageLatency,
+}
+
+/// How the window stage did over the cases where it ran.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct WindowSummary {
+    /// Cases where it ran.
+    pub cases: usize,
+    /// Share of them where its confidence let it select the edges inside the window.
+    pub used: f64,
+    /// Median columns between its centre and the true window's.
+    pub error_columns_median: f64,
+    /// Share of cases (ground truth known) within 32 columns (11 deg) of the true centre.
+    pub within_32: f64,
+    /// Share of the used ones within 32 columns.
+    pub used_within_32: f64,
+}
+
+impl WindowSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let w: Vec<&WindowReport> = cases.iter().filter_map(|c| c.window.as_ref()).collect();
+        if w.is_empty() {
+            return None;
+        }
+        let errs: Vec<f64> = w
+            .iter()
+            .filter_map(|r| r.error_columns)
+            .map(f64::from)
+            .collect();
+        let near = |r: &&&WindowReport| r.error_columns.is_some_and(|e| e <= 32.0);
+        let used: Vec<&&WindowReport> = w.iter().filter(|r| r.used).collect();
+        let frac = |k: usize, n: usize| k as f64 / n.max(1) as f64;
+        Some(Self {
+            cases: w.len(),
+            used: frac(used.len(), w.len()),
+            error_columns_median: Latency::of(&errs).median,
+            within_32: frac(w.iter().filter(near).count(), errs.len()),
+            used_within_32: frac(used.iter().map(|r| *r).filter(near).count(), used.len()),
+        })
+    }
 }
 
 impl Summary {
@@ -215,9 +262,11 @@ impl Summary {
             correspondences_mean: corr as f64 / n,
             true_correspondences_mean: good as f64 / n,
             true_share: good as f64 / corr.max(1) as f64,
+            window: WindowSummary::of(cases),
             latency_ms: StageLatency {
                 front_end: lat(&|t| t.front_end),
                 features: lat(&|t| t.features),
+                window: lat(&|t| t.window),
                 matching: lat(&|t| t.matching),
                 correspondences: lat(&|t| t.correspondences),
                 pose: lat(&|t| t.pose),
@@ -251,6 +300,8 @@ pub struct EvalOptions {
     pub seed: u64,
     /// Descriptor source.
     pub features: FeatureSource,
+    /// The window stage.
+    pub window: WindowMode,
 }
 
 /// Runs every frame in `ids` of `data` under `opts`, frames in parallel on rayon's pool (one
@@ -286,6 +337,7 @@ pub fn evaluate(
                         let seed = opts.seed.wrapping_add(k * f as u64 + j);
                         let run = RunOptions {
                             camera: data.camera,
+                            window: opts.window,
                             ..RunOptions::perturbed(opts.features.clone(), seed)
                         };
                         let o = run_sample(&sample, config, ws, &run)
@@ -313,6 +365,7 @@ pub fn evaluate(
                             matches: o.matches,
                             correspondences: o.correspondences,
                             true_correspondences: o.true_correspondences.unwrap_or(0),
+                            window: o.window,
                             timings_ms: o.timings_ms,
                         })
                     })
@@ -358,6 +411,7 @@ mod tests {
             matches: 0,
             correspondences: 0,
             true_correspondences: 0,
+            window: None,
             timings_ms: StageTimings::default(),
         }
     }

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, ensure, Context, Result};
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{ViewHead, CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::weights_len;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::pb::ModelProto;
@@ -23,6 +23,11 @@ use tract_onnx::prelude::*;
 
 /// Name of the initializer that carries the matching layer's weights.
 pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
+
+/// Name of the optional initializer with the view head's `C + 1` weights
+/// (`eepnet_core::frontend::ViewHead`); models without it can still run the window stage on the
+/// matching layer's reflectance matchability (`w_zr`, `b_zr`).
+pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
 
 /// The shipped model, relative to the workspace root.
 pub const DEFAULT_MODEL: &str = "models/eepnet-micro.onnx";
@@ -45,6 +50,7 @@ type Plan = Arc<TypedRunnableModel>;
 pub struct Network {
     plan: Plan,
     weights: Vec<f32>,
+    view: Option<Vec<f32>>,
     dim: usize,
     /// Input pixels per feature cell.
     pub stride: usize,
@@ -71,17 +77,18 @@ pub struct DenseMaps {
 }
 
 fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
+    float_initializer(proto, WEIGHTS_INITIALIZER)?
+        .with_context(|| format!("no initializer {WEIGHTS_INITIALIZER} (matching weights)"))
+}
+
+/// The float initializer `name`, `None` when the file has none of that name.
+fn float_initializer(proto: &ModelProto, name: &str) -> Result<Option<Vec<f32>>> {
     let graph = proto.graph.as_ref().context("no graph")?;
-    let t = graph
-        .initializer
-        .iter()
-        .find(|t| t.name == WEIGHTS_INITIALIZER)
-        .with_context(|| format!("no initializer {WEIGHTS_INITIALIZER} (matching weights)"))?;
+    let Some(t) = graph.initializer.iter().find(|t| t.name == name) else {
+        return Ok(None);
+    };
     let w: Vec<f32> = if !t.raw_data.is_empty() {
-        ensure!(
-            t.raw_data.len() % 4 == 0,
-            "{WEIGHTS_INITIALIZER}: bad length"
-        );
+        ensure!(t.raw_data.len() % 4 == 0, "{name}: bad length");
         t.raw_data
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
@@ -91,9 +98,9 @@ fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
     };
     ensure!(
         w.iter().all(|v| v.is_finite()),
-        "{WEIGHTS_INITIALIZER} holds non-finite values"
+        "{name} holds non-finite values"
     );
-    Ok(w)
+    Ok(Some(w))
 }
 
 fn metadata(proto: &ModelProto, key: &str) -> Option<String> {
@@ -115,6 +122,7 @@ impl Network {
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
         let weights = matching_weights(&proto).with_context(ctx)?;
+        let view = float_initializer(&proto, VIEW_INITIALIZER).with_context(ctx)?;
         let stride: usize = metadata(&proto, "eepnet.stride")
             .and_then(|s| s.parse().ok())
             .unwrap_or(4);
@@ -145,6 +153,7 @@ impl Network {
         let mut net = Self {
             plan: model,
             weights,
+            view,
             dim: 0,
             stride,
             config,
@@ -180,6 +189,16 @@ impl Network {
             net.dim,
             weights_len(net.dim)
         );
+        if let Some(v) = &net.view {
+            ensure!(
+                v.len() == ViewHead::weights_len(net.dim),
+                "{}: {VIEW_INITIALIZER} has {} values, a {}-d view head needs {}",
+                path.display(),
+                v.len(),
+                net.dim,
+                ViewHead::weights_len(net.dim)
+            );
+        }
         Ok(net)
     }
 
@@ -207,6 +226,19 @@ impl Network {
     /// The matching layer's weights, core layout.
     pub fn matching_weights(&self) -> &[f32] {
         &self.weights
+    }
+
+    /// The view head's `C + 1` weights: the file's [`VIEW_INITIALIZER`], or else the matching
+    /// layer's reflectance matchability (`w_zr`, `b_zr`: "has a partner", which implies "in
+    /// view"). The second field says which.
+    pub fn view_weights(&self) -> (&[f32], bool) {
+        match &self.view {
+            Some(v) => (v, true),
+            None => {
+                let c = self.dim;
+                (&self.weights[c * c + c..][..c + 1], false)
+            }
+        }
     }
 
     /// The file this came from.

@@ -42,7 +42,7 @@ use eepnet_core::Pose;
 
 use crate::kitti;
 use crate::oracle::{oracle_features, oracle_weights, OracleScene};
-use crate::register::{run_frame, FeatureSource, PerturbedSweep, RunOptions};
+use crate::register::{run_frame, FeatureSource, PerturbedSweep, RunOptions, WindowMode};
 use crate::workspace::HostWorkspace;
 
 /// The file's first 8 bytes.
@@ -93,6 +93,7 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
         perturb_seed,
         corrupt: None,
         features: FeatureSource::Oracle,
+        window: WindowMode::Off,
     };
     let host = run_frame(&frame, &config, &mut ws, &opts)?;
 

@@ -4,7 +4,11 @@
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{
+    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
+    Perturbation, ViewHead, CROP_HEIGHT, CROP_WIDTH,
+};
+use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::metrics::RegistrationError;
 use eepnet_core::pipeline::{
@@ -13,6 +17,7 @@ use eepnet_core::pipeline::{
 use eepnet_core::ransac::RansacOutcome;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
+use nalgebra::Vector3;
 
 use crate::dataset::Sample;
 use crate::kitti::KittiFrame;
@@ -43,18 +48,58 @@ pub struct RunOptions {
     pub corrupt: Option<(f64, u64)>,
     /// The features.
     pub features: FeatureSource,
+    /// Whether and how the LiDAR edge pixels are spent inside the azimuth window the camera
+    /// sees (`eepnet_core::frontend::window`).
+    pub window: WindowMode,
 }
 
 impl RunOptions {
-    /// The paper's protocol on camera 2: the perturbation drawn from `seed`, no corruption.
+    /// The paper's protocol on camera 2: the perturbation drawn from `seed`, no corruption, no
+    /// window.
     pub fn perturbed(features: FeatureSource, seed: u64) -> Self {
         Self {
             camera: 2,
             perturb_seed: Some(seed),
             corrupt: None,
             features,
+            window: WindowMode::Off,
         }
     }
+}
+
+/// The window stage of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WindowMode {
+    /// The whole map, as the paper.
+    #[default]
+    Off,
+    /// The window the network's view head picks; the whole map when its confidence is below
+    /// `Config::window.min_confidence`.
+    Model,
+    /// The true window from the ground truth (a ceiling for the learned one; a check, not the
+    /// product).
+    Oracle,
+}
+
+/// What the window stage did in a frame.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct WindowReport {
+    /// The mode asked for.
+    pub mode: WindowMode,
+    /// Whether the edges were selected inside the window (false: low confidence, whole map).
+    pub used: bool,
+    /// First column and width of the window.
+    pub start: usize,
+    /// Columns.
+    pub width: usize,
+    /// The view head's confidence (1 for the oracle).
+    pub confidence: f32,
+    /// Columns between the window's centre and the oracle window's, when the ground truth is
+    /// known.
+    pub error_columns: Option<f32>,
+    /// LiDAR edge pixels selected for matching.
+    pub edges: usize,
 }
 
 /// Milliseconds per stage.
@@ -64,6 +109,8 @@ pub struct StageTimings {
     pub front_end: f64,
     /// Producing the dense features (the oracle here; the CNN later).
     pub features: f64,
+    /// The window stage (view head, window, edge selection inside it); 0 when off.
+    pub window: f64,
     /// Descriptor sampling and the matching layer.
     pub matching: f64,
     /// Matches to 3D-2D correspondences.
@@ -98,6 +145,8 @@ pub struct FrameOutcome {
     pub result: std::result::Result<RansacOutcome, RegisterError>,
     /// Errors against `gt` when a pose came out.
     pub error: Option<RegistrationError>,
+    /// The window stage, when it ran.
+    pub window: Option<WindowReport>,
     /// Per-stage timings.
     pub timings_ms: StageTimings,
 }
@@ -222,6 +271,7 @@ pub fn run_sample(
         true_correspondences: None,
         result: Err(RegisterError::InvalidConfig),
         error: None,
+        window: None,
         timings_ms: StageTimings::default(),
     };
     let t_all = Instant::now();
@@ -317,6 +367,41 @@ fn run_stages(
         )?,
     };
     let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
+    if opts.window != WindowMode::Off {
+        let t = Instant::now();
+        let oracle = out.gt.and_then(|gt| {
+            let edges = ws.reflectance_edges();
+            oracle_window(edges, ws.index_map(), posed, &gt, k, &front.crop, &cfg)
+        });
+        let chosen = match (&opts.window, &opts.features) {
+            (WindowMode::Oracle, _) => oracle.map(|w| (w, 1.0)),
+            (WindowMode::Model, FeatureSource::Model(net)) => {
+                let head = ViewHead::new(c, net.view_weights().0)?;
+                let est = registrar.estimate_window(&mut ws, &features.reflectance, &head)?;
+                Some((est.window, est.confidence))
+            }
+            // Oracle features have no view head: their window is the true one.
+            (WindowMode::Model, FeatureSource::Oracle) => oracle.map(|w| (w, 1.0)),
+            (WindowMode::Off, _) => None,
+        };
+        if let Some((window, confidence)) = chosen {
+            let used = confidence >= cfg.window.min_confidence;
+            if used {
+                registrar.select_window_edges(&mut ws, &window)?;
+            }
+            out.window = Some(WindowReport {
+                mode: opts.window,
+                used,
+                start: window.start,
+                width: window.width,
+                confidence,
+                error_columns: oracle
+                    .map(|o| column_distance(o.centre(), window.centre(), cfg.projection.width)),
+                edges: ws.reflectance_edges().len(),
+            });
+        }
+        out.timings_ms.window = ms(t);
+    }
     let t = Instant::now();
     out.matches = registrar.match_features(&mut ws, &features, &layer)?;
     out.timings_ms.matching = ms(t);
@@ -339,6 +424,46 @@ fn run_stages(
     let r = registrar.estimate_pose(&mut ws, k);
     out.timings_ms.pose = ms(t);
     r
+}
+
+/// The true window: `Config::window.width` columns centred on the circular mean column of the
+/// LiDAR edge pixels whose points (as posed) project into the crop under `gt`; `None` when none
+/// does.
+pub fn oracle_window(
+    edges: &[EdgePixel],
+    index: &[u32],
+    posed: &[[f32; 4]],
+    gt: &Pose,
+    k: &Intrinsics,
+    crop: &CameraCrop,
+    cfg: &Config,
+) -> Option<AzimuthWindow> {
+    let w = cfg.projection.width;
+    let seen = edges.iter().filter(|e| {
+        let i = index[usize::from(e.v) * w + usize::from(e.u)];
+        let Some(p) = posed.get(i as usize) else {
+            return false;
+        };
+        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let c = gt.transform(&x);
+        match k.project(&c) {
+            Some(full) if c.z > MIN_DEPTH_M => {
+                let [u, v] = crop.from_full(full);
+                (-0.5..crop.width as f64 - 0.5).contains(&u)
+                    && (-0.5..crop.height as f64 - 0.5).contains(&v)
+            }
+            _ => false,
+        }
+    });
+    let centre = circular_mean_column(seen.map(|e| usize::from(e.u)), w)?;
+    centred_on(centre, cfg.window.width, w).ok()
+}
+
+/// Circular distance between two columns of a `w`-column map.
+fn column_distance(a: f32, b: f32, w: usize) -> f32 {
+    let w = w as f32;
+    let d = (a - b).abs() % w;
+    d.min(w - d)
 }
 
 /// Replaces the pixel of a `share` of the correspondences by a uniform random pixel.

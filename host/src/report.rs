@@ -47,6 +47,23 @@ pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
             f.edges_c.selected
         );
     }
+    if let Some(w) = &o.window {
+        let err = w.error_columns.map_or(String::new(), |e| {
+            format!(", {e:.0} columns from the true window")
+        });
+        println!(
+            "window ({:?}): columns {}..{} of the map, confidence {:.2}{err}: {}",
+            w.mode,
+            w.start,
+            w.start + w.width,
+            w.confidence,
+            if w.used {
+                format!("{} LiDAR edge pixels inside it", w.edges)
+            } else {
+                "below the threshold, the whole map is matched".into()
+            }
+        );
+    }
     match o.true_correspondences {
         Some(t) => println!(
             "{} matches, {} correspondences, {t} of them true (within the RANSAC threshold of the ground truth)",
@@ -84,8 +101,8 @@ pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
     }
     let t = &o.timings_ms;
     println!(
-        "ms: front end {:.1}, CNN {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
-        t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
+        "ms: front end {:.1}, CNN {:.1}, window {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
+        t.front_end, t.features, t.window, t.matching, t.correspondences, t.pose, t.total
     );
 }
 
@@ -112,6 +129,7 @@ pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
     put("matches", json!(o.matches));
     put("correspondences", json!(o.correspondences));
     put("true_correspondences", json!(o.true_correspondences));
+    put("window", json!(o.window));
     put("pose", json!(r.map(|r| r.pose.to_row_major_4x4())));
     put("gt_pose", json!(o.gt.map(|g| g.to_row_major_4x4())));
     put("timings_ms", json!(o.timings_ms));

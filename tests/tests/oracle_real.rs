@@ -13,7 +13,7 @@ use std::path::PathBuf;
 
 use eepnet_core::pipeline::Config;
 use eepnet_host::kitti::{frame_ids, load_frame, KittiFrame};
-use eepnet_host::register::{run_frame, FeatureSource, RunOptions};
+use eepnet_host::register::{run_frame, FeatureSource, RunOptions, WindowMode};
 use eepnet_host::workspace::HostWorkspace;
 
 fn data_dir() -> PathBuf {
@@ -43,6 +43,7 @@ fn sweep(frames: &[KittiFrame], corrupt: Option<f64>) -> Vec<Option<(f64, f64)>>
                                 perturb_seed: Some(seed),
                                 corrupt: corrupt.map(|c| (c, seed ^ 0xC0)),
                                 features: FeatureSource::Oracle,
+                                window: WindowMode::Off,
                             };
                             let o = run_frame(&frames[f], &config, &mut ws, &opts).unwrap();
                             o.error.map(|e| (e.rre_deg, e.rte_m))

@@ -30,6 +30,27 @@ def masked_log_assignment(layer: MatchingLayer, d_r, d_c, mask_r, mask_c):
     return logp, z_r, z_c
 
 
+def view_loss(view_logits, batch) -> torch.Tensor:
+    """BCE of the view head against "the point lies in the crop" over the view set."""
+    m = batch["mask_v"]
+    bce = F.binary_cross_entropy_with_logits(view_logits, batch["view"], reduction="none")
+    return bce[m].mean() if m.any() else view_logits.sum() * 0
+
+
+@torch.no_grad()
+def true_partner_ranks(layer: MatchingLayer, d_r, d_c, batch) -> torch.Tensor:
+    """Rank (0 = best) of each labelled LiDAR edge's true camera partner among the sample's
+    camera edges by the matching layer's score `S` (the leading indicator of the issue)."""
+    mask_r, mask_c, labels = batch["mask_r"], batch["mask_c"], batch["labels"]
+    s = layer.dim ** 0.25
+    sim = (layer.proj_r(d_r) / s) @ (layer.proj_c(d_c) / s).transpose(1, 2)
+    sim = sim.masked_fill(~mask_c[:, None, :], -1e9)
+    pos = (labels >= 0) & mask_r
+    b_idx, r_idx = torch.nonzero(pos, as_tuple=True)
+    true = sim[b_idx, r_idx, labels[pos]]
+    return (sim[b_idx, r_idx] > true[:, None]).sum(dim=1)
+
+
 def losses(layer: MatchingLayer, d_r, d_c, batch) -> dict[str, torch.Tensor]:
     """Loss terms and match statistics of one batch."""
     mask_r, mask_c, labels = batch["mask_r"], batch["mask_c"], batch["labels"]

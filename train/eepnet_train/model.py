@@ -11,6 +11,19 @@ without an Expand feeding a convolution (tract 0.23.10 fails on that in `into_op
 
 Inputs are the core's outputs as stored in the shards: the camera crop (1 x 160 x 512) and the
 reflectance map (1 x 64 x 1024), both 0..255; the network divides by 255 itself.
+
+Two families of branch:
+- `Branch` (configs `paper`, `small`, `tiny`, `micro`): a ResNet encoder and U-Net decoder from
+  scratch, as the paper.
+- `AlikeBranch` (configs `alike-t`, `alike-s`, `alike-n`): the encoder of ALIKE (Zhao et al.
+  2022; `../shared/pretrained/README.md` has the architecture facts), which can start from
+  ALIKE's weights trained on real photographs (`load_alike`). Its four scales are brought to
+  stride 4 (average pooling of the two fine ones, bilinear upsampling of the coarse ones) and
+  projected by ALIKE's own descriptor head. The fusion with the other branch's global vector is
+  a residual on that descriptor (`ResidualFusionHead`, its last layer zero at the start), so an
+  untrained head leaves the pretrained descriptor as it is. Each input is first standardised
+  over its own pixels (`standardise`): a gain or contrast change of a sensor or exposure, or the
+  synthetic camera's lower contrast, does not reach the features.
 """
 from __future__ import annotations
 
@@ -40,7 +53,15 @@ CONFIGS = {
     "small": NetConfig("small", (2, 2, 2, 2), (32, 64, 128, 256), 32, 128, 48),
     "tiny": NetConfig("tiny", (1, 1, 1, 1), (24, 48, 96, 192), 24, 96, 32),
     "micro": NetConfig("micro", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24),
+    # ALIKE's widths per scale (c1..c4) and descriptor width; `dim` is the core's C = 64 for all.
+    "alike-t": NetConfig("alike-t", (1, 1, 1, 1), (8, 16, 32, 64), 0, 64, 64),
+    "alike-s": NetConfig("alike-s", (1, 1, 1, 1), (8, 16, 48, 96), 0, 64, 96),
+    "alike-n": NetConfig("alike-n", (1, 1, 1, 1), (16, 32, 64, 128), 0, 64, 128),
 }
+
+
+def is_alike(cfg: NetConfig) -> bool:
+    return cfg.name.startswith("alike")
 
 
 class BasicBlock(nn.Module):
@@ -124,6 +145,123 @@ class FusionHead(nn.Module):
         return y / torch.sqrt((y * y).sum(dim=1, keepdim=True) + 1e-12)
 
 
+def standardise(x: torch.Tensor) -> torch.Tensor:
+    """Per image: `0.45 + 0.25 (x - mean) / std`, ALIKE's input range (0..1 photographs)."""
+    m = x.mean(dim=(2, 3), keepdim=True)
+    v = ((x - m) * (x - m)).mean(dim=(2, 3), keepdim=True)
+    return 0.45 + 0.25 * (x - m) / torch.sqrt(v + 1e-6)
+
+
+class ConvBlock(nn.Module):
+    """ALIKE's `block1`: two 3x3 convolutions with batch norm and ReLU."""
+
+    def __init__(self, cin: int, cout: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, 1, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+
+    def forward(self, x):
+        return F.relu(self.bn2(self.conv2(F.relu(self.bn1(self.conv1(x))))))
+
+
+class ResBlock(nn.Module):
+    """ALIKE's residual block: two 3x3 conv + BN, a 1x1 `downsample` (with bias) on the skip."""
+
+    def __init__(self, cin: int, cout: int):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, 1, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.downsample = nn.Conv2d(cin, cout, 1)
+
+    def forward(self, x):
+        y = self.bn2(self.conv2(F.relu(self.bn1(self.conv1(x)))))
+        return F.relu(y + self.downsample(x))
+
+
+class AlikeBranch(nn.Module):
+    """ALIKE's encoder on one channel, its four scales merged at stride 4 (module doc).
+
+    Parameter names follow ALIKE's files (`block1..4`, `conv1..4`, `convhead2`), so
+    `load_alike` copies them one to one (the first convolution summed over RGB)."""
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        c1, c2, c3, c4 = cfg.widths
+        d = cfg.dec
+        self.block1 = ConvBlock(1, c1)
+        self.block2 = ResBlock(c1, c2)
+        self.block3 = ResBlock(c2, c3)
+        self.block4 = ResBlock(c3, c4)
+        self.conv1 = nn.Conv2d(c1, d // 4, 1, bias=False)
+        self.conv2 = nn.Conv2d(c2, d // 4, 1, bias=False)
+        self.conv3 = nn.Conv2d(c3, d // 4, 1, bias=False)
+        self.conv4 = nn.Conv2d(c4, d // 4, 1, bias=False)
+        self.convhead2 = nn.Conv2d(d, d, 1, bias=False)
+
+    def forward(self, x):
+        x1 = self.block1(x)
+        x2 = self.block2(F.max_pool2d(x1, 2, 2))
+        x3 = self.block3(F.max_pool2d(x2, 4, 4))
+        x4 = self.block4(F.max_pool2d(x3, 4, 4))
+        glob = x4.mean(dim=(2, 3))
+        y1 = F.avg_pool2d(F.relu(self.conv1(x1)), 4, 4)
+        y2 = F.avg_pool2d(F.relu(self.conv2(x2)), 2, 2)
+        y3 = F.interpolate(F.relu(self.conv3(x3)), scale_factor=2.0, mode="bilinear", align_corners=False)
+        y4 = F.interpolate(F.relu(self.conv4(x4)), scale_factor=8.0, mode="bilinear", align_corners=False)
+        return self.convhead2(torch.cat([y1, y2, y3, y4], dim=1)), glob
+
+
+class ResidualFusionHead(nn.Module):
+    """`d + W3 relu(W2 relu(W1 d + V g))`, then L2 and a 1x1 projection to `dim`.
+
+    `W3` starts at zero, so the untrained head passes the branch's descriptor `d` through."""
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        d = cfg.dec
+        self.local = nn.Conv2d(d, cfg.head, 1)
+        self.glob = nn.Linear(cfg.widths[-1], cfg.head, bias=False)
+        self.c2 = nn.Conv2d(cfg.head, cfg.head, 1)
+        self.c3 = nn.Conv2d(cfg.head, d, 1)
+        nn.init.zeros_(self.c3.weight)
+        nn.init.zeros_(self.c3.bias)
+        self.out = None if d == cfg.dim else nn.Conv2d(d, cfg.dim, 1, bias=False)
+
+    def forward(self, local, other_global):
+        y = self.local(local) + self.glob(other_global)[:, :, None, None]
+        y = local + self.c3(F.relu(self.c2(F.relu(y))))
+        if self.out is not None:
+            y = self.out(y)
+        return y / torch.sqrt((y * y).sum(dim=1, keepdim=True) + 1e-12)
+
+
+def load_alike(branch: AlikeBranch, path: str) -> int:
+    """Copies ALIKE's weights (`alike-*.pth`) into `branch`; returns the tensors copied.
+
+    The first convolution's RGB weights are summed to one channel (a grey input `x` as
+    `R = G = B = x`); `convhead2`'s last output (the keypoint score) is dropped."""
+    sd = torch.load(path, map_location="cpu", weights_only=True)
+    own = branch.state_dict()
+    n = 0
+    for k, v in sd.items():
+        if k == "block1.conv1.weight":
+            v = v.sum(dim=1, keepdim=True)
+        elif k == "convhead2.weight":
+            v = v[:-1]
+        if k not in own:
+            continue
+        if own[k].shape != v.shape:
+            raise ValueError(f"{path}: {k} has shape {tuple(v.shape)}, the branch {tuple(own[k].shape)}")
+        own[k] = v.clone()
+        n += 1
+    branch.load_state_dict(own)
+    return n
+
+
 class FeatureNet(nn.Module):
     """Camera crop and reflectance map -> dense 64-d descriptor maps at stride 4."""
 
@@ -132,14 +270,21 @@ class FeatureNet(nn.Module):
     def __init__(self, cfg: NetConfig):
         super().__init__()
         self.cfg = cfg
-        self.cam = Branch(cfg)
-        self.refl = Branch(cfg)
-        self.cam_head = FusionHead(cfg)
-        self.refl_head = FusionHead(cfg)
+        alike = is_alike(cfg)
+        make_branch = AlikeBranch if alike else Branch
+        make_head = ResidualFusionHead if alike else FusionHead
+        self.cam = make_branch(cfg)
+        self.refl = make_branch(cfg)
+        self.cam_head = make_head(cfg)
+        self.refl_head = make_head(cfg)
 
     def forward(self, camera, reflectance):
-        c, gc = self.cam(camera * (1.0 / 255.0))
-        r, gr = self.refl(reflectance * (1.0 / 255.0))
+        if is_alike(self.cfg):
+            camera, reflectance = standardise(camera), standardise(reflectance)
+        else:
+            camera, reflectance = camera * (1.0 / 255.0), reflectance * (1.0 / 255.0)
+        c, gc = self.cam(camera)
+        r, gr = self.refl(reflectance)
         return self.cam_head(c, gr), self.refl_head(r, gc)
 
 
@@ -158,6 +303,23 @@ def sample_descriptors(dense: torch.Tensor, px: torch.Tensor, stride: int) -> to
     d = d[..., 0].transpose(1, 2)
     n2 = (d * d).sum(-1, keepdim=True)
     return torch.where(n2 > 0, d / torch.sqrt(n2.clamp_min(1e-30)), d)
+
+
+class ViewHead(nn.Module):
+    """`v = w . d_r + b`: the logit that a LiDAR edge pixel's point lies in the camera's view.
+
+    Summed over map columns it gives the azimuth window the camera sees
+    (`eepnet_core::frontend::window`); the core reads it as `C + 1` floats (`w`, then `b`)."""
+
+    def __init__(self, dim: int = 64):
+        super().__init__()
+        self.lin = nn.Linear(dim, 1)
+
+    def forward(self, d_r):
+        return self.lin(d_r)[..., 0]
+
+    def flat_weights(self) -> torch.Tensor:
+        return torch.cat([self.lin.weight.reshape(-1), self.lin.bias]).detach().float()
 
 
 class MatchingLayer(nn.Module):

@@ -19,6 +19,7 @@
 
 use super::error::FrontendError;
 use super::image::{Grey, IndexMap};
+use super::window::AzimuthWindow;
 
 /// The most pixels a selection cell may hold.
 pub const MAX_CELL_PIXELS: usize = 256;
@@ -122,9 +123,37 @@ pub fn edge_pixels(
     scratch: &mut [f32],
     out: &mut [EdgePixel],
 ) -> Result<EdgeStats, FrontendError> {
+    extract(image, valid, None, cfg, scratch, out)
+}
+
+/// [`edge_pixels`] with candidates only in the columns of `window` (the azimuth window the
+/// camera sees, [`super::window`]); the window's map width must be the image's.
+pub fn edge_pixels_in_window(
+    image: Grey<'_>,
+    valid: Option<&IndexMap<'_>>,
+    window: &AzimuthWindow,
+    cfg: &EdgeConfig,
+    scratch: &mut [f32],
+    out: &mut [EdgePixel],
+) -> Result<EdgeStats, FrontendError> {
+    if window.map_width != image.width() {
+        return Err(FrontendError::ShapeMismatch);
+    }
+    extract(image, valid, Some(window), cfg, scratch, out)
+}
+
+fn extract(
+    image: Grey<'_>,
+    valid: Option<&IndexMap<'_>>,
+    window: Option<&AzimuthWindow>,
+    cfg: &EdgeConfig,
+    scratch: &mut [f32],
+    out: &mut [EdgePixel],
+) -> Result<EdgeStats, FrontendError> {
     check(image, valid, cfg)?;
     sobel_left(image, scratch)?;
-    let resp = &mut scratch[..image.height() * image.width()];
+    let width = image.width();
+    let resp = &mut scratch[..image.height() * width];
     let t = cfg.threshold;
     let keep = |r: &mut f32, has_point: bool| {
         let fired = libm::fabsf(*r) > t && has_point;
@@ -133,13 +162,28 @@ pub fn edge_pixels(
         }
         usize::from(fired)
     };
-    let candidates = match valid {
-        Some(m) => resp
+    let in_window = |k: usize| match window {
+        Some(w) => w.contains(k % width),
+        None => true,
+    };
+    let candidates = match (valid, window) {
+        (Some(m), None) => resp
             .iter_mut()
             .zip(m.indices())
             .map(|(r, &i)| keep(r, i != IndexMap::EMPTY))
             .sum(),
-        None => resp.iter_mut().map(|r| keep(r, true)).sum(),
+        (None, None) => resp.iter_mut().map(|r| keep(r, true)).sum(),
+        (Some(m), Some(_)) => resp
+            .iter_mut()
+            .zip(m.indices())
+            .enumerate()
+            .map(|(k, (r, &i))| keep(r, i != IndexMap::EMPTY && in_window(k)))
+            .sum(),
+        (None, Some(_)) => resp
+            .iter_mut()
+            .enumerate()
+            .map(|(k, r)| keep(r, in_window(k)))
+            .sum(),
     };
     let budget = cfg.max_pixels.min(out.len());
     let grid = Grid::new(image, cfg);
@@ -357,6 +401,7 @@ impl Heap<'_> {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     #[test]
@@ -387,6 +432,35 @@ mod tests {
                 };
             }
         }
+    }
+
+    #[test]
+    fn a_window_keeps_only_its_columns_and_wraps() {
+        let mut px = [0.0f32; 16 * 32];
+        stripes(&mut px);
+        let img = Grey::new(&px, 16, 32).unwrap();
+        let cfg = EdgeConfig {
+            max_pixels: 10_000,
+            ..EdgeConfig::REFLECTANCE
+        };
+        let (mut scratch, mut out) = ([0.0f32; 16 * 32], [EdgePixel::default(); 512]);
+        let all = edge_pixels(img, None, &cfg, &mut scratch, &mut out).unwrap();
+        let full: std::vec::Vec<EdgePixel> = out[..all.selected].to_vec();
+        // Columns 28..32 and 0..6 (wrapping): the candidates of the whole image in them, no more.
+        let win = AzimuthWindow::new(28, 10, 32).unwrap();
+        let st = edge_pixels_in_window(img, None, &win, &cfg, &mut scratch, &mut out).unwrap();
+        let want = full
+            .iter()
+            .filter(|p| win.contains(usize::from(p.u)))
+            .count();
+        assert!(want > 0 && want < all.selected);
+        assert_eq!((st.candidates, st.selected), (want, want));
+        assert!(out[..st.selected]
+            .iter()
+            .all(|p| win.contains(usize::from(p.u))));
+        let narrow = AzimuthWindow::new(0, 4, 16).unwrap();
+        let e = edge_pixels_in_window(img, None, &narrow, &cfg, &mut scratch, &mut out);
+        assert_eq!(e, Err(FrontendError::ShapeMismatch));
     }
 
     #[test]

@@ -16,6 +16,8 @@
 //! 7. [`sampling`]: bilinear, L2-normalised descriptors at the edge pixels, at the CNN's true
 //!    stride 4.
 //! 8. [`visibility`]: which points the camera sees under a pose (no point in view is an error).
+//! 9. [`window`] (beyond the paper): the azimuth window of the map that the camera sees, from
+//!    the network's view head, so that the LiDAR edge pixels can be spent inside it.
 //!
 //! Views over buffers ([`ReflectanceMap`], [`CameraImage`], [`IndexMap`], [`Grey`]) live in
 //! [`image`]; the fast `atan2` that keeps the per-point stages cheap in [`angle`].
@@ -48,9 +50,10 @@ pub mod projection;
 pub mod sampling;
 pub mod visibility;
 pub mod wavelet;
+pub mod window;
 
 pub use camera::{preprocess_camera, CameraCrop, CROP_HEIGHT, CROP_WIDTH};
-pub use edges::{edge_pixels, sobel_left, EdgeConfig, EdgePixel, EdgeStats};
+pub use edges::{edge_pixels, edge_pixels_in_window, sobel_left, EdgeConfig, EdgePixel, EdgeStats};
 pub use error::FrontendError;
 pub use image::{CameraImage, Grey, IndexMap, ReflectanceMap};
 pub use laser_id::{recover_laser_ids, LaserIdConfig, LaserIdMethod, LaserIds, MAX_RINGS};
@@ -59,3 +62,7 @@ pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, Pro
 pub use sampling::{sample_descriptors, DenseDescriptors};
 pub use visibility::points_in_view;
 pub use wavelet::{wavelet_denoise, WaveletConfig, WaveletStats};
+pub use window::{
+    centred_on, circular_mean_column, estimate_window, AzimuthWindow, ViewHead, WindowConfig,
+    WindowEstimate,
+};

@@ -11,7 +11,8 @@
 
 use crate::frontend::EdgePixel;
 use crate::frontend::{
-    EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, CROP_HEIGHT, CROP_WIDTH,
+    EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig, CROP_HEIGHT,
+    CROP_WIDTH,
 };
 use crate::matching::{self, Match, DEFAULT_THRESHOLD};
 use crate::ransac::RansacConfig;
@@ -33,6 +34,9 @@ pub struct Config {
     pub reflectance_edges: EdgeConfig,
     /// Edge pixels of the camera crop (`T = 80`, `N_c = 3000`).
     pub camera_edges: EdgeConfig,
+    /// The azimuth window of the map the camera sees (used by callers that run the window
+    /// stage, [`super::Registrar::select_window_edges`]).
+    pub window: WindowConfig,
     /// Descriptor width `C` (64).
     pub descriptor_dim: usize,
     /// Threshold on `exp(log P)` for a match (0, the authors' choice).
@@ -51,6 +55,7 @@ impl Config {
         wavelet: WaveletConfig::PAPER,
         reflectance_edges: EdgeConfig::REFLECTANCE,
         camera_edges: EdgeConfig::CAMERA,
+        window: WindowConfig::KITTI,
         descriptor_dim: 64,
         match_threshold: DEFAULT_THRESHOLD,
         ransac: RansacConfig::PAPER,

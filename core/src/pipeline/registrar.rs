@@ -15,9 +15,10 @@
 //! so a caller can time each, or alter correspondences between steps. Nothing here reads a clock.
 
 use crate::frontend::{
-    edge_pixels, preprocess_camera, project, recover_laser_ids, sample_descriptors,
-    wavelet_denoise, CameraCrop, CameraImage, DenseDescriptors, EdgeStats, IndexMap, LaserIds,
-    ProjectionStats, ReflectanceMap, WaveletStats, CROP_HEIGHT, CROP_WIDTH,
+    edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
+    recover_laser_ids, sample_descriptors, wavelet_denoise, AzimuthWindow, CameraCrop, CameraImage,
+    DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, LaserIds, ProjectionStats, ReflectanceMap,
+    ViewHead, WaveletStats, WindowEstimate, CROP_HEIGHT, CROP_WIDTH,
 };
 use crate::matching::{Match, MatchingLayer};
 use crate::ransac::{self, RansacOutcome};
@@ -182,6 +183,69 @@ impl Registrar {
             crop,
             intrinsics: camera.intrinsics,
         })
+    }
+
+    /// The window stage's estimate ([`crate::frontend::window`]) from the reflectance branch's
+    /// dense map and the view head, over the LiDAR edge pixels the front end selected (the
+    /// whole map). Writes `d_r` (overwritten by [`Self::match_features`] later).
+    pub fn estimate_window(
+        &self,
+        ws: &mut Workspace<'_>,
+        reflectance: &DenseDescriptors<'_>,
+        head: &ViewHead<'_>,
+    ) -> Result<WindowEstimate, RegisterError> {
+        self.check_workspace(ws)?;
+        let c = self.config.descriptor_dim;
+        if head.dim() != c || reflectance.channels() != c {
+            return Err(RegisterError::FeatureShape);
+        }
+        let nr = ws.n_edges_r;
+        if nr == 0 {
+            return Err(RegisterError::NoReflectanceEdges);
+        }
+        let edges = &ws.p.edges_r[..nr];
+        sample_descriptors(reflectance, edges, &mut ws.p.desc_r[..nr * c])?;
+        let w = self.config.projection.width;
+        let est = estimate_window(
+            head,
+            edges,
+            &ws.p.desc_r[..nr * c],
+            self.config.window.width,
+            w,
+            ws.p.scratch,
+        )?;
+        Ok(est)
+    }
+
+    /// Selects the LiDAR edge pixels again, only inside `window`, at most
+    /// `config.window.max_edges` of them (the map and index map of the last front end stay).
+    pub fn select_window_edges(
+        &self,
+        ws: &mut Workspace<'_>,
+        window: &AzimuthWindow,
+    ) -> Result<EdgeStats, RegisterError> {
+        self.check_workspace(ws)?;
+        let cfg = &self.config;
+        let (h, w) = (cfg.projection.height, cfg.projection.width);
+        ws.n_edges_r = 0;
+        ws.n_matches = 0;
+        ws.n_corr = 0;
+        let map = ReflectanceMap::new(ws.p.map, h, w)?;
+        let index = IndexMap::new(ws.p.index, h, w)?;
+        let edge_cfg = EdgeConfig {
+            max_pixels: cfg.window.max_edges.min(cfg.max_reflectance_edges()),
+            ..cfg.reflectance_edges
+        };
+        let stats = edge_pixels_in_window(
+            map.grey(),
+            Some(&index),
+            window,
+            &edge_cfg,
+            ws.p.scratch,
+            ws.p.edges_r,
+        )?;
+        ws.n_edges_r = stats.selected;
+        Ok(stats)
     }
 
     /// Samples `d_r` and `d_c` at the edge pixels and runs the matching layer; returns the
