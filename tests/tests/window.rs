@@ -1,0 +1,72 @@
+//! The azimuth window stage on real frames: with the true (oracle) window the LiDAR edge pixels
+//! are spent where the camera looks, which raises the share of them with a partner, and the
+//! pipeline still registers; with the shipped model the view head's window is reported.
+
+use std::path::PathBuf;
+
+use eepnet_core::pipeline::Config;
+use eepnet_host::dataset::Dataset;
+use eepnet_host::network::{default_model_path, Network};
+use eepnet_host::register::{run_sample, FeatureSource, RunOptions, WindowMode};
+use eepnet_host::workspace::HostWorkspace;
+use std::sync::Arc;
+
+fn kitti() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti"))
+}
+
+#[test]
+fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
+    let data = Dataset::open(&kitti(), 2).unwrap();
+    let config = Config::KITTI;
+    let mut ws = HostWorkspace::new(&config);
+    for (id, seed) in [("000000", 1u64), ("000003", 2), ("209010", 3)] {
+        let sample = data.load(id).unwrap();
+        let run = |window, ws: &mut HostWorkspace| {
+            let opts = RunOptions {
+                window,
+                ..RunOptions::perturbed(FeatureSource::Oracle, seed)
+            };
+            run_sample(&sample, &config, ws, &opts).unwrap()
+        };
+        let off = run(WindowMode::Off, &mut ws);
+        let on = run(WindowMode::Oracle, &mut ws);
+        assert!(off.window.is_none());
+        let w = on.window.expect("the window stage ran");
+        assert!(w.used && w.confidence == 1.0 && w.error_columns == Some(0.0));
+        assert_eq!(w.width, config.window.width);
+        assert!(w.edges <= config.window.max_edges && w.edges > 500, "{id}: {w:?}");
+        // The edges now lie in the window and more of them have a partner: the oracle's
+        // correspondences are the LiDAR edges in view, so their count is the measure.
+        let (c_off, c_on) = (off.correspondences, on.correspondences);
+        assert!(
+            c_on as f64 > 1.5 * c_off as f64,
+            "{id}: {c_on} correspondences with the window, {c_off} without"
+        );
+        let e = on.error.expect("registers with the oracle window");
+        assert!(e.is_accurate(), "{id}: {e:?}");
+    }
+}
+
+#[test]
+fn the_view_head_of_the_shipped_model_picks_a_window() {
+    let net = Network::load(&default_model_path(), 64, 1024).unwrap();
+    let data = Dataset::open(&kitti(), 2).unwrap();
+    let sample = data.load("000000").unwrap();
+    let config = Config::KITTI;
+    let mut ws = HostWorkspace::new(&config);
+    let opts = RunOptions {
+        window: WindowMode::Model,
+        ..RunOptions::perturbed(FeatureSource::Model(Arc::new(net)), 5)
+    };
+    let o = run_sample(&sample, &config, &mut ws, &opts).unwrap();
+    let w = o.window.expect("the window stage ran");
+    assert!((0.0..=1.0).contains(&w.confidence), "{w:?}");
+    assert!(w.error_columns.is_some_and(|e| (0.0..=512.0).contains(&e)));
+    let selected = o.front.unwrap().edges_r.selected;
+    if w.used {
+        assert!(w.edges <= config.window.max_edges);
+    } else {
+        assert_eq!(w.edges, selected);
+    }
+}
