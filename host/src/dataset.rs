@@ -36,13 +36,22 @@
 //! image that is not a decodable PNG; an image whose size differs from the calibration's (raw,
 //! PCD) or whose principal point is outside the middle half of the image (object, odometry: their
 //! calibrations carry no size); a calibration missing a matrix; a frame id that does not exist.
+//! Beyond those: every calibration is checked once, on load ([`crate::kitti`]'s module doc:
+//! rotations orthonormal with determinant +1 within [`kitti::ROTATION_TOL`], projections and
+//! `K` pinhole-shaped with positive focal lengths, a 4 x 4's bottom row `0 0 0 1`, an image
+//! size a positive integer of at most [`files::MAX_IMAGE_SIDE`], the principal point inside the
+//! image); every file is read only when regular and below its cap ([`crate::files`]), so a FIFO
+//! or a link to `/dev/zero` is refused, and a dangling link or a directory in place of a frame's
+//! file is reported as such, not as a missing frame; a frame id is checked once
+//! ([`files::check_frame_id`]); `--camera 3` is refused on PCD data (one camera).
 
 use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
 
-use crate::kitti::{self, KittiCalib, RgbImage};
+use crate::files::{self, read_capped, read_text_capped, MAX_TEXT_BYTES};
+use crate::kitti::{self, check_projection, check_rigid_3x4, check_rotation, KittiCalib, RgbImage};
 
 /// One frame, ready for the pipeline.
 #[derive(Debug, Clone)]
@@ -216,6 +225,11 @@ impl Dataset {
             });
         }
         if has_pcd(root) {
+            ensure!(
+                camera == 2,
+                "{}: PCD data has one camera; --camera {camera} applies to KITTI layouts only",
+                root.display()
+            );
             return Ok(one(Layout::Pcd, root));
         }
         bail!(
@@ -265,17 +279,28 @@ impl Dataset {
                 self.root.display()
             )
         };
+        let grouped = self.groups.iter().any(|g| !g.prefix.is_empty());
+        files::check_frame_id(id, if grouped { 2 } else { 1 })?;
         let (g, stem) = self.group_of(id).ok_or_else(unknown)?;
         if stem.is_empty() || stem.contains(['/', '\\']) || stem == ".." {
             return Err(unknown());
         }
+        // A frame is unknown only when its sweep names nothing; a dangling link, a directory or
+        // a FIFO in its place is reported as what it is.
+        let check_sweep = |sweep: &Path| -> Result<()> {
+            if files::is_absent(sweep) {
+                return Err(unknown());
+            }
+            if let Some(why) = files::describe_path(sweep) {
+                bail!("frame {id}: {why}");
+            }
+            Ok(())
+        };
         let cam = self.camera;
         let sample = match self.layout {
             Layout::KittiObject => {
                 let sweep = g.dir.join("velodyne").join(format!("{stem}.bin"));
-                if !sweep.is_file() {
-                    return Err(unknown());
-                }
+                check_sweep(&sweep)?;
                 let image = g
                     .dir
                     .join(format!("image_{cam}"))
@@ -286,9 +311,7 @@ impl Dataset {
             }
             Layout::KittiOdometry => {
                 let sweep = g.dir.join("velodyne").join(format!("{stem}.bin"));
-                if !sweep.is_file() {
-                    return Err(unknown());
-                }
+                check_sweep(&sweep)?;
                 let image = g
                     .dir
                     .join(format!("image_{cam}"))
@@ -303,9 +326,7 @@ impl Dataset {
                     .join("velodyne_points")
                     .join("data")
                     .join(format!("{stem}.bin"));
-                if !sweep.is_file() {
-                    return Err(unknown());
-                }
+                check_sweep(&sweep)?;
                 let image = g
                     .dir
                     .join(format!("image_0{cam}"))
@@ -316,9 +337,7 @@ impl Dataset {
             }
             Layout::Pcd => {
                 let sweep = g.dir.join(format!("{stem}.pcd"));
-                if !sweep.is_file() {
-                    return Err(unknown());
-                }
+                check_sweep(&sweep)?;
                 pcd_sample(id, &g.dir, stem, &sweep)?
             }
         };
@@ -339,10 +358,15 @@ fn read_sweep(path: &Path) -> Result<(Vec<[f32; 4]>, usize)> {
     Ok((kept, dropped))
 }
 
-/// Decodes a PNG (recognised by its content, not its name) as RGB8; errors name the file.
+/// Decodes a PNG (recognised by its content, not its name) as RGB8; errors name the file. The
+/// file must be regular and at most [`files::MAX_IMAGE_BYTES`]; each side at most
+/// [`files::MAX_IMAGE_SIDE`] (refused from the header, before decoding).
 pub fn read_image(path: &Path) -> Result<RgbImage> {
-    let reader = image::ImageReader::open(path)
-        .with_context(|| format!("{}: cannot open the image", path.display()))?
+    if let Some(why) = files::describe_path(path) {
+        bail!("cannot open the image {why}");
+    }
+    let bytes = read_capped(path, files::MAX_IMAGE_BYTES, "image")?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .with_context(|| format!("{}: cannot read the image", path.display()))?;
     ensure!(
@@ -350,6 +374,10 @@ pub fn read_image(path: &Path) -> Result<RgbImage> {
         "{}: not a PNG image",
         path.display()
     );
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(files::MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(files::MAX_IMAGE_SIDE);
+    reader.limits(limits);
     let img = reader
         .decode()
         .map_err(|e| anyhow::anyhow!("{}: cannot decode the image ({e})", path.display()))?
@@ -414,6 +442,7 @@ fn check_image_size(
             image_path.display(),
             calib_path.display()
         );
+        check_principal_point(k, (w, h), calib_path)?;
     } else {
         let inside = |c: f64, n: usize| c > 0.25 * n as f64 && c < 0.75 * n as f64;
         ensure!(
@@ -425,6 +454,21 @@ fn check_image_size(
             calib_path.display()
         );
     }
+    Ok(())
+}
+
+/// The principal point must lie inside the `size` (width, height) image.
+fn check_principal_point(k: &Intrinsics, size: (usize, usize), calib_path: &Path) -> Result<()> {
+    let (w, h) = (size.0 as f64, size.1 as f64);
+    ensure!(
+        k.cx > 0.0 && k.cx < w && k.cy > 0.0 && k.cy < h,
+        "{}: principal point ({}, {}) is outside the {} x {} image",
+        calib_path.display(),
+        k.cx,
+        k.cy,
+        size.0,
+        size.1
+    );
     Ok(())
 }
 
@@ -478,10 +522,10 @@ impl Sample {
 
 /// Reads an odometry `calib.txt` (`P0..P3`, `Tr`) as an object-format calibration with
 /// `R0_rect = I`.
+/// `Tr`, `P2` and `P3` are checked ([`crate::kitti`]).
 pub fn read_odometry_calib(path: &Path) -> Result<KittiCalib> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(KittiCalib {
+    let text = read_text_capped(path, MAX_TEXT_BYTES, "calibration")?;
+    let c = KittiCalib {
         p: [
             find_row(&text, "P0", path)?,
             find_row(&text, "P1", path)?,
@@ -490,7 +534,12 @@ pub fn read_odometry_calib(path: &Path) -> Result<KittiCalib> {
         ],
         r0_rect: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         tr_velo_to_cam: find_row(&text, "Tr", path)?,
-    })
+    };
+    let named = |e: anyhow::Error| anyhow::anyhow!("{}: {e}", path.display());
+    check_rigid_3x4(&c.tr_velo_to_cam, "Tr").map_err(named)?;
+    check_projection(&c.p[2], "P2").map_err(named)?;
+    check_projection(&c.p[3], "P3").map_err(named)?;
+    Ok(c)
 }
 
 fn find_row<const N: usize>(text: &str, key: &str, path: &Path) -> Result<[f64; N]> {
@@ -515,18 +564,25 @@ fn find_row<const N: usize>(text: &str, key: &str, path: &Path) -> Result<[f64; 
 
 /// Reads a raw drive's calibration for camera `cam` from the folder above `drive`: returns the
 /// path named in messages, an object-format calibration whose `P_cam` is `P_rect_0cam`, and
-/// `S_rect_0cam` (width, height).
+/// `S_rect_0cam` (width, height). `P_rect_0cam`, `R_rect_00`, `R` and `S_rect_0cam` are checked
+/// ([`crate::kitti`], [`image_size`]).
 pub fn read_raw_calib(drive: &Path, cam: usize) -> Result<(PathBuf, KittiCalib, (usize, usize))> {
     let date = drive.parent().unwrap_or(Path::new("."));
     let c2c = date.join("calib_cam_to_cam.txt");
     let v2c = date.join("calib_velo_to_cam.txt");
-    let t = std::fs::read_to_string(&c2c).with_context(|| format!("reading {}", c2c.display()))?;
+    let t = read_text_capped(&c2c, MAX_TEXT_BYTES, "calibration")?;
     let p: [f64; 12] = find_row(&t, &format!("P_rect_0{cam}"), &c2c)?;
     let r0: [f64; 9] = find_row(&t, "R_rect_00", &c2c)?;
     let s: [f64; 2] = find_row(&t, &format!("S_rect_0{cam}"), &c2c)?;
-    let tv = std::fs::read_to_string(&v2c).with_context(|| format!("reading {}", v2c.display()))?;
+    let in_c2c = |e: anyhow::Error| anyhow::anyhow!("{}: {e}", c2c.display());
+    check_projection(&p, &format!("P_rect_0{cam}")).map_err(in_c2c)?;
+    check_rotation(&r0, "R_rect_00").map_err(in_c2c)?;
+    let size = image_size(s[0], s[1])
+        .map_err(|e| anyhow::anyhow!("{}: S_rect_0{cam}: {e}", c2c.display()))?;
+    let tv = read_text_capped(&v2c, MAX_TEXT_BYTES, "calibration")?;
     let r: [f64; 9] = find_row(&tv, "R", &v2c)?;
     let tr: [f64; 3] = find_row(&tv, "T", &v2c)?;
+    check_rotation(&r, "R").map_err(|e| anyhow::anyhow!("{}: {e}", v2c.display()))?;
     let tr_velo_to_cam = [
         r[0], r[1], r[2], tr[0], r[3], r[4], r[5], tr[1], r[6], r[7], r[8], tr[2],
     ];
@@ -542,7 +598,21 @@ pub fn read_raw_calib(drive: &Path, cam: usize) -> Result<(PathBuf, KittiCalib, 
         "{}: R, T is not a rigid transform",
         v2c.display()
     );
-    Ok((c2c, calib, (s[0].round() as usize, s[1].round() as usize)))
+    Ok((c2c, calib, size))
+}
+
+/// An image size from a calibration: positive whole numbers of at most
+/// [`files::MAX_IMAGE_SIDE`] pixels.
+pub fn image_size(w: f64, h: f64) -> Result<(usize, usize)> {
+    let side = |v: f64| {
+        v.is_finite() && v >= 1.0 && v <= f64::from(files::MAX_IMAGE_SIDE) && v.fract() == 0.0
+    };
+    ensure!(
+        side(w) && side(h),
+        "image size {w} x {h}: expected whole numbers from 1 to {}",
+        files::MAX_IMAGE_SIDE
+    );
+    Ok((w as usize, h as usize))
 }
 
 /// Pinhole intrinsics, distortion and image size from a camera intrinsics JSON.
@@ -588,15 +658,29 @@ fn json_numbers(v: &serde_json::Value) -> Option<Vec<f64>> {
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not JSON ({e})", path.display()))
+    let text = read_text_capped(path, MAX_TEXT_BYTES, "JSON")?;
+    parse_json(&text, path)
+}
+
+fn parse_json(text: &str, path: &Path) -> Result<serde_json::Value> {
+    serde_json::from_str(text).map_err(|e| anyhow::anyhow!("{}: not JSON ({e})", path.display()))
 }
 
 /// Reads a camera intrinsics JSON (module doc).
 pub fn read_camera_model(path: &Path) -> Result<CameraModel> {
-    let j = read_json(path)?;
-    let kv = json_find(&j, &["cam_K", "K", "camera_matrix", "intrinsic"])
+    camera_model_of(&read_json(path)?, path)
+}
+
+/// Parses a camera intrinsics JSON's text; `path` names it in errors. Checks: `K` is
+/// `[fx 0 cx; 0 fy cy; 0 0 1]` with `fx, fy > 0` (within [`kitti::PROJECTION_TOL`]); the
+/// distortion finite; the size, when given, whole numbers (both or neither) with the principal
+/// point inside it.
+pub fn parse_camera_model(text: &str, path: &Path) -> Result<CameraModel> {
+    camera_model_of(&parse_json(text, path)?, path)
+}
+
+fn camera_model_of(j: &serde_json::Value, path: &Path) -> Result<CameraModel> {
+    let kv = json_find(j, &["cam_K", "K", "camera_matrix", "intrinsic"])
         .and_then(json_numbers)
         .with_context(|| format!("{}: no camera matrix (cam_K or K)", path.display()))?;
     ensure!(
@@ -606,14 +690,17 @@ pub fn read_camera_model(path: &Path) -> Result<CameraModel> {
         kv.len()
     );
     let k = Intrinsics::new(kv[0], kv[4], kv[2], kv[5]);
+    let tol = kitti::PROJECTION_TOL;
     ensure!(
-        k.is_valid(),
-        "{}: camera matrix is not a valid pinhole",
+        k.is_valid()
+            && [kv[3], kv[6], kv[7]].iter().all(|v| v.abs() <= tol)
+            && (kv[8] - 1.0).abs() <= tol
+            && kv[1].abs() <= tol * kv[0],
+        "{}: camera matrix is not a valid pinhole [fx 0 cx; 0 fy cy; 0 0 1] with fx, fy > 0: {kv:?}",
         path.display()
     );
     let mut dist = [0.0; 5];
-    if let Some(d) = json_find(&j, &["cam_dist", "dist", "D", "distortion"]).and_then(json_numbers)
-    {
+    if let Some(d) = json_find(j, &["cam_dist", "dist", "D", "distortion"]).and_then(json_numbers) {
         ensure!(
             (4..=5).contains(&d.len()) || d.is_empty(),
             "{}: {} distortion coefficients, expected 4 or 5 (k1 k2 p1 p2 [k3])",
@@ -627,22 +714,41 @@ pub fn read_camera_model(path: &Path) -> Result<CameraModel> {
         );
         dist[..d.len()].copy_from_slice(&d);
     }
-    let dim = |keys: &[&str]| json_find(&j, keys).and_then(|v| v.as_f64());
+    let dim = |keys: &[&str]| json_find(j, keys).map(|v| v.as_f64().unwrap_or(f64::NAN));
     let size = match (
         dim(&["img_dist_w", "width", "image_width"]),
         dim(&["img_dist_h", "height", "image_height"]),
     ) {
-        (Some(w), Some(h)) if w > 0.0 && h > 0.0 => Some((w as usize, h as usize)),
-        _ => None,
+        (Some(w), Some(h)) => {
+            Some(image_size(w, h).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+        }
+        (None, None) => None,
+        _ => bail!(
+            "{}: gives one of the image width and height, not both",
+            path.display()
+        ),
     };
+    if let Some(size) = size {
+        check_principal_point(&k, size, path)?;
+    }
     Ok(CameraModel { k, dist, size })
 }
 
 /// Reads a 4 x 4 (or 3 x 4) LiDAR -> camera extrinsic JSON.
 pub fn read_extrinsic(path: &Path) -> Result<Pose> {
-    let j = read_json(path)?;
+    extrinsic_of(&read_json(path)?, path)
+}
+
+/// Parses an extrinsic JSON's text; `path` names it in errors. Checks: the rotation
+/// ([`kitti::check_rotation`]), a finite translation, a 4 x 4's bottom row `0 0 0 1` (within
+/// [`kitti::PROJECTION_TOL`]).
+pub fn parse_extrinsic(text: &str, path: &Path) -> Result<Pose> {
+    extrinsic_of(&parse_json(text, path)?, path)
+}
+
+fn extrinsic_of(j: &serde_json::Value, path: &Path) -> Result<Pose> {
     let m = json_find(
-        &j,
+        j,
         &["sensor_calib", "T", "extrinsic", "transform", "matrix"],
     )
     .and_then(json_numbers)
@@ -654,6 +760,20 @@ pub fn read_extrinsic(path: &Path) -> Result<Pose> {
         m.len()
     );
     let m12: [f64; 12] = m[..12].try_into().unwrap_or([0.0; 12]);
+    if m.len() == 16 {
+        let tol = kitti::PROJECTION_TOL;
+        ensure!(
+            m[12..]
+                .iter()
+                .zip([0.0, 0.0, 0.0, 1.0])
+                .all(|(v, w)| (v - w).abs() <= tol),
+            "{}: extrinsic bottom row {:?}, expected 0 0 0 1 (tolerance {tol:e})",
+            path.display(),
+            &m[12..]
+        );
+    }
+    check_rigid_3x4(&m12, "extrinsic")
+        .map_err(|e| anyhow::anyhow!("{}: not a rigid transform: {e}", path.display()))?;
     Pose::from_row_major_3x4(&m12)
         .with_context(|| format!("{}: not a rigid transform", path.display()))
 }
@@ -728,7 +848,7 @@ fn pcd_sample(id: &str, dir: &Path, stem: &str, sweep_path: &Path) -> Result<Sam
         .transpose()?;
     let image_path = dir.join(format!("{stem}.png"));
     ensure!(
-        image_path.is_file(),
+        !files::is_absent(&image_path),
         "{}: no image {stem}.png beside it",
         sweep_path.display()
     );

@@ -8,11 +8,80 @@
 //!   `[R0_rect | 0] Tr_velo_to_cam` followed by camera k's baseline
 //!   `tx = (P[0,3] - cx tz) / fx`, `ty = (P[1,3] - cy tz) / fy`, `tz = P[2,3]` (NOTES.md), so that
 //!   `K_k (R p + t) = P_k R0_rect Tr_velo_to_cam p`.
+//!
+//! **Checks on load** (every reader of a calibration in this crate uses them, naming the file
+//! and the matrix): every value finite; a rotation (`R0_rect`, the left 3 x 3 of
+//! `Tr_velo_to_cam`, raw `R` and `R_rect_00`, a PCD extrinsic) is orthonormal with determinant
+//! +1 within [`ROTATION_TOL`] (largest entry of `|R^T R - I|` and `|det R - 1|`), so an all-zero,
+//! rank-deficient, reflecting, scaled or sheared matrix is refused instead of being replaced by a
+//! nearby rotation; a projection `P_k` is `[fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]` with `fx, fy > 0`
+//! (the zeros and the one within [`PROJECTION_TOL`]). Files are read only when regular, a
+//! calibration up to [`crate::files::MAX_TEXT_BYTES`], a sweep up to [`MAX_VELODYNE_BYTES`]
+//! (the pipeline's `max_points` x 16: a larger sweep is refused before it is read).
 
 use anyhow::{bail, ensure, Context, Result};
+use eepnet_core::pipeline::Config;
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::path::{Path, PathBuf};
+
+use crate::files::{self, read_capped, read_text_capped, MAX_TEXT_BYTES};
+
+/// Largest velodyne file read: `Config::KITTI.max_points` points of 16 bytes.
+pub const MAX_VELODYNE_BYTES: u64 = Config::KITTI.max_points as u64 * 16;
+
+/// Tolerance of the rotation check: largest entry of `|R^T R - I|`, and `|det R - 1|`.
+pub const ROTATION_TOL: f64 = 1e-3;
+
+/// Tolerance of the fixed entries of a projection matrix (`P[1,0]`, `P[2,0..3]`) and of a 4 x 4
+/// extrinsic's bottom row `0 0 0 1`; the skew `P[0,1]` may be at most this times `fx`.
+pub const PROJECTION_TOL: f64 = 1e-6;
+
+/// Checks that the row-major 3 x 3 `r` is a rotation (module doc); `name` names it in the error.
+pub fn check_rotation(r: &[f64], name: &str) -> Result<()> {
+    ensure!(r.len() == 9, "{name}: {} values, expected 9", r.len());
+    ensure!(r.iter().all(|v| v.is_finite()), "{name}: non-finite value");
+    let m = Matrix3::from_row_slice(r);
+    let off = (m.transpose() * m - Matrix3::identity()).abs().max();
+    let det = m.determinant();
+    if det < 0.0 {
+        bail!("{name} is not a rotation: determinant {det:.6} (a reflection)");
+    }
+    ensure!(
+        off <= ROTATION_TOL && (det - 1.0).abs() <= ROTATION_TOL,
+        "{name} is not a rotation: R^T R differs from I by {off:.3e}, determinant {det:.6} \
+         (tolerance {ROTATION_TOL:e}; an all-zero, scaled or sheared matrix?)"
+    );
+    Ok(())
+}
+
+/// Checks that the row-major 3 x 4 `[R | t]` has a rotation `R` and a finite `t`.
+pub fn check_rigid_3x4(m: &[f64; 12], name: &str) -> Result<()> {
+    ensure!(m.iter().all(|v| v.is_finite()), "{name}: non-finite value");
+    check_rotation(
+        &[m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]],
+        name,
+    )
+}
+
+/// Checks that the row-major 3 x 4 projection `p` is `K [I | b]`-shaped (module doc).
+pub fn check_projection(p: &[f64; 12], name: &str) -> Result<()> {
+    ensure!(p.iter().all(|v| v.is_finite()), "{name}: non-finite value");
+    let (fx, fy) = (p[0], p[5]);
+    ensure!(
+        fx > 0.0 && fy > 0.0,
+        "{name}: focal lengths fx {fx}, fy {fy}, expected both positive"
+    );
+    let fixed = [(p[4], 0.0), (p[8], 0.0), (p[9], 0.0), (p[10], 1.0)];
+    ensure!(
+        fixed
+            .iter()
+            .all(|(v, want)| (v - want).abs() <= PROJECTION_TOL)
+            && p[1].abs() <= PROJECTION_TOL * fx,
+        "{name}: not a pinhole projection [fx 0 cx tx; 0 fy cy ty; 0 0 1 tz] (tolerance {PROJECTION_TOL:e})"
+    );
+    Ok(())
+}
 
 /// One decoded RGB8 image.
 #[derive(Debug, Clone)]
@@ -63,22 +132,15 @@ pub fn parse_velodyne(bytes: &[u8]) -> Result<Vec<[f32; 4]>> {
         .collect())
 }
 
-/// Reads a velodyne `.bin`.
+/// Reads a velodyne `.bin` (a regular file of at most [`MAX_VELODYNE_BYTES`]).
 pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = read_capped(path, MAX_VELODYNE_BYTES, "velodyne sweep")?;
     parse_velodyne(&bytes).with_context(|| format!("parsing {}", path.display()))
 }
 
-/// Reads a PNG as RGB8.
+/// Reads a PNG as RGB8 (the checks of [`crate::dataset::read_image`]).
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    let img = image::open(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .to_rgb8();
-    Ok(RgbImage {
-        width: img.width() as usize,
-        height: img.height() as usize,
-        data: img.into_raw(),
-    })
+    crate::dataset::read_image(path)
 }
 
 fn parse_row<const N: usize>(text: &str, key: &str) -> Result<[f64; N]> {
@@ -102,9 +164,10 @@ fn parse_row<const N: usize>(text: &str, key: &str) -> Result<[f64; N]> {
 }
 
 impl KittiCalib {
-    /// Parses an object-format calibration file's text.
+    /// Parses an object-format calibration file's text and checks `R0_rect`, `Tr_velo_to_cam`,
+    /// `P2` and `P3` (module doc).
     pub fn parse(text: &str) -> Result<Self> {
-        Ok(Self {
+        let c = Self {
             p: [
                 parse_row(text, "P0")?,
                 parse_row(text, "P1")?,
@@ -113,13 +176,17 @@ impl KittiCalib {
             ],
             r0_rect: parse_row(text, "R0_rect")?,
             tr_velo_to_cam: parse_row(text, "Tr_velo_to_cam")?,
-        })
+        };
+        check_rotation(&c.r0_rect, "R0_rect")?;
+        check_rigid_3x4(&c.tr_velo_to_cam, "Tr_velo_to_cam")?;
+        check_projection(&c.p[2], "P2")?;
+        check_projection(&c.p[3], "P3")?;
+        Ok(c)
     }
 
     /// Reads and parses `calib/ID.txt`.
     pub fn read(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text = read_text_capped(path, MAX_TEXT_BYTES, "calibration")?;
         Self::parse(&text).with_context(|| format!("parsing {}", path.display()))
     }
 
@@ -159,8 +226,10 @@ pub fn frame_paths(dir: &Path, id: &str) -> [PathBuf; 3] {
     ]
 }
 
-/// Loads frame `id` of an object-layout directory.
+/// Loads frame `id` of an object-layout directory (`id` is a file name:
+/// [`files::check_frame_id`]).
 pub fn load_frame(dir: &Path, id: &str) -> Result<KittiFrame> {
+    files::check_frame_id(id, 1)?;
     let [velo, img, calib] = frame_paths(dir, id);
     Ok(KittiFrame {
         id: id.to_string(),

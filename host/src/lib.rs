@@ -4,9 +4,11 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod console;
 pub mod dataset;
 pub mod eval;
 pub mod figure;
+pub mod files;
 pub mod font;
 pub mod frontend_run;
 pub mod kitti;

@@ -10,6 +10,13 @@
 //! [`Network::with_threads`] spreads one frame's matrix products over a private thread pool
 //! (tract's rayon executor); the default is one thread, which is what `eval` wants when it runs
 //! frames in parallel.
+//!
+//! **Metadata** (`eepnet.*` properties, written by `export.py`) is range-checked on load by
+//! [`ModelMetadata::parse`], before the graph is built: `eepnet.stride` a whole number from 1 to
+//! [`MAX_STRIDE`] dividing the crop (160 x 512) and the map; `eepnet.dim` from 1 to [`MAX_DIM`]
+//! and equal to the outputs' width; `eepnet.format` `eepnet-model-1`; `eepnet.steps` a whole
+//! number; `eepnet.config` at most 64 printable characters. A missing key takes its default
+//! (stride 4, config `unknown`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -96,12 +103,86 @@ fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
     Ok(w)
 }
 
-fn metadata(proto: &ModelProto, key: &str) -> Option<String> {
-    proto
-        .metadata_props
-        .iter()
-        .find(|p| p.key == key)
-        .map(|p| p.value.clone())
+/// Largest `eepnet.stride` taken.
+pub const MAX_STRIDE: usize = 32;
+/// Largest `eepnet.dim` taken.
+pub const MAX_DIM: usize = 1024;
+
+/// A model file's `eepnet.*` metadata, checked (module doc).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelMetadata {
+    /// Input pixels per feature cell.
+    pub stride: usize,
+    /// Descriptor width, when given.
+    pub dim: Option<usize>,
+    /// Training config name.
+    pub config: String,
+}
+
+impl ModelMetadata {
+    /// Checks the `(key, value)` properties for a `map_height x map_width` map (module doc).
+    pub fn parse(props: &[(&str, &str)], map_height: usize, map_width: usize) -> Result<Self> {
+        let get = |k: &str| props.iter().find(|(key, _)| *key == k).map(|(_, v)| *v);
+        let whole = |k: &str, v: &str| -> Result<u64> {
+            v.trim()
+                .parse::<u64>()
+                .with_context(|| format!("metadata {k} = {v:?}: not a whole number"))
+        };
+        let stride = match get("eepnet.stride") {
+            None => 4,
+            Some(v) => {
+                let s = whole("eepnet.stride", v)?;
+                ensure!(
+                    (1..=MAX_STRIDE as u64).contains(&s),
+                    "metadata eepnet.stride = {s}: expected 1 to {MAX_STRIDE}"
+                );
+                let s = s as usize;
+                ensure!(
+                    [CROP_HEIGHT, CROP_WIDTH, map_height, map_width]
+                        .iter()
+                        .all(|d| d % s == 0),
+                    "metadata eepnet.stride = {s} does not divide the {CROP_HEIGHT} x {CROP_WIDTH} \
+                     crop and the {map_height} x {map_width} map"
+                );
+                s
+            }
+        };
+        let dim = match get("eepnet.dim") {
+            None => None,
+            Some(v) => {
+                let d = whole("eepnet.dim", v)?;
+                ensure!(
+                    (1..=MAX_DIM as u64).contains(&d),
+                    "metadata eepnet.dim = {d}: expected 1 to {MAX_DIM}"
+                );
+                Some(d as usize)
+            }
+        };
+        if let Some(f) = get("eepnet.format") {
+            ensure!(
+                f == "eepnet-model-1",
+                "metadata eepnet.format = {f:?}: this build reads eepnet-model-1"
+            );
+        }
+        if let Some(v) = get("eepnet.steps") {
+            whole("eepnet.steps", v)?;
+        }
+        let config = match get("eepnet.config") {
+            None => "unknown".to_string(),
+            Some(c) => {
+                ensure!(
+                    !c.is_empty() && c.chars().count() <= 64 && !c.chars().any(char::is_control),
+                    "metadata eepnet.config: expected 1 to 64 printable characters"
+                );
+                c.to_string()
+            }
+        };
+        Ok(Self {
+            stride,
+            dim,
+            config,
+        })
+    }
 }
 
 impl Network {
@@ -115,10 +196,13 @@ impl Network {
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
         let weights = matching_weights(&proto).with_context(ctx)?;
-        let stride: usize = metadata(&proto, "eepnet.stride")
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(4);
-        let config = metadata(&proto, "eepnet.config").unwrap_or_else(|| "unknown".into());
+        let props: Vec<(&str, &str)> = proto
+            .metadata_props
+            .iter()
+            .map(|p| (p.key.as_str(), p.value.as_str()))
+            .collect();
+        let meta = ModelMetadata::parse(&props, map_height, map_width).with_context(ctx)?;
+        let (stride, config) = (meta.stride, meta.config.clone());
         let model = onnx
             .model_for_proto_model(&proto)
             .map_err(|e| anyhow::anyhow!("{e:?}"))
@@ -158,6 +242,14 @@ impl Network {
             &vec![0.0; map_height * map_width],
         )?;
         net.dim = probe.0;
+        if let Some(d) = meta.dim {
+            ensure!(
+                d == net.dim,
+                "{}: metadata eepnet.dim = {d}, the outputs are {}-d",
+                path.display(),
+                net.dim
+            );
+        }
         let want = [
             (CROP_HEIGHT / stride, CROP_WIDTH / stride),
             (map_height / stride, map_width / stride),

@@ -4,7 +4,7 @@
 //! The archive is written to `PATH.partial` and renamed into place only once complete, so an
 //! interrupted run never leaves a half-written shard under the final name.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use std::io::Write;
 use std::path::Path;
 
@@ -90,24 +90,31 @@ impl NpyArray {
 /// Writes `arrays` (name, array) as `path` (an `.npz`), atomically.
 pub fn write_npz(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<()> {
     let partial = path.with_extension("npz.partial");
-    let file = std::fs::File::create(&partial)
-        .with_context(|| format!("creating {}", partial.display()))?;
-    let mut zip = zip::ZipWriter::new(std::io::BufWriter::new(file));
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Deflated)
-        .compression_level(Some(3))
-        .large_file(true)
-        .last_modified_time(zip::DateTime::default());
-    for (name, a) in arrays {
-        zip.start_file(format!("{name}.npy"), opts)
-            .with_context(|| format!("writing {}", partial.display()))?;
-        zip.write_all(&a.header())?;
-        zip.write_all(&a.data)?;
+    let r = (|| -> Result<()> {
+        let file = std::fs::File::create(&partial)?;
+        let mut zip = zip::ZipWriter::new(std::io::BufWriter::new(file));
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated)
+            .compression_level(Some(3))
+            .large_file(true)
+            .last_modified_time(zip::DateTime::default());
+        for (name, a) in arrays {
+            zip.start_file(format!("{name}.npy"), opts)?;
+            zip.write_all(&a.header())?;
+            zip.write_all(&a.data)?;
+        }
+        let mut w = zip.finish()?;
+        w.flush()?;
+        w.get_ref().sync_data()?;
+        drop(w);
+        std::fs::rename(&partial, path)?;
+        Ok(())
+    })();
+    if let Err(e) = r {
+        // Complete or absent: no partial shard is left behind.
+        let _ = std::fs::remove_file(&partial);
+        return Err(e.context(format!("writing {}", path.display())));
     }
-    zip.finish()
-        .with_context(|| format!("finishing {}", partial.display()))?
-        .flush()?;
-    std::fs::rename(&partial, path).with_context(|| format!("renaming to {}", path.display()))?;
     Ok(())
 }
 

@@ -12,9 +12,26 @@
 //!   at most 255 (8-bit drivers), by its maximum when above 255, left as is otherwise.
 //! - Points with a non-finite coordinate (organised clouds mark no-returns with NaN) are dropped;
 //!   how many is returned so the caller can say so.
+//!
+//! **Bounds**, checked on the header before anything is allocated, with checked arithmetic: at
+//! most [`MAX_POINTS`] points; `POINTS` must equal `WIDTH x HEIGHT` when all three are given (a
+//! file that says fewer is not cut short silently); `COUNT` at most [`MAX_COUNT`] and a point
+//! record at most [`MAX_RECORD_BYTES`]; `POINTS x record` must fit the data (binary) or equal
+//! the decompressed size (binary_compressed), itself at most [`MAX_FILE_BYTES`]. The file is
+//! read only when it is a regular file of at most [`MAX_FILE_BYTES`] ([`crate::files`]).
 
 use anyhow::{bail, ensure, Context, Result};
 use std::path::Path;
+
+/// Most points a PCD file may declare (2 Mi: 14 times the pipeline's 150 k, room for organised
+/// clouds whose no-returns are dropped).
+pub const MAX_POINTS: usize = 1 << 21;
+/// Largest `COUNT` of one field.
+pub const MAX_COUNT: usize = 4096;
+/// Largest point record (the sum of `SIZE x COUNT` over the fields), bytes.
+pub const MAX_RECORD_BYTES: usize = 1 << 16;
+/// Largest PCD file read, and largest decompressed data, bytes (256 MiB).
+pub const MAX_FILE_BYTES: usize = 256 << 20;
 
 /// A sweep read from a PCD file.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,7 +50,8 @@ pub struct PcdSweep {
 /// are a length `l` (7 means: add the next byte) and the low five bits with the next byte an
 /// offset `o`: copy `l + 2` bytes starting `o + 1` bytes back in the output (overlap allowed).
 pub fn lzf_decompress(input: &[u8], expected: usize) -> Result<Vec<u8>> {
-    let mut out = Vec::with_capacity(expected);
+    // A 3-byte back-reference yields at most 264 bytes: reserve no more than the input can make.
+    let mut out = Vec::with_capacity(expected.min(input.len().saturating_mul(90)));
     let mut ip = 0usize;
     while ip < input.len() {
         let ctrl = usize::from(input[ip]);
@@ -41,11 +59,11 @@ pub fn lzf_decompress(input: &[u8], expected: usize) -> Result<Vec<u8>> {
         if ctrl < 32 {
             let n = ctrl + 1;
             ensure!(
-                ip + n <= input.len(),
+                n <= input.len() - ip,
                 "LZF literal run past the end of the data"
             );
             ensure!(
-                out.len() + n <= expected,
+                n <= expected - out.len(),
                 "LZF data decompresses to more than the {expected} bytes the header gives"
             );
             out.extend_from_slice(&input[ip..ip + n]);
@@ -72,7 +90,7 @@ pub fn lzf_decompress(input: &[u8], expected: usize) -> Result<Vec<u8>> {
             );
             let n = len + 2;
             ensure!(
-                out.len() + n <= expected,
+                n <= expected - out.len(),
                 "LZF data decompresses to more than the {expected} bytes the header gives"
             );
             let start = out.len() - back;
@@ -106,6 +124,7 @@ struct Field {
 }
 
 impl Field {
+    /// `SIZE x COUNT`; at most `8 x MAX_COUNT` (checked in `parse_header`).
     fn bytes(&self) -> usize {
         self.size * self.count
     }
@@ -198,6 +217,11 @@ fn parse_header(bytes: &[u8]) -> Result<(Header, usize)> {
             t => bail!("field {}: unsupported TYPE {t} with SIZE {size}", names[i]),
         };
         ensure!(count >= 1, "field {}: COUNT 0", names[i]);
+        ensure!(
+            count <= MAX_COUNT,
+            "field {}: COUNT {count}, more than the {MAX_COUNT} this reader takes",
+            names[i]
+        );
         fields.push(Field {
             name: names[i].to_ascii_lowercase(),
             size,
@@ -212,10 +236,47 @@ fn parse_header(bytes: &[u8]) -> Result<(Header, usize)> {
             .parse()
             .with_context(|| format!("{k}: not a number"))
     };
-    let points = match num("POINTS") {
-        Ok(p) => p,
-        Err(_) => num("WIDTH")? * num("HEIGHT")?,
+    let present = |k: &str| kv.iter().any(|(key, _)| key == k);
+    let grid = if present("WIDTH") || present("HEIGHT") {
+        let (w, h) = (num("WIDTH")?, num("HEIGHT")?);
+        Some(
+            w.checked_mul(h)
+                .with_context(|| format!("WIDTH {w} x HEIGHT {h} overflows"))?,
+        )
+    } else {
+        None
     };
+    let points = match (present("POINTS"), grid) {
+        (true, g) => {
+            let p = num("POINTS")?;
+            if let Some(g) = g {
+                ensure!(
+                    p == g,
+                    "POINTS {p} differs from WIDTH x HEIGHT = {g} (a truncated or inconsistent header)"
+                );
+            }
+            p
+        }
+        (false, Some(g)) => g,
+        (false, None) => bail!("header has no POINTS line and no WIDTH and HEIGHT"),
+    };
+    ensure!(
+        points <= MAX_POINTS,
+        "POINTS {points}, more than the {MAX_POINTS} this reader takes"
+    );
+    let record = fields
+        .iter()
+        .try_fold(0usize, |acc, f| acc.checked_add(f.bytes()))
+        .filter(|&r| r <= MAX_RECORD_BYTES)
+        .with_context(|| {
+            format!("a point record over {MAX_RECORD_BYTES} bytes (SIZE x COUNT summed)")
+        })?;
+    ensure!(
+        points
+            .checked_mul(record)
+            .is_some_and(|b| b <= MAX_FILE_BYTES),
+        "{points} points of {record} bytes exceed the {MAX_FILE_BYTES} bytes this reader takes"
+    );
     let data = get("DATA")?
         .first()
         .context("DATA has no value")?
@@ -245,6 +306,7 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
     let ri = find(&["ring", "laser_id", "line"]);
     let n = h.points;
     let body = &bytes[body_at..];
+    // Bounded in parse_header: n * record <= MAX_FILE_BYTES, no overflow below.
     let record: usize = h.fields.iter().map(Field::bytes).sum();
     // values[f][p]: field f of point p, as f64.
     let mut values: Vec<Vec<f64>> = vec![Vec::new(); h.fields.len()];
@@ -308,7 +370,7 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
             let csize = u32::from_le_bytes([body[0], body[1], body[2], body[3]]) as usize;
             let usize_ = u32::from_le_bytes([body[4], body[5], body[6], body[7]]) as usize;
             ensure!(
-                body.len() >= 8 + csize,
+                body.len() - 8 >= csize,
                 "binary_compressed data holds {} bytes, the header gives {csize} (truncated?)",
                 body.len() - 8
             );
@@ -343,8 +405,9 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
     } else {
         1.0
     };
-    let mut points = Vec::with_capacity(n);
-    let mut rings = ri.map(|_| Vec::with_capacity(n));
+    let kept = values[xi].len();
+    let mut points = Vec::with_capacity(kept);
+    let mut rings = ri.map(|_| Vec::with_capacity(kept));
     let mut dropped = 0usize;
     let xyz = values[xi].iter().zip(&values[yi]).zip(&values[zi]);
     for (p, ((&x, &y), &z)) in xyz.enumerate() {
@@ -376,9 +439,10 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
     })
 }
 
-/// Reads and parses a PCD file; errors name the file.
+/// Reads and parses a PCD file (a regular file of at most [`MAX_FILE_BYTES`]); errors name the
+/// file.
 pub fn read_pcd(path: &Path) -> Result<PcdSweep> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = crate::files::read_capped(path, MAX_FILE_BYTES as u64, "PCD")?;
     parse_pcd(&bytes).with_context(|| format!("{}", path.display()))
 }
 

@@ -97,8 +97,10 @@ pub fn stack(parts: &[&RgbImage]) -> RgbImage {
     out
 }
 
-/// Saves a PNG.
+/// Saves a PNG, whole or not at all ([`crate::files::write_atomic`]).
 pub fn save(img: &RgbImage, path: &Path) -> Result<()> {
-    img.save(path)
-        .with_context(|| format!("writing {}", path.display()))
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png)
+        .with_context(|| format!("encoding {}", path.display()))?;
+    crate::files::write_atomic(path, &buf.into_inner())
 }

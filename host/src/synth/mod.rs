@@ -222,15 +222,10 @@ pub fn velodyne_bytes(points: &[[f32; 4]]) -> Vec<u8> {
         .collect()
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("part");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} into place", tmp.display()))
-}
-
 /// Writes `frame` as frame `id` of the object-layout directory `dir` (creating the folders).
 /// Each file is written under a temporary name and renamed, so no half-written file is left
-/// under its final name.
+/// under its final name; the velodyne file, which makes the frame listed, goes last, and on an
+/// error the files of this frame already written are removed: a frame is complete or absent.
 pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
     let [velo, img, calib] = crate::kitti::frame_paths(dir, id);
     for p in [&velo, &img, &calib] {
@@ -251,9 +246,16 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
             .context("encoding PNG")?;
         buf.into_inner()
     };
-    write_atomic(&velo, &velodyne_bytes(&frame.points))?;
-    write_atomic(&img, &png)?;
-    write_atomic(&calib, calib_text(&frame.calib).as_bytes())
+    let write = crate::files::write_atomic;
+    let r = write(&calib, calib_text(&frame.calib).as_bytes())
+        .and_then(|()| write(&img, &png))
+        .and_then(|()| write(&velo, &velodyne_bytes(&frame.points)));
+    if r.is_err() {
+        for p in [&velo, &img, &calib] {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    r
 }
 
 #[cfg(test)]
