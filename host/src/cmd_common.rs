@@ -1,9 +1,10 @@
 //! What the commands that run the pipeline share: the feature source, loading a frame with its
-//! warnings, and the "no pose" outcome (exit status 2).
+//! warnings, the "no pose" outcome (exit status 2), and the ceilings on sizes given on the
+//! command line (each refused with an error that says the bound).
 
 use std::path::Path;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, ensure, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::Config;
 use eepnet_core::sampler::Sampling;
@@ -50,6 +51,18 @@ pub fn feature_source(
         }
         Features::Model => {
             let path = model.map_or_else(default_model_path, Path::to_path_buf);
+            // A FIFO or a device in place of the model would block or never end.
+            if let Some(why) = eepnet_host::files::describe_path(&path) {
+                bail!("model {why}");
+            }
+            let len = std::fs::metadata(&path).map_or(0, |m| m.len());
+            let cap = eepnet_host::files::MAX_MODEL_BYTES;
+            ensure!(
+                len <= cap,
+                "model {}: {len} bytes, more than the {cap} a model file may have",
+                path.display()
+            );
+            check_threads("--cnn-threads", cnn_threads)?;
             let cfg = Config::KITTI;
             let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
                 .with_threads(resolve_threads(cnn_threads));
@@ -70,8 +83,60 @@ pub fn resolve_threads(n: usize) -> usize {
     if n > 0 {
         n
     } else {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
+        cores()
     }
+}
+
+/// This machine's cores.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Threads per core a thread flag may ask for: more only wait on each other.
+pub const THREADS_PER_CORE: usize = 4;
+
+/// Refuses more than [`THREADS_PER_CORE`] threads per core for `flag`.
+pub fn check_threads(flag: &str, n: usize) -> Result<()> {
+    let max = THREADS_PER_CORE * cores();
+    ensure!(
+        n <= max,
+        "{flag} {n}: at most {max} ({THREADS_PER_CORE} per core of this machine's {})",
+        cores()
+    );
+    Ok(())
+}
+
+/// Most seeded perturbations per frame (`--perturbations`).
+pub const MAX_PERTURBATIONS: usize = 100_000;
+
+/// Most cases (frames x perturbations) one `eval` or `dataset` run takes.
+pub const MAX_CASES: usize = 10_000_000;
+
+/// Refuses `--perturbations` outside 1 ..= [`MAX_PERTURBATIONS`], and `frames x perturbations`
+/// above [`MAX_CASES`]; returns the number of cases.
+pub fn check_cases(frames: usize, perturbations: usize) -> Result<usize> {
+    ensure!(
+        (1..=MAX_PERTURBATIONS).contains(&perturbations),
+        "--perturbations must be 1 to {MAX_PERTURBATIONS}, not {perturbations}"
+    );
+    frames
+        .checked_mul(perturbations)
+        .filter(|&n| n <= MAX_CASES)
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{frames} frames x {perturbations} perturbations: more than the {MAX_CASES} cases one run takes"
+            )
+        })
+}
+
+/// Checks before the work that `path` (given with `flag`) can be written as a PNG picture.
+pub fn check_picture_path(path: &Path, flag: &str) -> Result<()> {
+    ensure!(
+        image::ImageFormat::from_path(path).ok() == Some(image::ImageFormat::Png),
+        "{flag} {}: the picture is a PNG, name it *.png",
+        path.display()
+    );
+    eepnet_host::files::check_output_file(path, flag)
 }
 
 /// Registration ran and found no pose: a result, reported on stdout; `main` exits with status 2.

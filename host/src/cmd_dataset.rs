@@ -1,5 +1,6 @@
 //! `eepnet dataset`: frames -> perturbed, preprocessed, labelled training shards.
 
+use eepnet_host::{errln, outln};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -7,6 +8,8 @@ use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::{Config, Registrar};
 use eepnet_host::dataset::Dataset;
+
+use crate::cmd_common::check_cases;
 use eepnet_host::trainset::{
     build_sample, sample_seed, write_shard, Manifest, Sample, LABEL_RADIUS_PX,
 };
@@ -33,18 +36,23 @@ pub struct DatasetArgs {
     /// Colour camera: 2 (left, P2) or 3 (right, P3).
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
-    /// Samples per shard file.
+    /// Samples per shard file (at most 1024: a shard is built in memory, about 0.2 MB a sample).
     #[arg(long, default_value_t = 64)]
     pub shard_size: usize,
-    /// Use only the first N frames (sorted by id).
+    /// Use only the first N frames (sorted by id; at least 1).
     #[arg(long)]
     pub max_frames: Option<usize>,
 }
 
 /// Runs `eepnet dataset`.
 pub fn dataset(a: &DatasetArgs) -> Result<()> {
-    ensure!(a.perturbations > 0, "--perturbations must be at least 1");
-    ensure!(a.shard_size > 0, "--shard-size must be at least 1");
+    check_cases(1, a.perturbations)?;
+    ensure!(
+        (1..=MAX_SHARD_SIZE).contains(&a.shard_size),
+        "--shard-size must be 1 to {MAX_SHARD_SIZE}, not {}",
+        a.shard_size
+    );
+    ensure!(a.max_frames != Some(0), "--max-frames must be at least 1");
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     if let Some(m) = a.max_frames {
@@ -53,18 +61,41 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
     if ids.is_empty() {
         bail!("{}: no frames", a.data.display());
     }
+    check_cases(ids.len(), a.perturbations)?;
     let manifest_path = a.out.join("manifest.json");
-    if manifest_path.exists() {
+    if !eepnet_host::files::is_absent(&manifest_path) {
         bail!(
             "{} already holds a dataset; choose another --out or remove it",
             a.out.display()
         );
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    eepnet_host::files::check_output_dir(&a.out, "--out")?;
+    // The manifest marks the dataset complete and is written last; on an error the shards of
+    // this run are removed, so --out holds a whole dataset or none.
+    let mut written: Vec<std::path::PathBuf> = Vec::new();
+    let r = build(a, &data, &ids, &manifest_path, &mut written);
+    if r.is_err() {
+        for p in &written {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    r
+}
+
+/// Largest `--shard-size`.
+const MAX_SHARD_SIZE: usize = 1024;
+
+fn build(
+    a: &DatasetArgs,
+    data: &Dataset,
+    ids: &[String],
+    manifest_path: &std::path::Path,
+    written: &mut Vec<std::path::PathBuf>,
+) -> Result<()> {
     let cfg = Config::KITTI;
     let registrar = Registrar::new(cfg).context("pipeline configuration")?;
     let total = ids.len() * a.perturbations;
-    eprintln!(
+    errln!(
         "building {total} samples ({} frames x {} perturbations, seed {}) from {} into {}",
         ids.len(),
         a.perturbations,
@@ -114,33 +145,39 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
         pending.extend(made.into_iter().flatten());
         while pending.len() >= a.shard_size {
             let rest = pending.split_off(a.shard_size);
-            flush(&a.out, &mut manifest, &pending, &cfg)?;
+            flush(&a.out, &mut manifest, &pending, &cfg, written)?;
             pending = rest;
         }
     }
     if !pending.is_empty() {
-        flush(&a.out, &mut manifest, &pending, &cfg)?;
+        flush(&a.out, &mut manifest, &pending, &cfg, written)?;
     }
     bar.finish_and_clear();
     let positives: usize = manifest.samples.iter().map(|s| s.positives).sum();
     let lidar: usize = manifest.samples.iter().map(|s| s.n_r).sum();
     let text = serde_json::to_string_pretty(&manifest)?;
-    std::fs::write(&manifest_path, text)
-        .with_context(|| format!("writing {}", manifest_path.display()))?;
+    eepnet_host::files::write_atomic(manifest_path, text.as_bytes())?;
     let secs = t0.elapsed().as_secs_f64();
-    println!(
+    outln!(
         "wrote {} samples in {} shards to {} in {secs:.1} s ({:.1} samples/s); {:.1} % of LiDAR edges have a true pair",
         manifest.samples.len(),
         manifest.shards.len(),
         a.out.display(),
         manifest.samples.len() as f64 / secs,
         100.0 * positives as f64 / lidar.max(1) as f64
-    );
+    )?;
     Ok(())
 }
 
-fn flush(out: &std::path::Path, m: &mut Manifest, samples: &[Sample], cfg: &Config) -> Result<()> {
+fn flush(
+    out: &std::path::Path,
+    m: &mut Manifest,
+    samples: &[Sample],
+    cfg: &Config,
+    written: &mut Vec<std::path::PathBuf>,
+) -> Result<()> {
     let (name, lines) = write_shard(out, m.shards.len(), samples, cfg)?;
+    written.push(out.join(&name));
     m.shards.push(name);
     m.samples.extend(lines);
     Ok(())

@@ -2,9 +2,10 @@
 //! real frame with `--data`), perturbs it by the paper's protocol, registers it with the
 //! shipped model, prints what it did and writes the registration figure.
 
+use eepnet_host::{errln, outln};
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use eepnet_core::pipeline::Config;
 use eepnet_host::dataset::{Dataset, Sample};
@@ -34,7 +35,7 @@ pub struct DemoArgs {
     #[arg(long, requires = "frame")]
     pub data: Option<PathBuf>,
     /// Frame id within --data.
-    #[arg(long)]
+    #[arg(long, requires = "data")]
     pub frame: Option<String>,
     /// Descriptor source.
     #[arg(long, value_enum, default_value_t = Features::Model)]
@@ -72,29 +73,29 @@ fn load(a: &DemoArgs) -> Result<(String, Sample)> {
     }
 }
 
-fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) {
-    println!(
+fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
+    outln!(
         "{what}: {} points, image {} x {}",
         s.points.len(),
         s.image.width,
         s.image.height
-    );
-    report::print_outcome(o, Some(a.perturb_seed));
+    )?;
+    report::print_outcome(o, Some(a.perturb_seed))
 }
 
 /// `eepnet demo`.
 pub fn demo(a: &DemoArgs) -> Result<()> {
+    eepnet_host::files::check_output_dir(&a.out, "--out")?;
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     let config = Config::KITTI;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions::perturbed(features, a.perturb_seed);
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
-    print(&what, a, &sample, &o);
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    print(&what, a, &sample, &o)?;
     let path = a.out.join("eepnet-demo.png");
     let posed = posed_points(&sample.points, o.perturbation.as_ref());
     let fig = registration_figure(
@@ -104,14 +105,14 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         &outcome_panels(&o),
     );
     picture::save(&fig, &path)?;
-    println!("picture: {}", path.display());
+    outln!("picture: {}", path.display())?;
     if a.json {
         let mut j = report::outcome_json(&o);
         j.insert("scene".into(), json!(what));
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
         j.insert("features".into(), json!(a.features.name()));
         j.insert("picture".into(), json!(path.display().to_string()));
-        println!("{}", serde_json::Value::Object(j));
+        outln!("{}", serde_json::Value::Object(j))?;
     }
     if let Err(e) = &o.result {
         return Err(NoPose(e.to_string()).into());

@@ -13,7 +13,9 @@ use eepnet_host::eval::{evaluate, EvalOptions, Latency, Summary};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use crate::cmd_common::{feature_source, Features, PoseArgs};
+use eepnet_host::outln;
+
+use crate::cmd_common::{check_cases, check_threads, feature_source, Features, PoseArgs};
 
 /// Arguments of `eepnet eval`.
 #[derive(Args, Debug)]
@@ -36,10 +38,10 @@ pub struct EvalArgs {
     /// Colour camera: 2 (left, P2) or 3 (right, P3).
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
-    /// Only the first N frames (in id order).
+    /// Only the first N frames (in id order; at least 1).
     #[arg(long)]
     pub frames: Option<usize>,
-    /// Worker threads (default: one per core).
+    /// Worker threads (default: one per core; at most 4 per core).
     #[arg(long)]
     pub threads: Option<usize>,
     #[command(flatten)]
@@ -85,10 +87,18 @@ pub fn table(s: &Summary, label: &str) -> String {
 
 /// `eepnet eval`.
 pub fn eval(a: &EvalArgs) -> Result<()> {
-    anyhow::ensure!(
-        a.perturbations >= 1,
-        "--perturbations must be at least 1, got 0"
-    );
+    check_cases(1, a.perturbations)?;
+    anyhow::ensure!(a.frames != Some(0), "--frames must be at least 1");
+    if let Some(n) = a.threads {
+        anyhow::ensure!(
+            n >= 1,
+            "--threads must be at least 1 (omit it for one per core)"
+        );
+        check_threads("--threads", n)?;
+    }
+    if let Some(path) = &a.json {
+        eepnet_host::files::check_output_file(path, "--json")?;
+    }
     // Frames run in parallel, one CNN thread each.
     let features = feature_source(a.features, a.model.as_deref(), 1)?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -104,8 +114,8 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         seed: a.seed,
         features,
     };
-    let total = (ids.len() * a.perturbations) as u64;
-    println!(
+    let total = check_cases(ids.len(), a.perturbations)? as u64;
+    outln!(
         "eval: {} frames of {} ({:?}, camera {}), {} perturbations each, seed {}, {} features",
         ids.len(),
         a.data.display(),
@@ -114,7 +124,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         a.perturbations,
         a.seed,
         a.features.name()
-    );
+    )?;
     let bar = ProgressBar::new(total);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} cases, {elapsed} elapsed, ETA {eta}")
@@ -134,19 +144,19 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     let s = Summary::of(&cases, ids.len(), a.perturbations, a.seed);
     let label = format!("EEPNet-rs ({})", a.features.name());
-    print!("{}", table(&s, &label));
+    eepnet_host::out!("{}", table(&s, &label))?;
     let registered = cases.iter().filter(|c| c.ok).count();
-    println!(
+    outln!(
         "Acc {:.2} % of {} cases, 95 % interval {:.1} .. {:.1} % (Wilson)",
         100.0 * s.acc,
         s.cases,
         100.0 * s.acc_ci95.0,
         100.0 * s.acc_ci95.1
-    );
+    )?;
     if registered == 0 {
-        println!("{} cases: none registered (no pose in any)", s.cases);
+        outln!("{} cases: none registered (no pose in any)", s.cases)?;
     } else {
-        println!(
+        outln!(
             "{} cases: {registered} registered, {} with no pose; registered only: RTE {:.3} +- {:.3} m, RRE {:.3} +- {:.3} deg",
             s.cases,
             s.cases - registered,
@@ -154,16 +164,16 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             s.rte_registered.std,
             s.rre_registered.mean,
             s.rre_registered.std
-        );
+        )?;
     }
-    println!(
+    outln!(
         "correspondences per case {:.1}, of them true (within {} px of the ground truth) {:.1}: {:.1} %",
         s.correspondences_mean,
         a.pose.threshold_px,
         s.true_correspondences_mean,
         100.0 * s.true_share
-    );
-    println!("latency per stage (ms)   median       p99");
+    )?;
+    outln!("latency per stage (ms)   median       p99")?;
     let l = &s.latency_ms;
     for (n, x) in [
         ("front end", &l.front_end),
@@ -173,13 +183,13 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         ("pose", &l.pose),
         ("total", &l.total),
     ] {
-        println!("  {}", lat(n, x));
+        outln!("  {}", lat(n, x))?;
     }
-    println!(
+    outln!(
         "wall {:.1} s on {} threads",
         wall,
         pool.current_num_threads()
-    );
+    )?;
     if let Some(path) = &a.json {
         let j = json!({
             "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
@@ -208,8 +218,8 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             "per_case": cases,
         });
         let text = serde_json::to_string_pretty(&j)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
-        println!("json: {}", path.display());
+        eepnet_host::files::write_atomic(path, text.as_bytes())?;
+        outln!("json: {}", path.display())?;
     }
     Ok(())
 }

@@ -12,6 +12,7 @@ use eepnet_host::frontend_run::{
     run_frontend, FrontendBuffers, FrontendOptions, FrontendReport, StageMicros,
 };
 use eepnet_host::kitti::{load_frame, KittiFrame};
+use eepnet_host::outln;
 use eepnet_host::picture::{draw_edges, grey, heat_map, save, stack};
 use eepnet_host::register::draw_perturbation;
 use serde_json::json;
@@ -29,7 +30,7 @@ pub struct InspectArgs {
     /// Directory for the pictures (created).
     #[arg(long)]
     pub out: PathBuf,
-    /// Runs of the front end; timings are medians.
+    /// Runs of the front end; timings are medians (at most 10000).
     #[arg(long, default_value_t = 1)]
     pub iterations: usize,
     /// Apply the paper's perturbation drawn from this seed (rotate, project, translate).
@@ -38,16 +39,23 @@ pub struct InspectArgs {
     /// Wavelet levels.
     #[arg(long, default_value_t = WaveletConfig::PAPER.levels)]
     pub levels: u8,
-    /// Map rows.
+    /// Map rows (at most 512).
     #[arg(long, default_value_t = 64)]
     pub height: usize,
-    /// Map columns.
+    /// Map columns (at most 8192).
     #[arg(long, default_value_t = 1024)]
     pub width: usize,
     /// Skip writing pictures.
     #[arg(long)]
     pub no_pictures: bool,
 }
+
+/// Largest `--height`: 512 rows (128-beam sensors use 128).
+const MAX_MAP_HEIGHT: usize = 512;
+/// Largest `--width`: 8192 columns (4 x the densest common map).
+const MAX_MAP_WIDTH: usize = 8192;
+/// Largest `--iterations`.
+const MAX_ITERATIONS: usize = 10_000;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -69,6 +77,20 @@ fn median_micros(all: &[StageMicros]) -> StageMicros {
 
 /// Runs `eepnet inspect`.
 pub fn inspect(a: &InspectArgs) -> Result<()> {
+    anyhow::ensure!(
+        (1..=MAX_MAP_HEIGHT).contains(&a.height) && (1..=MAX_MAP_WIDTH).contains(&a.width),
+        "--height {} --width {}: the map is at most {MAX_MAP_HEIGHT} x {MAX_MAP_WIDTH}",
+        a.height,
+        a.width
+    );
+    anyhow::ensure!(
+        a.iterations <= MAX_ITERATIONS,
+        "--iterations {}: at most {MAX_ITERATIONS}",
+        a.iterations
+    );
+    if !a.no_pictures {
+        eepnet_host::files::check_output_dir(&a.out, "--out")?;
+    }
     let frame = load_frame(&a.data, &a.frame)?;
     let mut opts = FrontendOptions::default();
     opts.wavelet.levels = a.levels;
@@ -104,7 +126,7 @@ fn print_summary(
     pictures: &[String],
 ) -> Result<()> {
     let fill = r.projection.fill_rate(&opts.projection);
-    println!(
+    outln!(
         "frame {}: {} points, {} rings ({:?}), fill {:.3}, edges {} / {} (reflectance), {} / {} (camera), {:.0} us",
         frame.id,
         frame.points.len(),
@@ -116,7 +138,7 @@ fn print_summary(
         r.edges_camera.selected,
         r.edges_camera.candidates,
         t.total
-    );
+    )?;
     let perturbation = r.perturbed.map(|p| {
         json!({
             "seed": a.seed,
@@ -146,7 +168,7 @@ fn print_summary(
         "perturbation": perturbation,
         "pictures": pictures,
     });
-    println!("{j}");
+    outln!("{j}")?;
     Ok(())
 }
 

@@ -6,6 +6,7 @@
 //! layout documented at `eepnet_core::matching::weights_len`), then `d_r` (`n_r x dim`,
 //! row-major), then `d_c` (`n_c x dim`). Prints one JSON object on stdout.
 
+use eepnet_host::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -104,7 +105,8 @@ fn generate(a: &MatchBenchArgs) -> Result<Inputs> {
 }
 
 fn read_input(path: &PathBuf) -> Result<Inputs> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    // Regular files only, at most 1 GiB (3000 x 3000 x 64 inputs are about 1.6 MB).
+    let bytes = eepnet_host::files::read_capped(path, 1 << 30, "match-bench input")?;
     let word = |i: usize| -> Result<u32> {
         let b = bytes
             .get(4 * i..4 * i + 4)
@@ -196,7 +198,7 @@ pub fn match_bench(a: &MatchBenchArgs) -> Result<()> {
             .collect::<Vec<_>>()
             .into();
     }
-    println!("{j}");
+    outln!("{j}")?;
     Ok(())
 }
 

@@ -5,11 +5,12 @@
 //! `--camera` `160 x 512`, `--reflectance` `64 x 1024` (zeros when omitted);
 //! `OUT.camera.f32` `C x 40 x 128` and `OUT.reflectance.f32` `C x 16 x 256`.
 
+use eepnet_host::outln;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::cmd_common::resolve_threads;
-use anyhow::{ensure, Context, Result};
+use crate::cmd_common::{check_threads, resolve_threads};
+use anyhow::{ensure, Result};
 use clap::Args;
 use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::Config;
@@ -31,16 +32,16 @@ pub struct FeaturesArgs {
     /// Write OUT.camera.f32 and OUT.reflectance.f32.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Timed runs after one warm-up.
+    /// Timed runs after one warm-up (at most 10000).
     #[arg(long, default_value_t = 1)]
     pub repeats: usize,
-    /// Threads for one run (0: one per core).
+    /// Threads for one run (0: one per core; at most 4 per core).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
 }
 
 fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
-    let b = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let b = eepnet_host::files::read_capped(path, 4 * n as u64, "raw f32 input")?;
     ensure!(
         b.len() == 4 * n,
         "{}: {} bytes, expected {} ({} f32)",
@@ -56,7 +57,11 @@ fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
 
 fn write_f32(path: &Path, v: &[f32]) -> Result<()> {
     let b: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-    std::fs::write(path, b).with_context(|| format!("writing {}", path.display()))
+    eepnet_host::files::write_atomic(path, &b)
+}
+
+fn out_path(o: &Path, ext: &str) -> PathBuf {
+    PathBuf::from(format!("{}.{ext}", o.display()))
 }
 
 /// Runs `eepnet features`.
@@ -64,6 +69,20 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
     let cfg = Config::KITTI;
     let (mh, mw) = (cfg.projection.height, cfg.projection.width);
     let path = a.model.clone().unwrap_or_else(default_model_path);
+    check_threads("--threads", a.threads)?;
+    ensure!(
+        a.repeats <= 10_000,
+        "--repeats {}: at most 10000",
+        a.repeats
+    );
+    if let Some(why) = eepnet_host::files::describe_path(&path) {
+        anyhow::bail!("model {why}");
+    }
+    if let Some(o) = &a.out {
+        for ext in ["camera.f32", "reflectance.f32"] {
+            eepnet_host::files::check_output_file(&out_path(o, ext), "--out")?;
+        }
+    }
     let t = Instant::now();
     let net = Network::load(&path, mh, mw)?.with_threads(resolve_threads(a.threads));
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -84,11 +103,10 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
     }
     times.sort_by(f64::total_cmp);
     if let Some(o) = &a.out {
-        let with = |ext: &str| PathBuf::from(format!("{}.{ext}", o.display()));
-        write_f32(&with("camera.f32"), &out.camera)?;
-        write_f32(&with("reflectance.f32"), &out.reflectance)?;
+        write_f32(&out_path(o, "camera.f32"), &out.camera)?;
+        write_f32(&out_path(o, "reflectance.f32"), &out.reflectance)?;
     }
-    println!(
+    outln!(
         "{}",
         json!({
             "model": path.display().to_string(),
@@ -101,6 +119,6 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
             "ms_min": times.first(),
             "ms_median": times.get(times.len() / 2),
         })
-    );
+    )?;
     Ok(())
 }

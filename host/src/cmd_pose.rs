@@ -1,5 +1,6 @@
 //! `eepnet demo` (for now: the pose stage on a generated scene) and `eepnet pnp-bench`.
 
+use eepnet_host::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -104,26 +105,32 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     let out = ransac::estimate(&set.corr, &set.intrinsics, &cfg, &mut mask);
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let true_inliers = set.is_inlier.iter().filter(|b| **b).count();
-    println!(
+    outln!(
         "scene: {} candidate matches, {} true ({:.0} %), {:.1} px noise, seed {}",
         set.corr.len(),
         true_inliers,
         100.0 * a.inlier_ratio,
         a.noise_px,
         a.seed
-    );
-    println!(
+    )?;
+    outln!(
         "ground truth (LiDAR -> camera):\n{}",
         report::fmt_pose(&set.gt)
-    );
+    )?;
     let out = out.context("pose estimation failed")?;
     let e = RegistrationError::between(&set.gt, &out.pose);
-    println!("estimate:\n{}", report::fmt_pose(&out.pose));
-    println!(
+    outln!("estimate:\n{}", report::fmt_pose(&out.pose))?;
+    outln!(
         "RRE {:.4} deg (geodesic {:.4} deg), RTE {:.4} m, {} inliers, {} RANSAC iterations, \
          reprojection RMS {:.3} px, {:.2} ms",
-        e.rre_deg, e.geodesic_deg, e.rte_m, out.inliers, out.iterations, out.rms_px, ms
-    );
+        e.rre_deg,
+        e.geodesic_deg,
+        e.rte_m,
+        out.inliers,
+        out.iterations,
+        out.rms_px,
+        ms
+    )?;
     if a.json {
         let j = json!({
             "rre_deg": e.rre_deg, "rte_m": e.rte_m, "geodesic_deg": e.geodesic_deg,
@@ -132,7 +139,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
             "gt_pose": set.gt.to_row_major_4x4(), "seed": a.seed,
             "timings_ms": { "pose": ms },
         });
-        println!("{j}");
+        outln!("{j}")?;
     }
     Ok(())
 }
@@ -165,6 +172,9 @@ fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::
 
 /// `eepnet pnp-bench`: solve every set of a file, timing each in-process; prints one JSON line.
 pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
+    if let Some(why) = eepnet_host::files::describe_path(&a.sets) {
+        anyhow::bail!("{why}");
+    }
     let file = std::fs::File::open(&a.sets)
         .with_context(|| format!("cannot open {}", a.sets.display()))?;
     let sets = pnp_scene::read_sets(&mut std::io::BufReader::new(file))
@@ -178,6 +188,6 @@ pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
         .iter()
         .map(|s| solve_timed(s, &cfg, a.repeats))
         .collect();
-    println!("{}", json!({ "results": results }));
+    outln!("{}", json!({ "results": results }))?;
     Ok(())
 }

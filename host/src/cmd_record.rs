@@ -1,10 +1,10 @@
 //! `eepnet record`: one frame's inputs for the firmware simulator, in the format documented in
 //! [`eepnet_host::record`] (`EEPREC01`, little-endian).
 
-use std::io::Write;
+use eepnet_host::outln;
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use eepnet_host::record::record_frame;
 
@@ -27,16 +27,13 @@ pub struct RecordArgs {
 
 /// `eepnet record`.
 pub fn record(a: &RecordArgs) -> Result<()> {
+    eepnet_host::files::check_frame_id(&a.frame, 1)?;
+    eepnet_host::files::check_output_file(&a.out, "--out")?;
     let r = record_frame(&a.data, &a.frame, a.perturb_seed)?;
-    // Written whole to a temporary name, then renamed: never a half-written recording.
-    let tmp = a.out.with_extension("partial");
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(&r.bytes)
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    drop(f);
-    std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
-    println!(
+    // Written whole to a temporary name, then renamed (removed on error): never a half-written
+    // recording.
+    eepnet_host::files::write_atomic(&a.out, &r.bytes)?;
+    outln!(
         "recorded frame {} of {} ({} points, {} x {} image, host {}) to {} ({} bytes)",
         a.frame,
         a.data.display(),
@@ -46,6 +43,6 @@ pub fn record(a: &RecordArgs) -> Result<()> {
         if r.host_ok { "registered" } else { "failed" },
         a.out.display(),
         r.bytes.len()
-    );
+    )?;
     Ok(())
 }

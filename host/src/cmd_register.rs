@@ -3,6 +3,7 @@
 //! Exit status: 0 with a pose, 2 when the pipeline ran and found none (the reason is printed, and
 //! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the file).
 
+use eepnet_host::{errln, outln};
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
@@ -57,14 +58,14 @@ pub struct RegisterArgs {
     pub json: bool,
 }
 
-fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
-    println!(
+fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
+    outln!(
         "frame {} of {}, camera {}",
         a.frame,
         a.data.display(),
         a.camera
-    );
-    println!(
+    )?;
+    outln!(
         "{} points{}, image {} x {}",
         s.points.len(),
         if s.rings.is_some() {
@@ -74,8 +75,8 @@ fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) {
         },
         s.image.width,
         s.image.height
-    );
-    report::print_outcome(o, a.perturb_seed);
+    )?;
+    report::print_outcome(o, a.perturb_seed)
 }
 
 /// `eepnet register`.
@@ -85,11 +86,14 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             bail!("--corrupt-matches must be in [0, 1], got {c}");
         }
     }
+    if let Some(path) = &a.picture {
+        crate::cmd_common::check_picture_path(path, "--picture")?;
+    }
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
@@ -103,7 +107,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         features,
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
-    print_human(a, &sample, &o);
+    print_human(a, &sample, &o)?;
     if let Some(path) = &a.picture {
         let posed = posed_points(&sample.points, o.perturbation.as_ref());
         let fig = registration_figure(
@@ -113,7 +117,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             &outcome_panels(&o),
         );
         picture::save(&fig, path)?;
-        println!("picture: {}", path.display());
+        outln!("picture: {}", path.display())?;
     }
     if a.json {
         let mut j = report::outcome_json(&o);
@@ -123,7 +127,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         j.insert("features".into(), json!(a.features.name()));
         j.insert("points".into(), json!(sample.points.len()));
         j.insert("ring_field".into(), json!(sample.rings.is_some()));
-        println!("{}", serde_json::Value::Object(j));
+        outln!("{}", serde_json::Value::Object(j))?;
     }
     if let Err(e) = &o.result {
         return Err(NoPose(e.to_string()).into());

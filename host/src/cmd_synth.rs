@@ -10,6 +10,7 @@ use eepnet_host::kitti::{self, KittiFrame};
 use eepnet_host::picture::{grey, heat, heat_map, save, stack};
 use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats};
 use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
+use eepnet_host::{errln, outln};
 use image::{Rgb, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
@@ -27,7 +28,7 @@ pub struct SynthArgs {
     /// Output directory (KITTI object layout: velodyne/, image_2/, calib/; created).
     #[arg(long, required_unless_present_any = ["stats", "pictures", "time_only"])]
     pub out: Option<PathBuf>,
-    /// Number of frames.
+    /// Number of frames (at least 1; --start + --frames at most 1000000, six-digit ids).
     #[arg(long, default_value_t = 10)]
     pub frames: u32,
     /// Seed of the frame stream.
@@ -61,6 +62,12 @@ pub struct SynthArgs {
     pub time_only: bool,
 }
 
+/// One past the last frame index (ids are six digits).
+const MAX_FRAME_END: u64 = 1_000_000;
+
+/// Written last, when every frame of the set is on disk: the set's parameters.
+const COMPLETE_MARK: &str = "synth.json";
+
 fn options(a: &SynthArgs) -> Result<SynthOptions> {
     if !(a.jitter_deg.is_finite()
         && a.jitter_deg >= 0.0
@@ -90,14 +97,31 @@ fn bar(n: u32, what: &str) -> ProgressBar {
 /// Runs `eepnet synth`.
 pub fn synth(a: &SynthArgs) -> Result<()> {
     let opts = options(a)?;
+    // Every bound before the first frame is written.
+    if a.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if u64::from(a.start) + u64::from(a.frames) > MAX_FRAME_END {
+        bail!(
+            "--start {} + --frames {}: frame ids end at {} (six digits)",
+            a.start,
+            a.frames,
+            MAX_FRAME_END - 1
+        );
+    }
+    if let Some(id) = &a.real_frame {
+        eepnet_host::files::check_frame_id(id, 1)?;
+    }
     if let Some(dir) = &a.out {
-        if dir.exists() && !dir.is_dir() {
-            bail!("{} exists and is not a directory", dir.display());
+        eepnet_host::files::check_output_dir(dir, "--out")?;
+        // The set is marked complete only at the end (synth.json); an older mark goes first.
+        let mark = dir.join(COMPLETE_MARK);
+        if !eepnet_host::files::is_absent(&mark) {
+            std::fs::remove_file(&mark).with_context(|| format!("removing {}", mark.display()))?;
         }
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     if let Some(dir) = &a.pictures {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        eepnet_host::files::check_output_dir(dir, "--pictures")?;
     }
     let pb = bar(a.frames, "synth");
     let t0 = Instant::now();
@@ -131,7 +155,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
     }
     pb.finish_and_clear();
     let n = f64::from(a.frames.max(1));
-    eprintln!(
+    errln!(
         "{} frames in {:.2} s: {:.3} s per frame rendering ({:.2} frames/s), {:.3} s per frame in all",
         a.frames,
         t0.elapsed().as_secs_f64(),
@@ -140,7 +164,20 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         t0.elapsed().as_secs_f64() / n
     );
     if let Some(dir) = &a.out {
-        println!("wrote {} frames to {}", a.frames, dir.display());
+        let mark = serde_json::json!({
+            "format": "eepnet-synth-1",
+            "complete": true,
+            "seed": a.seed,
+            "start": a.start,
+            "frames": a.frames,
+            "jitter_deg": a.jitter_deg,
+            "jitter_m": a.jitter_m,
+        });
+        eepnet_host::files::write_atomic(
+            &dir.join(COMPLETE_MARK),
+            format!("{mark:#}\n").as_bytes(),
+        )?;
+        outln!("wrote {} frames to {}", a.frames, dir.display())?;
     }
     if let Some(dir) = &a.pictures {
         let ids = kitti::frame_ids(&a.real)?;
@@ -166,12 +203,12 @@ fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -
         real.push(frame_stats(&f, b)?);
     }
     let (r, s) = (summarise(&real), summarise(synth));
-    println!(
+    outln!(
         "| statistic | real ({} frames) | synthetic ({} frames) |",
         real.len(),
         synth.len()
-    );
-    println!("|---|---|---|");
+    )?;
+    outln!("|---|---|---|")?;
     for (x, y) in r.iter().zip(&s) {
         let f = |m: f64, sd: f64| {
             if m.abs() >= 100.0 {
@@ -180,7 +217,7 @@ fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -
                 format!("{m:.3} +- {sd:.3}")
             }
         };
-        println!("| {} | {} | {} |", x.0, f(x.1, x.2), f(y.1, y.2));
+        outln!("| {} | {} | {} |", x.0, f(x.1, x.2), f(y.1, y.2))?;
     }
     Ok(())
 }

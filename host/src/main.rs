@@ -48,6 +48,9 @@ enum Command {
     Synth(cmd_synth::SynthArgs),
 }
 
+/// Runs the command. Output goes through [`eepnet_host::outln`]: a closed stdout (`| head`)
+/// drops the rest of the output without a panic and the work goes on; a stdout that cannot be
+/// written otherwise (a full disk) is an error, exit status 1.
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -66,11 +69,11 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) if e.downcast_ref::<cmd_common::NoPose>().is_some() => {
-            eprintln!("{e}");
+            eepnet_host::errln!("{e}");
             std::process::ExitCode::from(2)
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eepnet_host::errln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }

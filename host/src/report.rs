@@ -5,6 +5,7 @@ use eepnet_core::pipeline::Config;
 use eepnet_core::Pose;
 use serde_json::{json, Map, Value};
 
+use crate::outln;
 use crate::register::FrameOutcome;
 
 /// A pose as three indented rows `[R | t]` (rotation to 5 decimals, translation in metres to 4).
@@ -26,67 +27,70 @@ pub fn fmt_pose(p: &Pose) -> String {
 
 /// One registration, as `eepnet register` and `eepnet demo` print it: the perturbation, the
 /// front end, the matches, the ground truth and the estimate with its errors and the paper's
-/// accuracy verdict, and the time of each stage.
-pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) {
+/// accuracy verdict, and the time of each stage. Errors: stdout cannot be written
+/// ([`crate::console`]).
+pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) -> anyhow::Result<()> {
     match (&o.perturbation, perturb_seed) {
-        (Some(p), Some(seed)) => println!(
+        (Some(p), Some(seed)) => outln!(
             "perturbation (seed {seed}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
             p.yaw_rad.to_degrees(),
             p.tx_m,
             p.ty_m
-        ),
-        _ => println!("no perturbation: registering the frame as recorded"),
+        )?,
+        _ => outln!("no perturbation: registering the frame as recorded")?,
     }
     if let Some(f) = &o.front {
-        println!(
+        outln!(
             "front end: {} rings ({:?}), fill {:.1} %, {} reflectance and {} camera edge pixels",
             f.laser_ids.rings,
             f.laser_ids.method,
             100.0 * f.projection.fill_rate(&Config::KITTI.projection),
             f.edges_r.selected,
             f.edges_c.selected
-        );
+        )?;
     }
     match o.true_correspondences {
-        Some(t) => println!(
+        Some(t) => outln!(
             "{} matches, {} correspondences, {t} of them true (within the RANSAC threshold of the ground truth)",
             o.matches, o.correspondences
-        ),
-        None => println!(
+        )?,
+        None => outln!(
             "{} matches, {} correspondences",
             o.matches, o.correspondences
-        ),
+        )?,
     }
     match &o.gt {
-        Some(gt) => println!("ground truth (LiDAR -> camera):\n{}", fmt_pose(gt)),
-        None => println!("ground truth: unknown (no extrinsic given)"),
+        Some(gt) => outln!("ground truth (LiDAR -> camera):\n{}", fmt_pose(gt))?,
+        None => outln!("ground truth: unknown (no extrinsic given)")?,
     }
     match &o.result {
         Ok(r) => {
-            println!("estimate:\n{}", fmt_pose(&r.pose));
+            outln!("estimate:\n{}", fmt_pose(&r.pose))?;
             if let Some(e) = &o.error {
                 let verdict = if e.is_accurate() {
                     "accurate"
                 } else {
                     "NOT accurate"
                 };
-                println!(
+                outln!(
                     "RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m: {verdict} by the paper's rule (RRE < 5 deg, RTE < 2 m)",
                     e.rre_deg, e.geodesic_deg, e.rte_m
-                );
+                )?;
             }
-            println!(
+            outln!(
                 "{} inliers, RMS {:.2} px, {} RANSAC iterations",
-                r.inliers, r.rms_px, r.iterations
-            );
+                r.inliers,
+                r.rms_px,
+                r.iterations
+            )?;
         }
-        Err(e) => println!("no pose: {e}"),
+        Err(e) => outln!("no pose: {e}")?,
     }
     let t = &o.timings_ms;
-    println!(
+    outln!(
         "ms: front end {:.1}, CNN {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
         t.front_end, t.features, t.matching, t.correspondences, t.pose, t.total
-    );
+    )
 }
 
 /// The JSON fields of one registration (`rre_deg`, `rte_m`, `inliers`, `matches`, `pose`,
