@@ -193,14 +193,20 @@ impl KittiCalib {
     /// Intrinsics of camera `cam` (0..=3) from `P_cam`, full resolution.
     pub fn intrinsics(&self, cam: usize) -> Result<Intrinsics> {
         let p = self.p.get(cam).context("camera index above 3")?;
+        check_projection(p, &format!("P{cam}"))?;
         let k = Intrinsics::new(p[0], p[5], p[2], p[6]);
         ensure!(k.is_valid(), "P{cam} has invalid intrinsics");
         Ok(k)
     }
 
-    /// LiDAR -> rectified camera `cam` extrinsic (module doc).
+    /// LiDAR -> rectified camera `cam` extrinsic (module doc). The fields are public, so the
+    /// matrices it uses are checked here too (a calibration built in code, or `P0`/`P1`, which
+    /// [`KittiCalib::parse`] does not check); the pose must come out finite.
     pub fn velo_to_cam(&self, cam: usize) -> Result<Pose> {
         let p = self.p.get(cam).context("camera index above 3")?;
+        check_projection(p, &format!("P{cam}"))?;
+        check_rotation(&self.r0_rect, "R0_rect")?;
+        check_rigid_3x4(&self.tr_velo_to_cam, "Tr_velo_to_cam")?;
         let tr = Pose::from_row_major_3x4(&self.tr_velo_to_cam)
             .context("Tr_velo_to_cam is not a rigid transform")?;
         let r0 = Matrix3::from_row_slice(&self.r0_rect);
@@ -213,7 +219,12 @@ impl KittiCalib {
         let tz = p[11];
         let base = Vector3::new((p[3] - cx * tz) / fx, (p[7] - cy * tz) / fy, tz);
         let baseline = Pose::new(Rotation3::identity(), base);
-        Ok(baseline.compose(&rect.compose(&tr)))
+        let pose = baseline.compose(&rect.compose(&tr));
+        ensure!(
+            pose.to_row_major_4x4().iter().all(|v| v.is_finite()),
+            "P{cam} and Tr_velo_to_cam give a non-finite extrinsic (values near the f64 limit?)"
+        );
+        Ok(pose)
     }
 }
 
@@ -288,5 +299,13 @@ mod tests {
         ];
         assert!((uv[0] - h[0] / h[2]).abs() < 1e-9 && (uv[1] - h[1] / h[2]).abs() < 1e-9);
         assert!(KittiCalib::parse("P0: 1 2 3").is_err());
+        // Found by tests/tests/fuzz_readers.rs: an unchecked P0 with tz = -1e308 made
+        // velo_to_cam(0) return an infinite translation.
+        let mut bad = c.clone();
+        bad.p[0][11] = -1e308;
+        let e = bad.velo_to_cam(0).unwrap_err().to_string();
+        assert!(e.contains("non-finite extrinsic"), "{e}");
+        bad.p[0][0] = 0.0;
+        assert!(bad.velo_to_cam(0).is_err() && bad.intrinsics(0).is_err());
     }
 }
