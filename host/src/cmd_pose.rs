@@ -173,7 +173,7 @@ fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::
 /// `eepnet pnp-bench`: solve every set of a file, timing each in-process; prints one JSON line.
 pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
     if let Some(why) = eepnet_host::files::describe_path(&a.sets) {
-        anyhow::bail!("{why}");
+        anyhow::bail!("cannot open {why}");
     }
     let file = std::fs::File::open(&a.sets)
         .with_context(|| format!("cannot open {}", a.sets.display()))?;
