@@ -104,7 +104,7 @@ fn generate(a: &MatchBenchArgs) -> Result<Inputs> {
     })
 }
 
-fn read_input(path: &PathBuf) -> Result<Inputs> {
+fn read_input(path: &std::path::Path) -> Result<Inputs> {
     // Regular files only, at most 1 GiB (3000 x 3000 x 64 inputs are about 1.6 MB).
     let bytes = eepnet_host::files::read_capped(path, 1 << 30, "match-bench input")?;
     let word = |i: usize| -> Result<u32> {
