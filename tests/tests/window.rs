@@ -12,7 +12,10 @@ use eepnet_host::workspace::HostWorkspace;
 use std::sync::Arc;
 
 fn kitti() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/kitti"
+    ))
 }
 
 #[test]
@@ -35,7 +38,10 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
         let w = on.window.expect("the window stage ran");
         assert!(w.used && w.confidence == 1.0 && w.error_columns == Some(0.0));
         assert_eq!(w.width, config.window.width);
-        assert!(w.edges <= config.window.max_edges && w.edges > 500, "{id}: {w:?}");
+        assert!(
+            w.edges <= config.window.max_edges && w.edges > 500,
+            "{id}: {w:?}"
+        );
         // The edges now lie in the window and more of them have a partner: the oracle's
         // correspondences are the LiDAR edges in view, so their count is the measure.
         let (c_off, c_on) = (off.correspondences, on.correspondences);

@@ -174,9 +174,12 @@ class Shards:
         }
 
 
-def augmented(it: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+def augmented(it: dict[str, np.ndarray], rng: np.random.Generator,
+              mirror: bool = True) -> dict[str, np.ndarray]:
     """A copy of item `it` under a label-preserving change (module doc).
 
+    Mirror (with `mirror`, half the time): both inputs flipped left-right, every edge pixel
+    `u -> W - 1 - u` on its own image; the labels pair indices, which the flip leaves alone.
     Yaw: the map's columns are rolled by `k` in [0, W), and each reflectance edge pixel `(u, v)`
     moves to `((u + k) mod W, v)`, so it still shows the same point and keeps its camera partner.
     (The front end's edges are not circular, so the seam of the original map, now at column `k`,
@@ -186,9 +189,10 @@ def augmented(it: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, 
     """
     w = it["reflectance"].shape[-1]
     k = int(rng.integers(0, w))
-    px_r, px_v, px_c = it["px_r"].copy(), it["px_v"].copy(), it["px_c"].copy()
+    px_r, px_c = it["px_r"].copy(), it["px_c"].copy()
+    px_v = it["px_v"].copy() if "px_v" in it else np.zeros((0, 2), np.float32)
     refl, cam = it["reflectance"], it["camera"]
-    if rng.random() < 0.5:
+    if mirror and rng.random() < 0.5:
         refl, cam = refl[..., ::-1], cam[..., ::-1]
         for px, width in ((px_r, w), (px_v, w), (px_c, cam.shape[-1])):
             px[:, 0] = width - 1 - px[:, 0]
@@ -202,21 +206,25 @@ def augmented(it: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, 
         "camera": np.ascontiguousarray(np.clip(cam, 0, 255), dtype=np.float32),
         "reflectance": np.ascontiguousarray(np.clip(refl, 0, 255), dtype=np.float32),
         "px_r": px_r,
-        "px_v": px_v,
         "px_c": px_c,
+        **({"px_v": px_v} if "px_v" in it else {}),
     }
 
 
 def collate(items: list[dict[str, np.ndarray]], budget: int) -> dict[str, torch.Tensor]:
-    """Stacks items, padding edge sets to `budget` (the view set to its longest) with masks."""
+    """Stacks items, padding each edge set to its longest in the batch (at most `budget`) with
+    masks: a side drawn from a small pool (the window's LiDAR edges) costs no padded rows."""
     b = len(items)
     out = {
         "camera": torch.from_numpy(np.stack([x["camera"] for x in items])),
         "reflectance": torch.from_numpy(np.stack([x["reflectance"] for x in items])),
     }
+    lens = {side: max([1] + [len(x[f"px_{side}"]) for x in items]) for side in ("r", "c")}
+    if max(lens.values()) > budget:
+        raise ValueError(f"an item has more than the budget of {budget} edge pixels a side")
     for side in ("r", "c"):
-        px = torch.zeros(b, budget, 2)
-        mask = torch.zeros(b, budget, dtype=torch.bool)
+        px = torch.zeros(b, lens[side], 2)
+        mask = torch.zeros(b, lens[side], dtype=torch.bool)
         for k, x in enumerate(items):
             n = len(x[f"px_{side}"])
             px[k, :n] = torch.from_numpy(x[f"px_{side}"])
@@ -233,7 +241,7 @@ def collate(items: list[dict[str, np.ndarray]], budget: int) -> dict[str, torch.
             out["px_v"][k, :n] = torch.from_numpy(x["px_v"])
             out["view"][k, :n] = torch.from_numpy(x["view"])
             out["mask_v"][k, :n] = True
-    labels = torch.full((b, budget), -1, dtype=torch.long)
+    labels = torch.full((b, lens["r"]), -1, dtype=torch.long)
     for k, x in enumerate(items):
         labels[k, : len(x["labels"])] = torch.from_numpy(x["labels"])
     out["labels"] = labels

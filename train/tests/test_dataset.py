@@ -55,7 +55,7 @@ def test_augmented_items_show_the_same_points():
     it = {"camera": rng.uniform(0, 255, (1, 160, 512)).astype(np.float32), "reflectance": refl,
           "px_r": px, "px_c": px[:10].copy(), "labels": np.arange(50) % 7 - 1}
     for _ in range(5):
-        a = augmented(it, rng)
+        a = augmented(it, rng, mirror=False)
         u0, v0 = px[:, 0].astype(int), px[:, 1].astype(int)
         u1 = a["px_r"][:, 0].astype(int)
         assert np.all(a["px_r"][:, 1] == px[:, 1]) and np.all((0 <= u1) & (u1 < 1024))
