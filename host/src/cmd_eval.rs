@@ -179,6 +179,10 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         s.true_correspondences_mean,
         100.0 * s.true_share
     )?;
+    outln!(
+        "LiDAR edge pixels matched that the camera sees: {:.1} %",
+        100.0 * s.edges_in_view_share
+    )?;
     if let Some(w) = &s.window {
         outln!(
             "window ({:?}) in {} cases: used in {:.1} %; median {:.0} columns from the true window, within 32 columns in {:.1} % ({:.1} % of the used)",
@@ -218,6 +222,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             "correspondences_mean": s.correspondences_mean,
             "true_correspondences_mean": s.true_correspondences_mean,
             "true_share": s.true_share,
+            "edges_in_view_share": s.edges_in_view_share,
             "window": {"mode": a.window.window, "width": config.window.width,
                        "max_edges": config.window.max_edges,
                        "min_confidence": config.window.min_confidence, "summary": s.window},

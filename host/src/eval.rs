@@ -52,6 +52,10 @@ pub struct CaseResult {
     pub true_correspondences: usize,
     /// The window stage, when it ran.
     pub window: Option<WindowReport>,
+    /// LiDAR edge pixels handed to the matcher that the camera sees.
+    pub edges_in_view: usize,
+    /// LiDAR edge pixels handed to the matcher.
+    pub edges_matched: usize,
     /// Per-stage milliseconds.
     pub timings_ms: StageTimings,
 }
@@ -185,6 +189,8 @@ pub struct Summary {
     pub true_correspondences_mean: f64,
     /// Share of all correspondences that are true.
     pub true_share: f64,
+    /// Share of the LiDAR edge pixels handed to the matcher that the camera sees.
+    pub edges_in_view_share: f64,
     /// The window stage over the cases, when it ran.
     pub window: Option<WindowSummary>,
     /// Per-stage latency.
@@ -262,6 +268,8 @@ impl Summary {
             correspondences_mean: corr as f64 / n,
             true_correspondences_mean: good as f64 / n,
             true_share: good as f64 / corr.max(1) as f64,
+            edges_in_view_share: cases.iter().map(|c| c.edges_in_view).sum::<usize>() as f64
+                / cases.iter().map(|c| c.edges_matched).sum::<usize>().max(1) as f64,
             window: WindowSummary::of(cases),
             latency_ms: StageLatency {
                 front_end: lat(&|t| t.front_end),
@@ -366,6 +374,11 @@ pub fn evaluate(
                             correspondences: o.correspondences,
                             true_correspondences: o.true_correspondences.unwrap_or(0),
                             window: o.window,
+                            edges_in_view: o.edges_in_view.unwrap_or(0),
+                            edges_matched: o.window.filter(|w| w.used).map_or(
+                                o.front.map_or(0, |f| f.edges_r.selected),
+                                |w| w.edges,
+                            ),
                             timings_ms: o.timings_ms,
                         })
                     })
@@ -412,6 +425,8 @@ mod tests {
             correspondences: 0,
             true_correspondences: 0,
             window: None,
+            edges_in_view: 0,
+            edges_matched: 0,
             timings_ms: StageTimings::default(),
         }
     }

@@ -147,6 +147,9 @@ pub struct FrameOutcome {
     pub error: Option<RegistrationError>,
     /// The window stage, when it ran.
     pub window: Option<WindowReport>,
+    /// LiDAR edge pixels handed to the matcher whose points the camera sees (ground truth
+    /// known): the ones that can have a partner.
+    pub edges_in_view: Option<usize>,
     /// Per-stage timings.
     pub timings_ms: StageTimings,
 }
@@ -272,6 +275,7 @@ pub fn run_sample(
         result: Err(RegisterError::InvalidConfig),
         error: None,
         window: None,
+        edges_in_view: None,
         timings_ms: StageTimings::default(),
     };
     let t_all = Instant::now();
@@ -402,6 +406,13 @@ fn run_stages(
         }
         out.timings_ms.window = ms(t);
     }
+    out.edges_in_view = out.gt.map(|gt| {
+        let (index, w) = (ws.index_map(), cfg.projection.width);
+        ws.reflectance_edges()
+            .iter()
+            .filter(|e| edge_in_view(e, index, w, posed, &gt, k, &front.crop))
+            .count()
+    });
     let t = Instant::now();
     out.matches = registrar.match_features(&mut ws, &features, &layer)?;
     out.timings_ms.matching = ms(t);
@@ -439,24 +450,40 @@ pub fn oracle_window(
     cfg: &Config,
 ) -> Option<AzimuthWindow> {
     let w = cfg.projection.width;
-    let seen = edges.iter().filter(|e| {
-        let i = index[usize::from(e.v) * w + usize::from(e.u)];
-        let Some(p) = posed.get(i as usize) else {
-            return false;
-        };
-        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        let c = gt.transform(&x);
-        match k.project(&c) {
-            Some(full) if c.z > MIN_DEPTH_M => {
-                let [u, v] = crop.from_full(full);
-                (-0.5..crop.width as f64 - 0.5).contains(&u)
-                    && (-0.5..crop.height as f64 - 0.5).contains(&v)
-            }
-            _ => false,
-        }
-    });
+    let seen = edges
+        .iter()
+        .filter(|e| edge_in_view(e, index, w, posed, gt, k, crop));
     let centre = circular_mean_column(seen.map(|e| usize::from(e.u)), w)?;
     centred_on(centre, cfg.window.width, w).ok()
+}
+
+/// Whether the point behind LiDAR edge pixel `e` (through `index`, a `map_width`-column index
+/// map, into `posed`) projects into the crop under `gt`: the edge pixels that can have a partner.
+pub fn edge_in_view(
+    e: &EdgePixel,
+    index: &[u32],
+    map_width: usize,
+    posed: &[[f32; 4]],
+    gt: &Pose,
+    k: &Intrinsics,
+    crop: &CameraCrop,
+) -> bool {
+    let Some(&i) = index.get(usize::from(e.v) * map_width + usize::from(e.u)) else {
+        return false;
+    };
+    let Some(p) = posed.get(i as usize) else {
+        return false;
+    };
+    let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let c = gt.transform(&x);
+    match k.project(&c) {
+        Some(full) if c.z > MIN_DEPTH_M => {
+            let [u, v] = crop.from_full(full);
+            (-0.5..crop.width as f64 - 0.5).contains(&u)
+                && (-0.5..crop.height as f64 - 0.5).contains(&v)
+        }
+        _ => false,
+    }
 }
 
 /// Circular distance between two columns of a `w`-column map.

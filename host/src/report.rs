@@ -134,6 +134,7 @@ pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
     put("correspondences", json!(o.correspondences));
     put("true_correspondences", json!(o.true_correspondences));
     put("window", json!(o.window));
+    put("edges_in_view", json!(o.edges_in_view));
     put("pose", json!(r.map(|r| r.pose.to_row_major_4x4())));
     put("gt_pose", json!(o.gt.map(|g| g.to_row_major_4x4())));
     put("timings_ms", json!(o.timings_ms));

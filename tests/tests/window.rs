@@ -23,7 +23,7 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
     let data = Dataset::open(&kitti(), 2).unwrap();
     let config = Config::KITTI;
     let mut ws = HostWorkspace::new(&config);
-    for (id, seed) in [("000000", 1u64), ("000003", 2), ("209010", 3)] {
+    for (id, seed) in [("000000", 1u64), ("000003", 2), ("209005", 3)] {
         let sample = data.load(id).unwrap();
         let run = |window, ws: &mut HostWorkspace| {
             let opts = RunOptions {
@@ -42,12 +42,17 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
             w.edges <= config.window.max_edges && w.edges > 500,
             "{id}: {w:?}"
         );
-        // The edges now lie in the window and more of them have a partner: the oracle's
-        // correspondences are the LiDAR edges in view, so their count is the measure.
-        let (c_off, c_on) = (off.correspondences, on.correspondences);
+        // The edges now lie in the window, and far more of them are in the camera's view.
+        let share = |o: &eepnet_host::register::FrameOutcome| {
+            o.edges_in_view.unwrap() as f64 / o.front.unwrap().edges_r.selected.max(1) as f64
+        };
+        let (s_off, s_on) = (
+            share(&off),
+            on.edges_in_view.unwrap() as f64 / w.edges as f64,
+        );
         assert!(
-            c_on as f64 > 1.5 * c_off as f64,
-            "{id}: {c_on} correspondences with the window, {c_off} without"
+            s_off < 0.2 && s_on > 2.5 * s_off,
+            "{id}: in view {s_on:.3} with, {s_off:.3} without"
         );
         let e = on.error.expect("registers with the oracle window");
         assert!(e.is_accurate(), "{id}: {e:?}");
