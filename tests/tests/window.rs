@@ -81,3 +81,40 @@ fn the_view_head_of_the_shipped_model_picks_a_window() {
         assert_eq!(w.edges, selected);
     }
 }
+
+/// The alike-t model (`models/eepnet-alike-t.onnx`, trained with the view head) finds the
+/// camera's window on real frames: measured within 32 columns (11 deg) of the true window in 93 %
+/// of 140 `kitti` cases and 98 % of 140 cases of the unseen `kitti_raw` drive
+/// (`models/README.md`). Here: 8 cases, at least 6 within 32 columns.
+#[test]
+fn the_alike_t_view_head_finds_the_window_the_camera_sees() {
+    let path = default_model_path().with_file_name("eepnet-alike-t.onnx");
+    let net = Arc::new(Network::load(&path, 64, 1024).unwrap());
+    let data = Dataset::open(&kitti(), 2).unwrap();
+    let config = Config::KITTI;
+    let mut ws = HostWorkspace::new(&config);
+    let mut near = 0;
+    let mut lines = Vec::new();
+    for (k, id) in ["000000", "000003", "000007", "209005"].iter().enumerate() {
+        let sample = data.load(id).unwrap();
+        for seed in [10 + k as u64, 20 + k as u64] {
+            let opts = RunOptions {
+                window: WindowMode::Model,
+                ..RunOptions::perturbed(FeatureSource::Model(net.clone()), seed)
+            };
+            let o = run_sample(&sample, &config, &mut ws, &opts).unwrap();
+            let w = o.window.expect("the window stage ran");
+            let e = w.error_columns.expect("the ground truth is known");
+            near += usize::from(w.used && e <= 32.0);
+            lines.push(format!(
+                "{id} seed {seed}: {e:.0} columns, confidence {:.2}",
+                w.confidence
+            ));
+        }
+    }
+    assert!(
+        near >= 6,
+        "{near} of 8 within 32 columns:\n{}",
+        lines.join("\n")
+    );
+}
