@@ -231,7 +231,7 @@ impl WindowSummary {
             used: frac(used.len(), w.len()),
             error_columns_median: Latency::of(&errs).median,
             within_32: frac(w.iter().filter(near).count(), errs.len()),
-            used_within_32: frac(used.iter().map(|r| *r).filter(near).count(), used.len()),
+            used_within_32: frac(used.iter().copied().filter(near).count(), used.len()),
         })
     }
 }
