@@ -20,6 +20,7 @@ use crate::epnp;
 use crate::error::PoseError;
 use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
 use crate::refine::{self, LmConfig};
+use crate::rng::SplitMix64;
 use crate::sampler::{Sampler, Sampling};
 
 /// Largest minimal sample the estimator accepts.
@@ -50,6 +51,40 @@ pub struct RansacConfig {
     pub refine: bool,
     /// Levenberg-Marquardt settings for the refinement.
     pub lm: LmConfig,
+    /// Early rejection of hypotheses by Wald's sequential probability ratio test ([`Sprt`]);
+    /// `None` scores every hypothesis on every correspondence (until it cannot beat the best).
+    pub sprt: Option<Sprt>,
+}
+
+/// Settings of the sequential probability ratio test (Matas and Chum 2005, "Randomized RANSAC
+/// with Sequential Probability Ratio Test"): a hypothesis is scored on the correspondences in a
+/// rotated order from a random offset, and rejected as soon as the likelihood ratio of "bad
+/// model" (a correspondence agrees with probability `delta`) to "good model" (with probability
+/// `epsilon`) passes the decision threshold `A`. `epsilon` is the best inlier share so far, but
+/// never below `min_inliers / N` (a model with fewer inliers is no consensus anyway); `delta` is
+/// the share of agreeing correspondences among those tested on rejected models. `A` follows the
+/// paper's optimality condition `A = t_M C / m_S + 1 + ln A` with
+/// `C = (1 - delta) ln((1 - delta) / (1 - epsilon)) + delta ln(delta / epsilon)`; a good model is
+/// rejected with probability about `1 / A`, which the stopping rule accounts for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Sprt {
+    /// `t_M`: the cost of drawing and solving one sample, in units of scoring one
+    /// correspondence (models per sample `m_S` is 1 for EPnP).
+    pub model_cost: f64,
+    /// The first estimate of `delta`, before any hypothesis was rejected, as a multiple of the
+    /// chance that a uniformly random pixel of the image (`2 c_x` by `2 c_y`) falls within the
+    /// threshold of a projection.
+    pub initial_delta_factor: f64,
+}
+
+impl Sprt {
+    /// `t_M = 300` (the five-point solver costs about as much as scoring 300 correspondences),
+    /// initial `delta` twice the uniform-pixel chance.
+    pub const DEFAULT: Self = Self {
+        model_cost: 300.0,
+        initial_delta_factor: 2.0,
+    };
 }
 
 impl Default for RansacConfig {
@@ -74,6 +109,7 @@ impl RansacConfig {
         },
         refine: true,
         lm: LmConfig::DEFAULT,
+        sprt: Some(Sprt::DEFAULT),
     };
 
     fn validate(&self) -> Result<(), PoseError> {
@@ -82,7 +118,13 @@ impl RansacConfig {
             && self.confidence > 0.0
             && self.confidence < 1.0
             && self.max_iterations > 0
-            && (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size);
+            && (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size)
+            && self.sprt.is_none_or(|t| {
+                t.model_cost.is_finite()
+                    && t.model_cost > 0.0
+                    && t.initial_delta_factor.is_finite()
+                    && t.initial_delta_factor > 0.0
+            });
         if ok {
             Ok(())
         } else {
@@ -107,10 +149,16 @@ pub struct RansacOutcome {
 /// Iterations needed to draw an all-inlier sample of size `s` with probability `confidence`
 /// when a share `w` of the points are inliers, capped at `cap`.
 pub fn required_iterations(w: f64, s: usize, confidence: f64, cap: u32) -> u32 {
-    if w >= 1.0 {
+    required_iterations_accepting(w, s, 1.0, confidence, cap)
+}
+
+/// [`required_iterations`] when a good sample's model passes verification only with
+/// probability `accept` (the SPRT's `1 - 1/A`, Matas and Chum 2005 Eq. 8).
+fn required_iterations_accepting(w: f64, s: usize, accept: f64, confidence: f64, cap: u32) -> u32 {
+    if w >= 1.0 && accept >= 1.0 {
         return 1;
     }
-    let p_good = libm::pow(w.max(0.0), s as f64);
+    let p_good = libm::pow(w.clamp(0.0, 1.0), s as f64) * accept.clamp(0.0, 1.0);
     if p_good <= 0.0 {
         return cap;
     }
@@ -186,7 +234,14 @@ fn search(
     thr2: f64,
     mask: &mut [bool],
 ) -> Option<(Pose, u32)> {
-    let mut sampler = Sampler::new(cfg.sampling, corr.len(), cfg.sample_size, cfg.seed);
+    let n = corr.len();
+    let mut sampler = Sampler::new(cfg.sampling, n, cfg.sample_size, cfg.seed);
+    // Its own stream, so the samples are the same with and without the test.
+    let mut offsets = SplitMix64::new(cfg.seed ^ 0x5350_5254_5350_5254);
+    let min_share = cfg.min_inliers.max(cfg.sample_size + 1) as f64 / n as f64;
+    let mut sprt = cfg
+        .sprt
+        .map(|t| SprtState::new(t, min_share, initial_delta(&t, k, cfg.threshold_px)));
     let mut sample_buf = [0usize; MAX_SAMPLE];
     let sample = &mut sample_buf[..cfg.sample_size];
     let mut best: Option<(Pose, usize)> = None;
@@ -197,19 +252,205 @@ fn search(
         if !sampler.draw(sample) {
             return None;
         }
-        let Ok(sol) = epnp::solve(corr, Subset::Indices(sample), k) else {
+        let Ok(sol) = epnp::solve_minimal(corr, Subset::Indices(sample), k) else {
             continue;
         };
         let floor = best.map_or(cfg.sample_size, |b| b.1);
-        let Some(count) = count_inliers(corr, k, &sol.pose, thr2, floor) else {
-            continue;
+        let offset = if sprt.is_some() { offsets.below(n) } else { 0 };
+        let scorer = Scorer::new(&sol.pose, k, thr2);
+        let count = match score(corr, &scorer, floor, offset, sprt.as_ref()) {
+            Score::Count(c) => c,
+            Score::Beaten => continue,
+            Score::Rejected { tested, agreeing } => {
+                if let Some(t) = sprt.as_mut() {
+                    t.rejected(tested, agreeing);
+                }
+                continue;
+            }
         };
         let improved = local_optimisation(corr, k, thr2, sol.pose, count, mask);
         best = Some(improved);
-        let w = improved.1 as f64 / corr.len() as f64;
-        needed = required_iterations(w, cfg.sample_size, cfg.confidence, cfg.max_iterations);
+        let w = improved.1 as f64 / n as f64;
+        let accept = match sprt.as_mut() {
+            Some(t) => {
+                t.set_epsilon(w);
+                t.accept_probability()
+            }
+            None => 1.0,
+        };
+        needed = required_iterations_accepting(
+            w,
+            cfg.sample_size,
+            accept,
+            cfg.confidence,
+            cfg.max_iterations,
+        );
     }
     best.map(|b| (b.0, it))
+}
+
+/// The first `delta`: `initial_delta_factor` times the chance `pi thr^2 / (2 c_x 2 c_y)` that a
+/// uniformly random pixel of the image lies within the threshold of a given projection.
+fn initial_delta(t: &Sprt, k: &Intrinsics, threshold_px: f64) -> f64 {
+    let area = (4.0 * k.cx * k.cy).abs().max(1.0);
+    (t.initial_delta_factor * core::f64::consts::PI * threshold_px * threshold_px / area)
+        .clamp(1e-9, 0.5)
+}
+
+/// The SPRT as currently designed: `ln A` and the per-correspondence log-likelihood steps.
+#[derive(Debug, Clone, Copy)]
+struct SprtState {
+    cfg: Sprt,
+    /// The floor of `epsilon`, `min_inliers / N`.
+    min_share: f64,
+    epsilon: f64,
+    delta: f64,
+    /// The first `delta`.
+    delta0: f64,
+    /// `ln A`; the test rejects once the log-likelihood ratio exceeds it.
+    log_a: f64,
+    /// `A`.
+    a: f64,
+    /// `ln(delta / epsilon)`, added per agreeing correspondence.
+    step_agree: f64,
+    /// `ln((1 - delta) / (1 - epsilon))`, added per other correspondence.
+    step_other: f64,
+    /// Whether the test can reject at all (`epsilon > delta`).
+    active: bool,
+    /// Correspondences tested and found agreeing on the rejected models, for `delta`.
+    tested: u64,
+    agreeing: u64,
+}
+
+impl SprtState {
+    fn new(cfg: Sprt, min_share: f64, delta: f64) -> Self {
+        let mut s = Self {
+            cfg,
+            min_share,
+            epsilon: min_share,
+            delta,
+            delta0: delta,
+            log_a: 0.0,
+            a: 1.0,
+            step_agree: 0.0,
+            step_other: 0.0,
+            active: false,
+            tested: 0,
+            agreeing: 0,
+        };
+        s.design();
+        s
+    }
+
+    /// Recomputes `A` and the steps for the current `epsilon` and `delta` (paper Eq. 2 and 6;
+    /// the fixed point converges in a few steps).
+    fn design(&mut self) {
+        let (e, d) = (self.epsilon.clamp(0.0, 0.999), self.delta);
+        self.active = e > d && d > 0.0;
+        if !self.active {
+            return;
+        }
+        self.step_agree = libm::log(d / e);
+        self.step_other = libm::log((1.0 - d) / (1.0 - e));
+        let c = (1.0 - d) * self.step_other + d * self.step_agree;
+        let a0 = self.cfg.model_cost * c + 1.0;
+        let mut a = a0;
+        for _ in 0..20 {
+            let next = a0 + libm::log(a);
+            let done = (next - a).abs() < 1e-6 * a;
+            a = next;
+            if done {
+                break;
+            }
+        }
+        self.a = a.max(1.0);
+        self.log_a = libm::log(self.a);
+    }
+
+    /// The new best inlier share (never below `min_inliers / N`).
+    fn set_epsilon(&mut self, w: f64) {
+        let e = w.max(self.min_share);
+        if e != self.epsilon {
+            self.epsilon = e;
+            self.design();
+        }
+    }
+
+    /// A model was rejected after `tested` correspondences, `agreeing` of them within the
+    /// threshold: update `delta`, and redesign the test when it moved by more than 10 %.
+    fn rejected(&mut self, tested: usize, agreeing: usize) {
+        self.tested += tested as u64;
+        self.agreeing += agreeing as u64;
+        // The initial guess counts as one agreeing correspondence in `1 / delta_0` tested, so
+        // rejections with no agreeing correspondence do not drive delta to zero.
+        let d = (self.agreeing as f64 + 1.0) / (self.tested as f64 + 1.0 / self.delta0);
+        if (d - self.delta).abs() > 0.1 * self.delta {
+            self.delta = d;
+            self.design();
+        }
+    }
+
+    /// The probability that a good model passes, `1 - 1/A` (1 when the test is off).
+    fn accept_probability(&self) -> f64 {
+        if self.active {
+            1.0 - 1.0 / self.a
+        } else {
+            1.0
+        }
+    }
+}
+
+/// How scoring a hypothesis ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Score {
+    /// Scored on every correspondence: this many inliers, more than the floor.
+    Count(usize),
+    /// It can no longer beat the floor.
+    Beaten,
+    /// The SPRT rejected it after `tested` correspondences, `agreeing` of them inliers.
+    Rejected { tested: usize, agreeing: usize },
+}
+
+/// Correspondences scored between two checks of the bound and the SPRT (the test is evaluated
+/// at block ends, which rejects no more often than testing after every correspondence would).
+const SCORE_BLOCK: usize = 32;
+
+/// Scores `scorer` on `corr` in the order `offset, offset + 1, .., N - 1, 0, .., offset - 1`:
+/// the inlier count if it beats `floor`, stopping once it cannot, or once the SPRT rejects.
+fn score(
+    corr: &[Correspondence],
+    scorer: &Scorer,
+    floor: usize,
+    offset: usize,
+    sprt: Option<&SprtState>,
+) -> Score {
+    let n = corr.len();
+    let offset = offset.min(n);
+    let test = sprt.filter(|t| t.active);
+    let mut count = 0usize;
+    let mut seen = 0usize;
+    let (tail, head) = corr.split_at(offset);
+    for block in head.chunks(SCORE_BLOCK).chain(tail.chunks(SCORE_BLOCK)) {
+        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        seen += block.len();
+        if count + (n - seen) <= floor {
+            return Score::Beaten;
+        }
+        if let Some(t) = test {
+            let llr = count as f64 * t.step_agree + (seen - count) as f64 * t.step_other;
+            if llr > t.log_a {
+                return Score::Rejected {
+                    tested: seen,
+                    agreeing: count,
+                };
+            }
+        }
+    }
+    if count > floor {
+        Score::Count(count)
+    } else {
+        Score::Beaten
+    }
 }
 
 /// Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a new best hypothesis is
@@ -390,6 +631,194 @@ mod tests {
         assert_eq!(required_iterations(0.1, 5, 0.99, 100), 100);
     }
 
+    extern crate std;
+    use crate::rng::SplitMix64;
+    use nalgebra::Vector3;
+    use std::vec::Vec;
+
+    fn kitti_k() -> Intrinsics {
+        Intrinsics::new(721.5377, 721.5377, 609.5593, 172.854)
+    }
+
+    /// `n` correspondences under a fixed pose, a share `outliers` of them with a random pixel.
+    fn scene(n: usize, outliers: f64, noise_px: f64, seed: u64) -> (Pose, Vec<Correspondence>) {
+        let k = kitti_k();
+        let mut rng = SplitMix64::new(seed);
+        let gt = Pose::from_axis_angle(Vector3::new(0.1, 2.0, -0.05), Vector3::new(3.0, -0.5, 6.0));
+        let inv = gt.inverse();
+        let corr = (0..n)
+            .map(|_| {
+                let px = [rng.uniform(0.0, 1242.0), rng.uniform(0.0, 375.0)];
+                let z = rng.uniform(4.0, 60.0);
+                let [xn, yn] = k.normalise(px);
+                let p = inv.transform(&Vector3::new(xn * z, yn * z, z));
+                let seen = if rng.next_f64() < outliers {
+                    [rng.uniform(0.0, 1242.0), rng.uniform(0.0, 375.0)]
+                } else {
+                    [
+                        px[0] + rng.uniform(-noise_px, noise_px),
+                        px[1] + rng.uniform(-noise_px, noise_px),
+                    ]
+                };
+                Correspondence::new([p.x, p.y, p.z], seen)
+            })
+            .collect();
+        (gt, corr)
+    }
+
+    fn test_for(n: usize, epsilon: f64) -> SprtState {
+        let k = kitti_k();
+        let min_share = 8.0 / n as f64;
+        let mut t = SprtState::new(
+            Sprt::DEFAULT,
+            min_share,
+            initial_delta(&Sprt::DEFAULT, &k, 6.0),
+        );
+        t.set_epsilon(epsilon);
+        t
+    }
+
+    #[test]
+    fn sprt_design_follows_the_paper() {
+        let t = test_for(3000, 0.2);
+        assert!(t.active);
+        // A = t_M C + 1 + ln A at its fixed point.
+        let c = (1.0 - t.delta) * t.step_other + t.delta * t.step_agree;
+        assert!((t.a - (300.0 * c + 1.0 + libm::log(t.a))).abs() < 1e-4 * t.a);
+        assert!(t.step_agree < 0.0 && t.step_other > 0.0);
+        // epsilon never drops below min_inliers / N.
+        let floor = test_for(3000, 0.0);
+        assert_eq!(floor.epsilon, 8.0 / 3000.0);
+        // No test when a bad model would agree as often as a good one.
+        let mut off = test_for(3000, 0.2);
+        off.delta = 0.3;
+        off.design();
+        assert!(!off.active);
+        assert_eq!(off.accept_probability(), 1.0);
+    }
+
+    #[test]
+    fn sprt_rejects_a_bad_hypothesis_early() {
+        let (gt, corr) = scene(3000, 0.0, 0.0, 3);
+        let k = kitti_k();
+        // One metre off: no correspondence within 6 px.
+        let bad = Pose::new(gt.rotation, gt.translation + Vector3::new(1.0, 0.0, 0.0));
+        let scorer = Scorer::new(&bad, &k, 36.0);
+        for (epsilon, most) in [(0.0, 1000), (0.2, 64), (0.5, 32)] {
+            let t = test_for(3000, epsilon);
+            match score(&corr, &scorer, 5, 1234, Some(&t)) {
+                Score::Rejected { tested, agreeing } => {
+                    assert_eq!(agreeing, 0);
+                    assert!(tested <= most, "epsilon {epsilon}: {tested} tested");
+                }
+                other => panic!("epsilon {epsilon}: {other:?}"),
+            }
+        }
+        // Without the test the same hypothesis is scored until it cannot beat the floor.
+        assert_eq!(score(&corr, &scorer, 5, 0, None), Score::Beaten);
+    }
+
+    #[test]
+    fn sprt_rejects_random_models_after_a_fraction_of_the_points() {
+        // The firmware's worst case: random pairs, so every hypothesis is bad.
+        let (_, corr) = scene(3000, 1.0, 0.0, 9);
+        let k = kitti_k();
+        let t = test_for(3000, 0.0);
+        let mut rng = SplitMix64::new(5);
+        let (mut tested, mut models) = (0usize, 0usize);
+        let mut idx = [0usize; 5];
+        for _ in 0..200 {
+            rng.distinct_indices(corr.len(), &mut idx);
+            let Ok(sol) = epnp::solve_minimal(&corr, Subset::Indices(&idx), &k) else {
+                continue;
+            };
+            let scorer = Scorer::new(&sol.pose, &k, 36.0);
+            models += 1;
+            tested += match score(&corr, &scorer, 5, rng.below(corr.len()), Some(&t)) {
+                Score::Rejected { tested, .. } => tested,
+                _ => corr.len(),
+            };
+        }
+        let mean = tested as f64 / models as f64;
+        std::println!("{models} random models, {mean:.0} correspondences scored on average");
+        assert!(models > 150 && mean < 1000.0, "{mean}");
+    }
+
+    #[test]
+    fn sprt_never_rejects_the_true_model_on_noise_free_data() {
+        let (gt, corr) = scene(3000, 0.0, 0.0, 4);
+        let scorer = Scorer::new(&gt, &kitti_k(), 36.0);
+        for epsilon in [0.0, 0.2, 0.5, 0.99] {
+            let t = test_for(3000, epsilon);
+            for offset in (0..3000).step_by(97) {
+                assert_eq!(
+                    score(&corr, &scorer, 5, offset, Some(&t)),
+                    Score::Count(3000),
+                    "epsilon {epsilon}, offset {offset}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn rotated_scoring_counts_like_the_plain_one() {
+        let (gt, corr) = scene(1000, 0.4, 1.0, 6);
+        let k = kitti_k();
+        let scorer = Scorer::new(&gt, &k, 36.0);
+        let want = count_inliers(&corr, &k, &gt, 36.0, 0).unwrap();
+        for offset in [0, 1, 31, 32, 500, 999, 1000] {
+            assert_eq!(score(&corr, &scorer, 0, offset, None), Score::Count(want));
+        }
+        assert_eq!(score(&corr, &scorer, want, 17, None), Score::Beaten);
+    }
+
+    #[test]
+    fn delta_follows_the_rejected_models() {
+        let mut t = test_for(3000, 0.2);
+        let d0 = t.delta;
+        t.rejected(5000, 0);
+        assert!(t.delta < d0 && t.delta > 0.0 && t.active);
+        t.rejected(100, 20);
+        assert!(t.delta > d0);
+    }
+
+    #[test]
+    fn the_stopping_rule_pays_for_rejected_good_models() {
+        let plain = required_iterations(0.4, 5, 0.99, 100_000);
+        assert_eq!(
+            required_iterations_accepting(0.4, 5, 1.0, 0.99, 100_000),
+            plain
+        );
+        assert!(required_iterations_accepting(0.4, 5, 0.9, 0.99, 100_000) > plain);
+        assert_eq!(required_iterations_accepting(0.4, 5, 0.0, 0.99, 777), 777);
+    }
+
+    #[test]
+    fn estimate_is_deterministic_and_the_test_keeps_the_answer() {
+        let (gt, corr) = scene(3000, 0.7, 1.0, 8);
+        let k = kitti_k();
+        let mut m1 = std::vec![false; corr.len()];
+        let mut m2 = m1.clone();
+        let cfg = RansacConfig::default();
+        let a = estimate(&corr, &k, &cfg, &mut m1).unwrap();
+        let b = estimate(&corr, &k, &cfg, &mut m2).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(m1, m2);
+        let plain = RansacConfig { sprt: None, ..cfg };
+        let c = estimate(&corr, &k, &plain, &mut m2).unwrap();
+        for o in [a, c] {
+            assert!(crate::metrics::geodesic_deg(&gt, &o.pose) < 0.5);
+            assert!(crate::metrics::rte(&gt, &o.pose) < 0.05);
+        }
+        // Same inliers up to the odd borderline correspondence.
+        assert!(
+            a.inliers.abs_diff(c.inliers) <= 3,
+            "{} vs {}",
+            a.inliers,
+            c.inliers
+        );
+    }
+
     #[test]
     fn config_is_validated() {
         let k = Intrinsics::new(700.0, 700.0, 600.0, 180.0);
@@ -410,6 +839,20 @@ mod tests {
             },
             RansacConfig {
                 max_iterations: 0,
+                ..Default::default()
+            },
+            RansacConfig {
+                sprt: Some(Sprt {
+                    model_cost: 0.0,
+                    ..Sprt::DEFAULT
+                }),
+                ..Default::default()
+            },
+            RansacConfig {
+                sprt: Some(Sprt {
+                    initial_delta_factor: f64::NAN,
+                    ..Sprt::DEFAULT
+                }),
                 ..Default::default()
             },
         ];
