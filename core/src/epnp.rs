@@ -28,8 +28,11 @@
 //! - [`solve_minimal`], RANSAC's hypothesis solver: on five points in general position `M` is
 //!   10 x 12, so its null space is exactly two-dimensional whatever the noise; Gauss-Jordan
 //!   elimination of `M` (no 12 x 12 eigendecomposition) gives it, and the N = 2 betas (the only
-//!   case whose null vectors are all in that kernel) give the pose. About a tenth of [`solve`]'s
-//!   instructions; exact on noise-free data. Other counts and planar sets go to [`solve`].
+//!   case whose null vectors are all in that kernel) give a pose, which two LM steps on the five
+//!   points and two on the four that then fit best refine (so a sample with one outlier yields
+//!   its four inliers' pose, a good start for local optimisation). About a quarter of
+//!   [`solve`]'s instructions; exact on noise-free data. Other counts and planar sets go to
+//!   [`solve`].
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector3, SVD};
 
@@ -132,8 +135,8 @@ pub const KERNEL_POINTS: usize = 5;
 
 /// Solves a minimal sample, as RANSAC's hypothesis step: five non-planar points by the
 /// two-dimensional null space of `M` (found by Gauss-Jordan elimination, see the module doc) and
-/// the N = 2 betas; any other count, a planar set, or an ill-conditioned `M` by [`solve`].
-/// Same errors as [`solve`].
+/// the N = 2 betas, then LM on the five points and LM on the four that fit best; any other
+/// count, a planar set, or an ill-conditioned `M` by [`solve`]. Same errors as [`solve`].
 pub fn solve_minimal(
     corr: &[Correspondence],
     subset: Subset<'_>,
@@ -146,51 +149,95 @@ pub fn solve_minimal(
     if frame.count != 4 || frame.points != KERNEL_POINTS {
         return solve(corr, subset, k);
     }
-    let Some(null) = kernel_of_m(corr, subset, k, &frame) else {
+    // The sample, copied: the steps below select within it.
+    let mut pts = [Correspondence::default(); KERNEL_POINTS];
+    for (p, c) in pts.iter_mut().zip(subset.iter(corr)) {
+        *p = *c;
+    }
+    let Some(pose) = kernel_pose(&pts, k, &frame) else {
         return solve(corr, subset, k);
     };
-    let (l, rho) = distance_system(&null, &frame);
-    let Some(b) = solve_columns(&l, &rho, [0, 1, 2]) else {
-        return solve(corr, subset, k);
-    };
-    let (b1, b2) = two_betas(b[0], b[1], b[2]);
-    // No Gauss-Newton on the betas: the LM steps below refine the pose itself.
-    let betas = [b1, b2, 0.0, 0.0];
-    let mut best: Option<EpnpSolution> = None;
-    for &sign in signs_to_try(corr, subset, &frame, &null, &betas) {
-        let signed = betas.map(|b| b * sign);
-        let Some(pose) = pose_from_betas(corr, subset, &frame, &null, &signed) else {
-            continue;
-        };
-        let err = mean_sq_error(corr, subset, k, &pose);
-        if err.is_finite() && best.is_none_or(|b| err < b.mean_sq_error_px2) {
-            best = Some(EpnpSolution {
-                pose,
-                mean_sq_error_px2: err,
-            });
+    // The N = 2 pose projects its sample exactly only before Procrustes makes it rigid (mean
+    // squared errors of 10-300 px^2 at 1 px noise): LM brings it to the sample's least-squares
+    // fit. That fit lets a sample with one outlier pull the pose off its four inliers, which
+    // costs local optimisation its start at low inlier ratios, so LM then refits on the four
+    // points that fit best.
+    let pose = lm_or_keep(&pts, Subset::All, k, pose, &MINIMAL_LM);
+    let mut worst = (0usize, f64::NEG_INFINITY);
+    for (i, c) in pts.iter().enumerate() {
+        let e = c.squared_error(&pose, k).unwrap_or(f64::INFINITY);
+        if e > worst.1 {
+            worst = (i, e);
         }
     }
-    let Some(b) = best else {
-        return solve(corr, subset, k);
-    };
-    // The N = 2 pose projects its own sample exactly only before Procrustes makes it rigid;
-    // a few Gauss-Newton steps on the pose bring it to the sample's least-squares fit.
-    match refine::refine_lm(corr, subset, k, &b.pose, &MINIMAL_LM) {
-        Ok(r) if r.pose.is_finite() => Ok(EpnpSolution {
-            pose: r.pose,
-            mean_sq_error_px2: r.rms_px * r.rms_px,
-        }),
-        _ => Ok(b),
+    let mut four = [0usize; KERNEL_POINTS - 1];
+    for (slot, i) in four
+        .iter_mut()
+        .zip((0..KERNEL_POINTS).filter(|&i| i != worst.0))
+    {
+        *slot = i;
     }
+    let pose = lm_or_keep(&pts, Subset::Indices(&four), k, pose, &TRIM_LM);
+    Ok(EpnpSolution {
+        pose,
+        mean_sq_error_px2: mean_sq_error(&pts, Subset::All, k, &pose),
+    })
 }
 
-/// Levenberg-Marquardt on the minimal sample after the kernel path: three steps suffice from
-/// its start (tested in `minimal_solver_is_close_to_the_full_one_under_noise`).
+/// LM on the sample after the kernel pose (two steps, then two on the best four: tested in
+/// `minimal_solver_fits_like_the_full_one_under_noise`).
 const MINIMAL_LM: LmConfig = LmConfig {
-    max_iterations: 3,
+    max_iterations: 2,
     relative_tolerance: 1e-6,
     initial_lambda: 1e-4,
 };
+
+/// LM on the four best-fitting points of the sample.
+const TRIM_LM: LmConfig = LmConfig {
+    max_iterations: 2,
+    relative_tolerance: 1e-6,
+    initial_lambda: 1e-4,
+};
+
+/// `pose` refined by LM on the selection, or `pose` itself when LM fails.
+fn lm_or_keep(
+    pts: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: Pose,
+    cfg: &LmConfig,
+) -> Pose {
+    match refine::refine_lm(pts, subset, k, &pose, cfg) {
+        Ok(r) if r.pose.is_finite() => r.pose,
+        _ => pose,
+    }
+}
+
+/// The N = 2 pose of five points from the kernel of `M`, with the sign of the betas that puts
+/// most of the reconstructed points in front of the camera (LM refines it; the other sign of
+/// a sample that straddles the image plane is not worth a second Procrustes).
+fn kernel_pose(pts: &[Correspondence], k: &Intrinsics, frame: &ControlFrame) -> Option<Pose> {
+    let null = kernel_of_m(pts, Subset::All, k, frame)?;
+    let (l, rho) = distance_system(&null, frame);
+    let b = solve_columns(&l, &rho, [0, 1, 2])?;
+    let (b1, b2) = two_betas(b[0], b[1], b[2]);
+    // No Gauss-Newton on the betas: the LM steps refine the pose itself.
+    let x: Vec12 = null[0] * b1 + null[1] * b2;
+    let mut front = 0i32;
+    for c in pts {
+        let a = frame.alphas(&c.point_vec());
+        let z = a[0] * x[2] + a[1] * x[5] + a[2] * x[8] + a[3] * x[11];
+        front += if z > 0.0 { 1 } else { -1 };
+    }
+    let sign = if front >= 0 { 1.0 } else { -1.0 };
+    pose_from_betas(
+        pts,
+        Subset::All,
+        frame,
+        &null,
+        &[sign * b1, sign * b2, 0.0, 0.0],
+    )
+}
 
 /// An orthonormal basis of the null space of the `10 x 12` matrix `M` of five points (EPnP
 /// Eq. 7, two rows per point), by Gauss-Jordan elimination with full pivoting; the last two
@@ -814,23 +861,44 @@ mod tests {
     }
 
     #[test]
-    fn minimal_solver_is_close_to_the_full_one_under_noise() {
-        // One pixel of noise on five points. The kernel pose alone fits its sample far worse
-        // than `solve` (mean squared error 10-300 px^2 on a third of these seeds; measured when
-        // written); after three LM steps it fits at least as well on every seed (measured: 40/40).
-        let (mut worst, mut fits) = (0.0f64, 0);
+    fn minimal_solver_fits_like_the_full_one_under_noise() {
+        // One pixel of noise on five points: the kernel path's pose is as close to the truth as
+        // full EPnP's (measured when written: at most 0.17 deg worse, better on 27 of 40).
+        let (mut worst, mut closer) = (0.0f64, 0);
         for seed in 0..40 {
             let (gt, c) = scene(5, 500 + seed, false, 1.0);
             let fast = solve_minimal(&c[..5], Subset::All, &kitti_k()).unwrap();
             let full = solve(&c[..5], Subset::All, &kitti_k()).unwrap();
-            worst = worst.max(pose_err(&gt, &fast.pose).0 - pose_err(&gt, &full.pose).0);
-            if fast.mean_sq_error_px2 <= full.mean_sq_error_px2 + 1e-9 {
-                fits += 1;
-            }
+            let d = pose_err(&gt, &fast.pose).0 - pose_err(&gt, &full.pose).0;
+            worst = worst.max(d);
+            closer += usize::from(d <= 0.0);
+            assert!(
+                fast.mean_sq_error_px2 < 10.0,
+                "seed {seed}: {}",
+                fast.mean_sq_error_px2
+            );
         }
-        std::println!("kernel path fits as well on {fits}/40, worst extra error {worst} deg");
-        assert!(fits >= 38, "{fits}/40");
-        assert!(worst < 0.2, "{worst} deg");
+        std::println!("kernel path closer on {closer}/40, worst extra error {worst} deg");
+        assert!(worst < 0.3, "{worst} deg");
+        assert!(closer >= 15, "{closer}/40");
+    }
+
+    #[test]
+    fn a_sample_with_one_outlier_often_gives_the_pose_of_its_four_inliers() {
+        // Four noise-free inliers and one point 36 px off.
+        let (mut fast_ok, mut full_ok) = (0, 0);
+        for seed in 0..40 {
+            let (gt, mut c) = scene(5, 900 + seed, false, 0.0);
+            let o = (seed % 5) as usize;
+            c[o].pixel = [c[o].pixel[0] + 30.0, c[o].pixel[1] - 20.0];
+            let fast = solve_minimal(&c[..5], Subset::All, &kitti_k()).unwrap();
+            let full = solve(&c[..5], Subset::All, &kitti_k()).unwrap();
+            fast_ok += usize::from(pose_err(&gt, &fast.pose).0 < 0.05);
+            full_ok += usize::from(pose_err(&gt, &full.pose).0 < 0.05);
+        }
+        std::println!("within 0.05 deg: kernel path {fast_ok}/40, full EPnP {full_ok}/40");
+        // Measured when written: 18/40 against 0/40 (a grosser outlier defeats both mostly).
+        assert!(fast_ok >= 15 && full_ok < 5, "{fast_ok} vs {full_ok}");
     }
 
     #[test]
