@@ -86,6 +86,16 @@ impl Stage {
         }
     }
 
+    /// Its key in the report's JSON and in `budget.toml`.
+    pub const fn key(self) -> &'static str {
+        match self {
+            Stage::FrontEnd => "front_end",
+            Stage::Matching => "matching",
+            Stage::Correspondences => "correspondences",
+            Stage::Pose => "pose",
+        }
+    }
+
     /// Position in [`Stage::ALL`].
     pub const fn index(self) -> usize {
         match self {

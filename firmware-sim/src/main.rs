@@ -404,6 +404,16 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         ("worst_case_ms", worst_ms),
     ];
     let mut violations = Vec::new();
+    // Per-stage instruction limits (worst over the scenarios), so that one stage's regression
+    // fails even while another stage gets faster.
+    for st in Stage::ALL {
+        let key = format!("{}_instructions", st.key());
+        let wir = rows.iter().map(|r| r.ir[st.index()]).max().unwrap_or(0);
+        let lim = toml_f64(&limits, &key, &budget_path)?;
+        if wir as f64 > lim {
+            violations.push(format!("{key} = {wir} exceeds the limit {lim}"));
+        }
+    }
     for (key, val) in measured {
         let lim = toml_f64(&limits, key, &budget_path)?;
         if val > lim {
@@ -421,12 +431,24 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     let scen: Vec<String> = rows
         .iter()
         .map(|r| {
+            let stages: Vec<String> = Stage::ALL
+                .iter()
+                .map(|st| {
+                    format!(
+                        "\"{}\":{{\"instructions\":{},\"ms\":{:.3}}}",
+                        st.key(),
+                        r.ir[st.index()],
+                        ms(r.ir[st.index()])
+                    )
+                })
+                .collect();
             format!(
-                "{{\"name\":\"{}\",\"ok\":{},\"instructions\":{},\"ms\":{:.3},\"peak_stack_bytes\":{},\"heap_allocations\":{}}}",
+                "{{\"name\":\"{}\",\"ok\":{},\"instructions\":{},\"ms\":{:.3},\"stages\":{{{}}},\"peak_stack_bytes\":{},\"heap_allocations\":{}}}",
                 r.name,
                 r.run.outcome.result.is_ok(),
                 r.ir.iter().sum::<u64>(),
                 ms(r.ir.iter().sum()),
+                stages.join(","),
                 r.run.peak_stack_bytes,
                 r.run.heap_allocations
             )
