@@ -5,10 +5,16 @@
 //! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) with a
 //! seeded [`Sampler`] (by default PROSAC, which draws first from the best-ranked
 //! correspondences: the caller's order, by match score in the pipeline), solves it with
-//! [`epnp::solve`], and counts the correspondences whose squared reprojection error is below `threshold_px^2`. The iteration count adapts to the best
-//! inlier ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s)` (Hartley and Zisserman
-//! Eq. 4.18), under the cap `max_iterations`. Scoring stops as soon as a hypothesis can no longer
-//! beat the best count. Every new best hypothesis is locally optimised (LO-RANSAC): refitted by
+//! [`epnp::solve_minimal`] (five points: the null space of `M` by elimination, then LM on the
+//! sample; other sizes: [`epnp::solve`]), and counts the correspondences whose squared
+//! reprojection error is below `threshold_px^2`. The iteration count adapts to the best inlier
+//! ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s (1 - 1/A))` (Hartley and
+//! Zisserman Eq. 4.18, with the SPRT's loss of good models, `1/A`), under the cap
+//! `max_iterations`. Scoring stops as soon as a hypothesis can no longer beat the best count, or
+//! as soon as Wald's sequential probability ratio test rejects it ([`Sprt`]; Matas and Chum 2005),
+//! scoring in a rotated order from a seeded random offset so that PROSAC's ranking does not bias
+//! the test. In the firmware's worst case (2000 hypotheses without consensus on 3000
+//! correspondences) that is about 400 correspondences scored per hypothesis instead of 3000. Every new best hypothesis is locally optimised (LO-RANSAC): refitted by
 //! EPnP on its inliers while that gains inliers, which is what makes low inlier ratios tractable:
 //! a sample with one outlier among five lands near the truth and the refit pulls it in.
 //!
