@@ -25,11 +25,20 @@
 //! - The pose follows from the reconstructed camera-frame points by orthogonal Procrustes
 //!   (Horn / Umeyama without scale), with the sign of the betas chosen so points lie in front.
 //! - Coincident or collinear points are a typed [`PoseError::Degenerate`], never a NaN pose.
+//! - [`solve_minimal`], RANSAC's hypothesis solver: on five points in general position `M` is
+//!   10 x 12, so its null space is exactly two-dimensional whatever the noise; Gauss-Jordan
+//!   elimination of `M` (no 12 x 12 eigendecomposition) gives it, and the N = 2 betas (the only
+//!   case whose null vectors are all in that kernel) give a pose, which two LM steps on the five
+//!   points and two on the four that then fit best refine (so a sample with one outlier yields
+//!   its four inliers' pose, a good start for local optimisation). About a quarter of
+//!   [`solve`]'s instructions; exact on noise-free data. Other counts and planar sets go to
+//!   [`solve`].
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector3, SVD};
 
 use crate::error::PoseError;
 use crate::geometry::{Correspondence, Intrinsics, Pose, Subset};
+use crate::refine::{self, LmConfig};
 
 /// Fewest correspondences EPnP accepts.
 pub const MIN_POINTS: usize = 4;
@@ -119,6 +128,202 @@ pub fn solve(
         }
     }
     best.ok_or(PoseError::Degenerate)
+}
+
+/// Points a sample must have for [`solve_minimal`]'s kernel path.
+pub const KERNEL_POINTS: usize = 5;
+
+/// Solves a minimal sample, as RANSAC's hypothesis step: five non-planar points by the
+/// two-dimensional null space of `M` (found by Gauss-Jordan elimination, see the module doc) and
+/// the N = 2 betas, then LM on the five points and LM on the four that fit best; any other
+/// count, a planar set, or an ill-conditioned `M` by [`solve`]. Same errors as [`solve`].
+pub fn solve_minimal(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+) -> Result<EpnpSolution, PoseError> {
+    if !k.is_valid() {
+        return Err(PoseError::NonFinite);
+    }
+    let frame = control_frame(corr, subset)?;
+    if frame.count != 4 || frame.points != KERNEL_POINTS {
+        return solve(corr, subset, k);
+    }
+    // The sample, copied: the steps below select within it.
+    let mut pts = [Correspondence::default(); KERNEL_POINTS];
+    for (p, c) in pts.iter_mut().zip(subset.iter(corr)) {
+        *p = *c;
+    }
+    let Some(pose) = kernel_pose(&pts, k, &frame) else {
+        return solve(corr, subset, k);
+    };
+    // The N = 2 pose projects its sample exactly only before Procrustes makes it rigid (mean
+    // squared errors of 10-300 px^2 at 1 px noise): LM brings it to the sample's least-squares
+    // fit. That fit lets a sample with one outlier pull the pose off its four inliers, which
+    // costs local optimisation its start at low inlier ratios, so LM then refits on the four
+    // points that fit best.
+    let pose = lm_or_keep(&pts, Subset::All, k, pose, &MINIMAL_LM);
+    let mut worst = (0usize, f64::NEG_INFINITY);
+    for (i, c) in pts.iter().enumerate() {
+        let e = c.squared_error(&pose, k).unwrap_or(f64::INFINITY);
+        if e > worst.1 {
+            worst = (i, e);
+        }
+    }
+    let mut four = [0usize; KERNEL_POINTS - 1];
+    for (slot, i) in four
+        .iter_mut()
+        .zip((0..KERNEL_POINTS).filter(|&i| i != worst.0))
+    {
+        *slot = i;
+    }
+    let pose = lm_or_keep(&pts, Subset::Indices(&four), k, pose, &TRIM_LM);
+    Ok(EpnpSolution {
+        pose,
+        mean_sq_error_px2: mean_sq_error(&pts, Subset::All, k, &pose),
+    })
+}
+
+/// LM on the sample after the kernel pose (two steps, then two on the best four: tested in
+/// `minimal_solver_fits_like_the_full_one_under_noise`).
+const MINIMAL_LM: LmConfig = LmConfig {
+    max_iterations: 2,
+    relative_tolerance: 1e-6,
+    initial_lambda: 1e-4,
+};
+
+/// LM on the four best-fitting points of the sample.
+const TRIM_LM: LmConfig = LmConfig {
+    max_iterations: 2,
+    relative_tolerance: 1e-6,
+    initial_lambda: 1e-4,
+};
+
+/// `pose` refined by LM on the selection, or `pose` itself when LM fails.
+fn lm_or_keep(
+    pts: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: Pose,
+    cfg: &LmConfig,
+) -> Pose {
+    match refine::refine_lm(pts, subset, k, &pose, cfg) {
+        Ok(r) if r.pose.is_finite() => r.pose,
+        _ => pose,
+    }
+}
+
+/// The N = 2 pose of five points from the kernel of `M`, with the sign of the betas that puts
+/// most of the reconstructed points in front of the camera (LM refines it; the other sign of
+/// a sample that straddles the image plane is not worth a second Procrustes).
+fn kernel_pose(pts: &[Correspondence], k: &Intrinsics, frame: &ControlFrame) -> Option<Pose> {
+    let null = kernel_of_m(pts, Subset::All, k, frame)?;
+    let (l, rho) = distance_system(&null, frame);
+    let b = solve_columns(&l, &rho, [0, 1, 2])?;
+    let (b1, b2) = two_betas(b[0], b[1], b[2]);
+    // No Gauss-Newton on the betas: the LM steps refine the pose itself.
+    let x: Vec12 = null[0] * b1 + null[1] * b2;
+    let mut front = 0i32;
+    for c in pts {
+        let a = frame.alphas(&c.point_vec());
+        let z = a[0] * x[2] + a[1] * x[5] + a[2] * x[8] + a[3] * x[11];
+        front += if z > 0.0 { 1 } else { -1 };
+    }
+    let sign = if front >= 0 { 1.0 } else { -1.0 };
+    pose_from_betas(
+        pts,
+        Subset::All,
+        frame,
+        &null,
+        &[sign * b1, sign * b2, 0.0, 0.0],
+    )
+}
+
+/// An orthonormal basis of the null space of the `10 x 12` matrix `M` of five points (EPnP
+/// Eq. 7, two rows per point), by Gauss-Jordan elimination with full pivoting; the last two
+/// entries are zero. `None` when `M` has rank below 10 (then [`solve`] decides).
+fn kernel_of_m(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    frame: &ControlFrame,
+) -> Option<[Vec12; 4]> {
+    const ROWS: usize = 2 * KERNEL_POINTS;
+    let mut m = [[0.0f64; 12]; ROWS];
+    let mut scale = 0.0f64;
+    for (i, c) in subset.iter(corr).take(KERNEL_POINTS).enumerate() {
+        let a = frame.alphas(&c.point_vec());
+        let [u, v] = k.normalise(c.pixel);
+        for j in 0..4 {
+            m[2 * i][3 * j] = a[j];
+            m[2 * i][3 * j + 2] = -a[j] * u;
+            m[2 * i + 1][3 * j + 1] = a[j];
+            m[2 * i + 1][3 * j + 2] = -a[j] * v;
+        }
+    }
+    for row in &m {
+        for x in row {
+            scale = scale.max(x.abs());
+        }
+    }
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    let mut pivot_col = [0usize; ROWS];
+    let mut is_pivot = [false; 12];
+    for r in 0..ROWS {
+        let (mut pi, mut pj, mut pv) = (r, 0usize, 0.0f64);
+        for (i, row) in m.iter().enumerate().skip(r) {
+            for (j, x) in row.iter().enumerate() {
+                if !is_pivot[j] && x.abs() > pv {
+                    (pi, pj, pv) = (i, j, x.abs());
+                }
+            }
+        }
+        if pv.is_nan() || pv <= 1e-9 * scale {
+            return None;
+        }
+        m.swap(r, pi);
+        pivot_col[r] = pj;
+        is_pivot[pj] = true;
+        let inv = 1.0 / m[r][pj];
+        for x in m[r].iter_mut() {
+            *x *= inv;
+        }
+        let pivot_row = m[r];
+        for (i, row) in m.iter_mut().enumerate() {
+            let f = row[pj];
+            if i != r && f != 0.0 {
+                for (x, p) in row.iter_mut().zip(&pivot_row) {
+                    *x -= f * p;
+                }
+            }
+        }
+    }
+    let mut null = [Vec12::zeros(); 4];
+    let mut found = 0;
+    for f in 0..12 {
+        if is_pivot[f] || found == 2 {
+            continue;
+        }
+        let v = &mut null[found];
+        v[f] = 1.0;
+        for r in 0..ROWS {
+            v[pivot_col[r]] = -m[r][f];
+        }
+        found += 1;
+    }
+    // Gram-Schmidt, so the basis is conditioned like the eigenvectors `solve` uses.
+    let n0 = null[0].norm();
+    null[0] /= n0;
+    let d = null[1].dot(&null[0]);
+    null[1] -= null[0] * d;
+    let n1 = null[1].norm();
+    if !(n1.is_finite() && n1 > 1e-12) {
+        return None;
+    }
+    null[1] /= n1;
+    Some(null)
 }
 
 /// Mean squared reprojection error of `pose` over the selection, pixels^2; a point behind the
@@ -642,6 +847,75 @@ mod tests {
             std::println!("n = {n}: {ok}/40");
             assert!(ok >= need, "n = {n}: {ok}/40 exact");
         }
+    }
+
+    #[test]
+    fn minimal_solver_is_exact_on_five_noise_free_points() {
+        for seed in 0..40 {
+            let (gt, c) = scene(5, 300 + seed, false, 0.0);
+            let sol = solve_minimal(&c[..5], Subset::All, &kitti_k()).unwrap();
+            let (r, t) = pose_err(&gt, &sol.pose);
+            assert!(r < 1e-6 && t < 1e-6, "seed {seed}: {r} deg {t} m");
+            assert!(sol.mean_sq_error_px2 < 1e-9);
+        }
+    }
+
+    #[test]
+    fn minimal_solver_fits_like_the_full_one_under_noise() {
+        // One pixel of noise on five points: the kernel path's pose is as close to the truth as
+        // full EPnP's (measured when written: at most 0.17 deg worse, better on 27 of 40).
+        let (mut worst, mut closer) = (0.0f64, 0);
+        for seed in 0..40 {
+            let (gt, c) = scene(5, 500 + seed, false, 1.0);
+            let fast = solve_minimal(&c[..5], Subset::All, &kitti_k()).unwrap();
+            let full = solve(&c[..5], Subset::All, &kitti_k()).unwrap();
+            let d = pose_err(&gt, &fast.pose).0 - pose_err(&gt, &full.pose).0;
+            worst = worst.max(d);
+            closer += usize::from(d <= 0.0);
+            assert!(
+                fast.mean_sq_error_px2 < 10.0,
+                "seed {seed}: {}",
+                fast.mean_sq_error_px2
+            );
+        }
+        std::println!("kernel path closer on {closer}/40, worst extra error {worst} deg");
+        assert!(worst < 0.3, "{worst} deg");
+        assert!(closer >= 15, "{closer}/40");
+    }
+
+    #[test]
+    fn a_sample_with_one_outlier_often_gives_the_pose_of_its_four_inliers() {
+        // Four noise-free inliers and one point 36 px off.
+        let (mut fast_ok, mut full_ok) = (0, 0);
+        for seed in 0..40 {
+            let (gt, mut c) = scene(5, 900 + seed, false, 0.0);
+            let o = (seed % 5) as usize;
+            c[o].pixel = [c[o].pixel[0] + 30.0, c[o].pixel[1] - 20.0];
+            let fast = solve_minimal(&c[..5], Subset::All, &kitti_k()).unwrap();
+            let full = solve(&c[..5], Subset::All, &kitti_k()).unwrap();
+            fast_ok += usize::from(pose_err(&gt, &fast.pose).0 < 0.05);
+            full_ok += usize::from(pose_err(&gt, &full.pose).0 < 0.05);
+        }
+        std::println!("within 0.05 deg: kernel path {fast_ok}/40, full EPnP {full_ok}/40");
+        // Measured when written: 18/40 against 0/40 (a grosser outlier defeats both mostly).
+        assert!(fast_ok >= 15 && full_ok < 5, "{fast_ok} vs {full_ok}");
+    }
+
+    #[test]
+    fn minimal_solver_hands_other_sets_to_solve() {
+        for (n, planar) in [(6, false), (4, false), (5, true), (20, false)] {
+            let (_, c) = scene(n, 77, planar, 0.5);
+            assert_eq!(
+                solve_minimal(&c[..n], Subset::All, &kitti_k()),
+                solve(&c[..n], Subset::All, &kitti_k()),
+                "n = {n}, planar {planar}"
+            );
+        }
+        let same = [Correspondence::new([5.0, 1.0, 0.5], [600.0, 170.0]); 5];
+        assert_eq!(
+            solve_minimal(&same, Subset::All, &kitti_k()),
+            Err(PoseError::Degenerate)
+        );
     }
 
     #[test]
