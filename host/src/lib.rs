@@ -4,6 +4,7 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod calibrate;
 pub mod dataset;
 pub mod eval;
 pub mod figure;
@@ -19,6 +20,7 @@ pub mod pnp_scene;
 pub mod record;
 pub mod register;
 pub mod report;
+pub mod ros;
 pub mod synth;
 pub mod trainset;
 pub mod workspace;

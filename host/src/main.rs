@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd_calibrate;
 mod cmd_common;
 mod cmd_dataset;
 mod cmd_demo;
@@ -44,6 +45,8 @@ enum Command {
     MatchBench(cmd_match::MatchBenchArgs),
     /// Record one frame's inputs (sweep, image, oracle features, weights) for the firmware simulator.
     Record(cmd_record::RecordArgs),
+    /// A whole recording (ROS 2 MCAP bag, or any dataset layout) in, one LiDAR -> camera extrinsic out.
+    Calibrate(cmd_calibrate::CalibrateArgs),
     /// Write synthetic street frames (simulated HDL-64E + camera) in the KITTI object layout.
     Synth(cmd_synth::SynthArgs),
 }
@@ -62,6 +65,7 @@ fn main() -> std::process::ExitCode {
         Command::Features(a) => cmd_network::features(&a),
         Command::Record(a) => cmd_record::record(&a),
         Command::Synth(a) => cmd_synth::synth(&a),
+        Command::Calibrate(a) => cmd_calibrate::calibrate(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

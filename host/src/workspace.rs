@@ -52,6 +52,20 @@ impl HostWorkspace {
         }
     }
 
+    /// The first `n` correspondences the last run left (`n` is its
+    /// `FrameOutcome::correspondences`; a fresh [`HostWorkspace::view`] starts with none), in the
+    /// order RANSAC got them (best match score first), each with the index of the match behind
+    /// it into [`HostWorkspace::last_matches`].
+    pub fn last_correspondences(&self, n: usize) -> (&[Correspondence], &[u32]) {
+        let n = n.min(self.correspondences.len());
+        (&self.correspondences[..n], &self.origin[..n])
+    }
+
+    /// The first `m` matches the last run left (`m` is its `FrameOutcome::matches`).
+    pub fn last_matches(&self, m: usize) -> &[Match] {
+        &self.matches[..m.min(self.matches.len())]
+    }
+
     /// The checked view.
     pub fn view(&mut self) -> Result<Workspace<'_>, RegisterError> {
         Workspace::from_parts(
