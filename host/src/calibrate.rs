@@ -22,7 +22,8 @@
 //!      consensus is one frame's, unconfirmed by any other);
 //!    - `good`: at least [`GOOD_MIN_AGREEING`] frames agree, they are at least
 //!      [`GOOD_MIN_AGREE_SHARE`] of the frames (a frame with no estimate of its own counts as
-//!      disagreeing), and the pooled RMS is at most [`GOOD_MAX_RMS_PX`];
+//!      disagreeing), and the pooled RMS is at most [`GOOD_MAX_RMS_SHARE`] of the RANSAC inlier
+//!      threshold;
 //!    - `doubtful`: everything else. Check the overlay pictures before using it.
 //!
 //! [`Outputs`] turns the result into the formats users paste: a 4 x 4 matrix in JSON, a URDF
@@ -51,8 +52,10 @@ pub const AGREE_M: f64 = 0.2;
 pub const GOOD_MIN_AGREEING: usize = 3;
 /// ... making at least this share of the frames...
 pub const GOOD_MIN_AGREE_SHARE: f64 = 0.5;
-/// ... and a pooled reprojection RMS of at most this, pixels.
-pub const GOOD_MAX_RMS_PX: f64 = 3.0;
+/// ... and a pooled reprojection RMS of at most this share of the RANSAC inlier threshold (4 px
+/// at the default 6 px; the recorded extrinsic itself gives about 3.2 px on the validation drive
+/// with oracle features, the pixel quantisation of the 1/4-scale descriptors).
+pub const GOOD_MAX_RMS_SHARE: f64 = 2.0 / 3.0;
 
 /// A correspondence with the score of the match behind it.
 #[derive(Debug, Clone, Copy)]
@@ -191,6 +194,10 @@ pub struct FrameReport {
     pub correspondences: usize,
     /// Why it has no estimate of its own, if it has none.
     pub failure: Option<String>,
+    /// Of its correspondences, those within the inlier threshold of their projection under the
+    /// recorded extrinsic, when known: the most a perfect pooled estimate could take from it (a
+    /// diagnostic of the features; the estimate never sees the recorded extrinsic).
+    pub true_correspondences: Option<usize>,
     /// Its own estimate's inliers and RMS, pixels.
     pub own_inliers: Option<usize>,
     /// See `own_inliers`.
@@ -276,24 +283,26 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
-/// The rule of [`Verdict`], in words.
-pub fn verdict_rule() -> String {
+/// The rule of [`Verdict`], in words, for an inlier threshold of `threshold_px`.
+pub fn verdict_rule(threshold_px: f64) -> String {
     format!(
         "failed: no pooled estimate, or fewer than min(2, frames) frames support it (>= min_inliers pooled inliers each); \
          good: >= {GOOD_MIN_AGREEING} frames agree (own estimate within {AGREE_DEG} deg geodesic and {AGREE_M} m of the pooled one), \
-         >= {:.0} % of the frames agree, and pooled RMS <= {GOOD_MAX_RMS_PX} px; doubtful: otherwise",
-        GOOD_MIN_AGREE_SHARE * 100.0
+         >= {:.0} % of the frames agree, and pooled RMS <= {:.1} px (2/3 of the inlier threshold); doubtful: otherwise",
+        GOOD_MIN_AGREE_SHARE * 100.0,
+        GOOD_MAX_RMS_SHARE * threshold_px
     )
 }
 
-/// Per-frame reports and the quality figures of `pooled` (module doc); `recorded` is the
-/// reference extrinsic, when known.
+/// Per-frame reports and the quality figures of `pooled` (module doc) under the pooled RANSAC's
+/// `min_inliers` and `threshold_px`; `recorded` is the reference extrinsic, when known.
 pub fn assess(
     frames: &[FrameRun],
     pooled: &Result<Pooled, PoseError>,
-    min_inliers: usize,
+    cfg: &RansacConfig,
     recorded: Option<&Pose>,
 ) -> (Vec<FrameReport>, Quality) {
+    let min_inliers = cfg.min_inliers;
     let pose = pooled.as_ref().ok().map(|p| p.outcome.pose);
     let reports: Vec<FrameReport> = frames
         .iter()
@@ -310,6 +319,7 @@ pub fn assess(
             FrameReport {
                 id: f.id.clone(),
                 correspondences: f.correspondences.len(),
+                true_correspondences: f.outcome.true_correspondences,
                 failure: f.outcome.result.as_ref().err().map(|e| e.to_string()),
                 own_inliers: own.map(|o| o.inliers),
                 own_rms_px: own.map(|o| o.rms_px),
@@ -339,7 +349,7 @@ pub fn assess(
         Ok(_) if supporting < n.min(2) => Verdict::Failed,
         Ok(p) if agreeing >= GOOD_MIN_AGREEING
             && share >= GOOD_MIN_AGREE_SHARE
-            && p.outcome.rms_px <= GOOD_MAX_RMS_PX =>
+            && p.outcome.rms_px <= GOOD_MAX_RMS_SHARE * cfg.threshold_px =>
         {
             Verdict::Good
         }
@@ -347,7 +357,7 @@ pub fn assess(
     };
     let quality = Quality {
         verdict,
-        rule: verdict_rule(),
+        rule: verdict_rule(cfg.threshold_px),
         frames: n,
         frames_with_estimate: reports.iter().filter(|r| r.own_inliers.is_some()).count(),
         frames_agreeing: agreeing,
@@ -546,13 +556,17 @@ mod tests {
         assert!(e.geodesic_deg < 1e-3 && e.rte_m < 1e-3, "{e:?}");
         assert_eq!(p.outcome.inliers, 24);
         assert_eq!(p.inliers_per_frame, vec![4; 6]);
-        let (reports, q) = assess(&frames, &Ok(p), 4, Some(&truth));
+        let four = RansacConfig {
+            min_inliers: 4,
+            ..cfg
+        };
+        let (reports, q) = assess(&frames, &Ok(p), &four, Some(&truth));
         // No frame has an estimate of its own: all support, none agrees: doubtful.
         assert_eq!(q.frames_supporting, 6);
         assert_eq!(q.frames_agreeing, 0);
         assert_eq!(q.verdict, Verdict::Doubtful);
         assert!(reports.iter().all(|r| r.supports && !r.agrees));
-        let (_, q) = assess(&frames, &Err(PoseError::NoConsensus), 4, None);
+        let (_, q) = assess(&frames, &Err(PoseError::NoConsensus), &four, None);
         assert_eq!(q.verdict, Verdict::Failed);
     }
 

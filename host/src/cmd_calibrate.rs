@@ -334,7 +334,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         .sampling
         .sampling(a.pose.prosac_growth.unwrap_or(a.pool_iterations));
     let pooled = pool(&frames, &k, &pool_cfg);
-    let (reports, quality) = assess(&frames, &pooled, config.ransac.min_inliers, recorded.as_ref());
+    let (reports, quality) = assess(&frames, &pooled, &pool_cfg, recorded.as_ref());
 
     // Report.
     let est = pooled.as_ref().ok().map(|p| p.outcome.pose);

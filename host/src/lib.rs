@@ -5,6 +5,7 @@
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
 pub mod calibrate;
+pub mod cdf_plot;
 pub mod dataset;
 pub mod eval;
 pub mod figure;
