@@ -17,9 +17,11 @@
 //!    geodesic angle and translation between its own estimate and the pooled one (the spread is
 //!    their median); a frame **agrees** when its own estimate is within [`AGREE_DEG`] and
 //!    [`AGREE_M`] of the pooled one, and **supports** the pooled estimate when at least
-//!    `RansacConfig::min_inliers` of its correspondences are pooled inliers. The [`Verdict`]:
-//!    - `failed`: no pooled estimate, or fewer frames support it than `min(2, frames)` (the
-//!      consensus is one frame's, unconfirmed by any other);
+//!    [`SUPPORT_MIN_INLIERS`] of its correspondences are pooled inliers. The [`Verdict`]:
+//!    - `failed`: no pooled estimate, or fewer pooled inliers than twice
+//!      `RansacConfig::min_inliers` (a consensus a single frame's RANSAC would barely accept, the
+//!      size a wrong pose reaches by chance among many frames' outliers), or fewer frames support
+//!      it than `min(2, frames)` (the consensus is one frame's, unconfirmed by any other);
 //!    - `good`: at least [`GOOD_MIN_AGREEING`] frames agree, they are at least
 //!      [`GOOD_MIN_AGREE_SHARE`] of the frames (a frame with no estimate of its own counts as
 //!      disagreeing), and the pooled RMS is at most [`GOOD_MAX_RMS_SHARE`] of the RANSAC inlier
@@ -44,6 +46,8 @@ use crate::dataset::Sample;
 use crate::register::{run_sample, FrameOutcome, RunOptions};
 use crate::workspace::HostWorkspace;
 
+/// A frame supports the pooled estimate with at least this many pooled inliers.
+pub const SUPPORT_MIN_INLIERS: usize = 3;
 /// A frame agrees with the pooled estimate when its own is within this geodesic angle, degrees...
 pub const AGREE_DEG: f64 = 2.0;
 /// ... and this translation, metres.
@@ -212,7 +216,7 @@ pub struct FrameReport {
     pub pooled_inliers: usize,
     /// Own estimate within `AGREE_DEG` and `AGREE_M` of the pooled one.
     pub agrees: bool,
-    /// At least `min_inliers` pooled inliers.
+    /// At least [`SUPPORT_MIN_INLIERS`] pooled inliers.
     pub supports: bool,
     /// Pipeline milliseconds.
     pub total_ms: f64,
@@ -283,12 +287,14 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     })
 }
 
-/// The rule of [`Verdict`], in words, for an inlier threshold of `threshold_px`.
-pub fn verdict_rule(threshold_px: f64) -> String {
+/// The rule of [`Verdict`], in words, for an inlier threshold of `threshold_px` and RANSAC's
+/// `min_inliers`.
+pub fn verdict_rule(threshold_px: f64, min_inliers: usize) -> String {
     format!(
-        "failed: no pooled estimate, or fewer than min(2, frames) frames support it (>= min_inliers pooled inliers each); \
+        "failed: no pooled estimate, fewer than {} pooled inliers (2 x min_inliers), or fewer than min(2, frames) frames support it (>= {SUPPORT_MIN_INLIERS} pooled inliers each); \
          good: >= {GOOD_MIN_AGREEING} frames agree (own estimate within {AGREE_DEG} deg geodesic and {AGREE_M} m of the pooled one), \
          >= {:.0} % of the frames agree, and pooled RMS <= {:.1} px (2/3 of the inlier threshold); doubtful: otherwise",
+        2 * min_inliers,
         GOOD_MIN_AGREE_SHARE * 100.0,
         GOOD_MAX_RMS_SHARE * threshold_px
     )
@@ -330,7 +336,7 @@ pub fn assess(
                     .map(|(o, r)| RegistrationError::between(r, &o.pose).into()),
                 pooled_inliers,
                 agrees: d.is_some_and(|(a, t)| a <= AGREE_DEG && t <= AGREE_M),
-                supports: pose.is_some() && pooled_inliers >= min_inliers,
+                supports: pose.is_some() && pooled_inliers >= SUPPORT_MIN_INLIERS,
                 total_ms: f.outcome.timings_ms.total,
             }
         })
@@ -346,10 +352,11 @@ pub fn assess(
     let rms = pooled.as_ref().ok().map(|p| p.outcome.rms_px);
     let verdict = match pooled {
         Err(_) => Verdict::Failed,
-        Ok(_) if supporting < n.min(2) => Verdict::Failed,
-        Ok(p) if agreeing >= GOOD_MIN_AGREEING
-            && share >= GOOD_MIN_AGREE_SHARE
-            && p.outcome.rms_px <= GOOD_MAX_RMS_SHARE * cfg.threshold_px =>
+        Ok(p) if p.outcome.inliers < 2 * min_inliers || supporting < n.min(2) => Verdict::Failed,
+        Ok(p)
+            if agreeing >= GOOD_MIN_AGREEING
+                && share >= GOOD_MIN_AGREE_SHARE
+                && p.outcome.rms_px <= GOOD_MAX_RMS_SHARE * cfg.threshold_px =>
         {
             Verdict::Good
         }
@@ -357,15 +364,16 @@ pub fn assess(
     };
     let quality = Quality {
         verdict,
-        rule: verdict_rule(cfg.threshold_px),
+        rule: verdict_rule(cfg.threshold_px, min_inliers),
         frames: n,
         frames_with_estimate: reports.iter().filter(|r| r.own_inliers.is_some()).count(),
         frames_agreeing: agreeing,
         agree_share: share,
         frames_supporting: supporting,
-        correspondences: pooled
-            .as_ref()
-            .map_or_else(|_| frames.iter().map(|f| f.correspondences.len()).sum(), |p| p.correspondences),
+        correspondences: pooled.as_ref().map_or_else(
+            |_| frames.iter().map(|f| f.correspondences.len()).sum(),
+            |p| p.correspondences,
+        ),
         inliers: pooled.as_ref().map_or(0, |p| p.outcome.inliers),
         rms_px: rms,
         spread_median_deg: median(reports.iter().filter_map(|r| r.to_pooled_deg).collect()),
@@ -451,7 +459,9 @@ impl Outputs {
                 .collect::<Vec<_>>()
                 .join(" ")
         };
-        let p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0];
+        let p = [
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ];
         let id3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let id34 = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
         let mut s = String::new();
@@ -513,7 +523,9 @@ mod tests {
                 matches: corr.len(),
                 correspondences: corr.len(),
                 true_correspondences: None,
-                result: Err(eepnet_core::pipeline::RegisterError::Pose(PoseError::NoConsensus)),
+                result: Err(eepnet_core::pipeline::RegisterError::Pose(
+                    PoseError::NoConsensus,
+                )),
                 error: None,
                 window: None,
                 timings_ms: Default::default(),
@@ -538,7 +550,10 @@ mod tests {
             let kf = if f % 2 == 0 { k } else { k2 };
             let mut c = scene(&truth, &kf, 4, f as f64);
             // Outliers: points whose pixels are at least 40 px off their true projection.
-            for (j, o) in scene(&truth, &kf, 12, 10.0 + f as f64).into_iter().enumerate() {
+            for (j, o) in scene(&truth, &kf, 12, 10.0 + f as f64)
+                .into_iter()
+                .enumerate()
+            {
                 let mut o = o;
                 o.corr.pixel[0] += 40.0 + 7.0 * j as f64;
                 o.corr.pixel[1] -= 30.0 + 3.0 * f as f64;

@@ -86,7 +86,11 @@ fn panel(
         vec![(acc, 0.0), (acc, 1.0)],
         RGBColor(200, 60, 60).stroke_width(2),
     )?;
-    draw(&mut chart, curve.to_vec(), RGBColor(30, 90, 200).stroke_width(3))?;
+    draw(
+        &mut chart,
+        curve.to_vec(),
+        RGBColor(30, 90, 200).stroke_width(3),
+    )?;
     Ok(())
 }
 
@@ -131,7 +135,14 @@ pub fn render(cases: &[CaseResult]) -> Result<RgbImage> {
             let px = px.saturating_sub(text_width(&s, 2) / 2);
             draw_text(&mut img, &s, px, y0 + ih + 8, 2, grey);
         }
-        draw_text(&mut img, unit, ox + x0 + iw - text_width(unit, 2), y0 + ih + 24, 2, grey);
+        draw_text(
+            &mut img,
+            unit,
+            ox + x0 + iw - text_width(unit, 2),
+            y0 + ih + 24,
+            2,
+            grey,
+        );
         for (i, y) in [0.0, 0.25, 0.5, 0.75, 1.0].into_iter().enumerate() {
             let s = format!("{y:.2}");
             let py = y0 + ih - (y * f64::from(ih)) as u32;
@@ -214,7 +225,10 @@ mod tests {
             let p = img.get_pixel(x, y).0;
             p[2] > 150 && p[0] < 100
         };
-        let (iw, ih) = (SIZE.0 / 2 - MARGIN_L - MARGIN_R, SIZE.1 - MARGIN_T - MARGIN_B);
+        let (iw, ih) = (
+            SIZE.0 / 2 - MARGIN_L - MARGIN_R,
+            SIZE.1 - MARGIN_T - MARGIN_B,
+        );
         // RRE panel at x = 10 deg: the curve is at share 0.5; at x = 25 deg at 0.75.
         let px = |x: f64| MARGIN_L + (x / RRE_MAX_DEG * f64::from(iw)) as u32;
         let py = |y: f64| MARGIN_T + ih - (y * f64::from(ih)) as u32;

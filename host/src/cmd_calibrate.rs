@@ -162,7 +162,10 @@ pub fn select(n: usize, max: usize, frames: Option<&[usize]>) -> Result<Vec<usiz
     if let Some(f) = frames {
         ensure!(!f.is_empty(), "--frames is empty");
         if let Some(bad) = f.iter().find(|&&i| i >= n) {
-            bail!("--frames {bad}: the recording has {n} frames (0 to {})", n.saturating_sub(1));
+            bail!(
+                "--frames {bad}: the recording has {n} frames (0 to {})",
+                n.saturating_sub(1)
+            );
         }
         let mut v = f.to_vec();
         v.sort_unstable();
@@ -194,7 +197,10 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         "--max-dt-ms must be a non-negative number of milliseconds, not {}",
         a.max_dt_ms
     );
-    ensure!(a.pool_iterations > 0, "--pool-iterations must be at least 1");
+    ensure!(
+        a.pool_iterations > 0,
+        "--pool-iterations must be at least 1"
+    );
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let window = a.window.unwrap_or(match &features {
         FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
@@ -248,7 +254,12 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             let d = Dataset::open(dir, a.camera)?;
             let ids = d.frame_ids()?;
             ensure!(!ids.is_empty(), "{}: no frames", dir.display());
-            println!("{}: {:?} layout, {} frames", dir.display(), d.layout, ids.len());
+            println!(
+                "{}: {:?} layout, {} frames",
+                dir.display(),
+                d.layout,
+                ids.len()
+            );
             (
                 Source::Data(d, ids),
                 "dataset calibration",
@@ -260,8 +271,16 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     };
     let lidar_frame = a.lidar_frame.clone().unwrap_or(lidar_frame);
     let camera_frame = a.camera_frame.clone().unwrap_or(camera_frame);
-    let lidar_frame = if lidar_frame.is_empty() { "lidar".into() } else { lidar_frame };
-    let camera_frame = if camera_frame.is_empty() { "camera".into() } else { camera_frame };
+    let lidar_frame = if lidar_frame.is_empty() {
+        "lidar".into()
+    } else {
+        lidar_frame
+    };
+    let camera_frame = if camera_frame.is_empty() {
+        "camera".into()
+    } else {
+        camera_frame
+    };
     let which = select(source.len(), a.max_frames, a.frames.as_deref())?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
 
@@ -324,7 +343,11 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     )?;
     skipped.extend(load_skipped);
     skipped.sort_by_key(|s| s.0);
-    ensure!(!runs.is_empty(), "no frame could be run ({} skipped)", skipped.len());
+    ensure!(
+        !runs.is_empty(),
+        "no frame could be run ({} skipped)",
+        skipped.len()
+    );
     let k = k0.context("no frame")?;
     let frames: Vec<FrameRun> = runs.iter().map(|(_, r)| r.clone()).collect();
     let mut pool_cfg = config.ransac;
@@ -338,7 +361,9 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
 
     // Report.
     let est = pooled.as_ref().ok().map(|p| p.outcome.pose);
-    let ref_error = est.zip(recorded).map(|(e, r)| RegistrationError::between(&r, &e));
+    let ref_error = est
+        .zip(recorded)
+        .map(|(e, r)| RegistrationError::between(&r, &e));
     println!();
     match &pooled {
         Ok(p) => {
@@ -352,7 +377,10 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             );
             println!("T_lidar_to_camera (p_cam = T p_lidar):");
             for r in m.chunks(4) {
-                println!("  {:>10.6} {:>10.6} {:>10.6} {:>10.6}", r[0], r[1], r[2], r[3]);
+                println!(
+                    "  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
+                    r[0], r[1], r[2], r[3]
+                );
             }
         }
         Err(e) => println!("no pooled estimate: {e}"),
@@ -370,7 +398,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         quality.frames_agreeing,
         quality.frames,
         quality.agree_share * 100.0,
-        config.ransac.min_inliers,
+        eepnet_host::calibrate::SUPPORT_MIN_INLIERS,
         quality.frames_supporting
     );
     if let Some(e) = &ref_error {
@@ -515,11 +543,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             put(&name, &png)?;
         }
     }
-    println!(
-        "wrote {}: {}",
-        a.out.display(),
-        written.join(", ")
-    );
+    println!("wrote {}: {}", a.out.display(), written.join(", "));
     if quality.verdict == Verdict::Failed {
         return Err(NoPose(format!(
             "calibration failed: {}",

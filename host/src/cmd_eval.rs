@@ -229,7 +229,10 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         let text = serde_json::to_string_pretty(&j)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         println!("json: {}", path.display());
-        println!("cdf: {}", eepnet_host::cdf_plot::write_beside(path, &cases)?.display());
+        println!(
+            "cdf: {}",
+            eepnet_host::cdf_plot::write_beside(path, &cases)?.display()
+        );
     }
     Ok(())
 }

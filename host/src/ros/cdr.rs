@@ -663,9 +663,16 @@ mod tests {
         assert!(err(&b).contains("no `z` field"), "{}", err(&b));
         // point_step 12 cannot hold the reflectivity at 16.
         let mut b = good.clone();
-        let ps = b.windows(8).position(|w| w == [24, 0, 0, 0, 52, 0, 0, 0]).unwrap();
+        let ps = b
+            .windows(8)
+            .position(|w| w == [24, 0, 0, 0, 52, 0, 0, 0])
+            .unwrap();
         b[ps] = 12;
-        assert!(err(&b).contains("does not fit in point_step"), "{}", err(&b));
+        assert!(
+            err(&b).contains("does not fit in point_step"),
+            "{}",
+            err(&b)
+        );
         assert!(err(&[0, 2, 0, 0, 1, 2, 3, 4]).contains("XCDR1"));
         assert!(err(&[0, 1]).contains("shorter"));
     }
@@ -694,7 +701,12 @@ mod tests {
     #[test]
     fn images_bgr_mono_and_step_padding() {
         let mut w = W::new();
-        w.header(1, 2, "cam").u32(2).u32(2).string("bgr8").u8(0).u32(8);
+        w.header(1, 2, "cam")
+            .u32(2)
+            .u32(2)
+            .string("bgr8")
+            .u8(0)
+            .u32(8);
         w.bytes(&[1, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0]);
         let im = read_image(&w.0).unwrap();
         assert_eq!(
@@ -702,11 +714,24 @@ mod tests {
             [3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10].to_vec()
         );
         let mut w = W::new();
-        w.header(1, 2, "cam").u32(1).u32(2).string("mono8").u8(0).u32(2);
+        w.header(1, 2, "cam")
+            .u32(1)
+            .u32(2)
+            .string("mono8")
+            .u8(0)
+            .u32(2);
         w.bytes(&[9, 200]);
-        assert_eq!(read_image(&w.0).unwrap().image.data, vec![9, 9, 9, 200, 200, 200]);
+        assert_eq!(
+            read_image(&w.0).unwrap().image.data,
+            vec![9, 9, 9, 200, 200, 200]
+        );
         let mut w = W::new();
-        w.header(1, 2, "cam").u32(2).u32(2).string("bayer_rggb8").u8(0).u32(2);
+        w.header(1, 2, "cam")
+            .u32(2)
+            .u32(2)
+            .string("bayer_rggb8")
+            .u8(0)
+            .u32(2);
         w.bytes(&[0; 4]);
         assert!(format!("{:#}", read_image(&w.0).unwrap_err()).contains("debayered"));
     }

@@ -145,8 +145,26 @@ fn normalise_type(name: &str) -> String {
     }
 }
 
+/// The bytes every MCAP file starts with.
+const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
 fn reader(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>> {
-    let f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut head = [0u8; 8];
+    if f.read_exact(&mut head).is_err() || head != *MCAP_MAGIC {
+        bail!(
+            "{}: not an MCAP file (it does not start with MCAP's magic bytes){}",
+            path.display(),
+            if head.starts_with(b"SQLite f") {
+                ": a rosbag2 sqlite3 bag; convert it to MCAP with `ros2 bag convert`"
+            } else {
+                ""
+            }
+        );
+    }
+    f.seek(SeekFrom::Start(0))
+        .with_context(|| format!("reading {}", path.display()))?;
     Ok(mcap::io::MessageReader::new(BufReader::with_capacity(
         1 << 20,
         f,
@@ -386,7 +404,9 @@ impl Bag {
             if s.schema == TF_MESSAGE && ch.topic.trim_start_matches('/') == "tf_static" {
                 match cdr::read_tf(&m.data) {
                     Ok(e) => tf.extend(e),
-                    Err(e) => warnings.push(format!("{}: a /tf_static message: {e:#}", path.display())),
+                    Err(e) => {
+                        warnings.push(format!("{}: a /tf_static message: {e:#}", path.display()))
+                    }
                 }
             }
             if !is_sensor(&s.schema) {
@@ -427,8 +447,10 @@ impl Bag {
                 ));
             }
         }
-        let cdr_scans: BTreeMap<String, TopicScan> =
-            scans.into_iter().filter(|(_, s)| s.encoding == "cdr").collect();
+        let cdr_scans: BTreeMap<String, TopicScan> = scans
+            .into_iter()
+            .filter(|(_, s)| s.encoding == "cdr")
+            .collect();
         let ctx = |e: anyhow::Error| e.context(path.display().to_string());
         let lidar_topic = pick(
             &cdr_scans,
@@ -456,9 +478,7 @@ impl Bag {
             .strip_suffix("/compressed")
             .and_then(|t| t.rsplit_once('/'))
             .map(|(ns, _)| format!("{ns}/camera_info"));
-        let info_prefer = beside
-            .filter(|t| cdr_scans.contains_key(t))
-            .or(beside2);
+        let info_prefer = beside.filter(|t| cdr_scans.contains_key(t)).or(beside2);
         let camera_info_topic = pick(
             &cdr_scans,
             &[CAMERA_INFO],
@@ -469,8 +489,16 @@ impl Bag {
         )
         .map_err(ctx)?;
         let get = |t: &str| &cdr_scans[t];
-        let (ls, is, cs) = (get(&lidar_topic), get(&image_topic), get(&camera_info_topic));
-        for (t, s) in [(&lidar_topic, ls), (&image_topic, is), (&camera_info_topic, cs)] {
+        let (ls, is, cs) = (
+            get(&lidar_topic),
+            get(&image_topic),
+            get(&camera_info_topic),
+        );
+        for (t, s) in [
+            (&lidar_topic, ls),
+            (&image_topic, is),
+            (&camera_info_topic, cs),
+        ] {
             if let Some(e) = &s.header_error {
                 bail!("{}: topic {t}: {e}", path.display());
             }
@@ -542,7 +570,11 @@ impl Bag {
         which: &[usize],
         mut f: impl FnMut(usize, Sample) -> Result<()>,
     ) -> Result<()> {
-        let want: BTreeSet<usize> = which.iter().copied().filter(|&i| i < self.pairs.len()).collect();
+        let want: BTreeSet<usize> = which
+            .iter()
+            .copied()
+            .filter(|&i| i < self.pairs.len())
+            .collect();
         let by_lidar: HashMap<usize, usize> = want
             .iter()
             .map(|&i| (self.pairs[i].lidar_index, i))
@@ -563,7 +595,9 @@ impl Bag {
             let topic = &m.channel.topic;
             let pair = if *topic == self.lidar_topic {
                 li += 1;
-                let Some(&p) = by_lidar.get(&(li - 1)) else { continue };
+                let Some(&p) = by_lidar.get(&(li - 1)) else {
+                    continue;
+                };
                 let c = cdr::read_point_cloud(&m.data).with_context(|| {
                     format!("{}: {topic} message {}", self.path.display(), li - 1)
                 })?;
@@ -571,7 +605,9 @@ impl Bag {
                 p
             } else if *topic == self.image_topic {
                 ii += 1;
-                let Some(&p) = by_image.get(&(ii - 1)) else { continue };
+                let Some(&p) = by_image.get(&(ii - 1)) else {
+                    continue;
+                };
                 let im = if self.compressed {
                     cdr::read_compressed_image(&m.data)
                 } else {
@@ -708,11 +744,16 @@ mod tests {
             distortion_model: "equidistant".into(),
             d: vec![0.1, 0.0, 0.0, 0.0],
             k: [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0],
-            p: [400.0, 0.0, 300.0, 0.0, 0.0, 400.0, 200.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: [
+                400.0, 0.0, 300.0, 0.0, 0.0, 400.0, 200.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
             binning: [0, 0],
         };
         let e = format!("{:#}", camera_model(&ci, false).unwrap_err());
-        assert!(e.contains("`equidistant`") && e.contains("plumb_bob"), "{e}");
+        assert!(
+            e.contains("`equidistant`") && e.contains("plumb_bob"),
+            "{e}"
+        );
         ci.distortion_model = "plumb_bob".into();
         let (k, d) = camera_model(&ci, false).unwrap();
         assert_eq!((k.fx, k.cx, d[0]), (500.0, 320.0, 0.1));
