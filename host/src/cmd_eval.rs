@@ -246,6 +246,10 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         let text = serde_json::to_string_pretty(&j)?;
         eepnet_host::files::write_atomic(path, text.as_bytes())?;
         outln!("json: {}", path.display())?;
+        outln!(
+            "cdf: {}",
+            eepnet_host::cdf_plot::write_beside(path, &cases)?.display()
+        )?;
     }
     Ok(())
 }

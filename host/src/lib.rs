@@ -4,6 +4,8 @@
 //! evaluation, pictures and the `eepnet` command line. The per-frame algorithms live in
 //! `eepnet-core`; this crate only feeds them and reports on them.
 
+pub mod calibrate;
+pub mod cdf_plot;
 pub mod console;
 pub mod dataset;
 pub mod eval;
@@ -21,6 +23,7 @@ pub mod pnp_scene;
 pub mod record;
 pub mod register;
 pub mod report;
+pub mod ros;
 pub mod synth;
 pub mod trainset;
 pub mod workspace;
