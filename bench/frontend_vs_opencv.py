@@ -11,7 +11,7 @@ centre crop 160 x 512). Both sides run on one core (cv2.setNumThreads(1); ours i
 single-threaded) and time inside their process, excluding file reading and PNG decoding.
 Candidate counts of both sides are printed so one can see they compute the same thing.
 
-Usage: bench/frontend_vs_opencv.py [--frame 000000] [--iterations 50]
+Usage: bench/run frontend_vs_opencv [--frame 000000] [--iterations 50]
 The last line is JSON with ours_ms, peer_ms and ratio (peer / ours).
 """
 import argparse
@@ -24,6 +24,7 @@ import time
 import cv2
 import numpy as np
 import pywt
+from common import eepnet_binary
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, "..", "shared", "data", "kitti")
@@ -131,13 +132,6 @@ def peer(points, bgr):
             "edge_candidates_reflectance": cr, "edge_candidates_camera": cc,
             "edges_reflectance": len(er), "edges_camera": len(ec)}
     return t, info
-
-
-def eepnet_binary():
-    exe = os.path.join(ROOT, "target", "release", "eepnet")
-    if not os.path.exists(exe):
-        subprocess.run(["cargo", "build", "--release", "-p", "eepnet-host"], cwd=ROOT, check=True)
-    return exe
 
 
 def main():

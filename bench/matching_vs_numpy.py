@@ -2,7 +2,7 @@
 """The core matching layer (through `eepnet match-bench`) against a NumPy dual softmax, same inputs,
 same run.
 
-    $(bench/setup_venv.sh) bench/matching_vs_numpy.py [--n 3000] [--dim 64] [--repeats 10]
+    bench/run matching_vs_numpy [--n 3000] [--dim 64] [--repeats 10]
 
 Both sides get one core: BLAS threads are pinned to 1 before NumPy loads (pass --threads to
 change that for NumPy only). NumPy computes LightGlue's assignment on the full N_r x N_c matrix in
@@ -33,7 +33,6 @@ def parse():
     p.add_argument("--gain", type=float, default=3.0, help="weight gain (std = gain/sqrt(C))")
     p.add_argument("--threshold", type=float, default=0.0)
     p.add_argument("--threads", type=int, default=1, help="BLAS threads for NumPy")
-    p.add_argument("--eepnet", default=None, help="path of the eepnet binary (default: build it)")
     return p.parse_args()
 
 
@@ -41,6 +40,7 @@ args = parse()
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[var] = str(args.threads)
 import numpy as np  # noqa: E402  (after the thread pinning)
+from common import eepnet_binary  # noqa: E402
 
 
 def weights_len(c):
@@ -98,15 +98,6 @@ def numpy_match(w, d_r, d_c, th):
     score = np.exp(logp[rows, j])
     keep = mutual & (score > th)
     return rows[keep], j[keep], score[keep]
-
-
-def eepnet_binary():
-    if args.eepnet:
-        return args.eepnet
-    subprocess.run(["cargo", "build", "--release", "-q", "-p", "eepnet-host", "--bin", "eepnet"],
-                   cwd=ROOT, check=True)
-    target = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    return str(target / "release" / "eepnet")
 
 
 def main():

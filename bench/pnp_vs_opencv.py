@@ -21,7 +21,7 @@ The last line is one JSON object: ours_median_ms / opencv_median_ms compare equa
 (ours@100 vs opencv), ours_success_rate is ours with defaults, opencv_success_rate the authors'
 call, over all inlier ratios together; per-method and per-ratio figures follow.
 
-Run:  python3 bench/pnp_vs_opencv.py            (creates bench/.venv on first use)
+Run:  bench/run pnp_vs_opencv
 """
 import argparse
 import json
@@ -36,21 +36,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
 
-def ensure_venv():
-    """Re-executes this script inside bench/.venv (created by setup_venv.sh) if needed."""
-    try:
-        import cv2  # noqa: F401
-        import numpy  # noqa: F401
-        return
-    except ImportError:
-        pass
-    py = subprocess.check_output([os.path.join(HERE, "setup_venv.sh")], text=True).strip()
-    os.execv(py, [py] + sys.argv)
-
-
-ensure_venv()
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
+from common import eepnet_binary
 
 K = np.array([[721.5377, 0, 609.5593], [0, 721.5377, 172.854], [0, 0, 1.0]])
 W, H = 1242.0, 375.0
@@ -144,11 +132,9 @@ def main():
     ap.add_argument("--matches", type=int, default=3000)
     ap.add_argument("--ratios", default="0.2,0.3,0.4,0.5,0.6,0.7")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--binary", default=os.path.join(ROOT, "target", "release", "eepnet"))
     args = ap.parse_args()
 
-    if not os.path.exists(args.binary):
-        subprocess.run(["cargo", "build", "--release", "-p", "eepnet-host"], cwd=ROOT, check=True)
+    binary = eepnet_binary()
     cv2.setNumThreads(1)
     rng = np.random.default_rng(args.seed)
     ratios = [float(r) for r in args.ratios.split(",")]
@@ -164,8 +150,8 @@ def main():
         path = os.path.join(tmp, "sets.bin")
         write_sets(path, sets)
         methods = {
-            "ours@100": run_ours(args.binary, path, ["--max-iterations", "100", "--threshold-px", "6.5"], args.repeats),
-            "ours": run_ours(args.binary, path, [], args.repeats),
+            "ours@100": run_ours(binary, path, ["--max-iterations", "100", "--threshold-px", "6.5"], args.repeats),
+            "ours": run_ours(binary, path, [], args.repeats),
         }
     for name, iters, refine in [("opencv", 100, False), ("opencv+LM", 1000, True)]:
         rows = []

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """tract (inside `eepnet features`) against onnxruntime on the same ONNX files, in one run.
 
-    train/.venv/bin/python bench/tract_vs_onnxruntime.py [--models models/eepnet-tiny.onnx ...]
+    bench/run tract_vs_onnxruntime [--models models/eepnet-tiny.onnx ...]
 
 Both run the feature extractor on the same inputs (a real-looking random crop and map) after a
 warm-up; the median over `--repeats` runs is reported. each runtime is measured on 1 thread (the like-for-like figure) and on
@@ -23,21 +23,9 @@ import time
 
 import numpy as np
 import onnxruntime as ort
+from common import eepnet_binary
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def eepnet_bin() -> str:
-    if os.environ.get("EEPNET_BIN"):
-        return os.environ["EEPNET_BIN"]
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target")))
-    # The dev profile builds tract (every dependency: opt-level 3, no debug assertions) and
-    # eepnet-host at opt-level 3, so either binary runs the same optimised inference code; take
-    # the newer, so a stale one is not measured.
-    bins = [b for b in (target / "release" / "eepnet", target / "debug" / "eepnet") if b.exists()]
-    if not bins:
-        raise SystemExit(f"no eepnet under {target}: cargo build -p eepnet-host (or set EEPNET_BIN)")
-    return str(max(bins, key=lambda b: b.stat().st_mtime))
 
 
 def ort_ms(path, cam, refl, threads, repeats):
@@ -71,7 +59,7 @@ def main():
         (tmp / "c.f32").write_bytes(cam.tobytes())
         (tmp / "r.f32").write_bytes(refl.tobytes())
         def tract(m, threads):
-            out = subprocess.run([eepnet_bin(), "features", "--model", m, "--camera", str(tmp / "c.f32"),
+            out = subprocess.run([eepnet_binary(), "features", "--model", m, "--camera", str(tmp / "c.f32"),
                                   "--reflectance", str(tmp / "r.f32"), "--repeats", str(a.repeats),
                                   "--threads", str(threads)],
                                  check=True, capture_output=True, text=True)
