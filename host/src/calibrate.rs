@@ -507,6 +507,7 @@ mod tests {
                 matches: corr.len(),
                 correspondences: corr.len(),
                 true_correspondences: None,
+                edges_in_view: None,
                 result: Err(eepnet_core::pipeline::RegisterError::Pose(
                     PoseError::NoConsensus,
                 )),

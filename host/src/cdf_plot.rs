@@ -207,6 +207,8 @@ mod tests {
             correspondences: 0,
             true_correspondences: 0,
             window: None,
+            edges_in_view: 0,
+            edges_matched: 0,
             timings_ms: Default::default(),
         }
     }
