@@ -14,8 +14,7 @@ use eepnet_core::metrics::RegistrationError;
 use eepnet_core::pipeline::Config;
 use eepnet_core::Pose;
 use eepnet_host::calibrate::{
-    assess, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG,
-    AGREE_M,
+    assess, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG, AGREE_M,
 };
 use eepnet_host::dataset::{Dataset, Sample};
 use eepnet_host::figure::{registration_figure, Panel};
@@ -208,6 +207,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
         _ => WindowMode::Off,
     });
+    crate::cmd_common::check_window_source(window, &features)?;
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
     WindowArgs {
@@ -380,7 +380,10 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             for r in m.chunks(4) {
                 outln!(
                     "  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
-                    r[0], r[1], r[2], r[3]
+                    r[0],
+                    r[1],
+                    r[2],
+                    r[3]
                 )?;
             }
         }

@@ -171,6 +171,18 @@ pub struct WindowArgs {
     pub window_min_confidence: f32,
 }
 
+/// Refuses `--window model` with oracle features: they have no view head, so the window would
+/// silently be the true one while the report said "model".
+pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Result<()> {
+    if window == WindowMode::Model && matches!(features, FeatureSource::Oracle) {
+        bail!(
+            "--window model needs --features model: oracle features have no view head \
+             (--window oracle uses the true window)"
+        );
+    }
+    Ok(())
+}
+
 impl WindowArgs {
     /// Writes these settings into `config`; refuses values the window stage cannot use.
     pub fn apply(&self, config: &mut Config) -> Result<()> {

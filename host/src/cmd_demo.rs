@@ -89,6 +89,7 @@ fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
 pub fn demo(a: &DemoArgs) -> Result<()> {
     eepnet_host::files::check_output_dir(&a.out, "--out")?;
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
+    crate::cmd_common::check_window_source(a.window.window, &features)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         errln!("warning: {w}");

@@ -105,6 +105,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     }
     // Frames run in parallel, one CNN thread each.
     let features = feature_source(a.features, a.model.as_deref(), 1)?;
+    crate::cmd_common::check_window_source(a.window.window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());

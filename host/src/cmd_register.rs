@@ -92,6 +92,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         crate::cmd_common::check_picture_path(path, "--picture")?;
     }
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
+    crate::cmd_common::check_window_source(a.window.window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {

@@ -393,8 +393,13 @@ fn run_stages(
             if used {
                 registrar.select_window_edges(&mut ws, &window)?;
             }
+            // Oracle features have no view head: a `Model` window was the true one, and says so.
+            let mode = match (opts.window, &opts.features) {
+                (WindowMode::Model, FeatureSource::Oracle) => WindowMode::Oracle,
+                (m, _) => m,
+            };
             out.window = Some(WindowReport {
-                mode: opts.window,
+                mode,
                 used,
                 start: window.start,
                 width: window.width,

@@ -1,6 +1,7 @@
 //! The azimuth window stage on real frames: with the true (oracle) window the LiDAR edge pixels
 //! are spent where the camera looks, which raises the share of them with a partner, and the
-//! pipeline still registers; with the shipped model the view head's window is reported.
+//! pipeline still registers; a window below the confidence floor falls back to the whole map;
+//! the alike-t view head finds the camera's window on real frames.
 
 use std::path::PathBuf;
 
@@ -59,27 +60,44 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
     }
 }
 
+/// The confidence rule and its fallback, with a model whose view head is the matching layer's
+/// matchability (micro has no head of its own): at `min_confidence = 1` the window is never
+/// trusted and the whole map's edge pixels go on; at 0 it always is, and only as many edge
+/// pixels as the window allows go on.
 #[test]
-fn the_view_head_of_the_shipped_model_picks_a_window() {
-    let net = Network::load(&default_model_path(), 64, 1024).unwrap();
+fn a_window_below_the_confidence_floor_falls_back_to_the_whole_map() {
+    let net = Arc::new(Network::load(&default_model_path(), 64, 1024).unwrap());
     let data = Dataset::open(&kitti(), 2).unwrap();
     let sample = data.load("000000").unwrap();
-    let config = Config::KITTI;
-    let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         window: WindowMode::Model,
-        ..RunOptions::perturbed(FeatureSource::Model(Arc::new(net)), 5)
+        ..RunOptions::perturbed(FeatureSource::Model(net), 5)
     };
-    let o = run_sample(&sample, &config, &mut ws, &opts).unwrap();
-    let w = o.window.expect("the window stage ran");
-    assert!((0.0..=1.0).contains(&w.confidence), "{w:?}");
-    assert!(w.error_columns.is_some_and(|e| (0.0..=512.0).contains(&e)));
-    let selected = o.front.unwrap().edges_r.selected;
-    if w.used {
-        assert!(w.edges <= config.window.max_edges);
-    } else {
-        assert_eq!(w.edges, selected);
+    let mut seen = Vec::new();
+    for floor in [1.0f32, 0.0] {
+        let mut config = Config::KITTI;
+        config.window.min_confidence = floor;
+        let mut ws = HostWorkspace::new(&config);
+        let o = run_sample(&sample, &config, &mut ws, &opts).unwrap();
+        let w = o.window.expect("the window stage ran");
+        let selected = o.front.unwrap().edges_r.selected;
+        assert!((0.0..1.0).contains(&w.confidence), "{w:?}");
+        assert_eq!(w.mode, WindowMode::Model);
+        assert_eq!(w.width, config.window.width);
+        if floor == 1.0 {
+            assert!(!w.used, "{w:?}");
+            assert_eq!(w.edges, selected, "the fallback keeps every edge pixel");
+        } else {
+            assert!(w.used, "{w:?}");
+            assert!(
+                w.edges <= config.window.max_edges && w.edges < selected,
+                "{w:?}"
+            );
+        }
+        seen.push((w.start, w.confidence));
     }
+    // The floor changes whether the window is used, not which window the head picks.
+    assert_eq!(seen[0], seen[1]);
 }
 
 /// The alike-t model (`models/eepnet-alike-t.onnx`, trained with the view head) finds the
