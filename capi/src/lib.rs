@@ -29,10 +29,16 @@
 //! defence every entry point runs its body inside [`std::panic::catch_unwind`] and turns a panic
 //! into [`EepnetStatus::Panic`], so no unwind ever reaches C code (Rust 1.81+ would abort the
 //! process at an `extern "C"` boundary rather than unwind into C; catching it first gives the
-//! caller a status instead of an abort). That is why this crate links `std`, although the core is
-//! `no_std`: the static library is for hosted C programs (Linux ECUs, test benches). A bare-metal
-//! C image would need a `no_std` build of this crate with `panic = "abort"` and a
-//! `#[panic_handler]`; that variant is not provided yet.
+//! caller a status instead of an abort). That guard needs `std` (the default feature `std`):
+//! this build is for hosted C programs (Linux ECUs, test benches).
+//!
+//! **Bare metal.** Without the feature (`default-features = false`) the crate is `#![no_std]`
+//! and links nothing but the core; the entry points run their bodies directly, and its
+//! `#[panic_handler]` calls C's `abort()`. `capi/bare/` builds that variant with
+//! `panic = "abort"` (a profile setting, hence its own workspace) for an ECU image without an
+//! unwinder: `cargo build --release --manifest-path capi/bare/Cargo.toml` leaves
+//! `libeepnet_capi.a` in `capi/bare/target/release/deps/` (same header); the C test program
+//! links against it with no library but libc (`capi/tests/c_program.rs`, run by `.ci/run`).
 //!
 //! ## Threads
 //!
@@ -40,9 +46,12 @@
 //! same workspace returns [`EepnetStatus::WorkspaceBusy`] (an atomic flag in the header), so
 //! threads that register in parallel each need their own workspace.
 
+#![cfg_attr(not(feature = "std"), no_std)]
+
 use core::ffi::{c_char, c_void};
 use core::mem::{align_of, size_of};
 use core::sync::atomic::{AtomicU32, Ordering};
+#[cfg(feature = "std")]
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use eepnet_core::frontend::{DenseDescriptors, EdgePixel, CROP_HEIGHT, CROP_WIDTH};
@@ -334,9 +343,39 @@ impl EepnetResult {
 }
 
 /// Runs `f`, turning a panic into [`EepnetStatus::Panic`].
+#[cfg(feature = "std")]
 fn guarded<T>(f: impl FnOnce() -> Result<T, Failure>) -> Result<T, Failure> {
     catch_unwind(AssertUnwindSafe(f)).unwrap_or(Err(Failure::new(EepnetStatus::Panic)))
 }
+
+/// Runs `f` (no `std`: a panic goes to [`panic`], which aborts).
+#[cfg(not(feature = "std"))]
+fn guarded<T>(f: impl FnOnce() -> Result<T, Failure>) -> Result<T, Failure> {
+    f()
+}
+
+#[cfg(not(feature = "std"))]
+extern "C" {
+    fn abort() -> !;
+}
+
+/// The bare-metal build's panic handler: C's `abort()` (newlib, picolibc and glibc all have it),
+/// which the image's runtime turns into its fault handling. The core does not panic on data
+/// (property-tested); this is for a bug.
+#[cfg(not(feature = "std"))]
+#[panic_handler]
+fn panic(_info: &core::panic::PanicInfo) -> ! {
+    // SAFETY: C's `abort` takes nothing and never returns.
+    unsafe { abort() }
+}
+
+/// On hosted targets (Linux and the like) the precompiled `core` is built for unwinding and its
+/// unwind tables name this personality routine, so a `no_std`, `panic = "abort"` static library
+/// linked there needs the symbol although nothing unwinds. Bare-metal targets (`target_os =
+/// "none"`) ship an abort-only `core` and do not.
+#[cfg(all(not(feature = "std"), not(target_os = "none")))]
+#[no_mangle]
+extern "C" fn rust_eh_personality() {}
 
 fn status_of(r: Result<(), Failure>) -> EepnetStatus {
     match r {
@@ -667,6 +706,7 @@ unsafe fn register(
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     #[test]

@@ -3,7 +3,8 @@
 //! a recorded KITTI frame (perturbed as in the paper, oracle features) and checks the pose
 //! against the ground truth, a set of bad calls, and its stack use. This test writes the frame's
 //! raw buffers, builds and runs the program, and checks that the pose it prints is bit for bit
-//! the one the core's Rust API gives for the same inputs.
+//! the one the core's Rust API gives for the same inputs, for the hosted library and for the
+//! bare-metal one (`capi/bare/`: no `std`, `panic = "abort"`).
 
 mod common;
 
@@ -37,20 +38,47 @@ const MAX_RTE_M: f64 = 0.3;
 /// dependencies, so it never rebuilds tract. Cargo names the archive in its JSON artifact
 /// messages.
 fn staticlib() -> PathBuf {
+    let (target_dir, profile) = target_and_profile();
+    built_archive(
+        &["build", "-p", "eepnet-capi", "--lib"],
+        &target_dir,
+        &profile,
+    )
+}
+
+/// The bare-metal variant (`capi/bare/`: no `std`, `panic = "abort"`), built in its own
+/// workspace under `<target>/capi-bare` so that no feature of this workspace reaches it.
+fn bare_staticlib() -> PathBuf {
+    let (target_dir, profile) = target_and_profile();
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("bare/Cargo.toml");
+    built_archive(
+        &["build", "--manifest-path", manifest.to_str().unwrap()],
+        &target_dir.join("capi-bare"),
+        &profile,
+    )
+}
+
+/// The target dir and cargo profile this test executable was built in.
+fn target_and_profile() -> (PathBuf, String) {
     let exe = std::env::current_exe().unwrap();
     let profile_dir = exe
         .parent()
         .and_then(Path::parent)
         .expect("test executable lives in <target>/<profile>/deps");
-    let target_dir = profile_dir.parent().unwrap();
+    let target_dir = profile_dir.parent().unwrap().to_path_buf();
     let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
         Some("debug") => "dev".to_string(),
         Some(other) => other.to_string(),
         None => panic!("no profile dir above {}", exe.display()),
     };
+    (target_dir, profile)
+}
+
+/// Runs `cargo ARGS` and returns the `eepnet_capi` static library it names.
+fn built_archive(args: &[&str], target_dir: &Path, profile: &str) -> PathBuf {
     let out = Command::new(env!("CARGO"))
-        .args(["build", "-p", "eepnet-capi", "--lib"])
-        .args(["--profile", &profile])
+        .args(args)
+        .args(["--profile", profile])
         .args(["--message-format=json-render-diagnostics", "--target-dir"])
         .arg(target_dir)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -58,7 +86,7 @@ fn staticlib() -> PathBuf {
         .expect("run cargo");
     assert!(
         out.status.success(),
-        "cargo could not build eepnet-capi:\n{}",
+        "cargo could not build eepnet-capi ({args:?}):\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -89,13 +117,31 @@ fn write_f32(path: &Path, v: &[f32]) {
 
 #[test]
 fn c_program_registers_a_recorded_frame() {
+    run_c_program("hosted", &staticlib(), NATIVE_LIBS);
+}
+
+/// The same program and checks against the bare-metal library: no `std`, `panic = "abort"`,
+/// linked with nothing but the C library (`-lm` is the C program's own `atan2`).
+#[test]
+fn c_program_links_the_bare_metal_library() {
+    run_c_program("bare", &bare_staticlib(), &["-lm"]);
+}
+
+/// Writes a recorded frame's buffers, builds `tests/c/register_frame.c` against `lib` (with
+/// `libs`), runs it and checks its pose bit for bit against the Rust API's.
+fn run_c_program(variant: &str, lib: &Path, libs: &[&str]) {
     let p = prepare();
     // EEPNET_CAPI_FRAME_DIR keeps the buffers and the program there (to rerun it by hand,
     // for example against a release build of the library).
     let keep = std::env::var_os("EEPNET_CAPI_FRAME_DIR").map(PathBuf::from);
     let dir = keep.clone().unwrap_or_else(|| {
-        std::env::temp_dir().join(format!("eepnet-capi-c-{}", std::process::id()))
+        std::env::temp_dir().join(format!("eepnet-capi-c-{variant}-{}", std::process::id()))
     });
+    let dir = if keep.is_some() {
+        dir.join(variant)
+    } else {
+        dir
+    };
     std::fs::create_dir_all(&dir).unwrap();
 
     let flat = |v: &[[f32; 4]]| v.iter().flatten().copied().collect::<Vec<f32>>();
@@ -136,8 +182,8 @@ fn c_program_registers_a_recorded_frame() {
         .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-O2", "-I"])
         .arg(crate_dir.join("include"))
         .arg(crate_dir.join("tests/c/register_frame.c"))
-        .arg(staticlib())
-        .args(NATIVE_LIBS)
+        .arg(lib)
+        .args(libs)
         .arg("-o")
         .arg(&exe)
         .output()

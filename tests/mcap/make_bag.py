@@ -238,7 +238,7 @@ def cloud_mixed(pts):
 
 
 def write_bag(path, drive, ids, *, compression, mixed, compressed_image, dt_ns, extra_image,
-              lidar_schema_is_image=False, distortion="plumb_bob", second_lidar=False):
+              lidar_schema_is_image=False, distortion="plumb_bob", second_lidar=False, thin=1):
     day = os.path.dirname(drive)
     t, p, size = velo_to_cam2(day)
     k = [p[0, 0], 0.0, p[0, 2], 0.0, p[1, 1], p[1, 2], 0.0, 0.0, 1.0]
@@ -273,8 +273,10 @@ def write_bag(path, drive, ids, *, compression, mixed, compressed_image, dt_ns, 
         for seq, fid in enumerate(ids):
             velo = os.path.join(drive, "velodyne_points", "data", fid + ".bin")
             png = os.path.join(drive, "image_02", "data", fid + ".png")
-            pts = np.fromfile(velo, dtype="<f4").reshape(-1, 4)
+            pts = np.fromfile(velo, dtype="<f4").reshape(-1, 4)[::thin]
             rgb = np.asarray(PILImage.open(png).convert("RGB"))
+            if thin > 1:  # a fuzzing seed: a corner of the image keeps every message small
+                rgb = np.ascontiguousarray(rgb[: 24 * 2, : 32 * 2])
             ns = T0 + int(fid) * 100_000_000
             fields, step, data = (cloud_mixed if mixed else cloud_float)(pts)
             pc = {"header": header(ns, LIDAR_FRAME), "height": 1, "width": len(pts),
@@ -319,6 +321,9 @@ def main():
     ap.add_argument("--drive", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--frames", type=int, default=0, help="first N frames only (0: all)")
+    ap.add_argument("--fuzz-seeds", action="store_true",
+                    help="instead: two small bags (first 2 frames, every 256th point, a 64 x 48 "
+                         "image corner; zstd + raw Image, plain + JPEG) as the MCAP fuzzer's seeds")
     a = ap.parse_args()
     ids = sorted(f[:-4] for f in os.listdir(os.path.join(a.drive, "velodyne_points", "data"))
                  if f.endswith(".bin"))
@@ -327,6 +332,13 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     o = lambda n: os.path.join(a.out, n)
     zstd, none = CompressionType.ZSTD, CompressionType.NONE
+    if a.fuzz_seeds:
+        write_bag(o("seed_zstd.mcap"), a.drive, ids[:2], compression=zstd, mixed=False,
+                  compressed_image=False, dt_ns=3_000_000, extra_image=False, thin=256)
+        write_bag(o("seed_plain.mcap"), a.drive, ids[:2], compression=none, mixed=True,
+                  compressed_image=True, dt_ns=20_000_000, extra_image=False, thin=256)
+        print("wrote", ", ".join(sorted(os.listdir(a.out))))
+        return
     manifest = {
         "zstd": write_bag(o("drive_zstd.mcap"), a.drive, ids, compression=zstd, mixed=False,
                           compressed_image=False, dt_ns=3_000_000, extra_image=True),

@@ -1,7 +1,10 @@
 //! Seeded, time-bounded fuzzing of the host's readers, as ordinary tests (stable toolchain, no
 //! cargo-fuzz): the PCD reader (header and LZF), the LZF decoder alone, the velodyne reader, the
-//! object and odometry calibration readers, the intrinsics and extrinsic JSON, and the model
-//! metadata. Each target starts from seeds built from the real files in `../shared/data/`
+//! object and odometry calibration readers, the intrinsics and extrinsic JSON, the model
+//! metadata, the ROS 2 MCAP reader (seeds kept in `tests/fuzz-seeds/mcap/`) and the firmware
+//! image's recording reader. (The C ABI's `eepnet_register` has its own structure-aware fuzzer,
+//! `capi/tests/fuzz_register.rs`; the core's entry points are property-tested in
+//! `core_never_panics.rs`.) Each target starts from seeds built from the real files in `../shared/data/`
 //! (small PCDs in all three encodings from the real sweep's first points, the real
 //! calibrations and JSON files) and mutates them: bit flips, interesting bytes, inserted,
 //! deleted and duplicated runs, splices between seeds, and, in text, numbers replaced by
@@ -377,6 +380,78 @@ fn fuzz_model_metadata() {
             if let Ok(m) = eepnet_host::network::ModelMetadata::parse(&props, h, w) {
                 assert!(m.stride >= 1 && h % m.stride == 0 && 160 % m.stride == 0);
             }
+        }
+    });
+}
+
+/// The MCAP reader (`eepnet calibrate --bag`): seeds are the two small reference-writer bags of
+/// `tests/fuzz-seeds/mcap/` (zstd with raw images and float fields; uncompressed with JPEG
+/// images and mixed field types), made by `tests/mcap/make_bag.py --fuzz-seeds` from the real
+/// KITTI raw frames. Each input is written to a file, opened and every pair decoded.
+#[test]
+fn fuzz_mcap_reader() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz-seeds/mcap");
+    let seeds: Vec<Vec<u8>> = ["seed_zstd.mcap", "seed_plain.mcap"]
+        .iter()
+        .map(|n| read(&dir.join(n)))
+        .collect();
+    let tmp = TempDir::new("fuzz-mcap");
+    let path = tmp.join("bag.mcap");
+    let opts = eepnet_host::ros::BagOptions {
+        max_dt_ns: 50_000_000,
+        ..Default::default()
+    };
+    for s in &seeds {
+        std::fs::write(&path, s).unwrap();
+        let bag = eepnet_host::ros::Bag::open(&path, &opts).expect("seed bag opens");
+        assert_eq!(bag.pairs.len(), 2, "each seed bag pairs its two frames");
+    }
+    fuzz("mcap", seeds, false, |b| {
+        std::fs::write(&path, b).unwrap();
+        if let Ok(bag) = eepnet_host::ros::Bag::open(&path, &opts) {
+            let all: Vec<usize> = (0..bag.pairs.len()).collect();
+            let _ = bag.for_each_pair(&all, |_, s| {
+                assert_eq!(s.image.data.len(), s.image.width * s.image.height * 3);
+                Ok(())
+            });
+        }
+    });
+}
+
+/// The firmware image's recording reader (`EEPREC01`, what `eepnet record` writes and the
+/// simulator loads into its static buffers). The seed is a real recording of KITTI frame
+/// 000000; the mutations fall on its 308-byte header (counts, dims, intrinsics, perturbation,
+/// poses, the host's result) and on its length, and the reader must refuse or load without a
+/// panic.
+#[test]
+fn fuzz_firmware_recording() {
+    use eepnet_firmware_sim::harness::recording::load;
+    use eepnet_firmware_sim::InputStorage;
+    use std::sync::Mutex;
+    static INPUTS: Mutex<InputStorage> = Mutex::new(InputStorage::new());
+    const HEADER: usize = 308;
+    let rec = eepnet_host::record::record_frame(&shared("kitti"), "000000", Some(7))
+        .expect("recording KITTI frame 000000")
+        .bytes;
+    let (head, body) = rec.split_at(HEADER);
+    let lock = || INPUTS.lock().unwrap_or_else(|e| e.into_inner());
+    assert!(load(&rec, &mut lock()).is_ok(), "the real recording loads");
+    fuzz("firmware recording", vec![head.to_vec()], false, |h| {
+        // Header from the fuzzer; the body whole, cut or extended by the header's first byte.
+        let cut = h.first().map_or(0, |&x| usize::from(x) * 4099);
+        let mut bytes = h.to_vec();
+        match h.get(1).map_or(0, |x| x % 3) {
+            0 => bytes.extend_from_slice(body),
+            1 => bytes.extend_from_slice(&body[..body.len().saturating_sub(cut)]),
+            _ => {
+                bytes.extend_from_slice(body);
+                bytes.extend(std::iter::repeat_n(0u8, cut % 97));
+            }
+        }
+        let mut inputs = lock();
+        if let Ok(meta) = load(&bytes, &mut inputs) {
+            let f = meta.inputs(&inputs);
+            assert_eq!(f.sweep.len(), meta.n_points);
         }
     });
 }

@@ -116,7 +116,8 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
     if n_points > MAX_POINTS {
         return Err(format!("{n_points} points, the image holds {MAX_POINTS}"));
     }
-    if width * height * 3 > IMAGE_BYTES {
+    let image_bytes = width.checked_mul(height).and_then(|n| n.checked_mul(3));
+    if image_bytes.is_none_or(|n| n > IMAGE_BYTES) {
         return Err(format!(
             "{width} x {height} image, the image buffer holds {IMAGE_BYTES} bytes"
         ));
