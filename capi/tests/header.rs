@@ -32,7 +32,7 @@ fn committed_header_is_current() {
             .unwrap_or(text.lines().count().min(old.lines().count()));
         panic!(
             "capi/include/eepnet.h is stale (first difference at line {}).\n\
-             Refresh it with: EEPNET_BLESS=1 cargo test -p eepnet-capi --test header\n\
+             Refresh it with: EEPNET_BLESS=1 cargo test --workspace --test header\n\
              and commit the result.",
             first + 1
         );
