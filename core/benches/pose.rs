@@ -3,9 +3,9 @@
 //! Run: `cargo bench -p eepnet-core --bench pose`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use eepnet_core::epnp;
 use eepnet_core::geometry::{Correspondence, Intrinsics, Pose, Subset};
-use eepnet_core::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::epnp;
+use eepnet_core::pose::ransac::{estimate, RansacConfig};
 use eepnet_core::rng::SplitMix64;
 use nalgebra::Vector3;
 

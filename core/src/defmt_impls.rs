@@ -3,10 +3,10 @@
 
 use defmt::{write, Format, Formatter};
 
-use crate::epnp::EpnpSolution;
 use crate::geometry::Pose;
-use crate::ransac::RansacOutcome;
-use crate::refine::Refined;
+use crate::pose::epnp::EpnpSolution;
+use crate::pose::ransac::RansacOutcome;
+use crate::pose::refine::Refined;
 
 impl Format for Pose {
     fn format(&self, f: Formatter<'_>) {

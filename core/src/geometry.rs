@@ -233,13 +233,13 @@ mod tests {
         let p = Pose::from_axis_angle(Vector3::new(0.1, -0.2, 0.3), Vector3::new(1.0, 2.0, 3.0));
         let id = p.compose(&p.inverse());
         assert_relative_eq!(id.translation.norm(), 0.0, epsilon = 1e-12);
-        assert!(crate::metrics::geodesic_deg(&Pose::identity(), &id) < 1e-9);
+        assert!(crate::protocol::metrics::geodesic_deg(&Pose::identity(), &id) < 1e-9);
         let m = p.to_row_major_4x4();
         let back = Pose::from_row_major_3x4(&[
             m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8], m[9], m[10], m[11],
         ])
         .unwrap();
-        assert!(crate::metrics::geodesic_deg(&back, &p) < 1e-9);
+        assert!(crate::protocol::metrics::geodesic_deg(&back, &p) < 1e-9);
         assert_relative_eq!((back.translation - p.translation).norm(), 0.0);
     }
 

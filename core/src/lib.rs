@@ -16,15 +16,21 @@
 //!    Eq. 3), camera preprocessing and descriptor sampling.
 //! 2. **Matching** ([`matching`]): the matching optimization layer of section 3.3 (LightGlue's
 //!    dual-softmax assignment, mutual argmax), in O(N_r + N_c) memory.
-//! 3. **Pose estimation** ([`epnp`], [`ransac`], [`refine`]): EPnP (Lepetit, Moreno-Noguer and
-//!    Fua 2009) inside a seeded RANSAC, then Levenberg-Marquardt refinement on the inliers
-//!    (paper section 3.5). Geometry types live in [`geometry`]; the seeded PRNG in [`rng`]; the
-//!    minimal-sample draws (uniform, or PROSAC over score-sorted matches) in [`sampler`].
-//! 4. **Pipeline** ([`pipeline`]): the [`pipeline::Workspace`] that owns every buffer for a
-//!    [`pipeline::Config`], and the [`pipeline::Registrar`] that runs a frame through all of the
-//!    above, split around the CNN.
-//! 5. **Metrics** ([`metrics`]): RTE, RRE (sum of absolute Euler angles), geodesic angle, and the
-//!    Acc / bad-rate predicates used by the paper and its baselines.
+//! 3. **Pose estimation** ([`pose`]): EPnP (Lepetit, Moreno-Noguer and Fua 2009) inside a
+//!    seeded RANSAC over PROSAC samples, then Levenberg-Marquardt refinement on the inliers
+//!    (paper section 3.5).
+//! 4. **Pipeline** ([`pipeline`]): the [`pipeline::Config`] that decides every size and setting,
+//!    the [`pipeline::Workspace`] that owns every buffer for it, and the [`pipeline::Registrar`]
+//!    that runs a frame through all of the above, split around the CNN.
+//! 5. **Protocol** ([`protocol`]): the paper's evaluation protocol, which the car never runs:
+//!    the seeded perturbation, the visibility test, and the metrics (RTE, RRE as the sum of
+//!    absolute Euler angles, geodesic angle, Acc / bad rate).
+//!
+//! Two modules serve every layer and so belong to none: [`geometry`] (the [`Pose`],
+//! [`Intrinsics`] and [`Correspondence`] that the front end's visibility test, the pose stage,
+//! the pipeline and the metrics all speak) and [`rng`] (the seeded PRNG that both RANSAC's
+//! sampler and the protocol's perturbation draw from). Put under one stage, either would make
+//! the other stages reach into it.
 //!
 //! ## Conventions
 //!
@@ -41,20 +47,16 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod epnp;
-pub mod error;
 pub mod frontend;
 pub mod geometry;
 pub mod matching;
-pub mod metrics;
 pub mod pipeline;
-pub mod ransac;
-pub mod refine;
+pub mod pose;
+pub mod protocol;
 pub mod rng;
-pub mod sampler;
 
 #[cfg(feature = "defmt")]
 mod defmt_impls;
 
-pub use error::PoseError;
 pub use geometry::{Correspondence, Intrinsics, Pose};
+pub use pose::PoseError;

@@ -1,11 +1,11 @@
 //! Pose estimation end to end: EPnP, RANSAC and LM refinement on generated correspondence sets
 //! with a known pose, under noise, outliers, planar scenes and degenerate input.
 
-use eepnet_core::epnp;
 use eepnet_core::geometry::{Correspondence, Intrinsics, Pose, Subset};
-use eepnet_core::metrics::{geodesic_deg, rte, RegistrationError};
-use eepnet_core::ransac::{estimate, RansacConfig};
-use eepnet_core::refine::{refine_lm, LmConfig};
+use eepnet_core::pose::epnp;
+use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::refine::{refine_lm, LmConfig};
+use eepnet_core::protocol::metrics::{geodesic_deg, rte, RegistrationError};
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::PoseError;
 use nalgebra::Vector3;

@@ -18,7 +18,7 @@ use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
     CameraFrame, FrontEnd, RegisterError, Registrar, Registration, Sweep, Workspace,
 };
-use eepnet_core::ransac::RansacOutcome;
+use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::Intrinsics;
 
 /// A frame's inputs, borrowed from the image's input buffers.

@@ -28,7 +28,7 @@ fn recording() -> &'static [u8] {
             env!("CARGO_MANIFEST_DIR"),
             "/../../shared/data/kitti"
         ));
-        let r = eepnet_host::record::record_frame(&data, "000000", Some(7))
+        let r = eepnet_host::run::record::record_frame(&data, "000000", Some(7))
             .expect("recording KITTI frame 000000 (is ../shared/data/kitti there?)");
         assert!(r.host_ok, "the host registers this frame");
         r.bytes
@@ -51,7 +51,7 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     assert_eq!(r.pose.to_row_major_4x4()[..12], meta.host_pose[..]);
     assert_eq!(r.ransac.inliers, meta.host_inliers);
     assert_eq!(run.outcome.matches, meta.host_matches);
-    let e = eepnet_core::metrics::RegistrationError::between(&meta.gt, &r.pose);
+    let e = eepnet_core::protocol::metrics::RegistrationError::between(&meta.gt, &r.pose);
     assert!(e.rre_deg < 5.0 && e.rte_m < 2.0, "{e:?}");
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; 4]);

@@ -2,15 +2,15 @@
 //! The target is one frame (sweep + image) under 0.5 s on the 2-core development machine.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use eepnet_host::synth::{camera, lidar, render_frame, scene, LidarConfig, SynthOptions};
+use eepnet_host::synth::{camera, layout, lidar, render_frame, LidarConfig, SynthOptions};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("synth");
     g.sample_size(10);
     let opts = SynthOptions::default();
-    g.bench_function("scene", |b| b.iter(|| black_box(scene::generate(1, 3))));
-    let s = scene::generate(1, 3);
+    g.bench_function("scene", |b| b.iter(|| black_box(layout::generate(1, 3))));
+    let s = layout::generate(1, 3);
     g.bench_function("lidar_sweep", |b| {
         b.iter(|| black_box(lidar::sweep(&s, &LidarConfig::KITTI, 9)))
     });

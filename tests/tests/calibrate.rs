@@ -12,11 +12,11 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use common::{eepnet, shared, TempDir};
-use eepnet_core::metrics::RegistrationError;
+use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
-use eepnet_host::dataset::{read_image, Dataset};
-use eepnet_host::kitti::read_velodyne;
-use eepnet_host::ros::{Bag, BagOptions};
+use eepnet_host::io::dataset::{read_image, Dataset};
+use eepnet_host::io::kitti::read_velodyne;
+use eepnet_host::io::ros::{Bag, BagOptions};
 use serde_json::Value;
 
 fn root() -> PathBuf {

@@ -6,13 +6,13 @@
 mod common;
 
 use common::{copy_object_frame, shared, write_pcd, TempDir};
-use eepnet_core::metrics::RegistrationError;
-use eepnet_host::dataset::{
+use eepnet_core::protocol::metrics::RegistrationError;
+use eepnet_host::io::dataset::{
     read_camera_model, read_extrinsic, read_image, read_odometry_calib, read_raw_calib, Dataset,
     Layout,
 };
-use eepnet_host::kitti::{read_velodyne, KittiCalib};
-use eepnet_host::pcd::{parse_pcd, read_pcd};
+use eepnet_host::io::kitti::{read_velodyne, KittiCalib};
+use eepnet_host::io::pcd::{parse_pcd, read_pcd};
 
 fn err_text(e: impl std::fmt::Display) -> String {
     format!("{e:#}")

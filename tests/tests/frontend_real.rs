@@ -11,13 +11,14 @@
 //!   discriminate).
 
 use eepnet_core::frontend::{
-    column_of, edge_pixels, points_in_view, project, recover_laser_ids, rows_of, CameraImage,
-    EdgeConfig, EdgePixel, FrontendError, IndexMap, LaserIdConfig, LaserIdMethod, Perturbation,
-    ProjectionConfig, ReflectanceMap,
+    column_of, edge_pixels, project, recover_laser_ids, rows_of, CameraImage, EdgeConfig,
+    EdgePixel, FrontendError, IndexMap, LaserIdConfig, LaserIdMethod, ProjectionConfig,
+    ReflectanceMap,
 };
+use eepnet_core::protocol::{points_in_view, Perturbation};
 use eepnet_core::rng::SplitMix64;
-use eepnet_host::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
-use eepnet_host::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
+use eepnet_host::io::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
+use eepnet_host::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
 use std::path::PathBuf;
 
 fn data() -> PathBuf {

@@ -97,8 +97,8 @@ fn pcd_dir(t: &TempDir, pcd: &[u8], extrinsic: Option<&str>, intrinsic: Option<&
     std::fs::write(t.join("calib.pcd"), pcd).unwrap();
 }
 
-fn real_pcd() -> eepnet_host::pcd::PcdSweep {
-    eepnet_host::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap()
+fn real_pcd() -> eepnet_host::io::pcd::PcdSweep {
+    eepnet_host::io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap()
 }
 
 /// `write_pcd`'s file with its header line `key ...` replaced by `line`.
@@ -117,7 +117,7 @@ fn with_header(pcd: &[u8], key: &str, line: &str) -> Vec<u8> {
 
 #[test]
 fn pcd_header_arithmetic_is_checked_before_allocation() {
-    use eepnet_host::pcd::parse_pcd;
+    use eepnet_host::io::pcd::parse_pcd;
     let s = real_pcd();
     let rings = s.rings.clone().unwrap();
     let bin = write_pcd(&s.points, &rings, "binary");
@@ -604,7 +604,7 @@ fn a_closed_or_full_stdout_is_no_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(out.status.code(), Some(0), "{err}");
-    assert!(eepnet_host::dataset::read_image(&fig).is_ok());
+    assert!(eepnet_host::io::dataset::read_image(&fig).is_ok());
     // A full disk behind stdout: an error that says so.
     let full = std::fs::File::create("/dev/full").unwrap();
     let out = Command::new(eepnet_bin())
@@ -622,7 +622,7 @@ fn a_closed_or_full_stdout_is_no_panic() {
 
 #[test]
 fn model_metadata_is_range_checked() {
-    use eepnet_host::network::ModelMetadata;
+    use eepnet_host::run::network::ModelMetadata;
     let ok = ModelMetadata::parse(
         &[
             ("eepnet.stride", "4"),

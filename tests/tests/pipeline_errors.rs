@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use eepnet_core::frontend::{DenseDescriptors, FrontendError, CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Sweep};
-use eepnet_host::kitti::{load_frame, KittiFrame};
-use eepnet_host::oracle::{oracle_features, oracle_weights, OracleScene};
-use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::io::kitti::{load_frame, KittiFrame};
+use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::workspace::HostWorkspace;
 
 fn frame() -> KittiFrame {
     let dir = PathBuf::from(concat!(

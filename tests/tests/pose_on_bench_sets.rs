@@ -2,10 +2,10 @@
 //! success target of the pose-estimation issue, at least 99 % Acc at 50 % outliers, and the
 //! correct handling of a set with no true matches at all.
 
-use eepnet_core::metrics::RegistrationError;
-use eepnet_core::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::PoseError;
-use eepnet_host::pnp_scene::{generate, SceneSpec};
+use eepnet_host::synth::pnp_scene::{generate, SceneSpec};
 
 #[test]
 fn ninety_nine_percent_at_half_outliers() {

@@ -5,10 +5,10 @@
 use std::path::PathBuf;
 
 use eepnet_core::pipeline::Config;
-use eepnet_host::dataset::Dataset;
-use eepnet_host::network::{default_model_path, Network};
-use eepnet_host::register::{run_sample, FeatureSource, RunOptions, WindowMode};
-use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::io::dataset::Dataset;
+use eepnet_host::run::network::{default_model_path, Network};
+use eepnet_host::run::register::{run_sample, FeatureSource, RunOptions, WindowMode};
+use eepnet_host::run::workspace::HostWorkspace;
 use std::sync::Arc;
 
 fn kitti() -> PathBuf {
@@ -43,7 +43,7 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
             "{id}: {w:?}"
         );
         // The edges now lie in the window, and far more of them are in the camera's view.
-        let share = |o: &eepnet_host::register::FrameOutcome| {
+        let share = |o: &eepnet_host::run::register::FrameOutcome| {
             o.edges_in_view.unwrap() as f64 / o.front.unwrap().edges_r.selected.max(1) as f64
         };
         let (s_off, s_on) = (

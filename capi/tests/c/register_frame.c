@@ -124,7 +124,7 @@ static size_t painted_run(void *(*fn)(void *), void *arg) {
     return used;
 }
 
-/* Static x-y-z Euler angles of R (row-major 3x3 inside a 4x4), as eepnet_core::metrics. */
+/* Static x-y-z Euler angles of R (row-major 3x3 inside a 4x4), as eepnet_core::protocol::metrics. */
 static double rre_deg(const double *gt, const double *est) {
     double d[3][3];
     for (int i = 0; i < 3; i++) {

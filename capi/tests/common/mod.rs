@@ -8,14 +8,15 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use eepnet_capi::{EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetSweep, EepnetWeights};
-use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{DenseDescriptors, CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep};
+use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
-use eepnet_host::kitti::{load_frame, KittiFrame};
-use eepnet_host::oracle::{oracle_features, oracle_weights, OracleScene};
-use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::io::kitti::{load_frame, KittiFrame};
+use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::workspace::HostWorkspace;
 
 /// The frame and perturbation the C tests use.
 pub const FRAME: &str = "000000";

@@ -5,22 +5,21 @@
 //!
 //! 1. [`laser_id`]: the laser id (row) of every point — from the driver's ring field, from the
 //!    point order of a ring-by-ring sweep (KITTI), or by elevation binning.
-//! 2. [`perturb`]: the paper's evaluation perturbation (rotate about z, project, translate in x
-//!    and y) with its ground truth, seeded.
-//! 3. [`projection`]: the LaserID x azimuth [`ReflectanceMap`] (or depth map) and the
+//! 2. [`projection`]: the LaserID x azimuth [`ReflectanceMap`] (or depth map) and the
 //!    [`IndexMap`] from pixel to point.
-//! 4. [`wavelet`]: Haar wavelet denoising of the map, hard threshold 50.
-//! 5. [`edges`]: directional Sobel edge pixels (Eq. 3), thresholds 50 / 80, spread-out selection
+//! 3. [`wavelet`]: Haar wavelet denoising of the map, hard threshold 50.
+//! 4. [`edges`]: directional Sobel edge pixels (Eq. 3), thresholds 50 / 80, spread-out selection
 //!    of at most N = 3000.
-//! 6. [`camera`]: red channel, x0.5 bilinear, centre crop 160 x 512, intrinsics and crop maps.
-//! 7. [`sampling`]: bilinear, L2-normalised descriptors at the edge pixels, at the CNN's true
+//! 5. [`camera`]: red channel, x0.5 bilinear, centre crop 160 x 512, intrinsics and crop maps.
+//! 6. [`sampling`]: bilinear, L2-normalised descriptors at the edge pixels, at the CNN's true
 //!    stride 4.
-//! 8. [`visibility`]: which points the camera sees under a pose (no point in view is an error).
-//! 9. [`window`] (beyond the paper): the azimuth window of the map that the camera sees, from
+//! 7. [`window`] (beyond the paper): the azimuth window of the map that the camera sees, from
 //!    the network's view head, so that the LiDAR edge pixels can be spent inside it.
 //!
 //! Views over buffers ([`ReflectanceMap`], [`CameraImage`], [`IndexMap`], [`Grey`]) live in
-//! [`image`]; the fast `atan2` that keeps the per-point stages cheap in [`angle`].
+//! [`image`]; the fast `atan2` that keeps the per-point stages cheap in [`angle`]. The evaluation
+//! perturbation and the visibility test, which are the protocol's and not a stage's, are in
+//! [`crate::protocol`].
 //!
 //! ```
 //! use eepnet_core::frontend::*;
@@ -45,10 +44,8 @@ pub mod edges;
 pub mod error;
 pub mod image;
 pub mod laser_id;
-pub mod perturb;
 pub mod projection;
 pub mod sampling;
-pub mod visibility;
 pub mod wavelet;
 pub mod window;
 
@@ -57,10 +54,8 @@ pub use edges::{edge_pixels, edge_pixels_in_window, sobel_left, EdgeConfig, Edge
 pub use error::FrontendError;
 pub use image::{CameraImage, Grey, IndexMap, ReflectanceMap};
 pub use laser_id::{recover_laser_ids, LaserIdConfig, LaserIdMethod, LaserIds, MAX_RINGS};
-pub use perturb::{perturb_and_project, Perturbation, PerturbedFrame};
 pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, ProjectionStats};
 pub use sampling::{sample_descriptors, DenseDescriptors};
-pub use visibility::points_in_view;
 pub use wavelet::{wavelet_denoise, WaveletConfig, WaveletStats};
 pub use window::{
     centred_on, circular_mean_column, estimate_window, AzimuthWindow, ViewHead, WindowConfig,

@@ -15,7 +15,7 @@ use crate::frontend::{
     CROP_WIDTH,
 };
 use crate::matching::{self, Match, DEFAULT_THRESHOLD};
-use crate::ransac::RansacConfig;
+use crate::pose::ransac::RansacConfig;
 use crate::Correspondence;
 
 /// Everything that decides what the pipeline does and how much memory it needs.

@@ -21,7 +21,7 @@ use crate::frontend::{
     ViewHead, WaveletStats, WindowEstimate, CROP_HEIGHT, CROP_WIDTH,
 };
 use crate::matching::{Match, MatchingLayer};
-use crate::ransac::{self, RansacOutcome};
+use crate::pose::ransac::{self, RansacOutcome};
 use crate::{Intrinsics, Pose};
 
 use super::config::Config;

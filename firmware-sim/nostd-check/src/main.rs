@@ -8,7 +8,7 @@
 use core::panic::PanicInfo;
 
 use eepnet_core::pipeline::{Config, Registrar};
-use eepnet_core::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{estimate, RansacConfig};
 use eepnet_core::{Correspondence, Intrinsics};
 
 #[panic_handler]

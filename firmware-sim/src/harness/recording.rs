@@ -1,4 +1,4 @@
-//! Reads an `EEPREC01` recording (written by `eepnet record`; format in `host/src/record.rs`)
+//! Reads an `EEPREC01` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
 //! into the image's static input buffers.
 
 #[allow(unused_imports)]
@@ -6,7 +6,8 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
-use eepnet_core::frontend::{Perturbation, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::protocol::Perturbation;
 use eepnet_core::{Intrinsics, Pose};
 
 use crate::frame::FrameInputs;

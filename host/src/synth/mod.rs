@@ -15,12 +15,14 @@
 
 pub mod camera;
 pub mod geom;
+pub mod layout;
 pub mod lidar;
+pub mod pnp_scene;
 pub mod scene;
 pub mod stats;
 pub mod texture;
 
-use crate::kitti::{KittiCalib, KittiFrame, RgbImage};
+use crate::io::kitti::{KittiCalib, KittiFrame, RgbImage};
 use anyhow::{Context, Result};
 use eepnet_core::Pose;
 use nalgebra::{Rotation3, Vector3};
@@ -102,7 +104,7 @@ pub struct SynthFrame {
 }
 
 impl SynthFrame {
-    /// The frame as [`crate::kitti::load_frame`] would give it back after [`write_frame`].
+    /// The frame as [`crate::io::kitti::load_frame`] would give it back after [`write_frame`].
     pub fn to_kitti(&self, id: &str) -> KittiFrame {
         KittiFrame {
             id: id.to_string(),
@@ -146,7 +148,7 @@ pub fn frame_calib(seed: u64, index: u32, opts: &SynthOptions) -> KittiCalib {
 
 /// Renders frame `index` of the stream `seed`: a new scene, its sweep and its image.
 pub fn render_frame(seed: u64, index: u32, opts: &SynthOptions) -> Result<SynthFrame> {
-    let scene = scene::generate(seed, index);
+    let scene = layout::generate(seed, index);
     let calib = frame_calib(seed, index, opts);
     let key = hash(seed, index as u64);
     let pose: Pose = calib.velo_to_cam(2)?;
@@ -227,7 +229,7 @@ pub fn velodyne_bytes(points: &[[f32; 4]]) -> Vec<u8> {
 /// under its final name; the velodyne file, which makes the frame listed, goes last, and on an
 /// error the files of this frame already written are removed: a frame is complete or absent.
 pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
-    let [velo, img, calib] = crate::kitti::frame_paths(dir, id);
+    let [velo, img, calib] = crate::io::kitti::frame_paths(dir, id);
     for p in [&velo, &img, &calib] {
         if let Some(parent) = p.parent() {
             std::fs::create_dir_all(parent)
@@ -246,7 +248,7 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
             .context("encoding PNG")?;
         buf.into_inner()
     };
-    let write = crate::files::write_atomic;
+    let write = crate::io::files::write_atomic;
     let r = write(&calib, calib_text(&frame.calib).as_bytes())
         .and_then(|()| write(&img, &png))
         .and_then(|()| write(&velo, &velodyne_bytes(&frame.points)));
@@ -325,7 +327,7 @@ mod tests {
             write_frame(d, "000007", &f).unwrap();
         }
         let f = render_frame(3, 7, &opts).unwrap();
-        let k = crate::kitti::load_frame(&d1, "000007").unwrap();
+        let k = crate::io::kitti::load_frame(&d1, "000007").unwrap();
         assert_eq!(k.points, f.points);
         assert_eq!((k.image.width, k.image.height), (311, 94));
         assert_eq!(k.image.data, f.image.data);
@@ -365,7 +367,7 @@ mod tests {
             assert!(x == y, "{sub} differs between runs");
         }
         assert_eq!(
-            crate::kitti::frame_ids(&d1).unwrap(),
+            crate::io::kitti::frame_ids(&d1).unwrap(),
             vec!["000007".to_string()]
         );
         let _ = std::fs::remove_dir_all(&d1);

@@ -4,8 +4,8 @@
 //! often a LiDAR edge point lands within 2 px of a camera edge pixel under the true extrinsic
 //! (the ground-truth match rule of NOTES.md; it measures whether edges co-occur).
 
-use crate::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
-use crate::kitti::KittiFrame;
+use crate::io::kitti::KittiFrame;
+use crate::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
 use anyhow::Result;
 use nalgebra::Vector3;
 

@@ -1,0 +1,612 @@
+//! The matching optimization layer (paper section 3.3, Eq. 6), with LightGlue's assignment.
+//!
+//! Given `N_r` reflectance-map descriptors `d_r` and `N_c` camera descriptors `d_c` (each `C`
+//! wide, the CNN's L2-normalised outputs), the layer computes, exactly as LightGlue's
+//! `MatchAssignment` + `filter_matches` (cvg/LightGlue, `lightglue/lightglue.py`):
+//!
+//! ```text
+//! m_k   = (W_k d_k + b_k) / C^(1/4)                      k in {r, c}   (learned C -> C linear)
+//! S_ij  = m_r,i . m_c,j                                  (Eq. 6, N_r x N_c, never stored)
+//! z_k   = w_zk . d_k + b_zk                              (matchability, from the raw descriptor)
+//! log P_ij = log_softmax_j(S_i.) + log_softmax_i(S_.j) + logsigmoid(z_r,i) + logsigmoid(z_c,j)
+//!          = 2 S_ij - lse_r,i - lse_c,j + logsigmoid(z_r,i) + logsigmoid(z_c,j)
+//! match (i, j)  iff  j = argmax_j' log P_ij'  and  i = argmax_i' log P_i'j
+//!               and  exp(log P_ij) > threshold
+//! ```
+//!
+//! with `lse_r,i = log sum_j exp(S_ij)` and `lse_c,j = log sum_i exp(S_ij)`. LightGlue shares one
+//! projection between both sides; EEPNet's text describes separate layers, so the contract has
+//! one per side (a shared-weight export writes the same block twice). The argmaxes are those of
+//! the full `log P` inner block, not of `S`: along a row the terms `-lse_c,j + logsigmoid(z_c,j)`
+//! still vary with `j`, so the row argmax is that of `S_ij + g_j` with
+//! `g_j = (logsigmoid(z_c,j) - lse_c,j) / 2`, and the column argmax that of `S_ij + h_i` with
+//! `h_i = (logsigmoid(z_r,i) - lse_r,i) / 2` (the dropped terms are constant along the reduced
+//! axis; halving is exact in binary floating point). That is the same argmax as LightGlue's up to
+//! f32 rounding of near-ties.
+//!
+//! ## Threshold
+//!
+//! [`DEFAULT_THRESHOLD`] is `0.0`, the EEPNet authors' choice: every mutual nearest neighbour
+//! whose `exp(log P)` does not underflow is kept. [`LIGHTGLUE_THRESHOLD`] (`0.1`) is LightGlue's
+//! default, the alternative for a precision-leaning pose stage.
+//!
+//! ## Ties
+//!
+//! Deterministic: when several entries share the maximum of a row (column), the lowest column
+//! (row) index wins, as `torch.max` does. The mutual check then uses those indices.
+//!
+//! ## Memory: O(N_r + N_c), two passes over tiles
+//!
+//! The `N_r x N_c` matrix is never stored. Scratch holds the projected descriptors packed for the
+//! tile kernel (`m_r` in blocks of [`TILE_ROWS`] rows, `m_c` in panels of [`TILE_COLS`]
+//! columns, each `k`-major), and per-row and per-column statistics. The kernel computes one
+//! `TILE_ROWS x TILE_COLS` block of `S` in registers (every `S_ij` is the sequential sum over
+//! `k`, so it is bit-identical to a plain dot product and across targets).
+//!
+//! * Pass 1 accumulates the row and column sums of `exp(S_ij)`. When a Cauchy-Schwarz bound
+//!   shows `|S_ij| <= max_i |m_r,i| max_j |m_c,j| <= `[`DIRECT_EXP_BOUND`], `exp(S_ij)` cannot
+//!   overflow or lose the row maximum, so one exponential per entry serves both the row and the
+//!   column sum (column sums use Kahan compensation). Otherwise the sums are kept online with a
+//!   running maximum per row lane and per column (`z <- z exp(m - m') + exp(s - m')`), which is
+//!   exact in range for any finite scores but costs about two exponentials per entry.
+//! * Pass 2 recomputes each block and keeps, per row lane and per column, the best
+//!   `S_ij + g_j` / `S_ij + h_i` and its index. A final O(N) sweep does the mutual check and
+//!   evaluates `log P` of each match in LightGlue's order of operations.
+//!
+//! Exponentials inside the tiles use [`exp_approx`], a branch-free Cephes-style polynomial that
+//! LLVM vectorises (relative error below 4 ulp, see its doc); the per-row/column logarithms and
+//! the match scores use `libm`.
+//!
+//! Sizes: [`scratch_f32_len`] and [`scratch_u32_len`] give the caller-owned scratch for
+//! `(N_r, N_c, C)`; they depend on the tile shape, which follows the target features the core is
+//! compiled for (AVX2 / AVX-512 or the SSE2 baseline). The results do not depend on it beyond
+//! f32 rounding of the sums.
+//!
+//! ## Vectorisation, target features and speed
+//!
+//! No `unsafe`, no intrinsics: the kernel is written over fixed-size arrays so that LLVM
+//! autovectorises it for whatever the build enables. The default `x86_64` target is SSE2 only
+//! (4 lanes, no FMA; tile 4 x 8); with AVX2 (`-C target-cpu=x86-64-v3`) or AVX-512
+//! (`x86-64-v4`, `native`) the tile is 4 x 16. Rust never contracts `a * b + c` into an FMA
+//! and `core` has no vectorisable `mul_add`, so the kernel issues separate multiplies and adds on
+//! every target, which halves the attainable peak. Measured at 3000 x 3000 x 64 on one core of
+//! a 2.4 GHz Xeon (Emerald Rapids), see `benches/matching.rs`: about 200 ms with the default
+//! SSE2 target (about 11 GFLOP/s of a 19 GFLOP/s no-FMA SSE2 peak) and about 82 ms with AVX2 or
+//! AVX-512 enabled (about 28 GFLOP/s of a 38 GFLOP/s no-FMA 256-bit peak; LLVM prefers 256-bit
+//! vectors on this core). The remaining gap to the kernel peak is the per-entry exponential of
+//! pass 1 and the compare-and-select of pass 2.
+
+// Index loops over fixed-size arrays are the shape LLVM's SLP vectoriser turns into lanes.
+#![allow(clippy::needless_range_loop)]
+
+mod error;
+mod kernel;
+mod projection;
+#[cfg(test)]
+mod tests;
+
+pub use error::{MatchError, Side};
+pub use kernel::exp_approx;
+
+use kernel::{Grid, Stats};
+use projection::{matchability, project, project_in_place};
+
+/// Match threshold of the EEPNet authors: keep every mutual nearest neighbour (`exp(log P) > 0`).
+pub const DEFAULT_THRESHOLD: f32 = 0.0;
+
+/// LightGlue's default match threshold on `exp(log P)`, the documented alternative.
+pub const LIGHTGLUE_THRESHOLD: f32 = 0.1;
+
+/// Bound on `max |S_ij|` under which pass 1 uses one exponential per entry without a running
+/// maximum: `exp(+-40)` stays within `[4e-18, 3e17]`, so sums of up to `2^32` entries neither
+/// overflow f32 nor drop the row or column maximum into subnormals.
+pub const DIRECT_EXP_BOUND: f32 = 40.0;
+
+/// Rows of `S` per register tile (the kernel's `M_R`). With [`TILE_COLS`] it keeps the tile at
+/// no more than 64 accumulators, beyond which LLVM stops keeping them in registers (measured:
+/// 8 x 16 on AVX-512 runs 10x slower than 4 x 16).
+pub const TILE_ROWS: usize = 4;
+
+/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes): 16 when the build
+/// enables AVX2 or AVX-512, 8 on the SSE2 baseline.
+#[cfg(any(target_feature = "avx2", target_feature = "avx512f"))]
+pub const TILE_COLS: usize = 16;
+/// Columns of `S` per register tile (the kernel's `N_R`, the vector lanes): 16 when the build
+/// enables AVX2 or AVX-512, 8 on the SSE2 baseline.
+#[cfg(not(any(target_feature = "avx2", target_feature = "avx512f")))]
+pub const TILE_COLS: usize = 8;
+
+const MR: usize = TILE_ROWS;
+const NR: usize = TILE_COLS;
+
+/// Number of `f32` weights of a [`MatchingLayer`] of descriptor width `dim` (= `C`):
+/// `2 (C^2 + 2 C + 1)`.
+///
+/// The layout, one flat slice shared with training and ONNX export (PyTorch `nn.Linear`
+/// conventions, weight matrices row-major `out x in`):
+///
+/// | offset | length | tensor |
+/// |---|---|---|
+/// | `0` | `C*C` | `W_r`, reflectance projection (`final_proj.weight`) |
+/// | `C*C` | `C` | `b_r` (`final_proj.bias`) |
+/// | `C*C + C` | `C` | `w_zr`, reflectance matchability (`matchability.weight`, `1 x C`) |
+/// | `C*C + 2C` | `1` | `b_zr` (`matchability.bias`) |
+/// | `C*C + 2C + 1` | `C*C + 2C + 1` | the same four for the camera side: `W_c, b_c, w_zc, b_zc` |
+pub const fn weights_len(dim: usize) -> usize {
+    2 * side_len(dim)
+}
+
+const fn side_len(dim: usize) -> usize {
+    dim * dim + 2 * dim + 1
+}
+
+const fn round_up(n: usize, m: usize) -> usize {
+    n.div_ceil(m) * m
+}
+
+/// Number of `f32` of scratch [`MatchingLayer::match_into`] needs for `n_r` reflectance and
+/// `n_c` camera descriptors of width `dim`:
+/// `(N_r' + N_c') C + C^2 + C + 3 N_r' + 6 N_c'`, where `N_r'` and `N_c'` are `n_r` and `n_c` rounded up to
+/// [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side is empty). Linear in `N_r + N_c`; about
+/// 1.6 MB at 3000 x 3000 x 64.
+pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
+    if n_r == 0 || n_c == 0 {
+        return 0;
+    }
+    let nrp = round_up(n_r, MR);
+    let ncp = round_up(n_c, NR);
+    (nrp + ncp) * dim + dim * dim + dim + 3 * nrp + 6 * ncp
+}
+
+/// Length in `f32` of a reflectance descriptor buffer that [`MatchingLayer::match_in_place`]
+/// packs in place: `N_r' C`, with `N_r` rounded up to [`TILE_ROWS`].
+pub const fn packed_rows_len(n_r: usize, dim: usize) -> usize {
+    round_up(n_r, MR) * dim
+}
+
+/// Length in `f32` of a camera descriptor buffer that [`MatchingLayer::match_in_place`] packs in
+/// place: `N_c' C`, with `N_c` rounded up to [`TILE_COLS`].
+pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
+    round_up(n_c, NR) * dim
+}
+
+/// Number of `f32` of scratch [`MatchingLayer::match_in_place`] needs: everything
+/// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
+/// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
+/// `C^2 + C + TILE_COLS C + 3 N_r' + 6 N_c'` (zero when a side is empty). About 129 kB at
+/// 3000 x 3000 x 64, against 1.66 MB for [`scratch_f32_len`].
+pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
+    if n_r == 0 || n_c == 0 {
+        return 0;
+    }
+    let nrp = round_up(n_r, MR);
+    let ncp = round_up(n_c, NR);
+    dim * dim + dim + NR * dim + 3 * nrp + 6 * ncp
+}
+
+/// Number of `u32` of index scratch [`MatchingLayer::match_into`] needs: `N_r + N_c'`
+/// (`n_c` rounded up to [`TILE_COLS`]; zero when a side is empty).
+pub const fn scratch_u32_len(n_r: usize, n_c: usize) -> usize {
+    if n_r == 0 || n_c == 0 {
+        return 0;
+    }
+    n_r + round_up(n_c, NR)
+}
+
+/// One 2D-2D match: reflectance edge pixel `r`, camera edge pixel `c` (indices into the
+/// descriptor sets) and its assignment probability `score = exp(log P_rc)` in `[0, 1]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Match {
+    /// Index of the reflectance-map descriptor (row of `S`).
+    pub r: u32,
+    /// Index of the camera descriptor (column of `S`).
+    pub c: u32,
+    /// `exp(log P_rc)`, the partial-assignment probability (dimensionless, `[0, 1]`).
+    pub score: f32,
+}
+
+/// The matching optimization layer over weights borrowed from the caller (layout in
+/// [`weights_len`]).
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct MatchingLayer<'a> {
+    dim: usize,
+    weights: &'a [f32],
+    threshold: f32,
+}
+
+/// How pass 1 normalises (chosen automatically; forced in tests).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(not(test), allow(dead_code))]
+enum Normaliser {
+    Auto,
+    Online,
+}
+
+impl<'a> MatchingLayer<'a> {
+    /// Checks the weights (length [`weights_len`]`(dim)`, all finite) and builds the layer with
+    /// the [`DEFAULT_THRESHOLD`].
+    pub fn new(dim: usize, weights: &'a [f32]) -> Result<Self, MatchError> {
+        if dim == 0 {
+            return Err(MatchError::ZeroDim);
+        }
+        let expected = weights_len(dim);
+        if weights.len() != expected {
+            return Err(MatchError::WeightsLength {
+                expected,
+                got: weights.len(),
+            });
+        }
+        if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
+            return Err(MatchError::NonFiniteWeight { index });
+        }
+        Ok(Self {
+            dim,
+            weights,
+            threshold: DEFAULT_THRESHOLD,
+        })
+    }
+
+    /// The same layer keeping matches with `exp(log P) > threshold` (for example
+    /// [`LIGHTGLUE_THRESHOLD`]). The threshold must be finite.
+    pub fn with_threshold(self, threshold: f32) -> Result<Self, MatchError> {
+        if !threshold.is_finite() {
+            return Err(MatchError::InvalidThreshold);
+        }
+        Ok(Self { threshold, ..self })
+    }
+
+    /// Descriptor width `C`.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Threshold on `exp(log P)`.
+    pub fn threshold(&self) -> f32 {
+        self.threshold
+    }
+
+    /// `(W, b, w_z, b_z)` of one side.
+    fn side(&self, side: Side) -> (&'a [f32], &'a [f32], &'a [f32], f32) {
+        let c = self.dim;
+        let all: &'a [f32] = self.weights;
+        let (r, cam) = all.split_at(side_len(c));
+        let s = match side {
+            Side::Reflectance => r,
+            Side::Camera => cam,
+        };
+        let (w, rest) = s.split_at(c * c);
+        let (b, rest) = rest.split_at(c);
+        let (wz, rest) = rest.split_at(c);
+        (w, b, wz, rest.first().copied().unwrap_or(0.0))
+    }
+
+    /// Matches `d_r` (`N_r x C`, row-major) against `d_c` (`N_c x C`), writes the mutual
+    /// matches above the threshold into `out` in increasing `r`, and returns their number.
+    ///
+    /// `scratch` needs [`scratch_f32_len`]`(N_r, N_c, C)` values and `index_scratch`
+    /// [`scratch_u32_len`]`(N_r, N_c)`; `out` needs `min(N_r, N_c)` entries. Memory and
+    /// work: O(N_r + N_c) memory, `2 N_r N_c C` multiply-adds (see the module doc). An empty
+    /// side gives zero matches.
+    pub fn match_into(
+        &self,
+        d_r: &[f32],
+        d_c: &[f32],
+        scratch: &mut [f32],
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+    ) -> Result<usize, MatchError> {
+        self.run(d_r, d_c, scratch, index_scratch, out, Normaliser::Auto)
+    }
+
+    fn run(
+        &self,
+        d_r: &[f32],
+        d_c: &[f32],
+        scratch: &mut [f32],
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+        normaliser: Normaliser,
+    ) -> Result<usize, MatchError> {
+        let c = self.dim;
+        let n_r = count(d_r, c, Side::Reflectance)?;
+        let n_c = count(d_c, c, Side::Camera)?;
+        let needed = scratch_f32_len(n_r, n_c, c);
+        if scratch.len() < needed {
+            return Err(MatchError::ScratchTooSmall {
+                needed,
+                got: scratch.len(),
+            });
+        }
+        let needed = scratch_u32_len(n_r, n_c);
+        if index_scratch.len() < needed {
+            return Err(MatchError::IndexScratchTooSmall {
+                needed,
+                got: index_scratch.len(),
+            });
+        }
+        let needed = n_r.min(n_c);
+        if out.len() < needed {
+            return Err(MatchError::OutputTooSmall {
+                needed,
+                got: out.len(),
+            });
+        }
+        check_finite(d_r, c, Side::Reflectance)?;
+        check_finite(d_c, c, Side::Camera)?;
+        if n_r == 0 || n_c == 0 {
+            return Ok(0);
+        }
+
+        let nrp = round_up(n_r, MR);
+        let ncp = round_up(n_c, NR);
+        let (mr, rest) = scratch.split_at_mut(nrp * c);
+        let (mc, rest) = rest.split_at_mut(ncp * c);
+        let (wt, rest) = rest.split_at_mut(c * c);
+        let (row, rest) = rest.split_at_mut(c);
+        let mut st = Stats::split(rest, nrp, ncp);
+
+        // Projections (packed for the kernel) and matchabilities.
+        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+        let (w, b, wz, bz) = self.side(Side::Reflectance);
+        let max_r2 = project(d_r, w, b, scale, MR, wt, row, mr);
+        matchability(d_r, wz, bz, st.ls_r);
+        let (w, b, wz, bz) = self.side(Side::Camera);
+        let max_c2 = project(d_c, w, b, scale, NR, wt, row, mc);
+        matchability(d_c, wz, bz, st.ls_c);
+        let grid = Grid {
+            mr,
+            mc,
+            dim: c,
+            n_r,
+            n_c,
+        };
+        self.assign(
+            &grid,
+            max_r2,
+            max_c2,
+            &mut st,
+            index_scratch,
+            out,
+            normaliser,
+        )
+    }
+
+    /// Like [`MatchingLayer::match_into`], but the projected descriptors are packed for the
+    /// kernel into the descriptor buffers themselves, which saves `(N_r' + N_c') C` floats of
+    /// scratch (1.54 MB at 3000 x 3000 x 64). The results are bit-identical to `match_into`.
+    ///
+    /// `d_r` holds `n_r` descriptors (`n_r x C`, row-major) in its first `n_r C` values and must
+    /// be at least [`packed_rows_len`]`(n_r, C)` long; `d_c` likewise with `n_c` and
+    /// [`packed_cols_len`]. Both are overwritten (on return they hold the packed projections
+    /// `m_k`, or, on an error, whatever was written before it). `scratch` needs
+    /// [`scratch_f32_len_in_place`]`(n_r, n_c, C)` values; `index_scratch` and `out` as for
+    /// `match_into`.
+    #[allow(clippy::too_many_arguments)] // two sides, each a buffer and a count, and the scratch
+    pub fn match_in_place(
+        &self,
+        d_r: &mut [f32],
+        n_r: usize,
+        d_c: &mut [f32],
+        n_c: usize,
+        scratch: &mut [f32],
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+    ) -> Result<usize, MatchError> {
+        let c = self.dim;
+        for (side, n, len, needed) in [
+            (Side::Reflectance, n_r, d_r.len(), packed_rows_len(n_r, c)),
+            (Side::Camera, n_c, d_c.len(), packed_cols_len(n_c, c)),
+        ] {
+            if n > u32::MAX as usize - NR {
+                return Err(MatchError::TooManyDescriptors { side });
+            }
+            if len < needed {
+                return Err(MatchError::PackedTooSmall {
+                    side,
+                    needed,
+                    got: len,
+                });
+            }
+        }
+        let needed = scratch_f32_len_in_place(n_r, n_c, c);
+        if scratch.len() < needed {
+            return Err(MatchError::ScratchTooSmall {
+                needed,
+                got: scratch.len(),
+            });
+        }
+        let needed = scratch_u32_len(n_r, n_c);
+        if index_scratch.len() < needed {
+            return Err(MatchError::IndexScratchTooSmall {
+                needed,
+                got: index_scratch.len(),
+            });
+        }
+        let needed = n_r.min(n_c);
+        if out.len() < needed {
+            return Err(MatchError::OutputTooSmall {
+                needed,
+                got: out.len(),
+            });
+        }
+        check_finite(&d_r[..n_r * c], c, Side::Reflectance)?;
+        check_finite(&d_c[..n_c * c], c, Side::Camera)?;
+        if n_r == 0 || n_c == 0 {
+            return Ok(0);
+        }
+
+        let nrp = round_up(n_r, MR);
+        let ncp = round_up(n_c, NR);
+        let (wt, rest) = scratch.split_at_mut(c * c);
+        let (row, rest) = rest.split_at_mut(c);
+        let (block, rest) = rest.split_at_mut(NR * c);
+        let mut st = Stats::split(rest, nrp, ncp);
+
+        // Matchabilities first: they read the raw descriptors that packing overwrites.
+        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+        let (w, b, wz, bz) = self.side(Side::Reflectance);
+        matchability(&d_r[..n_r * c], wz, bz, st.ls_r);
+        let mr = &mut d_r[..nrp * c];
+        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, wt, row, block);
+        let (w, b, wz, bz) = self.side(Side::Camera);
+        matchability(&d_c[..n_c * c], wz, bz, st.ls_c);
+        let mc = &mut d_c[..ncp * c];
+        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, wt, row, block);
+        let grid = Grid {
+            mr,
+            mc,
+            dim: c,
+            n_r,
+            n_c,
+        };
+        self.assign(
+            &grid,
+            max_r2,
+            max_c2,
+            &mut st,
+            index_scratch,
+            out,
+            Normaliser::Auto,
+        )
+    }
+
+    /// Both passes over the packed projections, the mutual check and the scores.
+    #[allow(clippy::too_many_arguments)] // the grid, its statistics and the outputs
+    fn assign(
+        &self,
+        grid: &Grid<'_>,
+        max_r2: f32,
+        max_c2: f32,
+        st: &mut Stats<'_>,
+        index_scratch: &mut [u32],
+        out: &mut [Match],
+        normaliser: Normaliser,
+    ) -> Result<usize, MatchError> {
+        let (n_r, n_c) = (grid.n_r, grid.n_c);
+        let ncp = round_up(n_c, NR);
+        let Stats {
+            lse_r,
+            ls_r,
+            h_r,
+            cmax,
+            csum,
+            ccomp,
+            ls_c,
+            g_c,
+            cbest,
+        } = st;
+        let (row_best, rest) = index_scratch.split_at_mut(n_r);
+        let (col_best, _) = rest.split_at_mut(ncp);
+        if !(max_r2.is_finite() && max_c2.is_finite()) {
+            return Err(MatchError::ScoreOverflow);
+        }
+
+        // Pass 1: row and column log-sum-exp.
+        let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
+        let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
+        if direct {
+            grid.lse_direct(lse_r, csum, ccomp);
+            for (l, s) in cmax.iter_mut().zip(csum.iter()) {
+                *l = libm::logf(*s);
+            }
+        } else {
+            grid.lse_online(lse_r, cmax, csum);
+            for (m, s) in cmax.iter_mut().zip(csum.iter()) {
+                *m += libm::logf(*s);
+            }
+        }
+        let lse_c: &[f32] = cmax;
+        if lse_r[..n_r]
+            .iter()
+            .chain(&lse_c[..n_c])
+            .any(|v| !v.is_finite())
+        {
+            return Err(MatchError::ScoreOverflow);
+        }
+
+        // Pass 2: argmaxes of S + g (rows) and S + h (columns).
+        for (i, h) in h_r.iter_mut().enumerate() {
+            *h = if i < n_r {
+                0.5 * (ls_r[i] - lse_r[i])
+            } else {
+                f32::NEG_INFINITY
+            };
+        }
+        for (j, g) in g_c.iter_mut().enumerate() {
+            *g = if j < n_c {
+                0.5 * (ls_c[j] - lse_c[j])
+            } else {
+                f32::NEG_INFINITY
+            };
+        }
+        grid.argmax(h_r, g_c, row_best, cbest, col_best);
+
+        // Mutual check and scores, in LightGlue's order of operations.
+        let mut n = 0;
+        for (i, &j) in row_best.iter().enumerate() {
+            let j = j as usize;
+            if j >= n_c || col_best[j] as usize != i {
+                continue;
+            }
+            let s = grid.score(i, j);
+            let log_p = ((s - lse_r[i]) + (s - lse_c[j])) + (ls_r[i] + ls_c[j]);
+            let score = libm::expf(log_p);
+            if score > self.threshold {
+                if let Some(slot) = out.get_mut(n) {
+                    *slot = Match {
+                        r: i as u32,
+                        c: j as u32,
+                        score,
+                    };
+                    n += 1;
+                }
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// Number of descriptors in `d` of width `c`.
+fn count(d: &[f32], c: usize, side: Side) -> Result<usize, MatchError> {
+    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; MSRV is 1.80
+    if d.len() % c != 0 {
+        return Err(MatchError::DescriptorLength {
+            side,
+            len: d.len(),
+            dim: c,
+        });
+    }
+    let n = d.len() / c;
+    if n > u32::MAX as usize - NR {
+        return Err(MatchError::TooManyDescriptors { side });
+    }
+    Ok(n)
+}
+
+fn check_finite(d: &[f32], c: usize, side: Side) -> Result<(), MatchError> {
+    match d.iter().position(|v| !v.is_finite()) {
+        Some(p) => Err(MatchError::NonFiniteDescriptor { side, index: p / c }),
+        None => Ok(()),
+    }
+}
+
+/// Dot product with 8 lane accumulators (vectorisable; order fixed).
+#[inline]
+pub(super) fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}

@@ -1,0 +1,879 @@
+//! RANSAC over EPnP (Fischler and Bolles 1981), then a refit and Levenberg-Marquardt
+//! refinement on the inliers (paper section 3.5 uses EPnP + RANSAC; the refinement is ours and
+//! is the usual mend for EPnP's weak spots, see `../shared/paper/NOTES.md`).
+//!
+//! Each iteration draws a minimal sample (default 5 points, as OpenCV's EPnP RANSAC) with a
+//! seeded [`Sampler`] (by default PROSAC, which draws first from the best-ranked
+//! correspondences: the caller's order, by match score in the pipeline), solves it with
+//! [`epnp::solve_minimal`] (five points: the null space of `M` by elimination, then LM on the
+//! sample; other sizes: [`epnp::solve`]), and counts the correspondences whose squared
+//! reprojection error is below `threshold_px^2`. The iteration count adapts to the best inlier
+//! ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s (1 - 1/A))` (Hartley and
+//! Zisserman Eq. 4.18, with the SPRT's loss of good models, `1/A`), under the cap
+//! `max_iterations`. Scoring stops as soon as a hypothesis can no longer beat the best count, or
+//! as soon as Wald's sequential probability ratio test rejects it ([`Sprt`]; Matas and Chum 2005),
+//! scoring in a rotated order from a seeded random offset so that PROSAC's ranking does not bias
+//! the test. In the firmware's worst case (2000 hypotheses without consensus on 3000
+//! correspondences) that is about 400 correspondences scored per hypothesis instead of 3000. Every new best hypothesis is locally optimised (LO-RANSAC): refitted by
+//! EPnP on its inliers while that gains inliers, which is what makes low inlier ratios tractable:
+//! a sample with one outlier among five lands near the truth and the refit pulls it in.
+//!
+//! After the loop: an EPnP refit on all inliers, LM refinement on them, re-selection of the
+//! inliers under the refined pose, and (if the set changed) another refinement, up to three rounds.
+//! The caller owns the inlier mask; nothing else is stored, so memory is O(1) beyond the input.
+
+use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
+use crate::pose::epnp;
+use crate::pose::refine::{self, LmConfig};
+use crate::pose::sampler::{Sampler, Sampling};
+use crate::pose::PoseError;
+use crate::rng::SplitMix64;
+
+/// Largest minimal sample the estimator accepts.
+pub const MAX_SAMPLE: usize = 8;
+
+/// RANSAC settings. `Default` gives the paper's threshold with a cap well above OpenCV's 100.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct RansacConfig {
+    /// Inlier threshold on the reprojection error, pixels (paper: 6).
+    pub threshold_px: f64,
+    /// Probability of drawing at least one all-inlier sample, in (0, 1).
+    pub confidence: f64,
+    /// Iteration cap.
+    pub max_iterations: u32,
+    /// Points per minimal sample, 4 to [`MAX_SAMPLE`] (default 5).
+    pub sample_size: usize,
+    /// Fewest inliers accepted as a consensus (at least `sample_size + 1`).
+    pub min_inliers: usize,
+    /// PRNG seed; the same seed and input give the same result.
+    pub seed: u64,
+    /// How minimal samples are drawn. PROSAC expects the correspondences sorted best first, as
+    /// the pipeline hands them over (by match score). Keep its `growth_samples` (`T_N`) at or
+    /// below `max_iterations` when changing the cap, or the low-ranked correspondences are
+    /// never drawn ([`crate::sampler`]).
+    pub sampling: Sampling,
+    /// Refit and refine on the inliers (true by default).
+    pub refine: bool,
+    /// Levenberg-Marquardt settings for the refinement.
+    pub lm: LmConfig,
+    /// Early rejection of hypotheses by Wald's sequential probability ratio test ([`Sprt`]);
+    /// `None` scores every hypothesis on every correspondence (until it cannot beat the best).
+    pub sprt: Option<Sprt>,
+}
+
+/// Settings of the sequential probability ratio test (Matas and Chum 2005, "Randomized RANSAC
+/// with Sequential Probability Ratio Test"): a hypothesis is scored on the correspondences in a
+/// rotated order from a random offset, and rejected as soon as the likelihood ratio of "bad
+/// model" (a correspondence agrees with probability `delta`) to "good model" (with probability
+/// `epsilon`) passes the decision threshold `A`. `epsilon` is the best inlier share so far, but
+/// never below `min_inliers / N` (a model with fewer inliers is no consensus anyway); `delta` is
+/// the share of agreeing correspondences among those tested on rejected models. `A` follows the
+/// paper's optimality condition `A = t_M C / m_S + 1 + ln A` with
+/// `C = (1 - delta) ln((1 - delta) / (1 - epsilon)) + delta ln(delta / epsilon)`; a good model is
+/// rejected with probability about `1 / A`, which the stopping rule accounts for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Sprt {
+    /// `t_M`: the cost of drawing and solving one sample, in units of scoring one
+    /// correspondence (models per sample `m_S` is 1 for EPnP).
+    pub model_cost: f64,
+    /// The first estimate of `delta`, before any hypothesis was rejected, as a multiple of the
+    /// chance that a uniformly random pixel of the image (`2 c_x` by `2 c_y`) falls within the
+    /// threshold of a projection.
+    pub initial_delta_factor: f64,
+}
+
+impl Sprt {
+    /// `t_M = 300` (the five-point solver costs about as much as scoring 300 correspondences),
+    /// initial `delta` twice the uniform-pixel chance.
+    pub const DEFAULT: Self = Self {
+        model_cost: 300.0,
+        initial_delta_factor: 2.0,
+    };
+}
+
+impl Default for RansacConfig {
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
+impl RansacConfig {
+    /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples drawn
+    /// by PROSAC with `T_N` equal to the cap (so the last draws are uniform over every
+    /// correspondence), at least 8 inliers, LM refinement on.
+    pub const PAPER: Self = Self {
+        threshold_px: 6.0,
+        confidence: 0.99,
+        max_iterations: 2000,
+        sample_size: 5,
+        min_inliers: 8,
+        seed: 0x00EE_F0E7,
+        sampling: Sampling::Prosac {
+            growth_samples: 2000,
+        },
+        refine: true,
+        lm: LmConfig::DEFAULT,
+        sprt: Some(Sprt::DEFAULT),
+    };
+
+    fn validate(&self) -> Result<(), PoseError> {
+        let ok = self.threshold_px.is_finite()
+            && self.threshold_px > 0.0
+            && self.confidence > 0.0
+            && self.confidence < 1.0
+            && self.max_iterations > 0
+            && (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size)
+            && self.sprt.is_none_or(|t| {
+                t.model_cost.is_finite()
+                    && t.model_cost > 0.0
+                    && t.initial_delta_factor.is_finite()
+                    && t.initial_delta_factor > 0.0
+            });
+        if ok {
+            Ok(())
+        } else {
+            Err(PoseError::InvalidConfig)
+        }
+    }
+}
+
+/// What RANSAC found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RansacOutcome {
+    /// The LiDAR-to-camera pose.
+    pub pose: Pose,
+    /// Correspondences within the threshold under `pose`.
+    pub inliers: usize,
+    /// Root mean square reprojection error over those inliers, pixels.
+    pub rms_px: f64,
+    /// Hypotheses drawn.
+    pub iterations: u32,
+}
+
+/// Iterations needed to draw an all-inlier sample of size `s` with probability `confidence`
+/// when a share `w` of the points are inliers, capped at `cap`.
+pub fn required_iterations(w: f64, s: usize, confidence: f64, cap: u32) -> u32 {
+    required_iterations_accepting(w, s, 1.0, confidence, cap)
+}
+
+/// [`required_iterations`] when a good sample's model passes verification only with
+/// probability `accept` (the SPRT's `1 - 1/A`, Matas and Chum 2005 Eq. 8).
+fn required_iterations_accepting(w: f64, s: usize, accept: f64, confidence: f64, cap: u32) -> u32 {
+    if w >= 1.0 && accept >= 1.0 {
+        return 1;
+    }
+    let p_good = libm::pow(w.clamp(0.0, 1.0), s as f64) * accept.clamp(0.0, 1.0);
+    if p_good <= 0.0 {
+        return cap;
+    }
+    let denom = libm::log1p(-p_good);
+    if denom >= 0.0 {
+        return cap;
+    }
+    let n = libm::ceil(libm::log1p(-confidence) / denom);
+    if n.is_finite() && n < cap as f64 {
+        (n as u32).max(1)
+    } else {
+        cap
+    }
+}
+
+/// Estimates the pose from `corr` with RANSAC, writing the final inlier mask into `inliers`
+/// (`inliers.len() >= corr.len()`).
+///
+/// Errors: [`PoseError::InvalidConfig`], [`PoseError::BufferTooSmall`],
+/// [`PoseError::NonFinite`] (any non-finite correspondence or intrinsic),
+/// [`PoseError::TooFewPoints`] (fewer than `min_inliers`), [`PoseError::NoConsensus`].
+pub fn estimate(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    inliers: &mut [bool],
+) -> Result<RansacOutcome, PoseError> {
+    cfg.validate()?;
+    if inliers.len() < corr.len() {
+        return Err(PoseError::BufferTooSmall {
+            needed: corr.len(),
+            got: inliers.len(),
+        });
+    }
+    if !k.is_valid() || corr.iter().any(|c| !c.is_finite()) {
+        return Err(PoseError::NonFinite);
+    }
+    let min_inliers = cfg.min_inliers.max(cfg.sample_size + 1);
+    if corr.len() < min_inliers {
+        return Err(PoseError::TooFewPoints {
+            needed: min_inliers,
+            got: corr.len(),
+        });
+    }
+    let mask = &mut inliers[..corr.len()];
+    let thr2 = cfg.threshold_px * cfg.threshold_px;
+    let (best, iterations) = search(corr, k, cfg, thr2, mask).ok_or(PoseError::NoConsensus)?;
+    let mut count = mark_inliers(corr, k, &best, thr2, mask);
+    if count < min_inliers {
+        return Err(PoseError::NoConsensus);
+    }
+    let mut pose = best;
+    if cfg.refine {
+        (pose, count) = polish(corr, k, cfg, thr2, pose, count, mask);
+        if count < min_inliers {
+            return Err(PoseError::NoConsensus);
+        }
+    }
+    Ok(RansacOutcome {
+        pose,
+        inliers: count,
+        rms_px: rms(corr, k, &pose, mask),
+        iterations,
+    })
+}
+
+/// The hypothesis loop with local optimisation: the best pose by inlier count and the
+/// iterations drawn. `mask` is scratch here (its contents on return are unspecified).
+fn search(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    thr2: f64,
+    mask: &mut [bool],
+) -> Option<(Pose, u32)> {
+    let n = corr.len();
+    let mut sampler = Sampler::new(cfg.sampling, n, cfg.sample_size, cfg.seed);
+    // Its own stream, so the samples are the same with and without the test.
+    let mut offsets = SplitMix64::new(cfg.seed ^ 0x5350_5254_5350_5254);
+    let min_share = cfg.min_inliers.max(cfg.sample_size + 1) as f64 / n as f64;
+    let mut sprt = cfg
+        .sprt
+        .map(|t| SprtState::new(t, min_share, initial_delta(&t, k, cfg.threshold_px)));
+    let mut sample_buf = [0usize; MAX_SAMPLE];
+    let sample = &mut sample_buf[..cfg.sample_size];
+    let mut best: Option<(Pose, usize)> = None;
+    let mut needed = cfg.max_iterations;
+    let mut it = 0;
+    while it < needed {
+        it += 1;
+        if !sampler.draw(sample) {
+            return None;
+        }
+        let Ok(sol) = epnp::solve_minimal(corr, Subset::Indices(sample), k) else {
+            continue;
+        };
+        let floor = best.map_or(cfg.sample_size, |b| b.1);
+        let offset = if sprt.is_some() { offsets.below(n) } else { 0 };
+        let scorer = Scorer::new(&sol.pose, k, thr2);
+        let count = match score(corr, &scorer, floor, offset, sprt.as_ref()) {
+            Score::Count(c) => c,
+            Score::Beaten => continue,
+            Score::Rejected { tested, agreeing } => {
+                if let Some(t) = sprt.as_mut() {
+                    t.rejected(tested, agreeing);
+                }
+                continue;
+            }
+        };
+        let improved = local_optimisation(corr, k, thr2, sol.pose, count, mask);
+        best = Some(improved);
+        let w = improved.1 as f64 / n as f64;
+        let accept = match sprt.as_mut() {
+            Some(t) => {
+                t.set_epsilon(w);
+                t.accept_probability()
+            }
+            None => 1.0,
+        };
+        needed = required_iterations_accepting(
+            w,
+            cfg.sample_size,
+            accept,
+            cfg.confidence,
+            cfg.max_iterations,
+        );
+    }
+    best.map(|b| (b.0, it))
+}
+
+/// The first `delta`: `initial_delta_factor` times the chance `pi thr^2 / (2 c_x 2 c_y)` that a
+/// uniformly random pixel of the image lies within the threshold of a given projection.
+fn initial_delta(t: &Sprt, k: &Intrinsics, threshold_px: f64) -> f64 {
+    let area = (4.0 * k.cx * k.cy).abs().max(1.0);
+    (t.initial_delta_factor * core::f64::consts::PI * threshold_px * threshold_px / area)
+        .clamp(1e-9, 0.5)
+}
+
+/// The SPRT as currently designed: `ln A` and the per-correspondence log-likelihood steps.
+#[derive(Debug, Clone, Copy)]
+struct SprtState {
+    cfg: Sprt,
+    /// The floor of `epsilon`, `min_inliers / N`.
+    min_share: f64,
+    epsilon: f64,
+    delta: f64,
+    /// The first `delta`.
+    delta0: f64,
+    /// `ln A`; the test rejects once the log-likelihood ratio exceeds it.
+    log_a: f64,
+    /// `A`.
+    a: f64,
+    /// `ln(delta / epsilon)`, added per agreeing correspondence.
+    step_agree: f64,
+    /// `ln((1 - delta) / (1 - epsilon))`, added per other correspondence.
+    step_other: f64,
+    /// Whether the test can reject at all (`epsilon > delta`).
+    active: bool,
+    /// Correspondences tested and found agreeing on the rejected models, for `delta`.
+    tested: u64,
+    agreeing: u64,
+}
+
+impl SprtState {
+    fn new(cfg: Sprt, min_share: f64, delta: f64) -> Self {
+        let mut s = Self {
+            cfg,
+            min_share,
+            epsilon: min_share,
+            delta,
+            delta0: delta,
+            log_a: 0.0,
+            a: 1.0,
+            step_agree: 0.0,
+            step_other: 0.0,
+            active: false,
+            tested: 0,
+            agreeing: 0,
+        };
+        s.design();
+        s
+    }
+
+    /// Recomputes `A` and the steps for the current `epsilon` and `delta` (paper Eq. 2 and 6;
+    /// the fixed point converges in a few steps).
+    fn design(&mut self) {
+        let (e, d) = (self.epsilon.clamp(0.0, 0.999), self.delta);
+        self.active = e > d && d > 0.0;
+        if !self.active {
+            return;
+        }
+        self.step_agree = libm::log(d / e);
+        self.step_other = libm::log((1.0 - d) / (1.0 - e));
+        let c = (1.0 - d) * self.step_other + d * self.step_agree;
+        let a0 = self.cfg.model_cost * c + 1.0;
+        let mut a = a0;
+        for _ in 0..20 {
+            let next = a0 + libm::log(a);
+            let done = (next - a).abs() < 1e-6 * a;
+            a = next;
+            if done {
+                break;
+            }
+        }
+        self.a = a.max(1.0);
+        self.log_a = libm::log(self.a);
+    }
+
+    /// The new best inlier share (never below `min_inliers / N`).
+    fn set_epsilon(&mut self, w: f64) {
+        let e = w.max(self.min_share);
+        if e != self.epsilon {
+            self.epsilon = e;
+            self.design();
+        }
+    }
+
+    /// A model was rejected after `tested` correspondences, `agreeing` of them within the
+    /// threshold: update `delta`, and redesign the test when it moved by more than 10 %.
+    fn rejected(&mut self, tested: usize, agreeing: usize) {
+        self.tested += tested as u64;
+        self.agreeing += agreeing as u64;
+        // The initial guess counts as one agreeing correspondence in `1 / delta_0` tested, so
+        // rejections with no agreeing correspondence do not drive delta to zero.
+        let d = (self.agreeing as f64 + 1.0) / (self.tested as f64 + 1.0 / self.delta0);
+        if (d - self.delta).abs() > 0.1 * self.delta {
+            self.delta = d;
+            self.design();
+        }
+    }
+
+    /// The probability that a good model passes, `1 - 1/A` (1 when the test is off).
+    fn accept_probability(&self) -> f64 {
+        if self.active {
+            1.0 - 1.0 / self.a
+        } else {
+            1.0
+        }
+    }
+}
+
+/// How scoring a hypothesis ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Score {
+    /// Scored on every correspondence: this many inliers, more than the floor.
+    Count(usize),
+    /// It can no longer beat the floor.
+    Beaten,
+    /// The SPRT rejected it after `tested` correspondences, `agreeing` of them inliers.
+    Rejected { tested: usize, agreeing: usize },
+}
+
+/// Correspondences scored between two checks of the bound and the SPRT (the test is evaluated
+/// at block ends, which rejects no more often than testing after every correspondence would).
+const SCORE_BLOCK: usize = 32;
+
+/// Scores `scorer` on `corr` in the order `offset, offset + 1, .., N - 1, 0, .., offset - 1`:
+/// the inlier count if it beats `floor`, stopping once it cannot, or once the SPRT rejects.
+fn score(
+    corr: &[Correspondence],
+    scorer: &Scorer,
+    floor: usize,
+    offset: usize,
+    sprt: Option<&SprtState>,
+) -> Score {
+    let n = corr.len();
+    let offset = offset.min(n);
+    let test = sprt.filter(|t| t.active);
+    let mut count = 0usize;
+    let mut seen = 0usize;
+    let (tail, head) = corr.split_at(offset);
+    for block in head.chunks(SCORE_BLOCK).chain(tail.chunks(SCORE_BLOCK)) {
+        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        seen += block.len();
+        if count + (n - seen) <= floor {
+            return Score::Beaten;
+        }
+        if let Some(t) = test {
+            let llr = count as f64 * t.step_agree + (seen - count) as f64 * t.step_other;
+            if llr > t.log_a {
+                return Score::Rejected {
+                    tested: seen,
+                    agreeing: count,
+                };
+            }
+        }
+    }
+    if count > floor {
+        Score::Count(count)
+    } else {
+        Score::Beaten
+    }
+}
+
+/// Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a new best hypothesis is
+/// refitted by EPnP on its own inliers while that gains inliers (at most four rounds). A sample
+/// with one outlier among five still lands near the truth, and the refit pulls it in, so far
+/// fewer samples are needed at low inlier ratios.
+fn local_optimisation(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    thr2: f64,
+    mut pose: Pose,
+    mut count: usize,
+    mask: &mut [bool],
+) -> (Pose, usize) {
+    for _ in 0..4 {
+        mark_inliers(corr, k, &pose, thr2, mask);
+        let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) else {
+            break;
+        };
+        match count_inliers(corr, k, &sol.pose, thr2, count) {
+            Some(c) => {
+                pose = sol.pose;
+                count = c;
+            }
+            None => break,
+        }
+    }
+    (pose, count)
+}
+
+/// A pose flattened for the scoring loop, with the inlier test written without a division:
+/// `|K (R X + t) - z x|^2 < thr^2 z^2` for `z > 0`.
+struct Scorer {
+    r: [f64; 9],
+    t: [f64; 3],
+    k: Intrinsics,
+    thr2: f64,
+}
+
+impl Scorer {
+    fn new(pose: &Pose, k: &Intrinsics, thr2: f64) -> Self {
+        let m = pose.rotation.matrix();
+        Self {
+            r: [
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(0, 2)],
+                m[(1, 0)],
+                m[(1, 1)],
+                m[(1, 2)],
+                m[(2, 0)],
+                m[(2, 1)],
+                m[(2, 2)],
+            ],
+            t: [pose.translation.x, pose.translation.y, pose.translation.z],
+            k: *k,
+            thr2,
+        }
+    }
+
+    #[inline(always)]
+    fn is_inlier(&self, c: &Correspondence) -> bool {
+        let [x, y, z] = c.point;
+        let r = &self.r;
+        let px = r[0] * x + r[1] * y + r[2] * z + self.t[0];
+        let py = r[3] * x + r[4] * y + r[5] * z + self.t[1];
+        let pz = r[6] * x + r[7] * y + r[8] * z + self.t[2];
+        let du = self.k.fx * px + (self.k.cx - c.pixel[0]) * pz;
+        let dv = self.k.fy * py + (self.k.cy - c.pixel[1]) * pz;
+        pz > MIN_DEPTH_M && du * du + dv * dv < self.thr2 * pz * pz
+    }
+}
+
+/// Inlier count if it beats `floor`, stopping early once it cannot.
+fn count_inliers(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    pose: &Pose,
+    thr2: f64,
+    floor: usize,
+) -> Option<usize> {
+    let scorer = Scorer::new(pose, k, thr2);
+    let n = corr.len();
+    let mut count = 0usize;
+    // Blocks of 64 keep the loop branch-free inside and the early exit cheap.
+    for (b, block) in corr.chunks(64).enumerate() {
+        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        let seen = (b * 64 + block.len()).min(n);
+        if count + (n - seen) <= floor {
+            return None;
+        }
+    }
+    (count > floor).then_some(count)
+}
+
+/// Writes the inlier mask of `pose` and returns its count.
+fn mark_inliers(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    pose: &Pose,
+    thr2: f64,
+    mask: &mut [bool],
+) -> usize {
+    let scorer = Scorer::new(pose, k, thr2);
+    let mut count = 0;
+    for (m, c) in mask.iter_mut().zip(corr) {
+        *m = scorer.is_inlier(c);
+        count += usize::from(*m);
+    }
+    count
+}
+
+/// Refit on the inliers, refine, re-select; repeat while the inlier set grows (at most 3 rounds).
+/// Keeps the previous pose whenever a step would lose inliers.
+fn polish(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    thr2: f64,
+    mut pose: Pose,
+    mut count: usize,
+    mask: &mut [bool],
+) -> (Pose, usize) {
+    if let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) {
+        let refit_count = count_inliers(corr, k, &sol.pose, thr2, 0).unwrap_or(0);
+        if refit_count >= count {
+            pose = sol.pose;
+            count = mark_inliers(corr, k, &pose, thr2, mask);
+        }
+    }
+    for _ in 0..3 {
+        let Ok(r) = refine::refine_lm(corr, Subset::Mask(mask), k, &pose, &cfg.lm) else {
+            break;
+        };
+        let new_count = count_inliers(corr, k, &r.pose, thr2, 0).unwrap_or(0);
+        if new_count < count {
+            break;
+        }
+        pose = r.pose;
+        let grew = new_count > count;
+        count = mark_inliers(corr, k, &pose, thr2, mask);
+        if !grew {
+            break;
+        }
+    }
+    (pose, count)
+}
+
+/// RMS reprojection error over the masked correspondences, pixels.
+fn rms(corr: &[Correspondence], k: &Intrinsics, pose: &Pose, mask: &[bool]) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for c in Subset::Mask(mask).iter(corr) {
+        if let Some(e) = c.squared_error(pose, k) {
+            sum += e;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        f64::INFINITY
+    } else {
+        libm::sqrt(sum / n as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iteration_formula() {
+        // 50 % inliers, 5-point samples, 99 %: log(0.01) / log(1 - 1/32) = 145.07 -> 146.
+        assert_eq!(required_iterations(0.5, 5, 0.99, 10_000), 146);
+        // 30 %: 1893 (NOTES.md: "about 1.9 k").
+        assert_eq!(required_iterations(0.3, 5, 0.99, 10_000), 1893);
+        assert_eq!(required_iterations(0.0, 5, 0.99, 777), 777);
+        assert_eq!(required_iterations(1.0, 5, 0.99, 777), 1);
+        assert_eq!(required_iterations(0.1, 5, 0.99, 100), 100);
+    }
+
+    extern crate std;
+    use crate::rng::SplitMix64;
+    use nalgebra::Vector3;
+    use std::vec::Vec;
+
+    fn kitti_k() -> Intrinsics {
+        Intrinsics::new(721.5377, 721.5377, 609.5593, 172.854)
+    }
+
+    /// `n` correspondences under a fixed pose, a share `outliers` of them with a random pixel.
+    fn scene(n: usize, outliers: f64, noise_px: f64, seed: u64) -> (Pose, Vec<Correspondence>) {
+        let k = kitti_k();
+        let mut rng = SplitMix64::new(seed);
+        let gt = Pose::from_axis_angle(Vector3::new(0.1, 2.0, -0.05), Vector3::new(3.0, -0.5, 6.0));
+        let inv = gt.inverse();
+        let corr = (0..n)
+            .map(|_| {
+                let px = [rng.uniform(0.0, 1242.0), rng.uniform(0.0, 375.0)];
+                let z = rng.uniform(4.0, 60.0);
+                let [xn, yn] = k.normalise(px);
+                let p = inv.transform(&Vector3::new(xn * z, yn * z, z));
+                let seen = if rng.next_f64() < outliers {
+                    [rng.uniform(0.0, 1242.0), rng.uniform(0.0, 375.0)]
+                } else {
+                    [
+                        px[0] + rng.uniform(-noise_px, noise_px),
+                        px[1] + rng.uniform(-noise_px, noise_px),
+                    ]
+                };
+                Correspondence::new([p.x, p.y, p.z], seen)
+            })
+            .collect();
+        (gt, corr)
+    }
+
+    fn test_for(n: usize, epsilon: f64) -> SprtState {
+        let k = kitti_k();
+        let min_share = 8.0 / n as f64;
+        let mut t = SprtState::new(
+            Sprt::DEFAULT,
+            min_share,
+            initial_delta(&Sprt::DEFAULT, &k, 6.0),
+        );
+        t.set_epsilon(epsilon);
+        t
+    }
+
+    #[test]
+    fn sprt_design_follows_the_paper() {
+        let t = test_for(3000, 0.2);
+        assert!(t.active);
+        // A = t_M C + 1 + ln A at its fixed point.
+        let c = (1.0 - t.delta) * t.step_other + t.delta * t.step_agree;
+        assert!((t.a - (300.0 * c + 1.0 + libm::log(t.a))).abs() < 1e-4 * t.a);
+        assert!(t.step_agree < 0.0 && t.step_other > 0.0);
+        // epsilon never drops below min_inliers / N.
+        let floor = test_for(3000, 0.0);
+        assert_eq!(floor.epsilon, 8.0 / 3000.0);
+        // No test when a bad model would agree as often as a good one.
+        let mut off = test_for(3000, 0.2);
+        off.delta = 0.3;
+        off.design();
+        assert!(!off.active);
+        assert_eq!(off.accept_probability(), 1.0);
+    }
+
+    #[test]
+    fn sprt_rejects_a_bad_hypothesis_early() {
+        let (gt, corr) = scene(3000, 0.0, 0.0, 3);
+        let k = kitti_k();
+        // One metre off: no correspondence within 6 px.
+        let bad = Pose::new(gt.rotation, gt.translation + Vector3::new(1.0, 0.0, 0.0));
+        let scorer = Scorer::new(&bad, &k, 36.0);
+        for (epsilon, most) in [(0.0, 1000), (0.2, 64), (0.5, 32)] {
+            let t = test_for(3000, epsilon);
+            match score(&corr, &scorer, 5, 1234, Some(&t)) {
+                Score::Rejected { tested, agreeing } => {
+                    assert_eq!(agreeing, 0);
+                    assert!(tested <= most, "epsilon {epsilon}: {tested} tested");
+                }
+                other => panic!("epsilon {epsilon}: {other:?}"),
+            }
+        }
+        // Without the test the same hypothesis is scored until it cannot beat the floor.
+        assert_eq!(score(&corr, &scorer, 5, 0, None), Score::Beaten);
+    }
+
+    #[test]
+    fn sprt_rejects_random_models_after_a_fraction_of_the_points() {
+        // The firmware's worst case: random pairs, so every hypothesis is bad.
+        let (_, corr) = scene(3000, 1.0, 0.0, 9);
+        let k = kitti_k();
+        let t = test_for(3000, 0.0);
+        let mut rng = SplitMix64::new(5);
+        let (mut tested, mut models) = (0usize, 0usize);
+        let mut idx = [0usize; 5];
+        for _ in 0..200 {
+            rng.distinct_indices(corr.len(), &mut idx);
+            let Ok(sol) = epnp::solve_minimal(&corr, Subset::Indices(&idx), &k) else {
+                continue;
+            };
+            let scorer = Scorer::new(&sol.pose, &k, 36.0);
+            models += 1;
+            tested += match score(&corr, &scorer, 5, rng.below(corr.len()), Some(&t)) {
+                Score::Rejected { tested, .. } => tested,
+                _ => corr.len(),
+            };
+        }
+        let mean = tested as f64 / models as f64;
+        std::println!("{models} random models, {mean:.0} correspondences scored on average");
+        assert!(models > 150 && mean < 1000.0, "{mean}");
+    }
+
+    #[test]
+    fn sprt_never_rejects_the_true_model_on_noise_free_data() {
+        let (gt, corr) = scene(3000, 0.0, 0.0, 4);
+        let scorer = Scorer::new(&gt, &kitti_k(), 36.0);
+        for epsilon in [0.0, 0.2, 0.5, 0.99] {
+            let t = test_for(3000, epsilon);
+            for offset in (0..3000).step_by(97) {
+                assert_eq!(
+                    score(&corr, &scorer, 5, offset, Some(&t)),
+                    Score::Count(3000),
+                    "epsilon {epsilon}, offset {offset}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn rotated_scoring_counts_like_the_plain_one() {
+        let (gt, corr) = scene(1000, 0.4, 1.0, 6);
+        let k = kitti_k();
+        let scorer = Scorer::new(&gt, &k, 36.0);
+        let want = count_inliers(&corr, &k, &gt, 36.0, 0).unwrap();
+        for offset in [0, 1, 31, 32, 500, 999, 1000] {
+            assert_eq!(score(&corr, &scorer, 0, offset, None), Score::Count(want));
+        }
+        assert_eq!(score(&corr, &scorer, want, 17, None), Score::Beaten);
+    }
+
+    #[test]
+    fn delta_follows_the_rejected_models() {
+        let mut t = test_for(3000, 0.2);
+        let d0 = t.delta;
+        t.rejected(5000, 0);
+        assert!(t.delta < d0 && t.delta > 0.0 && t.active);
+        t.rejected(100, 20);
+        assert!(t.delta > d0);
+    }
+
+    #[test]
+    fn the_stopping_rule_pays_for_rejected_good_models() {
+        let plain = required_iterations(0.4, 5, 0.99, 100_000);
+        assert_eq!(
+            required_iterations_accepting(0.4, 5, 1.0, 0.99, 100_000),
+            plain
+        );
+        assert!(required_iterations_accepting(0.4, 5, 0.9, 0.99, 100_000) > plain);
+        assert_eq!(required_iterations_accepting(0.4, 5, 0.0, 0.99, 777), 777);
+    }
+
+    #[test]
+    fn estimate_is_deterministic_and_the_test_keeps_the_answer() {
+        let (gt, corr) = scene(3000, 0.7, 1.0, 8);
+        let k = kitti_k();
+        let mut m1 = std::vec![false; corr.len()];
+        let mut m2 = m1.clone();
+        let cfg = RansacConfig::default();
+        let a = estimate(&corr, &k, &cfg, &mut m1).unwrap();
+        let b = estimate(&corr, &k, &cfg, &mut m2).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(m1, m2);
+        let plain = RansacConfig { sprt: None, ..cfg };
+        let c = estimate(&corr, &k, &plain, &mut m2).unwrap();
+        for o in [a, c] {
+            assert!(crate::protocol::metrics::geodesic_deg(&gt, &o.pose) < 0.5);
+            assert!(crate::protocol::metrics::rte(&gt, &o.pose) < 0.05);
+        }
+        // Same inliers up to the odd borderline correspondence.
+        assert!(
+            a.inliers.abs_diff(c.inliers) <= 3,
+            "{} vs {}",
+            a.inliers,
+            c.inliers
+        );
+    }
+
+    #[test]
+    fn config_is_validated() {
+        let k = Intrinsics::new(700.0, 700.0, 600.0, 180.0);
+        let corr = [Correspondence::default(); 20];
+        let mut mask = [false; 20];
+        let bad = [
+            RansacConfig {
+                threshold_px: 0.0,
+                ..Default::default()
+            },
+            RansacConfig {
+                confidence: 1.0,
+                ..Default::default()
+            },
+            RansacConfig {
+                sample_size: 3,
+                ..Default::default()
+            },
+            RansacConfig {
+                max_iterations: 0,
+                ..Default::default()
+            },
+            RansacConfig {
+                sprt: Some(Sprt {
+                    model_cost: 0.0,
+                    ..Sprt::DEFAULT
+                }),
+                ..Default::default()
+            },
+            RansacConfig {
+                sprt: Some(Sprt {
+                    initial_delta_factor: f64::NAN,
+                    ..Sprt::DEFAULT
+                }),
+                ..Default::default()
+            },
+        ];
+        for cfg in bad {
+            assert_eq!(
+                estimate(&corr, &k, &cfg, &mut mask),
+                Err(PoseError::InvalidConfig)
+            );
+        }
+        assert_eq!(
+            estimate(&corr, &k, &RansacConfig::default(), &mut mask[..10]),
+            Err(PoseError::BufferTooSmall {
+                needed: 20,
+                got: 10
+            })
+        );
+    }
+}

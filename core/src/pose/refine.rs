@@ -1,0 +1,248 @@
+//! Levenberg-Marquardt refinement of a pose on its inliers.
+//!
+//! Minimises the sum of squared reprojection errors `sum_i ||pi(K (R X_i + t)) - x_i||^2`
+//! (pixels^2) over SE(3). The update is a left perturbation `T <- exp(xi) T` with
+//! `xi = (omega, rho)`; at the current camera-frame point `p = (x, y, z)` the Jacobian of the
+//! pixel is `J = dpi/dp [ -[p]_x | I ]`, `dpi/dp = [[fx/z, 0, -fx x/z^2], [0, fy/z, -fy y/z^2]]`.
+//! The normal equations `(J^T J + lambda diag(J^T J)) xi = -J^T r` are accumulated point by point
+//! (6 x 6, no storage per point). Points that fall behind the camera during the iteration are
+//! left out of that iteration's sums.
+
+use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3};
+
+use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
+use crate::pose::PoseError;
+
+/// Settings of the Levenberg-Marquardt refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LmConfig {
+    /// Iteration cap.
+    pub max_iterations: u32,
+    /// Stop when the relative cost decrease of an accepted step falls below this.
+    pub relative_tolerance: f64,
+    /// Initial damping `lambda`.
+    pub initial_lambda: f64,
+}
+
+impl LmConfig {
+    /// 30 iterations, relative tolerance 1e-10, initial damping 1e-3.
+    pub const DEFAULT: Self = Self {
+        max_iterations: 30,
+        relative_tolerance: 1e-10,
+        initial_lambda: 1e-3,
+    };
+}
+
+impl Default for LmConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// Result of a refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// The refined pose.
+    pub pose: Pose,
+    /// Root mean square reprojection error over the points in front of the camera, pixels.
+    pub rms_px: f64,
+    /// Iterations run.
+    pub iterations: u32,
+}
+
+type Mat6 = SMatrix<f64, 6, 6>;
+type Vec6 = SVector<f64, 6>;
+
+/// Refines `initial` on the selected correspondences. Never worse than `initial`: a step is
+/// kept only if it lowers the cost.
+///
+/// Errors: [`PoseError::TooFewPoints`] if fewer than 3 selected points are in front of the
+/// camera, [`PoseError::NonFinite`] for non-finite input.
+pub fn refine_lm(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    initial: &Pose,
+    cfg: &LmConfig,
+) -> Result<Refined, PoseError> {
+    if !k.is_valid() || !initial.is_finite() {
+        return Err(PoseError::NonFinite);
+    }
+    let (mut cost, mut n) = sum_sq_error(corr, subset, k, initial);
+    if n < 3 {
+        return Err(PoseError::TooFewPoints { needed: 3, got: n });
+    }
+    let mut pose = *initial;
+    let mut lambda = cfg.initial_lambda;
+    let mut iterations = 0;
+    while iterations < cfg.max_iterations {
+        iterations += 1;
+        let (jtj, jtr) = normal_equations(corr, subset, k, &pose);
+        let Some(step) = damped_step(&jtj, &jtr, lambda) else {
+            break;
+        };
+        let candidate = apply(&pose, &step);
+        let (c_new, n_new) = sum_sq_error(corr, subset, k, &candidate);
+        if c_new < cost && n_new >= 3 && candidate.is_finite() {
+            let decrease = (cost - c_new) / cost.max(f64::MIN_POSITIVE);
+            pose = candidate;
+            cost = c_new;
+            n = n_new;
+            lambda = (lambda * 0.1).max(1e-12);
+            if decrease < cfg.relative_tolerance {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e12 {
+                break;
+            }
+        }
+    }
+    Ok(Refined {
+        pose,
+        rms_px: libm::sqrt(cost / n as f64),
+        iterations,
+    })
+}
+
+/// Sum of squared reprojection errors (pixels^2) and the number of points in front.
+fn sum_sq_error(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: &Pose,
+) -> (f64, usize) {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for c in subset.iter(corr) {
+        if let Some(e) = c.squared_error(pose, k) {
+            sum += e;
+            n += 1;
+        }
+    }
+    (sum, n)
+}
+
+/// `J^T J` and `J^T r` for the left-perturbation parameters `(omega, rho)`.
+fn normal_equations(
+    corr: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: &Pose,
+) -> (Mat6, Vec6) {
+    let mut jtj = Mat6::zeros();
+    let mut jtr = Vec6::zeros();
+    for c in subset.iter(corr) {
+        let p = pose.transform(&c.point_vec());
+        if p.z.is_nan() || p.z <= MIN_DEPTH_M {
+            continue;
+        }
+        let iz = 1.0 / p.z;
+        let (x, y) = (p.x * iz, p.y * iz);
+        let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
+        // Rows of dpi/dp * [ -[p]x | I ].
+        let ju = [
+            -k.fx * x * y,
+            k.fx * (1.0 + x * x),
+            -k.fx * y,
+            k.fx * iz,
+            0.0,
+            -k.fx * x * iz,
+        ];
+        let jv = [
+            -k.fy * (1.0 + y * y),
+            k.fy * x * y,
+            k.fy * x,
+            0.0,
+            k.fy * iz,
+            -k.fy * y * iz,
+        ];
+        for a in 0..6 {
+            jtr[a] += ju[a] * r[0] + jv[a] * r[1];
+            for b in a..6 {
+                jtj[(a, b)] += ju[a] * ju[b] + jv[a] * jv[b];
+            }
+        }
+    }
+    for a in 0..6 {
+        for b in 0..a {
+            jtj[(a, b)] = jtj[(b, a)];
+        }
+    }
+    (jtj, jtr)
+}
+
+/// Solves `(J^T J + lambda diag(J^T J)) xi = -J^T r`.
+fn damped_step(jtj: &Mat6, jtr: &Vec6, lambda: f64) -> Option<Vec6> {
+    let mut a = *jtj;
+    for i in 0..6 {
+        a[(i, i)] += lambda * jtj[(i, i)].max(1e-9);
+    }
+    let step = -a.cholesky()?.solve(jtr);
+    step.iter().all(|v| v.is_finite()).then_some(step)
+}
+
+/// `exp(xi) T` with `xi = (omega, rho)`, first-order in `rho`.
+fn apply(pose: &Pose, xi: &Vec6) -> Pose {
+    let omega = Vector3::new(xi[0], xi[1], xi[2]);
+    let rho = Vector3::new(xi[3], xi[4], xi[5]);
+    let dr = Rotation3::new(omega);
+    let rotation = dr * pose.rotation;
+    // Re-orthonormalise to stop drift over many iterations.
+    let m: Matrix3<f64> = *rotation.matrix();
+    let rotation = Rotation3::from_matrix_eps(&m, 1e-15, 8, rotation);
+    Pose::new(rotation, dr * pose.translation + rho)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    #[test]
+    fn recovers_from_a_perturbed_start() {
+        let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
+        let gt = Pose::from_axis_angle(Vector3::new(1.2, -0.3, 0.2), Vector3::new(0.3, -0.1, 0.8));
+        let inv = gt.inverse();
+        let mut rng = SplitMix64::new(3);
+        let corr: [Correspondence; 30] = core::array::from_fn(|_| {
+            let z = rng.uniform(3.0, 50.0);
+            let pc = Vector3::new(rng.uniform(-1.0, 1.0) * z, rng.uniform(-0.3, 0.3) * z, z);
+            let pw = inv.transform(&pc);
+            let uv = k.project(&pc).unwrap();
+            Correspondence::new([pw.x, pw.y, pw.z], uv)
+        });
+        let start = Pose::new(
+            gt.rotation * Rotation3::new(Vector3::new(0.03, -0.02, 0.04)),
+            gt.translation + Vector3::new(0.2, -0.1, 0.3),
+        );
+        let r = refine_lm(&corr, Subset::All, &k, &start, &LmConfig::default()).unwrap();
+        assert!(r.rms_px < 1e-6, "rms {}", r.rms_px);
+        assert!(crate::protocol::metrics::geodesic_deg(&gt, &r.pose) < 1e-7);
+        assert!(crate::protocol::metrics::rte(&gt, &r.pose) < 1e-7);
+    }
+
+    #[test]
+    fn errors_are_typed() {
+        let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
+        let behind = [Correspondence::new([0.0, 0.0, -5.0], [600.0, 180.0]); 8];
+        assert_eq!(
+            refine_lm(
+                &behind,
+                Subset::All,
+                &k,
+                &Pose::identity(),
+                &LmConfig::default()
+            ),
+            Err(PoseError::TooFewPoints { needed: 3, got: 0 })
+        );
+        let mut bad = Pose::identity();
+        bad.translation.x = f64::NAN;
+        assert_eq!(
+            refine_lm(&behind, Subset::All, &k, &bad, &LmConfig::default()),
+            Err(PoseError::NonFinite)
+        );
+    }
+}

@@ -1,0 +1,559 @@
+//! `eepnet calibrate`: a whole recording (a ROS 2 MCAP bag, or a folder of any layout `register`
+//! reads) in, one LiDAR -> camera extrinsic out, with its quality and in the formats users paste
+//! ([`eepnet_host::run::calibrate`] has the method and the verdict's rule, [`eepnet_host::io::ros`] how a
+//! bag is read).
+//!
+//! Exit status: 0 with a `good` or `doubtful` calibration, 2 when `failed` (the outputs that
+//! exist are still written, and `calibration.json` says why), 1 for input it cannot run on.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, ensure, Context, Result};
+use clap::Args;
+use eepnet_core::pipeline::Config;
+use eepnet_core::protocol::metrics::RegistrationError;
+use eepnet_core::Pose;
+use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::io::ros::{Bag, BagOptions};
+use eepnet_host::report::figure::{registration_figure, Panel};
+use eepnet_host::run::calibrate::{
+    assess, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG, AGREE_M,
+};
+use eepnet_host::run::register::{FeatureSource, RunOptions, WindowMode};
+use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_host::{errln, outln};
+use serde_json::{json, Value};
+
+use crate::common::{feature_source, Features, NoPose, PoseArgs, WindowArgs};
+
+/// Arguments of `eepnet calibrate`.
+#[derive(Args, Debug)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["bag", "data"])))]
+pub struct CalibrateArgs {
+    /// A ROS 2 recording (MCAP) with a PointCloud2, an Image or CompressedImage and a
+    /// CameraInfo topic.
+    #[arg(long)]
+    pub bag: Option<PathBuf>,
+    /// Or a dataset directory: any layout `eepnet register` reads (KITTI object, odometry, raw;
+    /// PCD with an intrinsics JSON).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Colour camera of a KITTI dataset: 2 or 3.
+    #[arg(long, default_value_t = 2)]
+    pub camera: usize,
+    /// The PointCloud2 topic (default: the only one).
+    #[arg(long)]
+    pub lidar_topic: Option<String>,
+    /// The Image or CompressedImage topic (default: the only one).
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// The CameraInfo topic (default: the only one, or the one beside the image topic).
+    #[arg(long)]
+    pub camera_info_topic: Option<String>,
+    /// Largest difference between a sweep's and its image's header stamps, milliseconds.
+    #[arg(long, default_value_t = 50.0)]
+    pub max_dt_ms: f64,
+    /// Use at most this many frames, evenly spaced over the recording.
+    #[arg(long, default_value_t = 100)]
+    pub max_frames: usize,
+    /// Use exactly these frames: comma-separated 0-based indices into the recording's pairs (or
+    /// the dataset's frame list), e.g. `0,4,9`.
+    #[arg(long, value_delimiter = ',')]
+    pub frames: Option<Vec<usize>>,
+    /// Output directory (created): calibration.json, calibration.urdf, calibration.yaml, tf.txt,
+    /// kitti_calib.txt, overlay_best.png, overlay_worst.png.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Name of the LiDAR frame in the outputs (default: the sweeps' header.frame_id, or
+    /// `velodyne` for a dataset).
+    #[arg(long)]
+    pub lidar_frame: Option<String>,
+    /// Name of the camera's optical frame in the outputs (default: the images' header.frame_id,
+    /// or `camera` for a dataset).
+    #[arg(long)]
+    pub camera_frame: Option<String>,
+    /// Descriptor source (`oracle` needs a recorded extrinsic and only checks the pipeline).
+    #[arg(long, value_enum, default_value_t = Features::Model)]
+    pub features: Features,
+    /// ONNX model for `--features model` (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Threads the CNN runs a frame on (0: one per core).
+    #[arg(long, default_value_t = 1)]
+    pub cnn_threads: usize,
+    /// RANSAC iteration cap of the pooled estimate (PROSAC reaches uniform draws at the cap).
+    #[arg(long, default_value_t = 20_000)]
+    pub pool_iterations: u32,
+    #[command(flatten)]
+    pub pose: PoseArgs,
+    /// Window stage (`register --window`): default `model` when the model has its own view head,
+    /// else `off`.
+    #[arg(long, value_enum)]
+    pub window: Option<WindowMode>,
+    /// Columns of the window (of the map's 1024).
+    #[arg(long, default_value_t = Config::KITTI.window.width)]
+    pub window_width: usize,
+    /// Most LiDAR edge pixels selected inside the window.
+    #[arg(long, default_value_t = Config::KITTI.window.max_edges)]
+    pub window_edges: usize,
+    /// Least view-head confidence to use the window.
+    #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
+    pub window_min_confidence: f32,
+}
+
+/// Where the frames come from.
+enum Source {
+    Bag(Box<Bag>),
+    Data(Dataset, Vec<String>),
+}
+
+impl Source {
+    fn len(&self) -> usize {
+        match self {
+            Self::Bag(b) => b.pairs.len(),
+            Self::Data(_, ids) => ids.len(),
+        }
+    }
+
+    /// Calls `f(i, sample)` for the frames `which` (indices into the source), in order; a frame
+    /// of a dataset that does not load is reported to `skip`.
+    fn each(
+        &self,
+        which: &[usize],
+        mut f: impl FnMut(usize, Sample) -> Result<()>,
+        mut skip: impl FnMut(usize, String),
+    ) -> Result<()> {
+        match self {
+            Self::Bag(b) => b.for_each_pair(which, f),
+            Self::Data(d, ids) => {
+                for &i in which {
+                    match d.load(&ids[i]).and_then(|s| s.validate().map(|()| s)) {
+                        Ok(s) => f(i, s)?,
+                        Err(e) => skip(i, format!("{e:#}")),
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Extra JSON about frame `i` (stamps, files).
+    fn frame_json(&self, i: usize) -> Value {
+        match self {
+            Self::Bag(b) => {
+                let p = &b.pairs[i];
+                json!({
+                    "pair": i,
+                    "lidar_message": p.lidar_index,
+                    "image_message": p.image_index,
+                    "lidar_stamp_ns": p.lidar_stamp_ns,
+                    "image_stamp_ns": p.image_stamp_ns,
+                    "dt_ms": p.dt_ms(),
+                })
+            }
+            Self::Data(_, ids) => json!({ "index": i, "frame": ids[i] }),
+        }
+    }
+}
+
+/// The indices of `n` frames to run: `frames` if given (checked), else at most `max` evenly
+/// spaced ones.
+pub fn select(n: usize, max: usize, frames: Option<&[usize]>) -> Result<Vec<usize>> {
+    if let Some(f) = frames {
+        ensure!(!f.is_empty(), "--frames is empty");
+        if let Some(bad) = f.iter().find(|&&i| i >= n) {
+            bail!(
+                "--frames {bad}: the recording has {n} frames (0 to {})",
+                n.saturating_sub(1)
+            );
+        }
+        let mut v = f.to_vec();
+        v.sort_unstable();
+        v.dedup();
+        return Ok(v);
+    }
+    ensure!(max > 0, "--max-frames must be at least 1");
+    Ok(match max {
+        _ if n <= max => (0..n).collect(),
+        1 => vec![n / 2],
+        _ => {
+            let mut v: Vec<usize> = (0..max)
+                .map(|i| ((i * (n - 1)) as f64 / (max - 1) as f64).round() as usize)
+                .collect();
+            v.dedup();
+            v
+        }
+    })
+}
+
+fn pose_json(p: &Pose) -> Value {
+    json!(p.to_row_major_4x4())
+}
+
+/// `eepnet calibrate`.
+pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
+    ensure!(
+        a.max_dt_ms.is_finite() && a.max_dt_ms >= 0.0,
+        "--max-dt-ms must be a non-negative number of milliseconds, not {}",
+        a.max_dt_ms
+    );
+    ensure!(
+        a.pool_iterations > 0,
+        "--pool-iterations must be at least 1"
+    );
+    eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
+    let window = a.window.unwrap_or(match &features {
+        FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
+        _ => WindowMode::Off,
+    });
+    let mut config = Config::KITTI;
+    a.pose.apply(&mut config)?;
+    WindowArgs {
+        window,
+        window_width: a.window_width,
+        window_edges: a.window_edges,
+        window_min_confidence: a.window_min_confidence,
+    }
+    .apply(&mut config)?;
+
+    let (source, recorded_from, lidar_frame, camera_frame) = match (&a.bag, &a.data) {
+        (Some(path), _) => {
+            let bag = Bag::open(
+                path,
+                &BagOptions {
+                    lidar_topic: a.lidar_topic.clone(),
+                    image_topic: a.image_topic.clone(),
+                    camera_info_topic: a.camera_info_topic.clone(),
+                    max_dt_ns: (a.max_dt_ms * 1e6).round() as i64,
+                },
+            )?;
+            for w in &bag.warnings {
+                errln!("warning: {w}");
+            }
+            outln!(
+                "{}: {} sweeps on {}, {} images on {} ({}), camera {}; {} pairs within {} ms{}",
+                path.display(),
+                bag.sweeps,
+                bag.lidar_topic,
+                bag.images,
+                bag.image_topic,
+                if bag.compressed { "compressed" } else { "raw" },
+                bag.camera_info_topic,
+                bag.pairs.len(),
+                a.max_dt_ms,
+                if bag.recorded.is_some() {
+                    "; /tf_static links the two frames (the reference)"
+                } else {
+                    ""
+                }
+            )?;
+            let (l, c) = (bag.lidar_frame.clone(), bag.camera_frame.clone());
+            (Source::Bag(Box::new(bag)), "tf_static", l, c)
+        }
+        (None, Some(dir)) => {
+            let d = Dataset::open(dir, a.camera)?;
+            let ids = d.frame_ids()?;
+            ensure!(!ids.is_empty(), "{}: no frames", dir.display());
+            outln!(
+                "{}: {:?} layout, {} frames",
+                dir.display(),
+                d.layout,
+                ids.len()
+            )?;
+            (
+                Source::Data(d, ids),
+                "dataset calibration",
+                "velodyne".to_string(),
+                "camera".to_string(),
+            )
+        }
+        (None, None) => bail!("give --bag FILE or --data DIR"),
+    };
+    let lidar_frame = a.lidar_frame.clone().unwrap_or(lidar_frame);
+    let camera_frame = a.camera_frame.clone().unwrap_or(camera_frame);
+    let lidar_frame = if lidar_frame.is_empty() {
+        "lidar".into()
+    } else {
+        lidar_frame
+    };
+    let camera_frame = if camera_frame.is_empty() {
+        "camera".into()
+    } else {
+        camera_frame
+    };
+    let which = select(source.len(), a.max_frames, a.frames.as_deref())?;
+
+    let opts = RunOptions {
+        camera: a.camera,
+        perturb_seed: None,
+        corrupt: None,
+        features,
+        window,
+    };
+    let mut ws = HostWorkspace::new(&config);
+    let mut runs: Vec<(usize, FrameRun)> = Vec::new();
+    let mut skipped: Vec<(usize, String)> = Vec::new();
+    let mut load_skipped: Vec<(usize, String)> = Vec::new();
+    let mut recorded: Option<Pose> = None;
+    let mut k0 = None;
+    let mut size0 = (0, 0);
+    let total = which.len();
+    source.each(
+        &which,
+        |i, sample| {
+            for w in &sample.warnings {
+                errln!("warning: {w}");
+            }
+            if k0.is_none() {
+                k0 = Some(sample.intrinsics);
+                size0 = (sample.image.width, sample.image.height);
+            }
+            if recorded.is_none() {
+                recorded = sample.calib;
+            }
+            match run_frame(&sample, &mut config, &mut ws, &opts) {
+                Ok(r) => {
+                    let own = match &r.outcome.result {
+                        Ok(o) => format!("own estimate {} inliers, {:.2} px", o.inliers, o.rms_px),
+                        Err(e) => format!("no estimate of its own ({e})"),
+                    };
+                    outln!(
+                        "frame {}/{} ({}): {} points, {} correspondences, {own} [{:.0} ms]",
+                        runs.len() + skipped.len() + 1,
+                        total,
+                        sample.id,
+                        sample.points.len(),
+                        r.correspondences.len(),
+                        r.outcome.timings_ms.total
+                    )?;
+                    runs.push((i, r));
+                }
+                Err(e) => {
+                    errln!("warning: frame {} skipped: {e:#}", sample.id);
+                    skipped.push((i, format!("{e:#}")));
+                }
+            }
+            Ok(())
+        },
+        |i, e| {
+            errln!("warning: frame {i} skipped: {e}");
+            load_skipped.push((i, e));
+        },
+    )?;
+    skipped.extend(load_skipped);
+    skipped.sort_by_key(|s| s.0);
+    ensure!(
+        !runs.is_empty(),
+        "no frame could be run ({} skipped)",
+        skipped.len()
+    );
+    let k = k0.context("no frame")?;
+    let frames: Vec<FrameRun> = runs.iter().map(|(_, r)| r.clone()).collect();
+    let mut pool_cfg = config.ransac;
+    pool_cfg.max_iterations = a.pool_iterations;
+    pool_cfg.sampling = a
+        .pose
+        .sampling
+        .sampling(a.pose.prosac_growth.unwrap_or(a.pool_iterations));
+    let pooled = pool(&frames, &k, &pool_cfg);
+    let (reports, quality) = assess(&frames, &pooled, &pool_cfg, recorded.as_ref());
+
+    // Report.
+    let est = pooled.as_ref().ok().map(|p| p.outcome.pose);
+    let ref_error = est
+        .zip(recorded)
+        .map(|(e, r)| RegistrationError::between(&r, &e));
+    outln!()?;
+    match &pooled {
+        Ok(p) => {
+            let m = p.outcome.pose.to_row_major_4x4();
+            outln!(
+                "pooled over {} frames: {} inliers of {} correspondences, RMS {:.2} px",
+                frames.len(),
+                p.outcome.inliers,
+                p.correspondences,
+                p.outcome.rms_px
+            )?;
+            outln!("T_lidar_to_camera (p_cam = T p_lidar):")?;
+            for r in m.chunks(4) {
+                outln!(
+                    "  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
+                    r[0],
+                    r[1],
+                    r[2],
+                    r[3]
+                )?;
+            }
+        }
+        Err(e) => outln!("no pooled estimate: {e}")?,
+    }
+    let fmt = |v: Option<f64>, u: &str| v.map_or("-".into(), |v| format!("{v:.3} {u}"));
+    outln!(
+        "per-frame estimates: {} of {} frames; spread to the pooled one (median): {}, {}",
+        quality.frames_with_estimate,
+        quality.frames,
+        fmt(quality.spread_median_deg, "deg"),
+        fmt(quality.spread_median_m, "m")
+    )?;
+    outln!(
+        "frames agreeing (own estimate within {AGREE_DEG} deg and {AGREE_M} m): {} of {} ({:.0} %); supporting (>= {} pooled inliers): {}",
+        quality.frames_agreeing,
+        quality.frames,
+        quality.agree_share * 100.0,
+        eepnet_host::run::calibrate::SUPPORT_MIN_INLIERS,
+        quality.frames_supporting
+    )?;
+    if let Some(e) = &ref_error {
+        outln!(
+            "against the recorded extrinsic ({recorded_from}): geodesic {:.3} deg, translation {:.3} m, RRE {:.3} deg",
+            e.geodesic_deg, e.rte_m, e.rre_deg
+        )?;
+    }
+    outln!("verdict: {} ({})", quality.verdict.name(), quality.rule)?;
+
+    // Outputs.
+    let mut written = Vec::new();
+    let mut put = |name: &str, bytes: &[u8]| -> Result<()> {
+        eepnet_host::io::files::write_atomic(&a.out.join(name), bytes)?;
+        written.push(name.to_string());
+        Ok(())
+    };
+    let frames_json: Vec<Value> = runs
+        .iter()
+        .zip(&reports)
+        .map(|((i, _), r)| {
+            let mut v = serde_json::to_value(r).unwrap_or(Value::Null);
+            if let (Value::Object(m), Value::Object(extra)) = (&mut v, source.frame_json(*i)) {
+                m.extend(extra);
+            }
+            v
+        })
+        .collect();
+    let source_json = match &source {
+        Source::Bag(b) => json!({
+            "bag": b.path,
+            "lidar_topic": b.lidar_topic,
+            "image_topic": b.image_topic,
+            "camera_info_topic": b.camera_info_topic,
+            "topics": b.topics,
+            "sweeps": b.sweeps,
+            "images": b.images,
+            "pairs": b.pairs.len(),
+            "unpaired_sweeps": b.unpaired_sweeps,
+            "max_dt_ms": a.max_dt_ms,
+            "distortion_plumb_bob": b.distortion,
+        }),
+        Source::Data(d, ids) => json!({
+            "data": d.root,
+            "layout": format!("{:?}", d.layout),
+            "camera": a.camera,
+            "frames": ids.len(),
+        }),
+    };
+    let outputs = est.map(|p| Outputs {
+        t_lidar_to_camera: p,
+        lidar_frame: lidar_frame.clone(),
+        camera_frame: camera_frame.clone(),
+    });
+    let calib = json!({
+        "convention": "p_cam = T_lidar_to_camera * p_lidar: homogeneous 4 x 4, row-major, metres; the LiDAR frame as its sweeps are recorded, the camera frame the optical one (x right, y down, z forward) of the pinhole camera `intrinsics`",
+        "T_lidar_to_camera": est.as_ref().map(pose_json),
+        "T_camera_to_lidar": est.as_ref().map(|p| pose_json(&p.inverse())),
+        "lidar_frame": lidar_frame,
+        "camera_frame": camera_frame,
+        "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": size0.0, "height": size0.1},
+        "quality": quality,
+        "reference": recorded.map(|r| json!({
+            "source": recorded_from,
+            "T_lidar_to_camera": pose_json(&r),
+            "error": ref_error.map(ErrorReport::from),
+        })),
+        "frames": frames_json,
+        "skipped": skipped.iter().map(|(i, e)| {
+            let mut v = source.frame_json(*i);
+            if let Value::Object(m) = &mut v { m.insert("reason".into(), json!(e)); }
+            v
+        }).collect::<Vec<_>>(),
+        "source": source_json,
+        "settings": {
+            "features": a.features.name(),
+            "model": a.model,
+            "window": window,
+            "threshold_px": config.ransac.threshold_px,
+            "sample_size": config.ransac.sample_size,
+            "frame_iterations": config.ransac.max_iterations,
+            "pool_iterations": a.pool_iterations,
+            "min_inliers": config.ransac.min_inliers,
+        },
+        "eepnet_version": env!("CARGO_PKG_VERSION"),
+    });
+    put(
+        "calibration.json",
+        format!("{}\n", serde_json::to_string_pretty(&calib)?).as_bytes(),
+    )?;
+    if let Some(o) = &outputs {
+        put("calibration.urdf", o.urdf().as_bytes())?;
+        put("calibration.yaml", o.autoware_yaml().as_bytes())?;
+        put("tf.txt", o.tf_line().as_bytes())?;
+        put("kitti_calib.txt", o.kitti(&k).as_bytes())?;
+    }
+    // Overlays: the frames with the most and the fewest pooled inliers.
+    if let Some(pose) = est {
+        let best = (0..reports.len()).max_by_key(|&j| (reports[j].pooled_inliers, usize::MAX - j));
+        let worst = (0..reports.len()).min_by_key(|&j| (reports[j].pooled_inliers, j));
+        let mut want: Vec<(usize, &str)> = Vec::new();
+        if let Some(b) = best {
+            want.push((b, "best"));
+        }
+        if let Some(w) = worst.filter(|&w| Some(w) != best) {
+            want.push((w, "worst"));
+        }
+        let idx: Vec<usize> = want.iter().map(|(j, _)| runs[*j].0).collect();
+        let mut pictures: Vec<(String, image::RgbImage)> = Vec::new();
+        source.each(
+            &idx,
+            |i, s| {
+                let Some(&(j, tag)) = want.iter().find(|(j, _)| runs[*j].0 == i) else {
+                    return Ok(());
+                };
+                let err = |p: &Pose| s.calib.map(|r| RegistrationError::between(&r, p));
+                let mut panels = vec![Panel {
+                    title: format!(
+                        "{tag} frame {}: pooled estimate, {} of its {} correspondences inliers",
+                        s.id, reports[j].pooled_inliers, reports[j].correspondences
+                    ),
+                    pose: Some(pose),
+                    error: err(&pose),
+                }];
+                if let Some(r) = s.calib {
+                    panels.push(Panel {
+                        title: format!("recorded ({recorded_from})"),
+                        pose: Some(r),
+                        error: None,
+                    });
+                }
+                let fig = registration_figure(&s.image, &s.intrinsics, &s.points, &panels);
+                pictures.push((format!("overlay_{tag}.png"), fig));
+                Ok(())
+            },
+            |_, _| {},
+        )?;
+        for (name, fig) in pictures {
+            eepnet_host::report::picture::save(&fig, &a.out.join(&name))?;
+            written.push(name);
+        }
+    }
+    outln!("wrote {}: {}", a.out.display(), written.join(", "))?;
+    if quality.verdict == Verdict::Failed {
+        return Err(NoPose(format!(
+            "calibration failed: {}",
+            quality
+                .failure
+                .clone()
+                .unwrap_or_else(|| "no other frame supports the pooled estimate".into())
+        ))
+        .into());
+    }
+    Ok(())
+}

@@ -1,0 +1,274 @@
+//! What the commands that run the pipeline share: the feature source, loading a frame with its
+//! warnings, the "no pose" outcome (exit status 2), and the ceilings on sizes given on the
+//! command line (each refused with an error that says the bound).
+
+use std::path::Path;
+
+use anyhow::{bail, ensure, Result};
+use clap::ValueEnum;
+use eepnet_core::pipeline::Config;
+use eepnet_core::pose::sampler::Sampling;
+use eepnet_host::run::network::{default_model_path, Network};
+use eepnet_host::run::register::FeatureSource;
+use eepnet_host::run::register::WindowMode;
+use std::sync::Arc;
+
+/// Where descriptors come from.
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum Features {
+    /// Ground-truth position codes: checks the pipeline and the calibration, not a network.
+    Oracle,
+    /// The shipped CNN (ONNX, run by tract), or the one given with `--model`.
+    Model,
+}
+
+impl Features {
+    /// Lower-case name, as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Oracle => "oracle",
+            Self::Model => "model",
+        }
+    }
+}
+
+/// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
+/// frame on `cnn_threads` threads (0: one per core). Loading the network (and refusing a file
+/// that is not ONNX or has the wrong shapes) happens here, once.
+pub fn feature_source(
+    features: Features,
+    model: Option<&Path>,
+    cnn_threads: usize,
+) -> Result<FeatureSource> {
+    match features {
+        Features::Oracle => {
+            if let Some(m) = model {
+                bail!(
+                    "--model {} needs --features model (--features oracle uses no network)",
+                    m.display()
+                );
+            }
+            Ok(FeatureSource::Oracle)
+        }
+        Features::Model => {
+            let path = model.map_or_else(default_model_path, Path::to_path_buf);
+            // A FIFO or a device in place of the model would block or never end.
+            if let Some(why) = eepnet_host::io::files::describe_path(&path) {
+                bail!("model {why}");
+            }
+            let len = std::fs::metadata(&path).map_or(0, |m| m.len());
+            let cap = eepnet_host::io::files::MAX_MODEL_BYTES;
+            ensure!(
+                len <= cap,
+                "model {}: {len} bytes, more than the {cap} a model file may have",
+                path.display()
+            );
+            check_threads("--cnn-threads", cnn_threads)?;
+            let cfg = Config::KITTI;
+            let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
+                .with_threads(resolve_threads(cnn_threads));
+            anyhow::ensure!(
+                net.dim() == cfg.descriptor_dim,
+                "{}: {}-d descriptors, the pipeline is built for {}",
+                path.display(),
+                net.dim(),
+                cfg.descriptor_dim
+            );
+            Ok(FeatureSource::Model(Arc::new(net)))
+        }
+    }
+}
+
+/// `n`, or one per core when `n` is 0.
+pub fn resolve_threads(n: usize) -> usize {
+    if n > 0 {
+        n
+    } else {
+        cores()
+    }
+}
+
+/// This machine's cores.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Threads per core a thread flag may ask for: more only wait on each other.
+pub const THREADS_PER_CORE: usize = 4;
+
+/// Refuses more than [`THREADS_PER_CORE`] threads per core for `flag`.
+pub fn check_threads(flag: &str, n: usize) -> Result<()> {
+    let max = THREADS_PER_CORE * cores();
+    ensure!(
+        n <= max,
+        "{flag} {n}: at most {max} ({THREADS_PER_CORE} per core of this machine's {})",
+        cores()
+    );
+    Ok(())
+}
+
+/// Most seeded perturbations per frame (`--perturbations`).
+pub const MAX_PERTURBATIONS: usize = 100_000;
+
+/// Most cases (frames x perturbations) one `eval` or `dataset` run takes.
+pub const MAX_CASES: usize = 10_000_000;
+
+/// Refuses `--perturbations` outside 1 ..= [`MAX_PERTURBATIONS`], and `frames x perturbations`
+/// above [`MAX_CASES`]; returns the number of cases.
+pub fn check_cases(frames: usize, perturbations: usize) -> Result<usize> {
+    ensure!(
+        (1..=MAX_PERTURBATIONS).contains(&perturbations),
+        "--perturbations must be 1 to {MAX_PERTURBATIONS}, not {perturbations}"
+    );
+    frames
+        .checked_mul(perturbations)
+        .filter(|&n| n <= MAX_CASES)
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{frames} frames x {perturbations} perturbations: more than the {MAX_CASES} cases one run takes"
+            )
+        })
+}
+
+/// Checks before the work that `path` (given with `flag`) can be written as a PNG picture.
+pub fn check_picture_path(path: &Path, flag: &str) -> Result<()> {
+    ensure!(
+        image::ImageFormat::from_path(path).ok() == Some(image::ImageFormat::Png),
+        "{flag} {}: the picture is a PNG, name it *.png",
+        path.display()
+    );
+    eepnet_host::io::files::check_output_file(path, flag)
+}
+
+/// Registration ran and found no pose: a result, reported on stdout; `main` exits with status 2.
+#[derive(Debug)]
+pub struct NoPose(pub String);
+
+impl std::fmt::Display for NoPose {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "no pose: {}", self.0)
+    }
+}
+
+impl std::error::Error for NoPose {}
+
+/// Window-stage settings shared by `register`, `eval` and `demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WindowArgs {
+    /// Spend the LiDAR edge pixels inside the azimuth window the camera sees: `model` (the
+    /// network's view head; the whole map when unsure), `oracle` (the true window, a check) or
+    /// `off` (the whole map, as the paper).
+    #[arg(long, value_enum, default_value_t = WindowMode::Off)]
+    pub window: WindowMode,
+    /// Columns of the window (of the map's 1024).
+    #[arg(long, default_value_t = Config::KITTI.window.width)]
+    pub window_width: usize,
+    /// Most LiDAR edge pixels selected inside the window.
+    #[arg(long, default_value_t = Config::KITTI.window.max_edges)]
+    pub window_edges: usize,
+    /// Least view-head confidence (share of the view mass inside the window) to use it.
+    #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
+    pub window_min_confidence: f32,
+}
+
+impl WindowArgs {
+    /// Writes these settings into `config`; refuses values the window stage cannot use.
+    pub fn apply(&self, config: &mut Config) -> Result<()> {
+        let w = config.projection.width;
+        if self.window_width == 0 || self.window_width > w {
+            bail!(
+                "--window-width must be 1 to {w} columns, not {}",
+                self.window_width
+            );
+        }
+        let n = config.max_reflectance_edges();
+        if self.window_edges == 0 || self.window_edges > n {
+            bail!("--window-edges must be 1 to {n}, not {}", self.window_edges);
+        }
+        if !(0.0..=1.0).contains(&self.window_min_confidence) {
+            bail!(
+                "--window-min-confidence must be in [0, 1], not {}",
+                self.window_min_confidence
+            );
+        }
+        config.window.width = self.window_width;
+        config.window.max_edges = self.window_edges;
+        config.window.min_confidence = self.window_min_confidence;
+        Ok(())
+    }
+}
+
+/// Pose-stage settings shared by `register` and `eval`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PoseArgs {
+    /// RANSAC inlier threshold, full-resolution pixels.
+    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
+    pub threshold_px: f64,
+    /// RANSAC iteration cap (OpenCV's default is 100; fewer are drawn when the inlier share
+    /// found allows).
+    #[arg(long, default_value_t = Config::KITTI.ransac.max_iterations)]
+    pub max_iterations: u32,
+    /// Points per RANSAC sample, 4 (EPnP's least) to 8; OpenCV draws 5.
+    #[arg(long, default_value_t = Config::KITTI.ransac.sample_size)]
+    pub sample_size: usize,
+    /// How RANSAC draws its samples.
+    #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
+    pub sampling: SamplingArg,
+    /// PROSAC's T_N: the draws after which its samples are uniform over all correspondences
+    /// (default: the iteration cap).
+    #[arg(long)]
+    pub prosac_growth: Option<u32>,
+}
+
+/// `--sampling`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    /// PROSAC: the best-scored matches first, widening to all (Chum and Matas 2005).
+    Prosac,
+    /// Uniform over all correspondences, as OpenCV's solvePnPRansac.
+    Uniform,
+}
+
+impl SamplingArg {
+    /// The core's rule, PROSAC with `T_N = growth` draws.
+    pub fn sampling(self, growth: u32) -> Sampling {
+        match self {
+            Self::Prosac => Sampling::Prosac {
+                growth_samples: growth,
+            },
+            Self::Uniform => Sampling::Uniform,
+        }
+    }
+}
+
+impl PoseArgs {
+    /// Writes these settings into `config`; refuses values the pose stage cannot use.
+    pub fn apply(&self, config: &mut Config) -> Result<()> {
+        if !(self.threshold_px.is_finite() && self.threshold_px > 0.0) {
+            bail!(
+                "--threshold-px must be a positive number of pixels, not {}",
+                self.threshold_px
+            );
+        }
+        if self.max_iterations == 0 {
+            bail!("--max-iterations must be at least 1");
+        }
+        if self.prosac_growth == Some(0) {
+            bail!("--prosac-growth must be at least 1");
+        }
+        if !(4..=eepnet_core::pose::ransac::MAX_SAMPLE).contains(&self.sample_size) {
+            bail!(
+                "--sample-size must be 4 to {}, not {}",
+                eepnet_core::pose::ransac::MAX_SAMPLE,
+                self.sample_size
+            );
+        }
+        config.ransac.threshold_px = self.threshold_px;
+        config.ransac.max_iterations = self.max_iterations;
+        config.ransac.sample_size = self.sample_size;
+        let growth = self.prosac_growth.unwrap_or(self.max_iterations);
+        config.ransac.sampling = self.sampling.sampling(growth);
+        config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
+        Ok(())
+    }
+}

@@ -1,0 +1,253 @@
+//! `eepnet eval`: the paper's evaluation over every frame of a dataset (see
+//! [`eepnet_host::report::eval`] for the seeds and the rules), printed like the paper's Table 1, with
+//! an optional JSON file of the figures and every case.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use eepnet_core::pipeline::Config;
+use eepnet_core::pose::sampler::Sampling;
+use eepnet_host::io::dataset::Dataset;
+use eepnet_host::report::eval::{evaluate, EvalOptions, Latency, Summary};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+
+use eepnet_host::outln;
+
+use crate::common::{check_cases, check_threads, feature_source, Features, PoseArgs, WindowArgs};
+
+/// Arguments of `eepnet eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A dataset directory (KITTI object, odometry or raw layout, or PCD; detected).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Seeded perturbations per frame (K).
+    #[arg(long, default_value_t = 10)]
+    pub perturbations: usize,
+    /// Base seed S: case k of frame f uses perturbation seed S + K f + k.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Descriptor source.
+    #[arg(long, value_enum, default_value_t = Features::Oracle)]
+    pub features: Features,
+    /// ONNX model for `--features model` (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Colour camera: 2 (left, P2) or 3 (right, P3).
+    #[arg(long, default_value_t = 2)]
+    pub camera: usize,
+    #[command(flatten)]
+    pub window: WindowArgs,
+    /// Only the first N frames (in id order; at least 1).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Worker threads (default: one per core; at most 4 per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    #[command(flatten)]
+    pub pose: PoseArgs,
+    /// Write the figures and every case to this JSON file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn lat(name: &str, l: &Latency) -> String {
+    format!("{name:<16} {:>9.2} {:>9.2}", l.median, l.p99)
+}
+
+/// The table, in the paper's Table 1 columns plus bad rate and failures.
+pub fn table(s: &Summary, label: &str) -> String {
+    let mut t = String::new();
+    t += &format!(
+        "| {:<22} | {:<15} | {:<15} | {:>7} | {:>8} | {:>8} | {:>14} |\n",
+        "method", "RTE (m)", "RRE (deg)", "Acc (%)", "bad (%)", "fail (%)", "time (ms, med)"
+    );
+    t += &format!(
+        "|{}|{}|{}|{}|{}|{}|{}|\n",
+        "-".repeat(24),
+        "-".repeat(17),
+        "-".repeat(17),
+        "-".repeat(9),
+        "-".repeat(10),
+        "-".repeat(10),
+        "-".repeat(16)
+    );
+    t += &format!(
+        "| {:<22} | {:<15} | {:<15} | {:>7.2} | {:>8.2} | {:>8.2} | {:>14.1} |\n",
+        label,
+        format!("{:.3} +- {:.3}", s.rte.mean, s.rte.std),
+        format!("{:.3} +- {:.3}", s.rre.mean, s.rre.std),
+        100.0 * s.acc,
+        100.0 * s.bad_rate,
+        100.0 * s.failed_rate,
+        s.latency_ms.total.median
+    );
+    t
+}
+
+/// `eepnet eval`.
+pub fn eval(a: &EvalArgs) -> Result<()> {
+    check_cases(1, a.perturbations)?;
+    anyhow::ensure!(a.frames != Some(0), "--frames must be at least 1");
+    if let Some(n) = a.threads {
+        anyhow::ensure!(
+            n >= 1,
+            "--threads must be at least 1 (omit it for one per core)"
+        );
+        check_threads("--threads", n)?;
+    }
+    if let Some(path) = &a.json {
+        eepnet_host::io::files::check_output_file(path, "--json")?;
+    }
+    // Frames run in parallel, one CNN thread each.
+    let features = feature_source(a.features, a.model.as_deref(), 1)?;
+    let data = Dataset::open(&a.data, a.camera)?;
+    let mut ids = data.frame_ids()?;
+    anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());
+    if let Some(n) = a.frames {
+        ids.truncate(n);
+    }
+    let mut config = Config::KITTI;
+    a.pose.apply(&mut config)?;
+    a.window.apply(&mut config)?;
+    let opts = EvalOptions {
+        perturbations: a.perturbations,
+        seed: a.seed,
+        features,
+        window: a.window.window,
+    };
+    let total = check_cases(ids.len(), a.perturbations)? as u64;
+    outln!(
+        "eval: {} frames of {} ({:?}, camera {}), {} perturbations each, seed {}, {} features",
+        ids.len(),
+        a.data.display(),
+        data.layout,
+        a.camera,
+        a.perturbations,
+        a.seed,
+        a.features.name()
+    )?;
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} cases, {elapsed} elapsed, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let pool = {
+        let mut b = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = a.threads {
+            b = b.num_threads(n);
+        }
+        b.build().context("starting the worker threads")?
+    };
+    let t0 = std::time::Instant::now();
+    let cases = pool.install(|| evaluate(&data, &ids, &config, &opts, &|| bar.inc(1)));
+    bar.finish_and_clear();
+    let cases = cases?;
+    let wall = t0.elapsed().as_secs_f64();
+    let s = Summary::of(&cases, ids.len(), a.perturbations, a.seed);
+    let label = format!("EEPNet-rs ({})", a.features.name());
+    eepnet_host::out!("{}", table(&s, &label))?;
+    let registered = cases.iter().filter(|c| c.ok).count();
+    outln!(
+        "Acc {:.2} % of {} cases, 95 % interval {:.1} .. {:.1} % (Wilson)",
+        100.0 * s.acc,
+        s.cases,
+        100.0 * s.acc_ci95.0,
+        100.0 * s.acc_ci95.1
+    )?;
+    if registered == 0 {
+        outln!("{} cases: none registered (no pose in any)", s.cases)?;
+    } else {
+        outln!(
+            "{} cases: {registered} registered, {} with no pose; registered only: RTE {:.3} +- {:.3} m, RRE {:.3} +- {:.3} deg",
+            s.cases,
+            s.cases - registered,
+            s.rte_registered.mean,
+            s.rte_registered.std,
+            s.rre_registered.mean,
+            s.rre_registered.std
+        )?;
+    }
+    outln!(
+        "correspondences per case {:.1}, of them true (within {} px of the ground truth) {:.1}: {:.1} %",
+        s.correspondences_mean,
+        a.pose.threshold_px,
+        s.true_correspondences_mean,
+        100.0 * s.true_share
+    )?;
+    outln!(
+        "LiDAR edge pixels matched that the camera sees: {:.1} %",
+        100.0 * s.edges_in_view_share
+    )?;
+    if let Some(w) = &s.window {
+        outln!(
+            "window ({:?}) in {} cases: used in {:.1} %; median {:.0} columns from the true window, within 32 columns in {:.1} % ({:.1} % of the used)",
+            a.window.window,
+            w.cases,
+            100.0 * w.used,
+            w.error_columns_median,
+            100.0 * w.within_32,
+            100.0 * w.used_within_32
+        )?;
+    }
+    outln!("latency per stage (ms)   median       p99")?;
+    let l = &s.latency_ms;
+    for (n, x) in [
+        ("front end", &l.front_end),
+        ("features", &l.features),
+        ("window", &l.window),
+        ("matching", &l.matching),
+        ("correspondences", &l.correspondences),
+        ("pose", &l.pose),
+        ("total", &l.total),
+    ] {
+        outln!("  {}", lat(n, x))?;
+    }
+    outln!(
+        "wall {:.1} s on {} threads",
+        wall,
+        pool.current_num_threads()
+    )?;
+    if let Some(path) = &a.json {
+        let j = json!({
+            "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
+            "rte_mean": s.rte.mean, "rte_std": s.rte.std,
+            "rre_mean": s.rre.mean, "rre_std": s.rre.std,
+            "geodesic_mean": s.geodesic.mean, "geodesic_std": s.geodesic.std,
+            "rte_registered": s.rte_registered, "rre_registered": s.rre_registered,
+            "correspondences_mean": s.correspondences_mean,
+            "true_correspondences_mean": s.true_correspondences_mean,
+            "true_share": s.true_share,
+            "edges_in_view_share": s.edges_in_view_share,
+            "window": {"mode": a.window.window, "width": config.window.width,
+                       "max_edges": config.window.max_edges,
+                       "min_confidence": config.window.min_confidence, "summary": s.window},
+            "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
+            "seed": s.seed, "camera": a.camera, "features": a.features.name(),
+            "ransac": {
+                "threshold_px": config.ransac.threshold_px,
+                "max_iterations": config.ransac.max_iterations,
+                "sample_size": config.ransac.sample_size,
+                "sampling": match config.ransac.sampling {
+                    Sampling::Uniform => json!({"kind": "uniform"}),
+                    Sampling::Prosac { growth_samples } =>
+                        json!({"kind": "prosac", "growth_samples": growth_samples}),
+                },
+                "min_inliers": config.ransac.min_inliers,
+            },
+            "data": a.data.display().to_string(),
+            "latency_ms": s.latency_ms, "wall_s": wall,
+            "per_case": cases,
+        });
+        let text = serde_json::to_string_pretty(&j)?;
+        eepnet_host::io::files::write_atomic(path, text.as_bytes())?;
+        outln!("json: {}", path.display())?;
+        outln!(
+            "cdf: {}",
+            eepnet_host::report::cdf_plot::write_beside(path, &cases)?.display()
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,218 @@
+//! `eepnet match-bench`: run the core matching layer on one input set and time it inside the
+//! process (used by `bench/matching_vs_numpy.py`).
+//!
+//! Inputs come from `--input FILE` or are generated from `--seed`. The file format, little
+//! endian: `u32 n_r, u32 n_c, u32 dim`, then `f32` weights (`weights_len(dim)` of them, in the
+//! layout documented at `eepnet_core::matching::weights_len`), then `d_r` (`n_r x dim`,
+//! row-major), then `d_c` (`n_c x dim`). Prints one JSON object on stdout.
+
+use eepnet_host::outln;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use eepnet_core::matching::{
+    scratch_f32_len, scratch_u32_len, weights_len, Match, MatchingLayer, TILE_COLS, TILE_ROWS,
+};
+use serde_json::json;
+
+/// Arguments of `eepnet match-bench`.
+#[derive(Args, Debug)]
+pub struct MatchBenchArgs {
+    /// Input file (format in the module doc); without it, inputs are generated from `--seed`.
+    #[arg(long)]
+    pub input: Option<PathBuf>,
+    /// Write the generated inputs to this file (same format) and still run.
+    #[arg(long)]
+    pub write_input: Option<PathBuf>,
+    /// Seed for generated inputs.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Reflectance descriptors to generate.
+    #[arg(long, default_value_t = 3000)]
+    pub n_r: usize,
+    /// Camera descriptors to generate.
+    #[arg(long, default_value_t = 3000)]
+    pub n_c: usize,
+    /// Descriptor width C.
+    #[arg(long, default_value_t = 64)]
+    pub dim: usize,
+    /// Gain of the generated weights (uniform with standard deviation gain / sqrt(C)).
+    #[arg(long, default_value_t = 3.0)]
+    pub gain: f32,
+    /// Share of generated camera descriptors that are noisy copies of reflectance ones.
+    #[arg(long, default_value_t = 0.5)]
+    pub matched_share: f64,
+    /// Match threshold on exp(log P) (0 = the authors', 0.1 = LightGlue's).
+    #[arg(long, default_value_t = 0.0)]
+    pub threshold: f32,
+    /// Timed repetitions (after one warm-up run); the minimum and median are reported.
+    #[arg(long, default_value_t = 10)]
+    pub repeats: usize,
+    /// Include every match `[r, c, score]` in the JSON.
+    #[arg(long)]
+    pub emit_matches: bool,
+}
+
+struct Inputs {
+    n_r: usize,
+    n_c: usize,
+    dim: usize,
+    weights: Vec<f32>,
+    d_r: Vec<f32>,
+    d_c: Vec<f32>,
+}
+
+type Rng = eepnet_core::rng::SplitMix64;
+
+fn normalise(d: &mut [f32], c: usize) {
+    for row in d.chunks_exact_mut(c) {
+        let n = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+        row.iter_mut().for_each(|v| *v /= n);
+    }
+}
+
+fn generate(a: &MatchBenchArgs) -> Result<Inputs> {
+    let (n_r, n_c, c) = (a.n_r, a.n_c, a.dim);
+    if c == 0 {
+        bail!("--dim must be positive");
+    }
+    let mut rng = Rng::new(a.seed);
+    let amp = a.gain * (3.0 / c as f32).sqrt();
+    let weights = (0..weights_len(c))
+        .map(|_| amp * rng.symmetric_f32())
+        .collect();
+    let mut d_r: Vec<f32> = (0..n_r * c).map(|_| rng.symmetric_f32()).collect();
+    normalise(&mut d_r, c);
+    let mut d_c: Vec<f32> = (0..n_c * c).map(|_| rng.symmetric_f32()).collect();
+    let copies = ((n_c as f64 * a.matched_share.clamp(0.0, 1.0)) as usize).min(n_r);
+    for j in 0..copies {
+        let i = (j.wrapping_mul(7919) + 13) % n_r.max(1);
+        for k in 0..c {
+            d_c[j * c + k] = d_r[i * c + k] + 0.1 * rng.symmetric_f32();
+        }
+    }
+    normalise(&mut d_c, c);
+    Ok(Inputs {
+        n_r,
+        n_c,
+        dim: c,
+        weights,
+        d_r,
+        d_c,
+    })
+}
+
+fn read_input(path: &std::path::Path) -> Result<Inputs> {
+    // Regular files only, at most 1 GiB (3000 x 3000 x 64 inputs are about 1.6 MB).
+    let bytes = eepnet_host::io::files::read_capped(path, 1 << 30, "match-bench input")?;
+    let word = |i: usize| -> Result<u32> {
+        let b = bytes
+            .get(4 * i..4 * i + 4)
+            .context("input file truncated in its header")?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    let (n_r, n_c, dim) = (word(0)? as usize, word(1)? as usize, word(2)? as usize);
+    let nw = weights_len(dim);
+    let total = 3 + nw + (n_r + n_c) * dim;
+    if bytes.len() != 4 * total {
+        bail!(
+            "{}: {} bytes, expected {} for n_r={n_r} n_c={n_c} dim={dim}",
+            path.display(),
+            bytes.len(),
+            4 * total
+        );
+    }
+    let floats: Vec<f32> = bytes[12..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    let (weights, rest) = floats.split_at(nw);
+    let (d_r, d_c) = rest.split_at(n_r * dim);
+    Ok(Inputs {
+        n_r,
+        n_c,
+        dim,
+        weights: weights.to_vec(),
+        d_r: d_r.to_vec(),
+        d_c: d_c.to_vec(),
+    })
+}
+
+fn write_input(path: &PathBuf, x: &Inputs) -> Result<()> {
+    let mut bytes = Vec::with_capacity(4 * (3 + x.weights.len() + x.d_r.len() + x.d_c.len()));
+    for v in [x.n_r, x.n_c, x.dim] {
+        bytes.extend_from_slice(&u32::try_from(v)?.to_le_bytes());
+    }
+    for v in x.weights.iter().chain(&x.d_r).chain(&x.d_c) {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Runs `eepnet match-bench`.
+pub fn match_bench(a: &MatchBenchArgs) -> Result<()> {
+    let x = match &a.input {
+        Some(p) => read_input(p)?,
+        None => generate(a)?,
+    };
+    if let Some(p) = &a.write_input {
+        write_input(p, &x)?;
+    }
+    let layer = MatchingLayer::new(x.dim, &x.weights)?.with_threshold(a.threshold)?;
+    let mut scratch = vec![0.0f32; scratch_f32_len(x.n_r, x.n_c, x.dim)];
+    let mut index = vec![0u32; scratch_u32_len(x.n_r, x.n_c)];
+    let mut out = vec![Match::default(); x.n_r.min(x.n_c)];
+    let mut n = layer.match_into(&x.d_r, &x.d_c, &mut scratch, &mut index, &mut out)?;
+    let mut ms = Vec::with_capacity(a.repeats);
+    for _ in 0..a.repeats.max(1) {
+        let t = Instant::now();
+        n = layer.match_into(&x.d_r, &x.d_c, &mut scratch, &mut index, &mut out)?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let mut sorted = ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let min = sorted[0];
+    let median = sorted[sorted.len() / 2];
+    let flop = 4.0 * x.n_r as f64 * x.n_c as f64 * x.dim as f64;
+    let mut j = json!({
+        "n_r": x.n_r,
+        "n_c": x.n_c,
+        "dim": x.dim,
+        "threshold": a.threshold,
+        "matches": n,
+        "repeats": ms.len(),
+        "ms_min": min,
+        "ms_median": median,
+        "ms_all": ms,
+        "gflops_at_min": flop / (min * 1e6),
+        "tile": [TILE_ROWS, TILE_COLS],
+        "scratch_bytes": 4 * (scratch.len() + index.len()),
+        "target_features": target_features(),
+    });
+    if a.emit_matches {
+        j["pairs"] = out[..n]
+            .iter()
+            .map(|m| json!([m.r, m.c, m.score]))
+            .collect::<Vec<_>>()
+            .into();
+    }
+    outln!("{j}")?;
+    Ok(())
+}
+
+/// The vector extensions this binary was compiled for (not what the CPU offers).
+fn target_features() -> Vec<&'static str> {
+    let mut f = vec!["sse2"];
+    if cfg!(target_feature = "avx2") {
+        f.push("avx2");
+    }
+    if cfg!(target_feature = "fma") {
+        f.push("fma");
+    }
+    if cfg!(target_feature = "avx512f") {
+        f.push("avx512f");
+    }
+    f
+}

@@ -1,0 +1,140 @@
+//! `eepnet register`: one frame through the whole pipeline.
+//!
+//! Exit status: 0 with a pose, 2 when the pipeline ran and found none (the reason is printed, and
+//! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the file).
+
+use eepnet_host::{errln, outln};
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args;
+use eepnet_core::pipeline::Config;
+use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::report::figure::{outcome_panels, registration_figure};
+use eepnet_host::report::{picture, text};
+use eepnet_host::run::register::{posed_points, run_sample, FrameOutcome, RunOptions};
+use eepnet_host::run::workspace::HostWorkspace;
+use serde_json::json;
+
+use crate::common::{feature_source, Features, NoPose, PoseArgs, WindowArgs};
+
+/// Arguments of `eepnet register`.
+#[derive(Args, Debug)]
+pub struct RegisterArgs {
+    /// A dataset directory: KITTI object, odometry or raw layout, or PCD files with a camera
+    /// intrinsics JSON (detected).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Frame id, e.g. 000000 (`eepnet eval` lists the ids it runs).
+    #[arg(long)]
+    pub frame: String,
+    /// Seed of the paper's perturbation (yaw in [0, 2pi), x, y in [-10, 10] m); without it the
+    /// frame is registered as recorded.
+    #[arg(long)]
+    pub perturb_seed: Option<u64>,
+    /// Descriptor source.
+    #[arg(long, value_enum, default_value_t = Features::Oracle)]
+    pub features: Features,
+    /// ONNX model for `--features model` (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Threads the CNN runs the frame on (0: one per core). One is as fast for the shipped
+    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    #[arg(long, default_value_t = 1)]
+    pub cnn_threads: usize,
+    /// Colour camera: 2 (left, P2 / image_2) or 3 (right, P3 / image_3); PCD data has one camera.
+    #[arg(long, default_value_t = 2)]
+    pub camera: usize,
+    /// Replace this share of the correspondences by random pixels before RANSAC (robustness check).
+    #[arg(long)]
+    pub corrupt_matches: Option<f64>,
+    #[command(flatten)]
+    pub pose: PoseArgs,
+    #[command(flatten)]
+    pub window: WindowArgs,
+    /// Write the registration figure (input, estimate, ground truth on the image) to this PNG.
+    #[arg(long)]
+    pub picture: Option<PathBuf>,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
+    outln!(
+        "frame {} of {}, camera {}",
+        a.frame,
+        a.data.display(),
+        a.camera
+    )?;
+    outln!(
+        "{} points{}, image {} x {}",
+        s.points.len(),
+        if s.rings.is_some() {
+            " with a ring field"
+        } else {
+            ""
+        },
+        s.image.width,
+        s.image.height
+    )?;
+    text::print_outcome(o, a.perturb_seed)
+}
+
+/// `eepnet register`.
+pub fn register(a: &RegisterArgs) -> Result<()> {
+    if let Some(c) = a.corrupt_matches {
+        if !(0.0..=1.0).contains(&c) {
+            bail!("--corrupt-matches must be in [0, 1], got {c}");
+        }
+    }
+    if let Some(path) = &a.picture {
+        crate::common::check_picture_path(path, "--picture")?;
+    }
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
+    let data = Dataset::open(&a.data, a.camera)?;
+    let sample = data.load(&a.frame)?;
+    for w in &sample.warnings {
+        errln!("warning: {w}");
+    }
+    let mut config = Config::KITTI;
+    a.pose.apply(&mut config)?;
+    a.window.apply(&mut config)?;
+    let mut ws = HostWorkspace::new(&config);
+    let opts = RunOptions {
+        camera: a.camera,
+        perturb_seed: a.perturb_seed,
+        corrupt: a
+            .corrupt_matches
+            .map(|c| (c, a.perturb_seed.unwrap_or(0) ^ 0xC0)),
+        features,
+        window: a.window.window,
+    };
+    let o = run_sample(&sample, &config, &mut ws, &opts)?;
+    print_human(a, &sample, &o)?;
+    if let Some(path) = &a.picture {
+        let posed = posed_points(&sample.points, o.perturbation.as_ref());
+        let fig = registration_figure(
+            &sample.image,
+            &sample.intrinsics,
+            &posed,
+            &outcome_panels(&o),
+        );
+        picture::save(&fig, path)?;
+        outln!("picture: {}", path.display())?;
+    }
+    if a.json {
+        let mut j = text::outcome_json(&o);
+        j.insert("frame".into(), json!(a.frame));
+        j.insert("camera".into(), json!(a.camera));
+        j.insert("perturb_seed".into(), json!(a.perturb_seed));
+        j.insert("features".into(), json!(a.features.name()));
+        j.insert("points".into(), json!(sample.points.len()));
+        j.insert("ring_field".into(), json!(sample.rings.is_some()));
+        outln!("{}", serde_json::Value::Object(j))?;
+    }
+    if let Err(e) = &o.result {
+        return Err(NoPose(e.to_string()).into());
+    }
+    Ok(())
+}

@@ -1,0 +1,281 @@
+//! `eepnet synth`: writes synthetic frames in the KITTI object layout, or (with `--stats`)
+//! prints their statistics beside those of real frames, or (with `--pictures`) draws them beside
+//! a real frame.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use eepnet_core::frontend::IndexMap;
+use eepnet_host::io::kitti::{self, KittiFrame};
+use eepnet_host::report::picture::{grey, heat, heat_map, save, stack};
+use eepnet_host::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
+use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats};
+use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
+use eepnet_host::{errln, outln};
+use image::{Rgb, RgbImage};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `eepnet synth`.
+#[derive(Args, Debug)]
+#[command(after_help = "Examples:\n  \
+    eepnet synth --out /tmp/synth --frames 100 --seed 7\n  \
+    eepnet synth --stats --real ../shared/data/kitti --frames 20 --seed 7\n  \
+    eepnet synth --pictures docs/synth --frames 3 --seed 7 --real ../shared/data/kitti\n\
+The same --seed (and --start, --frames, jitter) always gives byte-identical files.")]
+pub struct SynthArgs {
+    /// Output directory (KITTI object layout: velodyne/, image_2/, calib/; created).
+    #[arg(long, required_unless_present_any = ["stats", "pictures", "time_only"])]
+    pub out: Option<PathBuf>,
+    /// Number of frames (at least 1; --start + --frames at most 1000000, six-digit ids).
+    #[arg(long, default_value_t = 10)]
+    pub frames: u32,
+    /// Seed of the frame stream.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Index of the first frame (frame ids are zero-padded indices).
+    #[arg(long, default_value_t = 0)]
+    pub start: u32,
+    /// Per-frame jitter of Tr_velo_to_cam: rotation standard deviation per axis, degrees.
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter_deg: f64,
+    /// Per-frame jitter of Tr_velo_to_cam: translation standard deviation per axis, metres.
+    #[arg(long, default_value_t = 0.0)]
+    pub jitter_m: f64,
+    /// Print a statistics table of the synthetic frames beside the real frames of --real
+    /// (renders in memory; writes nothing unless --out is given).
+    #[arg(long)]
+    pub stats: bool,
+    /// Real frames (KITTI object layout) for --stats and --pictures.
+    #[arg(long, default_value = "../shared/data/kitti")]
+    pub real: PathBuf,
+    /// Draw camera image, projected sweep, reflectance map and depth map of each synthetic frame
+    /// and of the first real frame (or --real-frame) into this directory.
+    #[arg(long)]
+    pub pictures: Option<PathBuf>,
+    /// The real frame drawn by --pictures (default: the first).
+    #[arg(long)]
+    pub real_frame: Option<String>,
+    /// Render the frames and report the time per frame, writing nothing.
+    #[arg(long)]
+    pub time_only: bool,
+}
+
+/// One past the last frame index (ids are six digits).
+const MAX_FRAME_END: u64 = 1_000_000;
+
+/// Written last, when every frame of the set is on disk: the set's parameters.
+const COMPLETE_MARK: &str = "synth.json";
+
+fn options(a: &SynthArgs) -> Result<SynthOptions> {
+    if !(a.jitter_deg.is_finite()
+        && a.jitter_deg >= 0.0
+        && a.jitter_m.is_finite()
+        && a.jitter_m >= 0.0)
+    {
+        bail!("--jitter-deg and --jitter-m must be finite and not negative");
+    }
+    Ok(SynthOptions {
+        jitter_deg: a.jitter_deg,
+        jitter_m: a.jitter_m,
+        ..SynthOptions::default()
+    })
+}
+
+fn bar(n: u32, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(u64::from(n));
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Runs `eepnet synth`.
+pub fn synth(a: &SynthArgs) -> Result<()> {
+    let opts = options(a)?;
+    // Every bound before the first frame is written.
+    if a.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if u64::from(a.start) + u64::from(a.frames) > MAX_FRAME_END {
+        bail!(
+            "--start {} + --frames {}: frame ids end at {} (six digits)",
+            a.start,
+            a.frames,
+            MAX_FRAME_END - 1
+        );
+    }
+    if let Some(id) = &a.real_frame {
+        eepnet_host::io::files::check_frame_id(id, 1)?;
+    }
+    if let Some(dir) = &a.out {
+        eepnet_host::io::files::check_output_dir(dir, "--out")?;
+        // The set is marked complete only at the end (synth.json); an older mark goes first.
+        let mark = dir.join(COMPLETE_MARK);
+        if !eepnet_host::io::files::is_absent(&mark) {
+            std::fs::remove_file(&mark).with_context(|| format!("removing {}", mark.display()))?;
+        }
+    }
+    if let Some(dir) = &a.pictures {
+        eepnet_host::io::files::check_output_dir(dir, "--pictures")?;
+    }
+    let pb = bar(a.frames, "synth");
+    let t0 = Instant::now();
+    let mut render_s = 0.0;
+    let mut stats = Vec::new();
+    let mut bufs = FrontendBuffers::default();
+    for i in 0..a.frames {
+        let index = a
+            .start
+            .checked_add(i)
+            .context("--start + --frames overflows")?;
+        let t = Instant::now();
+        let frame = render_frame(a.seed, index, &opts)?;
+        render_s += t.elapsed().as_secs_f64();
+        let id = format!("{index:06}");
+        if let Some(dir) = &a.out {
+            write_frame(dir, &id, &frame)?;
+        }
+        let kf = frame.to_kitti(&id);
+        if a.stats {
+            stats.push(frame_stats(&kf, &mut bufs)?);
+        }
+        if let Some(dir) = &a.pictures {
+            pictures(
+                &kf,
+                &dir.join(format!("synth_s{}_{id}.png", a.seed)),
+                &mut bufs,
+            )?;
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let n = f64::from(a.frames.max(1));
+    errln!(
+        "{} frames in {:.2} s: {:.3} s per frame rendering ({:.2} frames/s), {:.3} s per frame in all",
+        a.frames,
+        t0.elapsed().as_secs_f64(),
+        render_s / n,
+        n / render_s.max(1e-9),
+        t0.elapsed().as_secs_f64() / n
+    );
+    if let Some(dir) = &a.out {
+        let mark = serde_json::json!({
+            "format": "eepnet-synth-1",
+            "complete": true,
+            "seed": a.seed,
+            "start": a.start,
+            "frames": a.frames,
+            "jitter_deg": a.jitter_deg,
+            "jitter_m": a.jitter_m,
+        });
+        eepnet_host::io::files::write_atomic(
+            &dir.join(COMPLETE_MARK),
+            format!("{mark:#}\n").as_bytes(),
+        )?;
+        outln!("wrote {} frames to {}", a.frames, dir.display())?;
+    }
+    if let Some(dir) = &a.pictures {
+        let ids = kitti::frame_ids(&a.real)?;
+        if let Some(id) = a.real_frame.as_ref().or(ids.first()) {
+            let real = kitti::load_frame(&a.real, id)?;
+            pictures(&real, &dir.join(format!("real_{id}.png")), &mut bufs)?;
+        }
+    }
+    if a.stats {
+        print_stats(&a.real, &stats, &mut bufs)?;
+    }
+    Ok(())
+}
+
+fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -> Result<()> {
+    let ids = kitti::frame_ids(real_dir)?;
+    if ids.is_empty() {
+        bail!("{} holds no frames (velodyne/*.bin)", real_dir.display());
+    }
+    let mut real = Vec::new();
+    for id in &ids {
+        let f = kitti::load_frame(real_dir, id)?;
+        real.push(frame_stats(&f, b)?);
+    }
+    let (r, s) = (summarise(&real), summarise(synth));
+    outln!(
+        "| statistic | real ({} frames) | synthetic ({} frames) |",
+        real.len(),
+        synth.len()
+    )?;
+    outln!("|---|---|---|")?;
+    for (x, y) in r.iter().zip(&s) {
+        let f = |m: f64, sd: f64| {
+            if m.abs() >= 100.0 {
+                format!("{m:.0} +- {sd:.0}")
+            } else {
+                format!("{m:.3} +- {sd:.3}")
+            }
+        };
+        outln!("| {} | {} | {} |", x.0, f(x.1, x.2), f(y.1, y.2))?;
+    }
+    Ok(())
+}
+
+/// Two pictures beside `path`: `*_camera.png` (the camera image over the sweep projected on it
+/// with the frame's extrinsic, coloured by range), `*_maps.png` (the 64 x 1024 reflectance map
+/// over the depth map, rows drawn twice; navy = no point).
+fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<()> {
+    let opts = FrontendOptions::default();
+    let mut pts = frame.points.clone();
+    run_frontend(&mut pts, &frame.image, &opts, None, b)?;
+    let (w, h) = (frame.image.width as u32, frame.image.height as u32);
+    let cam = RgbImage::from_raw(w, h, frame.image.data.clone()).context("image size")?;
+    let half = |im: &RgbImage| {
+        image::imageops::resize(
+            im,
+            w * 2 / 5,
+            h * 2 / 5,
+            image::imageops::FilterType::Triangle,
+        )
+    };
+    // The sweep over the image, coloured by range (near = bright).
+    let mut overlay = image::imageops::colorops::grayscale(&cam);
+    let mut over = RgbImage::from_fn(w, h, |x, y| {
+        let g = overlay.get_pixel_mut(x, y).0[0] / 2;
+        Rgb([g, g, g])
+    });
+    let k = frame.calib.intrinsics(2)?;
+    let pose = frame.calib.velo_to_cam(2)?;
+    for p in &frame.points {
+        let c = pose.transform(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        if let Some(uv) = k.project(&c) {
+            let (u, v) = (uv[0].floor(), uv[1].floor());
+            if u >= 0.0 && v >= 0.0 && u < w as f64 - 1.0 && v < h as f64 - 1.0 {
+                let col = heat(1.0 - (c.z as f32 / 60.0).min(1.0).sqrt());
+                for (du, dv) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    over.put_pixel(u as u32 + du, v as u32 + dv, Rgb(col));
+                }
+            }
+        }
+    }
+    let (mh, mw) = (opts.projection.height, opts.projection.width);
+    let hole = |i: usize| b.index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
+    let refl = grey(&b.map_raw, mh, mw, (1, 2), 1.0, hole);
+    let depth: Vec<f32> = b
+        .index
+        .iter()
+        .map(|&i| match frame.points.get(i as usize) {
+            Some(p) if i != IndexMap::EMPTY => {
+                let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                255.0 * (1.0 - (r / 80.0).min(1.0).sqrt())
+            }
+            _ => 0.0,
+        })
+        .collect();
+    let depth_img = heat_map(&depth, mh, mw, (1, 2), 1.0, hole);
+    let stem = path.with_extension("");
+    let name = |part: &str| PathBuf::from(format!("{}_{part}.png", stem.display()));
+    save(&stack(&[&half(&cam), &half(&over)]), &name("camera"))?;
+    save(&stack(&[&refl, &depth_img]), &name("maps"))
+}

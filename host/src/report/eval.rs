@@ -1,0 +1,450 @@
+//! The paper's evaluation (section 4, Table 1): every frame of a dataset under `K` seeded
+//! perturbations, with the figures of ARCHITECTURE.md "Conventions".
+//!
+//! - Case `k` of frame `f` (0-based, in [`crate::io::dataset::Dataset::frame_ids`] order) uses the
+//!   perturbation seed `S + K f + k`, so `eepnet register --frame ID --perturb-seed SEED`
+//!   repeats any one case exactly.
+//! - Acc = share of cases with RRE < 5 deg and RTE < 2 m; bad rate = share with RRE > 10 deg or
+//!   RTE > 5 m; a case with no pose counts as inaccurate and bad, and its share is reported too.
+//! - RTE and RRE mean +- std (population std) over *all* cases: a case with no pose is scored
+//!   with the error of the extrinsic the user had before registering (the recorded calibration,
+//!   which the perturbation has moved away from the truth: a fair stand-in for "no answer"), so
+//!   a failure can only raise the means. The means over the registered cases alone are reported
+//!   beside them.
+//! - Latency: median and 99th percentile (nearest rank) of each stage over all cases.
+
+use anyhow::{Context, Result};
+use eepnet_core::pipeline::Config;
+use eepnet_core::protocol::metrics::RegistrationError;
+use rayon::prelude::*;
+
+use crate::io::dataset::Dataset;
+use crate::run::register::{
+    run_sample, FeatureSource, RunOptions, StageTimings, WindowMode, WindowReport,
+};
+use crate::run::workspace::HostWorkspace;
+
+/// One frame under one perturbation.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CaseResult {
+    /// Frame id.
+    pub frame: String,
+    /// Perturbation seed.
+    pub seed: u64,
+    /// Whether a pose came out.
+    pub ok: bool,
+    /// Why not, when no pose came out.
+    pub failure: Option<String>,
+    /// Errors of the estimate; of the input extrinsic when no pose came out (module doc).
+    pub rre_deg: f64,
+    /// See `rre_deg`, metres.
+    pub rte_m: f64,
+    /// Geodesic rotation error, degrees (same rule).
+    pub geodesic_deg: f64,
+    /// RANSAC inliers (0 without a pose).
+    pub inliers: usize,
+    /// Matches of the matching layer.
+    pub matches: usize,
+    /// Correspondences handed to RANSAC.
+    pub correspondences: usize,
+    /// Of those, the ones within the RANSAC threshold of the ground truth (a diagnostic of the
+    /// features: the inliers a perfect RANSAC would find).
+    pub true_correspondences: usize,
+    /// The window stage, when it ran.
+    pub window: Option<WindowReport>,
+    /// LiDAR edge pixels handed to the matcher that the camera sees.
+    pub edges_in_view: usize,
+    /// LiDAR edge pixels handed to the matcher.
+    pub edges_matched: usize,
+    /// Per-stage milliseconds.
+    pub timings_ms: StageTimings,
+}
+
+impl CaseResult {
+    /// Acc predicate (false without a pose).
+    pub fn accurate(&self) -> bool {
+        self.ok && self.error().is_accurate()
+    }
+
+    /// Bad predicate (true without a pose).
+    pub fn bad(&self) -> bool {
+        !self.ok || self.error().is_bad()
+    }
+
+    fn error(&self) -> RegistrationError {
+        RegistrationError {
+            rte_m: self.rte_m,
+            rre_deg: self.rre_deg,
+            geodesic_deg: self.geodesic_deg,
+        }
+    }
+}
+
+/// Mean and population standard deviation.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation (population).
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of `v` (zeros when empty).
+    pub fn of(v: &[f64]) -> Self {
+        if v.is_empty() {
+            return Self::default();
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+        Self {
+            mean,
+            std: var.sqrt(),
+        }
+    }
+}
+
+/// Median and 99th percentile, milliseconds.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Latency {
+    /// Median.
+    pub median: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+}
+
+impl Latency {
+    /// Of `v`.
+    pub fn of(v: &[f64]) -> Self {
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            if s.is_empty() {
+                0.0
+            } else {
+                let rank = (q * s.len() as f64).ceil() as usize;
+                s[rank.clamp(1, s.len()) - 1]
+            }
+        };
+        Self {
+            median: at(0.5),
+            p99: at(0.99),
+        }
+    }
+}
+
+/// Latency of each stage.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StageLatency {
+    /// Front end.
+    pub front_end: Latency,
+    /// Features (oracle or CNN).
+    pub features: Latency,
+    /// The window stage (0 when off).
+    pub window: Latency,
+    /// Matching.
+    pub matching: Latency,
+    /// Correspondences.
+    pub correspondences: Latency,
+    /// Pose.
+    pub pose: Latency,
+    /// Whole frame.
+    pub total: Latency,
+}
+
+/// The evaluation's figures.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    /// Cases run (frames x K).
+    pub cases: usize,
+    /// Frames.
+    pub frames: usize,
+    /// Perturbations per frame.
+    pub perturbations: usize,
+    /// Base seed `S`.
+    pub seed: u64,
+    /// Acc, share 0..1.
+    pub acc: f64,
+    /// 95 % Wilson score interval of Acc, shares 0..1: how far the true rate may lie from `acc`
+    /// given only `cases` draws (at 60 cases an Acc of 10 % spans about 5 to 20 %).
+    pub acc_ci95: (f64, f64),
+    /// Bad rate, share 0..1.
+    pub bad_rate: f64,
+    /// Share of cases with no pose.
+    pub failed_rate: f64,
+    /// RTE over all cases (failures scored as in the module doc), metres.
+    pub rte: MeanStd,
+    /// RRE over all cases, degrees.
+    pub rre: MeanStd,
+    /// Geodesic rotation error over all cases, degrees.
+    pub geodesic: MeanStd,
+    /// RTE over the registered cases only.
+    pub rte_registered: MeanStd,
+    /// RRE over the registered cases only.
+    pub rre_registered: MeanStd,
+    /// Correspondences per case, mean.
+    pub correspondences_mean: f64,
+    /// True correspondences (within the RANSAC threshold of the ground truth) per case, mean.
+    pub true_correspondences_mean: f64,
+    /// Share of all correspondences that are true.
+    pub true_share: f64,
+    /// Share of the LiDAR edge pixels handed to the matcher that the camera sees.
+    pub edges_in_view_share: f64,
+    /// The window stage over the cases, when it ran.
+    pub window: Option<WindowSummary>,
+    /// Per-stage latency.
+    pub latency_ms: StageLatency,
+}
+
+/// How the window stage did over the cases where it ran.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct WindowSummary {
+    /// Cases where it ran.
+    pub cases: usize,
+    /// Share of them where its confidence let it select the edges inside the window.
+    pub used: f64,
+    /// Median columns between its centre and the true window's.
+    pub error_columns_median: f64,
+    /// Share of cases (ground truth known) within 32 columns (11 deg) of the true centre.
+    pub within_32: f64,
+    /// Share of the used ones within 32 columns.
+    pub used_within_32: f64,
+}
+
+impl WindowSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let w: Vec<&WindowReport> = cases.iter().filter_map(|c| c.window.as_ref()).collect();
+        if w.is_empty() {
+            return None;
+        }
+        let errs: Vec<f64> = w
+            .iter()
+            .filter_map(|r| r.error_columns)
+            .map(f64::from)
+            .collect();
+        let near = |r: &&&WindowReport| r.error_columns.is_some_and(|e| e <= 32.0);
+        let used: Vec<&&WindowReport> = w.iter().filter(|r| r.used).collect();
+        let frac = |k: usize, n: usize| k as f64 / n.max(1) as f64;
+        Some(Self {
+            cases: w.len(),
+            used: frac(used.len(), w.len()),
+            error_columns_median: Latency::of(&errs).median,
+            within_32: frac(w.iter().filter(near).count(), errs.len()),
+            used_within_32: frac(used.iter().copied().filter(near).count(), used.len()),
+        })
+    }
+}
+
+impl Summary {
+    /// Figures of `cases`.
+    pub fn of(cases: &[CaseResult], frames: usize, perturbations: usize, seed: u64) -> Self {
+        let n = cases.len().max(1) as f64;
+        let share =
+            |f: &dyn Fn(&CaseResult) -> bool| cases.iter().filter(|c| f(c)).count() as f64 / n;
+        let col = |f: &dyn Fn(&CaseResult) -> f64, only_ok: bool| -> Vec<f64> {
+            cases.iter().filter(|c| c.ok || !only_ok).map(f).collect()
+        };
+        let lat = |f: &dyn Fn(&StageTimings) -> f64| {
+            Latency::of(&cases.iter().map(|c| f(&c.timings_ms)).collect::<Vec<_>>())
+        };
+        let accurate = cases.iter().filter(|c| c.accurate()).count();
+        let corr: usize = cases.iter().map(|c| c.correspondences).sum();
+        let good: usize = cases.iter().map(|c| c.true_correspondences).sum();
+        Self {
+            cases: cases.len(),
+            frames,
+            perturbations,
+            seed,
+            acc: accurate as f64 / n,
+            acc_ci95: wilson_interval(accurate, cases.len(), 1.959_964),
+            bad_rate: share(&CaseResult::bad),
+            failed_rate: share(&|c| !c.ok),
+            rte: MeanStd::of(&col(&|c| c.rte_m, false)),
+            rre: MeanStd::of(&col(&|c| c.rre_deg, false)),
+            geodesic: MeanStd::of(&col(&|c| c.geodesic_deg, false)),
+            rte_registered: MeanStd::of(&col(&|c| c.rte_m, true)),
+            rre_registered: MeanStd::of(&col(&|c| c.rre_deg, true)),
+            correspondences_mean: corr as f64 / n,
+            true_correspondences_mean: good as f64 / n,
+            true_share: good as f64 / corr.max(1) as f64,
+            edges_in_view_share: cases.iter().map(|c| c.edges_in_view).sum::<usize>() as f64
+                / cases.iter().map(|c| c.edges_matched).sum::<usize>().max(1) as f64,
+            window: WindowSummary::of(cases),
+            latency_ms: StageLatency {
+                front_end: lat(&|t| t.front_end),
+                features: lat(&|t| t.features),
+                window: lat(&|t| t.window),
+                matching: lat(&|t| t.matching),
+                correspondences: lat(&|t| t.correspondences),
+                pose: lat(&|t| t.pose),
+                total: lat(&|t| t.total),
+            },
+        }
+    }
+}
+
+/// Wilson score interval of a binomial share with `k` successes in `n` draws, `z` standard
+/// normal quantiles wide (1.96 for 95 %); `(0, 1)` when `n = 0`. Unlike `p +- z sqrt(p(1-p)/n)` it
+/// stays inside `[0, 1]` and is not empty at `k = 0` or `k = n`.
+pub fn wilson_interval(k: usize, n: usize, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (k.min(n) as f64, n as f64);
+    let p = k / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    /// Perturbations per frame `K` (at least 1).
+    pub perturbations: usize,
+    /// Base seed `S`.
+    pub seed: u64,
+    /// Descriptor source.
+    pub features: FeatureSource,
+    /// The window stage.
+    pub window: WindowMode,
+}
+
+/// Runs every frame in `ids` of `data` under `opts`, frames in parallel on rayon's pool (one
+/// [`HostWorkspace`] per worker), calling `progress` after each case. Returns the cases in
+/// `ids` order. A frame that does not load is an error naming the file; a case with no pose is
+/// a result.
+pub fn evaluate(
+    data: &Dataset,
+    ids: &[String],
+    config: &Config,
+    opts: &EvalOptions,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<CaseResult>> {
+    anyhow::ensure!(
+        opts.perturbations >= 1,
+        "--perturbations must be at least 1"
+    );
+    let k = opts.perturbations as u64;
+    let per_frame: Vec<Vec<CaseResult>> = ids
+        .par_iter()
+        .enumerate()
+        .map_init(
+            || HostWorkspace::new(config),
+            |ws, (f, id)| -> Result<Vec<CaseResult>> {
+                let sample = data.load(id)?;
+                anyhow::ensure!(
+                    sample.calib.is_some(),
+                    "{}: eval needs the recorded LiDAR -> camera extrinsic (the ground truth), and none is given",
+                    sample.sweep_path.display()
+                );
+                (0..k)
+                    .map(|j| {
+                        let seed = opts.seed.wrapping_add(k * f as u64 + j);
+                        let run = RunOptions {
+                            camera: data.camera,
+                            window: opts.window,
+                            ..RunOptions::perturbed(opts.features.clone(), seed)
+                        };
+                        let o = run_sample(&sample, config, ws, &run)
+                            .with_context(|| format!("frame {id}, seed {seed}"))?;
+                        // Both are known: the sample has a calibration (checked above).
+                        let fallback = match (&o.gt, &o.input) {
+                            (Some(gt), Some(input)) => RegistrationError::between(gt, input),
+                            _ => RegistrationError {
+                                rte_m: f64::INFINITY,
+                                rre_deg: f64::INFINITY,
+                                geodesic_deg: f64::INFINITY,
+                            },
+                        };
+                        let e = o.error.unwrap_or(fallback);
+                        progress();
+                        Ok(CaseResult {
+                            frame: id.clone(),
+                            seed,
+                            ok: o.result.is_ok(),
+                            failure: o.result.as_ref().err().map(|e| e.to_string()),
+                            rre_deg: e.rre_deg,
+                            rte_m: e.rte_m,
+                            geodesic_deg: e.geodesic_deg,
+                            inliers: o.result.as_ref().map_or(0, |r| r.inliers),
+                            matches: o.matches,
+                            correspondences: o.correspondences,
+                            true_correspondences: o.true_correspondences.unwrap_or(0),
+                            window: o.window,
+                            edges_in_view: o.edges_in_view.unwrap_or(0),
+                            edges_matched: o.window.filter(|w| w.used).map_or(
+                                o.front.map_or(0, |f| f.edges_r.selected),
+                                |w| w.edges,
+                            ),
+                            timings_ms: o.timings_ms,
+                        })
+                    })
+                    .collect()
+            },
+        )
+        .collect::<Result<_>>()?;
+    Ok(per_frame.into_iter().flatten().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_published_values() {
+        // Newcombe (1998), Table I: 81 of 263 -> 0.2553 .. 0.3662; 0 of 10 -> 0 .. 0.2775.
+        let (lo, hi) = wilson_interval(81, 263, 1.959_964);
+        assert!(
+            (lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson_interval(0, 10, 1.959_964);
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 5e-4, "{hi}");
+        let (lo, hi) = wilson_interval(10, 10, 1.959_964);
+        assert!(
+            (lo - 0.7225).abs() < 5e-4 && (hi - 1.0).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        assert_eq!(wilson_interval(0, 0, 1.96), (0.0, 1.0));
+    }
+
+    fn case(ok: bool, rre: f64, rte: f64) -> CaseResult {
+        CaseResult {
+            frame: "f".into(),
+            seed: 0,
+            ok,
+            failure: None,
+            rre_deg: rre,
+            rte_m: rte,
+            geodesic_deg: rre,
+            inliers: 0,
+            matches: 0,
+            correspondences: 0,
+            true_correspondences: 0,
+            window: None,
+            edges_in_view: 0,
+            edges_matched: 0,
+            timings_ms: StageTimings::default(),
+        }
+    }
+
+    #[test]
+    fn failures_count_against_every_figure() {
+        let cases = [
+            case(true, 1.0, 0.1),
+            case(true, 6.0, 0.1),
+            case(true, 11.0, 0.1),
+            // No pose: its (fallback) error is small, yet it is inaccurate and bad.
+            case(false, 0.5, 0.05),
+        ];
+        let s = Summary::of(&cases, 4, 1, 7);
+        assert_eq!((s.acc, s.bad_rate, s.failed_rate), (0.25, 0.5, 0.25));
+        assert!((s.rre.mean - 18.5 / 4.0).abs() < 1e-12);
+        assert!((s.rre_registered.mean - 6.0).abs() < 1e-12);
+        let l = Latency::of(&(1..=100).map(f64::from).collect::<Vec<_>>());
+        assert_eq!((l.median, l.p99), (50.0, 99.0));
+    }
+}

@@ -1,0 +1,506 @@
+//! One KITTI-style frame through the whole pipeline, with the paper's perturbation protocol and
+//! per-stage timings: the engine behind `eepnet register` and the oracle tests.
+
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use eepnet_core::frontend::{
+    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
+    ViewHead, CROP_HEIGHT, CROP_WIDTH,
+};
+use eepnet_core::geometry::MIN_DEPTH_M;
+use eepnet_core::matching::MatchingLayer;
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Sweep,
+};
+use eepnet_core::pose::ransac::RansacOutcome;
+use eepnet_core::protocol::metrics::RegistrationError;
+use eepnet_core::protocol::Perturbation;
+use eepnet_core::rng::SplitMix64;
+use eepnet_core::{Intrinsics, Pose};
+use nalgebra::Vector3;
+
+use crate::io::dataset::Sample;
+use crate::io::kitti::KittiFrame;
+use crate::run::network::Network;
+use crate::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use crate::run::workspace::HostWorkspace;
+use std::sync::Arc;
+
+/// Where the dense descriptors come from.
+#[derive(Debug, Clone)]
+pub enum FeatureSource {
+    /// Ground-truth position codes ([`crate::run::oracle`]).
+    Oracle,
+    /// The CNN ([`crate::run::network`]), loaded once and shared by every worker.
+    Model(Arc<Network>),
+}
+
+/// How to run a frame.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Camera 2 (left colour, P2) or 3 (right colour, P3); used by [`run_frame`] only (a
+    /// [`Sample`] has its camera chosen when loaded).
+    pub camera: usize,
+    /// Seed of the paper's perturbation; `None` registers the frame as recorded.
+    pub perturb_seed: Option<u64>,
+    /// Replace this share of the correspondences by random pixels before RANSAC (a robustness
+    /// check), with this seed.
+    pub corrupt: Option<(f64, u64)>,
+    /// The features.
+    pub features: FeatureSource,
+    /// Whether and how the LiDAR edge pixels are spent inside the azimuth window the camera
+    /// sees (`eepnet_core::frontend::window`).
+    pub window: WindowMode,
+}
+
+impl RunOptions {
+    /// The paper's protocol on camera 2: the perturbation drawn from `seed`, no corruption, no
+    /// window.
+    pub fn perturbed(features: FeatureSource, seed: u64) -> Self {
+        Self {
+            camera: 2,
+            perturb_seed: Some(seed),
+            corrupt: None,
+            features,
+            window: WindowMode::Off,
+        }
+    }
+}
+
+/// The window stage of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WindowMode {
+    /// The whole map, as the paper.
+    #[default]
+    Off,
+    /// The window the network's view head picks; the whole map when its confidence is below
+    /// `Config::window.min_confidence`.
+    Model,
+    /// The true window from the ground truth (a ceiling for the learned one; a check, not the
+    /// product).
+    Oracle,
+}
+
+/// What the window stage did in a frame.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct WindowReport {
+    /// The mode asked for.
+    pub mode: WindowMode,
+    /// Whether the edges were selected inside the window (false: low confidence, whole map).
+    pub used: bool,
+    /// First column and width of the window.
+    pub start: usize,
+    /// Columns.
+    pub width: usize,
+    /// The view head's confidence (1 for the oracle).
+    pub confidence: f32,
+    /// Columns between the window's centre and the oracle window's, when the ground truth is
+    /// known.
+    pub error_columns: Option<f32>,
+    /// LiDAR edge pixels selected for matching.
+    pub edges: usize,
+}
+
+/// Milliseconds per stage.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StageTimings {
+    /// Laser ids, projection, wavelet, both edge sets, camera preprocessing.
+    pub front_end: f64,
+    /// Producing the dense features (the oracle here; the CNN later).
+    pub features: f64,
+    /// The window stage (view head, window, edge selection inside it); 0 when off.
+    pub window: f64,
+    /// Descriptor sampling and the matching layer.
+    pub matching: f64,
+    /// Matches to 3D-2D correspondences.
+    pub correspondences: f64,
+    /// EPnP + LO-RANSAC + LM.
+    pub pose: f64,
+    /// Everything above.
+    pub total: f64,
+}
+
+/// What a frame gave.
+#[derive(Debug, Clone)]
+pub struct FrameOutcome {
+    /// Ground-truth LiDAR (as given to the pose) -> camera, when the calibration is known.
+    pub gt: Option<Pose>,
+    /// The extrinsic a user had before registering: the recorded calibration, applied to the
+    /// sweep as given to the pose (off by the perturbation when there is one).
+    pub input: Option<Pose>,
+    /// The perturbation drawn, if any.
+    pub perturbation: Option<Perturbation>,
+    /// Front-end statistics, when the front end ran.
+    pub front: Option<FrontEnd>,
+    /// Matches and correspondences found (0 when the stage did not run).
+    pub matches: usize,
+    /// Correspondences handed to RANSAC.
+    pub correspondences: usize,
+    /// Of those, the ones within the RANSAC threshold of their ground-truth projection, when the
+    /// ground truth is known: the inliers a perfect RANSAC would find (a diagnostic of the
+    /// features; RANSAC itself never sees the ground truth).
+    pub true_correspondences: Option<usize>,
+    /// The pose stage, or why the frame failed.
+    pub result: std::result::Result<RansacOutcome, RegisterError>,
+    /// Errors against `gt` when a pose came out.
+    pub error: Option<RegistrationError>,
+    /// The window stage, when it ran.
+    pub window: Option<WindowReport>,
+    /// LiDAR edge pixels handed to the matcher whose points the camera sees (ground truth
+    /// known): the ones that can have a partner.
+    pub edges_in_view: Option<usize>,
+    /// Per-stage timings.
+    pub timings_ms: StageTimings,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The paper's perturbation drawn from `seed` (yaw in `[0, 2 pi)`, x and y in `[-10, 10]` m).
+pub fn draw_perturbation(seed: u64) -> Perturbation {
+    Perturbation::draw(
+        &mut SplitMix64::new(seed),
+        Perturbation::PAPER_MAX_TRANSLATION_M,
+    )
+}
+
+/// A sweep under the paper's protocol (NOTES.md): the copy the front end projects (rotated about
+/// z) and the copy the pose stage sees (rotated, then translated in x and y). Without a
+/// perturbation both are the sweep as recorded.
+#[derive(Debug, Clone)]
+pub struct PerturbedSweep {
+    /// The draw, if any.
+    pub perturbation: Option<Perturbation>,
+    /// Rotated points, LiDAR frame, metres: what the reflectance map shows.
+    pub projected: Vec<[f32; 4]>,
+    /// Rotated and translated points: what the index map hands to the pose.
+    pub posed: Vec<[f32; 4]>,
+}
+
+impl PerturbedSweep {
+    /// `points` perturbed by the draw of `seed`, or as recorded when `seed` is `None`.
+    pub fn new(points: &[[f32; 4]], seed: Option<u64>) -> Self {
+        let perturbation = seed.map(draw_perturbation);
+        let mut projected = points.to_vec();
+        if let Some(p) = &perturbation {
+            p.rotate(&mut projected);
+        }
+        let mut posed = projected.clone();
+        if let Some(p) = &perturbation {
+            p.translate(&mut posed);
+        }
+        Self {
+            perturbation,
+            projected,
+            posed,
+        }
+    }
+
+    /// The true LiDAR (as posed) -> camera transform, given the recorded calibration.
+    pub fn ground_truth(&self, calib: &Pose) -> Pose {
+        self.perturbation.map_or(*calib, |p| p.ground_truth(calib))
+    }
+}
+
+/// The sweep as the pose stage sees it: rotated and translated by `perturbation` (the paper's
+/// protocol), or as recorded.
+pub fn posed_points(points: &[[f32; 4]], perturbation: Option<&Perturbation>) -> Vec<[f32; 4]> {
+    let mut posed = points.to_vec();
+    if let Some(p) = perturbation {
+        p.rotate(&mut posed);
+        p.translate(&mut posed);
+    }
+    posed
+}
+
+/// Runs `frame` (camera `opts.camera`) through the pipeline of `config` in `ws` (which must be
+/// built for `config`); see [`run_sample`].
+pub fn run_frame(
+    frame: &KittiFrame,
+    config: &Config,
+    ws: &mut HostWorkspace,
+    opts: &RunOptions,
+) -> Result<FrameOutcome> {
+    let sample = Sample::from_kitti(frame, opts.camera)?;
+    run_sample(&sample, config, ws, opts)
+}
+
+/// Runs `sample` through the pipeline of `config` in `ws` (which must be built for `config`).
+///
+/// With `opts.perturb_seed` the sweep is perturbed by the paper's protocol and the ground truth
+/// is the recorded calibration composed with the inverse perturbation; without it the frame is
+/// registered as recorded and the ground truth is the recorded calibration, if any. A pipeline
+/// that finds no pose is an `Ok` outcome whose `result` says why; `Err` is for inputs the run
+/// cannot start on (oracle features without a known calibration, a bad configuration).
+pub fn run_sample(
+    sample: &Sample,
+    config: &Config,
+    ws: &mut HostWorkspace,
+    opts: &RunOptions,
+) -> Result<FrameOutcome> {
+    let k = sample.intrinsics;
+    let calib = sample.calib;
+    if matches!(opts.features, FeatureSource::Oracle) && calib.is_none() {
+        bail!(
+            "{}: oracle features need the recorded LiDAR -> camera extrinsic, and none is given",
+            sample.sweep_path.display()
+        );
+    }
+    if let Some(rings) = &sample.rings {
+        let max = config.laser_ids.rings;
+        if let Some((i, r)) = rings
+            .iter()
+            .enumerate()
+            .find(|(_, &r)| usize::from(r) >= max)
+        {
+            bail!(
+                "{}: point {i} has ring {r}, but the map has {max} rows (a sensor with more beams?)",
+                sample.sweep_path.display()
+            );
+        }
+    }
+    let registrar = Registrar::new(*config).context("pipeline configuration")?;
+    let sweep = PerturbedSweep::new(&sample.points, opts.perturb_seed);
+    let gt = calib.map(|c| sweep.ground_truth(&c));
+    let mut out = FrameOutcome {
+        gt,
+        input: calib,
+        perturbation: sweep.perturbation,
+        front: None,
+        matches: 0,
+        correspondences: 0,
+        true_correspondences: None,
+        result: Err(RegisterError::InvalidConfig),
+        error: None,
+        window: None,
+        edges_in_view: None,
+        timings_ms: StageTimings::default(),
+    };
+    let t_all = Instant::now();
+    out.result = run_stages(
+        &registrar,
+        ws,
+        sample,
+        &sweep.projected,
+        &sweep.posed,
+        &k,
+        opts,
+        &mut out,
+    );
+    out.timings_ms.total = ms(t_all);
+    if let (Ok(r), Some(gt)) = (&out.result, &gt) {
+        out.error = Some(RegistrationError::between(gt, &r.pose));
+    }
+    Ok(out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_stages(
+    registrar: &Registrar,
+    host_ws: &mut HostWorkspace,
+    frame: &Sample,
+    projected: &[[f32; 4]],
+    posed: &[[f32; 4]],
+    k: &Intrinsics,
+    opts: &RunOptions,
+    out: &mut FrameOutcome,
+) -> std::result::Result<RansacOutcome, RegisterError> {
+    let cfg = *registrar.config();
+    let mut ws = host_ws.view()?;
+    let camera = CameraFrame {
+        rgb: &frame.image.data,
+        width: frame.image.width,
+        height: frame.image.height,
+        intrinsics: *k,
+    };
+    let t = Instant::now();
+    let front = registrar.front_end(
+        &mut ws,
+        &Sweep {
+            points: projected,
+            rings: frame.rings.as_deref(),
+        },
+        &camera,
+    )?;
+    out.timings_ms.front_end = ms(t);
+    out.front = Some(front);
+
+    let t = Instant::now();
+    let (h, w) = (cfg.projection.height, cfg.projection.width);
+    let c = cfg.descriptor_dim;
+    let (dense_r, dense_c, stride, weights);
+    match &opts.features {
+        FeatureSource::Oracle => {
+            // run_sample refuses oracle features without a calibration.
+            let gt = out.gt.ok_or(RegisterError::InvalidConfig)?;
+            let feats = oracle_features(
+                c,
+                &OracleScene {
+                    index: ws.index_map(),
+                    map_height: h,
+                    map_width: w,
+                    points: posed,
+                    gt,
+                    intrinsics: *k,
+                    crop: front.crop,
+                },
+            );
+            (dense_r, dense_c, stride) = (feats.reflectance, feats.camera, 1);
+            weights = oracle_weights(c);
+        }
+        FeatureSource::Model(net) => {
+            let maps = net
+                .run(ws.camera_crop(), ws.reflectance_map())
+                .map_err(|_| RegisterError::FeatureShape)?;
+            (dense_r, dense_c, stride) = (maps.reflectance, Arc::new(maps.camera), net.stride);
+            weights = net.matching_weights().to_vec();
+        }
+    }
+    out.timings_ms.features = ms(t);
+
+    let features = DenseFeatures {
+        reflectance: DenseDescriptors::new(&dense_r, c, h / stride, w / stride, stride)?,
+        camera: DenseDescriptors::new(
+            &dense_c,
+            c,
+            CROP_HEIGHT / stride,
+            CROP_WIDTH / stride,
+            stride,
+        )?,
+    };
+    let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
+    if opts.window != WindowMode::Off {
+        let t = Instant::now();
+        let oracle = out.gt.and_then(|gt| {
+            let edges = ws.reflectance_edges();
+            oracle_window(edges, ws.index_map(), posed, &gt, k, &front.crop, &cfg)
+        });
+        let chosen = match (&opts.window, &opts.features) {
+            (WindowMode::Oracle, _) => oracle.map(|w| (w, 1.0)),
+            (WindowMode::Model, FeatureSource::Model(net)) => {
+                let head = ViewHead::new(c, net.view_weights().0)?;
+                let est = registrar.estimate_window(&mut ws, &features.reflectance, &head)?;
+                Some((est.window, est.confidence))
+            }
+            // Oracle features have no view head: their window is the true one.
+            (WindowMode::Model, FeatureSource::Oracle) => oracle.map(|w| (w, 1.0)),
+            (WindowMode::Off, _) => None,
+        };
+        if let Some((window, confidence)) = chosen {
+            let used = confidence >= cfg.window.min_confidence;
+            if used {
+                registrar.select_window_edges(&mut ws, &window)?;
+            }
+            out.window = Some(WindowReport {
+                mode: opts.window,
+                used,
+                start: window.start,
+                width: window.width,
+                confidence,
+                error_columns: oracle
+                    .map(|o| column_distance(o.centre(), window.centre(), cfg.projection.width)),
+                edges: ws.reflectance_edges().len(),
+            });
+        }
+        out.timings_ms.window = ms(t);
+    }
+    out.edges_in_view = out.gt.map(|gt| {
+        let (index, w) = (ws.index_map(), cfg.projection.width);
+        ws.reflectance_edges()
+            .iter()
+            .filter(|e| edge_in_view(e, index, w, posed, &gt, k, &front.crop))
+            .count()
+    });
+    let t = Instant::now();
+    out.matches = registrar.match_features(&mut ws, &features, &layer)?;
+    out.timings_ms.matching = ms(t);
+
+    let t = Instant::now();
+    out.correspondences = registrar.correspondences(&mut ws, posed, &front)?;
+    if let Some((share, seed)) = opts.corrupt {
+        corrupt(ws.correspondences_mut(), share, seed, frame);
+    }
+    out.timings_ms.correspondences = ms(t);
+    let thr2 = cfg.ransac.threshold_px * cfg.ransac.threshold_px;
+    out.true_correspondences = out.gt.map(|gt| {
+        ws.correspondences()
+            .iter()
+            .filter(|c| c.squared_error(&gt, k).is_some_and(|e| e < thr2))
+            .count()
+    });
+
+    let t = Instant::now();
+    let r = registrar.estimate_pose(&mut ws, k);
+    out.timings_ms.pose = ms(t);
+    r
+}
+
+/// The true window: `Config::window.width` columns centred on the circular mean column of the
+/// LiDAR edge pixels whose points (as posed) project into the crop under `gt`; `None` when none
+/// does.
+pub fn oracle_window(
+    edges: &[EdgePixel],
+    index: &[u32],
+    posed: &[[f32; 4]],
+    gt: &Pose,
+    k: &Intrinsics,
+    crop: &CameraCrop,
+    cfg: &Config,
+) -> Option<AzimuthWindow> {
+    let w = cfg.projection.width;
+    let seen = edges
+        .iter()
+        .filter(|e| edge_in_view(e, index, w, posed, gt, k, crop));
+    let centre = circular_mean_column(seen.map(|e| usize::from(e.u)), w)?;
+    centred_on(centre, cfg.window.width, w).ok()
+}
+
+/// Whether the point behind LiDAR edge pixel `e` (through `index`, a `map_width`-column index
+/// map, into `posed`) projects into the crop under `gt`: the edge pixels that can have a partner.
+pub fn edge_in_view(
+    e: &EdgePixel,
+    index: &[u32],
+    map_width: usize,
+    posed: &[[f32; 4]],
+    gt: &Pose,
+    k: &Intrinsics,
+    crop: &CameraCrop,
+) -> bool {
+    let Some(&i) = index.get(usize::from(e.v) * map_width + usize::from(e.u)) else {
+        return false;
+    };
+    let Some(p) = posed.get(i as usize) else {
+        return false;
+    };
+    let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let c = gt.transform(&x);
+    match k.project(&c) {
+        Some(full) if c.z > MIN_DEPTH_M => {
+            let [u, v] = crop.from_full(full);
+            (-0.5..crop.width as f64 - 0.5).contains(&u)
+                && (-0.5..crop.height as f64 - 0.5).contains(&v)
+        }
+        _ => false,
+    }
+}
+
+/// Circular distance between two columns of a `w`-column map.
+fn column_distance(a: f32, b: f32, w: usize) -> f32 {
+    let w = w as f32;
+    let d = (a - b).abs() % w;
+    d.min(w - d)
+}
+
+/// Replaces the pixel of a `share` of the correspondences by a uniform random pixel.
+fn corrupt(corr: &mut [eepnet_core::Correspondence], share: f64, seed: u64, frame: &Sample) {
+    let mut rng = SplitMix64::new(seed);
+    let (w, h) = (frame.image.width as f64, frame.image.height as f64);
+    for c in corr.iter_mut() {
+        if rng.next_f64() < share {
+            c.pixel = [rng.uniform(0.0, w), rng.uniform(0.0, h)];
+        }
+    }
+}
