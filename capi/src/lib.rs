@@ -45,7 +45,7 @@ use core::mem::{align_of, size_of};
 use core::sync::atomic::{AtomicU32, Ordering};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use eepnet_core::frontend::{DenseDescriptors, EdgePixel, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
 use eepnet_core::matching::{weights_len, Match, MatchingLayer};
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep, Workspace, WorkspaceParts,
@@ -408,8 +408,8 @@ pub extern "C" fn eepnet_config() -> EepnetConfigInfo {
         max_points: CONFIG.max_points,
         map_height: u(CONFIG.projection.height),
         map_width: u(CONFIG.projection.width),
-        crop_height: u(CROP_HEIGHT),
-        crop_width: u(CROP_WIDTH),
+        crop_height: u(CONFIG.crop.height),
+        crop_width: u(CONFIG.crop.width),
         descriptor_dim: u(CONFIG.descriptor_dim),
         rings: u(CONFIG.projection.rings),
         weights_len: weights_len(CONFIG.descriptor_dim),

@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::{pose_matrix, prepare, RANSAC_SEED};
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::Config;
 
 /// Native libraries the Rust static library needs on Linux (`cargo rustc -p eepnet-capi --lib
@@ -121,8 +120,8 @@ fn c_program_registers_a_recorded_frame() {
         cfg.descriptor_dim,
         cfg.projection.height,
         cfg.projection.width,
-        CROP_HEIGHT,
-        CROP_WIDTH,
+        cfg.crop.height,
+        cfg.crop.width,
         p.weights.len(),
         gt_text.join(" "),
         MAX_RRE_DEG,

@@ -13,7 +13,7 @@
 //! each function's inclusive count). Nothing here allocates, reads a clock or panics on data:
 //! every failure is a [`RegisterError`].
 
-use eepnet_core::frontend::{DenseDescriptors, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
     CameraFrame, FrontEnd, RegisterError, Registrar, Registration, Sweep, Workspace,
@@ -156,7 +156,7 @@ pub fn fw_stage_matching(
     let (h, w) = (cfg.projection.height, cfg.projection.width);
     let features = eepnet_core::pipeline::DenseFeatures {
         reflectance: DenseDescriptors::new(inputs.feat_r, c, h, w, 1)?,
-        camera: DenseDescriptors::new(inputs.feat_c, c, CROP_HEIGHT, CROP_WIDTH, 1)?,
+        camera: DenseDescriptors::new(inputs.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
     };
     let layer = MatchingLayer::new(c, inputs.weights)?.with_threshold(cfg.match_threshold)?;
     registrar.match_features(ws, &features, &layer)

@@ -36,7 +36,6 @@ pub mod harness;
 #[cfg(feature = "harness")]
 extern crate std;
 
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::weights_len;
 use eepnet_core::pipeline::Config;
 
@@ -64,7 +63,7 @@ pub const MAX_POINTS: usize = CONFIG.max_points;
 /// `f32` of the reflectance-branch feature map at stride 1 (`C x H x W`).
 pub const FEAT_R_LEN: usize = CONFIG.descriptor_dim * CONFIG.map_len();
 /// `f32` of the camera-branch feature map at stride 1 (`C x 160 x 512`).
-pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CROP_HEIGHT * CROP_WIDTH;
+pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CONFIG.crop.pixels();
 /// `f32` of the matching layer's weights.
 pub const WEIGHTS_LEN: usize = weights_len(CONFIG.descriptor_dim);
 

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use eepnet_core::frontend::{DenseDescriptors, FrontendError, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{DenseDescriptors, FrontendError};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Sweep};
 use eepnet_host::io::kitti::{load_frame, KittiFrame};
@@ -55,7 +55,7 @@ fn register(f: &KittiFrame, points: &[[f32; 4]], rgb: &[u8]) -> Result<(), Regis
     let weights = oracle_weights(c);
     let features = DenseFeatures {
         reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
-        camera: DenseDescriptors::new(&feats.camera, c, CROP_HEIGHT, CROP_WIDTH, 1)?,
+        camera: DenseDescriptors::new(&feats.camera, c, cfg.crop.height, cfg.crop.width, 1)?,
     };
     let layer = MatchingLayer::new(c, &weights)?;
     let r = reg.back_end(&mut ws, points, &front, &features, &layer)?;

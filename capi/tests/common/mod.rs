@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use eepnet_capi::{EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetSweep, EepnetWeights};
-use eepnet_core::frontend::{DenseDescriptors, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep};
 use eepnet_core::protocol::Perturbation;
@@ -99,7 +99,8 @@ pub fn prepare() -> Prepared {
     let weights = oracle_weights(c);
     let dense = DenseFeatures {
         reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1).unwrap(),
-        camera: DenseDescriptors::new(&feats.camera, c, CROP_HEIGHT, CROP_WIDTH, 1).unwrap(),
+        camera: DenseDescriptors::new(&feats.camera, c, config.crop.height, config.crop.width, 1)
+            .unwrap(),
     };
     let layer = MatchingLayer::new(c, &weights)
         .unwrap()
@@ -178,8 +179,8 @@ impl Prepared {
                     data: self.feat_c.as_ptr(),
                     len: self.feat_c.len(),
                     channels: c,
-                    height: CROP_HEIGHT as u32,
-                    width: CROP_WIDTH as u32,
+                    height: Config::KITTI.crop.height as u32,
+                    width: Config::KITTI.crop.width as u32,
                     stride: 1,
                 },
             },

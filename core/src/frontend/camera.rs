@@ -16,10 +16,29 @@ use super::error::FrontendError;
 use super::image::CameraImage;
 use crate::geometry::Intrinsics;
 
-/// Crop width of the paper, pixels (after the x0.5 resize).
-pub const CROP_WIDTH: usize = 512;
-/// Crop height of the paper, pixels.
-pub const CROP_HEIGHT: usize = 160;
+/// Size of the camera crop the CNN sees, pixels after the x0.5 resize (a field of
+/// [`crate::pipeline::Config`], which sizes the workspace's crop buffer from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CropConfig {
+    /// Crop height, pixels.
+    pub height: usize,
+    /// Crop width, pixels.
+    pub width: usize,
+}
+
+impl CropConfig {
+    /// The paper's crop, 160 x 512 (section 4.1), the shipped model's camera input.
+    pub const PAPER: Self = Self {
+        height: 160,
+        width: 512,
+    };
+
+    /// Pixels of the crop, `height x width`.
+    pub const fn pixels(&self) -> usize {
+        self.height * self.width
+    }
+}
 
 /// Where the crop sits in the half-resolution image, and the maps that follow from it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -145,7 +164,8 @@ mod tests {
     #[test]
     fn kitti_crop_geometry() {
         // 1242 x 375 -> 621 x 188 (187.5 rounds to even) -> x0 = 54, y0 = 14.
-        let c = CameraCrop::centred(1242, 375, CROP_WIDTH, CROP_HEIGHT).unwrap();
+        let c = CameraCrop::centred(1242, 375, CropConfig::PAPER.width, CropConfig::PAPER.height)
+            .unwrap();
         assert_eq!((c.x0, c.y0), (54, 14));
         // 1241 -> 620.5 -> 620 (ties to even).
         assert_eq!(CameraCrop::centred(1241, 375, 512, 160).unwrap().x0, 54);

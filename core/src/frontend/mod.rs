@@ -49,7 +49,7 @@ pub mod sampling;
 pub mod wavelet;
 pub mod window;
 
-pub use camera::{preprocess_camera, CameraCrop, CROP_HEIGHT, CROP_WIDTH};
+pub use camera::{preprocess_camera, CameraCrop, CropConfig};
 pub use edges::{edge_pixels, edge_pixels_in_window, sobel_left, EdgeConfig, EdgePixel, EdgeStats};
 pub use error::FrontendError;
 pub use image::{CameraImage, Grey, IndexMap, ReflectanceMap};

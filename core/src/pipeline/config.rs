@@ -9,10 +9,10 @@
 //! const _: () = assert!(CFG.workspace_bytes() <= 4 * 1024 * 1024);
 //! ```
 
+use super::RegisterError;
 use crate::frontend::EdgePixel;
 use crate::frontend::{
-    EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig, CROP_HEIGHT,
-    CROP_WIDTH,
+    CropConfig, EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig,
 };
 use crate::matching::{self, Match, DEFAULT_THRESHOLD};
 use crate::pose::ransac::RansacConfig;
@@ -30,6 +30,8 @@ pub struct Config {
     pub projection: ProjectionConfig,
     /// The wavelet filter on the map.
     pub wavelet: WaveletConfig,
+    /// The camera crop the CNN sees (160 x 512 in the paper).
+    pub crop: CropConfig,
     /// Edge pixels of the reflectance map (`T = 50`, `N_r = 3000`).
     pub reflectance_edges: EdgeConfig,
     /// Edge pixels of the camera crop (`T = 80`, `N_c = 3000`).
@@ -47,12 +49,13 @@ pub struct Config {
 
 impl Config {
     /// The paper's configuration for KITTI (HDL-64E, 64 x 1024 map, 3000 + 3000 edge pixels,
-    /// C = 64, 6 px RANSAC threshold), with room for 150 000 points.
+    /// 160 x 512 camera crop, C = 64, 6 px RANSAC threshold), with room for 150 000 points.
     pub const KITTI: Self = Self {
         max_points: 150_000,
         laser_ids: LaserIdConfig::HDL64,
         projection: ProjectionConfig::KITTI,
         wavelet: WaveletConfig::PAPER,
+        crop: CropConfig::PAPER,
         reflectance_edges: EdgeConfig::REFLECTANCE,
         camera_edges: EdgeConfig::CAMERA,
         window: WindowConfig::KITTI,
@@ -61,17 +64,35 @@ impl Config {
         ransac: RansacConfig::PAPER,
     };
 
+    /// Checks the settings every stage would otherwise refuse only when it runs: non-zero
+    /// sizes (points, map, crop, matches) and descriptor width
+    /// ([`RegisterError::InvalidConfig`]), and the pose stage's settings
+    /// ([`RansacConfig::validate`], as [`RegisterError::Pose`]). [`super::Registrar::new`]
+    /// calls it; so should a caller that takes settings from a person, before any work.
+    pub fn validate(&self) -> Result<(), RegisterError> {
+        let sizes = self.descriptor_dim > 0
+            && self.max_matches() > 0
+            && self.max_points > 0
+            && self.map_len() > 0
+            && self.crop_len() > 0;
+        if !sizes {
+            return Err(RegisterError::InvalidConfig);
+        }
+        self.ransac.validate()?;
+        Ok(())
+    }
+
     /// Pixels of the reflectance map, `H x W`.
     pub const fn map_len(&self) -> usize {
         self.projection.height * self.projection.width
     }
 
-    /// Pixels of the camera crop, `160 x 512`.
+    /// Pixels of the camera crop, `height x width` (`160 x 512`).
     pub const fn crop_len(&self) -> usize {
-        CROP_HEIGHT * CROP_WIDTH
+        self.crop.pixels()
     }
 
-    /// Shared scratch of the wavelet filter and both Sobel passes: `max(H x W, 160 x 512)`.
+    /// Shared scratch of the wavelet filter and both Sobel passes: `max(H x W, crop pixels)`.
     pub const fn scratch_len(&self) -> usize {
         let (m, c) = (self.map_len(), self.crop_len());
         if m > c {

@@ -18,7 +18,7 @@ use crate::frontend::{
     edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
     recover_laser_ids, sample_descriptors, wavelet_denoise, AzimuthWindow, CameraCrop, CameraImage,
     DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, LaserIds, ProjectionStats, ReflectanceMap,
-    ViewHead, WaveletStats, WindowEstimate, CROP_HEIGHT, CROP_WIDTH,
+    ViewHead, WaveletStats, WindowEstimate,
 };
 use crate::matching::{Match, MatchingLayer};
 use crate::pose::ransac::{self, RansacOutcome};
@@ -102,17 +102,10 @@ pub struct Registrar {
 }
 
 impl Registrar {
-    /// A registrar for `config` (checked: non-zero sizes and descriptor width).
+    /// A registrar for `config`, checked by [`Config::validate`].
     pub fn new(config: Config) -> Result<Self, RegisterError> {
-        let ok = config.descriptor_dim > 0
-            && config.max_matches() > 0
-            && config.max_points > 0
-            && config.map_len() > 0;
-        if ok {
-            Ok(Self { config })
-        } else {
-            Err(RegisterError::InvalidConfig)
-        }
+        config.validate()?;
+        Ok(Self { config })
     }
 
     /// The configuration.
@@ -164,7 +157,8 @@ impl Registrar {
             ws.p.edges_r,
         )?;
         ws.n_edges_r = edges_r.selected;
-        let mut crop_img = CameraImage::new(ws.p.crop, CROP_HEIGHT, CROP_WIDTH)?;
+        let mut crop_img =
+            CameraImage::new(ws.p.crop, self.config.crop.height, self.config.crop.width)?;
         let crop = preprocess_camera(camera.rgb, camera.width, camera.height, &mut crop_img)?;
         let edges_c = edge_pixels(
             crop_img.grey(),

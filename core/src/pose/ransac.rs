@@ -99,6 +99,9 @@ impl Default for RansacConfig {
     }
 }
 
+/// The iteration cap of [`RansacConfig::PAPER`], which is also its PROSAC `T_N`.
+const PAPER_MAX_ITERATIONS: u32 = 2000;
+
 impl RansacConfig {
     /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples drawn
     /// by PROSAC with `T_N` equal to the cap (so the last draws are uniform over every
@@ -106,19 +109,23 @@ impl RansacConfig {
     pub const PAPER: Self = Self {
         threshold_px: 6.0,
         confidence: 0.99,
-        max_iterations: 2000,
+        max_iterations: PAPER_MAX_ITERATIONS,
         sample_size: 5,
         min_inliers: 8,
         seed: 0x00EE_F0E7,
         sampling: Sampling::Prosac {
-            growth_samples: 2000,
+            growth_samples: PAPER_MAX_ITERATIONS,
         },
         refine: true,
         lm: LmConfig::DEFAULT,
         sprt: Some(Sprt::DEFAULT),
     };
 
-    fn validate(&self) -> Result<(), PoseError> {
+    /// Checks every setting: a finite positive threshold, `0 < confidence < 1`, a non-zero
+    /// iteration cap, a sample of [`epnp::MIN_POINTS`] to [`MAX_SAMPLE`] points and finite
+    /// positive SPRT parameters. [`estimate`] runs it first; the pipeline's
+    /// [`Config::validate`](crate::pipeline::Config::validate) runs it before any stage.
+    pub fn validate(&self) -> Result<(), PoseError> {
         let ok = self.threshold_px.is_finite()
             && self.threshold_px > 0.0
             && self.confidence > 0.0

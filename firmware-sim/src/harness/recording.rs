@@ -6,7 +6,6 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::{Intrinsics, Pose};
 
@@ -138,8 +137,8 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
     expect("descriptor width", c.usize()?, CONFIG.descriptor_dim)?;
     expect("map height", c.usize()?, CONFIG.projection.height)?;
     expect("map width", c.usize()?, CONFIG.projection.width)?;
-    expect("crop height", c.usize()?, CROP_HEIGHT)?;
-    expect("crop width", c.usize()?, CROP_WIDTH)?;
+    expect("crop height", c.usize()?, CONFIG.crop.height)?;
+    expect("crop width", c.usize()?, CONFIG.crop.width)?;
     expect("weight count", c.usize()?, WEIGHTS_LEN)?;
     let host_ok = c.u32()? == 1;
     let mut host_pose = [0.0; 12];

@@ -16,7 +16,6 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::Registrar;
 use eepnet_core::rng::SplitMix64;
 
@@ -169,12 +168,12 @@ fn worst(
     let c = CONFIG.descriptor_dim;
     let mut v = vec![0.0f32; c];
     // Camera map: every crop pixel's own code.
-    let plane_c = CROP_HEIGHT * CROP_WIDTH;
-    for y in 0..CROP_HEIGHT {
-        for x in 0..CROP_WIDTH {
+    let plane_c = CONFIG.crop.pixels();
+    for y in 0..CONFIG.crop.height {
+        for x in 0..CONFIG.crop.width {
             code([x as f64, y as f64], &mut v);
             for (k, &val) in v.iter().enumerate() {
-                inputs.feat_c[k * plane_c + y * CROP_WIDTH + x] = val;
+                inputs.feat_c[k * plane_c + y * CONFIG.crop.width + x] = val;
             }
         }
     }

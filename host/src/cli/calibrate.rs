@@ -216,6 +216,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         window_min_confidence: a.window_min_confidence,
     }
     .apply(&mut config)?;
+    crate::common::validate(&config)?;
 
     let (source, recorded_from, lidar_frame, camera_frame) = match (&a.bag, &a.data) {
         (Some(path), _) => {

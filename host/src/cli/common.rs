@@ -256,10 +256,12 @@ impl PoseArgs {
         if self.prosac_growth == Some(0) {
             bail!("--prosac-growth must be at least 1");
         }
-        if !(4..=eepnet_core::pose::ransac::MAX_SAMPLE).contains(&self.sample_size) {
+        let sizes = eepnet_core::pose::epnp::MIN_POINTS..=eepnet_core::pose::ransac::MAX_SAMPLE;
+        if !sizes.contains(&self.sample_size) {
             bail!(
-                "--sample-size must be 4 to {}, not {}",
-                eepnet_core::pose::ransac::MAX_SAMPLE,
+                "--sample-size must be {} to {}, not {}",
+                sizes.start(),
+                sizes.end(),
                 self.sample_size
             );
         }
@@ -271,4 +273,12 @@ impl PoseArgs {
         config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
         Ok(())
     }
+}
+
+/// Refuses a configuration the core would refuse ([`Config::validate`]), before any work: the
+/// flags' own checks name the flag; this catches what they do not cover.
+pub fn validate(config: &Config) -> Result<()> {
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("configuration: {e}"))
 }

@@ -116,10 +116,7 @@ fn build(
         perturbations: a.perturbations,
         max_edges: cfg.max_reflectance_edges().max(cfg.max_camera_edges()),
         map: [cfg.projection.height, cfg.projection.width],
-        crop: [
-            eepnet_core::frontend::CROP_HEIGHT,
-            eepnet_core::frontend::CROP_WIDTH,
-        ],
+        crop: [cfg.crop.height, cfg.crop.width],
         label_radius_px: LABEL_RADIUS_PX,
         shards: Vec::new(),
         samples: Vec::new(),

@@ -75,14 +75,14 @@ fn load(a: &DemoArgs) -> Result<(String, Sample)> {
     }
 }
 
-fn print(what: &str, a: &DemoArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
+fn print(what: &str, a: &DemoArgs, config: &Config, s: &Sample, o: &FrameOutcome) -> Result<()> {
     outln!(
         "{what}: {} points, image {} x {}",
         s.points.len(),
         s.image.width,
         s.image.height
     )?;
-    text::print_outcome(o, Some(a.perturb_seed))
+    text::print_outcome(o, config, Some(a.perturb_seed))
 }
 
 /// `eepnet demo`.
@@ -95,13 +95,14 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     }
     let mut config = Config::KITTI;
     a.window.apply(&mut config)?;
+    crate::common::validate(&config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         window: a.window.window,
         ..RunOptions::perturbed(features, a.perturb_seed)
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
-    print(&what, a, &sample, &o)?;
+    print(&what, a, &config, &sample, &o)?;
     let path = a.out.join("eepnet-demo.png");
     let posed = posed_points(&sample.points, o.perturbation.as_ref());
     let fig = registration_figure(

@@ -112,6 +112,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
     a.window.apply(&mut config)?;
+    crate::common::validate(&config)?;
     let opts = EvalOptions {
         perturbations: a.perturbations,
         seed: a.seed,

@@ -8,6 +8,7 @@ use clap::Args;
 use eepnet_core::frontend::{
     project, FrontendError, IndexMap, MapMode, ProjectionConfig, ReflectanceMap, WaveletConfig,
 };
+use eepnet_core::pipeline::Config;
 use eepnet_host::io::kitti::{load_frame, KittiFrame};
 use eepnet_host::outln;
 use eepnet_host::report::picture::{draw_edges, grey, heat_map, save, stack};
@@ -40,10 +41,10 @@ pub struct InspectArgs {
     #[arg(long, default_value_t = WaveletConfig::PAPER.levels)]
     pub levels: u8,
     /// Map rows (at most 512).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = Config::KITTI.projection.height)]
     pub height: usize,
     /// Map columns (at most 8192).
-    #[arg(long, default_value_t = 1024)]
+    #[arg(long, default_value_t = Config::KITTI.projection.width)]
     pub width: usize,
     /// Skip writing pictures.
     #[arg(long)]

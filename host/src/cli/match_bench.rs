@@ -6,6 +6,7 @@
 //! layout documented at `eepnet_core::matching::weights_len`), then `d_r` (`n_r x dim`,
 //! row-major), then `d_c` (`n_c x dim`). Prints one JSON object on stdout.
 
+use eepnet_core::pipeline::Config;
 use eepnet_host::outln;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -30,13 +31,13 @@ pub struct MatchBenchArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Reflectance descriptors to generate.
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, default_value_t = Config::KITTI.max_reflectance_edges())]
     pub n_r: usize,
     /// Camera descriptors to generate.
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, default_value_t = Config::KITTI.max_camera_edges())]
     pub n_c: usize,
     /// Descriptor width C.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = Config::KITTI.descriptor_dim)]
     pub dim: usize,
     /// Gain of the generated weights (uniform with standard deviation gain / sqrt(C)).
     #[arg(long, default_value_t = 3.0)]

@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::common::{check_threads, resolve_threads};
 use anyhow::{ensure, Result};
 use clap::Args;
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::CropConfig;
 use eepnet_core::pipeline::Config;
 use eepnet_host::run::network::{default_model_path, Network};
 use serde_json::json;
@@ -87,8 +87,8 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
     let net = Network::load(&path, mh, mw)?.with_threads(resolve_threads(a.threads));
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let cam = match &a.camera {
-        Some(p) => read_f32(p, CROP_HEIGHT * CROP_WIDTH)?,
-        None => vec![0.0; CROP_HEIGHT * CROP_WIDTH],
+        Some(p) => read_f32(p, CropConfig::PAPER.pixels())?,
+        None => vec![0.0; CropConfig::PAPER.pixels()],
     };
     let refl = match &a.reflectance {
         Some(p) => read_f32(p, mh * mw)?,

@@ -60,7 +60,7 @@ pub struct RegisterArgs {
     pub json: bool,
 }
 
-fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
+fn print_human(a: &RegisterArgs, config: &Config, s: &Sample, o: &FrameOutcome) -> Result<()> {
     outln!(
         "frame {} of {}, camera {}",
         a.frame,
@@ -78,7 +78,7 @@ fn print_human(a: &RegisterArgs, s: &Sample, o: &FrameOutcome) -> Result<()> {
         s.image.width,
         s.image.height
     )?;
-    text::print_outcome(o, a.perturb_seed)
+    text::print_outcome(o, config, a.perturb_seed)
 }
 
 /// `eepnet register`.
@@ -100,6 +100,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     let mut config = Config::KITTI;
     a.pose.apply(&mut config)?;
     a.window.apply(&mut config)?;
+    crate::common::validate(&config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         camera: a.camera,
@@ -111,7 +112,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         window: a.window.window,
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
-    print_human(a, &sample, &o)?;
+    print_human(a, &config, &sample, &o)?;
     if let Some(path) = &a.picture {
         let posed = posed_points(&sample.points, o.perturbation.as_ref());
         let fig = registration_figure(

@@ -27,9 +27,13 @@ pub fn fmt_pose(p: &Pose) -> String {
 
 /// One registration, as `eepnet register` and `eepnet demo` print it: the perturbation, the
 /// front end, the matches, the ground truth and the estimate with its errors and the paper's
-/// accuracy verdict, and the time of each stage. Errors: stdout cannot be written
-/// ([`crate::console`]).
-pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) -> anyhow::Result<()> {
+/// accuracy verdict, and the time of each stage; the map's fill rate against `config`, the
+/// configuration that ran. Errors: stdout cannot be written ([`crate::console`]).
+pub fn print_outcome(
+    o: &FrameOutcome,
+    config: &Config,
+    perturb_seed: Option<u64>,
+) -> anyhow::Result<()> {
     match (&o.perturbation, perturb_seed) {
         (Some(p), Some(seed)) => outln!(
             "perturbation (seed {seed}): yaw {:.2} deg, x {:.3} m, y {:.3} m",
@@ -44,7 +48,7 @@ pub fn print_outcome(o: &FrameOutcome, perturb_seed: Option<u64>) -> anyhow::Res
             "front end: {} rings ({:?}), fill {:.1} %, {} reflectance and {} camera edge pixels",
             f.laser_ids.rings,
             f.laser_ids.method,
-            100.0 * f.projection.fill_rate(&Config::KITTI.projection),
+            100.0 * f.projection.fill_rate(&config.projection),
             f.edges_r.selected,
             f.edges_c.selected
         )?;

@@ -9,9 +9,8 @@ use crate::io::kitti::RgbImage;
 use anyhow::{anyhow, Result};
 use eepnet_core::frontend::{
     edge_pixels, preprocess_camera, project, recover_laser_ids, wavelet_denoise, CameraCrop,
-    CameraImage, EdgeConfig, EdgePixel, EdgeStats, IndexMap, LaserIdConfig, LaserIds,
-    ProjectionConfig, ProjectionStats, ReflectanceMap, WaveletConfig, WaveletStats, CROP_HEIGHT,
-    CROP_WIDTH,
+    CameraImage, CropConfig, EdgeConfig, EdgePixel, EdgeStats, IndexMap, LaserIdConfig, LaserIds,
+    ProjectionConfig, ProjectionStats, ReflectanceMap, WaveletConfig, WaveletStats,
 };
 use eepnet_core::protocol::{perturb_and_project, Perturbation, PerturbedFrame};
 use eepnet_core::Pose;
@@ -43,7 +42,7 @@ impl Default for FrontendOptions {
             wavelet: WaveletConfig::PAPER,
             edges_reflectance: EdgeConfig::REFLECTANCE,
             edges_camera: EdgeConfig::CAMERA,
-            crop: (CROP_WIDTH, CROP_HEIGHT),
+            crop: (CropConfig::PAPER.width, CropConfig::PAPER.height),
         }
     }
 }

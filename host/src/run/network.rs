@@ -22,7 +22,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, ensure, Context, Result};
-use eepnet_core::frontend::{ViewHead, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{CropConfig, ViewHead};
+
+/// The model's camera input height: the paper's crop, which the shipped model is trained on.
+const CROP_HEIGHT: usize = CropConfig::PAPER.height;
+/// The model's camera input width (see [`CROP_HEIGHT`]).
+const CROP_WIDTH: usize = CropConfig::PAPER.width;
 use eepnet_core::matching::weights_len;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::pb::ModelProto;

@@ -18,7 +18,7 @@
 //! matching weights that go with them ([`oracle_weights`]) are a scaled identity projection and
 //! a matchability that always says yes.
 
-use eepnet_core::frontend::{CameraCrop, IndexMap, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::{CameraCrop, IndexMap};
 use eepnet_core::matching::weights_len;
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
@@ -36,7 +36,7 @@ pub struct OracleFeatures {
     pub dim: usize,
     /// `C x H_map x W_map` over the reflectance map.
     pub reflectance: Vec<f32>,
-    /// `C x 160 x 512` over the camera crop (shared: it depends only on `C`).
+    /// `C x H x W` over the camera crop (shared: it depends only on `C` and the crop size).
     pub camera: Arc<Vec<f32>>,
 }
 
@@ -115,8 +115,8 @@ pub fn oracle_features(dim: usize, scene: &OracleScene<'_>) -> OracleFeatures {
         let q = crop.from_full(full);
         let inside = q[0] >= -0.5
             && q[1] >= -0.5
-            && q[0] < CROP_WIDTH as f64 - 0.5
-            && q[1] < CROP_HEIGHT as f64 - 0.5;
+            && q[0] < crop.width as f64 - 0.5
+            && q[1] < crop.height as f64 - 0.5;
         if inside {
             write_code(&mut reflectance, plane_r, pix, &freqs, q);
         }
@@ -124,33 +124,36 @@ pub fn oracle_features(dim: usize, scene: &OracleScene<'_>) -> OracleFeatures {
     OracleFeatures {
         dim,
         reflectance,
-        camera: camera_codes(dim),
+        camera: camera_codes(dim, crop.height, crop.width),
     }
 }
 
-/// The camera-side map depends only on `C`: computed once per process and width.
-fn camera_codes(dim: usize) -> std::sync::Arc<Vec<f32>> {
-    static CACHE: Mutex<Vec<(usize, Arc<Vec<f32>>)>> = Mutex::new(Vec::new());
+/// The camera-side map depends only on `C` and the crop size: computed once per process for
+/// each.
+fn camera_codes(dim: usize, height: usize, width: usize) -> std::sync::Arc<Vec<f32>> {
+    type Entry = ((usize, usize, usize), Arc<Vec<f32>>);
+    static CACHE: Mutex<Vec<Entry>> = Mutex::new(Vec::new());
+    let key = (dim, height, width);
     let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some((_, m)) = cache.iter().find(|(d, _)| *d == dim) {
+    if let Some((_, m)) = cache.iter().find(|(k, _)| *k == key) {
         return Arc::clone(m);
     }
     let freqs = frequencies(dim);
-    let plane_c = CROP_HEIGHT * CROP_WIDTH;
+    let plane_c = height * width;
     let mut camera = vec![0.0f32; dim * plane_c];
-    for v in 0..CROP_HEIGHT {
-        for u in 0..CROP_WIDTH {
+    for v in 0..height {
+        for u in 0..width {
             write_code(
                 &mut camera,
                 plane_c,
-                v * CROP_WIDTH + u,
+                v * width + u,
                 &freqs,
                 [u as f64, v as f64],
             );
         }
     }
     let m = Arc::new(camera);
-    cache.push((dim, Arc::clone(&m)));
+    cache.push((key, Arc::clone(&m)));
     m
 }
 

@@ -36,7 +36,6 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::Pose;
@@ -163,8 +162,8 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
             c as u32,
             h as u32,
             w as u32,
-            CROP_HEIGHT as u32,
-            CROP_WIDTH as u32,
+            config.crop.height as u32,
+            config.crop.width as u32,
             weights.len() as u32,
         ],
     );

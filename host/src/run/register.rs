@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{
     centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
-    ViewHead, CROP_HEIGHT, CROP_WIDTH,
+    ViewHead,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::matching::MatchingLayer;
@@ -366,8 +366,8 @@ fn run_stages(
         camera: DenseDescriptors::new(
             &dense_c,
             c,
-            CROP_HEIGHT / stride,
-            CROP_WIDTH / stride,
+            cfg.crop.height / stride,
+            cfg.crop.width / stride,
             stride,
         )?,
     };
