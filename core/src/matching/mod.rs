@@ -570,8 +570,7 @@ impl<'a> MatchingLayer<'a> {
 
 /// Number of descriptors in `d` of width `c`.
 fn count(d: &[f32], c: usize, side: Side) -> Result<usize, MatchError> {
-    #[allow(clippy::manual_is_multiple_of)] // is_multiple_of needs Rust 1.87; MSRV is 1.80
-    if d.len() % c != 0 {
+    if !d.len().is_multiple_of(c) {
         return Err(MatchError::DescriptorLength {
             side,
             len: d.len(),
