@@ -48,7 +48,8 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
 use eepnet_core::matching::{weights_len, Match, MatchingLayer};
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep, Workspace, WorkspaceParts,
+    CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep, Workspace,
+    WorkspaceBuffers, WorkspaceLengths, WorkspaceParts, BUFFERS,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -100,54 +101,22 @@ const ALIGN: usize = {
     max(a, align_of::<bool>())
 };
 
-/// Number of buffers of a [`Workspace`].
-const PARTS: usize = 15;
-
-/// Byte offsets of the 15 buffers after the header, and the total size.
+/// Byte offset of every buffer after the header (the core's arena layout of
+/// [`WorkspaceBuffers`], by name), their lengths, and the total size.
 #[derive(Debug, Clone, Copy)]
 struct Layout {
-    offsets: [usize; PARTS],
-    lens: [usize; PARTS],
+    offsets: WorkspaceBuffers<usize>,
+    lens: WorkspaceLengths,
     total: usize,
 }
 
 const fn layout(cfg: &Config) -> Layout {
-    let (map, crop, m) = (cfg.map_len(), cfg.crop_len(), cfg.max_matches());
-    let (nr, nc) = (cfg.max_reflectance_edges(), cfg.max_camera_edges());
-    // (elements, element size, element alignment), in WorkspaceParts order.
-    let parts: [(usize, usize, usize); PARTS] = [
-        (cfg.max_points, size_of::<u16>(), align_of::<u16>()),
-        (map, size_of::<f32>(), align_of::<f32>()),
-        (map, size_of::<u32>(), align_of::<u32>()),
-        (cfg.scratch_len(), size_of::<f32>(), align_of::<f32>()),
-        (crop, size_of::<f32>(), align_of::<f32>()),
-        (nr, size_of::<EdgePixel>(), align_of::<EdgePixel>()),
-        (nc, size_of::<EdgePixel>(), align_of::<EdgePixel>()),
-        (cfg.desc_r_len(), size_of::<f32>(), align_of::<f32>()),
-        (cfg.desc_c_len(), size_of::<f32>(), align_of::<f32>()),
-        (cfg.match_scratch_len(), size_of::<f32>(), align_of::<f32>()),
-        (cfg.match_index_len(), size_of::<u32>(), align_of::<u32>()),
-        (m, size_of::<Match>(), align_of::<Match>()),
-        (m, size_of::<Correspondence>(), align_of::<Correspondence>()),
-        (m, size_of::<u32>(), align_of::<u32>()),
-        (m, size_of::<bool>(), align_of::<bool>()),
-    ];
-    let mut offsets = [0; PARTS];
-    let mut lens = [0; PARTS];
-    let mut at = size_of::<Header>();
-    let mut i = 0;
-    while i < PARTS {
-        let (n, size, align) = parts[i];
-        at = align_up(at, align);
-        offsets[i] = at;
-        lens[i] = n;
-        at += n * size;
-        i += 1;
-    }
+    let lens = cfg.workspace_lengths();
+    let (offsets, end) = lens.arena(size_of::<Header>());
     Layout {
         offsets,
         lens,
-        total: align_up(at, ALIGN),
+        total: align_up(end, ALIGN),
     }
 }
 
@@ -157,7 +126,7 @@ const LAYOUT: Layout = layout(&CONFIG);
 /// that aligns each buffer.
 pub const WORKSPACE_BYTES: usize = LAYOUT.total;
 const _: () = assert!(WORKSPACE_BYTES >= CONFIG.workspace_bytes());
-const _: () = assert!(WORKSPACE_BYTES <= CONFIG.workspace_bytes() + 128 + 16 * PARTS);
+const _: () = assert!(WORKSPACE_BYTES <= CONFIG.workspace_bytes() + 128 + 16 * BUFFERS);
 
 /// The sizes of the library's configuration (KITTI) that a caller needs to build its inputs.
 #[repr(C)]
@@ -485,16 +454,16 @@ impl Drop for BusyGuard<'_> {
     }
 }
 
-/// A mutable slice of buffer `i` of the layout.
+/// A mutable slice of `len` elements at byte `offset` of the workspace (one buffer of the
+/// layout, named by the caller: `part(base, LAYOUT.offsets.map, LAYOUT.lens.map)`).
 ///
 /// # Safety
-/// `base` is an initialised workspace; no other live reference covers buffer `i`.
-unsafe fn part<'a, T>(base: *mut u8, i: usize) -> &'a mut [T] {
-    // SAFETY: the layout places buffer `i` inside the WORKSPACE_BYTES checked at init, aligned
+/// `base` is an initialised workspace; `offset` and `len` are one buffer's, of element type `T`;
+/// no other live reference covers that buffer.
+unsafe fn part<'a, T>(base: *mut u8, offset: usize, len: usize) -> &'a mut [T] {
+    // SAFETY: the layout places the buffer inside the WORKSPACE_BYTES checked at init, aligned
     // for `T`, disjoint from the header and every other buffer; init zeroed it (valid `T`s).
-    unsafe {
-        core::slice::from_raw_parts_mut(base.add(LAYOUT.offsets[i]).cast::<T>(), LAYOUT.lens[i])
-    }
+    unsafe { core::slice::from_raw_parts_mut(base.add(offset).cast::<T>(), len) }
 }
 
 /// Registers one frame: front end on `sweep` and `image`, matching of the two feature maps
@@ -637,26 +606,34 @@ unsafe fn register(
     cfg.ransac.seed = seed;
     let registrar = Registrar::new(cfg)?;
     // SAFETY: `base` is an initialised workspace (magic checked) held exclusively by this call
-    // (busy flag); the 15 buffers are disjoint.
+    // (busy flag); the buffers of the layout are disjoint.
     let mut ws = unsafe {
         Workspace::from_parts(
             &cfg,
             WorkspaceParts {
-                laser_ids: part(base, 0),
-                map: part(base, 1),
-                index: part(base, 2),
-                scratch: part(base, 3),
-                crop: part(base, 4),
-                edges_r: part(base, 5),
-                edges_c: part(base, 6),
-                desc_r: part(base, 7),
-                desc_c: part(base, 8),
-                match_scratch: part(base, 9),
-                match_index: part(base, 10),
-                matches: part(base, 11),
-                correspondences: part(base, 12),
-                origin: part(base, 13),
-                inliers: part(base, 14),
+                laser_ids: part(base, LAYOUT.offsets.laser_ids, LAYOUT.lens.laser_ids),
+                map: part(base, LAYOUT.offsets.map, LAYOUT.lens.map),
+                index: part(base, LAYOUT.offsets.index, LAYOUT.lens.index),
+                scratch: part(base, LAYOUT.offsets.scratch, LAYOUT.lens.scratch),
+                crop: part(base, LAYOUT.offsets.crop, LAYOUT.lens.crop),
+                edges_r: part(base, LAYOUT.offsets.edges_r, LAYOUT.lens.edges_r),
+                edges_c: part(base, LAYOUT.offsets.edges_c, LAYOUT.lens.edges_c),
+                desc_r: part(base, LAYOUT.offsets.desc_r, LAYOUT.lens.desc_r),
+                desc_c: part(base, LAYOUT.offsets.desc_c, LAYOUT.lens.desc_c),
+                match_scratch: part(
+                    base,
+                    LAYOUT.offsets.match_scratch,
+                    LAYOUT.lens.match_scratch,
+                ),
+                match_index: part(base, LAYOUT.offsets.match_index, LAYOUT.lens.match_index),
+                matches: part(base, LAYOUT.offsets.matches, LAYOUT.lens.matches),
+                correspondences: part(
+                    base,
+                    LAYOUT.offsets.correspondences,
+                    LAYOUT.lens.correspondences,
+                ),
+                origin: part(base, LAYOUT.offsets.origin, LAYOUT.lens.origin),
+                inliers: part(base, LAYOUT.offsets.inliers, LAYOUT.lens.inliers),
             },
         )?
     };
@@ -671,30 +648,33 @@ mod tests {
 
     #[test]
     fn layout_is_aligned_disjoint_and_inside() {
-        let sizes = [
-            size_of::<u16>(),
-            4,
-            4,
-            4,
-            4,
-            size_of::<EdgePixel>(),
-            size_of::<EdgePixel>(),
-            4,
-            4,
-            4,
-            4,
-            size_of::<Match>(),
-            size_of::<Correspondence>(),
-            4,
-            1,
+        let (o, n, e) = (LAYOUT.offsets, LAYOUT.lens, WorkspaceLengths::ELEMENTS);
+        // (offset, length, (size, align)) in the arena's order.
+        let parts = [
+            (o.laser_ids, n.laser_ids, e.laser_ids),
+            (o.map, n.map, e.map),
+            (o.index, n.index, e.index),
+            (o.scratch, n.scratch, e.scratch),
+            (o.crop, n.crop, e.crop),
+            (o.edges_r, n.edges_r, e.edges_r),
+            (o.edges_c, n.edges_c, e.edges_c),
+            (o.desc_r, n.desc_r, e.desc_r),
+            (o.desc_c, n.desc_c, e.desc_c),
+            (o.match_scratch, n.match_scratch, e.match_scratch),
+            (o.match_index, n.match_index, e.match_index),
+            (o.matches, n.matches, e.matches),
+            (o.correspondences, n.correspondences, e.correspondences),
+            (o.origin, n.origin, e.origin),
+            (o.inliers, n.inliers, e.inliers),
         ];
+        assert_eq!(parts.len(), BUFFERS);
         let mut end = size_of::<Header>();
-        for (i, size) in sizes.iter().enumerate() {
-            assert!(LAYOUT.offsets[i] >= end, "buffer {i} overlaps");
-            end = LAYOUT.offsets[i] + LAYOUT.lens[i] * size;
+        for (i, (offset, len, (size, align))) in parts.iter().enumerate() {
+            assert!(*offset >= end, "buffer {i} overlaps");
+            assert_eq!(offset % align, 0, "buffer {i} misaligned");
+            end = offset + len * size;
         }
         assert!(end <= WORKSPACE_BYTES);
-        assert_eq!(LAYOUT.offsets[12] % align_of::<Correspondence>(), 0);
         assert_eq!(WORKSPACE_BYTES % ALIGN, 0);
     }
 

@@ -16,7 +16,8 @@
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, FrontEnd, RegisterError, Registrar, Registration, Sweep, Workspace,
+    CameraFrame, FrontEnd, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
+    Workspace,
 };
 use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::Intrinsics;
@@ -44,83 +45,15 @@ pub struct FrameInputs<'a> {
     pub weights: &'a [f32],
 }
 
-/// The per-frame stages the firmware runs on its CPU.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Stage {
-    /// [`fw_stage_front_end`].
-    FrontEnd,
-    /// [`fw_stage_matching`].
-    Matching,
-    /// [`fw_stage_correspondences`].
-    Correspondences,
-    /// [`fw_stage_pose`].
-    Pose,
-}
-
-impl Stage {
-    /// Every stage, in order.
-    pub const ALL: [Stage; 4] = [
-        Stage::FrontEnd,
-        Stage::Matching,
-        Stage::Correspondences,
-        Stage::Pose,
-    ];
-
-    /// The stage function's name (what callgrind shows, after the module path).
-    pub const fn function(self) -> &'static str {
-        match self {
-            Stage::FrontEnd => "fw_stage_front_end",
-            Stage::Matching => "fw_stage_matching",
-            Stage::Correspondences => "fw_stage_correspondences",
-            Stage::Pose => "fw_stage_pose",
-        }
-    }
-
-    /// A short name for tables.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Stage::FrontEnd => "front end",
-            Stage::Matching => "matching",
-            Stage::Correspondences => "correspondences",
-            Stage::Pose => "pose",
-        }
-    }
-
-    /// Its key in the report's JSON and in `budget.toml`.
-    pub const fn key(self) -> &'static str {
-        match self {
-            Stage::FrontEnd => "front_end",
-            Stage::Matching => "matching",
-            Stage::Correspondences => "correspondences",
-            Stage::Pose => "pose",
-        }
-    }
-
-    /// Position in [`Stage::ALL`].
-    pub const fn index(self) -> usize {
-        match self {
-            Stage::FrontEnd => 0,
-            Stage::Matching => 1,
-            Stage::Correspondences => 2,
-            Stage::Pose => 3,
-        }
+/// The stage function's name for `stage` (what callgrind shows, after the module path).
+pub const fn stage_function(stage: Stage) -> &'static str {
+    match stage {
+        Stage::FrontEnd => "fw_stage_front_end",
+        Stage::Matching => "fw_stage_matching",
+        Stage::Correspondences => "fw_stage_correspondences",
+        Stage::Pose => "fw_stage_pose",
     }
 }
-
-/// Hooks around each stage (the harness measures stack and allocations there; firmware could
-/// toggle a GPIO for a logic analyser). Both default to nothing.
-pub trait StageProbe {
-    /// Called just before `stage` runs.
-    fn enter(&mut self, _stage: Stage) {}
-    /// Called just after `stage` returned.
-    fn exit(&mut self, _stage: Stage) {}
-}
-
-/// A probe that does nothing.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoProbe;
-
-impl StageProbe for NoProbe {}
 
 /// Laser ids, projection, wavelet, both edge sets and the camera crop.
 #[inline(never)]

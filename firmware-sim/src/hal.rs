@@ -15,7 +15,8 @@ use eepnet_core::pipeline::{Registrar, Workspace};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::digital::{ErrorType, InputPin};
 
-use crate::frame::{process_frame, FrameInputs, FrameOutcome, StageProbe};
+use crate::frame::{process_frame, FrameInputs, FrameOutcome};
+use eepnet_core::pipeline::StageProbe;
 
 /// Where a frame's inputs come from (on a board: the buffers the drivers and the accelerator
 /// filled; in the simulator: a recording).

@@ -11,7 +11,7 @@
 //!   [`WORKSPACE_BUDGET_BYTES`] (4 MiB).
 //! - [`frame`]: one frame, stage by stage ([`frame::process_frame`]), each stage an
 //!   `#[inline(never)]` function with a stable name so that an instruction counter
-//!   (`valgrind --tool=callgrind`) can attribute cost to it, and a [`frame::StageProbe`] that the
+//!   (`valgrind --tool=callgrind`) can attribute cost to it, and a [`eepnet_core::pipeline::StageProbe`] that the
 //!   harness uses to measure the stack of each stage.
 //! - [`hal`]: the frame loop, written against embedded-hal 1.0 (`InputPin` as the frame
 //!   trigger, `DelayNs` between polls), and simulated implementations of both, so the same loop

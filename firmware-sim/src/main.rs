@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::sync::Mutex;
 
-use eepnet_firmware_sim::frame::{FrameOutcome, Stage};
+use eepnet_core::pipeline::Stage;
+use eepnet_firmware_sim::frame::{self, FrameOutcome};
 use eepnet_firmware_sim::harness::alloc::CountingAlloc;
 use eepnet_firmware_sim::harness::measure::{measure_frame, run_frame_plain, FrameRun};
 use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
@@ -162,7 +163,7 @@ fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[
     let text = String::from_utf8_lossy(&ann.stdout);
     let mut ir = [0u64; 4];
     for st in Stage::ALL {
-        let needle = format!("::{}", st.function());
+        let needle = format!("::{}", frame::stage_function(st));
         // One line per (source file, function) pair: inlined code is listed under the file
         // it came from, so the function's inclusive count is the sum of its lines.
         for l in text.lines().filter(|l| {

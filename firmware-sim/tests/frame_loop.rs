@@ -4,9 +4,9 @@
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
+use eepnet_core::pipeline::NoProbe;
 use eepnet_core::pipeline::{RegisterError, Registrar};
 use eepnet_core::PoseError;
-use eepnet_firmware_sim::frame::NoProbe;
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
 use eepnet_firmware_sim::harness::alloc::{thread_calls, total_calls, CountingAlloc};
 use eepnet_firmware_sim::harness::measure::{measure_frame, RecordedSource};

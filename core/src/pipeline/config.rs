@@ -9,14 +9,13 @@
 //! const _: () = assert!(CFG.workspace_bytes() <= 4 * 1024 * 1024);
 //! ```
 
+use super::workspace::{WorkspaceBuffers, WorkspaceLengths};
 use super::RegisterError;
-use crate::frontend::EdgePixel;
 use crate::frontend::{
     CropConfig, EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig,
 };
-use crate::matching::{self, Match, DEFAULT_THRESHOLD};
+use crate::matching::{self, DEFAULT_THRESHOLD};
 use crate::pose::ransac::RansacConfig;
-use crate::Correspondence;
 
 /// Everything that decides what the pipeline does and how much memory it needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -149,30 +148,33 @@ impl Config {
         matching::scratch_u32_len(self.max_reflectance_edges(), self.max_camera_edges())
     }
 
+    /// Length in elements of every buffer of a [`super::Workspace`] for this configuration.
+    pub const fn workspace_lengths(&self) -> WorkspaceLengths {
+        let (map, m) = (self.map_len(), self.max_matches());
+        WorkspaceBuffers {
+            laser_ids: self.max_points,
+            map,
+            index: map,
+            scratch: self.scratch_len(),
+            crop: self.crop_len(),
+            edges_r: self.max_reflectance_edges(),
+            edges_c: self.max_camera_edges(),
+            desc_r: self.desc_r_len(),
+            desc_c: self.desc_c_len(),
+            match_scratch: self.match_scratch_len(),
+            match_index: self.match_index_len(),
+            matches: m,
+            correspondences: m,
+            origin: m,
+            inliers: m,
+        }
+    }
+
     /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment
     /// padding between the buffers of a `static` storage not included; it is at most a few
-    /// bytes per buffer).
+    /// bytes per buffer): [`WorkspaceLengths::bytes`] of [`Config::workspace_lengths`].
     pub const fn workspace_bytes(&self) -> usize {
-        use core::mem::size_of;
-        let map = self.map_len();
-        let crop = self.crop_len();
-        let (nr, nc, m) = (
-            self.max_reflectance_edges(),
-            self.max_camera_edges(),
-            self.max_matches(),
-        );
-        self.max_points * size_of::<u16>()
-            + map * (size_of::<f32>() + size_of::<u32>())
-            + self.scratch_len() * size_of::<f32>()
-            + crop * size_of::<f32>()
-            + (nr + nc) * size_of::<EdgePixel>()
-            + (self.desc_r_len() + self.desc_c_len()) * size_of::<f32>()
-            + self.match_scratch_len() * size_of::<f32>()
-            + self.match_index_len() * size_of::<u32>()
-            + m * (size_of::<Match>()
-                + size_of::<Correspondence>()
-                + size_of::<u32>()
-                + size_of::<bool>())
+        self.workspace_lengths().bytes()
     }
 }
 

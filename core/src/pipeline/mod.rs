@@ -6,6 +6,7 @@
 //! - [`correspondences`]: 2D-2D matches to 3D-2D correspondences through the index map.
 //! - [`registrar`]: the [`Registrar`] that runs a frame: `front_end`, the CNN outside the core,
 //!   then `back_end` (matching, correspondences, pose).
+//! - [`stage`]: the [`Stage`]s of a frame and the [`StageProbe`] hooks around them.
 //! - [`error`]: [`RegisterError`], by stage.
 //!
 //! Memory is O(N_r + N_c) beyond the maps: the matching layer never stores the score matrix.
@@ -14,10 +15,14 @@ pub mod config;
 pub mod correspondences;
 pub mod error;
 pub mod registrar;
+pub mod stage;
 pub mod workspace;
 
 pub use config::Config;
 pub use correspondences::{build_correspondences, MatchSources};
 pub use error::RegisterError;
 pub use registrar::{CameraFrame, DenseFeatures, FrontEnd, Registrar, Registration, Sweep};
-pub use workspace::{Workspace, WorkspaceParts, WorkspaceStorage};
+pub use stage::{NoProbe, Stage, StageProbe};
+pub use workspace::{
+    Workspace, WorkspaceBuffers, WorkspaceLengths, WorkspaceParts, WorkspaceStorage, BUFFERS,
+};

@@ -13,41 +13,178 @@ use crate::Correspondence;
 use super::config::Config;
 use super::error::RegisterError;
 
-/// The buffers of a [`Workspace`], each at least as long as its `Config` length.
+/// The buffers of a [`Workspace`], each at least as long as its `Config` length
+/// ([`Config::workspace_lengths`]); the fields are those of [`WorkspaceBuffers`], documented there.
 #[derive(Debug)]
 pub struct WorkspaceParts<'a> {
-    /// Laser id per point, `max_points`.
+    /// [`WorkspaceBuffers::laser_ids`].
     pub laser_ids: &'a mut [u16],
-    /// Reflectance (or depth) map, `H x W`; after the front end, the filtered map (CNN input).
+    /// [`WorkspaceBuffers::map`].
     pub map: &'a mut [f32],
-    /// Index map, pixel -> point, `H x W`.
+    /// [`WorkspaceBuffers::index`].
     pub index: &'a mut [u32],
-    /// Scratch of the wavelet filter and both Sobel passes, [`Config::scratch_len`].
+    /// [`WorkspaceBuffers::scratch`].
     pub scratch: &'a mut [f32],
-    /// Camera crop (red channel, 160 x 512; CNN input).
+    /// [`WorkspaceBuffers::crop`].
     pub crop: &'a mut [f32],
-    /// Reflectance edge pixels `O_r`, `N_r`.
+    /// [`WorkspaceBuffers::edges_r`].
     pub edges_r: &'a mut [EdgePixel],
-    /// Camera edge pixels `O_c`, `N_c`.
+    /// [`WorkspaceBuffers::edges_c`].
     pub edges_c: &'a mut [EdgePixel],
-    /// Descriptors `d_r`, [`Config::desc_r_len`] (`N_r x C` plus tile padding; the matching
-    /// layer packs its projections into it in place).
+    /// [`WorkspaceBuffers::desc_r`].
     pub desc_r: &'a mut [f32],
-    /// Descriptors `d_c`, [`Config::desc_c_len`] (`N_c x C` plus tile padding, packed in
-    /// place like `d_r`).
+    /// [`WorkspaceBuffers::desc_c`].
     pub desc_c: &'a mut [f32],
-    /// Matching-layer scratch, [`Config::match_scratch_len`].
+    /// [`WorkspaceBuffers::match_scratch`].
     pub match_scratch: &'a mut [f32],
-    /// Matching-layer index scratch, [`Config::match_index_len`].
+    /// [`WorkspaceBuffers::match_index`].
     pub match_index: &'a mut [u32],
-    /// Matches, `min(N_r, N_c)`.
+    /// [`WorkspaceBuffers::matches`].
     pub matches: &'a mut [Match],
-    /// 3D-2D correspondences, `min(N_r, N_c)`.
+    /// [`WorkspaceBuffers::correspondences`].
     pub correspondences: &'a mut [Correspondence],
-    /// Which match each correspondence came from, `min(N_r, N_c)`.
+    /// [`WorkspaceBuffers::origin`].
     pub origin: &'a mut [u32],
-    /// RANSAC inlier mask over the correspondences, `min(N_r, N_c)`.
+    /// [`WorkspaceBuffers::inliers`].
     pub inliers: &'a mut [bool],
+}
+
+/// Buffers of a [`Workspace`]: one value of `T` per buffer, by name. This is the one list of the
+/// workspace's buffers: [`Config::workspace_lengths`] fills it with their lengths in elements
+/// ([`WorkspaceLengths`]), [`WorkspaceLengths::bytes`] sums their sizes
+/// ([`Config::workspace_bytes`]) and [`WorkspaceLengths::arena`] lays them out, aligned, in one
+/// byte arena (the C API's workspace). The order of the fields is the arena's order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WorkspaceBuffers<T> {
+    /// Laser id per point, `max_points`.
+    pub laser_ids: T,
+    /// Reflectance (or depth) map, `H x W`; after the front end, the filtered map (CNN input).
+    pub map: T,
+    /// Index map, pixel -> point, `H x W`.
+    pub index: T,
+    /// Scratch of the wavelet filter and both Sobel passes, [`Config::scratch_len`].
+    pub scratch: T,
+    /// Camera crop (red channel, [`Config::crop`]; CNN input).
+    pub crop: T,
+    /// Reflectance edge pixels `O_r`, `N_r`.
+    pub edges_r: T,
+    /// Camera edge pixels `O_c`, `N_c`.
+    pub edges_c: T,
+    /// Descriptors `d_r`, [`Config::desc_r_len`] (`N_r x C` plus tile padding; the matching layer
+    /// packs its projections into it in place).
+    pub desc_r: T,
+    /// Descriptors `d_c`, [`Config::desc_c_len`] (`N_c x C` plus tile padding, packed in place like
+    /// `d_r`).
+    pub desc_c: T,
+    /// Matching-layer scratch, [`Config::match_scratch_len`].
+    pub match_scratch: T,
+    /// Matching-layer index scratch, [`Config::match_index_len`].
+    pub match_index: T,
+    /// Matches, `min(N_r, N_c)`.
+    pub matches: T,
+    /// 3D-2D correspondences, `min(N_r, N_c)`.
+    pub correspondences: T,
+    /// Which match each correspondence came from, `min(N_r, N_c)`.
+    pub origin: T,
+    /// RANSAC inlier mask over the correspondences, `min(N_r, N_c)`.
+    pub inliers: T,
+}
+
+/// Length of every buffer of a [`Workspace`], in elements of its type.
+pub type WorkspaceLengths = WorkspaceBuffers<usize>;
+
+/// Number of buffers of a [`Workspace`] (fields of [`WorkspaceBuffers`]).
+pub const BUFFERS: usize = 15;
+
+/// `(size, alignment)` of `T`, bytes.
+const fn element<T>() -> (usize, usize) {
+    (core::mem::size_of::<T>(), core::mem::align_of::<T>())
+}
+
+/// Places `n` elements of `(size, align)` at the first aligned offset from `at`: `(offset, end)`.
+const fn place(at: usize, n: usize, (size, align): (usize, usize)) -> (usize, usize) {
+    let offset = at.div_ceil(align) * align;
+    (offset, offset + n * size)
+}
+
+impl WorkspaceLengths {
+    /// `(size, alignment)` in bytes of each buffer's element type.
+    pub const ELEMENTS: WorkspaceBuffers<(usize, usize)> = WorkspaceBuffers {
+        laser_ids: element::<u16>(),
+        map: element::<f32>(),
+        index: element::<u32>(),
+        scratch: element::<f32>(),
+        crop: element::<f32>(),
+        edges_r: element::<EdgePixel>(),
+        edges_c: element::<EdgePixel>(),
+        desc_r: element::<f32>(),
+        desc_c: element::<f32>(),
+        match_scratch: element::<f32>(),
+        match_index: element::<u32>(),
+        matches: element::<Match>(),
+        correspondences: element::<Correspondence>(),
+        origin: element::<u32>(),
+        inliers: element::<bool>(),
+    };
+
+    /// Bytes of every buffer together, without padding between them: `sum n_i size_i`.
+    pub const fn bytes(&self) -> usize {
+        let e = Self::ELEMENTS;
+        self.laser_ids * e.laser_ids.0
+            + self.map * e.map.0
+            + self.index * e.index.0
+            + self.scratch * e.scratch.0
+            + self.crop * e.crop.0
+            + self.edges_r * e.edges_r.0
+            + self.edges_c * e.edges_c.0
+            + self.desc_r * e.desc_r.0
+            + self.desc_c * e.desc_c.0
+            + self.match_scratch * e.match_scratch.0
+            + self.match_index * e.match_index.0
+            + self.matches * e.matches.0
+            + self.correspondences * e.correspondences.0
+            + self.origin * e.origin.0
+            + self.inliers * e.inliers.0
+    }
+
+    /// Byte offset of every buffer when they are laid out in field order from byte `start`,
+    /// each aligned for its element type, and the end of the last one.
+    pub const fn arena(&self, start: usize) -> (WorkspaceBuffers<usize>, usize) {
+        let e = Self::ELEMENTS;
+        let (laser_ids, at) = place(start, self.laser_ids, e.laser_ids);
+        let (map, at) = place(at, self.map, e.map);
+        let (index, at) = place(at, self.index, e.index);
+        let (scratch, at) = place(at, self.scratch, e.scratch);
+        let (crop, at) = place(at, self.crop, e.crop);
+        let (edges_r, at) = place(at, self.edges_r, e.edges_r);
+        let (edges_c, at) = place(at, self.edges_c, e.edges_c);
+        let (desc_r, at) = place(at, self.desc_r, e.desc_r);
+        let (desc_c, at) = place(at, self.desc_c, e.desc_c);
+        let (match_scratch, at) = place(at, self.match_scratch, e.match_scratch);
+        let (match_index, at) = place(at, self.match_index, e.match_index);
+        let (matches, at) = place(at, self.matches, e.matches);
+        let (correspondences, at) = place(at, self.correspondences, e.correspondences);
+        let (origin, at) = place(at, self.origin, e.origin);
+        let (inliers, at) = place(at, self.inliers, e.inliers);
+        let offsets = WorkspaceBuffers {
+            laser_ids,
+            map,
+            index,
+            scratch,
+            crop,
+            edges_r,
+            edges_c,
+            desc_r,
+            desc_c,
+            match_scratch,
+            match_index,
+            matches,
+            correspondences,
+            origin,
+            inliers,
+        };
+        (offsets, at)
+    }
 }
 
 /// The per-frame working memory of a [`super::Registrar`], as views over caller storage.
@@ -76,27 +213,22 @@ fn check<T>(buf: &[T], needed: usize) -> Result<(), RegisterError> {
 impl<'a> Workspace<'a> {
     /// Checks every buffer against `config` and builds the view.
     pub fn from_parts(config: &Config, p: WorkspaceParts<'a>) -> Result<Self, RegisterError> {
-        let (map, crop) = (config.map_len(), config.crop_len());
-        let (nr, nc, m) = (
-            config.max_reflectance_edges(),
-            config.max_camera_edges(),
-            config.max_matches(),
-        );
-        check(p.laser_ids, config.max_points)?;
-        check(p.map, map)?;
-        check(p.index, map)?;
-        check(p.scratch, config.scratch_len())?;
-        check(p.crop, crop)?;
-        check(p.edges_r, nr)?;
-        check(p.edges_c, nc)?;
-        check(p.desc_r, config.desc_r_len())?;
-        check(p.desc_c, config.desc_c_len())?;
-        check(p.match_scratch, config.match_scratch_len())?;
-        check(p.match_index, config.match_index_len())?;
-        check(p.matches, m)?;
-        check(p.correspondences, m)?;
-        check(p.origin, m)?;
-        check(p.inliers, m)?;
+        let n = config.workspace_lengths();
+        check(p.laser_ids, n.laser_ids)?;
+        check(p.map, n.map)?;
+        check(p.index, n.index)?;
+        check(p.scratch, n.scratch)?;
+        check(p.crop, n.crop)?;
+        check(p.edges_r, n.edges_r)?;
+        check(p.edges_c, n.edges_c)?;
+        check(p.desc_r, n.desc_r)?;
+        check(p.desc_c, n.desc_c)?;
+        check(p.match_scratch, n.match_scratch)?;
+        check(p.match_index, n.match_index)?;
+        check(p.matches, n.matches)?;
+        check(p.correspondences, n.correspondences)?;
+        check(p.origin, n.origin)?;
+        check(p.inliers, n.inliers)?;
         Ok(Self {
             p,
             config: *config,
@@ -122,7 +254,7 @@ impl<'a> Workspace<'a> {
         &self.p.index[..self.config.map_len()]
     }
 
-    /// The camera crop (160 x 512, row-major, red channel 0..255): the CNN's camera input.
+    /// The camera crop ([`Config::crop`], row-major, red channel 0..255): the CNN's camera input.
     pub fn camera_crop(&self) -> &[f32] {
         &self.p.crop[..self.config.crop_len()]
     }
@@ -294,17 +426,17 @@ impl<
 macro_rules! workspace_storage {
     ($cfg:expr) => {
         $crate::pipeline::WorkspaceStorage<
-            { $cfg.max_points },
-            { $cfg.map_len() },
-            { $cfg.scratch_len() },
-            { $cfg.crop_len() },
-            { $cfg.max_reflectance_edges() },
-            { $cfg.max_camera_edges() },
-            { $cfg.desc_r_len() },
-            { $cfg.desc_c_len() },
-            { $cfg.match_scratch_len() },
-            { $cfg.match_index_len() },
-            { $cfg.max_matches() },
+            { $cfg.workspace_lengths().laser_ids },
+            { $cfg.workspace_lengths().map },
+            { $cfg.workspace_lengths().scratch },
+            { $cfg.workspace_lengths().crop },
+            { $cfg.workspace_lengths().edges_r },
+            { $cfg.workspace_lengths().edges_c },
+            { $cfg.workspace_lengths().desc_r },
+            { $cfg.workspace_lengths().desc_c },
+            { $cfg.workspace_lengths().match_scratch },
+            { $cfg.workspace_lengths().match_index },
+            { $cfg.workspace_lengths().matches },
         >
     };
 }

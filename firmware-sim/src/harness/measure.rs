@@ -14,9 +14,10 @@ use eepnet_core::pipeline::Registrar;
 use super::alloc::thread_calls;
 use super::recording::RecordMeta;
 use super::stack::{paint, run_on_painted_thread, used_since, Painted};
-use crate::frame::{FrameInputs, FrameOutcome, NoProbe, Stage, StageProbe};
+use crate::frame::{FrameInputs, FrameOutcome};
 use crate::hal::{FrameLoop, FrameSource, LoopError, SimDelay, SimTrigger};
 use crate::{InputStorage, Storage, CONFIG};
+use eepnet_core::pipeline::{NoProbe, Stage, StageProbe};
 
 /// What one measured frame gave.
 #[derive(Debug, Clone, Copy)]
