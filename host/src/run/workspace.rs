@@ -30,25 +30,24 @@ pub struct HostWorkspace {
 impl HostWorkspace {
     /// Buffers for `config`, zeroed.
     pub fn new(config: &Config) -> Self {
-        let (map, crop, m) = (config.map_len(), config.crop_len(), config.max_matches());
-        let (nr, nc) = (config.max_reflectance_edges(), config.max_camera_edges());
+        let n = config.workspace_lengths();
         Self {
             config: *config,
-            laser_ids: vec![0; config.max_points],
-            map: vec![0.0; map],
-            index: vec![0; map],
-            scratch: vec![0.0; config.scratch_len()],
-            crop: vec![0.0; crop],
-            edges_r: vec![EdgePixel::default(); nr],
-            edges_c: vec![EdgePixel::default(); nc],
-            desc_r: vec![0.0; config.desc_r_len()],
-            desc_c: vec![0.0; config.desc_c_len()],
-            match_scratch: vec![0.0; config.match_scratch_len()],
-            match_index: vec![0; config.match_index_len()],
-            matches: vec![Match::default(); m],
-            correspondences: vec![Correspondence::default(); m],
-            origin: vec![0; m],
-            inliers: vec![false; m],
+            laser_ids: vec![0; n.laser_ids],
+            map: vec![0.0; n.map],
+            index: vec![0; n.index],
+            scratch: vec![0.0; n.scratch],
+            crop: vec![0.0; n.crop],
+            edges_r: vec![EdgePixel::default(); n.edges_r],
+            edges_c: vec![EdgePixel::default(); n.edges_c],
+            desc_r: vec![0.0; n.desc_r],
+            desc_c: vec![0.0; n.desc_c],
+            match_scratch: vec![0.0; n.match_scratch],
+            match_index: vec![0; n.match_index],
+            matches: vec![Match::default(); n.matches],
+            correspondences: vec![Correspondence::default(); n.correspondences],
+            origin: vec![0; n.origin],
+            inliers: vec![false; n.inliers],
         }
     }
 
