@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::{pose_matrix, prepare, RANSAC_SEED};
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::pipeline::Config;
 
 /// Native libraries the Rust static library needs on Linux (`cargo rustc -p eepnet-capi --lib
@@ -167,8 +166,8 @@ fn run_c_program(variant: &str, lib: &Path, libs: &[&str]) {
         cfg.descriptor_dim,
         cfg.projection.height,
         cfg.projection.width,
-        CROP_HEIGHT,
-        CROP_WIDTH,
+        cfg.crop.height,
+        cfg.crop.width,
         p.weights.len(),
         gt_text.join(" "),
         MAX_RRE_DEG,

@@ -11,7 +11,7 @@
 //!   [`WORKSPACE_BUDGET_BYTES`] (4 MiB).
 //! - [`frame`]: one frame, stage by stage ([`frame::process_frame`]), each stage an
 //!   `#[inline(never)]` function with a stable name so that an instruction counter
-//!   (`valgrind --tool=callgrind`) can attribute cost to it, and a [`frame::StageProbe`] that the
+//!   (`valgrind --tool=callgrind`) can attribute cost to it, and a [`eepnet_core::pipeline::StageProbe`] that the
 //!   harness uses to measure the stack of each stage.
 //! - [`hal`]: the frame loop, written against embedded-hal 1.0 (`InputPin` as the frame
 //!   trigger, `DelayNs` between polls), and simulated implementations of both, so the same loop
@@ -36,7 +36,6 @@ pub mod harness;
 #[cfg(feature = "harness")]
 extern crate std;
 
-use eepnet_core::frontend::{CROP_HEIGHT, CROP_WIDTH};
 use eepnet_core::matching::weights_len;
 use eepnet_core::pipeline::Config;
 
@@ -64,7 +63,7 @@ pub const MAX_POINTS: usize = CONFIG.max_points;
 /// `f32` of the reflectance-branch feature map at stride 1 (`C x H x W`).
 pub const FEAT_R_LEN: usize = CONFIG.descriptor_dim * CONFIG.map_len();
 /// `f32` of the camera-branch feature map at stride 1 (`C x 160 x 512`).
-pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CROP_HEIGHT * CROP_WIDTH;
+pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CONFIG.crop.pixels();
 /// `f32` of the matching layer's weights.
 pub const WEIGHTS_LEN: usize = weights_len(CONFIG.descriptor_dim);
 

@@ -11,17 +11,17 @@
 //! settings; pose construction and the metrics. Cases per property: `PROPTEST_CASES` (default
 //! below), so CI stays quick and a longer soak is one variable away.
 
-use eepnet_core::epnp;
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::geometry::Subset;
 use eepnet_core::matching::{self, MatchingLayer};
-use eepnet_core::metrics::{self, RegistrationError};
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Sweep};
-use eepnet_core::ransac::{self, RansacConfig};
-use eepnet_core::refine::{refine_lm, LmConfig};
-use eepnet_core::sampler::Sampling;
+use eepnet_core::pose::epnp;
+use eepnet_core::pose::ransac::{self, RansacConfig};
+use eepnet_core::pose::refine::{refine_lm, LmConfig};
+use eepnet_core::pose::sampler::Sampling;
+use eepnet_core::protocol::metrics::{self, RegistrationError};
 use eepnet_core::{Correspondence, Intrinsics, Pose};
-use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::run::workspace::HostWorkspace;
 use proptest::prelude::*;
 
 /// An `f32` that is usually ordinary and often hostile.
@@ -222,10 +222,6 @@ proptest! {
             // The front end alone still must not panic.
             let _ = registrar.front_end(&mut ws, &sweep, &camera);
         }
-        // Keep the buffers alive to the end (the workspace borrows `host`).
-        drop(ws);
-        data_r.clear();
-        data_c.clear();
     }
 
     /// The matching layer on arbitrary descriptors, weights and scratch lengths.
@@ -245,14 +241,20 @@ proptest! {
         let wl = matching::weights_len(dim);
         let weights: Vec<f32> = (0..wl + usize::from(dim == 3)).map(|i| {
             let v = w_vals[i % w_vals.len()];
-            if big && v.is_finite() { v * 1e18 } else if v.is_finite() { v } else if i % 5 == 0 { v } else { 0.1 }
+            match (v.is_finite(), big) {
+                (true, true) => v * 1e18,
+                (true, false) => v,
+                // Keep most weights finite, so that the layer is built and the kernels run.
+                (false, _) if i % 5 == 0 => v,
+                (false, _) => 0.1,
+            }
         }).collect();
         let layer = MatchingLayer::new(dim, &weights).and_then(|l| l.with_threshold(threshold));
         let Ok(layer) = layer else { return Ok(()); };
         let c = dim;
         let d_r: Vec<f32> = (0..n_r * c + extra_r).map(|i| d_r_vals[i % d_r_vals.len()]).collect();
         let d_c: Vec<f32> = (0..n_c * c).map(|i| ((i * 7919) % 13) as f32 * 0.1 - 0.6).collect();
-        let nr = if c == 0 { 0 } else { d_r.len() / c };
+        let nr = d_r.len().checked_div(c).unwrap_or(0);
         let need = matching::scratch_f32_len(nr, n_c, c);
         let mut scratch = vec![0.0f32; need.saturating_sub(scratch_cut)];
         let mut index = vec![0u32; matching::scratch_u32_len(nr, n_c)];

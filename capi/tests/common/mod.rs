@@ -8,14 +8,15 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use eepnet_capi::{EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetSweep, EepnetWeights};
-use eepnet_core::frontend::{DenseDescriptors, Perturbation, CROP_HEIGHT, CROP_WIDTH};
+use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep};
+use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
-use eepnet_host::kitti::{load_frame, KittiFrame};
-use eepnet_host::oracle::{oracle_features, oracle_weights, OracleScene};
-use eepnet_host::workspace::HostWorkspace;
+use eepnet_host::io::kitti::{load_frame, KittiFrame};
+use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::workspace::HostWorkspace;
 
 /// The frame and perturbation the C tests use.
 pub const FRAME: &str = "000000";
@@ -98,7 +99,8 @@ pub fn prepare() -> Prepared {
     let weights = oracle_weights(c);
     let dense = DenseFeatures {
         reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1).unwrap(),
-        camera: DenseDescriptors::new(&feats.camera, c, CROP_HEIGHT, CROP_WIDTH, 1).unwrap(),
+        camera: DenseDescriptors::new(&feats.camera, c, config.crop.height, config.crop.width, 1)
+            .unwrap(),
     };
     let layer = MatchingLayer::new(c, &weights)
         .unwrap()
@@ -177,8 +179,8 @@ impl Prepared {
                     data: self.feat_c.as_ptr(),
                     len: self.feat_c.len(),
                     channels: c,
-                    height: CROP_HEIGHT as u32,
-                    width: CROP_WIDTH as u32,
+                    height: Config::KITTI.crop.height as u32,
+                    width: Config::KITTI.crop.width as u32,
                     stride: 1,
                 },
             },

@@ -9,14 +9,13 @@
 //! const _: () = assert!(CFG.workspace_bytes() <= 4 * 1024 * 1024);
 //! ```
 
-use crate::frontend::EdgePixel;
+use super::workspace::{WorkspaceBuffers, WorkspaceLengths};
+use super::RegisterError;
 use crate::frontend::{
-    EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig, CROP_HEIGHT,
-    CROP_WIDTH,
+    CropConfig, EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig,
 };
-use crate::matching::{self, Match, DEFAULT_THRESHOLD};
-use crate::ransac::RansacConfig;
-use crate::Correspondence;
+use crate::matching::{self, DEFAULT_THRESHOLD};
+use crate::pose::ransac::RansacConfig;
 
 /// Everything that decides what the pipeline does and how much memory it needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +29,8 @@ pub struct Config {
     pub projection: ProjectionConfig,
     /// The wavelet filter on the map.
     pub wavelet: WaveletConfig,
+    /// The camera crop the CNN sees (160 x 512 in the paper).
+    pub crop: CropConfig,
     /// Edge pixels of the reflectance map (`T = 50`, `N_r = 3000`).
     pub reflectance_edges: EdgeConfig,
     /// Edge pixels of the camera crop (`T = 80`, `N_c = 3000`).
@@ -47,12 +48,13 @@ pub struct Config {
 
 impl Config {
     /// The paper's configuration for KITTI (HDL-64E, 64 x 1024 map, 3000 + 3000 edge pixels,
-    /// C = 64, 6 px RANSAC threshold), with room for 150 000 points.
+    /// 160 x 512 camera crop, C = 64, 6 px RANSAC threshold), with room for 150 000 points.
     pub const KITTI: Self = Self {
         max_points: 150_000,
         laser_ids: LaserIdConfig::HDL64,
         projection: ProjectionConfig::KITTI,
         wavelet: WaveletConfig::PAPER,
+        crop: CropConfig::PAPER,
         reflectance_edges: EdgeConfig::REFLECTANCE,
         camera_edges: EdgeConfig::CAMERA,
         window: WindowConfig::KITTI,
@@ -61,17 +63,35 @@ impl Config {
         ransac: RansacConfig::PAPER,
     };
 
+    /// Checks the settings every stage would otherwise refuse only when it runs: non-zero
+    /// sizes (points, map, crop, matches) and descriptor width
+    /// ([`RegisterError::InvalidConfig`]), and the pose stage's settings
+    /// ([`RansacConfig::validate`], as [`RegisterError::Pose`]). [`super::Registrar::new`]
+    /// calls it; so should a caller that takes settings from a person, before any work.
+    pub fn validate(&self) -> Result<(), RegisterError> {
+        let sizes = self.descriptor_dim > 0
+            && self.max_matches() > 0
+            && self.max_points > 0
+            && self.map_len() > 0
+            && self.crop_len() > 0;
+        if !sizes {
+            return Err(RegisterError::InvalidConfig);
+        }
+        self.ransac.validate()?;
+        Ok(())
+    }
+
     /// Pixels of the reflectance map, `H x W`.
     pub const fn map_len(&self) -> usize {
         self.projection.height * self.projection.width
     }
 
-    /// Pixels of the camera crop, `160 x 512`.
+    /// Pixels of the camera crop, `height x width` (`160 x 512`).
     pub const fn crop_len(&self) -> usize {
-        CROP_HEIGHT * CROP_WIDTH
+        self.crop.pixels()
     }
 
-    /// Shared scratch of the wavelet filter and both Sobel passes: `max(H x W, 160 x 512)`.
+    /// Shared scratch of the wavelet filter and both Sobel passes: `max(H x W, crop pixels)`.
     pub const fn scratch_len(&self) -> usize {
         let (m, c) = (self.map_len(), self.crop_len());
         if m > c {
@@ -128,30 +148,33 @@ impl Config {
         matching::scratch_u32_len(self.max_reflectance_edges(), self.max_camera_edges())
     }
 
+    /// Length in elements of every buffer of a [`super::Workspace`] for this configuration.
+    pub const fn workspace_lengths(&self) -> WorkspaceLengths {
+        let (map, m) = (self.map_len(), self.max_matches());
+        WorkspaceBuffers {
+            laser_ids: self.max_points,
+            map,
+            index: map,
+            scratch: self.scratch_len(),
+            crop: self.crop_len(),
+            edges_r: self.max_reflectance_edges(),
+            edges_c: self.max_camera_edges(),
+            desc_r: self.desc_r_len(),
+            desc_c: self.desc_c_len(),
+            match_scratch: self.match_scratch_len(),
+            match_index: self.match_index_len(),
+            matches: m,
+            correspondences: m,
+            origin: m,
+            inliers: m,
+        }
+    }
+
     /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment
     /// padding between the buffers of a `static` storage not included; it is at most a few
-    /// bytes per buffer).
+    /// bytes per buffer): [`WorkspaceLengths::bytes`] of [`Config::workspace_lengths`].
     pub const fn workspace_bytes(&self) -> usize {
-        use core::mem::size_of;
-        let map = self.map_len();
-        let crop = self.crop_len();
-        let (nr, nc, m) = (
-            self.max_reflectance_edges(),
-            self.max_camera_edges(),
-            self.max_matches(),
-        );
-        self.max_points * size_of::<u16>()
-            + map * (size_of::<f32>() + size_of::<u32>())
-            + self.scratch_len() * size_of::<f32>()
-            + crop * size_of::<f32>()
-            + (nr + nc) * size_of::<EdgePixel>()
-            + (self.desc_r_len() + self.desc_c_len()) * size_of::<f32>()
-            + self.match_scratch_len() * size_of::<f32>()
-            + self.match_index_len() * size_of::<u32>()
-            + m * (size_of::<Match>()
-                + size_of::<Correspondence>()
-                + size_of::<u32>()
-                + size_of::<bool>())
+        self.workspace_lengths().bytes()
     }
 }
 

@@ -1,0 +1,393 @@
+//! The CNN (paper 3.2.2-3.2.3) from ONNX with tract: the shipped model's dense descriptors, and
+//! the matching layer's weights stored beside them in the same file.
+//!
+//! The file (written by `train/export.py`) has two inputs, `camera` `1 x 1 x 160 x 512` and
+//! `reflectance` `1 x 1 x 64 x 1024` (the core's crop and reflectance map, `0..255`), and two
+//! outputs, `desc_camera` `1 x C x 40 x 128` and `desc_reflectance` `1 x C x 16 x 256` (stride
+//! 4). The matching weights are the float initializer [`WEIGHTS_INITIALIZER`] in the core's
+//! layout (`eepnet_core::matching::weights_len`). The model is optimised once for these fixed
+//! shapes at load time; [`Network::run`] is then safe to call from several threads at once.
+//! [`Network::with_threads`] spreads one frame's matrix products over a private thread pool
+//! (tract's rayon executor); the default is one thread, which is what `eval` wants when it runs
+//! frames in parallel.
+//!
+//! **Metadata** (`eepnet.*` properties, written by `export.py`) is range-checked on load by
+//! [`ModelMetadata::parse`], before the graph is built: `eepnet.stride` a whole number from 1 to
+//! [`MAX_STRIDE`] dividing the crop (160 x 512) and the map; `eepnet.dim` from 1 to [`MAX_DIM`]
+//! and equal to the outputs' width; `eepnet.format` `eepnet-model-1`; `eepnet.steps` a whole
+//! number; `eepnet.config` at most 64 printable characters. A missing key takes its default
+//! (stride 4, config `unknown`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, ensure, Context, Result};
+use eepnet_core::frontend::{CropConfig, ViewHead};
+
+/// The model's camera input height: the paper's crop, which the shipped model is trained on.
+const CROP_HEIGHT: usize = CropConfig::PAPER.height;
+/// The model's camera input width (see [`CROP_HEIGHT`]).
+const CROP_WIDTH: usize = CropConfig::PAPER.width;
+use eepnet_core::matching::weights_len;
+use tract_linalg::multithread::{multithread_tract_scope, Executor};
+use tract_onnx::pb::ModelProto;
+use tract_onnx::prelude::*;
+
+/// Name of the initializer that carries the matching layer's weights.
+pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
+
+/// Name of the optional initializer with the view head's `C + 1` weights
+/// (`eepnet_core::frontend::ViewHead`); models without it can still run the window stage on the
+/// matching layer's reflectance matchability (`w_zr`, `b_zr`).
+pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
+
+/// The shipped model, relative to the workspace root.
+pub const DEFAULT_MODEL: &str = "models/eepnet-micro.onnx";
+
+/// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
+/// binary was built from.
+pub fn default_model_path() -> PathBuf {
+    if let Some(p) = std::env::var_os("EEPNET_MODEL") {
+        return PathBuf::from(p);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(DEFAULT_MODEL)
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// One loaded, optimised feature extractor.
+#[derive(Debug, Clone)]
+pub struct Network {
+    plan: Plan,
+    weights: Vec<f32>,
+    view: Option<Vec<f32>>,
+    dim: usize,
+    /// Input pixels per feature cell.
+    pub stride: usize,
+    /// Training config name from the file's metadata (`eepnet.config`), if present.
+    pub config: String,
+    /// Map (height, width) of the reflectance input.
+    pub map_shape: (usize, usize),
+    path: PathBuf,
+    executor: Executor,
+    threads: usize,
+}
+
+/// Dense descriptor maps of one frame, channel-major (`C x H x W`).
+#[derive(Debug, Clone)]
+pub struct DenseMaps {
+    /// Camera branch, `C x 40 x 128`.
+    pub camera: Vec<f32>,
+    /// Reflectance branch, `C x 16 x 256`.
+    pub reflectance: Vec<f32>,
+    /// Camera map (height, width).
+    pub camera_shape: (usize, usize),
+    /// Reflectance map (height, width).
+    pub reflectance_shape: (usize, usize),
+}
+
+fn matching_weights(proto: &ModelProto) -> Result<Vec<f32>> {
+    float_initializer(proto, WEIGHTS_INITIALIZER)?
+        .with_context(|| format!("no initializer {WEIGHTS_INITIALIZER} (matching weights)"))
+}
+
+/// The float initializer `name`, `None` when the file has none of that name.
+fn float_initializer(proto: &ModelProto, name: &str) -> Result<Option<Vec<f32>>> {
+    let graph = proto.graph.as_ref().context("no graph")?;
+    let Some(t) = graph.initializer.iter().find(|t| t.name == name) else {
+        return Ok(None);
+    };
+    let w: Vec<f32> = if !t.raw_data.is_empty() {
+        ensure!(t.raw_data.len() % 4 == 0, "{name}: bad length");
+        t.raw_data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    } else {
+        t.float_data.clone()
+    };
+    ensure!(
+        w.iter().all(|v| v.is_finite()),
+        "{name} holds non-finite values"
+    );
+    Ok(Some(w))
+}
+
+/// Largest `eepnet.stride` taken.
+pub const MAX_STRIDE: usize = 32;
+/// Largest `eepnet.dim` taken.
+pub const MAX_DIM: usize = 1024;
+
+/// A model file's `eepnet.*` metadata, checked (module doc).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelMetadata {
+    /// Input pixels per feature cell.
+    pub stride: usize,
+    /// Descriptor width, when given.
+    pub dim: Option<usize>,
+    /// Training config name.
+    pub config: String,
+}
+
+impl ModelMetadata {
+    /// Checks the `(key, value)` properties for a `map_height x map_width` map (module doc).
+    pub fn parse(props: &[(&str, &str)], map_height: usize, map_width: usize) -> Result<Self> {
+        let get = |k: &str| props.iter().find(|(key, _)| *key == k).map(|(_, v)| *v);
+        let whole = |k: &str, v: &str| -> Result<u64> {
+            v.trim()
+                .parse::<u64>()
+                .with_context(|| format!("metadata {k} = {v:?}: not a whole number"))
+        };
+        let stride = match get("eepnet.stride") {
+            None => 4,
+            Some(v) => {
+                let s = whole("eepnet.stride", v)?;
+                ensure!(
+                    (1..=MAX_STRIDE as u64).contains(&s),
+                    "metadata eepnet.stride = {s}: expected 1 to {MAX_STRIDE}"
+                );
+                let s = s as usize;
+                ensure!(
+                    [CROP_HEIGHT, CROP_WIDTH, map_height, map_width]
+                        .iter()
+                        .all(|d| d % s == 0),
+                    "metadata eepnet.stride = {s} does not divide the {CROP_HEIGHT} x {CROP_WIDTH} \
+                     crop and the {map_height} x {map_width} map"
+                );
+                s
+            }
+        };
+        let dim = match get("eepnet.dim") {
+            None => None,
+            Some(v) => {
+                let d = whole("eepnet.dim", v)?;
+                ensure!(
+                    (1..=MAX_DIM as u64).contains(&d),
+                    "metadata eepnet.dim = {d}: expected 1 to {MAX_DIM}"
+                );
+                Some(d as usize)
+            }
+        };
+        if let Some(f) = get("eepnet.format") {
+            ensure!(
+                f == "eepnet-model-1",
+                "metadata eepnet.format = {f:?}: this build reads eepnet-model-1"
+            );
+        }
+        if let Some(v) = get("eepnet.steps") {
+            whole("eepnet.steps", v)?;
+        }
+        let config = match get("eepnet.config") {
+            None => "unknown".to_string(),
+            Some(c) => {
+                ensure!(
+                    !c.is_empty() && c.chars().count() <= 64 && !c.chars().any(char::is_control),
+                    "metadata eepnet.config: expected 1 to 64 printable characters"
+                );
+                c.to_string()
+            }
+        };
+        Ok(Self {
+            stride,
+            dim,
+            config,
+        })
+    }
+}
+
+impl Network {
+    /// Loads and optimises `path` for a `map_height x map_width` reflectance map. Errors name the
+    /// file: not ONNX, wrong input or output shapes, missing matching weights.
+    pub fn load(path: &Path, map_height: usize, map_width: usize) -> Result<Self> {
+        let ctx = || format!("model {}", path.display());
+        let onnx = tract_onnx::onnx();
+        let proto = onnx
+            .proto_model_for_path(path)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
+        let weights = matching_weights(&proto).with_context(ctx)?;
+        let view = float_initializer(&proto, VIEW_INITIALIZER).with_context(ctx)?;
+        let props: Vec<(&str, &str)> = proto
+            .metadata_props
+            .iter()
+            .map(|p| (p.key.as_str(), p.value.as_str()))
+            .collect();
+        let meta = ModelMetadata::parse(&props, map_height, map_width).with_context(ctx)?;
+        let (stride, config) = (meta.stride, meta.config.clone());
+        let model = onnx
+            .model_for_proto_model(&proto)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(ctx)?;
+        ensure!(
+            model.inputs.len() == 2 && model.outputs.len() == 2,
+            "{}: expected 2 inputs (camera, reflectance) and 2 outputs, found {} and {}",
+            path.display(),
+            model.inputs.len(),
+            model.outputs.len()
+        );
+        let model = model
+            .with_input_fact(0, f32::fact([1, 1, CROP_HEIGHT, CROP_WIDTH]).into())
+            .and_then(|m| m.with_input_fact(1, f32::fact([1, 1, map_height, map_width]).into()))
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(|| {
+                format!(
+                    "{}: cannot run with inputs 1x1x{CROP_HEIGHT}x{CROP_WIDTH} and 1x1x{map_height}x{map_width}",
+                    path.display()
+                )
+            })?;
+        let mut net = Self {
+            plan: model,
+            weights,
+            view,
+            dim: 0,
+            stride,
+            config,
+            map_shape: (map_height, map_width),
+            path: path.to_path_buf(),
+            executor: Executor::SingleThread,
+            threads: 1,
+        };
+        let probe = net.run_raw(
+            &vec![0.0; CROP_HEIGHT * CROP_WIDTH],
+            &vec![0.0; map_height * map_width],
+        )?;
+        net.dim = probe.0;
+        if let Some(d) = meta.dim {
+            ensure!(
+                d == net.dim,
+                "{}: metadata eepnet.dim = {d}, the outputs are {}-d",
+                path.display(),
+                net.dim
+            );
+        }
+        let want = [
+            (CROP_HEIGHT / stride, CROP_WIDTH / stride),
+            (map_height / stride, map_width / stride),
+        ];
+        if [probe.1.camera_shape, probe.1.reflectance_shape] != want {
+            bail!(
+                "{}: outputs are {:?} and {:?}, expected {:?} and {:?} at stride {stride}",
+                path.display(),
+                probe.1.camera_shape,
+                probe.1.reflectance_shape,
+                want[0],
+                want[1]
+            );
+        }
+        ensure!(
+            net.weights.len() == weights_len(net.dim),
+            "{}: {WEIGHTS_INITIALIZER} has {} values, a {}-d matching layer needs {}",
+            path.display(),
+            net.weights.len(),
+            net.dim,
+            weights_len(net.dim)
+        );
+        if let Some(v) = &net.view {
+            ensure!(
+                v.len() == ViewHead::weights_len(net.dim),
+                "{}: {VIEW_INITIALIZER} has {} values, a {}-d view head needs {}",
+                path.display(),
+                v.len(),
+                net.dim,
+                ViewHead::weights_len(net.dim)
+            );
+        }
+        Ok(net)
+    }
+
+    /// Runs each frame on `threads` threads (a pool of its own; 0 or 1: the calling thread).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self.executor = if self.threads > 1 {
+            Executor::multithread_with_name(self.threads, "eepnet-cnn")
+        } else {
+            Executor::SingleThread
+        };
+        self
+    }
+
+    /// Threads one frame runs on.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Descriptor width `C`.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The matching layer's weights, core layout.
+    pub fn matching_weights(&self) -> &[f32] {
+        &self.weights
+    }
+
+    /// The view head's `C + 1` weights: the file's [`VIEW_INITIALIZER`], or else the matching
+    /// layer's reflectance matchability (`w_zr`, `b_zr`: "has a partner", which implies "in
+    /// view"). The second field says which.
+    pub fn view_weights(&self) -> (&[f32], bool) {
+        match &self.view {
+            Some(v) => (v, true),
+            None => {
+                let c = self.dim;
+                (&self.weights[c * c + c..][..c + 1], false)
+            }
+        }
+    }
+
+    /// The file this came from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs the CNN on the core's camera crop (`160 x 512`) and reflectance map.
+    pub fn run(&self, camera: &[f32], reflectance: &[f32]) -> Result<DenseMaps> {
+        Ok(self.run_raw(camera, reflectance)?.1)
+    }
+
+    fn run_raw(&self, camera: &[f32], reflectance: &[f32]) -> Result<(usize, DenseMaps)> {
+        let (mh, mw) = self.map_shape;
+        let cam = Tensor::from_shape(&[1, 1, CROP_HEIGHT, CROP_WIDTH], camera)
+            .map_err(|e| anyhow::anyhow!("camera input: {e}"))?;
+        let refl = Tensor::from_shape(&[1, 1, mh, mw], reflectance)
+            .map_err(|e| anyhow::anyhow!("reflectance input: {e}"))?;
+        let out = multithread_tract_scope(self.executor.clone(), || {
+            self.plan.run(tvec!(cam.into(), refl.into()))
+        })
+        .map_err(|e| anyhow::anyhow!("{}: inference failed: {e:?}", self.path.display()))?;
+        let shape = |t: &TValue| -> Result<(usize, usize, usize)> {
+            let s = t.shape();
+            ensure!(
+                s.len() == 4 && s[0] == 1,
+                "{}: output shape {s:?}, expected 1 x C x H x W",
+                self.path.display()
+            );
+            Ok((s[1], s[2], s[3]))
+        };
+        let (cc, ch, cw) = shape(&out[0])?;
+        let (rc, rh, rw) = shape(&out[1])?;
+        ensure!(
+            cc == rc,
+            "{}: descriptor widths differ ({cc} and {rc})",
+            self.path.display()
+        );
+        let data = |t: &TValue| -> Result<Vec<f32>> {
+            let a = t
+                .to_plain_array_view::<f32>()
+                .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?;
+            Ok(a.iter().copied().collect())
+        };
+        Ok((
+            cc,
+            DenseMaps {
+                camera: data(&out[0])?,
+                reflectance: data(&out[1])?,
+                camera_shape: (ch, cw),
+                reflectance_shape: (rh, rw),
+            },
+        ))
+    }
+}
