@@ -63,12 +63,37 @@ impl Config {
         ransac: RansacConfig::PAPER,
     };
 
-    /// Checks the settings every stage would otherwise refuse only when it runs: non-zero
-    /// sizes (points, map, crop, matches) and descriptor width
+    /// Most points a configuration may hold (4 Mi; a 128-beam sweep holds about 2.6 M).
+    pub const MAX_POINTS: usize = 1 << 22;
+    /// Longest side of the map or the crop, pixels (4096).
+    pub const MAX_SIDE: usize = 1 << 12;
+    /// Most edge pixels a side (65536; pixel coordinates are `u16`).
+    pub const MAX_EDGES: usize = 1 << 16;
+    /// Widest descriptor `C` (256; the paper's is 64).
+    pub const MAX_DESCRIPTOR_DIM: usize = 256;
+
+    /// Checks the settings every stage would otherwise refuse only when it runs: every size
+    /// within its ceiling ([`Config::MAX_POINTS`], [`Config::MAX_SIDE`], [`Config::MAX_EDGES`],
+    /// [`Config::MAX_DESCRIPTOR_DIM`]: then no buffer length overflows `usize` even on a
+    /// 32-bit target), non-zero sizes (points, map, crop, matches) and descriptor width
     /// ([`RegisterError::InvalidConfig`]), and the pose stage's settings
     /// ([`RansacConfig::validate`], as [`RegisterError::Pose`]). [`super::Registrar::new`]
     /// calls it; so should a caller that takes settings from a person, before any work.
     pub fn validate(&self) -> Result<(), RegisterError> {
+        // Ceilings first, so that no size below (products of these) can overflow `usize`, on a
+        // 32-bit ECU as on the host.
+        let within = |v: usize, max: usize| v <= max;
+        let bounded = within(self.max_points, Self::MAX_POINTS)
+            && within(self.projection.height, Self::MAX_SIDE)
+            && within(self.projection.width, Self::MAX_SIDE)
+            && within(self.crop.height, Self::MAX_SIDE)
+            && within(self.crop.width, Self::MAX_SIDE)
+            && within(self.reflectance_edges.max_pixels, Self::MAX_EDGES)
+            && within(self.camera_edges.max_pixels, Self::MAX_EDGES)
+            && within(self.descriptor_dim, Self::MAX_DESCRIPTOR_DIM);
+        if !bounded {
+            return Err(RegisterError::InvalidConfig);
+        }
         let sizes = self.descriptor_dim > 0
             && self.max_matches() > 0
             && self.max_points > 0

@@ -145,6 +145,10 @@ fn normalise_type(name: &str) -> String {
     }
 }
 
+/// Longest MCAP record read, bytes (256 MiB: a 4096 x 3000 bgr8 image is 37 MB, rosbag2's
+/// chunks are a few MB).
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
 /// The bytes every MCAP file starts with.
 const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
@@ -168,10 +172,14 @@ fn reader(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>> {
     }
     f.seek(SeekFrom::Start(0))
         .with_context(|| format!("reading {}", path.display()))?;
-    Ok(mcap::io::MessageReader::new(BufReader::with_capacity(
-        1 << 20,
-        f,
-    )))
+    // A record (or a chunk's decompressed content) longer than this is refused before any
+    // buffer is sized for it: a corrupt length field must not ask for hundreds of GB.
+    let options =
+        mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES);
+    Ok(mcap::io::MessageReader::new_with_options(
+        BufReader::with_capacity(1 << 20, f),
+        options,
+    ))
 }
 
 fn mcap_error(path: &Path, e: mcap::McapError) -> anyhow::Error {
