@@ -126,7 +126,9 @@ fn bags_read_back_match_the_source_frames() {
         let recorded = bag.recorded.expect("tf_static links the frames");
         let want = pose16(&m["T_lidar_to_camera"]);
         let e = RegistrationError::between(&want, &recorded);
-        assert!(e.geodesic_deg < 1e-9 && e.rte_m < 1e-9, "{e:?}");
+        // The chain goes through quaternions, which orthonormalise KITTI's rotation (its
+        // `calib_velo_to_cam.txt` matrix is orthonormal to about 1e-7 only): measured 1.5e-6 deg.
+        assert!(e.geodesic_deg < 1e-4 && e.rte_m < 1e-6, "{e:?}");
         let k = m["k"].as_array().unwrap();
         assert_eq!(bag.intrinsics.fx, k[0].as_f64().unwrap());
         assert_eq!(bag.intrinsics.cy, k[5].as_f64().unwrap());
