@@ -1,4 +1,4 @@
-"""The shards `eepnet dataset` writes (`host/src/dataset.rs` documents every array), in memory.
+"""The shards `eepnet dataset` writes (`host/src/training/trainset.rs` documents every array), in memory.
 
 A training item is one sample with its edge sets subsampled to a fixed size, labels remapped to
 the subset. Two ways to subsample (`Shards.item(..., sampling=)`):
