@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use common::{prepare, CInputs};
 use eepnet_capi::{
     eepnet_register, eepnet_workspace_align, eepnet_workspace_init, eepnet_workspace_size,
-    EepnetResult, EepnetStatus, EepnetWorkspace,
+    EepnetStatus, EepnetWorkspace,
 };
 use eepnet_core::rng::SplitMix64;
 
@@ -182,17 +182,7 @@ fn fuzz_eepnet_register() {
         };
         let mut i = p.c_inputs();
         let seed = spoil(&mut rng, &mut i, &mut b);
-        let mut r = EepnetResult {
-            pose: [f64::NAN; 16],
-            rms_px: f64::NAN,
-            matches: 7,
-            correspondences: 7,
-            inliers: 7,
-            iterations: 7,
-            status: EepnetStatus::Panic,
-            reserved: 7,
-            detail: [7; 3],
-        };
+        let mut r = common::poisoned_result();
         let t = Instant::now();
         let s = unsafe {
             eepnet_register(

@@ -37,17 +37,7 @@ impl Memory {
 
 fn run(ws: *mut EepnetWorkspace, i: &CInputs) -> EepnetResult {
     // Poison the result so that the test sees it overwritten.
-    let mut r = EepnetResult {
-        pose: [f64::NAN; 16],
-        rms_px: f64::NAN,
-        matches: 7,
-        correspondences: 7,
-        inliers: 7,
-        iterations: 7,
-        status: EepnetStatus::Panic,
-        reserved: 7,
-        detail: [7; 3],
-    };
+    let mut r = common::poisoned_result();
     let s = unsafe {
         eepnet_register(
             ws,

@@ -7,7 +7,10 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use eepnet_capi::{EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetSweep, EepnetWeights};
+use eepnet_capi::{
+    EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetResult, EepnetStatus, EepnetSweep,
+    EepnetWeights,
+};
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep};
@@ -189,5 +192,21 @@ impl Prepared {
                 len: self.weights.len(),
             },
         }
+    }
+}
+
+/// A result filled with values no call writes (NaN pose, 7s, `Panic`), so that a test sees
+/// whether `eepnet_register` overwrote every field.
+pub fn poisoned_result() -> EepnetResult {
+    EepnetResult {
+        pose: [f64::NAN; 16],
+        rms_px: f64::NAN,
+        matches: 7,
+        correspondences: 7,
+        inliers: 7,
+        iterations: 7,
+        status: EepnetStatus::Panic,
+        reserved: 7,
+        detail: [7; 3],
     }
 }
