@@ -1,48 +1,138 @@
-//! The tile kernel and the two passes over `S = m_r m_c^T` that never store it (see the module
+//! The score kernel and the two passes over `S = m_r m_c^T` that never store it (see the module
 //! doc of [`crate::matching`] for the passes and the memory bound).
 //!
-//! [`kernel`] computes one `TILE_ROWS x TILE_COLS` block of `S` in registers, each `S_ij` the
-//! sequential sum over `k`; [`Grid`] walks the packed projections block by block for pass 1
-//! (row and column log-sum-exp, direct or online) and pass 2 (the argmaxes); [`Stats`] holds
-//! the per-row and per-column statistics both passes share, carved from the caller's scratch.
+//! A [`ScoreKernel`] computes a strip of `S`: up to [`STRIP_ROWS`] rows against every column,
+//! into a caller-owned buffer. [`PortableKernel`] does it with the register tile [`kernel`]
+//! (each `S_ij` the sequential sum over `k`, written in safe Rust for LLVM to vectorise); a host
+//! may hand the layer a faster one for its CPU (`eepnet-kernels` has AVX-512 FMA). [`Grid`]
+//! walks the packed projections strip by strip for pass 1 (row and column log-sum-exp, direct or
+//! online, and the column argmax) and pass 2 (the row argmax, only for the rows some column
+//! chose); [`Stats`] holds the per-row and per-column statistics both passes share, carved from
+//! the caller's scratch.
 
-use super::{MR, NR};
+use super::{Assignment, MatchError, MR, NR};
+
+/// Row blocks of [`super::TILE_ROWS`] rows per strip.
+pub(super) const STRIP_BLOCKS: usize = 2;
+
+/// Rows of `S` per strip, the unit in which the layer asks a [`ScoreKernel`] for scores:
+/// `2 x `[`super::TILE_ROWS`].
+pub const STRIP_ROWS: usize = STRIP_BLOCKS * MR;
+
+/// Computes strips of the score matrix `S = m_r m_c^T` from the packed projections.
+///
+/// Layouts (the ones [`MatchingLayer`](super::MatchingLayer) packs): `rows` holds whole row
+/// blocks of [`TILE_ROWS`](super::TILE_ROWS) rows, each `k`-major (`rows[b * TILE_ROWS * dim +
+/// k * TILE_ROWS + r]` is `m_r` of row `b * TILE_ROWS + r`, component `k`); `cols` holds whole
+/// column panels of [`TILE_COLS`](super::TILE_COLS) columns, each `k`-major likewise. The kernel
+/// writes `out[r * n + j] = sum_k rows[.., k, r] cols[.., k, j]` for every row `r` of `rows` and
+/// every column `j` of `cols`, with `n` the number of columns (`cols.len() / dim`).
+///
+/// Contract: each `S_ij` is accumulated over `k = 0 .. dim` in order, starting from zero, each
+/// step a multiply then an add (rounded twice) or a fused multiply-add (rounded once); nothing
+/// else (no reassociation), so scores differ between kernels by that rounding only. A kernel
+/// must not panic: given lengths that do not fit this layout, it writes what fits and leaves the
+/// rest of `out`.
+pub trait ScoreKernel {
+    /// Writes the strip of `S` (layout above).
+    fn scores(&self, rows: &[f32], cols: &[f32], dim: usize, out: &mut [f32]);
+
+    /// A short name for reports (`"portable"`, `"avx512"`).
+    fn name(&self) -> &'static str;
+
+    /// Runs the layer's passes over `S` ([`Assignment::run`]), which call [`Self::scores`].
+    /// The default runs them as the core was compiled; a host kernel overrides it to call
+    /// `job.run()` from a function compiled for its CPU's vector units, which recompiles the
+    /// passes (exponentials, sums, argmaxes) for them too.
+    fn assign(&self, job: Assignment<'_>) -> Result<usize, MatchError> {
+        job.run()
+    }
+}
+
+/// The kernel in safe, portable Rust: one [`TILE_ROWS`](super::TILE_ROWS) x
+/// [`TILE_COLS`](super::TILE_COLS) register tile at a time, separate multiplies and adds
+/// (Rust never fuses them), vectorised by LLVM for the target's features. Its scores are
+/// bit-identical across targets and to a plain sequential dot product.
+#[derive(Debug, Clone, Copy, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PortableKernel;
+
+impl ScoreKernel for PortableKernel {
+    fn scores(&self, rows: &[f32], cols: &[f32], dim: usize, out: &mut [f32]) {
+        if dim == 0 {
+            return;
+        }
+        let n = cols.len() / dim;
+        if n == 0 {
+            return;
+        }
+        for (a, strip) in rows.chunks_exact(MR * dim).zip(out.chunks_mut(MR * n)) {
+            for (jp, b) in cols.chunks_exact(NR * dim).enumerate() {
+                let acc = kernel(a, b);
+                for (r, acc_r) in acc.iter().enumerate() {
+                    let at = r * n + jp * NR;
+                    if let Some(dst) = strip.get_mut(at..at + NR) {
+                        dst.copy_from_slice(acc_r);
+                    }
+                }
+            }
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        "portable"
+    }
+}
 
 /// The per-row and per-column statistics of both passes, carved from the `f32` scratch.
 pub(super) struct Stats<'s> {
     pub(super) lse_r: &'s mut [f32],
     pub(super) ls_r: &'s mut [f32],
-    pub(super) h_r: &'s mut [f32],
     pub(super) cmax: &'s mut [f32],
     pub(super) csum: &'s mut [f32],
     pub(super) ccomp: &'s mut [f32],
     pub(super) ls_c: &'s mut [f32],
     pub(super) g_c: &'s mut [f32],
     pub(super) cbest: &'s mut [f32],
+    /// One strip of `S`: [`STRIP_ROWS`] x `N_c'`.
+    pub(super) strip: &'s mut [f32],
+    /// The rows of pass 2, packed as [`STRIP_BLOCKS`] row blocks.
+    pub(super) gather: &'s mut [f32],
+    /// One row block's column sums (direct pass 1).
+    pub(super) colbuf: &'s mut [f32],
+}
+
+/// `f32` values [`Stats::split`] takes: `2 N_r' + (7 + STRIP_ROWS) N_c' + STRIP_ROWS C`.
+pub(super) const fn stats_len(nrp: usize, ncp: usize, dim: usize) -> usize {
+    2 * nrp + (7 + STRIP_ROWS) * ncp + STRIP_ROWS * dim
 }
 
 impl<'s> Stats<'s> {
-    /// `3 nrp + 6 ncp` values from the front of `rest` (the caller checked the length).
-    pub(super) fn split(rest: &'s mut [f32], nrp: usize, ncp: usize) -> Self {
+    /// [`stats_len`] values from the front of `rest` (the caller checked the length).
+    pub(super) fn split(rest: &'s mut [f32], nrp: usize, ncp: usize, dim: usize) -> Self {
         let (lse_r, rest) = rest.split_at_mut(nrp);
         let (ls_r, rest) = rest.split_at_mut(nrp);
-        let (h_r, rest) = rest.split_at_mut(nrp);
         let (cmax, rest) = rest.split_at_mut(ncp);
         let (csum, rest) = rest.split_at_mut(ncp);
         let (ccomp, rest) = rest.split_at_mut(ncp);
         let (ls_c, rest) = rest.split_at_mut(ncp);
         let (g_c, rest) = rest.split_at_mut(ncp);
-        let (cbest, _) = rest.split_at_mut(ncp);
+        let (cbest, rest) = rest.split_at_mut(ncp);
+        let (strip, rest) = rest.split_at_mut(STRIP_ROWS * ncp);
+        let (gather, rest) = rest.split_at_mut(STRIP_ROWS * dim);
+        let (colbuf, _) = rest.split_at_mut(ncp);
         Self {
             lse_r,
             ls_r,
-            h_r,
             cmax,
             csum,
             ccomp,
             ls_c,
             g_c,
             cbest,
+            strip,
+            gather,
+            colbuf,
         }
     }
 }
@@ -75,7 +165,7 @@ pub fn exp_approx(x: f32) -> f32 {
     y * scale
 }
 
-/// The packed projections and the tile loops over them.
+/// The packed projections and the strip loops over them.
 pub(super) struct Grid<'s> {
     pub(super) mr: &'s [f32],
     pub(super) mc: &'s [f32],
@@ -119,208 +209,346 @@ fn lane_mask(j0: usize, n_c: usize) -> [f32; NR] {
     m
 }
 
+/// `e = e^v * w` per lane, added to the row's lane sums and to the column sums.
+#[inline(always)]
+fn exp_accumulate(v: &[f32; NR], w: &[f32; NR], rsum: &mut [f32; NR], col: &mut [f32; NR]) {
+    for l in 0..NR {
+        let e = exp_approx(v[l]) * w[l];
+        rsum[l] += e;
+        col[l] += e;
+    }
+}
+
+/// One `NR`-lane panel of a strip row (zeros past the end, which only padding lanes read).
+#[inline(always)]
+fn panel(row: &[f32], jp: usize) -> [f32; NR] {
+    let mut v = [0.0f32; NR];
+    if let Some(src) = row.get(jp * NR..jp * NR + NR) {
+        v.copy_from_slice(src);
+    }
+    v
+}
+
 const NEG_BIG: f32 = -1.0e30;
 
+/// Marks a row that some column chose, for pass 2 (never a valid column index: `N_c` is below
+/// `u32::MAX - TILE_COLS`).
+const CANDIDATE: u32 = u32::MAX - 1;
+
+/// The column side of pass 1, updated block by block.
+pub(super) struct Columns<'a> {
+    /// Direct: Kahan sums of `e^S`. Online: running maxima.
+    pub(super) cmax: &'a mut [f32],
+    /// Direct: unused. Online: running sums of `e^(S - m)`.
+    pub(super) csum: &'a mut [f32],
+    /// Direct: Kahan compensations.
+    pub(super) ccomp: &'a mut [f32],
+    /// Best `S_ij + h_i` per column so far.
+    pub(super) cbest: &'a mut [f32],
+    /// Its row.
+    pub(super) col_best: &'a mut [u32],
+    /// Direct: one block's column sums.
+    pub(super) colbuf: &'a mut [f32],
+}
+
 impl Grid<'_> {
-    /// Pass 1, direct: `lse_r = log sum_j e^S`, `csum = sum_i e^S` (Kahan), one exponential per
-    /// entry. Valid when `|S| <= DIRECT_EXP_BOUND`.
-    pub(super) fn lse_direct(&self, lse_r: &mut [f32], csum: &mut [f32], ccomp: &mut [f32]) {
-        csum.fill(0.0);
-        ccomp.fill(0.0);
-        let (c, n_r, n_c) = (self.dim, self.n_r, self.n_c);
-        for (ib, (a, lse)) in self
-            .mr
-            .chunks_exact(MR * c)
-            .zip(lse_r.chunks_exact_mut(MR))
-            .enumerate()
-        {
-            let rows = (n_r - ib * MR).min(MR);
-            let mut rsum = [[0.0f32; NR]; MR];
-            for (jp, (b, (cs, cc))) in self
-                .mc
-                .chunks_exact(NR * c)
-                .zip(csum.chunks_exact_mut(NR).zip(ccomp.chunks_exact_mut(NR)))
-                .enumerate()
-            {
-                let acc = kernel(a, b);
-                let mask = lane_mask(jp * NR, n_c);
-                let mut col = [0.0f32; NR];
-                for r in 0..MR {
-                    if r < rows {
-                        for l in 0..NR {
-                            let e = exp_approx(acc[r][l]) * mask[l];
-                            rsum[r][l] += e;
-                            col[l] += e;
-                        }
-                    }
-                }
-                for l in 0..NR {
-                    let y = col[l] - cc[l];
-                    let t = cs[l] + y;
-                    cc[l] = (t - cs[l]) - y;
-                    cs[l] = t;
-                }
-            }
-            for (r, out) in lse.iter_mut().enumerate() {
-                let s: f32 = rsum[r].iter().sum();
-                *out = libm::logf(s);
-            }
-        }
-    }
-
-    /// Pass 1, online: per row lane and per column a running maximum `m` and sum `z` of
-    /// `e^(S - m)`. On return `cmax` and `csum` hold the columns' `m` and `z`; `lse_r` the
-    /// rows' log-sum-exp.
-    pub(super) fn lse_online(&self, lse_r: &mut [f32], cmax: &mut [f32], csum: &mut [f32]) {
-        cmax.fill(NEG_BIG);
-        csum.fill(0.0);
-        let (c, n_r, n_c) = (self.dim, self.n_r, self.n_c);
-        for (ib, (a, lse)) in self
-            .mr
-            .chunks_exact(MR * c)
-            .zip(lse_r.chunks_exact_mut(MR))
-            .enumerate()
-        {
-            let rows = (n_r - ib * MR).min(MR);
-            let mut rmax = [[NEG_BIG; NR]; MR];
-            let mut rsum = [[0.0f32; NR]; MR];
-            for (jp, (b, (cm, cs))) in self
-                .mc
-                .chunks_exact(NR * c)
-                .zip(cmax.chunks_exact_mut(NR).zip(csum.chunks_exact_mut(NR)))
-                .enumerate()
-            {
-                let mut acc = kernel(a, b);
-                let mask = lane_mask(jp * NR, n_c);
-                for row in acc.iter_mut() {
-                    for l in 0..NR {
-                        if mask[l] == 0.0 {
-                            row[l] = NEG_BIG;
-                        }
-                    }
-                }
-                let mut bm = [NEG_BIG; NR];
-                for r in 0..MR {
-                    if r < rows {
-                        for l in 0..NR {
-                            let s = acc[r][l];
-                            let m = if s > rmax[r][l] { s } else { rmax[r][l] };
-                            rsum[r][l] =
-                                rsum[r][l] * exp_approx(rmax[r][l] - m) + exp_approx(s - m);
-                            rmax[r][l] = m;
-                            if s > bm[l] {
-                                bm[l] = s;
-                            }
-                        }
-                    }
-                }
-                let mut m = [0.0f32; NR];
-                for l in 0..NR {
-                    m[l] = if bm[l] > cm[l] { bm[l] } else { cm[l] };
-                }
-                let mut add = [0.0f32; NR];
-                for r in 0..MR {
-                    if r < rows {
-                        for l in 0..NR {
-                            add[l] += exp_approx(acc[r][l] - m[l]);
-                        }
-                    }
-                }
-                for l in 0..NR {
-                    cs[l] = cs[l] * exp_approx(cm[l] - m[l]) + add[l];
-                    cm[l] = m[l];
-                }
-            }
-            for (r, out) in lse.iter_mut().enumerate() {
-                let mut m = NEG_BIG;
-                for &v in rmax[r].iter() {
-                    if v > m {
-                        m = v;
-                    }
-                }
-                let mut z = 0.0f32;
-                for (&v, &s) in rmax[r].iter().zip(rsum[r].iter()) {
-                    z += s * libm::expf(v - m);
-                }
-                *out = m + libm::logf(z);
-            }
-        }
-    }
-
-    /// Pass 2: per row the column maximising `S_ij + g_j` into `row_best`, per column the row
-    /// maximising `S_ij + h_i` into `col_best` (values in `cbest`). Lowest index wins ties.
-    pub(super) fn argmax(
+    /// Pass 1: per row `lse_r`; per column the sums of `e^S` (direct: Kahan sums in `csum`;
+    /// online: maximum in `cmax` and sum of `e^(S - m)` in `csum`); and, once a row block's
+    /// `lse_r` is known, the column argmax of `S_ij + h_i` with `h_i = (ls_r,i - lse_r,i) / 2`
+    /// into `col_best` (values in `cbest`; lowest row wins ties). Direct is valid when
+    /// `|S| <= DIRECT_EXP_BOUND`.
+    #[inline(always)]
+    pub(super) fn pass1(
         &self,
-        h_r: &[f32],
+        kern: &dyn ScoreKernel,
+        direct: bool,
+        lse_r: &mut [f32],
+        ls_r: &[f32],
+        strip: &mut [f32],
+        cols: &mut Columns<'_>,
+    ) {
+        if direct {
+            cols.csum.fill(0.0);
+            cols.ccomp.fill(0.0);
+        } else {
+            cols.cmax.fill(NEG_BIG);
+            cols.csum.fill(0.0);
+        }
+        cols.cbest.fill(f32::NEG_INFINITY);
+        cols.col_best.fill(u32::MAX);
+        let c = self.dim;
+        let ncp = self.mc.len() / c;
+        for (ig, (a, lse)) in self
+            .mr
+            .chunks(STRIP_ROWS * c)
+            .zip(lse_r.chunks_mut(STRIP_ROWS))
+            .enumerate()
+        {
+            let strip = &mut strip[..(a.len() / c) * ncp];
+            kern.scores(a, self.mc, c, strip);
+            for (b, (rows_s, lse)) in strip
+                .chunks_exact(MR * ncp)
+                .zip(lse.chunks_exact_mut(MR))
+                .enumerate()
+            {
+                let i0 = ig * STRIP_ROWS + b * MR;
+                if i0 >= self.n_r {
+                    break;
+                }
+                let rows = (self.n_r - i0).min(MR);
+                if direct {
+                    self.block_direct(rows_s, rows, lse, cols);
+                } else {
+                    self.block_online(rows_s, rows, lse, cols);
+                }
+                let mut h = [f32::NEG_INFINITY; MR];
+                for r in 0..rows {
+                    h[r] = 0.5 * (ls_r[i0 + r] - lse[r]);
+                }
+                self.block_column_argmax(rows_s, i0, rows, &h, cols);
+            }
+        }
+    }
+
+    /// Direct sums for one row block (`rows` valid rows of the strip `s`, `MR x N_c'`), one row
+    /// at a time so that each loop streams one strip row: the row's lane sums of `e^S`, then the
+    /// block's column sums `col_j = ((e_0j + e_1j) + e_2j) + e_3j` in `colbuf`, added to the
+    /// Kahan sums once per block.
+    #[inline(always)]
+    fn block_direct(&self, s: &[f32], rows: usize, lse: &mut [f32], cols: &mut Columns<'_>) {
+        let ncp = s.len() / MR;
+        let n_c = self.n_c;
+        let full = n_c / NR * NR;
+        cols.colbuf.fill(0.0);
+        for (r, (row, out)) in s.chunks_exact(ncp).zip(lse.iter_mut()).enumerate() {
+            if r >= rows {
+                break;
+            }
+            let mut rsum = [0.0f32; NR];
+            let (body, tail) = row.split_at(full);
+            let (cb_body, cb_tail) = cols.colbuf.split_at_mut(full);
+            for (v, cb) in body.chunks_exact(NR).zip(cb_body.chunks_exact_mut(NR)) {
+                let (Ok(v), Ok(cb)) = (<&[f32; NR]>::try_from(v), <&mut [f32; NR]>::try_from(cb))
+                else {
+                    break;
+                };
+                exp_accumulate(v, &[1.0; NR], &mut rsum, cb);
+            }
+            // The last, partial panel: padding lanes weigh zero (adding exact zeros).
+            if let (Ok(v), Ok(cb)) = (
+                <&[f32; NR]>::try_from(&tail[..tail.len().min(NR)]),
+                <&mut [f32; NR]>::try_from(&mut cb_tail[..tail.len().min(NR)]),
+            ) {
+                exp_accumulate(v, &lane_mask(full, n_c), &mut rsum, cb);
+            }
+            let total: f32 = rsum.iter().sum();
+            *out = libm::logf(total);
+        }
+        for ((cs, cc), col) in cols
+            .csum
+            .iter_mut()
+            .zip(cols.ccomp.iter_mut())
+            .zip(cols.colbuf.iter())
+        {
+            let y = col - *cc;
+            let t = *cs + y;
+            *cc = (t - *cs) - y;
+            *cs = t;
+        }
+    }
+
+    /// Online sums for one row block: per row lane and per column a running maximum `m` and
+    /// sum `z` of `e^(S - m)`.
+    #[inline(always)]
+    fn block_online(&self, s: &[f32], rows: usize, lse: &mut [f32], cols: &mut Columns<'_>) {
+        let ncp = s.len() / MR;
+        let mut rmax = [[NEG_BIG; NR]; MR];
+        let mut rsum = [[0.0f32; NR]; MR];
+        for (jp, (cm, cs)) in cols
+            .cmax
+            .chunks_exact_mut(NR)
+            .zip(cols.csum.chunks_exact_mut(NR))
+            .enumerate()
+        {
+            let mask = lane_mask(jp * NR, self.n_c);
+            let mut acc = [[NEG_BIG; NR]; MR];
+            for r in 0..MR {
+                if r < rows {
+                    acc[r] = panel(&s[r * ncp..], jp);
+                }
+                for l in 0..NR {
+                    if mask[l] == 0.0 {
+                        acc[r][l] = NEG_BIG;
+                    }
+                }
+            }
+            let mut bm = [NEG_BIG; NR];
+            for r in 0..MR {
+                if r < rows {
+                    for l in 0..NR {
+                        let s = acc[r][l];
+                        let m = if s > rmax[r][l] { s } else { rmax[r][l] };
+                        rsum[r][l] = rsum[r][l] * exp_approx(rmax[r][l] - m) + exp_approx(s - m);
+                        rmax[r][l] = m;
+                        if s > bm[l] {
+                            bm[l] = s;
+                        }
+                    }
+                }
+            }
+            let mut m = [0.0f32; NR];
+            for l in 0..NR {
+                m[l] = if bm[l] > cm[l] { bm[l] } else { cm[l] };
+            }
+            let mut add = [0.0f32; NR];
+            for r in 0..MR {
+                if r < rows {
+                    for l in 0..NR {
+                        add[l] += exp_approx(acc[r][l] - m[l]);
+                    }
+                }
+            }
+            for l in 0..NR {
+                cs[l] = cs[l] * exp_approx(cm[l] - m[l]) + add[l];
+                cm[l] = m[l];
+            }
+        }
+        for (r, out) in lse.iter_mut().enumerate() {
+            let mut m = NEG_BIG;
+            for &v in rmax[r].iter() {
+                if v > m {
+                    m = v;
+                }
+            }
+            let mut z = 0.0f32;
+            for (&v, &s) in rmax[r].iter().zip(rsum[r].iter()) {
+                z += s * libm::expf(v - m);
+            }
+            *out = m + libm::logf(z);
+        }
+    }
+
+    /// The column argmax of `S_ij + h_i` over the `rows` valid rows of a row block (rows
+    /// `i0 ..`, in order, so the lowest row wins ties), one streamed strip row at a time.
+    #[inline(always)]
+    fn block_column_argmax(
+        &self,
+        s: &[f32],
+        i0: usize,
+        rows: usize,
+        h: &[f32; MR],
+        cols: &mut Columns<'_>,
+    ) {
+        let ncp = s.len() / MR;
+        let cv = &mut cols.cbest[..ncp];
+        let ci = &mut cols.col_best[..ncp];
+        for (r, row) in s.chunks_exact(ncp).enumerate().take(rows) {
+            let (hr, i) = (h[r], (i0 + r) as u32);
+            // Unconditional stores of selects over one flat loop: what LLVM's loop vectoriser
+            // turns into vector compares and blends.
+            for ((v, cv), ci) in row.iter().zip(cv.iter_mut()).zip(ci.iter_mut()) {
+                let vc = v + hr;
+                let better = vc > *cv;
+                *cv = if better { vc } else { *cv };
+                *ci = if better { i } else { *ci };
+            }
+        }
+    }
+
+    /// Pass 2: for every row that is some column's best (the only rows that can be in a mutual
+    /// match), the column maximising `S_ij + g_j` into `row_best` (lowest column wins ties);
+    /// every other row gets `u32::MAX`. Rows are gathered [`STRIP_ROWS`] at a time into
+    /// `gather` and scored by `kern`.
+    #[allow(clippy::too_many_arguments)] // the kernel, the statistics and two buffers
+    #[inline(always)]
+    pub(super) fn pass2(
+        &self,
+        kern: &dyn ScoreKernel,
+        g_c: &[f32],
+        col_best: &[u32],
+        row_best: &mut [u32],
+        strip: &mut [f32],
+        gather: &mut [f32],
+    ) {
+        row_best.fill(u32::MAX);
+        for &i in &col_best[..self.n_c] {
+            if let Some(slot) = row_best.get_mut(i as usize) {
+                *slot = CANDIDATE;
+            }
+        }
+        let mut rows = [0usize; STRIP_ROWS];
+        let mut n = 0;
+        for i in 0..self.n_r {
+            if row_best[i] != CANDIDATE {
+                continue;
+            }
+            rows[n] = i;
+            n += 1;
+            if n == STRIP_ROWS {
+                self.row_argmax(kern, &rows[..n], g_c, row_best, strip, gather);
+                n = 0;
+            }
+        }
+        if n > 0 {
+            self.row_argmax(kern, &rows[..n], g_c, row_best, strip, gather);
+        }
+    }
+
+    /// Packs `rows` (at most [`STRIP_ROWS`]) into `gather`, scores them, and writes each one's
+    /// argmax of `S_ij + g_j`.
+    #[inline(always)]
+    fn row_argmax(
+        &self,
+        kern: &dyn ScoreKernel,
+        rows: &[usize],
         g_c: &[f32],
         row_best: &mut [u32],
-        cbest: &mut [f32],
-        col_best: &mut [u32],
+        strip: &mut [f32],
+        gather: &mut [f32],
     ) {
-        cbest.fill(f32::NEG_INFINITY);
-        col_best.fill(u32::MAX);
-        let (c, n_r) = (self.dim, self.n_r);
-        for (ib, (a, h)) in self
-            .mr
-            .chunks_exact(MR * c)
-            .zip(h_r.chunks_exact(MR))
-            .enumerate()
-        {
-            let i0 = ib * MR;
-            let rows = (n_r - i0).min(MR);
-            let mut rv = [[f32::NEG_INFINITY; NR]; MR];
-            let mut ri = [[u32::MAX; NR]; MR];
-            for (jp, (b, (g, (cv, ci)))) in self
-                .mc
-                .chunks_exact(NR * c)
-                .zip(
-                    g_c.chunks_exact(NR).zip(
-                        cbest
-                            .chunks_exact_mut(NR)
-                            .zip(col_best.chunks_exact_mut(NR)),
-                    ),
-                )
-                .enumerate()
-            {
-                let acc = kernel(a, b);
+        let c = self.dim;
+        let blocks = rows.len().div_ceil(MR);
+        let gather = &mut gather[..blocks * MR * c];
+        gather.fill(0.0);
+        for (slot, &i) in rows.iter().enumerate() {
+            let src = &self.mr[(i / MR) * MR * c..];
+            let dst = &mut gather[(slot / MR) * MR * c..];
+            for k in 0..c {
+                dst[k * MR + slot % MR] = src[k * MR + i % MR];
+            }
+        }
+        let ncp = self.mc.len() / c;
+        let strip = &mut strip[..blocks * MR * ncp];
+        kern.scores(gather, self.mc, c, strip);
+        for (slot, &i) in rows.iter().enumerate() {
+            let row = &strip[slot * ncp..(slot + 1) * ncp];
+            let mut rv = [f32::NEG_INFINITY; NR];
+            let mut ri = [u32::MAX; NR];
+            for (jp, g) in g_c.chunks_exact(NR).enumerate() {
+                let v = panel(row, jp);
                 let j0 = (jp * NR) as u32;
-                for r in 0..MR {
-                    if r < rows {
-                        let hr = h[r];
-                        let i = (i0 + r) as u32;
-                        for l in 0..NR {
-                            let s = acc[r][l];
-                            let vr = s + g[l];
-                            if vr > rv[r][l] {
-                                rv[r][l] = vr;
-                                ri[r][l] = j0 + l as u32;
-                            }
-                            let vc = s + hr;
-                            if vc > cv[l] {
-                                cv[l] = vc;
-                                ci[l] = i;
-                            }
-                        }
+                for l in 0..NR {
+                    let vr = v[l] + g[l];
+                    if vr > rv[l] {
+                        rv[l] = vr;
+                        ri[l] = j0 + l as u32;
                     }
                 }
             }
-            for r in 0..rows {
-                let mut bv = f32::NEG_INFINITY;
-                let mut bi = u32::MAX;
-                for (&v, &j) in rv[r].iter().zip(ri[r].iter()) {
-                    if v > bv || (v == bv && j < bi) {
-                        bv = v;
-                        bi = j;
-                    }
-                }
-                if let Some(o) = row_best.get_mut(i0 + r) {
-                    *o = bi;
+            let mut bv = f32::NEG_INFINITY;
+            let mut bi = u32::MAX;
+            for (&v, &j) in rv.iter().zip(ri.iter()) {
+                if v > bv || (v == bv && j < bi) {
+                    bv = v;
+                    bi = j;
                 }
             }
+            row_best[i] = bi;
         }
     }
 
-    /// `S_ij` recomputed with the kernel's order of operations (sequential over `k`).
+    /// `S_ij` recomputed with the portable kernel's order of operations (sequential over `k`).
+    #[inline(always)]
     pub(super) fn score(&self, i: usize, j: usize) -> f32 {
         let c = self.dim;
         let a = self.mr.get((i / MR) * MR * c..).unwrap_or(&[]);

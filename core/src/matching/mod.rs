@@ -35,23 +35,33 @@
 //! Deterministic: when several entries share the maximum of a row (column), the lowest column
 //! (row) index wins, as `torch.max` does. The mutual check then uses those indices.
 //!
-//! ## Memory: O(N_r + N_c), two passes over tiles
+//! ## Memory: O(N_r + N_c), two passes over strips
 //!
 //! The `N_r x N_c` matrix is never stored. Scratch holds the projected descriptors packed for the
-//! tile kernel (`m_r` in blocks of [`TILE_ROWS`] rows, `m_c` in panels of [`TILE_COLS`]
-//! columns, each `k`-major), and per-row and per-column statistics. The kernel computes one
-//! `TILE_ROWS x TILE_COLS` block of `S` in registers (every `S_ij` is the sequential sum over
-//! `k`, so it is bit-identical to a plain dot product and across targets).
+//! kernel (`m_r` in blocks of [`TILE_ROWS`] rows, `m_c` in panels of [`TILE_COLS`] columns, each
+//! `k`-major), per-row and per-column statistics, and one strip of [`STRIP_ROWS`] rows of `S`
+//! (96 kB at `N_c = 3000`). A [`ScoreKernel`] fills the strip; the [`PortableKernel`] computes
+//! each `TILE_ROWS x TILE_COLS` block in registers (every `S_ij` the sequential sum over `k`, so
+//! bit-identical to a plain dot product and across targets).
 //!
-//! * Pass 1 accumulates the row and column sums of `exp(S_ij)`. When a Cauchy-Schwarz bound
-//!   shows `|S_ij| <= max_i |m_r,i| max_j |m_c,j| <= `[`DIRECT_EXP_BOUND`], `exp(S_ij)` cannot
-//!   overflow or lose the row maximum, so one exponential per entry serves both the row and the
-//!   column sum (column sums use Kahan compensation). Otherwise the sums are kept online with a
-//!   running maximum per row lane and per column (`z <- z exp(m - m') + exp(s - m')`), which is
-//!   exact in range for any finite scores but costs about two exponentials per entry.
-//! * Pass 2 recomputes each block and keeps, per row lane and per column, the best
-//!   `S_ij + g_j` / `S_ij + h_i` and its index. A final O(N) sweep does the mutual check and
-//!   evaluates `log P` of each match in LightGlue's order of operations.
+//! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`:
+//!   when a Cauchy-Schwarz bound shows `|S_ij| <= max_i |m_r,i| max_j |m_c,j| <=
+//!   `[`DIRECT_EXP_BOUND`], `exp(S_ij)` cannot overflow or lose the row maximum, so one
+//!   exponential per entry serves both the row and the column sum (column sums use Kahan
+//!   compensation, once per row block). Otherwise the sums are kept online with a running maximum
+//!   per row lane and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
+//!   finite scores at about two exponentials per entry. A row's `lse_r,i` is complete when its
+//!   strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its row.
+//! * Pass 2 needs `g_j`, hence every column's `lse_c,j`, so it comes after pass 1; but a row can
+//!   be in a mutual match only if some column chose it, so it scores only those rows (gathered
+//!   [`STRIP_ROWS`] at a time; about 63 % of the rows on random descriptors, fewer on real ones,
+//!   whose columns crowd onto good rows), and keeps each one's best `S_ij + g_j`. A final O(N)
+//!   sweep does the mutual check and evaluates `log P` of each match in LightGlue's order of
+//!   operations.
+//!
+//! The passes are [`Assignment::run`], which a kernel receives in [`ScoreKernel::assign`]; it
+//! is `#[inline(always)]` to the innermost loop so that a host kernel can compile it for the
+//! CPU it runs on (`eepnet-kernels` does, for AVX-512).
 //!
 //! Exponentials inside the tiles use [`exp_approx`], a branch-free Cephes-style polynomial that
 //! LLVM vectorises (relative error below 4 ulp, see its doc); the per-row/column logarithms and
@@ -64,17 +74,14 @@
 //!
 //! ## Vectorisation, target features and speed
 //!
-//! No `unsafe`, no intrinsics: the kernel is written over fixed-size arrays so that LLVM
-//! autovectorises it for whatever the build enables. The default `x86_64` target is SSE2 only
-//! (4 lanes, no FMA; tile 4 x 8); with AVX2 (`-C target-cpu=x86-64-v3`) or AVX-512
-//! (`x86-64-v4`, `native`) the tile is 4 x 16. Rust never contracts `a * b + c` into an FMA
-//! and `core` has no vectorisable `mul_add`, so the kernel issues separate multiplies and adds on
-//! every target, which halves the attainable peak. Measured at 3000 x 3000 x 64 on one core of
-//! a 2.4 GHz Xeon (Emerald Rapids), see `benches/matching.rs`: about 200 ms with the default
-//! SSE2 target (about 11 GFLOP/s of a 19 GFLOP/s no-FMA SSE2 peak) and about 82 ms with AVX2 or
-//! AVX-512 enabled (about 28 GFLOP/s of a 38 GFLOP/s no-FMA 256-bit peak; LLVM prefers 256-bit
-//! vectors on this core). The remaining gap to the kernel peak is the per-entry exponential of
-//! pass 1 and the compare-and-select of pass 2.
+//! No `unsafe`, no intrinsics: the portable kernel and the passes are written over fixed-size
+//! arrays and flat loops so that LLVM autovectorises them for whatever the build enables. The
+//! default `x86_64` target is SSE2 only (4 lanes, no FMA; tile 4 x 8); with AVX2 (`-C
+//! target-cpu=x86-64-v3`, the host's build) or AVX-512 the tile is 4 x 16. Rust never contracts
+//! `a * b + c` into an FMA and `core` has no vectorisable `mul_add`, so the portable kernel
+//! issues separate multiplies and adds on every target, which halves the attainable peak. The
+//! host's AVX-512 FMA kernel (`eepnet-kernels`) is chosen at run time; measured figures for
+//! both are in the README ("Speed") with `kernels/benches/score_kernels.rs`.
 
 // Index loops over fixed-size arrays are the shape LLVM's SLP vectoriser turns into lanes.
 #![allow(clippy::needless_range_loop)]
@@ -86,9 +93,9 @@ mod projection;
 mod tests;
 
 pub use error::{MatchError, Side};
-pub use kernel::exp_approx;
+pub use kernel::{exp_approx, PortableKernel, ScoreKernel, STRIP_ROWS};
 
-use kernel::{Grid, Stats};
+use kernel::{stats_len, Columns, Grid, Stats};
 use projection::{matchability, project, project_in_place};
 
 /// Match threshold of the EEPNet authors: keep every mutual nearest neighbour (`exp(log P) > 0`).
@@ -146,16 +153,18 @@ const fn round_up(n: usize, m: usize) -> usize {
 
 /// Number of `f32` of scratch [`MatchingLayer::match_into`] needs for `n_r` reflectance and
 /// `n_c` camera descriptors of width `dim`:
-/// `(N_r' + N_c') C + C^2 + C + 3 N_r' + 6 N_c'`, where `N_r'` and `N_c'` are `n_r` and `n_c` rounded up to
-/// [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side is empty). Linear in `N_r + N_c`; about
-/// 1.6 MB at 3000 x 3000 x 64.
+/// `(N_r' + N_c' + TILE_COLS) C + 2 N_r' + (7 + STRIP_ROWS) N_c' + STRIP_ROWS C`, where `N_r'` and
+/// `N_c'` are `n_r` and `n_c` rounded up to [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side
+/// is empty): the packed projections, the projection's transposed group, the per-row and
+/// per-column statistics, one strip of [`STRIP_ROWS`] rows of `S` and pass 2's gathered rows.
+/// Linear in `N_r + N_c`; 1.75 MB at 3000 x 3000 x 64.
 pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
         return 0;
     }
     let nrp = round_up(n_r, MR);
     let ncp = round_up(n_c, NR);
-    (nrp + ncp) * dim + dim * dim + dim + 3 * nrp + 6 * ncp
+    (nrp + ncp + NR) * dim + stats_len(nrp, ncp, dim)
 }
 
 /// Length in `f32` of a reflectance descriptor buffer that [`MatchingLayer::match_in_place`]
@@ -173,15 +182,16 @@ pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
 /// Number of `f32` of scratch [`MatchingLayer::match_in_place`] needs: everything
 /// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
 /// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
-/// `C^2 + C + TILE_COLS C + 3 N_r' + 6 N_c'` (zero when a side is empty). About 129 kB at
-/// 3000 x 3000 x 64, against 1.66 MB for [`scratch_f32_len`].
+/// `2 TILE_COLS C + 2 N_r' + (7 + STRIP_ROWS) N_c' + STRIP_ROWS C` (zero when a side is
+/// empty). 215 kB at 3000 x 3000 x 64 (the strip of `S` is 96 kB of it), against 1.75 MB for
+/// [`scratch_f32_len`].
 pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
         return 0;
     }
     let nrp = round_up(n_r, MR);
     let ncp = round_up(n_c, NR);
-    dim * dim + dim + NR * dim + 3 * nrp + 6 * ncp
+    2 * NR * dim + stats_len(nrp, ncp, dim)
 }
 
 /// Number of `u32` of index scratch [`MatchingLayer::match_into`] needs: `N_r + N_c'`
@@ -208,12 +218,37 @@ pub struct Match {
 
 /// The matching optimization layer over weights borrowed from the caller (layout in
 /// [`weights_len`]).
-#[derive(Debug, Clone, Copy)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[derive(Clone, Copy)]
 pub struct MatchingLayer<'a> {
     dim: usize,
     weights: &'a [f32],
     threshold: f32,
+    kernel: &'a dyn ScoreKernel,
+}
+
+impl core::fmt::Debug for MatchingLayer<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("MatchingLayer")
+            .field("dim", &self.dim)
+            .field("weights", &self.weights.len())
+            .field("threshold", &self.threshold)
+            .field("kernel", &self.kernel.name())
+            .finish()
+    }
+}
+
+#[cfg(feature = "defmt")]
+impl defmt::Format for MatchingLayer<'_> {
+    fn format(&self, f: defmt::Formatter<'_>) {
+        defmt::write!(
+            f,
+            "MatchingLayer {{ dim: {}, weights: {}, threshold: {}, kernel: {} }}",
+            self.dim,
+            self.weights.len(),
+            self.threshold,
+            self.kernel.name()
+        )
+    }
 }
 
 /// How pass 1 normalises (chosen automatically; forced in tests).
@@ -245,7 +280,21 @@ impl<'a> MatchingLayer<'a> {
             dim,
             weights,
             threshold: DEFAULT_THRESHOLD,
+            kernel: &PortableKernel,
         })
+    }
+
+    /// The same layer computing its scores with `kernel` (for example a host's SIMD kernel
+    /// for the CPU it runs on) instead of the [`PortableKernel`]. Matches can differ from the
+    /// portable kernel's only where `S` rounds differently (fused multiply-adds) and a row or
+    /// column maximum is that close to a tie.
+    pub fn with_kernel(self, kernel: &'a dyn ScoreKernel) -> Self {
+        Self { kernel, ..self }
+    }
+
+    /// The name of the kernel that computes the scores.
+    pub fn kernel_name(&self) -> &'static str {
+        self.kernel.name()
     }
 
     /// The same layer keeping matches with `exp(log P) > threshold` (for example
@@ -343,17 +392,16 @@ impl<'a> MatchingLayer<'a> {
         let ncp = round_up(n_c, NR);
         let (mr, rest) = scratch.split_at_mut(nrp * c);
         let (mc, rest) = rest.split_at_mut(ncp * c);
-        let (wt, rest) = rest.split_at_mut(c * c);
-        let (row, rest) = rest.split_at_mut(c);
-        let mut st = Stats::split(rest, nrp, ncp);
+        let (dt, rest) = rest.split_at_mut(c * NR);
+        let st = Stats::split(rest, nrp, ncp, c);
 
         // Projections (packed for the kernel) and matchabilities.
         let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
         let (w, b, wz, bz) = self.side(Side::Reflectance);
-        let max_r2 = project(d_r, w, b, scale, MR, wt, row, mr);
+        let max_r2 = project(d_r, w, b, scale, MR, dt, mr);
         matchability(d_r, wz, bz, st.ls_r);
         let (w, b, wz, bz) = self.side(Side::Camera);
-        let max_c2 = project(d_c, w, b, scale, NR, wt, row, mc);
+        let max_c2 = project(d_c, w, b, scale, NR, dt, mc);
         matchability(d_c, wz, bz, st.ls_c);
         let grid = Grid {
             mr,
@@ -362,15 +410,7 @@ impl<'a> MatchingLayer<'a> {
             n_r,
             n_c,
         };
-        self.assign(
-            &grid,
-            max_r2,
-            max_c2,
-            &mut st,
-            index_scratch,
-            out,
-            normaliser,
-        )
+        self.assign(grid, max_r2, max_c2, st, index_scratch, out, normaliser)
     }
 
     /// Like [`MatchingLayer::match_into`], but the projected descriptors are packed for the
@@ -439,21 +479,20 @@ impl<'a> MatchingLayer<'a> {
 
         let nrp = round_up(n_r, MR);
         let ncp = round_up(n_c, NR);
-        let (wt, rest) = scratch.split_at_mut(c * c);
-        let (row, rest) = rest.split_at_mut(c);
+        let (dt, rest) = scratch.split_at_mut(c * NR);
         let (block, rest) = rest.split_at_mut(NR * c);
-        let mut st = Stats::split(rest, nrp, ncp);
+        let st = Stats::split(rest, nrp, ncp, c);
 
         // Matchabilities first: they read the raw descriptors that packing overwrites.
         let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
         let (w, b, wz, bz) = self.side(Side::Reflectance);
         matchability(&d_r[..n_r * c], wz, bz, st.ls_r);
         let mr = &mut d_r[..nrp * c];
-        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, wt, row, block);
+        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, dt, block);
         let (w, b, wz, bz) = self.side(Side::Camera);
         matchability(&d_c[..n_c * c], wz, bz, st.ls_c);
         let mc = &mut d_c[..ncp * c];
-        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, wt, row, block);
+        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, dt, block);
         let grid = Grid {
             mr,
             mc,
@@ -462,57 +501,120 @@ impl<'a> MatchingLayer<'a> {
             n_c,
         };
         self.assign(
-            &grid,
+            grid,
             max_r2,
             max_c2,
-            &mut st,
+            st,
             index_scratch,
             out,
             Normaliser::Auto,
         )
     }
 
-    /// Both passes over the packed projections, the mutual check and the scores.
+    /// Both passes over the packed projections, the mutual check and the scores, run by the
+    /// kernel ([`ScoreKernel::assign`]).
     #[allow(clippy::too_many_arguments)] // the grid, its statistics and the outputs
-    fn assign(
-        &self,
-        grid: &Grid<'_>,
+    fn assign<'s>(
+        &'s self,
+        grid: Grid<'s>,
         max_r2: f32,
         max_c2: f32,
-        st: &mut Stats<'_>,
-        index_scratch: &mut [u32],
-        out: &mut [Match],
+        st: Stats<'s>,
+        index_scratch: &'s mut [u32],
+        out: &'s mut [Match],
         normaliser: Normaliser,
     ) -> Result<usize, MatchError> {
+        self.kernel.assign(Assignment {
+            threshold: self.threshold,
+            kernel: self.kernel,
+            grid,
+            max_r2,
+            max_c2,
+            st,
+            index_scratch,
+            out,
+            normaliser,
+        })
+    }
+}
+
+/// The matching layer's work after the projections: both passes over `S`, the mutual check and
+/// the scores, ready to run. A [`ScoreKernel`] receives it in [`ScoreKernel::assign`] and calls
+/// [`Assignment::run`], which is `#[inline(always)]` down to the innermost loop, so that a
+/// kernel that calls it from code compiled for wider vectors (a host's `#[target_feature]`
+/// function) gets every pass compiled for them. Opaque: only the layer makes one.
+pub struct Assignment<'s> {
+    threshold: f32,
+    kernel: &'s dyn ScoreKernel,
+    grid: Grid<'s>,
+    max_r2: f32,
+    max_c2: f32,
+    st: Stats<'s>,
+    index_scratch: &'s mut [u32],
+    out: &'s mut [Match],
+    normaliser: Normaliser,
+}
+
+impl Assignment<'_> {
+    /// Runs both passes, the mutual check and the scores; returns the number of matches
+    /// written.
+    #[inline(always)]
+    pub fn run(self) -> Result<usize, MatchError> {
+        let Assignment {
+            threshold,
+            kernel,
+            grid,
+            max_r2,
+            max_c2,
+            mut st,
+            index_scratch,
+            out,
+            normaliser,
+        } = self;
         let (n_r, n_c) = (grid.n_r, grid.n_c);
         let ncp = round_up(n_c, NR);
         let Stats {
             lse_r,
             ls_r,
-            h_r,
             cmax,
             csum,
             ccomp,
             ls_c,
             g_c,
             cbest,
-        } = st;
+            strip,
+            gather,
+            colbuf,
+        } = &mut st;
         let (row_best, rest) = index_scratch.split_at_mut(n_r);
         let (col_best, _) = rest.split_at_mut(ncp);
         if !(max_r2.is_finite() && max_c2.is_finite()) {
             return Err(MatchError::ScoreOverflow);
         }
 
-        // Pass 1: row and column log-sum-exp.
+        // Pass 1: row and column log-sum-exp, and the column argmax of S + h.
         let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
         let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
+        let mut cols = Columns {
+            cmax,
+            csum,
+            ccomp,
+            cbest,
+            col_best,
+            colbuf,
+        };
+        grid.pass1(kernel, direct, lse_r, ls_r, strip, &mut cols);
+        let Columns {
+            cmax,
+            csum,
+            col_best,
+            ..
+        } = cols;
         if direct {
-            grid.lse_direct(lse_r, csum, ccomp);
             for (l, s) in cmax.iter_mut().zip(csum.iter()) {
                 *l = libm::logf(*s);
             }
         } else {
-            grid.lse_online(lse_r, cmax, csum);
             for (m, s) in cmax.iter_mut().zip(csum.iter()) {
                 *m += libm::logf(*s);
             }
@@ -526,14 +628,7 @@ impl<'a> MatchingLayer<'a> {
             return Err(MatchError::ScoreOverflow);
         }
 
-        // Pass 2: argmaxes of S + g (rows) and S + h (columns).
-        for (i, h) in h_r.iter_mut().enumerate() {
-            *h = if i < n_r {
-                0.5 * (ls_r[i] - lse_r[i])
-            } else {
-                f32::NEG_INFINITY
-            };
-        }
+        // Pass 2: argmaxes of S + g for the rows some column chose.
         for (j, g) in g_c.iter_mut().enumerate() {
             *g = if j < n_c {
                 0.5 * (ls_c[j] - lse_c[j])
@@ -541,7 +636,7 @@ impl<'a> MatchingLayer<'a> {
                 f32::NEG_INFINITY
             };
         }
-        grid.argmax(h_r, g_c, row_best, cbest, col_best);
+        grid.pass2(kernel, g_c, col_best, row_best, strip, gather);
 
         // Mutual check and scores, in LightGlue's order of operations.
         let mut n = 0;
@@ -553,7 +648,7 @@ impl<'a> MatchingLayer<'a> {
             let s = grid.score(i, j);
             let log_p = ((s - lse_r[i]) + (s - lse_c[j])) + (ls_r[i] + ls_c[j]);
             let score = libm::expf(log_p);
-            if score > self.threshold {
+            if score > threshold {
                 if let Some(slot) = out.get_mut(n) {
                     *slot = Match {
                         r: i as u32,

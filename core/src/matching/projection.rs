@@ -8,53 +8,88 @@
 //! [`project`] writes into separate scratch; [`project_in_place`] packs over the descriptors'
 //! own buffers with the same operations in the same order, so the two are bit-identical.
 
-use super::dot8;
+use super::{dot8, NR};
 
-/// `W^T` of a `C x C` row-major `w` into `wt`.
-pub(super) fn transpose_into(w: &[f32], c: usize, wt: &mut [f32]) {
-    for (o, wo) in w.chunks_exact(c).enumerate() {
-        for (k, &v) in wo.iter().enumerate() {
-            if let Some(t) = wt.get_mut(k * c + o) {
-                *t = v;
+/// Lanes of one projection group: [`NR`] descriptors at a time (a whole number of packed
+/// blocks on both sides, since `NR` is a multiple of `MR`).
+const G: usize = NR;
+
+/// Projects the `rows <= G` descriptors of `dblk` (`rows x C`, row-major) into the packed
+/// blocks `pgrp` (`G / width` blocks of `width` lanes, `k`-major), writing zeros for the missing
+/// lanes; returns the largest squared norm (NaN if any). `dt` (`C x G` scratch) receives the
+/// group transposed, so that each output component is one `G`-lane multiply-add chain:
+/// `m_k = (b_k + sum_kk W_k,kk d_kk) * scale`, summed over `kk` in order (the same operations
+/// in the same order for every lane, packed or in place).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // one group, its weights, its scratch and its output
+fn project_group(
+    dblk: &[f32],
+    rows: usize,
+    w: &[f32],
+    b: &[f32],
+    scale: f32,
+    width: usize,
+    dt: &mut [f32],
+    pgrp: &mut [f32],
+) -> f32 {
+    let c = b.len();
+    dt.fill(0.0);
+    for (lane, di) in dblk.chunks_exact(c).take(rows).enumerate() {
+        for (kk, &x) in di.iter().enumerate() {
+            if let Some(t) = dt.get_mut(kk * G + lane) {
+                *t = x;
             }
         }
     }
-}
-
-/// Projects one descriptor `di` into lane `lane` of the packed block `pblk` (`width` lanes,
-/// `k`-major); returns its squared norm.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)] // one descriptor, its weights, its scratch and its slot
-pub(super) fn project_one(
-    di: &[f32],
-    b: &[f32],
-    scale: f32,
-    wt: &[f32],
-    row: &mut [f32],
-    pblk: &mut [f32],
-    lane: usize,
-    width: usize,
-) -> f32 {
-    let c = b.len();
-    row.copy_from_slice(b);
-    for (&x, wk) in di.iter().zip(wt.chunks_exact(c)) {
-        axpy(row, x, wk);
-    }
-    let mut n2 = 0.0f32;
-    for (k, &m) in row.iter().enumerate() {
-        let m = m * scale;
-        n2 += m * m;
-        if let Some(p) = pblk.get_mut(k * width + lane) {
-            *p = m;
+    let mut n2 = [0.0f32; G];
+    for (k, (wk, &bk)) in w.chunks_exact(c).zip(b).enumerate() {
+        let mut acc = [bk; G];
+        for (&wkk, dkk) in wk.iter().zip(dt.chunks_exact(G)) {
+            let Ok(dkk) = <&[f32; G]>::try_from(dkk) else {
+                break;
+            };
+            for l in 0..G {
+                acc[l] += dkk[l] * wkk;
+            }
+        }
+        for l in 0..G {
+            acc[l] = if l < rows { acc[l] * scale } else { 0.0 };
+            n2[l] += acc[l] * acc[l];
+        }
+        for (q, pblk) in pgrp.chunks_exact_mut(width * c).enumerate() {
+            if let Some(dst) = pblk.get_mut(k * width..(k + 1) * width) {
+                dst.copy_from_slice(&acc[q * width..(q + 1) * width]);
+            }
         }
     }
-    n2
+    let mut max2 = 0.0f32;
+    for &v in &n2[..rows] {
+        if v.is_nan() || v > max2 {
+            max2 = v; // also propagates a non-finite norm
+        }
+    }
+    max2
+}
+
+/// Folds a group's largest squared norm into the running one (NaN sticks).
+#[inline(always)]
+fn fold_max(max2: f32, n2: f32) -> f32 {
+    if max2.is_nan() || n2.is_nan() || n2 > max2 {
+        if max2.is_nan() {
+            max2
+        } else {
+            n2
+        }
+    } else {
+        max2
+    }
 }
 
 /// [`project`] with the packed output over the input: `d` holds `n` descriptors in its first
-/// `n C` values and is `round_up(n, width) C` long. Each block of `width` descriptors occupies
-/// the same range before and after packing, so it is staged in `block` (`width x C`) and
-/// written back packed. Same operations in the same order as [`project`], so bit-identical.
+/// `n C` values and is `round_up(n, width) C` long. Each group of `NR` descriptors occupies
+/// the same range before and after packing (or the tail, fewer), so it is staged in `block`
+/// (`NR x C`) and written back packed. Same operations in the same order as [`project`], so
+/// bit-identical. `dt` is `C x NR` scratch.
 #[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its buffer
 pub(super) fn project_in_place(
     d: &mut [f32],
@@ -63,33 +98,25 @@ pub(super) fn project_in_place(
     b: &[f32],
     scale: f32,
     width: usize,
-    wt: &mut [f32],
-    row: &mut [f32],
+    dt: &mut [f32],
     block: &mut [f32],
 ) -> f32 {
     let c = b.len();
-    transpose_into(w, c, wt);
     let mut max2 = 0.0f32;
-    for (bi, pblk) in d.chunks_exact_mut(width * c).enumerate() {
-        let rows = n.saturating_sub(bi * width).min(width);
+    for (gi, pgrp) in d.chunks_mut(G * c).enumerate() {
+        let rows = n.saturating_sub(gi * G).min(G);
         let staged = &mut block[..rows * c];
-        staged.copy_from_slice(&pblk[..rows * c]);
-        pblk.fill(0.0);
-        for (lane, di) in staged.chunks_exact(c).enumerate() {
-            let n2 = project_one(di, b, scale, wt, row, pblk, lane, width);
-            if n2.is_nan() || n2 > max2 {
-                max2 = n2; // also propagates a non-finite norm
-            }
-        }
+        staged.copy_from_slice(&pgrp[..rows * c]);
+        let n2 = project_group(staged, rows, w, b, scale, width, dt, pgrp);
+        max2 = fold_max(max2, n2);
     }
     max2
 }
 
 /// `m = (W d + b) * scale` for every descriptor, written `k`-major in blocks of `width`
-/// descriptors (`packed[(n / width) * width * C + k * width + n % width]`), padding zero.
-/// `wt` (`C x C` scratch) receives `W^T` so that each output row is a sum of scaled rows
-/// (`m = b + sum_k d_k W^T_k`, vectorised over the outputs). Returns the largest squared norm
-/// of a projected descriptor (non-finite if any projection overflowed).
+/// descriptors (`packed[(n / width) * width * C + k * width + n % width]`), padding zero,
+/// [`NR`] descriptors at a time (`project_group`). `dt` is `C x NR` scratch. Returns the
+/// largest squared norm of a projected descriptor (non-finite if any projection overflowed).
 #[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its output
 pub(super) fn project(
     d: &[f32],
@@ -97,38 +124,17 @@ pub(super) fn project(
     b: &[f32],
     scale: f32,
     width: usize,
-    wt: &mut [f32],
-    row: &mut [f32],
+    dt: &mut [f32],
     packed: &mut [f32],
 ) -> f32 {
     let c = b.len();
-    transpose_into(w, c, wt);
-    packed.fill(0.0);
     let mut max2 = 0.0f32;
-    for (dblk, pblk) in d.chunks(width * c).zip(packed.chunks_exact_mut(width * c)) {
-        for (lane, di) in dblk.chunks_exact(c).enumerate() {
-            let n2 = project_one(di, b, scale, wt, row, pblk, lane, width);
-            if n2.is_nan() || n2 > max2 {
-                max2 = n2; // also propagates a non-finite norm
-            }
-        }
+    for (dgrp, pgrp) in d.chunks(G * c).zip(packed.chunks_mut(G * c)) {
+        let rows = dgrp.len() / c;
+        let n2 = project_group(dgrp, rows, w, b, scale, width, dt, pgrp);
+        max2 = fold_max(max2, n2);
     }
     max2
-}
-
-/// `y += x a`, in 16-lane chunks so that it vectorises.
-#[inline(always)]
-pub(super) fn axpy(y: &mut [f32], x: f32, a: &[f32]) {
-    let mut yc = y.chunks_exact_mut(16);
-    let mut ac = a.chunks_exact(16);
-    for (yv, av) in (&mut yc).zip(&mut ac) {
-        for (p, q) in yv.iter_mut().zip(av) {
-            *p += x * q;
-        }
-    }
-    for (p, q) in yc.into_remainder().iter_mut().zip(ac.remainder()) {
-        *p += x * q;
-    }
 }
 
 /// `logsigmoid(w_z . d + b_z)` per descriptor, written to `out[..n]`.
