@@ -7,8 +7,10 @@ same run.
 Both sides get one core: BLAS threads are pinned to 1 before NumPy loads (pass --threads to
 change that for NumPy only). NumPy computes LightGlue's assignment on the full N_r x N_c matrix in
 float32 (what a user would write: two matmuls, log_softmax on both axes, logsigmoid, argmax);
-ours never stores it. The script checks that both give the same mutual matches (scores within
-1e-4), prints a table, and as its last line one JSON object with `ours_ms` and `peer_ms`
+ours never stores it. Ours runs twice, with the fastest score kernel this CPU has (AVX-512 FMA
+where present) and with the core's portable one, and reports GFLOP/s against this core's measured
+FMA peak. The script checks that all give the same mutual matches (scores within 1e-4), prints a
+table, and as its last line one JSON object with `ours_ms` and `peer_ms`
 (minimum over the repeats, each timed inside its own process).
 """
 import argparse
@@ -111,10 +113,15 @@ def main():
             f.write(w.astype("<f4").tobytes())
             f.write(d_r.astype("<f4").tobytes())
             f.write(d_c.astype("<f4").tobytes())
-        cmd = [eepnet_binary(), "match-bench", "--input", str(path), "--repeats", str(args.repeats),
-               "--threshold", str(args.threshold), "--emit-matches"]
-        res = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    ours = json.loads(res.stdout.strip().splitlines()[-1])
+        ours_all = {}
+        for kernel in ("best", "portable"):
+            cmd = [eepnet_binary(), "match-bench", "--input", str(path), "--repeats",
+                   str(args.repeats), "--threshold", str(args.threshold), "--emit-matches",
+                   "--kernel", kernel] + (["--peak"] if kernel == "best" else [])
+            res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            ours_all[kernel] = json.loads(res.stdout.strip().splitlines()[-1])
+    ours = ours_all["best"]
+    portable = ours_all["portable"]
 
     times = []
     for _ in range(max(args.repeats, 1) + 1):
@@ -123,36 +130,56 @@ def main():
         times.append((time.perf_counter() - t) * 1e3)
     peer_ms = min(times[1:]) if len(times) > 1 else times[0]
 
-    got = {(r, cc): s for r, cc, s in ours["pairs"]}
     want = {(int(r), int(cc)): float(s) for r, cc, s in zip(pr, pc, ps)}
-    same = set(got) == set(want)
-    worst = max((abs(got[k] - want[k]) for k in set(got) & set(want)), default=0.0)
-    agree = same and worst < 1e-4
+
+    def compare(run):
+        got = {(r, cc): s for r, cc, s in run["pairs"]}
+        worst = max((abs(got[k] - want[k]) for k in set(got) & set(want)), default=0.0)
+        return got, set(got) == set(want), worst
+
+    got, same, worst = compare(ours)
+    got_p, same_p, worst_p = compare(portable)
+    agree = same and worst < 1e-4 and same_p and worst_p < 1e-4
+    kernels_same = set(got) == set(got_p)
 
     flop = 4.0 * n_r * n_c * c
+    peak = ours.get("fma_peak_gflops")
+
+    def gflops(ms):
+        g = flop / ms / 1e6
+        return f"{g:.1f}" + (f" ({100 * g / peak:.0f} %)" if peak else "")
+
     rows = [
-        ("", "ms (min)", "GFLOP/s", "matches", "memory"),
-        ("eepnet-core", f"{ours['ms_min']:.2f}", f"{flop / ours['ms_min'] / 1e6:.1f}",
+        ("", "ms (min)", "GFLOP/s (of peak)", "matches", "memory"),
+        (f"eepnet-core, {ours['kernel']} kernel", f"{ours['ms_min']:.2f}", gflops(ours["ms_min"]),
          str(ours["matches"]), f"{ours['scratch_bytes'] / 1e6:.2f} MB scratch"),
+        (f"eepnet-core, {portable['kernel']} kernel", f"{portable['ms_min']:.2f}",
+         gflops(portable["ms_min"]), str(portable["matches"]),
+         f"{portable['scratch_bytes'] / 1e6:.2f} MB scratch"),
         ("numpy dual softmax", f"{peer_ms:.2f}", f"{flop / 2 / peer_ms / 1e6:.1f}*",
          str(len(want)), f"{3 * 4 * n_r * n_c / 1e6:.0f}+ MB (N_r x N_c f32 temporaries)"),
     ]
     widths = [max(len(r[k]) for r in rows) for k in range(5)]
     print(f"matching {n_r} x {n_c} x {c}, threshold {args.threshold}, seed {args.seed}, "
           f"numpy BLAS threads {args.threads}, ours tile {ours['tile']} "
-          f"features {'+'.join(ours['target_features'])}")
+          f"features {'+'.join(ours['target_features'])}, "
+          f"FMA peak of this core {peak:.1f} GFLOP/s" if peak else "FMA peak not measured")
     for r in rows:
         print("  ".join(v.rjust(widths[k]) if k else v.ljust(widths[k]) for k, v in enumerate(r)))
-    print("* numpy computes S once (half our multiply-adds)")
-    print(f"matches agree: {same} (ours {len(got)}, numpy {len(want)}, "
-          f"only ours {len(set(got) - set(want))}, only numpy {len(set(want) - set(got))}), "
-          f"worst score difference {worst:.2e}")
+    print("GFLOP/s counts two full passes over S (4 N_r N_c C flop); pass 2 scores only the rows "
+          "some column chose, so the layer does less. * numpy computes S once.")
+    print(f"matches agree with numpy: {ours['kernel']} {same} (ours {len(got)}, numpy {len(want)}, "
+          f"only ours {len(set(got) - set(want))}, only numpy {len(set(want) - set(got))}, "
+          f"worst score difference {worst:.2e}); portable {same_p} ({worst_p:.2e}); "
+          f"{ours['kernel']} and portable identical: {kernels_same}")
     print(f"ratio numpy / ours: {peer_ms / ours['ms_min']:.2f}")
     print(json.dumps({
         "ours_ms": ours["ms_min"], "peer_ms": peer_ms, "peer": "numpy float32 dual softmax",
+        "kernel": ours["kernel"], "portable_ms": portable["ms_min"],
+        "fma_peak_gflops": peak, "gflops": flop / ours["ms_min"] / 1e6,
         "n_r": n_r, "n_c": n_c, "dim": c, "ratio": peer_ms / ours["ms_min"],
-        "agree": agree, "matches": len(got), "numpy_threads": args.threads,
-        "target_features": ours["target_features"],
+        "agree": agree, "kernels_identical": kernels_same, "matches": len(got),
+        "numpy_threads": args.threads, "target_features": ours["target_features"],
     }))
     return 0 if agree else 1
 

@@ -14,7 +14,8 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use eepnet_core::matching::{
-    scratch_f32_len, scratch_u32_len, weights_len, Match, MatchingLayer, TILE_COLS, TILE_ROWS,
+    scratch_f32_len, scratch_u32_len, weights_len, Match, MatchingLayer, PortableKernel, TILE_COLS,
+    TILE_ROWS,
 };
 use serde_json::json;
 
@@ -54,6 +55,22 @@ pub struct MatchBenchArgs {
     /// Include every match `[r, c, score]` in the JSON.
     #[arg(long)]
     pub emit_matches: bool,
+    /// Score kernel: `best` (the fastest this CPU runs: AVX-512 FMA where it has it) or
+    /// `portable` (the core's, as on an ECU).
+    #[arg(long, value_enum, default_value_t = KernelChoice::Best)]
+    pub kernel: KernelChoice,
+    /// Also measure this core's FMA peak (about 0.3 s) and report the share of it reached.
+    #[arg(long)]
+    pub peak: bool,
+}
+
+/// Which score kernel `match-bench` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelChoice {
+    /// The fastest kernel this CPU runs (`eepnet_kernels::best`).
+    Best,
+    /// The core's portable kernel.
+    Portable,
 }
 
 struct Inputs {
@@ -161,7 +178,13 @@ pub fn match_bench(a: &MatchBenchArgs) -> Result<()> {
     if let Some(p) = &a.write_input {
         write_input(p, &x)?;
     }
-    let layer = MatchingLayer::new(x.dim, &x.weights)?.with_threshold(a.threshold)?;
+    let kernel = match a.kernel {
+        KernelChoice::Best => eepnet_kernels::best(),
+        KernelChoice::Portable => &PortableKernel,
+    };
+    let layer = MatchingLayer::new(x.dim, &x.weights)?
+        .with_threshold(a.threshold)?
+        .with_kernel(kernel);
     let mut scratch = vec![0.0f32; scratch_f32_len(x.n_r, x.n_c, x.dim)];
     let mut index = vec![0u32; scratch_u32_len(x.n_r, x.n_c)];
     let mut out = vec![Match::default(); x.n_r.min(x.n_c)];
@@ -191,7 +214,13 @@ pub fn match_bench(a: &MatchBenchArgs) -> Result<()> {
         "tile": [TILE_ROWS, TILE_COLS],
         "scratch_bytes": 4 * (scratch.len() + index.len()),
         "target_features": target_features(),
+        "kernel": layer.kernel_name(),
     });
+    if a.peak {
+        let peak = eepnet_kernels::fma_peak_gflops(300);
+        j["fma_peak_gflops"] = json!(peak);
+        j["share_of_peak"] = json!(peak.map(|p| flop / (min * 1e6) / p));
+    }
     if a.emit_matches {
         j["pairs"] = out[..n]
             .iter()
