@@ -163,7 +163,7 @@ def main():
     print(f"matching {n_r} x {n_c} x {c}, threshold {args.threshold}, seed {args.seed}, "
           f"numpy BLAS threads {args.threads}, ours tile {ours['tile']} "
           f"features {'+'.join(ours['target_features'])}, "
-          f"FMA peak of this core {peak:.1f} GFLOP/s" if peak else "FMA peak not measured")
+          + (f"FMA peak of this core {peak:.1f} GFLOP/s" if peak else "FMA peak not measured"))
     for r in rows:
         print("  ".join(v.rjust(widths[k]) if k else v.ljust(widths[k]) for k, v in enumerate(r)))
     print("GFLOP/s counts two full passes over S (4 N_r N_c C flop); pass 2 scores only the rows "
