@@ -21,7 +21,10 @@
 //!    (paper section 3.5).
 //! 4. **Pipeline** ([`pipeline`]): the [`pipeline::Config`] that decides every size and setting,
 //!    the [`pipeline::Workspace`] that owns every buffer for it, and the [`pipeline::Registrar`]
-//!    that runs a frame through all of the above, split around the CNN.
+//!    that runs a frame through all of the above, split around the CNN. The registrar owns the
+//!    order of the stages ([`pipeline::Stage`], the one stage vocabulary of every caller) and
+//!    calls a caller's [`pipeline::StageProbe`] around each, so timing, stack painting and
+//!    instruction counting hang on the core's sequence instead of repeating it.
 //! 5. **Protocol** ([`protocol`]): the paper's evaluation protocol, which the car never runs:
 //!    the seeded perturbation, the visibility test, and the metrics (RTE, RRE as the sum of
 //!    absolute Euler angles, geodesic angle, Acc / bad rate).

@@ -45,10 +45,31 @@ pub struct FrameInputs<'a> {
     pub weights: &'a [f32],
 }
 
+/// The stages the image runs, in order: every [`Stage`] but [`Stage::Window`] (the image has
+/// no view head). Per-stage measurements are arrays in this order.
+pub const STAGES: [Stage; 4] = [
+    Stage::FrontEnd,
+    Stage::Matching,
+    Stage::Correspondences,
+    Stage::Pose,
+];
+
+/// Position of `stage` in [`STAGES`], `None` for one the image does not run.
+pub const fn slot(stage: Stage) -> Option<usize> {
+    match stage {
+        Stage::FrontEnd => Some(0),
+        Stage::Window => None,
+        Stage::Matching => Some(1),
+        Stage::Correspondences => Some(2),
+        Stage::Pose => Some(3),
+    }
+}
+
 /// The stage function's name for `stage` (what callgrind shows, after the module path).
 pub const fn stage_function(stage: Stage) -> &'static str {
     match stage {
         Stage::FrontEnd => "fw_stage_front_end",
+        Stage::Window => "Registrar::stage_window",
         Stage::Matching => "fw_stage_matching",
         Stage::Correspondences => "fw_stage_correspondences",
         Stage::Pose => "fw_stage_pose",

@@ -15,7 +15,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::sync::Mutex;
 
-use eepnet_core::pipeline::Stage;
 use eepnet_firmware_sim::frame::{self, FrameOutcome};
 use eepnet_firmware_sim::harness::alloc::CountingAlloc;
 use eepnet_firmware_sim::harness::measure::{measure_frame, run_frame_plain, FrameRun};
@@ -133,7 +132,7 @@ fn toml_f64(sec: &[(String, String)], key: &str, file: &Path) -> Result<f64, Str
         .map_err(|_| format!("{}: {key} is not a number", file.display()))
 }
 
-/// Instructions per stage from one callgrind run of `frame`.
+/// Instructions per stage ([`frame::STAGES`] order) from one callgrind run of `frame`.
 fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[u64; 4], String> {
     let out = out_dir.join(format!(
         "callgrind.{}.{}.out",
@@ -162,7 +161,7 @@ fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[
         .map_err(|e| format!("running callgrind_annotate: {e}"))?;
     let text = String::from_utf8_lossy(&ann.stdout);
     let mut ir = [0u64; 4];
-    for st in Stage::ALL {
+    for (i, &st) in frame::STAGES.iter().enumerate() {
         let needle = format!("::{}", frame::stage_function(st));
         // One line per (source file, function) pair: inlined code is listed under the file
         // it came from, so the function's inclusive count is the sum of its lines.
@@ -179,7 +178,7 @@ fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[
                 .take_while(|c| c.is_ascii_digit() || *c == ',')
                 .filter(char::is_ascii_digit)
                 .collect();
-            ir[st.index()] += n.parse::<u64>().unwrap_or(0);
+            ir[i] += n.parse::<u64>().unwrap_or(0);
         }
     }
     Ok(ir)
@@ -363,8 +362,7 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     println!();
     println!("| stage | worst Ir | bound ms | worst stack B | static memory |");
     println!("|---|---|---|---|---|");
-    for st in Stage::ALL {
-        let i = st.index();
+    for (i, st) in frame::STAGES.iter().enumerate() {
         let wir = rows.iter().map(|r| r.ir[i]).max().unwrap_or(0);
         let wst = rows
             .iter()
@@ -407,9 +405,9 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     let mut violations = Vec::new();
     // Per-stage instruction limits (worst over the scenarios), so that one stage's regression
     // fails even while another stage gets faster.
-    for st in Stage::ALL {
+    for (i, st) in frame::STAGES.iter().enumerate() {
         let key = format!("{}_instructions", st.key());
-        let wir = rows.iter().map(|r| r.ir[st.index()]).max().unwrap_or(0);
+        let wir = rows.iter().map(|r| r.ir[i]).max().unwrap_or(0);
         let lim = toml_f64(&limits, &key, &budget_path)?;
         if wir as f64 > lim {
             violations.push(format!("{key} = {wir} exceeds the limit {lim}"));
@@ -432,14 +430,15 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     let scen: Vec<String> = rows
         .iter()
         .map(|r| {
-            let stages: Vec<String> = Stage::ALL
+            let stages: Vec<String> = frame::STAGES
                 .iter()
-                .map(|st| {
+                .enumerate()
+                .map(|(i, st)| {
                     format!(
                         "\"{}\":{{\"instructions\":{},\"ms\":{:.3}}}",
                         st.key(),
-                        r.ir[st.index()],
-                        ms(r.ir[st.index()])
+                        r.ir[i],
+                        ms(r.ir[i])
                     )
                 })
                 .collect();

@@ -36,7 +36,7 @@ pub struct Config {
     /// Edge pixels of the camera crop (`T = 80`, `N_c = 3000`).
     pub camera_edges: EdgeConfig,
     /// The azimuth window of the map the camera sees (used by callers that run the window
-    /// stage, [`super::Registrar::select_window_edges`]).
+    /// stage, [`super::Registrar::window`]).
     pub window: WindowConfig,
     /// Descriptor width `C` (64).
     pub descriptor_dim: usize,

@@ -4,9 +4,11 @@
 //! - [`workspace`]: the buffers, borrowed from the caller ([`Workspace`], [`WorkspaceParts`]) or
 //!   owned with capacities in the type ([`WorkspaceStorage`], for `static`s).
 //! - [`correspondences`]: 2D-2D matches to 3D-2D correspondences through the index map.
-//! - [`registrar`]: the [`Registrar`] that runs a frame: `front_end`, the CNN outside the core,
-//!   then `back_end` (matching, correspondences, pose).
-//! - [`stage`]: the [`Stage`]s of a frame and the [`StageProbe`] hooks around them.
+//! - [`registrar`]: the [`Registrar`] that runs a frame and owns the order of its stages:
+//!   `front_end`, the CNN outside the core, optionally `window`, then `back_end` (matching,
+//!   correspondences, pose); each with a `*_with` variant that calls a [`StageProbe`].
+//! - [`stage`]: the [`Stage`]s of a frame (the one stage vocabulary) and the [`StageProbe`]
+//!   hooks around them.
 //! - [`error`]: [`RegisterError`], by stage.
 //!
 //! Memory is O(N_r + N_c) beyond the maps: the matching layer never stores the score matrix.
@@ -21,7 +23,10 @@ pub mod workspace;
 pub use config::Config;
 pub use correspondences::{build_correspondences, MatchSources};
 pub use error::RegisterError;
-pub use registrar::{CameraFrame, DenseFeatures, FrontEnd, Registrar, Registration, Sweep};
+pub use registrar::{
+    CameraFrame, DenseFeatures, FrontEnd, Registrar, Registration, Sweep, WindowOutcome,
+    WindowSource,
+};
 pub use stage::{NoProbe, Stage, StageProbe};
 pub use workspace::{
     Workspace, WorkspaceBuffers, WorkspaceLengths, WorkspaceParts, WorkspaceStorage, BUFFERS,

@@ -4,6 +4,7 @@
 //! front_end:  sweep -> laser ids -> reflectance + index map -> wavelet -> O_r (edge pixels)
 //!             image -> red, x0.5, crop 160 x 512            -> O_c
 //!             (the CNN now reads Workspace::reflectance_map and Workspace::camera_crop)
+//! [window]:   view head (or a known window) -> O_r again, inside the window      (optional)
 //! back_end:   dense features -> d_r, d_c -> matching layer -> matches
 //!             -> 3D-2D correspondences -> EPnP + LO-RANSAC + LM -> pose
 //! ```
@@ -11,8 +12,18 @@
 //! The halves are split because the CNN runs elsewhere (tract on the host, the accelerator on
 //! an ECU) on the front end's outputs. `back_end` takes the sweep again because the index map
 //! holds point indices: for the paper's evaluation protocol the caller projects the rotated sweep
-//! and hands `back_end` the rotated *and translated* one. The steps of `back_end` are public too,
-//! so a caller can time each, or alter correspondences between steps. Nothing here reads a clock.
+//! and hands `back_end` the rotated *and translated* one. Between the halves a caller may run the
+//! window stage (beyond the paper): `window` re-selects the LiDAR edge pixels inside the azimuth
+//! window the camera sees.
+//!
+//! **The stage sequence is here and only here.** Each `*_with` method runs its [`Stage`]s in
+//! order and calls the caller's [`StageProbe`] around each (`enter`, `exit`) and once between
+//! the correspondences and the pose (`on_correspondences`, the one place where a caller may
+//! alter data between stages); the plain methods are the same with [`NoProbe`]. A host times
+//! the stages with a probe that reads a clock, the firmware simulator paints the stack; nothing
+//! here reads a clock. Each stage's body is one `#[inline(never)]` method named after the stage
+//! (`stage_front_end`, `stage_window`, `stage_matching`, `stage_correspondences`, `stage_pose`),
+//! so an instruction counter (the firmware simulator's callgrind run) attributes cost by symbol.
 
 use crate::frontend::{
     edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
@@ -27,6 +38,7 @@ use crate::{Intrinsics, Pose};
 use super::config::Config;
 use super::correspondences::{build_correspondences, MatchSources};
 use super::error::RegisterError;
+use super::stage::{NoProbe, Stage, StageProbe};
 use super::workspace::Workspace;
 
 /// A LiDAR sweep: `[x, y, z, reflectance]` per point (metres, reflectance 0..1), and the
@@ -95,6 +107,39 @@ pub struct Registration {
     pub ransac: RansacOutcome,
 }
 
+/// Where the window stage's window comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum WindowSource<'a> {
+    /// The view head's estimate ([`crate::frontend::window`]) over the reflectance branch's
+    /// dense map, at the LiDAR edge pixels the front end selected (the whole map); its confidence
+    /// is the head's.
+    Head {
+        /// The reflectance branch's dense map (`C` channels).
+        reflectance: DenseDescriptors<'a>,
+        /// The view head (`C` weights and a bias).
+        head: ViewHead<'a>,
+    },
+    /// A window the caller knows (for example the true one, from the ground truth: a ceiling
+    /// for the learned one), with confidence 1.
+    Known(AzimuthWindow),
+}
+
+/// What the window stage did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct WindowOutcome {
+    /// The window, columns of the map.
+    pub window: AzimuthWindow,
+    /// Its confidence, 0..1 (1 for a [`WindowSource::Known`] one).
+    pub confidence: f32,
+    /// Whether the confidence reached `Config::window.min_confidence`, so that the LiDAR edge
+    /// pixels were selected again inside the window; otherwise the front end's selection over
+    /// the whole map stays.
+    pub used: bool,
+    /// The selection inside the window, when used.
+    pub edges: Option<EdgeStats>,
+}
+
 /// The per-frame pipeline for one [`Config`].
 #[derive(Debug, Clone, Copy)]
 pub struct Registrar {
@@ -121,9 +166,182 @@ impl Registrar {
         }
     }
 
-    /// Laser ids, projection, wavelet filter and edge pixels of the sweep; camera preprocessing
-    /// and edge pixels of the image. Leaves the CNN inputs in the workspace.
+    /// [`Stage::FrontEnd`]: laser ids, projection, wavelet filter and edge pixels of the sweep;
+    /// camera preprocessing and edge pixels of the image. Leaves the CNN inputs in the workspace
+    /// ([`Workspace::reflectance_map`], [`Workspace::camera_crop`]).
     pub fn front_end(
+        &self,
+        ws: &mut Workspace<'_>,
+        sweep: &Sweep<'_>,
+        camera: &CameraFrame<'_>,
+    ) -> Result<FrontEnd, RegisterError> {
+        self.front_end_with(ws, sweep, camera, &mut NoProbe)
+    }
+
+    /// [`Registrar::front_end`] with `probe` around the stage.
+    pub fn front_end_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        sweep: &Sweep<'_>,
+        camera: &CameraFrame<'_>,
+        probe: &mut impl StageProbe,
+    ) -> Result<FrontEnd, RegisterError> {
+        staged(probe, Stage::FrontEnd, || {
+            self.stage_front_end(ws, sweep, camera)
+        })
+    }
+
+    /// [`Stage::Window`], between the CNN and the back end, beyond the paper: the window from
+    /// `source`, then, when its confidence reaches `Config::window.min_confidence`, the LiDAR
+    /// edge pixels selected again inside it, at most `Config::window.max_edges` of them (the map
+    /// and the index map of the last front end stay). The view head writes `d_r`, which the
+    /// back end overwrites.
+    pub fn window(
+        &self,
+        ws: &mut Workspace<'_>,
+        source: &WindowSource<'_>,
+    ) -> Result<WindowOutcome, RegisterError> {
+        self.window_with(ws, source, &mut NoProbe)
+    }
+
+    /// [`Registrar::window`] with `probe` around the stage.
+    pub fn window_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        source: &WindowSource<'_>,
+        probe: &mut impl StageProbe,
+    ) -> Result<WindowOutcome, RegisterError> {
+        staged(probe, Stage::Window, || self.stage_window(ws, source))
+    }
+
+    /// [`Stage::Matching`], [`Stage::Correspondences`] and [`Stage::Pose`] in one call: `d_r`
+    /// and `d_c` sampled at the edge pixels, the matching layer, 3D-2D correspondences through
+    /// the index map into `points` (the sweep as the pose should see it), EPnP + LO-RANSAC + LM
+    /// with the full-resolution intrinsics. The matches, correspondences and inlier mask stay in
+    /// the workspace ([`Workspace::matches`], [`Workspace::correspondences`],
+    /// [`Workspace::inliers`]), also when a later stage fails.
+    pub fn back_end(
+        &self,
+        ws: &mut Workspace<'_>,
+        points: &[[f32; 4]],
+        front: &FrontEnd,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+    ) -> Result<Registration, RegisterError> {
+        self.back_end_with(ws, points, front, features, layer, &mut NoProbe)
+    }
+
+    /// [`Registrar::back_end`] with `probe` around each stage, and its
+    /// [`StageProbe::on_correspondences`] between the correspondences and the pose.
+    pub fn back_end_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        points: &[[f32; 4]],
+        front: &FrontEnd,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+        probe: &mut impl StageProbe,
+    ) -> Result<Registration, RegisterError> {
+        let matches = staged(probe, Stage::Matching, || {
+            self.stage_matching(ws, features, layer)
+        })?;
+        let correspondences = staged(probe, Stage::Correspondences, || {
+            self.stage_correspondences(ws, points, front)
+        })?;
+        probe.on_correspondences(ws.correspondences_mut());
+        let ransac = staged(probe, Stage::Pose, || {
+            self.stage_pose(ws, &front.intrinsics)
+        })?;
+        Ok(Registration {
+            pose: ransac.pose,
+            matches,
+            correspondences,
+            ransac,
+        })
+    }
+
+    /// The whole frame when the features are already known (for example computed by an
+    /// accelerator from the previous call's CNN inputs, or by an oracle): `front_end` then
+    /// `back_end` on the same sweep.
+    pub fn register(
+        &self,
+        ws: &mut Workspace<'_>,
+        sweep: &Sweep<'_>,
+        camera: &CameraFrame<'_>,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+    ) -> Result<Registration, RegisterError> {
+        self.register_with(ws, sweep, camera, features, layer, &mut NoProbe)
+    }
+
+    /// [`Registrar::register`] with `probe` around each stage ([`Registrar::front_end_with`],
+    /// then [`Registrar::back_end_with`]).
+    pub fn register_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        sweep: &Sweep<'_>,
+        camera: &CameraFrame<'_>,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+        probe: &mut impl StageProbe,
+    ) -> Result<Registration, RegisterError> {
+        let front = self.front_end_with(ws, sweep, camera, probe)?;
+        self.back_end_with(ws, sweep.points, &front, features, layer, probe)
+    }
+
+    /// The view head's window alone (to be removed: use [`Registrar::window_with`]).
+    pub fn estimate_window(
+        &self,
+        ws: &mut Workspace<'_>,
+        reflectance: &DenseDescriptors<'_>,
+        head: &ViewHead<'_>,
+    ) -> Result<WindowEstimate, RegisterError> {
+        self.check_workspace(ws)?;
+        self.view_head_window(ws, reflectance, head)
+    }
+
+    /// The edge selection inside a window alone (to be removed: use [`Registrar::window_with`]).
+    pub fn select_window_edges_only(
+        &self,
+        ws: &mut Workspace<'_>,
+        window: &AzimuthWindow,
+    ) -> Result<EdgeStats, RegisterError> {
+        self.check_workspace(ws)?;
+        self.select_window_edges(ws, window)
+    }
+
+    /// Matching alone (to be removed: use [`Registrar::back_end_with`]).
+    pub fn match_features(
+        &self,
+        ws: &mut Workspace<'_>,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+    ) -> Result<usize, RegisterError> {
+        self.stage_matching(ws, features, layer)
+    }
+
+    /// Correspondences alone (to be removed: use [`Registrar::back_end_with`]).
+    pub fn correspondences(
+        &self,
+        ws: &mut Workspace<'_>,
+        points: &[[f32; 4]],
+        front: &FrontEnd,
+    ) -> Result<usize, RegisterError> {
+        self.stage_correspondences(ws, points, front)
+    }
+
+    /// The pose alone (to be removed: use [`Registrar::back_end_with`]).
+    pub fn estimate_pose(
+        &self,
+        ws: &mut Workspace<'_>,
+        intrinsics: &Intrinsics,
+    ) -> Result<RansacOutcome, RegisterError> {
+        self.stage_pose(ws, intrinsics)
+    }
+
+    /// The body of [`Stage::FrontEnd`].
+    #[inline(never)]
+    fn stage_front_end(
         &self,
         ws: &mut Workspace<'_>,
         sweep: &Sweep<'_>,
@@ -179,16 +397,43 @@ impl Registrar {
         })
     }
 
-    /// The window stage's estimate ([`crate::frontend::window`]) from the reflectance branch's
-    /// dense map and the view head, over the LiDAR edge pixels the front end selected (the
-    /// whole map). Writes `d_r` (overwritten by [`Self::match_features`] later).
-    pub fn estimate_window(
+    /// The body of [`Stage::Window`].
+    #[inline(never)]
+    fn stage_window(
+        &self,
+        ws: &mut Workspace<'_>,
+        source: &WindowSource<'_>,
+    ) -> Result<WindowOutcome, RegisterError> {
+        self.check_workspace(ws)?;
+        let (window, confidence) = match source {
+            WindowSource::Head { reflectance, head } => {
+                let est = self.view_head_window(ws, reflectance, head)?;
+                (est.window, est.confidence)
+            }
+            WindowSource::Known(window) => (*window, 1.0),
+        };
+        let used = confidence >= self.config.window.min_confidence;
+        let edges = if used {
+            Some(self.select_window_edges(ws, &window)?)
+        } else {
+            None
+        };
+        Ok(WindowOutcome {
+            window,
+            confidence,
+            used,
+            edges,
+        })
+    }
+
+    /// The view head's window ([`crate::frontend::window`]) from the reflectance branch's dense
+    /// map, over the LiDAR edge pixels the front end selected (the whole map). Writes `d_r`.
+    fn view_head_window(
         &self,
         ws: &mut Workspace<'_>,
         reflectance: &DenseDescriptors<'_>,
         head: &ViewHead<'_>,
     ) -> Result<WindowEstimate, RegisterError> {
-        self.check_workspace(ws)?;
         let c = self.config.descriptor_dim;
         if head.dim() != c || reflectance.channels() != c {
             return Err(RegisterError::FeatureShape);
@@ -213,12 +458,11 @@ impl Registrar {
 
     /// Selects the LiDAR edge pixels again, only inside `window`, at most
     /// `config.window.max_edges` of them (the map and index map of the last front end stay).
-    pub fn select_window_edges(
+    fn select_window_edges(
         &self,
         ws: &mut Workspace<'_>,
         window: &AzimuthWindow,
     ) -> Result<EdgeStats, RegisterError> {
-        self.check_workspace(ws)?;
         let cfg = &self.config;
         let (h, w) = (cfg.projection.height, cfg.projection.width);
         ws.n_edges_r = 0;
@@ -242,10 +486,12 @@ impl Registrar {
         Ok(stats)
     }
 
-    /// Samples `d_r` and `d_c` at the edge pixels and runs the matching layer; returns the
-    /// number of matches (also in [`Workspace::matches`], best score first, so that the
-    /// correspondences built from them are in the order PROSAC draws from).
-    pub fn match_features(
+    /// The body of [`Stage::Matching`]: samples `d_r` and `d_c` at the edge pixels and runs the
+    /// matching layer; returns the number of matches (also in [`Workspace::matches`], best
+    /// score first, so that the correspondences built from them are in the order PROSAC draws
+    /// from).
+    #[inline(never)]
+    fn stage_matching(
         &self,
         ws: &mut Workspace<'_>,
         features: &DenseFeatures<'_>,
@@ -292,9 +538,10 @@ impl Registrar {
         Ok(n)
     }
 
-    /// Turns the matches into 3D-2D correspondences through the index map into `points` (the
-    /// sweep as the pose should see it); returns their number.
-    pub fn correspondences(
+    /// The body of [`Stage::Correspondences`]: the matches to 3D-2D correspondences through the
+    /// index map into `points` (the sweep as the pose should see it); returns their number.
+    #[inline(never)]
+    fn stage_correspondences(
         &self,
         ws: &mut Workspace<'_>,
         points: &[[f32; 4]],
@@ -319,9 +566,10 @@ impl Registrar {
         Ok(n)
     }
 
-    /// EPnP + LO-RANSAC + LM on the workspace's correspondences with the full-resolution
-    /// intrinsics; the inlier mask lands in [`Workspace::inliers`].
-    pub fn estimate_pose(
+    /// The body of [`Stage::Pose`]: EPnP + LO-RANSAC + LM on the workspace's correspondences
+    /// with the full-resolution intrinsics; the inlier mask lands in [`Workspace::inliers`].
+    #[inline(never)]
+    fn stage_pose(
         &self,
         ws: &mut Workspace<'_>,
         intrinsics: &Intrinsics,
@@ -336,41 +584,15 @@ impl Registrar {
         )?;
         Ok(out)
     }
+}
 
-    /// Matching, correspondences and pose estimation in one call.
-    pub fn back_end(
-        &self,
-        ws: &mut Workspace<'_>,
-        points: &[[f32; 4]],
-        front: &FrontEnd,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-    ) -> Result<Registration, RegisterError> {
-        let matches = self.match_features(ws, features, layer)?;
-        let correspondences = self.correspondences(ws, points, front)?;
-        let ransac = self.estimate_pose(ws, &front.intrinsics)?;
-        Ok(Registration {
-            pose: ransac.pose,
-            matches,
-            correspondences,
-            ransac,
-        })
-    }
-
-    /// The whole frame when the features are already known (for example computed by an
-    /// accelerator from the previous call's CNN inputs, or by an oracle): `front_end` then
-    /// `back_end` on the same sweep.
-    pub fn register(
-        &self,
-        ws: &mut Workspace<'_>,
-        sweep: &Sweep<'_>,
-        camera: &CameraFrame<'_>,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-    ) -> Result<Registration, RegisterError> {
-        let front = self.front_end(ws, sweep, camera)?;
-        self.back_end(ws, sweep.points, &front, features, layer)
-    }
+/// Runs `body` as `stage`: `probe.enter`, the stage, `probe.exit` (also when it fails).
+#[inline(always)]
+fn staged<T>(probe: &mut impl StageProbe, stage: Stage, body: impl FnOnce() -> T) -> T {
+    probe.enter(stage);
+    let out = body();
+    probe.exit(stage);
+    out
 }
 
 /// Best score first; equal scores by reflectance, then camera index, so the order is a function

@@ -1,37 +1,53 @@
 //! The stages of a frame, one vocabulary for every caller, and the [`StageProbe`] that a caller
 //! hangs its measurements on (the core reads no clock and counts nothing itself).
+//!
+//! The [`Registrar`](super::Registrar) owns the order: `*_with` methods call
+//! [`StageProbe::enter`] and [`StageProbe::exit`] around each stage they run, and
+//! [`StageProbe::on_correspondences`] once between [`Stage::Correspondences`] and
+//! [`Stage::Pose`]. A caller never brackets a stage itself.
 
-/// The per-frame stages that run on the CPU, in order (the CNN, between the front end and
-/// matching, runs outside the core).
+use crate::Correspondence;
+
+/// The per-frame stages that run on the CPU, in order (the CNN, between the front end and the
+/// window or matching, runs outside the core).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Stage {
-    /// Laser ids, projection, wavelet, both edge sets and the camera crop
-    /// ([`Registrar::front_end`](super::Registrar::front_end)).
+    /// Laser ids, projection, wavelet, both edge sets and the camera crop (paper section 3.1;
+    /// [`Registrar::front_end_with`](super::Registrar::front_end_with)).
     FrontEnd,
-    /// Descriptor sampling at the edge pixels and the matching layer
-    /// ([`Registrar::match_features`](super::Registrar::match_features)).
+    /// Beyond the paper, optional: the azimuth window of the map the camera sees
+    /// ([`crate::frontend::window`]: the view head's estimate from the reflectance branch's
+    /// dense map, or a window the caller knows), then the LiDAR edge pixels selected again inside
+    /// it ([`Registrar::window_with`](super::Registrar::window_with)).
+    Window,
+    /// Descriptor sampling at the edge pixels and the matching layer (sections 3.3 and 3.4;
+    /// the first stage of [`Registrar::back_end_with`](super::Registrar::back_end_with)).
     Matching,
-    /// Matches to 3D-2D correspondences through the index map
-    /// ([`Registrar::correspondences`](super::Registrar::correspondences)).
+    /// Matches to 3D-2D correspondences through the index map (section 3.5).
     Correspondences,
-    /// EPnP + LO-RANSAC + LM ([`Registrar::estimate_pose`](super::Registrar::estimate_pose)).
+    /// EPnP + LO-RANSAC + LM (section 3.5).
     Pose,
 }
 
 impl Stage {
     /// Every stage, in order.
-    pub const ALL: [Stage; 4] = [
+    pub const ALL: [Stage; 5] = [
         Stage::FrontEnd,
+        Stage::Window,
         Stage::Matching,
         Stage::Correspondences,
         Stage::Pose,
     ];
 
+    /// Number of stages (`Stage::ALL.len()`), for arrays indexed by [`Stage::index`].
+    pub const COUNT: usize = Self::ALL.len();
+
     /// A short name for tables.
     pub const fn name(self) -> &'static str {
         match self {
             Stage::FrontEnd => "front end",
+            Stage::Window => "window",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
             Stage::Pose => "pose",
@@ -42,6 +58,7 @@ impl Stage {
     pub const fn key(self) -> &'static str {
         match self {
             Stage::FrontEnd => "front_end",
+            Stage::Window => "window",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
             Stage::Pose => "pose",
@@ -52,21 +69,43 @@ impl Stage {
     pub const fn index(self) -> usize {
         match self {
             Stage::FrontEnd => 0,
-            Stage::Matching => 1,
-            Stage::Correspondences => 2,
-            Stage::Pose => 3,
+            Stage::Window => 1,
+            Stage::Matching => 2,
+            Stage::Correspondences => 3,
+            Stage::Pose => 4,
         }
     }
 }
 
 /// Hooks around each stage, for what the caller measures there (the firmware simulator paints
 /// and reads the stack and counts allocations; firmware could toggle a GPIO for a logic
-/// analyser; a host could read a clock). Both default to nothing.
+/// analyser; a host reads a clock). Every hook defaults to nothing, and a probe that only
+/// measures implements `enter` and `exit`.
 pub trait StageProbe {
     /// Called just before `stage` runs.
     fn enter(&mut self, _stage: Stage) {}
-    /// Called just after `stage` returned.
+    /// Called just after `stage` returned, whether it succeeded or not.
     fn exit(&mut self, _stage: Stage) {}
+    /// Called once a frame after [`Stage::Correspondences`] succeeded and before [`Stage::Pose`]
+    /// runs, with the 3D-2D correspondences (LiDAR metres, full-resolution pixels) in the order
+    /// the pose stage draws from them (best match score first).
+    ///
+    /// This is the only place where data may be altered between stages: a robustness check
+    /// replaces some pixels (the host's `--corrupt`), a diagnostic counts the true ones. The
+    /// pose stage then runs on what the hook left; their number cannot change.
+    fn on_correspondences(&mut self, _correspondences: &mut [Correspondence]) {}
+}
+
+impl<P: StageProbe + ?Sized> StageProbe for &mut P {
+    fn enter(&mut self, stage: Stage) {
+        (**self).enter(stage);
+    }
+    fn exit(&mut self, stage: Stage) {
+        (**self).exit(stage);
+    }
+    fn on_correspondences(&mut self, correspondences: &mut [Correspondence]) {
+        (**self).on_correspondences(correspondences);
+    }
 }
 
 /// A probe that does nothing.
@@ -75,3 +114,19 @@ pub trait StageProbe {
 pub struct NoProbe;
 
 impl StageProbe for NoProbe {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn index_is_the_position_in_all_and_keys_are_unique() {
+        for (i, s) in Stage::ALL.iter().enumerate() {
+            assert_eq!(s.index(), i);
+            for t in &Stage::ALL[i + 1..] {
+                assert_ne!(s.key(), t.key());
+                assert_ne!(s.name(), t.name());
+            }
+        }
+    }
+}

@@ -279,7 +279,8 @@ impl<'a> Workspace<'a> {
         &self.p.correspondences[..self.n_corr]
     }
 
-    /// The correspondences, writable (to corrupt them in tests or to add external ones).
+    /// The correspondences, writable: only for [`super::StageProbe::on_correspondences`],
+    /// the one place where a caller may alter them.
     pub fn correspondences_mut(&mut self) -> &mut [Correspondence] {
         &mut self.p.correspondences[..self.n_corr]
     }

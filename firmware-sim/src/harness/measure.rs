@@ -14,7 +14,7 @@ use eepnet_core::pipeline::Registrar;
 use super::alloc::thread_calls;
 use super::recording::RecordMeta;
 use super::stack::{paint, run_on_painted_thread, used_since, Painted};
-use crate::frame::{FrameInputs, FrameOutcome};
+use crate::frame::{slot, FrameInputs, FrameOutcome};
 use crate::hal::{FrameLoop, FrameSource, LoopError, SimDelay, SimTrigger};
 use crate::{InputStorage, Storage, CONFIG};
 use eepnet_core::pipeline::{NoProbe, Stage, StageProbe};
@@ -26,11 +26,11 @@ pub struct FrameRun {
     pub outcome: FrameOutcome,
     /// Peak stack of the whole frame (trigger wait included), bytes below the loop's caller.
     pub peak_stack_bytes: usize,
-    /// Peak stack of each stage, bytes below the stage's caller.
+    /// Peak stack of each stage ([`crate::frame::STAGES`] order), bytes below the stage's caller.
     pub stage_stack_bytes: [usize; 4],
     /// Allocator calls on the frame's thread during the frame (must be 0).
     pub heap_allocations: u64,
-    /// Allocator calls during each stage.
+    /// Allocator calls during each stage ([`crate::frame::STAGES`] order).
     pub stage_allocations: [u64; 4],
     /// Trigger polls and simulated time the loop slept, nanoseconds.
     pub trigger_reads: u64,
@@ -70,10 +70,13 @@ impl StageProbe for StageMeter {
     }
     fn exit(&mut self, stage: Stage) {
         let a = thread_calls() - self.alloc0;
+        let Some(i) = slot(stage) else {
+            return;
+        };
         if let Some(p) = &self.painted {
-            self.stack[stage.index()] = used_since(p);
+            self.stack[i] = used_since(p);
         }
-        self.allocs[stage.index()] = a;
+        self.allocs[i] = a;
     }
 }
 

@@ -392,7 +392,7 @@ fn run_stages(
         if let Some((window, confidence)) = chosen {
             let used = confidence >= cfg.window.min_confidence;
             if used {
-                registrar.select_window_edges(&mut ws, &window)?;
+                registrar.select_window_edges_only(&mut ws, &window)?;
             }
             // Oracle features have no view head: a `Model` window was the true one, and says so.
             let mode = match (opts.window, &opts.features) {
