@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use eepnet_core::frontend::{centred_on, DenseDescriptors};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Registration, Stage,
-    StageProbe, Sweep, WindowSource,
+    CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Registration, Stage, StageProbe,
+    Sweep, WindowSource,
 };
 use eepnet_core::Correspondence;
 use eepnet_host::io::kitti::{load_frame, KittiFrame};
@@ -104,7 +104,10 @@ fn run(
         let known = centred_on(w as f32 / 2.0, cfg.window.width, w).unwrap();
         let out = reg.window_with(&mut ws, &WindowSource::Known(known), probe)?;
         assert!(out.used && out.confidence == 1.0);
-        assert_eq!(out.edges.map(|e| e.selected), Some(ws.reflectance_edges().len()));
+        assert_eq!(
+            out.edges.map(|e| e.selected),
+            Some(ws.reflectance_edges().len())
+        );
         assert!(ws
             .reflectance_edges()
             .iter()

@@ -10,6 +10,7 @@ use eepnet_core::pipeline::Config;
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_host::io::dataset::Dataset;
 use eepnet_host::report::eval::{evaluate, EvalOptions, Latency, Summary};
+use eepnet_host::run::timing::Span;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
@@ -195,17 +196,8 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         )?;
     }
     outln!("latency per stage (ms)   median       p99")?;
-    let l = &s.latency_ms;
-    for (n, x) in [
-        ("front end", &l.front_end),
-        ("features", &l.features),
-        ("window", &l.window),
-        ("matching", &l.matching),
-        ("correspondences", &l.correspondences),
-        ("pose", &l.pose),
-        ("total", &l.total),
-    ] {
-        outln!("  {}", lat(n, x))?;
+    for span in Span::ALL {
+        outln!("  {}", lat(span.name(), s.latency_ms.get(span)))?;
     }
     outln!(
         "wall {:.1} s on {} threads",

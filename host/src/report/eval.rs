@@ -19,9 +19,8 @@ use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
 
 use crate::io::dataset::Dataset;
-use crate::run::register::{
-    run_sample, FeatureSource, RunOptions, StageTimings, WindowMode, WindowReport,
-};
+use crate::run::register::{run_sample, FeatureSource, RunOptions, WindowMode, WindowReport};
+use crate::run::timing::{StageTimes, StageTimings};
 use crate::run::workspace::HostWorkspace;
 
 /// One frame under one perturbation.
@@ -134,24 +133,9 @@ impl Latency {
     }
 }
 
-/// Latency of each stage.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct StageLatency {
-    /// Front end.
-    pub front_end: Latency,
-    /// Features (oracle or CNN).
-    pub features: Latency,
-    /// The window stage (0 when off).
-    pub window: Latency,
-    /// Matching.
-    pub matching: Latency,
-    /// Correspondences.
-    pub correspondences: Latency,
-    /// Pose.
-    pub pose: Latency,
-    /// Whole frame.
-    pub total: Latency,
-}
+/// Latency of each stage (the core's, the features and the whole frame), serialised with the
+/// keys of [`StageTimings`].
+pub type StageLatency = StageTimes<Latency>;
 
 /// The evaluation's figures.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -271,15 +255,7 @@ impl Summary {
             edges_in_view_share: cases.iter().map(|c| c.edges_in_view).sum::<usize>() as f64
                 / cases.iter().map(|c| c.edges_matched).sum::<usize>().max(1) as f64,
             window: WindowSummary::of(cases),
-            latency_ms: StageLatency {
-                front_end: lat(&|t| t.front_end),
-                features: lat(&|t| t.features),
-                window: lat(&|t| t.window),
-                matching: lat(&|t| t.matching),
-                correspondences: lat(&|t| t.correspondences),
-                pose: lat(&|t| t.pose),
-                total: lat(&|t| t.total),
-            },
+            latency_ms: StageLatency::from_fn(|span| lat(&|t| *t.get(span))),
         }
     }
 }

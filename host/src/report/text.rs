@@ -1,7 +1,7 @@
 //! Text shown to people (poses as matrices, one registration's account) and the JSON fields
 //! every registering command shares.
 
-use eepnet_core::pipeline::Config;
+use eepnet_core::pipeline::{Config, Stage};
 use eepnet_core::Pose;
 use serde_json::{json, Map, Value};
 
@@ -110,7 +110,13 @@ pub fn print_outcome(
     let t = &o.timings_ms;
     outln!(
         "ms: front end {:.1}, CNN {:.1}, window {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
-        t.front_end, t.features, t.window, t.matching, t.correspondences, t.pose, t.total
+        t.stage(Stage::FrontEnd),
+        t.features,
+        t.stage(Stage::Window),
+        t.stage(Stage::Matching),
+        t.stage(Stage::Correspondences),
+        t.stage(Stage::Pose),
+        t.total
     )
 }
 

@@ -1,6 +1,6 @@
 //! A frame through the core on the host: the CNN, the heap-backed workspace, one frame
-//! registered, a recording calibrated, the oracle features, and the firmware simulator's
-//! recordings.
+//! registered (timed per stage by a probe on the core's sequence, [`timing`]), a recording
+//! calibrated, the oracle features, and the firmware simulator's recordings.
 
 pub mod calibrate;
 pub mod frontend_run;
@@ -8,4 +8,5 @@ pub mod network;
 pub mod oracle;
 pub mod record;
 pub mod register;
+pub mod timing;
 pub mod workspace;

@@ -11,7 +11,8 @@ use eepnet_core::frontend::{
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Sweep,
+    CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Stage, StageProbe,
+    Sweep, WindowSource,
 };
 use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::protocol::metrics::RegistrationError;
@@ -24,6 +25,7 @@ use crate::io::dataset::Sample;
 use crate::io::kitti::KittiFrame;
 use crate::run::network::Network;
 use crate::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use crate::run::timing::{ms_since, StageClock, StageTimings};
 use crate::run::workspace::HostWorkspace;
 use std::sync::Arc;
 
@@ -103,25 +105,6 @@ pub struct WindowReport {
     pub edges: usize,
 }
 
-/// Milliseconds per stage.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct StageTimings {
-    /// Laser ids, projection, wavelet, both edge sets, camera preprocessing.
-    pub front_end: f64,
-    /// Producing the dense features (the oracle here; the CNN later).
-    pub features: f64,
-    /// The window stage (view head, window, edge selection inside it); 0 when off.
-    pub window: f64,
-    /// Descriptor sampling and the matching layer.
-    pub matching: f64,
-    /// Matches to 3D-2D correspondences.
-    pub correspondences: f64,
-    /// EPnP + LO-RANSAC + LM.
-    pub pose: f64,
-    /// Everything above.
-    pub total: f64,
-}
-
 /// What a frame gave.
 #[derive(Debug, Clone)]
 pub struct FrameOutcome {
@@ -151,12 +134,9 @@ pub struct FrameOutcome {
     /// LiDAR edge pixels handed to the matcher whose points the camera sees (ground truth
     /// known): the ones that can have a partner.
     pub edges_in_view: Option<usize>,
-    /// Per-stage timings.
+    /// Per-stage timings: the core's stages as its sequence ran them, the features and the
+    /// whole frame.
     pub timings_ms: StageTimings,
-}
-
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// The paper's perturbation drawn from `seed` (yaw in `[0, 2 pi)`, x and y in `[-10, 10]` m).
@@ -280,35 +260,77 @@ pub fn run_sample(
         timings_ms: StageTimings::default(),
     };
     let t_all = Instant::now();
-    out.result = run_stages(
-        &registrar,
-        ws,
-        sample,
-        &sweep.projected,
-        &sweep.posed,
-        &k,
-        opts,
-        &mut out,
-    );
-    out.timings_ms.total = ms(t_all);
+    let mut probe = FrameProbe {
+        clock: StageClock::default(),
+        corrupt: opts.corrupt,
+        image_size: (sample.image.width, sample.image.height),
+        truth: gt.map(|gt| (gt, k)),
+        threshold_px: config.ransac.threshold_px,
+        true_correspondences: None,
+    };
+    out.result = register_frame(&registrar, ws, sample, &sweep, opts, &mut probe, &mut out);
+    out.timings_ms = probe.clock.ms;
+    out.timings_ms.total = ms_since(t_all);
+    out.true_correspondences = probe.true_correspondences;
     if let (Ok(r), Some(gt)) = (&out.result, &gt) {
         out.error = Some(RegistrationError::between(gt, &r.pose));
     }
     Ok(out)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_stages(
+/// What the host hangs on the core's stage sequence: a clock around each stage, and, between
+/// the correspondences and the pose, the `--corrupt` robustness check and the count of the
+/// true correspondences (after the corruption: the ones RANSAC can still find).
+struct FrameProbe {
+    clock: StageClock,
+    corrupt: Option<(f64, u64)>,
+    /// Width and height of the full-resolution image, pixels.
+    image_size: (usize, usize),
+    /// Ground truth (LiDAR as posed -> camera) and intrinsics, when the calibration is known.
+    truth: Option<(Pose, Intrinsics)>,
+    /// RANSAC's inlier threshold, pixels.
+    threshold_px: f64,
+    true_correspondences: Option<usize>,
+}
+
+impl StageProbe for FrameProbe {
+    fn enter(&mut self, stage: Stage) {
+        self.clock.enter(stage);
+    }
+
+    fn exit(&mut self, stage: Stage) {
+        self.clock.exit(stage);
+    }
+
+    fn on_correspondences(&mut self, correspondences: &mut [eepnet_core::Correspondence]) {
+        if let Some((share, seed)) = self.corrupt {
+            corrupt(correspondences, share, seed, self.image_size);
+        }
+        let thr2 = self.threshold_px * self.threshold_px;
+        self.true_correspondences = self.truth.map(|(gt, k)| {
+            correspondences
+                .iter()
+                .filter(|c| c.squared_error(&gt, &k).is_some_and(|e| e < thr2))
+                .count()
+        });
+    }
+}
+
+/// The core's sequence on `frame` with `probe`: the front end on the projected sweep, the
+/// features (timed here: the host's CNN or the oracle), the window stage when asked, the back
+/// end on the posed sweep. Fills `out` as the stages report.
+fn register_frame(
     registrar: &Registrar,
     host_ws: &mut HostWorkspace,
     frame: &Sample,
-    projected: &[[f32; 4]],
-    posed: &[[f32; 4]],
-    k: &Intrinsics,
+    sweep: &PerturbedSweep,
     opts: &RunOptions,
+    probe: &mut FrameProbe,
     out: &mut FrameOutcome,
 ) -> std::result::Result<RansacOutcome, RegisterError> {
     let cfg = *registrar.config();
+    let k = &frame.intrinsics;
+    let posed = &sweep.posed;
     let mut ws = host_ws.view()?;
     let camera = CameraFrame {
         rgb: &frame.image.data,
@@ -316,16 +338,15 @@ fn run_stages(
         height: frame.image.height,
         intrinsics: *k,
     };
-    let t = Instant::now();
-    let front = registrar.front_end(
+    let front = registrar.front_end_with(
         &mut ws,
         &Sweep {
-            points: projected,
+            points: &sweep.projected,
             rings: frame.rings.as_deref(),
         },
         &camera,
+        probe,
     )?;
-    out.timings_ms.front_end = ms(t);
     out.front = Some(front);
 
     let t = Instant::now();
@@ -359,7 +380,7 @@ fn run_stages(
             weights = net.matching_weights().to_vec();
         }
     }
-    out.timings_ms.features = ms(t);
+    probe.clock.ms.features = ms_since(t);
 
     let features = DenseFeatures {
         reflectance: DenseDescriptors::new(&dense_r, c, h / stride, w / stride, stride)?,
@@ -373,27 +394,24 @@ fn run_stages(
     };
     let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
     if opts.window != WindowMode::Off {
-        let t = Instant::now();
+        // The true window: the window itself for `Oracle` (and for `Model` with oracle features,
+        // which have no view head), the reference of the error otherwise.
         let oracle = out.gt.and_then(|gt| {
             let edges = ws.reflectance_edges();
             oracle_window(edges, ws.index_map(), posed, &gt, k, &front.crop, &cfg)
         });
-        let chosen = match (&opts.window, &opts.features) {
-            (WindowMode::Oracle, _) => oracle.map(|w| (w, 1.0)),
-            (WindowMode::Model, FeatureSource::Model(net)) => {
-                let head = ViewHead::new(c, net.view_weights().0)?;
-                let est = registrar.estimate_window(&mut ws, &features.reflectance, &head)?;
-                Some((est.window, est.confidence))
+        let source = match (&opts.window, &opts.features) {
+            (WindowMode::Model, FeatureSource::Model(net)) => Some(WindowSource::Head {
+                reflectance: features.reflectance,
+                head: ViewHead::new(c, net.view_weights().0)?,
+            }),
+            (WindowMode::Oracle, _) | (WindowMode::Model, FeatureSource::Oracle) => {
+                oracle.map(WindowSource::Known)
             }
-            // Oracle features have no view head: their window is the true one.
-            (WindowMode::Model, FeatureSource::Oracle) => oracle.map(|w| (w, 1.0)),
             (WindowMode::Off, _) => None,
         };
-        if let Some((window, confidence)) = chosen {
-            let used = confidence >= cfg.window.min_confidence;
-            if used {
-                registrar.select_window_edges_only(&mut ws, &window)?;
-            }
+        if let Some(source) = source {
+            let stage = registrar.window_with(&mut ws, &source, probe)?;
             // Oracle features have no view head: a `Model` window was the true one, and says so.
             let mode = match (opts.window, &opts.features) {
                 (WindowMode::Model, FeatureSource::Oracle) => WindowMode::Oracle,
@@ -401,16 +419,16 @@ fn run_stages(
             };
             out.window = Some(WindowReport {
                 mode,
-                used,
-                start: window.start,
-                width: window.width,
-                confidence,
-                error_columns: oracle
-                    .map(|o| column_distance(o.centre(), window.centre(), cfg.projection.width)),
+                used: stage.used,
+                start: stage.window.start,
+                width: stage.window.width,
+                confidence: stage.confidence,
+                error_columns: oracle.map(|o| {
+                    column_distance(o.centre(), stage.window.centre(), cfg.projection.width)
+                }),
                 edges: ws.reflectance_edges().len(),
             });
         }
-        out.timings_ms.window = ms(t);
     }
     out.edges_in_view = out.gt.map(|gt| {
         let (index, w) = (ws.index_map(), cfg.projection.width);
@@ -419,28 +437,11 @@ fn run_stages(
             .filter(|e| edge_in_view(e, index, w, posed, &gt, k, &front.crop))
             .count()
     });
-    let t = Instant::now();
-    out.matches = registrar.match_features(&mut ws, &features, &layer)?;
-    out.timings_ms.matching = ms(t);
-
-    let t = Instant::now();
-    out.correspondences = registrar.correspondences(&mut ws, posed, &front)?;
-    if let Some((share, seed)) = opts.corrupt {
-        corrupt(ws.correspondences_mut(), share, seed, frame);
-    }
-    out.timings_ms.correspondences = ms(t);
-    let thr2 = cfg.ransac.threshold_px * cfg.ransac.threshold_px;
-    out.true_correspondences = out.gt.map(|gt| {
-        ws.correspondences()
-            .iter()
-            .filter(|c| c.squared_error(&gt, k).is_some_and(|e| e < thr2))
-            .count()
-    });
-
-    let t = Instant::now();
-    let r = registrar.estimate_pose(&mut ws, k);
-    out.timings_ms.pose = ms(t);
-    r
+    let back = registrar.back_end_with(&mut ws, posed, &front, &features, &layer, probe);
+    // What the stages that ran left, also when a later one failed (0 for one that did not run).
+    out.matches = ws.matches().len();
+    out.correspondences = ws.correspondences().len();
+    back.map(|r| r.ransac)
 }
 
 /// The true window: `Config::window.width` columns centred on the circular mean column of the
@@ -499,10 +500,16 @@ fn column_distance(a: f32, b: f32, w: usize) -> f32 {
     d.min(w - d)
 }
 
-/// Replaces the pixel of a `share` of the correspondences by a uniform random pixel.
-fn corrupt(corr: &mut [eepnet_core::Correspondence], share: f64, seed: u64, frame: &Sample) {
+/// Replaces the pixel of a `share` of the correspondences by a uniform random pixel of an image
+/// of `(width, height)` pixels.
+fn corrupt(
+    corr: &mut [eepnet_core::Correspondence],
+    share: f64,
+    seed: u64,
+    (width, height): (usize, usize),
+) {
     let mut rng = SplitMix64::new(seed);
-    let (w, h) = (frame.image.width as f64, frame.image.height as f64);
+    let (w, h) = (width as f64, height as f64);
     for c in corr.iter_mut() {
         if rng.next_f64() < share {
             c.pixel = [rng.uniform(0.0, w), rng.uniform(0.0, h)];
