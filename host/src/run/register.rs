@@ -392,7 +392,9 @@ fn register_frame(
             stride,
         )?,
     };
-    let layer = MatchingLayer::new(c, &weights)?.with_threshold(cfg.match_threshold)?;
+    let layer = MatchingLayer::new(c, &weights)?
+        .with_threshold(cfg.match_threshold)?
+        .with_kernel(eepnet_kernels::best());
     if opts.window != WindowMode::Off {
         // The true window: the window itself for `Oracle` (and for `Model` with oracle features,
         // which have no view head), the reference of the error otherwise.
