@@ -27,7 +27,7 @@ impl fmt::Display for Side {
 pub enum MatchError {
     /// The descriptor width `C` is zero.
     ZeroDim,
-    /// The weight slice is not [`weights_len`]`(C)` long.
+    /// The weight slice is not [`weights_len`](super::weights_len)`(C)` long.
     WeightsLength {
         /// Length the layout needs.
         expected: usize,
@@ -62,8 +62,8 @@ pub enum MatchError {
         /// Index of the first bad descriptor (row).
         index: usize,
     },
-    /// A descriptor buffer of [`MatchingLayer::match_in_place`] is shorter than its packed
-    /// length ([`packed_rows_len`] or [`packed_cols_len`]).
+    /// A descriptor buffer of [`MatchingLayer::match_in_place`](super::MatchingLayer::match_in_place) is shorter than its packed
+    /// length ([`packed_rows_len`](super::packed_rows_len) or [`packed_cols_len`](super::packed_cols_len)).
     PackedTooSmall {
         /// Which side.
         side: Side,
@@ -72,14 +72,14 @@ pub enum MatchError {
         /// Length given.
         got: usize,
     },
-    /// The `f32` scratch is shorter than [`scratch_f32_len`].
+    /// The `f32` scratch is shorter than [`scratch_f32_len`](super::scratch_f32_len).
     ScratchTooSmall {
         /// Length needed.
         needed: usize,
         /// Length given.
         got: usize,
     },
-    /// The `u32` scratch is shorter than [`scratch_u32_len`].
+    /// The `u32` scratch is shorter than [`scratch_u32_len`](super::scratch_u32_len).
     IndexScratchTooSmall {
         /// Length needed.
         needed: usize,

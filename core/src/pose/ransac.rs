@@ -51,7 +51,7 @@ pub struct RansacConfig {
     /// How minimal samples are drawn. PROSAC expects the correspondences sorted best first, as
     /// the pipeline hands them over (by match score). Keep its `growth_samples` (`T_N`) at or
     /// below `max_iterations` when changing the cap, or the low-ranked correspondences are
-    /// never drawn ([`crate::sampler`]).
+    /// never drawn ([`crate::pose::sampler`]).
     pub sampling: Sampling,
     /// Refit and refine on the inliers (true by default).
     pub refine: bool,

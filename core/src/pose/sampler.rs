@@ -40,7 +40,7 @@ pub enum Sampling {
 impl Sampling {
     /// PROSAC with Chum and Matas' `T_N = 200 000`. Under a cap far below `T_N` the low-ranked
     /// correspondences are never drawn (at 2000 draws of 5 out of 50, only about the top 21); the
-    /// pipeline's default ties `T_N` to the cap instead ([`crate::ransac::RansacConfig::PAPER`]).
+    /// pipeline's default ties `T_N` to the cap instead ([`crate::pose::ransac::RansacConfig::PAPER`]).
     pub const PROSAC: Self = Self::Prosac {
         growth_samples: 200_000,
     };
