@@ -1,26 +1,30 @@
-//! One frame, stage by stage, on static buffers.
+//! One frame on static buffers, through the core's stage sequence.
 //!
 //! ```text
-//! fw_stage_front_end       laser ids, projection, wavelet, both edge sets, camera crop
+//! Registrar::stage_front_end        laser ids, projection, wavelet, both edge sets, camera crop
 //! (the accelerator runs the CNN on the front end's outputs; its features are inputs here)
-//! fw_stage_matching        descriptor sampling at the edge pixels, matching layer
-//! fw_stage_correspondences matches -> 3D-2D through the index map
-//! fw_stage_pose            EPnP + LO-RANSAC + LM
+//! Registrar::stage_matching         descriptor sampling at the edge pixels, matching layer
+//! Registrar::stage_correspondences  matches -> 3D-2D through the index map
+//! Registrar::stage_pose             EPnP + LO-RANSAC + LM
 //! ```
 //!
-//! Each stage is an `#[inline(never)]` function with a fixed name, so an instruction counter
-//! attributes cost to it (the harness runs the frame under `valgrind --tool=callgrind` and reads
-//! each function's inclusive count). Nothing here allocates, reads a clock or panics on data:
-//! every failure is a [`RegisterError`].
+//! [`process_frame`] hands the frame to the core's sequence ([`Registrar::front_end_with`], then
+//! [`Registrar::back_end_with`]), which calls the caller's [`StageProbe`] around each stage; the
+//! image adds nothing between stages but the check of the accelerator's features. Each stage's
+//! body is an `#[inline(never)]` core method with a fixed name ([`stage_function`]), so an
+//! instruction counter attributes cost to it: the harness runs the frame under
+//! `valgrind --tool=callgrind`, collecting only inside [`process_frame`] (so that the front end a
+//! scenario runs while preparing its inputs does not count), and reads each stage's inclusive
+//! count. Nothing here allocates, reads a clock or panics on data: every failure is a
+//! [`RegisterError`].
 
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, FrontEnd, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
+    CameraFrame, DenseFeatures, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
     Workspace,
 };
-use eepnet_core::pose::ransac::RansacOutcome;
-use eepnet_core::Intrinsics;
+use eepnet_core::{Correspondence, Intrinsics};
 
 /// A frame's inputs, borrowed from the image's input buffers.
 #[derive(Debug, Clone, Copy)]
@@ -65,82 +69,23 @@ pub const fn slot(stage: Stage) -> Option<usize> {
     }
 }
 
-/// The stage function's name for `stage` (what callgrind shows, after the module path).
+/// The symbol of `stage`'s body in the core (what callgrind shows, after the module path): the
+/// `#[inline(never)]` `Registrar` method the core's sequence runs it in.
 pub const fn stage_function(stage: Stage) -> &'static str {
     match stage {
-        Stage::FrontEnd => "fw_stage_front_end",
+        Stage::FrontEnd => "Registrar::stage_front_end",
         Stage::Window => "Registrar::stage_window",
-        Stage::Matching => "fw_stage_matching",
-        Stage::Correspondences => "fw_stage_correspondences",
-        Stage::Pose => "fw_stage_pose",
+        Stage::Matching => "Registrar::stage_matching",
+        Stage::Correspondences => "Registrar::stage_correspondences",
+        Stage::Pose => "Registrar::stage_pose",
     }
-}
-
-/// Laser ids, projection, wavelet, both edge sets and the camera crop.
-#[inline(never)]
-pub fn fw_stage_front_end(
-    registrar: &Registrar,
-    ws: &mut Workspace<'_>,
-    inputs: &FrameInputs<'_>,
-) -> Result<FrontEnd, RegisterError> {
-    registrar.front_end(
-        ws,
-        &Sweep {
-            points: inputs.sweep,
-            rings: None,
-        },
-        &CameraFrame {
-            rgb: inputs.rgb,
-            width: inputs.width,
-            height: inputs.height,
-            intrinsics: inputs.intrinsics,
-        },
-    )
-}
-
-/// Descriptor sampling and the matching layer (weights checked here, every frame).
-#[inline(never)]
-pub fn fw_stage_matching(
-    registrar: &Registrar,
-    ws: &mut Workspace<'_>,
-    inputs: &FrameInputs<'_>,
-) -> Result<usize, RegisterError> {
-    let cfg = registrar.config();
-    let c = cfg.descriptor_dim;
-    let (h, w) = (cfg.projection.height, cfg.projection.width);
-    let features = eepnet_core::pipeline::DenseFeatures {
-        reflectance: DenseDescriptors::new(inputs.feat_r, c, h, w, 1)?,
-        camera: DenseDescriptors::new(inputs.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
-    };
-    let layer = MatchingLayer::new(c, inputs.weights)?.with_threshold(cfg.match_threshold)?;
-    registrar.match_features(ws, &features, &layer)
-}
-
-/// Matches to 3D-2D correspondences through the index map into the posed sweep.
-#[inline(never)]
-pub fn fw_stage_correspondences(
-    registrar: &Registrar,
-    ws: &mut Workspace<'_>,
-    inputs: &FrameInputs<'_>,
-    front: &FrontEnd,
-) -> Result<usize, RegisterError> {
-    registrar.correspondences(ws, inputs.posed, front)
-}
-
-/// EPnP + LO-RANSAC + LM on the correspondences.
-#[inline(never)]
-pub fn fw_stage_pose(
-    registrar: &Registrar,
-    ws: &mut Workspace<'_>,
-    intrinsics: &Intrinsics,
-) -> Result<RansacOutcome, RegisterError> {
-    registrar.estimate_pose(ws, intrinsics)
 }
 
 /// What a frame did: how far it got and its result.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameOutcome {
-    /// Stages that ran (a failing stage counts; the ones after it do not run).
+    /// Stages that ran (a failing stage counts; the ones after it do not run). Features or
+    /// weights that the checks refuse fail the matching stage, whose inputs they are.
     pub stages_run: usize,
     /// Reflectance and camera edge pixels (0 when the front end failed).
     pub edges: (usize, usize),
@@ -152,7 +97,27 @@ pub struct FrameOutcome {
     pub result: Result<Registration, RegisterError>,
 }
 
-/// Runs one frame through every stage, calling `probe` around each.
+/// The caller's probe, counting the stages the core enters.
+struct Counted<'p, P> {
+    probe: &'p mut P,
+    entered: usize,
+}
+
+impl<P: StageProbe> StageProbe for Counted<'_, P> {
+    fn enter(&mut self, stage: Stage) {
+        self.entered += 1;
+        self.probe.enter(stage);
+    }
+    fn exit(&mut self, stage: Stage) {
+        self.probe.exit(stage);
+    }
+    fn on_correspondences(&mut self, correspondences: &mut [Correspondence]) {
+        self.probe.on_correspondences(correspondences);
+    }
+}
+
+/// Runs one frame through the core's stages, which call `probe` around each.
+#[inline(never)]
 pub fn process_frame<P: StageProbe>(
     registrar: &Registrar,
     ws: &mut Workspace<'_>,
@@ -170,45 +135,47 @@ pub fn process_frame<P: StageProbe>(
         out.result = Err(RegisterError::InvalidConfig);
         return out;
     }
-    out.result = run_stages(registrar, ws, inputs, probe, &mut out);
+    let mut counted = Counted { probe, entered: 0 };
+    out.result = frame(registrar, ws, inputs, &mut counted, &mut out);
+    out.stages_run = counted.entered;
     out
 }
 
-fn run_stages<P: StageProbe>(
+fn frame<P: StageProbe>(
     registrar: &Registrar,
     ws: &mut Workspace<'_>,
     inputs: &FrameInputs<'_>,
-    probe: &mut P,
+    probe: &mut Counted<'_, P>,
     out: &mut FrameOutcome,
 ) -> Result<Registration, RegisterError> {
-    out.stages_run = 1;
-    probe.enter(Stage::FrontEnd);
-    let front = fw_stage_front_end(registrar, ws, inputs);
-    probe.exit(Stage::FrontEnd);
-    let front = front?;
+    let sweep = Sweep {
+        points: inputs.sweep,
+        rings: None,
+    };
+    let camera = CameraFrame {
+        rgb: inputs.rgb,
+        width: inputs.width,
+        height: inputs.height,
+        intrinsics: inputs.intrinsics,
+    };
+    let front = registrar.front_end_with(ws, &sweep, &camera, probe)?;
     out.edges = (front.edges_r.selected, front.edges_c.selected);
-
-    out.stages_run = 2;
-    probe.enter(Stage::Matching);
-    let matches = fw_stage_matching(registrar, ws, inputs);
-    probe.exit(Stage::Matching);
-    out.matches = matches?;
-
-    out.stages_run = 3;
-    probe.enter(Stage::Correspondences);
-    let corr = fw_stage_correspondences(registrar, ws, inputs, &front);
-    probe.exit(Stage::Correspondences);
-    out.correspondences = corr?;
-
-    out.stages_run = 4;
-    probe.enter(Stage::Pose);
-    let ransac = fw_stage_pose(registrar, ws, &inputs.intrinsics);
-    probe.exit(Stage::Pose);
-    let ransac = ransac?;
-    Ok(Registration {
-        pose: ransac.pose,
-        matches: out.matches,
-        correspondences: out.correspondences,
-        ransac,
-    })
+    // The accelerator's features and the weights, checked every frame.
+    let cfg = registrar.config();
+    let c = cfg.descriptor_dim;
+    let (h, w) = (cfg.projection.height, cfg.projection.width);
+    let checked = (|| {
+        let features = DenseFeatures {
+            reflectance: DenseDescriptors::new(inputs.feat_r, c, h, w, 1)?,
+            camera: DenseDescriptors::new(inputs.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
+        };
+        let layer = MatchingLayer::new(c, inputs.weights)?.with_threshold(cfg.match_threshold)?;
+        Ok::<_, RegisterError>((features, layer))
+    })();
+    let (features, layer) = checked.inspect_err(|_| probe.entered += 1)?;
+    let r = registrar.back_end_with(ws, inputs.posed, &front, &features, &layer, probe);
+    // What the stages that ran left (the front end cleared the counts of the last frame).
+    out.matches = ws.matches().len();
+    out.correspondences = ws.correspondences().len();
+    r
 }

@@ -9,10 +9,11 @@
 //!   a `const fn` of the production [`Config`] (the paper's KITTI configuration), so the image
 //!   declares them as `static`s. A compile-time assertion holds the workspace to
 //!   [`WORKSPACE_BUDGET_BYTES`] (4 MiB).
-//! - [`frame`]: one frame, stage by stage ([`frame::process_frame`]), each stage an
-//!   `#[inline(never)]` function with a stable name so that an instruction counter
-//!   (`valgrind --tool=callgrind`) can attribute cost to it, and a [`eepnet_core::pipeline::StageProbe`] that the
-//!   harness uses to measure the stack of each stage.
+//! - [`frame`]: one frame ([`frame::process_frame`]) through the core's stage sequence, which
+//!   calls a [`eepnet_core::pipeline::StageProbe`] around each stage (the harness measures each
+//!   stage's stack with one); each stage's body is an `#[inline(never)]` core method with a
+//!   stable name, so that an instruction counter (`valgrind --tool=callgrind`) can attribute
+//!   cost to it ([`frame::stage_function`]).
 //! - [`hal`]: the frame loop, written against embedded-hal 1.0 (`InputPin` as the frame
 //!   trigger, `DelayNs` between polls), and simulated implementations of both, so the same loop
 //!   would run on a board with the board's HAL.

@@ -139,8 +139,10 @@ fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[
         s.name(),
         record.file_stem().and_then(|f| f.to_str()).unwrap_or("rec")
     ));
+    // Collecting only inside the frame: the worst case's preparation runs the front end too.
     let status = Command::new("valgrind")
         .arg("--tool=callgrind")
+        .arg("--toggle-collect=*frame::process_frame*")
         .arg(format!("--callgrind-out-file={}", out.display()))
         .arg(exe)
         .args(["frame", "--scenario", s.name(), "--record"])
@@ -155,33 +157,59 @@ fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[
         ));
     }
     let ann = Command::new("callgrind_annotate")
-        .args(["--inclusive=yes", "--threshold=100", "--auto=no"])
+        .args([
+            "--inclusive=yes",
+            "--threshold=100",
+            "--auto=no",
+            "--tree=caller",
+        ])
         .arg(&out)
         .output()
         .map_err(|e| format!("running callgrind_annotate: {e}"))?;
     let text = String::from_utf8_lossy(&ann.stdout);
-    let mut ir = [0u64; 4];
-    for (i, &st) in frame::STAGES.iter().enumerate() {
-        let needle = format!("::{}", frame::stage_function(st));
-        // One line per (source file, function) pair: inlined code is listed under the file
-        // it came from, so the function's inclusive count is the sum of its lines.
-        for l in text.lines().filter(|l| {
-            l.contains(&needle)
-                && !l.contains("=>")
-                && l.split(&needle)
-                    .nth(1)
-                    .is_some_and(|r| !r.starts_with(|c: char| c.is_alphanumeric() || c == '_'))
-        }) {
-            let n: String = l
-                .trim_start()
-                .chars()
-                .take_while(|c| c.is_ascii_digit() || *c == ',')
-                .filter(char::is_ascii_digit)
-                .collect();
-            ir[i] += n.parse::<u64>().unwrap_or(0);
+    Ok(frame::STAGES.map(|st| calls_into(&text, frame::stage_function(st))))
+}
+
+/// One line of `callgrind_annotate --tree=caller`: `COUNT (PERCENT)  MARK  FILE:FUNCTION ...`,
+/// as (count, mark, the rest); the mark is `*` for a (file, function) pair's own line and `<`
+/// for one of its callers.
+fn tree_line(l: &str) -> Option<(u64, char, &str)> {
+    let l = l.trim_start();
+    let end = l.find(|c: char| !(c.is_ascii_digit() || c == ','))?;
+    let n = l[..end].replace(',', "").parse().ok()?;
+    let mut rest = l[end..].trim_start();
+    if rest.starts_with('(') {
+        rest = &rest[rest.find(')')? + 1..];
+    }
+    let mut chars = rest.trim_start().chars();
+    let mark = chars.next()?;
+    Some((n, mark, chars.as_str().trim_start()))
+}
+
+/// The inclusive instruction count of the function whose path ends in `::name`: the sum of the
+/// calls into it. `--tree=caller` prints one block per (source file, function) pair, its
+/// callers (`<`, each with the inclusive cost of its calls) above its own line (`*`); code
+/// inlined into the function from other files makes blocks of their own without callers, whose
+/// cost the calls already hold, so summing the functions' own lines would count it twice.
+fn calls_into(text: &str, name: &str) -> u64 {
+    let needle = format!("::{name}");
+    let names_it = |rest: &str| {
+        rest.split(&needle)
+            .nth(1)
+            .is_some_and(|r| !r.starts_with(|c: char| c.is_alphanumeric() || c == '_'))
+    };
+    let mut total = 0;
+    for block in text.split("\n\n") {
+        let lines: Vec<(u64, char, &str)> = block.lines().filter_map(tree_line).collect();
+        if lines.iter().any(|&(_, m, rest)| m == '*' && names_it(rest)) {
+            total += lines
+                .iter()
+                .filter(|&&(_, m, _)| m == '<')
+                .map(|&(n, _, _)| n)
+                .sum::<u64>();
         }
     }
-    Ok(ir)
+    total
 }
 
 /// Sizes of ELF sections and of named symbols, via binutils `size` and `nm`.
@@ -465,4 +493,31 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shape of `callgrind_annotate --inclusive=yes --tree=caller` (valgrind 3.19).
+    const TREE: &str = "\
+ 41,765,335 ( 6.55%)  *  /w/core/src/pipeline/registrar.rs:eepnet_firmware_sim::frame::process_frame
+
+ 41,765,319 ( 6.55%)  < /w/core/src/pipeline/registrar.rs:eepnet_firmware_sim::frame::process_frame (1x)
+ 41,765,319 ( 6.55%)  *  /w/core/src/pipeline/registrar.rs:eepnet_core::pipeline::registrar::Registrar::stage_front_end [/t/fw]
+
+  7,517,232 ( 1.18%)  *  /w/core/src/frontend/edges.rs:eepnet_core::pipeline::registrar::Registrar::stage_front_end
+
+        640 ( 0.00%)  < /w/core/src/pipeline/registrar.rs:eepnet_core::pipeline::registrar::Registrar::stage_front_end (1x)
+        600 ( 0.00%)  < /w/core/src/pipeline/registrar.rs:eepnet_core::pipeline::registrar::Registrar::stage_pose (1x)
+      1,240 ( 0.00%)  *  /w/core/src/pipeline/config.rs:eepnet_core::pipeline::registrar::Registrar::check_workspace [/t/fw]
+";
+
+    #[test]
+    fn a_function_costs_the_calls_into_it_and_inlined_blocks_do_not_count_twice() {
+        assert_eq!(calls_into(TREE, "Registrar::stage_front_end"), 41_765_319);
+        assert_eq!(calls_into(TREE, "Registrar::check_workspace"), 1_240);
+        assert_eq!(calls_into(TREE, "Registrar::stage_front"), 0);
+        assert_eq!(calls_into(TREE, "Registrar::stage_matching"), 0);
+    }
 }

@@ -289,56 +289,6 @@ impl Registrar {
         self.back_end_with(ws, sweep.points, &front, features, layer, probe)
     }
 
-    /// The view head's window alone (to be removed: use [`Registrar::window_with`]).
-    pub fn estimate_window(
-        &self,
-        ws: &mut Workspace<'_>,
-        reflectance: &DenseDescriptors<'_>,
-        head: &ViewHead<'_>,
-    ) -> Result<WindowEstimate, RegisterError> {
-        self.check_workspace(ws)?;
-        self.view_head_window(ws, reflectance, head)
-    }
-
-    /// The edge selection inside a window alone (to be removed: use [`Registrar::window_with`]).
-    pub fn select_window_edges_only(
-        &self,
-        ws: &mut Workspace<'_>,
-        window: &AzimuthWindow,
-    ) -> Result<EdgeStats, RegisterError> {
-        self.check_workspace(ws)?;
-        self.select_window_edges(ws, window)
-    }
-
-    /// Matching alone (to be removed: use [`Registrar::back_end_with`]).
-    pub fn match_features(
-        &self,
-        ws: &mut Workspace<'_>,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-    ) -> Result<usize, RegisterError> {
-        self.stage_matching(ws, features, layer)
-    }
-
-    /// Correspondences alone (to be removed: use [`Registrar::back_end_with`]).
-    pub fn correspondences(
-        &self,
-        ws: &mut Workspace<'_>,
-        points: &[[f32; 4]],
-        front: &FrontEnd,
-    ) -> Result<usize, RegisterError> {
-        self.stage_correspondences(ws, points, front)
-    }
-
-    /// The pose alone (to be removed: use [`Registrar::back_end_with`]).
-    pub fn estimate_pose(
-        &self,
-        ws: &mut Workspace<'_>,
-        intrinsics: &Intrinsics,
-    ) -> Result<RansacOutcome, RegisterError> {
-        self.stage_pose(ws, intrinsics)
-    }
-
     /// The body of [`Stage::FrontEnd`].
     #[inline(never)]
     fn stage_front_end(

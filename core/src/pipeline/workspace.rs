@@ -281,7 +281,7 @@ impl<'a> Workspace<'a> {
 
     /// The correspondences, writable: only for [`super::StageProbe::on_correspondences`],
     /// the one place where a caller may alter them.
-    pub fn correspondences_mut(&mut self) -> &mut [Correspondence] {
+    pub(crate) fn correspondences_mut(&mut self) -> &mut [Correspondence] {
         &mut self.p.correspondences[..self.n_corr]
     }
 

@@ -143,8 +143,8 @@ fn worst(
         feat_c: &inputs.feat_c,
         weights: &inputs.weights,
     };
-    // Through the registrar, not `fw_stage_front_end`: callgrind must see that one only in
-    // the measured frame.
+    // The same core stage the measured frame runs: callgrind collects only inside
+    // `process_frame`, so this run does not count.
     registrar
         .front_end(
             &mut ws,
