@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
-"""The EEPNet front end, ours (Rust, through `eepnet inspect --iterations`) against the same
-stages in NumPy + OpenCV + PyWavelets, on the same real KITTI frame, in one run.
+"""The EEPNet front end, ours (Rust: the shipped `Registrar::front_end`, one core stage, timed by
+`eepnet inspect --iterations`) against the same stages in NumPy + OpenCV + PyWavelets, on the
+same real KITTI frame, in one run. The peer's stages are timed one by one; ours is timed whole, as
+the core runs it (per-stage times of ours are in `cargo bench -p eepnet-core --bench frontend`).
 
 Stages (both sides): laser ids from point order (azimuth-jump rule), the 64 x 1024 LaserID x
 azimuth reflectance map with nearest-wins and its index map, one-level Haar wavelet with hard
@@ -155,7 +157,9 @@ def main():
 
     print(f"{'stage':<20}{'ours us':>10}{'peer us':>10}")
     for k in med:
-        print(f"{k:<20}{ours['stage_us'][k]:>10.0f}{med[k]:>10.0f}")
+        if k != "total":
+            print(f"{k:<20}{'':>10}{med[k]:>10.0f}")
+    print(f"{'front end (total)':<20}{ours['stage_us']['total']:>10.0f}{med['total']:>10.0f}")
     for k in info:
         print(f"{k:<30} ours {ours[k]!s:>10}   peer {info[k]!s:>10}")
     ours_ms, peer_ms = ours["stage_us"]["total"] / 1e3, med["total"] / 1e3

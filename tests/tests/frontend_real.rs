@@ -15,10 +15,11 @@ use eepnet_core::frontend::{
     EdgePixel, FrontendError, IndexMap, LaserIdConfig, LaserIdMethod, ProjectionConfig,
     ReflectanceMap,
 };
+use eepnet_core::pipeline::{CameraFrame, Config, FrontEnd, Registrar, Sweep, Workspace};
 use eepnet_core::protocol::{points_in_view, Perturbation};
 use eepnet_core::rng::SplitMix64;
 use eepnet_host::io::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
-use eepnet_host::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
+use eepnet_host::run::workspace::HostWorkspace;
 use std::path::PathBuf;
 
 fn data() -> PathBuf {
@@ -26,6 +27,25 @@ fn data() -> PathBuf {
         env!("CARGO_MANIFEST_DIR"),
         "/../../shared/data/kitti"
     ))
+}
+
+/// The core's front end ([`Registrar::front_end`], `Config::KITTI`) on `points` and the image
+/// of `f` (camera 2).
+fn front_end(f: &KittiFrame, points: &[[f32; 4]], ws: &mut Workspace<'_>) -> FrontEnd {
+    let camera = CameraFrame {
+        rgb: &f.image.data,
+        width: f.image.width,
+        height: f.image.height,
+        intrinsics: f.calib.intrinsics(2).unwrap(),
+    };
+    let sweep = Sweep {
+        points,
+        rings: None,
+    };
+    Registrar::new(Config::KITTI)
+        .unwrap()
+        .front_end(ws, &sweep, &camera)
+        .expect("front end")
 }
 
 fn frames() -> Vec<KittiFrame> {
@@ -42,11 +62,11 @@ fn frames() -> Vec<KittiFrame> {
 
 #[test]
 fn all_frames_rings_fill_edges_within_measured_bounds() {
-    let opts = FrontendOptions::default();
-    let mut b = FrontendBuffers::default();
+    let cfg = Config::KITTI;
+    let mut host = HostWorkspace::new(&cfg);
     for f in frames() {
-        let mut pts = f.points.clone();
-        let r = run_frontend(&mut pts, &f.image, &opts, None, &mut b).expect("front end");
+        let mut ws = host.view().unwrap();
+        let r = front_end(&f, &f.points, &mut ws);
         assert_eq!(r.laser_ids.rings, 64, "frame {}", f.id);
         assert_eq!(
             r.laser_ids.method,
@@ -54,12 +74,9 @@ fn all_frames_rings_fill_edges_within_measured_bounds() {
             "frame {}",
             f.id
         );
-        let fill = r.projection.fill_rate(&opts.projection);
+        let fill = r.projection.fill_rate(&cfg.projection);
         assert!((0.75..0.95).contains(&fill), "frame {}: fill {fill}", f.id);
-        for (st, px) in [
-            (r.edges_reflectance, 64 * 1024),
-            (r.edges_camera, 160 * 512),
-        ] {
+        for (st, px) in [(r.edges_r, 64 * 1024), (r.edges_c, 160 * 512)] {
             assert!(
                 st.candidates > 3000 && st.candidates < px * 2 / 5,
                 "frame {}: {st:?}",
@@ -68,8 +85,8 @@ fn all_frames_rings_fill_edges_within_measured_bounds() {
             assert_eq!(st.selected, 3000, "frame {}", f.id);
         }
         // Every selected reflectance edge pixel leads back to a 3D point.
-        let index = b.index.clone();
-        for e in &b.edges_reflectance[..r.edges_reflectance.selected] {
+        let index = ws.index_map().to_vec();
+        for e in ws.reflectance_edges() {
             let i = usize::from(e.v) * 1024 + usize::from(e.u);
             assert_ne!(index[i], IndexMap::EMPTY, "frame {}", f.id);
         }
@@ -251,17 +268,13 @@ fn perturbation_ground_truth_projects_like_the_calibration() {
         &mut SplitMix64::new(2024),
         Perturbation::PAPER_MAX_TRANSLATION_M,
     );
+    // The paper's protocol: rotate, project (the front end), translate.
     let mut pts = f.points.clone();
-    let mut b = FrontendBuffers::default();
-    let r = run_frontend(
-        &mut pts,
-        &f.image,
-        &FrontendOptions::default(),
-        Some((p, calib)),
-        &mut b,
-    )
-    .unwrap();
-    let gt = r.perturbed.unwrap().ground_truth;
+    p.rotate(&mut pts);
+    let mut host = HostWorkspace::new(&Config::KITTI);
+    front_end(&f, &pts, &mut host.view().unwrap());
+    p.translate(&mut pts);
+    let gt = p.ground_truth(&calib);
     let (mut n, w, h) = (0usize, f.image.width, f.image.height);
     let (mut va, mut vb) = (vec![0u32; pts.len()], vec![0u32; pts.len()]);
     let na = points_in_view(&f.points, &calib, &k, w, h, &mut va).unwrap();

@@ -1,28 +1,27 @@
-//! `eepnet inspect`: runs the front end on one KITTI frame, writes pictures of every stage, and
-//! prints a JSON summary as the last line (ring count, fill rate, edge counts, stage timings).
-//! With `--iterations N` the stage timings are medians over N runs (used by
-//! `bench/frontend_vs_opencv.py`).
+//! `eepnet inspect`: runs the core's front end ([`Registrar::front_end_with`], the shipped
+//! stage, on `Config::KITTI` with the map size and wavelet levels of the flags) on one frame of
+//! any layout `register` reads, writes pictures of what it made, and prints a JSON summary as the
+//! last line (ring count, fill rate, edge counts, timing). With `--iterations N` the timing is
+//! the median over N runs (used by `bench/frontend_vs_opencv.py`).
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, Context, Result};
 use clap::Args;
-use eepnet_core::frontend::{
-    project, FrontendError, IndexMap, MapMode, ProjectionConfig, ReflectanceMap, WaveletConfig,
-};
-use eepnet_core::pipeline::Config;
-use eepnet_host::io::kitti::{load_frame, KittiFrame};
-use eepnet_host::outln;
-use eepnet_host::report::picture::{draw_edges, grey, heat_map, save, stack};
-use eepnet_host::run::frontend_run::{
-    run_frontend, FrontendBuffers, FrontendOptions, FrontendReport, StageMicros,
-};
-use eepnet_host::run::register::draw_perturbation;
+use eepnet_core::frontend::{IndexMap, MapMode, ProjectionConfig, WaveletConfig};
+use eepnet_core::pipeline::{CameraFrame, Config, FrontEnd, Registrar, Stage, Sweep, Workspace};
+use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::report::picture::{draw_edges, grey, heat_map, save, stack, unfiltered_map};
+use eepnet_host::run::register::PerturbedSweep;
+use eepnet_host::run::timing::{ms_since, StageClock, StageTimings};
+use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_host::{errln, outln};
 use serde_json::json;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// Arguments of `eepnet inspect`.
 #[derive(Args, Debug)]
 pub struct InspectArgs {
-    /// KITTI object-layout directory (velodyne/, image_2/, calib/).
+    /// A dataset directory: KITTI object, odometry or raw layout, or PCD files (detected; camera 2).
     #[arg(long)]
     pub data: PathBuf,
     /// Frame id, e.g. 000000.
@@ -63,17 +62,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
-fn median_micros(all: &[StageMicros]) -> StageMicros {
-    let m = |f: fn(&StageMicros) -> f64| median(all.iter().map(f).collect());
-    StageMicros {
-        laser_ids: m(|s| s.laser_ids),
-        projection: m(|s| s.projection),
-        wavelet: m(|s| s.wavelet),
-        edges_reflectance: m(|s| s.edges_reflectance),
-        camera: m(|s| s.camera),
-        edges_camera: m(|s| s.edges_camera),
-        total: m(|s| s.total),
-    }
+/// What one inspected frame gave.
+struct Inspected<'a> {
+    sample: &'a Sample,
+    sweep: &'a PerturbedSweep,
+    config: &'a Config,
+    front: FrontEnd,
 }
 
 /// Runs `eepnet inspect`.
@@ -92,80 +86,125 @@ pub fn inspect(a: &InspectArgs) -> Result<()> {
     if !a.no_pictures {
         eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
     }
-    let frame = load_frame(&a.data, &a.frame)?;
-    let mut opts = FrontendOptions::default();
-    opts.wavelet.levels = a.levels;
-    opts.projection.height = a.height;
-    opts.projection.width = a.width;
-    let calib = frame.calib.velo_to_cam(2)?;
-    let perturb = a.seed.map(|s| (draw_perturbation(s), calib));
-    let mut bufs = FrontendBuffers::default();
-    let mut times = Vec::new();
-    let mut report = None;
-    for _ in 0..a.iterations.max(1) {
-        let mut points = frame.points.clone();
-        let r = run_frontend(&mut points, &frame.image, &opts, perturb, &mut bufs)?;
-        times.push(r.micros);
-        report = Some(r);
+    let sample = Dataset::open(&a.data, 2)?.load(&a.frame)?;
+    for w in &sample.warnings {
+        errln!("warning: {w}");
     }
-    let report = report.context("no run")?;
+    let config = Config {
+        max_points: Config::KITTI.max_points.max(sample.points.len()),
+        projection: ProjectionConfig {
+            height: a.height,
+            width: a.width,
+            ..Config::KITTI.projection
+        },
+        wavelet: WaveletConfig {
+            levels: a.levels,
+            ..Config::KITTI.wavelet
+        },
+        ..Config::KITTI
+    };
+    crate::common::validate(&config)?;
+    if a.seed.is_some() && sample.calib.is_none() {
+        anyhow::bail!(
+            "{}: --seed needs the recorded LiDAR -> camera extrinsic (for the ground truth), and none is given",
+            sample.sweep_path.display()
+        );
+    }
+    // The paper's protocol: the front end sees the rotated sweep.
+    let sweep = PerturbedSweep::new(&sample.points, a.seed);
+    let registrar = Registrar::new(config).context("pipeline configuration")?;
+    let mut host = HostWorkspace::new(&config);
+    let mut ws = host.view()?;
+    let points = Sweep {
+        points: &sweep.projected,
+        rings: sample.rings.as_deref(),
+    };
+    let camera = CameraFrame {
+        rgb: &sample.image.data,
+        width: sample.image.width,
+        height: sample.image.height,
+        intrinsics: sample.intrinsics,
+    };
+    let mut times = Vec::new();
+    let mut front = None;
+    for _ in 0..a.iterations.max(1) {
+        let mut clock = StageClock::default();
+        let t = Instant::now();
+        let f = registrar
+            .front_end_with(&mut ws, &points, &camera, &mut clock)
+            .map_err(|e| anyhow!("{}: {e}", sample.sweep_path.display()))?;
+        clock.ms.total = ms_since(t);
+        times.push(clock.ms);
+        front = Some(f);
+    }
+    let front = front.context("no run")?;
+    let r = Inspected {
+        sample: &sample,
+        sweep: &sweep,
+        config: &config,
+        front,
+    };
     let pictures = if a.no_pictures {
         Vec::new()
     } else {
         std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-        write_pictures(&a.out, &frame, &opts, &report, &bufs)?
+        write_pictures(&a.out, &r, &ws)?
     };
-    print_summary(a, &frame, &opts, &report, median_micros(&times), &pictures)
+    print_summary(a, &r, &times, &pictures)
 }
 
 fn print_summary(
     a: &InspectArgs,
-    frame: &KittiFrame,
-    opts: &FrontendOptions,
-    r: &FrontendReport,
-    t: StageMicros,
+    r: &Inspected<'_>,
+    times: &[StageTimings],
     pictures: &[String],
 ) -> Result<()> {
-    let fill = r.projection.fill_rate(&opts.projection);
+    let f = &r.front;
+    let fill = f.projection.fill_rate(&r.config.projection);
+    // Medians over the iterations, microseconds.
+    let us = |get: fn(&StageTimings) -> f64| 1e3 * median(times.iter().map(get).collect());
+    let front_end_us = us(|t| *t.stage(Stage::FrontEnd));
+    let total_us = us(|t| t.total);
     outln!(
         "frame {}: {} points, {} rings ({:?}), fill {:.3}, edges {} / {} (reflectance), {} / {} (camera), {:.0} us",
-        frame.id,
-        frame.points.len(),
-        r.laser_ids.rings,
-        r.laser_ids.method,
+        r.sample.id,
+        r.sample.points.len(),
+        f.laser_ids.rings,
+        f.laser_ids.method,
         fill,
-        r.edges_reflectance.selected,
-        r.edges_reflectance.candidates,
-        r.edges_camera.selected,
-        r.edges_camera.candidates,
-        t.total
+        f.edges_r.selected,
+        f.edges_r.candidates,
+        f.edges_c.selected,
+        f.edges_c.candidates,
+        total_us
     )?;
-    let perturbation = r.perturbed.map(|p| {
+    let perturbation = r.sweep.perturbation.zip(r.sample.calib).map(|(p, calib)| {
         json!({
             "seed": a.seed,
-            "yaw_rad": p.perturbation.yaw_rad,
-            "tx_m": p.perturbation.tx_m,
-            "ty_m": p.perturbation.ty_m,
-            "ground_truth": p.ground_truth.to_row_major_4x4().to_vec(),
+            "yaw_rad": p.yaw_rad,
+            "tx_m": p.tx_m,
+            "ty_m": p.ty_m,
+            "ground_truth": r.sweep.ground_truth(&calib).to_row_major_4x4().to_vec(),
         })
     });
     let j = json!({
-        "frame": frame.id,
-        "points": frame.points.len(),
-        "rings": r.laser_ids.rings,
-        "laser_id_method": format!("{:?}", r.laser_ids.method),
-        "map": [opts.projection.height, opts.projection.width],
+        "frame": r.sample.id,
+        "points": r.sample.points.len(),
+        "rings": f.laser_ids.rings,
+        "laser_id_method": format!("{:?}", f.laser_ids.method),
+        "map": [r.config.projection.height, r.config.projection.width],
         "fill_rate": fill,
-        "wavelet_levels": opts.wavelet.levels,
-        "wavelet_zeroed": r.wavelet.zeroed,
-        "wavelet_kept": r.wavelet.kept,
-        "edges_reflectance": r.edges_reflectance.selected,
-        "edge_candidates_reflectance": r.edges_reflectance.candidates,
-        "edges_camera": r.edges_camera.selected,
-        "edge_candidates_camera": r.edges_camera.candidates,
-        "crop_offset": [r.crop.x0, r.crop.y0],
+        "wavelet_levels": r.config.wavelet.levels,
+        "wavelet_zeroed": f.wavelet.zeroed,
+        "wavelet_kept": f.wavelet.kept,
+        "edges_reflectance": f.edges_r.selected,
+        "edge_candidates_reflectance": f.edges_r.candidates,
+        "edges_camera": f.edges_c.selected,
+        "edge_candidates_camera": f.edges_c.candidates,
+        "crop_offset": [f.crop.x0, f.crop.y0],
         "iterations": a.iterations.max(1),
-        "stage_us": t,
+        // The core's front end is one stage (Registrar::front_end); `total` is the call.
+        "stage_us": { Stage::FrontEnd.key(): front_end_us, "total": total_us },
         "perturbation": perturbation,
         "pictures": pictures,
     });
@@ -177,34 +216,43 @@ fn print_summary(
 const MAP_SCALE: (usize, usize) = (1, 3);
 const CAM_SCALE: (usize, usize) = (2, 2);
 
-fn write_pictures(
-    out: &Path,
-    frame: &KittiFrame,
-    opts: &FrontendOptions,
-    r: &FrontendReport,
-    b: &FrontendBuffers,
-) -> Result<Vec<String>> {
-    let (h, w) = (opts.projection.height, opts.projection.width);
-    let hole = |i: usize| b.index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
-    let raw = grey(&b.map_raw, h, w, MAP_SCALE, 1.0, hole);
-    let filtered = grey(&b.map, h, w, MAP_SCALE, 1.0, |_| false);
-    let diff: Vec<f32> = b
-        .map_raw
+fn write_pictures(out: &Path, r: &Inspected<'_>, ws: &Workspace<'_>) -> Result<Vec<String>> {
+    let cfg = r.config;
+    let (h, w) = (cfg.projection.height, cfg.projection.width);
+    let rings = r.sample.rings.as_deref();
+    let index = ws.index_map();
+    let hole = |i: usize| index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
+    let (map_raw, _) = unfiltered_map(&r.sweep.projected, rings, cfg, MapMode::Reflectance)?;
+    let map = ws.reflectance_map();
+    let raw = grey(&map_raw, h, w, MAP_SCALE, 1.0, hole);
+    let filtered = grey(map, h, w, MAP_SCALE, 1.0, |_| false);
+    let diff: Vec<f32> = map_raw
         .iter()
-        .zip(&b.map)
+        .zip(map)
         .map(|(a, f)| (a - f).abs())
         .collect();
     let removed = heat_map(&diff, h, w, MAP_SCALE, 3.0, |_| false);
-    let depth = depth_map(frame, opts, r, b)?;
+    // The depth-mode map of the core (the paper's depth ablation) of the same (rotated) sweep,
+    // shown near = bright: `1 - sqrt(range / max)` through the heat ramp.
+    let (depth, _) = unfiltered_map(&r.sweep.projected, rings, cfg, MapMode::Depth)?;
+    let depth: Vec<f32> = depth
+        .iter()
+        .map(|&v| {
+            if v > 0.0 {
+                255.0 * (1.0 - (v / 255.0).sqrt())
+            } else {
+                0.0
+            }
+        })
+        .collect();
     let depth_img = heat_map(&depth, h, w, MAP_SCALE, 1.0, hole);
-    let mut edges_r = grey(&b.map, h, w, MAP_SCALE, 0.7, |_| false);
-    let n_r = r.edges_reflectance.selected;
-    draw_edges(&mut edges_r, &b.edges_reflectance[..n_r], MAP_SCALE);
-    let (cw, ch) = opts.crop;
-    let cam = grey(&b.camera, ch, cw, CAM_SCALE, 1.0, |_| false);
-    let mut edges_c = grey(&b.camera, ch, cw, CAM_SCALE, 0.7, |_| false);
-    let n_c = r.edges_camera.selected;
-    draw_edges(&mut edges_c, &b.edges_camera[..n_c], CAM_SCALE);
+    let mut edges_r = grey(map, h, w, MAP_SCALE, 0.7, |_| false);
+    draw_edges(&mut edges_r, ws.reflectance_edges(), MAP_SCALE);
+    let (cw, ch) = (cfg.crop.width, cfg.crop.height);
+    let crop = ws.camera_crop();
+    let cam = grey(crop, ch, cw, CAM_SCALE, 1.0, |_| false);
+    let mut edges_c = grey(crop, ch, cw, CAM_SCALE, 0.7, |_| false);
+    draw_edges(&mut edges_c, ws.camera_edges(), CAM_SCALE);
     let files = [
         ("reflectance_raw.png", &raw),
         ("reflectance_filtered.png", &filtered),
@@ -223,39 +271,4 @@ fn write_pictures(
     save(&overview, &out.join("reflectance_stages.png"))?;
     names.push("reflectance_stages.png".into());
     Ok(names)
-}
-
-/// The depth-mode map of the core (the paper's depth ablation) of the same (rotated) sweep,
-/// shown near = bright: `1 - sqrt(range / max)` through the heat ramp.
-fn depth_map(
-    frame: &KittiFrame,
-    opts: &FrontendOptions,
-    r: &FrontendReport,
-    b: &FrontendBuffers,
-) -> Result<Vec<f32>> {
-    let (h, w) = (opts.projection.height, opts.projection.width);
-    let mut points = frame.points.clone();
-    if let Some(p) = r.perturbed {
-        p.perturbation.rotate(&mut points);
-    }
-    let cfg = ProjectionConfig {
-        mode: MapMode::Depth,
-        rings: r.laser_ids.rings.max(opts.projection.rings),
-        ..opts.projection
-    };
-    let (mut px, mut ix) = (vec![0.0f32; h * w], vec![0u32; h * w]);
-    let e = |e: FrontendError| anyhow::anyhow!("{e}");
-    let mut map = ReflectanceMap::new(&mut px, h, w).map_err(e)?;
-    let mut index = IndexMap::new(&mut ix, h, w).map_err(e)?;
-    project(&points, &b.laser_ids, &cfg, &mut map, &mut index).map_err(e)?;
-    Ok(px
-        .iter()
-        .map(|&v| {
-            if v > 0.0 {
-                255.0 * (1.0 - (v / 255.0).sqrt())
-            } else {
-                0.0
-            }
-        })
-        .collect())
 }

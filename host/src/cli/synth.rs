@@ -4,11 +4,11 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use eepnet_core::frontend::IndexMap;
-use eepnet_host::io::kitti::{self, KittiFrame};
-use eepnet_host::report::picture::{grey, heat, heat_map, save, stack};
-use eepnet_host::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
-use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats};
+use eepnet_core::frontend::{IndexMap, MapMode};
+use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::report::picture::{grey, heat, heat_map, save, stack, unfiltered_map};
+use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats, STATS_CONFIG};
 use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
 use eepnet_host::{errln, outln};
 use image::{Rgb, RgbImage};
@@ -47,7 +47,7 @@ pub struct SynthArgs {
     /// (renders in memory; writes nothing unless --out is given).
     #[arg(long)]
     pub stats: bool,
-    /// Real frames (KITTI object layout) for --stats and --pictures.
+    /// Real frames for --stats and --pictures (any layout `register` reads; camera 2).
     #[arg(long, default_value = "../shared/data/kitti")]
     pub real: PathBuf,
     /// Draw camera image, projected sweep, reflectance map and depth map of each synthetic frame
@@ -127,7 +127,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
     let t0 = Instant::now();
     let mut render_s = 0.0;
     let mut stats = Vec::new();
-    let mut bufs = FrontendBuffers::default();
+    let mut ws = HostWorkspace::new(&STATS_CONFIG);
     for i in 0..a.frames {
         let index = a
             .start
@@ -140,16 +140,12 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         if let Some(dir) = &a.out {
             write_frame(dir, &id, &frame)?;
         }
-        let kf = frame.to_kitti(&id);
+        let sample = Sample::from_kitti(&frame.to_kitti(&id), 2)?;
         if a.stats {
-            stats.push(frame_stats(&kf, &mut bufs)?);
+            stats.push(frame_stats(&sample, &mut ws)?);
         }
         if let Some(dir) = &a.pictures {
-            pictures(
-                &kf,
-                &dir.join(format!("synth_s{}_{id}.png", a.seed)),
-                &mut bufs,
-            )?;
+            pictures(&sample, &dir.join(format!("synth_s{}_{id}.png", a.seed)))?;
         }
         pb.inc(1);
     }
@@ -180,27 +176,34 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         outln!("wrote {} frames to {}", a.frames, dir.display())?;
     }
     if let Some(dir) = &a.pictures {
-        let ids = kitti::frame_ids(&a.real)?;
+        let data = Dataset::open(&a.real, 2)?;
+        let ids = data.frame_ids()?;
         if let Some(id) = a.real_frame.as_ref().or(ids.first()) {
-            let real = kitti::load_frame(&a.real, id)?;
-            pictures(&real, &dir.join(format!("real_{id}.png")), &mut bufs)?;
+            let real = data.load(id)?;
+            // Frame ids of grouped layouts hold a '/'.
+            let name = id.replace('/', "_");
+            pictures(&real, &dir.join(format!("real_{name}.png")))?;
         }
     }
     if a.stats {
-        print_stats(&a.real, &stats, &mut bufs)?;
+        print_stats(&a.real, &stats, &mut ws)?;
     }
     Ok(())
 }
 
-fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -> Result<()> {
-    let ids = kitti::frame_ids(real_dir)?;
+fn print_stats(real_dir: &Path, synth: &[FrameStats], ws: &mut HostWorkspace) -> Result<()> {
+    let data = Dataset::open(real_dir, 2)?;
+    let ids = data.frame_ids()?;
     if ids.is_empty() {
-        bail!("{} holds no frames (velodyne/*.bin)", real_dir.display());
+        bail!("{} holds no frames", real_dir.display());
     }
     let mut real = Vec::new();
     for id in &ids {
-        let f = kitti::load_frame(real_dir, id)?;
-        real.push(frame_stats(&f, b)?);
+        let f = data.load(id)?;
+        for w in &f.warnings {
+            errln!("warning: {w}");
+        }
+        real.push(frame_stats(&f, ws)?);
     }
     let (r, s) = (summarise(&real), summarise(synth));
     outln!(
@@ -225,10 +228,10 @@ fn print_stats(real_dir: &Path, synth: &[FrameStats], b: &mut FrontendBuffers) -
 /// Two pictures beside `path`: `*_camera.png` (the camera image over the sweep projected on it
 /// with the frame's extrinsic, coloured by range), `*_maps.png` (the 64 x 1024 reflectance map
 /// over the depth map, rows drawn twice; navy = no point).
-fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<()> {
-    let opts = FrontendOptions::default();
-    let mut pts = frame.points.clone();
-    run_frontend(&mut pts, &frame.image, &opts, None, b)?;
+fn pictures(frame: &Sample, path: &Path) -> Result<()> {
+    let cfg = STATS_CONFIG;
+    let rings = frame.rings.as_deref();
+    let (map, index) = unfiltered_map(&frame.points, rings, &cfg, MapMode::Reflectance)?;
     let (w, h) = (frame.image.width as u32, frame.image.height as u32);
     let cam = RgbImage::from_raw(w, h, frame.image.data.clone()).context("image size")?;
     let half = |im: &RgbImage| {
@@ -245,8 +248,13 @@ fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<
         let g = overlay.get_pixel_mut(x, y).0[0] / 2;
         Rgb([g, g, g])
     });
-    let k = frame.calib.intrinsics(2)?;
-    let pose = frame.calib.velo_to_cam(2)?;
+    let k = frame.intrinsics;
+    let pose = frame.calib.with_context(|| {
+        format!(
+            "{}: the picture needs the recorded LiDAR -> camera extrinsic",
+            frame.sweep_path.display()
+        )
+    })?;
     for p in &frame.points {
         let c = pose.transform(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
         if let Some(uv) = k.project(&c) {
@@ -259,11 +267,10 @@ fn pictures(frame: &KittiFrame, path: &Path, b: &mut FrontendBuffers) -> Result<
             }
         }
     }
-    let (mh, mw) = (opts.projection.height, opts.projection.width);
-    let hole = |i: usize| b.index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
-    let refl = grey(&b.map_raw, mh, mw, (1, 2), 1.0, hole);
-    let depth: Vec<f32> = b
-        .index
+    let (mh, mw) = (cfg.projection.height, cfg.projection.width);
+    let hole = |i: usize| index.get(i).is_none_or(|&k| k == IndexMap::EMPTY);
+    let refl = grey(&map, mh, mw, (1, 2), 1.0, hole);
+    let depth: Vec<f32> = index
         .iter()
         .map(|&i| match frame.points.get(i as usize) {
             Some(p) if i != IndexMap::EMPTY => {

@@ -5,8 +5,12 @@
 //! two colours by the operator that fired: orange for `Sobel_left` (bright side on the left),
 //! cyan for `Sobel_right`.
 
-use anyhow::{Context, Result};
-use eepnet_core::frontend::EdgePixel;
+use anyhow::{anyhow, Context, Result};
+use eepnet_core::frontend::{
+    project, recover_laser_ids, EdgePixel, FrontendError, IndexMap, MapMode, ProjectionConfig,
+    ReflectanceMap,
+};
+use eepnet_core::pipeline::Config;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
@@ -103,4 +107,30 @@ pub fn save(img: &RgbImage, path: &Path) -> Result<()> {
     img.write_to(&mut buf, image::ImageFormat::Png)
         .with_context(|| format!("encoding {}", path.display()))?;
     crate::io::files::write_atomic(path, &buf.into_inner())
+}
+
+/// The LiDAR map of `points` (metres, LiDAR frame) as the front end projects it before the
+/// wavelet filter, with its index map, for pictures: the [`eepnet_core::pipeline::Registrar`]
+/// filters its map in place, so a picture of the unfiltered map (or of the depth map of the
+/// paper's ablation, `mode`) runs the core's laser ids and projection again with `config`'s
+/// settings. `H x W` each, row-major.
+pub fn unfiltered_map(
+    points: &[[f32; 4]],
+    rings: Option<&[u16]>,
+    config: &Config,
+    mode: MapMode,
+) -> Result<(Vec<f32>, Vec<u32>)> {
+    let (h, w) = (config.projection.height, config.projection.width);
+    let e = |e: FrontendError| anyhow!("{e}");
+    let mut ids = vec![0u16; points.len()];
+    recover_laser_ids(points, rings, &config.laser_ids, &mut ids).map_err(e)?;
+    let (mut px, mut ix) = (vec![0.0f32; h * w], vec![0u32; h * w]);
+    let mut map = ReflectanceMap::new(&mut px, h, w).map_err(e)?;
+    let mut index = IndexMap::new(&mut ix, h, w).map_err(e)?;
+    let cfg = ProjectionConfig {
+        mode,
+        ..config.projection
+    };
+    project(points, &ids, &cfg, &mut map, &mut index).map_err(e)?;
+    Ok((px, ix))
 }

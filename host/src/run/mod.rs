@@ -3,7 +3,6 @@
 //! calibrated, the oracle features, and the firmware simulator's recordings.
 
 pub mod calibrate;
-pub mod frontend_run;
 pub mod network;
 pub mod oracle;
 pub mod record;

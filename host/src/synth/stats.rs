@@ -4,9 +4,10 @@
 //! often a LiDAR edge point lands within 2 px of a camera edge pixel under the true extrinsic
 //! (the ground-truth match rule of NOTES.md; it measures whether edges co-occur).
 
-use crate::io::kitti::KittiFrame;
-use crate::run::frontend_run::{run_frontend, FrontendBuffers, FrontendOptions};
-use anyhow::Result;
+use crate::io::dataset::Sample;
+use crate::run::workspace::HostWorkspace;
+use anyhow::{anyhow, Context, Result};
+use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use nalgebra::Vector3;
 
 /// The numbers of one frame.
@@ -33,13 +34,35 @@ pub struct FrameStats {
     pub red_mean: f64,
 }
 
-/// Computes the statistics of `frame` (camera P2).
-pub fn frame_stats(frame: &KittiFrame, b: &mut FrontendBuffers) -> Result<FrameStats> {
-    let opts = FrontendOptions::default();
-    let mut pts = frame.points.clone();
-    let r = run_frontend(&mut pts, &frame.image, &opts, None, b)?;
-    let k = frame.calib.intrinsics(2)?;
-    let pose = frame.calib.velo_to_cam(2)?;
+/// The configuration the statistics are taken in: the paper's KITTI preset.
+pub const STATS_CONFIG: Config = Config::KITTI;
+
+/// Computes the statistics of `frame` (its camera, its recorded extrinsic) with the core's front
+/// end ([`Registrar::front_end`]) on [`STATS_CONFIG`], in `ws` (built for it).
+pub fn frame_stats(frame: &Sample, ws: &mut HostWorkspace) -> Result<FrameStats> {
+    let opts = STATS_CONFIG;
+    let registrar = Registrar::new(opts).context("statistics configuration")?;
+    let mut ws = ws.view()?;
+    let camera = CameraFrame {
+        rgb: &frame.image.data,
+        width: frame.image.width,
+        height: frame.image.height,
+        intrinsics: frame.intrinsics,
+    };
+    let sweep = Sweep {
+        points: &frame.points,
+        rings: frame.rings.as_deref(),
+    };
+    let r = registrar
+        .front_end(&mut ws, &sweep, &camera)
+        .map_err(|e| anyhow!("{}: {e}", frame.sweep_path.display()))?;
+    let k = frame.intrinsics;
+    let pose = frame.calib.with_context(|| {
+        format!(
+            "{}: statistics need the recorded LiDAR -> camera extrinsic",
+            frame.sweep_path.display()
+        )
+    })?;
     let (w, h) = (frame.image.width as f64, frame.image.height as f64);
     let n = frame.points.len().max(1) as f64;
     let in_view = frame
@@ -59,9 +82,9 @@ pub fn frame_stats(frame: &KittiFrame, b: &mut FrontendBuffers) -> Result<FrameS
         ints.get(ints.len() * (q + 1) / 10).copied().unwrap_or(0.0) as f64
     });
     // Co-occurrence: LiDAR edge points against a 2-px-dilated mask of camera edge pixels.
-    let (cw, ch) = opts.crop;
+    let (cw, ch) = (opts.crop.width, opts.crop.height);
     let mut mask = vec![false; cw * ch];
-    for e in &b.edges_camera[..r.edges_camera.selected] {
+    for e in ws.camera_edges() {
         for dv in -2i32..=2 {
             for du in -2i32..=2 {
                 if du * du + dv * dv > 4 {
@@ -77,8 +100,9 @@ pub fn frame_stats(frame: &KittiFrame, b: &mut FrontendBuffers) -> Result<FrameS
     let kc = r.crop.intrinsics(&k);
     let (mut inside, mut hit) = (0usize, 0usize);
     let wm = opts.projection.width;
-    for e in &b.edges_reflectance[..r.edges_reflectance.selected] {
-        let Some(&i) = b.index.get(e.v as usize * wm + e.u as usize) else {
+    let index = ws.index_map();
+    for e in ws.reflectance_edges() {
+        let Some(&i) = index.get(e.v as usize * wm + e.u as usize) else {
             continue;
         };
         let Some(p) = frame.points.get(i as usize) else {
@@ -93,21 +117,16 @@ pub fn frame_stats(frame: &KittiFrame, b: &mut FrontendBuffers) -> Result<FrameS
         inside += 1;
         hit += usize::from(mask[v as usize * cw + u as usize]);
     }
-    let red_mean = b.camera.iter().map(|&v| v as f64).sum::<f64>() / b.camera.len().max(1) as f64;
+    let crop = ws.camera_crop();
+    let red_mean = crop.iter().map(|&v| v as f64).sum::<f64>() / crop.len().max(1) as f64;
     Ok(FrameStats {
         points: frame.points.len() as f64,
         in_view,
         fill: r.projection.fill_rate(&opts.projection) as f64,
         zero_intensity: zero,
         deciles,
-        edges_r: [
-            r.edges_reflectance.candidates as f64,
-            r.edges_reflectance.selected as f64,
-        ],
-        edges_c: [
-            r.edges_camera.candidates as f64,
-            r.edges_camera.selected as f64,
-        ],
+        edges_r: [r.edges_r.candidates as f64, r.edges_r.selected as f64],
+        edges_c: [r.edges_c.candidates as f64, r.edges_c.selected as f64],
         matched: if inside > 0 {
             hit as f64 / inside as f64
         } else {
