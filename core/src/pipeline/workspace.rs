@@ -3,8 +3,10 @@
 //! The caller owns the memory. Firmware declares a [`WorkspaceStorage`] whose capacities are
 //! const generics computed from its [`Config`] (heapless style: capacity in the type) and asks it
 //! for a [`Workspace`] view; a host may build the same view over `Vec`s with
-//! [`Workspace::from_parts`]. Either way every length is checked once, at construction, against
-//! the `Config`, and nothing grows afterwards.
+//! [`Workspace::from_parts`]. Both borrow their fields with one macro,
+//! [`workspace_parts!`](crate::workspace_parts), so the list of buffers is spelled once for every
+//! owned storage. Either way every length is checked once, at construction, against the
+//! `Config`, and nothing grows afterwards.
 
 use crate::frontend::EdgePixel;
 use crate::matching::Match;
@@ -379,26 +381,7 @@ impl<
 
     /// A checked [`Workspace`] view of this storage for `config`.
     pub fn workspace(&mut self, config: &Config) -> Result<Workspace<'_>, RegisterError> {
-        Workspace::from_parts(
-            config,
-            WorkspaceParts {
-                laser_ids: &mut self.laser_ids,
-                map: &mut self.map,
-                index: &mut self.index,
-                scratch: &mut self.scratch,
-                crop: &mut self.crop,
-                edges_r: &mut self.edges_r,
-                edges_c: &mut self.edges_c,
-                desc_r: &mut self.desc_r,
-                desc_c: &mut self.desc_c,
-                match_scratch: &mut self.match_scratch,
-                match_index: &mut self.match_index,
-                matches: &mut self.matches,
-                correspondences: &mut self.correspondences,
-                origin: &mut self.origin,
-                inliers: &mut self.inliers,
-            },
-        )
+        Workspace::from_parts(config, crate::workspace_parts!(self))
     }
 }
 
@@ -419,6 +402,35 @@ impl<
     fn default() -> Self {
         Self::new()
     }
+}
+
+/// The [`WorkspaceParts`] of owned storage whose fields are the workspace's buffers by the names
+/// of [`WorkspaceBuffers`] (each a `[T; N]`, a `Vec<T>`, or anything whose `&mut` coerces to
+/// `&mut [T]`): `Workspace::from_parts(config, eepnet_core::workspace_parts!(storage))`, with
+/// `storage` a `&mut` of the storage. The one place where owned storage is borrowed buffer by
+/// buffer: [`WorkspaceStorage::workspace`] and the host's heap-backed workspace both use it.
+#[macro_export]
+macro_rules! workspace_parts {
+    ($storage:expr) => {{
+        let s = $storage;
+        $crate::pipeline::WorkspaceParts {
+            laser_ids: &mut s.laser_ids,
+            map: &mut s.map,
+            index: &mut s.index,
+            scratch: &mut s.scratch,
+            crop: &mut s.crop,
+            edges_r: &mut s.edges_r,
+            edges_c: &mut s.edges_c,
+            desc_r: &mut s.desc_r,
+            desc_c: &mut s.desc_c,
+            match_scratch: &mut s.match_scratch,
+            match_index: &mut s.match_index,
+            matches: &mut s.matches,
+            correspondences: &mut s.correspondences,
+            origin: &mut s.origin,
+            inliers: &mut s.inliers,
+        }
+    }};
 }
 
 /// The [`WorkspaceStorage`] type for a `Config` constant:

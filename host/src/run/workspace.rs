@@ -3,10 +3,11 @@
 
 use eepnet_core::frontend::EdgePixel;
 use eepnet_core::matching::Match;
-use eepnet_core::pipeline::{Config, RegisterError, Workspace, WorkspaceParts};
+use eepnet_core::pipeline::{Config, RegisterError, Workspace};
 use eepnet_core::Correspondence;
 
-/// Owned buffers of a [`Workspace`].
+/// Owned buffers of a [`Workspace`], named as `eepnet_core::pipeline::WorkspaceBuffers` (the
+/// view borrows them with `eepnet_core::workspace_parts!`).
 #[derive(Debug)]
 pub struct HostWorkspace {
     config: Config,
@@ -67,25 +68,7 @@ impl HostWorkspace {
 
     /// The checked view.
     pub fn view(&mut self) -> Result<Workspace<'_>, RegisterError> {
-        Workspace::from_parts(
-            &self.config,
-            WorkspaceParts {
-                laser_ids: &mut self.laser_ids,
-                map: &mut self.map,
-                index: &mut self.index,
-                scratch: &mut self.scratch,
-                crop: &mut self.crop,
-                edges_r: &mut self.edges_r,
-                edges_c: &mut self.edges_c,
-                desc_r: &mut self.desc_r,
-                desc_c: &mut self.desc_c,
-                match_scratch: &mut self.match_scratch,
-                match_index: &mut self.match_index,
-                matches: &mut self.matches,
-                correspondences: &mut self.correspondences,
-                origin: &mut self.origin,
-                inliers: &mut self.inliers,
-            },
-        )
+        let config = self.config;
+        Workspace::from_parts(&config, eepnet_core::workspace_parts!(self))
     }
 }
