@@ -103,6 +103,13 @@ pub fn inspect(a: &InspectArgs) -> Result<()> {
         },
         ..Config::KITTI
     };
+    // The core's own ceiling is lower than the flag's on the width (Config::MAX_SIDE).
+    anyhow::ensure!(
+        a.width <= Config::MAX_SIDE,
+        "--width {}: the core's map is at most {} columns (Config::MAX_SIDE)",
+        a.width,
+        Config::MAX_SIDE
+    );
     crate::common::validate(&config)?;
     if a.seed.is_some() && sample.calib.is_none() {
         anyhow::bail!(
