@@ -16,8 +16,9 @@ use std::time::Instant;
 
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
-use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Sweep};
+use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Stage, Sweep};
 use eepnet_host::run::network::Network;
+use eepnet_host::run::timing::{ms_since, StageClock};
 use eepnet_host::run::workspace::HostWorkspace;
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti");
@@ -30,7 +31,11 @@ fn sweep() -> Vec<[f32; 4]> {
     let bytes = std::fs::read(format!("{DATA}/velodyne/000000.bin")).expect("velodyne file");
     bytes
         .chunks_exact(16)
-        .map(|c| core::array::from_fn(|k| f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]])))
+        .map(|c| {
+            core::array::from_fn(|k| {
+                f32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]])
+            })
+        })
         .collect()
 }
 
@@ -63,7 +68,13 @@ struct Row {
 
 const STAGES: [&str; 5] = ["front end", "CNN", "matching", "correspondences", "pose"];
 
-fn run(map: (usize, usize), asked: usize, net: &Network, pts: &[[f32; 4]], img: &image::RgbImage) -> Row {
+fn run(
+    map: (usize, usize),
+    asked: usize,
+    net: &Network,
+    pts: &[[f32; 4]],
+    img: &image::RgbImage,
+) -> Row {
     let mut cfg = Config::KITTI;
     cfg.projection.height = map.0;
     cfg.projection.width = map.1;
@@ -78,7 +89,10 @@ fn run(map: (usize, usize), asked: usize, net: &Network, pts: &[[f32; 4]], img: 
         height: img.height() as usize,
         intrinsics: intrinsics(),
     };
-    let sweep = Sweep { points: pts, rings: None };
+    let sweep = Sweep {
+        points: pts,
+        rings: None,
+    };
     let weights = net.matching_weights().to_vec();
     let c = cfg.descriptor_dim;
     let layer = MatchingLayer::new(c, &weights)
@@ -88,13 +102,16 @@ fn run(map: (usize, usize), asked: usize, net: &Network, pts: &[[f32; 4]], img: 
     let (mut edges, mut matches) = ((0, 0), 0);
     for _ in 0..REPEATS {
         let mut ws = host.view().expect("workspace");
-        let t = Instant::now();
-        let front = registrar.front_end(&mut ws, &sweep, &camera).expect("front end");
-        times[0].push(t.elapsed().as_secs_f64() * 1e3);
+        let mut clock = StageClock::default();
+        let front = registrar
+            .front_end_with(&mut ws, &sweep, &camera, &mut clock)
+            .expect("front end");
         edges = (front.edges_r.selected, front.edges_c.selected);
         let t = Instant::now();
-        let maps = net.run(ws.camera_crop(), ws.reflectance_map()).expect("CNN");
-        times[1].push(t.elapsed().as_secs_f64() * 1e3);
+        let maps = net
+            .run(ws.camera_crop(), ws.reflectance_map())
+            .expect("CNN");
+        let cnn_ms = ms_since(t);
         let s = net.stride;
         let features = DenseFeatures {
             reflectance: DenseDescriptors::new(&maps.reflectance, c, map.0 / s, map.1 / s, s)
@@ -108,15 +125,22 @@ fn run(map: (usize, usize), asked: usize, net: &Network, pts: &[[f32; 4]], img: 
             )
             .expect("camera map"),
         };
-        let t = Instant::now();
-        matches = registrar.match_features(&mut ws, &features, &layer).expect("matching");
-        times[2].push(t.elapsed().as_secs_f64() * 1e3);
-        let t = Instant::now();
-        registrar.correspondences(&mut ws, pts, &front).expect("correspondences");
-        times[3].push(t.elapsed().as_secs_f64() * 1e3);
-        let t = Instant::now();
-        let _ = registrar.estimate_pose(&mut ws, &camera.intrinsics);
-        times[4].push(t.elapsed().as_secs_f64() * 1e3);
+        // No consensus is an outcome here (most of an unseen frame's matches are wrong).
+        let _ = registrar.back_end_with(&mut ws, pts, &front, &features, &layer, &mut clock);
+        matches = ws.matches().len();
+        let ms = &clock.ms;
+        for (k, v) in [
+            *ms.stage(Stage::FrontEnd),
+            cnn_ms,
+            *ms.stage(Stage::Matching),
+            *ms.stage(Stage::Correspondences),
+            *ms.stage(Stage::Pose),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            times[k].push(v);
+        }
     }
     Row {
         map,
@@ -130,12 +154,17 @@ fn run(map: (usize, usize), asked: usize, net: &Network, pts: &[[f32; 4]], img: 
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let out = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1));
+    let out = args
+        .iter()
+        .position(|a| a == "--out")
+        .and_then(|i| args.get(i + 1));
     if args.iter().any(|a| a == "--list") {
         return; // `cargo bench -- --list` asks what is here
     }
     let pts = sweep();
-    let img = image::open(format!("{DATA}/image_2/000000.png")).expect("png").to_rgb8();
+    let img = image::open(format!("{DATA}/image_2/000000.png"))
+        .expect("png")
+        .to_rgb8();
     println!(
         "scaling on one core: KITTI 000000, {}, score kernel {}, median of {REPEATS}",
         MODEL.rsplit('/').next().unwrap_or(MODEL),
