@@ -219,6 +219,35 @@ fn exp_accumulate(v: &[f32; NR], w: &[f32; NR], rsum: &mut [f32; NR], col: &mut 
     }
 }
 
+/// `max + log sum e^(v - max)` of one strip row's valid scores: the exact maximum, then one
+/// exponential per entry (lane sums, then across lanes).
+#[inline(always)]
+fn row_lse(v: &[f32]) -> f32 {
+    let mut mx = [NEG_BIG; NR];
+    let chunks = v.chunks_exact(NR);
+    let tail = chunks.remainder();
+    for c in chunks.clone() {
+        for l in 0..NR {
+            mx[l] = if c[l] > mx[l] { c[l] } else { mx[l] };
+        }
+    }
+    let mut m = NEG_BIG;
+    for &x in mx.iter().chain(tail) {
+        m = if x > m { x } else { m };
+    }
+    let mut z = [0.0f32; NR];
+    for c in chunks {
+        for l in 0..NR {
+            z[l] += exp_approx(c[l] - m);
+        }
+    }
+    let mut total: f32 = z.iter().sum();
+    for &x in tail {
+        total += exp_approx(x - m);
+    }
+    m + libm::logf(total)
+}
+
 /// One `NR`-lane panel of a strip row (zeros past the end, which only padding lanes read).
 #[inline(always)]
 fn panel(row: &[f32], jp: usize) -> [f32; NR] {
@@ -357,74 +386,50 @@ impl Grid<'_> {
         }
     }
 
-    /// Online sums for one row block: per row lane and per column a running maximum `m` and
-    /// sum `z` of `e^(S - m)`.
+    /// Online sums for one row block (any finite scores). Each row's strip is whole, so its
+    /// `lse` takes two sweeps, the exact maximum `m` then `z = sum_j e^(S - m)`
+    /// (one exponential per entry); the columns keep a running maximum and sum over the row
+    /// blocks, `z <- z e^(m - m') + sum_r e^(S_rj - m')` (one exponential per entry and one per
+    /// column per block).
     #[inline(always)]
     fn block_online(&self, s: &[f32], rows: usize, lse: &mut [f32], cols: &mut Columns<'_>) {
         let ncp = s.len() / MR;
-        let mut rmax = [[NEG_BIG; NR]; MR];
-        let mut rsum = [[0.0f32; NR]; MR];
+        let n_c = self.n_c;
+        for (row, out) in s.chunks_exact(ncp).zip(lse.iter_mut()).take(rows) {
+            *out = row_lse(&row[..n_c]);
+        }
         for (jp, (cm, cs)) in cols
             .cmax
             .chunks_exact_mut(NR)
             .zip(cols.csum.chunks_exact_mut(NR))
             .enumerate()
         {
-            let mask = lane_mask(jp * NR, self.n_c);
+            let mask = lane_mask(jp * NR, n_c);
             let mut acc = [[NEG_BIG; NR]; MR];
-            for r in 0..MR {
-                if r < rows {
-                    acc[r] = panel(&s[r * ncp..], jp);
-                }
+            for (r, a) in acc.iter_mut().enumerate().take(rows) {
+                let v = panel(&s[r * ncp..], jp);
                 for l in 0..NR {
-                    if mask[l] == 0.0 {
-                        acc[r][l] = NEG_BIG;
-                    }
-                }
-            }
-            let mut bm = [NEG_BIG; NR];
-            for r in 0..MR {
-                if r < rows {
-                    for l in 0..NR {
-                        let s = acc[r][l];
-                        let m = if s > rmax[r][l] { s } else { rmax[r][l] };
-                        rsum[r][l] = rsum[r][l] * exp_approx(rmax[r][l] - m) + exp_approx(s - m);
-                        rmax[r][l] = m;
-                        if s > bm[l] {
-                            bm[l] = s;
-                        }
-                    }
+                    a[l] = if mask[l] == 0.0 { NEG_BIG } else { v[l] };
                 }
             }
             let mut m = [0.0f32; NR];
             for l in 0..NR {
-                m[l] = if bm[l] > cm[l] { bm[l] } else { cm[l] };
+                let mut bm = cm[l];
+                for a in acc.iter().take(rows) {
+                    bm = if a[l] > bm { a[l] } else { bm };
+                }
+                m[l] = bm;
             }
             let mut add = [0.0f32; NR];
-            for r in 0..MR {
-                if r < rows {
-                    for l in 0..NR {
-                        add[l] += exp_approx(acc[r][l] - m[l]);
-                    }
+            for a in acc.iter().take(rows) {
+                for l in 0..NR {
+                    add[l] += exp_approx(a[l] - m[l]);
                 }
             }
             for l in 0..NR {
                 cs[l] = cs[l] * exp_approx(cm[l] - m[l]) + add[l];
                 cm[l] = m[l];
             }
-        }
-        for (r, out) in lse.iter_mut().enumerate() {
-            let mut m = NEG_BIG;
-            for &v in rmax[r].iter() {
-                if v > m {
-                    m = v;
-                }
-            }
-            let mut z = 0.0f32;
-            for (&v, &s) in rmax[r].iter().zip(rsum[r].iter()) {
-                z += s * libm::expf(v - m);
-            }
-            *out = m + libm::logf(z);
         }
     }
 
