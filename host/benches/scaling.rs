@@ -16,7 +16,9 @@ use std::time::Instant;
 
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::matching::MatchingLayer;
-use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Stage, Sweep};
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Stage, Sweep,
+};
 use eepnet_host::run::network::Network;
 use eepnet_host::run::timing::{ms_since, StageClock};
 use eepnet_host::run::workspace::HostWorkspace;
@@ -125,8 +127,12 @@ fn run(
             )
             .expect("camera map"),
         };
-        // No consensus is an outcome here (most of an unseen frame's matches are wrong).
-        let _ = registrar.back_end_with(&mut ws, pts, &front, &features, &layer, &mut clock);
+        // A failed pose is an outcome here (most of an unseen frame's matches are wrong); any
+        // other error is a broken benchmark.
+        match registrar.back_end_with(&mut ws, pts, &front, &features, &layer, &mut clock) {
+            Ok(_) | Err(RegisterError::Pose(_)) => {}
+            Err(e) => panic!("{} x {}, N {asked}: {e}", map.0, map.1),
+        }
         matches = ws.matches().len();
         let ms = &clock.ms;
         for (k, v) in [
@@ -200,28 +206,26 @@ fn main() {
         println!(" {:.1} |", r.ms.iter().sum::<f64>());
     }
     if let Some(path) = out {
-        let json: Vec<String> = rows
+        let json: Vec<serde_json::Value> = rows
             .iter()
             .map(|r| {
-                format!(
-                    "{{\"map\": [{}, {}], \"asked\": {}, \"edges\": [{}, {}], \"matches\": {}, \"workspace_bytes\": {}, \"ms\": {{{}}}}}",
-                    r.map.0,
-                    r.map.1,
-                    r.asked,
-                    r.edges.0,
-                    r.edges.1,
-                    r.matches,
-                    r.workspace_bytes,
-                    STAGES
-                        .iter()
-                        .zip(r.ms)
-                        .map(|(s, v)| format!("\"{s}\": {v:.3}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
+                let ms: serde_json::Map<String, serde_json::Value> = STAGES
+                    .iter()
+                    .zip(r.ms)
+                    .map(|(s, v)| (s.to_string(), v.into()))
+                    .collect();
+                serde_json::json!({
+                    "map": [r.map.0, r.map.1],
+                    "asked": r.asked,
+                    "edges": [r.edges.0, r.edges.1],
+                    "matches": r.matches,
+                    "workspace_bytes": r.workspace_bytes,
+                    "ms": ms,
+                })
             })
             .collect();
-        std::fs::write(path, format!("[\n{}\n]\n", json.join(",\n"))).expect("writing --out");
+        let text = serde_json::to_string_pretty(&json).expect("rows as JSON");
+        std::fs::write(path, text + "\n").expect("writing --out");
         println!("wrote {path}");
     }
 }

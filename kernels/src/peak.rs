@@ -4,8 +4,8 @@ use std::time::Instant;
 
 /// Single-precision GFLOP/s of one core (2 per fused multiply-add), measured by a loop of
 /// independent FMA chains in the widest vectors this CPU runs (AVX-512 when present, else
-/// AVX2 + FMA, else the scalar estimate of one multiply-add per cycle is not attempted and
-/// `None` comes back). Takes about `ms` milliseconds; best of three runs.
+/// AVX2 + FMA; `None` on a CPU with neither). Takes about `ms` milliseconds; best of three
+/// runs.
 pub fn fma_peak_gflops(ms: u64) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
     {

@@ -69,16 +69,33 @@ fn every_kernel_scores_every_strip_shape() {
 fn a_kernel_given_short_buffers_writes_what_fits() {
     let mut rng = SplitMix64::new(8);
     let c = 8;
+    let n = 3 * TILE_COLS;
     let (a, _) = packed(&mut rng, STRIP_ROWS, c, TILE_ROWS);
-    let (b, _) = packed(&mut rng, 3 * TILE_COLS, c, TILE_COLS);
+    let (b, _) = packed(&mut rng, n, c, TILE_COLS);
+    let mut full = vec![0.0f32; STRIP_ROWS * n];
+    PortableKernel.scores(&a, &b, c, &mut full);
     for k in eepnet_kernels::available() {
-        // Room for one row block only, then a strip of nothing: no panic, nothing past the end.
-        let mut out = vec![0.0f32; TILE_ROWS * 3 * TILE_COLS];
+        // Room for one row block of the two: that block is written, nothing past it.
+        let mut out = vec![f32::NAN; TILE_ROWS * n + 5];
         k.scores(&a, &b, c, &mut out);
-        assert!(out.iter().all(|v| v.is_finite()), "{}", k.name());
+        for (x, (g, w)) in out.iter().zip(&full).take(TILE_ROWS * n).enumerate() {
+            assert!(
+                (g - w).abs() <= 1e-5 * c as f32,
+                "{} at {x}: {g} vs {w}",
+                k.name()
+            );
+        }
+        assert!(
+            out[TILE_ROWS * n..].iter().all(|v| v.is_nan()),
+            "{}",
+            k.name()
+        );
+        // Nothing fits, or the rows or `C` make no whole block: nothing written, no panic.
+        let mut untouched = vec![f32::NAN; TILE_ROWS * n];
         k.scores(&a, &b, c, &mut []);
-        k.scores(&a[..3], &b, c, &mut out);
-        k.scores(&a, &b, 0, &mut out);
+        k.scores(&a[..3], &b, c, &mut untouched);
+        k.scores(&a, &b, 0, &mut untouched);
+        assert!(untouched.iter().all(|v| v.is_nan()), "{}", k.name());
     }
 }
 

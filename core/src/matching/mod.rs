@@ -54,8 +54,8 @@
 //!   strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its row.
 //! * Pass 2 needs `g_j`, hence every column's `lse_c,j`, so it comes after pass 1; but a row can
 //!   be in a mutual match only if some column chose it, so it scores only those rows (gathered
-//!   [`STRIP_ROWS`] at a time; about 63 % of the rows on random descriptors, fewer on real ones,
-//!   whose columns crowd onto good rows), and keeps each one's best `S_ij + g_j`. A final O(N)
+//!   [`STRIP_ROWS`] at a time; all rows at worst, and `1 - 1/e`, about 63 %, if the columns chose
+//!   rows at random), and keeps each one's best `S_ij + g_j`. A final O(N)
 //!   sweep does the mutual check and evaluates `log P` of each match in LightGlue's order of
 //!   operations.
 //!
