@@ -3,14 +3,17 @@
 //! ```text
 //! Registrar::stage_front_end        laser ids, projection, wavelet, both edge sets, camera crop
 //! (the accelerator runs the CNN on the front end's outputs; its features are inputs here)
+//! Registrar::stage_window           when the inputs carry a window: LiDAR edges again inside it
 //! Registrar::stage_matching         descriptor sampling at the edge pixels, matching layer
 //! Registrar::stage_correspondences  matches -> 3D-2D through the index map
 //! Registrar::stage_pose             EPnP + LO-RANSAC + LM
 //! ```
 //!
-//! [`process_frame`] hands the frame to the core's sequence ([`Registrar::front_end_with`], then
+//! [`process_frame`] hands the frame to the core's sequence ([`Registrar::front_end_with`], then,
+//! when [`FrameInputs::window`] is `Some`, [`Registrar::window_with`] on that known window, then
 //! [`Registrar::back_end_with`]), which calls the caller's [`StageProbe`] around each stage; the
-//! image adds nothing between stages but the check of the accelerator's features. Each stage's
+//! image adds nothing between stages but the checks of the window and of the accelerator's
+//! features. A frame without a window does not enter [`Stage::Window`]. Each stage's
 //! body is an `#[inline(never)]` core method with a fixed name ([`stage_function`]), so an
 //! instruction counter attributes cost to it: the harness runs the frame under
 //! `valgrind --tool=callgrind`, collecting only inside [`process_frame`] (so that the front end a
@@ -18,11 +21,11 @@
 //! count. Nothing here allocates, reads a clock or panics on data: every failure is a
 //! [`RegisterError`].
 
-use eepnet_core::frontend::DenseDescriptors;
+use eepnet_core::frontend::{AzimuthWindow, DenseDescriptors};
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
     CameraFrame, DenseFeatures, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
-    Workspace,
+    WindowSource, Workspace,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -47,27 +50,31 @@ pub struct FrameInputs<'a> {
     pub feat_c: &'a [f32],
     /// Matching-layer weights (`eepnet_core::matching::weights_len(C)`).
     pub weights: &'a [f32],
+    /// The azimuth window of the map the camera sees, columns of the `W`-column map, when the
+    /// caller knows one (the previous frame's, or the view head's from the accelerator): the
+    /// frame then runs [`Stage::Window`] with it (confidence 1), which selects the LiDAR edge
+    /// pixels again inside it. `None`: no window stage, the edge pixels of the whole map.
+    pub window: Option<AzimuthWindow>,
 }
 
-/// The stages the image runs, in order: every [`Stage`] but [`Stage::Window`] (the image has
-/// no view head). Per-stage measurements are arrays in this order.
-pub const STAGES: [Stage; 4] = [
-    Stage::FrontEnd,
-    Stage::Matching,
-    Stage::Correspondences,
-    Stage::Pose,
-];
+/// The stages the image runs, in the core's order ([`Stage::ALL`]: front end, window, matching,
+/// correspondences, pose). Per-stage measurements are arrays in this order; a frame without a
+/// window leaves [`Stage::Window`]'s entry at zero.
+pub const STAGES: [Stage; Stage::COUNT] = Stage::ALL;
 
-/// Position of `stage` in [`STAGES`], `None` for one the image does not run.
-pub const fn slot(stage: Stage) -> Option<usize> {
-    match stage {
-        Stage::FrontEnd => Some(0),
-        Stage::Window => None,
-        Stage::Matching => Some(1),
-        Stage::Correspondences => Some(2),
-        Stage::Pose => Some(3),
+/// Position of `stage` in [`STAGES`].
+pub const fn slot(stage: Stage) -> usize {
+    stage.index()
+}
+
+// Every stage sits where `slot` says.
+const _: () = {
+    let mut i = 0;
+    while i < STAGES.len() {
+        assert!(slot(STAGES[i]) == i);
+        i += 1;
     }
-}
+};
 
 /// The symbol of `stage`'s body in the core (what callgrind shows, after the module path): the
 /// `#[inline(never)]` `Registrar` method the core's sequence runs it in.
@@ -87,7 +94,9 @@ pub struct FrameOutcome {
     /// Stages that ran (a failing stage counts; the ones after it do not run). Features or
     /// weights that the checks refuse fail the matching stage, whose inputs they are.
     pub stages_run: usize,
-    /// Reflectance and camera edge pixels (0 when the front end failed).
+    /// Reflectance and camera edge pixels (0 when the front end failed): the reflectance count
+    /// is the window stage's selection inside the window when that stage ran and used it, the
+    /// front end's over the whole map otherwise.
     pub edges: (usize, usize),
     /// Matches (0 when matching did not run or failed).
     pub matches: usize,
@@ -160,6 +169,17 @@ fn frame<P: StageProbe>(
     };
     let front = registrar.front_end_with(ws, &sweep, &camera, probe)?;
     out.edges = (front.edges_r.selected, front.edges_c.selected);
+    if let Some(w) = inputs.window {
+        // The caller's window, checked every frame (start reduced to the map, a window of no
+        // columns refused); a window the check refuses fails the window stage.
+        let w = AzimuthWindow::new(w.start, w.width, w.map_width)
+            .map_err(RegisterError::from)
+            .inspect_err(|_| probe.entered += 1)?;
+        let win = registrar.window_with(ws, &WindowSource::Known(w), probe)?;
+        if let Some(e) = win.edges {
+            out.edges.0 = e.selected;
+        }
+    }
     // The accelerator's features and the weights, checked every frame.
     let cfg = registrar.config();
     let c = cfg.descriptor_dim;

@@ -88,14 +88,21 @@ fn describe(o: &FrameOutcome) -> String {
 
 /// `frame`: one frame of one scenario, on the statics, on this thread (for callgrind).
 fn frame_cmd(args: &[String]) -> Result<ExitCode, String> {
+    let names: Vec<&str> = Scenario::ALL.iter().map(|s| s.name()).collect();
     let s = opt(args, "--scenario")
         .and_then(Scenario::parse)
-        .ok_or("--scenario must be one of recorded, worst, empty, nan")?;
+        .ok_or_else(|| format!("--scenario must be one of {}", names.join(", ")))?;
     let record = PathBuf::from(opt(args, "--record").ok_or("--record FILE is required")?);
     let meta = prepare_static(s, &record)?;
     let o = run_frame_plain(&WORKSPACE, &INPUTS, meta)?;
+    let window = meta.window.map_or("no window".to_string(), |w| {
+        format!(
+            "window of {} columns from {} of {}",
+            w.width, w.start, w.map_width
+        )
+    });
     println!(
-        "{}: edges {} + {}, {} matches, {} correspondences, {}",
+        "{}: {window}, edges {} + {}, {} matches, {} correspondences, {}",
         s.name(),
         o.edges.0,
         o.edges.1,
@@ -133,7 +140,12 @@ fn toml_f64(sec: &[(String, String)], key: &str, file: &Path) -> Result<f64, Str
 }
 
 /// Instructions per stage ([`frame::STAGES`] order) from one callgrind run of `frame`.
-fn callgrind(exe: &Path, s: Scenario, record: &Path, out_dir: &Path) -> Result<[u64; 4], String> {
+fn callgrind(
+    exe: &Path,
+    s: Scenario,
+    record: &Path,
+    out_dir: &Path,
+) -> Result<[u64; frame::STAGES.len()], String> {
     let out = out_dir.join(format!(
         "callgrind.{}.{}.out",
         s.name(),
@@ -289,7 +301,18 @@ fn ensure_recordings(dir: &Path, data: &Path) -> Result<Vec<PathBuf>, String> {
 struct Row {
     name: String,
     run: FrameRun,
-    ir: [u64; 4],
+    /// Instructions per stage ([`frame::STAGES`] order; 0 for a stage the frame did not run).
+    ir: [u64; frame::STAGES.len()],
+    /// Whether the frame ran the window stage (its inputs carried a window).
+    windowed: bool,
+}
+
+/// The row of most instructions among `rows` that `pick` keeps, as (instructions, scenario).
+fn worst_of(rows: &[Row], pick: impl Fn(&Row) -> bool) -> Option<(u64, &str)> {
+    rows.iter()
+        .filter(|r| pick(r))
+        .map(|r| (r.ir.iter().sum::<u64>(), r.name.as_str()))
+        .max_by_key(|&(ir, _)| ir)
 }
 
 fn report(args: &[String]) -> Result<ExitCode, String> {
@@ -325,7 +348,12 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         .iter()
         .map(|r| (Scenario::Recorded, r.clone()))
         .collect();
-    for s in [Scenario::Worst, Scenario::Empty, Scenario::Nan] {
+    for s in [
+        Scenario::Worst,
+        Scenario::WorstWindow,
+        Scenario::Empty,
+        Scenario::Nan,
+    ] {
         jobs.push((s, recs[0].clone()));
     }
     let mut rows = Vec::new();
@@ -354,6 +382,7 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
             name: format!("{} ({stem})", s.name()),
             run,
             ir,
+            windowed: meta.window.is_some(),
         });
         eprintln!("measured {} on {stem}", s.name());
     }
@@ -368,19 +397,25 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         "latency bound = x86-64 instructions (callgrind) x {isa} / ({ipc} IPC x {clock_ghz} GHz)"
     );
     println!();
-    println!("| scenario | result | matches | front end Ir | matching Ir | corr. Ir | pose Ir | total Ir | bound ms | peak stack B | heap calls |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let stage_cols: String = frame::STAGES
+        .iter()
+        .map(|st| format!(" {} Ir |", st.name()))
+        .collect();
+    println!("| scenario | result | edges r + c | matches |{stage_cols} total Ir | bound ms | peak stack B | heap calls |");
+    println!(
+        "|---|---|---|---|{}---|---|---|---|",
+        "---|".repeat(frame::STAGES.len())
+    );
     for r in &rows {
         let total: u64 = r.ir.iter().sum();
+        let stage_ir: String = r.ir.iter().map(|n| format!(" {n} |")).collect();
         println!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |",
+            "| {} | {} | {} + {} | {} |{stage_ir} {} | {:.1} | {} | {} |",
             r.name,
             describe(&r.run.outcome),
+            r.run.outcome.edges.0,
+            r.run.outcome.edges.1,
             r.run.outcome.matches,
-            r.ir[0],
-            r.ir[1],
-            r.ir[2],
-            r.ir[3],
             total,
             ms(total),
             r.run.peak_stack_bytes,
@@ -404,12 +439,11 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         };
         println!("| {} | {wir} | {:.1} | {wst} | {mem} |", st.name(), ms(wir));
     }
-    let worst_ir = rows
-        .iter()
-        .map(|r| r.ir.iter().sum::<u64>())
-        .max()
-        .unwrap_or(0);
+    let worst_ir = worst_of(&rows, |_| true).map_or(0, |(ir, _)| ir);
     let worst_ms = ms(worst_ir);
+    let worst_plain = worst_of(&rows, |r| !r.windowed);
+    let worst_window = worst_of(&rows, |r| r.windowed);
+    let worst_window_ir = worst_window.map_or(0, |(ir, _)| ir);
     let peak_stack = rows
         .iter()
         .map(|r| r.run.peak_stack_bytes)
@@ -417,6 +451,15 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         .unwrap_or(0);
     let heap: u64 = rows.iter().map(|r| r.run.heap_allocations).sum();
     println!();
+    for (what, w) in [("without", worst_plain), ("with", worst_window)] {
+        match w {
+            Some((ir, name)) => println!(
+                "worst case {what} window: {ir} instructions, bound {:.1} ms ({name})",
+                ms(ir)
+            ),
+            None => println!("worst case {what} window: no such scenario"),
+        }
+    }
     println!(
         "static: workspace {ws_bytes} B (const fn {} B, budget {WORKSPACE_BUDGET_BYTES} B), input buffers {input_bytes} B, image .bss {} B, .data {} B",
         CONFIG.workspace_bytes(),
@@ -483,8 +526,9 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         })
         .collect();
     println!(
-        "{{\"heap_allocations\":{heap},\"static_bytes\":{ws_bytes},\"input_static_bytes\":{input_bytes},\"image_bss_bytes\":{},\"peak_stack_bytes\":{peak_stack},\"worst_case_instructions\":{worst_ir},\"worst_case_ms\":{worst_ms:.3},\"target_core\":\"{core_name}\",\"clock_ghz\":{clock_ghz},\"ipc\":{ipc},\"isa_factor\":{isa},\"budget_ok\":{},\"scenarios\":[{}]}}",
+        "{{\"heap_allocations\":{heap},\"static_bytes\":{ws_bytes},\"input_static_bytes\":{input_bytes},\"image_bss_bytes\":{},\"peak_stack_bytes\":{peak_stack},\"worst_case_instructions\":{worst_ir},\"worst_case_ms\":{worst_ms:.3},\"worst_case_window_instructions\":{worst_window_ir},\"worst_case_window_ms\":{:.3},\"target_core\":\"{core_name}\",\"clock_ghz\":{clock_ghz},\"ipc\":{ipc},\"isa_factor\":{isa},\"budget_ok\":{},\"scenarios\":[{}]}}",
         bss.unwrap_or(0),
+        ms(worst_window_ir),
         violations.is_empty(),
         scen.join(",")
     );

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
 use eepnet_core::pipeline::NoProbe;
-use eepnet_core::pipeline::{RegisterError, Registrar};
+use eepnet_core::pipeline::{RegisterError, Registrar, Stage};
 use eepnet_core::PoseError;
+use eepnet_firmware_sim::frame::{slot, STAGES};
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
 use eepnet_firmware_sim::harness::alloc::{thread_calls, total_calls, CountingAlloc};
 use eepnet_firmware_sim::harness::measure::{measure_frame, RecordedSource};
@@ -54,7 +55,10 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     let e = eepnet_core::protocol::metrics::RegistrationError::between(&meta.gt, &r.pose);
     assert!(e.rre_deg < 5.0 && e.rte_m < 2.0, "{e:?}");
     assert_eq!(run.heap_allocations, 0);
-    assert_eq!(run.stage_allocations, [0; 4]);
+    assert_eq!(run.stage_allocations, [0; STAGES.len()]);
+    // No window in a recording: the window stage does not run.
+    assert_eq!(run.outcome.stages_run, STAGES.len() - 1);
+    assert_eq!(run.stage_stack_bytes[slot(Stage::Window)], 0);
     // The loop waited for two rising edges (one per run), sleeping between polls.
     assert!(run.trigger_reads >= 2 * 90, "{}", run.trigger_reads);
     assert!(run.slept_ns > 0);
@@ -71,13 +75,22 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
         assert_eq!(run.heap_allocations, 0, "{s:?}");
         match s {
             Scenario::Recorded => assert!(o.result.is_ok()),
+            // Checked in detail on its own below, against `worst`.
+            Scenario::WorstWindow => {
+                assert_eq!(o.stages_run, STAGES.len());
+                assert!(
+                    matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
+                    "{:?}",
+                    o.result
+                );
+            }
             Scenario::Worst => {
                 // Both edge sets full, (nearly) every edge matched, RANSAC without consensus.
                 let (nr, nc) = (CONFIG.max_reflectance_edges(), CONFIG.max_camera_edges());
                 assert_eq!(o.edges, (nr, nc));
                 assert!(o.matches * 10 >= 9 * nr.min(nc), "{} matches", o.matches);
                 assert_eq!(o.correspondences, o.matches);
-                assert_eq!(o.stages_run, 4);
+                assert_eq!(o.stages_run, STAGES.len() - 1, "no window stage");
                 assert!(
                     matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
                     "{:?}",
@@ -93,6 +106,39 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
             }
         }
     }
+}
+
+#[test]
+fn the_worst_window_scenario_runs_all_five_stages_on_the_windows_edge_pixels() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let worst = measure_frame(&WORKSPACE, &INPUTS, prepared(Scenario::Worst)).unwrap();
+    let meta = prepared(Scenario::WorstWindow);
+    let w = meta.window.expect("worst-window hands the frame a window");
+    assert_eq!(w.width, CONFIG.window.width);
+    assert_eq!(w.map_width, CONFIG.projection.width);
+    let run = measure_frame(&WORKSPACE, &INPUTS, meta).unwrap();
+    let o = run.outcome;
+    assert_eq!(run.heap_allocations, 0);
+    assert_eq!(run.stage_allocations, [0; STAGES.len()]);
+    assert_eq!(o.stages_run, STAGES.len());
+    assert!(run.stage_stack_bytes.iter().all(|&b| b > 0), "{run:?}");
+    // The window's edge pixels: fewer than the whole map's, at most its budget; every one
+    // matched (one exact partner each), and still no pose explains them.
+    let (nr, nc) = o.edges;
+    assert!(
+        nr > 0 && nr < worst.outcome.edges.0,
+        "{nr} vs {:?}",
+        worst.outcome.edges
+    );
+    assert!(nr <= CONFIG.window.max_edges, "{nr}");
+    assert_eq!(nc, CONFIG.max_camera_edges());
+    assert!(o.matches * 10 >= 9 * nr, "{} matches of {nr}", o.matches);
+    assert_eq!(o.correspondences, o.matches);
+    assert!(
+        matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
+        "{:?}",
+        o.result
+    );
 }
 
 #[test]

@@ -14,7 +14,7 @@ use eepnet_core::pipeline::Registrar;
 use super::alloc::thread_calls;
 use super::recording::RecordMeta;
 use super::stack::{paint, run_on_painted_thread, used_since, Painted};
-use crate::frame::{slot, FrameInputs, FrameOutcome};
+use crate::frame::{slot, FrameInputs, FrameOutcome, STAGES};
 use crate::hal::{FrameLoop, FrameSource, LoopError, SimDelay, SimTrigger};
 use crate::{InputStorage, Storage, CONFIG};
 use eepnet_core::pipeline::{NoProbe, Stage, StageProbe};
@@ -26,12 +26,13 @@ pub struct FrameRun {
     pub outcome: FrameOutcome,
     /// Peak stack of the whole frame (trigger wait included), bytes below the loop's caller.
     pub peak_stack_bytes: usize,
-    /// Peak stack of each stage ([`crate::frame::STAGES`] order), bytes below the stage's caller.
-    pub stage_stack_bytes: [usize; 4],
+    /// Peak stack of each stage ([`STAGES`] order), bytes below the stage's caller (0 for a
+    /// stage that did not run).
+    pub stage_stack_bytes: [usize; STAGES.len()],
     /// Allocator calls on the frame's thread during the frame (must be 0).
     pub heap_allocations: u64,
-    /// Allocator calls during each stage ([`crate::frame::STAGES`] order).
-    pub stage_allocations: [u64; 4],
+    /// Allocator calls during each stage ([`STAGES`] order).
+    pub stage_allocations: [u64; STAGES.len()],
     /// Trigger polls and simulated time the loop slept, nanoseconds.
     pub trigger_reads: u64,
     /// Simulated time slept waiting for the trigger, nanoseconds.
@@ -59,8 +60,8 @@ impl FrameSource for RecordedSource<'_> {
 struct StageMeter {
     painted: Option<Painted>,
     alloc0: u64,
-    stack: [usize; 4],
-    allocs: [u64; 4],
+    stack: [usize; STAGES.len()],
+    allocs: [u64; STAGES.len()],
 }
 
 impl StageProbe for StageMeter {
@@ -70,9 +71,7 @@ impl StageProbe for StageMeter {
     }
     fn exit(&mut self, stage: Stage) {
         let a = thread_calls() - self.alloc0;
-        let Some(i) = slot(stage) else {
-            return;
-        };
+        let i = slot(stage);
         if let Some(p) = &self.painted {
             self.stack[i] = used_since(p);
         }

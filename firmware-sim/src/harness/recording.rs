@@ -6,6 +6,7 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
+use eepnet_core::frontend::AzimuthWindow;
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::{Intrinsics, Pose};
 
@@ -35,6 +36,9 @@ pub struct RecordMeta {
     pub host_inliers: usize,
     /// The host's matches.
     pub host_matches: usize,
+    /// The azimuth window the frame hands the image ([`FrameInputs::window`]): none in a
+    /// recording, the scenario's where it sets one.
+    pub window: Option<AzimuthWindow>,
 }
 
 impl RecordMeta {
@@ -50,6 +54,7 @@ impl RecordMeta {
             feat_r: &inputs.feat_r,
             feat_c: &inputs.feat_c,
             weights: &inputs.weights,
+            window: self.window,
         }
     }
 }
@@ -185,5 +190,6 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         host_pose,
         host_inliers,
         host_matches,
+        window: None,
     })
 }

@@ -16,7 +16,11 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
-use eepnet_core::pipeline::Registrar;
+use eepnet_core::frontend::{
+    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, EdgePixel,
+};
+use eepnet_core::geometry::MIN_DEPTH_M;
+use eepnet_core::pipeline::{Registrar, WindowSource};
 use eepnet_core::rng::SplitMix64;
 
 use super::recording::{load, RecordMeta};
@@ -30,6 +34,9 @@ pub enum Scenario {
     Recorded,
     /// Every stage at its bound (see the module doc).
     Worst,
+    /// [`Scenario::Worst`] with a known window: every stage, the window stage included, at
+    /// its bound (see the module doc).
+    WorstWindow,
     /// No points, a black image.
     Empty,
     /// NaN points and features.
@@ -38,9 +45,10 @@ pub enum Scenario {
 
 impl Scenario {
     /// Every scenario.
-    pub const ALL: [Scenario; 4] = [
+    pub const ALL: [Scenario; 5] = [
         Scenario::Recorded,
         Scenario::Worst,
+        Scenario::WorstWindow,
         Scenario::Empty,
         Scenario::Nan,
     ];
@@ -50,6 +58,7 @@ impl Scenario {
         match self {
             Scenario::Recorded => "recorded",
             Scenario::Worst => "worst",
+            Scenario::WorstWindow => "worst-window",
             Scenario::Empty => "empty",
             Scenario::Nan => "nan",
         }
@@ -105,16 +114,27 @@ pub fn prepare(
             inputs.feat_r.fill(f32::NAN);
             inputs.feat_c.fill(f32::NAN);
         }
-        Scenario::Worst => worst(&meta, inputs, storage)?,
+        Scenario::Worst => {
+            worst(&meta, inputs, storage, false)?;
+        }
+        Scenario::WorstWindow => meta.window = worst(&meta, inputs, storage, true)?,
     }
     Ok(meta)
 }
 
+/// The `worst` scenario's inputs (module doc); with `windowed`, those of `worst-window`, whose
+/// window it returns.
 fn worst(
     meta: &RecordMeta,
     inputs: &mut InputStorage,
     storage: &mut Storage,
-) -> Result<(), String> {
+    windowed: bool,
+) -> Result<Option<AzimuthWindow>, String> {
+    let name = if windowed {
+        "worst-window"
+    } else {
+        "worst case"
+    };
     let n = meta.n_points;
     let mut rng = SplitMix64::new(0x00F1_4D5E);
     // Random reflectance per point and a noise image: both edge sets fill up.
@@ -142,10 +162,11 @@ fn worst(
         feat_r: &inputs.feat_r,
         feat_c: &inputs.feat_c,
         weights: &inputs.weights,
+        window: None,
     };
-    // The same core stage the measured frame runs: callgrind collects only inside
-    // `process_frame`, so this run does not count.
-    registrar
+    // The same core stages the measured frame runs: callgrind collects only inside
+    // `process_frame`, so these runs do not count.
+    let front = registrar
         .front_end(
             &mut ws,
             &eepnet_core::pipeline::Sweep {
@@ -159,11 +180,32 @@ fn worst(
                 intrinsics: probe_inputs.intrinsics,
             },
         )
-        .map_err(|e| format!("worst case: front end failed: {e}"))?;
+        .map_err(|e| format!("{name}: front end failed: {e}"))?;
+    // The window, from the recorded geometry (the posed sweep is still the recording's), and
+    // the LiDAR edge pixels the window stage selects again inside it.
+    let window = if windowed {
+        let w = true_window(
+            ws.reflectance_edges(),
+            ws.index_map(),
+            probe_inputs.posed,
+            meta,
+            &front.crop,
+        )
+        .ok_or("worst-window: no reflectance edge pixel in the camera's view")?;
+        let stage = registrar
+            .window(&mut ws, &WindowSource::Known(w))
+            .map_err(|e| format!("worst-window: window stage failed: {e}"))?;
+        if !stage.used {
+            return Err("worst-window: the window stage did not use the known window".into());
+        }
+        Some(w)
+    } else {
+        None
+    };
     let er = ws.reflectance_edges();
     let ec = ws.camera_edges();
     if er.is_empty() || ec.is_empty() {
-        return Err("worst case: no edge pixels".into());
+        return Err(format!("{name}: no edge pixels"));
     }
     let c = CONFIG.descriptor_dim;
     let mut v = vec![0.0f32; c];
@@ -208,7 +250,44 @@ fn worst(
             p[r] = (m[0] * cam[0] + m[1] * cam[1] + m[2] * cam[2] + m[3]) as f32;
         }
     }
-    Ok(())
+    Ok(window)
+}
+
+/// The frame's true window as the host computes it (`eepnet_host::run::register::oracle_window`):
+/// `CONFIG.window.width` columns centred on the circular mean column of the reflectance edge
+/// pixels `edges` whose points (through `index`, the index map, into `posed`, metres) project
+/// into `crop` under the ground truth `meta.gt`; `None` when none does.
+fn true_window(
+    edges: &[EdgePixel],
+    index: &[u32],
+    posed: &[[f32; 4]],
+    meta: &RecordMeta,
+    crop: &CameraCrop,
+) -> Option<AzimuthWindow> {
+    let w = CONFIG.projection.width;
+    let m = meta.gt.to_row_major_4x4();
+    let k = meta.intrinsics;
+    let in_view = |e: &&EdgePixel| {
+        let point = index
+            .get(usize::from(e.v) * w + usize::from(e.u))
+            .and_then(|&i| posed.get(i as usize));
+        let Some(p) = point else {
+            return false;
+        };
+        let x = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
+        let c: [f64; 3] = std::array::from_fn(|r| {
+            m[4 * r] * x[0] + m[4 * r + 1] * x[1] + m[4 * r + 2] * x[2] + m[4 * r + 3]
+        });
+        if c[2] <= MIN_DEPTH_M {
+            return false;
+        }
+        let [u, v] = crop.from_full([k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy]);
+        (-0.5..crop.width as f64 - 0.5).contains(&u)
+            && (-0.5..crop.height as f64 - 0.5).contains(&v)
+    };
+    let seen = edges.iter().filter(in_view).map(|e| usize::from(e.u));
+    let centre = circular_mean_column(seen, w)?;
+    centred_on(centre, CONFIG.window.width, w).ok()
 }
 
 fn gcd(a: usize, b: usize) -> usize {
