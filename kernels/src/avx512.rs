@@ -1,11 +1,14 @@
 //! The AVX-512 FMA score kernel.
 //!
-//! One register tile is two row blocks by two column panels of the core's packing: 8 rows x 32
-//! columns, 16 `zmm` accumulators. Per step of `k` it loads the two 16-column panels' values,
-//! broadcasts each of the 8 rows' values and issues 16 fused multiply-adds, which is enough
-//! independent work to keep both FMA ports of a Skylake-SP or later core busy (latency 4, two
-//! ports: at least 8 chains in flight). Edges of the strip use the 8 x 16, 4 x 32 and 4 x 16
-//! shapes of the same loop.
+//! One register tile is two row blocks by three column panels of the core's packing: 8 rows x
+//! 48 columns, 24 `zmm` accumulators. Per step of `k` it loads the three 16-column panels'
+//! values, broadcasts each of the 8 rows' values and issues 24 fused multiply-adds: enough
+//! independent chains for both FMA ports of a Skylake-SP or later core (latency 4, two ports: at
+//! least 8 in flight), and fewer loads per multiply-add than the 8 x 32 tile (measured on this
+//! project's 2.0 GHz Skylake-SP machine with `examples/strip_loop.rs`, 16-row strips, `N_c` =
+//! 3008: 70 GFLOP/s against 52 for 8 x 32). The tiles go column panels outer and row blocks
+//! inner, so that a tile's panels stay in L1 while every row block of the strip passes over
+//! them. Edges of the strip use the smaller shapes of the same loop.
 
 // Index loops over fixed-size register arrays are the shape that keeps them in registers.
 #![allow(clippy::needless_range_loop)]
@@ -18,6 +21,9 @@ use eepnet_core::matching::{Assignment, MatchError, ScoreKernel, TILE_COLS, TILE
 
 const MR: usize = TILE_ROWS;
 const NR: usize = 16;
+/// Row blocks and column panels of the largest register tile: 8 x 48, 24 accumulators.
+const RB_MAX: usize = 2;
+const PB_MAX: usize = 3;
 
 /// The AVX-512F kernel. Only [`Avx512Kernel::detect`] makes one, after the CPU said it has
 /// AVX-512F, so its `unsafe` calls of `#[target_feature]` code are sound.
@@ -53,11 +59,12 @@ impl ScoreKernel for Avx512Kernel {
     }
 }
 
-/// The layer's passes, compiled here for AVX-512 (`Assignment::run` is inlined down to its
-/// innermost loops, so its exponentials, sums and argmaxes use 16-lane registers).
+/// The layer's projections and passes, compiled here for AVX-512 (`Assignment::run_with` is
+/// inlined down to its innermost loops, so its projections, exponentials, sums and argmaxes use
+/// 16-lane registers), with the exponential's multiply-adds fused.
 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
 fn assign(job: Assignment<'_>) -> Result<usize, MatchError> {
-    job.run()
+    job.run_with::<crate::fma_exp::FmaExp>()
 }
 
 /// The strip `out[r * n + j] = S_rj` (layout of [`ScoreKernel`]); writes only what fits.
@@ -75,22 +82,26 @@ fn scores(rows: &[f32], cols: &[f32], dim: usize, out: &mut [f32]) {
     let a = &rows[..blocks * MR * dim];
     let b = &cols[..panels * NR * dim];
     let out = &mut out[..blocks * MR * n];
-    let mut rb = 0;
-    while rb < blocks {
-        let rbs = if rb + 1 < blocks { 2 } else { 1 };
-        let mut pb = 0;
-        while pb < panels {
-            let pbs = if pb + 1 < panels { 2 } else { 1 };
+    // Column panels outer, row blocks inner: a pair of panels (8 kB at C = 64) stays in L1
+    // while every row block of the strip passes over it.
+    let mut pb = 0;
+    while pb < panels {
+        let pbs = (panels - pb).min(PB_MAX);
+        let mut rb = 0;
+        while rb < blocks {
+            let rbs = (blocks - rb).min(RB_MAX);
             let t = Tile { rb, pb, dim, n };
             match (rbs, pbs) {
+                (2, 3) => t.run::<2, 3>(a, b, out),
                 (2, 2) => t.run::<2, 2>(a, b, out),
                 (2, _) => t.run::<2, 1>(a, b, out),
+                (_, 3) => t.run::<1, 3>(a, b, out),
                 (_, 2) => t.run::<1, 2>(a, b, out),
                 _ => t.run::<1, 1>(a, b, out),
             }
-            pb += pbs;
+            rb += rbs;
         }
-        rb += rbs;
+        pb += pbs;
     }
 }
 

@@ -18,6 +18,7 @@ use eepnet_core::matching::{PortableKernel, ScoreKernel};
 
 #[cfg(target_arch = "x86_64")]
 pub mod avx512;
+mod fma_exp;
 mod peak;
 
 pub use peak::fma_peak_gflops;

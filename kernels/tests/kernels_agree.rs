@@ -1,5 +1,6 @@
 //! Every kernel this CPU runs against a plain dot product and against the portable kernel, on
-//! strips of every edge shape (one or two row blocks, one to five column panels), and the whole
+//! strips of every edge shape (one to four row blocks, one to seven column panels: whole and
+//! partial register tiles), and the whole
 //! layer's matches with each kernel. On a CPU without AVX-512 only the portable kernel is
 //! checked (and the test says so).
 
@@ -31,8 +32,8 @@ fn every_kernel_scores_every_strip_shape() {
     }
     let mut rng = SplitMix64::new(7);
     for c in [1usize, 3, 16, 64] {
-        for rows in [1, TILE_ROWS, TILE_ROWS + 1, STRIP_ROWS] {
-            for panels in 1..=5 {
+        for rows in [1, TILE_ROWS, TILE_ROWS + 1, 3 * TILE_ROWS, STRIP_ROWS] {
+            for panels in 1..=7 {
                 let n = panels * TILE_COLS;
                 let (a, ap) = packed(&mut rng, rows, c, TILE_ROWS);
                 let (b, bp) = packed(&mut rng, n, c, TILE_COLS);

@@ -13,10 +13,12 @@
 use super::{Assignment, MatchError, MR, NR};
 
 /// Row blocks of [`super::TILE_ROWS`] rows per strip.
-pub(super) const STRIP_BLOCKS: usize = 2;
+pub(super) const STRIP_BLOCKS: usize = 4;
 
 /// Rows of `S` per strip, the unit in which the layer asks a [`ScoreKernel`] for scores:
-/// `2 x `[`super::TILE_ROWS`].
+/// `4 x `[`super::TILE_ROWS`]. Sixteen rows let a kernel reuse each column panel it loads for
+/// four row blocks (the AVX-512 kernel measured 70 GFLOP/s on 16-row strips against 62 on
+/// 8-row ones, `kernels/examples/strip_loop.rs`); the strip is 192 kB at `N_c` = 3000.
 pub const STRIP_ROWS: usize = STRIP_BLOCKS * MR;
 
 /// Computes strips of the score matrix `S = m_r m_c^T` from the packed projections.
@@ -165,6 +167,26 @@ pub fn exp_approx(x: f32) -> f32 {
     y * scale
 }
 
+/// The exponential the passes use: `e^x` for `x` in `[-87, 88]` (clamped outside), normal
+/// results, relative error below `4e-7`. [`PortableExp`] is [`exp_approx`]; a host kernel whose
+/// CPU fuses multiply-adds may supply the same polynomial evaluated with them
+/// ([`Assignment::run_with`]), which changes results by rounding only.
+pub trait ExpApprox {
+    /// `e^x`.
+    fn exp(x: f32) -> f32;
+}
+
+/// [`exp_approx`], separate multiplies and adds (bit-identical on every target).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PortableExp;
+
+impl ExpApprox for PortableExp {
+    #[inline(always)]
+    fn exp(x: f32) -> f32 {
+        exp_approx(x)
+    }
+}
+
 /// The packed projections and the strip loops over them.
 pub(super) struct Grid<'s> {
     pub(super) mr: &'s [f32],
@@ -211,9 +233,14 @@ fn lane_mask(j0: usize, n_c: usize) -> [f32; NR] {
 
 /// `e = e^v * w` per lane, added to the row's lane sums and to the column sums.
 #[inline(always)]
-fn exp_accumulate(v: &[f32; NR], w: &[f32; NR], rsum: &mut [f32; NR], col: &mut [f32; NR]) {
+fn exp_accumulate<E: ExpApprox>(
+    v: &[f32; NR],
+    w: &[f32; NR],
+    rsum: &mut [f32; NR],
+    col: &mut [f32; NR],
+) {
     for l in 0..NR {
-        let e = exp_approx(v[l]) * w[l];
+        let e = E::exp(v[l]) * w[l];
         rsum[l] += e;
         col[l] += e;
     }
@@ -222,7 +249,7 @@ fn exp_accumulate(v: &[f32; NR], w: &[f32; NR], rsum: &mut [f32; NR], col: &mut 
 /// `max + log sum e^(v - max)` of one strip row's valid scores: the exact maximum, then one
 /// exponential per entry (lane sums, then across lanes).
 #[inline(always)]
-fn row_lse(v: &[f32]) -> f32 {
+fn row_lse<E: ExpApprox>(v: &[f32]) -> f32 {
     let mut mx = [NEG_BIG; NR];
     let chunks = v.chunks_exact(NR);
     let tail = chunks.remainder();
@@ -238,12 +265,12 @@ fn row_lse(v: &[f32]) -> f32 {
     let mut z = [0.0f32; NR];
     for c in chunks {
         for l in 0..NR {
-            z[l] += exp_approx(c[l] - m);
+            z[l] += E::exp(c[l] - m);
         }
     }
     let mut total: f32 = z.iter().sum();
     for &x in tail {
-        total += exp_approx(x - m);
+        total += E::exp(x - m);
     }
     m + libm::logf(total)
 }
@@ -287,7 +314,7 @@ impl Grid<'_> {
     /// into `col_best` (values in `cbest`; lowest row wins ties). Direct is valid when
     /// `|S| <= DIRECT_EXP_BOUND`.
     #[inline(always)]
-    pub(super) fn pass1(
+    pub(super) fn pass1<E: ExpApprox>(
         &self,
         kern: &dyn ScoreKernel,
         direct: bool,
@@ -326,9 +353,9 @@ impl Grid<'_> {
                 }
                 let rows = (self.n_r - i0).min(MR);
                 if direct {
-                    self.block_direct(rows_s, rows, lse, cols);
+                    self.block_direct::<E>(rows_s, rows, lse, cols);
                 } else {
-                    self.block_online(rows_s, rows, lse, cols);
+                    self.block_online::<E>(rows_s, rows, lse, cols);
                 }
                 let mut h = [f32::NEG_INFINITY; MR];
                 for r in 0..rows {
@@ -344,7 +371,13 @@ impl Grid<'_> {
     /// block's column sums `col_j = ((e_0j + e_1j) + e_2j) + e_3j` in `colbuf`, added to the
     /// Kahan sums once per block.
     #[inline(always)]
-    fn block_direct(&self, s: &[f32], rows: usize, lse: &mut [f32], cols: &mut Columns<'_>) {
+    fn block_direct<E: ExpApprox>(
+        &self,
+        s: &[f32],
+        rows: usize,
+        lse: &mut [f32],
+        cols: &mut Columns<'_>,
+    ) {
         let ncp = s.len() / MR;
         let n_c = self.n_c;
         let full = n_c / NR * NR;
@@ -361,14 +394,14 @@ impl Grid<'_> {
                 else {
                     break;
                 };
-                exp_accumulate(v, &[1.0; NR], &mut rsum, cb);
+                exp_accumulate::<E>(v, &[1.0; NR], &mut rsum, cb);
             }
             // The last, partial panel: padding lanes weigh zero (adding exact zeros).
             if let (Ok(v), Ok(cb)) = (
                 <&[f32; NR]>::try_from(&tail[..tail.len().min(NR)]),
                 <&mut [f32; NR]>::try_from(&mut cb_tail[..tail.len().min(NR)]),
             ) {
-                exp_accumulate(v, &lane_mask(full, n_c), &mut rsum, cb);
+                exp_accumulate::<E>(v, &lane_mask(full, n_c), &mut rsum, cb);
             }
             let total: f32 = rsum.iter().sum();
             *out = libm::logf(total);
@@ -392,11 +425,17 @@ impl Grid<'_> {
     /// blocks, `z <- z e^(m - m') + sum_r e^(S_rj - m')` (one exponential per entry and one per
     /// column per block).
     #[inline(always)]
-    fn block_online(&self, s: &[f32], rows: usize, lse: &mut [f32], cols: &mut Columns<'_>) {
+    fn block_online<E: ExpApprox>(
+        &self,
+        s: &[f32],
+        rows: usize,
+        lse: &mut [f32],
+        cols: &mut Columns<'_>,
+    ) {
         let ncp = s.len() / MR;
         let n_c = self.n_c;
         for (row, out) in s.chunks_exact(ncp).zip(lse.iter_mut()).take(rows) {
-            *out = row_lse(&row[..n_c]);
+            *out = row_lse::<E>(&row[..n_c]);
         }
         for (jp, (cm, cs)) in cols
             .cmax
@@ -423,11 +462,11 @@ impl Grid<'_> {
             let mut add = [0.0f32; NR];
             for a in acc.iter().take(rows) {
                 for l in 0..NR {
-                    add[l] += exp_approx(a[l] - m[l]);
+                    add[l] += E::exp(a[l] - m[l]);
                 }
             }
             for l in 0..NR {
-                cs[l] = cs[l] * exp_approx(cm[l] - m[l]) + add[l];
+                cs[l] = cs[l] * E::exp(cm[l] - m[l]) + add[l];
                 cm[l] = m[l];
             }
         }

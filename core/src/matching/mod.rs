@@ -40,7 +40,7 @@
 //! The `N_r x N_c` matrix is never stored. Scratch holds the projected descriptors packed for the
 //! kernel (`m_r` in blocks of [`TILE_ROWS`] rows, `m_c` in panels of [`TILE_COLS`] columns, each
 //! `k`-major), per-row and per-column statistics, and one strip of [`STRIP_ROWS`] rows of `S`
-//! (96 kB at `N_c = 3000`). A [`ScoreKernel`] fills the strip; the [`PortableKernel`] computes
+//! (192 kB at `N_c = 3000`). A [`ScoreKernel`] fills the strip; the [`PortableKernel`] computes
 //! each `TILE_ROWS x TILE_COLS` block in registers (every `S_ij` the sequential sum over `k`, so
 //! bit-identical to a plain dot product and across targets).
 //!
@@ -93,7 +93,7 @@ mod projection;
 mod tests;
 
 pub use error::{MatchError, Side};
-pub use kernel::{exp_approx, PortableKernel, ScoreKernel, STRIP_ROWS};
+pub use kernel::{exp_approx, ExpApprox, PortableExp, PortableKernel, ScoreKernel, STRIP_ROWS};
 
 use kernel::{stats_len, Columns, Grid, Stats};
 use projection::{matchability, project, project_in_place};
@@ -157,7 +157,7 @@ const fn round_up(n: usize, m: usize) -> usize {
 /// `N_c'` are `n_r` and `n_c` rounded up to [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side
 /// is empty): the packed projections, the projection's transposed group, the per-row and
 /// per-column statistics, one strip of [`STRIP_ROWS`] rows of `S` and pass 2's gathered rows.
-/// Linear in `N_r + N_c`; 1.75 MB at 3000 x 3000 x 64.
+/// Linear in `N_r + N_c`; 1.85 MB at 3000 x 3000 x 64.
 pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
         return 0;
@@ -183,7 +183,7 @@ pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
 /// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
 /// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
 /// `2 TILE_COLS C + 2 N_r' + (7 + STRIP_ROWS) N_c' + STRIP_ROWS C` (zero when a side is
-/// empty). 215 kB at 3000 x 3000 x 64 (the strip of `S` is 96 kB of it), against 1.75 MB for
+/// empty). 313 kB at 3000 x 3000 x 64 (the strip of `S` is 192 kB of it), against 1.85 MB for
 /// [`scratch_f32_len`].
 pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
@@ -394,23 +394,8 @@ impl<'a> MatchingLayer<'a> {
         let (mc, rest) = rest.split_at_mut(ncp * c);
         let (dt, rest) = rest.split_at_mut(c * NR);
         let st = Stats::split(rest, nrp, ncp, c);
-
-        // Projections (packed for the kernel) and matchabilities.
-        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
-        let (w, b, wz, bz) = self.side(Side::Reflectance);
-        let max_r2 = project(d_r, w, b, scale, MR, dt, mr);
-        matchability(d_r, wz, bz, st.ls_r);
-        let (w, b, wz, bz) = self.side(Side::Camera);
-        let max_c2 = project(d_c, w, b, scale, NR, dt, mc);
-        matchability(d_c, wz, bz, st.ls_c);
-        let grid = Grid {
-            mr,
-            mc,
-            dim: c,
-            n_r,
-            n_c,
-        };
-        self.assign(grid, max_r2, max_c2, st, index_scratch, out, normaliser)
+        let packing = Packing::Separate { d_r, d_c, mr, mc };
+        self.assign(packing, (n_r, n_c), dt, st, index_scratch, out, normaliser)
     }
 
     /// Like [`MatchingLayer::match_into`], but the projected descriptors are packed for the
@@ -482,28 +467,16 @@ impl<'a> MatchingLayer<'a> {
         let (dt, rest) = scratch.split_at_mut(c * NR);
         let (block, rest) = rest.split_at_mut(NR * c);
         let st = Stats::split(rest, nrp, ncp, c);
-
-        // Matchabilities first: they read the raw descriptors that packing overwrites.
-        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
-        let (w, b, wz, bz) = self.side(Side::Reflectance);
-        matchability(&d_r[..n_r * c], wz, bz, st.ls_r);
-        let mr = &mut d_r[..nrp * c];
-        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, dt, block);
-        let (w, b, wz, bz) = self.side(Side::Camera);
-        matchability(&d_c[..n_c * c], wz, bz, st.ls_c);
-        let mc = &mut d_c[..ncp * c];
-        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, dt, block);
-        let grid = Grid {
-            mr,
-            mc,
-            dim: c,
-            n_r,
-            n_c,
+        let packing = Packing::InPlace {
+            mr: &mut d_r[..nrp * c],
+            mc: &mut d_c[..ncp * c],
+            block,
         };
+        let counts = (n_r, n_c);
         self.assign(
-            grid,
-            max_r2,
-            max_c2,
+            packing,
+            counts,
+            dt,
             st,
             index_scratch,
             out,
@@ -511,14 +484,14 @@ impl<'a> MatchingLayer<'a> {
         )
     }
 
-    /// Both passes over the packed projections, the mutual check and the scores, run by the
+    /// The projections, both passes over them, the mutual check and the scores, run by the
     /// kernel ([`ScoreKernel::assign`]).
-    #[allow(clippy::too_many_arguments)] // the grid, its statistics and the outputs
+    #[allow(clippy::too_many_arguments)] // the inputs, their counts, the scratch and the outputs
     fn assign<'s>(
         &'s self,
-        grid: Grid<'s>,
-        max_r2: f32,
-        max_c2: f32,
+        packing: Packing<'s>,
+        (n_r, n_c): (usize, usize),
+        dt: &'s mut [f32],
         st: Stats<'s>,
         index_scratch: &'s mut [u32],
         out: &'s mut [Match],
@@ -527,9 +500,12 @@ impl<'a> MatchingLayer<'a> {
         self.kernel.assign(Assignment {
             threshold: self.threshold,
             kernel: self.kernel,
-            grid,
-            max_r2,
-            max_c2,
+            sides: [self.side(Side::Reflectance), self.side(Side::Camera)],
+            packing,
+            dim: self.dim,
+            n_r,
+            n_c,
+            dt,
             st,
             index_scratch,
             out,
@@ -538,17 +514,75 @@ impl<'a> MatchingLayer<'a> {
     }
 }
 
-/// The matching layer's work after the projections: both passes over `S`, the mutual check and
-/// the scores, ready to run. A [`ScoreKernel`] receives it in [`ScoreKernel::assign`] and calls
+/// One side's `(W, b, w_z, b_z)`.
+type SideWeights<'a> = (&'a [f32], &'a [f32], &'a [f32], f32);
+
+/// Where the projections are packed: separate scratch, or over the descriptors themselves.
+enum Packing<'s> {
+    /// `d_r`, `d_c` row-major; `mr`, `mc` the packed outputs.
+    Separate {
+        d_r: &'s [f32],
+        d_c: &'s [f32],
+        mr: &'s mut [f32],
+        mc: &'s mut [f32],
+    },
+    /// `mr`, `mc` hold the descriptors row-major in their first `n C` values and receive the
+    /// packed projections; `block` stages one group (`TILE_COLS x C`).
+    InPlace {
+        mr: &'s mut [f32],
+        mc: &'s mut [f32],
+        block: &'s mut [f32],
+    },
+}
+
+impl<'s> Packing<'s> {
+    /// Writes the matchabilities into `ls_r`, `ls_c` and the packed projections; returns them
+    /// with each side's largest squared norm.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)] // two packed sides and their norms
+    fn project(
+        self,
+        [r, cam]: [SideWeights<'_>; 2],
+        (n_r, n_c, c): (usize, usize, usize),
+        dt: &mut [f32],
+        ls_r: &mut [f32],
+        ls_c: &mut [f32],
+    ) -> (&'s [f32], &'s [f32], f32, f32) {
+        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+        match self {
+            Packing::Separate { d_r, d_c, mr, mc } => {
+                let max_r2 = project(d_r, r.0, r.1, scale, MR, dt, mr);
+                matchability(d_r, r.2, r.3, ls_r);
+                let max_c2 = project(d_c, cam.0, cam.1, scale, NR, dt, mc);
+                matchability(d_c, cam.2, cam.3, ls_c);
+                (mr, mc, max_r2, max_c2)
+            }
+            Packing::InPlace { mr, mc, block } => {
+                // Matchabilities first: they read the raw descriptors that packing overwrites.
+                matchability(&mr[..n_r * c], r.2, r.3, ls_r);
+                let max_r2 = project_in_place(mr, n_r, r.0, r.1, scale, MR, dt, block);
+                matchability(&mc[..n_c * c], cam.2, cam.3, ls_c);
+                let max_c2 = project_in_place(mc, n_c, cam.0, cam.1, scale, NR, dt, block);
+                (mr, mc, max_r2, max_c2)
+            }
+        }
+    }
+}
+
+/// The matching layer's work: the projections, both passes over `S`, the mutual check and the
+/// scores, ready to run. A [`ScoreKernel`] receives it in [`ScoreKernel::assign`] and calls
 /// [`Assignment::run`], which is `#[inline(always)]` down to the innermost loop, so that a
 /// kernel that calls it from code compiled for wider vectors (a host's `#[target_feature]`
-/// function) gets every pass compiled for them. Opaque: only the layer makes one.
+/// function) gets every step compiled for them. Opaque: only the layer makes one.
 pub struct Assignment<'s> {
     threshold: f32,
     kernel: &'s dyn ScoreKernel,
-    grid: Grid<'s>,
-    max_r2: f32,
-    max_c2: f32,
+    sides: [SideWeights<'s>; 2],
+    packing: Packing<'s>,
+    dim: usize,
+    n_r: usize,
+    n_c: usize,
+    dt: &'s mut [f32],
     st: Stats<'s>,
     index_scratch: &'s mut [u32],
     out: &'s mut [Match],
@@ -556,23 +590,41 @@ pub struct Assignment<'s> {
 }
 
 impl Assignment<'_> {
-    /// Runs both passes, the mutual check and the scores; returns the number of matches
-    /// written.
+    /// Runs the projections, both passes, the mutual check and the scores; returns the number
+    /// of matches written.
     #[inline(always)]
     pub fn run(self) -> Result<usize, MatchError> {
+        self.run_with::<PortableExp>()
+    }
+
+    /// [`Assignment::run`] with the passes' exponentials from `E` (for example one evaluated
+    /// with fused multiply-adds, for a kernel compiled for a CPU that has them).
+    #[inline(always)]
+    pub fn run_with<E: ExpApprox>(self) -> Result<usize, MatchError> {
         let Assignment {
             threshold,
             kernel,
-            grid,
-            max_r2,
-            max_c2,
+            sides,
+            packing,
+            dim,
+            n_r,
+            n_c,
+            dt,
             mut st,
             index_scratch,
             out,
             normaliser,
         } = self;
-        let (n_r, n_c) = (grid.n_r, grid.n_c);
         let ncp = round_up(n_c, NR);
+        let (mr, mc, max_r2, max_c2) =
+            packing.project(sides, (n_r, n_c, dim), dt, st.ls_r, st.ls_c);
+        let grid = Grid {
+            mr,
+            mc,
+            dim,
+            n_r,
+            n_c,
+        };
         let Stats {
             lse_r,
             ls_r,
@@ -603,7 +655,7 @@ impl Assignment<'_> {
             col_best,
             colbuf,
         };
-        grid.pass1(kernel, direct, lse_r, ls_r, strip, &mut cols);
+        grid.pass1::<E>(kernel, direct, lse_r, ls_r, strip, &mut cols);
         let Columns {
             cmax,
             csum,
@@ -687,7 +739,7 @@ fn check_finite(d: &[f32], c: usize, side: Side) -> Result<(), MatchError> {
 }
 
 /// Dot product with 8 lane accumulators (vectorisable; order fixed).
-#[inline]
+#[inline(always)]
 pub(super) fn dot8(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let ca = a.chunks_exact(8);

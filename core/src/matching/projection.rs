@@ -42,25 +42,21 @@ fn project_group(
         }
     }
     let mut n2 = [0.0f32; G];
-    for (k, (wk, &bk)) in w.chunks_exact(c).zip(b).enumerate() {
-        let mut acc = [bk; G];
-        for (&wkk, dkk) in wk.iter().zip(dt.chunks_exact(G)) {
-            let Ok(dkk) = <&[f32; G]>::try_from(dkk) else {
-                break;
-            };
-            for l in 0..G {
-                acc[l] += dkk[l] * wkk;
-            }
+    // `KB` output components at a time: independent multiply-add chains keep the vector units
+    // busy (one chain waits on its add's latency); each component's sum is still over `kk` in
+    // order, so the result does not depend on `KB`.
+    let mut k = 0;
+    while k + KB <= c {
+        let acc = project_components::<KB>(w, b, k, dt);
+        for (q, a) in acc.iter().enumerate() {
+            store_component(a, k + q, rows, scale, width, c, &mut n2, pgrp);
         }
-        for l in 0..G {
-            acc[l] = if l < rows { acc[l] * scale } else { 0.0 };
-            n2[l] += acc[l] * acc[l];
-        }
-        for (q, pblk) in pgrp.chunks_exact_mut(width * c).enumerate() {
-            if let Some(dst) = pblk.get_mut(k * width..(k + 1) * width) {
-                dst.copy_from_slice(&acc[q * width..(q + 1) * width]);
-            }
-        }
+        k += KB;
+    }
+    while k < c {
+        let acc = project_components::<1>(w, b, k, dt);
+        store_component(&acc[0], k, rows, scale, width, c, &mut n2, pgrp);
+        k += 1;
     }
     let mut max2 = 0.0f32;
     for &v in &n2[..rows] {
@@ -69,6 +65,65 @@ fn project_group(
         }
     }
     max2
+}
+
+/// Output components projected together by [`project_group`].
+const KB: usize = 8;
+
+/// `b_k + sum_kk W_k,kk d_kk` for the `Q` components `k0 .. k0 + Q` of a transposed group
+/// `dt` (`C x G`), each summed over `kk` in order.
+#[inline(always)]
+fn project_components<const Q: usize>(
+    w: &[f32],
+    b: &[f32],
+    k0: usize,
+    dt: &[f32],
+) -> [[f32; G]; Q] {
+    let c = b.len();
+    let mut acc = [[0.0f32; G]; Q];
+    let mut wq = [&[][..]; Q];
+    for q in 0..Q {
+        acc[q] = [b[k0 + q]; G];
+        wq[q] = &w[(k0 + q) * c..(k0 + q + 1) * c];
+    }
+    for (kk, dkk) in dt.chunks_exact(G).enumerate().take(c) {
+        let Ok(dkk) = <&[f32; G]>::try_from(dkk) else {
+            break;
+        };
+        for q in 0..Q {
+            let wkk = wq[q][kk];
+            for l in 0..G {
+                acc[q][l] += dkk[l] * wkk;
+            }
+        }
+    }
+    acc
+}
+
+/// Scales component `k` of a group (`rows` valid lanes, zeros past them), adds it to the lanes'
+/// squared norms and writes it into the packed blocks.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // one component, its group's shape and its outputs
+fn store_component(
+    acc: &[f32; G],
+    k: usize,
+    rows: usize,
+    scale: f32,
+    width: usize,
+    c: usize,
+    n2: &mut [f32; G],
+    pgrp: &mut [f32],
+) {
+    let mut v = [0.0f32; G];
+    for l in 0..G {
+        v[l] = if l < rows { acc[l] * scale } else { 0.0 };
+        n2[l] += v[l] * v[l];
+    }
+    for (q, pblk) in pgrp.chunks_exact_mut(width * c).enumerate() {
+        if let Some(dst) = pblk.get_mut(k * width..(k + 1) * width) {
+            dst.copy_from_slice(&v[q * width..(q + 1) * width]);
+        }
+    }
 }
 
 /// Folds a group's largest squared norm into the running one (NaN sticks).
@@ -91,6 +146,7 @@ fn fold_max(max2: f32, n2: f32) -> f32 {
 /// (`NR x C`) and written back packed. Same operations in the same order as [`project`], so
 /// bit-identical. `dt` is `C x NR` scratch.
 #[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its buffer
+#[inline(always)]
 pub(super) fn project_in_place(
     d: &mut [f32],
     n: usize,
@@ -118,6 +174,7 @@ pub(super) fn project_in_place(
 /// [`NR`] descriptors at a time (`project_group`). `dt` is `C x NR` scratch. Returns the
 /// largest squared norm of a projected descriptor (non-finite if any projection overflowed).
 #[allow(clippy::too_many_arguments)] // one side's weights, its scratch and its output
+#[inline(always)]
 pub(super) fn project(
     d: &[f32],
     w: &[f32],
@@ -138,6 +195,7 @@ pub(super) fn project(
 }
 
 /// `logsigmoid(w_z . d + b_z)` per descriptor, written to `out[..n]`.
+#[inline(always)]
 pub(super) fn matchability(d: &[f32], wz: &[f32], bz: f32, out: &mut [f32]) {
     let c = wz.len();
     for (o, di) in out.iter_mut().zip(d.chunks_exact(c)) {
