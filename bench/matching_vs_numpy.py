@@ -3,6 +3,8 @@
 same run.
 
     bench/run matching_vs_numpy [--n 3000] [--dim 64] [--repeats 10]
+    bench/run matching_vs_numpy --input FILE     (a real frame's inputs, from
+                                                  `eepnet register --dump-matching FILE`)
 
 Both sides get one core: BLAS threads are pinned to 1 before NumPy loads (pass --threads to
 change that for NumPy only). NumPy computes LightGlue's assignment on the full N_r x N_c matrix in
@@ -35,6 +37,9 @@ def parse():
     p.add_argument("--gain", type=float, default=3.0, help="weight gain (std = gain/sqrt(C))")
     p.add_argument("--threshold", type=float, default=0.0)
     p.add_argument("--threads", type=int, default=1, help="BLAS threads for NumPy")
+    p.add_argument("--input", type=Path, default=None,
+                   help="inputs from this file (match-bench format, for example a real frame's "
+                        "from `eepnet register --dump-matching`) instead of generated ones")
     return p.parse_args()
 
 
@@ -61,6 +66,22 @@ def make_inputs(n_r, n_c, c, seed, gain):
     d_c[:copies] = d_r[src] + 0.1 * rng.uniform(-1, 1, (copies, c)).astype(np.float32)
     d_c /= np.linalg.norm(d_c, axis=1, keepdims=True)
     return w, d_r.astype(np.float32), d_c.astype(np.float32)
+
+
+def read_inputs(path):
+    """The match-bench file: u32 n_r, n_c, dim, then f32 weights, d_r, d_c (little endian)."""
+    raw = path.read_bytes()
+    if len(raw) < 12:
+        sys.exit(f"{path}: too short for a match-bench input")
+    n_r, n_c, c = (int(v) for v in np.frombuffer(raw[:12], dtype="<u4"))
+    f = np.frombuffer(raw[12:], dtype="<f4")
+    nw = weights_len(c)
+    if f.size != nw + (n_r + n_c) * c:
+        sys.exit(f"{path}: {len(raw)} bytes do not fit n_r={n_r} n_c={n_c} dim={c}")
+    w = f[:nw].copy()
+    d_r = f[nw:nw + n_r * c].reshape(n_r, c).copy()
+    d_c = f[nw + n_r * c:].reshape(n_c, c).copy()
+    return n_r, n_c, c, w, d_r, d_c
 
 
 def unpack(w, c):
@@ -103,9 +124,12 @@ def numpy_match(w, d_r, d_c, th):
 
 
 def main():
-    n_r, c = args.n, args.dim
-    n_c = args.n_c or args.n
-    w, d_r, d_c = make_inputs(n_r, n_c, c, args.seed, args.gain)
+    if args.input:
+        n_r, n_c, c, w, d_r, d_c = read_inputs(args.input)
+    else:
+        n_r, c = args.n, args.dim
+        n_c = args.n_c or args.n
+        w, d_r, d_c = make_inputs(n_r, n_c, c, args.seed, args.gain)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "inputs.bin"
         with open(path, "wb") as f:
@@ -160,7 +184,8 @@ def main():
          str(len(want)), f"{3 * 4 * n_r * n_c / 1e6:.0f}+ MB (N_r x N_c f32 temporaries)"),
     ]
     widths = [max(len(r[k]) for r in rows) for k in range(5)]
-    print(f"matching {n_r} x {n_c} x {c}, threshold {args.threshold}, seed {args.seed}, "
+    source = f"inputs {args.input}" if args.input else f"seed {args.seed}"
+    print(f"matching {n_r} x {n_c} x {c}, threshold {args.threshold}, {source}, "
           f"numpy BLAS threads {args.threads}, ours tile {ours['tile']} "
           f"features {'+'.join(ours['target_features'])}, "
           + (f"FMA peak of this core {peak:.1f} GFLOP/s" if peak else "FMA peak not measured"))
@@ -180,6 +205,7 @@ def main():
         "n_r": n_r, "n_c": n_c, "dim": c, "ratio": peer_ms / ours["ms_min"],
         "agree": agree, "kernels_identical": kernels_same, "matches": len(got),
         "numpy_threads": args.threads, "target_features": ours["target_features"],
+        "input": str(args.input) if args.input else None,
     }))
     return 0 if agree else 1
 

@@ -44,6 +44,7 @@ fn sweep(frames: &[KittiFrame], corrupt: Option<f64>) -> Vec<Option<(f64, f64)>>
                                 corrupt: corrupt.map(|c| (c, seed ^ 0xC0)),
                                 features: FeatureSource::Oracle,
                                 window: WindowMode::Off,
+                                keep_matching_input: false,
                             };
                             let o = run_frame(&frames[f], &config, &mut ws, &opts).unwrap();
                             o.error.map(|e| (e.rre_deg, e.rte_m))

@@ -29,6 +29,7 @@ fn the_oracle_window_concentrates_the_edges_where_the_camera_looks() {
         let run = |window, ws: &mut HostWorkspace| {
             let opts = RunOptions {
                 window,
+                keep_matching_input: false,
                 ..RunOptions::perturbed(FeatureSource::Oracle, seed)
             };
             run_sample(&sample, &config, ws, &opts).unwrap()
@@ -71,6 +72,7 @@ fn a_window_below_the_confidence_floor_falls_back_to_the_whole_map() {
     let sample = data.load("000000").unwrap();
     let opts = RunOptions {
         window: WindowMode::Model,
+        keep_matching_input: false,
         ..RunOptions::perturbed(FeatureSource::Model(net), 5)
     };
     let mut seen = Vec::new();
@@ -118,6 +120,7 @@ fn the_alike_t_view_head_finds_the_window_the_camera_sees() {
         for seed in [10 + k as u64, 20 + k as u64] {
             let opts = RunOptions {
                 window: WindowMode::Model,
+                keep_matching_input: false,
                 ..RunOptions::perturbed(FeatureSource::Model(net.clone()), seed)
             };
             let o = run_sample(&sample, &config, &mut ws, &opts).unwrap();

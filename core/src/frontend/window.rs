@@ -70,10 +70,15 @@ impl AzimuthWindow {
         })
     }
 
-    /// Whether column `u` lies in the window.
+    /// Whether column `u` lies in the window. Total over any field values (the fields are
+    /// public): `start` is taken mod `W`, and a window of a zero-column map contains nothing.
     #[inline]
     pub fn contains(&self, u: usize) -> bool {
-        (u % self.map_width + self.map_width - self.start) % self.map_width < self.width
+        let w = self.map_width;
+        if w == 0 {
+            return false;
+        }
+        (u % w + w - self.start % w) % w < self.width
     }
 
     /// The window's centre column, `start + (width - 1) / 2` (mod `W`).
@@ -303,6 +308,26 @@ mod tests {
             "{}",
             est.confidence
         );
+    }
+
+    #[test]
+    fn contains_is_total_over_hand_built_fields() {
+        // `new` reduces `start`; a window built from the public fields need not be.
+        let far = AzimuthWindow {
+            start: 2 * 1024 + 10,
+            width: 4,
+            map_width: 1024,
+        };
+        assert!(far.contains(10) && far.contains(13) && !far.contains(14) && !far.contains(9));
+        assert!(far.contains(1024 + 11));
+        let empty_map = AzimuthWindow {
+            start: 5,
+            width: 3,
+            map_width: 0,
+        };
+        assert!(!empty_map.contains(5));
+        let wrap = AzimuthWindow::new(1022, 4, 1024).unwrap();
+        assert!(wrap.contains(1023) && wrap.contains(0) && wrap.contains(1) && !wrap.contains(2));
     }
 
     #[test]

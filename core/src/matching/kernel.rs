@@ -287,6 +287,14 @@ fn panel(row: &[f32], jp: usize) -> [f32; NR] {
 
 const NEG_BIG: f32 = -1.0e30;
 
+/// Whether a direct `lse` (the log of a sum of clamped exponentials) is exact: inside
+/// [`DIRECT_LSE_RANGE`](super::DIRECT_LSE_RANGE), which also refuses NaN.
+#[inline(always)]
+pub(super) fn in_direct_range(v: f32) -> bool {
+    let (lo, hi) = super::DIRECT_LSE_RANGE;
+    v >= lo && v <= hi
+}
+
 /// Marks a row that some column chose, for pass 2 (never a valid column index: `N_c` is below
 /// `u32::MAX - TILE_COLS`).
 const CANDIDATE: u32 = u32::MAX - 1;
@@ -311,8 +319,12 @@ impl Grid<'_> {
     /// Pass 1: per row `lse_r`; per column the sums of `e^S` (direct: Kahan sums in `csum`;
     /// online: maximum in `cmax` and sum of `e^(S - m)` in `csum`); and, once a row block's
     /// `lse_r` is known, the column argmax of `S_ij + h_i` with `h_i = (ls_r,i - lse_r,i) / 2`
-    /// into `col_best` (values in `cbest`; lowest row wins ties). Direct is valid when
-    /// `|S| <= DIRECT_EXP_BOUND`.
+    /// into `col_best` (values in `cbest`; lowest row wins ties).
+    ///
+    /// Direct is exact while every row's and column's `lse` lies in
+    /// [`DIRECT_LSE_RANGE`](super::DIRECT_LSE_RANGE); it returns `false` at the first row block
+    /// with an `lse_r` outside it (the caller then runs the online pass; the columns are the
+    /// caller's to check). Online always returns `true`.
     #[inline(always)]
     pub(super) fn pass1<E: ExpApprox>(
         &self,
@@ -322,7 +334,7 @@ impl Grid<'_> {
         ls_r: &[f32],
         strip: &mut [f32],
         cols: &mut Columns<'_>,
-    ) {
+    ) -> bool {
         if direct {
             cols.csum.fill(0.0);
             cols.ccomp.fill(0.0);
@@ -354,6 +366,9 @@ impl Grid<'_> {
                 let rows = (self.n_r - i0).min(MR);
                 if direct {
                     self.block_direct::<E>(rows_s, rows, lse, cols);
+                    if !lse[..rows].iter().all(|&v| in_direct_range(v)) {
+                        return false;
+                    }
                 } else {
                     self.block_online::<E>(rows_s, rows, lse, cols);
                 }
@@ -364,6 +379,7 @@ impl Grid<'_> {
                 self.block_column_argmax(rows_s, i0, rows, &h, cols);
             }
         }
+        true
     }
 
     /// Direct sums for one row block (`rows` valid rows of the strip `s`, `MR x N_c'`), one row

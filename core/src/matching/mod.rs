@@ -44,14 +44,18 @@
 //! each `TILE_ROWS x TILE_COLS` block in registers (every `S_ij` the sequential sum over `k`, so
 //! bit-identical to a plain dot product and across targets).
 //!
-//! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`:
-//!   when a Cauchy-Schwarz bound shows `|S_ij| <= max_i |m_r,i| max_j |m_c,j| <=
-//!   `[`DIRECT_EXP_BOUND`], `exp(S_ij)` cannot overflow or lose the row maximum, so one
-//!   exponential per entry serves both the row and the column sum (column sums use Kahan
-//!   compensation, once per row block). Otherwise the sums are kept online with a running maximum
-//!   per row lane and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
-//!   finite scores at about two exponentials per entry. A row's `lse_r,i` is complete when its
-//!   strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its row.
+//! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`
+//!   directly, one exponential per entry serving both the row and the column sum (column sums
+//!   use Kahan compensation, once per row block). That is exact while each row's and column's
+//!   `lse` lies in [`DIRECT_LSE_RANGE`] (no overflow, nothing lost to the exponential's clamp),
+//!   which a Cauchy-Schwarz bound `|S_ij| <= `[`DIRECT_EXP_BOUND`] guarantees; without it
+//!   the pass checks every row as its strip completes and
+//!   every column at the end. When one is outside, pass 1 runs again online, with a running
+//!   maximum per row and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
+//!   finite scores at about two exponentials per entry (a row outside stops the direct attempt
+//!   at its strip, so scores in the hundreds cost one strip more). A row's `lse_r,i` is complete
+//!   when its strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its
+//!   row.
 //! * Pass 2 needs `g_j`, hence every column's `lse_c,j`, so it comes after pass 1; but a row can
 //!   be in a mutual match only if some column chose it, so it scores only those rows (gathered
 //!   [`STRIP_ROWS`] at a time; all rows at worst, and `1 - 1/e`, about 63 %, if the columns chose
@@ -95,7 +99,7 @@ mod tests;
 pub use error::{MatchError, Side};
 pub use kernel::{exp_approx, ExpApprox, PortableExp, PortableKernel, ScoreKernel, STRIP_ROWS};
 
-use kernel::{stats_len, Columns, Grid, Stats};
+use kernel::{in_direct_range, stats_len, Columns, Grid, Stats};
 use projection::{matchability, project, project_in_place};
 
 /// Match threshold of the EEPNet authors: keep every mutual nearest neighbour (`exp(log P) > 0`).
@@ -104,10 +108,18 @@ pub const DEFAULT_THRESHOLD: f32 = 0.0;
 /// LightGlue's default match threshold on `exp(log P)`, the documented alternative.
 pub const LIGHTGLUE_THRESHOLD: f32 = 0.1;
 
-/// Bound on `max |S_ij|` under which pass 1 uses one exponential per entry without a running
-/// maximum: `exp(+-40)` stays within `[4e-18, 3e17]`, so sums of up to `2^32` entries neither
-/// overflow f32 nor drop the row or column maximum into subnormals.
+/// Bound on `max |S_ij|` under which pass 1's direct sums are always exact: `exp(+-40)` stays
+/// within `[4e-18, 3e17]`, so sums of up to `2^32` entries stay inside [`DIRECT_LSE_RANGE`].
+/// Above it the direct pass is still tried, and its sums are checked.
 pub const DIRECT_EXP_BOUND: f32 = 40.0;
+
+/// Range of `lse` (natural log of a sum of `exp(S_ij)`) inside which pass 1's direct sums, one
+/// clamped exponential per entry (`exp_approx` clamps its argument to `[-87, 88]`), are exact to
+/// f32 rounding: at most `e^80` means no entry reached the upper clamp and no partial sum
+/// overflowed; at least `e^-40` means entries clamped at `e^-87` (each at most `1.7e-38` too
+/// large) change the sum by less than `N 4e-21` relative. A row or column outside it sends
+/// pass 1 to the online normaliser (running maxima), which is exact for any finite scores.
+pub const DIRECT_LSE_RANGE: (f32, f32) = (-40.0, 80.0);
 
 /// Rows of `S` per register tile (the kernel's `M_R`). With [`TILE_COLS`] it keeps the tile at
 /// no more than 64 accumulators, beyond which LLVM stops keeping them in registers (measured:
@@ -644,9 +656,8 @@ impl Assignment<'_> {
             return Err(MatchError::ScoreOverflow);
         }
 
-        // Pass 1: row and column log-sum-exp, and the column argmax of S + h.
-        let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
-        let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
+        // Pass 1: row and column log-sum-exp, and the column argmax of S + h. Direct first
+        // (one exponential per entry), online when a row or column says direct was not exact.
         let mut cols = Columns {
             cmax,
             csum,
@@ -655,22 +666,21 @@ impl Assignment<'_> {
             col_best,
             colbuf,
         };
-        grid.pass1::<E>(kernel, direct, lse_r, ls_r, strip, &mut cols);
-        let Columns {
-            cmax,
-            csum,
-            col_best,
-            ..
-        } = cols;
+        let mut direct = normaliser == Normaliser::Auto
+            && grid.pass1::<E>(kernel, true, lse_r, ls_r, strip, &mut cols);
         if direct {
-            for (l, s) in cmax.iter_mut().zip(csum.iter()) {
+            for (l, s) in cols.cmax.iter_mut().zip(cols.csum.iter()) {
                 *l = libm::logf(*s);
             }
-        } else {
-            for (m, s) in cmax.iter_mut().zip(csum.iter()) {
+            direct = cols.cmax[..n_c].iter().all(|&v| in_direct_range(v));
+        }
+        if !direct {
+            grid.pass1::<E>(kernel, false, lse_r, ls_r, strip, &mut cols);
+            for (m, s) in cols.cmax.iter_mut().zip(cols.csum.iter()) {
                 *m += libm::logf(*s);
             }
         }
+        let Columns { cmax, col_best, .. } = cols;
         let lse_c: &[f32] = cmax;
         if lse_r[..n_r]
             .iter()

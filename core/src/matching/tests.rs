@@ -222,14 +222,45 @@ fn matches_reference_on_random_inputs() {
 
 #[test]
 fn matches_reference_with_large_scores_online_path() {
-    // Gain 40 makes |S| reach hundreds: the direct path is not allowed and the online
-    // normaliser runs for Auto too.
+    // Gain 40 makes |S| reach hundreds: the direct attempt stops at its first strip and the
+    // online normaliser runs for Auto too.
     let mut rng = Rng::new(2);
     let c = 32;
     let w = weights(&mut rng, c, 40.0);
     let layer = MatchingLayer::new(c, &w).unwrap();
     let (d_r, d_c) = descriptors(&mut rng, 45, 70, c);
     assert!(assert_same(&layer, &w, &d_r, &d_c) > 5);
+}
+
+/// `C = 2`, identity projections, zero biases and matchability logits: `S = d_r . d_c / 2`.
+fn identity_layer_weights() -> Vec<f32> {
+    let side = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    side.iter().chain(side.iter()).copied().collect()
+}
+
+#[test]
+fn direct_sums_are_used_past_the_bound_when_the_scores_allow_and_checked_per_column() {
+    let w = identity_layer_weights();
+    let layer = MatchingLayer::new(2, &w).unwrap();
+    let mut rng = Rng::new(11);
+    let mut small = |n: usize| -> Vec<f32> { (0..2 * n).map(|_| rng.symmetric_f32()).collect() };
+    // Cauchy-Schwarz bound 10 x 10 / 2 = 50 > DIRECT_EXP_BOUND, but the two long descriptors are
+    // orthogonal, so every |S| stays below 6: the direct sums are exact and must agree.
+    let mut d_r = small(20);
+    let mut d_c = small(30);
+    d_r[..2].copy_from_slice(&[10.0, 0.0]);
+    d_c[..2].copy_from_slice(&[0.0, 10.0]);
+    let n = assert_same(&layer, &w, &d_r, &d_c);
+    assert!(n > 0, "no matches: nothing compared");
+    // Every row's lse stays in range, but camera descriptor 0 scores about -60 against every
+    // row: only its column is outside DIRECT_LSE_RANGE, so pass 1 runs again online. (The range
+    // is conservative: a direct sum at -60 is still exact, so this checks that the results
+    // agree after the second pass, not which pass produced them.)
+    let mut d_r = small(20);
+    d_r.iter_mut().step_by(2).for_each(|x| *x = 2.0 + 0.5 * *x);
+    let mut d_c = small(30);
+    d_c[..2].copy_from_slice(&[-60.0, 0.0]);
+    assert!(assert_same(&layer, &w, &d_r, &d_c) > 0);
 }
 
 #[test]

@@ -292,6 +292,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         corrupt: None,
         features,
         window,
+        keep_matching_input: false,
     };
     let mut ws = HostWorkspace::new(&config);
     let mut runs: Vec<(usize, FrameRun)> = Vec::new();

@@ -100,6 +100,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         window: a.window.window,
+        keep_matching_input: false,
         ..RunOptions::perturbed(features, a.perturb_seed)
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;

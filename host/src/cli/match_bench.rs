@@ -1,10 +1,9 @@
 //! `eepnet match-bench`: run the core matching layer on one input set and time it inside the
 //! process (used by `bench/matching_vs_numpy.py`).
 //!
-//! Inputs come from `--input FILE` or are generated from `--seed`. The file format, little
-//! endian: `u32 n_r, u32 n_c, u32 dim`, then `f32` weights (`weights_len(dim)` of them, in the
-//! layout documented at `eepnet_core::matching::weights_len`), then `d_r` (`n_r x dim`,
-//! row-major), then `d_c` (`n_c x dim`). Prints one JSON object on stdout.
+//! Inputs come from `--input FILE` (the format of `eepnet_host::io::matching_input`, which
+//! `--write-input` and `eepnet register --dump-matching` write) or are generated from `--seed`.
+//! Prints one JSON object on stdout.
 
 use eepnet_core::pipeline::Config;
 use eepnet_host::outln;
@@ -73,14 +72,7 @@ pub enum KernelChoice {
     Portable,
 }
 
-struct Inputs {
-    n_r: usize,
-    n_c: usize,
-    dim: usize,
-    weights: Vec<f32>,
-    d_r: Vec<f32>,
-    d_c: Vec<f32>,
-}
+use eepnet_host::io::matching_input::MatchingInput as Inputs;
 
 type Rng = eepnet_core::rng::SplitMix64;
 
@@ -122,61 +114,14 @@ fn generate(a: &MatchBenchArgs) -> Result<Inputs> {
     })
 }
 
-fn read_input(path: &std::path::Path) -> Result<Inputs> {
-    // Regular files only, at most 1 GiB (3000 x 3000 x 64 inputs are about 1.6 MB).
-    let bytes = eepnet_host::io::files::read_capped(path, 1 << 30, "match-bench input")?;
-    let word = |i: usize| -> Result<u32> {
-        let b = bytes
-            .get(4 * i..4 * i + 4)
-            .context("input file truncated in its header")?;
-        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    };
-    let (n_r, n_c, dim) = (word(0)? as usize, word(1)? as usize, word(2)? as usize);
-    let nw = weights_len(dim);
-    let total = 3 + nw + (n_r + n_c) * dim;
-    if bytes.len() != 4 * total {
-        bail!(
-            "{}: {} bytes, expected {} for n_r={n_r} n_c={n_c} dim={dim}",
-            path.display(),
-            bytes.len(),
-            4 * total
-        );
-    }
-    let floats: Vec<f32> = bytes[12..]
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
-    let (weights, rest) = floats.split_at(nw);
-    let (d_r, d_c) = rest.split_at(n_r * dim);
-    Ok(Inputs {
-        n_r,
-        n_c,
-        dim,
-        weights: weights.to_vec(),
-        d_r: d_r.to_vec(),
-        d_c: d_c.to_vec(),
-    })
-}
-
-fn write_input(path: &PathBuf, x: &Inputs) -> Result<()> {
-    let mut bytes = Vec::with_capacity(4 * (3 + x.weights.len() + x.d_r.len() + x.d_c.len()));
-    for v in [x.n_r, x.n_c, x.dim] {
-        bytes.extend_from_slice(&u32::try_from(v)?.to_le_bytes());
-    }
-    for v in x.weights.iter().chain(&x.d_r).chain(&x.d_c) {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
-}
-
 /// Runs `eepnet match-bench`.
 pub fn match_bench(a: &MatchBenchArgs) -> Result<()> {
     let x = match &a.input {
-        Some(p) => read_input(p)?,
+        Some(p) => Inputs::read(p)?,
         None => generate(a)?,
     };
     if let Some(p) = &a.write_input {
-        write_input(p, &x)?;
+        x.write(p)?;
     }
     let kernel = match a.kernel {
         KernelChoice::Best => eepnet_kernels::best(),

@@ -58,6 +58,11 @@ pub struct RegisterArgs {
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
+    /// Write the frame's matching-layer inputs (the weights and the descriptors sampled at the
+    /// edge pixels) to this file, for `eepnet match-bench --input` and
+    /// `bench/matching_vs_numpy.py --input`.
+    #[arg(long)]
+    pub dump_matching: Option<PathBuf>,
 }
 
 fn print_human(a: &RegisterArgs, config: &Config, s: &Sample, o: &FrameOutcome) -> Result<()> {
@@ -91,6 +96,9 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(path) = &a.picture {
         crate::common::check_picture_path(path, "--picture")?;
     }
+    if let Some(path) = &a.dump_matching {
+        eepnet_host::io::files::check_output_file(path, "--dump-matching")?;
+    }
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     crate::common::check_window_source(a.window.window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -111,9 +119,28 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             .map(|c| (c, a.perturb_seed.unwrap_or(0) ^ 0xC0)),
         features,
         window: a.window.window,
+        keep_matching_input: a.dump_matching.is_some(),
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;
     print_human(a, &config, &sample, &o)?;
+    if let Some(path) = &a.dump_matching {
+        match &o.matching_input {
+            Some(x) => {
+                x.write(path)?;
+                outln!(
+                    "matching inputs: {} ({} x {} x {})",
+                    path.display(),
+                    x.n_r,
+                    x.n_c,
+                    x.dim
+                )?;
+            }
+            None => errln!(
+                "warning: the frame did not reach the matching stage; nothing written to {}",
+                path.display()
+            ),
+        }
+    }
     if let Some(path) = &a.picture {
         let posed = posed_points(&sample.points, o.perturbation.as_ref());
         let fig = registration_figure(

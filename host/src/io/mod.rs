@@ -4,5 +4,6 @@
 pub mod dataset;
 pub mod files;
 pub mod kitti;
+pub mod matching_input;
 pub mod pcd;
 pub mod ros;

@@ -322,6 +322,7 @@ pub fn evaluate(
                         let run = RunOptions {
                             camera: data.camera,
                             window: opts.window,
+                            keep_matching_input: false,
                             ..RunOptions::perturbed(opts.features.clone(), seed)
                         };
                         let o = run_sample(&sample, config, ws, &run)

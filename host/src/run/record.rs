@@ -94,6 +94,7 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
         corrupt: None,
         features: FeatureSource::Oracle,
         window: WindowMode::Off,
+        keep_matching_input: false,
     };
     let host = run_frame(&frame, &config, &mut ws, &opts)?;
 

@@ -5,14 +5,14 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{
-    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
-    ViewHead,
+    centred_on, circular_mean_column, sample_descriptors, AzimuthWindow, CameraCrop,
+    DenseDescriptors, EdgePixel, ViewHead,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Stage, StageProbe,
-    Sweep, WindowSource,
+    Sweep, WindowSource, Workspace,
 };
 use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::protocol::metrics::RegistrationError;
@@ -23,6 +23,7 @@ use nalgebra::Vector3;
 
 use crate::io::dataset::Sample;
 use crate::io::kitti::KittiFrame;
+use crate::io::matching_input::MatchingInput;
 use crate::run::network::Network;
 use crate::run::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::run::timing::{ms_since, StageClock, StageTimings};
@@ -54,6 +55,9 @@ pub struct RunOptions {
     /// Whether and how the LiDAR edge pixels are spent inside the azimuth window the camera
     /// sees (`eepnet_core::frontend::window`).
     pub window: WindowMode,
+    /// Keep the matching layer's inputs of the frame (its weights and the descriptors sampled at
+    /// the edge pixels) in [`FrameOutcome::matching_input`], for `register --dump-matching`.
+    pub keep_matching_input: bool,
 }
 
 impl RunOptions {
@@ -66,6 +70,7 @@ impl RunOptions {
             corrupt: None,
             features,
             window: WindowMode::Off,
+            keep_matching_input: false,
         }
     }
 }
@@ -137,6 +142,9 @@ pub struct FrameOutcome {
     /// Per-stage timings: the core's stages as its sequence ran them, the features and the
     /// whole frame.
     pub timings_ms: StageTimings,
+    /// The matching layer's inputs, when [`RunOptions::keep_matching_input`] asked for them and
+    /// the frame reached the matching stage.
+    pub matching_input: Option<MatchingInput>,
 }
 
 /// The paper's perturbation drawn from `seed` (yaw in `[0, 2 pi)`, x and y in `[-10, 10]` m).
@@ -258,6 +266,7 @@ pub fn run_sample(
         window: None,
         edges_in_view: None,
         timings_ms: StageTimings::default(),
+        matching_input: None,
     };
     let t_all = Instant::now();
     let mut probe = FrameProbe {
@@ -439,11 +448,37 @@ fn register_frame(
             .filter(|e| edge_in_view(e, index, w, posed, &gt, k, &front.crop))
             .count()
     });
+    if opts.keep_matching_input {
+        out.matching_input = Some(matching_input(&features, &ws, &weights)?);
+    }
     let back = registrar.back_end_with(&mut ws, posed, &front, &features, &layer, probe);
     // What the stages that ran left, also when a later one failed (0 for one that did not run).
     out.matches = ws.matches().len();
     out.correspondences = ws.correspondences().len();
     back.map(|r| r.ransac)
+}
+
+/// The matching layer's inputs as the back end will see them: `weights`, and the descriptors
+/// sampled at the edge pixels the front end (and the window stage) selected.
+fn matching_input(
+    features: &DenseFeatures<'_>,
+    ws: &Workspace<'_>,
+    weights: &[f32],
+) -> std::result::Result<MatchingInput, RegisterError> {
+    let c = features.reflectance.channels();
+    let (er, ec) = (ws.reflectance_edges(), ws.camera_edges());
+    let mut d_r = vec![0.0f32; er.len() * c];
+    let mut d_c = vec![0.0f32; ec.len() * c];
+    sample_descriptors(&features.reflectance, er, &mut d_r)?;
+    sample_descriptors(&features.camera, ec, &mut d_c)?;
+    Ok(MatchingInput {
+        n_r: er.len(),
+        n_c: ec.len(),
+        dim: c,
+        weights: weights.to_vec(),
+        d_r,
+        d_c,
+    })
 }
 
 /// The true window: `Config::window.width` columns centred on the circular mean column of the
