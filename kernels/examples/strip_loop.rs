@@ -13,7 +13,7 @@ fn main() {
     let kernel = args.get(1).map_or("avx512", String::as_str);
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(3008);
     let rows: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(16);
-    if n == 0 || rows == 0 || n % TILE_COLS != 0 || rows % TILE_ROWS != 0 {
+    if n == 0 || rows == 0 || !n.is_multiple_of(TILE_COLS) || !rows.is_multiple_of(TILE_ROWS) {
         eprintln!("N_C must be a positive multiple of {TILE_COLS}, ROWS of {TILE_ROWS}");
         std::process::exit(2);
     }
