@@ -1,7 +1,8 @@
 //! Runs the matching layer `ITERS` times on one of the benchmark's inputs with one kernel, for
 //! `perf stat` / `perf record` (CPU time, not wall time, on a shared machine), with the inputs
 //! `direct`, `online` (weights x 30: the running-maximum path) or `matched` (half the camera
-//! descriptors near a reflectance one):
+//! descriptors near a reflectance one), or `file:PATH` (a file in `eepnet match-bench`'s input
+//! format, for example a real frame's from `eepnet register --dump-matching PATH`):
 //! `cargo run --release -p eepnet-kernels --example match_loop -- avx512 direct 20 [N_R [N_C]]`
 //! (`N_R = N_C = 3000` by default).
 
@@ -47,6 +48,10 @@ fn main() {
         .into_iter()
         .find(|k| k.name() == kernel)
         .expect("kernel not available on this CPU");
+    let (w, d_r, d_c, n_r, n_c) = match input.strip_prefix("file:") {
+        Some(path) => read_input(path),
+        None => (w, d_r, d_c, n_r, n_c),
+    };
     let layer = MatchingLayer::new(C, &w).expect("weights").with_kernel(k);
     let mut scratch = vec![0.0f32; scratch_f32_len(n_r, n_c, C)];
     let mut idx = vec![0u32; scratch_u32_len(n_r, n_c)];
@@ -73,4 +78,21 @@ fn main() {
         times.first().copied().unwrap_or(f64::NAN),
         times.get(times.len() / 2).copied().unwrap_or(f64::NAN)
     );
+}
+
+/// `u32 n_r, n_c, dim` then `f32` weights, `d_r`, `d_c`, little endian (`dim` must be `C`).
+fn read_input(path: &str) -> (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize) {
+    let bytes = std::fs::read(path).expect("input file");
+    let word = |i: usize| u32::from_le_bytes(bytes[4 * i..4 * i + 4].try_into().unwrap()) as usize;
+    let (n_r, n_c, dim) = (word(0), word(1), word(2));
+    assert_eq!(dim, C, "this example runs C = {C}");
+    let f: Vec<f32> = bytes[12..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    let nw = weights_len(C);
+    assert_eq!(f.len(), nw + (n_r + n_c) * C, "input length");
+    let d_c = f[nw + n_r * C..].to_vec();
+    let d_r = f[nw..nw + n_r * C].to_vec();
+    (f[..nw].to_vec(), d_r, d_c, n_r, n_c)
 }

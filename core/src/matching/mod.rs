@@ -115,11 +115,13 @@ pub const DIRECT_EXP_BOUND: f32 = 40.0;
 
 /// Range of `lse` (natural log of a sum of `exp(S_ij)`) inside which pass 1's direct sums, one
 /// clamped exponential per entry (`exp_approx` clamps its argument to `[-87, 88]`), are exact to
-/// f32 rounding: at most `e^80` means no entry reached the upper clamp and no partial sum
-/// overflowed; at least `e^-40` means entries clamped at `e^-87` (each at most `1.7e-38` too
-/// large) change the sum by less than `N 4e-21` relative. A row or column outside it sends
-/// pass 1 to the online normaliser (running maxima), which is exact for any finite scores.
-pub const DIRECT_LSE_RANGE: (f32, f32) = (-40.0, 80.0);
+/// f32 rounding: a sum of at most `e^87` has no entry at the upper clamp (one alone would give
+/// `e^88`) and no partial sum (each at most the total, the terms being positive) near f32's
+/// `3.4e38 = e^88.7`; a sum of at least `e^-40` changes by less than `N 4e-21` relative from
+/// entries clamped at `e^-87` (each at most `1.7e-38` too large). A row or column outside it
+/// sends pass 1 to the online normaliser (running maxima), exact for any finite scores. The
+/// shipped model's features on a real frame reach `lse` 85 (`S` up to 81).
+pub const DIRECT_LSE_RANGE: (f32, f32) = (-40.0, 87.0);
 
 /// Rows of `S` per register tile (the kernel's `M_R`). With [`TILE_COLS`] it keeps the tile at
 /// no more than 64 accumulators, beyond which LLVM stops keeping them in registers (measured:
