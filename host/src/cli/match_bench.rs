@@ -10,7 +10,7 @@ use eepnet_host::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use eepnet_core::matching::{
     scratch_f32_len, scratch_u32_len, weights_len, Match, MatchingLayer, PortableKernel, TILE_COLS,
