@@ -40,18 +40,22 @@
 //! The `N_r x N_c` matrix is never stored. Scratch holds the projected descriptors packed for the
 //! kernel (`m_r` in blocks of [`TILE_ROWS`] rows, `m_c` in panels of [`TILE_COLS`] columns, each
 //! `k`-major), per-row and per-column statistics, and one strip of [`STRIP_ROWS`] rows of `S`
-//! (96 kB at `N_c = 3000`). A [`ScoreKernel`] fills the strip; the [`PortableKernel`] computes
+//! (192 kB at `N_c = 3000`). A [`ScoreKernel`] fills the strip; the [`PortableKernel`] computes
 //! each `TILE_ROWS x TILE_COLS` block in registers (every `S_ij` the sequential sum over `k`, so
 //! bit-identical to a plain dot product and across targets).
 //!
-//! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`:
-//!   when a Cauchy-Schwarz bound shows `|S_ij| <= max_i |m_r,i| max_j |m_c,j| <=
-//!   `[`DIRECT_EXP_BOUND`], `exp(S_ij)` cannot overflow or lose the row maximum, so one
-//!   exponential per entry serves both the row and the column sum (column sums use Kahan
-//!   compensation, once per row block). Otherwise the sums are kept online with a running maximum
-//!   per row lane and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
-//!   finite scores at about two exponentials per entry. A row's `lse_r,i` is complete when its
-//!   strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its row.
+//! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`
+//!   directly, one exponential per entry serving both the row and the column sum (column sums
+//!   use Kahan compensation, once per row block). That is exact while each row's and column's
+//!   `lse` lies in [`DIRECT_LSE_RANGE`] (no overflow, nothing lost to the exponential's clamp),
+//!   which a Cauchy-Schwarz bound `|S_ij| <= `[`DIRECT_EXP_BOUND`] guarantees; without it
+//!   the pass checks every row as its strip completes and
+//!   every column at the end. When one is outside, pass 1 runs again online, with a running
+//!   maximum per row and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
+//!   finite scores at about two exponentials per entry (a row outside stops the direct attempt
+//!   at its strip, so scores in the hundreds cost one strip more). A row's `lse_r,i` is complete
+//!   when its strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its
+//!   row.
 //! * Pass 2 needs `g_j`, hence every column's `lse_c,j`, so it comes after pass 1; but a row can
 //!   be in a mutual match only if some column chose it, so it scores only those rows (gathered
 //!   [`STRIP_ROWS`] at a time; all rows at worst, and `1 - 1/e`, about 63 %, if the columns chose
@@ -93,9 +97,9 @@ mod projection;
 mod tests;
 
 pub use error::{MatchError, Side};
-pub use kernel::{exp_approx, PortableKernel, ScoreKernel, STRIP_ROWS};
+pub use kernel::{exp_approx, ExpApprox, PortableExp, PortableKernel, ScoreKernel, STRIP_ROWS};
 
-use kernel::{stats_len, Columns, Grid, Stats};
+use kernel::{in_direct_range, stats_len, Columns, Grid, Stats};
 use projection::{matchability, project, project_in_place};
 
 /// Match threshold of the EEPNet authors: keep every mutual nearest neighbour (`exp(log P) > 0`).
@@ -104,10 +108,20 @@ pub const DEFAULT_THRESHOLD: f32 = 0.0;
 /// LightGlue's default match threshold on `exp(log P)`, the documented alternative.
 pub const LIGHTGLUE_THRESHOLD: f32 = 0.1;
 
-/// Bound on `max |S_ij|` under which pass 1 uses one exponential per entry without a running
-/// maximum: `exp(+-40)` stays within `[4e-18, 3e17]`, so sums of up to `2^32` entries neither
-/// overflow f32 nor drop the row or column maximum into subnormals.
+/// Bound on `max |S_ij|` under which pass 1's direct sums are always exact: `exp(+-40)` stays
+/// within `[4e-18, 3e17]`, so sums of up to `2^32` entries stay inside [`DIRECT_LSE_RANGE`].
+/// Above it the direct pass is still tried, and its sums are checked.
 pub const DIRECT_EXP_BOUND: f32 = 40.0;
+
+/// Range of `lse` (natural log of a sum of `exp(S_ij)`) inside which pass 1's direct sums, one
+/// clamped exponential per entry (`exp_approx` clamps its argument to `[-87, 88]`), are exact to
+/// f32 rounding: a sum of at most `e^87` has no entry at the upper clamp (one alone would give
+/// `e^88`) and no partial sum (each at most the total, the terms being positive) near f32's
+/// `3.4e38 = e^88.7`; a sum of at least `e^-40` changes by less than `N 4e-21` relative from
+/// entries clamped at `e^-87` (each at most `1.7e-38` too large). A row or column outside it
+/// sends pass 1 to the online normaliser (running maxima), exact for any finite scores. The
+/// shipped model's features on a real frame reach `lse` 85 (`S` up to 81).
+pub const DIRECT_LSE_RANGE: (f32, f32) = (-40.0, 87.0);
 
 /// Rows of `S` per register tile (the kernel's `M_R`). With [`TILE_COLS`] it keeps the tile at
 /// no more than 64 accumulators, beyond which LLVM stops keeping them in registers (measured:
@@ -157,7 +171,7 @@ const fn round_up(n: usize, m: usize) -> usize {
 /// `N_c'` are `n_r` and `n_c` rounded up to [`TILE_ROWS`] and [`TILE_COLS`] (zero when a side
 /// is empty): the packed projections, the projection's transposed group, the per-row and
 /// per-column statistics, one strip of [`STRIP_ROWS`] rows of `S` and pass 2's gathered rows.
-/// Linear in `N_r + N_c`; 1.75 MB at 3000 x 3000 x 64.
+/// Linear in `N_r + N_c`; 1.85 MB at 3000 x 3000 x 64.
 pub const fn scratch_f32_len(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
         return 0;
@@ -183,7 +197,7 @@ pub const fn packed_cols_len(n_c: usize, dim: usize) -> usize {
 /// [`scratch_f32_len`] counts except the packed projections, which replace the descriptors in
 /// their own buffers, plus one staging block of [`TILE_COLS`] descriptors:
 /// `2 TILE_COLS C + 2 N_r' + (7 + STRIP_ROWS) N_c' + STRIP_ROWS C` (zero when a side is
-/// empty). 215 kB at 3000 x 3000 x 64 (the strip of `S` is 96 kB of it), against 1.75 MB for
+/// empty). 313 kB at 3000 x 3000 x 64 (the strip of `S` is 192 kB of it), against 1.85 MB for
 /// [`scratch_f32_len`].
 pub const fn scratch_f32_len_in_place(n_r: usize, n_c: usize, dim: usize) -> usize {
     if n_r == 0 || n_c == 0 {
@@ -394,23 +408,8 @@ impl<'a> MatchingLayer<'a> {
         let (mc, rest) = rest.split_at_mut(ncp * c);
         let (dt, rest) = rest.split_at_mut(c * NR);
         let st = Stats::split(rest, nrp, ncp, c);
-
-        // Projections (packed for the kernel) and matchabilities.
-        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
-        let (w, b, wz, bz) = self.side(Side::Reflectance);
-        let max_r2 = project(d_r, w, b, scale, MR, dt, mr);
-        matchability(d_r, wz, bz, st.ls_r);
-        let (w, b, wz, bz) = self.side(Side::Camera);
-        let max_c2 = project(d_c, w, b, scale, NR, dt, mc);
-        matchability(d_c, wz, bz, st.ls_c);
-        let grid = Grid {
-            mr,
-            mc,
-            dim: c,
-            n_r,
-            n_c,
-        };
-        self.assign(grid, max_r2, max_c2, st, index_scratch, out, normaliser)
+        let packing = Packing::Separate { d_r, d_c, mr, mc };
+        self.assign(packing, (n_r, n_c), dt, st, index_scratch, out, normaliser)
     }
 
     /// Like [`MatchingLayer::match_into`], but the projected descriptors are packed for the
@@ -482,28 +481,16 @@ impl<'a> MatchingLayer<'a> {
         let (dt, rest) = scratch.split_at_mut(c * NR);
         let (block, rest) = rest.split_at_mut(NR * c);
         let st = Stats::split(rest, nrp, ncp, c);
-
-        // Matchabilities first: they read the raw descriptors that packing overwrites.
-        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
-        let (w, b, wz, bz) = self.side(Side::Reflectance);
-        matchability(&d_r[..n_r * c], wz, bz, st.ls_r);
-        let mr = &mut d_r[..nrp * c];
-        let max_r2 = project_in_place(mr, n_r, w, b, scale, MR, dt, block);
-        let (w, b, wz, bz) = self.side(Side::Camera);
-        matchability(&d_c[..n_c * c], wz, bz, st.ls_c);
-        let mc = &mut d_c[..ncp * c];
-        let max_c2 = project_in_place(mc, n_c, w, b, scale, NR, dt, block);
-        let grid = Grid {
-            mr,
-            mc,
-            dim: c,
-            n_r,
-            n_c,
+        let packing = Packing::InPlace {
+            mr: &mut d_r[..nrp * c],
+            mc: &mut d_c[..ncp * c],
+            block,
         };
+        let counts = (n_r, n_c);
         self.assign(
-            grid,
-            max_r2,
-            max_c2,
+            packing,
+            counts,
+            dt,
             st,
             index_scratch,
             out,
@@ -511,14 +498,14 @@ impl<'a> MatchingLayer<'a> {
         )
     }
 
-    /// Both passes over the packed projections, the mutual check and the scores, run by the
+    /// The projections, both passes over them, the mutual check and the scores, run by the
     /// kernel ([`ScoreKernel::assign`]).
-    #[allow(clippy::too_many_arguments)] // the grid, its statistics and the outputs
+    #[allow(clippy::too_many_arguments)] // the inputs, their counts, the scratch and the outputs
     fn assign<'s>(
         &'s self,
-        grid: Grid<'s>,
-        max_r2: f32,
-        max_c2: f32,
+        packing: Packing<'s>,
+        (n_r, n_c): (usize, usize),
+        dt: &'s mut [f32],
         st: Stats<'s>,
         index_scratch: &'s mut [u32],
         out: &'s mut [Match],
@@ -527,9 +514,12 @@ impl<'a> MatchingLayer<'a> {
         self.kernel.assign(Assignment {
             threshold: self.threshold,
             kernel: self.kernel,
-            grid,
-            max_r2,
-            max_c2,
+            sides: [self.side(Side::Reflectance), self.side(Side::Camera)],
+            packing,
+            dim: self.dim,
+            n_r,
+            n_c,
+            dt,
             st,
             index_scratch,
             out,
@@ -538,17 +528,75 @@ impl<'a> MatchingLayer<'a> {
     }
 }
 
-/// The matching layer's work after the projections: both passes over `S`, the mutual check and
-/// the scores, ready to run. A [`ScoreKernel`] receives it in [`ScoreKernel::assign`] and calls
+/// One side's `(W, b, w_z, b_z)`.
+type SideWeights<'a> = (&'a [f32], &'a [f32], &'a [f32], f32);
+
+/// Where the projections are packed: separate scratch, or over the descriptors themselves.
+enum Packing<'s> {
+    /// `d_r`, `d_c` row-major; `mr`, `mc` the packed outputs.
+    Separate {
+        d_r: &'s [f32],
+        d_c: &'s [f32],
+        mr: &'s mut [f32],
+        mc: &'s mut [f32],
+    },
+    /// `mr`, `mc` hold the descriptors row-major in their first `n C` values and receive the
+    /// packed projections; `block` stages one group (`TILE_COLS x C`).
+    InPlace {
+        mr: &'s mut [f32],
+        mc: &'s mut [f32],
+        block: &'s mut [f32],
+    },
+}
+
+impl<'s> Packing<'s> {
+    /// Writes the matchabilities into `ls_r`, `ls_c` and the packed projections; returns them
+    /// with each side's largest squared norm.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)] // two packed sides and their norms
+    fn project(
+        self,
+        [r, cam]: [SideWeights<'_>; 2],
+        (n_r, n_c, c): (usize, usize, usize),
+        dt: &mut [f32],
+        ls_r: &mut [f32],
+        ls_c: &mut [f32],
+    ) -> (&'s [f32], &'s [f32], f32, f32) {
+        let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+        match self {
+            Packing::Separate { d_r, d_c, mr, mc } => {
+                let max_r2 = project(d_r, r.0, r.1, scale, MR, dt, mr);
+                matchability(d_r, r.2, r.3, ls_r);
+                let max_c2 = project(d_c, cam.0, cam.1, scale, NR, dt, mc);
+                matchability(d_c, cam.2, cam.3, ls_c);
+                (mr, mc, max_r2, max_c2)
+            }
+            Packing::InPlace { mr, mc, block } => {
+                // Matchabilities first: they read the raw descriptors that packing overwrites.
+                matchability(&mr[..n_r * c], r.2, r.3, ls_r);
+                let max_r2 = project_in_place(mr, n_r, r.0, r.1, scale, MR, dt, block);
+                matchability(&mc[..n_c * c], cam.2, cam.3, ls_c);
+                let max_c2 = project_in_place(mc, n_c, cam.0, cam.1, scale, NR, dt, block);
+                (mr, mc, max_r2, max_c2)
+            }
+        }
+    }
+}
+
+/// The matching layer's work: the projections, both passes over `S`, the mutual check and the
+/// scores, ready to run. A [`ScoreKernel`] receives it in [`ScoreKernel::assign`] and calls
 /// [`Assignment::run`], which is `#[inline(always)]` down to the innermost loop, so that a
 /// kernel that calls it from code compiled for wider vectors (a host's `#[target_feature]`
-/// function) gets every pass compiled for them. Opaque: only the layer makes one.
+/// function) gets every step compiled for them. Opaque: only the layer makes one.
 pub struct Assignment<'s> {
     threshold: f32,
     kernel: &'s dyn ScoreKernel,
-    grid: Grid<'s>,
-    max_r2: f32,
-    max_c2: f32,
+    sides: [SideWeights<'s>; 2],
+    packing: Packing<'s>,
+    dim: usize,
+    n_r: usize,
+    n_c: usize,
+    dt: &'s mut [f32],
     st: Stats<'s>,
     index_scratch: &'s mut [u32],
     out: &'s mut [Match],
@@ -556,23 +604,41 @@ pub struct Assignment<'s> {
 }
 
 impl Assignment<'_> {
-    /// Runs both passes, the mutual check and the scores; returns the number of matches
-    /// written.
+    /// Runs the projections, both passes, the mutual check and the scores; returns the number
+    /// of matches written.
     #[inline(always)]
     pub fn run(self) -> Result<usize, MatchError> {
+        self.run_with::<PortableExp>()
+    }
+
+    /// [`Assignment::run`] with the passes' exponentials from `E` (for example one evaluated
+    /// with fused multiply-adds, for a kernel compiled for a CPU that has them).
+    #[inline(always)]
+    pub fn run_with<E: ExpApprox>(self) -> Result<usize, MatchError> {
         let Assignment {
             threshold,
             kernel,
-            grid,
-            max_r2,
-            max_c2,
+            sides,
+            packing,
+            dim,
+            n_r,
+            n_c,
+            dt,
             mut st,
             index_scratch,
             out,
             normaliser,
         } = self;
-        let (n_r, n_c) = (grid.n_r, grid.n_c);
         let ncp = round_up(n_c, NR);
+        let (mr, mc, max_r2, max_c2) =
+            packing.project(sides, (n_r, n_c, dim), dt, st.ls_r, st.ls_c);
+        let grid = Grid {
+            mr,
+            mc,
+            dim,
+            n_r,
+            n_c,
+        };
         let Stats {
             lse_r,
             ls_r,
@@ -592,9 +658,8 @@ impl Assignment<'_> {
             return Err(MatchError::ScoreOverflow);
         }
 
-        // Pass 1: row and column log-sum-exp, and the column argmax of S + h.
-        let bound = libm::sqrtf(max_r2) * libm::sqrtf(max_c2);
-        let direct = normaliser == Normaliser::Auto && bound <= DIRECT_EXP_BOUND;
+        // Pass 1: row and column log-sum-exp, and the column argmax of S + h. Direct first
+        // (one exponential per entry), online when a row or column says direct was not exact.
         let mut cols = Columns {
             cmax,
             csum,
@@ -603,22 +668,21 @@ impl Assignment<'_> {
             col_best,
             colbuf,
         };
-        grid.pass1(kernel, direct, lse_r, ls_r, strip, &mut cols);
-        let Columns {
-            cmax,
-            csum,
-            col_best,
-            ..
-        } = cols;
+        let mut direct = normaliser == Normaliser::Auto
+            && grid.pass1::<E>(kernel, true, lse_r, ls_r, strip, &mut cols);
         if direct {
-            for (l, s) in cmax.iter_mut().zip(csum.iter()) {
+            for (l, s) in cols.cmax.iter_mut().zip(cols.csum.iter()) {
                 *l = libm::logf(*s);
             }
-        } else {
-            for (m, s) in cmax.iter_mut().zip(csum.iter()) {
+            direct = cols.cmax[..n_c].iter().all(|&v| in_direct_range(v));
+        }
+        if !direct {
+            grid.pass1::<E>(kernel, false, lse_r, ls_r, strip, &mut cols);
+            for (m, s) in cols.cmax.iter_mut().zip(cols.csum.iter()) {
                 *m += libm::logf(*s);
             }
         }
+        let Columns { cmax, col_best, .. } = cols;
         let lse_c: &[f32] = cmax;
         if lse_r[..n_r]
             .iter()
@@ -687,7 +751,7 @@ fn check_finite(d: &[f32], c: usize, side: Side) -> Result<(), MatchError> {
 }
 
 /// Dot product with 8 lane accumulators (vectorisable; order fixed).
-#[inline]
+#[inline(always)]
 pub(super) fn dot8(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let ca = a.chunks_exact(8);
