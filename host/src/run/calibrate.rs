@@ -513,7 +513,6 @@ mod tests {
                 )),
                 error: None,
                 window: None,
-                keep_matching_input: false,
                 timings_ms: Default::default(),
                 matching_input: None,
             },
