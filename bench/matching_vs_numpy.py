@@ -40,6 +40,9 @@ def parse():
     p.add_argument("--input", type=Path, default=None,
                    help="inputs from this file (match-bench format, for example a real frame's "
                         "from `eepnet register --dump-matching`) instead of generated ones")
+    p.add_argument("--write-input", type=Path, default=None,
+                   help="also write the inputs used to this file (for `eepnet match-bench --input` "
+                        "or the kernels' match_loop example)")
     return p.parse_args()
 
 
@@ -132,11 +135,12 @@ def main():
         w, d_r, d_c = make_inputs(n_r, n_c, c, args.seed, args.gain)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "inputs.bin"
-        with open(path, "wb") as f:
-            f.write(np.array([n_r, n_c, c], dtype="<u4").tobytes())
-            f.write(w.astype("<f4").tobytes())
-            f.write(d_r.astype("<f4").tobytes())
-            f.write(d_c.astype("<f4").tobytes())
+        for out in [path] + ([args.write_input] if args.write_input else []):
+            with open(out, "wb") as f:
+                f.write(np.array([n_r, n_c, c], dtype="<u4").tobytes())
+                f.write(w.astype("<f4").tobytes())
+                f.write(d_r.astype("<f4").tobytes())
+                f.write(d_c.astype("<f4").tobytes())
         ours_all = {}
         for kernel in ("best", "portable"):
             cmd = [eepnet_binary(), "match-bench", "--input", str(path), "--repeats",
