@@ -9,8 +9,9 @@ and `desc_reflectance` 1x64x16x256 (stride 4, L2-normalised). The matching layer
 the core's layout (`eepnet_core::matching::weights_len`), are the float initializer
 `eepnet.matching_weights`; the view head's `C + 1` weights (`w`, then `b`;
 `eepnet_core::frontend::window`) are `eepnet.view_weights`; metadata keys `eepnet.*` give the
-config, stride and dim. The export
-is checked against onnxruntime (max |diff| < 1e-4) before it is written.
+config, stride and dim. Bilinear x2 upsampling is rewritten as slices and multiply-adds for
+tract (`eepnet_train/onnx_lerp.py`; a model with another upsampling keeps its `Resize`). The
+export is checked against onnxruntime (max |diff| < 1e-4) before it is written.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from onnx import numpy_helper
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, ViewHead  # noqa: E402
+from eepnet_train.onnx_lerp import NotBilinearX2, rewrite_resize  # noqa: E402
 
 WEIGHTS = "eepnet.matching_weights"
 VIEW_WEIGHTS = "eepnet.view_weights"
@@ -65,6 +67,11 @@ def export(net: FeatureNet, matcher: MatchingLayer, out: pathlib.Path, meta: dic
     for k, v in meta.items():
         p = m.metadata_props.add()
         p.key, p.value = f"eepnet.{k}", str(v)
+    try:
+        m, n = rewrite_resize(m)
+        print(f"upsampling: {n} bilinear x2 Resize nodes rewritten for tract")
+    except NotBilinearX2 as e:
+        print(f"upsampling: kept as Resize ({e})")
     onnx.checker.check_model(m)
     onnx.save(m, str(tmp))
     check_onnxruntime(net, tmp, cam, refl)
