@@ -74,9 +74,11 @@ def make_inputs(n_r, n_c, c, seed, gain):
 def read_inputs(path):
     """The match-bench file: u32 n_r, n_c, dim, then f32 weights, d_r, d_c (little endian)."""
     raw = path.read_bytes()
-    if len(raw) < 12:
-        sys.exit(f"{path}: too short for a match-bench input")
+    if len(raw) < 12 or len(raw) % 4:
+        sys.exit(f"{path}: {len(raw)} bytes is not a match-bench input")
     n_r, n_c, c = (int(v) for v in np.frombuffer(raw[:12], dtype="<u4"))
+    if not 1 <= c <= 1024:
+        sys.exit(f"{path}: descriptor width {c} in the header (1 to 1024)")
     f = np.frombuffer(raw[12:], dtype="<f4")
     nw = weights_len(c)
     if f.size != nw + (n_r + n_c) * c:

@@ -26,7 +26,8 @@ const RB_MAX: usize = 2;
 const PB_MAX: usize = 3;
 
 /// The AVX-512F kernel. Only [`Avx512Kernel::detect`] makes one, after the CPU said it has
-/// AVX-512F, so its `unsafe` calls of `#[target_feature]` code are sound.
+/// AVX-512F, VL, BW and DQ (and AVX2, FMA), so its `unsafe` calls of `#[target_feature]` code
+/// are sound.
 #[derive(Debug)]
 pub struct Avx512Kernel {
     _private: (),
@@ -38,14 +39,22 @@ impl Avx512Kernel {
     /// The kernel, if this CPU has AVX-512F and the core packs 4-row blocks and 16-column
     /// panels (every build with AVX2 or AVX-512 enabled; the SSE2 baseline packs 8 columns).
     pub fn detect() -> Option<&'static Self> {
-        (TILE_COLS == NR && TILE_ROWS == 4 && std::arch::is_x86_feature_detected!("avx512f"))
-            .then_some(&KERNEL)
+        // Every feature `assign` is compiled with (a CPU with AVX-512F alone, as Knights Landing,
+        // lacks VL/BW/DQ).
+        let cpu = std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma");
+        (TILE_COLS == NR && TILE_ROWS == 4 && cpu).then_some(&KERNEL)
     }
 }
 
 impl ScoreKernel for Avx512Kernel {
     fn scores(&self, rows: &[f32], cols: &[f32], dim: usize, out: &mut [f32]) {
-        // SAFETY: an `Avx512Kernel` exists only after `detect` saw AVX-512F on this CPU.
+        // SAFETY: an `Avx512Kernel` exists only after `detect` saw every feature the called
+        // functions enable on this CPU.
         unsafe { scores(rows, cols, dim, out) }
     }
 
@@ -82,7 +91,7 @@ fn scores(rows: &[f32], cols: &[f32], dim: usize, out: &mut [f32]) {
     let a = &rows[..blocks * MR * dim];
     let b = &cols[..panels * NR * dim];
     let out = &mut out[..blocks * MR * n];
-    // Column panels outer, row blocks inner: a pair of panels (8 kB at C = 64) stays in L1
+    // Column panels outer, row blocks inner: a tile's three panels (12 kB at C = 64) stay in L1
     // while every row block of the strip passes over it.
     let mut pb = 0;
     while pb < panels {

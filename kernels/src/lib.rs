@@ -18,6 +18,7 @@ use eepnet_core::matching::{PortableKernel, ScoreKernel};
 
 #[cfg(target_arch = "x86_64")]
 pub mod avx512;
+#[cfg(target_arch = "x86_64")]
 mod fma_exp;
 mod peak;
 

@@ -102,9 +102,17 @@ fn a_kernel_given_short_buffers_writes_what_fits() {
 
 #[test]
 fn the_layer_matches_alike_with_every_kernel() {
+    // Gain 3: the direct sums; gain 90: scores in the hundreds, the direct attempt refused and
+    // pass 1 run again online (each kernel's `assign` with its own exponential).
+    for gain in [3.0f32, 90.0] {
+        layer_matches_alike(gain);
+    }
+}
+
+fn layer_matches_alike(gain: f32) {
     let c = 32;
     let mut rng = SplitMix64::new(9);
-    let gain = 3.0 * (3.0 / c as f32).sqrt();
+    let gain = gain * (3.0 / c as f32).sqrt();
     let w: Vec<f32> = (0..weights_len(c))
         .map(|_| gain * rng.symmetric_f32())
         .collect();

@@ -78,7 +78,9 @@ impl AzimuthWindow {
         if w == 0 {
             return false;
         }
-        (u % w + w - self.start % w) % w < self.width
+        let (a, s) = (u % w, self.start % w);
+        let offset = if a >= s { a - s } else { a + (w - s) };
+        offset < self.width
     }
 
     /// The window's centre column, `start + (width - 1) / 2` (mod `W`).
@@ -326,6 +328,12 @@ mod tests {
             map_width: 0,
         };
         assert!(!empty_map.contains(5));
+        let huge = AzimuthWindow {
+            start: usize::MAX - 1,
+            width: 2,
+            map_width: usize::MAX,
+        };
+        assert!(huge.contains(usize::MAX - 1) && huge.contains(0) && !huge.contains(1));
         let wrap = AzimuthWindow::new(1022, 4, 1024).unwrap();
         assert!(wrap.contains(1023) && wrap.contains(0) && wrap.contains(1) && !wrap.contains(2));
     }

@@ -27,7 +27,8 @@ impl fmt::Display for Side {
 pub enum MatchError {
     /// The descriptor width `C` is zero.
     ZeroDim,
-    /// The weight slice is not [`weights_len`](super::weights_len)`(C)` long.
+    /// The weight slice is not [`weights_len`](super::weights_len)`(C)` long (`expected` is
+    /// `usize::MAX` when `C` is too large for the layout's length to fit a `usize`).
     WeightsLength {
         /// Length the layout needs.
         expected: usize,

@@ -301,9 +301,10 @@ const CANDIDATE: u32 = u32::MAX - 1;
 
 /// The column side of pass 1, updated block by block.
 pub(super) struct Columns<'a> {
-    /// Direct: Kahan sums of `e^S`. Online: running maxima.
+    /// Direct: unused during the pass (the caller writes `log csum` here after it). Online:
+    /// running maxima.
     pub(super) cmax: &'a mut [f32],
-    /// Direct: unused. Online: running sums of `e^(S - m)`.
+    /// Direct: Kahan sums of `e^S`. Online: running sums of `e^(S - m)`.
     pub(super) csum: &'a mut [f32],
     /// Direct: Kahan compensations.
     pub(super) ccomp: &'a mut [f32],

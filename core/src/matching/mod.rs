@@ -47,15 +47,16 @@
 //! * Pass 1 scores every strip once. It accumulates the row and column sums of `exp(S_ij)`
 //!   directly, one exponential per entry serving both the row and the column sum (column sums
 //!   use Kahan compensation, once per row block). That is exact while each row's and column's
-//!   `lse` lies in [`DIRECT_LSE_RANGE`] (no overflow, nothing lost to the exponential's clamp),
-//!   which a Cauchy-Schwarz bound `|S_ij| <= `[`DIRECT_EXP_BOUND`] guarantees; without it
-//!   the pass checks every row as its strip completes and
-//!   every column at the end. When one is outside, pass 1 runs again online, with a running
+//!   `lse` lies in [`DIRECT_LSE_RANGE`] (no overflow, nothing lost to the exponential's clamp).
+//!   A Cauchy-Schwarz bound `|S_ij| <= `[`DIRECT_EXP_BOUND`] would guarantee it; the pass does
+//!   not rely on it but checks, always: every row block's `lse` as the block completes, and every
+//!   column's at the end. When one is outside, pass 1 runs again online, with a running
 //!   maximum per row and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
-//!   finite scores at about two exponentials per entry (a row outside stops the direct attempt
-//!   at its strip, so scores in the hundreds cost one strip more). A row's `lse_r,i` is complete
-//!   when its strip is, so the same pass also keeps, per column, the best `S_ij + h_i` and its
-//!   row.
+//!   finite scores at about two exponentials per entry. A row outside stops the direct attempt
+//!   at its block, so scores in the hundreds from the first rows on cost about one strip more; a
+//!   row outside only near the end, or a column outside, costs a whole direct pass more. A row's
+//!   `lse_r,i` is complete when its strip is, so the same pass also keeps, per column, the best
+//!   `S_ij + h_i` and its row.
 //! * Pass 2 needs `g_j`, hence every column's `lse_c,j`, so it comes after pass 1; but a row can
 //!   be in a mutual match only if some column chose it, so it scores only those rows (gathered
 //!   [`STRIP_ROWS`] at a time; all rows at worst, and `1 - 1/e`, about 63 %, if the columns chose
@@ -155,6 +156,24 @@ const NR: usize = TILE_COLS;
 /// | `C*C + 2C + 1` | `C*C + 2C + 1` | the same four for the camera side: `W_c, b_c, w_zc, b_zc` |
 pub const fn weights_len(dim: usize) -> usize {
     2 * side_len(dim)
+}
+
+/// [`weights_len`], or `None` when `dim` is so large that the length overflows `usize` (no
+/// weight slice can have it).
+pub const fn checked_weights_len(dim: usize) -> Option<usize> {
+    let Some(sq) = dim.checked_mul(dim) else {
+        return None;
+    };
+    let Some(two_c) = dim.checked_mul(2) else {
+        return None;
+    };
+    let Some(side) = sq.checked_add(two_c) else {
+        return None;
+    };
+    let Some(side) = side.checked_add(1) else {
+        return None;
+    };
+    side.checked_mul(2)
 }
 
 const fn side_len(dim: usize) -> usize {
@@ -271,6 +290,10 @@ impl defmt::Format for MatchingLayer<'_> {
 enum Normaliser {
     Auto,
     Online,
+    /// Tests only: the direct sums or `ScoreOverflow` where `Auto` would run pass 1 again
+    /// online, so that a test can tell which pass produced its matches.
+    #[cfg(test)]
+    DirectOrFail,
 }
 
 impl<'a> MatchingLayer<'a> {
@@ -280,7 +303,8 @@ impl<'a> MatchingLayer<'a> {
         if dim == 0 {
             return Err(MatchError::ZeroDim);
         }
-        let expected = weights_len(dim);
+        // A `C` whose layout length overflows has no valid weight slice.
+        let expected = checked_weights_len(dim).unwrap_or(usize::MAX);
         if weights.len() != expected {
             return Err(MatchError::WeightsLength {
                 expected,
@@ -668,13 +692,17 @@ impl Assignment<'_> {
             col_best,
             colbuf,
         };
-        let mut direct = normaliser == Normaliser::Auto
+        let mut direct = normaliser != Normaliser::Online
             && grid.pass1::<E>(kernel, true, lse_r, ls_r, strip, &mut cols);
         if direct {
             for (l, s) in cols.cmax.iter_mut().zip(cols.csum.iter()) {
                 *l = libm::logf(*s);
             }
             direct = cols.cmax[..n_c].iter().all(|&v| in_direct_range(v));
+        }
+        #[cfg(test)]
+        if normaliser == Normaliser::DirectOrFail && !direct {
+            return Err(MatchError::ScoreOverflow);
         }
         if !direct {
             grid.pass1::<E>(kernel, false, lse_r, ls_r, strip, &mut cols);

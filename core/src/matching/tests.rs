@@ -230,9 +230,12 @@ fn matches_reference_with_large_scores_online_path() {
     let layer = MatchingLayer::new(c, &w).unwrap();
     let (d_r, d_c) = descriptors(&mut rng, 45, 70, c);
     assert!(assert_same(&layer, &w, &d_r, &d_c) > 5);
+    let direct = ours(&layer, &d_r, &d_c, Normaliser::DirectOrFail);
+    assert_eq!(direct, Err(MatchError::ScoreOverflow));
 }
 
-/// `C = 2`, identity projections, zero biases and matchability logits: `S = d_r . d_c / 2`.
+/// `C = 2`, identity projections, zero biases and matchability logits: `S = d_r . d_c / sqrt 2`
+/// (each side scaled by `C^(-1/4)`).
 fn identity_layer_weights() -> Vec<f32> {
     let side = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     side.iter().chain(side.iter()).copied().collect()
@@ -244,23 +247,45 @@ fn direct_sums_are_used_past_the_bound_when_the_scores_allow_and_checked_per_col
     let layer = MatchingLayer::new(2, &w).unwrap();
     let mut rng = Rng::new(11);
     let mut small = |n: usize| -> Vec<f32> { (0..2 * n).map(|_| rng.symmetric_f32()).collect() };
-    // Cauchy-Schwarz bound 10 x 10 / 2 = 50 > DIRECT_EXP_BOUND, but the two long descriptors are
-    // orthogonal, so every |S| stays below 6: the direct sums are exact and must agree.
+    // Cauchy-Schwarz bound 10 x 10 / sqrt 2 = 70.7 > DIRECT_EXP_BOUND, but the two long
+    // descriptors are orthogonal, so every |S| stays below 7.1: the direct sums are exact and must
+    // agree, and must be the ones used.
     let mut d_r = small(20);
     let mut d_c = small(30);
     d_r[..2].copy_from_slice(&[10.0, 0.0]);
     d_c[..2].copy_from_slice(&[0.0, 10.0]);
     let n = assert_same(&layer, &w, &d_r, &d_c);
     assert!(n > 0, "no matches: nothing compared");
-    // Every row's lse stays in range, but camera descriptor 0 scores about -60 against every
-    // row: only its column is outside DIRECT_LSE_RANGE, so pass 1 runs again online. (The range
-    // is conservative: a direct sum at -60 is still exact, so this checks that the results
-    // agree after the second pass, not which pass produced them.)
+    let direct = ours(&layer, &d_r, &d_c, Normaliser::DirectOrFail);
+    assert!(direct.is_ok(), "the direct sums were refused: {direct:?}");
+    // Every row's lse stays in range, but camera descriptor 0 scores between -64 and -106 against
+    // every row: only its column is outside DIRECT_LSE_RANGE, so pass 1 runs again online and the
+    // results must still agree.
     let mut d_r = small(20);
     d_r.iter_mut().step_by(2).for_each(|x| *x = 2.0 + 0.5 * *x);
     let mut d_c = small(30);
     d_c[..2].copy_from_slice(&[-60.0, 0.0]);
     assert!(assert_same(&layer, &w, &d_r, &d_c) > 0);
+    let direct = ours(&layer, &d_r, &d_c, Normaliser::DirectOrFail);
+    assert_eq!(
+        direct,
+        Err(MatchError::ScoreOverflow),
+        "the column check let it through"
+    );
+    // A row out of range only in the last, partial strip (row 36 of 37 scores about 99 against
+    // camera descriptor 0): the direct attempt stops there, after earlier strips updated the
+    // columns, and the online pass must start clean.
+    let mut d_r = small(37);
+    let mut d_c = small(30);
+    d_r[72..74].copy_from_slice(&[14.0, 0.0]);
+    d_c[..2].copy_from_slice(&[10.0, 0.0]);
+    assert!(assert_same(&layer, &w, &d_r, &d_c) > 0);
+    let direct = ours(&layer, &d_r, &d_c, Normaliser::DirectOrFail);
+    assert_eq!(
+        direct,
+        Err(MatchError::ScoreOverflow),
+        "the row check let it through"
+    );
 }
 
 #[test]

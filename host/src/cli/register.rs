@@ -136,7 +136,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
                 )?;
             }
             None => errln!(
-                "warning: the frame did not reach the matching stage; nothing written to {}",
+                "warning: the frame has no matching inputs (it did not reach the matching stage, or the stage refused its features); nothing written to {}",
                 path.display()
             ),
         }

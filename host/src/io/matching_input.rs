@@ -14,6 +14,9 @@ use eepnet_core::matching::weights_len;
 
 use super::files::{read_capped, write_atomic};
 
+/// Widest descriptor a file may declare (the models' metadata allows the same).
+pub const MAX_DIM: usize = 1024;
+
 /// One input set of the matching layer.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MatchingInput {
@@ -44,9 +47,16 @@ impl MatchingInput {
             Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         };
         let (n_r, n_c, dim) = (word(0)? as usize, word(1)? as usize, word(2)? as usize);
+        if dim == 0 || dim > MAX_DIM {
+            bail!(
+                "{}: descriptor width {dim} in the header (1 to {MAX_DIM})",
+                path.display()
+            );
+        }
         let nw = weights_len(dim);
-        let total = (n_r + n_c)
-            .checked_mul(dim)
+        let total = n_r
+            .checked_add(n_c)
+            .and_then(|n| n.checked_mul(dim))
             .and_then(|d| d.checked_add(3 + nw))
             .and_then(|t| t.checked_mul(4));
         if total != Some(bytes.len()) {
@@ -123,6 +133,20 @@ mod tests {
             ..x
         };
         assert!(bad.write(&path).is_err());
+        // Hostile headers: a zero or huge width, counts whose sizes overflow.
+        for (n_r, n_c, dim) in [
+            (0u32, 0u32, 0u32),
+            (4, 4, u32::MAX),
+            (u32::MAX, u32::MAX, 1024),
+        ] {
+            let mut h = Vec::new();
+            for v in [n_r, n_c, dim] {
+                h.extend_from_slice(&v.to_le_bytes());
+            }
+            h.extend_from_slice(&[0u8; 8]);
+            std::fs::write(&path, &h).unwrap();
+            assert!(MatchingInput::read(&path).is_err(), "{n_r} {n_c} {dim}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -449,7 +449,9 @@ fn register_frame(
             .count()
     });
     if opts.keep_matching_input {
-        out.matching_input = Some(matching_input(&features, &ws, &weights)?);
+        // Never changes the frame's outcome: inputs that cannot be sampled here fail the
+        // matching stage below with the core's own error, and nothing is kept.
+        out.matching_input = matching_input(&features, &ws, &weights);
     }
     let back = registrar.back_end_with(&mut ws, posed, &front, &features, &layer, probe);
     // What the stages that ran left, also when a later one failed (0 for one that did not run).
@@ -459,19 +461,24 @@ fn register_frame(
 }
 
 /// The matching layer's inputs as the back end will see them: `weights`, and the descriptors
-/// sampled at the edge pixels the front end (and the window stage) selected.
+/// sampled at the edge pixels the front end (and the window stage) selected; `None` where the
+/// matching stage would refuse them (no edge pixels, features of different widths, a pixel
+/// outside a map).
 fn matching_input(
     features: &DenseFeatures<'_>,
     ws: &Workspace<'_>,
     weights: &[f32],
-) -> std::result::Result<MatchingInput, RegisterError> {
+) -> Option<MatchingInput> {
     let c = features.reflectance.channels();
     let (er, ec) = (ws.reflectance_edges(), ws.camera_edges());
+    if er.is_empty() || ec.is_empty() || features.camera.channels() != c {
+        return None;
+    }
     let mut d_r = vec![0.0f32; er.len() * c];
     let mut d_c = vec![0.0f32; ec.len() * c];
-    sample_descriptors(&features.reflectance, er, &mut d_r)?;
-    sample_descriptors(&features.camera, ec, &mut d_c)?;
-    Ok(MatchingInput {
+    sample_descriptors(&features.reflectance, er, &mut d_r).ok()?;
+    sample_descriptors(&features.camera, ec, &mut d_c).ok()?;
+    Some(MatchingInput {
         n_r: er.len(),
         n_c: ec.len(),
         dim: c,
