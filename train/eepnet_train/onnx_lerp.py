@@ -39,6 +39,9 @@ def rewrite_resize(m: ModelProto) -> tuple[ModelProto, int]:
     """Rewrites `m` in place; returns it and the number of `Resize` nodes replaced. Raises
     `NotBilinearX2` (and leaves `m` as it was) when some `Resize` is not a bilinear x2."""
     g = m.graph
+    opset = max((o.version for o in m.opset_import if o.domain in ("", "ai.onnx")), default=0)
+    if opset < 13:
+        raise NotBilinearX2(f"opset {opset}: the rewrite needs 13 or later (Unsqueeze with axes input)")
     scales = _scales(g)
     for n in g.node:
         if n.op_type == "Resize" and not _is_bilinear_x2(n, scales):
