@@ -137,12 +137,16 @@ def main():
         w, d_r, d_c = make_inputs(n_r, n_c, c, args.seed, args.gain)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "inputs.bin"
-        for out in [path] + ([args.write_input] if args.write_input else []):
-            with open(out, "wb") as f:
-                f.write(np.array([n_r, n_c, c], dtype="<u4").tobytes())
-                f.write(w.astype("<f4").tobytes())
-                f.write(d_r.astype("<f4").tobytes())
-                f.write(d_c.astype("<f4").tobytes())
+        with open(path, "wb") as f:
+            f.write(np.array([n_r, n_c, c], dtype="<u4").tobytes())
+            f.write(w.astype("<f4").tobytes())
+            f.write(d_r.astype("<f4").tobytes())
+            f.write(d_c.astype("<f4").tobytes())
+        if args.write_input:
+            # Whole or not at all: a copy beside the target, then renamed.
+            tmp_out = args.write_input.with_name(args.write_input.name + ".tmp")
+            tmp_out.write_bytes(path.read_bytes())
+            os.replace(tmp_out, args.write_input)
         ours_all = {}
         for kernel in ("best", "portable"):
             cmd = [eepnet_binary(), "match-bench", "--input", str(path), "--repeats",

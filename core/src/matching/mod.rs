@@ -48,7 +48,7 @@
 //!   directly, one exponential per entry serving both the row and the column sum (column sums
 //!   use Kahan compensation, once per row block). That is exact while each row's and column's
 //!   `lse` lies in [`DIRECT_LSE_RANGE`] (no overflow, nothing lost to the exponential's clamp).
-//!   A Cauchy-Schwarz bound `|S_ij| <= `[`DIRECT_EXP_BOUND`] would guarantee it; the pass does
+//!   A Cauchy-Schwarz bound `|S_ij| <= max|m_r| max|m_c| <= 40` would guarantee it; the pass does
 //!   not rely on it but checks, always: every row block's `lse` as the block completes, and every
 //!   column's at the end. When one is outside, pass 1 runs again online, with a running
 //!   maximum per row and per column (`z <- z exp(m - m') + exp(s - m')`), exact in range for any
@@ -108,11 +108,6 @@ pub const DEFAULT_THRESHOLD: f32 = 0.0;
 
 /// LightGlue's default match threshold on `exp(log P)`, the documented alternative.
 pub const LIGHTGLUE_THRESHOLD: f32 = 0.1;
-
-/// Bound on `max |S_ij|` under which pass 1's direct sums are always exact: `exp(+-40)` stays
-/// within `[4e-18, 3e17]`, so sums of up to `2^32` entries stay inside [`DIRECT_LSE_RANGE`].
-/// Above it the direct pass is still tried, and its sums are checked.
-pub const DIRECT_EXP_BOUND: f32 = 40.0;
 
 /// Range of `lse` (natural log of a sum of `exp(S_ij)`) inside which pass 1's direct sums, one
 /// clamped exponential per entry (`exp_approx` clamps its argument to `[-87, 88]`), are exact to

@@ -247,7 +247,7 @@ fn direct_sums_are_used_past_the_bound_when_the_scores_allow_and_checked_per_col
     let layer = MatchingLayer::new(2, &w).unwrap();
     let mut rng = Rng::new(11);
     let mut small = |n: usize| -> Vec<f32> { (0..2 * n).map(|_| rng.symmetric_f32()).collect() };
-    // Cauchy-Schwarz bound 10 x 10 / sqrt 2 = 70.7 > DIRECT_EXP_BOUND, but the two long
+    // Cauchy-Schwarz bound 10 x 10 / sqrt 2 = 70.7 > 40 (what the direct path once needed), but the two long
     // descriptors are orthogonal, so every |S| stays below 7.1: the direct sums are exact and must
     // agree, and must be the ones used.
     let mut d_r = small(20);
