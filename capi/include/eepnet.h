@@ -49,6 +49,11 @@ enum EepnetStatus
   EEPNET_STATUS_NO_CAMERA_EDGES = 23,
   // `RegisterError::FeatureShape`: a feature map's channel count is not the descriptor width.
   EEPNET_STATUS_FEATURE_SHAPE = 24,
+  // `RegisterError::Network`: the network callback returned non-zero, or is NULL.
+  EEPNET_STATUS_NETWORK_FAILED = 25,
+  // `RegisterError::PosedSweepLength`: the posed sweep's point count is not the sweep's;
+  // detail: points, posed points.
+  EEPNET_STATUS_POSED_SWEEP_LENGTH = 26,
   // `FrontendError::EmptyInput`: no points, or no pixels.
   EEPNET_STATUS_FRONTEND_EMPTY_INPUT = 40,
   // `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims
@@ -250,6 +255,34 @@ typedef struct EepnetResult {
   uint64_t detail[3];
 } EepnetResult;
 
+// What the network callback sees: the front end's outputs, valid during the callback.
+typedef struct EepnetNetworkInputs {
+  // The filtered reflectance map, `map_height x map_width` floats, row-major, 0..255.
+  const float *reflectance_map;
+  // Rows of the map `H`.
+  uint32_t map_height;
+  // Columns of the map `W`.
+  uint32_t map_width;
+  // The camera crop, `crop_height x crop_width` floats, row-major, red channel 0..255.
+  const float *camera_crop;
+  // Rows of the crop (160).
+  uint32_t crop_height;
+  // Columns of the crop (512).
+  uint32_t crop_width;
+} EepnetNetworkInputs;
+
+// The CNN as C holds it: `run(ctx, inputs, features, weights)` fills `features` and `weights`
+// and returns 0 on success.
+typedef struct EepnetNetwork {
+  // The callback (NULL fails the frame with `EEPNET_STATUS_NETWORK_FAILED`).
+  int32_t (*run)(void *ctx,
+                 const struct EepnetNetworkInputs *inputs,
+                 struct EepnetFeatures *features,
+                 struct EepnetWeights *weights);
+  // Passed to `run` unchanged.
+  void *ctx;
+} EepnetNetwork;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -278,8 +311,9 @@ const char *eepnet_status_str(int32_t status);
 // `out` addresses a writable pointer.
 EepnetStatus eepnet_workspace_init(void *memory, size_t bytes, struct EepnetWorkspace **out);
 
-// Registers one frame: front end on `sweep` and `image`, matching of the two feature maps
-// with `weights`, then EPnP + LO-RANSAC (seeded with `seed`) + LM. Writes `*result` on every
+// Registers one frame whose features the caller computed beforehand: the core's sequence
+// (front end on `sweep` and `image`, the two feature maps and `weights` as the network's
+// output, matching, EPnP + LO-RANSAC seeded with `seed`, LM). Writes `*result` on every
 // return path except a NULL or misaligned `result`, and returns the same status as
 // `result->status`.
 //
@@ -295,6 +329,23 @@ EepnetStatus eepnet_register(struct EepnetWorkspace *ws,
                              const struct EepnetWeights *weights,
                              uint64_t seed,
                              struct EepnetResult *result);
+
+// Registers one frame with the CNN as a callback: the core runs its front end, then calls
+// `network->run(network->ctx, &inputs, &features, &weights)` once with the reflectance map and
+// the camera crop (valid during the call), which fills `features` and `weights` with pointers
+// to memory that stays valid until this function returns, and returns 0 (any other value
+// fails the frame with `EEPNET_STATUS_NETWORK_FAILED`, detail: the value); then the rest of
+// the sequence as [`eepnet_register`].
+//
+// # Safety
+// As [`eepnet_register`]; `network` addresses an `EepnetNetwork` whose `run` (NULL refused)
+// keeps the contract above.
+EepnetStatus eepnet_register_network(struct EepnetWorkspace *ws,
+                                     const struct EepnetSweep *sweep,
+                                     const struct EepnetImage *image,
+                                     const struct EepnetNetwork *network,
+                                     uint64_t seed,
+                                     struct EepnetResult *result);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -11,9 +11,12 @@
 //!    gives the dims the inputs must have (map and crop sizes, descriptor width, weight count).
 //! 2. `eepnet_workspace_init(memory, bytes, &ws)`: zeroes the memory, writes a small header,
 //!    and hands back the workspace handle (the same address). Once per memory block.
-//! 3. Per frame: the CNN (outside this library) turns the preprocessed inputs into the two dense
-//!    feature maps, then `eepnet_register(ws, &sweep, &image, &features, &weights, seed,
-//!    &result)`. The result is written completely on every return path once `result` itself
+//! 3. Per frame, either `eepnet_register_network(ws, &sweep, &image, &network, seed, &result)`,
+//!    where `network.run` is the CNN as a callback that the core calls on its front end's
+//!    outputs (the reflectance map and the camera crop) and that hands back the two dense
+//!    feature maps and the matching weights; or, with features computed beforehand (an
+//!    accelerator pipelined one frame behind), `eepnet_register(ws, &sweep, &image, &features,
+//!    &weights, seed, &result)`. Both run the core's one stage sequence. The result is written completely on every return path once `result` itself
 //!    is valid: the pose and counts on success, zeros and the status with its detail otherwise.
 //!
 //! ## Safety at the boundary
@@ -55,10 +58,11 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
-use eepnet_core::matching::{weights_len, Match, MatchingLayer};
+use eepnet_core::matching::{weights_len, Match};
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep, Workspace,
-    WorkspaceBuffers, WorkspaceLengths, WorkspaceParts, BUFFERS,
+    CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, NetworkInputs, NetworkOutput,
+    RegisterError, Registrar, Registration, Sweep, Workspace, WorkspaceBuffers, WorkspaceLengths,
+    WorkspaceParts, BUFFERS,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -505,8 +509,9 @@ unsafe fn part<'a, T>(base: *mut u8, offset: usize, len: usize) -> &'a mut [T] {
     unsafe { core::slice::from_raw_parts_mut(base.add(offset).cast::<T>(), len) }
 }
 
-/// Registers one frame: front end on `sweep` and `image`, matching of the two feature maps
-/// with `weights`, then EPnP + LO-RANSAC (seeded with `seed`) + LM. Writes `*result` on every
+/// Registers one frame whose features the caller computed beforehand: the core's sequence
+/// (front end on `sweep` and `image`, the two feature maps and `weights` as the network's
+/// output, matching, EPnP + LO-RANSAC seeded with `seed`, LM). Writes `*result` on every
 /// return path except a NULL or misaligned `result`, and returns the same status as
 /// `result->status`.
 ///
@@ -530,15 +535,251 @@ pub unsafe extern "C" fn eepnet_register(
     }
     let out = guarded(|| {
         // SAFETY: forwarded from this function's contract.
-        unsafe { register(ws, sweep, image, features, weights, seed) }
+        unsafe {
+            let mut network = Recorded {
+                pointers: (features, weights),
+                read: None,
+                failure: None,
+            };
+            register(ws, sweep, image, &mut network, seed)
+        }
     });
+    // SAFETY: `result` checked non-NULL and aligned; writable by contract.
+    unsafe { write_result(result, out) }
+}
+
+/// Registers one frame with the CNN as a callback: the core runs its front end, then calls
+/// `network->run(network->ctx, &inputs, &features, &weights)` once with the reflectance map and
+/// the camera crop (valid during the call), which fills `features` and `weights` with pointers
+/// to memory that stays valid until this function returns, and returns 0 (any other value
+/// fails the frame with `EEPNET_STATUS_NETWORK_FAILED`, detail: the value); then the rest of
+/// the sequence as [`eepnet_register`].
+///
+/// # Safety
+/// As [`eepnet_register`]; `network` addresses an `EepnetNetwork` whose `run` (NULL refused)
+/// keeps the contract above.
+#[no_mangle]
+pub unsafe extern "C" fn eepnet_register_network(
+    ws: *mut EepnetWorkspace,
+    sweep: *const EepnetSweep,
+    image: *const EepnetImage,
+    network: *const EepnetNetwork,
+    seed: u64,
+    result: *mut EepnetResult,
+) -> EepnetStatus {
+    if let Err(f) = check_ptr(result.cast_const()) {
+        return f.status;
+    }
+    let out = guarded(|| {
+        // SAFETY: forwarded from this function's contract.
+        unsafe {
+            let mut network = Callback {
+                pointer: network,
+                network: None,
+                failure: None,
+            };
+            register(ws, sweep, image, &mut network, seed)
+        }
+    });
+    // SAFETY: `result` checked non-NULL and aligned; writable by contract.
+    unsafe { write_result(result, out) }
+}
+
+/// Writes the outcome to `*result` and returns its status.
+///
+/// # Safety
+/// `result` is non-NULL, aligned and writable.
+unsafe fn write_result(
+    result: *mut EepnetResult,
+    out: Result<Registration, Failure>,
+) -> EepnetStatus {
     let r = match out {
         Ok(r) => EepnetResult::from_registration(&r),
         Err(f) => EepnetResult::failed(f),
     };
-    // SAFETY: `result` checked non-NULL and aligned; writable by contract.
+    // SAFETY: the caller's contract.
     unsafe { result.write(r) };
     r.status
+}
+
+/// What the network callback sees: the front end's outputs, valid during the callback.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetNetworkInputs {
+    /// The filtered reflectance map, `map_height x map_width` floats, row-major, 0..255.
+    pub reflectance_map: *const f32,
+    /// Rows of the map `H`.
+    pub map_height: u32,
+    /// Columns of the map `W`.
+    pub map_width: u32,
+    /// The camera crop, `crop_height x crop_width` floats, row-major, red channel 0..255.
+    pub camera_crop: *const f32,
+    /// Rows of the crop (160).
+    pub crop_height: u32,
+    /// Columns of the crop (512).
+    pub crop_width: u32,
+}
+
+/// The CNN as C holds it: `run(ctx, inputs, features, weights)` fills `features` and `weights`
+/// and returns 0 on success.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct EepnetNetwork {
+    /// The callback (NULL fails the frame with `EEPNET_STATUS_NETWORK_FAILED`).
+    pub run: Option<
+        unsafe extern "C" fn(
+            ctx: *mut c_void,
+            inputs: *const EepnetNetworkInputs,
+            features: *mut EepnetFeatures,
+            weights: *mut EepnetWeights,
+        ) -> i32,
+    >,
+    /// Passed to `run` unchanged.
+    pub ctx: *mut c_void,
+}
+
+/// The features of one frame as checked core views, or the boundary's failure (kept in
+/// `failure`, since the core's trait speaks `RegisterError`).
+///
+/// # Safety
+/// The maps' and the weights' pointers address as many floats as their lengths say, unchanged
+/// for `'s`.
+unsafe fn network_output<'s>(
+    features: &EepnetFeatures,
+    weights: &EepnetWeights,
+    failure: &mut Option<Failure>,
+) -> Result<NetworkOutput<'s>, RegisterError> {
+    // SAFETY: the caller's contract.
+    let checked = unsafe {
+        (|| {
+            Ok::<_, Failure>(NetworkOutput {
+                features: DenseFeatures {
+                    reflectance: feature_map(&features.reflectance)?,
+                    camera: feature_map(&features.camera)?,
+                },
+                weights: slice(weights.data, weights.len)?,
+                window: None,
+            })
+        })()
+    };
+    checked.map_err(|f| {
+        *failure = Some(f);
+        RegisterError::Network
+    })
+}
+
+/// Features the caller computed before the call ([`eepnet_register`]).
+struct Recorded {
+    pointers: (*const EepnetFeatures, *const EepnetWeights),
+    /// The structs, read by [`BoundaryNetwork::read_inputs`].
+    read: Option<(EepnetFeatures, EepnetWeights)>,
+    failure: Option<Failure>,
+}
+
+impl FeatureNetwork for Recorded {
+    fn run<'s>(&'s mut self, _: &NetworkInputs<'_>) -> Result<NetworkOutput<'s>, RegisterError> {
+        let Some((features, weights)) = &self.read else {
+            return Err(RegisterError::Network);
+        };
+        // SAFETY: `eepnet_register`'s contract: the maps stay valid and unchanged for the call,
+        // which outlives `'s` (the network is a local of the call).
+        unsafe { network_output(features, weights, &mut self.failure) }
+    }
+}
+
+/// The caller's network callback ([`eepnet_register_network`]).
+struct Callback {
+    pointer: *const EepnetNetwork,
+    /// The struct, read by [`BoundaryNetwork::read_inputs`].
+    network: Option<EepnetNetwork>,
+    failure: Option<Failure>,
+}
+
+impl FeatureNetwork for Callback {
+    fn run<'s>(
+        &'s mut self,
+        inputs: &NetworkInputs<'_>,
+    ) -> Result<NetworkOutput<'s>, RegisterError> {
+        let Some(net) = self.network else {
+            return Err(RegisterError::Network);
+        };
+        let Some(run) = net.run else {
+            self.failure = Some(Failure::new(EepnetStatus::NetworkFailed));
+            return Err(RegisterError::Network);
+        };
+        let cfg = inputs.config;
+        let dims = |v: usize| u32::try_from(v).unwrap_or(u32::MAX);
+        let ni = EepnetNetworkInputs {
+            reflectance_map: inputs.reflectance_map.as_ptr(),
+            map_height: dims(cfg.projection.height),
+            map_width: dims(cfg.projection.width),
+            camera_crop: inputs.camera_crop.as_ptr(),
+            crop_height: dims(cfg.crop.height),
+            crop_width: dims(cfg.crop.width),
+        };
+        let null_map = EepnetFeatureMap {
+            data: core::ptr::null(),
+            len: 0,
+            channels: 0,
+            height: 0,
+            width: 0,
+            stride: 0,
+        };
+        let mut features = EepnetFeatures {
+            reflectance: null_map,
+            camera: null_map,
+        };
+        let mut weights = EepnetWeights {
+            data: core::ptr::null(),
+            len: 0,
+        };
+        // SAFETY: the callback's contract (`eepnet_register_network`); the inputs live through
+        // the call, the outputs are locals it fills.
+        let rc = unsafe { run(net.ctx, &ni, &mut features, &mut weights) };
+        if rc != 0 {
+            let code = usize::try_from(rc).unwrap_or(usize::MAX);
+            self.failure = Some(Failure::with(EepnetStatus::NetworkFailed, [code, 0, 0]));
+            return Err(RegisterError::Network);
+        }
+        // SAFETY: the callback's contract: what it wrote stays valid until
+        // `eepnet_register_network` returns, which outlives `'s`.
+        unsafe { network_output(&features, &weights, &mut self.failure) }
+    }
+}
+
+/// What the boundary adds to a network: its C structs read (checked for NULL and alignment)
+/// after the workspace's checks, and the boundary failure it kept during the frame (the core's
+/// trait speaks `RegisterError`).
+trait BoundaryNetwork {
+    /// Reads the caller's structs.
+    ///
+    /// # Safety
+    /// The pointers the network was built with address valid structs (the entry's contract).
+    unsafe fn read_inputs(&mut self) -> Result<(), Failure>;
+    /// The boundary failure kept during the frame, if any.
+    fn take_failure(&mut self) -> Option<Failure>;
+}
+
+impl BoundaryNetwork for Recorded {
+    unsafe fn read_inputs(&mut self) -> Result<(), Failure> {
+        // SAFETY: the caller's contract.
+        self.read = Some(unsafe { (read(self.pointers.0)?, read(self.pointers.1)?) });
+        Ok(())
+    }
+    fn take_failure(&mut self) -> Option<Failure> {
+        self.failure.take()
+    }
+}
+
+impl BoundaryNetwork for Callback {
+    unsafe fn read_inputs(&mut self) -> Result<(), Failure> {
+        // SAFETY: the caller's contract.
+        self.network = Some(unsafe { read(self.pointer)? });
+        Ok(())
+    }
+    fn take_failure(&mut self) -> Option<Failure> {
+        self.failure.take()
+    }
 }
 
 /// The checked view of one feature map.
@@ -557,16 +798,16 @@ unsafe fn feature_map<'a>(m: &EepnetFeatureMap) -> Result<DenseDescriptors<'a>, 
     )?)
 }
 
-/// The body of [`eepnet_register`].
+/// The body of [`eepnet_register`] and [`eepnet_register_network`]: the boundary's checks,
+/// then the core's one sequence with `network`.
 ///
 /// # Safety
 /// As [`eepnet_register`].
-unsafe fn register(
+unsafe fn register<N: FeatureNetwork + BoundaryNetwork>(
     ws: *mut EepnetWorkspace,
     sweep: *const EepnetSweep,
     image: *const EepnetImage,
-    features: *const EepnetFeatures,
-    weights: *const EepnetWeights,
+    network: &mut N,
     seed: u64,
 ) -> Result<Registration, Failure> {
     let base = ws.cast::<u8>();
@@ -593,8 +834,8 @@ unsafe fn register(
     let _busy = BusyGuard(&header.busy);
 
     // SAFETY (all `read`s and `slice`s): the caller's contract.
-    let (sw, img, feats, wts) =
-        unsafe { (read(sweep)?, read(image)?, read(features)?, read(weights)?) };
+    let (sw, img) = unsafe { (read(sweep)?, read(image)?) };
+    unsafe { network.read_inputs()? };
     let n = sw.n_points;
     if n > CONFIG.max_points {
         return Err(Failure::with(
@@ -633,14 +874,6 @@ unsafe fn register(
         intrinsics: Intrinsics::new(img.fx, img.fy, img.cx, img.cy),
     };
 
-    let dense = DenseFeatures {
-        reflectance: unsafe { feature_map(&feats.reflectance)? },
-        camera: unsafe { feature_map(&feats.camera)? },
-    };
-    let wslice = unsafe { slice(wts.data, wts.len)? };
-    let layer = MatchingLayer::new(CONFIG.descriptor_dim, wslice)?
-        .with_threshold(CONFIG.match_threshold)?;
-
     let mut cfg = CONFIG;
     cfg.ransac.seed = seed;
     let registrar = Registrar::new(cfg)?;
@@ -676,9 +909,16 @@ unsafe fn register(
             },
         )?
     };
-    let sweep = Sweep { points, rings };
-    let front = registrar.front_end(&mut ws, &sweep, &camera)?;
-    Ok(registrar.back_end(&mut ws, pose_points, &front, &dense, &layer)?)
+    let frame = Frame {
+        sweep: Sweep { points, rings },
+        posed: pose_points,
+        camera,
+    };
+    let out = registrar.register(&mut ws, &frame, network);
+    match network.take_failure() {
+        Some(f) => Err(f),
+        None => Ok(out?),
+    }
 }
 
 #[cfg(test)]

@@ -52,6 +52,11 @@ pub enum EepnetStatus {
     NoCameraEdges = 23,
     /// `RegisterError::FeatureShape`: a feature map's channel count is not the descriptor width.
     FeatureShape = 24,
+    /// `RegisterError::Network`: the network callback returned non-zero, or is NULL.
+    NetworkFailed = 25,
+    /// `RegisterError::PosedSweepLength`: the posed sweep's point count is not the sweep's;
+    /// detail: points, posed points.
+    PosedSweepLength = 26,
     /// `FrontendError::EmptyInput`: no points, or no pixels.
     FrontendEmptyInput = 40,
     /// `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims
@@ -125,7 +130,7 @@ pub enum EepnetStatus {
 }
 
 /// Every status, in code order (for `eepnet_status_str` and the tests).
-pub const ALL: [EepnetStatus; 44] = {
+pub const ALL: [EepnetStatus; 46] = {
     use EepnetStatus::*;
     [
         Ok,
@@ -142,6 +147,8 @@ pub const ALL: [EepnetStatus; 44] = {
         NoReflectanceEdges,
         NoCameraEdges,
         FeatureShape,
+        NetworkFailed,
+        PosedSweepLength,
         FrontendEmptyInput,
         FrontendBufferTooSmall,
         FrontendNonFinite,
@@ -212,6 +219,12 @@ impl EepnetStatus {
             NoCameraEdges => c"EEPNET_STATUS_NO_CAMERA_EDGES: no edge pixels in the camera image",
             FeatureShape => {
                 c"EEPNET_STATUS_FEATURE_SHAPE: feature channels do not match the descriptor width"
+            }
+            NetworkFailed => {
+                c"EEPNET_STATUS_NETWORK_FAILED: the network callback failed or is NULL"
+            }
+            PosedSweepLength => {
+                c"EEPNET_STATUS_POSED_SWEEP_LENGTH: the posed sweep has another point count"
             }
             FrontendEmptyInput => c"EEPNET_STATUS_FRONTEND_EMPTY_INPUT: empty input",
             FrontendBufferTooSmall => {
@@ -442,6 +455,10 @@ impl From<RegisterError> for Failure {
             RegisterError::NoReflectanceEdges => Failure::new(S::NoReflectanceEdges),
             RegisterError::NoCameraEdges => Failure::new(S::NoCameraEdges),
             RegisterError::FeatureShape => Failure::new(S::FeatureShape),
+            RegisterError::Network => Failure::new(S::NetworkFailed),
+            RegisterError::PosedSweepLength { points, posed } => {
+                Failure::with(S::PosedSweepLength, [points, posed, 0])
+            }
         }
     }
 }
@@ -451,7 +468,7 @@ mod tests {
     use super::*;
 
     /// One value of every leaf of the core's error enums.
-    fn every_core_error() -> [RegisterError; 35] {
+    fn every_core_error() -> [RegisterError; 37] {
         use FrontendError as F;
         use MatchError as M;
         use PoseError as P;
@@ -463,6 +480,11 @@ mod tests {
             R::NoReflectanceEdges,
             R::NoCameraEdges,
             R::FeatureShape,
+            R::Network,
+            R::PosedSweepLength {
+                points: 1,
+                posed: 2,
+            },
             R::Frontend(F::EmptyInput),
             R::Frontend(F::BufferTooSmall { needed: 1, got: 2 }),
             R::Frontend(F::NonFinite { index: 1 }),

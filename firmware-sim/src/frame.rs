@@ -2,18 +2,18 @@
 //!
 //! ```text
 //! Registrar::stage_front_end        laser ids, projection, wavelet, both edge sets, camera crop
-//! (the accelerator runs the CNN on the front end's outputs; its features are inputs here)
+//! Registrar::stage_features         the accelerator's features (inputs here), checked
 //! Registrar::stage_window           when the inputs carry a window: LiDAR edges again inside it
 //! Registrar::stage_matching         descriptor sampling at the edge pixels, matching layer
 //! Registrar::stage_correspondences  matches -> 3D-2D through the index map
 //! Registrar::stage_pose             EPnP + LO-RANSAC + LM
 //! ```
 //!
-//! [`process_frame`] hands the frame to the core's sequence ([`Registrar::front_end_with`], then,
-//! when [`FrameInputs::window`] is `Some`, [`Registrar::window_with`] on that known window, then
-//! [`Registrar::back_end_with`]), which calls the caller's [`StageProbe`] around each stage; the
-//! image adds nothing between stages but the checks of the window and of the accelerator's
-//! features. A frame without a window does not enter [`Stage::Window`]. Each stage's
+//! [`process_frame`] hands the frame to the core's one entry, [`Registrar::register_with`], with
+//! the accelerator's features behind the core's `FeatureNetwork` trait (checked every frame,
+//! with the window when [`FrameInputs::window`] is `Some`); the core calls the caller's
+//! [`StageProbe`] around each stage. A frame without a window does not enter
+//! [`Stage::Window`]. Each stage's
 //! body is an `#[inline(never)]` core method with a fixed name ([`stage_function`]), so an
 //! instruction counter attributes cost to it: the harness runs the frame under
 //! `valgrind --tool=callgrind`, collecting only inside [`process_frame`] (so that the front end a
@@ -22,10 +22,9 @@
 //! [`RegisterError`].
 
 use eepnet_core::frontend::{AzimuthWindow, DenseDescriptors};
-use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, DenseFeatures, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
-    WindowSource, Workspace,
+    CameraFrame, DenseFeatures, FeatureNetwork, Frame, NetworkInputs, NetworkOutput, RegisterError,
+    Registrar, Registration, Stage, StageProbe, Sweep, WindowSource, Workspace,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -57,8 +56,8 @@ pub struct FrameInputs<'a> {
     pub window: Option<AzimuthWindow>,
 }
 
-/// The stages the image runs, in the core's order ([`Stage::ALL`]: front end, window, matching,
-/// correspondences, pose). Per-stage measurements are arrays in this order; a frame without a
+/// The stages the image runs, in the core's order ([`Stage::ALL`]: front end, features, window,
+/// matching, correspondences, pose). Per-stage measurements are arrays in this order; a frame without a
 /// window leaves [`Stage::Window`]'s entry at zero.
 pub const STAGES: [Stage; Stage::COUNT] = Stage::ALL;
 
@@ -81,6 +80,7 @@ const _: () = {
 pub const fn stage_function(stage: Stage) -> &'static str {
     match stage {
         Stage::FrontEnd => "Registrar::stage_front_end",
+        Stage::Features => "Registrar::stage_features",
         Stage::Window => "Registrar::stage_window",
         Stage::Matching => "Registrar::stage_matching",
         Stage::Correspondences => "Registrar::stage_correspondences",
@@ -92,7 +92,8 @@ pub const fn stage_function(stage: Stage) -> &'static str {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameOutcome {
     /// Stages that ran (a failing stage counts; the ones after it do not run). Features or
-    /// weights that the checks refuse fail the matching stage, whose inputs they are.
+    /// weights that the checks refuse fail [`Stage::Features`], whose outputs they are; a
+    /// window the check refuses fails it too (the window comes with the features).
     pub stages_run: usize,
     /// Reflectance and camera edge pixels (0 when the front end failed): the reflectance count
     /// is the window stage's selection inside the window when that stage ran and used it, the
@@ -125,6 +126,41 @@ impl<P: StageProbe> StageProbe for Counted<'_, P> {
     }
 }
 
+/// The accelerator's features of a frame, as the image receives them: checked every frame
+/// against the configuration (shape, weights, window), then handed to the core's
+/// [`Stage::Features`].
+struct RecordedFeatures<'a> {
+    inputs: &'a FrameInputs<'a>,
+}
+
+impl FeatureNetwork for RecordedFeatures<'_> {
+    fn run<'s>(&'s mut self, net: &NetworkInputs<'_>) -> Result<NetworkOutput<'s>, RegisterError> {
+        let i = self.inputs;
+        let cfg = net.config;
+        let c = cfg.descriptor_dim;
+        let (h, w) = (cfg.projection.height, cfg.projection.width);
+        let features = DenseFeatures {
+            reflectance: DenseDescriptors::new(i.feat_r, c, h, w, 1)?,
+            camera: DenseDescriptors::new(i.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
+        };
+        // The caller's window, checked every frame (start reduced to the map, a window of no
+        // columns refused).
+        let window = match i.window {
+            Some(win) => Some(WindowSource::Known(AzimuthWindow::new(
+                win.start,
+                win.width,
+                win.map_width,
+            )?)),
+            None => None,
+        };
+        Ok(NetworkOutput {
+            features,
+            weights: i.weights,
+            window,
+        })
+    }
+}
+
 /// Runs one frame through the core's stages, which call `probe` around each.
 #[inline(never)]
 pub fn process_frame<P: StageProbe>(
@@ -133,69 +169,32 @@ pub fn process_frame<P: StageProbe>(
     inputs: &FrameInputs<'_>,
     probe: &mut P,
 ) -> FrameOutcome {
-    let mut out = FrameOutcome {
-        stages_run: 0,
-        edges: (0, 0),
-        matches: 0,
-        correspondences: 0,
-        result: Err(RegisterError::InvalidConfig),
+    let frame = Frame {
+        sweep: Sweep {
+            points: inputs.sweep,
+            rings: None,
+        },
+        posed: inputs.posed,
+        camera: CameraFrame {
+            rgb: inputs.rgb,
+            width: inputs.width,
+            height: inputs.height,
+            intrinsics: inputs.intrinsics,
+        },
     };
-    if inputs.posed.len() != inputs.sweep.len() {
-        out.result = Err(RegisterError::InvalidConfig);
-        return out;
-    }
     let mut counted = Counted { probe, entered: 0 };
-    out.result = frame(registrar, ws, inputs, &mut counted, &mut out);
-    out.stages_run = counted.entered;
-    out
-}
-
-fn frame<P: StageProbe>(
-    registrar: &Registrar,
-    ws: &mut Workspace<'_>,
-    inputs: &FrameInputs<'_>,
-    probe: &mut Counted<'_, P>,
-    out: &mut FrameOutcome,
-) -> Result<Registration, RegisterError> {
-    let sweep = Sweep {
-        points: inputs.sweep,
-        rings: None,
-    };
-    let camera = CameraFrame {
-        rgb: inputs.rgb,
-        width: inputs.width,
-        height: inputs.height,
-        intrinsics: inputs.intrinsics,
-    };
-    let front = registrar.front_end_with(ws, &sweep, &camera, probe)?;
-    out.edges = (front.edges_r.selected, front.edges_c.selected);
-    if let Some(w) = inputs.window {
-        // The caller's window, checked every frame (start reduced to the map, a window of no
-        // columns refused); a window the check refuses fails the window stage.
-        let w = AzimuthWindow::new(w.start, w.width, w.map_width)
-            .map_err(RegisterError::from)
-            .inspect_err(|_| probe.entered += 1)?;
-        let win = registrar.window_with(ws, &WindowSource::Known(w), probe)?;
-        if let Some(e) = win.edges {
-            out.edges.0 = e.selected;
-        }
+    let mut network = RecordedFeatures { inputs };
+    let result = registrar.register_with(ws, &frame, &mut network, &mut counted);
+    let front = ws
+        .front_end()
+        .map_or((0, 0), |f| (f.edges_r.selected, f.edges_c.selected));
+    let window_edges = ws.window().and_then(|w| w.edges).map(|e| e.selected);
+    FrameOutcome {
+        stages_run: counted.entered,
+        edges: (window_edges.unwrap_or(front.0), front.1),
+        // What the stages that ran left (the front end cleared the counts of the last frame).
+        matches: ws.matches().len(),
+        correspondences: ws.correspondences().len(),
+        result,
     }
-    // The accelerator's features and the weights, checked every frame.
-    let cfg = registrar.config();
-    let c = cfg.descriptor_dim;
-    let (h, w) = (cfg.projection.height, cfg.projection.width);
-    let checked = (|| {
-        let features = DenseFeatures {
-            reflectance: DenseDescriptors::new(inputs.feat_r, c, h, w, 1)?,
-            camera: DenseDescriptors::new(inputs.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
-        };
-        let layer = MatchingLayer::new(c, inputs.weights)?.with_threshold(cfg.match_threshold)?;
-        Ok::<_, RegisterError>((features, layer))
-    })();
-    let (features, layer) = checked.inspect_err(|_| probe.entered += 1)?;
-    let r = registrar.back_end_with(ws, inputs.posed, &front, &features, &layer, probe);
-    // What the stages that ran left (the front end cleared the counts of the last frame).
-    out.matches = ws.matches().len();
-    out.correspondences = ws.correspondences().len();
-    r
 }

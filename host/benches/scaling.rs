@@ -12,15 +12,9 @@
 //! own is the runtime's). Prints a Markdown table; `--out` also writes the rows as JSON
 //! (`tools/plot_scaling.py` draws them).
 
-use std::time::Instant;
-
-use eepnet_core::frontend::DenseDescriptors;
-use eepnet_core::matching::MatchingLayer;
-use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Stage, Sweep,
-};
-use eepnet_host::run::network::Network;
-use eepnet_host::run::timing::{ms_since, StageClock};
+use eepnet_core::pipeline::{CameraFrame, Config, Frame, RegisterError, Registrar, Stage, Sweep};
+use eepnet_host::run::network::{CnnFeatures, Network};
+use eepnet_host::run::timing::StageClock;
 use eepnet_host::run::workspace::HostWorkspace;
 
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti");
@@ -95,49 +89,27 @@ fn run(
         points: pts,
         rings: None,
     };
-    let weights = net.matching_weights().to_vec();
-    let c = cfg.descriptor_dim;
-    let layer = MatchingLayer::new(c, &weights)
-        .expect("weights")
-        .with_kernel(eepnet_kernels::best());
+    let registrar = registrar.with_kernel(eepnet_kernels::best());
+    let frame = Frame::recorded(sweep, camera);
+    let mut network = CnnFeatures::new(net);
     let mut times: [Vec<f64>; 5] = Default::default();
     let (mut edges, mut matches) = ((0, 0), 0);
     for _ in 0..REPEATS {
         let mut ws = host.view().expect("workspace");
         let mut clock = StageClock::default();
-        let front = registrar
-            .front_end_with(&mut ws, &sweep, &camera, &mut clock)
-            .expect("front end");
-        edges = (front.edges_r.selected, front.edges_c.selected);
-        let t = Instant::now();
-        let maps = net
-            .run(ws.camera_crop(), ws.reflectance_map())
-            .expect("CNN");
-        let cnn_ms = ms_since(t);
-        let s = net.stride;
-        let features = DenseFeatures {
-            reflectance: DenseDescriptors::new(&maps.reflectance, c, map.0 / s, map.1 / s, s)
-                .expect("reflectance map"),
-            camera: DenseDescriptors::new(
-                &maps.camera,
-                c,
-                cfg.crop.height / s,
-                cfg.crop.width / s,
-                s,
-            )
-            .expect("camera map"),
-        };
         // A failed pose is an outcome here (most of an unseen frame's matches are wrong); any
         // other error is a broken benchmark.
-        match registrar.back_end_with(&mut ws, pts, &front, &features, &layer, &mut clock) {
+        match registrar.register_with(&mut ws, &frame, &mut network, &mut clock) {
             Ok(_) | Err(RegisterError::Pose(_)) => {}
             Err(e) => panic!("{} x {}, N {asked}: {e}", map.0, map.1),
         }
+        let front = ws.front_end().expect("front end ran");
+        edges = (front.edges_r.selected, front.edges_c.selected);
         matches = ws.matches().len();
         let ms = &clock.ms;
         for (k, v) in [
             *ms.stage(Stage::FrontEnd),
-            cnn_ms,
+            *ms.stage(Stage::Features),
             *ms.stage(Stage::Matching),
             *ms.stage(Stage::Correspondences),
             *ms.stage(Stage::Pose),

@@ -28,7 +28,7 @@ pub use peak::fma_peak_gflops;
 /// the core was built with its 16-column tile, as every AVX2 or AVX-512 build is), else the
 /// core's [`PortableKernel`]. `EEPNET_KERNEL=portable` in the environment forces the portable
 /// one (for comparisons).
-pub fn best() -> &'static dyn ScoreKernel {
+pub fn best() -> &'static (dyn ScoreKernel + Sync) {
     if std::env::var("EEPNET_KERNEL").is_ok_and(|v| v == "portable") {
         return &PortableKernel;
     }

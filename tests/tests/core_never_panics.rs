@@ -14,7 +14,9 @@
 use eepnet_core::frontend::DenseDescriptors;
 use eepnet_core::geometry::Subset;
 use eepnet_core::matching::{self, MatchingLayer};
-use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Sweep};
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep,
+};
 use eepnet_core::pose::epnp;
 use eepnet_core::pose::ransac::{self, RansacConfig};
 use eepnet_core::pose::refine::{refine_lm, LmConfig};
@@ -209,11 +211,15 @@ proptest! {
         let cam = DenseDescriptors::new(&data_c, fc, fh, fw, fs);
         let mut weights = vec![0.01f32; matching::weights_len(config.descriptor_dim)];
         weights[3] = weight_value;
-        if let (Ok(reflectance), Ok(camera_desc), Ok(layer)) =
-            (refl, cam, MatchingLayer::new(config.descriptor_dim, &weights))
-        {
-            let features = DenseFeatures { reflectance, camera: camera_desc };
-            let r = registrar.register(&mut ws, &sweep, &camera, &features, &layer);
+        if let (Ok(reflectance), Ok(camera_desc)) = (refl, cam) {
+            // The core builds the matching layer from the network's weights and refuses bad
+            // ones with a typed error.
+            let mut network = KnownFeatures(NetworkOutput {
+                features: DenseFeatures { reflectance, camera: camera_desc },
+                weights: &weights,
+                window: None,
+            });
+            let r = registrar.register(&mut ws, &Frame::recorded(sweep, camera), &mut network);
             if let Ok(reg) = r {
                 prop_assert!(reg.pose.is_finite());
                 prop_assert!(reg.correspondences <= reg.matches);

@@ -3,11 +3,10 @@
 
 use std::path::PathBuf;
 
-use eepnet_core::frontend::{DenseDescriptors, FrontendError};
-use eepnet_core::matching::MatchingLayer;
-use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Sweep};
+use eepnet_core::frontend::FrontendError;
+use eepnet_core::pipeline::{CameraFrame, Config, Frame, RegisterError, Registrar, Sweep};
 use eepnet_host::io::kitti::{load_frame, KittiFrame};
-use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::oracle::OracleNetwork;
 use eepnet_host::run::workspace::HostWorkspace;
 
 fn frame() -> KittiFrame {
@@ -36,29 +35,8 @@ fn register(f: &KittiFrame, points: &[[f32; 4]], rgb: &[u8]) -> Result<(), Regis
         points,
         rings: None,
     };
-    let front = reg.front_end(&mut ws, &sweep, &camera)?;
-    let (h, w, c) = (
-        cfg.projection.height,
-        cfg.projection.width,
-        cfg.descriptor_dim,
-    );
-    let scene = OracleScene {
-        index: ws.index_map(),
-        map_height: h,
-        map_width: w,
-        points,
-        gt,
-        intrinsics: k,
-        crop: front.crop,
-    };
-    let feats = oracle_features(c, &scene);
-    let weights = oracle_weights(c);
-    let features = DenseFeatures {
-        reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
-        camera: DenseDescriptors::new(&feats.camera, c, cfg.crop.height, cfg.crop.width, 1)?,
-    };
-    let layer = MatchingLayer::new(c, &weights)?;
-    let r = reg.back_end(&mut ws, points, &front, &features, &layer)?;
+    let mut oracle = OracleNetwork::new(points, gt, k);
+    let r = reg.register(&mut ws, &Frame::recorded(sweep, camera), &mut oracle)?;
     assert!(r.pose.is_finite());
     Ok(())
 }

@@ -4,15 +4,13 @@
 
 use std::path::PathBuf;
 
-use eepnet_core::frontend::{centred_on, DenseDescriptors};
-use eepnet_core::matching::MatchingLayer;
+use eepnet_core::frontend::centred_on;
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, RegisterError, Registrar, Registration, Stage, StageProbe,
-    Sweep, WindowSource,
+    CameraFrame, Config, Frame, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
 };
 use eepnet_core::Correspondence;
 use eepnet_host::io::kitti::{load_frame, KittiFrame};
-use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::oracle::OracleNetwork;
 use eepnet_host::run::workspace::HostWorkspace;
 
 fn frame() -> KittiFrame {
@@ -54,7 +52,8 @@ impl StageProbe for Recorder {
     }
 }
 
-/// Front end, window (the given one, if any) and back end of frame 000000 with oracle features.
+/// The whole frame 000000 with oracle features, through the core's one entry, with a known
+/// window (the forward half of the map) when `window`.
 fn run(
     f: &KittiFrame,
     rgb: &[u8],
@@ -77,33 +76,18 @@ fn run(
         points: &f.points,
         rings: None,
     };
-    let front = reg.front_end_with(&mut ws, &sweep, &camera, probe)?;
-    let (h, w, c) = (
-        cfg.projection.height,
-        cfg.projection.width,
-        cfg.descriptor_dim,
-    );
-    let scene = OracleScene {
-        index: ws.index_map(),
-        map_height: h,
-        map_width: w,
-        points: &f.points,
-        gt,
-        intrinsics: k,
-        crop: front.crop,
-    };
-    let feats = oracle_features(c, &scene);
-    let weights = oracle_weights(c);
-    let features = DenseFeatures {
-        reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
-        camera: DenseDescriptors::new(&feats.camera, c, cfg.crop.height, cfg.crop.width, 1)?,
-    };
-    let layer = MatchingLayer::new(c, &weights)?;
+    let w = cfg.projection.width;
+    let mut oracle = OracleNetwork::new(&f.points, gt, k);
+    // The forward-looking half of the map (the camera looks along +x: the middle column).
+    let known = centred_on(w as f32 / 2.0, cfg.window.width, w).unwrap();
     if window {
-        // The forward-looking half of the map (the camera looks along +x: the middle column).
-        let known = centred_on(w as f32 / 2.0, cfg.window.width, w).unwrap();
-        let out = reg.window_with(&mut ws, &WindowSource::Known(known), probe)?;
+        oracle.window = Some(known);
+    }
+    let r = reg.register_with(&mut ws, &Frame::recorded(sweep, camera), &mut oracle, probe);
+    if window && r.is_ok() {
+        let out = ws.window().copied().expect("the window stage ran");
         assert!(out.used && out.confidence == 1.0);
+        assert_eq!(r.as_ref().ok().and_then(|r| r.window), Some(out));
         assert_eq!(
             out.edges.map(|e| e.selected),
             Some(ws.reflectance_edges().len())
@@ -113,7 +97,7 @@ fn run(
             .iter()
             .all(|e| known.contains(usize::from(e.u))));
     }
-    reg.back_end_with(&mut ws, &f.points, &front, &features, &layer, probe)
+    r
 }
 
 fn bracket(stages: &[Stage]) -> Vec<Event> {
@@ -132,12 +116,18 @@ fn every_stage_is_bracketed_in_order_and_the_hook_runs_before_the_pose() {
         let mut want = bracket(if window {
             &[
                 Stage::FrontEnd,
+                Stage::Features,
                 Stage::Window,
                 Stage::Matching,
                 Stage::Correspondences,
             ]
         } else {
-            &[Stage::FrontEnd, Stage::Matching, Stage::Correspondences]
+            &[
+                Stage::FrontEnd,
+                Stage::Features,
+                Stage::Matching,
+                Stage::Correspondences,
+            ]
         });
         want.push(Event::Correspondences(r.correspondences));
         want.extend(bracket(&[Stage::Pose]));
@@ -154,7 +144,10 @@ fn a_failing_stage_is_left_and_nothing_after_it_runs() {
         run(&f, &black, false, &mut p),
         Err(RegisterError::NoCameraEdges)
     );
-    assert_eq!(p.events, bracket(&[Stage::FrontEnd, Stage::Matching]));
+    assert_eq!(
+        p.events,
+        bracket(&[Stage::FrontEnd, Stage::Features, Stage::Matching])
+    );
 }
 
 #[test]

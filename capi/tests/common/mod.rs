@@ -12,8 +12,10 @@ use eepnet_capi::{
     EepnetWeights,
 };
 use eepnet_core::frontend::DenseDescriptors;
-use eepnet_core::matching::MatchingLayer;
-use eepnet_core::pipeline::{CameraFrame, Config, DenseFeatures, Registrar, Registration, Sweep};
+use eepnet_core::pipeline::{
+    CameraFrame, Config, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar,
+    Registration, Sweep,
+};
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
@@ -105,13 +107,18 @@ pub fn prepare() -> Prepared {
         camera: DenseDescriptors::new(&feats.camera, c, config.crop.height, config.crop.width, 1)
             .unwrap(),
     };
-    let layer = MatchingLayer::new(c, &weights)
-        .unwrap()
-        .with_threshold(config.match_threshold)
-        .unwrap();
-    let reference = registrar
-        .back_end(&mut ws, &posed, &front, &dense, &layer)
-        .unwrap();
+    // The reference: the core's one sequence on the same inputs, with these features.
+    let mut network = KnownFeatures(NetworkOutput {
+        features: dense,
+        weights: &weights,
+        window: None,
+    });
+    let input = Frame {
+        sweep,
+        posed: &posed,
+        camera,
+    };
+    let reference = registrar.register(&mut ws, &input, &mut network).unwrap();
     Prepared {
         frame,
         projected,

@@ -31,6 +31,15 @@ pub enum RegisterError {
     NoCameraEdges,
     /// The dense features do not fit the configuration (channels or map size).
     FeatureShape,
+    /// The network (the caller's [`super::FeatureNetwork`]) could not run on the frame.
+    Network,
+    /// The posed sweep of a [`super::Frame`] does not have one point per point of the sweep.
+    PosedSweepLength {
+        /// Points of the sweep the front end projects.
+        points: usize,
+        /// Points of the posed copy.
+        posed: usize,
+    },
 }
 
 impl fmt::Display for RegisterError {
@@ -50,6 +59,11 @@ impl fmt::Display for RegisterError {
             RegisterError::FeatureShape => {
                 f.write_str("dense features do not match the configured descriptor width")
             }
+            RegisterError::Network => f.write_str("the network could not run on the frame"),
+            RegisterError::PosedSweepLength { points, posed } => write!(
+                f,
+                "the posed sweep has {posed} points, the sweep {points}: they must be the same points"
+            ),
         }
     }
 }

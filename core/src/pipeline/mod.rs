@@ -4,9 +4,10 @@
 //! - [`workspace`]: the buffers, borrowed from the caller ([`Workspace`], [`WorkspaceParts`]) or
 //!   owned with capacities in the type ([`WorkspaceStorage`], for `static`s).
 //! - [`correspondences`]: 2D-2D matches to 3D-2D correspondences through the index map.
-//! - [`registrar`]: the [`Registrar`] that runs a frame and owns the order of its stages:
-//!   `front_end`, the CNN outside the core, optionally `window`, then `back_end` (matching,
-//!   correspondences, pose); each with a `*_with` variant that calls a [`StageProbe`].
+//! - [`registrar`]: the [`Registrar`] that runs a frame and owns the order of its stages
+//!   ([`Registrar::register`]: front end, features, window, matching, correspondences, pose),
+//!   with a `*_with` variant that calls a [`StageProbe`] around each.
+//! - [`network`]: the [`FeatureNetwork`] trait through which the CNN reaches the sequence.
 //! - [`stage`]: the [`Stage`]s of a frame (the one stage vocabulary) and the [`StageProbe`]
 //!   hooks around them.
 //! - [`error`]: [`RegisterError`], by stage.
@@ -16,6 +17,7 @@
 pub mod config;
 pub mod correspondences;
 pub mod error;
+pub mod network;
 pub mod registrar;
 pub mod stage;
 pub mod workspace;
@@ -23,8 +25,9 @@ pub mod workspace;
 pub use config::Config;
 pub use correspondences::{build_correspondences, MatchSources};
 pub use error::RegisterError;
+pub use network::{FeatureNetwork, KnownFeatures, NetworkInputs, NetworkOutput};
 pub use registrar::{
-    CameraFrame, DenseFeatures, FrontEnd, Registrar, Registration, Sweep, WindowOutcome,
+    CameraFrame, DenseFeatures, Frame, FrontEnd, Registrar, Registration, Sweep, WindowOutcome,
     WindowSource,
 };
 pub use stage::{NoProbe, Stage, StageProbe};

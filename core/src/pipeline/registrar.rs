@@ -1,29 +1,32 @@
-//! [`Registrar`]: one frame from sweep and image to pose, in two halves around the CNN.
+//! [`Registrar`]: one frame from sweep and image to pose, every stage in one entry point.
 //!
 //! ```text
-//! front_end:  sweep -> laser ids -> reflectance + index map -> wavelet -> O_r (edge pixels)
-//!             image -> red, x0.5, crop 160 x 512            -> O_c
-//!             (the CNN now reads Workspace::reflectance_map and Workspace::camera_crop)
-//! [window]:   view head (or a known window) -> O_r again, inside the window      (optional)
-//! back_end:   dense features -> d_r, d_c -> matching layer -> matches
-//!             -> 3D-2D correspondences -> EPnP + LO-RANSAC + LM -> pose
+//! register(ws, frame, network, probe)
+//!   FrontEnd:         sweep -> laser ids -> reflectance + index map -> wavelet -> O_r
+//!                     image -> red, x0.5, crop 160 x 512             -> O_c
+//!   Features:         network.run(map, crop, ...) -> D_r, D_c, matching weights, window source
+//!   Window:           view head (or a known window) -> O_r again, inside it     (when named)
+//!   Matching:         d_r, d_c sampled at O_r, O_c -> matching layer -> matches
+//!   Correspondences:  matches -> 3D-2D through the index map into frame.posed
+//!   Pose:             EPnP + LO-RANSAC + LM -> pose
 //! ```
 //!
-//! The halves are split because the CNN runs elsewhere (tract on the host, the accelerator on
-//! an ECU) on the front end's outputs. `back_end` takes the sweep again because the index map
-//! holds point indices: for the paper's evaluation protocol the caller projects the rotated sweep
-//! and hands `back_end` the rotated *and translated* one. Between the halves a caller may run the
-//! window stage (beyond the paper): `window` re-selects the LiDAR edge pixels inside the azimuth
-//! window the camera sees.
+//! **The stage sequence is here and only here.** [`Registrar::register_with`] runs the
+//! [`Stage`]s in order and calls the caller's [`StageProbe`] around each (`enter`, `exit`) and
+//! once between the correspondences and the pose (`on_correspondences`, the one place where a
+//! caller may alter data between stages); [`Registrar::register`] is the same with [`NoProbe`].
+//! The CNN runs wherever the deployment has it and reaches the sequence through
+//! [`FeatureNetwork`] (tract on the host, recorded features in the firmware image, a callback
+//! in the C ABI). A host times the stages with a probe that reads a clock, the firmware
+//! simulator paints the stack; nothing here reads a clock. Each stage's body is one
+//! `#[inline(never)]` method named after the stage (`stage_front_end`, `stage_features`,
+//! `stage_window`, `stage_matching`, `stage_correspondences`, `stage_pose`), so an instruction
+//! counter (the firmware simulator's callgrind run) attributes cost by symbol.
 //!
-//! **The stage sequence is here and only here.** Each `*_with` method runs its [`Stage`]s in
-//! order and calls the caller's [`StageProbe`] around each (`enter`, `exit`) and once between
-//! the correspondences and the pose (`on_correspondences`, the one place where a caller may
-//! alter data between stages); the plain methods are the same with [`NoProbe`]. A host times
-//! the stages with a probe that reads a clock, the firmware simulator paints the stack; nothing
-//! here reads a clock. Each stage's body is one `#[inline(never)]` method named after the stage
-//! (`stage_front_end`, `stage_window`, `stage_matching`, `stage_correspondences`, `stage_pose`),
-//! so an instruction counter (the firmware simulator's callgrind run) attributes cost by symbol.
+//! `Frame::posed` is the sweep again because the index map holds point indices: for the
+//! paper's evaluation protocol the caller projects the rotated sweep and the pose sees the
+//! rotated *and translated* one. [`Registrar::front_end`] alone (the preprocessing, for dataset
+//! building and inspection) is the one prefix of the sequence a caller may run by itself.
 
 use crate::frontend::{
     edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
@@ -31,13 +34,14 @@ use crate::frontend::{
     DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, LaserIds, ProjectionStats, ReflectanceMap,
     ViewHead, WaveletStats, WindowEstimate,
 };
-use crate::matching::{Match, MatchingLayer};
+use crate::matching::{Match, MatchingLayer, ScoreKernel};
 use crate::pose::ransac::{self, RansacOutcome};
 use crate::{Intrinsics, Pose};
 
 use super::config::Config;
 use super::correspondences::{build_correspondences, MatchSources};
 use super::error::RegisterError;
+use super::network::{FeatureNetwork, NetworkInputs, NetworkOutput};
 use super::stage::{NoProbe, Stage, StageProbe};
 use super::workspace::Workspace;
 
@@ -99,6 +103,10 @@ pub struct FrontEnd {
 pub struct Registration {
     /// LiDAR -> camera extrinsic.
     pub pose: Pose,
+    /// What the front end did.
+    pub front: FrontEnd,
+    /// What the window stage did, when it ran.
+    pub window: Option<WindowOutcome>,
     /// Matches from the matching layer.
     pub matches: usize,
     /// Correspondences handed to RANSAC.
@@ -140,17 +148,63 @@ pub struct WindowOutcome {
     pub edges: Option<EdgeStats>,
 }
 
-/// The per-frame pipeline for one [`Config`].
+/// One frame's inputs.
 #[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// The sweep the front end projects (the reflectance map shows it).
+    pub sweep: Sweep<'a>,
+    /// The same points, in the same order, as the pose should see them: the sweep itself for a
+    /// frame as recorded; under the paper's protocol the rotated *and translated* copy (the
+    /// index map carries the translation to the pose). `sweep.points.len()` of them.
+    pub posed: &'a [[f32; 4]],
+    /// The camera image.
+    pub camera: CameraFrame<'a>,
+}
+
+impl<'a> Frame<'a> {
+    /// A frame as recorded: the pose sees the sweep the front end projects.
+    pub fn recorded(sweep: Sweep<'a>, camera: CameraFrame<'a>) -> Self {
+        Self {
+            sweep,
+            posed: sweep.points,
+            camera,
+        }
+    }
+}
+
+/// The per-frame pipeline for one [`Config`].
+#[derive(Clone, Copy)]
 pub struct Registrar {
     config: Config,
+    kernel: Option<&'static (dyn ScoreKernel + Sync)>,
+}
+
+impl core::fmt::Debug for Registrar {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Registrar")
+            .field("config", &self.config)
+            .field("kernel", &self.kernel.map(|k| k.name()))
+            .finish()
+    }
 }
 
 impl Registrar {
     /// A registrar for `config`, checked by [`Config::validate`].
     pub fn new(config: Config) -> Result<Self, RegisterError> {
         config.validate()?;
-        Ok(Self { config })
+        Ok(Self {
+            config,
+            kernel: None,
+        })
+    }
+
+    /// The same registrar with the matching layer's scores computed by `kernel` (for example a
+    /// host's AVX-512 kernel; the matches are identical, only the speed differs).
+    pub fn with_kernel(self, kernel: &'static (dyn ScoreKernel + Sync)) -> Self {
+        Self {
+            kernel: Some(kernel),
+            ..self
+        }
     }
 
     /// The configuration.
@@ -166,9 +220,62 @@ impl Registrar {
         }
     }
 
-    /// [`Stage::FrontEnd`]: laser ids, projection, wavelet filter and edge pixels of the sweep;
-    /// camera preprocessing and edge pixels of the image. Leaves the CNN inputs in the workspace
-    /// ([`Workspace::reflectance_map`], [`Workspace::camera_crop`]).
+    /// The whole frame, every stage in order ([`Stage::ALL`]): the front end, the CNN through
+    /// `network` ([`Stage::Features`]), the window stage when the network names a window
+    /// source, then matching (with the network's weights and `Config::match_threshold`),
+    /// correspondences through the index map into `frame.posed`, and EPnP + LO-RANSAC + LM.
+    ///
+    /// What each stage left stays in the workspace, also when a later stage fails:
+    /// [`Workspace::front_end`], [`Workspace::window`], the edge pixels, matches,
+    /// correspondences and inlier mask.
+    pub fn register(
+        &self,
+        ws: &mut Workspace<'_>,
+        frame: &Frame<'_>,
+        network: &mut dyn FeatureNetwork,
+    ) -> Result<Registration, RegisterError> {
+        self.register_with(ws, frame, network, &mut NoProbe)
+    }
+
+    /// [`Registrar::register`] with `probe` around each stage, and its
+    /// [`StageProbe::on_correspondences`] between the correspondences and the pose.
+    pub fn register_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        frame: &Frame<'_>,
+        network: &mut dyn FeatureNetwork,
+        probe: &mut impl StageProbe,
+    ) -> Result<Registration, RegisterError> {
+        ws.front = None;
+        ws.window = None;
+        if frame.posed.len() != frame.sweep.points.len() {
+            return Err(RegisterError::PosedSweepLength {
+                points: frame.sweep.points.len(),
+                posed: frame.posed.len(),
+            });
+        }
+        let front = self.front_end_with(ws, &frame.sweep, &frame.camera, probe)?;
+        let net = staged(probe, Stage::Features, || {
+            self.stage_features(ws, &front, network)
+        })?;
+        let window = match &net.window {
+            Some(source) => {
+                let w = staged(probe, Stage::Window, || self.stage_window(ws, source))?;
+                ws.window = Some(w);
+                Some(w)
+            }
+            None => None,
+        };
+        let layer = self.matching_layer(&net)?;
+        let back = self.back_end_with(ws, frame.posed, &front, &net.features, &layer, probe)?;
+        Ok(Registration { window, ..back })
+    }
+
+    /// [`Stage::FrontEnd`] alone: laser ids, projection, wavelet filter and edge pixels of the
+    /// sweep; camera preprocessing and edge pixels of the image. Leaves the CNN inputs in the
+    /// workspace ([`Workspace::reflectance_map`], [`Workspace::camera_crop`]): for callers that
+    /// want the preprocessing only (dataset building, inspection); a frame runs it inside
+    /// [`Registrar::register`].
     pub fn front_end(
         &self,
         ws: &mut Workspace<'_>,
@@ -186,54 +293,34 @@ impl Registrar {
         camera: &CameraFrame<'_>,
         probe: &mut impl StageProbe,
     ) -> Result<FrontEnd, RegisterError> {
-        staged(probe, Stage::FrontEnd, || {
+        ws.front = None;
+        ws.window = None;
+        let front = staged(probe, Stage::FrontEnd, || {
             self.stage_front_end(ws, sweep, camera)
+        })?;
+        ws.front = Some(front);
+        Ok(front)
+    }
+
+    /// The matching layer of the network's weights, with the configured threshold and the
+    /// registrar's kernel.
+    fn matching_layer<'s>(
+        &self,
+        net: &NetworkOutput<'s>,
+    ) -> Result<MatchingLayer<'s>, RegisterError> {
+        let layer = MatchingLayer::new(self.config.descriptor_dim, net.weights)?
+            .with_threshold(self.config.match_threshold)?;
+        Ok(match self.kernel {
+            Some(k) => layer.with_kernel(k),
+            None => layer,
         })
     }
 
-    /// [`Stage::Window`], between the CNN and the back end, beyond the paper: the window from
-    /// `source`, then, when its confidence reaches `Config::window.min_confidence`, the LiDAR
-    /// edge pixels selected again inside it, at most `Config::window.max_edges` of them (the map
-    /// and the index map of the last front end stay). The view head writes `d_r`, which the
-    /// back end overwrites.
-    pub fn window(
-        &self,
-        ws: &mut Workspace<'_>,
-        source: &WindowSource<'_>,
-    ) -> Result<WindowOutcome, RegisterError> {
-        self.window_with(ws, source, &mut NoProbe)
-    }
-
-    /// [`Registrar::window`] with `probe` around the stage.
-    pub fn window_with(
-        &self,
-        ws: &mut Workspace<'_>,
-        source: &WindowSource<'_>,
-        probe: &mut impl StageProbe,
-    ) -> Result<WindowOutcome, RegisterError> {
-        staged(probe, Stage::Window, || self.stage_window(ws, source))
-    }
-
-    /// [`Stage::Matching`], [`Stage::Correspondences`] and [`Stage::Pose`] in one call: `d_r`
-    /// and `d_c` sampled at the edge pixels, the matching layer, 3D-2D correspondences through
-    /// the index map into `points` (the sweep as the pose should see it), EPnP + LO-RANSAC + LM
-    /// with the full-resolution intrinsics. The matches, correspondences and inlier mask stay in
-    /// the workspace ([`Workspace::matches`], [`Workspace::correspondences`],
-    /// [`Workspace::inliers`]), also when a later stage fails.
-    pub fn back_end(
-        &self,
-        ws: &mut Workspace<'_>,
-        points: &[[f32; 4]],
-        front: &FrontEnd,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-    ) -> Result<Registration, RegisterError> {
-        self.back_end_with(ws, points, front, features, layer, &mut NoProbe)
-    }
-
-    /// [`Registrar::back_end`] with `probe` around each stage, and its
-    /// [`StageProbe::on_correspondences`] between the correspondences and the pose.
-    pub fn back_end_with(
+    /// [`Stage::Matching`], [`Stage::Correspondences`] and [`Stage::Pose`]: `d_r` and `d_c`
+    /// sampled at the edge pixels, the matching layer, 3D-2D correspondences through the index
+    /// map into `points` (the sweep as the pose should see it), EPnP + LO-RANSAC + LM with the
+    /// full-resolution intrinsics.
+    fn back_end_with(
         &self,
         ws: &mut Workspace<'_>,
         points: &[[f32; 4]],
@@ -254,39 +341,33 @@ impl Registrar {
         })?;
         Ok(Registration {
             pose: ransac.pose,
+            front: *front,
+            window: None,
             matches,
             correspondences,
             ransac,
         })
     }
 
-    /// The whole frame when the features are already known (for example computed by an
-    /// accelerator from the previous call's CNN inputs, or by an oracle): `front_end` then
-    /// `back_end` on the same sweep.
-    pub fn register(
+    /// The body of [`Stage::Features`]: the network on the front end's outputs.
+    #[inline(never)]
+    fn stage_features<'s>(
         &self,
-        ws: &mut Workspace<'_>,
-        sweep: &Sweep<'_>,
-        camera: &CameraFrame<'_>,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-    ) -> Result<Registration, RegisterError> {
-        self.register_with(ws, sweep, camera, features, layer, &mut NoProbe)
-    }
-
-    /// [`Registrar::register`] with `probe` around each stage ([`Registrar::front_end_with`],
-    /// then [`Registrar::back_end_with`]).
-    pub fn register_with(
-        &self,
-        ws: &mut Workspace<'_>,
-        sweep: &Sweep<'_>,
-        camera: &CameraFrame<'_>,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
-        probe: &mut impl StageProbe,
-    ) -> Result<Registration, RegisterError> {
-        let front = self.front_end_with(ws, sweep, camera, probe)?;
-        self.back_end_with(ws, sweep.points, &front, features, layer, probe)
+        ws: &Workspace<'_>,
+        front: &FrontEnd,
+        network: &'s mut dyn FeatureNetwork,
+    ) -> Result<NetworkOutput<'s>, RegisterError> {
+        self.check_workspace(ws)?;
+        let inputs = NetworkInputs {
+            config: &self.config,
+            reflectance_map: ws.reflectance_map(),
+            index_map: ws.index_map(),
+            camera_crop: ws.camera_crop(),
+            reflectance_edges: ws.reflectance_edges(),
+            camera_edges: ws.camera_edges(),
+            front,
+        };
+        network.run(&inputs)
     }
 
     /// The body of [`Stage::FrontEnd`].

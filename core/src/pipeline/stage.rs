@@ -1,28 +1,32 @@
 //! The stages of a frame, one vocabulary for every caller, and the [`StageProbe`] that a caller
 //! hangs its measurements on (the core reads no clock and counts nothing itself).
 //!
-//! The [`Registrar`](super::Registrar) owns the order: `*_with` methods call
+//! The [`Registrar`](super::Registrar) owns the order: its `*_with` methods call
 //! [`StageProbe::enter`] and [`StageProbe::exit`] around each stage they run, and
 //! [`StageProbe::on_correspondences`] once between [`Stage::Correspondences`] and
 //! [`Stage::Pose`]. A caller never brackets a stage itself.
 
 use crate::Correspondence;
 
-/// The per-frame stages that run on the CPU, in order (the CNN, between the front end and the
-/// window or matching, runs outside the core).
+/// The per-frame stages, in the order [`Registrar::register_with`](super::Registrar::register_with)
+/// runs them (the CNN runs outside the core; the core calls it as [`Stage::Features`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Stage {
     /// Laser ids, projection, wavelet, both edge sets and the camera crop (paper section 3.1;
-    /// [`Registrar::front_end_with`](super::Registrar::front_end_with)).
+    /// [`Registrar::front_end`](super::Registrar::front_end)).
     FrontEnd,
+    /// The CNN's dense descriptors through the caller's
+    /// [`FeatureNetwork`](super::FeatureNetwork) (section 3.2; the network runs outside the
+    /// core, the core calls it here).
+    Features,
     /// Beyond the paper, optional: the azimuth window of the map the camera sees
     /// ([`crate::frontend::window`]: the view head's estimate from the reflectance branch's
     /// dense map, or a window the caller knows), then the LiDAR edge pixels selected again inside
-    /// it ([`Registrar::window_with`](super::Registrar::window_with)).
+    /// it (when the network names a window source).
     Window,
     /// Descriptor sampling at the edge pixels and the matching layer (sections 3.3 and 3.4;
-    /// the first stage of [`Registrar::back_end_with`](super::Registrar::back_end_with)).
+    /// the network's weights).
     Matching,
     /// Matches to 3D-2D correspondences through the index map (section 3.5).
     Correspondences,
@@ -32,8 +36,9 @@ pub enum Stage {
 
 impl Stage {
     /// Every stage, in order.
-    pub const ALL: [Stage; 5] = [
+    pub const ALL: [Stage; 6] = [
         Stage::FrontEnd,
+        Stage::Features,
         Stage::Window,
         Stage::Matching,
         Stage::Correspondences,
@@ -47,6 +52,7 @@ impl Stage {
     pub const fn name(self) -> &'static str {
         match self {
             Stage::FrontEnd => "front end",
+            Stage::Features => "features",
             Stage::Window => "window",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
@@ -58,6 +64,7 @@ impl Stage {
     pub const fn key(self) -> &'static str {
         match self {
             Stage::FrontEnd => "front_end",
+            Stage::Features => "features",
             Stage::Window => "window",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
@@ -69,10 +76,11 @@ impl Stage {
     pub const fn index(self) -> usize {
         match self {
             Stage::FrontEnd => 0,
-            Stage::Window => 1,
-            Stage::Matching => 2,
-            Stage::Correspondences => 3,
-            Stage::Pose => 4,
+            Stage::Features => 1,
+            Stage::Window => 2,
+            Stage::Matching => 3,
+            Stage::Correspondences => 4,
+            Stage::Pose => 5,
         }
     }
 }

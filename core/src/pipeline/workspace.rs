@@ -14,6 +14,7 @@ use crate::Correspondence;
 
 use super::config::Config;
 use super::error::RegisterError;
+use super::registrar::{FrontEnd, WindowOutcome};
 
 /// The buffers of a [`Workspace`], each at least as long as its `Config` length
 /// ([`Config::workspace_lengths`]); the fields are those of [`WorkspaceBuffers`], documented there.
@@ -199,6 +200,9 @@ pub struct Workspace<'a> {
     pub(crate) n_edges_c: usize,
     pub(crate) n_matches: usize,
     pub(crate) n_corr: usize,
+    /// What the front end and the window stage of the last frame did.
+    pub(crate) front: Option<FrontEnd>,
+    pub(crate) window: Option<WindowOutcome>,
 }
 
 fn check<T>(buf: &[T], needed: usize) -> Result<(), RegisterError> {
@@ -238,12 +242,24 @@ impl<'a> Workspace<'a> {
             n_edges_c: 0,
             n_matches: 0,
             n_corr: 0,
+            front: None,
+            window: None,
         })
     }
 
     /// The configuration the workspace was checked against.
     pub fn config(&self) -> &Config {
         &self.config
+    }
+
+    /// What the last frame's front end did; `None` before the first frame and when it failed.
+    pub fn front_end(&self) -> Option<&FrontEnd> {
+        self.front.as_ref()
+    }
+
+    /// What the last frame's window stage did; `None` when it did not run or failed.
+    pub fn window(&self) -> Option<&WindowOutcome> {
+        self.window.as_ref()
     }
 
     /// The filtered reflectance map (`H x W`, row-major, 0..255): the CNN's LiDAR input.

@@ -17,10 +17,12 @@ use std::prelude::rust_2021::*;
 use std::{format, vec};
 
 use eepnet_core::frontend::{
-    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, EdgePixel,
+    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
-use eepnet_core::pipeline::{Registrar, WindowSource};
+use eepnet_core::pipeline::{
+    CameraFrame, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep, WindowSource,
+};
 use eepnet_core::rng::SplitMix64;
 
 use super::recording::{load, RecordMeta};
@@ -192,9 +194,41 @@ fn worst(
             &front.crop,
         )
         .ok_or("worst-window: no reflectance edge pixel in the camera's view")?;
-        let stage = registrar
-            .window(&mut ws, &WindowSource::Known(w))
-            .map_err(|e| format!("worst-window: window stage failed: {e}"))?;
+        // The core's one sequence up to the window stage: features of the right shape with no
+        // weights, so that the frame stops at the matching layer's weight check, right after
+        // the window stage selected the edge pixels inside `w`.
+        let (h, wm, c) = (
+            CONFIG.projection.height,
+            CONFIG.projection.width,
+            CONFIG.descriptor_dim,
+        );
+        let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1);
+        let mut network = KnownFeatures(NetworkOutput {
+            features: DenseFeatures {
+                reflectance: dense(probe_inputs.feat_r, h, wm).map_err(|e| e.to_string())?,
+                camera: dense(probe_inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)
+                    .map_err(|e| e.to_string())?,
+            },
+            weights: &[],
+            window: Some(WindowSource::Known(w)),
+        });
+        let frame = Frame {
+            sweep: Sweep {
+                points: probe_inputs.sweep,
+                rings: None,
+            },
+            posed: probe_inputs.posed,
+            camera: CameraFrame {
+                rgb: probe_inputs.rgb,
+                width: probe_inputs.width,
+                height: probe_inputs.height,
+                intrinsics: probe_inputs.intrinsics,
+            },
+        };
+        let _ = registrar.register(&mut ws, &frame, &mut network);
+        let stage = ws
+            .window()
+            .ok_or("worst-window: the window stage did not run")?;
         if !stage.used {
             return Err("worst-window: the window stage did not use the known window".into());
         }

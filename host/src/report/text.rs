@@ -111,7 +111,7 @@ pub fn print_outcome(
     outln!(
         "ms: front end {:.1}, CNN {:.1}, window {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
         t.stage(Stage::FrontEnd),
-        t.features,
+        t.stage(Stage::Features),
         t.stage(Stage::Window),
         t.stage(Stage::Matching),
         t.stage(Stage::Correspondences),

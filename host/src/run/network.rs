@@ -22,7 +22,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, ensure, Context, Result};
-use eepnet_core::frontend::{CropConfig, ViewHead};
+use eepnet_core::frontend::{CropConfig, DenseDescriptors, ViewHead};
+use eepnet_core::pipeline::{
+    DenseFeatures, FeatureNetwork, NetworkInputs, NetworkOutput, RegisterError,
+};
 
 /// The model's camera input height: the paper's crop, which the shipped model is trained on.
 const CROP_HEIGHT: usize = CropConfig::PAPER.height;
@@ -389,5 +392,65 @@ impl Network {
                 reflectance_shape: (rh, rw),
             },
         ))
+    }
+}
+
+/// A [`Network`] as the core's [`FeatureNetwork`]: the CNN on the frame's front-end outputs,
+/// its matching weights, and no window stage (the host's `run::register` adds the view head
+/// and the oracle on top of this for `register` and `eval`).
+#[derive(Debug)]
+pub struct CnnFeatures<'n> {
+    net: &'n Network,
+    maps: Option<DenseMaps>,
+    /// Why the last run failed, for the caller's message (the core's error only says
+    /// `RegisterError::Network`).
+    pub last_error: Option<String>,
+}
+
+impl<'n> CnnFeatures<'n> {
+    /// The core's view of `net`.
+    pub fn new(net: &'n Network) -> Self {
+        Self {
+            net,
+            maps: None,
+            last_error: None,
+        }
+    }
+}
+
+impl FeatureNetwork for CnnFeatures<'_> {
+    fn run<'s>(
+        &'s mut self,
+        inputs: &NetworkInputs<'_>,
+    ) -> std::result::Result<NetworkOutput<'s>, RegisterError> {
+        let maps = self
+            .net
+            .run(inputs.camera_crop, inputs.reflectance_map)
+            .map_err(|e| {
+                self.last_error = Some(format!("{e:#}"));
+                RegisterError::Network
+            })?;
+        let maps = self.maps.insert(maps);
+        let (cfg, s, c) = (inputs.config, self.net.stride, self.net.dim());
+        Ok(NetworkOutput {
+            features: DenseFeatures {
+                reflectance: DenseDescriptors::new(
+                    &maps.reflectance,
+                    c,
+                    cfg.projection.height / s,
+                    cfg.projection.width / s,
+                    s,
+                )?,
+                camera: DenseDescriptors::new(
+                    &maps.camera,
+                    c,
+                    cfg.crop.height / s,
+                    cfg.crop.width / s,
+                    s,
+                )?,
+            },
+            weights: self.net.matching_weights(),
+            window: None,
+        })
     }
 }

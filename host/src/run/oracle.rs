@@ -18,8 +18,11 @@
 //! matching weights that go with them ([`oracle_weights`]) are a scaled identity projection and
 //! a matchability that always says yes.
 
-use eepnet_core::frontend::{CameraCrop, IndexMap};
+use eepnet_core::frontend::{AzimuthWindow, CameraCrop, DenseDescriptors, IndexMap};
 use eepnet_core::matching::weights_len;
+use eepnet_core::pipeline::{
+    DenseFeatures, FeatureNetwork, NetworkInputs, NetworkOutput, RegisterError, WindowSource,
+};
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use std::sync::{Arc, Mutex};
@@ -205,5 +208,75 @@ mod tests {
     fn weights_fit_the_layer() {
         let w = oracle_weights(64);
         assert!(eepnet_core::matching::MatchingLayer::new(64, &w).is_ok());
+    }
+}
+
+/// The oracle as the core's [`FeatureNetwork`]: ground-truth position codes over the frame's
+/// index map (into `posed`, the sweep as the pose sees it) under `gt`, the oracle's matching
+/// weights, and optionally a known window for the window stage.
+#[derive(Debug, Clone)]
+pub struct OracleNetwork<'a> {
+    /// The sweep as the pose sees it.
+    pub posed: &'a [[f32; 4]],
+    /// The true LiDAR (as posed) -> camera pose.
+    pub gt: Pose,
+    /// Full-resolution intrinsics.
+    pub intrinsics: Intrinsics,
+    /// A window for the window stage; `None`: no window stage.
+    pub window: Option<AzimuthWindow>,
+    feats: Option<OracleFeatures>,
+    weights: Vec<f32>,
+}
+
+impl<'a> OracleNetwork<'a> {
+    /// The oracle of a frame whose pose sees `posed` and whose truth is `gt`.
+    pub fn new(posed: &'a [[f32; 4]], gt: Pose, intrinsics: Intrinsics) -> Self {
+        Self {
+            posed,
+            gt,
+            intrinsics,
+            window: None,
+            feats: None,
+            weights: Vec::new(),
+        }
+    }
+}
+
+impl FeatureNetwork for OracleNetwork<'_> {
+    fn run<'s>(
+        &'s mut self,
+        inputs: &NetworkInputs<'_>,
+    ) -> Result<NetworkOutput<'s>, RegisterError> {
+        let cfg = inputs.config;
+        let (h, w, c) = (
+            cfg.projection.height,
+            cfg.projection.width,
+            cfg.descriptor_dim,
+        );
+        let scene = OracleScene {
+            index: inputs.index_map,
+            map_height: h,
+            map_width: w,
+            points: self.posed,
+            gt: self.gt,
+            intrinsics: self.intrinsics,
+            crop: inputs.front.crop,
+        };
+        let feats = self.feats.insert(oracle_features(c, &scene));
+        self.weights = oracle_weights(c);
+        Ok(NetworkOutput {
+            features: DenseFeatures {
+                reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1)?,
+                camera: DenseDescriptors::new(
+                    &feats.camera,
+                    c,
+                    cfg.crop.height,
+                    cfg.crop.width,
+                    1,
+                )?,
+            },
+            weights: &self.weights,
+            window: self.window.map(WindowSource::Known),
+        })
     }
 }

@@ -9,10 +9,9 @@ use eepnet_core::frontend::{
     DenseDescriptors, EdgePixel, ViewHead,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
-use eepnet_core::matching::MatchingLayer;
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, FrontEnd, RegisterError, Registrar, Stage, StageProbe,
-    Sweep, WindowSource, Workspace,
+    CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, FrontEnd, NetworkInputs,
+    NetworkOutput, RegisterError, Registrar, Stage, StageProbe, Sweep, WindowSource, Workspace,
 };
 use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::protocol::metrics::RegistrationError;
@@ -250,7 +249,9 @@ pub fn run_sample(
             );
         }
     }
-    let registrar = Registrar::new(*config).context("pipeline configuration")?;
+    let registrar = Registrar::new(*config)
+        .context("pipeline configuration")?
+        .with_kernel(eepnet_kernels::best());
     let sweep = PerturbedSweep::new(&sample.points, opts.perturb_seed);
     let gt = calib.map(|c| sweep.ground_truth(&c));
     let mut out = FrameOutcome {
@@ -325,9 +326,135 @@ impl StageProbe for FrameProbe {
     }
 }
 
-/// The core's sequence on `frame` with `probe`: the front end on the projected sweep, the
-/// features (timed here: the host's CNN or the oracle), the window stage when asked, the back
-/// end on the posed sweep. Fills `out` as the stages report.
+/// The host's [`FeatureNetwork`] for one frame: the CNN or the oracle, and the window source
+/// of `opts.window`. It keeps what it computed (the features, the weights, the true window) for
+/// the reports after the frame.
+struct HostNetwork<'a> {
+    opts: &'a RunOptions,
+    /// The sweep as posed, for the oracle's codes and the true window.
+    posed: &'a [[f32; 4]],
+    /// Ground truth (LiDAR as posed -> camera), when the calibration is known.
+    gt: Option<Pose>,
+    intrinsics: Intrinsics,
+    dense_r: Vec<f32>,
+    dense_c: Arc<Vec<f32>>,
+    stride: usize,
+    weights: Vec<f32>,
+    /// The true window, when the window stage is on and the ground truth is known.
+    oracle_window: Option<AzimuthWindow>,
+}
+
+impl<'a> HostNetwork<'a> {
+    fn new(opts: &'a RunOptions, posed: &'a [[f32; 4]], gt: Option<Pose>, k: Intrinsics) -> Self {
+        Self {
+            opts,
+            posed,
+            gt,
+            intrinsics: k,
+            dense_r: Vec::new(),
+            dense_c: Arc::new(Vec::new()),
+            stride: 1,
+            weights: Vec::new(),
+            oracle_window: None,
+        }
+    }
+
+    /// The dense features over the stored maps.
+    fn features(&self, cfg: &Config) -> std::result::Result<DenseFeatures<'_>, RegisterError> {
+        let (h, w, s, c) = (
+            cfg.projection.height,
+            cfg.projection.width,
+            self.stride,
+            cfg.descriptor_dim,
+        );
+        Ok(DenseFeatures {
+            reflectance: DenseDescriptors::new(&self.dense_r, c, h / s, w / s, s)?,
+            camera: DenseDescriptors::new(
+                &self.dense_c,
+                c,
+                cfg.crop.height / s,
+                cfg.crop.width / s,
+                s,
+            )?,
+        })
+    }
+}
+
+impl FeatureNetwork for HostNetwork<'_> {
+    fn run<'s>(
+        &'s mut self,
+        inputs: &NetworkInputs<'_>,
+    ) -> std::result::Result<NetworkOutput<'s>, RegisterError> {
+        let cfg = inputs.config;
+        let (h, w, c) = (
+            cfg.projection.height,
+            cfg.projection.width,
+            cfg.descriptor_dim,
+        );
+        let k = self.intrinsics;
+        match &self.opts.features {
+            FeatureSource::Oracle => {
+                // run_sample refuses oracle features without a calibration.
+                let gt = self.gt.ok_or(RegisterError::Network)?;
+                let feats = oracle_features(
+                    c,
+                    &OracleScene {
+                        index: inputs.index_map,
+                        map_height: h,
+                        map_width: w,
+                        points: self.posed,
+                        gt,
+                        intrinsics: k,
+                        crop: inputs.front.crop,
+                    },
+                );
+                (self.dense_r, self.dense_c, self.stride) = (feats.reflectance, feats.camera, 1);
+                self.weights = oracle_weights(c);
+            }
+            FeatureSource::Model(net) => {
+                let maps = net
+                    .run(inputs.camera_crop, inputs.reflectance_map)
+                    .map_err(|_| RegisterError::Network)?;
+                (self.dense_r, self.dense_c) = (maps.reflectance, Arc::new(maps.camera));
+                self.stride = net.stride;
+                self.weights = net.matching_weights().to_vec();
+            }
+        }
+        // The true window: the window itself for `Oracle` (and for `Model` with oracle features,
+        // which have no view head), the reference of the error otherwise.
+        self.oracle_window = match (self.opts.window, self.gt) {
+            (WindowMode::Off, _) | (_, None) => None,
+            (_, Some(gt)) => oracle_window(
+                inputs.reflectance_edges,
+                inputs.index_map,
+                self.posed,
+                &gt,
+                &k,
+                &inputs.front.crop,
+                cfg,
+            ),
+        };
+        let features = self.features(cfg)?;
+        let window = match (&self.opts.window, &self.opts.features) {
+            (WindowMode::Model, FeatureSource::Model(net)) => Some(WindowSource::Head {
+                reflectance: features.reflectance,
+                head: ViewHead::new(c, net.view_weights().0)?,
+            }),
+            (WindowMode::Oracle, _) | (WindowMode::Model, FeatureSource::Oracle) => {
+                self.oracle_window.map(WindowSource::Known)
+            }
+            (WindowMode::Off, _) => None,
+        };
+        Ok(NetworkOutput {
+            features,
+            weights: &self.weights,
+            window,
+        })
+    }
+}
+
+/// The core's sequence on `frame` with `probe` and the host's network (the CNN or the oracle),
+/// then what the reports want from the workspace it left. Fills `out` as the stages report.
 fn register_frame(
     registrar: &Registrar,
     host_ws: &mut HostWorkspace,
@@ -338,126 +465,63 @@ fn register_frame(
     out: &mut FrameOutcome,
 ) -> std::result::Result<RansacOutcome, RegisterError> {
     let cfg = *registrar.config();
-    let k = &frame.intrinsics;
+    let k = frame.intrinsics;
     let posed = &sweep.posed;
     let mut ws = host_ws.view()?;
-    let camera = CameraFrame {
-        rgb: &frame.image.data,
-        width: frame.image.width,
-        height: frame.image.height,
-        intrinsics: *k,
-    };
-    let front = registrar.front_end_with(
-        &mut ws,
-        &Sweep {
+    let input = Frame {
+        sweep: Sweep {
             points: &sweep.projected,
             rings: frame.rings.as_deref(),
         },
-        &camera,
-        probe,
-    )?;
-    out.front = Some(front);
-
-    let t = Instant::now();
-    let (h, w) = (cfg.projection.height, cfg.projection.width);
-    let c = cfg.descriptor_dim;
-    let (dense_r, dense_c, stride, weights);
-    match &opts.features {
-        FeatureSource::Oracle => {
-            // run_sample refuses oracle features without a calibration.
-            let gt = out.gt.ok_or(RegisterError::InvalidConfig)?;
-            let feats = oracle_features(
-                c,
-                &OracleScene {
-                    index: ws.index_map(),
-                    map_height: h,
-                    map_width: w,
-                    points: posed,
-                    gt,
-                    intrinsics: *k,
-                    crop: front.crop,
-                },
-            );
-            (dense_r, dense_c, stride) = (feats.reflectance, feats.camera, 1);
-            weights = oracle_weights(c);
-        }
-        FeatureSource::Model(net) => {
-            let maps = net
-                .run(ws.camera_crop(), ws.reflectance_map())
-                .map_err(|_| RegisterError::FeatureShape)?;
-            (dense_r, dense_c, stride) = (maps.reflectance, Arc::new(maps.camera), net.stride);
-            weights = net.matching_weights().to_vec();
-        }
-    }
-    probe.clock.ms.features = ms_since(t);
-
-    let features = DenseFeatures {
-        reflectance: DenseDescriptors::new(&dense_r, c, h / stride, w / stride, stride)?,
-        camera: DenseDescriptors::new(
-            &dense_c,
-            c,
-            cfg.crop.height / stride,
-            cfg.crop.width / stride,
-            stride,
-        )?,
+        posed,
+        camera: CameraFrame {
+            rgb: &frame.image.data,
+            width: frame.image.width,
+            height: frame.image.height,
+            intrinsics: k,
+        },
     };
-    let layer = MatchingLayer::new(c, &weights)?
-        .with_threshold(cfg.match_threshold)?
-        .with_kernel(eepnet_kernels::best());
-    if opts.window != WindowMode::Off {
-        // The true window: the window itself for `Oracle` (and for `Model` with oracle features,
-        // which have no view head), the reference of the error otherwise.
-        let oracle = out.gt.and_then(|gt| {
-            let edges = ws.reflectance_edges();
-            oracle_window(edges, ws.index_map(), posed, &gt, k, &front.crop, &cfg)
-        });
-        let source = match (&opts.window, &opts.features) {
-            (WindowMode::Model, FeatureSource::Model(net)) => Some(WindowSource::Head {
-                reflectance: features.reflectance,
-                head: ViewHead::new(c, net.view_weights().0)?,
-            }),
-            (WindowMode::Oracle, _) | (WindowMode::Model, FeatureSource::Oracle) => {
-                oracle.map(WindowSource::Known)
-            }
-            (WindowMode::Off, _) => None,
-        };
-        if let Some(source) = source {
-            let stage = registrar.window_with(&mut ws, &source, probe)?;
-            // Oracle features have no view head: a `Model` window was the true one, and says so.
-            let mode = match (opts.window, &opts.features) {
-                (WindowMode::Model, FeatureSource::Oracle) => WindowMode::Oracle,
-                (m, _) => m,
-            };
-            out.window = Some(WindowReport {
-                mode,
-                used: stage.used,
-                start: stage.window.start,
-                width: stage.window.width,
-                confidence: stage.confidence,
-                error_columns: oracle.map(|o| {
-                    column_distance(o.centre(), stage.window.centre(), cfg.projection.width)
-                }),
-                edges: ws.reflectance_edges().len(),
-            });
-        }
-    }
-    out.edges_in_view = out.gt.map(|gt| {
-        let (index, w) = (ws.index_map(), cfg.projection.width);
-        ws.reflectance_edges()
-            .iter()
-            .filter(|e| edge_in_view(e, index, w, posed, &gt, k, &front.crop))
-            .count()
-    });
-    if opts.keep_matching_input {
-        // Never changes the frame's outcome: inputs that cannot be sampled here fail the
-        // matching stage below with the core's own error, and nothing is kept.
-        out.matching_input = matching_input(&features, &ws, &weights);
-    }
-    let back = registrar.back_end_with(&mut ws, posed, &front, &features, &layer, probe);
+    let mut network = HostNetwork::new(opts, posed, out.gt, k);
+    let result = registrar.register_with(&mut ws, &input, &mut network, probe);
     // What the stages that ran left, also when a later one failed (0 for one that did not run).
+    out.front = ws.front_end().copied();
     out.matches = ws.matches().len();
     out.correspondences = ws.correspondences().len();
-    back.map(|r| r.ransac)
+    if let Some(stage) = ws.window() {
+        // Oracle features have no view head: a `Model` window was the true one, and says so.
+        let mode = match (opts.window, &opts.features) {
+            (WindowMode::Model, FeatureSource::Oracle) => WindowMode::Oracle,
+            (m, _) => m,
+        };
+        out.window = Some(WindowReport {
+            mode,
+            used: stage.used,
+            start: stage.window.start,
+            width: stage.window.width,
+            confidence: stage.confidence,
+            error_columns: network
+                .oracle_window
+                .map(|o| column_distance(o.centre(), stage.window.centre(), cfg.projection.width)),
+            edges: ws.reflectance_edges().len(),
+        });
+    }
+    if let (Some(gt), Some(front)) = (out.gt, out.front) {
+        let (index, w) = (ws.index_map(), cfg.projection.width);
+        out.edges_in_view = Some(
+            ws.reflectance_edges()
+                .iter()
+                .filter(|e| edge_in_view(e, index, w, posed, &gt, &k, &front.crop))
+                .count(),
+        );
+    }
+    if opts.keep_matching_input && out.front.is_some() {
+        // Never changes the frame's outcome: features that cannot be sampled are not kept.
+        out.matching_input = network
+            .features(&cfg)
+            .ok()
+            .and_then(|f| matching_input(&f, &ws, &network.weights));
+    }
+    result.map(|r| r.ransac)
 }
 
 /// The matching layer's inputs as the back end will see them: `weights`, and the descriptors

@@ -2,9 +2,9 @@
 //!
 //! The core never reads a clock and owns the order of its stages; the host hangs a
 //! [`StageClock`] (a [`StageProbe`] that reads [`Instant`] when the core enters and leaves each
-//! stage) on the core's sequence, and times the two spans the core does not run itself: the
-//! dense features (oracle or CNN, between the front end and the window) and the whole frame.
-//! [`StageTimes`] holds one value per [`Span`] (the core's [`Stage`]s plus those two) and is
+//! stage) on the core's sequence (the CNN is the core's [`Stage::Features`], which calls the
+//! host's network), and times the one span the core does not see: the whole frame.
+//! [`StageTimes`] holds one value per [`Span`] (the core's [`Stage`]s plus the total) and is
 //! serialised with the keys every report has used: `front_end`, `features`, `window`,
 //! `matching`, `correspondences`, `pose`, `total`.
 
@@ -13,23 +13,20 @@ use std::time::Instant;
 use eepnet_core::pipeline::{Stage, StageProbe};
 use serde::ser::{Serialize, SerializeMap, Serializer};
 
-/// What a timing covers: one of the core's stages, the features, or the whole frame.
+/// What a timing covers: one of the core's stages, or the whole frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Span {
-    /// A stage the core runs.
+    /// A stage the core runs (the features: the host's network, called by the core).
     Stage(Stage),
-    /// Producing the dense features (the oracle or the CNN): the host's, not a core stage.
-    Features,
     /// The whole frame, from the workspace view to the pose.
     Total,
 }
 
 impl Span {
-    /// Every span in the order a frame runs them (the features right after the front end) and
-    /// reports list them.
+    /// Every span in the order a frame runs them and reports list them.
     pub const ALL: [Span; 7] = [
         Span::Stage(Stage::FrontEnd),
-        Span::Features,
+        Span::Stage(Stage::Features),
         Span::Stage(Stage::Window),
         Span::Stage(Stage::Matching),
         Span::Stage(Stage::Correspondences),
@@ -41,7 +38,6 @@ impl Span {
     pub const fn key(self) -> &'static str {
         match self {
             Span::Stage(s) => s.key(),
-            Span::Features => "features",
             Span::Total => "total",
         }
     }
@@ -50,7 +46,6 @@ impl Span {
     pub const fn name(self) -> &'static str {
         match self {
             Span::Stage(s) => s.name(),
-            Span::Features => "features",
             Span::Total => "total",
         }
     }
@@ -63,8 +58,6 @@ pub struct StageTimes<T> {
     /// The core's stages, by [`Stage::index`]; a stage that did not run keeps the default
     /// (0 ms; the window stage when it is off).
     pub stages: [T; Stage::COUNT],
-    /// [`Span::Features`].
-    pub features: T,
     /// [`Span::Total`].
     pub total: T,
 }
@@ -77,7 +70,6 @@ impl<T> StageTimes<T> {
     pub fn get(&self, span: Span) -> &T {
         match span {
             Span::Stage(s) => self.stage(s),
-            Span::Features => &self.features,
             Span::Total => &self.total,
         }
     }
@@ -96,7 +88,6 @@ impl<T> StageTimes<T> {
     pub fn from_fn(mut f: impl FnMut(Span) -> T) -> Self {
         Self {
             stages: Stage::ALL.map(|s| f(Span::Stage(s))),
-            features: f(Span::Features),
             total: f(Span::Total),
         }
     }
@@ -119,7 +110,7 @@ pub fn ms_since(t: Instant) -> f64 {
 }
 
 /// A [`StageProbe`] that times each stage the core runs with [`Instant`], into
-/// [`StageClock::ms`] (the features and the total are the caller's to fill).
+/// [`StageClock::ms`] (the total is the caller's to fill).
 #[derive(Debug, Clone, Default)]
 pub struct StageClock {
     entered: Option<Instant>,
@@ -147,13 +138,12 @@ mod tests {
     fn serialises_with_the_report_keys_in_order() {
         let t = StageTimings::from_fn(|s| match s {
             Span::Stage(st) => st.index() as f64,
-            Span::Features => 10.0,
             Span::Total => 20.0,
         });
         let j = serde_json::to_string(&t).unwrap();
         assert_eq!(
             j,
-            r#"{"front_end":0.0,"features":10.0,"window":1.0,"matching":2.0,"correspondences":3.0,"pose":4.0,"total":20.0}"#
+            r#"{"front_end":0.0,"features":1.0,"window":2.0,"matching":3.0,"correspondences":4.0,"pose":5.0,"total":20.0}"#
         );
     }
 
