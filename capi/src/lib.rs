@@ -303,11 +303,11 @@ impl EepnetResult {
         let u32_sat = |n: usize| u32::try_from(n).unwrap_or(u32::MAX);
         Self {
             pose,
-            rms_px: r.ransac.rms_px,
+            rms_px: r.ransac.map_or(0.0, |x| x.rms_px),
             matches: u32_sat(r.matches),
             correspondences: u32_sat(r.correspondences),
-            inliers: u32_sat(r.ransac.inliers),
-            iterations: r.ransac.iterations,
+            inliers: u32_sat(r.ransac.map_or(0, |x| x.inliers)),
+            iterations: r.ransac.map_or(0, |x| x.iterations),
             status: EepnetStatus::Ok,
             reserved: 0,
             detail: [0; 3],

@@ -220,8 +220,14 @@ fn run_c_program(variant: &str, lib: &Path, libs: &[&str]) {
         "matches={} correspondences={} inliers={} iterations={}",
         p.reference.matches,
         p.reference.correspondences,
-        p.reference.ransac.inliers,
-        p.reference.ransac.iterations
+        p.reference
+            .ransac
+            .expect("the reference registers by matching")
+            .inliers,
+        p.reference
+            .ransac
+            .expect("the reference registers by matching")
+            .iterations
     );
     assert!(line.starts_with(&want), "{line} vs {want}");
     if keep.is_none() {

@@ -350,7 +350,10 @@ fn every_reachable_status_on_a_real_frame() {
     assert_eq!(r.pose, pose_matrix(&p.reference.pose));
     assert_eq!(r.detail, [0; 3]);
     assert_eq!(r.matches as usize, p.reference.matches);
-    assert_eq!(r.inliers as usize, p.reference.ransac.inliers);
+    assert_eq!(
+        r.inliers as usize,
+        p.reference.ransac.map_or(0, |x| x.inliers)
+    );
     // A re-initialised workspace too; a workspace whose header was overwritten is refused.
     let ws = mem.init();
     assert_eq!(run(ws, &p.c_inputs()).pose, r.pose);

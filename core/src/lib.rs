@@ -55,6 +55,7 @@ pub mod geometry;
 pub mod matching;
 pub mod pipeline;
 pub mod pose;
+pub mod prior;
 pub mod protocol;
 pub mod rng;
 

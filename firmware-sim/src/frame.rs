@@ -81,6 +81,9 @@ pub const fn stage_function(stage: Stage) -> &'static str {
     match stage {
         Stage::FrontEnd => "Registrar::stage_front_end",
         Stage::Features => "Registrar::stage_features",
+        Stage::Azimuth => "Registrar::stage_azimuth",
+        Stage::Prior => "Registrar::stage_prior",
+        Stage::Select => "Registrar::stage_select",
         Stage::Window => "Registrar::stage_window",
         Stage::Matching => "Registrar::stage_matching",
         Stage::Correspondences => "Registrar::stage_correspondences",

@@ -80,7 +80,9 @@ fn describe(o: &FrameOutcome) -> String {
     match &o.result {
         Ok(r) => format!(
             "pose, {} inliers of {}, {} iterations",
-            r.ransac.inliers, r.correspondences, r.ransac.iterations
+            r.ransac.map_or(0, |x| x.inliers),
+            r.correspondences,
+            r.ransac.map_or(0, |x| x.iterations)
         ),
         Err(e) => format!("error after stage {}: {e}", o.stages_run),
     }
@@ -365,7 +367,8 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
             let same = match &run.outcome.result {
                 Ok(r) => {
                     let p = r.pose.to_row_major_4x4();
-                    p[..12] == meta.host_pose[..] && r.ransac.inliers == meta.host_inliers
+                    p[..12] == meta.host_pose[..]
+                        && r.ransac.map_or(0, |x| x.inliers) == meta.host_inliers
                 }
                 Err(_) => false,
             };

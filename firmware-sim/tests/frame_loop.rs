@@ -50,7 +50,7 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     let r = run.outcome.result.expect("the frame registers");
     // Bit for bit what the host computed for the same frame.
     assert_eq!(r.pose.to_row_major_4x4()[..12], meta.host_pose[..]);
-    assert_eq!(r.ransac.inliers, meta.host_inliers);
+    assert_eq!(r.ransac.map_or(0, |x| x.inliers), meta.host_inliers);
     assert_eq!(run.outcome.matches, meta.host_matches);
     let e = eepnet_core::protocol::metrics::RegistrationError::between(&meta.gt, &r.pose);
     assert!(e.rre_deg < 5.0 && e.rte_m < 2.0, "{e:?}");

@@ -16,6 +16,7 @@ use crate::frontend::{
 };
 use crate::matching::{self, DEFAULT_THRESHOLD};
 use crate::pose::ransac::RansacConfig;
+use crate::prior::PriorConfig;
 
 /// Everything that decides what the pipeline does and how much memory it needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,11 +45,16 @@ pub struct Config {
     pub match_threshold: f32,
     /// Pose estimation.
     pub ransac: RansacConfig,
+    /// The rig prior: azimuth search, prior pose, and the choice between it and the matching
+    /// pose ([`PriorConfig::OFF`]: the paper's pipeline).
+    pub prior: PriorConfig,
 }
 
 impl Config {
     /// The paper's configuration for KITTI (HDL-64E, 64 x 1024 map, 3000 + 3000 edge pixels,
-    /// 160 x 512 camera crop, C = 64, 6 px RANSAC threshold), with room for 150 000 points.
+    /// 160 x 512 camera crop, C = 64, 6 px RANSAC threshold), with room for 150 000 points, and
+    /// the rig prior off (`prior: PriorConfig::LEVEL` turns the geometry-first stages on; the
+    /// `eepnet` commands do by default).
     pub const KITTI: Self = Self {
         max_points: 150_000,
         laser_ids: LaserIdConfig::HDL64,
@@ -61,6 +67,7 @@ impl Config {
         descriptor_dim: 64,
         match_threshold: DEFAULT_THRESHOLD,
         ransac: RansacConfig::PAPER,
+        prior: PriorConfig::OFF,
     };
 
     /// Most points a configuration may hold (4 Mi; a 128-beam sweep holds about 2.6 M).
@@ -103,6 +110,9 @@ impl Config {
             return Err(RegisterError::InvalidConfig);
         }
         self.ransac.validate()?;
+        if !self.prior.is_valid() {
+            return Err(RegisterError::InvalidConfig);
+        }
         Ok(())
     }
 

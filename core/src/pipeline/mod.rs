@@ -27,8 +27,8 @@ pub use correspondences::{build_correspondences, MatchSources};
 pub use error::RegisterError;
 pub use network::{FeatureNetwork, KnownFeatures, NetworkInputs, NetworkOutput};
 pub use registrar::{
-    CameraFrame, DenseFeatures, Frame, FrontEnd, Registrar, Registration, Sweep, WindowOutcome,
-    WindowSource,
+    CameraFrame, DenseFeatures, Frame, FrontEnd, PoseSource, PriorOutcome, Registrar, Registration,
+    Sweep, WindowOutcome, WindowSource,
 };
 pub use stage::{NoProbe, Stage, StageProbe};
 pub use workspace::{

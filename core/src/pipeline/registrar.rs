@@ -34,9 +34,15 @@ use crate::frontend::{
     DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, LaserIds, ProjectionStats, ReflectanceMap,
     ViewHead, WaveletStats, WindowEstimate,
 };
+use crate::geometry::Subset;
 use crate::matching::{Match, MatchingLayer, ScoreKernel};
+use crate::pose::epnp;
 use crate::pose::ransac::{self, RansacOutcome};
-use crate::{Intrinsics, Pose};
+use crate::pose::refine::{refine_lm, LmConfig};
+use crate::prior::search::{edge_score, MIN_RANGE_M};
+use crate::prior::{search_azimuth, AzimuthEstimate, EdgeField, EdgePoints, SearchRange};
+use crate::{Correspondence, Intrinsics, Pose};
+use nalgebra::Vector3;
 
 use super::config::Config;
 use super::correspondences::{build_correspondences, MatchSources};
@@ -98,21 +104,51 @@ pub struct FrontEnd {
     pub intrinsics: Intrinsics,
 }
 
+/// Which stage produced a frame's pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PoseSource {
+    /// The rig prior `T0` (the matching pose failed or did not score better).
+    Prior,
+    /// Matching, EPnP + LO-RANSAC + LM.
+    Matching,
+}
+
+/// What the rig prior gave a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PriorOutcome {
+    /// The azimuth search.
+    pub azimuth: AzimuthEstimate,
+    /// The prior pose `T0` (LiDAR as posed -> camera).
+    pub pose: Pose,
+    /// Predicted pairs `T0` was estimated on.
+    pub pairs: usize,
+    /// Edge score of `T0` over the posed points.
+    pub score: f64,
+    /// Edge score of the matching pose, when there is one.
+    pub matching_score: Option<f64>,
+}
+
 /// The result of a frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Registration {
     /// LiDAR -> camera extrinsic.
     pub pose: Pose,
+    /// Which stage produced `pose`.
+    pub source: PoseSource,
     /// What the front end did.
     pub front: FrontEnd,
     /// What the window stage did, when it ran.
     pub window: Option<WindowOutcome>,
+    /// The rig prior, when `Config::prior` is on and a direction saw enough edges.
+    pub prior: Option<PriorOutcome>,
     /// Matches from the matching layer.
     pub matches: usize,
     /// Correspondences handed to RANSAC.
     pub correspondences: usize,
-    /// RANSAC's outcome (inliers, RMS, iterations).
-    pub ransac: RansacOutcome,
+    /// RANSAC's outcome (inliers, RMS, iterations), when it found a pose.
+    pub ransac: Option<RansacOutcome>,
 }
 
 /// Where the window stage's window comes from.
@@ -248,6 +284,7 @@ impl Registrar {
     ) -> Result<Registration, RegisterError> {
         ws.front = None;
         ws.window = None;
+        ws.prior = None;
         if frame.posed.len() != frame.sweep.points.len() {
             return Err(RegisterError::PosedSweepLength {
                 points: frame.sweep.points.len(),
@@ -266,9 +303,32 @@ impl Registrar {
             }
             None => None,
         };
-        let layer = self.matching_layer(&net)?;
-        let back = self.back_end_with(ws, frame.posed, &front, &net.features, &layer, probe)?;
-        Ok(Registration { window, ..back })
+        let prior = if self.config.prior.enabled {
+            let az = staged(probe, Stage::Azimuth, || {
+                self.stage_azimuth(ws, frame.sweep.points, &front, window.as_ref())
+            })?;
+            match az {
+                Some(az) => staged(probe, Stage::Prior, || {
+                    self.stage_prior(ws, frame, &front, az)
+                })?,
+                None => None,
+            }
+        } else {
+            None
+        };
+        ws.prior = prior;
+        let back = self
+            .matching_layer(&net)
+            .and_then(|layer| {
+                self.back_end_with(ws, frame.posed, &front, &net.features, &layer, probe)
+            })
+            .map(|r| Registration { window, ..r });
+        match prior {
+            None => back,
+            Some(p) => staged(probe, Stage::Select, || {
+                self.stage_select(ws, frame.posed, &front, window, p, back)
+            }),
+        }
     }
 
     /// [`Stage::FrontEnd`] alone: laser ids, projection, wavelet filter and edge pixels of the
@@ -341,11 +401,13 @@ impl Registrar {
         })?;
         Ok(Registration {
             pose: ransac.pose,
+            source: PoseSource::Matching,
             front: *front,
             window: None,
+            prior: None,
             matches,
             correspondences,
-            ransac,
+            ransac: Some(ransac),
         })
     }
 
@@ -515,6 +577,188 @@ impl Registrar {
         )?;
         ws.n_edges_r = stats.selected;
         Ok(stats)
+    }
+
+    /// The LiDAR edge pixels with the points of `points` behind them.
+    fn edge_points<'w>(&self, ws: &'w Workspace<'_>, points: &'w [[f32; 4]]) -> EdgePoints<'w> {
+        EdgePoints {
+            edges: ws.reflectance_edges(),
+            index: ws.index_map(),
+            map_width: self.config.projection.width,
+            points,
+        }
+    }
+
+    /// The body of [`Stage::Azimuth`]: the camera edge field (in the shared scratch, where it
+    /// stays until [`Stage::Select`]) and the search for `psi`, pitch and roll on the points
+    /// the map shows; over the window the window stage used (plus the margin), else the full
+    /// circle. `None` when no direction sees `Config::prior.min_points` edge pixels.
+    #[inline(never)]
+    fn stage_azimuth(
+        &self,
+        ws: &mut Workspace<'_>,
+        points: &[[f32; 4]],
+        front: &FrontEnd,
+        window: Option<&WindowOutcome>,
+    ) -> Result<Option<AzimuthEstimate>, RegisterError> {
+        self.check_workspace(ws)?;
+        let cfg = &self.config;
+        let (cw, ch) = (cfg.crop.width, cfg.crop.height);
+        EdgeField::build(
+            ws.p.scratch,
+            cw,
+            ch,
+            &ws.p.edges_c[..ws.n_edges_c],
+            cfg.prior.field_radius_px,
+        )?;
+        let field = EdgeField::view(ws.p.scratch, cw, ch).ok_or(RegisterError::InvalidConfig)?;
+        let range = match window {
+            Some(w) if w.used => {
+                let mw = cfg.projection.width as f64;
+                let yaw = (2.0 * f64::from(w.window.centre()) / mw - 1.0) * core::f64::consts::PI;
+                let half = w.window.width as f64 / mw * core::f64::consts::PI
+                    + f64::from(cfg.prior.window_margin_deg).to_radians();
+                SearchRange::Around {
+                    centre: -yaw,
+                    half_width: half,
+                }
+            }
+            _ => SearchRange::Full,
+        };
+        let k_crop = front.crop.intrinsics(&front.intrinsics);
+        Ok(search_azimuth(
+            &self.edge_points(ws, points),
+            &k_crop,
+            &field,
+            range,
+            &cfg.prior,
+        ))
+    }
+
+    /// The body of [`Stage::Prior`]: the pairs the azimuth predicts (the point as the pose sees
+    /// it, the full-resolution pixel of the sensor-centred point under the estimate's rotation)
+    /// in the correspondence buffer, then EPnP + LM on all of them. `None` when too few pairs or
+    /// a degenerate set.
+    #[inline(never)]
+    fn stage_prior(
+        &self,
+        ws: &mut Workspace<'_>,
+        frame: &Frame<'_>,
+        front: &FrontEnd,
+        az: AzimuthEstimate,
+    ) -> Result<Option<PriorOutcome>, RegisterError> {
+        self.check_workspace(ws)?;
+        let rot = Pose::new(az.rotation(), Vector3::zeros());
+        let k = front.intrinsics;
+        let k_crop = front.crop.intrinsics(&k);
+        let cap = ws.p.correspondences.len();
+        let mut n = 0;
+        let pts = EdgePoints {
+            edges: &ws.p.edges_r[..ws.n_edges_r],
+            index: &ws.p.index[..self.config.map_len()],
+            map_width: self.config.projection.width,
+            points: frame.sweep.points,
+        };
+        for (i, x) in pts.iter() {
+            if n == cap {
+                break;
+            }
+            let c = rot.transform(&x);
+            if x.norm_squared() < MIN_RANGE_M * MIN_RANGE_M || c.z <= MIN_RANGE_M * 0.5 {
+                continue;
+            }
+            let Some(px) = k_crop.project(&c) else {
+                continue;
+            };
+            let inside = (-0.5..front.crop.width as f64 - 0.5).contains(&px[0])
+                && (-0.5..front.crop.height as f64 - 0.5).contains(&px[1]);
+            let (Some(full), Some(p)) = (k.project(&c), frame.posed.get(i)) else {
+                continue;
+            };
+            if !inside {
+                continue;
+            }
+            ws.p.correspondences[n] =
+                Correspondence::new([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])], full);
+            n += 1;
+        }
+        ws.n_matches = 0;
+        ws.n_corr = 0;
+        if n < self.config.prior.min_points {
+            return Ok(None);
+        }
+        let corr = &ws.p.correspondences[..n];
+        let Ok(init) = epnp::solve(corr, Subset::All, &k) else {
+            return Ok(None);
+        };
+        let pose = refine_lm(corr, Subset::All, &k, &init.pose, &LmConfig::DEFAULT)
+            .map_or(init.pose, |r| r.pose);
+        let field = EdgeField::view(
+            ws.p.scratch,
+            self.config.crop.width,
+            self.config.crop.height,
+        )
+        .ok_or(RegisterError::InvalidConfig)?;
+        let (score, _) = edge_score(&self.edge_points(ws, frame.posed), &pose, &k_crop, &field);
+        Ok(Some(PriorOutcome {
+            azimuth: az,
+            pose,
+            pairs: n,
+            score,
+            matching_score: None,
+        }))
+    }
+
+    /// The body of [`Stage::Select`]: the matching pose replaces the prior only when its edge
+    /// score over the posed points beats the prior's by `Config::prior.replace_factor`; a
+    /// frame whose matching failed keeps the prior.
+    #[inline(never)]
+    fn stage_select(
+        &self,
+        ws: &mut Workspace<'_>,
+        posed: &[[f32; 4]],
+        front: &FrontEnd,
+        window: Option<WindowOutcome>,
+        mut prior: PriorOutcome,
+        back: Result<Registration, RegisterError>,
+    ) -> Result<Registration, RegisterError> {
+        self.check_workspace(ws)?;
+        let field = EdgeField::view(
+            ws.p.scratch,
+            self.config.crop.width,
+            self.config.crop.height,
+        )
+        .ok_or(RegisterError::InvalidConfig)?;
+        let k_crop = front.crop.intrinsics(&front.intrinsics);
+        let from_prior = |prior: PriorOutcome, m: usize, c: usize, ransac| Registration {
+            pose: prior.pose,
+            source: PoseSource::Prior,
+            front: *front,
+            window,
+            prior: Some(prior),
+            matches: m,
+            correspondences: c,
+            ransac,
+        };
+        let r = match back {
+            Err(_) => from_prior(prior, ws.n_matches, ws.n_corr, None),
+            Ok(r) => {
+                let (s1, _) = edge_score(&self.edge_points(ws, posed), &r.pose, &k_crop, &field);
+                prior.matching_score = Some(s1);
+                let margin =
+                    libm::fabs(prior.score) * f64::from(self.config.prior.replace_factor - 1.0);
+                if s1 > prior.score + margin {
+                    Registration {
+                        prior: Some(prior),
+                        ..r
+                    }
+                } else {
+                    from_prior(prior, r.matches, r.correspondences, r.ransac)
+                }
+            }
+        };
+        ws.prior = Some(prior);
+        Ok(r)
     }
 
     /// The body of [`Stage::Matching`]: samples `d_r` and `d_c` at the edge pixels and runs the

@@ -25,6 +25,12 @@ pub enum Stage {
     /// dense map, or a window the caller knows), then the LiDAR edge pixels selected again inside
     /// it (when the network names a window source).
     Window,
+    /// Beyond the paper, when `Config::prior` is on: the camera edge field and the search for
+    /// the level camera's azimuth, pitch and roll ([`crate::prior::search`]).
+    Azimuth,
+    /// Beyond the paper, when `Config::prior` is on: the prior pose `T0`, EPnP + LM on the
+    /// pairs the azimuth predicts.
+    Prior,
     /// Descriptor sampling at the edge pixels and the matching layer (sections 3.3 and 3.4;
     /// the network's weights).
     Matching,
@@ -32,17 +38,23 @@ pub enum Stage {
     Correspondences,
     /// EPnP + LO-RANSAC + LM (section 3.5).
     Pose,
+    /// Beyond the paper, when `Config::prior` is on: the matching pose replaces `T0` only
+    /// when the edge score says it is better.
+    Select,
 }
 
 impl Stage {
     /// Every stage, in order.
-    pub const ALL: [Stage; 6] = [
+    pub const ALL: [Stage; 9] = [
         Stage::FrontEnd,
         Stage::Features,
         Stage::Window,
+        Stage::Azimuth,
+        Stage::Prior,
         Stage::Matching,
         Stage::Correspondences,
         Stage::Pose,
+        Stage::Select,
     ];
 
     /// Number of stages (`Stage::ALL.len()`), for arrays indexed by [`Stage::index`].
@@ -54,9 +66,12 @@ impl Stage {
             Stage::FrontEnd => "front end",
             Stage::Features => "features",
             Stage::Window => "window",
+            Stage::Azimuth => "azimuth",
+            Stage::Prior => "prior",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
             Stage::Pose => "pose",
+            Stage::Select => "select",
         }
     }
 
@@ -66,9 +81,12 @@ impl Stage {
             Stage::FrontEnd => "front_end",
             Stage::Features => "features",
             Stage::Window => "window",
+            Stage::Azimuth => "azimuth",
+            Stage::Prior => "prior",
             Stage::Matching => "matching",
             Stage::Correspondences => "correspondences",
             Stage::Pose => "pose",
+            Stage::Select => "select",
         }
     }
 
@@ -78,9 +96,12 @@ impl Stage {
             Stage::FrontEnd => 0,
             Stage::Features => 1,
             Stage::Window => 2,
-            Stage::Matching => 3,
-            Stage::Correspondences => 4,
-            Stage::Pose => 5,
+            Stage::Azimuth => 3,
+            Stage::Prior => 4,
+            Stage::Matching => 5,
+            Stage::Correspondences => 6,
+            Stage::Pose => 7,
+            Stage::Select => 8,
         }
     }
 }

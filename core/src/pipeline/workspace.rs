@@ -14,7 +14,7 @@ use crate::Correspondence;
 
 use super::config::Config;
 use super::error::RegisterError;
-use super::registrar::{FrontEnd, WindowOutcome};
+use super::registrar::{FrontEnd, PriorOutcome, WindowOutcome};
 
 /// The buffers of a [`Workspace`], each at least as long as its `Config` length
 /// ([`Config::workspace_lengths`]); the fields are those of [`WorkspaceBuffers`], documented there.
@@ -203,6 +203,7 @@ pub struct Workspace<'a> {
     /// What the front end and the window stage of the last frame did.
     pub(crate) front: Option<FrontEnd>,
     pub(crate) window: Option<WindowOutcome>,
+    pub(crate) prior: Option<PriorOutcome>,
 }
 
 fn check<T>(buf: &[T], needed: usize) -> Result<(), RegisterError> {
@@ -244,6 +245,7 @@ impl<'a> Workspace<'a> {
             n_corr: 0,
             front: None,
             window: None,
+            prior: None,
         })
     }
 
@@ -260,6 +262,12 @@ impl<'a> Workspace<'a> {
     /// What the last frame's window stage did; `None` when it did not run or failed.
     pub fn window(&self) -> Option<&WindowOutcome> {
         self.window.as_ref()
+    }
+
+    /// What the last frame's rig prior gave; `None` when it is off, found no direction, or a
+    /// stage before it failed.
+    pub fn prior(&self) -> Option<&PriorOutcome> {
+        self.prior.as_ref()
     }
 
     /// The filtered reflectance map (`H x W`, row-major, 0..255): the CNN's LiDAR input.

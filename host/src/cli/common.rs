@@ -8,6 +8,7 @@ use anyhow::{bail, ensure, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::Config;
 use eepnet_core::pose::sampler::Sampling;
+use eepnet_core::prior::PriorConfig;
 use eepnet_host::run::network::{default_model_path, Network};
 use eepnet_host::run::register::FeatureSource;
 use eepnet_host::run::register::WindowMode;
@@ -230,6 +231,24 @@ pub struct PoseArgs {
     /// (default: the iteration cap).
     #[arg(long)]
     pub prosac_growth: Option<u32>,
+    /// The pipeline: `geometry` runs the level rig prior (azimuth search, prior pose by EPnP on
+    /// the pairs it predicts) and keeps the matching pose only when its edge score is better;
+    /// `paper` is the paper's pose from matching alone (the ablation).
+    #[arg(long, value_enum, default_value_t = PipelineArg::Geometry)]
+    pub pipeline: PipelineArg,
+    /// Most camera pitch off level the prior searches, degrees, 0 to 45 (roll: half of it).
+    #[arg(long, default_value_t = PriorConfig::LEVEL.tilt_tolerance_deg)]
+    pub tilt_tolerance: f32,
+}
+
+/// `--pipeline`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PipelineArg {
+    /// Geometry first: the level rig prior, then matching where it scores better.
+    Geometry,
+    /// The paper's: the pose from dense matching, EPnP + RANSAC alone.
+    Paper,
 }
 
 /// `--sampling`.
@@ -283,6 +302,17 @@ impl PoseArgs {
         let growth = self.prosac_growth.unwrap_or(self.max_iterations);
         config.ransac.sampling = self.sampling.sampling(growth);
         config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
+        if !(self.tilt_tolerance.is_finite() && (0.0..=45.0).contains(&self.tilt_tolerance)) {
+            bail!(
+                "--tilt-tolerance must be 0 to 45 degrees, not {}",
+                self.tilt_tolerance
+            );
+        }
+        config.prior = PriorConfig {
+            enabled: self.pipeline == PipelineArg::Geometry,
+            tilt_tolerance_deg: self.tilt_tolerance,
+            ..config.prior
+        };
         Ok(())
     }
 }

@@ -95,6 +95,8 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         errln!("warning: {w}");
     }
     let mut config = Config::KITTI;
+    // The geometry-first pipeline, as `register` and `eval` run it by default.
+    config.prior = eepnet_core::prior::PriorConfig::LEVEL;
     a.window.apply(&mut config)?;
     crate::common::validate(&config)?;
     let mut ws = HostWorkspace::new(&config);

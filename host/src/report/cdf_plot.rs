@@ -210,6 +210,13 @@ mod tests {
             edges_in_view: 0,
             edges_matched: 0,
             timings_ms: Default::default(),
+            source: None,
+            prior: None,
+            fallback: eepnet_core::protocol::metrics::RegistrationError {
+                rte_m: rte,
+                rre_deg: rre,
+                geodesic_deg: rre,
+            },
         }
     }
 

@@ -14,12 +14,14 @@
 //! - Latency: median and 99th percentile (nearest rank) of each stage over all cases.
 
 use anyhow::{Context, Result};
-use eepnet_core::pipeline::Config;
+use eepnet_core::pipeline::{Config, PoseSource};
 use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
 
 use crate::io::dataset::Dataset;
-use crate::run::register::{run_sample, FeatureSource, RunOptions, WindowMode, WindowReport};
+use crate::run::register::{
+    run_sample, source_name, FeatureSource, PriorReport, RunOptions, WindowMode, WindowReport,
+};
 use crate::run::timing::{StageTimes, StageTimings};
 use crate::run::workspace::HostWorkspace;
 
@@ -57,9 +59,34 @@ pub struct CaseResult {
     pub edges_matched: usize,
     /// Per-stage milliseconds.
     pub timings_ms: StageTimings,
+    /// Which stage produced the pose (`prior` or `matching`), when one came out.
+    #[serde(serialize_with = "source_json")]
+    pub source: Option<PoseSource>,
+    /// The rig prior's pose and azimuth, when it ran and found a direction.
+    pub prior: Option<PriorReport>,
+    /// The error scored when no pose comes out (the input extrinsic's; module doc).
+    #[serde(skip)]
+    pub fallback: RegistrationError,
 }
 
 impl CaseResult {
+    /// The same case scored on the prior pose alone: no pose (the input's error) when the
+    /// prior found no direction.
+    fn prior_only(&self, fallback: RegistrationError) -> Self {
+        let e = self.prior.and_then(|p| p.error);
+        let e2 = e.unwrap_or(fallback);
+        Self {
+            ok: e.is_some(),
+            failure: e.is_none().then(|| "no prior".to_string()),
+            rre_deg: e2.rre_deg,
+            rte_m: e2.rte_m,
+            geodesic_deg: e2.geodesic_deg,
+            source: e.map(|_| PoseSource::Prior),
+            prior: None,
+            ..self.clone()
+        }
+    }
+
     /// Acc predicate (false without a pose).
     pub fn accurate(&self) -> bool {
         self.ok && self.error().is_accurate()
@@ -79,13 +106,17 @@ impl CaseResult {
     }
 }
 
-/// Mean and population standard deviation.
+/// Mean, population standard deviation, median and 90th percentile (nearest rank).
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct MeanStd {
     /// Mean.
     pub mean: f64,
     /// Standard deviation (population).
     pub std: f64,
+    /// Median.
+    pub median: f64,
+    /// 90th percentile (nearest rank).
+    pub p90: f64,
 }
 
 impl MeanStd {
@@ -100,8 +131,21 @@ impl MeanStd {
         Self {
             mean,
             std: var.sqrt(),
+            median: quantile(v, 0.5),
+            p90: quantile(v, 0.9),
         }
     }
+}
+
+/// The `q` quantile of `v` (nearest rank; 0 when empty).
+pub fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() {
+        return 0.0;
+    }
+    let rank = (q * s.len() as f64).ceil() as usize;
+    s[rank.clamp(1, s.len()) - 1]
 }
 
 /// Median and 99th percentile, milliseconds.
@@ -179,6 +223,52 @@ pub struct Summary {
     pub window: Option<WindowSummary>,
     /// Per-stage latency.
     pub latency_ms: StageLatency,
+    /// Share of cases whose pose came from matching rather than the prior.
+    pub from_matching: f64,
+    /// Share of the cases with a prior where the final pose is nearer the truth than the prior
+    /// (geodesic and translation error both lower): what the stages after the prior add.
+    pub improved_on_prior: Option<f64>,
+    /// The azimuth search's error against the truth, over the cases with a prior.
+    pub psi: Option<PsiSummary>,
+    /// The same figures for the prior pose alone (`None` without a prior).
+    pub prior: Option<Box<Summary>>,
+}
+
+/// The azimuth search's error distribution (degrees, absolute).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PsiSummary {
+    /// Cases with a prior.
+    pub cases: usize,
+    /// Median absolute error, degrees.
+    pub median_deg: f64,
+    /// 90th percentile, degrees.
+    pub p90_deg: f64,
+    /// Share within 1 degree (of all cases, a case without a prior counting as outside).
+    pub within_1deg: f64,
+    /// Share within 2 degrees (same rule).
+    pub within_2deg: f64,
+}
+
+impl PsiSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let e: Vec<f64> = cases
+            .iter()
+            .filter_map(|c| c.prior.and_then(|p| p.psi_error_deg))
+            .map(f64::abs)
+            .collect();
+        if e.is_empty() {
+            return None;
+        }
+        let n = cases.len().max(1) as f64;
+        let within = |d: f64| e.iter().filter(|x| **x <= d).count() as f64 / n;
+        Some(Self {
+            cases: e.len(),
+            median_deg: quantile(&e, 0.5),
+            p90_deg: quantile(&e, 0.9),
+            within_1deg: within(1.0),
+            within_2deg: within(2.0),
+        })
+    }
 }
 
 /// How the window stage did over the cases where it ran.
@@ -256,8 +346,32 @@ impl Summary {
                 / cases.iter().map(|c| c.edges_matched).sum::<usize>().max(1) as f64,
             window: WindowSummary::of(cases),
             latency_ms: StageLatency::from_fn(|span| lat(&|t| *t.get(span))),
+            from_matching: share(&|c| c.source == Some(PoseSource::Matching)),
+            improved_on_prior: improved_on_prior(cases),
+            psi: PsiSummary::of(cases),
+            prior: cases.iter().any(|c| c.prior.is_some()).then(|| {
+                let p: Vec<CaseResult> = cases.iter().map(|c| c.prior_only(c.fallback)).collect();
+                Box::new(Self::of(&p, frames, perturbations, seed))
+            }),
         }
     }
+}
+
+/// Share of the cases with a prior where the final pose beats it ([`Summary::improved_on_prior`]).
+fn improved_on_prior(cases: &[CaseResult]) -> Option<f64> {
+    let with: Vec<(&CaseResult, RegistrationError)> = cases
+        .iter()
+        .filter_map(|c| Some((c, c.prior?.error?)))
+        .filter(|(c, _)| c.ok)
+        .collect();
+    if with.is_empty() {
+        return None;
+    }
+    let better = with
+        .iter()
+        .filter(|(c, p)| c.geodesic_deg < p.geodesic_deg && c.rte_m < p.rte_m)
+        .count();
+    Some(better as f64 / with.len() as f64)
 }
 
 /// Wilson score interval of a binomial share with `k` successes in `n` draws, `z` standard
@@ -328,15 +442,7 @@ pub fn evaluate(
                         let o = run_sample(&sample, config, ws, &run)
                             .with_context(|| format!("frame {id}, seed {seed}"))?;
                         // Both are known: the sample has a calibration (checked above).
-                        let fallback = match (&o.gt, &o.input) {
-                            (Some(gt), Some(input)) => RegistrationError::between(gt, input),
-                            _ => RegistrationError {
-                                rte_m: f64::INFINITY,
-                                rre_deg: f64::INFINITY,
-                                geodesic_deg: f64::INFINITY,
-                            },
-                        };
-                        let e = o.error.unwrap_or(fallback);
+                        let e = o.error.unwrap_or(fallback_error(&o));
                         progress();
                         Ok(CaseResult {
                             frame: id.clone(),
@@ -357,6 +463,9 @@ pub fn evaluate(
                                 |w| w.edges,
                             ),
                             timings_ms: o.timings_ms,
+                            source: o.result.as_ref().ok().map(|r| r.source),
+                            prior: o.prior,
+                            fallback: fallback_error(&o),
                         })
                     })
                     .collect()
@@ -364,6 +473,23 @@ pub fn evaluate(
         )
         .collect::<Result<_>>()?;
     Ok(per_frame.into_iter().flatten().collect())
+}
+
+fn source_json<S: serde::Serializer>(s: &Option<PoseSource>, ser: S) -> Result<S::Ok, S::Error> {
+    ser.serialize_some(&s.map(source_name))
+}
+
+/// The error scored for a case with no pose: the extrinsic the user had before registering
+/// (module doc).
+fn fallback_error(o: &crate::run::register::FrameOutcome) -> RegistrationError {
+    match (&o.gt, &o.input) {
+        (Some(gt), Some(input)) => RegistrationError::between(gt, input),
+        _ => RegistrationError {
+            rte_m: f64::INFINITY,
+            rre_deg: f64::INFINITY,
+            geodesic_deg: f64::INFINITY,
+        },
+    }
 }
 
 #[cfg(test)]
@@ -405,6 +531,13 @@ mod tests {
             edges_in_view: 0,
             edges_matched: 0,
             timings_ms: StageTimings::default(),
+            source: ok.then_some(PoseSource::Matching),
+            prior: None,
+            fallback: RegistrationError {
+                rte_m: rte,
+                rre_deg: rre,
+                geodesic_deg: rre,
+            },
         }
     }
 

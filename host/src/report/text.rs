@@ -1,12 +1,12 @@
 //! Text shown to people (poses as matrices, one registration's account) and the JSON fields
 //! every registering command shares.
 
-use eepnet_core::pipeline::{Config, Stage};
+use eepnet_core::pipeline::{Config, PoseSource, Stage};
 use eepnet_core::Pose;
 use serde_json::{json, Map, Value};
 
 use crate::outln;
-use crate::run::register::FrameOutcome;
+use crate::run::register::{source_name, FrameOutcome};
 
 /// A pose as three indented rows `[R | t]` (rotation to 5 decimals, translation in metres to 4).
 pub fn fmt_pose(p: &Pose) -> String {
@@ -84,9 +84,37 @@ pub fn print_outcome(
         Some(gt) => outln!("ground truth (LiDAR -> camera):\n{}", fmt_pose(gt))?,
         None => outln!("ground truth: unknown (no extrinsic given)")?,
     }
+    if let Some(p) = &o.prior {
+        outln!(
+            "rig prior: camera azimuth {:.2} deg, pitch {:.2}, roll {:.2} (confidence {:.2}, {} LiDAR edges in view{})",
+            p.psi_deg,
+            p.pitch_deg,
+            p.roll_deg,
+            p.confidence,
+            p.in_view,
+            if p.full_circle { ", full-circle search" } else { "" }
+        )?;
+        if let Some(e) = &p.error {
+            outln!(
+                "  prior alone: RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m{}",
+                e.rre_deg,
+                e.geodesic_deg,
+                e.rte_m,
+                p.psi_error_deg
+                    .map_or(String::new(), |d| format!(", azimuth off by {d:+.2} deg"))
+            )?;
+        }
+    }
     match &o.result {
         Ok(r) => {
-            outln!("estimate:\n{}", fmt_pose(&r.pose))?;
+            outln!(
+                "estimate (from {}):\n{}",
+                match r.source {
+                    PoseSource::Prior => "the rig prior",
+                    PoseSource::Matching => "matching",
+                },
+                fmt_pose(&r.pose)
+            )?;
             if let Some(e) = &o.error {
                 let verdict = if e.is_accurate() {
                     "accurate"
@@ -109,10 +137,12 @@ pub fn print_outcome(
     }
     let t = &o.timings_ms;
     outln!(
-        "ms: front end {:.1}, CNN {:.1}, window {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
+        "ms: front end {:.1}, CNN {:.1}, window {:.1}, azimuth {:.1}, prior {:.1}, matching {:.1}, correspondences {:.2}, pose {:.1}, total {:.1}",
         t.stage(Stage::FrontEnd),
         t.stage(Stage::Features),
         t.stage(Stage::Window),
+        t.stage(Stage::Azimuth),
+        t.stage(Stage::Prior),
         t.stage(Stage::Matching),
         t.stage(Stage::Correspondences),
         t.stage(Stage::Pose),
@@ -139,6 +169,12 @@ pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
     put("geodesic_deg", json!(o.error.map(|e| e.geodesic_deg)));
     put("accurate", json!(o.error.map(|e| e.is_accurate())));
     put("inliers", json!(r.map_or(0, |r| r.inliers)));
+    put("source", json!(r.map(|r| source_name(r.source))));
+    put("prior", json!(o.prior));
+    put(
+        "prior_pose",
+        json!(o.prior.map(|p| p.pose.to_row_major_4x4())),
+    );
     put("rms_px", json!(r.map(|r| r.rms_px)));
     put("matches", json!(o.matches));
     put("correspondences", json!(o.correspondences));

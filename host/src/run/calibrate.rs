@@ -512,6 +512,7 @@ mod tests {
                     PoseError::NoConsensus,
                 )),
                 error: None,
+                prior: None,
                 window: None,
                 timings_ms: Default::default(),
                 matching_input: None,

@@ -11,9 +11,9 @@ use eepnet_core::frontend::{
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, FrontEnd, NetworkInputs,
-    NetworkOutput, RegisterError, Registrar, Stage, StageProbe, Sweep, WindowSource, Workspace,
+    NetworkOutput, PoseSource, PriorOutcome, RegisterError, Registrar, Registration, Stage,
+    StageProbe, Sweep, WindowSource, Workspace,
 };
-use eepnet_core::pose::ransac::RansacOutcome;
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
@@ -129,8 +129,10 @@ pub struct FrameOutcome {
     /// ground truth is known: the inliers a perfect RANSAC would find (a diagnostic of the
     /// features; RANSAC itself never sees the ground truth).
     pub true_correspondences: Option<usize>,
-    /// The pose stage, or why the frame failed.
-    pub result: std::result::Result<RansacOutcome, RegisterError>,
+    /// The frame's pose, or why the frame failed.
+    pub result: std::result::Result<FramePose, RegisterError>,
+    /// The rig prior, when it ran and found a direction.
+    pub prior: Option<PriorReport>,
     /// Errors against `gt` when a pose came out.
     pub error: Option<RegistrationError>,
     /// The window stage, when it ran.
@@ -144,6 +146,111 @@ pub struct FrameOutcome {
     /// The matching layer's inputs, when [`RunOptions::keep_matching_input`] asked for them and
     /// the frame reached the matching stage.
     pub matching_input: Option<MatchingInput>,
+}
+
+/// A frame's pose and which stage produced it, with RANSAC's figures when it ran and found a
+/// pose (zeros otherwise; also when the prior was kept over RANSAC's pose, the figures are
+/// RANSAC's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FramePose {
+    /// LiDAR (as posed) -> camera.
+    pub pose: Pose,
+    /// Which stage produced it.
+    pub source: PoseSource,
+    /// RANSAC inliers (0 without a RANSAC pose).
+    pub inliers: usize,
+    /// RMS reprojection error of those inliers, pixels (0 without).
+    pub rms_px: f64,
+    /// RANSAC iterations (0 without).
+    pub iterations: u32,
+}
+
+impl FramePose {
+    fn of(r: &Registration) -> Self {
+        Self {
+            pose: r.pose,
+            source: r.source,
+            inliers: r.ransac.map_or(0, |x| x.inliers),
+            rms_px: r.ransac.map_or(0.0, |x| x.rms_px),
+            iterations: r.ransac.map_or(0, |x| x.iterations),
+        }
+    }
+}
+
+/// The name of a pose's source in reports (`prior`, `matching`).
+pub fn source_name(s: PoseSource) -> &'static str {
+    match s {
+        PoseSource::Prior => "prior",
+        PoseSource::Matching => "matching",
+    }
+}
+
+/// What the rig prior gave a frame, for reports.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PriorReport {
+    /// The prior pose `T0` (LiDAR as posed -> camera).
+    #[serde(skip)]
+    pub pose: Pose,
+    /// The camera azimuth found, degrees (LiDAR frame as the map shows it).
+    pub psi_deg: f64,
+    /// Pitch found, degrees.
+    pub pitch_deg: f64,
+    /// Roll found, degrees.
+    pub roll_deg: f64,
+    /// The search's confidence, 0..1.
+    pub confidence: f32,
+    /// Whether the full circle was searched (no usable window).
+    pub full_circle: bool,
+    /// LiDAR edge pixels in view at the estimate.
+    pub in_view: usize,
+    /// Edge score of `T0`.
+    pub score: f64,
+    /// Edge score of the matching pose, when there was one.
+    pub matching_score: Option<f64>,
+    /// Errors of `T0` against the ground truth, when known.
+    #[serde(skip)]
+    pub error: Option<RegistrationError>,
+    /// `T0`'s RRE against the ground truth, degrees.
+    pub rre_deg: Option<f64>,
+    /// `T0`'s RTE, metres.
+    pub rte_m: Option<f64>,
+    /// `T0`'s geodesic rotation error, degrees.
+    pub geodesic_deg: Option<f64>,
+    /// Signed azimuth error against the ground truth's optical axis, degrees.
+    pub psi_error_deg: Option<f64>,
+}
+
+impl PriorReport {
+    fn of(p: &PriorOutcome, gt: Option<&Pose>) -> Self {
+        let az = &p.azimuth;
+        let error = gt.map(|g| RegistrationError::between(g, &p.pose));
+        Self {
+            rre_deg: error.map(|e| e.rre_deg),
+            rte_m: error.map(|e| e.rte_m),
+            geodesic_deg: error.map(|e| e.geodesic_deg),
+            pose: p.pose,
+            psi_deg: az.psi.to_degrees(),
+            pitch_deg: az.pitch.to_degrees(),
+            roll_deg: az.roll.to_degrees(),
+            confidence: az.confidence,
+            full_circle: az.full_circle,
+            in_view: az.in_view,
+            score: p.score,
+            matching_score: p.matching_score,
+            error,
+            psi_error_deg: gt.map(|g| {
+                let axis = g.rotation.inverse() * Vector3::z();
+                let truth = axis.y.atan2(axis.x);
+                let d = (az.psi - truth).rem_euclid(std::f64::consts::TAU);
+                (if d > std::f64::consts::PI {
+                    d - std::f64::consts::TAU
+                } else {
+                    d
+                })
+                .to_degrees()
+            }),
+        }
+    }
 }
 
 /// The paper's perturbation drawn from `seed` (yaw in `[0, 2 pi)`, x and y in `[-10, 10]` m).
@@ -263,6 +370,7 @@ pub fn run_sample(
         correspondences: 0,
         true_correspondences: None,
         result: Err(RegisterError::InvalidConfig),
+        prior: None,
         error: None,
         window: None,
         edges_in_view: None,
@@ -463,7 +571,7 @@ fn register_frame(
     opts: &RunOptions,
     probe: &mut FrameProbe,
     out: &mut FrameOutcome,
-) -> std::result::Result<RansacOutcome, RegisterError> {
+) -> std::result::Result<FramePose, RegisterError> {
     let cfg = *registrar.config();
     let k = frame.intrinsics;
     let posed = &sweep.posed;
@@ -485,6 +593,7 @@ fn register_frame(
     let result = registrar.register_with(&mut ws, &input, &mut network, probe);
     // What the stages that ran left, also when a later one failed (0 for one that did not run).
     out.front = ws.front_end().copied();
+    out.prior = ws.prior().map(|p| PriorReport::of(p, out.gt.as_ref()));
     out.matches = ws.matches().len();
     out.correspondences = ws.correspondences().len();
     if let Some(stage) = ws.window() {
@@ -521,7 +630,7 @@ fn register_frame(
             .ok()
             .and_then(|f| matching_input(&f, &ws, &network.weights));
     }
-    result.map(|r| r.ransac)
+    result.map(|r| FramePose::of(&r))
 }
 
 /// The matching layer's inputs as the back end will see them: `weights`, and the descriptors

@@ -23,16 +23,17 @@ pub enum Span {
 }
 
 impl Span {
-    /// Every span in the order a frame runs them and reports list them.
-    pub const ALL: [Span; 7] = [
-        Span::Stage(Stage::FrontEnd),
-        Span::Stage(Stage::Features),
-        Span::Stage(Stage::Window),
-        Span::Stage(Stage::Matching),
-        Span::Stage(Stage::Correspondences),
-        Span::Stage(Stage::Pose),
-        Span::Total,
-    ];
+    /// Every span in the order a frame runs them and reports list them: the core's stages,
+    /// then the total.
+    pub const ALL: [Span; Stage::COUNT + 1] = {
+        let mut all = [Span::Total; Stage::COUNT + 1];
+        let mut i = 0;
+        while i < Stage::COUNT {
+            all[i] = Span::Stage(Stage::ALL[i]);
+            i += 1;
+        }
+        all
+    };
 
     /// Its key in JSON reports ([`Stage::key`] for a stage).
     pub const fn key(self) -> &'static str {
@@ -143,7 +144,7 @@ mod tests {
         let j = serde_json::to_string(&t).unwrap();
         assert_eq!(
             j,
-            r#"{"front_end":0.0,"features":1.0,"window":2.0,"matching":3.0,"correspondences":4.0,"pose":5.0,"total":20.0}"#
+            r#"{"front_end":0.0,"features":1.0,"window":2.0,"azimuth":3.0,"prior":4.0,"matching":5.0,"correspondences":6.0,"pose":7.0,"select":8.0,"total":20.0}"#
         );
     }
 

@@ -1,0 +1,164 @@
+//! The camera edge field: how close each crop pixel is to a camera edge pixel.
+//!
+//! `d(x)` is the chamfer distance (weights 1 and sqrt 2, two raster passes) from pixel `x` to
+//! the nearest pixel of `O_c`, and the field is `f(x) = max(0, 1 - d(x) / radius)`: 1 on an
+//! edge, falling linearly to 0 at `radius` crop pixels. A truncated, linear basin: smooth
+//! enough for a coarse search to land in it, sharp at the bottom.
+
+use crate::frontend::{EdgePixel, FrontendError};
+
+/// A field over a `width x height` crop, borrowed from caller storage.
+#[derive(Debug)]
+pub struct EdgeField<'a> {
+    values: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+impl<'a> EdgeField<'a> {
+    /// Builds the field of `edges` (crop coordinates) in `storage` (at least `width x height`
+    /// floats) with truncation `radius` (crop pixels, > 0).
+    pub fn build(
+        storage: &'a mut [f32],
+        width: usize,
+        height: usize,
+        edges: &[EdgePixel],
+        radius: f32,
+    ) -> Result<Self, FrontendError> {
+        let n = width
+            .checked_mul(height)
+            .ok_or(FrontendError::InvalidConfig)?;
+        if n == 0 || !(radius.is_finite() && radius > 0.0) {
+            return Err(FrontendError::InvalidConfig);
+        }
+        if storage.len() < n {
+            return Err(FrontendError::BufferTooSmall {
+                needed: n,
+                got: storage.len(),
+            });
+        }
+        let values = &mut storage[..n];
+        Self::fill(values, width, height, edges, radius);
+        Ok(Self {
+            values,
+            width,
+            height,
+        })
+    }
+
+    /// The field that [`EdgeField::build`] left in `storage`, viewed again (`None` when
+    /// `storage` is shorter than `width x height`).
+    pub fn view(storage: &'a [f32], width: usize, height: usize) -> Option<Self> {
+        let n = width.checked_mul(height)?;
+        Some(Self {
+            values: storage.get(..n)?,
+            width,
+            height,
+        })
+    }
+
+    fn fill(values: &mut [f32], width: usize, height: usize, edges: &[EdgePixel], radius: f32) {
+        values.fill(radius);
+        for e in edges {
+            let (u, v) = (usize::from(e.u), usize::from(e.v));
+            if u < width && v < height {
+                values[v * width + u] = 0.0;
+            }
+        }
+        chamfer(values, width, height);
+        for d in values.iter_mut() {
+            *d = (1.0 - *d / radius).max(0.0);
+        }
+    }
+
+    /// The field at crop pixel `(u, v)` (nearest pixel), 0 outside the crop.
+    #[inline]
+    pub fn at(&self, u: f64, v: f64) -> f32 {
+        let (x, y) = (libm::floor(u + 0.5), libm::floor(v + 0.5));
+        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
+            return 0.0;
+        }
+        self.values[y as usize * self.width + x as usize]
+    }
+
+    /// Width and height, crop pixels.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+}
+
+/// Two-pass chamfer distance transform in place (forward: left, up-left, up, up-right;
+/// backward: the mirror), weights 1 and sqrt 2.
+fn chamfer(d: &mut [f32], w: usize, h: usize) {
+    const DIAG: f32 = core::f32::consts::SQRT_2;
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let mut m = d[i];
+            if x > 0 {
+                m = m.min(d[i - 1] + 1.0);
+            }
+            if y > 0 {
+                m = m.min(d[i - w] + 1.0);
+                if x > 0 {
+                    m = m.min(d[i - w - 1] + DIAG);
+                }
+                if x + 1 < w {
+                    m = m.min(d[i - w + 1] + DIAG);
+                }
+            }
+            d[i] = m;
+        }
+    }
+    for y in (0..h).rev() {
+        for x in (0..w).rev() {
+            let i = y * w + x;
+            let mut m = d[i];
+            if x + 1 < w {
+                m = m.min(d[i + 1] + 1.0);
+            }
+            if y + 1 < h {
+                m = m.min(d[i + w] + 1.0);
+                if x + 1 < w {
+                    m = m.min(d[i + w + 1] + DIAG);
+                }
+                if x > 0 {
+                    m = m.min(d[i + w - 1] + DIAG);
+                }
+            }
+            d[i] = m;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_on_edges_falling_to_zero_at_the_radius() {
+        let mut buf = [0.0f32; 20 * 10];
+        let edges = [EdgePixel {
+            u: 5,
+            v: 5,
+            response: 1.0,
+        }];
+        let f = EdgeField::build(&mut buf, 20, 10, &edges, 4.0).unwrap();
+        assert_eq!(f.at(5.0, 5.0), 1.0);
+        assert!((f.at(7.0, 5.0) - 0.5).abs() < 1e-6);
+        assert!((f.at(6.0, 6.0) - (1.0 - core::f32::consts::SQRT_2 / 4.0)).abs() < 1e-6);
+        assert_eq!(f.at(9.0, 5.0), 0.0);
+        assert_eq!(f.at(15.0, 5.0), 0.0);
+        assert_eq!(f.at(-3.0, 5.0), 0.0);
+        assert_eq!(f.at(5.0, 10.0), 0.0);
+    }
+
+    #[test]
+    fn refuses_bad_sizes() {
+        let mut buf = [0.0f32; 8];
+        assert!(EdgeField::build(&mut buf, 3, 3, &[], 4.0).is_err());
+        assert!(EdgeField::build(&mut buf, 2, 2, &[], 0.0).is_err());
+        assert!(EdgeField::build(&mut buf, 0, 2, &[], 1.0).is_err());
+        assert!(EdgeField::build(&mut buf, usize::MAX, 2, &[], 1.0).is_err());
+    }
+}

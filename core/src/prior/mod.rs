@@ -1,0 +1,104 @@
+//! The rig prior (beyond the paper): where the camera looks, and the pose that follows from
+//! the rig convention alone.
+//!
+//! Under the paper's protocol the reflectance map is the sensor-centred sweep rotated by an
+//! unknown yaw, and the translation only moves the 3D points behind the map pixels. In image
+//! space, map and camera then differ by the camera's azimuth `psi` and the rig's mounting.
+//! Nearly every vehicle camera is close to level with its LiDAR (its y axis is the LiDAR's
+//! `-z` within a few degrees), so the prior "a camera at the sensor origin, looking along
+//! `psi`, tilted by at most the tolerance" predicts where every LiDAR edge pixel lands:
+//!
+//! ```text
+//! R(psi, pitch, roll) = Rx(pitch) Rz(roll) R_level Rz(-psi)      (LiDAR -> camera)
+//! R_level: x_cam = -y_L, y_cam = -z_L, z_cam = x_L
+//! u_i = K R x_i           x_i: the point behind edge pixel i, as the map shows it (sensor-centred)
+//! ```
+//!
+//! - [`field`]: the camera edge field, a truncated distance transform of `O_c` over the crop,
+//!   scored `max(0, 1 - d / radius)`.
+//! - [`search`]: the azimuth (and tilt) that best lays the LiDAR edge pixels on camera edges:
+//!   `S(R) = sum_i f(u_i) / sqrt(n_in_view)` (mean field value times the square root of the
+//!   number in view), coarse over the view head's window (or 360 deg) then fine, then pitch and
+//!   roll inside the tolerance.
+//! - [`PriorConfig`]: whether the prior runs, its tolerance and search steps.
+//!
+//! The prior pose `T0` comes from EPnP + LM on the predicted pairs (the point as the pose sees
+//! it, the pixel the prior predicts), so it holds under the protocol (where the pose sees the
+//! translated sweep) and on a real sweep alike.
+
+pub mod field;
+pub mod search;
+
+pub use field::EdgeField;
+pub use search::{level_rotation, search_azimuth, AzimuthEstimate, EdgePoints, SearchRange};
+
+/// Settings of the rig prior.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PriorConfig {
+    /// Whether the azimuth search, the prior pose and the final selection run (`false`: the
+    /// paper's pipeline, the pose from matching alone).
+    pub enabled: bool,
+    /// Most camera pitch off level searched, degrees (roll: half of it). At least 0.
+    pub tilt_tolerance_deg: f32,
+    /// Truncation radius of the camera edge field, crop pixels (> 0).
+    pub field_radius_px: f32,
+    /// Step of the coarse azimuth search, degrees (> 0).
+    pub coarse_step_deg: f32,
+    /// Step of the fine searches (azimuth, pitch, roll), degrees (> 0, at most the coarse one).
+    pub fine_step_deg: f32,
+    /// Margin searched beyond the view head's window on each side, degrees (>= 0).
+    pub window_margin_deg: f32,
+    /// Least LiDAR edge pixels in view for a prior (>= 6: EPnP and LM need them).
+    pub min_points: usize,
+    /// The matching pose replaces the prior only when its edge score exceeds the prior's by
+    /// this factor (>= 1).
+    pub replace_factor: f32,
+}
+
+impl PriorConfig {
+    /// A level camera (pitch and roll not searched: the edge score's tilt search runs away on
+    /// KITTI, see [`search`]); 8 px field; 0.5 deg then 0.05 deg.
+    pub const LEVEL: Self = Self {
+        enabled: true,
+        tilt_tolerance_deg: 0.0,
+        field_radius_px: 8.0,
+        coarse_step_deg: 0.5,
+        fine_step_deg: 0.05,
+        window_margin_deg: 10.0,
+        min_points: 30,
+        replace_factor: 1.02,
+    };
+
+    /// No prior: the paper's pipeline.
+    pub const OFF: Self = Self {
+        enabled: false,
+        ..Self::LEVEL
+    };
+
+    /// Whether every setting is in range (see each field).
+    pub fn is_valid(&self) -> bool {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let nonneg = |v: f32| v.is_finite() && v >= 0.0;
+        nonneg(self.tilt_tolerance_deg)
+            && self.tilt_tolerance_deg <= 45.0
+            && pos(self.field_radius_px)
+            && self.field_radius_px <= 64.0
+            && pos(self.coarse_step_deg)
+            && self.coarse_step_deg <= 10.0
+            && pos(self.fine_step_deg)
+            && self.fine_step_deg <= self.coarse_step_deg
+            && self.fine_step_deg >= 0.001
+            && nonneg(self.window_margin_deg)
+            && self.window_margin_deg <= 180.0
+            && self.min_points >= 6
+            && self.replace_factor.is_finite()
+            && self.replace_factor >= 1.0
+    }
+}
+
+impl Default for PriorConfig {
+    fn default() -> Self {
+        Self::LEVEL
+    }
+}

@@ -1,0 +1,352 @@
+//! The azimuth search: the level camera's `psi` (and its pitch and roll inside the tolerance)
+//! that lays the LiDAR edge pixels on the camera's edges.
+//!
+//! Score of a LiDAR -> camera pose `T` over the edge pixels' points `x_i` (crop pixels):
+//!
+//! ```text
+//! S(T) = sum_{i in view} f(K_crop T x_i) / sqrt(n_view)        (f: the EdgeField, 0..1)
+//! ```
+//!
+//! the mean field value times the square root of the number in view, so that a pose which sees
+//! more edges with the same agreement scores higher, but not in proportion. Measured on
+//! `kitti_raw` (README): this score finds `psi` (median error 0.55 deg from the view head's
+//! window), but its count term also rewards a pitch that brings more road into view, so the
+//! tilt search runs away (pitch 8 deg on a level rig); subtracting the field's chance level
+//! from each point (a z-score) removes that bias but loses `psi` (median error 26 deg).
+//! [`PriorConfig::LEVEL`] therefore assumes level (tilt tolerance 0) until a score is found
+//! that is sharp in all three angles. Points nearer than [`MIN_RANGE_M`] are left out:
+//! their pixel moves most with the lever arm the prior ignores.
+//!
+//! The search: `psi` over the range at `coarse_step` with the camera level; the best of each
+//! 10-degree sector is a candidate. The [`CANDIDATES`] best candidates are refined by
+//! coordinate descent (`psi`, pitch, roll, `psi` again, at the coarse then the fine step). The
+//! confidence is `1 - S_2 / S_1`: `S_1` the best refined score, `S_2` the best coarse score
+//! more than 10 degrees away from it (0: two directions fit as well; near 1: one stands out).
+
+use nalgebra::{Rotation3, Vector3};
+
+use super::field::EdgeField;
+use super::PriorConfig;
+use crate::frontend::EdgePixel;
+use crate::{Intrinsics, Pose};
+
+/// Points nearer than this are not scored, metres.
+pub const MIN_RANGE_M: f64 = 3.0;
+/// Coarse candidates refined.
+pub const CANDIDATES: usize = 3;
+/// Width of the sectors whose best coarse scores are the candidates, degrees.
+const SECTOR_DEG: f64 = 10.0;
+const SECTORS: usize = 36;
+
+/// The LiDAR edge pixels with the points behind them (through the index map).
+#[derive(Debug, Clone, Copy)]
+pub struct EdgePoints<'a> {
+    /// The edge pixels (map coordinates).
+    pub edges: &'a [EdgePixel],
+    /// The index map (`H x map_width`).
+    pub index: &'a [u32],
+    /// Columns of the map.
+    pub map_width: usize,
+    /// The points the index map indexes, `[x, y, z, reflectance]`, metres.
+    pub points: &'a [[f32; 4]],
+}
+
+impl EdgePoints<'_> {
+    /// The point behind each edge pixel, with the point's index (pixels without a point
+    /// skipped).
+    pub fn iter(&self) -> impl Iterator<Item = (usize, Vector3<f64>)> + '_ {
+        self.edges.iter().filter_map(move |e| {
+            let at = usize::from(e.v) * self.map_width + usize::from(e.u);
+            let i = *self.index.get(at)? as usize;
+            let p = self.points.get(i)?;
+            Some((
+                i,
+                Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
+            ))
+        })
+    }
+}
+
+/// The LiDAR -> camera rotation of a camera looking along azimuth `psi` (radians, LiDAR frame,
+/// counter-clockwise from +x), pitched by `pitch` (about the camera's x, positive: looking
+/// down) and rolled by `roll` (about its z): `Rx(pitch) Rz(roll) R_level Rz(-psi)`.
+pub fn level_rotation(psi: f64, pitch: f64, roll: f64) -> Rotation3<f64> {
+    let level = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+        0.0, -1.0, 0.0, //
+        0.0, 0.0, -1.0, //
+        1.0, 0.0, 0.0,
+    ));
+    let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), -psi);
+    let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), pitch)
+        * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
+    tilt * level * yaw
+}
+
+/// `S(T)` ([module docs](self)) and the number of points in view.
+pub fn edge_score(
+    points: &EdgePoints<'_>,
+    pose: &Pose,
+    k_crop: &Intrinsics,
+    field: &EdgeField<'_>,
+) -> (f64, usize) {
+    let m = pose.rotation.matrix();
+    let t = &pose.translation;
+    let (w, h) = field.size();
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (_, x) in points.iter() {
+        if x.norm_squared() < MIN_RANGE_M * MIN_RANGE_M {
+            continue;
+        }
+        let c = m * x + t;
+        if c.z <= MIN_RANGE_M * 0.5 {
+            continue;
+        }
+        let u = k_crop.fx * c.x / c.z + k_crop.cx;
+        let v = k_crop.fy * c.y / c.z + k_crop.cy;
+        if u < -0.5 || v < -0.5 || u >= w as f64 - 0.5 || v >= h as f64 - 0.5 {
+            continue;
+        }
+        sum += f64::from(field.at(u, v));
+        n += 1;
+    }
+    if n == 0 {
+        return (0.0, 0);
+    }
+    (sum / libm::sqrt(n as f64), n)
+}
+
+/// Where the search looks for `psi`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum SearchRange {
+    /// All 360 degrees.
+    Full,
+    /// `centre +- half_width`, radians.
+    Around {
+        /// Centre, radians.
+        centre: f64,
+        /// Half width, radians.
+        half_width: f64,
+    },
+}
+
+/// What the search found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct AzimuthEstimate {
+    /// The camera's azimuth, radians in `(-pi, pi]`.
+    pub psi: f64,
+    /// Pitch, radians.
+    pub pitch: f64,
+    /// Roll, radians.
+    pub roll: f64,
+    /// `S` at the estimate.
+    pub score: f64,
+    /// LiDAR edge pixels in view at the estimate.
+    pub in_view: usize,
+    /// `1 - S_2 / S_1`, 0..1 ([module docs](self)).
+    pub confidence: f32,
+    /// Whether the full circle was searched.
+    pub full_circle: bool,
+}
+
+impl AzimuthEstimate {
+    /// The rotation of the estimate ([`level_rotation`]).
+    pub fn rotation(&self) -> Rotation3<f64> {
+        level_rotation(self.psi, self.pitch, self.roll)
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let tau = core::f64::consts::TAU;
+    let mut a = a % tau;
+    if a <= -core::f64::consts::PI {
+        a += tau;
+    } else if a > core::f64::consts::PI {
+        a -= tau;
+    }
+    a
+}
+
+/// One pose of the search and its score.
+#[derive(Debug, Clone, Copy)]
+struct Probe {
+    angles: [f64; 3],
+    score: f64,
+    in_view: usize,
+}
+
+struct Scorer<'s, 'a> {
+    points: &'s EdgePoints<'a>,
+    k: &'s Intrinsics,
+    field: &'s EdgeField<'a>,
+    min_points: usize,
+}
+
+impl Scorer<'_, '_> {
+    fn probe(&self, angles: [f64; 3]) -> Probe {
+        let pose = Pose::new(
+            level_rotation(angles[0], angles[1], angles[2]),
+            Vector3::zeros(),
+        );
+        let (s, n) = edge_score(self.points, &pose, self.k, self.field);
+        Probe {
+            angles,
+            score: if n >= self.min_points { s } else { 0.0 },
+            in_view: n,
+        }
+    }
+
+    /// The best of `from`'s axis `axis` over `+- half` at `step` (radians), clamped to
+    /// `+- limit` for the tilt axes.
+    fn line(&self, from: Probe, axis: usize, half: f64, step: f64, limit: f64) -> Probe {
+        let mut best = from;
+        let steps = libm::ceil(half / step) as i64;
+        for k in -steps..=steps {
+            if k == 0 {
+                continue;
+            }
+            let mut a = from.angles;
+            a[axis] += k as f64 * step;
+            if axis > 0 && libm::fabs(a[axis]) > limit + 1e-12 {
+                continue;
+            }
+            let p = self.probe(a);
+            if p.score > best.score {
+                best = p;
+            }
+        }
+        best
+    }
+
+    /// Coordinate descent from `start`.
+    fn refine(&self, start: Probe, cfg: &PriorConfig) -> Probe {
+        let (coarse, fine) = (
+            f64::from(cfg.coarse_step_deg).to_radians(),
+            f64::from(cfg.fine_step_deg).to_radians(),
+        );
+        let pitch_lim = f64::from(cfg.tilt_tolerance_deg).to_radians();
+        let roll_lim = pitch_lim * 0.5;
+        let mut p = self.line(start, 0, coarse, fine, 0.0);
+        if pitch_lim > 0.0 {
+            p = self.line(p, 1, pitch_lim, coarse, pitch_lim);
+            p = self.line(p, 1, coarse, fine, pitch_lim);
+            p = self.line(p, 2, roll_lim, coarse, roll_lim);
+            p = self.line(p, 2, coarse, fine, roll_lim);
+        }
+        self.line(p, 0, coarse, fine, 0.0)
+    }
+}
+
+/// The azimuth (and tilt) of the level prior over `range` ([module docs](self)); `None` when
+/// no direction sees `cfg.min_points` edge pixels.
+pub fn search_azimuth(
+    points: &EdgePoints<'_>,
+    k_crop: &Intrinsics,
+    field: &EdgeField<'_>,
+    range: SearchRange,
+    cfg: &PriorConfig,
+) -> Option<AzimuthEstimate> {
+    let scorer = Scorer {
+        points,
+        k: k_crop,
+        field,
+        min_points: cfg.min_points,
+    };
+    let step = f64::from(cfg.coarse_step_deg).to_radians();
+    let (start, span, full) = match range {
+        SearchRange::Full => (-core::f64::consts::PI, core::f64::consts::TAU, true),
+        SearchRange::Around { centre, half_width } => {
+            let hw = half_width.clamp(step, core::f64::consts::PI);
+            (centre - hw, 2.0 * hw, hw >= core::f64::consts::PI)
+        }
+    };
+    let n = (libm::ceil(span / step) as usize).max(1);
+    let mut sectors = [None::<Probe>; SECTORS];
+    let sector_of = |psi: f64| {
+        let deg = wrap(psi).to_degrees() + 180.0;
+        ((deg / SECTOR_DEG) as usize).min(SECTORS - 1)
+    };
+    for k in 0..n {
+        let psi = wrap(start + k as f64 * step);
+        let p = scorer.probe([psi, 0.0, 0.0]);
+        let s = &mut sectors[sector_of(psi)];
+        if p.score > 0.0 && s.is_none_or(|b| p.score > b.score) {
+            *s = Some(p);
+        }
+    }
+    // The best sector maxima, best first.
+    let mut cands = [None::<Probe>; CANDIDATES];
+    for p in sectors.iter().flatten() {
+        let mut item = *p;
+        for slot in cands.iter_mut() {
+            match slot {
+                Some(q) if q.score >= item.score => {}
+                _ => {
+                    let prev = slot.replace(item);
+                    match prev {
+                        Some(q) => item = q,
+                        None => break,
+                    }
+                }
+            }
+        }
+    }
+    let best = cands
+        .iter()
+        .flatten()
+        .map(|c| scorer.refine(*c, cfg))
+        .max_by(|a, b| a.score.total_cmp(&b.score))?;
+    if best.score <= 0.0 {
+        return None;
+    }
+    let psi = wrap(best.angles[0]);
+    let far = SECTOR_DEG.to_radians();
+    let second = sectors
+        .iter()
+        .flatten()
+        .filter(|p| libm::fabs(wrap(p.angles[0] - psi)) > far)
+        .map(|p| p.score)
+        .fold(0.0f64, f64::max);
+    Some(AzimuthEstimate {
+        psi,
+        pitch: best.angles[1],
+        roll: best.angles[2],
+        score: best.score,
+        in_view: best.in_view,
+        confidence: (1.0 - second / best.score).clamp(0.0, 1.0) as f32,
+        full_circle: full,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn level_rotation_looks_along_psi() {
+        let r = level_rotation(0.0, 0.0, 0.0);
+        // Forward (+x) is the optical axis, left (+y) is -x_cam, up (+z) is -y_cam.
+        assert!((r * Vector3::x() - Vector3::z()).norm() < 1e-12);
+        assert!((r * Vector3::y() + Vector3::x()).norm() < 1e-12);
+        assert!((r * Vector3::z() + Vector3::y()).norm() < 1e-12);
+        let psi = 1.0f64;
+        let r = level_rotation(psi, 0.0, 0.0);
+        let dir = Vector3::new(psi.cos(), psi.sin(), 0.0);
+        assert!((r * dir - Vector3::z()).norm() < 1e-12);
+        // Positive pitch looks down: a point below the horizon moves to the image centre.
+        let r = level_rotation(0.0, 0.1, 0.0);
+        let below = Vector3::new(1.0, 0.0, -(0.1f64).tan());
+        let c = r * below;
+        assert!(c.x.abs() < 1e-12 && c.y.abs() < 1e-9 && c.z > 0.0);
+    }
+
+    #[test]
+    fn wrap_stays_in_the_half_open_circle() {
+        for a in [-7.0, -3.2, 0.0, 3.2, 7.0, core::f64::consts::PI] {
+            let w = wrap(a);
+            assert!(w > -core::f64::consts::PI - 1e-12 && w <= core::f64::consts::PI);
+            assert!((w.cos() - a.cos()).abs() < 1e-9 && (w.sin() - a.sin()).abs() < 1e-9);
+        }
+    }
+}
