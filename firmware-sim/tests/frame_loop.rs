@@ -14,6 +14,11 @@ use eepnet_firmware_sim::harness::measure::{measure_frame, RecordedSource};
 use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
 use eepnet_firmware_sim::{InputStorage, Storage, CONFIG};
 
+/// Stages a frame of the image runs: every core stage but the rig prior's three (azimuth,
+/// prior, select), since the image runs `Config::KITTI`, whose prior is off.
+const RUN_STAGES: usize = STAGES.len() - 3;
+const _: () = assert!(!eepnet_firmware_sim::CONFIG.prior.enabled);
+
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
 
@@ -57,7 +62,7 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
     // No window in a recording: the window stage does not run.
-    assert_eq!(run.outcome.stages_run, STAGES.len() - 1);
+    assert_eq!(run.outcome.stages_run, RUN_STAGES - 1);
     assert_eq!(run.stage_stack_bytes[slot(Stage::Window)], 0);
     // The loop waited for two rising edges (one per run), sleeping between polls.
     assert!(run.trigger_reads >= 2 * 90, "{}", run.trigger_reads);
@@ -77,7 +82,7 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
             Scenario::Recorded => assert!(o.result.is_ok()),
             // Checked in detail on its own below, against `worst`.
             Scenario::WorstWindow => {
-                assert_eq!(o.stages_run, STAGES.len());
+                assert_eq!(o.stages_run, RUN_STAGES);
                 assert!(
                     matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
                     "{:?}",
@@ -90,7 +95,7 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
                 assert_eq!(o.edges, (nr, nc));
                 assert!(o.matches * 10 >= 9 * nr.min(nc), "{} matches", o.matches);
                 assert_eq!(o.correspondences, o.matches);
-                assert_eq!(o.stages_run, STAGES.len() - 1, "no window stage");
+                assert_eq!(o.stages_run, RUN_STAGES - 1, "no window stage");
                 assert!(
                     matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
                     "{:?}",
@@ -120,8 +125,13 @@ fn the_worst_window_scenario_runs_all_five_stages_on_the_windows_edge_pixels() {
     let o = run.outcome;
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
-    assert_eq!(o.stages_run, STAGES.len());
-    assert!(run.stage_stack_bytes.iter().all(|&b| b > 0), "{run:?}");
+    assert_eq!(o.stages_run, RUN_STAGES);
+    // Every stage that runs uses stack; the prior's stages (off in the image) none.
+    let prior = [Stage::Azimuth, Stage::Prior, Stage::Select];
+    for (i, st) in STAGES.iter().enumerate() {
+        let used = run.stage_stack_bytes[i] > 0;
+        assert_eq!(used, !prior.contains(st), "{st:?}: {run:?}");
+    }
     // The window's edge pixels: fewer than the whole map's, at most its budget; every one
     // matched (one exact partner each), and still no pose explains them.
     let (nr, nc) = o.edges;
