@@ -709,9 +709,10 @@ impl Registrar {
         }))
     }
 
-    /// The body of [`Stage::Select`]: the matching pose replaces the prior only when its edge
-    /// score over the posed points beats the prior's by `Config::prior.replace_factor`; a
-    /// frame whose matching failed keeps the prior.
+    /// The body of [`Stage::Select`]: the matching pose replaces the prior when its edge
+    /// score over the posed points beats the prior's by `Config::prior.replace_factor`, or
+    /// when the azimuth search had no clear winner (`Config::prior.min_confidence`); a frame
+    /// whose matching failed keeps the prior.
     #[inline(never)]
     fn stage_select(
         &self,
@@ -747,7 +748,8 @@ impl Registrar {
                 prior.matching_score = Some(s1);
                 let margin =
                     libm::fabs(prior.score) * f64::from(self.config.prior.replace_factor - 1.0);
-                if s1 > prior.score + margin {
+                let weak = prior.azimuth.confidence < self.config.prior.min_confidence;
+                if weak || s1 > prior.score + margin {
                     Registration {
                         prior: Some(prior),
                         ..r

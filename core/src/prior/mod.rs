@@ -54,6 +54,9 @@ pub struct PriorConfig {
     /// The matching pose replaces the prior only when its edge score exceeds the prior's by
     /// this factor (>= 1).
     pub replace_factor: f32,
+    /// Below this azimuth confidence (0..1) the prior yields to any pose matching found: a
+    /// full-circle search with no clear winner is no evidence against a RANSAC consensus.
+    pub min_confidence: f32,
 }
 
 impl PriorConfig {
@@ -68,6 +71,7 @@ impl PriorConfig {
         window_margin_deg: 10.0,
         min_points: 30,
         replace_factor: 1.02,
+        min_confidence: 0.1,
     };
 
     /// No prior: the paper's pipeline.
@@ -94,6 +98,7 @@ impl PriorConfig {
             && self.min_points >= 6
             && self.replace_factor.is_finite()
             && self.replace_factor >= 1.0
+            && (0.0..=1.0).contains(&self.min_confidence)
     }
 }
 
