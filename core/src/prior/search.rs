@@ -341,6 +341,84 @@ mod tests {
         assert!(c.x.abs() < 1e-12 && c.y.abs() < 1e-9 && c.z > 0.0);
     }
 
+    /// A scene that looks different in every direction (point heights vary with azimuth), the
+    /// camera edges made by projecting it from a known azimuth: the full-circle search finds
+    /// that azimuth, and a window around a wrong one does not pull it there.
+    #[test]
+    fn the_search_finds_the_azimuth_the_edges_were_made_from() {
+        let n = 720;
+        let mut points = [[0.0f32; 4]; 720];
+        let mut edges = [EdgePixel {
+            u: 0,
+            v: 0,
+            response: 1.0,
+        }; 720];
+        let mut index = [0u32; 720];
+        for (k, p) in points.iter_mut().enumerate() {
+            let az = (k as f64 * 0.5).to_radians();
+            // Heights from a hash of k: no rotation of the scene looks like another.
+            let z = (((k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 59) as f64) * 0.1 - 1.5;
+            *p = [
+                (20.0 * az.cos()) as f32,
+                (20.0 * az.sin()) as f32,
+                z as f32,
+                0.5,
+            ];
+            edges[k].u = k as u16;
+            index[k] = k as u32;
+        }
+        let k_crop = Intrinsics::new(360.0, 360.0, 255.5, 79.5);
+        let truth = 0.7f64;
+        let rot = Pose::new(level_rotation(truth, 0.0, 0.0), Vector3::zeros());
+        let mut cam = [EdgePixel {
+            u: 0,
+            v: 0,
+            response: 1.0,
+        }; 720];
+        let mut nc = 0;
+        for p in &points {
+            let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let c = rot.transform(&x);
+            if c.z <= 1.0 {
+                continue;
+            }
+            if let Some([u, v]) = k_crop.project(&c) {
+                if (0.0..511.5).contains(&u) && (0.0..159.5).contains(&v) {
+                    cam[nc].u = (u + 0.5) as u16;
+                    cam[nc].v = (v + 0.5) as u16;
+                    nc += 1;
+                }
+            }
+        }
+        assert!(nc > 50, "{nc} camera edges");
+        let mut buf = [0.0f32; 512 * 160];
+        let field = EdgeField::build(&mut buf, 512, 160, &cam[..nc], 8.0).unwrap();
+        let pts = EdgePoints {
+            edges: &edges,
+            index: &index,
+            map_width: n,
+            points: &points,
+        };
+        let cfg = PriorConfig::LEVEL;
+        let est = search_azimuth(&pts, &k_crop, &field, SearchRange::Full, &cfg).unwrap();
+        assert!(est.full_circle);
+        assert!(
+            libm::fabs(wrap(est.psi - truth)) < 0.2f64.to_radians(),
+            "{est:?}"
+        );
+        // The true direction stands out, but not by much: on this clean scene the best other
+        // direction scores about 90 % of it (confidence about 0.1; see the module docs).
+        assert!(est.confidence > 0.05, "{est:?}");
+        // Searching only around a direction 90 degrees off finds no azimuth near the truth.
+        let off = SearchRange::Around {
+            centre: truth + 1.6,
+            half_width: 0.3,
+        };
+        if let Some(e) = search_azimuth(&pts, &k_crop, &field, off, &cfg) {
+            assert!(libm::fabs(wrap(e.psi - truth)) > 1.0, "{e:?}");
+        }
+    }
+
     #[test]
     fn wrap_stays_in_the_half_open_circle() {
         for a in [-7.0, -3.2, 0.0, 3.2, 7.0, core::f64::consts::PI] {
