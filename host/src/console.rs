@@ -13,11 +13,22 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+static STDOUT_CLAIMED: AtomicBool = AtomicBool::new(false);
+
+/// An output file is `-` (stdout): from now on the report ([`outln!`](crate::outln)) goes to
+/// stderr, so the file's bytes stay alone on stdout.
+pub fn claim_stdout() {
+    STDOUT_CLAIMED.store(true, Ordering::Relaxed);
+}
 
 /// Writes `args` to stdout (see the module doc); `Err` only for a write error other than a closed
 /// pipe.
 pub fn out_fmt(args: std::fmt::Arguments) -> anyhow::Result<()> {
     if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return Ok(());
+    }
+    if STDOUT_CLAIMED.load(Ordering::Relaxed) {
+        err_fmt(args);
         return Ok(());
     }
     let mut o = std::io::stdout().lock();

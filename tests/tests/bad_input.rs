@@ -1,7 +1,7 @@
 //! Every kind of bad input the `eepnet` binary can meet, each written as a malformed copy of a
 //! real frame into a temporary directory: a one-line error naming the file and what is wrong,
 //! exit status 1, and no panic or backtrace. Non-finite points are dropped with a count (a
-//! warning, not an error); a frame the pipeline cannot register is a result (exit status 2).
+//! warning, not an error); a frame the pipeline cannot register is a result (exit status 3).
 
 mod common;
 
@@ -250,7 +250,7 @@ fn no_pose_is_a_result() {
         .unwrap();
     let out = eepnet(&["register", "--data", t.s(), "--frame", ID, "--json"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(out.status.code(), Some(3), "{err}");
     assert!(
         err.starts_with("no pose: ") && !err.contains("panicked"),
         "{err}"

@@ -218,11 +218,7 @@ fn calibrations_that_are_not_rigid_are_refused_on_load() {
             "not a rotation",
         ),
         ("P2", "-707 0 604 45 0 707 180 0 0 0 1 0", "focal lengths"),
-        (
-            "P2",
-            "707 0 604 45 0 707 180 0 0 0 2 0",
-            "not a pinhole projection",
-        ),
+        ("P2", "707 0 604 45 0 707 180 0 0 0 2 0", "K[2][2]"),
     ] {
         calib_with(&t.0, key, vals);
         register(&t.0, &[], &["calib/000000.txt", key, says]);

@@ -3,8 +3,14 @@
 //! ([`eepnet_host::run::calibrate`] has the method and the verdict's rule, [`eepnet_host::io::ros`] how a
 //! bag is read).
 //!
-//! Exit status: 0 with a `good` or `doubtful` calibration, 2 when `failed` (the outputs that
-//! exist are still written, and `calibration.json` says why), 1 for input it cannot run on.
+//! Exit status: 0 with a `good` or `doubtful` calibration, 3 when `failed`, 1 for input it
+//! cannot run on, 2 for a usage error.
+//!
+//! The outputs are one set ([`eepnet_host::io::output::OutputSet`]): built beside `--out` and
+//! swapped in whole at the end, so an error or an interrupted run leaves the previous set as it
+//! was, and every flag is checked before anything is created. A `failed` calibration ships
+//! nothing deployable: only `calibration.json` (with the verdict and why) and the overlays. A
+//! `doubtful` one carries the verdict in a comment of every deployable file.
 
 use std::path::PathBuf;
 
@@ -14,17 +20,19 @@ use eepnet_core::pipeline::Config;
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
 use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::io::output::OutputSet;
 use eepnet_host::io::ros::{Bag, BagOptions};
 use eepnet_host::report::figure::{registration_figure, Panel};
 use eepnet_host::run::calibrate::{
-    assess, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG, AGREE_M,
+    assess, check_frame_name, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG,
+    AGREE_M,
 };
 use eepnet_host::run::register::{FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_host::{errln, outln};
 use serde_json::{json, Value};
 
-use crate::common::{feature_source, Features, NoPose, PoseArgs, WindowArgs};
+use crate::common::{feature_source, Features, NoPose, PoseArgs, Usage, WindowArgs};
 
 /// Arguments of `eepnet calibrate`.
 #[derive(Args, Debug)]
@@ -53,23 +61,26 @@ pub struct CalibrateArgs {
     /// Largest difference between a sweep's and its image's header stamps, milliseconds.
     #[arg(long, default_value_t = 50.0)]
     pub max_dt_ms: f64,
-    /// Use at most this many frames, evenly spaced over the recording.
-    #[arg(long, default_value_t = 100)]
+    /// Use at most this many frames, evenly spaced over the recording: 1 to 1000 (about a
+    /// second a frame with the model).
+    #[arg(long, default_value_t = 100, value_parser = crate::common::count::<1, MAX_FRAMES>)]
     pub max_frames: usize,
     /// Use exactly these frames: comma-separated 0-based indices into the recording's pairs (or
     /// the dataset's frame list), e.g. `0,4,9`.
     #[arg(long, value_delimiter = ',')]
     pub frames: Option<Vec<usize>>,
-    /// Output directory (created): calibration.json, calibration.urdf, calibration.yaml, tf.txt,
-    /// kitti_calib.txt, overlay_best.png, overlay_worst.png.
+    /// Output directory, replaced whole at the end: calibration.json, calibration.urdf,
+    /// calibration.yaml, tf.txt, kitti_calib.txt, overlay_best.png, overlay_worst.png (a
+    /// `failed` calibration writes only calibration.json and the overlays). An existing one may
+    /// hold only these names.
     #[arg(long)]
     pub out: PathBuf,
     /// Name of the LiDAR frame in the outputs (default: the sweeps' header.frame_id, or
-    /// `velodyne` for a dataset).
+    /// `velodyne` for a dataset). ROS frame ids: letters, digits, `_` and `/`.
     #[arg(long)]
     pub lidar_frame: Option<String>,
     /// Name of the camera's optical frame in the outputs (default: the images' header.frame_id,
-    /// or `camera` for a dataset).
+    /// or `camera` for a dataset). ROS frame ids: letters, digits, `_` and `/`.
     #[arg(long)]
     pub camera_frame: Option<String>,
     /// Descriptor source (`oracle` needs a recorded extrinsic and only checks the pipeline).
@@ -81,8 +92,10 @@ pub struct CalibrateArgs {
     /// Threads the CNN runs a frame on (0: one per core).
     #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
-    /// RANSAC iteration cap of the pooled estimate (PROSAC reaches uniform draws at the cap).
-    #[arg(long, default_value_t = 20_000)]
+    /// RANSAC iteration cap of the pooled estimate, 1 to 200000 (PROSAC reaches uniform draws
+    /// at the cap; the worst case, no consensus over 1000 frames, takes minutes).
+    #[arg(long, default_value_t = 20_000,
+          value_parser = crate::common::count_u32::<1, MAX_POOL_ITERATIONS>)]
     pub pool_iterations: u32,
     #[command(flatten)]
     pub pose: PoseArgs,
@@ -93,13 +106,31 @@ pub struct CalibrateArgs {
     /// Columns of the window (of the map's 1024).
     #[arg(long, default_value_t = Config::KITTI.window.width)]
     pub window_width: usize,
-    /// Most LiDAR edge pixels selected inside the window.
-    #[arg(long, default_value_t = Config::KITTI.window.max_edges)]
+    /// Most LiDAR edge pixels selected inside the window, 1 to 20000.
+    #[arg(long, default_value_t = Config::KITTI.window.max_edges,
+          value_parser = crate::common::count::<1, { crate::common::MAX_WINDOW_EDGES }>)]
     pub window_edges: usize,
     /// Least view-head confidence to use the window.
     #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
     pub window_min_confidence: f32,
 }
+
+/// The most frames `--max-frames` takes.
+pub const MAX_FRAMES: u64 = 1000;
+/// The largest `--pool-iterations`.
+pub const MAX_POOL_ITERATIONS: u64 = 200_000;
+
+/// Every name `calibrate` writes into `--out`: an existing `--out` may hold only these (it is
+/// replaced whole).
+pub const OUTPUT_NAMES: &[&str] = &[
+    "calibration.json",
+    "calibration.urdf",
+    "calibration.yaml",
+    "tf.txt",
+    "kitti_calib.txt",
+    "overlay_best.png",
+    "overlay_worst.png",
+];
 
 /// Where the frames come from.
 enum Source {
@@ -197,11 +228,22 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         "--max-dt-ms must be a non-negative number of milliseconds, not {}",
         a.max_dt_ms
     );
-    ensure!(
-        a.pool_iterations > 0,
-        "--pool-iterations must be at least 1"
-    );
-    eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
+    for (f, flag) in [
+        (&a.lidar_frame, "--lidar-frame"),
+        (&a.camera_frame, "--camera-frame"),
+    ] {
+        if let Some(name) = f {
+            check_frame_name(name, flag, flag).map_err(|e| Usage(format!("{e:#}")))?;
+        }
+    }
+    if let Some(p) = &a.bag {
+        eepnet_host::io::output::note_input(p);
+    }
+    if let Some(p) = &a.data {
+        eepnet_host::io::output::note_input(p);
+    }
+    // Nothing is created before the work: the set is built beside --out at the end.
+    eepnet_host::io::output::check_set(&a.out, "--out", OUTPUT_NAMES)?;
     let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
     let window = a.window.unwrap_or(match &features {
         FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
@@ -272,17 +314,23 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         }
         (None, None) => bail!("give --bag FILE or --data DIR"),
     };
-    let lidar_frame = a.lidar_frame.clone().unwrap_or(lidar_frame);
-    let camera_frame = a.camera_frame.clone().unwrap_or(camera_frame);
-    let lidar_frame = if lidar_frame.is_empty() {
-        "lidar".into()
-    } else {
-        lidar_frame
+    let lidar_frame = match &a.lidar_frame {
+        Some(f) => f.clone(),
+        None => {
+            check_frame_name(&lidar_frame, "the sweeps' header.frame_id", "--lidar-frame")?;
+            lidar_frame
+        }
     };
-    let camera_frame = if camera_frame.is_empty() {
-        "camera".into()
-    } else {
-        camera_frame
+    let camera_frame = match &a.camera_frame {
+        Some(f) => f.clone(),
+        None => {
+            check_frame_name(
+                &camera_frame,
+                "the images' header.frame_id",
+                "--camera-frame",
+            )?;
+            camera_frame
+        }
     };
     let which = select(source.len(), a.max_frames, a.frames.as_deref())?;
 
@@ -415,10 +463,11 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     }
     outln!("verdict: {} ({})", quality.verdict.name(), quality.rule)?;
 
-    // Outputs.
+    // Outputs, built beside --out and swapped in at the end.
+    let set = OutputSet::begin(&a.out, "--out", OUTPUT_NAMES)?;
     let mut written = Vec::new();
     let mut put = |name: &str, bytes: &[u8]| -> Result<()> {
-        eepnet_host::io::files::write_atomic(&a.out.join(name), bytes)?;
+        eepnet_host::io::files::write_atomic(&set.path(name), bytes)?;
         written.push(name.to_string());
         Ok(())
     };
@@ -454,12 +503,27 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             "frames": ids.len(),
         }),
     };
-    let outputs = est.map(|p| Outputs {
-        t_lidar_to_camera: p,
-        lidar_frame: lidar_frame.clone(),
-        camera_frame: camera_frame.clone(),
-    });
+    let why = quality
+        .failure
+        .clone()
+        .unwrap_or_else(|| quality.rule.clone());
+    // A failed calibration ships nothing deployable.
+    let outputs = est
+        .filter(|_| quality.verdict != Verdict::Failed)
+        .map(|p| Outputs {
+            t_lidar_to_camera: p,
+            lidar_frame: lidar_frame.clone(),
+            camera_frame: camera_frame.clone(),
+            note: (quality.verdict != Verdict::Good).then(|| {
+                format!(
+                    "verdict: {} ({why}); check overlay_best.png and overlay_worst.png before using it",
+                    quality.verdict.name()
+                )
+            }),
+        });
     let calib = json!({
+        "verdict": quality.verdict.name(),
+        "why": why,
         "convention": "p_cam = T_lidar_to_camera * p_lidar: homogeneous 4 x 4, row-major, metres; the LiDAR frame as its sweeps are recorded, the camera frame the optical one (x right, y down, z forward) of the pinhole camera `intrinsics`",
         "T_lidar_to_camera": est.as_ref().map(pose_json),
         "T_camera_to_lidar": est.as_ref().map(|p| pose_json(&p.inverse())),
@@ -496,9 +560,9 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         format!("{}\n", serde_json::to_string_pretty(&calib)?).as_bytes(),
     )?;
     if let Some(o) = &outputs {
-        put("calibration.urdf", o.urdf().as_bytes())?;
-        put("calibration.yaml", o.autoware_yaml().as_bytes())?;
-        put("tf.txt", o.tf_line().as_bytes())?;
+        put("calibration.urdf", o.urdf()?.as_bytes())?;
+        put("calibration.yaml", o.autoware_yaml()?.as_bytes())?;
+        put("tf.txt", o.tf_line()?.as_bytes())?;
         put("kitti_calib.txt", o.kitti(&k).as_bytes())?;
     }
     // Overlays: the frames with the most and the fewest pooled inliers.
@@ -543,10 +607,11 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             |_, _| {},
         )?;
         for (name, fig) in pictures {
-            eepnet_host::report::picture::save(&fig, &a.out.join(&name))?;
+            eepnet_host::report::picture::save(&fig, &set.path(&name))?;
             written.push(name);
         }
     }
+    set.commit()?;
     outln!("wrote {}: {}", a.out.display(), written.join(", "))?;
     if quality.verdict == Verdict::Failed {
         return Err(NoPose(format!(

@@ -1,5 +1,5 @@
 //! What the commands that run the pipeline share: the feature source, loading a frame with its
-//! warnings, the "no pose" outcome (exit status 2), and the ceilings on sizes given on the
+//! warnings, the "no pose" outcome (exit status 3), and the ceilings on sizes given on the
 //! command line (each refused with an error that says the bound).
 
 use std::path::Path;
@@ -64,6 +64,7 @@ pub fn feature_source(
                 path.display()
             );
             check_threads("--cnn-threads", cnn_threads)?;
+            eepnet_host::io::output::note_input(&path);
             let cfg = Config::KITTI;
             let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
                 .with_threads(resolve_threads(cnn_threads));
@@ -132,15 +133,19 @@ pub fn check_cases(frames: usize, perturbations: usize) -> Result<usize> {
 
 /// Checks before the work that `path` (given with `flag`) can be written as a PNG picture.
 pub fn check_picture_path(path: &Path, flag: &str) -> Result<()> {
+    use eepnet_host::io::output::{resolve, Target};
+    // `-`, a device or a FIFO takes the PNG whatever its name.
+    let through = matches!(resolve(path, flag), Ok(Target::Stdout | Target::Through(_)));
     ensure!(
-        image::ImageFormat::from_path(path).ok() == Some(image::ImageFormat::Png),
+        through || image::ImageFormat::from_path(path).ok() == Some(image::ImageFormat::Png),
         "{flag} {}: the picture is a PNG, name it *.png",
         path.display()
     );
     eepnet_host::io::files::check_output_file(path, flag)
 }
 
-/// Registration ran and found no pose: a result, reported on stdout; `main` exits with status 2.
+/// Registration ran and found no pose (or a calibration's verdict is `failed`): a result;
+/// `main` exits with status 3.
 #[derive(Debug)]
 pub struct NoPose(pub String);
 
@@ -151,6 +156,52 @@ impl std::fmt::Display for NoPose {
 }
 
 impl std::error::Error for NoPose {}
+
+/// The largest RANSAC iteration cap of one frame (`--max-iterations`): with the most
+/// correspondences a frame gives, a run of them takes seconds, not hours.
+pub const MAX_FRAME_ITERATIONS: u64 = 100_000;
+/// The most LiDAR edge pixels of the window stage (`--window-edges`; the edge stage selects at
+/// most a few thousand).
+pub const MAX_WINDOW_EDGES: u64 = 20_000;
+
+/// A clap value parser for a count from `LO` to `HI`: the bound is in the error, exit status 2.
+pub fn count<const LO: u64, const HI: u64>(s: &str) -> Result<usize, String> {
+    let v: u64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("not a whole number; give {LO} to {HI}"))?;
+    if !(LO..=HI).contains(&v) {
+        return Err(format!("must be {LO} to {HI}"));
+    }
+    usize::try_from(v).map_err(|_| format!("must be {LO} to {HI}"))
+}
+
+/// [`count`] as a `u32`.
+pub fn count_u32<const LO: u64, const HI: u64>(s: &str) -> Result<u32, String> {
+    let v = count::<LO, HI>(s)?;
+    u32::try_from(v).map_err(|_| format!("must be {LO} to {HI}"))
+}
+
+/// A flag's value the command cannot run with (out of its stated range, or contradicting
+/// another flag): a usage error like clap's own, `main` exits with status 2.
+#[derive(Debug)]
+pub struct Usage(pub String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
+/// `Err(Usage(..))` with a formatted message.
+#[macro_export]
+macro_rules! usage {
+    ($($t:tt)*) => {
+        return Err($crate::common::Usage(format!($($t)*)).into())
+    };
+}
 
 /// Window-stage settings shared by `register`, `eval` and `demo`.
 #[derive(clap::Args, Debug, Clone)]
@@ -163,8 +214,9 @@ pub struct WindowArgs {
     /// Columns of the window (of the map's 1024).
     #[arg(long, default_value_t = Config::KITTI.window.width)]
     pub window_width: usize,
-    /// Most LiDAR edge pixels selected inside the window.
-    #[arg(long, default_value_t = Config::KITTI.window.max_edges)]
+    /// Most LiDAR edge pixels selected inside the window, 1 to 20000.
+    #[arg(long, default_value_t = Config::KITTI.window.max_edges,
+          value_parser = count::<1, MAX_WINDOW_EDGES>)]
     pub window_edges: usize,
     /// Least view-head confidence (share of the view mass inside the window) to use it.
     #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
@@ -216,9 +268,10 @@ pub struct PoseArgs {
     /// RANSAC inlier threshold, full-resolution pixels.
     #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
     pub threshold_px: f64,
-    /// RANSAC iteration cap (OpenCV's default is 100; fewer are drawn when the inlier share
-    /// found allows).
-    #[arg(long, default_value_t = Config::KITTI.ransac.max_iterations)]
+    /// RANSAC iteration cap, 1 to 100000 (OpenCV's default is 100; fewer are drawn when the
+    /// inlier share found allows).
+    #[arg(long, default_value_t = Config::KITTI.ransac.max_iterations,
+          value_parser = count_u32::<1, MAX_FRAME_ITERATIONS>)]
     pub max_iterations: u32,
     /// Points per RANSAC sample, 4 (EPnP's least) to 8; OpenCV draws 5.
     #[arg(long, default_value_t = Config::KITTI.ransac.sample_size)]

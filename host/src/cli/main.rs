@@ -22,6 +22,10 @@ mod synth;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Read sweeps that have no intensity field (PCD, PointCloud2) with intensity 0 instead of
+    /// refusing them: the reflectance map is then flat and the registration far less reliable.
+    #[arg(long, global = true)]
+    no_intensity: bool,
 }
 
 #[derive(Subcommand)]
@@ -52,11 +56,36 @@ enum Command {
     Synth(synth::SynthArgs),
 }
 
+/// Exit status: registered (or the command's work done).
+const EXIT_OK: u8 = 0;
+/// Exit status: bad input, or an input or output that cannot be read or written.
+const EXIT_INPUT: u8 = 1;
+/// Exit status: a usage error (clap's own, or a flag's value out of its stated range).
+const EXIT_USAGE: u8 = 2;
+/// Exit status: the pipeline ran and found no pose, or a calibration's verdict is `failed`.
+const EXIT_NO_POSE: u8 = 3;
+
 /// Runs the command. Output goes through [`eepnet_host::outln`]: a closed stdout (`| head`)
 /// drops the rest of the output without a panic and the work goes on; a stdout that cannot be
-/// written otherwise (a full disk) is an error, exit status 1.
+/// written otherwise (a full disk) is an error, exit status 1. Exit statuses: [`EXIT_OK`],
+/// [`EXIT_INPUT`], [`EXIT_USAGE`], [`EXIT_NO_POSE`] (README, "Exit status"); SIGINT and
+/// SIGTERM exit with 130 and 143 after removing the run's temporary files.
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return std::process::ExitCode::from(if e.use_stderr() {
+                EXIT_USAGE
+            } else {
+                EXIT_OK // --help, --version
+            });
+        }
+    };
+    eepnet_host::io::checks::set_no_intensity(cli.no_intensity);
+    if let Err(e) = eepnet_host::io::output::install_signal_cleanup() {
+        eepnet_host::errln!("warning: {e:#}; an interrupted run may leave temporary files");
+    }
     let result = match cli.command {
         Command::Demo(a) => demo::demo(&a),
         Command::PoseDemo(a) => pose::demo(&a),
@@ -72,14 +101,18 @@ fn main() -> std::process::ExitCode {
         Command::Calibrate(a) => calibrate::calibrate(&a),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => std::process::ExitCode::from(EXIT_OK),
         Err(e) if e.downcast_ref::<common::NoPose>().is_some() => {
             eepnet_host::errln!("{e}");
-            std::process::ExitCode::from(2)
+            std::process::ExitCode::from(EXIT_NO_POSE)
+        }
+        Err(e) if e.downcast_ref::<common::Usage>().is_some() => {
+            eepnet_host::errln!("error: {e:#}");
+            std::process::ExitCode::from(EXIT_USAGE)
         }
         Err(e) => {
             eepnet_host::errln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            std::process::ExitCode::from(EXIT_INPUT)
         }
     }
 }

@@ -18,6 +18,9 @@ use eepnet_core::matching::{
 };
 use serde_json::json;
 
+/// The most descriptors `--n-r` and `--n-c` generate (a score matrix of 256 MiB).
+const MAX_DESCRIPTORS: u64 = 8192;
+
 /// Arguments of `eepnet match-bench`.
 #[derive(Args, Debug)]
 pub struct MatchBenchArgs {
@@ -30,14 +33,17 @@ pub struct MatchBenchArgs {
     /// Seed for generated inputs.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Reflectance descriptors to generate.
-    #[arg(long, default_value_t = Config::KITTI.max_reflectance_edges())]
+    /// Reflectance descriptors to generate, 1 to 8192.
+    #[arg(long, default_value_t = Config::KITTI.max_reflectance_edges(),
+          value_parser = crate::common::count::<1, MAX_DESCRIPTORS>)]
     pub n_r: usize,
-    /// Camera descriptors to generate.
-    #[arg(long, default_value_t = Config::KITTI.max_camera_edges())]
+    /// Camera descriptors to generate, 1 to 8192.
+    #[arg(long, default_value_t = Config::KITTI.max_camera_edges(),
+          value_parser = crate::common::count::<1, MAX_DESCRIPTORS>)]
     pub n_c: usize,
-    /// Descriptor width C.
-    #[arg(long, default_value_t = Config::KITTI.descriptor_dim)]
+    /// Descriptor width C, 1 to 256.
+    #[arg(long, default_value_t = Config::KITTI.descriptor_dim,
+          value_parser = crate::common::count::<1, 256>)]
     pub dim: usize,
     /// Gain of the generated weights (uniform with standard deviation gain / sqrt(C)).
     #[arg(long, default_value_t = 3.0)]
@@ -48,8 +54,9 @@ pub struct MatchBenchArgs {
     /// Match threshold on exp(log P) (0 = the authors', 0.1 = LightGlue's).
     #[arg(long, default_value_t = 0.0)]
     pub threshold: f32,
-    /// Timed repetitions (after one warm-up run); the minimum and median are reported.
-    #[arg(long, default_value_t = 10)]
+    /// Timed repetitions (after one warm-up run), 1 to 100; the minimum and median are reported.
+    /// The worst case (8192 x 8192 descriptors of width 256, 100 repeats) takes minutes.
+    #[arg(long, default_value_t = 10, value_parser = crate::common::count::<1, 100>)]
     pub repeats: usize,
     /// Include every match `[r, c, score]` in the JSON.
     #[arg(long)]

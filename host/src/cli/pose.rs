@@ -23,8 +23,9 @@ pub struct RansacArgs {
     /// RANSAC confidence that one sample was all inliers.
     #[arg(long, default_value_t = RansacConfig::PAPER.confidence)]
     pub confidence: f64,
-    /// Iteration cap (OpenCV's default is 100).
-    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations)]
+    /// Iteration cap, 1 to 100000 (OpenCV's default is 100).
+    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations,
+          value_parser = crate::common::count_u32::<1, { crate::common::MAX_FRAME_ITERATIONS }>)]
     pub max_iterations: u32,
     /// Skip the refit and Levenberg-Marquardt refinement on the inliers.
     #[arg(long)]
@@ -57,8 +58,8 @@ pub struct DemoArgs {
     /// Seed of the generated scene.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    /// Candidate matches in the scene.
-    #[arg(long, default_value_t = 3000)]
+    /// Candidate matches in the scene, 6 to 100000.
+    #[arg(long, default_value_t = 3000, value_parser = crate::common::count::<6, 100_000>)]
     pub matches: usize,
     /// Share of true matches among them.
     #[arg(long, default_value_t = 0.4)]
@@ -79,8 +80,8 @@ pub struct PnpBenchArgs {
     /// An EPNPSET1 file (written by bench/pnp_vs_opencv.py).
     #[arg(long)]
     pub sets: PathBuf,
-    /// Timed repeats per set (the median is reported).
-    #[arg(long, default_value_t = 5)]
+    /// Timed repeats per set (the median is reported), 1 to 1000.
+    #[arg(long, default_value_t = 5, value_parser = crate::common::count::<1, 1000>)]
     pub repeats: usize,
     #[command(flatten)]
     pub ransac: RansacArgs,
@@ -177,6 +178,7 @@ pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
     }
     let file = std::fs::File::open(&a.sets)
         .with_context(|| format!("cannot open {}", a.sets.display()))?;
+    eepnet_host::io::output::note_input(&a.sets);
     let sets = pnp_scene::read_sets(&mut std::io::BufReader::new(file))
         .with_context(|| format!("cannot read {}", a.sets.display()))?;
     let cfg = a.ransac.config();

@@ -1,7 +1,8 @@
 //! `eepnet register`: one frame through the whole pipeline.
 //!
-//! Exit status: 0 with a pose, 2 when the pipeline ran and found none (the reason is printed, and
-//! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the file).
+//! Exit status: 0 with a pose, 3 when the pipeline ran and found none (the reason is printed, and
+//! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the
+//! file), 2 for a usage error.
 
 use eepnet_host::{errln, outln};
 use std::path::PathBuf;

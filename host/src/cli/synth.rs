@@ -25,7 +25,8 @@ use std::time::Instant;
     eepnet synth --pictures docs/synth --frames 3 --seed 7 --real ../shared/data/kitti\n\
 The same --seed (and --start, --frames, jitter) always gives byte-identical files.")]
 pub struct SynthArgs {
-    /// Output directory (KITTI object layout: velodyne/, image_2/, calib/; created).
+    /// Output directory (KITTI object layout: velodyne/, image_2/, calib/, synth.json), built
+    /// beside it and swapped in whole at the end; an existing one may hold only these names.
     #[arg(long, required_unless_present_any = ["stats", "pictures", "time_only"])]
     pub out: Option<PathBuf>,
     /// Number of frames (at least 1; --start + --frames at most 1000000, six-digit ids).
@@ -67,6 +68,9 @@ const MAX_FRAME_END: u64 = 1_000_000;
 
 /// Written last, when every frame of the set is on disk: the set's parameters.
 const COMPLETE_MARK: &str = "synth.json";
+/// Every name `synth` writes into `--out`; an existing `--out` may hold only these (it is
+/// replaced whole).
+const OUTPUT_NAMES: &[&str] = &["velodyne", "image_2", "calib", COMPLETE_MARK];
 
 fn options(a: &SynthArgs) -> Result<SynthOptions> {
     if !(a.jitter_deg.is_finite()
@@ -113,16 +117,21 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         eepnet_host::io::files::check_frame_id(id, 1)?;
     }
     if let Some(dir) = &a.out {
-        eepnet_host::io::files::check_output_dir(dir, "--out")?;
-        // The set is marked complete only at the end (synth.json); an older mark goes first.
-        let mark = dir.join(COMPLETE_MARK);
-        if !eepnet_host::io::files::is_absent(&mark) {
-            std::fs::remove_file(&mark).with_context(|| format!("removing {}", mark.display()))?;
-        }
+        eepnet_host::io::output::check_set(dir, "--out", OUTPUT_NAMES)?;
     }
     if let Some(dir) = &a.pictures {
         eepnet_host::io::files::check_output_dir(dir, "--pictures")?;
     }
+    // The frames are built beside --out and swapped in whole at the end (an error or an
+    // interrupted run leaves the previous set as it was); synth.json marks the set complete.
+    let set = match &a.out {
+        Some(dir) => Some(eepnet_host::io::output::OutputSet::begin(
+            dir,
+            "--out",
+            OUTPUT_NAMES,
+        )?),
+        None => None,
+    };
     let pb = bar(a.frames, "synth");
     let t0 = Instant::now();
     let mut render_s = 0.0;
@@ -137,8 +146,8 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         let frame = render_frame(a.seed, index, &opts)?;
         render_s += t.elapsed().as_secs_f64();
         let id = format!("{index:06}");
-        if let Some(dir) = &a.out {
-            write_frame(dir, &id, &frame)?;
+        if let Some(set) = &set {
+            write_frame(set.dir(), &id, &frame)?;
         }
         let sample = Sample::from_kitti(&frame.to_kitti(&id), 2)?;
         if a.stats {
@@ -159,7 +168,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         n / render_s.max(1e-9),
         t0.elapsed().as_secs_f64() / n
     );
-    if let Some(dir) = &a.out {
+    if let (Some(dir), Some(set)) = (&a.out, set) {
         let mark = serde_json::json!({
             "format": "eepnet-synth-1",
             "complete": true,
@@ -170,9 +179,10 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
             "jitter_m": a.jitter_m,
         });
         eepnet_host::io::files::write_atomic(
-            &dir.join(COMPLETE_MARK),
+            &set.path(COMPLETE_MARK),
             format!("{mark:#}\n").as_bytes(),
         )?;
+        set.commit()?;
         outln!("wrote {} frames to {}", a.frames, dir.display())?;
     }
     if let Some(dir) = &a.pictures {

@@ -8,14 +8,14 @@
 //!   told apart from a dangling symbolic link, a link loop and a directory ([`describe_path`]).
 //! - **Frame ids** ([`check_frame_id`]): one check for every command; an id is one or two
 //!   names (`000000`, `XX/000000`), none empty, `.` or `..`, with no backslash or NUL.
-//! - **Writing** ([`write_atomic`]): the bytes go to a temporary name in the same directory,
-//!   which is renamed over the final name when complete and removed on any error, so a file is
-//!   complete or absent. [`check_output_file`] and [`check_output_dir`] check that an output can
-//!   be written *before* the work that produces it.
+//! - **Writing** ([`write_atomic`]): through [`crate::io::output`], the one output writer
+//!   (atomic for regular files, written through for devices, FIFOs and `-`, links followed,
+//!   the run's inputs refused, nothing left behind on a signal). Every file read here is noted
+//!   as one of the run's inputs. [`check_output_file`] and [`check_output_dir`] check that an
+//!   output can be written *before* the work that produces it.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::{bail, Context, Result};
 
@@ -73,6 +73,7 @@ pub fn read_capped(path: &Path, cap: u64, what: &str) -> Result<Vec<u8>> {
         );
     }
     let f = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    crate::io::output::note_input(path);
     let mut bytes = Vec::with_capacity(len as usize);
     f.take(cap + 1)
         .read_to_end(&mut bytes)
@@ -122,45 +123,22 @@ pub fn check_frame_id(id: &str, max_parts: usize) -> Result<()> {
     Ok(())
 }
 
-static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// A temporary name beside `path`: `.NAME.partial-PID-N` (hidden, and with an extension no
-/// reader lists).
+/// A temporary name beside `path` ([`crate::io::output::temp_beside`]).
 pub fn temp_beside(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    path.with_file_name(format!(".{name}.partial-{}-{n}", std::process::id()))
+    crate::io::output::temp_beside(path)
 }
 
-/// Writes `bytes` to `path` whole or not at all: to a temporary name beside it, then renamed;
-/// the temporary file is removed on any error. Errors name `path`.
+/// Writes `bytes` to `path` through the output writer ([`crate::io::output::write`]): a
+/// regular file atomically (complete or absent), a device, FIFO or `-` written through, a link
+/// followed, one of the run's inputs refused. Errors name `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
-    let tmp = temp_beside(path);
-    let r = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_data()?;
-        drop(f);
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = r {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(anyhow::Error::new(e).context(format!("writing {}", path.display())));
-    }
-    Ok(())
+    crate::io::output::write(path, bytes)
 }
 
 fn probe_dir(dir: &Path, flag: &str, target: &Path) -> Result<()> {
-    let probe = temp_beside(&dir.join("probe"));
-    match std::fs::File::create(&probe) {
-        Ok(_) => {
-            let _ = std::fs::remove_file(&probe);
-            Ok(())
-        }
+    let probe = crate::io::output::TempGuard::new(temp_beside(&dir.join("probe")));
+    match std::fs::File::create(probe.path()) {
+        Ok(_) => Ok(()),
         Err(e) => bail!(
             "{flag} {}: cannot write into {} ({e})",
             target.display(),
@@ -169,30 +147,10 @@ fn probe_dir(dir: &Path, flag: &str, target: &Path) -> Result<()> {
     }
 }
 
-/// Checks, before the work, that the file `path` (given with `flag`) can be written: its
-/// directory exists and takes a new file, and `path` itself is not a directory.
+/// Checks, before the work, that the output `path` (given with `flag`) can be written
+/// ([`crate::io::output::check_file`]).
 pub fn check_output_file(path: &Path, flag: &str) -> Result<()> {
-    if path.as_os_str().is_empty() {
-        bail!("{flag}: empty path");
-    }
-    if path.is_dir() {
-        bail!(
-            "{flag} {}: is a directory, expected a file name",
-            path.display()
-        );
-    }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    if !dir.is_dir() {
-        bail!(
-            "{flag} {}: the directory {} does not exist",
-            path.display(),
-            dir.display()
-        );
-    }
-    probe_dir(dir, flag, path)
+    crate::io::output::check_file(path, flag)
 }
 
 /// Checks, before the work, that the directory `dir` (given with `flag`) exists or can be

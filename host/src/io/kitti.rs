@@ -67,20 +67,12 @@ pub fn check_rigid_3x4(m: &[f64; 12], name: &str) -> Result<()> {
 /// Checks that the row-major 3 x 4 projection `p` is `K [I | b]`-shaped (module doc).
 pub fn check_projection(p: &[f64; 12], name: &str) -> Result<()> {
     ensure!(p.iter().all(|v| v.is_finite()), "{name}: non-finite value");
-    let (fx, fy) = (p[0], p[5]);
-    ensure!(
-        fx > 0.0 && fy > 0.0,
-        "{name}: focal lengths fx {fx}, fy {fy}, expected both positive"
-    );
-    let fixed = [(p[4], 0.0), (p[8], 0.0), (p[9], 0.0), (p[10], 1.0)];
-    ensure!(
-        fixed
-            .iter()
-            .all(|(v, want)| (v - want).abs() <= PROJECTION_TOL)
-            && p[1].abs() <= PROJECTION_TOL * fx,
-        "{name}: not a pinhole projection [fx 0 cx tx; 0 fy cy ty; 0 0 1 tz] (tolerance {PROJECTION_TOL:e})"
-    );
-    Ok(())
+    // The camera matrix of [K | t]: the pinhole rule every reader shares (`io::checks`).
+    crate::io::checks::pinhole(
+        &[p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]],
+        &format!("{name}: not a pinhole projection [fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]"),
+    )
+    .map(drop)
 }
 
 /// One decoded RGB8 image.

@@ -3,8 +3,9 @@
 //!
 //! - Header: `FIELDS`, `SIZE`, `TYPE` (`F` float, `U` unsigned, `I` signed), `COUNT`, `WIDTH`,
 //!   `HEIGHT`, `POINTS`, `DATA`. Fields `x y z` are required; the intensity is the first of
-//!   `intensity`, `reflectance`, `i` present (0 when none); the ring is `ring`, `laser_id` or
-//!   `line` when present.
+//!   `intensity`, `reflectance`, `i` present (a file with none is refused unless
+//!   `--no-intensity`, then 0: [`crate::io::checks`], which also refuses a field twice or with
+//!   `COUNT 0`); the ring is `ring`, `laser_id` or `line` when present.
 //! - `binary` stores the points one after the other (row-major); `binary_compressed` stores the
 //!   LZF-compressed data field by field (column-major), preceded by two little-endian `u32`:
 //!   compressed and uncompressed size.
@@ -42,6 +43,9 @@ pub struct PcdSweep {
     pub rings: Option<Vec<u16>>,
     /// Points dropped for a non-finite coordinate.
     pub dropped_non_finite: usize,
+    /// Set when the file has no intensity field and `--no-intensity` lets it through
+    /// ([`crate::io::checks::intensity`]): what that costs, for a warning.
+    pub no_intensity: Option<String>,
 }
 
 /// Decompresses LZF (liblzf's format, as PCL writes it) into exactly `expected` bytes.
@@ -202,6 +206,13 @@ fn parse_header(bytes: &[u8]) -> Result<(Header, usize)> {
         sizes.len() == names.len() && types.len() == names.len() && counts.len() == names.len(),
         "FIELDS, SIZE, TYPE and COUNT have different lengths"
     );
+    crate::io::checks::point_fields(
+        names
+            .iter()
+            .zip(&counts)
+            .map(|(n, c)| (n.as_str(), c.parse().unwrap_or(1))),
+        "PCD header",
+    )?;
     let mut fields = Vec::new();
     for i in 0..names.len() {
         let size: usize = sizes[i]
@@ -303,6 +314,18 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
     let yi = find(&["y"]).context("no y field")?;
     let zi = find(&["z"]).context("no z field")?;
     let ii = find(&["intensity", "reflectance", "i"]);
+    let field_names = || {
+        h.fields
+            .iter()
+            .map(|f| f.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let no_intensity = crate::io::checks::intensity(
+        ii.map(|i| h.fields[i].name.as_str()),
+        &field_names(),
+        "the PCD sweep",
+    )?;
     let ri = find(&["ring", "laser_id", "line"]);
     let n = h.points;
     let body = &bytes[body_at..];
@@ -436,6 +459,7 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
         points,
         rings,
         dropped_non_finite: dropped,
+        no_intensity,
     })
 }
 

@@ -166,8 +166,19 @@ pub fn png_path(json: &Path) -> PathBuf {
     json.with_extension("cdf.png")
 }
 
-/// Renders `cases` and writes the PNG beside `json` ([`png_path`]); returns its path.
+/// Renders `cases` and writes the PNG beside `json` ([`png_path`]); returns its path. When the
+/// JSON goes to stdout, a device or a FIFO there is no "beside" (`/dev/null.cdf.png` would be
+/// a new file in `/dev`): nothing is written, and the returned path says so.
 pub fn write_beside(json: &Path, cases: &[CaseResult]) -> Result<PathBuf> {
+    use crate::io::output::{resolve, Target};
+    if matches!(
+        resolve(json, "--json"),
+        Ok(Target::Stdout | Target::Through(_))
+    ) {
+        return Ok(PathBuf::from(
+            "none (the JSON went to stdout, a device or a FIFO)",
+        ));
+    }
     let path = png_path(json);
     crate::report::picture::save(&render(cases)?, &path)?;
     Ok(path)

@@ -381,8 +381,29 @@ pub fn assess(
     (reports, quality)
 }
 
+/// Checks a frame id the deployable files name: ROS's rule, one or more of `[A-Za-z0-9_/]`.
+/// `what` says where it came from (`--lidar-frame`, "the sweeps' header.frame_id", ...), and the
+/// error names the id and the flag that overrides it.
+pub fn check_frame_name(name: &str, what: &str, flag: &str) -> Result<()> {
+    if name.is_empty() {
+        anyhow::bail!("{what}: an empty frame id; name the frame with {flag}");
+    }
+    if let Some(c) = name
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '/'))
+    {
+        anyhow::bail!(
+            "{what}: frame id {name:?} holds {c:?}; ROS frame ids are letters, digits, '_' and \
+             '/' only; name the frame with {flag}"
+        );
+    }
+    Ok(())
+}
+
 /// The calibration in the formats users paste (module doc). `lidar_frame` and `camera_frame`
-/// name the frames; the camera frame is the optical one (x right, y down, z forward).
+/// name the frames (checked with [`check_frame_name`] before they get here; the XML and YAML
+/// writers escape whatever they are given all the same); the camera frame is the optical one
+/// (x right, y down, z forward).
 #[derive(Debug, Clone)]
 pub struct Outputs {
     /// `p_cam = T p_lidar`.
@@ -391,6 +412,9 @@ pub struct Outputs {
     pub lidar_frame: String,
     /// Camera frame name.
     pub camera_frame: String,
+    /// A line every file carries as a comment: the verdict when it is not `good` (one line;
+    /// newlines become spaces).
+    pub note: Option<String>,
 }
 
 /// `[x, y, z]`, `[roll, pitch, yaw]` (radians, `R = Rz(yaw) Ry(pitch) Rx(roll)`, URDF's and
@@ -410,45 +434,112 @@ impl Outputs {
         self.t_lidar_to_camera.inverse()
     }
 
-    /// A URDF joint from the LiDAR link to the camera's optical frame.
-    pub fn urdf(&self) -> String {
-        let ([x, y, z], [r, p, yw], _) = xyz_rpy_quat(&self.camera_in_lidar());
-        format!(
-            "<!-- eepnet calibrate: the camera's optical frame (x right, y down, z forward) in the LiDAR frame. -->\n\
-             <joint name=\"{l}_to_{c}\" type=\"fixed\">\n  <parent link=\"{l}\"/>\n  <child link=\"{c}\"/>\n  \
-             <origin xyz=\"{x:.9} {y:.9} {z:.9}\" rpy=\"{r:.9} {p:.9} {yw:.9}\"/>\n</joint>\n",
-            l = self.lidar_frame,
-            c = self.camera_frame
-        )
+    /// The note as one comment-safe line.
+    fn note_line(&self) -> Option<String> {
+        self.note
+            .as_ref()
+            .map(|n| n.replace(['\n', '\r'], " ").replace("--", "- -"))
     }
 
-    /// Autoware's sensor-kit calibration form: `parent: child: {x, y, z, roll, pitch, yaw}`.
-    pub fn autoware_yaml(&self) -> String {
+    /// A URDF joint from the LiDAR link to the camera's optical frame, written by an XML writer
+    /// (quick-xml: attribute values escaped).
+    pub fn urdf(&self) -> Result<String> {
+        use quick_xml::events::{BytesEnd, BytesStart, BytesText, Event};
         let ([x, y, z], [r, p, yw], _) = xyz_rpy_quat(&self.camera_in_lidar());
-        format!(
-            "# eepnet calibrate: pose of {c} (camera optical frame) in {l}; metres, radians,\n\
-             # R = Rz(yaw) Ry(pitch) Rx(roll) (Autoware's sensor_kit_calibration.yaml form).\n\
-             {l}:\n  {c}:\n    x: {x:.9}\n    y: {y:.9}\n    z: {z:.9}\n    roll: {r:.9}\n    pitch: {p:.9}\n    yaw: {yw:.9}\n",
-            l = self.lidar_frame,
-            c = self.camera_frame
-        )
+        let mut w = quick_xml::Writer::new_with_indent(Vec::new(), b' ', 2);
+        let comment = |w: &mut quick_xml::Writer<Vec<u8>>, text: &str| {
+            w.write_event(Event::Comment(BytesText::from_escaped(format!(" {text} "))))
+        };
+        comment(
+            &mut w,
+            "eepnet calibrate: the camera's optical frame (x right, y down, z forward) in the LiDAR frame.",
+        )?;
+        if let Some(n) = self.note_line() {
+            comment(&mut w, &n)?;
+        }
+        let name = format!("{}_to_{}", self.lidar_frame, self.camera_frame);
+        let mut joint = BytesStart::new("joint");
+        joint.push_attribute(("name", name.as_str()));
+        joint.push_attribute(("type", "fixed"));
+        w.write_event(Event::Start(joint))?;
+        let mut parent = BytesStart::new("parent");
+        parent.push_attribute(("link", self.lidar_frame.as_str()));
+        w.write_event(Event::Empty(parent))?;
+        let mut child = BytesStart::new("child");
+        child.push_attribute(("link", self.camera_frame.as_str()));
+        w.write_event(Event::Empty(child))?;
+        let xyz = format!("{x:.9} {y:.9} {z:.9}");
+        let rpy = format!("{r:.9} {p:.9} {yw:.9}");
+        let mut origin = BytesStart::new("origin");
+        origin.push_attribute(("xyz", xyz.as_str()));
+        origin.push_attribute(("rpy", rpy.as_str()));
+        w.write_event(Event::Empty(origin))?;
+        w.write_event(Event::End(BytesEnd::new("joint")))?;
+        let mut s = String::from_utf8(w.into_inner())?;
+        s.push('\n');
+        Ok(s)
+    }
+
+    /// Autoware's sensor-kit calibration form: `parent: child: {x, y, z, roll, pitch, yaw}`,
+    /// written by a YAML emitter (yaml-rust2: keys quoted where they need it).
+    pub fn autoware_yaml(&self) -> Result<String> {
+        use yaml_rust2::yaml::{Hash, Yaml};
+        let ([x, y, z], [r, p, yw], _) = xyz_rpy_quat(&self.camera_in_lidar());
+        let mut pose = Hash::new();
+        for (k, v) in [
+            ("x", x),
+            ("y", y),
+            ("z", z),
+            ("roll", r),
+            ("pitch", p),
+            ("yaw", yw),
+        ] {
+            pose.insert(Yaml::String(k.into()), Yaml::Real(format!("{v:.9}")));
+        }
+        let mut child = Hash::new();
+        child.insert(Yaml::String(self.camera_frame.clone()), Yaml::Hash(pose));
+        let mut root = Hash::new();
+        root.insert(Yaml::String(self.lidar_frame.clone()), Yaml::Hash(child));
+        let mut body = String::new();
+        yaml_rust2::YamlEmitter::new(&mut body)
+            .dump(&Yaml::Hash(root))
+            .map_err(|e| anyhow::anyhow!("writing YAML: {e:?}"))?;
+        let mut s = String::from(
+            "# eepnet calibrate: pose of the camera optical frame in the LiDAR frame; metres, radians,\n\
+             # R = Rz(yaw) Ry(pitch) Rx(roll) (Autoware's sensor_kit_calibration.yaml form).\n",
+        );
+        if let Some(n) = self.note_line() {
+            s += &format!("# {n}\n");
+        }
+        s += &body;
+        s.push('\n');
+        Ok(s)
     }
 
     /// `x y z qx qy qz qw parent child`, the positional arguments of tf2's
-    /// `static_transform_publisher`, with the command as a comment.
-    pub fn tf_line(&self) -> String {
+    /// `static_transform_publisher`, with the command as a comment. The frame ids must pass
+    /// [`check_frame_name`] (a plain text line has no escape).
+    pub fn tf_line(&self) -> Result<String> {
+        check_frame_name(&self.lidar_frame, "LiDAR frame", "--lidar-frame")?;
+        check_frame_name(&self.camera_frame, "camera frame", "--camera-frame")?;
         let ([x, y, z], _, [qx, qy, qz, qw]) = xyz_rpy_quat(&self.camera_in_lidar());
         let (l, c) = (&self.lidar_frame, &self.camera_frame);
-        format!(
+        let mut s = String::new();
+        if let Some(n) = self.note_line() {
+            s += &format!("# {n}\n");
+        }
+        s += &format!(
             "# x y z qx qy qz qw frame_id child_frame_id: {c} in {l} (p_{l} = T p_{c}); e.g.\n\
              # ros2 run tf2_ros static_transform_publisher --x {x:.9} --y {y:.9} --z {z:.9} --qx {qx:.9} --qy {qy:.9} --qz {qz:.9} --qw {qw:.9} --frame-id {l} --child-frame-id {c}\n\
              {x:.9} {y:.9} {z:.9} {qx:.9} {qy:.9} {qz:.9} {qw:.9} {l} {c}\n"
-        )
+        );
+        Ok(s)
     }
 
     /// A KITTI object-format calibration: `P0`..`P3` as `[K | 0]`, `R0_rect = I` and
     /// `Tr_velo_to_cam` (LiDAR -> camera, 3 x 4 row-major), so that `P2 R0_rect Tr_velo_to_cam`
-    /// projects a LiDAR point into the image; `Tr_imu_to_velo` is a placeholder identity.
+    /// projects a LiDAR point into the image; `Tr_imu_to_velo` is a placeholder identity. The
+    /// note, if any, is a first `#` line (KITTI readers look lines up by their key).
     pub fn kitti(&self, k: &Intrinsics) -> String {
         let m = self.t_lidar_to_camera.to_row_major_4x4();
         let row = |v: &[f64]| {
@@ -463,6 +554,9 @@ impl Outputs {
         let id3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let id34 = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
         let mut s = String::new();
+        if let Some(n) = self.note_line() {
+            s += &format!("# {n}\n");
+        }
         for i in 0..4 {
             s += &format!("P{i}: {}\n", row(&p));
         }
@@ -581,6 +675,7 @@ mod tests {
             t_lidar_to_camera: truth,
             lidar_frame: "velo".into(),
             camera_frame: "cam".into(),
+            note: None,
         };
         let ([x, y, z], [r, p, yw], [qx, qy, qz, qw]) = xyz_rpy_quat(&o.camera_in_lidar());
         let from_rpy = nalgebra::Rotation3::from_euler_angles(r, p, yw);
@@ -590,7 +685,13 @@ mod tests {
         assert!((from_rpy.matrix() - inv.rotation.matrix()).norm() < 1e-12);
         assert!((from_q.matrix() - inv.rotation.matrix()).norm() < 1e-12);
         assert!((Vector3::new(x, y, z) - inv.translation).norm() < 1e-12);
-        assert!(o.tf_line().lines().last().unwrap().ends_with(" velo cam"));
+        assert!(o
+            .tf_line()
+            .unwrap()
+            .lines()
+            .last()
+            .unwrap()
+            .ends_with(" velo cam"));
         let kitti = o.kitti(&Intrinsics::new(700.0, 700.0, 600.0, 180.0));
         let c = crate::io::kitti::KittiCalib::parse(&kitti).unwrap();
         let back = c.velo_to_cam(2).unwrap();

@@ -89,7 +89,9 @@ impl NpyArray {
 
 /// Writes `arrays` (name, array) as `path` (an `.npz`), atomically.
 pub fn write_npz(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<()> {
-    let partial = path.with_extension("npz.partial");
+    // Registered with the output writer: removed on any error, and on SIGINT / SIGTERM.
+    let guard = crate::io::output::TempGuard::new(path.with_extension("npz.partial"));
+    let partial = guard.path().to_path_buf();
     let r = (|| -> Result<()> {
         let file = std::fs::File::create(&partial)?;
         let mut zip = zip::ZipWriter::new(std::io::BufWriter::new(file));
@@ -107,15 +109,11 @@ pub fn write_npz(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<()> {
         w.flush()?;
         w.get_ref().sync_data()?;
         drop(w);
-        std::fs::rename(&partial, path)?;
+        guard.rename_to(path)?;
         Ok(())
     })();
-    if let Err(e) = r {
-        // Complete or absent: no partial shard is left behind.
-        let _ = std::fs::remove_file(&partial);
-        return Err(e.context(format!("writing {}", path.display())));
-    }
-    Ok(())
+    // Complete or absent: on an error the guard has removed the partial shard.
+    r.map_err(|e| e.context(format!("writing {}", path.display())))
 }
 
 #[cfg(test)]

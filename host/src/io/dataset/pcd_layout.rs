@@ -79,36 +79,24 @@ fn camera_model_of(j: &serde_json::Value, path: &Path) -> Result<CameraModel> {
     let kv = json_find(j, &["cam_K", "K", "camera_matrix", "intrinsic"])
         .and_then(json_numbers)
         .with_context(|| format!("{}: no camera matrix (cam_K or K)", path.display()))?;
-    ensure!(
-        kv.len() == 9,
-        "{}: camera matrix has {} values, expected 9",
-        path.display(),
-        kv.len()
-    );
-    let k = Intrinsics::new(kv[0], kv[4], kv[2], kv[5]);
-    let tol = kitti::PROJECTION_TOL;
-    ensure!(
-        k.is_valid()
-            && [kv[3], kv[6], kv[7]].iter().all(|v| v.abs() <= tol)
-            && (kv[8] - 1.0).abs() <= tol
-            && kv[1].abs() <= tol * kv[0],
-        "{}: camera matrix is not a valid pinhole [fx 0 cx; 0 fy cy; 0 0 1] with fx, fy > 0: {kv:?}",
-        path.display()
-    );
+    let kv: [f64; 9] = kv.try_into().map_err(|kv: Vec<f64>| {
+        anyhow::anyhow!(
+            "{}: camera matrix has {} values, expected 9",
+            path.display(),
+            kv.len()
+        )
+    })?;
+    let what = format!("{}: camera matrix", path.display());
+    let k = crate::io::checks::pinhole(&kv, &what)?;
     let mut dist = [0.0; 5];
     if let Some(d) = json_find(j, &["cam_dist", "dist", "D", "distortion"]).and_then(json_numbers) {
         ensure!(
-            (4..=5).contains(&d.len()) || d.is_empty(),
-            "{}: {} distortion coefficients, expected 4 or 5 (k1 k2 p1 p2 [k3])",
+            d.len() <= 5,
+            "{}: {} distortion coefficients, expected 0, 4 or 5 (k1 k2 p1 p2 [k3])",
             path.display(),
             d.len()
         );
-        ensure!(
-            d.iter().all(|x| x.is_finite()),
-            "{}: non-finite distortion",
-            path.display()
-        );
-        dist[..d.len()].copy_from_slice(&d);
+        dist = crate::io::checks::distortion(&d, &format!("{}", path.display()))?;
     }
     let dim = |keys: &[&str]| json_find(j, keys).map(|v| v.as_f64().unwrap_or(f64::NAN));
     let size = match (
@@ -252,6 +240,9 @@ pub(super) fn pcd_sample(id: &str, dir: &Path, stem: &str, sweep_path: &Path) ->
     let raw = read_image(&image_path)?;
     check_image_size(&raw, &image_path, &model.k, model.size, &intr)?;
     let mut warnings = Vec::new();
+    if let Some(w) = &sweep.no_intensity {
+        warnings.push(format!("{}: {w}", sweep_path.display()));
+    }
     if sweep.dropped_non_finite > 0 {
         warnings.push(format!(
             "{}: dropped {} points with a non-finite coordinate",

@@ -19,10 +19,13 @@
 //!   `laser_id` (integral values 0..65535). Points are read at `row * row_step + col *
 //!   point_step` with each field at its `offset` and the cloud's `is_bigendian`; points with a
 //!   non-finite coordinate are dropped and counted. Points keep their order (the laser-id
-//!   recovery of a cloud without a ring field depends on it).
+//!   recovery of a cloud without a ring field depends on it). The fields pass
+//!   [`crate::io::checks`]: none with count 0, no name twice, an intensity field unless
+//!   `--no-intensity`.
 //! - **Image**: `rgb8`, `bgr8`, `rgba8`, `bgra8`, `mono8`, honouring `step`; Bayer and 16-bit
 //!   encodings are refused with a message saying what to do.
-//! - **CompressedImage**: JPEG or PNG (recognised by content), decoded by the `image` crate.
+//! - **CompressedImage**: JPEG or PNG (recognised by content), decoded by the `image` crate; a
+//!   JPEG without its end-of-image marker (cut off) is refused.
 //! - **CameraInfo**: size, `distortion_model`, `D`, `K`, `P`, binning.
 //! - **TFMessage**: parent frame, child frame, translation, rotation quaternion per transform.
 
@@ -198,6 +201,9 @@ pub struct PointCloud {
     pub intensity_field: Option<String>,
     /// Points dropped for a non-finite coordinate.
     pub dropped_non_finite: usize,
+    /// Set when the cloud has no intensity field and `--no-intensity` lets it through
+    /// ([`crate::io::checks::intensity`]): what that costs, for a warning.
+    pub no_intensity: Option<String>,
 }
 
 /// `sensor_msgs/PointField` datatypes: byte size of `INT8 = 1` .. `FLOAT64 = 8`.
@@ -216,6 +222,7 @@ struct Field {
     name: String,
     offset: usize,
     datatype: u8,
+    count: u32,
 }
 
 impl Field {
@@ -252,13 +259,18 @@ pub fn read_point_cloud(data: &[u8]) -> Result<PointCloud> {
         let name = c.string("fields[].name")?;
         let offset = c.u32("fields[].offset")? as usize;
         let datatype = c.u8("fields[].datatype")?;
-        let _count = c.u32("fields[].count")?;
+        let count = c.u32("fields[].count")?;
         fields.push(Field {
             name,
             offset,
             datatype,
+            count,
         });
     }
+    crate::io::checks::point_fields(
+        fields.iter().map(|f| (f.name.as_str(), f.count as usize)),
+        "PointCloud2",
+    )?;
     let big = c.bool("is_bigendian")?;
     let point_step = c.u32("point_step")? as usize;
     let row_step = c.u32("row_step")? as usize;
@@ -280,6 +292,8 @@ pub fn read_point_cloud(data: &[u8]) -> Result<PointCloud> {
     };
     let (fx, fy, fz) = (field("x")?, field("y")?, field("z")?);
     let fi = find(&["intensity", "reflectivity", "reflectance", "i"]);
+    let no_intensity =
+        crate::io::checks::intensity(fi.map(|f| f.name.as_str()), &names(), "PointCloud2")?;
     let fr = find(&["ring", "laser_id"]);
     for f in [Some(fx), Some(fy), Some(fz), fi, fr].into_iter().flatten() {
         let size = datatype_size(f.datatype).with_context(|| {
@@ -363,6 +377,7 @@ pub fn read_point_cloud(data: &[u8]) -> Result<PointCloud> {
         points,
         rings,
         intensity_field: fi.map(|f| f.name.clone()),
+        no_intensity,
         dropped_non_finite: dropped,
     })
 }
@@ -450,6 +465,9 @@ pub fn read_compressed_image(data: &[u8]) -> Result<Image> {
         .with_context(|| {
             format!("CompressedImage (format `{format}`) holds neither a JPEG nor a PNG")
         })?;
+    if kind == image::ImageFormat::Jpeg {
+        crate::io::checks::jpeg_complete(bytes, "CompressedImage")?;
+    }
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), kind);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(1 << 15);

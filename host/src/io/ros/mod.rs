@@ -19,7 +19,9 @@
 //!   distortion. Only `plumb_bob` (OpenCV's `k1 k2 p1 p2 k3`) is supported, applied by
 //!   undistorting the image to a pinhole one with the same `K` ([`crate::io::dataset::undistort`]);
 //!   another model is refused by name unless the recording says `plumb_bob`, or none with all
-//!   coefficients zero. Binning is refused. The image size must equal the `CameraInfo`'s.
+//!   coefficients zero. Binning is refused. The image size must equal the `CameraInfo`'s. `K`
+//!   (or `P`'s 3 x 3 part) and `D` pass the checks every reader shares ([`crate::io::checks`]):
+//!   no skew, `K[2][2] = 1`, 0, 4 or 5 coefficients.
 //! - **Recorded extrinsic.** When `/tf_static` links the image's `frame_id` and the cloud's (in
 //!   one or more hops, either direction), that chain is the recorded LiDAR -> camera transform,
 //!   used as the reference the result is compared with (never as an initial guess).
@@ -158,6 +160,7 @@ fn reader(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>> {
         bail!("{why}");
     }
     let mut f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    crate::io::output::note_input(path);
     let mut head = [0u8; 8];
     if f.read_exact(&mut head).is_err() || head != *MCAP_MAGIC {
         bail!(
@@ -352,25 +355,22 @@ pub fn camera_model(ci: &CameraInfo, rectified: bool) -> Result<(Intrinsics, [f6
         model == "plumb_bob" || (zero && matches!(model, "" | "none")),
         "CameraInfo distortion_model `{model}` is not supported: only plumb_bob (OpenCV's k1 k2 p1 p2 k3) is; rectify the images (image_proc) and record image_rect, or calibrate the camera with the plumb_bob model"
     );
-    ensure!(
-        ci.d.len() <= 5 || ci.d[5..].iter().all(|&d| d == 0.0),
-        "CameraInfo plumb_bob with {} coefficients, expected 5",
-        ci.d.len()
-    );
-    ensure!(
-        ci.d.iter().all(|d| d.is_finite()),
-        "CameraInfo D is not finite"
-    );
+    let dist = crate::io::checks::distortion(&ci.d, "CameraInfo D")?;
     ensure!(
         ci.binning.iter().all(|&b| b <= 1),
         "CameraInfo binning {} x {} is not supported",
         ci.binning[0],
         ci.binning[1]
     );
+    // The same pinhole rule as every reader's (`io::checks`): no skew, K[2][2] = 1.
     let k = if rectified {
-        Intrinsics::new(ci.p[0], ci.p[5], ci.p[2], ci.p[6])
+        let p = &ci.p;
+        crate::io::checks::pinhole(
+            &[p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]],
+            "CameraInfo P",
+        )?
     } else {
-        Intrinsics::new(ci.k[0], ci.k[4], ci.k[2], ci.k[5])
+        crate::io::checks::pinhole(&ci.k, "CameraInfo K")?
     };
     ensure!(
         k.is_valid(),
@@ -381,13 +381,7 @@ pub fn camera_model(ci: &CameraInfo, rectified: bool) -> Result<(Intrinsics, [f6
         k.cx,
         k.cy
     );
-    let mut d = [0.0; 5];
-    if !rectified {
-        for (o, v) in d.iter_mut().zip(&ci.d) {
-            *o = *v;
-        }
-    }
-    Ok((k, d))
+    Ok((k, if rectified { [0.0; 5] } else { dist }))
 }
 
 impl Bag {
@@ -680,6 +674,9 @@ impl Bag {
             sweep_path.display()
         );
         let mut warnings = Vec::new();
+        if let Some(w) = &c.no_intensity {
+            warnings.push(format!("{}: {w}", sweep_path.display()));
+        }
         if c.dropped_non_finite > 0 {
             warnings.push(format!(
                 "{}: dropped {} points with a non-finite coordinate",
