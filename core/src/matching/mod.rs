@@ -91,12 +91,16 @@
 // Index loops over fixed-size arrays are the shape LLVM's SLP vectoriser turns into lanes.
 #![allow(clippy::needless_range_loop)]
 
+mod corridor;
 mod error;
 mod kernel;
 mod projection;
 #[cfg(test)]
 mod tests;
 
+pub use corridor::{
+    corridor_f32_len, corridor_u32_len, CorridorStats, Corridors, SortedEdges, MAX_CANDIDATES,
+};
 pub use error::{MatchError, Side};
 pub use kernel::{exp_approx, ExpApprox, PortableExp, PortableKernel, ScoreKernel, STRIP_ROWS};
 

@@ -6,9 +6,14 @@
 //!                     image -> red, x0.5, crop 160 x 512             -> O_c
 //!   Features:         network.run(map, crop, ...) -> D_r, D_c, matching weights, window source
 //!   Window:           view head (or a known window) -> O_r again, inside it     (when named)
-//!   Matching:         d_r, d_c sampled at O_r, O_c -> matching layer -> matches
+//!   Azimuth:          camera edge field, search for psi over the window or 360 deg (Config::prior)
+//!   Prior:            EPnP + LM on the pairs psi predicts -> T0
+//!   Matching:         d_r, d_c sampled at O_r, O_c -> matching layer -> matches: in corridors
+//!                     around T0's predictions (Config::prior.corridor_px), dense as well when the
+//!                     azimuth had no clear winner, dense alone without a prior
 //!   Correspondences:  matches -> 3D-2D through the index map into frame.posed
 //!   Pose:             EPnP + LO-RANSAC + LM -> pose
+//!   Select:           the matching pose, if its edge score beats T0's; else T0     (with a prior)
 //! ```
 //!
 //! **The stage sequence is here and only here.** [`Registrar::register_with`] runs the
@@ -20,7 +25,8 @@
 //! in the C ABI). A host times the stages with a probe that reads a clock, the firmware
 //! simulator paints the stack; nothing here reads a clock. Each stage's body is one
 //! `#[inline(never)]` method named after the stage (`stage_front_end`, `stage_features`,
-//! `stage_window`, `stage_matching`, `stage_correspondences`, `stage_pose`), so an instruction
+//! `stage_window`, `stage_azimuth`, `stage_prior`, `stage_matching`, `stage_correspondences`,
+//! `stage_pose`, `stage_select`), so an instruction
 //! counter (the firmware simulator's callgrind run) attributes cost by symbol.
 //!
 //! `Frame::posed` is the sweep again because the index map holds point indices: for the
@@ -35,7 +41,7 @@ use crate::frontend::{
     ViewHead, WaveletStats, WindowEstimate,
 };
 use crate::geometry::Subset;
-use crate::matching::{Match, MatchingLayer, ScoreKernel};
+use crate::matching::{CorridorStats, Corridors, Match, MatchingLayer, ScoreKernel, SortedEdges};
 use crate::pose::epnp;
 use crate::pose::ransac::{self, RansacOutcome};
 use crate::pose::refine::{refine_lm, LmConfig};
@@ -145,6 +151,9 @@ pub struct Registration {
     pub prior: Option<PriorOutcome>,
     /// Matches from the matching layer.
     pub matches: usize,
+    /// What the guided matching did, when it ran (a prior and `Config::prior.corridor_px > 0`);
+    /// `None`: the dense matching layer ran.
+    pub corridors: Option<CorridorStats>,
     /// Correspondences handed to RANSAC.
     pub correspondences: usize,
     /// RANSAC's outcome (inliers, RMS, iterations), when it found a pose.
@@ -317,12 +326,34 @@ impl Registrar {
             None
         };
         ws.prior = prior;
-        let back = self
-            .matching_layer(&net)
-            .and_then(|layer| {
-                self.back_end_with(ws, frame.posed, &front, &net.features, &layer, probe)
-            })
-            .map(|r| Registration { window, ..r });
+        let pc = &self.config.prior;
+        let guide = prior.filter(|_| pc.corridor_px > 0.0);
+        // A prior with no clear winner may look the wrong way, where no corridor holds a
+        // partner: dense matching runs too, and the pose with more RANSAC inliers goes on.
+        let weak = guide.is_some_and(|p| p.azimuth.confidence < pc.min_confidence);
+        let back = self.matching_layer(&net).and_then(|layer| {
+            let mut m = BackEnd {
+                points: frame.posed,
+                front: &front,
+                features: &net.features,
+                layer: &layer,
+                guide: None,
+            };
+            let dense = if weak || guide.is_none() {
+                Some(self.back_end_with(ws, &m, probe))
+            } else {
+                None
+            };
+            m.guide = guide.map(|p| p.pose);
+            let guided = guide.map(|_| self.back_end_with(ws, &m, probe));
+            let r = match (dense, guided) {
+                (Some(d), Some(g)) => more_inliers(d, g),
+                (Some(d), None) => d,
+                (None, Some(g)) => g,
+                (None, None) => Err(RegisterError::InvalidConfig),
+            }?;
+            Ok(Registration { window, ..r })
+        });
         match prior {
             None => back,
             Some(p) => staged(probe, Stage::Select, || {
@@ -383,15 +414,35 @@ impl Registrar {
     fn back_end_with(
         &self,
         ws: &mut Workspace<'_>,
-        points: &[[f32; 4]],
-        front: &FrontEnd,
-        features: &DenseFeatures<'_>,
-        layer: &MatchingLayer<'_>,
+        m: &BackEnd<'_, '_>,
         probe: &mut impl StageProbe,
     ) -> Result<Registration, RegisterError> {
-        let matches = staged(probe, Stage::Matching, || {
-            self.stage_matching(ws, features, layer)
-        })?;
+        let first = self.back_end_round(ws, m, m.guide.map(|t| (t, 0)), probe);
+        let Some(_) = m.guide else {
+            return first;
+        };
+        let mut best = first?;
+        for round in 1..self.config.prior.corridor_rounds {
+            match self.back_end_round(ws, m, Some((best.pose, round)), probe) {
+                Ok(r) => best = r,
+                Err(_) => break,
+            }
+        }
+        Ok(best)
+    }
+
+    /// One round of the back end: matching (guided by `guide`'s pose in its round's corridors,
+    /// else dense), correspondences, pose.
+    fn back_end_round(
+        &self,
+        ws: &mut Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        guide: Option<(Pose, u8)>,
+        probe: &mut impl StageProbe,
+    ) -> Result<Registration, RegisterError> {
+        let (points, front) = (m.points, m.front);
+        let (matches, corridors) =
+            staged(probe, Stage::Matching, || self.stage_matching(ws, m, guide))?;
         let correspondences = staged(probe, Stage::Correspondences, || {
             self.stage_correspondences(ws, points, front)
         })?;
@@ -406,6 +457,7 @@ impl Registrar {
             window: None,
             prior: None,
             matches,
+            corridors,
             correspondences,
             ransac: Some(ransac),
         })
@@ -731,18 +783,20 @@ impl Registrar {
         )
         .ok_or(RegisterError::InvalidConfig)?;
         let k_crop = front.crop.intrinsics(&front.intrinsics);
-        let from_prior = |prior: PriorOutcome, m: usize, c: usize, ransac| Registration {
-            pose: prior.pose,
-            source: PoseSource::Prior,
-            front: *front,
-            window,
-            prior: Some(prior),
-            matches: m,
-            correspondences: c,
-            ransac,
-        };
+        let from_prior =
+            |prior: PriorOutcome, m: usize, corridors, c: usize, ransac| Registration {
+                pose: prior.pose,
+                source: PoseSource::Prior,
+                front: *front,
+                window,
+                prior: Some(prior),
+                matches: m,
+                corridors,
+                correspondences: c,
+                ransac,
+            };
         let r = match back {
-            Err(_) => from_prior(prior, ws.n_matches, ws.n_corr, None),
+            Err(_) => from_prior(prior, ws.n_matches, None, ws.n_corr, None),
             Ok(r) => {
                 let (s1, _) = edge_score(&self.edge_points(ws, posed), &r.pose, &k_crop, &field);
                 prior.matching_score = Some(s1);
@@ -755,7 +809,7 @@ impl Registrar {
                         ..r
                     }
                 } else {
-                    from_prior(prior, r.matches, r.correspondences, r.ransac)
+                    from_prior(prior, r.matches, r.corridors, r.correspondences, r.ransac)
                 }
             }
         };
@@ -763,12 +817,25 @@ impl Registrar {
         Ok(r)
     }
 
-    /// The body of [`Stage::Matching`]: samples `d_r` and `d_c` at the edge pixels and runs the
-    /// matching layer; returns the number of matches (also in [`Workspace::matches`], best
-    /// score first, so that the correspondences built from them are in the order PROSAC draws
-    /// from).
+    /// The body of [`Stage::Matching`]: guided in corridors around `guide`'s pose (its round),
+    /// else dense. Either samples `d_r` and `d_c` at the edge pixels and runs the matching
+    /// layer; returns the number of matches (also in [`Workspace::matches`], best score first,
+    /// so that the correspondences built from them are in the order PROSAC draws from).
     #[inline(never)]
     fn stage_matching(
+        &self,
+        ws: &mut Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        guide: Option<(Pose, u8)>,
+    ) -> Result<(usize, Option<CorridorStats>), RegisterError> {
+        match guide {
+            Some((t, round)) => self.match_guided(ws, m, &t, round),
+            None => self.match_dense(ws, m.features, m.layer).map(|n| (n, None)),
+        }
+    }
+
+    /// Dense matching (the paper's): every LiDAR edge pixel against every camera edge pixel.
+    fn match_dense(
         &self,
         ws: &mut Workspace<'_>,
         features: &DenseFeatures<'_>,
@@ -813,6 +880,75 @@ impl Registrar {
         sort_by_score(&mut ws.p.matches[..n]);
         ws.n_matches = n;
         Ok(n)
+    }
+
+    /// [`Stage::Matching`] with a pose `t0` (guided matching; the prior pose in round 0, the
+    /// previous round's pose after it): sorts the
+    /// camera edge pixels by row (the corridor search's order), samples `d_r` and `d_c`, and
+    /// matches each LiDAR edge pixel only against the camera edge pixels within
+    /// the round's radius ([`crate::prior::PriorConfig::corridor_radius`]) of the crop pixel `t0` predicts for
+    /// the point behind it
+    /// ([`MatchingLayer::match_in_corridors`]); the matches land best score first.
+    fn match_guided(
+        &self,
+        ws: &mut Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        t0: &Pose,
+        round: u8,
+    ) -> Result<(usize, Option<CorridorStats>), RegisterError> {
+        self.check_workspace(ws)?;
+        let c = self.config.descriptor_dim;
+        let f = m.features;
+        if m.layer.dim() != c || f.reflectance.channels() != c || f.camera.channels() != c {
+            return Err(RegisterError::FeatureShape);
+        }
+        ws.n_matches = 0;
+        ws.n_corr = 0;
+        let (nr, nc) = (ws.n_edges_r, ws.n_edges_c);
+        if nr == 0 {
+            return Err(RegisterError::NoReflectanceEdges);
+        }
+        if nc == 0 {
+            return Err(RegisterError::NoCameraEdges);
+        }
+        let edges_c = SortedEdges::sort(&mut ws.p.edges_c[..nc]);
+        let edges_r = &ws.p.edges_r[..nr];
+        sample_descriptors(&f.reflectance, edges_r, &mut ws.p.desc_r[..nr * c])?;
+        sample_descriptors(&f.camera, edges_c.pixels(), &mut ws.p.desc_c[..nc * c])?;
+        let k_crop = m.front.crop.intrinsics(&m.front.intrinsics);
+        let pts = EdgePoints {
+            edges: edges_r,
+            index: &ws.p.index[..self.config.map_len()],
+            map_width: self.config.projection.width,
+            points: m.points,
+        };
+        let predict = |i: usize| -> Option<[f32; 2]> {
+            let x = pts.point(i)?;
+            let cam = t0.transform(&x);
+            if cam.z <= MIN_RANGE_M * 0.5 {
+                return None;
+            }
+            k_crop.project(&cam).map(|p| [p[0] as f32, p[1] as f32])
+        };
+        let corridors = Corridors {
+            radius_px: self.config.prior.corridor_radius(round),
+            distance_weight: self.config.prior.corridor_distance_weight,
+            predict: &predict,
+        };
+        let stats = m.layer.match_in_corridors(
+            ws.p.desc_r,
+            nr,
+            edges_c,
+            ws.p.desc_c,
+            &corridors,
+            ws.p.match_scratch,
+            ws.p.match_index,
+            ws.p.matches,
+        )?;
+        let n = stats.matches;
+        sort_by_score(&mut ws.p.matches[..n]);
+        ws.n_matches = n;
+        Ok((n, Some(stats)))
     }
 
     /// The body of [`Stage::Correspondences`]: the matches to 3D-2D correspondences through the
@@ -860,6 +996,32 @@ impl Registrar {
             &mut ws.p.inliers[..n],
         )?;
         Ok(out)
+    }
+}
+
+/// What the back end runs on: the posed points, the front end's outcome, the network's
+/// features, the matching layer, and the prior pose when the matching is guided.
+struct BackEnd<'a, 'l> {
+    points: &'a [[f32; 4]],
+    front: &'a FrontEnd,
+    features: &'a DenseFeatures<'l>,
+    layer: &'a MatchingLayer<'l>,
+    guide: Option<Pose>,
+}
+
+/// Of two back-end results, the one whose RANSAC pose has more inliers (the guided one on a
+/// tie, `b`); a failure loses to a pose.
+fn more_inliers(
+    a: Result<Registration, RegisterError>,
+    b: Result<Registration, RegisterError>,
+) -> Result<Registration, RegisterError> {
+    let inliers = |r: &Result<Registration, RegisterError>| {
+        r.as_ref().ok().and_then(|r| r.ransac).map(|x| x.inliers)
+    };
+    match (inliers(&a), inliers(&b)) {
+        (Some(x), Some(y)) if x > y => a,
+        (Some(_), None) => a,
+        _ => b,
     }
 }
 

@@ -57,6 +57,17 @@ pub struct PriorConfig {
     /// Below this azimuth confidence (0..1) the prior yields to any pose matching found: a
     /// full-circle search with no clear winner is no evidence against a RANSAC consensus.
     pub min_confidence: f32,
+    /// Radius of the guided matching's corridors around each LiDAR edge pixel's predicted
+    /// pixel under the prior pose, crop pixels (0: dense matching, the paper's, even with a
+    /// prior; at most 64). See [`crate::matching::Corridors`].
+    pub corridor_px: f32,
+    /// Weight of the distance to the predicted pixel in the guided matching's scores
+    /// ([`crate::matching::Corridors::distance_weight`]), >= 0.
+    pub corridor_distance_weight: f32,
+    /// Rounds of guided matching (1 to 4): each round matches in corridors around the pose of
+    /// the round before, at half its radius ([`PriorConfig::corridor_radius`]), and keeps its
+    /// pose when its RANSAC succeeds.
+    pub corridor_rounds: u8,
 }
 
 impl PriorConfig {
@@ -72,6 +83,9 @@ impl PriorConfig {
         min_points: 30,
         replace_factor: 1.02,
         min_confidence: 0.1,
+        corridor_px: 12.0,
+        corridor_distance_weight: 4.0,
+        corridor_rounds: 1,
     };
 
     /// No prior: the paper's pipeline.
@@ -99,6 +113,24 @@ impl PriorConfig {
             && self.replace_factor.is_finite()
             && self.replace_factor >= 1.0
             && (0.0..=1.0).contains(&self.min_confidence)
+            && nonneg(self.corridor_px)
+            && self.corridor_px <= 64.0
+            && nonneg(self.corridor_distance_weight)
+            && self.corridor_distance_weight <= 1000.0
+            && (1..=4).contains(&self.corridor_rounds)
+    }
+}
+
+impl PriorConfig {
+    /// Corridor radius of guided-matching round `round` (0 first), crop pixels:
+    /// `corridor_px / 2^round`, at least 2.
+    pub fn corridor_radius(&self, round: u8) -> f32 {
+        let r = self.corridor_px / f32::from(1u16 << round.min(15));
+        if r > 2.0 {
+            r
+        } else {
+            self.corridor_px.min(2.0)
+        }
     }
 }
 

@@ -52,6 +52,18 @@ pub struct EdgePoints<'a> {
 }
 
 impl EdgePoints<'_> {
+    /// The point behind edge pixel `i` (`None`: no such pixel, or no point behind it).
+    pub fn point(&self, i: usize) -> Option<Vector3<f64>> {
+        let e = self.edges.get(i)?;
+        let at = usize::from(e.v) * self.map_width + usize::from(e.u);
+        let p = self.points.get(*self.index.get(at)? as usize)?;
+        Some(Vector3::new(
+            f64::from(p[0]),
+            f64::from(p[1]),
+            f64::from(p[2]),
+        ))
+    }
+
     /// The point behind each edge pixel, with the point's index (pixels without a point
     /// skipped).
     pub fn iter(&self) -> impl Iterator<Item = (usize, Vector3<f64>)> + '_ {

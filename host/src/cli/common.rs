@@ -292,6 +292,20 @@ pub struct PoseArgs {
     /// Most camera pitch off level the prior searches, degrees, 0 to 45 (roll: half of it).
     #[arg(long, default_value_t = PriorConfig::LEVEL.tilt_tolerance_deg)]
     pub tilt_tolerance: f32,
+    /// Guided matching (`--pipeline geometry`): each LiDAR edge pixel is matched only against
+    /// the camera edge pixels within this radius of where the prior pose puts it, crop pixels
+    /// (half the full resolution), 0 to 64; 0 runs the dense matching layer instead.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_px)]
+    pub corridor_px: f32,
+    /// Weight of the distance to the predicted pixel in the guided matching's scores, 0 to 1000
+    /// (0: the descriptors alone; large: the nearest camera edge pixel wins).
+    #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_distance_weight)]
+    pub corridor_weight: f32,
+    /// Rounds of guided matching, 1 to 4: each matches around the pose of the round before, in
+    /// corridors of half its radius.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
+          value_parser = clap::value_parser!(u8).range(1..=4))]
+    pub corridor_rounds: u8,
 }
 
 /// `--pipeline`.
@@ -361,9 +375,24 @@ impl PoseArgs {
                 self.tilt_tolerance
             );
         }
+        if !(self.corridor_px.is_finite() && (0.0..=64.0).contains(&self.corridor_px)) {
+            bail!(
+                "--corridor-px must be 0 to 64 crop pixels, not {}",
+                self.corridor_px
+            );
+        }
+        if !(self.corridor_weight.is_finite() && (0.0..=1000.0).contains(&self.corridor_weight)) {
+            bail!(
+                "--corridor-weight must be 0 to 1000, not {}",
+                self.corridor_weight
+            );
+        }
         config.prior = PriorConfig {
             enabled: self.pipeline == PipelineArg::Geometry,
             tilt_tolerance_deg: self.tilt_tolerance,
+            corridor_px: self.corridor_px,
+            corridor_distance_weight: self.corridor_weight,
+            corridor_rounds: self.corridor_rounds,
             ..config.prior
         };
         Ok(())

@@ -28,7 +28,7 @@
 //! SIGTERM a thread takes the registry's lock (so no rename or swap is cut in half), removes
 //! what is registered and exits with 128 + the signal (130, 143).
 
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -38,8 +38,9 @@ use anyhow::{bail, Context, Result};
 
 /// The temporary files and folders that exist now, removed on SIGINT / SIGTERM.
 static TEMPS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
-/// `(device, inode)` of every file the run has read or named as an input.
-static INPUTS: Mutex<Option<HashSet<(u64, u64)>>> = Mutex::new(None);
+/// `(device, inode)` of every file the run has read or named as an input, with the path it was
+/// noted under (an inode freed by a deleted input and reused by a new file is not an input).
+static INPUTS: Mutex<Option<HashMap<(u64, u64), PathBuf>>> = Mutex::new(None);
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 fn temps() -> MutexGuard<'static, Vec<PathBuf>> {
@@ -59,17 +60,19 @@ pub fn note_input(path: &Path) {
         INPUTS
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .get_or_insert_with(HashSet::new)
-            .insert(dev_ino(&m));
+            .get_or_insert_with(HashMap::new)
+            .insert(dev_ino(&m), path.to_path_buf());
     }
 }
 
 fn is_input(m: &std::fs::Metadata) -> bool {
-    INPUTS
+    let key = dev_ino(m);
+    let noted = INPUTS
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .as_ref()
-        .is_some_and(|s| s.contains(&dev_ino(m)))
+        .and_then(|s| s.get(&key).cloned());
+    noted.is_some_and(|p| std::fs::metadata(p).is_ok_and(|n| dev_ino(&n) == key))
 }
 
 /// Where the bytes for an output path go.
@@ -405,10 +408,18 @@ pub fn check_set(out: &Path, flag: &str, names: &[&str]) -> Result<PathBuf> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(e) => bail!("{flag} {}: {e}", out.display()),
     }
-    let dir = parent_of(&real);
+    // Missing parents are created by `OutputSet::begin` (as `mkdir -p`); the nearest one that
+    // exists must be a directory that takes new entries.
+    let mut dir = parent_of(&real);
+    while !dir.exists() {
+        match dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => dir = p,
+            _ => break,
+        }
+    }
     if !dir.is_dir() {
         bail!(
-            "{flag} {}: the directory {} does not exist",
+            "{flag} {}: {} is not a directory",
             out.display(),
             dir.display()
         );
@@ -421,6 +432,9 @@ impl OutputSet {
     /// Checks `out` ([`check_set`]) and creates the temporary folder beside it.
     pub fn begin(out: &Path, flag: &str, names: &[&str]) -> Result<Self> {
         let real = check_set(out, flag, names)?;
+        let parent = parent_of(&real);
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("{flag} {}: creating {}", out.display(), parent.display()))?;
         let tmp = TempGuard::new(temp_beside(&real));
         std::fs::create_dir(tmp.path()).with_context(|| {
             format!(

@@ -223,6 +223,7 @@ mod tests {
             timings_ms: Default::default(),
             source: None,
             prior: None,
+            corridors: None,
             fallback: eepnet_core::protocol::metrics::RegistrationError {
                 rte_m: rte,
                 rre_deg: rre,

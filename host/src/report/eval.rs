@@ -14,6 +14,7 @@
 //! - Latency: median and 99th percentile (nearest rank) of each stage over all cases.
 
 use anyhow::{Context, Result};
+use eepnet_core::matching::CorridorStats;
 use eepnet_core::pipeline::{Config, PoseSource};
 use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
@@ -64,6 +65,10 @@ pub struct CaseResult {
     pub source: Option<PoseSource>,
     /// The rig prior's pose and azimuth, when it ran and found a direction.
     pub prior: Option<PriorReport>,
+    /// Guided matching: reflectance edge pixels with candidates, candidate pairs scored, rows
+    /// capped at `MAX_CANDIDATES`, when it ran.
+    #[serde(serialize_with = "corridors_json")]
+    pub corridors: Option<CorridorStats>,
     /// The error scored when no pose comes out (the input extrinsic's; module doc).
     #[serde(skip)]
     pub fallback: RegistrationError,
@@ -232,6 +237,43 @@ pub struct Summary {
     pub psi: Option<PsiSummary>,
     /// The same figures for the prior pose alone (`None` without a prior).
     pub prior: Option<Box<Summary>>,
+    /// Guided matching over the cases where it ran (`None`: it never did).
+    pub corridors: Option<CorridorSummary>,
+}
+
+/// What the guided matching's corridors held, over the cases where it ran: the figures the
+/// matching cost and the firmware budget rest on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct CorridorSummary {
+    /// Cases where it ran.
+    pub cases: usize,
+    /// Reflectance edge pixels with at least one candidate, per case, mean.
+    pub rows_mean: f64,
+    /// Candidates per such row, mean over all rows of all cases.
+    pub candidates_per_row: f64,
+    /// Share of rows whose scan stopped at `MAX_CANDIDATES`.
+    pub capped_share: f64,
+    /// Mutual matches per case, mean.
+    pub matches_mean: f64,
+}
+
+impl CorridorSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let c: Vec<CorridorStats> = cases.iter().filter_map(|c| c.corridors).collect();
+        if c.is_empty() {
+            return None;
+        }
+        let n = c.len() as f64;
+        let rows: usize = c.iter().map(|s| s.rows).sum();
+        Some(Self {
+            cases: c.len(),
+            rows_mean: rows as f64 / n,
+            candidates_per_row: c.iter().map(|s| s.candidates).sum::<usize>() as f64
+                / rows.max(1) as f64,
+            capped_share: c.iter().map(|s| s.capped).sum::<usize>() as f64 / rows.max(1) as f64,
+            matches_mean: c.iter().map(|s| s.matches).sum::<usize>() as f64 / n,
+        })
+    }
 }
 
 /// The azimuth search's error distribution (degrees, absolute).
@@ -353,6 +395,7 @@ impl Summary {
                 let p: Vec<CaseResult> = cases.iter().map(|c| c.prior_only(c.fallback)).collect();
                 Box::new(Self::of(&p, frames, perturbations, seed))
             }),
+            corridors: CorridorSummary::of(cases),
         }
     }
 }
@@ -465,6 +508,7 @@ pub fn evaluate(
                             timings_ms: o.timings_ms,
                             source: o.result.as_ref().ok().map(|r| r.source),
                             prior: o.prior,
+                            corridors: o.result.as_ref().ok().and_then(|r| r.corridors),
                             fallback: fallback_error(&o),
                         })
                     })
@@ -473,6 +517,16 @@ pub fn evaluate(
         )
         .collect::<Result<_>>()?;
     Ok(per_frame.into_iter().flatten().collect())
+}
+
+fn corridors_json<S: serde::Serializer>(
+    c: &Option<CorridorStats>,
+    ser: S,
+) -> Result<S::Ok, S::Error> {
+    ser.serialize_some(&c.map(|c| {
+        serde_json::json!({"rows": c.rows, "candidates": c.candidates, "capped": c.capped,
+                           "matches": c.matches})
+    }))
 }
 
 fn source_json<S: serde::Serializer>(s: &Option<PoseSource>, ser: S) -> Result<S::Ok, S::Error> {
@@ -533,6 +587,7 @@ mod tests {
             timings_ms: StageTimings::default(),
             source: ok.then_some(PoseSource::Matching),
             prior: None,
+            corridors: None,
             fallback: RegistrationError {
                 rte_m: rte,
                 rre_deg: rre,

@@ -163,6 +163,8 @@ pub struct FramePose {
     pub rms_px: f64,
     /// RANSAC iterations (0 without).
     pub iterations: u32,
+    /// What the guided matching did (its last round), when it ran.
+    pub corridors: Option<eepnet_core::matching::CorridorStats>,
 }
 
 impl FramePose {
@@ -173,6 +175,7 @@ impl FramePose {
             inliers: r.ransac.map_or(0, |x| x.inliers),
             rms_px: r.ransac.map_or(0.0, |x| x.rms_px),
             iterations: r.ransac.map_or(0, |x| x.iterations),
+            corridors: r.corridors,
         }
     }
 }

@@ -126,7 +126,8 @@ impl StageProbe for StageClock {
 
     fn exit(&mut self, stage: Stage) {
         if let Some(t) = self.entered.take() {
-            *self.ms.stage_mut(stage) = ms_since(t);
+            // A stage that runs more than once a frame (guided matching's rounds) sums.
+            *self.ms.stage_mut(stage) += ms_since(t);
         }
     }
 }

@@ -1,0 +1,570 @@
+//! Guided matching in corridors (geometry first, the issue "Geometry first").
+//!
+//! Once a prior pose `T0` predicts where each LiDAR edge pixel lands in the camera crop, its
+//! partner can only be near that pixel. The layer then scores each reflectance descriptor
+//! against the camera edge pixels inside a disc of radius `r` around its predicted pixel (its
+//! *corridor*), not against all `N_c`: the same learned scores as the dense layer (Eq. 6),
+//!
+//! ```text
+//! m_k   = (W_k d_k + b_k) / C^(1/4)                      (row-major here, not packed)
+//! S_ij  = m_r,i . m_c,j                                  j in corridor(i)
+//! lse_r,i = log sum_{j in corridor(i)} exp(S_ij)         lse_c,j = log sum_{i: j in corridor(i)} exp(S_ij)
+//! log P_ij = 2 S_ij - lse_r,i - lse_c,j + logsigmoid(z_r,i) + logsigmoid(z_c,j)
+//! match (i, j)  iff  j = argmax over corridor(i) of log P_i.  and  i = argmax over the rows
+//!               whose corridor holds j of log P_.j, and exp(log P_ij) > threshold
+//! ```
+//!
+//! which is the dense layer's dual softmax and mutual check restricted to the pairs the prior
+//! allows (every other `S_ij` taken as `-inf`). Work: `C^2 (N_r + N_c)` for the projections
+//! plus `C` per candidate pair, at most [`MAX_CANDIDATES`] a row: `N_r x 64 x C` in the worst
+//! case (12 M multiply-adds at 3000 x 64), against `2 N_r N_c C` (1152 M) for the dense layer.
+//!
+//! The camera edge pixels must be sorted by row, then column ([`SortedEdges`]), so that each
+//! corridor row is found by binary search: no index structure, no memory beyond the
+//! statistics ([`corridor_f32_len`], [`corridor_u32_len`]).
+
+use super::error::{MatchError, Side};
+use super::projection::matchability;
+use super::{check_finite, dot8, Match, MatchingLayer};
+use crate::frontend::EdgePixel;
+
+/// Most candidates scored per reflectance edge pixel: the corridor's rows are visited from its
+/// centre outwards and the scan stops at this many (the nearest rows win). At the default
+/// radius (12 crop pixels, about 450 pixels of area) the KITTI validation frames put 19.3
+/// candidates in a corridor on average (`eepnet eval --data ../shared/data/kitti_raw
+/// --perturbations 10 --seed 0 --features model --window model --json F`: `corridors`), and
+/// no row reaches 64; the bound is what the firmware budget rests on
+/// (`N_r x MAX_CANDIDATES x C` multiply-adds at most).
+pub const MAX_CANDIDATES: usize = 64;
+
+/// Largest descriptor width the row-major projection supports (one stack row).
+pub const MAX_DIM: usize = 256;
+
+/// `f32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 N_r + 4 N_c`.
+pub const fn corridor_f32_len(n_r: usize, n_c: usize) -> usize {
+    2 * n_r + 4 * n_c
+}
+
+/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `N_r + N_c`.
+pub const fn corridor_u32_len(n_r: usize, n_c: usize) -> usize {
+    n_r + n_c
+}
+
+/// Camera edge pixels sorted by row `v`, then column `u` (the order the corridor search needs);
+/// only [`SortedEdges::sort`] and [`SortedEdges::new`] make one.
+#[derive(Debug, Clone, Copy)]
+pub struct SortedEdges<'a>(&'a [EdgePixel]);
+
+impl<'a> SortedEdges<'a> {
+    /// Sorts `edges` in place by `(v, u)` and borrows them. The caller's descriptors must be
+    /// sampled after this, in this order.
+    pub fn sort(edges: &'a mut [EdgePixel]) -> Self {
+        edges.sort_unstable_by_key(|e| (e.v, e.u));
+        Self(edges)
+    }
+
+    /// `edges` when they are already sorted by `(v, u)`, else `None`.
+    pub fn new(edges: &'a [EdgePixel]) -> Option<Self> {
+        edges
+            .windows(2)
+            .all(|w| (w[0].v, w[0].u) <= (w[1].v, w[1].u))
+            .then_some(Self(edges))
+    }
+
+    /// The edge pixels.
+    pub fn pixels(&self) -> &'a [EdgePixel] {
+        self.0
+    }
+
+    /// Index range of the pixels on row `v` with `u` in `u0..=u1`.
+    fn row_span(&self, v: u16, u0: u16, u1: u16) -> core::ops::Range<usize> {
+        let lo = self.0.partition_point(|e| (e.v, e.u) < (v, u0));
+        let hi = self.0.partition_point(|e| (e.v, e.u) <= (v, u1));
+        lo..hi.max(lo)
+    }
+}
+
+/// What a corridor run did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CorridorStats {
+    /// Reflectance edge pixels with a predicted pixel and at least one candidate.
+    pub rows: usize,
+    /// Candidate pairs scored.
+    pub candidates: usize,
+    /// Rows whose scan stopped at [`MAX_CANDIDATES`].
+    pub capped: usize,
+    /// Mutual matches above the threshold (written to the output).
+    pub matches: usize,
+}
+
+/// The corridor geometry: the predicted pixel of each reflectance edge pixel (crop pixels, or
+/// `None` when its point is behind the camera or has none) and the radius.
+pub struct Corridors<'p> {
+    /// Radius of each corridor, crop pixels (> 0).
+    pub radius_px: f32,
+    /// Weight `lambda` of the distance to the predicted pixel: each candidate's score is
+    /// `S_ij - lambda (d_ij / radius)^2` (0: the descriptors alone; large: the nearest edge
+    /// pixel wins, chamfer matching). The log of a Gaussian prior on where the partner is.
+    pub distance_weight: f32,
+    /// Predicted crop pixel `[u, v]` of reflectance edge pixel `i`.
+    pub predict: &'p dyn Fn(usize) -> Option<[f32; 2]>,
+}
+
+/// Per-row and per-column statistics, split from the caller's scratch.
+struct Stats<'s> {
+    /// `logsigmoid(z_r,i)` on entry; then `logsigmoid(z_r,i) - lse_r,i` (NaN: no candidate).
+    row_a: &'s mut [f32],
+    /// Best `S_ij` per row.
+    row_s: &'s mut [f32],
+    /// Best column per row (`u32::MAX`: none).
+    row_j: &'s mut [u32],
+    /// `logsigmoid(z_c,j)` per column.
+    ls_c: &'s mut [f32],
+    /// Running maximum of `S_ij` per column (for its `lse`).
+    col_m: &'s mut [f32],
+    /// Running `sum exp(S_ij - col_m)` per column.
+    col_z: &'s mut [f32],
+    /// Best `S_ij + a_i` per column (the part of `log P_ij` that varies with `i`).
+    col_v: &'s mut [f32],
+    /// Its row (`u32::MAX`: none).
+    col_i: &'s mut [u32],
+}
+
+fn split_stats<'s>(f: &'s mut [f32], u: &'s mut [u32], n_r: usize, n_c: usize) -> Stats<'s> {
+    let (row_a, f) = f.split_at_mut(n_r);
+    let (row_s, f) = f.split_at_mut(n_r);
+    let (ls_c, f) = f.split_at_mut(n_c);
+    let (col_m, f) = f.split_at_mut(n_c);
+    let (col_z, f) = f.split_at_mut(n_c);
+    let (col_v, _) = f.split_at_mut(n_c);
+    let (row_j, u) = u.split_at_mut(n_r);
+    let (col_i, _) = u.split_at_mut(n_c);
+    Stats {
+        row_a,
+        row_s,
+        row_j,
+        ls_c,
+        col_m,
+        col_z,
+        col_v,
+        col_i,
+    }
+}
+
+impl MatchingLayer<'_> {
+    /// Matches `n_r` reflectance descriptors (`d_r`, row-major `n_r x C`) against the camera
+    /// descriptors of `edges` (`d_c`, `N_c x C` in `edges`' order) inside `corridors`, writes
+    /// the mutual matches above the threshold into `out` in increasing `r`, and returns what it
+    /// did. Both descriptor buffers are overwritten with their projections `m_k` (row-major).
+    ///
+    /// `f32s` needs [`corridor_f32_len`]`(n_r, N_c)` values, `u32s`
+    /// [`corridor_u32_len`]`(n_r, N_c)`, `out` `min(n_r, N_c)` entries; `C` at most
+    /// [`MAX_DIM`] and the radius positive and finite (else [`MatchError::InvalidThreshold`]).
+    #[allow(clippy::too_many_arguments)] // two sides, the corridors, the scratch, the output
+    pub fn match_in_corridors(
+        &self,
+        d_r: &mut [f32],
+        n_r: usize,
+        edges: SortedEdges<'_>,
+        d_c: &mut [f32],
+        corridors: &Corridors<'_>,
+        f32s: &mut [f32],
+        u32s: &mut [u32],
+        out: &mut [Match],
+    ) -> Result<CorridorStats, MatchError> {
+        let c = self.dim;
+        let n_c = edges.pixels().len();
+        self.check_corridor_buffers((d_r.len(), n_r), (d_c.len(), n_c), f32s, u32s, out)?;
+        let radius_ok = corridors.radius_px > 0.0 && corridors.radius_px.is_finite();
+        let weight_ok = corridors.distance_weight >= 0.0 && corridors.distance_weight.is_finite();
+        if c > MAX_DIM || !radius_ok || !weight_ok {
+            return Err(MatchError::InvalidThreshold);
+        }
+        let (d_r, d_c) = (&mut d_r[..n_r * c], &mut d_c[..n_c * c]);
+        check_finite(d_r, c, Side::Reflectance)?;
+        check_finite(d_c, c, Side::Camera)?;
+        let mut st = split_stats(f32s, u32s, n_r, n_c);
+        // Matchabilities from the raw descriptors, then the projections over them.
+        let (r, cam) = (self.side(Side::Reflectance), self.side(Side::Camera));
+        matchability(d_r, r.2, r.3, st.row_a);
+        matchability(d_c, cam.2, cam.3, st.ls_c);
+        let mut stats = CorridorStats::default();
+        let sides = Projections {
+            m_r: d_r,
+            m_c: d_c,
+            w: [(r.0, r.1), (cam.0, cam.1)],
+        };
+        score_rows(sides, edges, corridors, &mut st, &mut stats);
+        stats.matches = mutual(self.threshold, &st, out);
+        Ok(stats)
+    }
+
+    fn check_corridor_buffers(
+        &self,
+        (len_r, n_r): (usize, usize),
+        (len_c, n_c): (usize, usize),
+        f32s: &[f32],
+        u32s: &[u32],
+        out: &[Match],
+    ) -> Result<(), MatchError> {
+        let c = self.dim;
+        for (side, n, len) in [(Side::Reflectance, n_r, len_r), (Side::Camera, n_c, len_c)] {
+            if n >= u32::MAX as usize {
+                return Err(MatchError::TooManyDescriptors { side });
+            }
+            let needed = n.saturating_mul(c);
+            if len < needed {
+                return Err(MatchError::PackedTooSmall {
+                    side,
+                    needed,
+                    got: len,
+                });
+            }
+        }
+        let needed = corridor_f32_len(n_r, n_c);
+        if f32s.len() < needed {
+            return Err(MatchError::ScratchTooSmall {
+                needed,
+                got: f32s.len(),
+            });
+        }
+        let needed = corridor_u32_len(n_r, n_c);
+        if u32s.len() < needed {
+            return Err(MatchError::IndexScratchTooSmall {
+                needed,
+                got: u32s.len(),
+            });
+        }
+        let needed = n_r.min(n_c);
+        if out.len() < needed {
+            return Err(MatchError::OutputTooSmall {
+                needed,
+                got: out.len(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The descriptors of both sides, projected lazily in place (a row when it first has a
+/// candidate, a column when it is first a candidate), with each side's `(W, b)`.
+struct Projections<'d, 'w> {
+    m_r: &'d mut [f32],
+    m_c: &'d mut [f32],
+    w: [(&'w [f32], &'w [f32]); 2],
+}
+
+/// `m = (W d + b) / C^(1/4)` of one row `d` (`C` values), in place.
+fn project_row(d: &mut [f32], (w, b): (&[f32], &[f32])) {
+    let c = b.len();
+    let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+    let mut row = [0.0f32; MAX_DIM];
+    row[..c].copy_from_slice(d);
+    for (k, (o, bk)) in d.iter_mut().zip(b).enumerate() {
+        *o = (bk + dot8(&w[k * c..(k + 1) * c], &row[..c])) * scale;
+    }
+}
+
+/// Pass 1: each row's candidates, its `lse`, its best column; each column's running `lse` and
+/// best row. Only the rows with a candidate and the columns that are one are projected (a
+/// column's running maximum is `-inf` until its first candidate pair: then it is projected).
+fn score_rows(
+    sides: Projections<'_, '_>,
+    edges: SortedEdges<'_>,
+    corridors: &Corridors<'_>,
+    st: &mut Stats<'_>,
+    stats: &mut CorridorStats,
+) {
+    let Projections { m_r, m_c, w } = sides;
+    let c = w[0].1.len();
+    st.col_m.fill(f32::NEG_INFINITY);
+    st.col_z.fill(0.0);
+    st.col_v.fill(f32::NEG_INFINITY);
+    st.col_i.fill(u32::MAX);
+    let mut cand_j = [0u32; MAX_CANDIDATES];
+    let mut cand_s = [0.0f32; MAX_CANDIDATES];
+    let lambda = corridors.distance_weight / (corridors.radius_px * corridors.radius_px);
+    let px = edges.pixels();
+    for i in 0..st.row_a.len() {
+        st.row_j[i] = u32::MAX;
+        let ls_r = st.row_a[i];
+        st.row_a[i] = f32::NAN;
+        let Some(p) = (corridors.predict)(i) else {
+            continue;
+        };
+        let (n, capped) = candidates(edges, p, corridors.radius_px, &mut cand_j);
+        if n == 0 {
+            continue;
+        }
+        let mr = &mut m_r[i * c..(i + 1) * c];
+        project_row(mr, w[0]);
+        let mut best = (f32::NEG_INFINITY, u32::MAX);
+        for (s, &j) in cand_s[..n].iter_mut().zip(&cand_j[..n]) {
+            let mc = &mut m_c[j as usize * c..(j as usize + 1) * c];
+            if st.col_m[j as usize] == f32::NEG_INFINITY {
+                project_row(mc, w[1]);
+            }
+            let e = px[j as usize];
+            let (du, dv) = (f32::from(e.u) - p[0], f32::from(e.v) - p[1]);
+            *s = dot8(mr, mc) - lambda * (du * du + dv * dv);
+            if *s > best.0 || (*s == best.0 && j < best.1) {
+                best = (*s, j);
+            }
+        }
+        let a = ls_r - log_sum_exp(&cand_s[..n], best.0);
+        st.row_a[i] = a;
+        st.row_s[i] = best.0;
+        st.row_j[i] = best.1;
+        for (&s, &j) in cand_s[..n].iter().zip(&cand_j[..n]) {
+            add_to_column(st, j as usize, i as u32, s, a);
+        }
+        stats.rows += 1;
+        stats.candidates += n;
+        stats.capped += usize::from(capped);
+    }
+}
+
+/// Adds `S_ij` to column `j`'s running `lse` and offers row `i` (with `S_ij + a_i`) as its
+/// best (ties: the lower row, as the dense layer).
+#[inline(always)]
+fn add_to_column(st: &mut Stats<'_>, j: usize, i: u32, s: f32, a: f32) {
+    let m = st.col_m[j];
+    if s > m {
+        st.col_z[j] = st.col_z[j] * libm::expf(m - s) + 1.0;
+        st.col_m[j] = s;
+    } else {
+        st.col_z[j] += libm::expf(s - m);
+    }
+    let v = s + a;
+    if v > st.col_v[j] || (v == st.col_v[j] && i < st.col_i[j]) {
+        st.col_v[j] = v;
+        st.col_i[j] = i;
+    }
+}
+
+/// Pass 2: the mutual check and `exp(log P_ij)` of each row's best column.
+fn mutual(threshold: f32, st: &Stats<'_>, out: &mut [Match]) -> usize {
+    let mut n = 0;
+    for (i, &j) in st.row_j.iter().enumerate() {
+        if j == u32::MAX || st.col_i[j as usize] != i as u32 {
+            continue;
+        }
+        let jj = j as usize;
+        let lse_c = st.col_m[jj] + libm::logf(st.col_z[jj]);
+        let log_p = 2.0 * st.row_s[i] - lse_c + st.row_a[i] + st.ls_c[jj];
+        let score = libm::expf(log_p);
+        if score > threshold && n < out.len() {
+            out[n] = Match {
+                r: i as u32,
+                c: j,
+                score,
+            };
+            n += 1;
+        }
+    }
+    n
+}
+
+/// `log sum exp(s)` with its maximum `m` known.
+fn log_sum_exp(s: &[f32], m: f32) -> f32 {
+    let z: f32 = s.iter().map(|&x| libm::expf(x - m)).sum();
+    m + libm::logf(z)
+}
+
+/// The camera edge pixels within `radius` of `p` (crop pixels), rows visited from `p`'s
+/// outwards, at most `out.len()`; returns their number and whether the scan stopped early.
+fn candidates(edges: SortedEdges<'_>, p: [f32; 2], radius: f32, out: &mut [u32]) -> (usize, bool) {
+    let (pu, pv) = (p[0], p[1]);
+    if !(pu.is_finite() && pv.is_finite() && radius.is_finite()) {
+        return (0, false);
+    }
+    let r2 = radius * radius;
+    let reach = libm::floorf(radius) as i32;
+    let v0 = libm::roundf(pv) as i32;
+    let mut n = 0;
+    for k in 0..=2 * reach {
+        // 0, -1, +1, -2, +2, ...
+        let dv = if k % 2 == 0 { k / 2 } else { -(k + 1) / 2 };
+        let v = v0 + dv;
+        if !(0..=i32::from(u16::MAX)).contains(&v) {
+            continue;
+        }
+        let dy = v as f32 - pv;
+        let rem = r2 - dy * dy;
+        if rem < 0.0 {
+            continue;
+        }
+        let half = libm::sqrtf(rem);
+        let (u0, u1) = (libm::ceilf(pu - half), libm::floorf(pu + half));
+        if u1 < 0.0 || u0 > f32::from(u16::MAX) || u0 > u1 {
+            continue;
+        }
+        let (u0, u1) = (u0.max(0.0) as u16, u1.min(f32::from(u16::MAX)) as u16);
+        for j in edges.row_span(v as u16, u0, u1) {
+            if n == out.len() {
+                return (n, true);
+            }
+            out[n] = j as u32;
+            n += 1;
+        }
+    }
+    (n, false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn px(u: u16, v: u16) -> EdgePixel {
+        EdgePixel {
+            u,
+            v,
+            response: 1.0,
+        }
+    }
+
+    #[test]
+    fn candidates_are_the_pixels_inside_the_disc() {
+        let mut e = [px(5, 5), px(9, 5), px(5, 9), px(6, 6), px(0, 0), px(5, 2)];
+        let sorted = SortedEdges::sort(&mut e);
+        let mut out = [0u32; 8];
+        let (n, capped) = candidates(sorted, [5.0, 5.0], 3.0, &mut out);
+        assert!(!capped);
+        let mut got: [(u16, u16); 8] = [(0, 0); 8];
+        for (g, &j) in got.iter_mut().zip(&out[..n]) {
+            let p = sorted.pixels()[j as usize];
+            *g = (p.u, p.v);
+        }
+        let got = &mut got[..n];
+        got.sort();
+        // (5,5) d=0, (6,6) d=1.4, (5,2) d=3: inside; (9,5) d=4, (5,9) d=4, (0,0): outside.
+        assert_eq!(got, &[(5, 2), (5, 5), (6, 6)]);
+        let (n, capped) = candidates(sorted, [5.0, 5.0], 3.0, &mut out[..1]);
+        assert_eq!((n, capped), (1, true));
+        // The nearest row comes first.
+        assert_eq!(sorted.pixels()[out[0] as usize].v, 5);
+        // A prediction far outside the image has none, and does not panic.
+        assert_eq!(candidates(sorted, [-1e9, 1e9], 3.0, &mut out).0, 0);
+        assert_eq!(candidates(sorted, [f32::NAN, 3.0], 3.0, &mut out).0, 0);
+    }
+
+    /// Identity projections (`W = I`, `b = 0`) and a matchability of about 1 on both sides.
+    fn identity_weights(c: usize) -> [f32; 2 * (4 * 4 + 2 * 4 + 1)] {
+        assert_eq!(c, 4);
+        let mut w = [0.0f32; 2 * (4 * 4 + 2 * 4 + 1)];
+        for side in 0..2 {
+            let o = side * (c * c + 2 * c + 1);
+            for k in 0..c {
+                w[o + k * c + k] = 1.0;
+            }
+            w[o + c * c + 2 * c] = 20.0; // b_z: logsigmoid(20) = -2e-9
+        }
+        w
+    }
+
+    fn unit(k: usize) -> [f32; 4] {
+        let mut d = [0.0; 4];
+        d[k] = 10.0;
+        d
+    }
+
+    fn run(distance_weight: f32) -> ([Match; 4], usize, CorridorStats) {
+        // Camera edge pixels (sorted by row): A (10, 10) and B (14, 10) near row 0's prediction,
+        // C (41, 40) near row 1's, D (100, 100) far from every prediction.
+        let mut cam = [px(10, 10), px(14, 10), px(41, 40), px(100, 100)];
+        let edges = SortedEdges::sort(&mut cam);
+        let mut d_c: [f32; 16] = [0.0; 16];
+        for (j, k) in [1, 0, 2, 2].iter().enumerate() {
+            d_c[j * 4..j * 4 + 4].copy_from_slice(&unit(*k));
+        }
+        // Row 0 looks like B; row 1 like C and D (D outside its corridor); row 2 has no
+        // prediction; row 3 is predicted where no camera edge pixel is.
+        let mut d_r: [f32; 16] = [0.0; 16];
+        for (i, k) in [0, 2, 0, 0].iter().enumerate() {
+            d_r[i * 4..i * 4 + 4].copy_from_slice(&unit(*k));
+        }
+        let predict = |i: usize| match i {
+            0 => Some([11.0, 10.0]),
+            1 => Some([40.0, 40.0]),
+            3 => Some([200.0, 200.0]),
+            _ => None,
+        };
+        let corridors = Corridors {
+            radius_px: 5.0,
+            distance_weight,
+            predict: &predict,
+        };
+        let w = identity_weights(4);
+        let layer = MatchingLayer::new(4, &w).unwrap();
+        let (mut f, mut u) = ([0.0f32; 32], [0u32; 8]);
+        let mut out = [Match::default(); 4];
+        let st = layer
+            .match_in_corridors(
+                &mut d_r, 4, edges, &mut d_c, &corridors, &mut f, &mut u, &mut out,
+            )
+            .unwrap();
+        (out, st.matches, st)
+    }
+
+    #[test]
+    fn each_row_matches_its_best_partner_inside_its_corridor_only() {
+        let (out, n, st) = run(0.0);
+        assert_eq!(st.rows, 2, "rows 2 and 3 have no candidate: {st:?}");
+        assert_eq!(st.candidates, 3, "A and B for row 0, C for row 1: {st:?}");
+        assert_eq!(n, 2, "{out:?}");
+        // B is sorted to index 1, C to 2: row 0 takes B (its descriptor) over the nearer A, row 1
+        // takes C, never the equally similar D outside its corridor.
+        assert_eq!((out[0].r, out[0].c), (0, 1));
+        assert_eq!((out[1].r, out[1].c), (1, 2));
+        assert!(out[0].score > 0.99 && out[1].score > 0.99, "{out:?}");
+    }
+
+    #[test]
+    fn a_heavy_distance_weight_takes_the_nearest_edge_pixel() {
+        // lambda = 1000: A is 1 px away, B 3 px, so A wins despite its descriptor.
+        let (out, n, _) = run(1000.0);
+        assert_eq!(n, 2);
+        assert_eq!((out[0].r, out[0].c), (0, 0));
+    }
+
+    #[test]
+    fn short_buffers_and_bad_radii_are_errors() {
+        let w = identity_weights(4);
+        let layer = MatchingLayer::new(4, &w).unwrap();
+        let mut cam = [px(1, 1)];
+        let edges = SortedEdges::sort(&mut cam);
+        let predict = |_| Some([1.0, 1.0]);
+        let mut c = Corridors {
+            radius_px: 3.0,
+            distance_weight: 0.0,
+            predict: &predict,
+        };
+        let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
+        let (mut f, mut u, mut out) = ([0.0f32; 6], [0u32; 2], [Match::default(); 1]);
+        let e = layer.match_in_corridors(
+            &mut d_r,
+            1,
+            edges,
+            &mut d_c,
+            &c,
+            &mut f[..5],
+            &mut u,
+            &mut out,
+        );
+        assert!(matches!(
+            e,
+            Err(MatchError::ScratchTooSmall { needed: 6, got: 5 })
+        ));
+        c.radius_px = f32::NAN;
+        let e =
+            layer.match_in_corridors(&mut d_r, 1, edges, &mut d_c, &c, &mut f, &mut u, &mut out);
+        assert_eq!(e, Err(MatchError::InvalidThreshold));
+    }
+
+    #[test]
+    fn unsorted_edges_are_refused() {
+        assert!(SortedEdges::new(&[px(1, 2), px(0, 1)]).is_none());
+        assert!(SortedEdges::new(&[px(3, 1), px(0, 2)]).is_some());
+    }
+}
