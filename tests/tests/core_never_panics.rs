@@ -16,6 +16,7 @@ use eepnet_core::geometry::Subset;
 use eepnet_core::matching::{self, MatchingLayer};
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep,
+    WorkspaceLengths, BUFFERS,
 };
 use eepnet_core::pose::epnp;
 use eepnet_core::pose::ransac::{self, RansacConfig};
@@ -25,6 +26,149 @@ use eepnet_core::protocol::metrics::{self, RegistrationError};
 use eepnet_core::{Correspondence, Intrinsics, Pose};
 use eepnet_host::run::workspace::HostWorkspace;
 use proptest::prelude::*;
+
+/// The size functions of an accepted `c`, against exact (`u128`) arithmetic and each other.
+fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
+    let wide = |x: usize| x as u128;
+    let (nr, nc, dim) = (
+        c.reflectance_edges.max_pixels,
+        c.camera_edges.max_pixels,
+        c.descriptor_dim,
+    );
+    let map = c.map_len();
+    prop_assert_eq!(
+        wide(map),
+        wide(c.projection.height) * wide(c.projection.width)
+    );
+    let crop = c.crop_len();
+    prop_assert_eq!(wide(crop), wide(c.crop.height) * wide(c.crop.width));
+    prop_assert_eq!(c.scratch_len(), map.max(crop));
+    prop_assert_eq!(c.max_reflectance_edges(), nr);
+    prop_assert_eq!(c.max_camera_edges(), nc);
+    prop_assert_eq!(c.max_matches(), nr.min(nc));
+    // The descriptor buffers hold every edge pixel's descriptor, rounded up to whole tiles
+    // (a few rows or columns, never a second copy).
+    for (len, n) in [(c.desc_r_len(), nr), (c.desc_c_len(), nc)] {
+        prop_assert_eq!(len % dim, 0);
+        prop_assert!(
+            len / dim >= n && len / dim < n + 64,
+            "{} for {} x {}",
+            len,
+            n,
+            dim
+        );
+    }
+    // Matching in place needs no more scratch than matching into a copy; its index scratch
+    // holds one entry a row and a column at least.
+    prop_assert_eq!(
+        c.match_scratch_len(),
+        matching::scratch_f32_len_in_place(nr, nc, dim)
+    );
+    prop_assert!(c.match_scratch_len() <= matching::scratch_f32_len(nr, nc, dim));
+    prop_assert!(wide(c.match_index_len()) >= wide(nr) + wide(nc));
+    // The workspace's lengths are the functions', buffer by buffer.
+    let n = c.workspace_lengths();
+    let m = c.max_matches();
+    let expected = [
+        c.max_points,
+        map,
+        map,
+        c.scratch_len(),
+        crop,
+        nr,
+        nc,
+        c.desc_r_len(),
+        c.desc_c_len(),
+        c.match_scratch_len(),
+        c.match_index_len(),
+        m,
+        m,
+        m,
+        m,
+    ];
+    let lengths = [
+        n.laser_ids,
+        n.map,
+        n.index,
+        n.scratch,
+        n.crop,
+        n.edges_r,
+        n.edges_c,
+        n.desc_r,
+        n.desc_c,
+        n.match_scratch,
+        n.match_index,
+        n.matches,
+        n.correspondences,
+        n.origin,
+        n.inliers,
+    ];
+    prop_assert_eq!(lengths, expected);
+    let e = WorkspaceLengths::ELEMENTS;
+    let elements = [
+        e.laser_ids,
+        e.map,
+        e.index,
+        e.scratch,
+        e.crop,
+        e.edges_r,
+        e.edges_c,
+        e.desc_r,
+        e.desc_c,
+        e.match_scratch,
+        e.match_index,
+        e.matches,
+        e.correspondences,
+        e.origin,
+        e.inliers,
+    ];
+    prop_assert_eq!(lengths.len(), BUFFERS);
+    // Bytes: the exact sum of the parts, and addressable on a 32-bit target (every buffer
+    // under `isize::MAX` there, the whole workspace under 4 GiB).
+    let parts: Vec<u128> = lengths
+        .iter()
+        .zip(&elements)
+        .map(|(&len, &(size, _))| wide(len) * wide(size))
+        .collect();
+    let total: u128 = parts.iter().sum();
+    prop_assert_eq!(wide(c.workspace_bytes()), total);
+    prop_assert_eq!(n.bytes(), c.workspace_bytes());
+    prop_assert!(parts.iter().all(|&b| b <= i32::MAX as u128), "{:?}", parts);
+    prop_assert!(total <= u32::MAX as u128, "{} bytes", total);
+    // The arena: each buffer aligned for its type, in order, not overlapping the next, and
+    // padding of less than one alignment a buffer.
+    for start in [0usize, 1, 7] {
+        let (offsets, end) = n.arena(start);
+        let offsets = [
+            offsets.laser_ids,
+            offsets.map,
+            offsets.index,
+            offsets.scratch,
+            offsets.crop,
+            offsets.edges_r,
+            offsets.edges_c,
+            offsets.desc_r,
+            offsets.desc_c,
+            offsets.match_scratch,
+            offsets.match_index,
+            offsets.matches,
+            offsets.correspondences,
+            offsets.origin,
+            offsets.inliers,
+        ];
+        let mut at = start as u128;
+        let mut padding = 0u128;
+        for ((&offset, &(_, align)), &bytes) in offsets.iter().zip(&elements).zip(&parts) {
+            prop_assert_eq!(offset % align, 0);
+            prop_assert!(wide(offset) >= at && wide(offset) < at + wide(align));
+            padding += wide(offset) - at;
+            at = wide(offset) + bytes;
+        }
+        prop_assert_eq!(wide(end), at);
+        prop_assert_eq!(wide(end), wide(start) + total + padding);
+    }
+    Ok(())
+}
 
 /// An `f32` that is usually ordinary and often hostile.
 fn wild_f32() -> impl Strategy<Value = f32> {
@@ -142,29 +286,52 @@ fn cases() -> u32 {
 proptest! {
     #![proptest_config(ProptestConfig { cases: cases(), ..ProptestConfig::default() })]
 
-    /// Any configuration: a registrar or `InvalidConfig`, and the size functions never overflow
-    /// into a panic (they are what a caller sizes buffers with).
+    /// Any configuration: a registrar or `InvalidConfig`, and on every configuration it accepts
+    /// the size functions (what a caller sizes buffers with) return without overflow, agree with
+    /// each other and with exact arithmetic, and give a workspace that a 32-bit target can
+    /// address. Each size is drawn anywhere in `usize`, within its ceiling, or at the ceiling,
+    /// so that about half the cases are accepted and the largest accepted ones are among them.
     #[test]
     fn registrar_new_on_any_config(
-        max_points in any::<usize>(),
-        dim in any::<usize>(),
-        nr in any::<usize>(),
-        nc in any::<usize>(),
-        h in any::<usize>(),
-        w in any::<usize>(),
-        small in any::<bool>(),
+        sizes in prop::array::uniform8(any::<usize>()),
+        modes in prop::array::uniform8(prop_oneof![1 => Just(0u8), 6 => Just(1u8), 3 => Just(2u8)]),
     ) {
+        let ceilings = [
+            Config::MAX_POINTS,
+            Config::MAX_DESCRIPTOR_DIM,
+            Config::MAX_EDGES,
+            Config::MAX_EDGES,
+            Config::MAX_SIDE,
+            Config::MAX_SIDE,
+            Config::MAX_SIDE,
+            Config::MAX_SIDE,
+        ];
+        let v: Vec<usize> = (0..8)
+            .map(|i| match modes[i] {
+                0 => sizes[i],
+                // Up to one past the ceiling, so the bound itself is tested.
+                1 => sizes[i] % (ceilings[i] + 2),
+                _ => ceilings[i] - sizes[i] % 2,
+            })
+            .collect();
         let mut c = Config::KITTI;
-        let shrink = |v: usize| if small { v % 4096 } else { v };
-        c.max_points = shrink(max_points);
-        c.descriptor_dim = shrink(dim);
-        c.reflectance_edges.max_pixels = shrink(nr);
-        c.camera_edges.max_pixels = shrink(nc);
-        c.projection.height = shrink(h);
-        c.projection.width = shrink(w);
-        let _ = Registrar::new(c);
+        c.max_points = v[0];
+        c.descriptor_dim = v[1];
+        c.reflectance_edges.max_pixels = v[2];
+        c.camera_edges.max_pixels = v[3];
+        c.projection.height = v[4];
+        c.projection.width = v[5];
+        c.crop.height = v[6];
+        c.crop.width = v[7];
+        let accepted = Registrar::new(c).is_ok();
+        prop_assert_eq!(accepted, c.validate().is_ok());
+        // An accepted configuration is within every ceiling and has no zero size.
+        let within = v.iter().zip(&ceilings).all(|(x, m)| x <= m);
+        prop_assert!(!accepted || (within && v.iter().all(|&x| x > 0)), "{:?}", v);
+        if accepted {
+            check_sizes(&c)?;
+        }
     }
-
     /// The whole frame on arbitrary inputs: a registration or a typed error.
     #[test]
     fn register_on_any_frame(
