@@ -132,23 +132,23 @@ fn status_strings_cover_every_code() {
     }
     let unknown = unsafe { std::ffi::CStr::from_ptr(eepnet_status_str(12345)) };
     assert_eq!(unknown.to_str().unwrap(), "unknown status");
-    // Every status is in the README's table for integrators.
-    let readme =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
-    let section = readme
-        .split("## C ABI for integrators")
+    // Every status is in the integrators' status table (docs/capi.md).
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/capi.md")).unwrap();
+    let section = doc
+        .split("**Status codes**")
         .nth(1)
-        .expect("README section");
+        .expect("docs/capi.md has the status table");
     for s in ALL {
         let name = unsafe { std::ffi::CStr::from_ptr(eepnet_status_str(s as i32)) };
         let name = name.to_str().unwrap().split(':').next().unwrap();
         assert!(
             section.contains(&format!("`{name}`")),
-            "README lacks {name}"
+            "docs/capi.md lacks {name}"
         );
         assert!(
             section.contains(&format!("| {} |", s as i32)),
-            "README lacks code {}",
+            "docs/capi.md lacks code {}",
             s as i32
         );
     }

@@ -2,7 +2,7 @@
 //! perturbation protocol (10 seeded draws per frame), clean and with half the correspondences
 //! replaced by random pixels.
 //!
-//! Bounds are what the pipeline measurably reaches (see the README, "Oracle check"): the oracle
+//! Bounds are what the pipeline measurably reaches (see docs/pipeline.md, "Oracle check"): the oracle
 //! pairs each LiDAR edge point with the camera edge pixel nearest to its true projection, so the
 //! correspondences carry the map's quantisation (one map column is about 4.4 full-resolution
 //! pixels at KITTI's focal length) and the offset between LiDAR and image edges. Measured over
