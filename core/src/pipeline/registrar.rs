@@ -329,8 +329,10 @@ impl Registrar {
         let pc = &self.config.prior;
         let guide = prior.filter(|_| pc.corridor_px > 0.0);
         // A prior with no clear winner may look the wrong way, where no corridor holds a
-        // partner: dense matching runs too, and the pose with more RANSAC inliers goes on.
-        let weak = guide.is_some_and(|p| p.azimuth.confidence < pc.min_confidence);
+        // partner: dense matching runs too (`dense_when_weak`), and the pose with more RANSAC
+        // inliers goes on.
+        let weak =
+            pc.dense_when_weak && guide.is_some_and(|p| p.azimuth.confidence < pc.min_confidence);
         let back = self.matching_layer(&net).and_then(|layer| {
             let mut m = BackEnd {
                 points: frame.posed,

@@ -68,6 +68,14 @@ pub struct PriorConfig {
     /// the round before, at half its radius ([`PriorConfig::corridor_radius`]), and keeps its
     /// pose when its RANSAC succeeds.
     pub corridor_rounds: u8,
+    /// Whether dense matching runs beside the guided one when the azimuth search had no clear
+    /// winner (confidence below `min_confidence`): it finds partners a prior looking the wrong
+    /// way cannot, at the dense layer's cost (`N_r N_c C`); off, a frame's matching cost is
+    /// bounded by the corridors. Off in [`PriorConfig::LEVEL`]: with the shipped model it
+    /// changes no result on the KITTI validation drive and costs 10x the matching time (dense
+    /// 134 ms against guided 11 ms a frame at one thread); with oracle features it lifts Acc from
+    /// about 71 % to 96 % there (docs/matching.md).
+    pub dense_when_weak: bool,
 }
 
 impl PriorConfig {
@@ -86,6 +94,7 @@ impl PriorConfig {
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
+        dense_when_weak: false,
     };
 
     /// No prior: the paper's pipeline.

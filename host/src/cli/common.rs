@@ -306,6 +306,11 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
           value_parser = clap::value_parser!(u8).range(1..=4))]
     pub corridor_rounds: u8,
+    /// Run dense matching beside the guided one when the azimuth search had no clear winner,
+    /// so that matching can rescue a prior that looks the wrong way: about 10x the matching
+    /// time, and with today's shipped model no gain (with oracle features a large one).
+    #[arg(long)]
+    pub dense_fallback: bool,
 }
 
 /// `--pipeline`.
@@ -393,6 +398,7 @@ impl PoseArgs {
             corridor_px: self.corridor_px,
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
+            dense_when_weak: self.dense_fallback,
             ..config.prior
         };
         Ok(())
