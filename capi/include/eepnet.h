@@ -41,7 +41,8 @@ enum EepnetStatus
   // `RegisterError::WorkspaceTooSmall`: more points than the configuration holds; detail:
   // needed, available.
   EEPNET_STATUS_WORKSPACE_TOO_SMALL = 20,
-  // `RegisterError::InvalidConfig`: the pipeline configuration is inconsistent.
+  // `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
+  // detail: the `ConfigField` code (1 max_points .. 13 prior, see `eepnet-core`).
   EEPNET_STATUS_INVALID_CONFIG = 21,
   // `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
   EEPNET_STATUS_NO_REFLECTANCE_EDGES = 22,
@@ -54,6 +55,8 @@ enum EepnetStatus
   // `RegisterError::PosedSweepLength`: the posed sweep's point count is not the sweep's;
   // detail: points, posed points.
   EEPNET_STATUS_POSED_SWEEP_LENGTH = 26,
+  // `RegisterError::WorkspaceMismatch`: the workspace was made for another configuration.
+  EEPNET_STATUS_WORKSPACE_MISMATCH = 27,
   // `FrontendError::EmptyInput`: no points, or no pixels.
   EEPNET_STATUS_FRONTEND_EMPTY_INPUT = 40,
   // `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims

@@ -44,7 +44,8 @@ pub enum EepnetStatus {
     /// `RegisterError::WorkspaceTooSmall`: more points than the configuration holds; detail:
     /// needed, available.
     WorkspaceTooSmall = 20,
-    /// `RegisterError::InvalidConfig`: the pipeline configuration is inconsistent.
+    /// `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
+    /// detail: the `ConfigField` code (1 max_points .. 13 prior, see `eepnet-core`).
     InvalidConfig = 21,
     /// `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
     NoReflectanceEdges = 22,
@@ -57,6 +58,8 @@ pub enum EepnetStatus {
     /// `RegisterError::PosedSweepLength`: the posed sweep's point count is not the sweep's;
     /// detail: points, posed points.
     PosedSweepLength = 26,
+    /// `RegisterError::WorkspaceMismatch`: the workspace was made for another configuration.
+    WorkspaceMismatch = 27,
     /// `FrontendError::EmptyInput`: no points, or no pixels.
     FrontendEmptyInput = 40,
     /// `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims
@@ -130,7 +133,7 @@ pub enum EepnetStatus {
 }
 
 /// Every status, in code order (for `eepnet_status_str` and the tests).
-pub const ALL: [EepnetStatus; 46] = {
+pub const ALL: [EepnetStatus; 47] = {
     use EepnetStatus::*;
     [
         Ok,
@@ -149,6 +152,7 @@ pub const ALL: [EepnetStatus; 46] = {
         FeatureShape,
         NetworkFailed,
         PosedSweepLength,
+        WorkspaceMismatch,
         FrontendEmptyInput,
         FrontendBufferTooSmall,
         FrontendNonFinite,
@@ -225,6 +229,9 @@ impl EepnetStatus {
             }
             PosedSweepLength => {
                 c"EEPNET_STATUS_POSED_SWEEP_LENGTH: the posed sweep has another point count"
+            }
+            WorkspaceMismatch => {
+                c"EEPNET_STATUS_WORKSPACE_MISMATCH: the workspace was made for another configuration"
             }
             FrontendEmptyInput => c"EEPNET_STATUS_FRONTEND_EMPTY_INPUT: empty input",
             FrontendBufferTooSmall => {
@@ -448,7 +455,10 @@ impl From<RegisterError> for Failure {
             RegisterError::WorkspaceTooSmall { needed, got } => {
                 Failure::with(S::WorkspaceTooSmall, [needed, got, 0])
             }
-            RegisterError::InvalidConfig => Failure::new(S::InvalidConfig),
+            RegisterError::InvalidConfig(field) => {
+                Failure::with(S::InvalidConfig, [field as usize, 0, 0])
+            }
+            RegisterError::WorkspaceMismatch => Failure::new(S::WorkspaceMismatch),
             RegisterError::Frontend(f) => f.into(),
             RegisterError::Matching(m) => m.into(),
             RegisterError::Pose(p) => p.into(),
@@ -468,7 +478,7 @@ mod tests {
     use super::*;
 
     /// One value of every leaf of the core's error enums.
-    fn every_core_error() -> [RegisterError; 37] {
+    fn every_core_error() -> [RegisterError; 38] {
         use FrontendError as F;
         use MatchError as M;
         use PoseError as P;
@@ -476,7 +486,8 @@ mod tests {
         let s = Side::Camera;
         [
             R::WorkspaceTooSmall { needed: 1, got: 2 },
-            R::InvalidConfig,
+            R::InvalidConfig(eepnet_core::pipeline::ConfigField::WindowWidth),
+            R::WorkspaceMismatch,
             R::NoReflectanceEdges,
             R::NoCameraEdges,
             R::FeatureShape,

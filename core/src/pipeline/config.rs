@@ -10,7 +10,7 @@
 //! ```
 
 use super::workspace::{WorkspaceBuffers, WorkspaceLengths};
-use super::RegisterError;
+use super::{ConfigField, RegisterError};
 use crate::frontend::{
     CropConfig, EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig,
 };
@@ -79,39 +79,60 @@ impl Config {
     /// Widest descriptor `C` (256; the paper's is 64).
     pub const MAX_DESCRIPTOR_DIM: usize = 256;
 
-    /// Checks the settings every stage would otherwise refuse only when it runs: every size
-    /// within its ceiling ([`Config::MAX_POINTS`], [`Config::MAX_SIDE`], [`Config::MAX_EDGES`],
-    /// [`Config::MAX_DESCRIPTOR_DIM`]: then no buffer length overflows `usize` even on a
-    /// 32-bit target), non-zero sizes (points, map, crop, matches) and descriptor width
-    /// ([`RegisterError::InvalidConfig`]), and the pose stage's settings
+    /// Checks every setting a stage would otherwise refuse only when it runs, and names the
+    /// first one out of range ([`RegisterError::InvalidConfig`] with its [`ConfigField`]):
+    /// every size from 1 to its ceiling ([`Config::MAX_POINTS`], [`Config::MAX_SIDE`],
+    /// [`Config::MAX_EDGES`], [`Config::MAX_DESCRIPTOR_DIM`]: then no buffer length overflows
+    /// `usize` even on a 32-bit target), the window (width within the map, edge budget within
+    /// `N_r`, confidence 0 to 1), a finite match threshold, the rig prior
+    /// ([`crate::prior::PriorConfig::is_valid`]), and the pose stage's settings
     /// ([`RansacConfig::validate`], as [`RegisterError::Pose`]). [`super::Registrar::new`]
-    /// calls it; so should a caller that takes settings from a person, before any work.
+    /// calls it, so C and firmware callers get the same checks as the CLI.
     pub fn validate(&self) -> Result<(), RegisterError> {
-        // Ceilings first, so that no size below (products of these) can overflow `usize`, on a
-        // 32-bit ECU as on the host.
-        let within = |v: usize, max: usize| v <= max;
-        let bounded = within(self.max_points, Self::MAX_POINTS)
-            && within(self.projection.height, Self::MAX_SIDE)
-            && within(self.projection.width, Self::MAX_SIDE)
-            && within(self.crop.height, Self::MAX_SIDE)
-            && within(self.crop.width, Self::MAX_SIDE)
-            && within(self.reflectance_edges.max_pixels, Self::MAX_EDGES)
-            && within(self.camera_edges.max_pixels, Self::MAX_EDGES)
-            && within(self.descriptor_dim, Self::MAX_DESCRIPTOR_DIM);
-        if !bounded {
-            return Err(RegisterError::InvalidConfig);
+        use ConfigField as F;
+        let sizes = [
+            (self.max_points, Self::MAX_POINTS, F::MaxPoints),
+            (self.projection.height, Self::MAX_SIDE, F::MapHeight),
+            (self.projection.width, Self::MAX_SIDE, F::MapWidth),
+            (self.crop.height, Self::MAX_SIDE, F::CropHeight),
+            (self.crop.width, Self::MAX_SIDE, F::CropWidth),
+            (
+                self.reflectance_edges.max_pixels,
+                Self::MAX_EDGES,
+                F::ReflectanceEdges,
+            ),
+            (
+                self.camera_edges.max_pixels,
+                Self::MAX_EDGES,
+                F::CameraEdges,
+            ),
+            (
+                self.descriptor_dim,
+                Self::MAX_DESCRIPTOR_DIM,
+                F::DescriptorDim,
+            ),
+            (self.window.width, self.projection.width, F::WindowWidth),
+            (
+                self.window.max_edges,
+                self.reflectance_edges.max_pixels,
+                F::WindowEdges,
+            ),
+        ];
+        // In order: the window's bounds are other sizes, checked before them.
+        for (v, max, field) in sizes {
+            if v == 0 || v > max {
+                return Err(RegisterError::InvalidConfig(field));
+            }
         }
-        let sizes = self.descriptor_dim > 0
-            && self.max_matches() > 0
-            && self.max_points > 0
-            && self.map_len() > 0
-            && self.crop_len() > 0;
-        if !sizes {
-            return Err(RegisterError::InvalidConfig);
+        if !(0.0..=1.0).contains(&self.window.min_confidence) {
+            return Err(RegisterError::InvalidConfig(F::WindowMinConfidence));
+        }
+        if !self.match_threshold.is_finite() {
+            return Err(RegisterError::InvalidConfig(F::MatchThreshold));
         }
         self.ransac.validate()?;
         if !self.prior.is_valid() {
-            return Err(RegisterError::InvalidConfig);
+            return Err(RegisterError::InvalidConfig(F::Prior));
         }
         Ok(())
     }
@@ -216,5 +237,49 @@ impl Config {
 impl Default for Config {
     fn default() -> Self {
         Self::KITTI
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn refused(f: impl FnOnce(&mut Config)) -> Option<ConfigField> {
+        let mut c = Config::KITTI;
+        f(&mut c);
+        match c.validate() {
+            Err(RegisterError::InvalidConfig(field)) => Some(field),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn each_setting_out_of_range_is_named() {
+        use ConfigField as F;
+        assert_eq!(Config::KITTI.validate(), Ok(()));
+        assert_eq!(refused(|c| c.max_points = 0), Some(F::MaxPoints));
+        assert_eq!(refused(|c| c.projection.width = 5000), Some(F::MapWidth));
+        assert_eq!(refused(|c| c.crop.height = 0), Some(F::CropHeight));
+        assert_eq!(refused(|c| c.descriptor_dim = 257), Some(F::DescriptorDim));
+        assert_eq!(refused(|c| c.window.width = 1025), Some(F::WindowWidth));
+        assert_eq!(refused(|c| c.window.width = 0), Some(F::WindowWidth));
+        assert_eq!(refused(|c| c.window.max_edges = 3001), Some(F::WindowEdges));
+        assert_eq!(
+            refused(|c| c.window.min_confidence = f32::NAN),
+            Some(F::WindowMinConfidence)
+        );
+        assert_eq!(
+            refused(|c| c.match_threshold = f32::INFINITY),
+            Some(F::MatchThreshold)
+        );
+        assert_eq!(refused(|c| c.prior.corridor_px = 65.0), Some(F::Prior));
+        // The window's bound follows the map it is a window of.
+        assert_eq!(
+            refused(|c| {
+                c.projection.width = 2048;
+                c.window.width = 1025;
+            }),
+            None
+        );
     }
 }

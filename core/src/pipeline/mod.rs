@@ -24,7 +24,7 @@ pub mod workspace;
 
 pub use config::Config;
 pub use correspondences::{build_correspondences, MatchSources};
-pub use error::RegisterError;
+pub use error::{ConfigField, RegisterError};
 pub use network::{FeatureNetwork, KnownFeatures, NetworkInputs, NetworkOutput};
 pub use registrar::{
     CameraFrame, DenseFeatures, Frame, FrontEnd, PoseSource, PriorOutcome, Registrar, Registration,

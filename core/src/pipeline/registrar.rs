@@ -261,7 +261,7 @@ impl Registrar {
         if ws.config == self.config {
             Ok(())
         } else {
-            Err(RegisterError::InvalidConfig)
+            Err(RegisterError::WorkspaceMismatch)
         }
     }
 
@@ -272,7 +272,8 @@ impl Registrar {
     ///
     /// What each stage left stays in the workspace, also when a later stage fails:
     /// [`Workspace::front_end`], [`Workspace::window`], the edge pixels, matches,
-    /// correspondences and inlier mask.
+    /// correspondences and inlier mask (of the dense run when both guided and dense matching
+    /// ran, whichever pose won).
     pub fn register(
         &self,
         ws: &mut Workspace<'_>,
@@ -341,18 +342,20 @@ impl Registrar {
                 layer: &layer,
                 guide: None,
             };
-            let dense = if weak || guide.is_none() {
-                Some(self.back_end_with(ws, &m, probe))
-            } else {
-                None
-            };
-            m.guide = guide.map(|p| p.pose);
-            let guided = guide.map(|_| self.back_end_with(ws, &m, probe));
-            let r = match (dense, guided) {
-                (Some(d), Some(g)) => more_inliers(d, g),
-                (Some(d), None) => d,
-                (None, Some(g)) => g,
-                (None, None) => Err(RegisterError::InvalidConfig),
+            let r = match guide {
+                None => self.back_end_with(ws, &m, probe),
+                Some(p) => {
+                    // Guided first: when dense matching runs too, the workspace keeps its
+                    // matches and correspondences (the ones that can hold true partners of a
+                    // prior looking the wrong way).
+                    m.guide = Some(p.pose);
+                    let guided = self.back_end_with(ws, &m, probe);
+                    m.guide = None;
+                    match weak.then(|| self.back_end_with(ws, &m, probe)) {
+                        Some(dense) => more_inliers(dense, guided),
+                        None => guided,
+                    }
+                }
             }?;
             Ok(Registration { window, ..r })
         });
@@ -618,7 +621,8 @@ impl Registrar {
         let map = ReflectanceMap::new(ws.p.map, h, w)?;
         let index = IndexMap::new(ws.p.index, h, w)?;
         let edge_cfg = EdgeConfig {
-            max_pixels: cfg.window.max_edges.min(cfg.max_reflectance_edges()),
+            // At most `N_r`: `Config::validate` holds it.
+            max_pixels: cfg.window.max_edges,
             ..cfg.reflectance_edges
         };
         let stats = edge_pixels_in_window(
@@ -665,7 +669,8 @@ impl Registrar {
             &ws.p.edges_c[..ws.n_edges_c],
             cfg.prior.field_radius_px,
         )?;
-        let field = EdgeField::view(ws.p.scratch, cw, ch).ok_or(RegisterError::InvalidConfig)?;
+        let field =
+            EdgeField::view(ws.p.scratch, cw, ch).ok_or(RegisterError::WorkspaceMismatch)?;
         let range = match window {
             Some(w) if w.used => {
                 let mw = cfg.projection.width as f64;
@@ -752,7 +757,7 @@ impl Registrar {
             self.config.crop.width,
             self.config.crop.height,
         )
-        .ok_or(RegisterError::InvalidConfig)?;
+        .ok_or(RegisterError::WorkspaceMismatch)?;
         let (score, _) = edge_score(&self.edge_points(ws, frame.posed), &pose, &k_crop, &field);
         Ok(Some(PriorOutcome {
             azimuth: az,
@@ -783,7 +788,7 @@ impl Registrar {
             self.config.crop.width,
             self.config.crop.height,
         )
-        .ok_or(RegisterError::InvalidConfig)?;
+        .ok_or(RegisterError::WorkspaceMismatch)?;
         let k_crop = front.crop.intrinsics(&front.intrinsics);
         let from_prior =
             |prior: PriorOutcome, m: usize, corridors, c: usize, ransac| Registration {

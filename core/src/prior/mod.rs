@@ -71,10 +71,12 @@ pub struct PriorConfig {
     /// Whether dense matching runs beside the guided one when the azimuth search had no clear
     /// winner (confidence below `min_confidence`): it finds partners a prior looking the wrong
     /// way cannot, at the dense layer's cost (`N_r N_c C`); off, a frame's matching cost is
-    /// bounded by the corridors. Off in [`PriorConfig::LEVEL`]: with the shipped model it
-    /// changes no result on the KITTI validation drive and costs 10x the matching time (dense
-    /// 134 ms against guided 11 ms a frame at one thread); with oracle features it lifts Acc from
-    /// about 71 % to 96 % there (docs/matching.md).
+    /// bounded by the corridors. On in [`PriorConfig::LEVEL`]: matches confined to the
+    /// corridors of a prior that looks the wrong way agree with that prior, so RANSAC finds a
+    /// consensus there (KITTI frame 000000 with oracle features: 175 inliers, none true, 61 deg
+    /// off), and only dense matching can rescue the frame (228 inliers, 0.25 deg). With the
+    /// shipped model it changes no result on the validation drive and costs about 10x the
+    /// matching time (docs/matching.md); `--no-dense-fallback` turns it off.
     pub dense_when_weak: bool,
 }
 
@@ -94,7 +96,7 @@ impl PriorConfig {
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
-        dense_when_weak: false,
+        dense_when_weak: true,
     };
 
     /// No prior: the paper's pipeline.

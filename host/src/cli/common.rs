@@ -237,25 +237,9 @@ pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Resu
 }
 
 impl WindowArgs {
-    /// Writes these settings into `config`; refuses values the window stage cannot use.
+    /// Writes these settings into `config`; the core's [`Config::validate`] checks them
+    /// ([`validate`] names the flag).
     pub fn apply(&self, config: &mut Config) -> Result<()> {
-        let w = config.projection.width;
-        if self.window_width == 0 || self.window_width > w {
-            bail!(
-                "--window-width must be 1 to {w} columns, not {}",
-                self.window_width
-            );
-        }
-        let n = config.max_reflectance_edges();
-        if self.window_edges == 0 || self.window_edges > n {
-            bail!("--window-edges must be 1 to {n}, not {}", self.window_edges);
-        }
-        if !(0.0..=1.0).contains(&self.window_min_confidence) {
-            bail!(
-                "--window-min-confidence must be in [0, 1], not {}",
-                self.window_min_confidence
-            );
-        }
         config.window.width = self.window_width;
         config.window.max_edges = self.window_edges;
         config.window.min_confidence = self.window_min_confidence;
@@ -306,11 +290,12 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
           value_parser = clap::value_parser!(u8).range(1..=4))]
     pub corridor_rounds: u8,
-    /// Run dense matching beside the guided one when the azimuth search had no clear winner,
-    /// so that matching can rescue a prior that looks the wrong way: about 10x the matching
-    /// time, and with today's shipped model no gain (with oracle features a large one).
+    /// Do not run dense matching beside the guided one when the azimuth search had no clear
+    /// winner: about a tenth of the matching time, and with today's shipped model no loss; but
+    /// a prior that looks the wrong way then cannot be rescued by matching (with oracle features
+    /// a large loss).
     #[arg(long)]
-    pub dense_fallback: bool,
+    pub no_dense_fallback: bool,
 }
 
 /// `--pipeline`.
@@ -398,17 +383,33 @@ impl PoseArgs {
             corridor_px: self.corridor_px,
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
-            dense_when_weak: self.dense_fallback,
+            dense_when_weak: !self.no_dense_fallback,
             ..config.prior
         };
         Ok(())
     }
 }
 
-/// Refuses a configuration the core would refuse ([`Config::validate`]), before any work: the
-/// flags' own checks name the flag; this catches what they do not cover.
+/// Refuses a configuration the core would refuse ([`Config::validate`], the one copy of the
+/// rules), before any work, naming the flag that sets the field and its value.
 pub fn validate(config: &Config) -> Result<()> {
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("configuration: {e}"))
+    use eepnet_core::pipeline::{ConfigField as F, RegisterError};
+    config.validate().map_err(|e| {
+        let RegisterError::InvalidConfig(field) = e else {
+            return anyhow::anyhow!("configuration: {e}");
+        };
+        let w = &config.window;
+        let (flag, value) = match field {
+            F::WindowWidth => ("--window-width", w.width.to_string()),
+            F::WindowEdges => ("--window-edges", w.max_edges.to_string()),
+            F::WindowMinConfidence => ("--window-min-confidence", w.min_confidence.to_string()),
+            _ => return anyhow::anyhow!("configuration: {e}"),
+        };
+        let bound = match field {
+            F::WindowWidth => format!(" ({} columns here)", config.projection.width),
+            F::WindowEdges => format!(" ({} here)", config.max_reflectance_edges()),
+            _ => String::new(),
+        };
+        Usage(format!("{flag} {value}: {field}{bound}")).into()
+    })
 }

@@ -167,6 +167,34 @@ pub struct FramePose {
     pub corridors: Option<eepnet_core::matching::CorridorStats>,
 }
 
+impl FrameOutcome {
+    /// A frame's outcome with its ground truth, input extrinsic, perturbation and result; the
+    /// stages' figures empty until filled.
+    fn new(
+        gt: Option<Pose>,
+        input: Option<Pose>,
+        perturbation: Option<Perturbation>,
+        result: std::result::Result<FramePose, RegisterError>,
+    ) -> Self {
+        Self {
+            gt,
+            input,
+            perturbation,
+            front: None,
+            matches: 0,
+            correspondences: 0,
+            true_correspondences: None,
+            result,
+            prior: None,
+            error: None,
+            window: None,
+            edges_in_view: None,
+            timings_ms: StageTimings::default(),
+            matching_input: None,
+        }
+    }
+}
+
 impl FramePose {
     fn of(r: &Registration) -> Self {
         Self {
@@ -364,22 +392,6 @@ pub fn run_sample(
         .with_kernel(eepnet_kernels::best());
     let sweep = PerturbedSweep::new(&sample.points, opts.perturb_seed);
     let gt = calib.map(|c| sweep.ground_truth(&c));
-    let mut out = FrameOutcome {
-        gt,
-        input: calib,
-        perturbation: sweep.perturbation,
-        front: None,
-        matches: 0,
-        correspondences: 0,
-        true_correspondences: None,
-        result: Err(RegisterError::InvalidConfig),
-        prior: None,
-        error: None,
-        window: None,
-        edges_in_view: None,
-        timings_ms: StageTimings::default(),
-        matching_input: None,
-    };
     let t_all = Instant::now();
     let mut probe = FrameProbe {
         clock: StageClock::default(),
@@ -389,7 +401,8 @@ pub fn run_sample(
         threshold_px: config.ransac.threshold_px,
         true_correspondences: None,
     };
-    out.result = register_frame(&registrar, ws, sample, &sweep, opts, &mut probe, &mut out);
+    let base = (gt, calib, sweep.perturbation);
+    let mut out = register_frame(&registrar, ws, sample, &sweep, opts, &mut probe, base);
     out.timings_ms = probe.clock.ms;
     out.timings_ms.total = ms_since(t_all);
     out.true_correspondences = probe.true_correspondences;
@@ -565,7 +578,8 @@ impl FeatureNetwork for HostNetwork<'_> {
 }
 
 /// The core's sequence on `frame` with `probe` and the host's network (the CNN or the oracle),
-/// then what the reports want from the workspace it left. Fills `out` as the stages report.
+/// then what the reports want from the workspace it left, into `out` (its ground truth, input
+/// and perturbation set, the rest filled here).
 fn register_frame(
     registrar: &Registrar,
     host_ws: &mut HostWorkspace,
@@ -573,12 +587,16 @@ fn register_frame(
     sweep: &PerturbedSweep,
     opts: &RunOptions,
     probe: &mut FrameProbe,
-    out: &mut FrameOutcome,
-) -> std::result::Result<FramePose, RegisterError> {
+    (gt, input, perturbation): (Option<Pose>, Option<Pose>, Option<Perturbation>),
+) -> FrameOutcome {
     let cfg = *registrar.config();
     let k = frame.intrinsics;
     let posed = &sweep.posed;
-    let mut ws = host_ws.view()?;
+    let outcome = |result| FrameOutcome::new(gt, input, perturbation, result);
+    let mut ws = match host_ws.view() {
+        Ok(ws) => ws,
+        Err(e) => return outcome(Err(e)),
+    };
     let input = Frame {
         sweep: Sweep {
             points: &sweep.projected,
@@ -592,8 +610,9 @@ fn register_frame(
             intrinsics: k,
         },
     };
-    let mut network = HostNetwork::new(opts, posed, out.gt, k);
+    let mut network = HostNetwork::new(opts, posed, gt, k);
     let result = registrar.register_with(&mut ws, &input, &mut network, probe);
+    let mut out = outcome(result.map(|r| FramePose::of(&r)));
     // What the stages that ran left, also when a later one failed (0 for one that did not run).
     out.front = ws.front_end().copied();
     out.prior = ws.prior().map(|p| PriorReport::of(p, out.gt.as_ref()));
@@ -633,7 +652,7 @@ fn register_frame(
             .ok()
             .and_then(|f| matching_input(&f, &ws, &network.weights));
     }
-    result.map(|r| FramePose::of(&r))
+    out
 }
 
 /// The matching layer's inputs as the back end will see them: `weights`, and the descriptors
