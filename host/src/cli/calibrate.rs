@@ -27,6 +27,7 @@ use eepnet_host::run::calibrate::{
     assess, check_frame_name, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG,
     AGREE_M,
 };
+use eepnet_host::run::refine::{self, FrameEdges, Objective, PriorInfo, RefineConfig};
 use eepnet_host::run::register::{FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_host::{errln, outln};
@@ -113,6 +114,90 @@ pub struct CalibrateArgs {
     /// Least view-head confidence to use the window.
     #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
     pub window_min_confidence: f32,
+    /// Pooled dense refinement of all 6 DoF over all frames (docs/calibrate.md): `edges`
+    /// (LiDAR depth and reflectance edges on the blurred image gradient), `mi` (mutual
+    /// information of reflectance and grey level), `off` (the pooled RANSAC estimate as it is);
+    /// `auto`: `edges`, or `off` with `--features oracle` (which checks the matching pipeline).
+    #[arg(long, value_enum, default_value_t = RefineMode::Auto)]
+    pub refine: RefineMode,
+    /// A nominal extrinsic to start the refinement from instead of the frames' coarse poses: a
+    /// calibration.json of ours (its T_lidar_to_camera), a KITTI object-format calibration file
+    /// (Tr_velo_to_cam with R0_rect and P<camera>, as `--camera`), a text of 12 or 16 numbers
+    /// (a 3 x 4 or 4 x 4 LiDAR -> camera matrix, row-major, p_cam = T p_lidar), or `tf_static`
+    /// (the recording's /tf_static). It narrows the search to --prior-deg and --prior-m around
+    /// it and is reported against the result, never copied into it. (KITTI raw's
+    /// calib_velo_to_cam.txt is to the unrectified camera 0: pass the drive's own calibration
+    /// as a 3 x 4 of the rectified camera instead.)
+    #[arg(long)]
+    pub prior: Option<String>,
+    /// The prior's rotation uncertainty, degrees (search offsets, and a result further off is
+    /// `doubtful`).
+    #[arg(long, default_value_t = 2.0)]
+    pub prior_deg: f64,
+    /// The prior's translation uncertainty, metres.
+    #[arg(long, default_value_t = 0.2)]
+    pub prior_m: f64,
+}
+
+/// `--refine`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RefineMode {
+    /// `edges`, or `off` with oracle features.
+    Auto,
+    /// Edge alignment.
+    Edges,
+    /// Mutual information.
+    Mi,
+    /// No refinement.
+    Off,
+}
+
+/// Reads `--prior` (see its help): `tf_static` is `recorded` (the bag's), else a file.
+pub fn read_prior(spec: &str, camera: usize, recorded: Option<Pose>) -> Result<Pose> {
+    if spec == "tf_static" {
+        return recorded.context(
+            "--prior tf_static: the recording's /tf_static does not link the LiDAR and camera frames (or the input is not a bag)",
+        );
+    }
+    let path = std::path::Path::new(spec);
+    let text = std::fs::read_to_string(path).with_context(|| format!("--prior {spec}: reading"))?;
+    let pose = if let Ok(v) = serde_json::from_str::<Value>(&text) {
+        let m = v
+            .get("T_lidar_to_camera")
+            .and_then(|m| m.as_array())
+            .with_context(|| format!("--prior {spec}: JSON without a T_lidar_to_camera array"))?;
+        let m: Vec<f64> = m.iter().filter_map(|x| x.as_f64()).collect();
+        ensure!(
+            m.len() == 16,
+            "--prior {spec}: T_lidar_to_camera has {} numbers, not 16",
+            m.len()
+        );
+        let a: [f64; 12] = m[..12].try_into().expect("12");
+        Pose::from_row_major_3x4(&a)
+    } else if text.contains("Tr_velo_to_cam") {
+        Some(
+            eepnet_host::io::kitti::KittiCalib::parse(&text)
+                .and_then(|c| c.velo_to_cam(camera))
+                .with_context(|| format!("--prior {spec}"))?,
+        )
+    } else {
+        let v: Vec<f64> = text
+            .split(|c: char| c.is_whitespace() || c == ',' || c == ';' || c == '[' || c == ']')
+            .filter(|t| !t.is_empty())
+            .map(|t| t.parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .with_context(|| format!("--prior {spec}: not a calibration.json, a KITTI calibration or 12 / 16 numbers"))?;
+        ensure!(
+            v.len() == 12 || v.len() == 16,
+            "--prior {spec}: {} numbers, expected 12 or 16",
+            v.len()
+        );
+        let a: [f64; 12] = v[..12].try_into().expect("12");
+        Pose::from_row_major_3x4(&a)
+    };
+    let pose = pose.with_context(|| format!("--prior {spec}: not a rigid transform"))?;
+    ensure!(pose.is_finite(), "--prior {spec}: not finite");
+    Ok(pose)
 }
 
 /// The most frames `--max-frames` takes.
@@ -260,6 +345,28 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     }
     .apply(&mut config)?;
     crate::common::validate(&config)?;
+    let objective = match a.refine {
+        RefineMode::Off => None,
+        RefineMode::Auto if a.features == Features::Oracle => None,
+        RefineMode::Auto | RefineMode::Edges => Some(Objective::Edges),
+        RefineMode::Mi => Some(Objective::Mi),
+    };
+    for (v, flag) in [(a.prior_deg, "--prior-deg"), (a.prior_m, "--prior-m")] {
+        if !(v.is_finite() && v > 0.0 && v <= 90.0) {
+            return Err(Usage(format!(
+                "{flag} must be a positive number (at most 90), not {v}"
+            ))
+            .into());
+        }
+    }
+    if a.prior.is_some() && objective.is_none() {
+        return Err(Usage("--prior needs the refinement (--refine edges or mi)".into()).into());
+    }
+    // A prior file is read before any work (tf_static once the bag is open).
+    let prior_file = match a.prior.as_deref() {
+        Some(spec) if spec != "tf_static" => Some(read_prior(spec, a.camera, None)?),
+        _ => None,
+    };
 
     let (source, recorded_from, lidar_frame, camera_frame) = match (&a.bag, &a.data) {
         (Some(path), _) => {
@@ -349,6 +456,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     let mut recorded: Option<Pose> = None;
     let mut k0 = None;
     let mut size0 = (0, 0);
+    let mut edge_frames: Vec<FrameEdges> = Vec::new();
     let total = which.len();
     source.each(
         &which,
@@ -378,6 +486,16 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                         r.correspondences.len(),
                         r.outcome.timings_ms.total
                     )?;
+                    if let Some(obj) = objective {
+                        edge_frames.push(FrameEdges::new(
+                            &sample.id,
+                            &sample.points,
+                            sample.rings.as_deref(),
+                            &sample.image,
+                            &sample.intrinsics,
+                            obj == Objective::Mi,
+                        ));
+                    }
                     runs.push((i, r));
                 }
                 Err(e) => {
@@ -410,22 +528,106 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     let pooled = pool(&frames, &k, &pool_cfg);
     let (reports, quality) = assess(&frames, &pooled, &pool_cfg, recorded.as_ref());
 
+    // Refinement (docs/calibrate.md).
+    let prior = match (a.prior.as_deref(), prior_file) {
+        (_, Some(p)) => Some(PriorInfo {
+            source: format!("--prior {}", a.prior.as_deref().unwrap_or("")),
+            pose: p,
+            uncertainty_deg: a.prior_deg,
+            uncertainty_m: a.prior_m,
+        }),
+        (Some(spec), None) => Some(PriorInfo {
+            source: "--prior tf_static".into(),
+            pose: read_prior(spec, a.camera, recorded)?,
+            uncertainty_deg: a.prior_deg,
+            uncertainty_m: a.prior_m,
+        }),
+        _ => None,
+    };
+    let refine_t = std::time::Instant::now();
+    let refined = match objective {
+        None => None,
+        Some(obj) => {
+            let mut cfg = RefineConfig {
+                objective: obj,
+                ..RefineConfig::default()
+            };
+            let starts: Vec<Pose> = match &prior {
+                Some(p) => {
+                    let u = p.uncertainty_deg;
+                    cfg.tilt_offsets_deg = vec![-u, 0.0, u];
+                    cfg.pan_offsets_deg = vec![-u, 0.0, u];
+                    cfg.roll_offsets_deg = vec![-u, 0.0, u];
+                    vec![p.pose]
+                }
+                None => {
+                    let mut poses: Vec<Pose> = frames
+                        .iter()
+                        .filter_map(|f| f.outcome.result.as_ref().ok().map(|o| o.pose))
+                        .collect();
+                    if let (Ok(p), false) = (&pooled, quality.verdict == Verdict::Failed) {
+                        poses.push(p.outcome.pose);
+                    }
+                    refine::cluster_starts(&poses, 4)
+                        .into_iter()
+                        .map(|c| c.0)
+                        .collect()
+                }
+            };
+            if starts.is_empty() {
+                errln!("refine: no coarse pose in any frame: nothing to refine");
+                None
+            } else {
+                for f in &mut edge_frames {
+                    f.restrict(&starts, cfg.max_points);
+                }
+                let mut progress = |l: String| {
+                    errln!("{l}");
+                };
+                refine::refine(
+                    &edge_frames,
+                    &starts,
+                    &cfg,
+                    recorded.as_ref(),
+                    &mut progress,
+                )
+                .map(|r| {
+                    let asd = refine::assess(&edge_frames, &r, &cfg, prior.as_ref(), &mut progress);
+                    (r, asd, starts, cfg)
+                })
+            }
+        }
+    };
+    let refine_ms = refine_t.elapsed().as_secs_f64() * 1e3;
+    let verdict = match (&objective, &refined) {
+        (None, _) => quality.verdict,
+        (Some(_), None) => Verdict::Failed,
+        (Some(_), Some((_, asd, _, _))) => asd.quality.verdict,
+    };
+
     // Report.
-    let est = pooled.as_ref().ok().map(|p| p.outcome.pose);
+    let est = match (&objective, &refined) {
+        (None, _) => pooled.as_ref().ok().map(|p| p.outcome.pose),
+        (Some(_), r) => r.as_ref().map(|r| r.0.pose),
+    };
     let ref_error = est
         .zip(recorded)
         .map(|(e, r)| RegistrationError::between(&r, &e));
     outln!()?;
     match &pooled {
-        Ok(p) => {
-            let m = p.outcome.pose.to_row_major_4x4();
-            outln!(
-                "pooled over {} frames: {} inliers of {} correspondences, RMS {:.2} px",
-                frames.len(),
-                p.outcome.inliers,
-                p.correspondences,
-                p.outcome.rms_px
-            )?;
+        Ok(p) => outln!(
+            "pooled RANSAC over {} frames: {} inliers of {} correspondences, RMS {:.2} px (verdict of that stage: {})",
+            frames.len(),
+            p.outcome.inliers,
+            p.correspondences,
+            p.outcome.rms_px,
+            quality.verdict.name()
+        )?,
+        Err(e) => outln!("no pooled RANSAC estimate: {e}")?,
+    }
+    match est {
+        Some(pose) => {
+            let m = pose.to_row_major_4x4();
             outln!("T_lidar_to_camera (p_cam = T p_lidar):")?;
             for r in m.chunks(4) {
                 outln!(
@@ -437,7 +639,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                 )?;
             }
         }
-        Err(e) => outln!("no pooled estimate: {e}")?,
+        None => outln!("no estimate")?,
     }
     let fmt = |v: Option<f64>, u: &str| v.map_or("-".into(), |v| format!("{v:.3} {u}"));
     outln!(
@@ -461,7 +663,67 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             e.geodesic_deg, e.rte_m, e.rre_deg
         )?;
     }
-    outln!("verdict: {} ({})", quality.verdict.name(), quality.rule)?;
+    if let Some((r, asd, starts, _)) = &refined {
+        let q = &asd.quality;
+        outln!(
+            "refined ({}) from {} start pose(s) over {} frames ({} with edges in view) [{:.1} s]: score {:.4} ({:.2} x chance), moved {:.3} deg {:.3} m off the pooled coarse pose",
+            objective.map_or("", |o| match o { Objective::Edges => "edges", Objective::Mi => "mi" }),
+            starts.len(),
+            q.frames,
+            q.frames_in_view,
+            refine_ms / 1e3,
+            q.score,
+            q.score_ratio,
+            q.drift_deg,
+            q.drift_m
+        )?;
+        let fmtp = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2} px"));
+        outln!(
+            "frames agreeing (own refinement within {} deg and {} m): {} of {}; median overlay residual {} (coarse pose: {})",
+            refine::AGREE_DEG,
+            refine::AGREE_M,
+            q.frames_agreeing,
+            q.frames_in_view,
+            fmtp(q.residual_median_px),
+            fmtp(q.coarse_residual_median_px)
+        )?;
+        outln!(
+            "per axis (camera frame; rx tilt, ry pan, rz roll; tx right, ty down, tz forward):"
+        )?;
+        for (p, u) in asd.profiles.iter().zip(&q.uncertainty) {
+            outln!(
+                "  {}: one sigma {:.3} {} ({}), curvature {:.3} /{}^2, drop at the outer samples {:.1} %{}",
+                p.axis,
+                u.sigma,
+                u.unit,
+                u.from,
+                p.curvature,
+                p.unit,
+                p.outer_drop * 100.0,
+                if p.constrained { "" } else { "  NOT CONSTRAINED" }
+            )?;
+        }
+        if let Some(p) = &prior {
+            outln!(
+                "against the prior ({}): geodesic {:.3} deg, translation {:.3} m (its uncertainty {} deg, {} m)",
+                p.source,
+                eepnet_core::protocol::metrics::geodesic_deg(&p.pose, &r.pose),
+                (p.pose.translation - r.pose.translation).norm(),
+                p.uncertainty_deg,
+                p.uncertainty_m
+            )?;
+        }
+        for reason in &q.reasons {
+            outln!("  doubt: {reason}")?;
+        }
+    } else if objective.is_some() {
+        outln!("refinement: no coarse pose to start from")?;
+    }
+    let rule = match (&objective, &refined) {
+        (None, _) => quality.rule.clone(),
+        (Some(_), _) => refine::rule(),
+    };
+    outln!("verdict: {} ({rule})", verdict.name())?;
 
     // Outputs, built beside --out and swapped in at the end.
     let set = OutputSet::begin(&a.out, "--out", OUTPUT_NAMES)?;
@@ -503,26 +765,29 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             "frames": ids.len(),
         }),
     };
-    let why = quality
-        .failure
-        .clone()
-        .unwrap_or_else(|| quality.rule.clone());
+    let why = match (&objective, &refined) {
+        (None, _) => quality
+            .failure
+            .clone()
+            .unwrap_or_else(|| quality.rule.clone()),
+        (Some(_), None) => "refinement: no coarse pose in any frame".to_string(),
+        (Some(_), Some((_, asd, _, _))) if asd.quality.reasons.is_empty() => refine::rule(),
+        (Some(_), Some((_, asd, _, _))) => asd.quality.reasons.join("; "),
+    };
     // A failed calibration ships nothing deployable.
-    let outputs = est
-        .filter(|_| quality.verdict != Verdict::Failed)
-        .map(|p| Outputs {
-            t_lidar_to_camera: p,
-            lidar_frame: lidar_frame.clone(),
-            camera_frame: camera_frame.clone(),
-            note: (quality.verdict != Verdict::Good).then(|| {
-                format!(
-                    "verdict: {} ({why}); check overlay_best.png and overlay_worst.png before using it",
-                    quality.verdict.name()
-                )
-            }),
-        });
+    let outputs = est.filter(|_| verdict != Verdict::Failed).map(|p| Outputs {
+        t_lidar_to_camera: p,
+        lidar_frame: lidar_frame.clone(),
+        camera_frame: camera_frame.clone(),
+        note: (verdict != Verdict::Good).then(|| {
+            format!(
+                "verdict: {} ({why}); check overlay_best.png and overlay_worst.png before using it",
+                verdict.name()
+            )
+        }),
+    });
     let calib = json!({
-        "verdict": quality.verdict.name(),
+        "verdict": verdict.name(),
         "why": why,
         "convention": "p_cam = T_lidar_to_camera * p_lidar: homogeneous 4 x 4, row-major, metres; the LiDAR frame as its sweeps are recorded, the camera frame the optical one (x right, y down, z forward) of the pinhole camera `intrinsics`",
         "T_lidar_to_camera": est.as_ref().map(pose_json),
@@ -530,7 +795,36 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         "lidar_frame": lidar_frame,
         "camera_frame": camera_frame,
         "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": size0.0, "height": size0.1},
-        "quality": quality,
+        "quality": match &refined {
+            Some((_, asd, _, _)) => serde_json::to_value(&asd.quality)?,
+            None if objective.is_some() => json!({"verdict": "failed", "reasons": [why.clone()]}),
+            None => serde_json::to_value(&quality)?,
+        },
+        "uncertainty": refined.as_ref().map(|(_, asd, _, _)| {
+            asd.quality.uncertainty.iter().map(|u| (u.axis.to_string(), json!({"sigma": u.sigma, "unit": u.unit, "from": u.from}))).collect::<serde_json::Map<String, Value>>()
+        }),
+        "pool": if objective.is_some() { serde_json::to_value(&quality)? } else { Value::Null },
+        "refinement": refined.as_ref().map(|(r, asd, starts, cfg)| json!({
+            "objective": cfg.objective,
+            "sigmas_px": cfg.sigmas,
+            "starts": starts.iter().map(pose_json).collect::<Vec<_>>(),
+            "start_used": r.start,
+            "coarse_T_lidar_to_camera": pose_json(&r.coarse),
+            "levels": r.levels,
+            "profiles": asd.profiles,
+            "frames": asd.frames,
+            "ms": refine_ms,
+        })),
+        "prior": prior.as_ref().map(|p| {
+            let d = refined.as_ref().map(|(r, _, _, _)| RegistrationError::between(&p.pose, &r.pose));
+            json!({
+                "source": p.source,
+                "T_lidar_to_camera": pose_json(&p.pose),
+                "uncertainty_deg": p.uncertainty_deg,
+                "uncertainty_m": p.uncertainty_m,
+                "result_minus_prior": d.map(ErrorReport::from),
+            })
+        }),
         "reference": recorded.map(|r| json!({
             "source": recorded_from,
             "T_lidar_to_camera": pose_json(&r),
@@ -613,13 +907,17 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     }
     set.commit()?;
     outln!("wrote {}: {}", a.out.display(), written.join(", "))?;
-    if quality.verdict == Verdict::Failed {
+    if verdict == Verdict::Failed {
         return Err(NoPose(format!(
             "calibration failed: {}",
-            quality
-                .failure
-                .clone()
-                .unwrap_or_else(|| "no other frame supports the pooled estimate".into())
+            if objective.is_some() {
+                why.clone()
+            } else {
+                quality
+                    .failure
+                    .clone()
+                    .unwrap_or_else(|| "no other frame supports the pooled estimate".into())
+            }
         ))
         .into());
     }

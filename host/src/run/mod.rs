@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod network;
 pub mod oracle;
 pub mod record;
+pub mod refine;
 pub mod register;
 pub mod timing;
 pub mod workspace;
