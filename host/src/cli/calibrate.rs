@@ -558,6 +558,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                     cfg.tilt_offsets_deg = vec![-u, 0.0, u];
                     cfg.pan_offsets_deg = vec![-u, 0.0, u];
                     cfg.roll_offsets_deg = vec![-u, 0.0, u];
+                    cfg.scan_azimuth_step_deg = None;
                     vec![p.pose]
                 }
                 None => {
@@ -579,7 +580,12 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                 None
             } else {
                 for f in &mut edge_frames {
-                    f.restrict(&starts, cfg.max_points);
+                    if cfg.scan_azimuth_step_deg.is_some() {
+                        // The full-circle scan needs every direction.
+                        f.restrict(&[], 4 * cfg.max_points);
+                    } else {
+                        f.restrict(&starts, 4 * cfg.max_points);
+                    }
                 }
                 let mut progress = |l: String| {
                     errln!("{l}");

@@ -44,6 +44,19 @@ pub struct SynthArgs {
     /// Per-frame jitter of Tr_velo_to_cam: translation standard deviation per axis, metres.
     #[arg(long, default_value_t = 0.0)]
     pub jitter_m: f64,
+    /// Rig: camera azimuth about the LiDAR's +z, degrees (0: KITTI's forward camera; 90: a
+    /// left side camera). The rig flags move KITTI's camera 2 alike in every frame.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub rig_azimuth_deg: f64,
+    /// Rig: camera pitch, degrees (about its x; positive looks down).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub rig_pitch_deg: f64,
+    /// Rig: camera roll, degrees (about its optical axis).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub rig_roll_deg: f64,
+    /// Rig: lever arm added to the camera centre, `x,y,z` in the LiDAR frame, metres.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub rig_lever_m: Option<Vec<f64>>,
     /// Print a statistics table of the synthetic frames beside the real frames of --real
     /// (renders in memory; writes nothing unless --out is given).
     #[arg(long)]
@@ -80,9 +93,30 @@ fn options(a: &SynthArgs) -> Result<SynthOptions> {
     {
         bail!("--jitter-deg and --jitter-m must be finite and not negative");
     }
+    let lever = a.rig_lever_m.clone().unwrap_or_else(|| vec![0.0; 3]);
+    if lever.len() != 3 {
+        bail!(
+            "--rig-lever-m takes three numbers, x,y,z (metres), not {}",
+            lever.len()
+        );
+    }
+    let rig = eepnet_host::synth::Rig {
+        azimuth_deg: a.rig_azimuth_deg,
+        pitch_deg: a.rig_pitch_deg,
+        roll_deg: a.rig_roll_deg,
+        lever_m: [lever[0], lever[1], lever[2]],
+    };
+    if !([rig.azimuth_deg, rig.pitch_deg, rig.roll_deg]
+        .iter()
+        .all(|v| v.is_finite() && v.abs() <= 360.0)
+        && rig.lever_m.iter().all(|v| v.is_finite() && v.abs() <= 10.0))
+    {
+        bail!("--rig-azimuth-deg, --rig-pitch-deg and --rig-roll-deg must be finite, at most 360 in size; --rig-lever-m three finite numbers of at most 10 m");
+    }
     Ok(SynthOptions {
         jitter_deg: a.jitter_deg,
         jitter_m: a.jitter_m,
+        rig,
         ..SynthOptions::default()
     })
 }
@@ -177,6 +211,12 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
             "frames": a.frames,
             "jitter_deg": a.jitter_deg,
             "jitter_m": a.jitter_m,
+            "rig": {
+                "azimuth_deg": opts.rig.azimuth_deg,
+                "pitch_deg": opts.rig.pitch_deg,
+                "roll_deg": opts.rig.roll_deg,
+                "lever_m": opts.rig.lever_m,
+            },
         });
         eepnet_host::io::files::write_atomic(
             &set.path(COMPLETE_MARK),

@@ -100,6 +100,10 @@ pub struct RefineConfig {
     pub roll_offsets_deg: Vec<f64>,
     /// Starts kept for the coarse pattern search.
     pub keep_starts: usize,
+    /// Also scan the full circle of azimuths (a level camera at the LiDAR origin, pitched and
+    /// rolled by the offsets) pooled over all frames at the coarsest blur: the frames' own
+    /// coarse poses are often wrong where the rig is not level.
+    pub scan_azimuth_step_deg: Option<f64>,
     /// Most edge points per frame.
     pub max_points: usize,
     /// Least edge points in view of a frame for it to count.
@@ -132,7 +136,8 @@ impl Default for RefineConfig {
             tilt_offsets_deg: vec![-6.0, -3.0, 0.0, 3.0, 6.0],
             pan_offsets_deg: vec![-2.0, 0.0, 2.0],
             roll_offsets_deg: vec![-3.0, 0.0, 3.0],
-            keep_starts: 3,
+            keep_starts: 8,
+            scan_azimuth_step_deg: Some(1.0),
             max_points: 4000,
             min_points: 50,
             max_rotation_deg: 10.0,
@@ -291,7 +296,7 @@ pub fn image_edges(grey: &[f32], w: usize, h: usize) -> Vec<f32> {
 /// Separable Gaussian blur (kernel radius 3 sigma) for small sigma, three box passes (the
 /// widths of Kovesi's approximation) for larger ones; edges clamp.
 pub fn gauss_blur(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
-    if sigma <= 2.0 {
+    if sigma <= 1.2 {
         let r = (3.0 * sigma).ceil() as isize;
         let k: Vec<f32> = (-r..=r)
             .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
@@ -304,14 +309,23 @@ pub fn gauss_blur(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
                     stride: usize,
                     lines: usize,
                     lstride: usize| {
+            let ru = r as usize;
             for l in 0..lines {
+                let base = l * lstride;
                 for i in 0..n {
                     let mut acc = 0.0;
-                    for (j, kv) in k.iter().enumerate() {
-                        let q = (i as isize + j as isize - r).clamp(0, n as isize - 1) as usize;
-                        acc += kv * src[l * lstride + q * stride];
+                    if i >= ru && i + ru < n {
+                        let s0 = base + (i - ru) * stride;
+                        for (j, kv) in k.iter().enumerate() {
+                            acc += kv * src[s0 + j * stride];
+                        }
+                    } else {
+                        for (j, kv) in k.iter().enumerate() {
+                            let q = (i as isize + j as isize - r).clamp(0, n as isize - 1) as usize;
+                            acc += kv * src[base + q * stride];
+                        }
                     }
-                    dst[l * lstride + i * stride] = acc;
+                    dst[base + i * stride] = acc;
                 }
             }
         };
@@ -560,6 +574,9 @@ pub fn compass(
     while evals < max_evals {
         let mut improved = false;
         for i in 0..6 {
+            if s[i] == 0.0 {
+                continue;
+            }
             for dir in [1.0, -1.0] {
                 let mut y = x;
                 y[i] += dir * s[i];
@@ -603,6 +620,17 @@ pub fn compass(
     (x, fx, evals)
 }
 
+/// Hypotheses are pruned to the best two once the blur is this small, pixels.
+const PRUNE_BELOW_PX: f64 = 4.0;
+
+/// Every how many-th point the multi-start scores (the same for all: the score grows with the
+/// square root of the points counted).
+const SCAN_THIN: usize = 8;
+
+fn hyps_len(cfg: &RefineConfig, cands: usize) -> usize {
+    cfg.keep_starts.max(1).min(cands)
+}
+
 /// One level's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct LevelReport {
@@ -625,8 +653,8 @@ pub struct LevelReport {
 pub struct Refined {
     /// The refined pose.
     pub pose: Pose,
-    /// The pooled coarse pose: the start (a frame's geometry pose or the prior) with the tilt,
-    /// pan and roll offset the multi-start picked.
+    /// The coarse pose: the start it came from (a cluster of the frames' geometry poses, or the
+    /// prior).
     pub coarse: Pose,
     /// Index of the start it came from.
     pub start: usize,
@@ -648,7 +676,6 @@ pub fn refine(
     }
     let px = pixel_scale(frames);
     let obj = cfg.objective;
-    let t0 = std::time::Instant::now();
     let coarse = Level::build(frames, cfg.sigmas[0], obj);
     // Starts with tilt, pan and roll offsets, scored on a quarter of the points.
     let mut cands: Vec<(f64, usize, Pose)> = Vec::new();
@@ -665,29 +692,58 @@ pub fn refine(
                         0.0,
                     ];
                     let pose = apply(s, &x);
-                    cands.push((score(frames, &coarse, obj, &pose, 4), si, pose));
+                    cands.push((score(frames, &coarse, obj, &pose, SCAN_THIN), si, pose));
                 }
             }
         }
     }
+    let mut starts: Vec<Pose> = starts.to_vec();
+    if let Some(step) = cfg.scan_azimuth_step_deg.filter(|s| *s > 0.0) {
+        let si = starts.len();
+        starts.push(Pose::new(
+            eepnet_core::prior::level_rotation(0.0, 0.0, 0.0),
+            Vector3::zeros(),
+        ));
+        let n = (360.0 / step).round() as usize;
+        let mut scan = 0;
+        for a in 0..n {
+            let psi = (a as f64 * step).to_radians();
+            for &p in &cfg.tilt_offsets_deg {
+                for &r in &cfg.roll_offsets_deg {
+                    let rot =
+                        eepnet_core::prior::level_rotation(psi, p.to_radians(), r.to_radians());
+                    let pose = Pose::new(rot, Vector3::zeros());
+                    cands.push((score(frames, &coarse, obj, &pose, SCAN_THIN), si, pose));
+                    scan += 1;
+                }
+            }
+        }
+        progress(format!(
+            "refine: full-circle azimuth scan, {scan} poses at blur {} px",
+            cfg.sigmas[0]
+        ));
+    }
+    let starts = &starts[..];
     cands.sort_by(|a, b| b.0.total_cmp(&a.0));
-    // The best offset of each start pose first, then the rest: the kept starts are diverse.
-    let mut firsts = Vec::new();
-    let mut rest = Vec::new();
+    // Distinct hypotheses: a candidate within 4 deg of a better one is dropped.
+    let mut kept: Vec<(f64, usize, Pose)> = Vec::new();
     for c in cands {
-        if firsts.iter().any(|f: &(f64, usize, Pose)| f.1 == c.1) {
-            rest.push(c);
-        } else {
-            firsts.push(c);
+        if kept.len() >= cfg.keep_starts.max(1) {
+            break;
+        }
+        if kept
+            .iter()
+            .all(|k| eepnet_core::protocol::metrics::geodesic_deg(&k.2, &c.2) > 4.0)
+        {
+            kept.push(c);
         }
     }
-    firsts.extend(rest);
-    let cands = firsts;
+    let cands = kept;
     if let Some(r) = reference {
         progress(format!(
             "refine: (diagnostic) the reference's score at blur {} px: {:.4}",
             cfg.sigmas[0],
-            score(frames, &coarse, obj, r, 4)
+            score(frames, &coarse, obj, r, SCAN_THIN)
         ));
     }
     progress(format!(
@@ -698,7 +754,6 @@ pub fn refine(
         cfg.sigmas[0],
         cands[0].0
     ));
-    let sig0 = cfg.sigmas[0];
     let steps = |sigma: f64| -> ([f64; 6], [f64; 6]) {
         let mut st = [0.0; 6];
         let mut mn = [0.0; 6];
@@ -722,77 +777,105 @@ pub fn refine(
             1
         }
     };
-    let mut best: Option<([f64; 6], f64, usize, Pose, Pose)> = None;
-    let mut evals0 = 0;
-    let (st, mn) = steps(sig0);
-    for (_, si, pose) in cands.iter().take(cfg.keep_starts.max(1)) {
-        // Bounds are about the start pose given, not the offset one.
-        let off = delta(&starts[*si], pose);
-        let b: [f64; 6] = std::array::from_fn(|i| (bound[i] - off[i].abs()).max(0.0));
-        let mut f = |x: &[f64; 6]| score(frames, &coarse, obj, &apply(pose, x), thin(sig0));
-        let (x, fx, ev) = compass(&mut f, [0.0; 6], st, mn, b, cfg.max_evals);
-        evals0 += ev;
-        progress(format!(
-            "refine: start {} (offset {:.1} {:.1} {:.1} deg): coarse search score {fx:.4}",
-            si + 1,
-            off[0].to_degrees(),
-            off[1].to_degrees(),
-            off[2].to_degrees()
-        ));
-        if best.as_ref().is_none_or(|b| fx > b.1) {
-            best = Some((x, fx, *si, apply(pose, &x), *pose));
-        }
+    // Every kept start goes down the whole pyramid (levels outer, so one level's maps are in
+    // memory at a time); the best score at the finest blur wins: the coarse blurs do not tell
+    // azimuth hypotheses apart reliably, the fine ones do.
+    struct Hyp {
+        si: usize,
+        coarse: Pose,
+        pose: Pose,
+        levels: Vec<LevelReport>,
     }
-    let (_, fx, si, mut pose, coarse_pose) = best?;
-    let base = starts[si];
-    let mut levels = vec![LevelReport {
-        sigma_px: sig0,
-        score: fx,
-        evaluations: evals0 + cands.len(),
-        moved_deg: eepnet_core::protocol::metrics::geodesic_deg(&base, &pose),
-        moved_m: (base.translation - pose.translation).norm(),
-        ms: t0.elapsed().as_secs_f64() * 1e3,
-    }];
-    progress(format!(
-        "refine: level 1/{} blur {sig0} px: score {fx:.4}, {} evaluations [{:.0} ms]",
-        cfg.sigmas.len(),
-        levels[0].evaluations,
-        levels[0].ms
-    ));
-    drop(coarse);
-    for (li, &sigma) in cfg.sigmas.iter().enumerate().skip(1) {
+    let mut hyps: Vec<Hyp> = cands
+        .iter()
+        .take(cfg.keep_starts.max(1))
+        .map(|(_, si, pose)| Hyp {
+            si: *si,
+            coarse: *pose,
+            pose: *pose,
+            levels: Vec::new(),
+        })
+        .collect();
+    // From here on, only the points the hypotheses can see.
+    let hposes: Vec<Pose> = hyps.iter().map(|h| h.coarse).collect();
+    let owned: Vec<FrameEdges> = frames
+        .iter()
+        .map(|f| {
+            let mut g = f.clone();
+            g.restrict(&hposes, cfg.max_points);
+            g
+        })
+        .collect();
+    let frames = &owned[..];
+    let n_levels = cfg.sigmas.len();
+    let mut level0 = Some(coarse);
+    for (li, &sigma) in cfg.sigmas.iter().enumerate() {
         let t = std::time::Instant::now();
-        let level = Level::build(frames, sigma, obj);
-        let start = pose;
-        let x0 = delta(&base, &start);
-        let mut f = |x: &[f64; 6]| score(frames, &level, obj, &apply(&base, x), thin(sigma));
-        let (st, mn) = steps(sigma);
-        let (x, fx, ev) = compass(&mut f, x0, st, mn, bound, cfg.max_evals);
-        pose = apply(&base, &x);
+        let level = match level0.take() {
+            Some(l) => l,
+            None => Level::build(frames, sigma, obj),
+        };
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        for (hi, h) in hyps.iter_mut().enumerate() {
+            let t = std::time::Instant::now();
+            // Bounds about the hypothesis's own start pose.
+            let base = h.coarse;
+            let start = h.pose;
+            let x0 = delta(&base, &start);
+            let mut f = |x: &[f64; 6]| score(frames, &level, obj, &apply(&base, x), thin(sigma));
+            let (mut st, mn) = steps(sigma);
+            if li == 0 {
+                // Rotation only at the coarsest blur: a free translation games the heavy blur.
+                for v in &mut st[3..] {
+                    *v = 0.0;
+                }
+            }
+            let (x, fx, ev) = compass(&mut f, x0, st, mn, bound, cfg.max_evals);
+            h.pose = apply(&base, &x);
+            let r = LevelReport {
+                sigma_px: sigma,
+                score: fx,
+                evaluations: ev + if li == 0 { cands.len() } else { 0 },
+                moved_deg: eepnet_core::protocol::metrics::geodesic_deg(&start, &h.pose),
+                moved_m: (start.translation - h.pose.translation).norm(),
+                ms: t.elapsed().as_secs_f64() * 1e3 + if hi == 0 { build_ms } else { 0.0 },
+            };
+            progress(format!(
+                "refine: level {}/{n_levels} blur {sigma} px, hypothesis {}/{} (start {}): score {fx:.4}, moved {:.3} deg {:.3} m, {ev} evaluations [{:.0} ms]",
+                li + 1,
+                hi + 1,
+                hyps_len(cfg, cands.len()),
+                h.si + 1,
+                r.moved_deg,
+                r.moved_m,
+                r.ms
+            ));
+            h.levels.push(r);
+        }
         if let Some(r) = reference {
             progress(format!(
                 "refine: (diagnostic) the reference's score at blur {sigma} px: {:.4}",
                 score(frames, &level, obj, r, thin(sigma))
             ));
         }
-        let r = LevelReport {
-            sigma_px: sigma,
-            score: fx,
-            evaluations: ev,
-            moved_deg: eepnet_core::protocol::metrics::geodesic_deg(&start, &pose),
-            moved_m: (start.translation - pose.translation).norm(),
-            ms: t.elapsed().as_secs_f64() * 1e3,
-        };
-        progress(format!(
-            "refine: level {}/{} blur {sigma} px: score {fx:.4}, moved {:.3} deg {:.3} m, {ev} evaluations [{:.0} ms]",
-            li + 1,
-            cfg.sigmas.len(),
-            r.moved_deg,
-            r.moved_m,
-            r.ms
-        ));
-        levels.push(r);
+        // Below a blur of 4 px only the best two go on (the fine blurs tell hypotheses apart).
+        if sigma <= PRUNE_BELOW_PX && hyps.len() > 2 {
+            let last = |h: &Hyp| h.levels.last().map_or(f64::NEG_INFINITY, |l| l.score);
+            hyps.sort_by(|a, b| last(b).total_cmp(&last(a)));
+            hyps.truncate(2);
+        }
     }
+    let best = hyps.into_iter().max_by(|a, b| {
+        let s = |h: &Hyp| h.levels.last().map_or(f64::NEG_INFINITY, |l| l.score);
+        s(a).total_cmp(&s(b))
+    })?;
+    let (pose, si, levels) = (best.pose, best.si, best.levels);
+    // The coarse pose: the start, or for the azimuth scan the scanned pose itself.
+    let coarse_pose = if si + 1 == starts.len() && cfg.scan_azimuth_step_deg.is_some() {
+        best.coarse
+    } else {
+        starts[si]
+    };
     Some(Refined {
         pose,
         coarse: coarse_pose,
@@ -984,21 +1067,22 @@ impl FrameEdges {
     }
 
     /// Keeps the points some start can see (in front of its camera, within 40 % of the width and
-    /// 60 % of the height outside the image), at most `max_points` edge points (twice that of
+    /// 60 % of the height outside the image; every point when `starts` is empty), at most `max_points` edge points (twice that of
     /// the MI samples), and sets the depth scale from the first start.
     pub fn restrict(&mut self, starts: &[Pose], max_points: usize) {
         let (w, h, k) = (self.width as f64, self.height as f64, self.k);
         let visible = |e: &EdgePoint| {
             let v = Vector3::new(f64::from(e.p[0]), f64::from(e.p[1]), f64::from(e.p[2]));
-            starts.iter().any(|s| {
-                let c = s.transform(&v);
-                if c.z < 0.5 {
-                    return false;
-                }
-                let u = k.fx * c.x / c.z + k.cx;
-                let vv = k.fy * c.y / c.z + k.cy;
-                u > -0.4 * w && u < 1.4 * w && vv > -0.6 * h && vv < 1.6 * h
-            })
+            starts.is_empty()
+                || starts.iter().any(|s| {
+                    let c = s.transform(&v);
+                    if c.z < 0.5 {
+                        return false;
+                    }
+                    let u = k.fx * c.x / c.z + k.cx;
+                    let vv = k.fy * c.y / c.z + k.cy;
+                    u > -0.4 * w && u < 1.4 * w && vv > -0.6 * h && vv < 1.6 * h
+                })
         };
         let pts: Vec<EdgePoint> = self.points.iter().copied().filter(visible).collect();
         self.points = stride(pts, max_points);
@@ -1090,11 +1174,13 @@ pub const GOOD_MAX_RESIDUAL_PX: f64 = 3.0;
 /// The refined score must exceed the chance score (the pose panned by 5 and 10 deg each way)
 /// by this factor, or the calibration fails: no alignment was found.
 pub const MIN_SCORE_RATIO: f64 = 1.1;
-/// The coarse stage's uncertainty: a refined pose further than this from the pooled coarse one
-/// (geodesic, degrees)...
-pub const COARSE_UNCERTAINTY_DEG: f64 = 2.0;
-/// ... or this (translation, metres) is `doubtful`.
-pub const COARSE_UNCERTAINTY_M: f64 = 0.5;
+/// The coarse stage's uncertainty: a refined pose further than this from the coarse one
+/// (geodesic, degrees: the level prior's 2 deg plus the largest tilt offset the multi-start
+/// searches, 6 deg)...
+pub const COARSE_UNCERTAINTY_DEG: f64 = 8.0;
+/// ... or this (translation, metres: the level prior puts the camera at the LiDAR's origin, and
+/// lever arms reach a metre) is `doubtful`.
+pub const COARSE_UNCERTAINTY_M: f64 = 1.0;
 
 /// A prior the user gave (or the recording's /tf_static), with its stated uncertainty.
 #[derive(Debug, Clone, Serialize)]
@@ -1398,7 +1484,9 @@ pub fn assess(
 }
 
 /// Greedy clusters of `poses` (within 3 deg and 0.5 m of a representative), largest first: the
-/// representative (the member with the most neighbours) and the cluster's size.
+/// representative (the member with the most neighbours) and the cluster's size. Clusters under
+/// a quarter of the largest (and single poses, when some cluster has more) are dropped: a
+/// start the frames do not repeat is not worth a hypothesis.
 pub fn cluster_starts(poses: &[Pose], max: usize) -> Vec<(Pose, usize)> {
     use eepnet_core::protocol::metrics::geodesic_deg;
     let close = |a: &Pose, b: &Pose| {
@@ -1417,6 +1505,13 @@ pub fn cluster_starts(poses: &[Pose], max: usize) -> Vec<(Pose, usize)> {
         left.retain(|q| !close(&rep, q));
         out.push((rep, bn));
     }
+    let top = out.first().map_or(0, |c| c.1);
+    let least = if top > 1 {
+        (top as f64 / 4.0).ceil().max(2.0) as usize
+    } else {
+        1
+    };
+    out.retain(|c| c.1 >= least);
     out
 }
 

@@ -73,6 +73,44 @@ pub struct SynthOptions {
     pub jitter_deg: f64,
     /// Standard deviation of the per-frame translation jitter, metres per axis.
     pub jitter_m: f64,
+    /// The rig (every frame alike; zeros: KITTI's rig): see [`Rig`].
+    pub rig: Rig,
+}
+
+/// A rig that breaks the level assumption: KITTI's camera turned to azimuth `azimuth_deg`
+/// (about the LiDAR's +z, counter-clockwise from +x: 90 looks left), then pitched by
+/// `pitch_deg` (about the camera's x, positive looks down) and rolled by `roll_deg` (about its
+/// optical axis), its centre moved by `lever_m` (LiDAR frame, metres) after the turn:
+/// `R = Rx(pitch) Rz(roll) R_kitti Rz(-azimuth)`, `c = Rz(azimuth) c_kitti + lever`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Rig {
+    /// Camera azimuth, degrees.
+    pub azimuth_deg: f64,
+    /// Pitch, degrees.
+    pub pitch_deg: f64,
+    /// Roll, degrees.
+    pub roll_deg: f64,
+    /// Lever arm added to the camera centre, LiDAR frame, metres.
+    pub lever_m: [f64; 3],
+}
+
+impl Rig {
+    /// Whether this is KITTI's rig unchanged.
+    pub fn is_kitti(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The camera pose `t` (LiDAR -> camera) moved onto this rig.
+    pub fn apply(&self, t: &Pose) -> Pose {
+        let z = |a: f64| Rotation3::from_axis_angle(&Vector3::z_axis(), a);
+        let psi = self.azimuth_deg.to_radians();
+        let r = Rotation3::from_axis_angle(&Vector3::x_axis(), self.pitch_deg.to_radians())
+            * z(self.roll_deg.to_radians())
+            * t.rotation
+            * z(-psi);
+        let c = z(psi) * t.inverse().translation + Vector3::from(self.lever_m);
+        Pose::new(r, -(r * c))
+    }
 }
 
 impl Default for SynthOptions {
@@ -83,6 +121,7 @@ impl Default for SynthOptions {
             lidar: LidarConfig::KITTI,
             jitter_deg: 0.0,
             jitter_m: 0.0,
+            rig: Rig::default(),
         }
     }
 }
@@ -118,6 +157,15 @@ impl SynthFrame {
 /// The calibration of frame `index`: KITTI's, with `Tr_velo_to_cam` jittered as `opts` asks.
 pub fn frame_calib(seed: u64, index: u32, opts: &SynthOptions) -> KittiCalib {
     let mut calib = KittiCalib::parse(KITTI_CALIB).expect("built-in calibration parses");
+    if !opts.rig.is_kitti() {
+        // Tr' with P2 R0_rect Tr' the rig's camera: Tr' = (B R0)^-1 T2', B R0 = T2 Tr^-1.
+        let tr = Pose::from_row_major_3x4(&calib.tr_velo_to_cam).expect("built-in Tr is rigid");
+        let t2 = calib.velo_to_cam(2).expect("built-in calibration");
+        let b_r0 = t2.compose(&tr.inverse());
+        let tr2 = b_r0.inverse().compose(&opts.rig.apply(&t2));
+        let m = tr2.to_row_major_4x4();
+        calib.tr_velo_to_cam.copy_from_slice(&m[..12]);
+    }
     if opts.jitter_deg > 0.0 || opts.jitter_m > 0.0 {
         let h = hash(seed ^ 0xCA11B, index as u64);
         let g = |k: u64| f64::from(gauss(hash(h, k)));
@@ -264,6 +312,36 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
 mod tests {
     use super::*;
     use eepnet_core::frontend::{recover_laser_ids, LaserIdConfig, LaserIdMethod};
+
+    #[test]
+    fn a_rig_moves_camera_2_as_asked() {
+        let rig = Rig {
+            azimuth_deg: 90.0,
+            pitch_deg: 4.0,
+            roll_deg: -2.0,
+            lever_m: [0.3, -0.5, 0.2],
+        };
+        let base = frame_calib(1, 0, &SynthOptions::default())
+            .velo_to_cam(2)
+            .unwrap();
+        let opts = SynthOptions {
+            rig,
+            ..SynthOptions::default()
+        };
+        let got = frame_calib(1, 0, &opts).velo_to_cam(2).unwrap();
+        let want = rig.apply(&base);
+        assert!(eepnet_core::protocol::metrics::geodesic_deg(&got, &want) < 1e-9);
+        assert!((got.translation - want.translation).norm() < 1e-9);
+        // The optical axis (camera +z) points along the LiDAR's +y (azimuth 90), tilted down 4 deg.
+        let axis = got.rotation.inverse() * Vector3::z();
+        assert!((axis.z + 4f64.to_radians().sin()).abs() < 0.02, "{axis:?}");
+        assert!(axis.y > 0.99, "{axis:?}");
+        // The camera centre moved by the lever arm from KITTI's, turned.
+        let c0 = base.inverse().translation;
+        let c = got.inverse().translation;
+        let turned = Vector3::new(-c0.y, c0.x, c0.z) + Vector3::new(0.3, -0.5, 0.2);
+        assert!((c - turned).norm() < 1e-9, "{c:?}");
+    }
 
     fn small() -> SynthOptions {
         SynthOptions {
