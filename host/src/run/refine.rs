@@ -697,6 +697,7 @@ pub fn refine(
             }
         }
     }
+    let given = starts.len();
     let mut starts: Vec<Pose> = starts.to_vec();
     if let Some(step) = cfg.scan_azimuth_step_deg.filter(|s| *s > 0.0) {
         let si = starts.len();
@@ -725,8 +726,17 @@ pub fn refine(
     }
     let starts = &starts[..];
     cands.sort_by(|a, b| b.0.total_cmp(&a.0));
-    // Distinct hypotheses: a candidate within 4 deg of a better one is dropped.
+    // Distinct hypotheses: each given start's best offset first (the coarse blur ranks azimuths
+    // poorly, so the scan must not crowd out what the frames agree on), then the rest; a
+    // candidate within 4 deg of a kept one is dropped.
     let mut kept: Vec<(f64, usize, Pose)> = Vec::new();
+    for si in 0..given {
+        if let Some(c) = cands.iter().find(|c| c.1 == si) {
+            if kept.len() < cfg.keep_starts.max(1) {
+                kept.push(*c);
+            }
+        }
+    }
     for c in cands {
         if kept.len() >= cfg.keep_starts.max(1) {
             break;
@@ -796,20 +806,24 @@ pub fn refine(
             levels: Vec::new(),
         })
         .collect();
-    // From here on, only the points the hypotheses can see.
-    let hposes: Vec<Pose> = hyps.iter().map(|h| h.coarse).collect();
-    let owned: Vec<FrameEdges> = frames
-        .iter()
-        .map(|f| {
-            let mut g = f.clone();
-            g.restrict(&hposes, cfg.max_points);
-            g
-        })
-        .collect();
-    let frames = &owned[..];
+    let all_frames = frames;
     let n_levels = cfg.sigmas.len();
     let mut level0 = Some(coarse);
+    let mut owned: Vec<FrameEdges> = Vec::new();
     for (li, &sigma) in cfg.sigmas.iter().enumerate() {
+        // Only the points the remaining hypotheses can see (re-chosen as they are pruned).
+        if li == 0 || owned.len() != all_frames.len() || sigma <= PRUNE_BELOW_PX {
+            let hposes: Vec<Pose> = hyps.iter().map(|h| h.pose).collect();
+            owned = all_frames
+                .iter()
+                .map(|f| {
+                    let mut g = f.clone();
+                    g.restrict(&hposes, cfg.max_points);
+                    g
+                })
+                .collect();
+        }
+        let frames = &owned[..];
         let t = std::time::Instant::now();
         let level = match level0.take() {
             Some(l) => l,
