@@ -569,6 +569,8 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                     if let (Ok(p), false) = (&pooled, quality.verdict == Verdict::Failed) {
                         poses.push(p.outcome.pose);
                     }
+                    // No rig has its camera 5 m or more from its LiDAR: such a pose is no start.
+                    poses.retain(|p| p.inverse().translation.norm() < 5.0);
                     refine::cluster_starts(&poses, 4)
                         .into_iter()
                         .map(|c| c.0)

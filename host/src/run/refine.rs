@@ -627,10 +627,6 @@ const PRUNE_BELOW_PX: f64 = 4.0;
 /// square root of the points counted).
 const SCAN_THIN: usize = 8;
 
-fn hyps_len(cfg: &RefineConfig, cands: usize) -> usize {
-    cfg.keep_starts.max(1).min(cands)
-}
-
 /// One level's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct LevelReport {
@@ -795,6 +791,8 @@ pub fn refine(
         coarse: Pose,
         pose: Pose,
         levels: Vec<LevelReport>,
+        /// Blur at which it joins (the coarser levels skipped).
+        join_px: f64,
     }
     let mut hyps: Vec<Hyp> = cands
         .iter()
@@ -804,8 +802,20 @@ pub fn refine(
             coarse: *pose,
             pose: *pose,
             levels: Vec::new(),
+            join_px: f64::INFINITY,
         })
         .collect();
+    // Each given start also joins unchanged at the 4 px blur: a start already within a degree
+    // or so can be pulled off by the heavy blurs' bias (seen on a 50-frame synthetic drive).
+    for (si, s) in starts.iter().enumerate().take(given) {
+        hyps.push(Hyp {
+            si,
+            coarse: *s,
+            pose: *s,
+            levels: Vec::new(),
+            join_px: PRUNE_BELOW_PX,
+        });
+    }
     let all_frames = frames;
     let n_levels = cfg.sigmas.len();
     let mut level0 = Some(coarse);
@@ -830,7 +840,11 @@ pub fn refine(
             None => Level::build(frames, sigma, obj),
         };
         let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        let nh = hyps.len();
         for (hi, h) in hyps.iter_mut().enumerate() {
+            if sigma > h.join_px {
+                continue;
+            }
             let t = std::time::Instant::now();
             // Bounds about the hypothesis's own start pose.
             let base = h.coarse;
@@ -858,7 +872,7 @@ pub fn refine(
                 "refine: level {}/{n_levels} blur {sigma} px, hypothesis {}/{} (start {}): score {fx:.4}, moved {:.3} deg {:.3} m, {ev} evaluations [{:.0} ms]",
                 li + 1,
                 hi + 1,
-                hyps_len(cfg, cands.len()),
+                nh,
                 h.si + 1,
                 r.moved_deg,
                 r.moved_m,
