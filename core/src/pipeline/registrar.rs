@@ -416,6 +416,7 @@ impl Registrar {
     /// sampled at the edge pixels, the matching layer, 3D-2D correspondences through the index
     /// map into `points` (the sweep as the pose should see it), EPnP + LO-RANSAC + LM with the
     /// full-resolution intrinsics.
+    #[inline(never)]
     fn back_end_with(
         &self,
         ws: &mut Workspace<'_>,
@@ -842,6 +843,9 @@ impl Registrar {
     }
 
     /// Dense matching (the paper's): every LiDAR edge pixel against every camera edge pixel.
+    /// Not inlined, so that its stack frame and the guided one's are not merged into
+    /// [`Stage::Matching`]'s (the firmware's stack budget).
+    #[inline(never)]
     fn match_dense(
         &self,
         ws: &mut Workspace<'_>,
@@ -896,6 +900,7 @@ impl Registrar {
     /// the round's radius ([`crate::prior::PriorConfig::corridor_radius`]) of the crop pixel `t0` predicts for
     /// the point behind it
     /// ([`MatchingLayer::match_in_corridors`]); the matches land best score first.
+    #[inline(never)]
     fn match_guided(
         &self,
         ws: &mut Workspace<'_>,
