@@ -842,16 +842,15 @@ impl Registrar {
         }
     }
 
-    /// Dense matching (the paper's): every LiDAR edge pixel against every camera edge pixel.
-    /// Not inlined, so that its stack frame and the guided one's are not merged into
-    /// [`Stage::Matching`]'s (the firmware's stack budget).
-    #[inline(never)]
-    fn match_dense(
+    /// The checks both matchings start with (the workspace, the features' and the layer's
+    /// width, both edge sets non-empty); clears the matches and correspondences and returns
+    /// `(N_r, N_c, C)`.
+    fn matching_inputs(
         &self,
         ws: &mut Workspace<'_>,
         features: &DenseFeatures<'_>,
         layer: &MatchingLayer<'_>,
-    ) -> Result<usize, RegisterError> {
+    ) -> Result<(usize, usize, usize), RegisterError> {
         self.check_workspace(ws)?;
         let c = self.config.descriptor_dim;
         if layer.dim() != c
@@ -869,6 +868,20 @@ impl Registrar {
         if nc == 0 {
             return Err(RegisterError::NoCameraEdges);
         }
+        Ok((nr, nc, c))
+    }
+
+    /// Dense matching (the paper's): every LiDAR edge pixel against every camera edge pixel.
+    /// Not inlined, so that its stack frame and the guided one's are not merged into
+    /// [`Stage::Matching`]'s (the firmware's stack budget).
+    #[inline(never)]
+    fn match_dense(
+        &self,
+        ws: &mut Workspace<'_>,
+        features: &DenseFeatures<'_>,
+        layer: &MatchingLayer<'_>,
+    ) -> Result<usize, RegisterError> {
+        let (nr, nc, c) = self.matching_inputs(ws, features, layer)?;
         sample_descriptors(
             &features.reflectance,
             &ws.p.edges_r[..nr],
@@ -894,12 +907,12 @@ impl Registrar {
     }
 
     /// [`Stage::Matching`] with a pose `t0` (guided matching; the prior pose in round 0, the
-    /// previous round's pose after it): sorts the
-    /// camera edge pixels by row (the corridor search's order), samples `d_r` and `d_c`, and
-    /// matches each LiDAR edge pixel only against the camera edge pixels within
-    /// the round's radius ([`crate::prior::PriorConfig::corridor_radius`]) of the crop pixel `t0` predicts for
-    /// the point behind it
-    /// ([`MatchingLayer::match_in_corridors`]); the matches land best score first.
+    /// previous round's pose after it): sorts the camera edge pixels by row (the corridor
+    /// search's order), samples `d_r` and `d_c`, and matches each LiDAR edge pixel only against
+    /// the camera edge pixels within the round's radius
+    /// ([`crate::prior::PriorConfig::corridor_radius`]) of the crop pixel `t0` predicts for the
+    /// point behind it ([`MatchingLayer::match_in_corridors`]); the matches land best score
+    /// first.
     #[inline(never)]
     fn match_guided(
         &self,
@@ -908,21 +921,8 @@ impl Registrar {
         t0: &Pose,
         round: u8,
     ) -> Result<(usize, Option<CorridorStats>), RegisterError> {
-        self.check_workspace(ws)?;
-        let c = self.config.descriptor_dim;
         let f = m.features;
-        if m.layer.dim() != c || f.reflectance.channels() != c || f.camera.channels() != c {
-            return Err(RegisterError::FeatureShape);
-        }
-        ws.n_matches = 0;
-        ws.n_corr = 0;
-        let (nr, nc) = (ws.n_edges_r, ws.n_edges_c);
-        if nr == 0 {
-            return Err(RegisterError::NoReflectanceEdges);
-        }
-        if nc == 0 {
-            return Err(RegisterError::NoCameraEdges);
-        }
+        let (nr, nc, c) = self.matching_inputs(ws, f, m.layer)?;
         let edges_c = SortedEdges::sort(&mut ws.p.edges_c[..nc]);
         let edges_r = &ws.p.edges_r[..nr];
         sample_descriptors(&f.reflectance, edges_r, &mut ws.p.desc_r[..nr * c])?;
