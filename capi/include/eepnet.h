@@ -114,6 +114,9 @@ enum EepnetStatus
   // `MatchError::PackedTooSmall`: a descriptor buffer is too short to pack the matcher's
   // projections in place; detail: side, needed, given.
   EEPNET_STATUS_MATCH_PACKED_TOO_SMALL = 71,
+  // `MatchError::InvalidCorridor`: guided matching's corridor radius or distance weight is
+  // out of range.
+  EEPNET_STATUS_MATCH_INVALID_CORRIDOR = 72,
   // `PoseError::TooFewPoints`: fewer correspondences than the estimator needs; detail:
   // needed, given.
   EEPNET_STATUS_POSE_TOO_FEW_POINTS = 80,

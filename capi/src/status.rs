@@ -117,6 +117,9 @@ pub enum EepnetStatus {
     /// `MatchError::PackedTooSmall`: a descriptor buffer is too short to pack the matcher's
     /// projections in place; detail: side, needed, given.
     MatchPackedTooSmall = 71,
+    /// `MatchError::InvalidCorridor`: guided matching's corridor radius or distance weight is
+    /// out of range.
+    MatchInvalidCorridor = 72,
     /// `PoseError::TooFewPoints`: fewer correspondences than the estimator needs; detail:
     /// needed, given.
     PoseTooFewPoints = 80,
@@ -133,7 +136,7 @@ pub enum EepnetStatus {
 }
 
 /// Every status, in code order (for `eepnet_status_str` and the tests).
-pub const ALL: [EepnetStatus; 47] = {
+pub const ALL: [EepnetStatus; 48] = {
     use EepnetStatus::*;
     [
         Ok,
@@ -177,6 +180,7 @@ pub const ALL: [EepnetStatus; 47] = {
         MatchOutputTooSmall,
         MatchScoreOverflow,
         MatchPackedTooSmall,
+        MatchInvalidCorridor,
         PoseTooFewPoints,
         PoseDegenerate,
         PoseNoConsensus,
@@ -298,6 +302,9 @@ impl EepnetStatus {
             }
             MatchPackedTooSmall => {
                 c"EEPNET_STATUS_MATCH_PACKED_TOO_SMALL: descriptor buffer too small to pack"
+            }
+            MatchInvalidCorridor => {
+                c"EEPNET_STATUS_MATCH_INVALID_CORRIDOR: corridor radius or weight out of range"
             }
             PoseTooFewPoints => {
                 c"EEPNET_STATUS_POSE_TOO_FEW_POINTS: too few correspondences for a pose"
@@ -426,6 +433,7 @@ impl From<MatchError> for Failure {
                 needed,
                 got,
             } => Failure::with(S::MatchPackedTooSmall, [side(s), needed, got]),
+            MatchError::InvalidCorridor => Failure::new(S::MatchInvalidCorridor),
         }
     }
 }
@@ -478,7 +486,7 @@ mod tests {
     use super::*;
 
     /// One value of every leaf of the core's error enums.
-    fn every_core_error() -> [RegisterError; 38] {
+    fn every_core_error() -> [RegisterError; 39] {
         use FrontendError as F;
         use MatchError as M;
         use PoseError as P;
@@ -534,6 +542,7 @@ mod tests {
                 needed: 1,
                 got: 2,
             }),
+            R::Matching(M::InvalidCorridor),
             R::Pose(P::TooFewPoints { needed: 1, got: 2 }),
             R::Pose(P::Degenerate),
             R::Pose(P::NoConsensus),

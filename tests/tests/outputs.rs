@@ -703,44 +703,7 @@ fn readers_share_the_checks_of_camera_models_and_point_fields() {
     }
 }
 
-/// A little-endian CDR writer (ROS 2's serialisation) for the bag messages.
-struct Cdr(Vec<u8>);
-
-impl Cdr {
-    fn new() -> Self {
-        Self(vec![0, 1, 0, 0])
-    }
-    fn pad(&mut self, a: usize) {
-        while !(self.0.len() - 4).is_multiple_of(a) {
-            self.0.push(0);
-        }
-    }
-    fn u8(&mut self, v: u8) -> &mut Self {
-        self.0.push(v);
-        self
-    }
-    fn u32(&mut self, v: u32) -> &mut Self {
-        self.pad(4);
-        self.0.extend_from_slice(&v.to_le_bytes());
-        self
-    }
-    fn f64(&mut self, v: f64) -> &mut Self {
-        self.pad(8);
-        self.0.extend_from_slice(&v.to_le_bytes());
-        self
-    }
-    fn string(&mut self, s: &str) -> &mut Self {
-        self.u32(s.len() as u32 + 1);
-        self.0.extend_from_slice(s.as_bytes());
-        self.0.push(0);
-        self
-    }
-    fn bytes(&mut self, b: &[u8]) -> &mut Self {
-        self.u32(b.len() as u32);
-        self.0.extend_from_slice(b);
-        self
-    }
-}
+use eepnet_host::io::ros::cdr::CdrWriter as Cdr;
 
 /// A one-point PointCloud2 with the fields `(name, offset, count)` (float32 each).
 fn cloud(fields: &[(&str, u32, u32)]) -> Vec<u8> {

@@ -160,7 +160,8 @@ impl MatchingLayer<'_> {
     ///
     /// `f32s` needs [`corridor_f32_len`]`(n_r, N_c)` values, `u32s`
     /// [`corridor_u32_len`]`(n_r, N_c)`, `out` `min(n_r, N_c)` entries; `C` at most
-    /// [`MAX_DIM`] and the radius positive and finite (else [`MatchError::InvalidThreshold`]).
+    /// [`MAX_DIM`], the radius positive and finite and the weight finite and `>= 0` (else
+    /// [`MatchError::InvalidCorridor`]).
     #[allow(clippy::too_many_arguments)] // two sides, the corridors, the scratch, the output
     pub fn match_in_corridors(
         &self,
@@ -179,7 +180,7 @@ impl MatchingLayer<'_> {
         let radius_ok = corridors.radius_px > 0.0 && corridors.radius_px.is_finite();
         let weight_ok = corridors.distance_weight >= 0.0 && corridors.distance_weight.is_finite();
         if c > MAX_DIM || !radius_ok || !weight_ok {
-            return Err(MatchError::InvalidThreshold);
+            return Err(MatchError::InvalidCorridor);
         }
         let (d_r, d_c) = (&mut d_r[..n_r * c], &mut d_c[..n_c * c]);
         check_finite(d_r, c, Side::Reflectance)?;
@@ -559,7 +560,12 @@ mod tests {
         c.radius_px = f32::NAN;
         let e =
             layer.match_in_corridors(&mut d_r, 1, edges, &mut d_c, &c, &mut f, &mut u, &mut out);
-        assert_eq!(e, Err(MatchError::InvalidThreshold));
+        assert_eq!(e, Err(MatchError::InvalidCorridor));
+        c.radius_px = 3.0;
+        c.distance_weight = -1.0;
+        let e =
+            layer.match_in_corridors(&mut d_r, 1, edges, &mut d_c, &c, &mut f, &mut u, &mut out);
+        assert_eq!(e, Err(MatchError::InvalidCorridor));
     }
 
     #[test]

@@ -73,6 +73,10 @@ pub enum MatchError {
         /// Length given.
         got: usize,
     },
+    /// Guided matching's corridors cannot be used: the radius is not positive and finite, the
+    /// distance weight not finite and `>= 0`, or `C` is above the corridor matcher's
+    /// [`MAX_DIM`](super::corridor::MAX_DIM).
+    InvalidCorridor,
     /// The `f32` scratch is shorter than [`scratch_f32_len`](super::scratch_f32_len).
     ScratchTooSmall {
         /// Length needed.
@@ -128,6 +132,10 @@ impl fmt::Display for MatchError {
                     "{side} descriptor buffer too small to pack: need {needed} f32, got {got}"
                 )
             }
+            MatchError::InvalidCorridor => f.write_str(
+                "corridors: radius not positive and finite, distance weight negative or not \
+                 finite, or descriptor width above 256",
+            ),
             MatchError::ScratchTooSmall { needed, got } => {
                 write!(
                     f,

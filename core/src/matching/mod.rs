@@ -86,7 +86,7 @@
 //! `a * b + c` into an FMA and `core` has no vectorisable `mul_add`, so the portable kernel
 //! issues separate multiplies and adds on every target, which halves the attainable peak. The
 //! host's AVX-512 FMA kernel (`eepnet-kernels`) is chosen at run time; measured figures for
-//! both are in the README ("Speed") with `kernels/benches/score_kernels.rs`.
+//! both are in `docs/matching.md` with `kernels/benches/score_kernels.rs`.
 
 // Index loops over fixed-size arrays are the shape LLVM's SLP vectoriser turns into lanes.
 #![allow(clippy::needless_range_loop)]

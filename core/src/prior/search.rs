@@ -9,7 +9,7 @@
 //!
 //! the mean field value times the square root of the number in view, so that a pose which sees
 //! more edges with the same agreement scores higher, but not in proportion. Measured on
-//! `kitti_raw` (README): this score finds `psi` (median error 0.55 deg from the view head's
+//! `kitti_raw` (`docs/prior.md`): this score finds `psi` (median error 0.55 deg from the view head's
 //! window), but its count term also rewards a pitch that brings more road into view, so the
 //! tilt search runs away (pitch 8 deg on a level rig); subtracting the field's chance level
 //! from each point (a z-score) removes that bias but loses `psi` (median error 26 deg).

@@ -567,57 +567,72 @@ pub fn read_tf(data: &[u8]) -> Result<Vec<TfEdge>> {
     Ok(out)
 }
 
+/// A little-endian CDR writer (ROS 2's serialisation, encapsulation `00 01 00 00`), the
+/// inverse of [`Cdr`] for the primitives the readers here take: for building messages in tests
+/// and tools. Alignment is relative to the end of the encapsulation header, as in [`Cdr`].
+#[derive(Debug, Clone)]
+pub struct CdrWriter(pub Vec<u8>);
+
+impl Default for CdrWriter {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CdrWriter {
+    /// An empty little-endian message (the 4-byte encapsulation header only).
+    pub fn new() -> Self {
+        Self(vec![0, 1, 0, 0])
+    }
+    fn pad(&mut self, a: usize) {
+        while !(self.0.len() - 4).is_multiple_of(a) {
+            self.0.push(0);
+        }
+    }
+    /// A `uint8`.
+    pub fn u8(&mut self, v: u8) -> &mut Self {
+        self.0.push(v);
+        self
+    }
+    /// A `uint32`, aligned to 4.
+    pub fn u32(&mut self, v: u32) -> &mut Self {
+        self.pad(4);
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    /// A `float64`, aligned to 8.
+    pub fn f64(&mut self, v: f64) -> &mut Self {
+        self.pad(8);
+        self.0.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    /// A `string`: length with the terminating NUL, the bytes, NUL.
+    pub fn string(&mut self, s: &str) -> &mut Self {
+        self.u32(s.len() as u32 + 1);
+        self.0.extend_from_slice(s.as_bytes());
+        self.0.push(0);
+        self
+    }
+    /// A `std_msgs/Header`: stamp (seconds, nanoseconds) and frame id.
+    pub fn header(&mut self, sec: u32, nsec: u32, frame: &str) -> &mut Self {
+        self.u32(sec).u32(nsec).string(frame)
+    }
+    /// A `uint8[]`: its length, then the bytes.
+    pub fn bytes(&mut self, b: &[u8]) -> &mut Self {
+        self.u32(b.len() as u32);
+        self.0.extend_from_slice(b);
+        self
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A little-endian CDR writer for the tests.
-    #[derive(Default)]
-    struct W(Vec<u8>);
-
-    impl W {
-        fn new() -> Self {
-            Self(vec![0, 1, 0, 0])
-        }
-        fn pad(&mut self, a: usize) {
-            while !(self.0.len() - 4).is_multiple_of(a) {
-                self.0.push(0);
-            }
-        }
-        fn u8(&mut self, v: u8) -> &mut Self {
-            self.0.push(v);
-            self
-        }
-        fn u32(&mut self, v: u32) -> &mut Self {
-            self.pad(4);
-            self.0.extend_from_slice(&v.to_le_bytes());
-            self
-        }
-        fn f64(&mut self, v: f64) -> &mut Self {
-            self.pad(8);
-            self.0.extend_from_slice(&v.to_le_bytes());
-            self
-        }
-        fn string(&mut self, s: &str) -> &mut Self {
-            self.u32(s.len() as u32 + 1);
-            self.0.extend_from_slice(s.as_bytes());
-            self.0.push(0);
-            self
-        }
-        fn header(&mut self, sec: u32, nsec: u32, frame: &str) -> &mut Self {
-            self.u32(sec).u32(nsec).string(frame)
-        }
-        fn bytes(&mut self, b: &[u8]) -> &mut Self {
-            self.u32(b.len() as u32);
-            self.0.extend_from_slice(b);
-            self
-        }
-    }
-
     /// A 2 x 2 organised cloud: float32 x y z at 0, 4, 8, uint16 reflectivity at 16, uint16 ring
     /// at 18, point_step 24, row_step 52 (4 bytes of row padding); one point is NaN.
     fn cloud(big: bool) -> Vec<u8> {
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.header(12, 500, "os_sensor").u32(2).u32(2).u32(5);
         for (name, off, dt) in [
             ("x", 0, 7),
@@ -718,7 +733,7 @@ mod tests {
 
     #[test]
     fn images_bgr_mono_and_step_padding() {
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.header(1, 2, "cam")
             .u32(2)
             .u32(2)
@@ -731,7 +746,7 @@ mod tests {
             im.image.data,
             [3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10].to_vec()
         );
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.header(1, 2, "cam")
             .u32(1)
             .u32(2)
@@ -743,7 +758,7 @@ mod tests {
             read_image(&w.0).unwrap().image.data,
             vec![9, 9, 9, 200, 200, 200]
         );
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.header(1, 2, "cam")
             .u32(2)
             .u32(2)
@@ -756,7 +771,7 @@ mod tests {
 
     #[test]
     fn camera_info_and_tf() {
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.header(3, 0, "cam").u32(480).u32(640).string("plumb_bob");
         w.u32(5);
         for d in [-0.1, 0.01, 0.0, 0.0, 0.0] {
@@ -781,7 +796,7 @@ mod tests {
         assert_eq!(ci.distortion_model, "plumb_bob");
         assert_eq!(ci.d, vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
         assert_eq!(ci.k[4], 510.0);
-        let mut w = W::new();
+        let mut w = CdrWriter::new();
         w.u32(1).header(0, 0, "base").string("velo");
         for v in [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0] {
             w.f64(v);
