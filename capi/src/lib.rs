@@ -509,6 +509,17 @@ unsafe fn part<'a, T>(base: *mut u8, offset: usize, len: usize) -> &'a mut [T] {
     unsafe { core::slice::from_raw_parts_mut(base.add(offset).cast::<T>(), len) }
 }
 
+/// The [`WorkspaceParts`] of the arena at `base`: one [`part`] per row of the core's table of
+/// buffers, at [`LAYOUT`]'s offsets and lengths. Expands inside an `unsafe` block whose caller
+/// holds the arena exclusively (the conditions of [`part`]).
+macro_rules! arena_parts {
+    ([$base:ident] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        WorkspaceParts {
+            $( $name: part($base, LAYOUT.offsets.$name, LAYOUT.lens.$name), )*
+        }
+    };
+}
+
 /// Registers one frame whose features the caller computed beforehand: the core's sequence
 /// (front end on `sweep` and `image`, the two feature maps and `weights` as the network's
 /// output, matching, EPnP + LO-RANSAC seeded with `seed`, LM). Writes `*result` on every
@@ -879,36 +890,8 @@ unsafe fn register<N: FeatureNetwork + BoundaryNetwork>(
     let registrar = Registrar::new(cfg)?;
     // SAFETY: `base` is an initialised workspace (magic checked) held exclusively by this call
     // (busy flag); the buffers of the layout are disjoint.
-    let mut ws = unsafe {
-        Workspace::from_parts(
-            &cfg,
-            WorkspaceParts {
-                laser_ids: part(base, LAYOUT.offsets.laser_ids, LAYOUT.lens.laser_ids),
-                map: part(base, LAYOUT.offsets.map, LAYOUT.lens.map),
-                index: part(base, LAYOUT.offsets.index, LAYOUT.lens.index),
-                scratch: part(base, LAYOUT.offsets.scratch, LAYOUT.lens.scratch),
-                crop: part(base, LAYOUT.offsets.crop, LAYOUT.lens.crop),
-                edges_r: part(base, LAYOUT.offsets.edges_r, LAYOUT.lens.edges_r),
-                edges_c: part(base, LAYOUT.offsets.edges_c, LAYOUT.lens.edges_c),
-                desc_r: part(base, LAYOUT.offsets.desc_r, LAYOUT.lens.desc_r),
-                desc_c: part(base, LAYOUT.offsets.desc_c, LAYOUT.lens.desc_c),
-                match_scratch: part(
-                    base,
-                    LAYOUT.offsets.match_scratch,
-                    LAYOUT.lens.match_scratch,
-                ),
-                match_index: part(base, LAYOUT.offsets.match_index, LAYOUT.lens.match_index),
-                matches: part(base, LAYOUT.offsets.matches, LAYOUT.lens.matches),
-                correspondences: part(
-                    base,
-                    LAYOUT.offsets.correspondences,
-                    LAYOUT.lens.correspondences,
-                ),
-                origin: part(base, LAYOUT.offsets.origin, LAYOUT.lens.origin),
-                inliers: part(base, LAYOUT.offsets.inliers, LAYOUT.lens.inliers),
-            },
-        )?
-    };
+    let mut ws =
+        unsafe { Workspace::from_parts(&cfg, eepnet_core::workspace_table!(arena_parts, base))? };
     let frame = Frame {
         sweep: Sweep { points, rings },
         posed: pose_points,
@@ -930,23 +913,11 @@ mod tests {
     fn layout_is_aligned_disjoint_and_inside() {
         let (o, n, e) = (LAYOUT.offsets, LAYOUT.lens, WorkspaceLengths::ELEMENTS);
         // (offset, length, (size, align)) in the arena's order.
-        let parts = [
-            (o.laser_ids, n.laser_ids, e.laser_ids),
-            (o.map, n.map, e.map),
-            (o.index, n.index, e.index),
-            (o.scratch, n.scratch, e.scratch),
-            (o.crop, n.crop, e.crop),
-            (o.edges_r, n.edges_r, e.edges_r),
-            (o.edges_c, n.edges_c, e.edges_c),
-            (o.desc_r, n.desc_r, e.desc_r),
-            (o.desc_c, n.desc_c, e.desc_c),
-            (o.match_scratch, n.match_scratch, e.match_scratch),
-            (o.match_index, n.match_index, e.match_index),
-            (o.matches, n.matches, e.matches),
-            (o.correspondences, n.correspondences, e.correspondences),
-            (o.origin, n.origin, e.origin),
-            (o.inliers, n.inliers, e.inliers),
-        ];
+        let parts: Vec<_> = (o.into_array().into_iter())
+            .zip(n.into_array())
+            .zip(e.into_array())
+            .map(|((o, n), e)| (o, n, e))
+            .collect();
         assert_eq!(parts.len(), BUFFERS);
         let mut end = size_of::<Header>();
         for (i, (offset, len, (size, align))) in parts.iter().enumerate() {

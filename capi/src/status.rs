@@ -45,7 +45,8 @@ pub enum EepnetStatus {
     /// needed, available.
     WorkspaceTooSmall = 20,
     /// `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
-    /// detail: the `ConfigField` code (1 max_points .. 13 prior, see `eepnet-core`).
+    /// detail: the `ConfigField` code (`ConfigField::code` in `eepnet-core`: 1 max_points .. 12
+    /// match_threshold, 13 .. 23 a prior setting, 30 .. 35 a RANSAC setting).
     InvalidConfig = 21,
     /// `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
     NoReflectanceEdges = 22,
@@ -464,7 +465,7 @@ impl From<RegisterError> for Failure {
                 Failure::with(S::WorkspaceTooSmall, [needed, got, 0])
             }
             RegisterError::InvalidConfig(field) => {
-                Failure::with(S::InvalidConfig, [field as usize, 0, 0])
+                Failure::with(S::InvalidConfig, [field.code() as usize, 0, 0])
             }
             RegisterError::WorkspaceMismatch => Failure::new(S::WorkspaceMismatch),
             RegisterError::Frontend(f) => f.into(),

@@ -182,6 +182,9 @@ pub struct Correspondence {
 }
 
 impl Correspondence {
+    /// The origin and pixel `(0, 0)` (empty storage).
+    pub const ZERO: Self = Self::new([0.0; 3], [0.0; 2]);
+
     /// A correspondence from a point and a pixel.
     pub const fn new(point: [f64; 3], pixel: [f64; 2]) -> Self {
         Self { point, pixel }

@@ -24,7 +24,7 @@ use eepnet_core::pipeline::{
     RegisterError, Registrar, Registration, Sweep, Workspace,
 };
 use eepnet_core::protocol::metrics::{geodesic_deg, rte};
-use eepnet_core::{Correspondence, Intrinsics, Pose};
+use eepnet_core::{Intrinsics, Pose};
 use nalgebra::{Rotation3, Vector3};
 
 /// Geodesic rotation error the oracle frame must stay under, degrees.
@@ -322,47 +322,23 @@ impl FeatureNetwork for Oracle<'_> {
     }
 }
 
-/// Heap storage for a workspace, one `Vec` per buffer (the names of `WorkspaceBuffers`).
-struct Storage {
-    laser_ids: Vec<u16>,
-    map: Vec<f32>,
-    index: Vec<u32>,
-    scratch: Vec<f32>,
-    crop: Vec<f32>,
-    edges_r: Vec<eepnet_core::frontend::EdgePixel>,
-    edges_c: Vec<eepnet_core::frontend::EdgePixel>,
-    desc_r: Vec<f32>,
-    desc_c: Vec<f32>,
-    match_scratch: Vec<f32>,
-    match_index: Vec<u32>,
-    matches: Vec<eepnet_core::matching::Match>,
-    correspondences: Vec<Correspondence>,
-    origin: Vec<u32>,
-    inliers: Vec<bool>,
+/// Heap storage for a workspace: one `Vec` per row of the core's table of buffers.
+macro_rules! heap_storage {
+    ([] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        struct Storage {
+            $( $name: Vec<$ty>, )*
+        }
+
+        impl Storage {
+            fn new(config: &Config) -> Self {
+                let n = config.workspace_lengths();
+                Self { $( $name: vec![$zero; n.$name], )* }
+            }
+        }
+    };
 }
 
-impl Storage {
-    fn new(config: &Config) -> Self {
-        let n = config.workspace_lengths();
-        Self {
-            laser_ids: vec![0; n.laser_ids],
-            map: vec![0.0; n.map],
-            index: vec![0; n.index],
-            scratch: vec![0.0; n.scratch],
-            crop: vec![0.0; n.crop],
-            edges_r: vec![Default::default(); n.edges_r],
-            edges_c: vec![Default::default(); n.edges_c],
-            desc_r: vec![0.0; n.desc_r],
-            desc_c: vec![0.0; n.desc_c],
-            match_scratch: vec![0.0; n.match_scratch],
-            match_index: vec![0; n.match_index],
-            matches: vec![Default::default(); n.matches],
-            correspondences: vec![Correspondence::new([0.0; 3], [0.0; 2]); n.correspondences],
-            origin: vec![0; n.origin],
-            inliers: vec![false; n.inliers],
-        }
-    }
-}
+eepnet_core::workspace_table!(heap_storage);
 
 /// The fixture, built once per test.
 struct Scene {

@@ -59,7 +59,7 @@ fn same_seed_gives_byte_identical_files_that_load() {
         names.contains(&"velodyne/000004.bin") && names.contains(&"calib/000003.txt"),
         "{names:?}"
     );
-    let f = eepnet_host::io::kitti::load_frame(&a, "000004").unwrap();
+    let f = eepnet_io::kitti::load_frame(&a, "000004").unwrap();
     assert!(f.points.len() > 60_000);
     assert_eq!((f.image.width, f.image.height), (1242, 375));
     let _ = std::fs::remove_dir_all(&base);

@@ -34,7 +34,7 @@ fn fails(dir: &Path, extra: &[&str], must_name: &Path, what: &str) -> String {
 }
 
 fn points(dir: &Path) -> Vec<[f32; 4]> {
-    eepnet_host::io::kitti::read_velodyne(&dir.join("velodyne").join(format!("{ID}.bin"))).unwrap()
+    eepnet_io::kitti::read_velodyne(&dir.join("velodyne").join(format!("{ID}.bin"))).unwrap()
 }
 
 fn write_points(dir: &Path, pts: &[[f32; 4]]) {
@@ -299,7 +299,7 @@ fn rings_beyond_the_map_rows() {
     ] {
         std::fs::copy(src.join(f), t.join(f)).unwrap();
     }
-    let s = eepnet_host::io::pcd::read_pcd(&src.join("calib.pcd")).unwrap();
+    let s = eepnet_io::pcd::read_pcd(&src.join("calib.pcd")).unwrap();
     let rings: Vec<u16> = s.rings.unwrap().iter().map(|r| r + 10).collect();
     let pcd = t.join("calib.pcd");
     std::fs::write(&pcd, write_pcd(&s.points, &rings, "binary")).unwrap();

@@ -14,9 +14,10 @@ use std::sync::OnceLock;
 use common::{eepnet, shared, TempDir};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
-use eepnet_host::io::dataset::{read_image, Dataset};
-use eepnet_host::io::kitti::read_velodyne;
-use eepnet_host::io::ros::{Bag, BagOptions};
+use eepnet_io::dataset::Dataset;
+use eepnet_io::kitti::read_velodyne;
+use eepnet_io::rgb::read_image;
+use eepnet_io::ros::{Bag, BagOptions};
 use serde_json::Value;
 
 fn root() -> PathBuf {

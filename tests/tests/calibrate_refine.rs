@@ -7,11 +7,11 @@ mod common;
 use common::{eepnet, TempDir};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::{Intrinsics, Pose};
-use eepnet_host::io::kitti::RgbImage;
 use eepnet_host::run::refine::{
     self, apply, profile, EdgePoint, FrameEdges, Level, Objective, RefineConfig,
 };
-use eepnet_host::synth::{render_frame, Rig, SynthOptions};
+use eepnet_io::rgb::RgbImage;
+use eepnet_synth::{render_frame, Rig, SynthOptions};
 use nalgebra::Vector3;
 use serde_json::Value;
 
@@ -199,7 +199,7 @@ fn a_prior_narrows_the_search_and_is_reported_not_copied() {
         "0.2,-0.3,0.1",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let truth = eepnet_host::io::kitti::KittiCalib::read(&data.join("calib/000000.txt"))
+    let truth = eepnet_io::kitti::KittiCalib::read(&data.join("calib/000000.txt"))
         .unwrap()
         .velo_to_cam(2)
         .unwrap();

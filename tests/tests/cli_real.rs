@@ -32,7 +32,7 @@ fn register_ok(data: &str, frame: &str, extra: &[&str]) -> serde_json::Value {
 #[test]
 fn register_every_kitti_frame_as_recorded() {
     let dir = shared("kitti");
-    let ids = eepnet_host::io::kitti::frame_ids(&dir).unwrap();
+    let ids = eepnet_io::kitti::frame_ids(&dir).unwrap();
     assert_eq!(ids.len(), 28);
     let d = dir.to_str().unwrap();
     // Two at a time: the binary is single-threaded per frame.

@@ -86,42 +86,9 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
         m,
         m,
     ];
-    let lengths = [
-        n.laser_ids,
-        n.map,
-        n.index,
-        n.scratch,
-        n.crop,
-        n.edges_r,
-        n.edges_c,
-        n.desc_r,
-        n.desc_c,
-        n.match_scratch,
-        n.match_index,
-        n.matches,
-        n.correspondences,
-        n.origin,
-        n.inliers,
-    ];
+    let lengths = n.into_array();
     prop_assert_eq!(lengths, expected);
-    let e = WorkspaceLengths::ELEMENTS;
-    let elements = [
-        e.laser_ids,
-        e.map,
-        e.index,
-        e.scratch,
-        e.crop,
-        e.edges_r,
-        e.edges_c,
-        e.desc_r,
-        e.desc_c,
-        e.match_scratch,
-        e.match_index,
-        e.matches,
-        e.correspondences,
-        e.origin,
-        e.inliers,
-    ];
+    let elements = WorkspaceLengths::ELEMENTS.into_array();
     prop_assert_eq!(lengths.len(), BUFFERS);
     // Bytes: the exact sum of the parts, and addressable on a 32-bit target (every buffer
     // under `isize::MAX` there, the whole workspace under 4 GiB).
@@ -139,23 +106,7 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
     // padding of less than one alignment a buffer.
     for start in [0usize, 1, 7] {
         let (offsets, end) = n.arena(start);
-        let offsets = [
-            offsets.laser_ids,
-            offsets.map,
-            offsets.index,
-            offsets.scratch,
-            offsets.crop,
-            offsets.edges_r,
-            offsets.edges_c,
-            offsets.desc_r,
-            offsets.desc_c,
-            offsets.match_scratch,
-            offsets.match_index,
-            offsets.matches,
-            offsets.correspondences,
-            offsets.origin,
-            offsets.inliers,
-        ];
+        let offsets = offsets.into_array();
         let mut at = start as u128;
         let mut padding = 0u128;
         for ((&offset, &(_, align)), &bytes) in offsets.iter().zip(&elements).zip(&parts) {

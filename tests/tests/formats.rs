@@ -7,12 +7,12 @@ mod common;
 
 use common::{copy_object_frame, shared, write_pcd, TempDir};
 use eepnet_core::protocol::metrics::RegistrationError;
-use eepnet_host::io::dataset::{
-    read_camera_model, read_extrinsic, read_image, read_odometry_calib, read_raw_calib, Dataset,
-    Layout,
+use eepnet_io::dataset::{
+    read_camera_model, read_extrinsic, read_odometry_calib, read_raw_calib, Dataset, Layout,
 };
-use eepnet_host::io::kitti::{read_velodyne, KittiCalib};
-use eepnet_host::io::pcd::{parse_pcd, read_pcd};
+use eepnet_io::kitti::{read_velodyne, KittiCalib};
+use eepnet_io::pcd::{parse_pcd, read_pcd};
+use eepnet_io::rgb::read_image;
 
 fn err_text(e: impl std::fmt::Display) -> String {
     format!("{e:#}")

@@ -18,8 +18,8 @@ use eepnet_core::frontend::{
 use eepnet_core::pipeline::{CameraFrame, Config, FrontEnd, Registrar, Sweep, Workspace};
 use eepnet_core::protocol::{points_in_view, Perturbation};
 use eepnet_core::rng::SplitMix64;
-use eepnet_host::io::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::kitti::{frame_ids, load_frame, parse_velodyne, KittiFrame};
 use std::path::PathBuf;
 
 fn data() -> PathBuf {

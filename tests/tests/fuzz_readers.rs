@@ -200,7 +200,7 @@ fn lzf_literals(raw: &[u8]) -> Vec<u8> {
 
 /// Small PCD files from the real sweep's first points: ascii, binary, binary_compressed.
 fn pcd_seeds() -> Vec<Vec<u8>> {
-    let s = eepnet_host::io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap();
+    let s = eepnet_io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap();
     let n = 64;
     let (pts, rings) = (&s.points[..n], &s.rings.as_ref().unwrap()[..n]);
     let ascii = write_pcd(pts, rings, "ascii");
@@ -233,13 +233,10 @@ fn pcd_seeds() -> Vec<Vec<u8>> {
 fn fuzz_pcd_reader() {
     let seeds = pcd_seeds();
     for s in &seeds[..3] {
-        assert!(
-            eepnet_host::io::pcd::parse_pcd(s).is_ok(),
-            "seed does not parse"
-        );
+        assert!(eepnet_io::pcd::parse_pcd(s).is_ok(), "seed does not parse");
     }
     fuzz("pcd", seeds, true, |b| {
-        if let Ok(s) = eepnet_host::io::pcd::parse_pcd(b) {
+        if let Ok(s) = eepnet_io::pcd::parse_pcd(b) {
             assert!(s
                 .points
                 .iter()
@@ -255,10 +252,10 @@ fn fuzz_lzf_decoder() {
     seeds.push(raw[600..1400].to_vec());
     fuzz("lzf", seeds, false, |b| {
         let expected = b.first().map_or(0, |&x| usize::from(x) * 37);
-        if let Ok(out) = eepnet_host::io::pcd::lzf_decompress(b, expected) {
+        if let Ok(out) = eepnet_io::pcd::lzf_decompress(b, expected) {
             assert_eq!(out.len(), expected);
         }
-        let _ = eepnet_host::io::pcd::lzf_decompress(b, usize::MAX);
+        let _ = eepnet_io::pcd::lzf_decompress(b, usize::MAX);
     });
 }
 
@@ -267,7 +264,7 @@ fn fuzz_velodyne_reader() {
     let bin = read(&shared("kitti/velodyne/000000.bin"));
     let seeds = vec![bin[..1024].to_vec(), bin[4096..4096 + 160].to_vec()];
     fuzz("velodyne", seeds, false, |b| {
-        if let Ok(p) = eepnet_host::io::kitti::parse_velodyne(b) {
+        if let Ok(p) = eepnet_io::kitti::parse_velodyne(b) {
             assert_eq!(p.len() * 16, b.len());
         }
     });
@@ -283,7 +280,7 @@ fn fuzz_object_calibration() {
         let Ok(text) = std::str::from_utf8(b) else {
             return;
         };
-        if let Ok(c) = eepnet_host::io::kitti::KittiCalib::parse(text) {
+        if let Ok(c) = eepnet_io::kitti::KittiCalib::parse(text) {
             for cam in 0..5 {
                 let _ = c.intrinsics(cam);
                 if let Ok(p) = c.velo_to_cam(cam) {
@@ -325,13 +322,13 @@ fn fuzz_odometry_and_raw_calibration() {
     let seeds = vec![odo.into_bytes(), c2c.clone(), v2c.clone()];
     fuzz("odometry+raw calibration", seeds, true, |b| {
         std::fs::write(&odo_path, b).unwrap();
-        let _ = eepnet_host::io::dataset::read_odometry_calib(&odo_path);
+        let _ = eepnet_io::dataset::read_odometry_calib(&odo_path);
         // The mutated text as each of the raw files in turn, the other one real.
         std::fs::write(&c2c_path, b).unwrap();
-        let _ = eepnet_host::io::dataset::read_raw_calib(&drive, 2);
+        let _ = eepnet_io::dataset::read_raw_calib(&drive, 2);
         std::fs::write(&c2c_path, &c2c).unwrap();
         std::fs::write(&v2c_path, b).unwrap();
-        if let Ok((_, c, (w, h))) = eepnet_host::io::dataset::read_raw_calib(&drive, 2) {
+        if let Ok((_, c, (w, h))) = eepnet_io::dataset::read_raw_calib(&drive, 2) {
             assert!(w >= 1 && h >= 1);
             let _ = c.velo_to_cam(2);
         }
@@ -353,13 +350,13 @@ fn fuzz_intrinsics_and_extrinsic_json() {
         let Ok(text) = std::str::from_utf8(b) else {
             return;
         };
-        if let Ok(m) = eepnet_host::io::dataset::parse_camera_model(text, p) {
+        if let Ok(m) = eepnet_io::dataset::parse_camera_model(text, p) {
             assert!(m.k.is_valid());
             if let Some((w, h)) = m.size {
                 assert!(m.k.cx > 0.0 && m.k.cx < w as f64 && m.k.cy > 0.0 && m.k.cy < h as f64);
             }
         }
-        if let Ok(pose) = eepnet_host::io::dataset::parse_extrinsic(text, p) {
+        if let Ok(pose) = eepnet_io::dataset::parse_extrinsic(text, p) {
             assert!(pose.to_row_major_4x4().iter().all(|v| v.is_finite()));
         }
     });
@@ -397,18 +394,18 @@ fn fuzz_mcap_reader() {
         .collect();
     let tmp = TempDir::new("fuzz-mcap");
     let path = tmp.join("bag.mcap");
-    let opts = eepnet_host::io::ros::BagOptions {
+    let opts = eepnet_io::ros::BagOptions {
         max_dt_ns: 50_000_000,
         ..Default::default()
     };
     for s in &seeds {
         std::fs::write(&path, s).unwrap();
-        let bag = eepnet_host::io::ros::Bag::open(&path, &opts).expect("seed bag opens");
+        let bag = eepnet_io::ros::Bag::open(&path, &opts).expect("seed bag opens");
         assert_eq!(bag.pairs.len(), 2, "each seed bag pairs its two frames");
     }
     fuzz("mcap", seeds, false, |b| {
         std::fs::write(&path, b).unwrap();
-        if let Ok(bag) = eepnet_host::io::ros::Bag::open(&path, &opts) {
+        if let Ok(bag) = eepnet_io::ros::Bag::open(&path, &opts) {
             let all: Vec<usize> = (0..bag.pairs.len()).collect();
             let _ = bag.for_each_pair(&all, |_, s| {
                 assert_eq!(s.image.data.len(), s.image.width * s.image.height * 3);

@@ -97,8 +97,8 @@ fn pcd_dir(t: &TempDir, pcd: &[u8], extrinsic: Option<&str>, intrinsic: Option<&
     std::fs::write(t.join("calib.pcd"), pcd).unwrap();
 }
 
-fn real_pcd() -> eepnet_host::io::pcd::PcdSweep {
-    eepnet_host::io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap()
+fn real_pcd() -> eepnet_io::pcd::PcdSweep {
+    eepnet_io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap()
 }
 
 /// `write_pcd`'s file with its header line `key ...` replaced by `line`.
@@ -117,7 +117,7 @@ fn with_header(pcd: &[u8], key: &str, line: &str) -> Vec<u8> {
 
 #[test]
 fn pcd_header_arithmetic_is_checked_before_allocation() {
-    use eepnet_host::io::pcd::parse_pcd;
+    use eepnet_io::pcd::parse_pcd;
     let s = real_pcd();
     let rings = s.rings.clone().unwrap();
     let bin = write_pcd(&s.points, &rings, "binary");
@@ -438,13 +438,14 @@ fn sizes_have_ceilings_that_the_error_states() {
     let d = t.s();
     let o = t.join("o");
     let o = o.to_str().unwrap();
-    fails(
-        &[
-            "inspect", "--data", d, "--frame", ID, "--out", o, "--height", "100000", "--width",
-            "100000",
-        ],
-        &["--height 100000 --width 100000", "at most 512 x 8192"],
-    );
+    // A map larger than the core takes: the core's rule, with the flag's name (a usage error).
+    let out = run(&[
+        "inspect", "--data", d, "--frame", ID, "--out", o, "--height", "100000", "--width",
+        "100000",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--height 100000: must be 1 to 4096"), "{err}");
     fails(
         &["eval", "--data", d, "--threads", "100000"],
         &["--threads 100000", "at most"],
@@ -600,7 +601,7 @@ fn a_closed_or_full_stdout_is_no_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(out.status.code(), Some(0), "{err}");
-    assert!(eepnet_host::io::dataset::read_image(&fig).is_ok());
+    assert!(eepnet_io::rgb::read_image(&fig).is_ok());
     // A full disk behind stdout: an error that says so.
     let full = std::fs::File::create("/dev/full").unwrap();
     let out = Command::new(eepnet_bin())

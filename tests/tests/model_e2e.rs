@@ -8,11 +8,11 @@ use std::sync::Arc;
 
 use common::{eepnet, shared, TempDir};
 use eepnet_core::pipeline::Config;
-use eepnet_host::io::dataset::Sample;
 use eepnet_host::run::network::{default_model_path, Network};
 use eepnet_host::run::register::{run_sample, FeatureSource, RunOptions};
 use eepnet_host::run::workspace::HostWorkspace;
-use eepnet_host::synth::{render_frame, SynthOptions};
+use eepnet_io::dataset::Sample;
+use eepnet_synth::{render_frame, SynthOptions};
 
 /// Frame-stream seed of the held-out synthetic test set (training used seeds 1, 2, 3 and 9).
 const HELD_OUT_SEED: u64 = 31;

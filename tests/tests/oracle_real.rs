@@ -12,9 +12,9 @@
 use std::path::PathBuf;
 
 use eepnet_core::pipeline::Config;
-use eepnet_host::io::kitti::{frame_ids, load_frame, KittiFrame};
 use eepnet_host::run::register::{run_frame, FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::kitti::{frame_ids, load_frame, KittiFrame};
 
 fn data_dir() -> PathBuf {
     PathBuf::from(concat!(

@@ -404,7 +404,7 @@ fn a_failed_calibration_ships_nothing_deployable_and_a_doubtful_one_says_so() {
         assert!(text.contains("verdict: doubtful"), "{f}:\n{text}");
     }
     // The commented files still read back: KITTI by the project's reader, URDF as XML, YAML.
-    eepnet_host::io::kitti::KittiCalib::parse(
+    eepnet_io::kitti::KittiCalib::parse(
         &std::fs::read_to_string(out.join("kitti_calib.txt")).unwrap(),
     )
     .unwrap();
@@ -634,7 +634,7 @@ fn pcd_dir(t: &TempDir, pcd: &[u8], intr: Option<&str>) -> String {
 
 #[test]
 fn readers_share_the_checks_of_camera_models_and_point_fields() {
-    let real = eepnet_host::io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap();
+    let real = eepnet_io::pcd::read_pcd(&shared("pcd_ring/calib.pcd")).unwrap();
     let rings = real.rings.clone().unwrap();
     let pcd = write_pcd(&real.points, &rings, "binary");
     // No intensity field: refused, unless --no-intensity (then a warning says the cost).
@@ -703,7 +703,7 @@ fn readers_share_the_checks_of_camera_models_and_point_fields() {
     }
 }
 
-use eepnet_host::io::ros::cdr::CdrWriter as Cdr;
+use eepnet_io::ros::cdr::CdrWriter as Cdr;
 
 /// A one-point PointCloud2 with the fields `(name, offset, count)` (float32 each).
 fn cloud(fields: &[(&str, u32, u32)]) -> Vec<u8> {
@@ -722,7 +722,7 @@ fn cloud(fields: &[(&str, u32, u32)]) -> Vec<u8> {
     w.0
 }
 
-fn camera_info(d: &[f64], k: [f64; 9]) -> eepnet_host::io::ros::cdr::CameraInfo {
+fn camera_info(d: &[f64], k: [f64; 9]) -> eepnet_io::ros::cdr::CameraInfo {
     let mut w = Cdr::new();
     w.u32(1).u32(0).string("camera").u32(370).u32(1224);
     w.string("plumb_bob");
@@ -742,13 +742,13 @@ fn camera_info(d: &[f64], k: [f64; 9]) -> eepnet_host::io::ros::cdr::CameraInfo 
         w.f64(v);
     }
     w.u32(0).u32(0);
-    eepnet_host::io::ros::cdr::read_camera_info(&w.0).unwrap()
+    eepnet_io::ros::cdr::read_camera_info(&w.0).unwrap()
 }
 
 #[test]
 fn bag_messages_get_the_same_checks() {
-    use eepnet_host::io::ros::camera_model;
-    use eepnet_host::io::ros::cdr::{read_compressed_image, read_point_cloud};
+    use eepnet_io::ros::camera_model;
+    use eepnet_io::ros::cdr::{read_compressed_image, read_point_cloud};
     let xyzi = [("x", 0, 1), ("y", 4, 1), ("z", 8, 1), ("intensity", 12, 1)];
     let c = read_point_cloud(&cloud(&xyzi)).unwrap();
     assert_eq!(c.points.len(), 1);

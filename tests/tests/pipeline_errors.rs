@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use eepnet_core::frontend::FrontendError;
 use eepnet_core::pipeline::{CameraFrame, Config, Frame, RegisterError, Registrar, Sweep};
-use eepnet_host::io::kitti::{load_frame, KittiFrame};
 use eepnet_host::run::oracle::OracleNetwork;
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::kitti::{load_frame, KittiFrame};
 
 fn frame() -> KittiFrame {
     let dir = PathBuf::from(concat!(

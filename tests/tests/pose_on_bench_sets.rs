@@ -5,7 +5,7 @@
 use eepnet_core::pose::ransac::{estimate, RansacConfig};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::PoseError;
-use eepnet_host::synth::pnp_scene::{generate, SceneSpec};
+use eepnet_synth::pnp_scene::{generate, SceneSpec};
 
 #[test]
 fn ninety_nine_percent_at_half_outliers() {

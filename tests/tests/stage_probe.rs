@@ -9,9 +9,9 @@ use eepnet_core::pipeline::{
     CameraFrame, Config, Frame, RegisterError, Registrar, Registration, Stage, StageProbe, Sweep,
 };
 use eepnet_core::Correspondence;
-use eepnet_host::io::kitti::{load_frame, KittiFrame};
 use eepnet_host::run::oracle::OracleNetwork;
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::kitti::{load_frame, KittiFrame};
 
 fn frame() -> KittiFrame {
     let dir = PathBuf::from(concat!(

@@ -6,10 +6,10 @@
 use std::path::PathBuf;
 
 use eepnet_core::pipeline::Config;
-use eepnet_host::io::dataset::Dataset;
 use eepnet_host::run::network::{default_model_path, Network};
 use eepnet_host::run::register::{run_sample, FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::dataset::Dataset;
 use std::sync::Arc;
 
 fn kitti() -> PathBuf {

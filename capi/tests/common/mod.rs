@@ -19,9 +19,9 @@ use eepnet_core::pipeline::{
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
-use eepnet_host::io::kitti::{load_frame, KittiFrame};
 use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::kitti::{load_frame, KittiFrame};
 
 /// The frame and perturbation the C tests use.
 pub const FRAME: &str = "000000";

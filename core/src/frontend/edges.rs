@@ -17,9 +17,9 @@
 //! budget from the rest of the image, and strength still decides inside a cell. Fewer than N
 //! candidates means all of them are returned; the count is reported, never padded.
 
+use super::azimuth_window::AzimuthWindow;
 use super::error::FrontendError;
 use super::image::{Grey, IndexMap};
-use super::window::AzimuthWindow;
 
 /// The most pixels a selection cell may hold.
 pub const MAX_CELL_PIXELS: usize = 256;
@@ -38,6 +38,13 @@ pub struct EdgePixel {
 }
 
 impl EdgePixel {
+    /// The pixel at `(0, 0)` with no response (empty storage).
+    pub const ZERO: Self = Self {
+        u: 0,
+        v: 0,
+        response: 0.0,
+    };
+
     /// Strength `|L|`, the selection key.
     pub fn strength(&self) -> f32 {
         libm::fabsf(self.response)

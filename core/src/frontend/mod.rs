@@ -39,6 +39,7 @@
 //! ```
 
 pub mod angle;
+pub mod azimuth_window;
 pub mod camera;
 pub mod edges;
 pub mod error;
@@ -49,6 +50,7 @@ pub mod sampling;
 pub mod wavelet;
 pub mod window;
 
+pub use azimuth_window::AzimuthWindow;
 pub use camera::{preprocess_camera, CameraCrop, CropConfig};
 pub use edges::{edge_pixels, edge_pixels_in_window, sobel_left, EdgeConfig, EdgePixel, EdgeStats};
 pub use error::FrontendError;
@@ -58,6 +60,5 @@ pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, Pro
 pub use sampling::{sample_descriptors, DenseDescriptors};
 pub use wavelet::{wavelet_denoise, WaveletConfig, WaveletStats};
 pub use window::{
-    centred_on, circular_mean_column, estimate_window, AzimuthWindow, ViewHead, WindowConfig,
-    WindowEstimate,
+    centred_on, circular_mean_column, estimate_window, ViewHead, WindowConfig, WindowEstimate,
 };

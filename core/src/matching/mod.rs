@@ -248,6 +248,15 @@ pub struct Match {
     pub score: f32,
 }
 
+impl Match {
+    /// Descriptors 0 and 0 with score 0 (empty storage).
+    pub const ZERO: Self = Self {
+        r: 0,
+        c: 0,
+        score: 0.0,
+    };
+}
+
 /// The matching optimization layer over weights borrowed from the caller (layout in
 /// [`weights_len`]).
 #[derive(Clone, Copy)]

@@ -9,7 +9,7 @@
 //! const _: () = assert!(CFG.workspace_bytes() <= 4 * 1024 * 1024);
 //! ```
 
-use super::workspace::{WorkspaceBuffers, WorkspaceLengths};
+use super::buffers::{WorkspaceBuffers, WorkspaceLengths};
 use super::{ConfigField, RegisterError};
 use crate::frontend::{
     CropConfig, EdgeConfig, LaserIdConfig, ProjectionConfig, WaveletConfig, WindowConfig,
@@ -53,8 +53,8 @@ pub struct Config {
 impl Config {
     /// The paper's configuration for KITTI (HDL-64E, 64 x 1024 map, 3000 + 3000 edge pixels,
     /// 160 x 512 camera crop, C = 64, 6 px RANSAC threshold), with room for 150 000 points, and
-    /// the rig prior off (`prior: PriorConfig::LEVEL` turns the geometry-first stages on; the
-    /// `eepnet` commands do by default).
+    /// the rig prior off: the paper's pipeline ([`Config::KITTI_GEOMETRY`] turns the
+    /// geometry-first stages on).
     pub const KITTI: Self = Self {
         max_points: 150_000,
         laser_ids: LaserIdConfig::HDL64,
@@ -68,6 +68,14 @@ impl Config {
         match_threshold: DEFAULT_THRESHOLD,
         ransac: RansacConfig::PAPER,
         prior: PriorConfig::OFF,
+    };
+
+    /// [`Config::KITTI`] with the geometry-first stages on ([`PriorConfig::LEVEL`]: azimuth
+    /// search, prior pose, guided matching in corridors, dense matching too when the azimuth is
+    /// unsure, selection): what the `eepnet` commands run by default.
+    pub const KITTI_GEOMETRY: Self = Self {
+        prior: PriorConfig::LEVEL,
+        ..Self::KITTI
     };
 
     /// Most points a configuration may hold (4 Mi; a 128-beam sweep holds about 2.6 M).
@@ -86,7 +94,7 @@ impl Config {
     /// `usize` even on a 32-bit target), the window (width within the map, edge budget within
     /// `N_r`, confidence 0 to 1), a finite match threshold, the rig prior
     /// ([`crate::prior::PriorConfig::is_valid`]), and the pose stage's settings
-    /// ([`RansacConfig::validate`], as [`RegisterError::Pose`]). [`super::Registrar::new`]
+    /// ([`RansacConfig::first_invalid`]). [`super::Registrar::new`]
     /// calls it, so C and firmware callers get the same checks as the CLI.
     pub fn validate(&self) -> Result<(), RegisterError> {
         use ConfigField as F;
@@ -130,11 +138,13 @@ impl Config {
         if !self.match_threshold.is_finite() {
             return Err(RegisterError::InvalidConfig(F::MatchThreshold));
         }
-        self.ransac.validate()?;
-        if !self.prior.is_valid() {
-            return Err(RegisterError::InvalidConfig(F::Prior));
+        if let Some(s) = self.ransac.first_invalid() {
+            return Err(RegisterError::InvalidConfig(F::Ransac(s)));
         }
-        Ok(())
+        match self.prior.first_invalid() {
+            Some(s) => Err(RegisterError::InvalidConfig(F::Prior(s))),
+            None => Ok(()),
+        }
     }
 
     /// Pixels of the reflectance map, `H x W`.
@@ -204,28 +214,6 @@ impl Config {
         matching::scratch_u32_len(self.max_reflectance_edges(), self.max_camera_edges())
     }
 
-    /// Length in elements of every buffer of a [`super::Workspace`] for this configuration.
-    pub const fn workspace_lengths(&self) -> WorkspaceLengths {
-        let (map, m) = (self.map_len(), self.max_matches());
-        WorkspaceBuffers {
-            laser_ids: self.max_points,
-            map,
-            index: map,
-            scratch: self.scratch_len(),
-            crop: self.crop_len(),
-            edges_r: self.max_reflectance_edges(),
-            edges_c: self.max_camera_edges(),
-            desc_r: self.desc_r_len(),
-            desc_c: self.desc_c_len(),
-            match_scratch: self.match_scratch_len(),
-            match_index: self.match_index_len(),
-            matches: m,
-            correspondences: m,
-            origin: m,
-            inliers: m,
-        }
-    }
-
     /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment
     /// padding between the buffers of a `static` storage not included; it is at most a few
     /// bytes per buffer): [`WorkspaceLengths::bytes`] of [`Config::workspace_lengths`].
@@ -233,6 +221,21 @@ impl Config {
         self.workspace_lengths().bytes()
     }
 }
+
+/// Expands the length column of the workspace's table into [`Config::workspace_lengths`].
+macro_rules! lengths {
+    ([] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        impl Config {
+            /// Length in elements of every buffer of a [`super::Workspace`] for this
+            /// configuration (the length column of [`workspace_table!`](crate::workspace_table)).
+            pub const fn workspace_lengths(&self) -> WorkspaceLengths {
+                WorkspaceBuffers { $( $name: { let $c = self; $len }, )* }
+            }
+        }
+    };
+}
+
+crate::workspace_table!(lengths);
 
 impl Default for Config {
     fn default() -> Self {
@@ -242,7 +245,11 @@ impl Default for Config {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
+    use crate::pose::ransac::RansacSetting;
+    use crate::pose::sampler::Sampling;
+    use crate::prior::PriorSetting;
 
     fn refused(f: impl FnOnce(&mut Config)) -> Option<ConfigField> {
         let mut c = Config::KITTI;
@@ -272,7 +279,33 @@ mod tests {
             refused(|c| c.match_threshold = f32::INFINITY),
             Some(F::MatchThreshold)
         );
-        assert_eq!(refused(|c| c.prior.corridor_px = 65.0), Some(F::Prior));
+        assert_eq!(
+            refused(|c| c.prior.corridor_px = 65.0),
+            Some(F::Prior(PriorSetting::CorridorRadius))
+        );
+        assert_eq!(
+            refused(|c| c.prior.fine_step_deg = 1.0),
+            Some(F::Prior(PriorSetting::FineStep))
+        );
+        assert_eq!(
+            refused(|c| c.ransac.sample_size = 3),
+            Some(F::Ransac(RansacSetting::SampleSize))
+        );
+        assert_eq!(
+            refused(|c| c.ransac.sampling = Sampling::Prosac { growth_samples: 0 }),
+            Some(F::Ransac(RansacSetting::Sampling))
+        );
+        // Every code is distinct.
+        let mut codes: std::vec::Vec<u32> = PriorSetting::ALL
+            .iter()
+            .map(|&s| F::Prior(s).code())
+            .chain(RansacSetting::ALL.iter().map(|&s| F::Ransac(s).code()))
+            .chain((1..=12).map(|c| c as u32))
+            .collect();
+        let n = codes.len();
+        codes.sort_unstable();
+        codes.dedup();
+        assert_eq!(codes.len(), n);
         // The window's bound follows the map it is a window of.
         assert_eq!(
             refused(|c| {

@@ -4,6 +4,8 @@ use core::fmt;
 
 use crate::frontend::FrontendError;
 use crate::matching::MatchError;
+use crate::pose::ransac::RansacSetting;
+use crate::prior::PriorSetting;
 use crate::PoseError;
 
 /// Why registration of a frame failed, by stage.
@@ -81,53 +83,78 @@ impl core::error::Error for RegisterError {}
 /// The setting of a [`super::Config`] that [`super::Config::validate`] refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
-#[repr(u8)]
 pub enum ConfigField {
     /// `max_points`: 1 to [`super::Config::MAX_POINTS`].
-    MaxPoints = 1,
+    MaxPoints,
     /// `projection.height`: 1 to [`super::Config::MAX_SIDE`].
-    MapHeight = 2,
+    MapHeight,
     /// `projection.width`: 1 to [`super::Config::MAX_SIDE`].
-    MapWidth = 3,
+    MapWidth,
     /// `crop.height`: 1 to [`super::Config::MAX_SIDE`].
-    CropHeight = 4,
+    CropHeight,
     /// `crop.width`: 1 to [`super::Config::MAX_SIDE`].
-    CropWidth = 5,
+    CropWidth,
     /// `reflectance_edges.max_pixels` (`N_r`): 1 to [`super::Config::MAX_EDGES`].
-    ReflectanceEdges = 6,
+    ReflectanceEdges,
     /// `camera_edges.max_pixels` (`N_c`): 1 to [`super::Config::MAX_EDGES`].
-    CameraEdges = 7,
+    CameraEdges,
     /// `descriptor_dim` (`C`): 1 to [`super::Config::MAX_DESCRIPTOR_DIM`].
-    DescriptorDim = 8,
+    DescriptorDim,
     /// `window.width`: 1 to the map's width.
-    WindowWidth = 9,
+    WindowWidth,
     /// `window.max_edges`: 1 to `N_r`.
-    WindowEdges = 10,
+    WindowEdges,
     /// `window.min_confidence`: 0 to 1.
-    WindowMinConfidence = 11,
+    WindowMinConfidence,
     /// `match_threshold`: finite.
-    MatchThreshold = 12,
-    /// `prior`: a setting outside its range ([`crate::prior::PriorConfig::is_valid`]).
-    Prior = 13,
+    MatchThreshold,
+    /// A setting of `prior` ([`crate::prior::PriorConfig::first_invalid`]).
+    Prior(PriorSetting),
+    /// A setting of `ransac` ([`crate::pose::ransac::RansacConfig::first_invalid`]).
+    Ransac(RansacSetting),
 }
 
 impl ConfigField {
-    /// The field's path in [`super::Config`].
-    pub const fn path(self) -> &'static str {
+    /// The field's number (the C API's detail): 1 `max_points` to 12 `match_threshold`, 13 to
+    /// 23 the prior's settings in [`PriorSetting::ALL`]'s order, 30 to 35 RANSAC's in
+    /// [`RansacSetting::ALL`]'s order.
+    pub const fn code(self) -> u32 {
         match self {
-            Self::MaxPoints => "max_points",
-            Self::MapHeight => "projection.height",
-            Self::MapWidth => "projection.width",
-            Self::CropHeight => "crop.height",
-            Self::CropWidth => "crop.width",
-            Self::ReflectanceEdges => "reflectance_edges.max_pixels",
-            Self::CameraEdges => "camera_edges.max_pixels",
-            Self::DescriptorDim => "descriptor_dim",
-            Self::WindowWidth => "window.width",
-            Self::WindowEdges => "window.max_edges",
-            Self::WindowMinConfidence => "window.min_confidence",
-            Self::MatchThreshold => "match_threshold",
-            Self::Prior => "prior",
+            Self::MaxPoints => 1,
+            Self::MapHeight => 2,
+            Self::MapWidth => 3,
+            Self::CropHeight => 4,
+            Self::CropWidth => 5,
+            Self::ReflectanceEdges => 6,
+            Self::CameraEdges => 7,
+            Self::DescriptorDim => 8,
+            Self::WindowWidth => 9,
+            Self::WindowEdges => 10,
+            Self::WindowMinConfidence => 11,
+            Self::MatchThreshold => 12,
+            Self::Prior(s) => 13 + s as u32,
+            Self::Ransac(s) => 30 + s as u32,
+        }
+    }
+
+    /// The field's path in [`super::Config`]: the group (`""`, `"prior."` or `"ransac."`) and
+    /// the field within it.
+    pub const fn path(self) -> (&'static str, &'static str) {
+        match self {
+            Self::MaxPoints => ("", "max_points"),
+            Self::MapHeight => ("", "projection.height"),
+            Self::MapWidth => ("", "projection.width"),
+            Self::CropHeight => ("", "crop.height"),
+            Self::CropWidth => ("", "crop.width"),
+            Self::ReflectanceEdges => ("", "reflectance_edges.max_pixels"),
+            Self::CameraEdges => ("", "camera_edges.max_pixels"),
+            Self::DescriptorDim => ("", "descriptor_dim"),
+            Self::WindowWidth => ("", "window.width"),
+            Self::WindowEdges => ("", "window.max_edges"),
+            Self::WindowMinConfidence => ("", "window.min_confidence"),
+            Self::MatchThreshold => ("", "match_threshold"),
+            Self::Prior(s) => ("prior.", s.field()),
+            Self::Ransac(s) => ("ransac.", s.field()),
         }
     }
 
@@ -142,14 +169,16 @@ impl ConfigField {
             Self::WindowEdges => "1 to reflectance_edges.max_pixels",
             Self::WindowMinConfidence => "0 to 1",
             Self::MatchThreshold => "finite",
-            Self::Prior => "each setting in the range its doc gives",
+            Self::Prior(s) => s.rule(),
+            Self::Ransac(s) => s.rule(),
         }
     }
 }
 
 impl fmt::Display for ConfigField {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} must be {}", self.path(), self.rule())
+        let (group, field) = self.path();
+        write!(f, "{group}{field} must be {}", self.rule())
     }
 }
 

@@ -19,7 +19,8 @@ use crate::frontend::EdgePixel;
 
 use super::config::Config;
 use super::error::RegisterError;
-use super::registrar::{DenseFeatures, FrontEnd, WindowSource};
+use super::frame::{DenseFeatures, WindowSource};
+use super::outcome::FrontEnd;
 
 /// What the network sees: the front end's outputs, borrowed from the workspace for the call.
 #[derive(Debug, Clone, Copy)]

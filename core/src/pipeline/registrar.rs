@@ -36,9 +36,8 @@
 
 use crate::frontend::{
     edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
-    recover_laser_ids, sample_descriptors, wavelet_denoise, AzimuthWindow, CameraCrop, CameraImage,
-    DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, LaserIds, ProjectionStats, ReflectanceMap,
-    ViewHead, WaveletStats, WindowEstimate,
+    recover_laser_ids, sample_descriptors, wavelet_denoise, AzimuthWindow, CameraImage,
+    DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, ReflectanceMap, ViewHead, WindowEstimate,
 };
 use crate::geometry::Subset;
 use crate::matching::{CorridorStats, Corridors, Match, MatchingLayer, ScoreKernel, SortedEdges};
@@ -53,169 +52,11 @@ use nalgebra::Vector3;
 use super::config::Config;
 use super::correspondences::{build_correspondences, MatchSources};
 use super::error::RegisterError;
+use super::frame::{CameraFrame, DenseFeatures, Frame, Sweep, WindowSource};
 use super::network::{FeatureNetwork, NetworkInputs, NetworkOutput};
+use super::outcome::{FrontEnd, PoseSource, PriorOutcome, Registration, WindowOutcome};
 use super::stage::{NoProbe, Stage, StageProbe};
 use super::workspace::Workspace;
-
-/// A LiDAR sweep: `[x, y, z, reflectance]` per point (metres, reflectance 0..1), and the
-/// driver's ring per point when the format has one.
-#[derive(Debug, Clone, Copy)]
-pub struct Sweep<'a> {
-    /// The points.
-    pub points: &'a [[f32; 4]],
-    /// Ring (laser id) per point, if known.
-    pub rings: Option<&'a [u16]>,
-}
-
-/// A camera image: interleaved RGB8, row-major, with its pinhole intrinsics (pixels).
-#[derive(Debug, Clone, Copy)]
-pub struct CameraFrame<'a> {
-    /// `width x height x 3` bytes.
-    pub rgb: &'a [u8],
-    /// Width, pixels.
-    pub width: usize,
-    /// Height, pixels.
-    pub height: usize,
-    /// Intrinsics of the full-resolution image.
-    pub intrinsics: Intrinsics,
-}
-
-/// The CNN's two dense descriptor maps (channel-major, stride 4 for the network; any stride
-/// works, the oracle uses 1).
-#[derive(Debug, Clone, Copy)]
-pub struct DenseFeatures<'a> {
-    /// Reflectance-branch map over the `H x W` reflectance map.
-    pub reflectance: DenseDescriptors<'a>,
-    /// Camera-branch map over the 160 x 512 crop.
-    pub camera: DenseDescriptors<'a>,
-}
-
-/// What the front end did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct FrontEnd {
-    /// Laser-id recovery.
-    pub laser_ids: LaserIds,
-    /// Projection.
-    pub projection: ProjectionStats,
-    /// Wavelet filter.
-    pub wavelet: WaveletStats,
-    /// Reflectance edge pixels.
-    pub edges_r: EdgeStats,
-    /// Camera edge pixels.
-    pub edges_c: EdgeStats,
-    /// Where the camera crop sits.
-    pub crop: CameraCrop,
-    /// Intrinsics of the full-resolution image.
-    pub intrinsics: Intrinsics,
-}
-
-/// Which stage produced a frame's pose.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum PoseSource {
-    /// The rig prior `T0` (the matching pose failed or did not score better).
-    Prior,
-    /// Matching, EPnP + LO-RANSAC + LM.
-    Matching,
-}
-
-/// What the rig prior gave a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct PriorOutcome {
-    /// The azimuth search.
-    pub azimuth: AzimuthEstimate,
-    /// The prior pose `T0` (LiDAR as posed -> camera).
-    pub pose: Pose,
-    /// Predicted pairs `T0` was estimated on.
-    pub pairs: usize,
-    /// Edge score of `T0` over the posed points.
-    pub score: f64,
-    /// Edge score of the matching pose, when there is one.
-    pub matching_score: Option<f64>,
-}
-
-/// The result of a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Registration {
-    /// LiDAR -> camera extrinsic.
-    pub pose: Pose,
-    /// Which stage produced `pose`.
-    pub source: PoseSource,
-    /// What the front end did.
-    pub front: FrontEnd,
-    /// What the window stage did, when it ran.
-    pub window: Option<WindowOutcome>,
-    /// The rig prior, when `Config::prior` is on and a direction saw enough edges.
-    pub prior: Option<PriorOutcome>,
-    /// Matches from the matching layer.
-    pub matches: usize,
-    /// What the guided matching did, when it ran (a prior and `Config::prior.corridor_px > 0`);
-    /// `None`: the dense matching layer ran.
-    pub corridors: Option<CorridorStats>,
-    /// Correspondences handed to RANSAC.
-    pub correspondences: usize,
-    /// RANSAC's outcome (inliers, RMS, iterations), when it found a pose.
-    pub ransac: Option<RansacOutcome>,
-}
-
-/// Where the window stage's window comes from.
-#[derive(Debug, Clone, Copy)]
-pub enum WindowSource<'a> {
-    /// The view head's estimate ([`crate::frontend::window`]) over the reflectance branch's
-    /// dense map, at the LiDAR edge pixels the front end selected (the whole map); its confidence
-    /// is the head's.
-    Head {
-        /// The reflectance branch's dense map (`C` channels).
-        reflectance: DenseDescriptors<'a>,
-        /// The view head (`C` weights and a bias).
-        head: ViewHead<'a>,
-    },
-    /// A window the caller knows (for example the true one, from the ground truth: a ceiling
-    /// for the learned one), with confidence 1.
-    Known(AzimuthWindow),
-}
-
-/// What the window stage did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct WindowOutcome {
-    /// The window, columns of the map.
-    pub window: AzimuthWindow,
-    /// Its confidence, 0..1 (1 for a [`WindowSource::Known`] one).
-    pub confidence: f32,
-    /// Whether the confidence reached `Config::window.min_confidence`, so that the LiDAR edge
-    /// pixels were selected again inside the window; otherwise the front end's selection over
-    /// the whole map stays.
-    pub used: bool,
-    /// The selection inside the window, when used.
-    pub edges: Option<EdgeStats>,
-}
-
-/// One frame's inputs.
-#[derive(Debug, Clone, Copy)]
-pub struct Frame<'a> {
-    /// The sweep the front end projects (the reflectance map shows it).
-    pub sweep: Sweep<'a>,
-    /// The same points, in the same order, as the pose should see them: the sweep itself for a
-    /// frame as recorded; under the paper's protocol the rotated *and translated* copy (the
-    /// index map carries the translation to the pose). `sweep.points.len()` of them.
-    pub posed: &'a [[f32; 4]],
-    /// The camera image.
-    pub camera: CameraFrame<'a>,
-}
-
-impl<'a> Frame<'a> {
-    /// A frame as recorded: the pose sees the sweep the front end projects.
-    pub fn recorded(sweep: Sweep<'a>, camera: CameraFrame<'a>) -> Self {
-        Self {
-            sweep,
-            posed: sweep.points,
-            camera,
-        }
-    }
-}
 
 /// The per-frame pipeline for one [`Config`].
 #[derive(Clone, Copy)]
@@ -257,6 +98,9 @@ impl Registrar {
         &self.config
     }
 
+    /// The one check of the workspace a frame makes, at its entry point: built (and its every
+    /// buffer checked, [`Workspace::from_parts`]) for this registrar's `Config`. The stages
+    /// then rely on it.
     fn check_workspace(&self, ws: &Workspace<'_>) -> Result<(), RegisterError> {
         if ws.config == self.config {
             Ok(())
@@ -292,6 +136,7 @@ impl Registrar {
         network: &mut dyn FeatureNetwork,
         probe: &mut impl StageProbe,
     ) -> Result<Registration, RegisterError> {
+        self.check_workspace(ws)?;
         ws.front = None;
         ws.window = None;
         ws.prior = None;
@@ -301,7 +146,7 @@ impl Registrar {
                 posed: frame.posed.len(),
             });
         }
-        let front = self.front_end_with(ws, &frame.sweep, &frame.camera, probe)?;
+        let front = self.run_front_end(ws, &frame.sweep, &frame.camera, probe)?;
         let net = staged(probe, Stage::Features, || {
             self.stage_features(ws, &front, network)
         })?;
@@ -383,6 +228,17 @@ impl Registrar {
 
     /// [`Registrar::front_end`] with `probe` around the stage.
     pub fn front_end_with(
+        &self,
+        ws: &mut Workspace<'_>,
+        sweep: &Sweep<'_>,
+        camera: &CameraFrame<'_>,
+        probe: &mut impl StageProbe,
+    ) -> Result<FrontEnd, RegisterError> {
+        self.check_workspace(ws)?;
+        self.run_front_end(ws, sweep, camera, probe)
+    }
+
+    fn run_front_end(
         &self,
         ws: &mut Workspace<'_>,
         sweep: &Sweep<'_>,
@@ -477,7 +333,6 @@ impl Registrar {
         front: &FrontEnd,
         network: &'s mut dyn FeatureNetwork,
     ) -> Result<NetworkOutput<'s>, RegisterError> {
-        self.check_workspace(ws)?;
         let inputs = NetworkInputs {
             config: &self.config,
             reflectance_map: ws.reflectance_map(),
@@ -498,7 +353,6 @@ impl Registrar {
         sweep: &Sweep<'_>,
         camera: &CameraFrame<'_>,
     ) -> Result<FrontEnd, RegisterError> {
-        self.check_workspace(ws)?;
         ws.n_edges_r = 0;
         ws.n_edges_c = 0;
         ws.n_matches = 0;
@@ -555,7 +409,6 @@ impl Registrar {
         ws: &mut Workspace<'_>,
         source: &WindowSource<'_>,
     ) -> Result<WindowOutcome, RegisterError> {
-        self.check_workspace(ws)?;
         let (window, confidence) = match source {
             WindowSource::Head { reflectance, head } => {
                 let est = self.view_head_window(ws, reflectance, head)?;
@@ -660,7 +513,6 @@ impl Registrar {
         front: &FrontEnd,
         window: Option<&WindowOutcome>,
     ) -> Result<Option<AzimuthEstimate>, RegisterError> {
-        self.check_workspace(ws)?;
         let cfg = &self.config;
         let (cw, ch) = (cfg.crop.width, cfg.crop.height);
         EdgeField::build(
@@ -707,7 +559,6 @@ impl Registrar {
         front: &FrontEnd,
         az: AzimuthEstimate,
     ) -> Result<Option<PriorOutcome>, RegisterError> {
-        self.check_workspace(ws)?;
         let rot = Pose::new(az.rotation(), Vector3::zeros());
         let k = front.intrinsics;
         let k_crop = front.crop.intrinsics(&k);
@@ -783,7 +634,6 @@ impl Registrar {
         mut prior: PriorOutcome,
         back: Result<Registration, RegisterError>,
     ) -> Result<Registration, RegisterError> {
-        self.check_workspace(ws)?;
         let field = EdgeField::view(
             ws.p.scratch,
             self.config.crop.width,
@@ -851,7 +701,6 @@ impl Registrar {
         features: &DenseFeatures<'_>,
         layer: &MatchingLayer<'_>,
     ) -> Result<(usize, usize, usize), RegisterError> {
-        self.check_workspace(ws)?;
         let c = self.config.descriptor_dim;
         if layer.dim() != c
             || features.reflectance.channels() != c
@@ -972,7 +821,6 @@ impl Registrar {
         points: &[[f32; 4]],
         front: &FrontEnd,
     ) -> Result<usize, RegisterError> {
-        self.check_workspace(ws)?;
         let src = MatchSources {
             edges_r: &ws.p.edges_r[..ws.n_edges_r],
             edges_c: &ws.p.edges_c[..ws.n_edges_c],
@@ -999,7 +847,6 @@ impl Registrar {
         ws: &mut Workspace<'_>,
         intrinsics: &Intrinsics,
     ) -> Result<RansacOutcome, RegisterError> {
-        self.check_workspace(ws)?;
         let n = ws.n_corr;
         let out = ransac::estimate(
             &ws.p.correspondences[..n],

@@ -3,192 +3,20 @@
 //! The caller owns the memory. Firmware declares a [`WorkspaceStorage`] whose capacities are
 //! const generics computed from its [`Config`] (heapless style: capacity in the type) and asks it
 //! for a [`Workspace`] view; a host may build the same view over `Vec`s with
-//! [`Workspace::from_parts`]. Both borrow their fields with one macro,
-//! [`workspace_parts!`](crate::workspace_parts), so the list of buffers is spelled once for every
-//! owned storage. Either way every length is checked once, at construction, against the
-//! `Config`, and nothing grows afterwards.
+//! [`Workspace::from_parts`]. The buffers are the rows of one table,
+//! [`workspace_table!`](crate::workspace_table) ([`super::buffers`]); the storage, its capacity
+//! parameters and [`workspace_parts!`](crate::workspace_parts) are expansions of it. Either way
+//! every length is checked once, at construction, against the `Config`, and nothing grows
+//! afterwards.
 
 use crate::frontend::EdgePixel;
 use crate::matching::Match;
 use crate::Correspondence;
 
+use super::buffers::WorkspaceParts;
 use super::config::Config;
 use super::error::RegisterError;
-use super::registrar::{FrontEnd, PriorOutcome, WindowOutcome};
-
-/// The buffers of a [`Workspace`], each at least as long as its `Config` length
-/// ([`Config::workspace_lengths`]); the fields are those of [`WorkspaceBuffers`], documented there.
-#[derive(Debug)]
-pub struct WorkspaceParts<'a> {
-    /// [`WorkspaceBuffers::laser_ids`].
-    pub laser_ids: &'a mut [u16],
-    /// [`WorkspaceBuffers::map`].
-    pub map: &'a mut [f32],
-    /// [`WorkspaceBuffers::index`].
-    pub index: &'a mut [u32],
-    /// [`WorkspaceBuffers::scratch`].
-    pub scratch: &'a mut [f32],
-    /// [`WorkspaceBuffers::crop`].
-    pub crop: &'a mut [f32],
-    /// [`WorkspaceBuffers::edges_r`].
-    pub edges_r: &'a mut [EdgePixel],
-    /// [`WorkspaceBuffers::edges_c`].
-    pub edges_c: &'a mut [EdgePixel],
-    /// [`WorkspaceBuffers::desc_r`].
-    pub desc_r: &'a mut [f32],
-    /// [`WorkspaceBuffers::desc_c`].
-    pub desc_c: &'a mut [f32],
-    /// [`WorkspaceBuffers::match_scratch`].
-    pub match_scratch: &'a mut [f32],
-    /// [`WorkspaceBuffers::match_index`].
-    pub match_index: &'a mut [u32],
-    /// [`WorkspaceBuffers::matches`].
-    pub matches: &'a mut [Match],
-    /// [`WorkspaceBuffers::correspondences`].
-    pub correspondences: &'a mut [Correspondence],
-    /// [`WorkspaceBuffers::origin`].
-    pub origin: &'a mut [u32],
-    /// [`WorkspaceBuffers::inliers`].
-    pub inliers: &'a mut [bool],
-}
-
-/// Buffers of a [`Workspace`]: one value of `T` per buffer, by name. This is the one list of the
-/// workspace's buffers: [`Config::workspace_lengths`] fills it with their lengths in elements
-/// ([`WorkspaceLengths`]), [`WorkspaceLengths::bytes`] sums their sizes
-/// ([`Config::workspace_bytes`]) and [`WorkspaceLengths::arena`] lays them out, aligned, in one
-/// byte arena (the C API's workspace). The order of the fields is the arena's order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct WorkspaceBuffers<T> {
-    /// Laser id per point, `max_points`.
-    pub laser_ids: T,
-    /// Reflectance (or depth) map, `H x W`; after the front end, the filtered map (CNN input).
-    pub map: T,
-    /// Index map, pixel -> point, `H x W`.
-    pub index: T,
-    /// Scratch of the wavelet filter and both Sobel passes, [`Config::scratch_len`].
-    pub scratch: T,
-    /// Camera crop (red channel, [`Config::crop`]; CNN input).
-    pub crop: T,
-    /// Reflectance edge pixels `O_r`, `N_r`.
-    pub edges_r: T,
-    /// Camera edge pixels `O_c`, `N_c`.
-    pub edges_c: T,
-    /// Descriptors `d_r`, [`Config::desc_r_len`] (`N_r x C` plus tile padding; the matching layer
-    /// packs its projections into it in place).
-    pub desc_r: T,
-    /// Descriptors `d_c`, [`Config::desc_c_len`] (`N_c x C` plus tile padding, packed in place like
-    /// `d_r`).
-    pub desc_c: T,
-    /// Matching-layer scratch, [`Config::match_scratch_len`].
-    pub match_scratch: T,
-    /// Matching-layer index scratch, [`Config::match_index_len`].
-    pub match_index: T,
-    /// Matches, `min(N_r, N_c)`.
-    pub matches: T,
-    /// 3D-2D correspondences, `min(N_r, N_c)`.
-    pub correspondences: T,
-    /// Which match each correspondence came from, `min(N_r, N_c)`.
-    pub origin: T,
-    /// RANSAC inlier mask over the correspondences, `min(N_r, N_c)`.
-    pub inliers: T,
-}
-
-/// Length of every buffer of a [`Workspace`], in elements of its type.
-pub type WorkspaceLengths = WorkspaceBuffers<usize>;
-
-/// Number of buffers of a [`Workspace`] (fields of [`WorkspaceBuffers`]).
-pub const BUFFERS: usize = 15;
-
-/// `(size, alignment)` of `T`, bytes.
-const fn element<T>() -> (usize, usize) {
-    (core::mem::size_of::<T>(), core::mem::align_of::<T>())
-}
-
-/// Places `n` elements of `(size, align)` at the first aligned offset from `at`: `(offset, end)`.
-const fn place(at: usize, n: usize, (size, align): (usize, usize)) -> (usize, usize) {
-    let offset = at.div_ceil(align) * align;
-    (offset, offset + n * size)
-}
-
-impl WorkspaceLengths {
-    /// `(size, alignment)` in bytes of each buffer's element type.
-    pub const ELEMENTS: WorkspaceBuffers<(usize, usize)> = WorkspaceBuffers {
-        laser_ids: element::<u16>(),
-        map: element::<f32>(),
-        index: element::<u32>(),
-        scratch: element::<f32>(),
-        crop: element::<f32>(),
-        edges_r: element::<EdgePixel>(),
-        edges_c: element::<EdgePixel>(),
-        desc_r: element::<f32>(),
-        desc_c: element::<f32>(),
-        match_scratch: element::<f32>(),
-        match_index: element::<u32>(),
-        matches: element::<Match>(),
-        correspondences: element::<Correspondence>(),
-        origin: element::<u32>(),
-        inliers: element::<bool>(),
-    };
-
-    /// Bytes of every buffer together, without padding between them: `sum n_i size_i`.
-    pub const fn bytes(&self) -> usize {
-        let e = Self::ELEMENTS;
-        self.laser_ids * e.laser_ids.0
-            + self.map * e.map.0
-            + self.index * e.index.0
-            + self.scratch * e.scratch.0
-            + self.crop * e.crop.0
-            + self.edges_r * e.edges_r.0
-            + self.edges_c * e.edges_c.0
-            + self.desc_r * e.desc_r.0
-            + self.desc_c * e.desc_c.0
-            + self.match_scratch * e.match_scratch.0
-            + self.match_index * e.match_index.0
-            + self.matches * e.matches.0
-            + self.correspondences * e.correspondences.0
-            + self.origin * e.origin.0
-            + self.inliers * e.inliers.0
-    }
-
-    /// Byte offset of every buffer when they are laid out in field order from byte `start`,
-    /// each aligned for its element type, and the end of the last one.
-    pub const fn arena(&self, start: usize) -> (WorkspaceBuffers<usize>, usize) {
-        let e = Self::ELEMENTS;
-        let (laser_ids, at) = place(start, self.laser_ids, e.laser_ids);
-        let (map, at) = place(at, self.map, e.map);
-        let (index, at) = place(at, self.index, e.index);
-        let (scratch, at) = place(at, self.scratch, e.scratch);
-        let (crop, at) = place(at, self.crop, e.crop);
-        let (edges_r, at) = place(at, self.edges_r, e.edges_r);
-        let (edges_c, at) = place(at, self.edges_c, e.edges_c);
-        let (desc_r, at) = place(at, self.desc_r, e.desc_r);
-        let (desc_c, at) = place(at, self.desc_c, e.desc_c);
-        let (match_scratch, at) = place(at, self.match_scratch, e.match_scratch);
-        let (match_index, at) = place(at, self.match_index, e.match_index);
-        let (matches, at) = place(at, self.matches, e.matches);
-        let (correspondences, at) = place(at, self.correspondences, e.correspondences);
-        let (origin, at) = place(at, self.origin, e.origin);
-        let (inliers, at) = place(at, self.inliers, e.inliers);
-        let offsets = WorkspaceBuffers {
-            laser_ids,
-            map,
-            index,
-            scratch,
-            crop,
-            edges_r,
-            edges_c,
-            desc_r,
-            desc_c,
-            match_scratch,
-            match_index,
-            matches,
-            correspondences,
-            origin,
-            inliers,
-        };
-        (offsets, at)
-    }
-}
+use super::outcome::{FrontEnd, PriorOutcome, WindowOutcome};
 
 /// The per-frame working memory of a [`super::Registrar`], as views over caller storage.
 #[derive(Debug)]
@@ -206,36 +34,10 @@ pub struct Workspace<'a> {
     pub(crate) prior: Option<PriorOutcome>,
 }
 
-fn check<T>(buf: &[T], needed: usize) -> Result<(), RegisterError> {
-    if buf.len() < needed {
-        Err(RegisterError::WorkspaceTooSmall {
-            needed,
-            got: buf.len(),
-        })
-    } else {
-        Ok(())
-    }
-}
-
 impl<'a> Workspace<'a> {
     /// Checks every buffer against `config` and builds the view.
     pub fn from_parts(config: &Config, p: WorkspaceParts<'a>) -> Result<Self, RegisterError> {
-        let n = config.workspace_lengths();
-        check(p.laser_ids, n.laser_ids)?;
-        check(p.map, n.map)?;
-        check(p.index, n.index)?;
-        check(p.scratch, n.scratch)?;
-        check(p.crop, n.crop)?;
-        check(p.edges_r, n.edges_r)?;
-        check(p.edges_c, n.edges_c)?;
-        check(p.desc_r, n.desc_r)?;
-        check(p.desc_c, n.desc_c)?;
-        check(p.match_scratch, n.match_scratch)?;
-        check(p.match_index, n.match_index)?;
-        check(p.matches, n.matches)?;
-        check(p.correspondences, n.correspondences)?;
-        check(p.origin, n.origin)?;
-        check(p.inliers, n.inliers)?;
+        p.check(&config.workspace_lengths())?;
         Ok(Self {
             p,
             config: *config,
@@ -322,138 +124,59 @@ impl<'a> Workspace<'a> {
     }
 }
 
-/// Owned storage for a [`Workspace`] with its capacities in the type, for `static`s.
-///
-/// The parameters are, in order: points, map pixels, scratch, crop pixels, `N_r`, `N_c`, descriptor
-/// floats of each side ([`Config::desc_r_len`], [`Config::desc_c_len`]), matching `f32` scratch, matching `u32` scratch,
-/// matches. [`workspace_storage!`](crate::workspace_storage) spells them for a `Config` const.
-#[derive(Debug)]
-pub struct WorkspaceStorage<
-    const P: usize,
-    const MAP: usize,
-    const SCR: usize,
-    const CROP: usize,
-    const NR: usize,
-    const NC: usize,
-    const DR: usize,
-    const DC: usize,
-    const MSF: usize,
-    const MSU: usize,
-    const M: usize,
-> {
-    laser_ids: [u16; P],
-    map: [f32; MAP],
-    index: [u32; MAP],
-    scratch: [f32; SCR],
-    crop: [f32; CROP],
-    edges_r: [EdgePixel; NR],
-    edges_c: [EdgePixel; NC],
-    desc_r: [f32; DR],
-    desc_c: [f32; DC],
-    match_scratch: [f32; MSF],
-    match_index: [u32; MSU],
-    matches: [Match; M],
-    correspondences: [Correspondence; M],
-    origin: [u32; M],
-    inliers: [bool; M],
-}
-
-impl<
-        const P: usize,
-        const MAP: usize,
-        const SCR: usize,
-        const CROP: usize,
-        const NR: usize,
-        const NC: usize,
-        const DR: usize,
-        const DC: usize,
-        const MSF: usize,
-        const MSU: usize,
-        const M: usize,
-    > WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DR, DC, MSF, MSU, M>
-{
-    /// Zeroed storage; `const`, so it can initialise a `static`.
-    pub const fn new() -> Self {
-        const EDGE: EdgePixel = EdgePixel {
-            u: 0,
-            v: 0,
-            response: 0.0,
-        };
-        const MATCH: Match = Match {
-            r: 0,
-            c: 0,
-            score: 0.0,
-        };
-        Self {
-            laser_ids: [0; P],
-            map: [0.0; MAP],
-            index: [0; MAP],
-            scratch: [0.0; SCR],
-            crop: [0.0; CROP],
-            edges_r: [EDGE; NR],
-            edges_c: [EDGE; NC],
-            desc_r: [0.0; DR],
-            desc_c: [0.0; DC],
-            match_scratch: [0.0; MSF],
-            match_index: [0; MSU],
-            matches: [MATCH; M],
-            correspondences: [Correspondence::new([0.0; 3], [0.0; 2]); M],
-            origin: [0; M],
-            inliers: [false; M],
+/// Expands the table into [`WorkspaceStorage`] and its two macros.
+macro_rules! storage {
+    ([] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        /// Owned storage for a [`Workspace`] with its capacities in the type, for `static`s.
+        ///
+        /// One capacity parameter per buffer, in the order of
+        /// [`workspace_table!`](crate::workspace_table) (elements of each buffer's type);
+        /// [`workspace_storage!`](crate::workspace_storage) spells them for a `Config` const.
+        #[derive(Debug)]
+        pub struct WorkspaceStorage<$(const $cap: usize),*> {
+            $( $name: [$ty; $cap], )*
         }
-    }
 
-    /// A checked [`Workspace`] view of this storage for `config`.
-    pub fn workspace(&mut self, config: &Config) -> Result<Workspace<'_>, RegisterError> {
-        Workspace::from_parts(config, crate::workspace_parts!(self))
-    }
+        impl<$(const $cap: usize),*> WorkspaceStorage<$($cap),*> {
+            /// Zeroed storage; `const`, so it can initialise a `static`.
+            pub const fn new() -> Self {
+                Self { $( $name: [$zero; $cap], )* }
+            }
+
+            /// A checked [`Workspace`] view of this storage for `config`.
+            pub fn workspace(&mut self, config: &Config) -> Result<Workspace<'_>, RegisterError> {
+                Workspace::from_parts(config, crate::workspace_parts!(self))
+            }
+        }
+
+        impl<$(const $cap: usize),*> Default for WorkspaceStorage<$($cap),*> {
+            fn default() -> Self {
+                Self::new()
+            }
+        }
+    };
 }
 
-impl<
-        const P: usize,
-        const MAP: usize,
-        const SCR: usize,
-        const CROP: usize,
-        const NR: usize,
-        const NC: usize,
-        const DR: usize,
-        const DC: usize,
-        const MSF: usize,
-        const MSU: usize,
-        const M: usize,
-    > Default for WorkspaceStorage<P, MAP, SCR, CROP, NR, NC, DR, DC, MSF, MSU, M>
-{
-    fn default() -> Self {
-        Self::new()
-    }
-}
+crate::workspace_table!(storage);
 
 /// The [`WorkspaceParts`] of owned storage whose fields are the workspace's buffers by the names
-/// of [`WorkspaceBuffers`] (each a `[T; N]`, a `Vec<T>`, or anything whose `&mut` coerces to
+/// of [`WorkspaceBuffers`](super::WorkspaceBuffers) (each a `[T; N]`, a `Vec<T>`, or anything whose `&mut` coerces to
 /// `&mut [T]`): `Workspace::from_parts(config, eepnet_core::workspace_parts!(storage))`, with
-/// `storage` a `&mut` of the storage. The one place where owned storage is borrowed buffer by
-/// buffer: [`WorkspaceStorage::workspace`] and the host's heap-backed workspace both use it.
+/// `storage` a `&mut` of the storage. [`WorkspaceStorage::workspace`] and the host's
+/// heap-backed workspace both use it.
 #[macro_export]
 macro_rules! workspace_parts {
-    ($storage:expr) => {{
+    ($storage:expr) => {
+        $crate::workspace_table!($crate::__workspace_parts_of, $storage)
+    };
+}
+
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __workspace_parts_of {
+    ([$storage:expr] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {{
         let s = $storage;
-        $crate::pipeline::WorkspaceParts {
-            laser_ids: &mut s.laser_ids,
-            map: &mut s.map,
-            index: &mut s.index,
-            scratch: &mut s.scratch,
-            crop: &mut s.crop,
-            edges_r: &mut s.edges_r,
-            edges_c: &mut s.edges_c,
-            desc_r: &mut s.desc_r,
-            desc_c: &mut s.desc_c,
-            match_scratch: &mut s.match_scratch,
-            match_index: &mut s.match_index,
-            matches: &mut s.matches,
-            correspondences: &mut s.correspondences,
-            origin: &mut s.origin,
-            inliers: &mut s.inliers,
-        }
+        $crate::pipeline::WorkspaceParts { $( $name: &mut s.$name, )* }
     }};
 }
 
@@ -462,19 +185,15 @@ macro_rules! workspace_parts {
 #[macro_export]
 macro_rules! workspace_storage {
     ($cfg:expr) => {
-        $crate::pipeline::WorkspaceStorage<
-            { $cfg.workspace_lengths().laser_ids },
-            { $cfg.workspace_lengths().map },
-            { $cfg.workspace_lengths().scratch },
-            { $cfg.workspace_lengths().crop },
-            { $cfg.workspace_lengths().edges_r },
-            { $cfg.workspace_lengths().edges_c },
-            { $cfg.workspace_lengths().desc_r },
-            { $cfg.workspace_lengths().desc_c },
-            { $cfg.workspace_lengths().match_scratch },
-            { $cfg.workspace_lengths().match_index },
-            { $cfg.workspace_lengths().matches },
-        >
+        $crate::workspace_table!($crate::__workspace_storage_of, $cfg)
+    };
+}
+
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __workspace_storage_of {
+    ([$cfg:expr] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        $crate::pipeline::WorkspaceStorage<$( { $cfg.workspace_lengths().$name } ),*>
     };
 }
 

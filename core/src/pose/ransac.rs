@@ -121,27 +121,98 @@ impl RansacConfig {
         sprt: Some(Sprt::DEFAULT),
     };
 
-    /// Checks every setting: a finite positive threshold, `0 < confidence < 1`, a non-zero
-    /// iteration cap, a sample of [`epnp::MIN_POINTS`] to [`MAX_SAMPLE`] points and finite
-    /// positive SPRT parameters. [`estimate`] runs it first; the pipeline's
-    /// [`Config::validate`](crate::pipeline::Config::validate) runs it before any stage.
+    /// Checks every setting ([`RansacConfig::first_invalid`]). [`estimate`] runs it first; the
+    /// pipeline's [`Config::validate`](crate::pipeline::Config::validate) runs it before any
+    /// stage.
     pub fn validate(&self) -> Result<(), PoseError> {
-        let ok = self.threshold_px.is_finite()
-            && self.threshold_px > 0.0
-            && self.confidence > 0.0
-            && self.confidence < 1.0
-            && self.max_iterations > 0
-            && (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size)
-            && self.sprt.is_none_or(|t| {
-                t.model_cost.is_finite()
-                    && t.model_cost > 0.0
-                    && t.initial_delta_factor.is_finite()
-                    && t.initial_delta_factor > 0.0
-            });
-        if ok {
-            Ok(())
-        } else {
-            Err(PoseError::InvalidConfig)
+        match self.first_invalid() {
+            None => Ok(()),
+            Some(_) => Err(PoseError::InvalidConfig),
+        }
+    }
+
+    /// The first setting out of range, if any: a finite positive threshold, `0 < confidence <
+    /// 1`, a non-zero iteration cap, a sample of [`epnp::MIN_POINTS`] to [`MAX_SAMPLE`] points,
+    /// PROSAC's `T_N` at least 1, and finite positive SPRT parameters. The one copy of the
+    /// pose stage's rules.
+    pub fn first_invalid(&self) -> Option<RansacSetting> {
+        use RansacSetting as S;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let checks = [
+            (pos(self.threshold_px), S::Threshold),
+            (
+                self.confidence > 0.0 && self.confidence < 1.0,
+                S::Confidence,
+            ),
+            (self.max_iterations > 0, S::MaxIterations),
+            (
+                (epnp::MIN_POINTS..=MAX_SAMPLE).contains(&self.sample_size),
+                S::SampleSize,
+            ),
+            (
+                !matches!(self.sampling, Sampling::Prosac { growth_samples: 0 }),
+                S::Sampling,
+            ),
+            (
+                self.sprt
+                    .is_none_or(|t| pos(t.model_cost) && pos(t.initial_delta_factor)),
+                S::Sprt,
+            ),
+        ];
+        checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
+    }
+}
+
+/// A setting of [`RansacConfig`], named by [`RansacConfig::first_invalid`] when out of range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum RansacSetting {
+    /// [`RansacConfig::threshold_px`].
+    Threshold,
+    /// [`RansacConfig::confidence`].
+    Confidence,
+    /// [`RansacConfig::max_iterations`].
+    MaxIterations,
+    /// [`RansacConfig::sample_size`].
+    SampleSize,
+    /// [`RansacConfig::sampling`]: PROSAC's `growth_samples`.
+    Sampling,
+    /// [`RansacConfig::sprt`].
+    Sprt,
+}
+
+impl RansacSetting {
+    /// Every setting, in the order [`RansacConfig::first_invalid`] checks them.
+    pub const ALL: [Self; 6] = [
+        Self::Threshold,
+        Self::Confidence,
+        Self::MaxIterations,
+        Self::SampleSize,
+        Self::Sampling,
+        Self::Sprt,
+    ];
+
+    /// The field's name in [`RansacConfig`].
+    pub const fn field(self) -> &'static str {
+        match self {
+            Self::Threshold => "threshold_px",
+            Self::Confidence => "confidence",
+            Self::MaxIterations => "max_iterations",
+            Self::SampleSize => "sample_size",
+            Self::Sampling => "sampling.growth_samples",
+            Self::Sprt => "sprt",
+        }
+    }
+
+    /// The range it must lie in, in words.
+    pub const fn rule(self) -> &'static str {
+        match self {
+            Self::Threshold => "a positive number of pixels",
+            Self::Confidence => "above 0 and below 1",
+            Self::MaxIterations => "at least 1",
+            Self::SampleSize => "4 to 8 points",
+            Self::Sampling => "at least 1",
+            Self::Sprt => "positive and finite (model_cost, initial_delta_factor)",
         }
     }
 }

@@ -107,28 +107,123 @@ impl PriorConfig {
 
     /// Whether every setting is in range (see each field).
     pub fn is_valid(&self) -> bool {
+        self.first_invalid().is_none()
+    }
+
+    /// The first setting out of its range (see each field), if any: the one copy of the
+    /// prior's rules ([`crate::pipeline::Config::validate`] reports it).
+    pub fn first_invalid(&self) -> Option<PriorSetting> {
+        use PriorSetting as S;
         let pos = |v: f32| v.is_finite() && v > 0.0;
-        let nonneg = |v: f32| v.is_finite() && v >= 0.0;
-        nonneg(self.tilt_tolerance_deg)
-            && self.tilt_tolerance_deg <= 45.0
-            && pos(self.field_radius_px)
-            && self.field_radius_px <= 64.0
-            && pos(self.coarse_step_deg)
-            && self.coarse_step_deg <= 10.0
-            && pos(self.fine_step_deg)
-            && self.fine_step_deg <= self.coarse_step_deg
-            && self.fine_step_deg >= 0.001
-            && nonneg(self.window_margin_deg)
-            && self.window_margin_deg <= 180.0
-            && self.min_points >= 6
-            && self.replace_factor.is_finite()
-            && self.replace_factor >= 1.0
-            && (0.0..=1.0).contains(&self.min_confidence)
-            && nonneg(self.corridor_px)
-            && self.corridor_px <= 64.0
-            && nonneg(self.corridor_distance_weight)
-            && self.corridor_distance_weight <= 1000.0
-            && (1..=4).contains(&self.corridor_rounds)
+        let within = |v: f32, lo: f32, hi: f32| v.is_finite() && (lo..=hi).contains(&v);
+        let checks = [
+            (within(self.tilt_tolerance_deg, 0.0, 45.0), S::TiltTolerance),
+            (
+                pos(self.field_radius_px) && self.field_radius_px <= 64.0,
+                S::FieldRadius,
+            ),
+            (
+                pos(self.coarse_step_deg) && self.coarse_step_deg <= 10.0,
+                S::CoarseStep,
+            ),
+            (
+                within(self.fine_step_deg, 0.001, self.coarse_step_deg),
+                S::FineStep,
+            ),
+            (within(self.window_margin_deg, 0.0, 180.0), S::WindowMargin),
+            (self.min_points >= 6, S::MinPoints),
+            (
+                self.replace_factor.is_finite() && self.replace_factor >= 1.0,
+                S::ReplaceFactor,
+            ),
+            (within(self.min_confidence, 0.0, 1.0), S::MinConfidence),
+            (within(self.corridor_px, 0.0, 64.0), S::CorridorRadius),
+            (
+                within(self.corridor_distance_weight, 0.0, 1000.0),
+                S::CorridorWeight,
+            ),
+            ((1..=4).contains(&self.corridor_rounds), S::CorridorRounds),
+        ];
+        checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
+    }
+}
+
+/// A setting of [`PriorConfig`], named by [`PriorConfig::first_invalid`] when out of range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PriorSetting {
+    /// [`PriorConfig::tilt_tolerance_deg`].
+    TiltTolerance,
+    /// [`PriorConfig::field_radius_px`].
+    FieldRadius,
+    /// [`PriorConfig::coarse_step_deg`].
+    CoarseStep,
+    /// [`PriorConfig::fine_step_deg`].
+    FineStep,
+    /// [`PriorConfig::window_margin_deg`].
+    WindowMargin,
+    /// [`PriorConfig::min_points`].
+    MinPoints,
+    /// [`PriorConfig::replace_factor`].
+    ReplaceFactor,
+    /// [`PriorConfig::min_confidence`].
+    MinConfidence,
+    /// [`PriorConfig::corridor_px`].
+    CorridorRadius,
+    /// [`PriorConfig::corridor_distance_weight`].
+    CorridorWeight,
+    /// [`PriorConfig::corridor_rounds`].
+    CorridorRounds,
+}
+
+impl PriorSetting {
+    /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
+    pub const ALL: [Self; 11] = [
+        Self::TiltTolerance,
+        Self::FieldRadius,
+        Self::CoarseStep,
+        Self::FineStep,
+        Self::WindowMargin,
+        Self::MinPoints,
+        Self::ReplaceFactor,
+        Self::MinConfidence,
+        Self::CorridorRadius,
+        Self::CorridorWeight,
+        Self::CorridorRounds,
+    ];
+
+    /// The field's name in [`PriorConfig`].
+    pub const fn field(self) -> &'static str {
+        match self {
+            Self::TiltTolerance => "tilt_tolerance_deg",
+            Self::FieldRadius => "field_radius_px",
+            Self::CoarseStep => "coarse_step_deg",
+            Self::FineStep => "fine_step_deg",
+            Self::WindowMargin => "window_margin_deg",
+            Self::MinPoints => "min_points",
+            Self::ReplaceFactor => "replace_factor",
+            Self::MinConfidence => "min_confidence",
+            Self::CorridorRadius => "corridor_px",
+            Self::CorridorWeight => "corridor_distance_weight",
+            Self::CorridorRounds => "corridor_rounds",
+        }
+    }
+
+    /// The range it must lie in, in words.
+    pub const fn rule(self) -> &'static str {
+        match self {
+            Self::TiltTolerance => "0 to 45 degrees",
+            Self::FieldRadius => "above 0 and at most 64 crop pixels",
+            Self::CoarseStep => "above 0 and at most 10 degrees",
+            Self::FineStep => "0.001 degrees to prior.coarse_step_deg",
+            Self::WindowMargin => "0 to 180 degrees",
+            Self::MinPoints => "at least 6",
+            Self::ReplaceFactor => "at least 1",
+            Self::MinConfidence => "0 to 1",
+            Self::CorridorRadius => "0 to 64 crop pixels",
+            Self::CorridorWeight => "0 to 1000",
+            Self::CorridorRounds => "1 to 4",
+        }
     }
 }
 

@@ -1,12 +1,12 @@
 //! `eepnet calibrate`: a whole recording (a ROS 2 MCAP bag, or a folder of any layout `register`
 //! reads) in, one LiDAR -> camera extrinsic out, with its quality and in the formats users paste
-//! ([`eepnet_host::run::calibrate`] has the method and the verdict's rule, [`eepnet_host::io::ros`] how a
+//! ([`eepnet_host::run::calibrate`] has the method and the verdict's rule, [`eepnet_io::ros`] how a
 //! bag is read).
 //!
 //! Exit status: 0 with a `good` or `doubtful` calibration, 3 when `failed`, 1 for input it
 //! cannot run on, 2 for a usage error.
 //!
-//! The outputs are one set ([`eepnet_host::io::output::OutputSet`]): built beside `--out` and
+//! The outputs are one set ([`eepnet_io::output::OutputSet`]): built beside `--out` and
 //! swapped in whole at the end, so an error or an interrupted run leaves the previous set as it
 //! was, and every flag is checked before anything is created. A `failed` calibration ships
 //! nothing deployable: only `calibration.json` (with the verdict and why) and the overlays. A
@@ -17,23 +17,25 @@ use std::path::PathBuf;
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
+use eepnet_core::pose::ransac::RansacConfig;
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
-use eepnet_host::io::dataset::{Dataset, Sample};
-use eepnet_host::io::output::OutputSet;
-use eepnet_host::io::ros::{Bag, BagOptions};
+use eepnet_core::{Intrinsics, PoseError};
 use eepnet_host::report::figure::{registration_figure, Panel};
 use eepnet_host::run::calibrate::{
-    assess, check_frame_name, pool, run_frame, ErrorReport, FrameRun, Outputs, Verdict, AGREE_DEG,
-    AGREE_M,
+    assess, check_frame_name, pool, run_frame, ErrorReport, FrameReport, FrameRun, Outputs, Pooled,
+    Quality, Verdict, AGREE_DEG, AGREE_M,
 };
 use eepnet_host::run::refine::{self, FrameEdges, Objective, PriorInfo, RefineConfig};
 use eepnet_host::run::register::{FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
-use eepnet_host::{errln, outln};
+use eepnet_io::dataset::{Dataset, Sample};
+use eepnet_io::output::OutputSet;
+use eepnet_io::ros::{Bag, BagOptions};
+use eepnet_io::{errln, outln};
 use serde_json::{json, Value};
 
-use crate::common::{feature_source, Features, NoPose, PoseArgs, Usage, WindowArgs};
+use crate::common::{feature_source, ConfigBuilder, Features, NoPose, PoseArgs, Usage, WindowArgs};
 
 /// Arguments of `eepnet calibrate`.
 #[derive(Args, Debug)]
@@ -100,20 +102,8 @@ pub struct CalibrateArgs {
     pub pool_iterations: u32,
     #[command(flatten)]
     pub pose: PoseArgs,
-    /// Window stage (`register --window`): default `model` when the model has its own view head,
-    /// else `off`.
-    #[arg(long, value_enum)]
-    pub window: Option<WindowMode>,
-    /// Columns of the window (of the map's 1024).
-    #[arg(long, default_value_t = Config::KITTI.window.width)]
-    pub window_width: usize,
-    /// Most LiDAR edge pixels selected inside the window, 1 to 20000.
-    #[arg(long, default_value_t = Config::KITTI.window.max_edges,
-          value_parser = crate::common::count::<1, { crate::common::MAX_WINDOW_EDGES }>)]
-    pub window_edges: usize,
-    /// Least view-head confidence to use the window.
-    #[arg(long, default_value_t = Config::KITTI.window.min_confidence)]
-    pub window_min_confidence: f32,
+    #[command(flatten)]
+    pub window: WindowArgs,
     /// Pooled dense refinement of all 6 DoF over all frames (docs/calibrate.md): `edges`
     /// (LiDAR depth and reflectance edges on the blurred image gradient), `mi` (mutual
     /// information of reflectance and grey level), `off` (the pooled RANSAC estimate as it is);
@@ -176,7 +166,7 @@ pub fn read_prior(spec: &str, camera: usize, recorded: Option<Pose>) -> Result<P
         Pose::from_row_major_3x4(&a)
     } else if text.contains("Tr_velo_to_cam") {
         Some(
-            eepnet_host::io::kitti::KittiCalib::parse(&text)
+            eepnet_io::kitti::KittiCalib::parse(&text)
                 .and_then(|c| c.velo_to_cam(camera))
                 .with_context(|| format!("--prior {spec}"))?,
         )
@@ -306,8 +296,19 @@ fn pose_json(p: &Pose) -> Value {
     json!(p.to_row_major_4x4())
 }
 
-/// `eepnet calibrate`.
-pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
+/// What the flags decide before any frame is read.
+struct Plan {
+    config: Config,
+    features: FeatureSource,
+    window: WindowMode,
+    objective: Option<Objective>,
+    /// A `--prior` file, read before the work (`tf_static` is read from the bag).
+    prior_file: Option<Pose>,
+}
+
+/// Checks every flag, builds the run's `Config` and loads the network: nothing is created
+/// before the work (the output set is built beside `--out` at the end).
+fn plan(a: &CalibrateArgs) -> Result<Plan> {
     ensure!(
         a.max_dt_ms.is_finite() && a.max_dt_ms >= 0.0,
         "--max-dt-ms must be a non-negative number of milliseconds, not {}",
@@ -321,30 +322,20 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             check_frame_name(name, flag, flag).map_err(|e| Usage(format!("{e:#}")))?;
         }
     }
-    if let Some(p) = &a.bag {
-        eepnet_host::io::output::note_input(p);
+    for p in [&a.bag, &a.data].into_iter().flatten() {
+        eepnet_io::output::note_input(p);
     }
-    if let Some(p) = &a.data {
-        eepnet_host::io::output::note_input(p);
-    }
-    // Nothing is created before the work: the set is built beside --out at the end.
-    eepnet_host::io::output::check_set(&a.out, "--out", OUTPUT_NAMES)?;
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
-    let window = a.window.unwrap_or(match &features {
+    eepnet_io::output::check_set(&a.out, "--out", OUTPUT_NAMES)?;
+    let config = ConfigBuilder::new()
+        .pose(&a.pose)
+        .window(&a.window)
+        .build()?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let window = a.window.mode_or(match &features {
         FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
         _ => WindowMode::Off,
     });
     crate::common::check_window_source(window, &features)?;
-    let mut config = Config::KITTI;
-    a.pose.apply(&mut config)?;
-    WindowArgs {
-        window,
-        window_width: a.window_width,
-        window_edges: a.window_edges,
-        window_min_confidence: a.window_min_confidence,
-    }
-    .apply(&mut config)?;
-    crate::common::validate(&config)?;
     let objective = match a.refine {
         RefineMode::Off => None,
         RefineMode::Auto if a.features == Features::Oracle => None,
@@ -362,43 +353,32 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     if a.prior.is_some() && objective.is_none() {
         return Err(Usage("--prior needs the refinement (--refine edges or mi)".into()).into());
     }
-    // A prior file is read before any work (tf_static once the bag is open).
     let prior_file = match a.prior.as_deref() {
         Some(spec) if spec != "tf_static" => Some(read_prior(spec, a.camera, None)?),
         _ => None,
     };
+    Ok(Plan {
+        config,
+        features,
+        window,
+        objective,
+        prior_file,
+    })
+}
 
+/// The opened recording or dataset, and the names of its two frames.
+struct Input {
+    source: Source,
+    recorded_from: &'static str,
+    lidar_frame: String,
+    camera_frame: String,
+}
+
+/// Opens `--bag` or `--data` and says what it holds.
+fn open_input(a: &CalibrateArgs) -> Result<Input> {
     let (source, recorded_from, lidar_frame, camera_frame) = match (&a.bag, &a.data) {
         (Some(path), _) => {
-            let bag = Bag::open(
-                path,
-                &BagOptions {
-                    lidar_topic: a.lidar_topic.clone(),
-                    image_topic: a.image_topic.clone(),
-                    camera_info_topic: a.camera_info_topic.clone(),
-                    max_dt_ns: (a.max_dt_ms * 1e6).round() as i64,
-                },
-            )?;
-            for w in &bag.warnings {
-                errln!("warning: {w}");
-            }
-            outln!(
-                "{}: {} sweeps on {}, {} images on {} ({}), camera {}; {} pairs within {} ms{}",
-                path.display(),
-                bag.sweeps,
-                bag.lidar_topic,
-                bag.images,
-                bag.image_topic,
-                if bag.compressed { "compressed" } else { "raw" },
-                bag.camera_info_topic,
-                bag.pairs.len(),
-                a.max_dt_ms,
-                if bag.recorded.is_some() {
-                    "; /tf_static links the two frames (the reference)"
-                } else {
-                    ""
-                }
-            )?;
+            let bag = open_bag(a, path)?;
             let (l, c) = (bag.lidar_frame.clone(), bag.camera_frame.clone());
             (Source::Bag(Box::new(bag)), "tf_static", l, c)
         }
@@ -412,11 +392,12 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                 d.layout,
                 ids.len()
             )?;
+            let names = ("velodyne".to_string(), "camera".to_string());
             (
                 Source::Data(d, ids),
                 "dataset calibration",
-                "velodyne".to_string(),
-                "camera".to_string(),
+                names.0,
+                names.1,
             )
         }
         (None, None) => bail!("give --bag FILE or --data DIR"),
@@ -431,63 +412,104 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
     let camera_frame = match &a.camera_frame {
         Some(f) => f.clone(),
         None => {
-            check_frame_name(
-                &camera_frame,
-                "the images' header.frame_id",
-                "--camera-frame",
-            )?;
+            let what = "the images' header.frame_id";
+            check_frame_name(&camera_frame, what, "--camera-frame")?;
             camera_frame
         }
     };
-    let which = select(source.len(), a.max_frames, a.frames.as_deref())?;
+    Ok(Input {
+        source,
+        recorded_from,
+        lidar_frame,
+        camera_frame,
+    })
+}
 
+/// Opens the bag at `path` with the topic flags and prints what it holds.
+fn open_bag(a: &CalibrateArgs, path: &std::path::Path) -> Result<Bag> {
+    let bag = Bag::open(
+        path,
+        &BagOptions {
+            lidar_topic: a.lidar_topic.clone(),
+            image_topic: a.image_topic.clone(),
+            camera_info_topic: a.camera_info_topic.clone(),
+            max_dt_ns: (a.max_dt_ms * 1e6).round() as i64,
+        },
+    )?;
+    for w in &bag.warnings {
+        errln!("warning: {w}");
+    }
+    outln!(
+        "{}: {} sweeps on {}, {} images on {} ({}), camera {}; {} pairs within {} ms{}",
+        path.display(),
+        bag.sweeps,
+        bag.lidar_topic,
+        bag.images,
+        bag.image_topic,
+        if bag.compressed { "compressed" } else { "raw" },
+        bag.camera_info_topic,
+        bag.pairs.len(),
+        a.max_dt_ms,
+        if bag.recorded.is_some() {
+            "; /tf_static links the two frames (the reference)"
+        } else {
+            ""
+        }
+    )?;
+    Ok(bag)
+}
+
+/// Every frame run on its own.
+struct Frames {
+    /// (index into the source, its run), in order.
+    runs: Vec<(usize, FrameRun)>,
+    /// (index, why), frames that did not load or run.
+    skipped: Vec<(usize, String)>,
+    /// The recorded extrinsic (the first frame's), if any.
+    recorded: Option<Pose>,
+    /// The first frame's camera matrix and image size: the outputs'.
+    k: Intrinsics,
+    size: (usize, usize),
+    /// The frames' edges for the refinement (when it runs).
+    edges: Vec<FrameEdges>,
+}
+
+/// Runs the pipeline on the frames `which`, one at a time, with a line of progress each.
+fn run_frames(
+    a: &CalibrateArgs,
+    plan: &mut Plan,
+    source: &Source,
+    which: &[usize],
+) -> Result<Frames> {
     let opts = RunOptions {
         camera: a.camera,
         perturb_seed: None,
         corrupt: None,
-        features,
-        window,
+        features: plan.features.clone(),
+        window: plan.window,
         keep_matching_input: false,
     };
-    let mut ws = HostWorkspace::new(&config);
+    let config = &mut plan.config;
+    let mut ws = HostWorkspace::new(config);
     let mut runs: Vec<(usize, FrameRun)> = Vec::new();
     let mut skipped: Vec<(usize, String)> = Vec::new();
     let mut load_skipped: Vec<(usize, String)> = Vec::new();
-    let mut recorded: Option<Pose> = None;
-    let mut k0 = None;
-    let mut size0 = (0, 0);
-    let mut edge_frames: Vec<FrameEdges> = Vec::new();
-    let total = which.len();
+    let (mut recorded, mut first) = (None, None);
+    let mut edges: Vec<FrameEdges> = Vec::new();
     source.each(
-        &which,
+        which,
         |i, sample| {
             for w in &sample.warnings {
                 errln!("warning: {w}");
             }
-            if k0.is_none() {
-                k0 = Some(sample.intrinsics);
-                size0 = (sample.image.width, sample.image.height);
-            }
-            if recorded.is_none() {
-                recorded = sample.calib;
-            }
-            match run_frame(&sample, &mut config, &mut ws, &opts) {
+            first.get_or_insert((sample.intrinsics, (sample.image.width, sample.image.height)));
+            recorded = recorded.or(sample.calib);
+            match run_frame(&sample, config, &mut ws, &opts) {
                 Ok(r) => {
-                    let own = match &r.outcome.result {
-                        Ok(o) => format!("own estimate {} inliers, {:.2} px", o.inliers, o.rms_px),
-                        Err(e) => format!("no estimate of its own ({e})"),
-                    };
-                    outln!(
-                        "frame {}/{} ({}): {} points, {} correspondences, {own} [{:.0} ms]",
-                        runs.len() + skipped.len() + 1,
-                        total,
-                        sample.id,
-                        sample.points.len(),
-                        r.correspondences.len(),
-                        r.outcome.timings_ms.total
-                    )?;
-                    if let Some(obj) = objective {
-                        edge_frames.push(FrameEdges::new(
+                    let done = runs.len() + skipped.len() + 1;
+                    print_frame(done, which.len(), &sample, &r)?;
+                    if let Some(obj) = plan.objective {
+                        edges.push(FrameEdges::new(
                             &sample.id,
                             &sample.points,
                             sample.rings.as_deref(),
@@ -517,169 +539,345 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         "no frame could be run ({} skipped)",
         skipped.len()
     );
-    let k = k0.context("no frame")?;
-    let frames: Vec<FrameRun> = runs.iter().map(|(_, r)| r.clone()).collect();
+    let (k, size) = first.context("no frame")?;
+    Ok(Frames {
+        runs,
+        skipped,
+        recorded,
+        k,
+        size,
+        edges,
+    })
+}
+
+/// One line of progress: frame `done` of `total`.
+fn print_frame(done: usize, total: usize, sample: &Sample, r: &FrameRun) -> Result<()> {
+    let own = match &r.outcome.result {
+        Ok(o) => format!("own estimate {} inliers, {:.2} px", o.inliers, o.rms_px),
+        Err(e) => format!("no estimate of its own ({e})"),
+    };
+    outln!(
+        "frame {done}/{total} ({}): {} points, {} correspondences, {own} [{:.0} ms]",
+        sample.id,
+        sample.points.len(),
+        r.correspondences.len(),
+        r.outcome.timings_ms.total
+    )
+}
+
+/// The pooled RANSAC estimate over every frame's correspondences and its quality.
+struct Coarse {
+    frames: Vec<FrameRun>,
+    pooled: Result<Pooled, PoseError>,
+    reports: Vec<FrameReport>,
+    quality: Quality,
+    pool_cfg: RansacConfig,
+}
+
+fn pool_frames(a: &CalibrateArgs, config: &Config, f: &Frames) -> Coarse {
+    let frames: Vec<FrameRun> = f.runs.iter().map(|(_, r)| r.clone()).collect();
     let mut pool_cfg = config.ransac;
     pool_cfg.max_iterations = a.pool_iterations;
     pool_cfg.sampling = a
         .pose
         .sampling
         .sampling(a.pose.prosac_growth.unwrap_or(a.pool_iterations));
-    let pooled = pool(&frames, &k, &pool_cfg);
-    let (reports, quality) = assess(&frames, &pooled, &pool_cfg, recorded.as_ref());
+    let pooled = pool(&frames, &f.k, &pool_cfg);
+    let (reports, quality) = assess(&frames, &pooled, &pool_cfg, f.recorded.as_ref());
+    Coarse {
+        frames,
+        pooled,
+        reports,
+        quality,
+        pool_cfg,
+    }
+}
 
-    // Refinement (docs/calibrate.md).
-    let prior = match (a.prior.as_deref(), prior_file) {
-        (_, Some(p)) => Some(PriorInfo {
-            source: format!("--prior {}", a.prior.as_deref().unwrap_or("")),
-            pose: p,
-            uncertainty_deg: a.prior_deg,
-            uncertainty_m: a.prior_m,
-        }),
-        (Some(spec), None) => Some(PriorInfo {
-            source: "--prior tf_static".into(),
-            pose: read_prior(spec, a.camera, recorded)?,
-            uncertainty_deg: a.prior_deg,
-            uncertainty_m: a.prior_m,
-        }),
-        _ => None,
+/// `--prior`, read (`tf_static` from the recording).
+fn prior_info(
+    a: &CalibrateArgs,
+    file: Option<Pose>,
+    recorded: Option<Pose>,
+) -> Result<Option<PriorInfo>> {
+    let pose = match (a.prior.as_deref(), file) {
+        (_, Some(p)) => p,
+        (Some(spec), None) => read_prior(spec, a.camera, recorded)?,
+        (None, None) => return Ok(None),
     };
-    let refine_t = std::time::Instant::now();
-    let refined = match objective {
-        None => None,
-        Some(obj) => {
-            let mut cfg = RefineConfig {
-                objective: obj,
-                ..RefineConfig::default()
-            };
-            let starts: Vec<Pose> = match &prior {
-                Some(p) => {
-                    let u = p.uncertainty_deg;
-                    cfg.tilt_offsets_deg = vec![-u, 0.0, u];
-                    cfg.pan_offsets_deg = vec![-u, 0.0, u];
-                    cfg.roll_offsets_deg = vec![-u, 0.0, u];
-                    cfg.scan_azimuth_step_deg = None;
-                    vec![p.pose]
-                }
-                None => {
-                    let mut poses: Vec<Pose> = frames
-                        .iter()
-                        .filter_map(|f| f.outcome.result.as_ref().ok().map(|o| o.pose))
-                        .collect();
-                    if let (Ok(p), false) = (&pooled, quality.verdict == Verdict::Failed) {
-                        poses.push(p.outcome.pose);
-                    }
-                    // No rig has its camera 5 m or more from its LiDAR: such a pose is no start.
-                    poses.retain(|p| p.inverse().translation.norm() < 5.0);
-                    refine::cluster_starts(&poses, 4)
-                        .into_iter()
-                        .map(|c| c.0)
-                        .collect()
-                }
-            };
-            if starts.is_empty() {
-                errln!("refine: no coarse pose in any frame: nothing to refine");
-                None
+    Ok(Some(PriorInfo {
+        source: format!("--prior {}", a.prior.as_deref().unwrap_or("")),
+        pose,
+        uncertainty_deg: a.prior_deg,
+        uncertainty_m: a.prior_m,
+    }))
+}
+
+/// The pooled dense refinement's result.
+struct Refinement {
+    result: refine::Refined,
+    assessed: refine::Assessed,
+    starts: Vec<Pose>,
+    cfg: RefineConfig,
+    ms: f64,
+}
+
+/// The refinement's start poses: the prior, or clusters of the frames' coarse poses and the
+/// pooled one.
+fn starts(coarse: &Coarse, prior: Option<&PriorInfo>, cfg: &mut RefineConfig) -> Vec<Pose> {
+    if let Some(p) = prior {
+        let u = p.uncertainty_deg;
+        cfg.tilt_offsets_deg = vec![-u, 0.0, u];
+        cfg.pan_offsets_deg = vec![-u, 0.0, u];
+        cfg.roll_offsets_deg = vec![-u, 0.0, u];
+        cfg.scan_azimuth_step_deg = None;
+        return vec![p.pose];
+    }
+    let mut poses: Vec<Pose> = coarse
+        .frames
+        .iter()
+        .filter_map(|f| f.outcome.result.as_ref().ok().map(|o| o.pose))
+        .collect();
+    if let (Ok(p), false) = (&coarse.pooled, coarse.quality.verdict == Verdict::Failed) {
+        poses.push(p.outcome.pose);
+    }
+    // No rig has its camera 5 m or more from its LiDAR: such a pose is no start.
+    poses.retain(|p| p.inverse().translation.norm() < 5.0);
+    refine::cluster_starts(&poses, 4)
+        .into_iter()
+        .map(|c| c.0)
+        .collect()
+}
+
+/// Refines all 6 DoF over all frames from the start poses (docs/calibrate.md); `None` when
+/// there is no start.
+fn refine_frames(
+    objective: Objective,
+    frames: &mut Frames,
+    coarse: &Coarse,
+    prior: Option<&PriorInfo>,
+) -> Option<Refinement> {
+    let t = std::time::Instant::now();
+    let mut cfg = RefineConfig {
+        objective,
+        ..RefineConfig::default()
+    };
+    let starts = starts(coarse, prior, &mut cfg);
+    if starts.is_empty() {
+        errln!("refine: no coarse pose in any frame: nothing to refine");
+        return None;
+    }
+    for f in &mut frames.edges {
+        // The full-circle scan needs every direction.
+        let around: &[Pose] = if cfg.scan_azimuth_step_deg.is_some() {
+            &[]
+        } else {
+            &starts
+        };
+        f.restrict(around, 4 * cfg.max_points);
+    }
+    let mut progress = |l: String| {
+        errln!("{l}");
+    };
+    let result = refine::refine(
+        &frames.edges,
+        &starts,
+        &cfg,
+        frames.recorded.as_ref(),
+        &mut progress,
+    )?;
+    let assessed = refine::assess(&frames.edges, &result, &cfg, prior, &mut progress);
+    Some(Refinement {
+        result,
+        assessed,
+        starts,
+        cfg,
+        ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// What the run concludes: the estimate, its verdict and why.
+struct Conclusion {
+    est: Option<Pose>,
+    verdict: Verdict,
+    why: String,
+    rule: String,
+    ref_error: Option<RegistrationError>,
+}
+
+fn conclude(
+    objective: Option<Objective>,
+    coarse: &Coarse,
+    refined: Option<&Refinement>,
+    recorded: Option<Pose>,
+) -> Conclusion {
+    let q = &coarse.quality;
+    let (est, verdict, why, rule) = match (objective, refined) {
+        (None, _) => (
+            coarse.pooled.as_ref().ok().map(|p| p.outcome.pose),
+            q.verdict,
+            q.failure.clone().unwrap_or_else(|| q.rule.clone()),
+            q.rule.clone(),
+        ),
+        (Some(_), None) => (
+            None,
+            Verdict::Failed,
+            "refinement: no coarse pose in any frame".to_string(),
+            refine::rule(),
+        ),
+        (Some(_), Some(r)) => {
+            let reasons = &r.assessed.quality.reasons;
+            let why = if reasons.is_empty() {
+                refine::rule()
             } else {
-                for f in &mut edge_frames {
-                    if cfg.scan_azimuth_step_deg.is_some() {
-                        // The full-circle scan needs every direction.
-                        f.restrict(&[], 4 * cfg.max_points);
-                    } else {
-                        f.restrict(&starts, 4 * cfg.max_points);
-                    }
-                }
-                let mut progress = |l: String| {
-                    errln!("{l}");
-                };
-                refine::refine(
-                    &edge_frames,
-                    &starts,
-                    &cfg,
-                    recorded.as_ref(),
-                    &mut progress,
-                )
-                .map(|r| {
-                    let asd = refine::assess(&edge_frames, &r, &cfg, prior.as_ref(), &mut progress);
-                    (r, asd, starts, cfg)
-                })
-            }
+                reasons.join("; ")
+            };
+            (
+                Some(r.result.pose),
+                r.assessed.quality.verdict,
+                why,
+                refine::rule(),
+            )
         }
-    };
-    let refine_ms = refine_t.elapsed().as_secs_f64() * 1e3;
-    let verdict = match (&objective, &refined) {
-        (None, _) => quality.verdict,
-        (Some(_), None) => Verdict::Failed,
-        (Some(_), Some((_, asd, _, _))) => asd.quality.verdict,
-    };
-
-    // Report.
-    let est = match (&objective, &refined) {
-        (None, _) => pooled.as_ref().ok().map(|p| p.outcome.pose),
-        (Some(_), r) => r.as_ref().map(|r| r.0.pose),
     };
     let ref_error = est
         .zip(recorded)
         .map(|(e, r)| RegistrationError::between(&r, &e));
-    outln!()?;
-    match &pooled {
-        Ok(p) => outln!(
-            "pooled RANSAC over {} frames: {} inliers of {} correspondences, RMS {:.2} px (verdict of that stage: {})",
-            frames.len(),
-            p.outcome.inliers,
-            p.correspondences,
-            p.outcome.rms_px,
-            quality.verdict.name()
-        )?,
-        Err(e) => outln!("no pooled RANSAC estimate: {e}")?,
+    Conclusion {
+        est,
+        verdict,
+        why,
+        rule,
+        ref_error,
     }
-    match est {
-        Some(pose) => {
-            let m = pose.to_row_major_4x4();
-            outln!("T_lidar_to_camera (p_cam = T p_lidar):")?;
-            for r in m.chunks(4) {
-                outln!(
-                    "  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
-                    r[0],
-                    r[1],
-                    r[2],
-                    r[3]
-                )?;
+}
+
+/// `eepnet calibrate`.
+pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
+    let mut plan = plan(a)?;
+    let input = open_input(a)?;
+    let which = select(input.source.len(), a.max_frames, a.frames.as_deref())?;
+    let mut frames = run_frames(a, &mut plan, &input.source, &which)?;
+    let coarse = pool_frames(a, &plan.config, &frames);
+    let prior = prior_info(a, plan.prior_file, frames.recorded)?;
+    let refined = plan
+        .objective
+        .and_then(|o| refine_frames(o, &mut frames, &coarse, prior.as_ref()));
+    let end = conclude(plan.objective, &coarse, refined.as_ref(), frames.recorded);
+    let run = Run {
+        a,
+        plan: &plan,
+        input: &input,
+        frames: &frames,
+        coarse: &coarse,
+        refined: refined.as_ref(),
+        prior: prior.as_ref(),
+        end: &end,
+    };
+    run.print()?;
+    run.write()?;
+    if end.verdict == Verdict::Failed {
+        let why = if plan.objective.is_some() {
+            end.why.clone()
+        } else {
+            coarse
+                .quality
+                .failure
+                .clone()
+                .unwrap_or_else(|| "no other frame supports the pooled estimate".into())
+        };
+        return Err(NoPose(format!("calibration failed: {why}")).into());
+    }
+    Ok(())
+}
+
+/// Everything a finished run reports and writes.
+struct Run<'a> {
+    a: &'a CalibrateArgs,
+    plan: &'a Plan,
+    input: &'a Input,
+    frames: &'a Frames,
+    coarse: &'a Coarse,
+    refined: Option<&'a Refinement>,
+    prior: Option<&'a PriorInfo>,
+    end: &'a Conclusion,
+}
+
+impl Run<'_> {
+    /// The summary on stdout.
+    fn print(&self) -> Result<()> {
+        outln!()?;
+        self.print_coarse()?;
+        match self.refined {
+            Some(r) => self.print_refined(r)?,
+            None if self.plan.objective.is_some() => {
+                outln!("refinement: no coarse pose to start from")?
             }
+            None => {}
         }
-        None => outln!("no estimate")?,
+        outln!("verdict: {} ({})", self.end.verdict.name(), self.end.rule)
     }
-    let fmt = |v: Option<f64>, u: &str| v.map_or("-".into(), |v| format!("{v:.3} {u}"));
-    outln!(
-        "per-frame estimates: {} of {} frames; spread to the pooled one (median): {}, {}",
-        quality.frames_with_estimate,
-        quality.frames,
-        fmt(quality.spread_median_deg, "deg"),
-        fmt(quality.spread_median_m, "m")
-    )?;
-    outln!(
-        "frames agreeing (own estimate within {AGREE_DEG} deg and {AGREE_M} m): {} of {} ({:.0} %); supporting (>= {} pooled inliers): {}",
-        quality.frames_agreeing,
-        quality.frames,
-        quality.agree_share * 100.0,
-        eepnet_host::run::calibrate::SUPPORT_MIN_INLIERS,
-        quality.frames_supporting
-    )?;
-    if let Some(e) = &ref_error {
+
+    fn print_coarse(&self) -> Result<()> {
+        let (q, n) = (&self.coarse.quality, self.coarse.frames.len());
+        match &self.coarse.pooled {
+            Ok(p) => outln!(
+                "pooled RANSAC over {n} frames: {} inliers of {} correspondences, RMS {:.2} px (verdict of that stage: {})",
+                p.outcome.inliers,
+                p.correspondences,
+                p.outcome.rms_px,
+                q.verdict.name()
+            )?,
+            Err(e) => outln!("no pooled RANSAC estimate: {e}")?,
+        }
+        match self.end.est {
+            Some(pose) => {
+                outln!("T_lidar_to_camera (p_cam = T p_lidar):")?;
+                for r in pose.to_row_major_4x4().chunks(4) {
+                    outln!(
+                        "  {:>10.6} {:>10.6} {:>10.6} {:>10.6}",
+                        r[0],
+                        r[1],
+                        r[2],
+                        r[3]
+                    )?;
+                }
+            }
+            None => outln!("no estimate")?,
+        }
+        let fmt = |v: Option<f64>, u: &str| v.map_or("-".into(), |v| format!("{v:.3} {u}"));
         outln!(
-            "against the recorded extrinsic ({recorded_from}): geodesic {:.3} deg, translation {:.3} m, RRE {:.3} deg",
-            e.geodesic_deg, e.rte_m, e.rre_deg
+            "per-frame estimates: {} of {} frames; spread to the pooled one (median): {}, {}",
+            q.frames_with_estimate,
+            q.frames,
+            fmt(q.spread_median_deg, "deg"),
+            fmt(q.spread_median_m, "m")
         )?;
+        outln!(
+            "frames agreeing (own estimate within {AGREE_DEG} deg and {AGREE_M} m): {} of {} ({:.0} %); supporting (>= {} pooled inliers): {}",
+            q.frames_agreeing,
+            q.frames,
+            q.agree_share * 100.0,
+            eepnet_host::run::calibrate::SUPPORT_MIN_INLIERS,
+            q.frames_supporting
+        )?;
+        if let Some(e) = &self.end.ref_error {
+            outln!(
+                "against the recorded extrinsic ({}): geodesic {:.3} deg, translation {:.3} m, RRE {:.3} deg",
+                self.input.recorded_from, e.geodesic_deg, e.rte_m, e.rre_deg
+            )?;
+        }
+        Ok(())
     }
-    if let Some((r, asd, starts, _)) = &refined {
-        let q = &asd.quality;
+
+    fn print_refined(&self, r: &Refinement) -> Result<()> {
+        let q = &r.assessed.quality;
         outln!(
             "refined ({}) from {} start pose(s) over {} frames ({} with edges in view) [{:.1} s]: score {:.4} ({:.2} x chance), moved {:.3} deg {:.3} m off the pooled coarse pose",
-            objective.map_or("", |o| match o { Objective::Edges => "edges", Objective::Mi => "mi" }),
-            starts.len(),
+            match r.cfg.objective { Objective::Edges => "edges", Objective::Mi => "mi" },
+            r.starts.len(),
             q.frames,
             q.frames_in_view,
-            refine_ms / 1e3,
+            r.ms / 1e3,
             q.score,
             q.score_ratio,
             q.drift_deg,
@@ -698,7 +896,7 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         outln!(
             "per axis (camera frame; rx tilt, ry pan, rz roll; tx right, ty down, tz forward):"
         )?;
-        for (p, u) in asd.profiles.iter().zip(&q.uncertainty) {
+        for (p, u) in r.assessed.profiles.iter().zip(&q.uncertainty) {
             outln!(
                 "  {}: one sigma {:.3} {} ({}), curvature {:.3} /{}^2, drop at the outer samples {:.1} %{}",
                 p.axis,
@@ -711,12 +909,12 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
                 if p.constrained { "" } else { "  NOT CONSTRAINED" }
             )?;
         }
-        if let Some(p) = &prior {
+        if let Some(p) = self.prior {
             outln!(
                 "against the prior ({}): geodesic {:.3} deg, translation {:.3} m (its uncertainty {} deg, {} m)",
                 p.source,
-                eepnet_core::protocol::metrics::geodesic_deg(&p.pose, &r.pose),
-                (p.pose.translation - r.pose.translation).norm(),
+                eepnet_core::protocol::metrics::geodesic_deg(&p.pose, &r.result.pose),
+                (p.pose.translation - r.result.pose.translation).norm(),
                 p.uncertainty_deg,
                 p.uncertainty_m
             )?;
@@ -724,151 +922,60 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
         for reason in &q.reasons {
             outln!("  doubt: {reason}")?;
         }
-    } else if objective.is_some() {
-        outln!("refinement: no coarse pose to start from")?;
-    }
-    let rule = match (&objective, &refined) {
-        (None, _) => quality.rule.clone(),
-        (Some(_), _) => refine::rule(),
-    };
-    outln!("verdict: {} ({rule})", verdict.name())?;
-
-    // Outputs, built beside --out and swapped in at the end.
-    let set = OutputSet::begin(&a.out, "--out", OUTPUT_NAMES)?;
-    let mut written = Vec::new();
-    let mut put = |name: &str, bytes: &[u8]| -> Result<()> {
-        eepnet_host::io::files::write_atomic(&set.path(name), bytes)?;
-        written.push(name.to_string());
         Ok(())
-    };
-    let frames_json: Vec<Value> = runs
-        .iter()
-        .zip(&reports)
-        .map(|((i, _), r)| {
-            let mut v = serde_json::to_value(r).unwrap_or(Value::Null);
-            if let (Value::Object(m), Value::Object(extra)) = (&mut v, source.frame_json(*i)) {
-                m.extend(extra);
-            }
-            v
-        })
-        .collect();
-    let source_json = match &source {
-        Source::Bag(b) => json!({
-            "bag": b.path,
-            "lidar_topic": b.lidar_topic,
-            "image_topic": b.image_topic,
-            "camera_info_topic": b.camera_info_topic,
-            "topics": b.topics,
-            "sweeps": b.sweeps,
-            "images": b.images,
-            "pairs": b.pairs.len(),
-            "unpaired_sweeps": b.unpaired_sweeps,
-            "max_dt_ms": a.max_dt_ms,
-            "distortion_plumb_bob": b.distortion,
-        }),
-        Source::Data(d, ids) => json!({
-            "data": d.root,
-            "layout": format!("{:?}", d.layout),
-            "camera": a.camera,
-            "frames": ids.len(),
-        }),
-    };
-    let why = match (&objective, &refined) {
-        (None, _) => quality
-            .failure
-            .clone()
-            .unwrap_or_else(|| quality.rule.clone()),
-        (Some(_), None) => "refinement: no coarse pose in any frame".to_string(),
-        (Some(_), Some((_, asd, _, _))) if asd.quality.reasons.is_empty() => refine::rule(),
-        (Some(_), Some((_, asd, _, _))) => asd.quality.reasons.join("; "),
-    };
-    // A failed calibration ships nothing deployable.
-    let outputs = est.filter(|_| verdict != Verdict::Failed).map(|p| Outputs {
-        t_lidar_to_camera: p,
-        lidar_frame: lidar_frame.clone(),
-        camera_frame: camera_frame.clone(),
-        note: (verdict != Verdict::Good).then(|| {
-            format!(
-                "verdict: {} ({why}); check overlay_best.png and overlay_worst.png before using it",
-                verdict.name()
-            )
-        }),
-    });
-    let calib = json!({
-        "verdict": verdict.name(),
-        "why": why,
-        "convention": "p_cam = T_lidar_to_camera * p_lidar: homogeneous 4 x 4, row-major, metres; the LiDAR frame as its sweeps are recorded, the camera frame the optical one (x right, y down, z forward) of the pinhole camera `intrinsics`",
-        "T_lidar_to_camera": est.as_ref().map(pose_json),
-        "T_camera_to_lidar": est.as_ref().map(|p| pose_json(&p.inverse())),
-        "lidar_frame": lidar_frame,
-        "camera_frame": camera_frame,
-        "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": size0.0, "height": size0.1},
-        "quality": match &refined {
-            Some((_, asd, _, _)) => serde_json::to_value(&asd.quality)?,
-            None if objective.is_some() => json!({"verdict": "failed", "reasons": [why.clone()]}),
-            None => serde_json::to_value(&quality)?,
-        },
-        "uncertainty": refined.as_ref().map(|(_, asd, _, _)| {
-            asd.quality.uncertainty.iter().map(|u| (u.axis.to_string(), json!({"sigma": u.sigma, "unit": u.unit, "from": u.from}))).collect::<serde_json::Map<String, Value>>()
-        }),
-        "pool": if objective.is_some() { serde_json::to_value(&quality)? } else { Value::Null },
-        "refinement": refined.as_ref().map(|(r, asd, starts, cfg)| json!({
-            "objective": cfg.objective,
-            "sigmas_px": cfg.sigmas,
-            "starts": starts.iter().map(pose_json).collect::<Vec<_>>(),
-            "start_used": r.start,
-            "coarse_T_lidar_to_camera": pose_json(&r.coarse),
-            "levels": r.levels,
-            "profiles": asd.profiles,
-            "frames": asd.frames,
-            "ms": refine_ms,
-        })),
-        "prior": prior.as_ref().map(|p| {
-            let d = refined.as_ref().map(|(r, _, _, _)| RegistrationError::between(&p.pose, &r.pose));
-            json!({
-                "source": p.source,
-                "T_lidar_to_camera": pose_json(&p.pose),
-                "uncertainty_deg": p.uncertainty_deg,
-                "uncertainty_m": p.uncertainty_m,
-                "result_minus_prior": d.map(ErrorReport::from),
-            })
-        }),
-        "reference": recorded.map(|r| json!({
-            "source": recorded_from,
-            "T_lidar_to_camera": pose_json(&r),
-            "error": ref_error.map(ErrorReport::from),
-        })),
-        "frames": frames_json,
-        "skipped": skipped.iter().map(|(i, e)| {
-            let mut v = source.frame_json(*i);
-            if let Value::Object(m) = &mut v { m.insert("reason".into(), json!(e)); }
-            v
-        }).collect::<Vec<_>>(),
-        "source": source_json,
-        "settings": {
-            "features": a.features.name(),
-            "model": a.model,
-            "window": window,
-            "threshold_px": config.ransac.threshold_px,
-            "sample_size": config.ransac.sample_size,
-            "frame_iterations": config.ransac.max_iterations,
-            "pool_iterations": a.pool_iterations,
-            "min_inliers": config.ransac.min_inliers,
-        },
-        "eepnet_version": env!("CARGO_PKG_VERSION"),
-    });
-    put(
-        "calibration.json",
-        format!("{}\n", serde_json::to_string_pretty(&calib)?).as_bytes(),
-    )?;
-    if let Some(o) = &outputs {
-        put("calibration.urdf", o.urdf()?.as_bytes())?;
-        put("calibration.yaml", o.autoware_yaml()?.as_bytes())?;
-        put("tf.txt", o.tf_line()?.as_bytes())?;
-        put("kitti_calib.txt", o.kitti(&k).as_bytes())?;
     }
-    // Overlays: the frames with the most and the fewest pooled inliers.
-    if let Some(pose) = est {
+
+    /// The output set, built beside `--out` and swapped in at the end.
+    fn write(&self) -> Result<()> {
+        let set = OutputSet::begin(&self.a.out, "--out", OUTPUT_NAMES)?;
+        let mut written = Vec::new();
+        let mut put = |name: &str, bytes: &[u8]| -> Result<()> {
+            eepnet_io::files::write_atomic(&set.path(name), bytes)?;
+            written.push(name.to_string());
+            Ok(())
+        };
+        let calib = self.calibration_json()?;
+        put(
+            "calibration.json",
+            format!("{}\n", serde_json::to_string_pretty(&calib)?).as_bytes(),
+        )?;
+        if let Some(o) = &self.deployable() {
+            put("calibration.urdf", o.urdf()?.as_bytes())?;
+            put("calibration.yaml", o.autoware_yaml()?.as_bytes())?;
+            put("tf.txt", o.tf_line()?.as_bytes())?;
+            put("kitti_calib.txt", o.kitti(&self.frames.k).as_bytes())?;
+        }
+        if let Some(pose) = self.end.est {
+            for (name, fig) in self.overlays(pose)? {
+                eepnet_host::report::picture::save(&fig, &set.path(&name))?;
+                written.push(name);
+            }
+        }
+        set.commit()?;
+        outln!("wrote {}: {}", self.a.out.display(), written.join(", "))
+    }
+
+    /// The deployable files' contents: none for a failed calibration; a doubtful one's carry
+    /// the verdict in a comment.
+    fn deployable(&self) -> Option<Outputs> {
+        let (end, input) = (self.end, self.input);
+        end.est.filter(|_| end.verdict != Verdict::Failed).map(|p| Outputs {
+            t_lidar_to_camera: p,
+            lidar_frame: input.lidar_frame.clone(),
+            camera_frame: input.camera_frame.clone(),
+            note: (end.verdict != Verdict::Good).then(|| {
+                format!(
+                    "verdict: {} ({}); check overlay_best.png and overlay_worst.png before using it",
+                    end.verdict.name(),
+                    end.why
+                )
+            }),
+        })
+    }
+
+    /// Overlays of the frames with the most and the fewest pooled inliers.
+    fn overlays(&self, pose: Pose) -> Result<Vec<(String, image::RgbImage)>> {
+        let (reports, runs) = (&self.coarse.reports, &self.frames.runs);
         let best = (0..reports.len()).max_by_key(|&j| (reports[j].pooled_inliers, usize::MAX - j));
         let worst = (0..reports.len()).min_by_key(|&j| (reports[j].pooled_inliers, j));
         let mut want: Vec<(usize, &str)> = Vec::new();
@@ -879,8 +986,9 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             want.push((w, "worst"));
         }
         let idx: Vec<usize> = want.iter().map(|(j, _)| runs[*j].0).collect();
-        let mut pictures: Vec<(String, image::RgbImage)> = Vec::new();
-        source.each(
+        let mut pictures = Vec::new();
+        let recorded_from = self.input.recorded_from;
+        self.input.source.each(
             &idx,
             |i, s| {
                 let Some(&(j, tag)) = want.iter().find(|(j, _)| runs[*j].0 == i) else {
@@ -908,26 +1016,135 @@ pub fn calibrate(a: &CalibrateArgs) -> Result<()> {
             },
             |_, _| {},
         )?;
-        for (name, fig) in pictures {
-            eepnet_host::report::picture::save(&fig, &set.path(&name))?;
-            written.push(name);
+        Ok(pictures)
+    }
+
+    /// `calibration.json`.
+    fn calibration_json(&self) -> Result<Value> {
+        let (end, f) = (self.end, self.frames);
+        let k = &f.k;
+        Ok(json!({
+            "verdict": end.verdict.name(),
+            "why": end.why,
+            "convention": "p_cam = T_lidar_to_camera * p_lidar: homogeneous 4 x 4, row-major, metres; the LiDAR frame as its sweeps are recorded, the camera frame the optical one (x right, y down, z forward) of the pinhole camera `intrinsics`",
+            "T_lidar_to_camera": end.est.as_ref().map(pose_json),
+            "T_camera_to_lidar": end.est.as_ref().map(|p| pose_json(&p.inverse())),
+            "lidar_frame": self.input.lidar_frame,
+            "camera_frame": self.input.camera_frame,
+            "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": f.size.0, "height": f.size.1},
+            "quality": self.quality_json()?,
+            "uncertainty": self.refined.map(|r| {
+                r.assessed.quality.uncertainty.iter().map(|u| (u.axis.to_string(), json!({"sigma": u.sigma, "unit": u.unit, "from": u.from}))).collect::<serde_json::Map<String, Value>>()
+            }),
+            "pool": if self.plan.objective.is_some() { serde_json::to_value(&self.coarse.quality)? } else { Value::Null },
+            "refinement": self.refined.map(|r| json!({
+                "objective": r.cfg.objective,
+                "sigmas_px": r.cfg.sigmas,
+                "starts": r.starts.iter().map(pose_json).collect::<Vec<_>>(),
+                "start_used": r.result.start,
+                "coarse_T_lidar_to_camera": pose_json(&r.result.coarse),
+                "levels": r.result.levels,
+                "profiles": r.assessed.profiles,
+                "frames": r.assessed.frames,
+                "ms": r.ms,
+            })),
+            "prior": self.prior_json(),
+            "reference": f.recorded.map(|r| json!({
+                "source": self.input.recorded_from,
+                "T_lidar_to_camera": pose_json(&r),
+                "error": end.ref_error.map(ErrorReport::from),
+            })),
+            "frames": self.frames_json(),
+            "skipped": f.skipped.iter().map(|(i, e)| {
+                let mut v = self.input.source.frame_json(*i);
+                if let Value::Object(m) = &mut v { m.insert("reason".into(), json!(e)); }
+                v
+            }).collect::<Vec<_>>(),
+            "source": self.source_json(),
+            "settings": self.settings_json(),
+            "eepnet_version": env!("CARGO_PKG_VERSION"),
+        }))
+    }
+
+    fn quality_json(&self) -> Result<Value> {
+        Ok(match self.refined {
+            Some(r) => serde_json::to_value(&r.assessed.quality)?,
+            None if self.plan.objective.is_some() => {
+                json!({"verdict": "failed", "reasons": [self.end.why.clone()]})
+            }
+            None => serde_json::to_value(&self.coarse.quality)?,
+        })
+    }
+
+    fn prior_json(&self) -> Option<Value> {
+        self.prior.map(|p| {
+            let d = self
+                .refined
+                .map(|r| RegistrationError::between(&p.pose, &r.result.pose));
+            json!({
+                "source": p.source,
+                "T_lidar_to_camera": pose_json(&p.pose),
+                "uncertainty_deg": p.uncertainty_deg,
+                "uncertainty_m": p.uncertainty_m,
+                "result_minus_prior": d.map(ErrorReport::from),
+            })
+        })
+    }
+
+    fn frames_json(&self) -> Vec<Value> {
+        self.frames
+            .runs
+            .iter()
+            .zip(&self.coarse.reports)
+            .map(|((i, _), r)| {
+                let mut v = serde_json::to_value(r).unwrap_or(Value::Null);
+                if let (Value::Object(m), Value::Object(extra)) =
+                    (&mut v, self.input.source.frame_json(*i))
+                {
+                    m.extend(extra);
+                }
+                v
+            })
+            .collect()
+    }
+
+    fn source_json(&self) -> Value {
+        match &self.input.source {
+            Source::Bag(b) => json!({
+                "bag": b.path,
+                "lidar_topic": b.lidar_topic,
+                "image_topic": b.image_topic,
+                "camera_info_topic": b.camera_info_topic,
+                "topics": b.topics,
+                "sweeps": b.sweeps,
+                "images": b.images,
+                "pairs": b.pairs.len(),
+                "unpaired_sweeps": b.unpaired_sweeps,
+                "max_dt_ms": self.a.max_dt_ms,
+                "distortion_plumb_bob": b.distortion,
+            }),
+            Source::Data(d, ids) => json!({
+                "data": d.root,
+                "layout": format!("{:?}", d.layout),
+                "camera": self.a.camera,
+                "frames": ids.len(),
+            }),
         }
     }
-    set.commit()?;
-    outln!("wrote {}: {}", a.out.display(), written.join(", "))?;
-    if verdict == Verdict::Failed {
-        return Err(NoPose(format!(
-            "calibration failed: {}",
-            if objective.is_some() {
-                why.clone()
-            } else {
-                quality
-                    .failure
-                    .clone()
-                    .unwrap_or_else(|| "no other frame supports the pooled estimate".into())
-            }
-        ))
-        .into());
+
+    fn settings_json(&self) -> Value {
+        let (a, c) = (self.a, &self.plan.config);
+        json!({
+            "features": a.features.name(),
+            "model": a.model,
+            "window": self.plan.window,
+            "pipeline": a.pose.pipeline,
+            "threshold_px": c.ransac.threshold_px,
+            "sample_size": c.ransac.sample_size,
+            "frame_iterations": c.ransac.max_iterations,
+            "pool_iterations": a.pool_iterations,
+            "pool_min_inliers": self.coarse.pool_cfg.min_inliers,
+            "min_inliers": c.ransac.min_inliers,
+        })
     }
-    Ok(())
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{bail, ensure, Result};
 use clap::ValueEnum;
-use eepnet_core::pipeline::Config;
+use eepnet_core::pipeline::{Config, ConfigField};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
 use eepnet_host::run::network::{default_model_path, Network};
@@ -34,12 +34,14 @@ impl Features {
 }
 
 /// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
-/// frame on `cnn_threads` threads (0: one per core). Loading the network (and refusing a file
-/// that is not ONNX or has the wrong shapes) happens here, once.
+/// frame on `cnn_threads` threads (0: one per core), on the map size and descriptor width of
+/// the run's `config`. Loading the network (and refusing a file that is not ONNX or has the
+/// wrong shapes) happens here, once.
 pub fn feature_source(
     features: Features,
     model: Option<&Path>,
     cnn_threads: usize,
+    config: &Config,
 ) -> Result<FeatureSource> {
     match features {
         Features::Oracle => {
@@ -54,19 +56,19 @@ pub fn feature_source(
         Features::Model => {
             let path = model.map_or_else(default_model_path, Path::to_path_buf);
             // A FIFO or a device in place of the model would block or never end.
-            if let Some(why) = eepnet_host::io::files::describe_path(&path) {
+            if let Some(why) = eepnet_io::files::describe_path(&path) {
                 bail!("model {why}");
             }
             let len = std::fs::metadata(&path).map_or(0, |m| m.len());
-            let cap = eepnet_host::io::files::MAX_MODEL_BYTES;
+            let cap = eepnet_io::files::MAX_MODEL_BYTES;
             ensure!(
                 len <= cap,
                 "model {}: {len} bytes, more than the {cap} a model file may have",
                 path.display()
             );
             check_threads("--cnn-threads", cnn_threads)?;
-            eepnet_host::io::output::note_input(&path);
-            let cfg = Config::KITTI;
+            eepnet_io::output::note_input(&path);
+            let cfg = config;
             let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
                 .with_threads(resolve_threads(cnn_threads));
             anyhow::ensure!(
@@ -134,7 +136,7 @@ pub fn check_cases(frames: usize, perturbations: usize) -> Result<usize> {
 
 /// Checks before the work that `path` (given with `flag`) can be written as a PNG picture.
 pub fn check_picture_path(path: &Path, flag: &str) -> Result<()> {
-    use eepnet_host::io::output::{resolve, Target};
+    use eepnet_io::output::{resolve, Target};
     // `-`, a device or a FIFO takes the PNG whatever its name.
     let through = matches!(resolve(path, flag), Ok(Target::Stdout | Target::Through(_)));
     ensure!(
@@ -142,7 +144,7 @@ pub fn check_picture_path(path: &Path, flag: &str) -> Result<()> {
         "{flag} {}: the picture is a PNG, name it *.png",
         path.display()
     );
-    eepnet_host::io::files::check_output_file(path, flag)
+    eepnet_io::files::check_output_file(path, flag)
 }
 
 /// Registration ran and found no pose (or a calibration's verdict is `failed`): a result;
@@ -204,14 +206,15 @@ macro_rules! usage {
     };
 }
 
-/// Window-stage settings shared by `register`, `eval` and `demo`.
+/// Window-stage settings shared by `register`, `eval`, `demo` and `calibrate`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct WindowArgs {
     /// Spend the LiDAR edge pixels inside the azimuth window the camera sees: `model` (the
     /// network's view head; the whole map when unsure), `oracle` (the true window, a check) or
-    /// `off` (the whole map, as the paper).
-    #[arg(long, value_enum, default_value_t = WindowMode::Off)]
-    pub window: WindowMode,
+    /// `off` (the whole map, as the paper). Default: `off`; `calibrate`: `model` when the
+    /// model has its own view head.
+    #[arg(long, value_enum)]
+    pub window: Option<WindowMode>,
     /// Columns of the window (of the map's 1024).
     #[arg(long, default_value_t = Config::KITTI.window.width)]
     pub window_width: usize,
@@ -224,6 +227,18 @@ pub struct WindowArgs {
     pub window_min_confidence: f32,
 }
 
+impl WindowArgs {
+    /// `--window`, or `default` when it is not given.
+    pub fn mode_or(&self, default: WindowMode) -> WindowMode {
+        self.window.unwrap_or(default)
+    }
+
+    /// `--window` as `register`, `eval` and `demo` take it: `off` unless given.
+    pub fn mode(&self) -> WindowMode {
+        self.mode_or(WindowMode::Off)
+    }
+}
+
 /// Refuses `--window model` with oracle features: they have no view head, so the window would
 /// silently be the true one while the report said "model".
 pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Result<()> {
@@ -234,17 +249,6 @@ pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Resu
         );
     }
     Ok(())
-}
-
-impl WindowArgs {
-    /// Writes these settings into `config`; the core's [`Config::validate`] checks them
-    /// ([`validate`] names the flag).
-    pub fn apply(&self, config: &mut Config) -> Result<()> {
-        config.window.width = self.window_width;
-        config.window.max_edges = self.window_edges;
-        config.window.min_confidence = self.window_min_confidence;
-        Ok(())
-    }
 }
 
 /// Pose-stage settings shared by `register` and `eval`.
@@ -330,53 +334,14 @@ impl SamplingArg {
 }
 
 impl PoseArgs {
-    /// Writes these settings into `config`; refuses values the pose stage cannot use.
-    pub fn apply(&self, config: &mut Config) -> Result<()> {
-        if !(self.threshold_px.is_finite() && self.threshold_px > 0.0) {
-            bail!(
-                "--threshold-px must be a positive number of pixels, not {}",
-                self.threshold_px
-            );
-        }
-        if self.max_iterations == 0 {
-            bail!("--max-iterations must be at least 1");
-        }
-        if self.prosac_growth == Some(0) {
-            bail!("--prosac-growth must be at least 1");
-        }
-        let sizes = eepnet_core::pose::epnp::MIN_POINTS..=eepnet_core::pose::ransac::MAX_SAMPLE;
-        if !sizes.contains(&self.sample_size) {
-            bail!(
-                "--sample-size must be {} to {}, not {}",
-                sizes.start(),
-                sizes.end(),
-                self.sample_size
-            );
-        }
+    /// Writes these settings into `config` ([`ConfigBuilder::build`] checks them).
+    fn apply(&self, config: &mut Config) {
         config.ransac.threshold_px = self.threshold_px;
         config.ransac.max_iterations = self.max_iterations;
         config.ransac.sample_size = self.sample_size;
         let growth = self.prosac_growth.unwrap_or(self.max_iterations);
         config.ransac.sampling = self.sampling.sampling(growth);
         config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
-        if !(self.tilt_tolerance.is_finite() && (0.0..=45.0).contains(&self.tilt_tolerance)) {
-            bail!(
-                "--tilt-tolerance must be 0 to 45 degrees, not {}",
-                self.tilt_tolerance
-            );
-        }
-        if !(self.corridor_px.is_finite() && (0.0..=64.0).contains(&self.corridor_px)) {
-            bail!(
-                "--corridor-px must be 0 to 64 crop pixels, not {}",
-                self.corridor_px
-            );
-        }
-        if !(self.corridor_weight.is_finite() && (0.0..=1000.0).contains(&self.corridor_weight)) {
-            bail!(
-                "--corridor-weight must be 0 to 1000, not {}",
-                self.corridor_weight
-            );
-        }
         config.prior = PriorConfig {
             enabled: self.pipeline == PipelineArg::Geometry,
             tilt_tolerance_deg: self.tilt_tolerance,
@@ -386,30 +351,112 @@ impl PoseArgs {
             dense_when_weak: !self.no_dense_fallback,
             ..config.prior
         };
-        Ok(())
+    }
+}
+
+/// The one way a command builds its pipeline [`Config`]: [`Config::KITTI_GEOMETRY`] (the
+/// default pipeline, geometry first), then the command's flags, checked by the
+/// core ([`Config::validate`], the one copy of the rules) with the flag's name in the error.
+#[derive(Debug, Clone, Copy)]
+pub struct ConfigBuilder {
+    config: Config,
+}
+
+impl Default for ConfigBuilder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ConfigBuilder {
+    /// [`Config::KITTI_GEOMETRY`], as `register` and `eval` run it by default.
+    pub fn new() -> Self {
+        Self {
+            config: Config::KITTI_GEOMETRY,
+        }
+    }
+
+    /// The pose-stage flags (`PoseArgs`: RANSAC, `--pipeline`, the prior and its corridors).
+    pub fn pose(mut self, args: &PoseArgs) -> Self {
+        args.apply(&mut self.config);
+        self
+    }
+
+    /// The window-stage flags.
+    pub fn window(mut self, args: &WindowArgs) -> Self {
+        let w = &mut self.config.window;
+        w.width = args.window_width;
+        w.max_edges = args.window_edges;
+        w.min_confidence = args.window_min_confidence;
+        self
+    }
+
+    /// `inspect`'s map and filter: a `height x width` map, `levels` wavelet levels, and room
+    /// for `points` points (at least the default's).
+    pub fn map(mut self, height: usize, width: usize, levels: u8, points: usize) -> Self {
+        let c = &mut self.config;
+        c.projection.height = height;
+        c.projection.width = width;
+        c.wavelet.levels = levels;
+        c.max_points = c.max_points.max(points);
+        self
+    }
+
+    /// The configuration, or a usage error naming the flag of the first setting out of range.
+    pub fn build(self) -> Result<Config> {
+        validate(&self.config)?;
+        Ok(self.config)
     }
 }
 
 /// Refuses a configuration the core would refuse ([`Config::validate`], the one copy of the
-/// rules), before any work, naming the flag that sets the field and its value.
+/// rules), before any work, naming the flag that sets the field and its value: a usage error
+/// (exit status 2).
 pub fn validate(config: &Config) -> Result<()> {
-    use eepnet_core::pipeline::{ConfigField as F, RegisterError};
-    config.validate().map_err(|e| {
-        let RegisterError::InvalidConfig(field) = e else {
-            return anyhow::anyhow!("configuration: {e}");
-        };
-        let w = &config.window;
-        let (flag, value) = match field {
-            F::WindowWidth => ("--window-width", w.width.to_string()),
-            F::WindowEdges => ("--window-edges", w.max_edges.to_string()),
-            F::WindowMinConfidence => ("--window-min-confidence", w.min_confidence.to_string()),
-            _ => return anyhow::anyhow!("configuration: {e}"),
-        };
-        let bound = match field {
-            F::WindowWidth => format!(" ({} columns here)", config.projection.width),
-            F::WindowEdges => format!(" ({} here)", config.max_reflectance_edges()),
-            _ => String::new(),
-        };
-        Usage(format!("{flag} {value}: {field}{bound}")).into()
+    use eepnet_core::pipeline::RegisterError;
+    config.validate().map_err(|e| match e {
+        RegisterError::InvalidConfig(field) => match flag_of(config, field) {
+            Some((flag, value)) => {
+                let bound = match field {
+                    ConfigField::WindowWidth => {
+                        format!(" ({} columns here)", config.projection.width)
+                    }
+                    ConfigField::WindowEdges => {
+                        format!(" ({} here)", config.max_reflectance_edges())
+                    }
+                    _ => String::new(),
+                };
+                Usage(format!("{flag} {value}: must be {}{bound}", field.rule())).into()
+            }
+            None => anyhow::anyhow!("configuration: {field}"),
+        },
+        e => anyhow::anyhow!("configuration: {e}"),
+    })
+}
+
+/// The command-line flag that sets `field`, and its value in `config`; `None` for a setting no
+/// flag sets.
+fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)> {
+    use eepnet_core::pose::ransac::RansacSetting as R;
+    use eepnet_core::prior::PriorSetting as P;
+    use ConfigField as F;
+    let (w, r, p) = (&config.window, &config.ransac, &config.prior);
+    Some(match field {
+        F::WindowWidth => ("--window-width", w.width.to_string()),
+        F::WindowEdges => ("--window-edges", w.max_edges.to_string()),
+        F::WindowMinConfidence => ("--window-min-confidence", w.min_confidence.to_string()),
+        F::MapHeight => ("--height", config.projection.height.to_string()),
+        F::MapWidth => ("--width", config.projection.width.to_string()),
+        F::Ransac(R::Threshold) => ("--threshold-px", r.threshold_px.to_string()),
+        F::Ransac(R::MaxIterations) => ("--max-iterations", r.max_iterations.to_string()),
+        F::Ransac(R::SampleSize) => ("--sample-size", r.sample_size.to_string()),
+        F::Ransac(R::Sampling) => ("--prosac-growth", "0".to_string()),
+        F::Prior(P::TiltTolerance) => ("--tilt-tolerance", p.tilt_tolerance_deg.to_string()),
+        F::Prior(P::CorridorRadius) => ("--corridor-px", p.corridor_px.to_string()),
+        F::Prior(P::CorridorWeight) => {
+            ("--corridor-weight", p.corridor_distance_weight.to_string())
+        }
+        F::Prior(P::CorridorRounds) => ("--corridor-rounds", p.corridor_rounds.to_string()),
+        _ => return None,
     })
 }

@@ -1,13 +1,13 @@
 //! `eepnet dataset`: frames -> perturbed, preprocessed, labelled training shards.
 
-use eepnet_host::{errln, outln};
+use eepnet_io::{errln, outln};
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::{Config, Registrar};
-use eepnet_host::io::dataset::Dataset;
+use eepnet_io::dataset::Dataset;
 
 use crate::common::check_cases;
 use eepnet_host::run::workspace::HostWorkspace;
@@ -63,13 +63,13 @@ pub fn dataset(a: &DatasetArgs) -> Result<()> {
     }
     check_cases(ids.len(), a.perturbations)?;
     let manifest_path = a.out.join("manifest.json");
-    if !eepnet_host::io::files::is_absent(&manifest_path) {
+    if !eepnet_io::files::is_absent(&manifest_path) {
         bail!(
             "{} already holds a dataset; choose another --out or remove it",
             a.out.display()
         );
     }
-    eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
+    eepnet_io::files::check_output_dir(&a.out, "--out")?;
     // The manifest marks the dataset complete and is written last; on an error the shards of
     // this run are removed, so --out holds a whole dataset or none.
     let mut written: Vec<std::path::PathBuf> = Vec::new();
@@ -92,7 +92,7 @@ fn build(
     manifest_path: &std::path::Path,
     written: &mut Vec<std::path::PathBuf>,
 ) -> Result<()> {
-    let cfg = Config::KITTI;
+    let cfg = crate::common::ConfigBuilder::new().build()?;
     let registrar = Registrar::new(cfg).context("pipeline configuration")?;
     let total = ids.len() * a.perturbations;
     errln!(
@@ -153,7 +153,7 @@ fn build(
     let positives: usize = manifest.samples.iter().map(|s| s.positives).sum();
     let lidar: usize = manifest.samples.iter().map(|s| s.n_r).sum();
     let text = serde_json::to_string_pretty(&manifest)?;
-    eepnet_host::io::files::write_atomic(manifest_path, text.as_bytes())?;
+    eepnet_io::files::write_atomic(manifest_path, text.as_bytes())?;
     let secs = t0.elapsed().as_secs_f64();
     outln!(
         "wrote {} samples in {} shards to {} in {secs:.1} s ({:.1} samples/s); {:.1} % of LiDAR edges have a true pair",

@@ -2,22 +2,22 @@
 //! real frame with `--data`), perturbs it by the paper's protocol, registers it with the
 //! shipped model, prints what it did and writes the registration figure.
 
-use eepnet_host::{errln, outln};
+use eepnet_io::{errln, outln};
 use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
 use eepnet_core::pipeline::Config;
-use eepnet_host::io::dataset::{Dataset, Sample};
 use eepnet_host::report::figure::{outcome_panels, registration_figure};
 use eepnet_host::report::picture;
 use eepnet_host::report::text;
 use eepnet_host::run::register::{posed_points, run_sample, FrameOutcome, RunOptions};
 use eepnet_host::run::workspace::HostWorkspace;
-use eepnet_host::synth::{render_frame, SynthOptions};
+use eepnet_io::dataset::{Dataset, Sample};
+use eepnet_synth::{render_frame, SynthOptions};
 use serde_json::json;
 
-use crate::common::{feature_source, Features, NoPose, WindowArgs};
+use crate::common::{feature_source, ConfigBuilder, Features, NoPose, WindowArgs};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
@@ -87,21 +87,19 @@ fn print(what: &str, a: &DemoArgs, config: &Config, s: &Sample, o: &FrameOutcome
 
 /// `eepnet demo`.
 pub fn demo(a: &DemoArgs) -> Result<()> {
-    eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
-    crate::common::check_window_source(a.window.window, &features)?;
+    eepnet_io::files::check_output_dir(&a.out, "--out")?;
+    // The geometry-first pipeline, as `register` and `eval` run it by default.
+    let config = ConfigBuilder::new().window(&a.window).build()?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let window = a.window.mode();
+    crate::common::check_window_source(window, &features)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         errln!("warning: {w}");
     }
-    let mut config = Config::KITTI;
-    // The geometry-first pipeline, as `register` and `eval` run it by default.
-    config.prior = eepnet_core::prior::PriorConfig::LEVEL;
-    a.window.apply(&mut config)?;
-    crate::common::validate(&config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
-        window: a.window.window,
+        window,
         keep_matching_input: false,
         ..RunOptions::perturbed(features, a.perturb_seed)
     };

@@ -8,15 +8,18 @@ use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
 use eepnet_core::pose::sampler::Sampling;
-use eepnet_host::io::dataset::Dataset;
-use eepnet_host::report::eval::{evaluate, EvalOptions, Latency, Summary};
+use eepnet_host::report::eval::{evaluate, CaseResult, EvalOptions, Latency, Summary};
+use eepnet_host::run::register::WindowMode;
 use eepnet_host::run::timing::Span;
+use eepnet_io::dataset::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::json;
+use serde_json::{json, Value};
 
-use eepnet_host::outln;
+use eepnet_io::outln;
 
-use crate::common::{check_cases, check_threads, feature_source, Features, PoseArgs, WindowArgs};
+use crate::common::{
+    check_cases, check_threads, feature_source, ConfigBuilder, Features, PoseArgs, WindowArgs,
+};
 
 /// Arguments of `eepnet eval`.
 #[derive(Args, Debug)]
@@ -100,26 +103,27 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         check_threads("--threads", n)?;
     }
     if let Some(path) = &a.json {
-        eepnet_host::io::files::check_output_file(path, "--json")?;
+        eepnet_io::files::check_output_file(path, "--json")?;
     }
     // Frames run in parallel, one CNN thread each.
-    let features = feature_source(a.features, a.model.as_deref(), 1)?;
-    crate::common::check_window_source(a.window.window, &features)?;
+    let config = ConfigBuilder::new()
+        .pose(&a.pose)
+        .window(&a.window)
+        .build()?;
+    let features = feature_source(a.features, a.model.as_deref(), 1, &config)?;
+    let window = a.window.mode();
+    crate::common::check_window_source(window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());
     if let Some(n) = a.frames {
         ids.truncate(n);
     }
-    let mut config = Config::KITTI;
-    a.pose.apply(&mut config)?;
-    a.window.apply(&mut config)?;
-    crate::common::validate(&config)?;
     let opts = EvalOptions {
         perturbations: a.perturbations,
         seed: a.seed,
         features,
-        window: a.window.window,
+        window,
     };
     let total = check_cases(ids.len(), a.perturbations)? as u64;
     outln!(
@@ -150,8 +154,35 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let cases = cases?;
     let wall = t0.elapsed().as_secs_f64();
     let s = Summary::of(&cases, ids.len(), a.perturbations, a.seed);
+    print_summary(a, window, &s, &cases)?;
+    outln!(
+        "wall {:.1} s on {} threads",
+        wall,
+        pool.current_num_threads()
+    )?;
+    if let Some(path) = &a.json {
+        let j = summary_json(a, &config, window, &s, &cases, wall);
+        let text = serde_json::to_string_pretty(&j)?;
+        eepnet_io::files::write_atomic(path, text.as_bytes())?;
+        outln!("json: {}", path.display())?;
+        outln!(
+            "cdf: {}",
+            eepnet_host::report::cdf_plot::write_beside(path, &cases)?.display()
+        )?;
+    }
+    Ok(())
+}
+
+/// The summary `eval` prints: the paper's table, Acc with its interval, correspondences, the
+/// window, latency per stage.
+fn print_summary(
+    a: &EvalArgs,
+    window: WindowMode,
+    s: &Summary,
+    cases: &[CaseResult],
+) -> Result<()> {
     let label = format!("EEPNet-rs ({})", a.features.name());
-    eepnet_host::out!("{}", table(&s, &label))?;
+    eepnet_io::out!("{}", table(s, &label))?;
     let registered = cases.iter().filter(|c| c.ok).count();
     outln!(
         "Acc {:.2} % of {} cases, 95 % interval {:.1} .. {:.1} % (Wilson)",
@@ -187,7 +218,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     if let Some(w) = &s.window {
         outln!(
             "window ({:?}) in {} cases: used in {:.1} %; median {:.0} columns from the true window, within 32 columns in {:.1} % ({:.1} % of the used)",
-            a.window.window,
+            window,
             w.cases,
             100.0 * w.used,
             w.error_columns_median,
@@ -199,55 +230,52 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     for span in Span::ALL {
         outln!("  {}", lat(span.name(), s.latency_ms.get(span)))?;
     }
-    outln!(
-        "wall {:.1} s on {} threads",
-        wall,
-        pool.current_num_threads()
-    )?;
-    if let Some(path) = &a.json {
-        let j = json!({
-            "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
-            "rte_mean": s.rte.mean, "rte_std": s.rte.std,
-            "rre_mean": s.rre.mean, "rre_std": s.rre.std,
-            "geodesic_mean": s.geodesic.mean, "geodesic_std": s.geodesic.std,
-            "rte_registered": s.rte_registered, "rre_registered": s.rre_registered,
-            "rte": s.rte, "rre": s.rre, "geodesic": s.geodesic,
-            "pipeline": a.pose.pipeline, "from_matching": s.from_matching,
-            "improved_on_prior": s.improved_on_prior, "psi": s.psi, "prior": s.prior,
-            "corridors": {"radius_px": config.prior.corridor_px,
-                          "distance_weight": config.prior.corridor_distance_weight,
-                          "rounds": config.prior.corridor_rounds, "summary": s.corridors},
-            "correspondences_mean": s.correspondences_mean,
-            "true_correspondences_mean": s.true_correspondences_mean,
-            "true_share": s.true_share,
-            "edges_in_view_share": s.edges_in_view_share,
-            "window": {"mode": a.window.window, "width": config.window.width,
-                       "max_edges": config.window.max_edges,
-                       "min_confidence": config.window.min_confidence, "summary": s.window},
-            "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
-            "seed": s.seed, "camera": a.camera, "features": a.features.name(),
-            "ransac": {
-                "threshold_px": config.ransac.threshold_px,
-                "max_iterations": config.ransac.max_iterations,
-                "sample_size": config.ransac.sample_size,
-                "sampling": match config.ransac.sampling {
-                    Sampling::Uniform => json!({"kind": "uniform"}),
-                    Sampling::Prosac { growth_samples } =>
-                        json!({"kind": "prosac", "growth_samples": growth_samples}),
-                },
-                "min_inliers": config.ransac.min_inliers,
-            },
-            "data": a.data.display().to_string(),
-            "latency_ms": s.latency_ms, "wall_s": wall,
-            "per_case": cases,
-        });
-        let text = serde_json::to_string_pretty(&j)?;
-        eepnet_host::io::files::write_atomic(path, text.as_bytes())?;
-        outln!("json: {}", path.display())?;
-        outln!(
-            "cdf: {}",
-            eepnet_host::report::cdf_plot::write_beside(path, &cases)?.display()
-        )?;
-    }
     Ok(())
+}
+
+/// `--json`: the summary, the settings of the run, and every case.
+fn summary_json(
+    a: &EvalArgs,
+    config: &Config,
+    window: WindowMode,
+    s: &Summary,
+    cases: &[CaseResult],
+    wall: f64,
+) -> Value {
+    json!({
+        "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
+        "rte_mean": s.rte.mean, "rte_std": s.rte.std,
+        "rre_mean": s.rre.mean, "rre_std": s.rre.std,
+        "geodesic_mean": s.geodesic.mean, "geodesic_std": s.geodesic.std,
+        "rte_registered": s.rte_registered, "rre_registered": s.rre_registered,
+        "rte": s.rte, "rre": s.rre, "geodesic": s.geodesic,
+        "pipeline": a.pose.pipeline, "from_matching": s.from_matching,
+        "improved_on_prior": s.improved_on_prior, "psi": s.psi, "prior": s.prior,
+        "corridors": {"radius_px": config.prior.corridor_px,
+                      "distance_weight": config.prior.corridor_distance_weight,
+                      "rounds": config.prior.corridor_rounds, "summary": s.corridors},
+        "correspondences_mean": s.correspondences_mean,
+        "true_correspondences_mean": s.true_correspondences_mean,
+        "true_share": s.true_share,
+        "edges_in_view_share": s.edges_in_view_share,
+        "window": {"mode": window, "width": config.window.width,
+                   "max_edges": config.window.max_edges,
+                   "min_confidence": config.window.min_confidence, "summary": s.window},
+        "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
+        "seed": s.seed, "camera": a.camera, "features": a.features.name(),
+        "ransac": {
+            "threshold_px": config.ransac.threshold_px,
+            "max_iterations": config.ransac.max_iterations,
+            "sample_size": config.ransac.sample_size,
+            "sampling": match config.ransac.sampling {
+                Sampling::Uniform => json!({"kind": "uniform"}),
+                Sampling::Prosac { growth_samples } =>
+                    json!({"kind": "prosac", "growth_samples": growth_samples}),
+            },
+            "min_inliers": config.ransac.min_inliers,
+        },
+        "data": a.data.display().to_string(),
+        "latency_ms": s.latency_ms, "wall_s": wall,
+        "per_case": cases,
+    })
 }

@@ -6,14 +6,16 @@
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
-use eepnet_core::frontend::{IndexMap, MapMode, ProjectionConfig, WaveletConfig};
+use eepnet_core::frontend::{IndexMap, MapMode, WaveletConfig};
+
+use crate::common::ConfigBuilder;
 use eepnet_core::pipeline::{CameraFrame, Config, FrontEnd, Registrar, Stage, Sweep, Workspace};
-use eepnet_host::io::dataset::{Dataset, Sample};
 use eepnet_host::report::picture::{draw_edges, grey, heat_map, save, stack, unfiltered_map};
 use eepnet_host::run::register::PerturbedSweep;
 use eepnet_host::run::timing::{ms_since, StageClock, StageTimings};
 use eepnet_host::run::workspace::HostWorkspace;
-use eepnet_host::{errln, outln};
+use eepnet_io::dataset::{Dataset, Sample};
+use eepnet_io::{errln, outln};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -39,10 +41,10 @@ pub struct InspectArgs {
     /// Wavelet levels.
     #[arg(long, default_value_t = WaveletConfig::PAPER.levels)]
     pub levels: u8,
-    /// Map rows (at most 512).
+    /// Map rows, 1 to 4096 (the core's `Config::MAX_SIDE`; 128-beam sensors use 128).
     #[arg(long, default_value_t = Config::KITTI.projection.height)]
     pub height: usize,
-    /// Map columns (at most 8192).
+    /// Map columns, 1 to 4096 (the core's `Config::MAX_SIDE`).
     #[arg(long, default_value_t = Config::KITTI.projection.width)]
     pub width: usize,
     /// Skip writing pictures.
@@ -50,10 +52,6 @@ pub struct InspectArgs {
     pub no_pictures: bool,
 }
 
-/// Largest `--height`: 512 rows (128-beam sensors use 128).
-const MAX_MAP_HEIGHT: usize = 512;
-/// Largest `--width`: 8192 columns (4 x the densest common map).
-const MAX_MAP_WIDTH: usize = 8192;
 /// Largest `--iterations`.
 const MAX_ITERATIONS: usize = 10_000;
 
@@ -73,44 +71,20 @@ struct Inspected<'a> {
 /// Runs `eepnet inspect`.
 pub fn inspect(a: &InspectArgs) -> Result<()> {
     anyhow::ensure!(
-        (1..=MAX_MAP_HEIGHT).contains(&a.height) && (1..=MAX_MAP_WIDTH).contains(&a.width),
-        "--height {} --width {}: the map is at most {MAX_MAP_HEIGHT} x {MAX_MAP_WIDTH}",
-        a.height,
-        a.width
-    );
-    anyhow::ensure!(
         a.iterations <= MAX_ITERATIONS,
         "--iterations {}: at most {MAX_ITERATIONS}",
         a.iterations
     );
     if !a.no_pictures {
-        eepnet_host::io::files::check_output_dir(&a.out, "--out")?;
+        eepnet_io::files::check_output_dir(&a.out, "--out")?;
     }
     let sample = Dataset::open(&a.data, 2)?.load(&a.frame)?;
     for w in &sample.warnings {
         errln!("warning: {w}");
     }
-    let config = Config {
-        max_points: Config::KITTI.max_points.max(sample.points.len()),
-        projection: ProjectionConfig {
-            height: a.height,
-            width: a.width,
-            ..Config::KITTI.projection
-        },
-        wavelet: WaveletConfig {
-            levels: a.levels,
-            ..Config::KITTI.wavelet
-        },
-        ..Config::KITTI
-    };
-    // The core's own ceiling is lower than the flag's on the width (Config::MAX_SIDE).
-    anyhow::ensure!(
-        a.width <= Config::MAX_SIDE,
-        "--width {}: the core's map is at most {} columns (Config::MAX_SIDE)",
-        a.width,
-        Config::MAX_SIDE
-    );
-    crate::common::validate(&config)?;
+    let config = ConfigBuilder::new()
+        .map(a.height, a.width, a.levels, sample.points.len())
+        .build()?;
     if a.seed.is_some() && sample.calib.is_none() {
         anyhow::bail!(
             "{}: --seed needs the recorded LiDAR -> camera extrinsic (for the ground truth), and none is given",

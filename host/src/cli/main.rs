@@ -65,7 +65,7 @@ const EXIT_USAGE: u8 = 2;
 /// Exit status: the pipeline ran and found no pose, or a calibration's verdict is `failed`.
 const EXIT_NO_POSE: u8 = 3;
 
-/// Runs the command. Output goes through [`eepnet_host::outln`]: a closed stdout (`| head`)
+/// Runs the command. Output goes through [`eepnet_io::outln`]: a closed stdout (`| head`)
 /// drops the rest of the output without a panic and the work goes on; a stdout that cannot be
 /// written otherwise (a full disk) is an error, exit status 1. Exit statuses: [`EXIT_OK`],
 /// [`EXIT_INPUT`], [`EXIT_USAGE`], [`EXIT_NO_POSE`] (README, "Exit status"); SIGINT and
@@ -82,9 +82,9 @@ fn main() -> std::process::ExitCode {
             });
         }
     };
-    eepnet_host::io::checks::set_no_intensity(cli.no_intensity);
-    if let Err(e) = eepnet_host::io::output::install_signal_cleanup() {
-        eepnet_host::errln!("warning: {e:#}; an interrupted run may leave temporary files");
+    eepnet_io::checks::set_no_intensity(cli.no_intensity);
+    if let Err(e) = eepnet_io::output::install_signal_cleanup() {
+        eepnet_io::errln!("warning: {e:#}; an interrupted run may leave temporary files");
     }
     let result = match cli.command {
         Command::Demo(a) => demo::demo(&a),
@@ -103,15 +103,15 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::from(EXIT_OK),
         Err(e) if e.downcast_ref::<common::NoPose>().is_some() => {
-            eepnet_host::errln!("{e}");
+            eepnet_io::errln!("{e}");
             std::process::ExitCode::from(EXIT_NO_POSE)
         }
         Err(e) if e.downcast_ref::<common::Usage>().is_some() => {
-            eepnet_host::errln!("error: {e:#}");
+            eepnet_io::errln!("error: {e:#}");
             std::process::ExitCode::from(EXIT_USAGE)
         }
         Err(e) => {
-            eepnet_host::errln!("error: {e:#}");
+            eepnet_io::errln!("error: {e:#}");
             std::process::ExitCode::from(EXIT_INPUT)
         }
     }

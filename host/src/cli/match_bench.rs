@@ -1,12 +1,12 @@
 //! `eepnet match-bench`: run the core matching layer on one input set and time it inside the
 //! process (used by `bench/matching_vs_numpy.py`).
 //!
-//! Inputs come from `--input FILE` (the format of `eepnet_host::io::matching_input`, which
+//! Inputs come from `--input FILE` (the format of `eepnet_io::matching_input`, which
 //! `--write-input` and `eepnet register --dump-matching` write) or are generated from `--seed`.
 //! Prints one JSON object on stdout.
 
 use eepnet_core::pipeline::Config;
-use eepnet_host::outln;
+use eepnet_io::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -79,7 +79,7 @@ pub enum KernelChoice {
     Portable,
 }
 
-use eepnet_host::io::matching_input::MatchingInput as Inputs;
+use eepnet_io::matching_input::MatchingInput as Inputs;
 
 type Rng = eepnet_core::rng::SplitMix64;
 

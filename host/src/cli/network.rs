@@ -5,7 +5,7 @@
 //! `--camera` `160 x 512`, `--reflectance` `64 x 1024` (zeros when omitted);
 //! `OUT.camera.f32` `C x 40 x 128` and `OUT.reflectance.f32` `C x 16 x 256`.
 
-use eepnet_host::outln;
+use eepnet_io::outln;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -13,7 +13,6 @@ use crate::common::{check_threads, resolve_threads};
 use anyhow::{ensure, Result};
 use clap::Args;
 use eepnet_core::frontend::CropConfig;
-use eepnet_core::pipeline::Config;
 use eepnet_host::run::network::{default_model_path, Network};
 use serde_json::json;
 
@@ -41,7 +40,7 @@ pub struct FeaturesArgs {
 }
 
 fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
-    let b = eepnet_host::io::files::read_capped(path, 4 * n as u64, "raw f32 input")?;
+    let b = eepnet_io::files::read_capped(path, 4 * n as u64, "raw f32 input")?;
     ensure!(
         b.len() == 4 * n,
         "{}: {} bytes, expected {} ({} f32)",
@@ -57,7 +56,7 @@ fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
 
 fn write_f32(path: &Path, v: &[f32]) -> Result<()> {
     let b: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-    eepnet_host::io::files::write_atomic(path, &b)
+    eepnet_io::files::write_atomic(path, &b)
 }
 
 fn out_path(o: &Path, ext: &str) -> PathBuf {
@@ -66,7 +65,7 @@ fn out_path(o: &Path, ext: &str) -> PathBuf {
 
 /// Runs `eepnet features`.
 pub fn features(a: &FeaturesArgs) -> Result<()> {
-    let cfg = Config::KITTI;
+    let cfg = crate::common::ConfigBuilder::new().build()?;
     let (mh, mw) = (cfg.projection.height, cfg.projection.width);
     let path = a.model.clone().unwrap_or_else(default_model_path);
     check_threads("--threads", a.threads)?;
@@ -75,12 +74,12 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
         "--repeats {}: at most 10000",
         a.repeats
     );
-    if let Some(why) = eepnet_host::io::files::describe_path(&path) {
+    if let Some(why) = eepnet_io::files::describe_path(&path) {
         anyhow::bail!("model {why}");
     }
     if let Some(o) = &a.out {
         for ext in ["camera.f32", "reflectance.f32"] {
-            eepnet_host::io::files::check_output_file(&out_path(o, ext), "--out")?;
+            eepnet_io::files::check_output_file(&out_path(o, ext), "--out")?;
         }
     }
     let t = Instant::now();

@@ -1,6 +1,6 @@
 //! `eepnet demo` (for now: the pose stage on a generated scene) and `eepnet pnp-bench`.
 
-use eepnet_host::outln;
+use eepnet_io::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -9,7 +9,7 @@ use clap::Args;
 use eepnet_core::pose::ransac::{self, RansacConfig};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_host::report::text;
-use eepnet_host::synth::pnp_scene::{self, PnpSet, SceneSpec};
+use eepnet_synth::pnp_scene::{self, PnpSet, SceneSpec};
 use serde_json::json;
 
 use crate::common::SamplingArg;
@@ -39,8 +39,11 @@ pub struct RansacArgs {
 }
 
 impl RansacArgs {
-    fn config(&self) -> RansacConfig {
-        RansacConfig {
+    /// The RANSAC settings, checked by the core ([`RansacConfig::first_invalid`], the one copy
+    /// of the rules): a usage error names the flag.
+    fn config(&self) -> Result<RansacConfig> {
+        use eepnet_core::pose::ransac::RansacSetting as R;
+        let cfg = RansacConfig {
             threshold_px: self.threshold_px,
             confidence: self.confidence,
             max_iterations: self.max_iterations,
@@ -48,7 +51,23 @@ impl RansacArgs {
             seed: self.ransac_seed,
             sampling: self.sampling.sampling(self.max_iterations),
             ..RansacConfig::default()
-        }
+        };
+        let Some(bad) = cfg.first_invalid() else {
+            return Ok(cfg);
+        };
+        let (flag, value) = match bad {
+            R::Threshold => ("--threshold-px", self.threshold_px.to_string()),
+            R::Confidence => ("--confidence", self.confidence.to_string()),
+            R::MaxIterations | R::Sampling => ("--max-iterations", self.max_iterations.to_string()),
+            R::SampleSize | R::Sprt => {
+                anyhow::bail!(
+                    "RANSAC configuration: ransac.{} must be {}",
+                    bad.field(),
+                    bad.rule()
+                )
+            }
+        };
+        Err(crate::common::Usage(format!("{flag} {value}: must be {}", bad.rule())).into())
     }
 }
 
@@ -100,7 +119,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         noise_px: a.noise_px,
         seed: a.seed,
     });
-    let cfg = a.ransac.config();
+    let cfg = a.ransac.config()?;
     let mut mask = vec![false; set.corr.len()];
     let t0 = Instant::now();
     let out = ransac::estimate(&set.corr, &set.intrinsics, &cfg, &mut mask);
@@ -173,15 +192,15 @@ fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::
 
 /// `eepnet pnp-bench`: solve every set of a file, timing each in-process; prints one JSON line.
 pub fn pnp_bench(a: &PnpBenchArgs) -> Result<()> {
-    if let Some(why) = eepnet_host::io::files::describe_path(&a.sets) {
+    if let Some(why) = eepnet_io::files::describe_path(&a.sets) {
         anyhow::bail!("cannot open {why}");
     }
     let file = std::fs::File::open(&a.sets)
         .with_context(|| format!("cannot open {}", a.sets.display()))?;
-    eepnet_host::io::output::note_input(&a.sets);
+    eepnet_io::output::note_input(&a.sets);
     let sets = pnp_scene::read_sets(&mut std::io::BufReader::new(file))
         .with_context(|| format!("cannot read {}", a.sets.display()))?;
-    let cfg = a.ransac.config();
+    let cfg = a.ransac.config()?;
     // Warm caches and the allocator once, untimed.
     if let Some(s) = sets.first() {
         let _ = solve_timed(s, &cfg, 1);

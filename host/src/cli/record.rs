@@ -1,7 +1,7 @@
 //! `eepnet record`: one frame's inputs for the firmware simulator, in the format documented in
 //! [`eepnet_host::run::record`] (`EEPREC01`, little-endian).
 
-use eepnet_host::outln;
+use eepnet_io::outln;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -27,12 +27,12 @@ pub struct RecordArgs {
 
 /// `eepnet record`.
 pub fn record(a: &RecordArgs) -> Result<()> {
-    eepnet_host::io::files::check_frame_id(&a.frame, 1)?;
-    eepnet_host::io::files::check_output_file(&a.out, "--out")?;
+    eepnet_io::files::check_frame_id(&a.frame, 1)?;
+    eepnet_io::files::check_output_file(&a.out, "--out")?;
     let r = record_frame(&a.data, &a.frame, a.perturb_seed)?;
     // Written whole to a temporary name, then renamed (removed on error): never a half-written
     // recording.
-    eepnet_host::io::files::write_atomic(&a.out, &r.bytes)?;
+    eepnet_io::files::write_atomic(&a.out, &r.bytes)?;
     outln!(
         "recorded frame {} of {} ({} points, {} x {} image, host {}) to {} ({} bytes)",
         a.frame,

@@ -4,20 +4,20 @@
 //! the JSON line says `"ok": false`), 1 for input it cannot run on (the message names the
 //! file), 2 for a usage error.
 
-use eepnet_host::{errln, outln};
+use eepnet_io::{errln, outln};
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
-use eepnet_host::io::dataset::{Dataset, Sample};
 use eepnet_host::report::figure::{outcome_panels, registration_figure};
 use eepnet_host::report::{picture, text};
 use eepnet_host::run::register::{posed_points, run_sample, FrameOutcome, RunOptions};
 use eepnet_host::run::workspace::HostWorkspace;
+use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
-use crate::common::{feature_source, Features, NoPose, PoseArgs, WindowArgs};
+use crate::common::{feature_source, ConfigBuilder, Features, NoPose, PoseArgs, WindowArgs};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -98,19 +98,20 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         crate::common::check_picture_path(path, "--picture")?;
     }
     if let Some(path) = &a.dump_matching {
-        eepnet_host::io::files::check_output_file(path, "--dump-matching")?;
+        eepnet_io::files::check_output_file(path, "--dump-matching")?;
     }
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads)?;
-    crate::common::check_window_source(a.window.window, &features)?;
+    let config = ConfigBuilder::new()
+        .pose(&a.pose)
+        .window(&a.window)
+        .build()?;
+    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let window = a.window.mode();
+    crate::common::check_window_source(window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {
         errln!("warning: {w}");
     }
-    let mut config = Config::KITTI;
-    a.pose.apply(&mut config)?;
-    a.window.apply(&mut config)?;
-    crate::common::validate(&config)?;
     let mut ws = HostWorkspace::new(&config);
     let opts = RunOptions {
         camera: a.camera,
@@ -119,7 +120,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
             .corrupt_matches
             .map(|c| (c, a.perturb_seed.unwrap_or(0) ^ 0xC0)),
         features,
-        window: a.window.window,
+        window,
         keep_matching_input: a.dump_matching.is_some(),
     };
     let o = run_sample(&sample, &config, &mut ws, &opts)?;

@@ -5,12 +5,12 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use eepnet_core::frontend::{IndexMap, MapMode};
-use eepnet_host::io::dataset::{Dataset, Sample};
+use eepnet_host::report::frame_stats::{frame_stats, summarise, FrameStats, STATS_CONFIG};
 use eepnet_host::report::picture::{grey, heat, heat_map, save, stack, unfiltered_map};
 use eepnet_host::run::workspace::HostWorkspace;
-use eepnet_host::synth::stats::{frame_stats, summarise, FrameStats, STATS_CONFIG};
-use eepnet_host::synth::{render_frame, write_frame, SynthOptions};
-use eepnet_host::{errln, outln};
+use eepnet_io::dataset::{Dataset, Sample};
+use eepnet_io::{errln, outln};
+use eepnet_synth::{render_frame, write_frame, SynthOptions};
 use image::{Rgb, RgbImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
@@ -100,7 +100,7 @@ fn options(a: &SynthArgs) -> Result<SynthOptions> {
             lever.len()
         );
     }
-    let rig = eepnet_host::synth::Rig {
+    let rig = eepnet_synth::Rig {
         azimuth_deg: a.rig_azimuth_deg,
         pitch_deg: a.rig_pitch_deg,
         roll_deg: a.rig_roll_deg,
@@ -148,18 +148,18 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
         );
     }
     if let Some(id) = &a.real_frame {
-        eepnet_host::io::files::check_frame_id(id, 1)?;
+        eepnet_io::files::check_frame_id(id, 1)?;
     }
     if let Some(dir) = &a.out {
-        eepnet_host::io::output::check_set(dir, "--out", OUTPUT_NAMES)?;
+        eepnet_io::output::check_set(dir, "--out", OUTPUT_NAMES)?;
     }
     if let Some(dir) = &a.pictures {
-        eepnet_host::io::files::check_output_dir(dir, "--pictures")?;
+        eepnet_io::files::check_output_dir(dir, "--pictures")?;
     }
     // The frames are built beside --out and swapped in whole at the end (an error or an
     // interrupted run leaves the previous set as it was); synth.json marks the set complete.
     let set = match &a.out {
-        Some(dir) => Some(eepnet_host::io::output::OutputSet::begin(
+        Some(dir) => Some(eepnet_io::output::OutputSet::begin(
             dir,
             "--out",
             OUTPUT_NAMES,
@@ -218,10 +218,7 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
                 "lever_m": opts.rig.lever_m,
             },
         });
-        eepnet_host::io::files::write_atomic(
-            &set.path(COMPLETE_MARK),
-            format!("{mark:#}\n").as_bytes(),
-        )?;
+        eepnet_io::files::write_atomic(&set.path(COMPLETE_MARK), format!("{mark:#}\n").as_bytes())?;
         set.commit()?;
         outln!("wrote {} frames to {}", a.frames, dir.display())?;
     }

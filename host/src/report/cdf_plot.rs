@@ -170,7 +170,7 @@ pub fn png_path(json: &Path) -> PathBuf {
 /// JSON goes to stdout, a device or a FIFO there is no "beside" (`/dev/null.cdf.png` would be
 /// a new file in `/dev`): nothing is written, and the returned path says so.
 pub fn write_beside(json: &Path, cases: &[CaseResult]) -> Result<PathBuf> {
-    use crate::io::output::{resolve, Target};
+    use eepnet_io::output::{resolve, Target};
     if matches!(
         resolve(json, "--json"),
         Ok(Target::Stdout | Target::Through(_))

@@ -1,7 +1,7 @@
 //! The paper's evaluation (section 4, Table 1): every frame of a dataset under `K` seeded
 //! perturbations, with the figures of ARCHITECTURE.md "Conventions".
 //!
-//! - Case `k` of frame `f` (0-based, in [`crate::io::dataset::Dataset::frame_ids`] order) uses the
+//! - Case `k` of frame `f` (0-based, in [`eepnet_io::dataset::Dataset::frame_ids`] order) uses the
 //!   perturbation seed `S + K f + k`, so `eepnet register --frame ID --perturb-seed SEED`
 //!   repeats any one case exactly.
 //! - Acc = share of cases with RRE < 5 deg and RTE < 2 m; bad rate = share with RRE > 10 deg or
@@ -19,12 +19,12 @@ use eepnet_core::pipeline::{Config, PoseSource};
 use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
 
-use crate::io::dataset::Dataset;
 use crate::run::register::{
     run_sample, source_name, FeatureSource, PriorReport, RunOptions, WindowMode, WindowReport,
 };
 use crate::run::timing::{StageTimes, StageTimings};
 use crate::run::workspace::HostWorkspace;
+use eepnet_io::dataset::Dataset;
 
 /// One frame under one perturbation.
 #[derive(Debug, Clone, serde::Serialize)]

@@ -8,7 +8,6 @@ use eepnet_core::{Intrinsics, Pose};
 use image::{Rgb, RgbImage};
 use nalgebra::Vector3;
 
-use crate::io::kitti;
 use crate::report::font::{draw_text, GLYPH_H};
 use crate::report::picture::stack;
 use crate::run::register::FrameOutcome;
@@ -90,7 +89,7 @@ pub fn outcome_panels(o: &FrameOutcome) -> Vec<Panel> {
 /// `k` on a dimmed copy of `image`, and stacks the panels vertically. Points are 2 x 2 pixels
 /// (3 x 3 above 1600 px width), drawn far to near so near points stay on top.
 pub fn registration_figure(
-    image: &kitti::RgbImage,
+    image: &eepnet_io::rgb::RgbImage,
     k: &Intrinsics,
     points: &[[f32; 4]],
     panels: &[Panel],
@@ -167,7 +166,7 @@ mod tests {
 
     #[test]
     fn a_point_lands_where_the_pose_puts_it() {
-        let image = kitti::RgbImage {
+        let image = eepnet_io::rgb::RgbImage {
             width: 200,
             height: 100,
             data: vec![100; 200 * 100 * 3],

@@ -101,12 +101,12 @@ pub fn stack(parts: &[&RgbImage]) -> RgbImage {
     out
 }
 
-/// Saves a PNG, whole or not at all ([`crate::io::files::write_atomic`]).
+/// Saves a PNG, whole or not at all ([`eepnet_io::files::write_atomic`]).
 pub fn save(img: &RgbImage, path: &Path) -> Result<()> {
     let mut buf = std::io::Cursor::new(Vec::new());
     img.write_to(&mut buf, image::ImageFormat::Png)
         .with_context(|| format!("encoding {}", path.display()))?;
-    crate::io::files::write_atomic(path, &buf.into_inner())
+    eepnet_io::files::write_atomic(path, &buf.into_inner())
 }
 
 /// The LiDAR map of `points` (metres, LiDAR frame) as the front end projects it before the

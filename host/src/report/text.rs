@@ -5,8 +5,8 @@ use eepnet_core::pipeline::{Config, PoseSource, Stage};
 use eepnet_core::Pose;
 use serde_json::{json, Map, Value};
 
-use crate::outln;
 use crate::run::register::{source_name, FrameOutcome};
+use eepnet_io::outln;
 
 /// A pose as three indented rows `[R | t]` (rotation to 5 decimals, translation in metres to 4).
 pub fn fmt_pose(p: &Pose) -> String {

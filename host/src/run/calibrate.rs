@@ -40,9 +40,9 @@ use eepnet_core::{Correspondence, Intrinsics, Pose, PoseError};
 use nalgebra::UnitQuaternion;
 use serde::Serialize;
 
-use crate::io::dataset::Sample;
 use crate::run::register::{run_sample, FrameOutcome, RunOptions};
 use crate::run::workspace::HostWorkspace;
+use eepnet_io::dataset::Sample;
 
 /// A frame supports the pooled estimate with at least this many pooled inliers.
 pub const SUPPORT_MIN_INLIERS: usize = 3;
@@ -694,7 +694,7 @@ mod tests {
             .unwrap()
             .ends_with(" velo cam"));
         let kitti = o.kitti(&Intrinsics::new(700.0, 700.0, 600.0, 180.0));
-        let c = crate::io::kitti::KittiCalib::parse(&kitti).unwrap();
+        let c = eepnet_io::kitti::KittiCalib::parse(&kitti).unwrap();
         let back = c.velo_to_cam(2).unwrap();
         assert!(RegistrationError::between(&truth, &back).geodesic_deg < 1e-9);
         assert!((truth.translation - back.translation).norm() < 1e-9);

@@ -36,7 +36,7 @@ use eepnet_core::{Intrinsics, Pose};
 use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
 
-use crate::io::kitti::RgbImage;
+use eepnet_io::rgb::RgbImage;
 
 /// Names of the six parameters (module doc).
 pub const AXES: [&str; 6] = ["rx", "ry", "rz", "tx", "ty", "tz"];

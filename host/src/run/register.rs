@@ -20,13 +20,13 @@ use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 
-use crate::io::dataset::Sample;
-use crate::io::kitti::KittiFrame;
-use crate::io::matching_input::MatchingInput;
 use crate::run::network::Network;
 use crate::run::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::run::timing::{ms_since, StageClock, StageTimings};
 use crate::run::workspace::HostWorkspace;
+use eepnet_io::dataset::Sample;
+use eepnet_io::kitti::KittiFrame;
+use eepnet_io::matching_input::MatchingInput;
 use std::sync::Arc;
 
 /// Where the dense descriptors come from.

@@ -1,57 +1,38 @@
 //! A heap-backed [`Workspace`] for the host: the same checked view firmware builds over
 //! `static` storage, over `Vec`s sized from the [`Config`].
 
-use eepnet_core::frontend::EdgePixel;
 use eepnet_core::matching::Match;
 use eepnet_core::pipeline::{Config, RegisterError, Workspace};
 use eepnet_core::Correspondence;
 
-/// Owned buffers of a [`Workspace`], named as `eepnet_core::pipeline::WorkspaceBuffers` (the
-/// view borrows them with `eepnet_core::workspace_parts!`).
-#[derive(Debug)]
-pub struct HostWorkspace {
-    config: Config,
-    laser_ids: Vec<u16>,
-    map: Vec<f32>,
-    index: Vec<u32>,
-    scratch: Vec<f32>,
-    crop: Vec<f32>,
-    edges_r: Vec<EdgePixel>,
-    edges_c: Vec<EdgePixel>,
-    desc_r: Vec<f32>,
-    desc_c: Vec<f32>,
-    match_scratch: Vec<f32>,
-    match_index: Vec<u32>,
-    matches: Vec<Match>,
-    correspondences: Vec<Correspondence>,
-    origin: Vec<u32>,
-    inliers: Vec<bool>,
+/// Expands the core's table of the workspace's buffers into [`HostWorkspace`], one `Vec` per
+/// buffer, sized from the [`Config`].
+macro_rules! heap_workspace {
+    ([] $( $(#[$doc:meta])* $name:ident / $cap:ident : $ty:ty = $zero:expr, |$c:ident| $len:expr; )*) => {
+        /// Owned buffers of a [`Workspace`], one `Vec` per row of `eepnet_core::workspace_table!`
+        /// (the view borrows them with `eepnet_core::workspace_parts!`).
+        #[derive(Debug)]
+        pub struct HostWorkspace {
+            config: Config,
+            $( $name: Vec<$ty>, )*
+        }
+
+        impl HostWorkspace {
+            /// Buffers for `config`, zeroed.
+            pub fn new(config: &Config) -> Self {
+                let n = config.workspace_lengths();
+                Self {
+                    config: *config,
+                    $( $name: vec![$zero; n.$name], )*
+                }
+            }
+        }
+    };
 }
 
-impl HostWorkspace {
-    /// Buffers for `config`, zeroed.
-    pub fn new(config: &Config) -> Self {
-        let n = config.workspace_lengths();
-        Self {
-            config: *config,
-            laser_ids: vec![0; n.laser_ids],
-            map: vec![0.0; n.map],
-            index: vec![0; n.index],
-            scratch: vec![0.0; n.scratch],
-            crop: vec![0.0; n.crop],
-            edges_r: vec![EdgePixel::default(); n.edges_r],
-            edges_c: vec![EdgePixel::default(); n.edges_c],
-            desc_r: vec![0.0; n.desc_r],
-            desc_c: vec![0.0; n.desc_c],
-            match_scratch: vec![0.0; n.match_scratch],
-            match_index: vec![0; n.match_index],
-            matches: vec![Match::default(); n.matches],
-            correspondences: vec![Correspondence::default(); n.correspondences],
-            origin: vec![0; n.origin],
-            inliers: vec![false; n.inliers],
-        }
-    }
+eepnet_core::workspace_table!(heap_workspace);
 
+impl HostWorkspace {
     /// The first `n` correspondences the last run left (`n` is its
     /// `FrameOutcome::correspondences`; a fresh [`HostWorkspace::view`] starts with none), in the
     /// order RANSAC got them (best match score first), each with the index of the match behind

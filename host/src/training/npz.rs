@@ -90,7 +90,7 @@ impl NpyArray {
 /// Writes `arrays` (name, array) as `path` (an `.npz`), atomically.
 pub fn write_npz(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<()> {
     // Registered with the output writer: removed on any error, and on SIGINT / SIGTERM.
-    let guard = crate::io::output::TempGuard::new(path.with_extension("npz.partial"));
+    let guard = eepnet_io::output::TempGuard::new(path.with_extension("npz.partial"));
     let partial = guard.path().to_path_buf();
     let r = (|| -> Result<()> {
         let file = std::fs::File::create(&partial)?;

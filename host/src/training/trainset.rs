@@ -47,10 +47,10 @@ use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::io::dataset::Sample as Frame;
 use crate::run::register::PerturbedSweep;
 use crate::run::workspace::HostWorkspace;
 use crate::training::npz::{write_npz, NpyArray};
+use eepnet_io::dataset::Sample as Frame;
 
 /// Pairing radius of the ground-truth labels, crop pixels (NOTES.md: 2 px).
 pub const LABEL_RADIUS_PX: f64 = 2.0;

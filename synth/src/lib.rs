@@ -1,3 +1,5 @@
+//! # eepnet-synth
+//!
 //! The synthetic world: procedural streets seen by a simulated HDL-64E and KITTI's left colour
 //! camera, written in the KITTI object layout so every tool reads synthetic and real frames alike.
 //!
@@ -7,7 +9,6 @@
 //!   uniform grid.
 //! - [`lidar`]: the sweep, ring by ring in KITTI's order, with an explicit ring per point.
 //! - [`camera`]: the image, with sun, sky, shadows, exposure, vignetting, blur and noise.
-//! - [`stats`]: the statistics that compare synthetic and real frames.
 //!
 //! [`render_frame`] makes frame `index` of the stream `seed`; the same pair always gives the same
 //! bytes, whatever the number of threads. [`write_frame`] writes it as `velodyne/ID.bin`,
@@ -19,12 +20,12 @@ pub mod layout;
 pub mod lidar;
 pub mod pnp_scene;
 pub mod scene;
-pub mod stats;
 pub mod texture;
 
-use crate::io::kitti::{KittiCalib, KittiFrame, RgbImage};
 use anyhow::{Context, Result};
 use eepnet_core::Pose;
+use eepnet_io::kitti::{KittiCalib, KittiFrame};
+use eepnet_io::rgb::RgbImage;
 use nalgebra::{Rotation3, Vector3};
 use std::path::Path;
 use texture::{gauss, hash};
@@ -143,7 +144,7 @@ pub struct SynthFrame {
 }
 
 impl SynthFrame {
-    /// The frame as [`crate::io::kitti::load_frame`] would give it back after [`write_frame`].
+    /// The frame as [`eepnet_io::kitti::load_frame`] would give it back after [`write_frame`].
     pub fn to_kitti(&self, id: &str) -> KittiFrame {
         KittiFrame {
             id: id.to_string(),
@@ -277,7 +278,7 @@ pub fn velodyne_bytes(points: &[[f32; 4]]) -> Vec<u8> {
 /// under its final name; the velodyne file, which makes the frame listed, goes last, and on an
 /// error the files of this frame already written are removed: a frame is complete or absent.
 pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
-    let [velo, img, calib] = crate::io::kitti::frame_paths(dir, id);
+    let [velo, img, calib] = eepnet_io::kitti::frame_paths(dir, id);
     for p in [&velo, &img, &calib] {
         if let Some(parent) = p.parent() {
             std::fs::create_dir_all(parent)
@@ -296,7 +297,7 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
             .context("encoding PNG")?;
         buf.into_inner()
     };
-    let write = crate::io::files::write_atomic;
+    let write = eepnet_io::files::write_atomic;
     let r = write(&calib, calib_text(&frame.calib).as_bytes())
         .and_then(|()| write(&img, &png))
         .and_then(|()| write(&velo, &velodyne_bytes(&frame.points)));
@@ -405,7 +406,7 @@ mod tests {
             write_frame(d, "000007", &f).unwrap();
         }
         let f = render_frame(3, 7, &opts).unwrap();
-        let k = crate::io::kitti::load_frame(&d1, "000007").unwrap();
+        let k = eepnet_io::kitti::load_frame(&d1, "000007").unwrap();
         assert_eq!(k.points, f.points);
         assert_eq!((k.image.width, k.image.height), (311, 94));
         assert_eq!(k.image.data, f.image.data);
@@ -445,7 +446,7 @@ mod tests {
             assert!(x == y, "{sub} differs between runs");
         }
         assert_eq!(
-            crate::io::kitti::frame_ids(&d1).unwrap(),
+            eepnet_io::kitti::frame_ids(&d1).unwrap(),
             vec!["000007".to_string()]
         );
         let _ = std::fs::remove_dir_all(&d1);

@@ -10,7 +10,7 @@
 //! naming the field, never a panic or a huge allocation. XCDR2 (`00 06`/`00 07`, not written by
 //! ROS 2's default middleware) is refused.
 //!
-//! The messages are decoded into what the pipeline takes ([`crate::io::dataset::Sample`]'s parts):
+//! The messages are decoded into what the pipeline takes ([`crate::dataset::Sample`]'s parts):
 //!
 //! - **PointCloud2**: `x`, `y`, `z` (any numeric type; float32 as drivers write), the intensity
 //!   as the first of `intensity`, `reflectivity`, `reflectance`, `i` (any numeric type), brought
@@ -20,7 +20,7 @@
 //!   point_step` with each field at its `offset` and the cloud's `is_bigendian`; points with a
 //!   non-finite coordinate are dropped and counted. Points keep their order (the laser-id
 //!   recovery of a cloud without a ring field depends on it). The fields pass
-//!   [`crate::io::checks`]: none with count 0, no name twice, an intensity field unless
+//!   [`crate::checks`]: none with count 0, no name twice, an intensity field unless
 //!   `--no-intensity`.
 //! - **Image**: `rgb8`, `bgr8`, `rgba8`, `bgra8`, `mono8`, honouring `step`; Bayer and 16-bit
 //!   encodings are refused with a message saying what to do.
@@ -31,7 +31,7 @@
 
 use anyhow::{bail, ensure, Context, Result};
 
-use crate::io::kitti::RgbImage;
+use crate::rgb::RgbImage;
 
 /// Most pixels of an image accepted (a 16k x 16k picture): bounds allocations on hostile sizes.
 pub const MAX_PIXELS: usize = 1 << 28;
@@ -202,7 +202,7 @@ pub struct PointCloud {
     /// Points dropped for a non-finite coordinate.
     pub dropped_non_finite: usize,
     /// Set when the cloud has no intensity field and `--no-intensity` lets it through
-    /// ([`crate::io::checks::intensity`]): what that costs, for a warning.
+    /// ([`crate::checks::intensity`]): what that costs, for a warning.
     pub no_intensity: Option<String>,
 }
 
@@ -267,7 +267,7 @@ pub fn read_point_cloud(data: &[u8]) -> Result<PointCloud> {
             count,
         });
     }
-    crate::io::checks::point_fields(
+    crate::checks::point_fields(
         fields.iter().map(|f| (f.name.as_str(), f.count as usize)),
         "PointCloud2",
     )?;
@@ -293,7 +293,7 @@ pub fn read_point_cloud(data: &[u8]) -> Result<PointCloud> {
     let (fx, fy, fz) = (field("x")?, field("y")?, field("z")?);
     let fi = find(&["intensity", "reflectivity", "reflectance", "i"]);
     let no_intensity =
-        crate::io::checks::intensity(fi.map(|f| f.name.as_str()), &names(), "PointCloud2")?;
+        crate::checks::intensity(fi.map(|f| f.name.as_str()), &names(), "PointCloud2")?;
     let fr = find(&["ring", "laser_id"]);
     for f in [Some(fx), Some(fy), Some(fz), fi, fr].into_iter().flatten() {
         let size = datatype_size(f.datatype).with_context(|| {
@@ -466,7 +466,7 @@ pub fn read_compressed_image(data: &[u8]) -> Result<Image> {
             format!("CompressedImage (format `{format}`) holds neither a JPEG nor a PNG")
         })?;
     if kind == image::ImageFormat::Jpeg {
-        crate::io::checks::jpeg_complete(bytes, "CompressedImage")?;
+        crate::checks::jpeg_complete(bytes, "CompressedImage")?;
     }
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(bytes), kind);
     let mut limits = image::Limits::default();

@@ -8,7 +8,7 @@
 //!   told apart from a dangling symbolic link, a link loop and a directory ([`describe_path`]).
 //! - **Frame ids** ([`check_frame_id`]): one check for every command; an id is one or two
 //!   names (`000000`, `XX/000000`), none empty, `.` or `..`, with no backslash or NUL.
-//! - **Writing** ([`write_atomic`]): through [`crate::io::output`], the one output writer
+//! - **Writing** ([`write_atomic`]): through [`crate::output`], the one output writer
 //!   (atomic for regular files, written through for devices, FIFOs and `-`, links followed,
 //!   the run's inputs refused, nothing left behind on a signal). Every file read here is noted
 //!   as one of the run's inputs. [`check_output_file`] and [`check_output_dir`] check that an
@@ -73,7 +73,7 @@ pub fn read_capped(path: &Path, cap: u64, what: &str) -> Result<Vec<u8>> {
         );
     }
     let f = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
-    crate::io::output::note_input(path);
+    crate::output::note_input(path);
     let mut bytes = Vec::with_capacity(len as usize);
     f.take(cap + 1)
         .read_to_end(&mut bytes)
@@ -123,20 +123,20 @@ pub fn check_frame_id(id: &str, max_parts: usize) -> Result<()> {
     Ok(())
 }
 
-/// A temporary name beside `path` ([`crate::io::output::temp_beside`]).
+/// A temporary name beside `path` ([`crate::output::temp_beside`]).
 pub fn temp_beside(path: &Path) -> PathBuf {
-    crate::io::output::temp_beside(path)
+    crate::output::temp_beside(path)
 }
 
-/// Writes `bytes` to `path` through the output writer ([`crate::io::output::write`]): a
+/// Writes `bytes` to `path` through the output writer ([`crate::output::write`]): a
 /// regular file atomically (complete or absent), a device, FIFO or `-` written through, a link
 /// followed, one of the run's inputs refused. Errors name `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    crate::io::output::write(path, bytes)
+    crate::output::write(path, bytes)
 }
 
 fn probe_dir(dir: &Path, flag: &str, target: &Path) -> Result<()> {
-    let probe = crate::io::output::TempGuard::new(temp_beside(&dir.join("probe")));
+    let probe = crate::output::TempGuard::new(temp_beside(&dir.join("probe")));
     match std::fs::File::create(probe.path()) {
         Ok(_) => Ok(()),
         Err(e) => bail!(
@@ -148,9 +148,9 @@ fn probe_dir(dir: &Path, flag: &str, target: &Path) -> Result<()> {
 }
 
 /// Checks, before the work, that the output `path` (given with `flag`) can be written
-/// ([`crate::io::output::check_file`]).
+/// ([`crate::output::check_file`]).
 pub fn check_output_file(path: &Path, flag: &str) -> Result<()> {
-    crate::io::output::check_file(path, flag)
+    crate::output::check_file(path, flag)
 }
 
 /// Checks, before the work, that the directory `dir` (given with `flag`) exists or can be

@@ -5,10 +5,11 @@ use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::{Intrinsics, Pose};
 use std::path::{Path, PathBuf};
 
-use crate::io::files::{self, read_text_capped, MAX_TEXT_BYTES};
-use crate::io::kitti::{self, check_rigid_3x4, RgbImage};
+use crate::files::{self, read_text_capped, MAX_TEXT_BYTES};
+use crate::kitti::check_rigid_3x4;
+use crate::rgb::{read_image, RgbImage};
 
-use super::camera_image::{check_image_size, check_principal_point, image_size, read_image};
+use super::camera_image::{check_image_size, check_principal_point, image_size};
 use super::{name_of, Sample};
 
 /// Pinhole intrinsics, distortion and image size from a camera intrinsics JSON.
@@ -68,7 +69,7 @@ pub fn read_camera_model(path: &Path) -> Result<CameraModel> {
 }
 
 /// Parses a camera intrinsics JSON's text; `path` names it in errors. Checks: `K` is
-/// `[fx 0 cx; 0 fy cy; 0 0 1]` with `fx, fy > 0` (within [`kitti::PROJECTION_TOL`]); the
+/// `[fx 0 cx; 0 fy cy; 0 0 1]` with `fx, fy > 0` (within [`crate::checks::PROJECTION_TOL`]); the
 /// distortion finite; the size, when given, whole numbers (both or neither) with the principal
 /// point inside it.
 pub fn parse_camera_model(text: &str, path: &Path) -> Result<CameraModel> {
@@ -87,7 +88,7 @@ fn camera_model_of(j: &serde_json::Value, path: &Path) -> Result<CameraModel> {
         )
     })?;
     let what = format!("{}: camera matrix", path.display());
-    let k = crate::io::checks::pinhole(&kv, &what)?;
+    let k = crate::checks::pinhole(&kv, &what)?;
     let mut dist = [0.0; 5];
     if let Some(d) = json_find(j, &["cam_dist", "dist", "D", "distortion"]).and_then(json_numbers) {
         ensure!(
@@ -96,7 +97,7 @@ fn camera_model_of(j: &serde_json::Value, path: &Path) -> Result<CameraModel> {
             path.display(),
             d.len()
         );
-        dist = crate::io::checks::distortion(&d, &format!("{}", path.display()))?;
+        dist = crate::checks::distortion(&d, &format!("{}", path.display()))?;
     }
     let dim = |keys: &[&str]| json_find(j, keys).map(|v| v.as_f64().unwrap_or(f64::NAN));
     let size = match (
@@ -124,8 +125,8 @@ pub fn read_extrinsic(path: &Path) -> Result<Pose> {
 }
 
 /// Parses an extrinsic JSON's text; `path` names it in errors. Checks: the rotation
-/// ([`kitti::check_rotation`]), a finite translation, a 4 x 4's bottom row `0 0 0 1` (within
-/// [`kitti::PROJECTION_TOL`]).
+/// ([`crate::kitti::check_rotation`]), a finite translation, a 4 x 4's bottom row `0 0 0 1` (within
+/// [`crate::checks::PROJECTION_TOL`]).
 pub fn parse_extrinsic(text: &str, path: &Path) -> Result<Pose> {
     extrinsic_of(&parse_json(text, path)?, path)
 }
@@ -145,7 +146,7 @@ fn extrinsic_of(j: &serde_json::Value, path: &Path) -> Result<Pose> {
     );
     let m12: [f64; 12] = m[..12].try_into().unwrap_or([0.0; 12]);
     if m.len() == 16 {
-        let tol = kitti::PROJECTION_TOL;
+        let tol = crate::checks::PROJECTION_TOL;
         ensure!(
             m[12..]
                 .iter()
@@ -236,7 +237,7 @@ pub(super) fn pcd_sample(id: &str, dir: &Path, stem: &str, sweep_path: &Path) ->
         "{}: no image {stem}.png beside it",
         sweep_path.display()
     );
-    let sweep = crate::io::pcd::read_pcd(sweep_path)?;
+    let sweep = crate::pcd::read_pcd(sweep_path)?;
     let raw = read_image(&image_path)?;
     check_image_size(&raw, &image_path, &model.k, model.size, &intr)?;
     let mut warnings = Vec::new();

@@ -6,11 +6,12 @@ use anyhow::{ensure, Context, Result};
 use eepnet_core::Pose;
 use std::path::{Path, PathBuf};
 
-use crate::io::files::{read_text_capped, MAX_TEXT_BYTES};
-use crate::io::kitti::{self, check_projection, check_rigid_3x4, check_rotation, KittiCalib};
+use crate::files::{read_text_capped, MAX_TEXT_BYTES};
+use crate::kitti::{self, check_projection, check_rigid_3x4, check_rotation, KittiCalib};
 
-use super::camera_image::{check_image_size, image_size, read_image};
+use super::camera_image::{check_image_size, image_size};
 use super::Sample;
+use crate::rgb::read_image;
 
 fn read_sweep(path: &Path) -> Result<(Vec<[f32; 4]>, usize)> {
     let pts = kitti::read_velodyne(path)?;
@@ -64,7 +65,7 @@ pub(super) fn kitti_sample(
 
 /// Reads an odometry `calib.txt` (`P0..P3`, `Tr`) as an object-format calibration with
 /// `R0_rect = I`.
-/// `Tr`, `P2` and `P3` are checked ([`crate::io::kitti`]).
+/// `Tr`, `P2` and `P3` are checked ([`crate::kitti`]).
 pub fn read_odometry_calib(path: &Path) -> Result<KittiCalib> {
     let text = read_text_capped(path, MAX_TEXT_BYTES, "calibration")?;
     let c = KittiCalib {
@@ -107,7 +108,7 @@ fn find_row<const N: usize>(text: &str, key: &str, path: &Path) -> Result<[f64; 
 /// Reads a raw drive's calibration for camera `cam` from the folder above `drive`: returns the
 /// path named in messages, an object-format calibration whose `P_cam` is `P_rect_0cam`, and
 /// `S_rect_0cam` (width, height). `P_rect_0cam`, `R_rect_00`, `R` and `S_rect_0cam` are checked
-/// ([`crate::io::kitti`], [`image_size`]).
+/// ([`crate::kitti`], [`image_size`]).
 pub fn read_raw_calib(drive: &Path, cam: usize) -> Result<(PathBuf, KittiCalib, (usize, usize))> {
     let date = drive.parent().unwrap_or(Path::new("."));
     let c2c = date.join("calib_cam_to_cam.txt");

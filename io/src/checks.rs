@@ -17,9 +17,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{bail, ensure, Result};
 use eepnet_core::Intrinsics;
 
-use crate::io::kitti::PROJECTION_TOL;
-
 static NO_INTENSITY: AtomicBool = AtomicBool::new(false);
+
+/// Tolerance of the rotation check: largest entry of `|R^T R - I|`, and `|det R - 1|`.
+pub const ROTATION_TOL: f64 = 1e-3;
+
+/// Tolerance of the fixed entries of a projection matrix (`P[1,0]`, `P[2,0..3]`) and of a 4 x 4
+/// extrinsic's bottom row `0 0 0 1`; the skew `P[0,1]` may be at most this times `fx`.
+pub const PROJECTION_TOL: f64 = 1e-6;
 
 /// `--no-intensity`: a sweep without an intensity field is read with intensity 0 (and a warning
 /// saying what that costs) instead of being refused.

@@ -12,11 +12,11 @@
 //! **Checks on load** (every reader of a calibration in this crate uses them, naming the file
 //! and the matrix): every value finite; a rotation (`R0_rect`, the left 3 x 3 of
 //! `Tr_velo_to_cam`, raw `R` and `R_rect_00`, a PCD extrinsic) is orthonormal with determinant
-//! +1 within [`ROTATION_TOL`] (largest entry of `|R^T R - I|` and `|det R - 1|`), so an all-zero,
+//! +1 within [`ROTATION_TOL`](crate::checks::ROTATION_TOL) (largest entry of `|R^T R - I|` and `|det R - 1|`), so an all-zero,
 //! rank-deficient, reflecting, scaled or sheared matrix is refused instead of being replaced by a
 //! nearby rotation; a projection `P_k` is `[fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]` with `fx, fy > 0`
-//! (the zeros and the one within [`PROJECTION_TOL`]). Files are read only when regular, a
-//! calibration up to [`crate::io::files::MAX_TEXT_BYTES`], a sweep up to [`MAX_VELODYNE_BYTES`]
+//! (the zeros and the one within [`PROJECTION_TOL`](crate::checks::PROJECTION_TOL)). Files are read only when regular, a
+//! calibration up to [`crate::files::MAX_TEXT_BYTES`], a sweep up to [`MAX_VELODYNE_BYTES`]
 //! (the pipeline's `max_points` x 16: a larger sweep is refused before it is read).
 
 use anyhow::{bail, ensure, Context, Result};
@@ -25,17 +25,12 @@ use eepnet_core::{Intrinsics, Pose};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::path::{Path, PathBuf};
 
-use crate::io::files::{self, read_capped, read_text_capped, MAX_TEXT_BYTES};
+use crate::checks::ROTATION_TOL;
+use crate::files::{self, read_capped, read_text_capped, MAX_TEXT_BYTES};
+use crate::rgb::RgbImage;
 
 /// Largest velodyne file read: `Config::KITTI.max_points` points of 16 bytes.
 pub const MAX_VELODYNE_BYTES: u64 = Config::KITTI.max_points as u64 * 16;
-
-/// Tolerance of the rotation check: largest entry of `|R^T R - I|`, and `|det R - 1|`.
-pub const ROTATION_TOL: f64 = 1e-3;
-
-/// Tolerance of the fixed entries of a projection matrix (`P[1,0]`, `P[2,0..3]`) and of a 4 x 4
-/// extrinsic's bottom row `0 0 0 1`; the skew `P[0,1]` may be at most this times `fx`.
-pub const PROJECTION_TOL: f64 = 1e-6;
 
 /// Checks that the row-major 3 x 3 `r` is a rotation (module doc); `name` names it in the error.
 pub fn check_rotation(r: &[f64], name: &str) -> Result<()> {
@@ -68,22 +63,11 @@ pub fn check_rigid_3x4(m: &[f64; 12], name: &str) -> Result<()> {
 pub fn check_projection(p: &[f64; 12], name: &str) -> Result<()> {
     ensure!(p.iter().all(|v| v.is_finite()), "{name}: non-finite value");
     // The camera matrix of [K | t]: the pinhole rule every reader shares (`io::checks`).
-    crate::io::checks::pinhole(
+    crate::checks::pinhole(
         &[p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]],
         &format!("{name}: not a pinhole projection [fx 0 cx tx; 0 fy cy ty; 0 0 1 tz]"),
     )
     .map(drop)
-}
-
-/// One decoded RGB8 image.
-#[derive(Debug, Clone)]
-pub struct RgbImage {
-    /// Width, pixels.
-    pub width: usize,
-    /// Height, pixels.
-    pub height: usize,
-    /// Interleaved RGB, row-major, `3 * width * height` bytes.
-    pub data: Vec<u8>,
 }
 
 /// Object-format calibration of one frame.
@@ -130,9 +114,9 @@ pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
     parse_velodyne(&bytes).with_context(|| format!("parsing {}", path.display()))
 }
 
-/// Reads a PNG as RGB8 (the checks of [`crate::io::dataset::read_image`]).
+/// Reads a PNG as RGB8 (the checks of [`crate::rgb::read_image`]).
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    crate::io::dataset::read_image(path)
+    crate::rgb::read_image(path)
 }
 
 fn parse_row<const N: usize>(text: &str, key: &str) -> Result<[f64; N]> {

@@ -17,10 +17,10 @@
 //! - **Camera.** `K` and `D` of the `CameraInfo` (ROS's convention for a raw image); an image
 //!   topic whose name contains `rect` is taken as rectified: the 3 x 3 part of `P`, no
 //!   distortion. Only `plumb_bob` (OpenCV's `k1 k2 p1 p2 k3`) is supported, applied by
-//!   undistorting the image to a pinhole one with the same `K` ([`crate::io::dataset::undistort`]);
+//!   undistorting the image to a pinhole one with the same `K` ([`crate::dataset::undistort`]);
 //!   another model is refused by name unless the recording says `plumb_bob`, or none with all
 //!   coefficients zero. Binning is refused. The image size must equal the `CameraInfo`'s. `K`
-//!   (or `P`'s 3 x 3 part) and `D` pass the checks every reader shares ([`crate::io::checks`]):
+//!   (or `P`'s 3 x 3 part) and `D` pass the checks every reader shares ([`crate::checks`]):
 //!   no skew, `K[2][2] = 1`, 0, 4 or 5 coefficients.
 //! - **Recorded extrinsic.** When `/tf_static` links the image's `frame_id` and the cloud's (in
 //!   one or more hops, either direction), that chain is the recorded LiDAR -> camera transform,
@@ -40,7 +40,7 @@ use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::{Intrinsics, Pose};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use crate::io::dataset::{undistort, Sample};
+use crate::dataset::{undistort, Sample};
 use cdr::{CameraInfo, TfEdge};
 
 /// ROS 2 type names as they appear in MCAP schemas.
@@ -156,11 +156,11 @@ const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 fn reader(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>> {
     use std::io::{Read, Seek, SeekFrom};
-    if let Some(why) = crate::io::files::describe_path(path) {
+    if let Some(why) = crate::files::describe_path(path) {
         bail!("{why}");
     }
     let mut f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    crate::io::output::note_input(path);
+    crate::output::note_input(path);
     let mut head = [0u8; 8];
     if f.read_exact(&mut head).is_err() || head != *MCAP_MAGIC {
         bail!(
@@ -355,7 +355,7 @@ pub fn camera_model(ci: &CameraInfo, rectified: bool) -> Result<(Intrinsics, [f6
         model == "plumb_bob" || (zero && matches!(model, "" | "none")),
         "CameraInfo distortion_model `{model}` is not supported: only plumb_bob (OpenCV's k1 k2 p1 p2 k3) is; rectify the images (image_proc) and record image_rect, or calibrate the camera with the plumb_bob model"
     );
-    let dist = crate::io::checks::distortion(&ci.d, "CameraInfo D")?;
+    let dist = crate::checks::distortion(&ci.d, "CameraInfo D")?;
     ensure!(
         ci.binning.iter().all(|&b| b <= 1),
         "CameraInfo binning {} x {} is not supported",
@@ -365,12 +365,12 @@ pub fn camera_model(ci: &CameraInfo, rectified: bool) -> Result<(Intrinsics, [f6
     // The same pinhole rule as every reader's (`io::checks`): no skew, K[2][2] = 1.
     let k = if rectified {
         let p = &ci.p;
-        crate::io::checks::pinhole(
+        crate::checks::pinhole(
             &[p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]],
             "CameraInfo P",
         )?
     } else {
-        crate::io::checks::pinhole(&ci.k, "CameraInfo K")?
+        crate::checks::pinhole(&ci.k, "CameraInfo K")?
     };
     ensure!(
         k.is_valid(),

@@ -4,10 +4,10 @@
 //! often a LiDAR edge point lands within 2 px of a camera edge pixel under the true extrinsic
 //! (the ground-truth match rule of NOTES.md; it measures whether edges co-occur).
 
-use crate::io::dataset::Sample;
 use crate::run::workspace::HostWorkspace;
 use anyhow::{anyhow, Context, Result};
 use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
+use eepnet_io::dataset::Sample;
 use nalgebra::Vector3;
 
 /// The numbers of one frame.

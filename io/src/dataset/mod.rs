@@ -13,7 +13,7 @@
 //!
 //! Calibrations:
 //! - Object: `[R0_rect | 0] Tr_velo_to_cam`, then camera k's baseline from `P_k` (NOTES.md; see
-//!   [`crate::io::kitti`]).
+//!   [`crate::kitti`]).
 //! - Odometry: `Tr` already maps into rectified camera 0, so `R0_rect = I`, then the baseline of
 //!   `P_k`.
 //! - Raw: `calib_velo_to_cam.txt` (`R`, `T`), `R_rect_00` and `P_rect_0k` from
@@ -36,11 +36,11 @@
 //! image that is not a decodable PNG; an image whose size differs from the calibration's (raw,
 //! PCD) or whose principal point is outside the middle half of the image (object, odometry: their
 //! calibrations carry no size); a calibration missing a matrix; a frame id that does not exist.
-//! Beyond those: every calibration is checked once, on load ([`crate::io::kitti`]'s module doc:
-//! rotations orthonormal with determinant +1 within [`kitti::ROTATION_TOL`], projections and
+//! Beyond those: every calibration is checked once, on load ([`crate::kitti`]'s module doc:
+//! rotations orthonormal with determinant +1 within [`crate::checks::ROTATION_TOL`], projections and
 //! `K` pinhole-shaped with positive focal lengths, a 4 x 4's bottom row `0 0 0 1`, an image
 //! size a positive integer of at most [`files::MAX_IMAGE_SIDE`], the principal point inside the
-//! image); every file is read only when regular and below its cap ([`crate::io::files`]), so a FIFO
+//! image); every file is read only when regular and below its cap ([`crate::files`]), so a FIFO
 //! or a link to `/dev/zero` is refused, and a dangling link or a directory in place of a frame's
 //! file is reported as such, not as a missing frame; a frame id is checked once
 //! ([`files::check_frame_id`]); `--camera 3` is refused on PCD data (one camera).
@@ -48,13 +48,14 @@
 //! The module's parts: this file holds [`Dataset`] (layout detection, frame ids, loading) and
 //! [`Sample`]; `kitti_layouts` the KITTI object, odometry and raw readers and their
 //! calibrations; `pcd_layout` the PCD layout's intrinsics and extrinsic JSONs and the
-//! undistortion; `camera_image` the PNG reader and the image's checks against its calibration.
+//! undistortion; `camera_image` the image's checks against its calibration (the PNG reader is
+//! [`crate::rgb`]).
 
 mod camera_image;
 mod kitti_layouts;
 mod pcd_layout;
 
-pub use camera_image::{image_size, read_image};
+pub use camera_image::image_size;
 pub use kitti_layouts::{read_odometry_calib, read_raw_calib};
 pub use pcd_layout::{
     parse_camera_model, parse_extrinsic, read_camera_model, read_extrinsic, undistort, CameraModel,
@@ -65,8 +66,9 @@ use eepnet_core::{Intrinsics, Pose};
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
 
-use crate::io::files;
-use crate::io::kitti::{self, KittiCalib, RgbImage};
+use crate::files;
+use crate::kitti::{self, KittiCalib};
+use crate::rgb::RgbImage;
 
 use kitti_layouts::kitti_sample;
 use pcd_layout::pcd_sample;

@@ -4,7 +4,7 @@
 //! - Header: `FIELDS`, `SIZE`, `TYPE` (`F` float, `U` unsigned, `I` signed), `COUNT`, `WIDTH`,
 //!   `HEIGHT`, `POINTS`, `DATA`. Fields `x y z` are required; the intensity is the first of
 //!   `intensity`, `reflectance`, `i` present (a file with none is refused unless
-//!   `--no-intensity`, then 0: [`crate::io::checks`], which also refuses a field twice or with
+//!   `--no-intensity`, then 0: [`crate::checks`], which also refuses a field twice or with
 //!   `COUNT 0`); the ring is `ring`, `laser_id` or `line` when present.
 //! - `binary` stores the points one after the other (row-major); `binary_compressed` stores the
 //!   LZF-compressed data field by field (column-major), preceded by two little-endian `u32`:
@@ -19,7 +19,7 @@
 //! file that says fewer is not cut short silently); `COUNT` at most [`MAX_COUNT`] and a point
 //! record at most [`MAX_RECORD_BYTES`]; `POINTS x record` must fit the data (binary) or equal
 //! the decompressed size (binary_compressed), itself at most [`MAX_FILE_BYTES`]. The file is
-//! read only when it is a regular file of at most [`MAX_FILE_BYTES`] ([`crate::io::files`]).
+//! read only when it is a regular file of at most [`MAX_FILE_BYTES`] ([`crate::files`]).
 
 use anyhow::{bail, ensure, Context, Result};
 use std::path::Path;
@@ -44,7 +44,7 @@ pub struct PcdSweep {
     /// Points dropped for a non-finite coordinate.
     pub dropped_non_finite: usize,
     /// Set when the file has no intensity field and `--no-intensity` lets it through
-    /// ([`crate::io::checks::intensity`]): what that costs, for a warning.
+    /// ([`crate::checks::intensity`]): what that costs, for a warning.
     pub no_intensity: Option<String>,
 }
 
@@ -206,7 +206,7 @@ fn parse_header(bytes: &[u8]) -> Result<(Header, usize)> {
         sizes.len() == names.len() && types.len() == names.len() && counts.len() == names.len(),
         "FIELDS, SIZE, TYPE and COUNT have different lengths"
     );
-    crate::io::checks::point_fields(
+    crate::checks::point_fields(
         names
             .iter()
             .zip(&counts)
@@ -321,7 +321,7 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let no_intensity = crate::io::checks::intensity(
+    let no_intensity = crate::checks::intensity(
         ii.map(|i| h.fields[i].name.as_str()),
         &field_names(),
         "the PCD sweep",
@@ -466,7 +466,7 @@ pub fn parse_pcd(bytes: &[u8]) -> Result<PcdSweep> {
 /// Reads and parses a PCD file (a regular file of at most [`MAX_FILE_BYTES`]); errors name the
 /// file.
 pub fn read_pcd(path: &Path) -> Result<PcdSweep> {
-    let bytes = crate::io::files::read_capped(path, MAX_FILE_BYTES as u64, "PCD")?;
+    let bytes = crate::files::read_capped(path, MAX_FILE_BYTES as u64, "PCD")?;
     parse_pcd(&bytes).with_context(|| format!("{}", path.display()))
 }
 

@@ -1,0 +1,97 @@
+//! What a frame's stages report: the [`FrontEnd`]'s statistics, the window stage's
+//! [`WindowOutcome`], the rig prior's [`PriorOutcome`], and the [`Registration`] with the
+//! [`PoseSource`] that produced its pose.
+
+use crate::frontend::{
+    AzimuthWindow, CameraCrop, EdgeStats, LaserIds, ProjectionStats, WaveletStats,
+};
+use crate::matching::CorridorStats;
+use crate::pose::ransac::RansacOutcome;
+use crate::prior::AzimuthEstimate;
+use crate::{Intrinsics, Pose};
+
+/// What the front end did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct FrontEnd {
+    /// Laser-id recovery.
+    pub laser_ids: LaserIds,
+    /// Projection.
+    pub projection: ProjectionStats,
+    /// Wavelet filter.
+    pub wavelet: WaveletStats,
+    /// Reflectance edge pixels.
+    pub edges_r: EdgeStats,
+    /// Camera edge pixels.
+    pub edges_c: EdgeStats,
+    /// Where the camera crop sits.
+    pub crop: CameraCrop,
+    /// Intrinsics of the full-resolution image.
+    pub intrinsics: Intrinsics,
+}
+
+/// Which stage produced a frame's pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PoseSource {
+    /// The rig prior `T0` (the matching pose failed or did not score better).
+    Prior,
+    /// Matching, EPnP + LO-RANSAC + LM.
+    Matching,
+}
+
+/// What the rig prior gave a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PriorOutcome {
+    /// The azimuth search.
+    pub azimuth: AzimuthEstimate,
+    /// The prior pose `T0` (LiDAR as posed -> camera).
+    pub pose: Pose,
+    /// Predicted pairs `T0` was estimated on.
+    pub pairs: usize,
+    /// Edge score of `T0` over the posed points.
+    pub score: f64,
+    /// Edge score of the matching pose, when there is one.
+    pub matching_score: Option<f64>,
+}
+
+/// The result of a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Registration {
+    /// LiDAR -> camera extrinsic.
+    pub pose: Pose,
+    /// Which stage produced `pose`.
+    pub source: PoseSource,
+    /// What the front end did.
+    pub front: FrontEnd,
+    /// What the window stage did, when it ran.
+    pub window: Option<WindowOutcome>,
+    /// The rig prior, when `Config::prior` is on and a direction saw enough edges.
+    pub prior: Option<PriorOutcome>,
+    /// Matches from the matching layer.
+    pub matches: usize,
+    /// What the guided matching did, when it ran (a prior and `Config::prior.corridor_px > 0`);
+    /// `None`: the dense matching layer ran.
+    pub corridors: Option<CorridorStats>,
+    /// Correspondences handed to RANSAC.
+    pub correspondences: usize,
+    /// RANSAC's outcome (inliers, RMS, iterations), when it found a pose.
+    pub ransac: Option<RansacOutcome>,
+}
+
+/// What the window stage did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct WindowOutcome {
+    /// The window, columns of the map.
+    pub window: AzimuthWindow,
+    /// Its confidence, 0..1 (1 for a [`WindowSource::Known`] one).
+    pub confidence: f32,
+    /// Whether the confidence reached `Config::window.min_confidence`, so that the LiDAR edge
+    /// pixels were selected again inside the window; otherwise the front end's selection over
+    /// the whole map stays.
+    pub used: bool,
+    /// The selection inside the window, when used.
+    pub edges: Option<EdgeStats>,
+}
