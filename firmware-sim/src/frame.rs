@@ -4,9 +4,14 @@
 //! Registrar::stage_front_end        laser ids, projection, wavelet, both edge sets, camera crop
 //! Registrar::stage_features         the accelerator's features (inputs here), checked
 //! Registrar::stage_window           when the inputs carry a window: LiDAR edges again inside it
-//! Registrar::stage_matching         descriptor sampling at the edge pixels, matching layer
-//! Registrar::stage_correspondences  matches -> 3D-2D through the index map
-//! Registrar::stage_pose             EPnP + LO-RANSAC + LM
+//! Registrar::stage_azimuth          camera edge field, search for the level camera's azimuth
+//! Registrar::stage_prior            EPnP + LM on the pairs the azimuth predicts -> T0
+//! Registrar::stage_matching         descriptor sampling, matching in corridors around T0's
+//!                                   predictions; dense as well when the azimuth is weak, dense
+//!                                   alone when there is no prior
+//! Registrar::stage_correspondences  matches -> 3D-2D through the index map (once per matching)
+//! Registrar::stage_pose             EPnP + LO-RANSAC + LM (once per matching)
+//! Registrar::stage_select           the matching pose or T0, by the edge score
 //! ```
 //!
 //! [`process_frame`] hands the frame to the core's one entry, [`Registrar::register_with`], with
@@ -57,8 +62,9 @@ pub struct FrameInputs<'a> {
 }
 
 /// The stages the image runs, in the core's order ([`Stage::ALL`]: front end, features, window,
-/// matching, correspondences, pose). Per-stage measurements are arrays in this order; a frame without a
-/// window leaves [`Stage::Window`]'s entry at zero.
+/// azimuth, prior, matching, correspondences, pose, select). Per-stage measurements are arrays in
+/// this order; a stage the frame did not enter (the window without a window in the inputs; the
+/// prior and select when the azimuth search found no direction) leaves its entry at zero.
 pub const STAGES: [Stage; Stage::COUNT] = Stage::ALL;
 
 /// Position of `stage` in [`STAGES`].
@@ -94,10 +100,14 @@ pub const fn stage_function(stage: Stage) -> &'static str {
 /// What a frame did: how far it got and its result.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameOutcome {
-    /// Stages that ran (a failing stage counts; the ones after it do not run). Features or
-    /// weights that the checks refuse fail [`Stage::Features`], whose outputs they are; a
-    /// window the check refuses fails it too (the window comes with the features).
+    /// Distinct stages that ran (a failing stage counts; the ones after it do not run).
+    /// Features or weights that the checks refuse fail [`Stage::Features`], whose outputs they
+    /// are; a window the check refuses fails it too (the window comes with the features).
     pub stages_run: usize,
+    /// How many times the frame entered each stage ([`STAGES`] order): matching,
+    /// correspondences and pose twice when guided and dense matching both ran (a prior whose
+    /// azimuth search had no clear winner).
+    pub entries: [u8; STAGES.len()],
     /// Reflectance and camera edge pixels (0 when the front end failed): the reflectance count
     /// is the window stage's selection inside the window when that stage ran and used it, the
     /// front end's over the whole map otherwise.
@@ -110,15 +120,16 @@ pub struct FrameOutcome {
     pub result: Result<Registration, RegisterError>,
 }
 
-/// The caller's probe, counting the stages the core enters.
+/// The caller's probe, counting the entries into each stage.
 struct Counted<'p, P> {
     probe: &'p mut P,
-    entered: usize,
+    entries: [u8; STAGES.len()],
 }
 
 impl<P: StageProbe> StageProbe for Counted<'_, P> {
     fn enter(&mut self, stage: Stage) {
-        self.entered += 1;
+        let n = &mut self.entries[slot(stage)];
+        *n = n.saturating_add(1);
         self.probe.enter(stage);
     }
     fn exit(&mut self, stage: Stage) {
@@ -185,7 +196,10 @@ pub fn process_frame<P: StageProbe>(
             intrinsics: inputs.intrinsics,
         },
     };
-    let mut counted = Counted { probe, entered: 0 };
+    let mut counted = Counted {
+        probe,
+        entries: [0; STAGES.len()],
+    };
     let mut network = RecordedFeatures { inputs };
     let result = registrar.register_with(ws, &frame, &mut network, &mut counted);
     let front = ws
@@ -193,7 +207,8 @@ pub fn process_frame<P: StageProbe>(
         .map_or((0, 0), |f| (f.edges_r.selected, f.edges_c.selected));
     let window_edges = ws.window().and_then(|w| w.edges).map(|e| e.selected);
     FrameOutcome {
-        stages_run: counted.entered,
+        stages_run: counted.entries.iter().filter(|&&n| n > 0).count(),
+        entries: counted.entries,
         edges: (window_edges.unwrap_or(front.0), front.1),
         // What the stages that ran left (the front end cleared the counts of the last frame).
         matches: ws.matches().len(),

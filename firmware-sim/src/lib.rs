@@ -6,8 +6,8 @@
 //! This library is the image's per-frame part and is `#![no_std]` with no allocator:
 //!
 //! - [`CONFIG`], [`Storage`] and [`InputStorage`]: every buffer is a fixed-size type whose size is
-//!   a `const fn` of the production [`Config`] (the paper's KITTI configuration), so the image
-//!   declares them as `static`s. A compile-time assertion holds the workspace to
+//!   a `const fn` of the production [`Config`] (the host's default geometry-first pipeline on
+//!   the paper's KITTI sizes), so the image declares them as `static`s. A compile-time assertion holds the workspace to
 //!   [`WORKSPACE_BUDGET_BYTES`] (4 MiB).
 //! - [`frame`]: one frame ([`frame::process_frame`]) through the core's stage sequence, which
 //!   calls a [`eepnet_core::pipeline::StageProbe`] around each stage (the harness measures each
@@ -40,8 +40,15 @@ extern crate std;
 use eepnet_core::matching::weights_len;
 use eepnet_core::pipeline::Config;
 
-/// The production configuration: 64 x 1024 map, 160 x 512 crop, `N_r = N_c = 3000`, `C = 64`.
-pub const CONFIG: Config = Config::KITTI;
+/// The production configuration: the host's default pipeline (`eepnet register` and `eval`,
+/// `--pipeline geometry` with its default flags), the paper's KITTI sizes (64 x 1024 map,
+/// 160 x 512 crop, `N_r = N_c = 3000`, `C = 64`, RANSAC capped at 2000 iterations) with the
+/// level rig prior on ([`eepnet_core::prior::PriorConfig::LEVEL`]): the azimuth search, the
+/// prior pose, guided matching in corridors of 12 crop pixels (one round, at most
+/// [`eepnet_core::matching::MAX_CANDIDATES`] candidates a row), dense matching beside it when
+/// the azimuth search has no clear winner, and the selection between the prior and the
+/// matching pose: [`Config::KITTI_GEOMETRY`], which `eepnet record` records with too.
+pub const CONFIG: Config = Config::KITTI_GEOMETRY;
 
 /// The firmware's budget for the per-frame working memory (the [`Storage`]): 4 MiB.
 pub const WORKSPACE_BUDGET_BYTES: usize = 4 * 1024 * 1024;

@@ -18,6 +18,7 @@ use std::sync::Mutex;
 use eepnet_firmware_sim::frame::{self, FrameOutcome};
 use eepnet_firmware_sim::harness::alloc::CountingAlloc;
 use eepnet_firmware_sim::harness::measure::{measure_frame, run_frame_plain, FrameRun};
+use eepnet_firmware_sim::harness::recording::RecordMeta;
 use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
 use eepnet_firmware_sim::{InputStorage, Storage, CONFIG, WORKSPACE_BUDGET_BYTES};
 
@@ -66,10 +67,7 @@ fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
-fn prepare_static(
-    s: Scenario,
-    record: &Path,
-) -> Result<eepnet_firmware_sim::harness::recording::RecordMeta, String> {
+fn prepare_static(s: Scenario, record: &Path) -> Result<RecordMeta, String> {
     let bytes = std::fs::read(record).map_err(|e| format!("{}: {e}", record.display()))?;
     let mut inputs = INPUTS.lock().map_err(|_| "input lock poisoned")?;
     let mut ws = WORKSPACE.lock().map_err(|_| "workspace lock poisoned")?;
@@ -309,77 +307,129 @@ struct Row {
     windowed: bool,
 }
 
+impl Row {
+    /// Instructions of the whole frame.
+    fn total(&self) -> u64 {
+        self.ir.iter().sum()
+    }
+}
+
 /// The row of most instructions among `rows` that `pick` keeps, as (instructions, scenario).
 fn worst_of(rows: &[Row], pick: impl Fn(&Row) -> bool) -> Option<(u64, &str)> {
     rows.iter()
         .filter(|r| pick(r))
-        .map(|r| (r.ir.iter().sum::<u64>(), r.name.as_str()))
+        .map(|r| (r.total(), r.name.as_str()))
         .max_by_key(|&(ir, _)| ir)
 }
 
-fn report(args: &[String]) -> Result<ExitCode, String> {
-    let check = args.iter().any(|a| a == "--check");
-    let budget_path = opt(args, "--budget")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("budget.toml"));
-    let budget = std::fs::read_to_string(&budget_path)
-        .map_err(|e| format!("{}: {e}", budget_path.display()))?;
-    let limits = toml_section(&budget, "limits");
-    let targets = toml_section(&budget, "targets");
-    let core = toml_section(&budget, "target_core");
-    let clock_ghz = toml_f64(&core, "clock_ghz", &budget_path)?;
-    let ipc = toml_f64(&core, "ipc", &budget_path)?;
-    let isa = toml_f64(&core, "isa_factor", &budget_path)?;
-    let core_name = core
-        .iter()
-        .find(|(k, _)| k == "name")
-        .map_or("target core".to_string(), |(_, v)| v.clone());
-    let ms = |ir: u64| ir as f64 * isa / (ipc * clock_ghz * 1e6);
+/// The worst of `rows` per stage ([`frame::STAGES`] order): `of` picks a row's number for
+/// stage `i`.
+fn worst_per_stage<T: Ord + Default + Copy>(
+    rows: &[Row],
+    of: impl Fn(&Row, usize) -> T,
+) -> [T; frame::STAGES.len()] {
+    std::array::from_fn(|i| rows.iter().map(|r| of(r, i)).max().unwrap_or_default())
+}
 
-    let exe = std::env::current_exe().map_err(|e| format!("own executable: {e}"))?;
-    let exe_dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
-    let data = opt(args, "--data")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join("../shared/data/kitti"));
-    let rec_dir = opt(args, "--recordings")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| exe_dir.join("fwsim-recordings"));
-    let recs = ensure_recordings(&rec_dir, &data)?;
+/// `budget.toml`: the limits, the targets and the target core's instructions-to-time model.
+struct Budget {
+    path: PathBuf,
+    limits: Vec<(String, String)>,
+    targets: Vec<(String, String)>,
+    core_name: String,
+    clock_ghz: f64,
+    ipc: f64,
+    isa: f64,
+}
 
+impl Budget {
+    fn load(path: PathBuf) -> Result<Self, String> {
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let core = toml_section(&text, "target_core");
+        let core_name = core
+            .iter()
+            .find(|(k, _)| k == "name")
+            .map_or("target core".to_string(), |(_, v)| v.clone());
+        Ok(Self {
+            limits: toml_section(&text, "limits"),
+            targets: toml_section(&text, "targets"),
+            clock_ghz: toml_f64(&core, "clock_ghz", &path)?,
+            ipc: toml_f64(&core, "ipc", &path)?,
+            isa: toml_f64(&core, "isa_factor", &path)?,
+            core_name,
+            path,
+        })
+    }
+
+    /// The latency bound of `ir` x86-64 instructions on the target core, ms.
+    fn ms(&self, ir: u64) -> f64 {
+        ir as f64 * self.isa / (self.ipc * self.clock_ghz * 1e6)
+    }
+
+    fn limit(&self, key: &str) -> Result<f64, String> {
+        toml_f64(&self.limits, key, &self.path)
+    }
+
+    fn target(&self, key: &str) -> Result<f64, String> {
+        toml_f64(&self.targets, key, &self.path)
+    }
+}
+
+/// The replay of a recorded frame must reproduce the host's result bit for bit.
+fn check_replay(run: &FrameRun, meta: &RecordMeta, rec: &Path) -> Result<(), String> {
+    let same = match &run.outcome.result {
+        Ok(r) => {
+            let p = r.pose.to_row_major_4x4();
+            p[..12] == meta.host_pose[..] && r.ransac.map_or(0, |x| x.inliers) == meta.host_inliers
+        }
+        Err(_) => false,
+    };
+    if same {
+        Ok(())
+    } else {
+        Err(format!(
+            "{}: the simulator's result differs from the host's",
+            rec.display()
+        ))
+    }
+}
+
+/// Every scenario of the report: each recording as it is, then the built ones on the first.
+fn report_jobs(recs: &[PathBuf]) -> Vec<(Scenario, PathBuf)> {
     let mut jobs: Vec<(Scenario, PathBuf)> = recs
         .iter()
         .map(|r| (Scenario::Recorded, r.clone()))
         .collect();
     for s in [
         Scenario::Worst,
+        Scenario::WorstCorridor,
+        Scenario::WorstPrior,
+        Scenario::WorstDense,
         Scenario::WorstWindow,
         Scenario::Empty,
         Scenario::Nan,
     ] {
         jobs.push((s, recs[0].clone()));
     }
+    jobs
+}
+
+/// Runs each job in-process (stack, allocations, the replay check) and under callgrind
+/// (instructions per stage).
+fn measure_jobs(
+    exe: &Path,
+    jobs: &[(Scenario, PathBuf)],
+    out_dir: &Path,
+) -> Result<Vec<Row>, String> {
     let mut rows = Vec::new();
-    for (s, rec) in &jobs {
+    for (s, rec) in jobs {
         let meta = prepare_static(*s, rec)?;
         let run = measure_frame(&WORKSPACE, &INPUTS, meta)?;
         if *s == Scenario::Recorded && meta.host_ok {
-            // The replay must reproduce the host's result bit for bit.
-            let same = match &run.outcome.result {
-                Ok(r) => {
-                    let p = r.pose.to_row_major_4x4();
-                    p[..12] == meta.host_pose[..]
-                        && r.ransac.map_or(0, |x| x.inliers) == meta.host_inliers
-                }
-                Err(_) => false,
-            };
-            if !same {
-                return Err(format!(
-                    "{}: the simulator's result differs from the host's",
-                    rec.display()
-                ));
-            }
+            check_replay(&run, &meta, rec)?;
         }
-        let ir = callgrind(&exe, *s, rec, &rec_dir)?;
+        let ir = callgrind(exe, *s, rec, out_dir)?;
         let stem = rec.file_stem().and_then(|f| f.to_str()).unwrap_or("");
         rows.push(Row {
             name: format!("{} ({stem})", s.name()),
@@ -389,15 +439,35 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         });
         eprintln!("measured {} on {stem}", s.name());
     }
+    Ok(rows)
+}
 
-    // Static memory.
-    let (bss, data_sec, ws_sym, in_sym) = elf_sizes(&exe);
-    let ws_bytes = ws_sym.unwrap_or(std::mem::size_of::<Mutex<Storage>>() as u64);
-    let input_bytes = in_sym.unwrap_or(std::mem::size_of::<Mutex<InputStorage>>() as u64);
+/// The image's static memory, from its ELF (the types' sizes where a symbol is missing).
+struct Statics {
+    bss: Option<u64>,
+    data: Option<u64>,
+    workspace: u64,
+    inputs: u64,
+}
 
-    println!("Firmware simulator: {} , Config::KITTI (64 x 1024 map, 160 x 512 crop, N_r = N_c = 3000, C = 64)", core_name);
+impl Statics {
+    fn of(exe: &Path) -> Self {
+        let (bss, data, ws_sym, in_sym) = elf_sizes(exe);
+        Self {
+            bss,
+            data,
+            workspace: ws_sym.unwrap_or(std::mem::size_of::<Mutex<Storage>>() as u64),
+            inputs: in_sym.unwrap_or(std::mem::size_of::<Mutex<InputStorage>>() as u64),
+        }
+    }
+}
+
+/// The table of the scenarios, one row each.
+fn print_scenarios(rows: &[Row], budget: &Budget) {
+    println!("Firmware simulator: {} , Config::KITTI with the level rig prior (geometry first; 64 x 1024 map, 160 x 512 crop, N_r = N_c = 3000, C = 64, corridors of 12 px)", budget.core_name);
     println!(
-        "latency bound = x86-64 instructions (callgrind) x {isa} / ({ipc} IPC x {clock_ghz} GHz)"
+        "latency bound = x86-64 instructions (callgrind) x {} / ({} IPC x {} GHz)",
+        budget.isa, budget.ipc, budget.clock_ghz
     );
     println!();
     let stage_cols: String = frame::STAGES
@@ -409,8 +479,8 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
         "|---|---|---|---|{}---|---|---|---|",
         "---|".repeat(frame::STAGES.len())
     );
-    for r in &rows {
-        let total: u64 = r.ir.iter().sum();
+    for r in rows {
+        let total = r.total();
         let stage_ir: String = r.ir.iter().map(|n| format!(" {n} |")).collect();
         println!(
             "| {} | {} | {} + {} | {} |{stage_ir} {} | {:.1} | {} | {} |",
@@ -420,79 +490,99 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
             r.run.outcome.edges.1,
             r.run.outcome.matches,
             total,
-            ms(total),
+            budget.ms(total),
             r.run.peak_stack_bytes,
             r.run.heap_allocations
         );
     }
+}
+
+/// The table of the stages (worst over the scenarios), the worst cases and the static memory.
+fn print_stages(rows: &[Row], budget: &Budget, statics: &Statics) {
+    let ws_bytes = statics.workspace;
     println!();
     println!("| stage | worst Ir | bound ms | worst stack B | static memory |");
     println!("|---|---|---|---|---|");
+    let wir = worst_per_stage(rows, |r, i| r.ir[i]);
+    let wst = worst_per_stage(rows, |r, i| r.run.stage_stack_bytes[i]);
     for (i, st) in frame::STAGES.iter().enumerate() {
-        let wir = rows.iter().map(|r| r.ir[i]).max().unwrap_or(0);
-        let wst = rows
-            .iter()
-            .map(|r| r.run.stage_stack_bytes[i])
-            .max()
-            .unwrap_or(0);
         let mem = if i == 0 {
             format!("workspace {ws_bytes} B (shared by all stages)")
         } else {
             String::new()
         };
-        println!("| {} | {wir} | {:.1} | {wst} | {mem} |", st.name(), ms(wir));
+        println!(
+            "| {} | {} | {:.1} | {} | {mem} |",
+            st.name(),
+            wir[i],
+            budget.ms(wir[i]),
+            wst[i]
+        );
     }
-    let worst_ir = worst_of(&rows, |_| true).map_or(0, |(ir, _)| ir);
-    let worst_ms = ms(worst_ir);
-    let worst_plain = worst_of(&rows, |r| !r.windowed);
-    let worst_window = worst_of(&rows, |r| r.windowed);
-    let worst_window_ir = worst_window.map_or(0, |(ir, _)| ir);
+    println!();
+    for (what, w) in [
+        ("without", worst_of(rows, |r| !r.windowed)),
+        ("with", worst_of(rows, |r| r.windowed)),
+    ] {
+        match w {
+            Some((ir, name)) => println!(
+                "worst case {what} window: {ir} instructions, bound {:.1} ms ({name})",
+                budget.ms(ir)
+            ),
+            None => println!("worst case {what} window: no such scenario"),
+        }
+    }
+    println!(
+        "static: workspace {ws_bytes} B (const fn {} B, budget {WORKSPACE_BUDGET_BYTES} B), input buffers {} B, image .bss {} B, .data {} B",
+        CONFIG.workspace_bytes(),
+        statics.inputs,
+        statics.bss.map_or("?".into(), |v| v.to_string()),
+        statics.data.map_or("?".into(), |v| v.to_string()),
+    );
+}
+
+/// The frame-wide numbers the budget limits and the targets hold: heap calls, workspace,
+/// peak stack, worst-case time.
+fn frame_measures(rows: &[Row], budget: &Budget, statics: &Statics) -> [(&'static str, f64); 4] {
+    let worst_ir = worst_of(rows, |_| true).map_or(0, |(ir, _)| ir);
     let peak_stack = rows
         .iter()
         .map(|r| r.run.peak_stack_bytes)
         .max()
         .unwrap_or(0);
     let heap: u64 = rows.iter().map(|r| r.run.heap_allocations).sum();
-    println!();
-    for (what, w) in [("without", worst_plain), ("with", worst_window)] {
-        match w {
-            Some((ir, name)) => println!(
-                "worst case {what} window: {ir} instructions, bound {:.1} ms ({name})",
-                ms(ir)
-            ),
-            None => println!("worst case {what} window: no such scenario"),
-        }
-    }
-    println!(
-        "static: workspace {ws_bytes} B (const fn {} B, budget {WORKSPACE_BUDGET_BYTES} B), input buffers {input_bytes} B, image .bss {} B, .data {} B",
-        CONFIG.workspace_bytes(),
-        bss.map_or("?".into(), |v| v.to_string()),
-        data_sec.map_or("?".into(), |v| v.to_string()),
-    );
-
-    let measured = [
+    [
         ("heap_allocations", heap as f64),
-        ("workspace_bytes", ws_bytes as f64),
+        ("workspace_bytes", statics.workspace as f64),
         ("peak_stack_bytes", peak_stack as f64),
-        ("worst_case_ms", worst_ms),
-    ];
+        ("worst_case_ms", budget.ms(worst_ir)),
+    ]
+}
+
+/// Checks every limit of the budget (per-stage instructions, worst over the scenarios, so that
+/// one stage's regression fails even while another stage gets faster; then the frame-wide
+/// measures), printing each target as met or MISSED and each violation; returns the
+/// violations.
+fn check_budget(
+    rows: &[Row],
+    budget: &Budget,
+    measured: &[(&'static str, f64)],
+) -> Result<Vec<String>, String> {
     let mut violations = Vec::new();
-    // Per-stage instruction limits (worst over the scenarios), so that one stage's regression
-    // fails even while another stage gets faster.
+    let wir = worst_per_stage(rows, |r, i| r.ir[i]);
     for (i, st) in frame::STAGES.iter().enumerate() {
         let key = format!("{}_instructions", st.key());
-        let wir = rows.iter().map(|r| r.ir[i]).max().unwrap_or(0);
-        let lim = toml_f64(&limits, &key, &budget_path)?;
-        if wir as f64 > lim {
-            violations.push(format!("{key} = {wir} exceeds the limit {lim}"));
+        let lim = budget.limit(&key)?;
+        if wir[i] as f64 > lim {
+            violations.push(format!("{key} = {} exceeds the limit {lim}", wir[i]));
         }
     }
-    for (key, val) in measured {
-        let lim = toml_f64(&limits, key, &budget_path)?;
+    for &(key, val) in measured {
+        let lim = budget.limit(key)?;
         if val > lim {
             violations.push(format!("{key} = {val} exceeds the limit {lim}"));
         }
-        let tgt = toml_f64(&targets, key, &budget_path)?;
+        let tgt = budget.target(key)?;
         println!(
             "target {key} <= {tgt}: {} ({val})",
             if val <= tgt { "met" } else { "MISSED" }
@@ -501,40 +591,83 @@ fn report(args: &[String]) -> Result<ExitCode, String> {
     for v in &violations {
         println!("BUDGET EXCEEDED: {v}");
     }
-    let scen: Vec<String> = rows
+    Ok(violations)
+}
+
+/// One scenario as a JSON object.
+fn scenario_json(r: &Row, budget: &Budget) -> String {
+    let stages: Vec<String> = frame::STAGES
         .iter()
-        .map(|r| {
-            let stages: Vec<String> = frame::STAGES
-                .iter()
-                .enumerate()
-                .map(|(i, st)| {
-                    format!(
-                        "\"{}\":{{\"instructions\":{},\"ms\":{:.3}}}",
-                        st.key(),
-                        r.ir[i],
-                        ms(r.ir[i])
-                    )
-                })
-                .collect();
+        .enumerate()
+        .map(|(i, st)| {
             format!(
-                "{{\"name\":\"{}\",\"ok\":{},\"instructions\":{},\"ms\":{:.3},\"stages\":{{{}}},\"peak_stack_bytes\":{},\"heap_allocations\":{}}}",
-                r.name,
-                r.run.outcome.result.is_ok(),
-                r.ir.iter().sum::<u64>(),
-                ms(r.ir.iter().sum()),
-                stages.join(","),
-                r.run.peak_stack_bytes,
-                r.run.heap_allocations
+                "\"{}\":{{\"instructions\":{},\"ms\":{:.3}}}",
+                st.key(),
+                r.ir[i],
+                budget.ms(r.ir[i])
             )
         })
         .collect();
+    format!(
+        "{{\"name\":\"{}\",\"ok\":{},\"instructions\":{},\"ms\":{:.3},\"stages\":{{{}}},\"peak_stack_bytes\":{},\"heap_allocations\":{}}}",
+        r.name,
+        r.run.outcome.result.is_ok(),
+        r.total(),
+        budget.ms(r.total()),
+        stages.join(","),
+        r.run.peak_stack_bytes,
+        r.run.heap_allocations
+    )
+}
+
+/// The report's last line: one JSON object with every number.
+fn print_json(rows: &[Row], budget: &Budget, statics: &Statics, budget_ok: bool) {
+    let worst_ir = worst_of(rows, |_| true).map_or(0, |(ir, _)| ir);
+    let worst_window_ir = worst_of(rows, |r| r.windowed).map_or(0, |(ir, _)| ir);
+    let peak_stack = rows
+        .iter()
+        .map(|r| r.run.peak_stack_bytes)
+        .max()
+        .unwrap_or(0);
+    let heap: u64 = rows.iter().map(|r| r.run.heap_allocations).sum();
+    let scen: Vec<String> = rows.iter().map(|r| scenario_json(r, budget)).collect();
     println!(
-        "{{\"heap_allocations\":{heap},\"static_bytes\":{ws_bytes},\"input_static_bytes\":{input_bytes},\"image_bss_bytes\":{},\"peak_stack_bytes\":{peak_stack},\"worst_case_instructions\":{worst_ir},\"worst_case_ms\":{worst_ms:.3},\"worst_case_window_instructions\":{worst_window_ir},\"worst_case_window_ms\":{:.3},\"target_core\":\"{core_name}\",\"clock_ghz\":{clock_ghz},\"ipc\":{ipc},\"isa_factor\":{isa},\"budget_ok\":{},\"scenarios\":[{}]}}",
-        bss.unwrap_or(0),
-        ms(worst_window_ir),
-        violations.is_empty(),
+        "{{\"heap_allocations\":{heap},\"static_bytes\":{},\"input_static_bytes\":{},\"image_bss_bytes\":{},\"peak_stack_bytes\":{peak_stack},\"worst_case_instructions\":{worst_ir},\"worst_case_ms\":{:.3},\"worst_case_window_instructions\":{worst_window_ir},\"worst_case_window_ms\":{:.3},\"target_core\":\"{}\",\"clock_ghz\":{},\"ipc\":{},\"isa_factor\":{},\"budget_ok\":{budget_ok},\"scenarios\":[{}]}}",
+        statics.workspace,
+        statics.inputs,
+        statics.bss.unwrap_or(0),
+        budget.ms(worst_ir),
+        budget.ms(worst_window_ir),
+        budget.core_name,
+        budget.clock_ghz,
+        budget.ipc,
+        budget.isa,
         scen.join(",")
     );
+}
+
+fn report(args: &[String]) -> Result<ExitCode, String> {
+    let check = args.iter().any(|a| a == "--check");
+    let budget_path = opt(args, "--budget")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("budget.toml"));
+    let budget = Budget::load(budget_path)?;
+    let exe = std::env::current_exe().map_err(|e| format!("own executable: {e}"))?;
+    let exe_dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    let data = opt(args, "--data")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("../shared/data/kitti"));
+    let rec_dir = opt(args, "--recordings")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| exe_dir.join("fwsim-recordings"));
+    let recs = ensure_recordings(&rec_dir, &data)?;
+    let rows = measure_jobs(&exe, &report_jobs(&recs), &rec_dir)?;
+    let statics = Statics::of(&exe);
+    print_scenarios(&rows, &budget);
+    print_stages(&rows, &budget, &statics);
+    let measured = frame_measures(&rows, &budget, &statics);
+    let violations = check_budget(&rows, &budget, &measured)?;
+    print_json(&rows, &budget, &statics, violations.is_empty());
     Ok(if check && !violations.is_empty() {
         ExitCode::FAILURE
     } else {

@@ -4,20 +4,48 @@
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
+use eepnet_core::frontend::CameraCrop;
+use eepnet_core::matching::MAX_CANDIDATES;
 use eepnet_core::pipeline::NoProbe;
-use eepnet_core::pipeline::{RegisterError, Registrar, Stage};
+use eepnet_core::pipeline::{PoseSource, RegisterError, Registrar, Stage};
 use eepnet_core::PoseError;
-use eepnet_firmware_sim::frame::{slot, STAGES};
+use eepnet_firmware_sim::frame::{process_frame, slot, FrameOutcome, STAGES};
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
 use eepnet_firmware_sim::harness::alloc::{thread_calls, total_calls, CountingAlloc};
 use eepnet_firmware_sim::harness::measure::{measure_frame, RecordedSource};
 use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
 use eepnet_firmware_sim::{InputStorage, Storage, CONFIG};
 
-/// Stages a frame of the image runs: every core stage but the rig prior's three (azimuth,
-/// prior, select), since the image runs `Config::KITTI`, whose prior is off.
-const RUN_STAGES: usize = STAGES.len() - 3;
-const _: () = assert!(!eepnet_firmware_sim::CONFIG.prior.enabled);
+/// Stages a frame of the image runs when its azimuth search finds a prior: every core stage
+/// (the image runs the geometry-first pipeline, the rig prior on) but the window, which runs
+/// only when the inputs carry one.
+const RUN_STAGES: usize = STAGES.len() - 1;
+const _: () = assert!(eepnet_firmware_sim::CONFIG.prior.enabled);
+const _: () = assert!(eepnet_firmware_sim::CONFIG.prior.dense_when_weak);
+
+/// Entries into each stage ([`STAGES`] order) of a frame with a prior and no window: every
+/// stage once, the back end (matching, correspondences, pose) twice when dense matching ran
+/// beside the guided one.
+fn entries_with_prior(dense_too: bool) -> [u8; STAGES.len()] {
+    let back = if dense_too { 2 } else { 1 };
+    let mut e = [1; STAGES.len()];
+    e[slot(Stage::Window)] = 0;
+    for st in [Stage::Matching, Stage::Correspondences, Stage::Pose] {
+        e[slot(st)] = back;
+    }
+    e
+}
+
+/// Entries of a frame whose azimuth search found no prior: the paper's pipeline (dense
+/// matching once), the window stage when `windowed`.
+fn entries_without_prior(windowed: bool) -> [u8; STAGES.len()] {
+    let mut e = [1; STAGES.len()];
+    for st in [Stage::Prior, Stage::Select] {
+        e[slot(st)] = 0;
+    }
+    e[slot(Stage::Window)] = u8::from(windowed);
+    e
+}
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
@@ -34,6 +62,11 @@ fn recording() -> &'static [u8] {
             env!("CARGO_MANIFEST_DIR"),
             "/../../shared/data/kitti"
         ));
+        assert_eq!(
+            eepnet_host::run::record::CONFIG,
+            CONFIG,
+            "the recorder records with the image's configuration"
+        );
         let r = eepnet_host::run::record::record_frame(&data, "000000", Some(7))
             .expect("recording KITTI frame 000000 (is ../shared/data/kitti there?)");
         assert!(r.host_ok, "the host registers this frame");
@@ -61,46 +94,100 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     assert!(e.rre_deg < 5.0 && e.rte_m < 2.0, "{e:?}");
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
-    // No window in a recording: the window stage does not run.
-    assert_eq!(run.outcome.stages_run, RUN_STAGES - 1);
+    // No window in a recording: the window stage does not run; the prior's stages do.
+    assert_eq!(run.outcome.stages_run, RUN_STAGES);
+    assert_eq!(run.outcome.entries[slot(Stage::Window)], 0);
+    assert_eq!(run.outcome.entries[slot(Stage::Azimuth)], 1);
+    assert_eq!(run.outcome.entries[slot(Stage::Prior)], 1);
+    assert_eq!(run.outcome.entries[slot(Stage::Select)], 1);
     assert_eq!(run.stage_stack_bytes[slot(Stage::Window)], 0);
+    assert!(r.prior.is_some(), "the azimuth search found a prior: {r:?}");
     // The loop waited for two rising edges (one per run), sleeping between polls.
     assert!(run.trigger_reads >= 2 * 90, "{}", run.trigger_reads);
     assert!(run.slept_ns > 0);
     assert!(run.peak_stack_bytes > 1000 && run.peak_stack_bytes < 1 << 20);
 }
 
+/// Runs scenario `s` on the test's own workspace and counts, of the LiDAR edge pixels the
+/// frame left there, how many have fewer than [`MAX_CANDIDATES`] camera edge pixels within
+/// the round-0 corridor radius of where the frame's prior pose puts the point behind them
+/// (computed here, from the workspace and the inputs alone): (outcome, short, edge pixels).
+fn run_and_count_short_corridors(s: Scenario) -> (FrameOutcome, usize, usize) {
+    let meta = prepared(s);
+    let inputs = INPUTS.lock().unwrap();
+    let mut storage = WORKSPACE.lock().unwrap();
+    let mut ws = storage.workspace(&CONFIG).unwrap();
+    let registrar = Registrar::new(CONFIG).unwrap();
+    let o = process_frame(&registrar, &mut ws, &meta.inputs(&inputs), &mut NoProbe);
+    let prior = ws.prior().expect("the frame has a prior");
+    let m = prior.pose.to_row_major_4x4();
+    let crop = CameraCrop::centred(
+        meta.width,
+        meta.height,
+        CONFIG.crop.width,
+        CONFIG.crop.height,
+    )
+    .unwrap();
+    let k = crop.intrinsics(&meta.intrinsics);
+    let r = f64::from(CONFIG.prior.corridor_radius(0));
+    let (er, ec, index) = (ws.reflectance_edges(), ws.camera_edges(), ws.index_map());
+    let w = CONFIG.projection.width;
+    let short = er
+        .iter()
+        .filter(|e| {
+            let p = inputs.posed[index[usize::from(e.v) * w + usize::from(e.u)] as usize];
+            let x = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
+            let c: [f64; 3] = std::array::from_fn(|i| {
+                m[4 * i] * x[0] + m[4 * i + 1] * x[1] + m[4 * i + 2] * x[2] + m[4 * i + 3]
+            });
+            if c[2] <= 1.5 {
+                return true;
+            }
+            let (u, v) = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy);
+            let n = ec
+                .iter()
+                .filter(|q| (f64::from(q.u) - u).powi(2) + (f64::from(q.v) - v).powi(2) <= r * r)
+                .count();
+            n < MAX_CANDIDATES
+        })
+        .count();
+    (o, short, er.len())
+}
+
 #[test]
 fn every_scenario_returns_a_result_or_a_typed_error() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (nr, nc) = (CONFIG.max_reflectance_edges(), CONFIG.max_camera_edges());
     for s in Scenario::ALL {
         let meta = prepared(s);
         let run = measure_frame(&WORKSPACE, &INPUTS, meta).unwrap();
         let o = run.outcome;
         assert_eq!(run.heap_allocations, 0, "{s:?}");
+        assert_eq!(run.stage_allocations, [0; STAGES.len()], "{s:?}");
+        let no_consensus = matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus)));
         match s {
             Scenario::Recorded => assert!(o.result.is_ok()),
-            // Checked in detail on its own below, against `worst`.
-            Scenario::WorstWindow => {
-                assert_eq!(o.stages_run, RUN_STAGES);
-                assert!(
-                    matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
-                    "{:?}",
-                    o.result
-                );
+            // Checked in detail on their own below.
+            Scenario::Worst | Scenario::WorstCorridor | Scenario::WorstWindow => {}
+            Scenario::WorstPrior => {
+                // Every LiDAR edge pixel in view: the prior is solved on (nearly) all of them.
+                assert_eq!(o.edges, (nr, nc));
+                let r = o
+                    .result
+                    .expect("worst-prior keeps a pose (the prior's at least)");
+                let p = r.prior.expect("worst-prior has a prior");
+                assert!(p.pairs * 10 >= 9 * nr, "{} pairs of {nr}", p.pairs);
+                assert_eq!(o.stages_run, RUN_STAGES, "{:?}", o.entries);
             }
-            Scenario::Worst => {
-                // Both edge sets full, (nearly) every edge matched, RANSAC without consensus.
-                let (nr, nc) = (CONFIG.max_reflectance_edges(), CONFIG.max_camera_edges());
+            Scenario::WorstDense => {
+                // The paper's pipeline inside the image: no prior (every LiDAR edge point nearer
+                // than the search's 3 m), both edge sets full, (nearly) every edge matched,
+                // RANSAC without consensus.
                 assert_eq!(o.edges, (nr, nc));
                 assert!(o.matches * 10 >= 9 * nr.min(nc), "{} matches", o.matches);
                 assert_eq!(o.correspondences, o.matches);
-                assert_eq!(o.stages_run, RUN_STAGES - 1, "no window stage");
-                assert!(
-                    matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
-                    "{:?}",
-                    o.result
-                );
+                assert_eq!(o.entries, entries_without_prior(false));
+                assert!(no_consensus, "{:?}", o.result);
             }
             Scenario::Empty | Scenario::Nan => {
                 assert!(
@@ -114,9 +201,39 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
 }
 
 #[test]
-fn the_worst_window_scenario_runs_all_five_stages_on_the_windows_edge_pixels() {
+fn the_corridor_scenarios_fill_every_corridor_and_run_ransac_to_its_cap() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let worst = measure_frame(&WORKSPACE, &INPUTS, prepared(Scenario::Worst)).unwrap();
+    let (nr, nc) = (CONFIG.max_reflectance_edges(), CONFIG.max_camera_edges());
+    let cap = CONFIG.ransac.max_iterations;
+    for (s, weak) in [(Scenario::WorstCorridor, false), (Scenario::Worst, true)] {
+        let (o, short, of) = run_and_count_short_corridors(s);
+        assert_eq!(o.edges, (nr, nc), "{s:?}");
+        // Guided matching once; with a weak azimuth, dense matching beside it.
+        assert_eq!(o.entries, entries_with_prior(weak), "{s:?}");
+        assert_eq!(
+            (short, of),
+            (0, nr),
+            "{s:?}: corridors short of {MAX_CANDIDATES}"
+        );
+        let r = o.result.unwrap_or_else(|e| panic!("{s:?}: {e}"));
+        let p = r.prior.expect("a prior");
+        assert_eq!(
+            p.azimuth.confidence < CONFIG.prior.min_confidence,
+            weak,
+            "{s:?}: {p:?}"
+        );
+        // RANSAC ran to its cap on the matching it kept (the pose may still be the prior's).
+        let ransac = r.ransac.unwrap_or_else(|| panic!("{s:?}: {r:?}"));
+        assert_eq!(ransac.iterations, cap, "{s:?}: {ransac:?}");
+        assert!(o.matches * 2 >= nr, "{s:?}: {} matches", o.matches);
+        assert!(matches!(r.source, PoseSource::Prior | PoseSource::Matching));
+    }
+}
+
+#[test]
+fn the_worst_window_scenario_runs_the_window_stage_and_dense_matching_on_its_edge_pixels() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let worst = measure_frame(&WORKSPACE, &INPUTS, prepared(Scenario::WorstDense)).unwrap();
     let meta = prepared(Scenario::WorstWindow);
     let w = meta.window.expect("worst-window hands the frame a window");
     assert_eq!(w.width, CONFIG.window.width);
@@ -125,12 +242,12 @@ fn the_worst_window_scenario_runs_all_five_stages_on_the_windows_edge_pixels() {
     let o = run.outcome;
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
-    assert_eq!(o.stages_run, RUN_STAGES);
-    // Every stage that runs uses stack; the prior's stages (off in the image) none.
-    let prior = [Stage::Azimuth, Stage::Prior, Stage::Select];
+    // The window stage, then no prior (every LiDAR edge point nearer than 3 m): dense matching.
+    assert_eq!(o.entries, entries_without_prior(true));
+    // Every stage that runs uses stack; the two it does not enter none.
     for (i, st) in STAGES.iter().enumerate() {
         let used = run.stage_stack_bytes[i] > 0;
-        assert_eq!(used, !prior.contains(st), "{st:?}: {run:?}");
+        assert_eq!(used, o.entries[i] > 0, "{st:?}: {run:?}");
     }
     // The window's edge pixels: fewer than the whole map's, at most its budget; every one
     // matched (one exact partner each), and still no pose explains them.

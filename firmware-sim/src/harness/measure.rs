@@ -26,12 +26,12 @@ pub struct FrameRun {
     pub outcome: FrameOutcome,
     /// Peak stack of the whole frame (trigger wait included), bytes below the loop's caller.
     pub peak_stack_bytes: usize,
-    /// Peak stack of each stage ([`STAGES`] order), bytes below the stage's caller (0 for a
-    /// stage that did not run).
+    /// Peak stack of each stage ([`STAGES`] order), bytes below the stage's caller, the most
+    /// over its entries (0 for a stage that did not run).
     pub stage_stack_bytes: [usize; STAGES.len()],
     /// Allocator calls on the frame's thread during the frame (must be 0).
     pub heap_allocations: u64,
-    /// Allocator calls during each stage ([`STAGES`] order).
+    /// Allocator calls during each stage ([`STAGES`] order), over all its entries.
     pub stage_allocations: [u64; STAGES.len()],
     /// Trigger polls and simulated time the loop slept, nanoseconds.
     pub trigger_reads: u64,
@@ -55,7 +55,8 @@ impl FrameSource for RecordedSource<'_> {
     }
 }
 
-/// Paints before each stage and reads the mark after; counts allocator calls per stage.
+/// Paints before each stage and reads the mark after (keeping the most of a stage entered more
+/// than once); counts allocator calls per stage.
 #[derive(Debug, Default)]
 struct StageMeter {
     painted: Option<Painted>,
@@ -73,9 +74,9 @@ impl StageProbe for StageMeter {
         let a = thread_calls() - self.alloc0;
         let i = slot(stage);
         if let Some(p) = &self.painted {
-            self.stack[i] = used_since(p);
+            self.stack[i] = self.stack[i].max(used_since(p));
         }
-        self.allocs[i] = a;
+        self.allocs[i] += a;
     }
 }
 

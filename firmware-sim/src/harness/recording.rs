@@ -1,4 +1,4 @@
-//! Reads an `EEPREC01` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
+//! Reads an `EEPREC02` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
 //! into the image's static input buffers.
 
 #[allow(unused_imports)]
@@ -85,6 +85,10 @@ impl<'a> Cursor<'a> {
     fn usize(&mut self) -> Result<usize, String> {
         self.u32().map(|v| v as usize)
     }
+    fn f32(&mut self) -> Result<f32, String> {
+        let s = self.take(4)?;
+        Ok(f32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+    }
     fn f64(&mut self) -> Result<f64, String> {
         let s = self.take(8)?;
         let mut a = [0u8; 8];
@@ -113,8 +117,8 @@ fn expect(what: &str, got: usize, want: usize) -> Result<(), String> {
 /// weights. Errors name the field that is wrong; `inputs` may be partly written then.
 pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
     let mut c = Cursor { b: bytes, at: 0 };
-    if c.take(8)? != b"EEPREC01" {
-        return Err("not an EEPREC01 recording (bad magic)".into());
+    if c.take(8)? != b"EEPREC02" {
+        return Err("not an EEPREC02 recording (bad magic; record it again)".into());
     }
     let n_points = c.usize()?;
     let (width, height) = (c.usize()?, c.usize()?);
@@ -146,6 +150,26 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
     expect("crop height", c.usize()?, CONFIG.crop.height)?;
     expect("crop width", c.usize()?, CONFIG.crop.width)?;
     expect("weight count", c.usize()?, WEIGHTS_LEN)?;
+    // The host's result is replayed bit for bit: it must come from the image's pipeline.
+    let prior = &CONFIG.prior;
+    expect("rig prior (1: on)", c.usize()?, usize::from(prior.enabled))?;
+    let corridor = c.f32()?;
+    if corridor.to_bits() != prior.corridor_px.to_bits() {
+        return Err(format!(
+            "corridor radius is {corridor} px, the image is built for {}",
+            prior.corridor_px
+        ));
+    }
+    expect(
+        "corridor rounds",
+        c.usize()?,
+        usize::from(prior.corridor_rounds),
+    )?;
+    expect(
+        "dense matching for a weak azimuth (1: on)",
+        c.usize()?,
+        usize::from(prior.dense_when_weak),
+    )?;
     let host_ok = c.u32()? == 1;
     let mut host_pose = [0.0; 12];
     for g in host_pose.iter_mut() {

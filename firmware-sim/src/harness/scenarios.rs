@@ -1,10 +1,15 @@
 //! The scenario suite: a recorded frame as it is, and frames built from a recording that drive
-//! every stage to its bound or feed it garbage.
+//! the stages of the image's pipeline ([`CONFIG`]: geometry first) to their bounds or feed them
+//! garbage.
 //!
 //! | scenario | what it is | what it drives |
 //! |---|---|---|
-//! | `recorded` | the recording as it is (real or synthetic frame, oracle features) | the normal path |
-//! | `worst` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m, so no residual is skipped as behind the camera | every stage at its bound |
+//! | `recorded` | the recording as it is (real or synthetic frame, oracle features) | the normal path: every stage but the window, guided matching (dense too when the azimuth is weak) |
+//! | `worst` | built by [`super::guided`]: three level-camera directions 120 deg apart each see a patch of LiDAR edges land on one block of 3000 camera edge pixels, so the azimuth search has no clear winner; every LiDAR edge pixel's predicted pixel under the prior pose inside that block | guided matching with every corridor full (64 candidates a row), then dense matching beside it, each followed by RANSAC at its cap: the frame's worst case |
+//! | `worst-corridor` | the same with one direction: a confident azimuth | every corridor full, RANSAC at its cap, no dense matching: the worst case while the azimuth is sure |
+//! | `worst-prior` | random reflectance only where a level camera sees, a noise image | every LiDAR edge pixel in view, so the prior pose is solved on 3000 pairs |
+//! | `worst-dense` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m; the front end's sweep shrunk by 1/64 (the map, its edges and the laser ids unchanged: exact in binary floating point), so every LiDAR edge point is nearer than the azimuth search's 3 m and no prior is found | the paper's pipeline inside the image: dense matching of 3000 x 3000, RANSAC at its cap |
+//! | `worst-window` | `worst-dense` with the frame's true azimuth window in its inputs | the window stage (1000 LiDAR edge pixels inside 256 columns), then dense matching on them |
 //! | `empty` | no points, a black image, zero features | the early exits |
 //! | `nan` | every point and every feature NaN, the recorded image | rejection of non-finite data |
 //!
@@ -21,23 +26,30 @@ use eepnet_core::frontend::{
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{
-    CameraFrame, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep, WindowSource,
+    CameraFrame, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep,
+    WindowSource, Workspace,
 };
 use eepnet_core::rng::SplitMix64;
 
+use super::guided;
 use super::recording::{load, RecordMeta};
 use crate::frame::FrameInputs;
 use crate::{InputStorage, Storage, CONFIG};
 
-/// One scenario of the suite.
+/// One scenario of the suite (the module doc says what each drives).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scenario {
     /// The recording as it is.
     Recorded,
-    /// Every stage at its bound (see the module doc).
+    /// Weak azimuth: every corridor full, guided and dense matching, RANSAC at its cap twice.
     Worst,
-    /// [`Scenario::Worst`] with a known window: every stage, the window stage included, at
-    /// its bound (see the module doc).
+    /// Confident azimuth: every corridor full, RANSAC at its cap, no dense matching.
+    WorstCorridor,
+    /// Every LiDAR edge pixel in the camera's view: the prior pose on 3000 pairs.
+    WorstPrior,
+    /// No prior (every LiDAR edge point nearer than 3 m): dense matching, RANSAC at its cap.
+    WorstDense,
+    /// [`Scenario::WorstDense`] with a known window: the window stage, then dense matching.
     WorstWindow,
     /// No points, a black image.
     Empty,
@@ -47,9 +59,12 @@ pub enum Scenario {
 
 impl Scenario {
     /// Every scenario.
-    pub const ALL: [Scenario; 5] = [
+    pub const ALL: [Scenario; 8] = [
         Scenario::Recorded,
         Scenario::Worst,
+        Scenario::WorstCorridor,
+        Scenario::WorstPrior,
+        Scenario::WorstDense,
         Scenario::WorstWindow,
         Scenario::Empty,
         Scenario::Nan,
@@ -60,6 +75,9 @@ impl Scenario {
         match self {
             Scenario::Recorded => "recorded",
             Scenario::Worst => "worst",
+            Scenario::WorstCorridor => "worst-corridor",
+            Scenario::WorstPrior => "worst-prior",
+            Scenario::WorstDense => "worst-dense",
             Scenario::WorstWindow => "worst-window",
             Scenario::Empty => "empty",
             Scenario::Nan => "nan",
@@ -74,7 +92,7 @@ impl Scenario {
 
 /// The position code of crop pixel `q`: `C / 2` (cos, sin) pairs over wavelengths log-spaced
 /// from 3 to 800 px at golden-angle directions, unit length (the oracle's code).
-fn code(q: [f64; 2], out: &mut [f32]) {
+pub(super) fn code(q: [f64; 2], out: &mut [f32]) {
     let m = out.len() / 2;
     let norm = 1.0 / (m as f64).sqrt();
     for k in 0..m {
@@ -116,7 +134,10 @@ pub fn prepare(
             inputs.feat_r.fill(f32::NAN);
             inputs.feat_c.fill(f32::NAN);
         }
-        Scenario::Worst => {
+        Scenario::Worst => guided::corridors(&meta, inputs, storage, true)?,
+        Scenario::WorstCorridor => guided::corridors(&meta, inputs, storage, false)?,
+        Scenario::WorstPrior => guided::all_in_view(&meta, inputs, storage)?,
+        Scenario::WorstDense => {
             worst(&meta, inputs, storage, false)?;
         }
         Scenario::WorstWindow => meta.window = worst(&meta, inputs, storage, true)?,
@@ -124,8 +145,8 @@ pub fn prepare(
     Ok(meta)
 }
 
-/// The `worst` scenario's inputs (module doc); with `windowed`, those of `worst-window`, whose
-/// window it returns.
+/// The `worst-dense` scenario's inputs (module doc); with `windowed`, those of `worst-window`,
+/// whose window it returns.
 fn worst(
     meta: &RecordMeta,
     inputs: &mut InputStorage,
@@ -135,53 +156,18 @@ fn worst(
     let name = if windowed {
         "worst-window"
     } else {
-        "worst case"
+        "worst-dense"
     };
-    let n = meta.n_points;
     let mut rng = SplitMix64::new(0x00F1_4D5E);
-    // Random reflectance per point and a noise image: both edge sets fill up.
-    for (p, q) in inputs.sweep[..n]
-        .iter_mut()
-        .zip(inputs.posed[..n].iter_mut())
-    {
-        let r = rng.next_f64() as f32;
-        p[3] = r;
-        q[3] = r;
-    }
-    for b in inputs.rgb[..meta.width * meta.height * 3].iter_mut() {
-        *b = (rng.next_u64() >> 56) as u8;
-    }
+    fill_noise(meta, inputs, &mut rng);
     // The front end once, to know the edge pixels the features must address.
     let registrar = Registrar::new(CONFIG).map_err(|e| e.to_string())?;
     let mut ws = storage.workspace(&CONFIG).map_err(|e| e.to_string())?;
-    let probe_inputs = FrameInputs {
-        sweep: &inputs.sweep[..n],
-        posed: &inputs.posed[..n],
-        rgb: &inputs.rgb[..meta.width * meta.height * 3],
-        width: meta.width,
-        height: meta.height,
-        intrinsics: meta.intrinsics,
-        feat_r: &inputs.feat_r,
-        feat_c: &inputs.feat_c,
-        weights: &inputs.weights,
-        window: None,
-    };
+    let probe_inputs = meta.inputs(inputs);
     // The same core stages the measured frame runs: callgrind collects only inside
     // `process_frame`, so these runs do not count.
     let front = registrar
-        .front_end(
-            &mut ws,
-            &eepnet_core::pipeline::Sweep {
-                points: probe_inputs.sweep,
-                rings: None,
-            },
-            &eepnet_core::pipeline::CameraFrame {
-                rgb: probe_inputs.rgb,
-                width: probe_inputs.width,
-                height: probe_inputs.height,
-                intrinsics: probe_inputs.intrinsics,
-            },
-        )
+        .front_end(&mut ws, &sweep_of(&probe_inputs), &camera_of(&probe_inputs))
         .map_err(|e| format!("{name}: front end failed: {e}"))?;
     // The window, from the recorded geometry (the posed sweep is still the recording's), and
     // the LiDAR edge pixels the window stage selects again inside it.
@@ -194,70 +180,133 @@ fn worst(
             &front.crop,
         )
         .ok_or("worst-window: no reflectance edge pixel in the camera's view")?;
-        // The core's one sequence up to the window stage: features of the right shape with no
-        // weights, so that the frame stops at the matching layer's weight check, right after
-        // the window stage selected the edge pixels inside `w`.
-        let (h, wm, c) = (
-            CONFIG.projection.height,
-            CONFIG.projection.width,
-            CONFIG.descriptor_dim,
-        );
-        let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1);
-        let mut network = KnownFeatures(NetworkOutput {
-            features: DenseFeatures {
-                reflectance: dense(probe_inputs.feat_r, h, wm).map_err(|e| e.to_string())?,
-                camera: dense(probe_inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)
-                    .map_err(|e| e.to_string())?,
-            },
-            weights: &[],
-            window: Some(WindowSource::Known(w)),
-        });
-        let frame = Frame {
-            sweep: Sweep {
-                points: probe_inputs.sweep,
-                rings: None,
-            },
-            posed: probe_inputs.posed,
-            camera: CameraFrame {
-                rgb: probe_inputs.rgb,
-                width: probe_inputs.width,
-                height: probe_inputs.height,
-                intrinsics: probe_inputs.intrinsics,
-            },
-        };
-        let _ = registrar.register(&mut ws, &frame, &mut network);
-        let stage = ws
-            .window()
-            .ok_or("worst-window: the window stage did not run")?;
-        if !stage.used {
-            return Err("worst-window: the window stage did not use the known window".into());
-        }
+        select_in_window(&registrar, &mut ws, &probe_inputs, w)?;
         Some(w)
     } else {
         None
     };
-    let er = ws.reflectance_edges();
-    let ec = ws.camera_edges();
+    let (er, ec) = (ws.reflectance_edges(), ws.camera_edges());
     if er.is_empty() || ec.is_empty() {
         return Err(format!("{name}: no edge pixels"));
     }
+    fill_camera_codes(&mut inputs.feat_c);
+    fill_partner_codes(er, ec, &mut inputs.feat_r);
+    place_in_view(meta, &mut inputs.posed[..meta.n_points], &mut rng);
+    // Out of the azimuth search's reach: every point nearer than its 3 m (the map is the same).
+    shrink(&mut inputs.sweep[..meta.n_points]);
+    Ok(window)
+}
+
+/// Scales every point by 1/64, exactly (a power of two): azimuth, elevation, the order of the
+/// ranges and so the map, the index map and the laser ids stay as they were, and the farthest
+/// point of a KITTI sweep (about 120 m) comes nearer than 2 m.
+fn shrink(points: &mut [[f32; 4]]) {
+    for p in points {
+        for x in &mut p[..3] {
+            *x *= 1.0 / 64.0;
+        }
+    }
+}
+
+/// Random reflectance per point (front end and posed sweep alike) and a noise image: both
+/// edge sets fill up.
+pub(super) fn fill_noise(meta: &RecordMeta, inputs: &mut InputStorage, rng: &mut SplitMix64) {
+    let n = meta.n_points;
+    for (p, q) in inputs.sweep[..n]
+        .iter_mut()
+        .zip(inputs.posed[..n].iter_mut())
+    {
+        let r = rng.next_f64() as f32;
+        p[3] = r;
+        q[3] = r;
+    }
+    for b in inputs.rgb[..meta.width * meta.height * 3].iter_mut() {
+        *b = (rng.next_u64() >> 56) as u8;
+    }
+}
+
+/// The front end's sweep of `inputs`.
+pub(super) fn sweep_of<'a>(inputs: &FrameInputs<'a>) -> Sweep<'a> {
+    Sweep {
+        points: inputs.sweep,
+        rings: None,
+    }
+}
+
+/// The camera frame of `inputs`.
+pub(super) fn camera_of<'a>(inputs: &FrameInputs<'a>) -> CameraFrame<'a> {
+    CameraFrame {
+        rgb: inputs.rgb,
+        width: inputs.width,
+        height: inputs.height,
+        intrinsics: inputs.intrinsics,
+    }
+}
+
+/// Runs the core's one sequence up to the window stage with the known window `w`, so that
+/// the workspace holds the LiDAR edge pixels that stage selects inside it: features of the
+/// right shape with no weights, so that the frame stops at the matching layer's weight check,
+/// right after the window stage.
+fn select_in_window(
+    registrar: &Registrar,
+    ws: &mut Workspace<'_>,
+    inputs: &FrameInputs<'_>,
+    w: AzimuthWindow,
+) -> Result<(), String> {
+    let (h, wm, c) = (
+        CONFIG.projection.height,
+        CONFIG.projection.width,
+        CONFIG.descriptor_dim,
+    );
+    let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1);
+    let mut network = KnownFeatures(NetworkOutput {
+        features: DenseFeatures {
+            reflectance: dense(inputs.feat_r, h, wm).map_err(|e| e.to_string())?,
+            camera: dense(inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)
+                .map_err(|e| e.to_string())?,
+        },
+        weights: &[],
+        window: Some(WindowSource::Known(w)),
+    });
+    let frame = Frame {
+        sweep: sweep_of(inputs),
+        posed: inputs.posed,
+        camera: camera_of(inputs),
+    };
+    let _ = registrar.register(ws, &frame, &mut network);
+    let stage = ws
+        .window()
+        .ok_or("worst-window: the window stage did not run")?;
+    if !stage.used {
+        return Err("worst-window: the window stage did not use the known window".into());
+    }
+    Ok(())
+}
+
+/// Camera map `feat_c`: every crop pixel's own code.
+pub(super) fn fill_camera_codes(feat_c: &mut [f32]) {
     let c = CONFIG.descriptor_dim;
     let mut v = vec![0.0f32; c];
-    // Camera map: every crop pixel's own code.
     let plane_c = CONFIG.crop.pixels();
     for y in 0..CONFIG.crop.height {
         for x in 0..CONFIG.crop.width {
             code([x as f64, y as f64], &mut v);
             for (k, &val) in v.iter().enumerate() {
-                inputs.feat_c[k * plane_c + y * CONFIG.crop.width + x] = val;
+                feat_c[k * plane_c + y * CONFIG.crop.width + x] = val;
             }
         }
     }
-    // Reflectance map: zero but at the edge pixels, where edge i carries the code of camera
-    // edge sigma(i), a fixed pseudo-random permutation (a stride coprime to N_c).
+}
+
+/// Reflectance map `feat_r`: zero but at the edge pixels `er`, where edge i carries the code
+/// of camera edge sigma(i) of `ec`, a fixed pseudo-random permutation (a stride coprime to
+/// N_c).
+pub(super) fn fill_partner_codes(er: &[EdgePixel], ec: &[EdgePixel], feat_r: &mut [f32]) {
+    let c = CONFIG.descriptor_dim;
+    let mut v = vec![0.0f32; c];
     let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
     let plane_r = h * w;
-    inputs.feat_r.fill(0.0);
+    feat_r.fill(0.0);
     let nc = ec.len();
     let mut stride = 1103 % nc.max(1);
     while stride > 1 && gcd(stride, nc) != 1 {
@@ -268,13 +317,16 @@ fn worst(
         code([f64::from(partner.u), f64::from(partner.v)], &mut v);
         let pix = usize::from(e.v) * w + usize::from(e.u);
         for (k, &val) in v.iter().enumerate() {
-            inputs.feat_r[k * plane_r + pix] = val;
+            feat_r[k * plane_r + pix] = val;
         }
     }
-    // Every posed point inside the camera view (under the true pose), 3 to 60 m deep.
+}
+
+/// Every posed point inside the camera view (under the true pose), 3 to 60 m deep.
+fn place_in_view(meta: &RecordMeta, posed: &mut [[f32; 4]], rng: &mut SplitMix64) {
     let inv = meta.gt.inverse().to_row_major_4x4();
     let k = meta.intrinsics;
-    for p in inputs.posed[..n].iter_mut() {
+    for p in posed.iter_mut() {
         let u = rng.uniform(0.0, meta.width as f64);
         let vv = rng.uniform(0.0, meta.height as f64);
         let z = rng.uniform(3.0, 60.0);
@@ -284,7 +336,6 @@ fn worst(
             p[r] = (m[0] * cam[0] + m[1] * cam[1] + m[2] * cam[2] + m[3]) as f32;
         }
     }
-    Ok(window)
 }
 
 /// The frame's true window as the host computes it (`eepnet_host::run::register::oracle_window`):

@@ -3,14 +3,22 @@
 //!
 //! The file holds what an ECU would have in memory when a frame starts: the sweep, the camera
 //! image and its intrinsics, the dense features the accelerator would deliver (here the oracle's,
-//! [`eepnet_host::run::oracle`], stride 1) and the matching weights; plus the ground truth and the
+//! [`crate::run::oracle`], stride 1) and the matching weights; plus the ground truth and the
 //! host's own result for the frame, so a replay can be checked bit for bit.
 //!
-//! ## Format `EEPREC01` (all numbers little-endian, no padding)
+//! The host's result is that of [`CONFIG`], the host's default pipeline (`eepnet register`
+//! without flags: geometry first, oracle features, no window stage), which is the firmware
+//! image's configuration too. Its rig-prior stages need nothing beyond the sweep, the image and
+//! the features: the azimuth search runs over the full circle (no window, so no view head output
+//! is recorded; oracle features have none), the prior pose and the corridors come from the
+//! sweep and the intrinsics. The header names the prior's settings, so that a replay under
+//! another configuration is refused instead of failing the bit-for-bit check.
+//!
+//! ## Format `EEPREC02` (all numbers little-endian, no padding)
 //!
 //! | field | type | meaning |
 //! |---|---|---|
-//! | magic | 8 bytes | `EEPREC01` |
+//! | magic | 8 bytes | `EEPREC02` |
 //! | n_points | u32 | points in the sweep |
 //! | image_width, image_height | u32, u32 | camera image, pixels |
 //! | fx, fy, cx, cy | 4 x f64 | full-resolution intrinsics, pixels |
@@ -21,6 +29,10 @@
 //! | map_h, map_w | u32, u32 | reflectance feature map (= the projection map), stride 1 |
 //! | crop_h, crop_w | u32, u32 | camera feature map (= the crop, 160 x 512), stride 1 |
 //! | n_weights | u32 | matching weights, `2 (C^2 + 2C + 1)` |
+//! | prior | u32 | 1 when the host ran the rig prior (`PriorConfig::enabled`), else 0 |
+//! | corridor_px | f32 | guided matching's corridor radius, crop pixels (`PriorConfig::corridor_px`) |
+//! | corridor_rounds | u32 | rounds of guided matching (`PriorConfig::corridor_rounds`) |
+//! | dense_when_weak | u32 | 1 when dense matching runs beside guided for a weak azimuth |
 //! | host_ok | u32 | 1 when the host registered the frame |
 //! | host_pose | 12 x f64 | the host's estimate (zeros when it failed), 3 x 4 row-major |
 //! | host_inliers, host_matches | u32, u32 | the host's inlier and match counts |
@@ -40,13 +52,18 @@ use eepnet_core::pipeline::{CameraFrame, Config, Registrar, Sweep};
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::Pose;
 
-use crate::io::kitti;
 use crate::run::oracle::{oracle_features, oracle_weights, OracleScene};
 use crate::run::register::{run_frame, FeatureSource, PerturbedSweep, RunOptions, WindowMode};
 use crate::run::workspace::HostWorkspace;
+use eepnet_io::kitti;
 
 /// The file's first 8 bytes.
-pub const MAGIC: &[u8; 8] = b"EEPREC01";
+pub const MAGIC: &[u8; 8] = b"EEPREC02";
+
+/// The configuration the host's result is recorded with: the host's default pipeline
+/// ([`Config::KITTI_GEOMETRY`], what `eepnet register` and `eval` run with their default
+/// flags), which the firmware image (`eepnet_firmware_sim::CONFIG`) runs too.
+pub const CONFIG: Config = Config::KITTI_GEOMETRY;
 
 fn pose_3x4(p: &Pose) -> [f64; 12] {
     let m = p.to_row_major_4x4();
@@ -73,7 +90,7 @@ pub struct Recording {
 pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<Recording> {
     let frame = kitti::load_frame(data, id)
         .with_context(|| format!("loading frame {id} from {}", data.display()))?;
-    let config = Config::KITTI;
+    let config = CONFIG;
     let camera = 2;
     let k = frame.calib.intrinsics(camera)?;
     let calib = frame.calib.velo_to_cam(camera)?;
@@ -166,6 +183,15 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
             config.crop.height as u32,
             config.crop.width as u32,
             weights.len() as u32,
+            u32::from(config.prior.enabled),
+        ],
+    );
+    b.extend(config.prior.corridor_px.to_le_bytes());
+    u32s(
+        &mut b,
+        &[
+            u32::from(config.prior.corridor_rounds),
+            u32::from(config.prior.dense_when_weak),
         ],
     );
     match &host.result {
