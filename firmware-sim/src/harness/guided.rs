@@ -50,10 +50,8 @@ use eepnet_core::prior::search::MIN_RANGE_M;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::Intrinsics;
 
+use super::fill::{camera_of, code, fill_camera_codes, fill_noise, fill_partner_codes, sweep_of};
 use super::recording::RecordMeta;
-use super::scenarios::{
-    camera_of, code, fill_camera_codes, fill_noise, fill_partner_codes, sweep_of,
-};
 use crate::frame::FrameInputs;
 use crate::{InputStorage, Storage, CONFIG};
 

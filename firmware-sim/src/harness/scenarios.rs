@@ -26,11 +26,11 @@ use eepnet_core::frontend::{
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{
-    CameraFrame, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep,
-    WindowSource, Workspace,
+    DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, WindowSource, Workspace,
 };
 use eepnet_core::rng::SplitMix64;
 
+use super::fill::{camera_of, fill_camera_codes, fill_noise, fill_partner_codes, sweep_of};
 use super::guided;
 use super::recording::{load, RecordMeta};
 use crate::frame::FrameInputs;
@@ -87,26 +87,6 @@ impl Scenario {
     /// Parses a command-line name.
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|x| x.name() == s)
-    }
-}
-
-/// The position code of crop pixel `q`: `C / 2` (cos, sin) pairs over wavelengths log-spaced
-/// from 3 to 800 px at golden-angle directions, unit length (the oracle's code).
-pub(super) fn code(q: [f64; 2], out: &mut [f32]) {
-    let m = out.len() / 2;
-    let norm = 1.0 / (m as f64).sqrt();
-    for k in 0..m {
-        let t = if m > 1 {
-            k as f64 / (m - 1) as f64
-        } else {
-            0.0
-        };
-        let wavelength = 3.0 * (800.0f64 / 3.0).powf(t);
-        let theta = k as f64 * 2.399_963_229_728_653;
-        let w = std::f64::consts::TAU / wavelength;
-        let (s, c) = (w * theta.cos() * q[0] + w * theta.sin() * q[1]).sin_cos();
-        out[2 * k] = (c * norm) as f32;
-        out[2 * k + 1] = (s * norm) as f32;
     }
 }
 
@@ -208,41 +188,6 @@ fn shrink(points: &mut [[f32; 4]]) {
     }
 }
 
-/// Random reflectance per point (front end and posed sweep alike) and a noise image: both
-/// edge sets fill up.
-pub(super) fn fill_noise(meta: &RecordMeta, inputs: &mut InputStorage, rng: &mut SplitMix64) {
-    let n = meta.n_points;
-    for (p, q) in inputs.sweep[..n]
-        .iter_mut()
-        .zip(inputs.posed[..n].iter_mut())
-    {
-        let r = rng.next_f64() as f32;
-        p[3] = r;
-        q[3] = r;
-    }
-    for b in inputs.rgb[..meta.width * meta.height * 3].iter_mut() {
-        *b = (rng.next_u64() >> 56) as u8;
-    }
-}
-
-/// The front end's sweep of `inputs`.
-pub(super) fn sweep_of<'a>(inputs: &FrameInputs<'a>) -> Sweep<'a> {
-    Sweep {
-        points: inputs.sweep,
-        rings: None,
-    }
-}
-
-/// The camera frame of `inputs`.
-pub(super) fn camera_of<'a>(inputs: &FrameInputs<'a>) -> CameraFrame<'a> {
-    CameraFrame {
-        rgb: inputs.rgb,
-        width: inputs.width,
-        height: inputs.height,
-        intrinsics: inputs.intrinsics,
-    }
-}
-
 /// Runs the core's one sequence up to the window stage with the known window `w`, so that
 /// the workspace holds the LiDAR edge pixels that stage selects inside it: features of the
 /// right shape with no weights, so that the frame stops at the matching layer's weight check,
@@ -281,45 +226,6 @@ fn select_in_window(
         return Err("worst-window: the window stage did not use the known window".into());
     }
     Ok(())
-}
-
-/// Camera map `feat_c`: every crop pixel's own code.
-pub(super) fn fill_camera_codes(feat_c: &mut [f32]) {
-    let c = CONFIG.descriptor_dim;
-    let mut v = vec![0.0f32; c];
-    let plane_c = CONFIG.crop.pixels();
-    for y in 0..CONFIG.crop.height {
-        for x in 0..CONFIG.crop.width {
-            code([x as f64, y as f64], &mut v);
-            for (k, &val) in v.iter().enumerate() {
-                feat_c[k * plane_c + y * CONFIG.crop.width + x] = val;
-            }
-        }
-    }
-}
-
-/// Reflectance map `feat_r`: zero but at the edge pixels `er`, where edge i carries the code
-/// of camera edge sigma(i) of `ec`, a fixed pseudo-random permutation (a stride coprime to
-/// N_c).
-pub(super) fn fill_partner_codes(er: &[EdgePixel], ec: &[EdgePixel], feat_r: &mut [f32]) {
-    let c = CONFIG.descriptor_dim;
-    let mut v = vec![0.0f32; c];
-    let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
-    let plane_r = h * w;
-    feat_r.fill(0.0);
-    let nc = ec.len();
-    let mut stride = 1103 % nc.max(1);
-    while stride > 1 && gcd(stride, nc) != 1 {
-        stride += 1;
-    }
-    for (i, e) in er.iter().enumerate() {
-        let partner = &ec[(i * stride.max(1) + 17) % nc];
-        code([f64::from(partner.u), f64::from(partner.v)], &mut v);
-        let pix = usize::from(e.v) * w + usize::from(e.u);
-        for (k, &val) in v.iter().enumerate() {
-            feat_r[k * plane_r + pix] = val;
-        }
-    }
 }
 
 /// Every posed point inside the camera view (under the true pose), 3 to 60 m deep.
@@ -373,12 +279,4 @@ fn true_window(
     let seen = edges.iter().filter(in_view).map(|e| usize::from(e.u));
     let centre = circular_mean_column(seen, w)?;
     centred_on(centre, CONFIG.window.width, w).ok()
-}
-
-fn gcd(a: usize, b: usize) -> usize {
-    if b == 0 {
-        a
-    } else {
-        gcd(b, a % b)
-    }
 }
