@@ -74,11 +74,16 @@ impl<'a> EdgeField<'a> {
     /// The field at crop pixel `(u, v)` (nearest pixel), 0 outside the crop.
     #[inline]
     pub fn at(&self, u: f64, v: f64) -> f32 {
-        let (x, y) = (libm::floor(u + 0.5), libm::floor(v + 0.5));
-        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
+        let (x, y) = (u + 0.5, v + 0.5);
+        // NaN fails both; for x, y >= 0 truncation is the floor (no libm call per point).
+        if !(x >= 0.0 && y >= 0.0) {
             return 0.0;
         }
-        self.values[y as usize * self.width + x as usize]
+        let (x, y) = (x as usize, y as usize);
+        if x >= self.width || y >= self.height {
+            return 0.0;
+        }
+        self.values[y * self.width + x]
     }
 
     /// Width and height, crop pixels.

@@ -27,7 +27,7 @@ use nalgebra::{Rotation3, Vector3};
 
 use super::field::EdgeField;
 use super::PriorConfig;
-use crate::frontend::EdgePixel;
+use crate::frontend::{AzimuthWindow, EdgePixel};
 use crate::{Intrinsics, Pose};
 
 /// Points nearer than this are not scored, metres.
@@ -101,11 +101,36 @@ pub fn edge_score(
     k_crop: &Intrinsics,
     field: &EdgeField<'_>,
 ) -> (f64, usize) {
+    edge_score_in(points, pose, k_crop, field, None)
+}
+
+/// [`edge_score`] over the edge pixels in the map columns `columns` only (all when `None`):
+/// the caller's promise that no point in another column can be in view under `pose`.
+fn edge_score_in(
+    points: &EdgePoints<'_>,
+    pose: &Pose,
+    k_crop: &Intrinsics,
+    field: &EdgeField<'_>,
+    columns: Option<&AzimuthWindow>,
+) -> (f64, usize) {
     let m = pose.rotation.matrix();
     let t = &pose.translation;
     let (w, h) = field.size();
     let (mut sum, mut n) = (0.0f64, 0usize);
-    for (_, x) in points.iter() {
+    // The columns as one or two plain ranges: no division per edge pixel.
+    let (a, b) = match columns {
+        None => (0..usize::MAX, 0..0),
+        Some(c) if c.start + c.width <= c.map_width => (c.start..c.start + c.width, 0..0),
+        Some(c) => (c.start..usize::MAX, 0..c.start + c.width - c.map_width),
+    };
+    for (i, e) in points.edges.iter().enumerate() {
+        let u = usize::from(e.u);
+        if !a.contains(&u) && !b.contains(&u) {
+            continue;
+        }
+        let Some(x) = points.point(i) else {
+            continue;
+        };
         if x.norm_squared() < MIN_RANGE_M * MIN_RANGE_M {
             continue;
         }
@@ -125,6 +150,30 @@ pub fn edge_score(
         return (0.0, 0);
     }
     (sum / libm::sqrt(n as f64), n)
+}
+
+/// The map columns a level camera (pitch and roll 0, at the sensor's origin) looking along
+/// `psi` can see through a `w`-pixel-wide crop with intrinsics `k`, one column of margin each
+/// side; `None` when the view is too wide to narrow (a half angle of 80 deg or more).
+///
+/// A point at azimuth `a` lands at `u = cx - fx tan(a - psi)`, so it is in view only for
+/// `a - psi` in `[atan((cx - w + 0.5) / fx), atan((cx + 0.5) / fx)]`; its map column is
+/// `floor((1 - a / pi) W / 2)` ([`crate::frontend::column_of`]).
+fn level_view_columns(psi: f64, k: &Intrinsics, w: usize, map_width: usize) -> Option<AzimuthWindow> {
+    let lo = libm::atan((k.cx - w as f64 + 0.5) / k.fx);
+    let hi = libm::atan((k.cx + 0.5) / k.fx);
+    let limit = 80f64.to_radians();
+    if !(lo.is_finite() && hi.is_finite()) || lo < -limit || hi > limit || map_width == 0 {
+        return None;
+    }
+    let mw = map_width as f64;
+    // Columns fall as the azimuth grows: the view's first column is that of psi + hi.
+    let col = |a: f64| libm::floor((1.0 - a / core::f64::consts::PI) * 0.5 * mw);
+    let first = col(psi + hi) - 1.0;
+    let width = col(psi + lo) - col(psi + hi) + 3.0;
+    let start = first % mw;
+    let start = if start < 0.0 { start + mw } else { start } as usize;
+    AzimuthWindow::new(start, width.max(1.0) as usize, map_width).ok()
 }
 
 /// Where the search looks for `psi`.
@@ -201,7 +250,19 @@ impl Scorer<'_, '_> {
             level_rotation(angles[0], angles[1], angles[2]),
             Vector3::zeros(),
         );
-        let (s, n) = edge_score(self.points, &pose, self.k, self.field);
+        // A level probe sees only the columns around its azimuth: the others are skipped
+        // before their points are fetched (most of the circle, for a 70-degree crop).
+        let columns = (angles[1] == 0.0 && angles[2] == 0.0)
+            .then(|| {
+                level_view_columns(
+                    angles[0],
+                    self.k,
+                    self.field.size().0,
+                    self.points.map_width,
+                )
+            })
+            .flatten();
+        let (s, n) = edge_score_in(self.points, &pose, self.k, self.field, columns.as_ref());
         Probe {
             angles,
             score: if n >= self.min_points { s } else { 0.0 },
@@ -376,8 +437,11 @@ mod tests {
                 z as f32,
                 0.5,
             ];
-            edges[k].u = k as u16;
-            index[k] = k as u32;
+            // The map column of the point, as the projection puts it (one row, one point a
+            // column).
+            let col = crate::frontend::column_of(p[0], p[1], n);
+            edges[k].u = col as u16;
+            index[col] = k as u32;
         }
         let k_crop = Intrinsics::new(360.0, 360.0, 255.5, 79.5);
         let truth = 0.7f64;
@@ -429,6 +493,41 @@ mod tests {
         if let Some(e) = search_azimuth(&pts, &k_crop, &field, off, &cfg) {
             assert!(libm::fabs(wrap(e.psi - truth)) > 1.0, "{e:?}");
         }
+    }
+
+    /// The columns a level probe scores hold every point it can see: for points all around
+    /// the sensor and azimuths all around the circle, a point that projects into the crop
+    /// under the level rotation lies in a column of `level_view_columns`.
+    #[test]
+    fn a_level_probe_skips_only_columns_it_cannot_see() {
+        let k = Intrinsics::new(359.0, 359.0, 255.5, 79.5);
+        let (w, h, mw) = (512usize, 160usize, 1024usize);
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let (mut seen, mut skipped) = (0, 0);
+        for _ in 0..200 {
+            let psi = rng.uniform(-4.0, 4.0);
+            let cols = level_view_columns(psi, &k, w, mw).unwrap();
+            assert!(cols.width < mw / 3, "{cols:?}");
+            let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
+            for _ in 0..200 {
+                let a = rng.uniform(-3.2, 3.2);
+                let (r, z) = (rng.uniform(3.0, 80.0), rng.uniform(-3.0, 3.0));
+                let x = Vector3::new(r * libm::cos(a), r * libm::sin(a), z);
+                let col = crate::frontend::column_of(x.x as f32, x.y as f32, mw);
+                let c = pose.transform(&x);
+                let inside = c.z > 0.1
+                    && k.project(&c).is_some_and(|[u, v]| {
+                        u >= -0.5 && v >= -0.5 && u < w as f64 - 0.5 && v < h as f64 - 0.5
+                    });
+                if inside {
+                    seen += 1;
+                    assert!(cols.contains(col), "psi {psi} a {a} col {col} {cols:?}");
+                } else if !cols.contains(col) {
+                    skipped += 1;
+                }
+            }
+        }
+        assert!(seen > 1000 && skipped > 20_000, "{seen} seen, {skipped} skipped");
     }
 
     #[test]
