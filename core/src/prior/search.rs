@@ -159,7 +159,12 @@ fn edge_score_in(
 /// A point at azimuth `a` lands at `u = cx - fx tan(a - psi)`, so it is in view only for
 /// `a - psi` in `[atan((cx - w + 0.5) / fx), atan((cx + 0.5) / fx)]`; its map column is
 /// `floor((1 - a / pi) W / 2)` ([`crate::frontend::column_of`]).
-fn level_view_columns(psi: f64, k: &Intrinsics, w: usize, map_width: usize) -> Option<AzimuthWindow> {
+fn level_view_columns(
+    psi: f64,
+    k: &Intrinsics,
+    w: usize,
+    map_width: usize,
+) -> Option<AzimuthWindow> {
     let lo = libm::atan((k.cx - w as f64 + 0.5) / k.fx);
     let hi = libm::atan((k.cx + 0.5) / k.fx);
     let limit = 80f64.to_radians();
@@ -527,7 +532,10 @@ mod tests {
                 }
             }
         }
-        assert!(seen > 1000 && skipped > 20_000, "{seen} seen, {skipped} skipped");
+        assert!(
+            seen > 1000 && skipped > 20_000,
+            "{seen} seen, {skipped} skipped"
+        );
     }
 
     #[test]
