@@ -654,3 +654,70 @@ fn model_metadata_is_range_checked() {
         assert!(e.contains(k) && e.contains(says), "{k} = {v:?}: {e}");
     }
 }
+
+/// A setting the core refuses is a usage error (exit status 2) that names the flag, its value
+/// and the core's rule; nothing runs. The rule is the core's own (`ConfigField::rule`), so the
+/// message cannot drift from what the core checks.
+#[test]
+fn settings_the_core_refuses_name_their_flag() {
+    use eepnet_core::pipeline::ConfigField as F;
+    use eepnet_core::pose::ransac::RansacSetting as R;
+    use eepnet_core::prior::PriorSetting as P;
+    let t = TempDir::new("hostile-settings");
+    copy_object_frame(&t.0, ID);
+    let d = t.s();
+    let cases: [(&[&str], &str, F); 6] = [
+        (
+            &["--threshold-px=-1"],
+            "--threshold-px -1",
+            F::Ransac(R::Threshold),
+        ),
+        (
+            &["--sample-size", "3"],
+            "--sample-size 3",
+            F::Ransac(R::SampleSize),
+        ),
+        (
+            &["--prosac-growth", "0"],
+            "--prosac-growth 0",
+            F::Ransac(R::Sampling),
+        ),
+        (
+            &["--corridor-px", "100"],
+            "--corridor-px 100",
+            F::Prior(P::CorridorRadius),
+        ),
+        (
+            &["--tilt-tolerance", "50"],
+            "--tilt-tolerance 50",
+            F::Prior(P::TiltTolerance),
+        ),
+        (
+            &["--window-width", "2000"],
+            "--window-width 2000",
+            F::WindowWidth,
+        ),
+    ];
+    for (flags, says, field) in cases {
+        let mut args = vec![
+            "register",
+            "--data",
+            d,
+            "--frame",
+            ID,
+            "--features",
+            "oracle",
+        ];
+        args.extend_from_slice(flags);
+        let out = run(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(
+            err.contains(field.rule()),
+            "{args:?}: {err} (rule {})",
+            field.rule()
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

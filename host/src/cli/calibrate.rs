@@ -578,10 +578,10 @@ fn pool_frames(a: &CalibrateArgs, config: &Config, f: &Frames) -> Coarse {
     let frames: Vec<FrameRun> = f.runs.iter().map(|(_, r)| r.clone()).collect();
     let mut pool_cfg = config.ransac;
     pool_cfg.max_iterations = a.pool_iterations;
-    pool_cfg.sampling = a
-        .pose
+    let r = &a.pose.ransac;
+    pool_cfg.sampling = r
         .sampling
-        .sampling(a.pose.prosac_growth.unwrap_or(a.pool_iterations));
+        .sampling(r.prosac_growth.unwrap_or(a.pool_iterations));
     let pooled = pool(&frames, &f.k, &pool_cfg);
     let (reports, quality) = assess(&frames, &pooled, &pool_cfg, f.recorded.as_ref());
     Coarse {

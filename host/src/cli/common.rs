@@ -7,6 +7,7 @@ use std::path::Path;
 use anyhow::{bail, ensure, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::{Config, ConfigField};
+use eepnet_core::pose::ransac::{RansacConfig, RansacSetting};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
 use eepnet_host::run::network::{default_model_path, Network};
@@ -251,27 +252,62 @@ pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Resu
     Ok(())
 }
 
-/// Pose-stage settings shared by `register` and `eval`.
+/// RANSAC settings: one set of flags for every command that runs it (`register`, `eval`,
+/// `calibrate`, `demo`, the pose benchmarks), defaults the paper's ([`RansacConfig::PAPER`]).
 #[derive(clap::Args, Debug, Clone)]
-pub struct PoseArgs {
+pub struct RansacArgs {
     /// RANSAC inlier threshold, full-resolution pixels.
-    #[arg(long, default_value_t = Config::KITTI.ransac.threshold_px)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.threshold_px)]
     pub threshold_px: f64,
     /// RANSAC iteration cap, 1 to 100000 (OpenCV's default is 100; fewer are drawn when the
     /// inlier share found allows).
-    #[arg(long, default_value_t = Config::KITTI.ransac.max_iterations,
+    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations,
           value_parser = count_u32::<1, MAX_FRAME_ITERATIONS>)]
     pub max_iterations: u32,
     /// Points per RANSAC sample, 4 (EPnP's least) to 8; OpenCV draws 5.
-    #[arg(long, default_value_t = Config::KITTI.ransac.sample_size)]
+    #[arg(long, default_value_t = RansacConfig::PAPER.sample_size)]
     pub sample_size: usize,
-    /// How RANSAC draws its samples.
+    /// How RANSAC draws its samples (PROSAC: best-scored correspondences first).
     #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
     pub sampling: SamplingArg,
     /// PROSAC's T_N: the draws after which its samples are uniform over all correspondences
     /// (default: the iteration cap).
     #[arg(long)]
     pub prosac_growth: Option<u32>,
+}
+
+impl RansacArgs {
+    /// Writes these settings into `r` (the core checks them: [`RansacConfig::first_invalid`]).
+    pub fn apply(&self, r: &mut RansacConfig) {
+        r.threshold_px = self.threshold_px;
+        r.max_iterations = self.max_iterations;
+        r.sample_size = self.sample_size;
+        let growth = self.prosac_growth.unwrap_or(self.max_iterations);
+        r.sampling = self.sampling.sampling(growth);
+        r.min_inliers = r.min_inliers.max(self.sample_size + 1);
+    }
+}
+
+/// The flag that sets RANSAC setting `s` and its value in `r`; `None` for one no flag sets.
+pub fn ransac_flag(r: &RansacConfig, s: RansacSetting) -> Option<(&'static str, String)> {
+    Some(match s {
+        RansacSetting::Threshold => ("--threshold-px", r.threshold_px.to_string()),
+        RansacSetting::MaxIterations => ("--max-iterations", r.max_iterations.to_string()),
+        RansacSetting::SampleSize => ("--sample-size", r.sample_size.to_string()),
+        RansacSetting::Sampling => match r.sampling {
+            Sampling::Prosac { growth_samples } => ("--prosac-growth", growth_samples.to_string()),
+            Sampling::Uniform => return None,
+        },
+        RansacSetting::Confidence => ("--confidence", r.confidence.to_string()),
+        RansacSetting::Sprt => return None,
+    })
+}
+
+/// Pose-stage settings shared by `register`, `eval` and `calibrate`: RANSAC and the pipeline.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PoseArgs {
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// The pipeline: `geometry` runs the level rig prior (azimuth search, prior pose by EPnP on
     /// the pairs it predicts) and keeps the matching pose only when its edge score is better;
     /// `paper` is the paper's pose from matching alone (the ablation).
@@ -336,12 +372,7 @@ impl SamplingArg {
 impl PoseArgs {
     /// Writes these settings into `config` ([`ConfigBuilder::build`] checks them).
     fn apply(&self, config: &mut Config) {
-        config.ransac.threshold_px = self.threshold_px;
-        config.ransac.max_iterations = self.max_iterations;
-        config.ransac.sample_size = self.sample_size;
-        let growth = self.prosac_growth.unwrap_or(self.max_iterations);
-        config.ransac.sampling = self.sampling.sampling(growth);
-        config.ransac.min_inliers = config.ransac.min_inliers.max(self.sample_size + 1);
+        self.ransac.apply(&mut config.ransac);
         config.prior = PriorConfig {
             enabled: self.pipeline == PipelineArg::Geometry,
             tilt_tolerance_deg: self.tilt_tolerance,
@@ -437,7 +468,6 @@ pub fn validate(config: &Config) -> Result<()> {
 /// The command-line flag that sets `field`, and its value in `config`; `None` for a setting no
 /// flag sets.
 fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)> {
-    use eepnet_core::pose::ransac::RansacSetting as R;
     use eepnet_core::prior::PriorSetting as P;
     use ConfigField as F;
     let (w, r, p) = (&config.window, &config.ransac, &config.prior);
@@ -447,10 +477,7 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
         F::WindowMinConfidence => ("--window-min-confidence", w.min_confidence.to_string()),
         F::MapHeight => ("--height", config.projection.height.to_string()),
         F::MapWidth => ("--width", config.projection.width.to_string()),
-        F::Ransac(R::Threshold) => ("--threshold-px", r.threshold_px.to_string()),
-        F::Ransac(R::MaxIterations) => ("--max-iterations", r.max_iterations.to_string()),
-        F::Ransac(R::SampleSize) => ("--sample-size", r.sample_size.to_string()),
-        F::Ransac(R::Sampling) => ("--prosac-growth", "0".to_string()),
+        F::Ransac(s) => return ransac_flag(r, s),
         F::Prior(P::TiltTolerance) => ("--tilt-tolerance", p.tilt_tolerance_deg.to_string()),
         F::Prior(P::CorridorRadius) => ("--corridor-px", p.corridor_px.to_string()),
         F::Prior(P::CorridorWeight) => {

@@ -207,7 +207,7 @@ fn print_summary(
     outln!(
         "correspondences per case {:.1}, of them true (within {} px of the ground truth) {:.1}: {:.1} %",
         s.correspondences_mean,
-        a.pose.threshold_px,
+        a.pose.ransac.threshold_px,
         s.true_correspondences_mean,
         100.0 * s.true_share
     )?;

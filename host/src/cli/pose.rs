@@ -12,60 +12,44 @@ use eepnet_host::report::text;
 use eepnet_synth::pnp_scene::{self, PnpSet, SceneSpec};
 use serde_json::json;
 
-use crate::common::SamplingArg;
+use crate::common::RansacArgs;
 
-/// RANSAC settings shared by the pose subcommands.
+/// RANSAC settings of the pose subcommands: the shared RANSAC flags and the benchmark's own.
 #[derive(Args, Debug, Clone)]
-pub struct RansacArgs {
-    /// Inlier threshold on the reprojection error, pixels (the paper's 6).
-    #[arg(long, default_value_t = RansacConfig::PAPER.threshold_px)]
-    pub threshold_px: f64,
+pub struct PnpRansacArgs {
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// RANSAC confidence that one sample was all inliers.
     #[arg(long, default_value_t = RansacConfig::PAPER.confidence)]
     pub confidence: f64,
-    /// Iteration cap, 1 to 100000 (OpenCV's default is 100).
-    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations,
-          value_parser = crate::common::count_u32::<1, { crate::common::MAX_FRAME_ITERATIONS }>)]
-    pub max_iterations: u32,
     /// Skip the refit and Levenberg-Marquardt refinement on the inliers.
     #[arg(long)]
     pub no_refine: bool,
     /// RANSAC seed.
     #[arg(long, default_value_t = RansacConfig::PAPER.seed)]
     pub ransac_seed: u64,
-    /// How RANSAC draws its samples (PROSAC follows the file's order, best first).
-    #[arg(long, value_enum, default_value_t = SamplingArg::Prosac)]
-    pub sampling: SamplingArg,
 }
 
-impl RansacArgs {
+impl PnpRansacArgs {
     /// The RANSAC settings, checked by the core ([`RansacConfig::first_invalid`], the one copy
     /// of the rules): a usage error names the flag.
     fn config(&self) -> Result<RansacConfig> {
-        use eepnet_core::pose::ransac::RansacSetting as R;
-        let cfg = RansacConfig {
-            threshold_px: self.threshold_px,
+        let mut cfg = RansacConfig {
             confidence: self.confidence,
-            max_iterations: self.max_iterations,
             refine: !self.no_refine,
             seed: self.ransac_seed,
-            sampling: self.sampling.sampling(self.max_iterations),
-            ..RansacConfig::default()
+            ..RansacConfig::PAPER
         };
+        self.ransac.apply(&mut cfg);
         let Some(bad) = cfg.first_invalid() else {
             return Ok(cfg);
         };
-        let (flag, value) = match bad {
-            R::Threshold => ("--threshold-px", self.threshold_px.to_string()),
-            R::Confidence => ("--confidence", self.confidence.to_string()),
-            R::MaxIterations | R::Sampling => ("--max-iterations", self.max_iterations.to_string()),
-            R::SampleSize | R::Sprt => {
-                anyhow::bail!(
-                    "RANSAC configuration: ransac.{} must be {}",
-                    bad.field(),
-                    bad.rule()
-                )
-            }
+        let Some((flag, value)) = crate::common::ransac_flag(&cfg, bad) else {
+            anyhow::bail!(
+                "RANSAC configuration: ransac.{} must be {}",
+                bad.field(),
+                bad.rule()
+            )
         };
         Err(crate::common::Usage(format!("{flag} {value}: must be {}", bad.rule())).into())
     }
@@ -87,7 +71,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1.0)]
     pub noise_px: f64,
     #[command(flatten)]
-    pub ransac: RansacArgs,
+    pub ransac: PnpRansacArgs,
     /// Print a JSON object as the last line.
     #[arg(long)]
     pub json: bool,
@@ -103,7 +87,7 @@ pub struct PnpBenchArgs {
     #[arg(long, default_value_t = 5, value_parser = crate::common::count::<1, 1000>)]
     pub repeats: usize,
     #[command(flatten)]
-    pub ransac: RansacArgs,
+    pub ransac: PnpRansacArgs,
 }
 
 /// `eepnet demo`: generate, estimate, report.
