@@ -35,7 +35,7 @@ use eepnet_io::ros::{Bag, BagOptions};
 use eepnet_io::{errln, outln};
 use serde_json::{json, Value};
 
-use crate::common::{feature_source, ConfigBuilder, Features, NoPose, PoseArgs, Usage, WindowArgs};
+use crate::common::{ConfigBuilder, FeatureArgs, Features, NoPose, PoseArgs, Usage, WindowArgs};
 
 /// Arguments of `eepnet calibrate`.
 #[derive(Args, Debug)]
@@ -86,15 +86,8 @@ pub struct CalibrateArgs {
     /// or `camera` for a dataset). ROS frame ids: letters, digits, `_` and `/`.
     #[arg(long)]
     pub camera_frame: Option<String>,
-    /// Descriptor source (`oracle` needs a recorded extrinsic and only checks the pipeline).
-    #[arg(long, value_enum, default_value_t = Features::Model)]
-    pub features: Features,
-    /// ONNX model for `--features model` (default: the shipped one).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Threads the CNN runs a frame on (0: one per core).
-    #[arg(long, default_value_t = 1)]
-    pub cnn_threads: usize,
+    #[command(flatten)]
+    pub net: FeatureArgs,
     /// RANSAC iteration cap of the pooled estimate, 1 to 200000 (PROSAC reaches uniform draws
     /// at the cap; the worst case, no consensus over 1000 frames, takes minutes).
     #[arg(long, default_value_t = 20_000,
@@ -330,7 +323,7 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         .pose(&a.pose)
         .window(&a.window)
         .build()?;
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let features = a.net.source(Features::Model, &config)?;
     let window = a.window.mode_or(match &features {
         FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
         _ => WindowMode::Off,
@@ -338,7 +331,7 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
     crate::common::check_window_source(window, &features)?;
     let objective = match a.refine {
         RefineMode::Off => None,
-        RefineMode::Auto if a.features == Features::Oracle => None,
+        RefineMode::Auto if a.net.features_or(Features::Model) == Features::Oracle => None,
         RefineMode::Auto | RefineMode::Edges => Some(Objective::Edges),
         RefineMode::Mi => Some(Objective::Mi),
     };
@@ -685,7 +678,11 @@ fn refine_frames(
         frames.recorded.as_ref(),
         &mut progress,
     )?;
-    let assessed = refine::assess(&frames.edges, &result, &cfg, prior, &mut progress);
+    // The drift check's reference: the user's prior, else the pooled estimate when its frames
+    // agree (a tighter bound than the coarse stage's fixed one).
+    let agreeing = coarse_bound(coarse);
+    let bound = prior.or(agreeing.as_ref());
+    let assessed = refine::assess(&frames.edges, &result, &cfg, bound, &mut progress);
     Some(Refinement {
         result,
         assessed,
@@ -693,6 +690,19 @@ fn refine_frames(
         cfg,
         ms: t.elapsed().as_secs_f64() * 1e3,
     })
+}
+
+/// The pooled estimate and its frames' spread as the refinement's drift bound, when the pooled
+/// stage's verdict is `good` ([`refine::agreeing_coarse`]).
+fn coarse_bound(coarse: &Coarse) -> Option<PriorInfo> {
+    let q = &coarse.quality;
+    let pooled = coarse.pooled.as_ref().ok()?;
+    match (q.verdict, q.spread_median_deg, q.spread_median_m) {
+        (Verdict::Good, Some(d), Some(m)) => {
+            Some(refine::agreeing_coarse(pooled.outcome.pose, d, m))
+        }
+        _ => None,
+    }
 }
 
 /// What the run concludes: the estimate, its verdict and why.
@@ -1135,8 +1145,8 @@ impl Run<'_> {
     fn settings_json(&self) -> Value {
         let (a, c) = (self.a, &self.plan.config);
         json!({
-            "features": a.features.name(),
-            "model": a.model,
+            "features": a.net.features_or(Features::Model).name(),
+            "model": a.net.model,
             "window": self.plan.window,
             "pipeline": a.pose.pipeline,
             "threshold_px": c.ransac.threshold_px,

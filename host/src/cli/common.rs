@@ -34,6 +34,41 @@ impl Features {
     }
 }
 
+/// Where the descriptors come from: the flags shared by every command that runs the CNN.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FeatureArgs {
+    /// Descriptor source: `model` (the CNN) or `oracle` (ground-truth position codes, a check
+    /// of the pipeline and of a dataset's calibration). Default: `oracle` for `register` and
+    /// `eval`, `model` for `demo` and `calibrate`.
+    #[arg(long, value_enum)]
+    pub features: Option<Features>,
+    /// ONNX model for `--features model` (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    /// Threads the CNN runs a frame on (0: one per core). One is as fast for the shipped
+    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    #[arg(long, default_value_t = 1)]
+    pub cnn_threads: usize,
+}
+
+impl FeatureArgs {
+    /// `--features`, or the command's `default`.
+    pub fn features_or(&self, default: Features) -> Features {
+        self.features.unwrap_or(default)
+    }
+
+    /// The feature source ([`feature_source`]) with the command's `default`, for the run's
+    /// `config`.
+    pub fn source(&self, default: Features, config: &Config) -> Result<FeatureSource> {
+        feature_source(
+            self.features_or(default),
+            self.model.as_deref(),
+            self.cnn_threads,
+            config,
+        )
+    }
+}
+
 /// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
 /// frame on `cnn_threads` threads (0: one per core), on the map size and descriptor width of
 /// the run's `config`. Loading the network (and refusing a file that is not ONNX or has the

@@ -17,7 +17,7 @@ use eepnet_io::dataset::{Dataset, Sample};
 use eepnet_synth::{render_frame, SynthOptions};
 use serde_json::json;
 
-use crate::common::{feature_source, ConfigBuilder, Features, NoPose, WindowArgs};
+use crate::common::{ConfigBuilder, FeatureArgs, Features, NoPose, WindowArgs};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
@@ -37,16 +37,8 @@ pub struct DemoArgs {
     /// Frame id within --data.
     #[arg(long, requires = "data")]
     pub frame: Option<String>,
-    /// Descriptor source.
-    #[arg(long, value_enum, default_value_t = Features::Model)]
-    pub features: Features,
-    /// ONNX model (default: the shipped one).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Threads the CNN runs the frame on (0: one per core). One is as fast for the shipped
-    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
-    #[arg(long, default_value_t = 1)]
-    pub cnn_threads: usize,
+    #[command(flatten)]
+    pub net: FeatureArgs,
     #[command(flatten)]
     pub window: WindowArgs,
     /// Directory for the picture.
@@ -90,7 +82,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     eepnet_io::files::check_output_dir(&a.out, "--out")?;
     // The geometry-first pipeline, as `register` and `eval` run it by default.
     let config = ConfigBuilder::new().window(&a.window).build()?;
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let features = a.net.source(Features::Model, &config)?;
     let window = a.window.mode();
     crate::common::check_window_source(window, &features)?;
     let (what, sample) = load(a)?;
@@ -119,7 +111,10 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         let mut j = text::outcome_json(&o);
         j.insert("scene".into(), json!(what));
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
-        j.insert("features".into(), json!(a.features.name()));
+        j.insert(
+            "features".into(),
+            json!(a.net.features_or(Features::Model).name()),
+        );
         j.insert("picture".into(), json!(path.display().to_string()));
         outln!("{}", serde_json::Value::Object(j))?;
     }

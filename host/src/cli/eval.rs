@@ -18,7 +18,7 @@ use serde_json::{json, Value};
 use eepnet_io::outln;
 
 use crate::common::{
-    check_cases, check_threads, feature_source, ConfigBuilder, Features, PoseArgs, WindowArgs,
+    check_cases, check_threads, ConfigBuilder, FeatureArgs, Features, PoseArgs, WindowArgs,
 };
 
 /// Arguments of `eepnet eval`.
@@ -33,12 +33,8 @@ pub struct EvalArgs {
     /// Base seed S: case k of frame f uses perturbation seed S + K f + k.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Descriptor source.
-    #[arg(long, value_enum, default_value_t = Features::Oracle)]
-    pub features: Features,
-    /// ONNX model for `--features model` (default: the shipped one).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
+    #[command(flatten)]
+    pub net: FeatureArgs,
     /// Colour camera: 2 (left, P2) or 3 (right, P3).
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
@@ -110,7 +106,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         .pose(&a.pose)
         .window(&a.window)
         .build()?;
-    let features = feature_source(a.features, a.model.as_deref(), 1, &config)?;
+    let features = a.net.source(Features::Oracle, &config)?;
     let window = a.window.mode();
     crate::common::check_window_source(window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -134,7 +130,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         a.camera,
         a.perturbations,
         a.seed,
-        a.features.name()
+        a.net.features_or(Features::Oracle).name()
     )?;
     let bar = ProgressBar::new(total);
     bar.set_style(
@@ -181,7 +177,7 @@ fn print_summary(
     s: &Summary,
     cases: &[CaseResult],
 ) -> Result<()> {
-    let label = format!("EEPNet-rs ({})", a.features.name());
+    let label = format!("EEPNet-rs ({})", a.net.features_or(Features::Oracle).name());
     eepnet_io::out!("{}", table(s, &label))?;
     let registered = cases.iter().filter(|c| c.ok).count();
     outln!(
@@ -262,7 +258,7 @@ fn summary_json(
                    "max_edges": config.window.max_edges,
                    "min_confidence": config.window.min_confidence, "summary": s.window},
         "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
-        "seed": s.seed, "camera": a.camera, "features": a.features.name(),
+        "seed": s.seed, "camera": a.camera, "features": a.net.features_or(Features::Oracle).name(),
         "ransac": {
             "threshold_px": config.ransac.threshold_px,
             "max_iterations": config.ransac.max_iterations,

@@ -17,7 +17,7 @@ use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
-use crate::common::{feature_source, ConfigBuilder, Features, NoPose, PoseArgs, WindowArgs};
+use crate::common::{ConfigBuilder, FeatureArgs, Features, NoPose, PoseArgs, WindowArgs};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -33,16 +33,8 @@ pub struct RegisterArgs {
     /// frame is registered as recorded.
     #[arg(long)]
     pub perturb_seed: Option<u64>,
-    /// Descriptor source.
-    #[arg(long, value_enum, default_value_t = Features::Oracle)]
-    pub features: Features,
-    /// ONNX model for `--features model` (default: the shipped one).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Threads the CNN runs the frame on (0: one per core). One is as fast for the shipped
-    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
-    #[arg(long, default_value_t = 1)]
-    pub cnn_threads: usize,
+    #[command(flatten)]
+    pub net: FeatureArgs,
     /// Colour camera: 2 (left, P2 / image_2) or 3 (right, P3 / image_3); PCD data has one camera.
     #[arg(long, default_value_t = 2)]
     pub camera: usize,
@@ -104,7 +96,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         .pose(&a.pose)
         .window(&a.window)
         .build()?;
-    let features = feature_source(a.features, a.model.as_deref(), a.cnn_threads, &config)?;
+    let features = a.net.source(Features::Oracle, &config)?;
     let window = a.window.mode();
     crate::common::check_window_source(window, &features)?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -159,7 +151,10 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         j.insert("frame".into(), json!(a.frame));
         j.insert("camera".into(), json!(a.camera));
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
-        j.insert("features".into(), json!(a.features.name()));
+        j.insert(
+            "features".into(),
+            json!(a.net.features_or(Features::Oracle).name()),
+        );
         j.insert("points".into(), json!(sample.points.len()));
         j.insert("ring_field".into(), json!(sample.rings.is_some()));
         outln!("{}", serde_json::Value::Object(j))?;

@@ -1209,6 +1209,32 @@ pub const COARSE_UNCERTAINTY_DEG: f64 = 8.0;
 /// ... or this (translation, metres: the level prior puts the camera at the LiDAR's origin, and
 /// lever arms reach a metre) is `doubtful`.
 pub const COARSE_UNCERTAINTY_M: f64 = 1.0;
+/// When the frames' own coarse estimates agree (the pooled stage's verdict `good`), the coarse
+/// stage's uncertainty is this many times their median spread about the pooled estimate...
+pub const COARSE_SPREAD_FACTOR: f64 = 3.0;
+/// ... but at least this (degrees) ...
+pub const COARSE_MIN_UNCERTAINTY_DEG: f64 = 1.0;
+/// ... and this (metres), and at most [`COARSE_UNCERTAINTY_DEG`] and [`COARSE_UNCERTAINTY_M`].
+pub const COARSE_MIN_UNCERTAINTY_M: f64 = 0.1;
+
+/// The pooled coarse estimate `pose` as the bound on the refinement's drift, when its frames
+/// agree with a median spread of `spread_deg` and `spread_m` about it: a refinement that walks
+/// further than [`COARSE_SPREAD_FACTOR`] times that spread left a consensus the frames built,
+/// which an objective with a wrong optimum does (5 frames of `synth41`: 0.52 m off the pooled
+/// pose whose frames agree to 0.09 m, and 0.44 m off the truth).
+pub fn agreeing_coarse(pose: Pose, spread_deg: f64, spread_m: f64) -> PriorInfo {
+    let bound = |spread: f64, lo: f64, hi: f64| (COARSE_SPREAD_FACTOR * spread).clamp(lo, hi);
+    PriorInfo {
+        source: "the pooled coarse estimate (its frames agree)".into(),
+        pose,
+        uncertainty_deg: bound(
+            spread_deg,
+            COARSE_MIN_UNCERTAINTY_DEG,
+            COARSE_UNCERTAINTY_DEG,
+        ),
+        uncertainty_m: bound(spread_m, COARSE_MIN_UNCERTAINTY_M, COARSE_UNCERTAINTY_M),
+    }
+}
 
 /// A prior the user gave (or the recording's /tf_static), with its stated uncertainty.
 #[derive(Debug, Clone, Serialize)]
@@ -1304,7 +1330,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// The rule of the refined verdict, in words.
 pub fn rule() -> String {
     format!(
-        "failed: no refined pose, or its score under {MIN_SCORE_RATIO} x the chance score (the pose panned 5 and 10 deg);          good: every axis a clear optimum (score drops >= {:.0} % at +-1 deg / +-0.2 m, no sample above it),          >= {GOOD_MIN_AGREEING} frames and >= {:.0} % of the frames in view agree (own refinement within {AGREE_DEG} deg and {AGREE_M} m),          median overlay residual <= {GOOD_MAX_RESIDUAL_PX} px, within the coarse stage's uncertainty ({COARSE_UNCERTAINTY_DEG} deg, {COARSE_UNCERTAINTY_M} m; a prior's own when given)          and of the prior, if any; doubtful: otherwise, with the reasons",
+        "failed: no refined pose, or its score under {MIN_SCORE_RATIO} x the chance score (the pose panned 5 and 10 deg);          good: every axis a clear optimum (score drops >= {:.0} % at +-1 deg / +-0.2 m, no sample above it),          >= {GOOD_MIN_AGREEING} frames and >= {:.0} % of the frames in view agree (own refinement within {AGREE_DEG} deg and {AGREE_M} m),          median overlay residual <= {GOOD_MAX_RESIDUAL_PX} px, within the coarse stage's uncertainty ({COARSE_UNCERTAINTY_DEG} deg, {COARSE_UNCERTAINTY_M} m; when the frames' coarse estimates agree, {COARSE_SPREAD_FACTOR} x their spread about the pooled one, at least {COARSE_MIN_UNCERTAINTY_DEG} deg and {COARSE_MIN_UNCERTAINTY_M} m; a prior's own when given)          and of the prior, if any; doubtful: otherwise, with the reasons",
         MIN_OUTER_DROP * 100.0,
         GOOD_MIN_AGREE_SHARE * 100.0
     )
@@ -1479,7 +1505,7 @@ pub fn assess(
     };
     if pd > unc_deg || pm > unc_m {
         reasons.push(format!(
-            "the refined pose is {pd:.2} deg and {pm:.3} m off {from}, beyond its uncertainty ({unc_deg} deg, {unc_m} m)"
+            "the refined pose is {pd:.2} deg and {pm:.3} m off {from}, beyond its uncertainty ({unc_deg:.2} deg, {unc_m:.3} m)"
         ));
     }
     let verdict = if failed {
@@ -1546,6 +1572,25 @@ pub fn cluster_starts(poses: &[Pose], max: usize) -> Vec<(Pose, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The agreeing frames' bound is three times their spread, within the floors and the
+    /// coarse stage's fixed ceiling.
+    #[test]
+    fn agreeing_coarse_bounds_the_drift_by_the_spread() {
+        let p = Pose::identity();
+        let b = agreeing_coarse(p, 0.56, 0.086);
+        assert!((b.uncertainty_deg - 1.68).abs() < 1e-9 && (b.uncertainty_m - 0.258).abs() < 1e-9);
+        let tight = agreeing_coarse(p, 0.0, 0.0);
+        assert_eq!(
+            (tight.uncertainty_deg, tight.uncertainty_m),
+            (COARSE_MIN_UNCERTAINTY_DEG, COARSE_MIN_UNCERTAINTY_M)
+        );
+        let loose = agreeing_coarse(p, 50.0, 5.0);
+        assert_eq!(
+            (loose.uncertainty_deg, loose.uncertainty_m),
+            (COARSE_UNCERTAINTY_DEG, COARSE_UNCERTAINTY_M)
+        );
+    }
 
     #[test]
     fn apply_and_delta_are_inverse() {
