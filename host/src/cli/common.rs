@@ -69,6 +69,22 @@ impl FeatureArgs {
     }
 }
 
+/// What a command that registers frames sets up from its flags, in this order: the run's
+/// `Config` (from `builder`), the feature source loaded for it, and the window mode (`off`
+/// unless `--window` is given), checked against the source.
+pub fn run_setup(
+    builder: ConfigBuilder,
+    net: &FeatureArgs,
+    default: Features,
+    window: &WindowArgs,
+) -> Result<(Config, FeatureSource, WindowMode)> {
+    let config = builder.window(window).build()?;
+    let features = net.source(default, &config)?;
+    let mode = window.mode();
+    check_window_source(mode, &features)?;
+    Ok((config, features, mode))
+}
+
 /// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
 /// frame on `cnn_threads` threads (0: one per core), on the map size and descriptor width of
 /// the run's `config`. Loading the network (and refusing a file that is not ONNX or has the

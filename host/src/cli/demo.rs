@@ -17,7 +17,7 @@ use eepnet_io::dataset::{Dataset, Sample};
 use eepnet_synth::{render_frame, SynthOptions};
 use serde_json::json;
 
-use crate::common::{ConfigBuilder, FeatureArgs, Features, NoPose, WindowArgs};
+use crate::common::{run_setup, ConfigBuilder, FeatureArgs, Features, NoPose, WindowArgs};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
@@ -81,10 +81,8 @@ fn print(what: &str, a: &DemoArgs, config: &Config, s: &Sample, o: &FrameOutcome
 pub fn demo(a: &DemoArgs) -> Result<()> {
     eepnet_io::files::check_output_dir(&a.out, "--out")?;
     // The geometry-first pipeline, as `register` and `eval` run it by default.
-    let config = ConfigBuilder::new().window(&a.window).build()?;
-    let features = a.net.source(Features::Model, &config)?;
-    let window = a.window.mode();
-    crate::common::check_window_source(window, &features)?;
+    let (config, features, window) =
+        run_setup(ConfigBuilder::new(), &a.net, Features::Model, &a.window)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         errln!("warning: {w}");

@@ -18,7 +18,8 @@ use serde_json::{json, Value};
 use eepnet_io::outln;
 
 use crate::common::{
-    check_cases, check_threads, ConfigBuilder, FeatureArgs, Features, PoseArgs, WindowArgs,
+    check_cases, check_threads, run_setup, ConfigBuilder, FeatureArgs, Features, PoseArgs,
+    WindowArgs,
 };
 
 /// Arguments of `eepnet eval`.
@@ -102,13 +103,12 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         eepnet_io::files::check_output_file(path, "--json")?;
     }
     // Frames run in parallel, one CNN thread each.
-    let config = ConfigBuilder::new()
-        .pose(&a.pose)
-        .window(&a.window)
-        .build()?;
-    let features = a.net.source(Features::Oracle, &config)?;
-    let window = a.window.mode();
-    crate::common::check_window_source(window, &features)?;
+    let (config, features, window) = run_setup(
+        ConfigBuilder::new().pose(&a.pose),
+        &a.net,
+        Features::Oracle,
+        &a.window,
+    )?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());

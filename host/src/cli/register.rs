@@ -17,7 +17,9 @@ use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
-use crate::common::{ConfigBuilder, FeatureArgs, Features, NoPose, PoseArgs, WindowArgs};
+use crate::common::{
+    run_setup, ConfigBuilder, FeatureArgs, Features, NoPose, PoseArgs, WindowArgs,
+};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -92,13 +94,12 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(path) = &a.dump_matching {
         eepnet_io::files::check_output_file(path, "--dump-matching")?;
     }
-    let config = ConfigBuilder::new()
-        .pose(&a.pose)
-        .window(&a.window)
-        .build()?;
-    let features = a.net.source(Features::Oracle, &config)?;
-    let window = a.window.mode();
-    crate::common::check_window_source(window, &features)?;
+    let (config, features, window) = run_setup(
+        ConfigBuilder::new().pose(&a.pose),
+        &a.net,
+        Features::Oracle,
+        &a.window,
+    )?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {

@@ -393,6 +393,9 @@ fn bilinear(m: &[f32], w: usize, h: usize, u: f64, v: f64) -> f32 {
 pub struct Level {
     /// Blur, pixels.
     pub sigma: f64,
+    /// Image pixels per map pixel: the blurred maps are kept at `1 / scale` of the image's
+    /// resolution ([`level_scale`]), so that one level of a long recording fits the caches.
+    scale: usize,
     maps: Vec<Vec<f32>>,
     /// Mean and standard deviation of each map over its image.
     stats: Vec<(f64, f64)>,
@@ -413,16 +416,64 @@ impl Level {
     /// The blurred edge maps (edges objective) or the grey images (MI: blurred too, which
     /// smooths its histogram) of `frames` at `sigma`.
     pub fn build(frames: &[FrameEdges], sigma: f64, objective: Objective) -> Self {
+        let scale = level_scale(sigma);
         let maps = frames
             .iter()
-            .map(|f| match objective {
-                Objective::Edges => gauss_blur(&f.edges, f.width, f.height, sigma),
-                Objective::Mi => gauss_blur(&f.grey, f.width, f.height, sigma),
+            .map(|f| {
+                let blurred = match objective {
+                    Objective::Edges => gauss_blur(&f.edges, f.width, f.height, sigma),
+                    Objective::Mi => gauss_blur(&f.grey, f.width, f.height, sigma),
+                };
+                decimate(&blurred, f.width, f.height, scale)
             })
             .collect::<Vec<_>>();
         let stats = maps.iter().map(|m| map_stats(m)).collect();
-        Self { sigma, maps, stats }
+        Self {
+            sigma,
+            scale,
+            maps,
+            stats,
+        }
     }
+
+    /// The map of a `w x h` image at image pixel `(u, v)` (bilinear in the kept map).
+    #[inline]
+    fn sample(&self, map: &[f32], w: usize, h: usize, u: f64, v: f64) -> f32 {
+        if self.scale == 1 {
+            return bilinear(map, w, h, u, v);
+        }
+        let s = self.scale as f64;
+        let (wl, hl) = (w.div_ceil(self.scale), h.div_ceil(self.scale));
+        bilinear(map, wl, hl, (u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5)
+    }
+}
+
+/// Image pixels per map pixel at blur `sigma`: a quarter of the blur (at least 1), so a
+/// level's map keeps about 4 pixels per sigma (16 px: 1/4 resolution; 4 px and finer: full).
+fn level_scale(sigma: f64) -> usize {
+    ((sigma / 4.0).floor() as usize).max(1)
+}
+
+/// The means of `s x s` blocks of a `w x h` map (the last row and column of blocks partial).
+fn decimate(m: &[f32], w: usize, h: usize, s: usize) -> Vec<f32> {
+    if s <= 1 {
+        return m.to_vec();
+    }
+    let (wl, hl) = (w.div_ceil(s), h.div_ceil(s));
+    let mut out = vec![0.0f32; wl * hl];
+    for (yl, row) in out.chunks_exact_mut(wl).enumerate() {
+        let ys = yl * s..((yl + 1) * s).min(h);
+        for (xl, o) in row.iter_mut().enumerate() {
+            let xs = xl * s..((xl + 1) * s).min(w);
+            let n = (ys.len() * xs.len()) as f32;
+            let sum: f32 = ys
+                .clone()
+                .map(|y| m[y * w + xs.start..y * w + xs.end].iter().sum::<f32>())
+                .sum();
+            *o = sum / n;
+        }
+    }
+    out
 }
 
 /// The score of one frame under `pose`: how far the map under the in-view edge points is above
@@ -430,16 +481,25 @@ impl Level {
 /// seeing different points compare fairly (a pose is not better for merely seeing more).
 fn frame_edge_score(
     f: &FrameEdges,
-    map: &[f32],
-    stats: (f64, f64),
+    (level, map, stats): (&Level, &[f32], (f64, f64)),
     pose: &Pose,
     step: usize,
+) -> f64 {
+    edge_sum(f, (level, map, stats), pose, f.points.iter().step_by(step))
+}
+
+/// The edge score of `points` (of frame `f`) under `pose` ([`frame_edge_score`]'s sum).
+fn edge_sum<'a>(
+    f: &FrameEdges,
+    (level, map, stats): (&Level, &[f32], (f64, f64)),
+    pose: &Pose,
+    points: impl Iterator<Item = &'a EdgePoint>,
 ) -> f64 {
     let r = pose.rotation.matrix();
     let t = pose.translation;
     let (w, h) = (f.width as f64, f.height as f64);
     let (mut s, mut w2) = (0.0f64, 0.0f64);
-    for e in f.points.iter().step_by(step) {
+    for e in points {
         let p = Vector3::new(f64::from(e.p[0]), f64::from(e.p[1]), f64::from(e.p[2]));
         let c = r * p + t;
         if c.z < 0.5 {
@@ -451,7 +511,7 @@ fn frame_edge_score(
             continue;
         }
         let wi = f64::from(e.w);
-        s += wi * (f64::from(bilinear(map, f.width, f.height, u, v)) - stats.0);
+        s += wi * (f64::from(level.sample(map, f.width, f.height, u, v)) - stats.0);
         w2 += wi * wi;
     }
     if w2 > 0.0 {
@@ -459,6 +519,101 @@ fn frame_edge_score(
     } else {
         0.0
     }
+}
+
+/// The thinned edge points of one frame (every `step`-th, as [`score`] takes them) sorted by
+/// azimuth, for the full-circle scan: a camera at the LiDAR's origin sees only a band of
+/// azimuths around its axis ([`AzimuthIndex::band`]), so each scanned pose scores only the points
+/// in it.
+struct AzimuthIndex {
+    /// Azimuth of each kept point, radians in `[-pi, pi]`, ascending.
+    az: Vec<f64>,
+    /// The kept points themselves, in the same order (contiguous: each scanned pose reads one
+    /// run of them, not scattered points of the frame).
+    pts: Vec<EdgePoint>,
+    /// Largest `|elevation|` of the kept points, radians.
+    max_elevation: f64,
+    /// Largest angle between the optical axis and a ray through the image, radians.
+    half_view: f64,
+}
+
+impl AzimuthIndex {
+    fn new(f: &FrameEdges, step: usize) -> Self {
+        let mut v: Vec<(f64, usize)> = Vec::new();
+        let mut max_elevation = 0.0f64;
+        for (i, e) in f.points.iter().enumerate().step_by(step) {
+            let (x, y, z) = (f64::from(e.p[0]), f64::from(e.p[1]), f64::from(e.p[2]));
+            v.push((y.atan2(x), i));
+            max_elevation = max_elevation.max(z.atan2(x.hypot(y)).abs());
+        }
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (w, h) = (f.width as f64, f.height as f64);
+        let tx = f.k.cx.max(w - f.k.cx) / f.k.fx;
+        let ty = f.k.cy.max(h - f.k.cy) / f.k.fy;
+        Self {
+            az: v.iter().map(|p| p.0).collect(),
+            pts: v.iter().map(|p| f.points[p.1]).collect(),
+            max_elevation,
+            half_view: tx.hypot(ty).atan(),
+        }
+    }
+
+    /// Half-width (radians) of the azimuth band around the axis outside which no point can be
+    /// in view of a camera whose axis is `pitch` (radians) off level: the angle `theta` between
+    /// a point at azimuth offset `d` and elevation `e` and the axis at elevation `e0` has
+    /// `cos theta = cos e cos e0 cos d + sin e sin e0 <= cos d + sin|e|max sin|e0|`, and a point in
+    /// view has `theta <= half_view`.
+    fn band(&self, pitch: f64) -> f64 {
+        let bound = self.half_view.cos() - self.max_elevation.sin() * pitch.abs().sin();
+        if bound <= -1.0 {
+            std::f64::consts::PI
+        } else {
+            bound.min(1.0).acos() + 1e-6
+        }
+    }
+
+    /// The points within `half` radians of azimuth `psi`, in azimuth order.
+    fn around(&self, psi: f64, half: f64) -> impl Iterator<Item = &EdgePoint> + '_ {
+        use std::f64::consts::{PI, TAU};
+        let wrap = |a: f64| (a + PI).rem_euclid(TAU) - PI;
+        let (lo, hi) = (wrap(psi - half), wrap(psi + half));
+        let at = |a: f64| self.az.partition_point(|&x| x < a);
+        let (i, j) = (at(lo), self.az.partition_point(|&x| x <= hi));
+        let (first, second) = if half >= PI {
+            (0..self.az.len(), 0..0)
+        } else if lo <= hi {
+            (i..j, 0..0)
+        } else {
+            (i..self.az.len(), 0..j)
+        };
+        self.pts[first].iter().chain(&self.pts[second])
+    }
+}
+
+/// [`score`] of a scanned pose `pose` (a camera at the LiDAR's origin looking along azimuth
+/// `psi`, its axis `pitch` off level) with the edge objective: only the points in each frame's
+/// azimuth band ([`AzimuthIndex::band`]) are projected; the others cannot be in view.
+fn scan_score(
+    frames: &[FrameEdges],
+    level: &Level,
+    index: &[AzimuthIndex],
+    pose: &Pose,
+    psi: f64,
+    pitch: f64,
+) -> f64 {
+    if frames.is_empty() {
+        return 0.0;
+    }
+    frames
+        .iter()
+        .zip(level.maps.iter().zip(&level.stats))
+        .zip(index)
+        .map(|((f, (m, st)), ix)| {
+            let band = ix.band(pitch);
+            edge_sum(f, (level, m, *st), pose, ix.around(psi, band))
+        })
+        .sum::<f64>()
+        / frames.len() as f64
 }
 
 const MI_BINS: usize = 32;
@@ -480,7 +635,7 @@ fn mi_score(frames: &[FrameEdges], level: &Level, pose: &Pose, step: usize) -> f
             if !(u >= 0.0 && v >= 0.0 && u <= (f.width - 1) as f64 && v <= (f.height - 1) as f64) {
                 continue;
             }
-            let g = f64::from(bilinear(map, f.width, f.height, u, v)).clamp(0.0, 1.0);
+            let g = f64::from(level.sample(map, f.width, f.height, u, v)).clamp(0.0, 1.0);
             let a = f64::from(e.refl) * (MI_BINS - 1) as f64;
             let b = g * (MI_BINS - 1) as f64;
             // Bilinear (Parzen) binning: smooth in the pose.
@@ -534,7 +689,7 @@ pub fn score(
             frames
                 .iter()
                 .zip(level.maps.iter().zip(&level.stats))
-                .map(|(f, (m, st))| frame_edge_score(f, m, *st, pose, step))
+                .map(|(f, (m, st))| frame_edge_score(f, (level, m, *st), pose, step))
                 .sum::<f64>()
                 / frames.len() as f64
         }
@@ -674,6 +829,7 @@ pub fn refine(
     let obj = cfg.objective;
     let coarse = Level::build(frames, cfg.sigmas[0], obj);
     // Starts with tilt, pan and roll offsets, scored on a quarter of the points.
+    let scan_t = std::time::Instant::now();
     let mut cands: Vec<(f64, usize, Pose)> = Vec::new();
     for (si, s) in starts.iter().enumerate() {
         for &p in &cfg.tilt_offsets_deg {
@@ -703,6 +859,13 @@ pub fn refine(
         ));
         let n = (360.0 / step).round() as usize;
         let mut scan = 0;
+        let index: Vec<AzimuthIndex> = match obj {
+            Objective::Edges => frames
+                .iter()
+                .map(|f| AzimuthIndex::new(f, SCAN_THIN))
+                .collect(),
+            Objective::Mi => Vec::new(),
+        };
         for a in 0..n {
             let psi = (a as f64 * step).to_radians();
             for &p in &cfg.tilt_offsets_deg {
@@ -710,14 +873,21 @@ pub fn refine(
                     let rot =
                         eepnet_core::prior::level_rotation(psi, p.to_radians(), r.to_radians());
                     let pose = Pose::new(rot, Vector3::zeros());
-                    cands.push((score(frames, &coarse, obj, &pose, SCAN_THIN), si, pose));
+                    let sc = match obj {
+                        Objective::Edges => {
+                            scan_score(frames, &coarse, &index, &pose, psi, p.to_radians())
+                        }
+                        Objective::Mi => score(frames, &coarse, obj, &pose, SCAN_THIN),
+                    };
+                    cands.push((sc, si, pose));
                     scan += 1;
                 }
             }
         }
         progress(format!(
-            "refine: full-circle azimuth scan, {scan} poses at blur {} px",
-            cfg.sigmas[0]
+            "refine: full-circle azimuth scan, {scan} poses at blur {} px [{:.0} ms with the starts' offsets]",
+            cfg.sigmas[0],
+            scan_t.elapsed().as_secs_f64() * 1e3
         ));
     }
     let starts = &starts[..];
@@ -1026,6 +1196,7 @@ pub fn per_frame(
             let one = std::slice::from_ref(f);
             let lv = Level {
                 sigma: level.sigma,
+                scale: level.scale,
                 maps: vec![level.maps[i].clone()],
                 stats: vec![level.stats[i]],
             };
@@ -1572,6 +1743,76 @@ pub fn cluster_starts(poses: &[Pose], max: usize) -> Vec<(Pose, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The banded scan scores exactly what the full score does (up to the order of the sum):
+    /// points all around the sensor, elevations up to 40 deg, every scanned pitch and roll.
+    #[test]
+    fn the_scan_skips_only_points_out_of_view() {
+        let mut rng = eepnet_core::rng::SplitMix64::new(3);
+        let (w, h) = (620usize, 190usize);
+        let points: Vec<EdgePoint> = (0..4000)
+            .map(|_| {
+                let (a, r) = (rng.uniform(-3.2, 3.2), rng.uniform(2.0, 60.0));
+                let z = r * rng.uniform(-0.8, 0.8);
+                EdgePoint {
+                    p: [(r * a.cos()) as f32, (r * a.sin()) as f32, z as f32],
+                    w: rng.uniform(0.1, 1.0) as f32,
+                    refl: 0.5,
+                }
+            })
+            .collect();
+        let edges: Vec<f32> = (0..w * h).map(|_| rng.uniform(0.0, 1.0) as f32).collect();
+        let f = FrameEdges {
+            id: "t".into(),
+            k: eepnet_core::Intrinsics::new(350.0, 350.0, 300.0, 100.0),
+            width: w,
+            height: h,
+            points,
+            all_points: Vec::new(),
+            grey: edges.clone(),
+            edges,
+            depth: 10.0,
+        };
+        let frames = [f];
+        let level = Level::build(&frames, 4.0, Objective::Edges);
+        let index = [AzimuthIndex::new(&frames[0], 3)];
+        let mut compared = 0;
+        for a in 0..72 {
+            let psi = f64::from(a) * 5f64.to_radians();
+            for pitch in [-6.0f64, 0.0, 6.0] {
+                for roll in [-3.0f64, 3.0] {
+                    let rot = eepnet_core::prior::level_rotation(
+                        psi,
+                        pitch.to_radians(),
+                        roll.to_radians(),
+                    );
+                    let pose = Pose::new(rot, Vector3::zeros());
+                    let full = score(&frames, &level, Objective::Edges, &pose, 3);
+                    let banded =
+                        scan_score(&frames, &level, &index, &pose, psi, pitch.to_radians());
+                    assert!(
+                        (full - banded).abs() <= 1e-9 * full.abs().max(1.0),
+                        "{full} {banded}"
+                    );
+                    compared += usize::from(full != 0.0);
+                }
+            }
+        }
+        assert!(compared > 400, "{compared}");
+        // And it scores only a band of them.
+        let band = index[0].band(0.0);
+        for psi in [-3.0, -1.0, 0.0, 2.0, 3.1] {
+            let n = index[0].around(psi, band).count();
+            let all = index[0].az.len();
+            assert!(n * 3 < all, "{n} of {all} around {psi} (band {band})");
+        }
+        // The band is narrower than the circle for this camera and these elevations.
+        assert!(
+            index[0].band(6f64.to_radians()) < 1.2,
+            "{}",
+            index[0].band(0.1)
+        );
+    }
 
     /// The agreeing frames' bound is three times their spread, within the floors and the
     /// coarse stage's fixed ceiling.
