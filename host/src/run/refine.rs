@@ -394,7 +394,7 @@ pub struct Level {
     /// Blur, pixels.
     pub sigma: f64,
     /// Image pixels per map pixel: the blurred maps are kept at `1 / scale` of the image's
-    /// resolution ([`level_scale`]), so that one level of a long recording fits the caches.
+    /// resolution ([`level_scale`]).
     scale: usize,
     maps: Vec<Vec<f32>>,
     /// Mean and standard deviation of each map over its image.
@@ -448,10 +448,11 @@ impl Level {
     }
 }
 
-/// Image pixels per map pixel at blur `sigma`: a quarter of the blur (at least 1), so a
-/// level's map keeps about 4 pixels per sigma (16 px: 1/4 resolution; 4 px and finer: full).
+/// Image pixels per map pixel at blur `sigma`: half the blur (at least 1), so a level's map
+/// keeps about 2 pixels per sigma (16 px: 1/8 resolution, 8 px: 1/4, 4 px: 1/2, 2 and 1 px:
+/// full), and one level of a 50-frame recording fits the caches (docs/calibrate.md, Speed).
 fn level_scale(sigma: f64) -> usize {
-    ((sigma / 4.0).floor() as usize).max(1)
+    ((sigma / 2.0).floor() as usize).max(1)
 }
 
 /// The means of `s x s` blocks of a `w x h` map (the last row and column of blocks partial).
