@@ -177,20 +177,8 @@ pub fn frame_calib(seed: u64, index: u32, opts: &SynthOptions) -> KittiCalib {
         );
         let r = rot.matrix() * r;
         let t = Vector3::new(tr[3], tr[7], tr[11]) + Vector3::new(g(4), g(5), g(6)) * opts.jitter_m;
-        calib.tr_velo_to_cam = [
-            r[(0, 0)],
-            r[(0, 1)],
-            r[(0, 2)],
-            t.x,
-            r[(1, 0)],
-            r[(1, 1)],
-            r[(1, 2)],
-            t.y,
-            r[(2, 0)],
-            r[(2, 1)],
-            r[(2, 2)],
-            t.z,
-        ];
+        let m = Pose::new(Rotation3::from_matrix_unchecked(r), t).to_row_major_4x4();
+        calib.tr_velo_to_cam.copy_from_slice(&m[..12]);
     }
     calib
 }

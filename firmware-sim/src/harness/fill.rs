@@ -4,8 +4,11 @@
 use std::prelude::rust_2021::*;
 use std::vec;
 
-use eepnet_core::frontend::EdgePixel;
-use eepnet_core::pipeline::{CameraFrame, Sweep};
+use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
+use eepnet_core::pipeline::{
+    CameraFrame, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Sweep,
+    WindowSource, Workspace,
+};
 use eepnet_core::rng::SplitMix64;
 
 use super::recording::RecordMeta;
@@ -112,4 +115,34 @@ fn gcd(a: usize, b: usize) -> usize {
     } else {
         gcd(b, a % b)
     }
+}
+
+/// Runs the core's one sequence on `inputs` with their recorded features, no matching weights
+/// and the window source `window`: the frame stops at the matching layer's weight check (that
+/// error is expected and dropped), and the workspace keeps what the stages before it left (edge
+/// pixels, the window, the prior).
+pub fn run_to_matching(
+    registrar: &Registrar,
+    ws: &mut Workspace<'_>,
+    inputs: &FrameInputs<'_>,
+    window: Option<WindowSource<'_>>,
+) -> Result<(), String> {
+    let c = CONFIG.descriptor_dim;
+    let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1).map_err(|e| e.to_string());
+    let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
+    let mut network = KnownFeatures(NetworkOutput {
+        features: DenseFeatures {
+            reflectance: dense(inputs.feat_r, h, w)?,
+            camera: dense(inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)?,
+        },
+        weights: &[],
+        window,
+    });
+    let frame = Frame {
+        sweep: sweep_of(inputs),
+        posed: inputs.posed,
+        camera: camera_of(inputs),
+    };
+    let _ = registrar.register(ws, &frame, &mut network);
+    Ok(())
 }

@@ -41,16 +41,16 @@ use std::prelude::rust_2021::*;
 #[allow(unused_imports)]
 use std::{format, vec};
 
-use eepnet_core::frontend::{CameraCrop, DenseDescriptors, EdgePixel};
+use eepnet_core::frontend::{CameraCrop, EdgePixel};
 use eepnet_core::matching::MAX_CANDIDATES;
-use eepnet_core::pipeline::{
-    DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, Workspace,
-};
+use eepnet_core::pipeline::{Registrar, Workspace};
 use eepnet_core::prior::search::MIN_RANGE_M;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::Intrinsics;
 
-use super::fill::{camera_of, code, fill_camera_codes, fill_noise, fill_partner_codes, sweep_of};
+use super::fill::{
+    camera_of, code, fill_camera_codes, fill_noise, fill_partner_codes, run_to_matching, sweep_of,
+};
 use super::recording::RecordMeta;
 use crate::frame::FrameInputs;
 use crate::{InputStorage, Storage, CONFIG};
@@ -197,28 +197,7 @@ fn run_to_prior(
     ws: &mut Workspace<'_>,
     inputs: &FrameInputs<'_>,
 ) -> Result<(), String> {
-    let (h, w, c) = (
-        CONFIG.projection.height,
-        CONFIG.projection.width,
-        CONFIG.descriptor_dim,
-    );
-    let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1);
-    let mut network = KnownFeatures(NetworkOutput {
-        features: DenseFeatures {
-            reflectance: dense(inputs.feat_r, h, w).map_err(|e| e.to_string())?,
-            camera: dense(inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)
-                .map_err(|e| e.to_string())?,
-        },
-        weights: &[],
-        window: None,
-    });
-    let frame = Frame {
-        sweep: sweep_of(inputs),
-        posed: inputs.posed,
-        camera: camera_of(inputs),
-    };
-    let _ = registrar.register(ws, &frame, &mut network);
-    Ok(())
+    run_to_matching(registrar, ws, inputs, None)
 }
 
 /// The inputs of `worst` (`weak`) and `worst-corridor` (module doc): the first of [`DRAWS`]

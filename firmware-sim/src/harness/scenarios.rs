@@ -22,15 +22,15 @@ use std::prelude::rust_2021::*;
 use std::{format, vec};
 
 use eepnet_core::frontend::{
-    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, DenseDescriptors, EdgePixel,
+    centred_on, circular_mean_column, AzimuthWindow, CameraCrop, EdgePixel,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
-use eepnet_core::pipeline::{
-    DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar, WindowSource, Workspace,
-};
+use eepnet_core::pipeline::{Registrar, WindowSource, Workspace};
 use eepnet_core::rng::SplitMix64;
 
-use super::fill::{camera_of, fill_camera_codes, fill_noise, fill_partner_codes, sweep_of};
+use super::fill::{
+    camera_of, fill_camera_codes, fill_noise, fill_partner_codes, run_to_matching, sweep_of,
+};
 use super::guided;
 use super::recording::{load, RecordMeta};
 use crate::frame::FrameInputs;
@@ -198,27 +198,7 @@ fn select_in_window(
     inputs: &FrameInputs<'_>,
     w: AzimuthWindow,
 ) -> Result<(), String> {
-    let (h, wm, c) = (
-        CONFIG.projection.height,
-        CONFIG.projection.width,
-        CONFIG.descriptor_dim,
-    );
-    let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1);
-    let mut network = KnownFeatures(NetworkOutput {
-        features: DenseFeatures {
-            reflectance: dense(inputs.feat_r, h, wm).map_err(|e| e.to_string())?,
-            camera: dense(inputs.feat_c, CONFIG.crop.height, CONFIG.crop.width)
-                .map_err(|e| e.to_string())?,
-        },
-        weights: &[],
-        window: Some(WindowSource::Known(w)),
-    });
-    let frame = Frame {
-        sweep: sweep_of(inputs),
-        posed: inputs.posed,
-        camera: camera_of(inputs),
-    };
-    let _ = registrar.register(ws, &frame, &mut network);
+    run_to_matching(registrar, ws, inputs, Some(WindowSource::Known(w)))?;
     let stage = ws
         .window()
         .ok_or("worst-window: the window stage did not run")?;

@@ -102,7 +102,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     if let Some(path) = &a.json {
         eepnet_io::files::check_output_file(path, "--json")?;
     }
-    // Frames run in parallel, one CNN thread each.
+    // Frames run in parallel, each CNN on `--cnn-threads` (default 1).
     let (config, features, window) = run_setup(
         ConfigBuilder::new().pose(&a.pose),
         &a.net,
