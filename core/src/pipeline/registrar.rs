@@ -528,8 +528,7 @@ impl Registrar {
             Some(w) if w.used => {
                 let mw = cfg.projection.width as f64;
                 let yaw = (2.0 * f64::from(w.window.centre()) / mw - 1.0) * core::f64::consts::PI;
-                let half = w.window.width as f64 / mw * core::f64::consts::PI
-                    + f64::from(cfg.prior.window_margin_deg).to_radians();
+                let half = f64::from(cfg.prior.window_margin_deg).to_radians();
                 SearchRange::Around {
                     centre: -yaw,
                     half_width: half,

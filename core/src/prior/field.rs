@@ -86,6 +86,20 @@ impl<'a> EdgeField<'a> {
         self.values[y * self.width + x]
     }
 
+    /// Mean and standard deviation of the field over the crop: the score a point scattered at
+    /// random would get, and its spread (for the tilt search's standardised score).
+    pub fn moments(&self) -> (f64, f64) {
+        let n = self.values.len().max(1) as f64;
+        let (mut s, mut s2) = (0.0f64, 0.0f64);
+        for &v in self.values {
+            let v = f64::from(v);
+            s += v;
+            s2 += v * v;
+        }
+        let mean = s / n;
+        (mean, libm::sqrt((s2 / n - mean * mean).max(0.0)))
+    }
+
     /// Width and height, crop pixels.
     pub fn size(&self) -> (usize, usize) {
         (self.width, self.height)

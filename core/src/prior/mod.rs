@@ -47,7 +47,11 @@ pub struct PriorConfig {
     pub coarse_step_deg: f32,
     /// Step of the fine searches (azimuth, pitch, roll), degrees (> 0, at most the coarse one).
     pub fine_step_deg: f32,
-    /// Margin searched beyond the view head's window on each side, degrees (>= 0).
+    /// Half-width of the azimuth range searched around the view head's window centre, degrees
+    /// (>= 0). The default, 8 deg, is the 95th percentile of that centre's error on the 760
+    /// training cases (`train/kitti_raw` and `kitti`, K = 10, shipped model): searching the
+    /// whole 90-degree window (the setting before) let facades and repeated structure 10-35 deg
+    /// off win, on unseen `kitti_raw` Acc 76.4 % against 85.7 % with this range.
     pub window_margin_deg: f32,
     /// Least LiDAR edge pixels in view for a prior (>= 6: EPnP and LM need them).
     pub min_points: usize,
@@ -81,15 +85,16 @@ pub struct PriorConfig {
 }
 
 impl PriorConfig {
-    /// A level camera (pitch and roll not searched: the edge score's tilt search runs away on
-    /// KITTI, see [`search`]); 8 px field; 0.5 deg then 0.05 deg.
+    /// A level camera (pitch and roll not searched: the tilt search runs away on KITTI, see
+    /// [`search`]); 8 px field; 0.5 deg then 0.05 deg; `psi` within 8 deg of the view head's
+    /// window.
     pub const LEVEL: Self = Self {
         enabled: true,
         tilt_tolerance_deg: 0.0,
         field_radius_px: 8.0,
         coarse_step_deg: 0.5,
         fine_step_deg: 0.05,
-        window_margin_deg: 10.0,
+        window_margin_deg: 8.0,
         min_points: 30,
         replace_factor: 1.02,
         min_confidence: 0.1,

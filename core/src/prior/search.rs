@@ -9,19 +9,25 @@
 //!
 //! the mean field value times the square root of the number in view, so that a pose which sees
 //! more edges with the same agreement scores higher, but not in proportion. Measured on
-//! `kitti_raw` (`docs/prior.md`): this score finds `psi` (median error 0.55 deg from the view head's
-//! window), but its count term also rewards a pitch that brings more road into view, so the
-//! tilt search runs away (pitch 8 deg on a level rig); subtracting the field's chance level
-//! from each point (a z-score) removes that bias but loses `psi` (median error 26 deg).
-//! [`PriorConfig::LEVEL`] therefore assumes level (tilt tolerance 0) until a score is found
-//! that is sharp in all three angles. Points nearer than [`MIN_RANGE_M`] are left out:
-//! their pixel moves most with the lever arm the prior ignores.
+//! `kitti_raw` (`docs/prior.md`): this score finds `psi` (median error 0.4 deg from the view head's
+//! window), but its count term also rewards a pitch that brings more road into view, so a tilt
+//! search on it runs away (pitch 8 deg on a level rig). Subtracting the field's chance level
+//! from each point (the standardised score `z`, [`EdgeField::moments`]) removes that bias but
+//! loses `psi` (median error 26 deg), so `psi` is searched on `S` and the tilt on `z`. Even on
+//! `z` the tilt runs away on a quarter of the KITTI cases (pitch 9 deg, `--tilt-tolerance
+//! 10`; docs/prior.md): the directional Sobel edges of both sides are vertical edges (a
+//! horizontal gradient), and a vertical edge moved up or down still lies on itself, so pitch is
+//! barely seen. [`PriorConfig::LEVEL`] therefore assumes level (tilt tolerance 0) until the
+//! front end gives edges that constrain pitch. Points nearer than [`MIN_RANGE_M`] are left
+//! out: their pixel moves most with the lever arm the prior ignores.
 //!
-//! The search: `psi` over the range at `coarse_step` with the camera level; the best of each
-//! 10-degree sector is a candidate. The [`CANDIDATES`] best candidates are refined by
-//! coordinate descent (`psi`, pitch, roll, `psi` again, at the coarse then the fine step). The
-//! confidence is `1 - S_2 / S_1`: `S_1` the best refined score, `S_2` the best coarse score
-//! more than 10 degrees away from it (0: two directions fit as well; near 1: one stands out).
+//! The search: `psi` over the range at `coarse_step` with the camera level; the local maxima of
+//! that scan are the candidates, and the [`CANDIDATES`] best are refined in `psi` (at the fine
+//! step over one coarse step each side). The best refined one then has its pitch and roll
+//! searched inside the tolerance (coarse, then fine, on `z`) and `psi` once more. The
+//! confidence is `1 - S_2 / S_1`: `S_1` the best refined level score, `S_2` the best coarse
+//! score more than 10 degrees away from it (0: two directions fit as well; near 1: one stands
+//! out).
 
 use nalgebra::{Rotation3, Vector3};
 
@@ -239,6 +245,10 @@ fn wrap(a: f64) -> f64 {
 struct Probe {
     angles: [f64; 3],
     score: f64,
+    /// The standardised score `(sum_i f(u_i) - n mean f) / (std f sqrt n)`: how far the
+    /// points in view stand above chance, with no reward for more of them in view (what the
+    /// tilt search climbs).
+    z: f64,
     in_view: usize,
 }
 
@@ -247,6 +257,8 @@ struct Scorer<'s, 'a> {
     k: &'s Intrinsics,
     field: &'s EdgeField<'a>,
     min_points: usize,
+    /// The field's mean and standard deviation ([`EdgeField::moments`]).
+    chance: (f64, f64),
 }
 
 impl Scorer<'_, '_> {
@@ -268,16 +280,26 @@ impl Scorer<'_, '_> {
             })
             .flatten();
         let (s, n) = edge_score_in(self.points, &pose, self.k, self.field, columns.as_ref());
+        let enough = n >= self.min_points;
+        let (mean, std) = self.chance;
+        let z = if enough && std > 0.0 {
+            (s - libm::sqrt(n as f64) * mean) / std
+        } else {
+            f64::NEG_INFINITY
+        };
         Probe {
             angles,
-            score: if n >= self.min_points { s } else { 0.0 },
+            score: if enough { s } else { 0.0 },
+            z,
             in_view: n,
         }
     }
 
     /// The best of `from`'s axis `axis` over `+- half` at `step` (radians), clamped to
-    /// `+- limit` for the tilt axes.
+    /// `+- limit` for the tilt axes: on the plain score for `psi` (axis 0), on the
+    /// standardised one for the tilt axes.
     fn line(&self, from: Probe, axis: usize, half: f64, step: f64, limit: f64) -> Probe {
+        let key = |p: &Probe| if axis == 0 { p.score } else { p.z };
         let mut best = from;
         let steps = libm::ceil(half / step) as i64;
         for k in -steps..=steps {
@@ -290,29 +312,75 @@ impl Scorer<'_, '_> {
                 continue;
             }
             let p = self.probe(a);
-            if p.score > best.score {
+            if key(&p) > key(&best) {
                 best = p;
             }
         }
         best
     }
 
-    /// Coordinate descent from `start`.
-    fn refine(&self, start: Probe, cfg: &PriorConfig) -> Probe {
-        let (coarse, fine) = (
-            f64::from(cfg.coarse_step_deg).to_radians(),
-            f64::from(cfg.fine_step_deg).to_radians(),
-        );
+    /// `psi` refined from a coarse candidate, level.
+    fn refine_azimuth(&self, start: Probe, cfg: &PriorConfig) -> Probe {
+        let (coarse, fine) = steps(cfg);
+        self.line(start, 0, coarse, fine, 0.0)
+    }
+
+    /// Pitch, then roll, inside the tolerance (on the standardised score), then `psi` again.
+    fn refine_tilt(&self, start: Probe, cfg: &PriorConfig) -> Probe {
+        let (coarse, fine) = steps(cfg);
         let pitch_lim = f64::from(cfg.tilt_tolerance_deg).to_radians();
-        let roll_lim = pitch_lim * 0.5;
-        let mut p = self.line(start, 0, coarse, fine, 0.0);
-        if pitch_lim > 0.0 {
-            p = self.line(p, 1, pitch_lim, coarse, pitch_lim);
-            p = self.line(p, 1, coarse, fine, pitch_lim);
-            p = self.line(p, 2, roll_lim, coarse, roll_lim);
-            p = self.line(p, 2, coarse, fine, roll_lim);
+        if pitch_lim <= 0.0 {
+            return start;
         }
+        let roll_lim = pitch_lim * 0.5;
+        let mut p = self.line(start, 1, pitch_lim, coarse, pitch_lim);
+        p = self.line(p, 1, coarse, fine, pitch_lim);
+        p = self.line(p, 2, roll_lim, coarse, roll_lim);
+        p = self.line(p, 2, coarse, fine, roll_lim);
         self.line(p, 0, coarse, fine, 0.0)
+    }
+}
+
+/// The coarse and fine steps, radians.
+fn steps(cfg: &PriorConfig) -> (f64, f64) {
+    (
+        f64::from(cfg.coarse_step_deg).to_radians(),
+        f64::from(cfg.fine_step_deg).to_radians(),
+    )
+}
+
+/// The [`CANDIDATES`] local maxima of the coarse scan with the best scores, best first.
+#[derive(Default)]
+struct Candidates {
+    best: [Option<Probe>; CANDIDATES],
+}
+
+impl Candidates {
+    /// Offers `mid` when it is a local maximum between `before` and `after` (a missing
+    /// neighbour: the range ends there; a tie with the one before: not a new peak).
+    fn offer_peak(
+        &mut self,
+        before: Option<&Probe>,
+        mid: Option<&Probe>,
+        after: Option<&Probe>,
+    ) {
+        let Some(mid) = mid else { return };
+        let peak = mid.score > 0.0
+            && before.is_none_or(|b| mid.score > b.score)
+            && after.is_none_or(|a| mid.score >= a.score);
+        if !peak {
+            return;
+        }
+        let mut item = *mid;
+        for slot in self.best.iter_mut() {
+            match slot {
+                Some(q) if q.score >= item.score => {}
+                _ => match slot.replace(item) {
+                    Some(q) => item = q,
+                    None => break,
+                },
+            }
+        }
     }
 }
 
@@ -330,6 +398,7 @@ pub fn search_azimuth(
         k: k_crop,
         field,
         min_points: cfg.min_points,
+        chance: field.moments(),
     };
     let step = f64::from(cfg.coarse_step_deg).to_radians();
     let (start, span, full) = match range {
@@ -345,6 +414,10 @@ pub fn search_azimuth(
         let deg = wrap(psi).to_degrees() + 180.0;
         ((deg / SECTOR_DEG) as usize).min(SECTORS - 1)
     };
+    let mut cands = Candidates::default();
+    // The scan's local maxima, streamed: `prev` the two probes before, `first` the first two
+    // (the full circle closes on them).
+    let (mut prev, mut first) = ([None::<Probe>; 2], [None::<Probe>; 2]);
     for k in 0..n {
         let psi = wrap(start + k as f64 * step);
         let p = scorer.probe([psi, 0.0, 0.0]);
@@ -352,32 +425,35 @@ pub fn search_azimuth(
         if p.score > 0.0 && s.is_none_or(|b| p.score > b.score) {
             *s = Some(p);
         }
-    }
-    // The best sector maxima, best first.
-    let mut cands = [None::<Probe>; CANDIDATES];
-    for p in sectors.iter().flatten() {
-        let mut item = *p;
-        for slot in cands.iter_mut() {
-            match slot {
-                Some(q) if q.score >= item.score => {}
-                _ => {
-                    let prev = slot.replace(item);
-                    match prev {
-                        Some(q) => item = q,
-                        None => break,
-                    }
-                }
-            }
+        if k < 2 {
+            first[k] = Some(p);
         }
+        if prev[0].is_some() {
+            cands.offer_peak(prev[0].as_ref(), prev[1].as_ref(), Some(&p));
+        }
+        prev = [prev[1], Some(p)];
+    }
+    if full {
+        // Around the seam: the last probe between its predecessor and the first; the first
+        // between the last and the second.
+        cands.offer_peak(prev[0].as_ref(), prev[1].as_ref(), first[0].as_ref());
+        cands.offer_peak(prev[1].as_ref(), first[0].as_ref(), first[1].as_ref());
+    } else {
+        // An end of the range is a candidate when it beats its one neighbour.
+        cands.offer_peak(None, first[0].as_ref(), first[1].as_ref());
+        cands.offer_peak(prev[0].as_ref(), prev[1].as_ref(), None);
     }
     let best = cands
+        .best
         .iter()
         .flatten()
-        .map(|c| scorer.refine(*c, cfg))
+        .map(|c| scorer.refine_azimuth(*c, cfg))
         .max_by(|a, b| a.score.total_cmp(&b.score))?;
     if best.score <= 0.0 {
         return None;
     }
+    let level_score = best.score;
+    let best = scorer.refine_tilt(best, cfg);
     let psi = wrap(best.angles[0]);
     let far = SECTOR_DEG.to_radians();
     let second = sectors
@@ -392,7 +468,8 @@ pub fn search_azimuth(
         roll: best.angles[2],
         score: best.score,
         in_view: best.in_view,
-        confidence: (1.0 - second / best.score).clamp(0.0, 1.0) as f32,
+        // Against the level score: the sectors' maxima are level too.
+        confidence: (1.0 - second / level_score).clamp(0.0, 1.0) as f32,
         full_circle: full,
     })
 }
