@@ -358,12 +358,7 @@ struct Candidates {
 impl Candidates {
     /// Offers `mid` when it is a local maximum between `before` and `after` (a missing
     /// neighbour: the range ends there; a tie with the one before: not a new peak).
-    fn offer_peak(
-        &mut self,
-        before: Option<&Probe>,
-        mid: Option<&Probe>,
-        after: Option<&Probe>,
-    ) {
+    fn offer_peak(&mut self, before: Option<&Probe>, mid: Option<&Probe>, after: Option<&Probe>) {
         let Some(mid) = mid else { return };
         let peak = mid.score > 0.0
             && before.is_none_or(|b| mid.score > b.score)
