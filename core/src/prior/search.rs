@@ -420,8 +420,8 @@ pub fn search_azimuth(
         if p.score > 0.0 && s.is_none_or(|b| p.score > b.score) {
             *s = Some(p);
         }
-        if k < 2 {
-            first[k] = Some(p);
+        if let Some(slot) = first.get_mut(k) {
+            *slot = Some(p);
         }
         if prev[0].is_some() {
             cands.offer_peak(prev[0].as_ref(), prev[1].as_ref(), Some(&p));
