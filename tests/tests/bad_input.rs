@@ -84,7 +84,17 @@ fn non_finite_points_are_dropped_with_a_count() {
     }
     let n = pts.len().div_ceil(1000);
     write_points(&t.0, &pts);
-    let out = eepnet(&["register", "--data", t.s(), "--frame", ID, "--json"]);
+    // Oracle features: the check is that the sweep the reader kept still registers exactly.
+    let out = eepnet(&[
+        "register",
+        "--data",
+        t.s(),
+        "--frame",
+        ID,
+        "--json",
+        "--features",
+        "oracle",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(

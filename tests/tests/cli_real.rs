@@ -10,7 +10,16 @@ mod common;
 use common::{eepnet, last_json, shared, TempDir};
 
 fn register_ok(data: &str, frame: &str, extra: &[&str]) -> serde_json::Value {
-    let mut args = vec!["register", "--data", data, "--frame", frame, "--json"];
+    let mut args = vec![
+        "register",
+        "--data",
+        data,
+        "--frame",
+        frame,
+        "--json",
+        "--features",
+        "oracle",
+    ];
     args.extend_from_slice(extra);
     let out = eepnet(&args);
     assert!(
@@ -100,6 +109,8 @@ fn eval_over_the_kitti_frames() {
         "1",
         "--seed",
         "3",
+        "--features",
+        "oracle",
         "--json",
         json.to_str().unwrap(),
     ]);
@@ -148,4 +159,57 @@ fn eval_over_the_kitti_frames() {
         &["--perturb-seed", &c["seed"].to_string()],
     );
     assert_eq!(r["rre_deg"].as_f64(), c["rre_deg"].as_f64());
+}
+
+/// With no `--features` or `--window`, `eval` runs the shipped model (the copy built into the
+/// binary, with no `$EEPNET_MODEL` and run from a directory with no source tree) and its window,
+/// and `--pipeline paper` drops the window.
+#[test]
+fn eval_defaults_to_the_built_in_model_and_its_window() {
+    let t = TempDir::new("cli-eval-defaults");
+    let run = |extra: &[&str]| {
+        let json = t.join("eval.json");
+        let mut args = vec![
+            "eval",
+            "--data",
+            "KITTI",
+            "--frames",
+            "2",
+            "--perturbations",
+            "1",
+            "--threads",
+            "1",
+            "--json",
+            "eval.json",
+        ];
+        args.extend_from_slice(extra);
+        let kitti = std::fs::canonicalize(shared("kitti")).unwrap();
+        let args: Vec<&str> = args
+            .into_iter()
+            .map(|a| if a == "KITTI" { kitti.to_str().unwrap() } else { a })
+            .collect();
+        let out = std::process::Command::new(common::eepnet_bin())
+            .args(&args)
+            .current_dir(&t.0)
+            .env_remove("EEPNET_MODEL")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        j
+    };
+    let j = run(&[]);
+    assert_eq!(j["features"], "model", "{}", j["features"]);
+    assert_eq!(j["pipeline"], "geometry", "{}", j["pipeline"]);
+    let cases = j["per_case"].as_array().unwrap();
+    assert_eq!(cases.len(), 2);
+    assert!(cases.iter().all(|c| c["window"]["mode"] == "model"), "{j}");
+    let j = run(&["--pipeline", "paper"]);
+    let cases = j["per_case"].as_array().unwrap();
+    assert!(cases.iter().all(|c| c["window"]["mode"] != "model"), "{j}");
 }

@@ -323,15 +323,12 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         .pose(&a.pose)
         .window(&a.window)
         .build()?;
-    let features = a.net.source(Features::Model, &config)?;
-    let window = a.window.mode_or(match &features {
-        FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
-        _ => WindowMode::Off,
-    });
+    let features = a.net.source(&config)?;
+    let window = a.window.mode_or(crate::common::default_window(&features, &config));
     crate::common::check_window_source(window, &features)?;
     let objective = match a.refine {
         RefineMode::Off => None,
-        RefineMode::Auto if a.net.features_or(Features::Model) == Features::Oracle => None,
+        RefineMode::Auto if a.net.features() == Features::Oracle => None,
         RefineMode::Auto | RefineMode::Edges => Some(Objective::Edges),
         RefineMode::Mi => Some(Objective::Mi),
     };
@@ -1145,7 +1142,7 @@ impl Run<'_> {
     fn settings_json(&self) -> Value {
         let (a, c) = (self.a, &self.plan.config);
         json!({
-            "features": a.net.features_or(Features::Model).name(),
+            "features": a.net.features().name(),
             "model": a.net.model,
             "window": self.plan.window,
             "pipeline": a.pose.pipeline,

@@ -37,12 +37,12 @@ impl Features {
 /// Where the descriptors come from: the flags shared by every command that runs the CNN.
 #[derive(clap::Args, Debug, Clone)]
 pub struct FeatureArgs {
-    /// Descriptor source: `model` (the CNN) or `oracle` (ground-truth position codes, a check
-    /// of the pipeline and of a dataset's calibration). Default: `oracle` for `register` and
-    /// `eval`, `model` for `demo` and `calibrate`.
+    /// Descriptor source: `model` (the CNN; the default) or `oracle` (ground-truth position
+    /// codes, a check of the pipeline and of a dataset's calibration, not a product).
     #[arg(long, value_enum)]
     pub features: Option<Features>,
-    /// ONNX model for `--features model` (default: the shipped one).
+    /// ONNX model for `--features model` (default: `$EEPNET_MODEL`, else the shipped one,
+    /// built into this binary).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Threads the CNN runs a frame on (0: one per core). One is as fast for the shipped
@@ -52,16 +52,15 @@ pub struct FeatureArgs {
 }
 
 impl FeatureArgs {
-    /// `--features`, or the command's `default`.
-    pub fn features_or(&self, default: Features) -> Features {
-        self.features.unwrap_or(default)
+    /// `--features`, `model` unless given.
+    pub fn features(&self) -> Features {
+        self.features.unwrap_or(Features::Model)
     }
 
-    /// The feature source ([`feature_source`]) with the command's `default`, for the run's
-    /// `config`.
-    pub fn source(&self, default: Features, config: &Config) -> Result<FeatureSource> {
+    /// The feature source ([`feature_source`]) for the run's `config`.
+    pub fn source(&self, config: &Config) -> Result<FeatureSource> {
         feature_source(
-            self.features_or(default),
+            self.features(),
             self.model.as_deref(),
             self.cnn_threads,
             config,
@@ -70,19 +69,29 @@ impl FeatureArgs {
 }
 
 /// What a command that registers frames sets up from its flags, in this order: the run's
-/// `Config` (from `builder`), the feature source loaded for it, and the window mode (`off`
-/// unless `--window` is given), checked against the source.
+/// `Config` (from `builder`), the feature source loaded for it, and the window mode
+/// (`--window`, else [`default_window`]), checked against the source.
 pub fn run_setup(
     builder: ConfigBuilder,
     net: &FeatureArgs,
-    default: Features,
     window: &WindowArgs,
 ) -> Result<(Config, FeatureSource, WindowMode)> {
     let config = builder.window(window).build()?;
-    let features = net.source(default, &config)?;
-    let mode = window.mode();
+    let features = net.source(&config)?;
+    let mode = window.mode_or(default_window(&features, &config));
     check_window_source(mode, &features)?;
     Ok((config, features, mode))
+}
+
+/// The window mode when `--window` is not given: `model` for a network in the geometry-first
+/// pipeline (the azimuth search starts from its window; a model with no view head of its own
+/// uses its matching layer's matchability, [`Network::view_weights`]), else `off` (oracle
+/// features have no view head; the paper's pipeline has no window).
+pub fn default_window(features: &FeatureSource, config: &Config) -> WindowMode {
+    match features {
+        FeatureSource::Model(_) if config.prior.enabled => WindowMode::Model,
+        _ => WindowMode::Off,
+    }
 }
 
 /// The feature source for `features`; `model` is the `--model` path, if given; the CNN runs one
@@ -106,33 +115,44 @@ pub fn feature_source(
             Ok(FeatureSource::Oracle)
         }
         Features::Model => {
-            let path = model.map_or_else(default_model_path, Path::to_path_buf);
-            // A FIFO or a device in place of the model would block or never end.
-            if let Some(why) = eepnet_io::files::describe_path(&path) {
-                bail!("model {why}");
-            }
-            let len = std::fs::metadata(&path).map_or(0, |m| m.len());
-            let cap = eepnet_io::files::MAX_MODEL_BYTES;
-            ensure!(
-                len <= cap,
-                "model {}: {len} bytes, more than the {cap} a model file may have",
-                path.display()
-            );
             check_threads("--cnn-threads", cnn_threads)?;
-            eepnet_io::output::note_input(&path);
             let cfg = config;
-            let net = Network::load(&path, cfg.projection.height, cfg.projection.width)?
+            let net = load_model(model, cfg.projection.height, cfg.projection.width)?
                 .with_threads(resolve_threads(cnn_threads));
             anyhow::ensure!(
                 net.dim() == cfg.descriptor_dim,
                 "{}: {}-d descriptors, the pipeline is built for {}",
-                path.display(),
+                net.path().display(),
                 net.dim(),
                 cfg.descriptor_dim
             );
             Ok(FeatureSource::Model(Arc::new(net)))
         }
     }
+}
+
+/// The network for a `map_height x map_width` map: `model` when given (else `$EEPNET_MODEL`
+/// when set), checked first as a file (no FIFO or device, at most
+/// [`eepnet_io::files::MAX_MODEL_BYTES`]); else the model built into the binary.
+pub fn load_model(model: Option<&Path>, map_height: usize, map_width: usize) -> Result<Network> {
+    let path = match model {
+        Some(p) => p.to_path_buf(),
+        None if std::env::var_os("EEPNET_MODEL").is_some() => default_model_path(),
+        None => return Network::load_default(map_height, map_width),
+    };
+    // A FIFO or a device in place of the model would block or never end.
+    if let Some(why) = eepnet_io::files::describe_path(&path) {
+        bail!("model {why}");
+    }
+    let len = std::fs::metadata(&path).map_or(0, |m| m.len());
+    let cap = eepnet_io::files::MAX_MODEL_BYTES;
+    ensure!(
+        len <= cap,
+        "model {}: {len} bytes, more than the {cap} a model file may have",
+        path.display()
+    );
+    eepnet_io::output::note_input(&path);
+    Network::load(&path, map_height, map_width)
 }
 
 /// `n`, or one per core when `n` is 0.
@@ -263,8 +283,8 @@ macro_rules! usage {
 pub struct WindowArgs {
     /// Spend the LiDAR edge pixels inside the azimuth window the camera sees: `model` (the
     /// network's view head; the whole map when unsure), `oracle` (the true window, a check) or
-    /// `off` (the whole map, as the paper). Default: `off`; `calibrate`: `model` when the
-    /// model has its own view head.
+    /// `off` (the whole map, as the paper). Default: `model` with `--features model` and
+    /// `--pipeline geometry`, else `off`.
     #[arg(long, value_enum)]
     pub window: Option<WindowMode>,
     /// Columns of the window (of the map's 1024).
@@ -285,10 +305,6 @@ impl WindowArgs {
         self.window.unwrap_or(default)
     }
 
-    /// `--window` as `register`, `eval` and `demo` take it: `off` unless given.
-    pub fn mode(&self) -> WindowMode {
-        self.mode_or(WindowMode::Off)
-    }
 }
 
 /// Refuses `--window model` with oracle features: they have no view head, so the window would

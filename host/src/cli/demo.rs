@@ -17,7 +17,7 @@ use eepnet_io::dataset::{Dataset, Sample};
 use eepnet_synth::{render_frame, SynthOptions};
 use serde_json::json;
 
-use crate::common::{run_setup, ConfigBuilder, FeatureArgs, Features, NoPose, WindowArgs};
+use crate::common::{run_setup, ConfigBuilder, FeatureArgs, NoPose, WindowArgs};
 
 /// Arguments of `eepnet demo`.
 #[derive(Args, Debug)]
@@ -82,7 +82,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     eepnet_io::files::check_output_dir(&a.out, "--out")?;
     // The geometry-first pipeline, as `register` and `eval` run it by default.
     let (config, features, window) =
-        run_setup(ConfigBuilder::new(), &a.net, Features::Model, &a.window)?;
+        run_setup(ConfigBuilder::new(), &a.net, &a.window)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         errln!("warning: {w}");
@@ -111,7 +111,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
         j.insert(
             "features".into(),
-            json!(a.net.features_or(Features::Model).name()),
+            json!(a.net.features().name()),
         );
         j.insert("picture".into(), json!(path.display().to_string()));
         outln!("{}", serde_json::Value::Object(j))?;

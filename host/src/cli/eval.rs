@@ -18,7 +18,7 @@ use serde_json::{json, Value};
 use eepnet_io::outln;
 
 use crate::common::{
-    check_cases, check_threads, run_setup, ConfigBuilder, FeatureArgs, Features, PoseArgs,
+    check_cases, check_threads, run_setup, ConfigBuilder, FeatureArgs, PoseArgs,
     WindowArgs,
 };
 
@@ -106,7 +106,6 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
     let (config, features, window) = run_setup(
         ConfigBuilder::new().pose(&a.pose),
         &a.net,
-        Features::Oracle,
         &a.window,
     )?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -130,7 +129,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         a.camera,
         a.perturbations,
         a.seed,
-        a.net.features_or(Features::Oracle).name()
+        a.net.features().name()
     )?;
     let bar = ProgressBar::new(total);
     bar.set_style(
@@ -177,7 +176,7 @@ fn print_summary(
     s: &Summary,
     cases: &[CaseResult],
 ) -> Result<()> {
-    let label = format!("EEPNet-rs ({})", a.net.features_or(Features::Oracle).name());
+    let label = format!("EEPNet-rs ({})", a.net.features().name());
     eepnet_io::out!("{}", table(s, &label))?;
     let registered = cases.iter().filter(|c| c.ok).count();
     outln!(
@@ -258,7 +257,7 @@ fn summary_json(
                    "max_edges": config.window.max_edges,
                    "min_confidence": config.window.min_confidence, "summary": s.window},
         "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
-        "seed": s.seed, "camera": a.camera, "features": a.net.features_or(Features::Oracle).name(),
+        "seed": s.seed, "camera": a.camera, "features": a.net.features().name(),
         "ransac": {
             "threshold_px": config.ransac.threshold_px,
             "max_iterations": config.ransac.max_iterations,

@@ -13,7 +13,6 @@ use crate::common::{check_threads, resolve_threads};
 use anyhow::{ensure, Result};
 use clap::Args;
 use eepnet_core::frontend::CropConfig;
-use eepnet_host::run::network::{default_model_path, Network};
 use serde_json::json;
 
 /// Arguments of `eepnet features`.
@@ -67,23 +66,20 @@ fn out_path(o: &Path, ext: &str) -> PathBuf {
 pub fn features(a: &FeaturesArgs) -> Result<()> {
     let cfg = crate::common::ConfigBuilder::new().build()?;
     let (mh, mw) = (cfg.projection.height, cfg.projection.width);
-    let path = a.model.clone().unwrap_or_else(default_model_path);
     check_threads("--threads", a.threads)?;
     ensure!(
         a.repeats <= 10_000,
         "--repeats {}: at most 10000",
         a.repeats
     );
-    if let Some(why) = eepnet_io::files::describe_path(&path) {
-        anyhow::bail!("model {why}");
-    }
     if let Some(o) = &a.out {
         for ext in ["camera.f32", "reflectance.f32"] {
             eepnet_io::files::check_output_file(&out_path(o, ext), "--out")?;
         }
     }
     let t = Instant::now();
-    let net = Network::load(&path, mh, mw)?.with_threads(resolve_threads(a.threads));
+    let net = crate::common::load_model(a.model.as_deref(), mh, mw)?
+        .with_threads(resolve_threads(a.threads));
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let cam = match &a.camera {
         Some(p) => read_f32(p, CropConfig::PAPER.pixels())?,
@@ -108,7 +104,7 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
     outln!(
         "{}",
         json!({
-            "model": path.display().to_string(),
+            "model": net.path().display().to_string(),
             "config": net.config,
             "dim": net.dim(),
             "camera_shape": [out.camera_shape.0, out.camera_shape.1],

@@ -18,7 +18,7 @@ use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
 use crate::common::{
-    run_setup, ConfigBuilder, FeatureArgs, Features, NoPose, PoseArgs, WindowArgs,
+    run_setup, ConfigBuilder, FeatureArgs, NoPose, PoseArgs, WindowArgs,
 };
 
 /// Arguments of `eepnet register`.
@@ -97,7 +97,6 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     let (config, features, window) = run_setup(
         ConfigBuilder::new().pose(&a.pose),
         &a.net,
-        Features::Oracle,
         &a.window,
     )?;
     let data = Dataset::open(&a.data, a.camera)?;
@@ -154,7 +153,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
         j.insert(
             "features".into(),
-            json!(a.net.features_or(Features::Oracle).name()),
+            json!(a.net.features().name()),
         );
         j.insert("points".into(), json!(sample.points.len()));
         j.insert("ring_field".into(), json!(sample.rings.is_some()));

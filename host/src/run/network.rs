@@ -47,8 +47,15 @@ pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
 /// The shipped model, relative to the workspace root.
 pub const DEFAULT_MODEL: &str = "models/eepnet-micro.onnx";
 
+/// The shipped model's bytes, built into the binary: `eepnet` runs its default model wherever
+/// the binary is copied or installed, with no source tree beside it.
+pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/eepnet-micro.onnx");
+
+/// How [`Network::load_default`] names the built-in model in messages and reports.
+pub const SHIPPED_MODEL_NAME: &str = "models/eepnet-micro.onnx (built in)";
+
 /// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
-/// binary was built from.
+/// binary was built from (what the tests read; the commands load [`Network::load_default`]).
 pub fn default_model_path() -> PathBuf {
     if let Some(p) = std::env::var_os("EEPNET_MODEL") {
         return PathBuf::from(p);
@@ -204,14 +211,37 @@ impl Network {
     /// Loads and optimises `path` for a `map_height x map_width` reflectance map. Errors name the
     /// file: not ONNX, wrong input or output shapes, missing matching weights.
     pub fn load(path: &Path, map_height: usize, map_width: usize) -> Result<Self> {
-        let ctx = || format!("model {}", path.display());
-        let onnx = tract_onnx::onnx();
-        let proto = onnx
+        let proto = tract_onnx::onnx()
             .proto_model_for_path(path)
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
-        let weights = matching_weights(&proto).with_context(ctx)?;
-        let view = float_initializer(&proto, VIEW_INITIALIZER).with_context(ctx)?;
+        Self::from_proto(&proto, path, map_height, map_width)
+    }
+
+    /// The default model: `$EEPNET_MODEL` when set, else the one built into the binary
+    /// ([`SHIPPED_MODEL`]).
+    pub fn load_default(map_height: usize, map_width: usize) -> Result<Self> {
+        if let Some(p) = std::env::var_os("EEPNET_MODEL") {
+            return Self::load(Path::new(&p), map_height, map_width);
+        }
+        let proto = tract_onnx::onnx()
+            .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .context("the built-in model: not a readable ONNX file")?;
+        Self::from_proto(&proto, Path::new(SHIPPED_MODEL_NAME), map_height, map_width)
+    }
+
+    /// [`Network::load`] from the parsed file; `path` names it in errors.
+    fn from_proto(
+        proto: &tract_onnx::pb::ModelProto,
+        path: &Path,
+        map_height: usize,
+        map_width: usize,
+    ) -> Result<Self> {
+        let ctx = || format!("model {}", path.display());
+        let onnx = tract_onnx::onnx();
+        let weights = matching_weights(proto).with_context(ctx)?;
+        let view = float_initializer(proto, VIEW_INITIALIZER).with_context(ctx)?;
         let props: Vec<(&str, &str)> = proto
             .metadata_props
             .iter()
@@ -220,7 +250,7 @@ impl Network {
         let meta = ModelMetadata::parse(&props, map_height, map_width).with_context(ctx)?;
         let (stride, config) = (meta.stride, meta.config.clone());
         let model = onnx
-            .model_for_proto_model(&proto)
+            .model_for_proto_model(proto)
             .map_err(|e| anyhow::anyhow!("{e:?}"))
             .with_context(ctx)?;
         ensure!(
