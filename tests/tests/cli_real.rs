@@ -135,11 +135,12 @@ fn eval_over_the_kitti_frames() {
         "{text}"
     );
     assert_eq!(j["bad_rate"].as_f64(), Some(0.0));
-    // The defaults: PROSAC with T_N equal to the 2000-iteration cap.
+    // The geometry-first defaults: PROSAC with T_N equal to the 500-iteration cap
+    // (`--pipeline paper`: 2000, checked in eval_defaults_to_the_built_in_model_and_its_window).
     let r = &j["ransac"];
-    assert_eq!(r["max_iterations"].as_u64(), Some(2000), "{r}");
+    assert_eq!(r["max_iterations"].as_u64(), Some(500), "{r}");
     assert_eq!(r["sampling"]["kind"], "prosac", "{r}");
-    assert_eq!(r["sampling"]["growth_samples"].as_u64(), Some(2000), "{r}");
+    assert_eq!(r["sampling"]["growth_samples"].as_u64(), Some(500), "{r}");
     assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
     // Oracle features: about half the correspondences are true (52.8 % on frame 000000); a
     // broken ground truth or count would give 0.
@@ -186,7 +187,13 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
         let kitti = std::fs::canonicalize(shared("kitti")).unwrap();
         let args: Vec<&str> = args
             .into_iter()
-            .map(|a| if a == "KITTI" { kitti.to_str().unwrap() } else { a })
+            .map(|a| {
+                if a == "KITTI" {
+                    kitti.to_str().unwrap()
+                } else {
+                    a
+                }
+            })
             .collect();
         let out = std::process::Command::new(common::eepnet_bin())
             .args(&args)
@@ -209,7 +216,21 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
     let cases = j["per_case"].as_array().unwrap();
     assert_eq!(cases.len(), 2);
     assert!(cases.iter().all(|c| c["window"]["mode"] == "model"), "{j}");
+    assert_eq!(j["ransac"]["max_iterations"].as_u64(), Some(500));
+    // The paper's pipeline: no window, and the paper's 2000-iteration cap.
     let j = run(&["--pipeline", "paper"]);
     let cases = j["per_case"].as_array().unwrap();
     assert!(cases.iter().all(|c| c["window"]["mode"] != "model"), "{j}");
+    assert_eq!(j["ransac"]["max_iterations"].as_u64(), Some(2000));
+    assert_eq!(
+        j["ransac"]["sampling"]["growth_samples"].as_u64(),
+        Some(2000)
+    );
+    // A flag overrides either.
+    let j = run(&["--max-iterations", "300"]);
+    assert_eq!(j["ransac"]["max_iterations"].as_u64(), Some(300));
+    assert_eq!(
+        j["ransac"]["sampling"]["growth_samples"].as_u64(),
+        Some(300)
+    );
 }

@@ -72,9 +72,11 @@ impl Config {
 
     /// [`Config::KITTI`] with the geometry-first stages on ([`PriorConfig::LEVEL`]: azimuth
     /// search, prior pose, guided matching in corridors, dense matching too when the azimuth is
-    /// unsure, selection): what the `eepnet` commands run by default.
+    /// unsure, selection) and RANSAC capped at 500 iterations ([`RansacConfig::GUIDED`]): what
+    /// the `eepnet` commands run by default.
     pub const KITTI_GEOMETRY: Self = Self {
         prior: PriorConfig::LEVEL,
+        ransac: RansacConfig::GUIDED,
         ..Self::KITTI
     };
 

@@ -101,6 +101,8 @@ impl Default for RansacConfig {
 
 /// The iteration cap of [`RansacConfig::PAPER`], which is also its PROSAC `T_N`.
 const PAPER_MAX_ITERATIONS: u32 = 2000;
+/// The iteration cap of [`RansacConfig::GUIDED`], which is also its PROSAC `T_N`.
+const GUIDED_MAX_ITERATIONS: u32 = 500;
 
 impl RansacConfig {
     /// The paper's 6 px threshold, confidence 0.99, a 2000-iteration cap, 5-point samples drawn
@@ -119,6 +121,22 @@ impl RansacConfig {
         refine: true,
         lm: LmConfig::DEFAULT,
         sprt: Some(Sprt::DEFAULT),
+    };
+
+    /// [`RansacConfig::PAPER`] with a 500-iteration cap (and PROSAC `T_N` 500): the
+    /// geometry-first pipeline's ([`crate::pipeline::Config::KITTI_GEOMETRY`]). Measured on the
+    /// training drive (`train/kitti_raw`, K = 4, seed 100; 2-core AMD EPYC): against the
+    /// 2000 cap, Acc unchanged with the shipped model (69.27 % both) and with oracle features
+    /// (72.40 % -> 72.92 %), the pose stage's median 13.2 -> 4.3 ms with the model. With 5 %
+    /// true correspondences (the shipped model's share in corridors) no cap finds an all-true
+    /// 5-point sample by chance (PROSAC's order is what finds one), and at oracle-like 50 %,
+    /// 145 draws reach 99 % confidence. The firmware's worst case runs RANSAC twice at this cap.
+    pub const GUIDED: Self = Self {
+        max_iterations: GUIDED_MAX_ITERATIONS,
+        sampling: Sampling::Prosac {
+            growth_samples: GUIDED_MAX_ITERATIONS,
+        },
+        ..Self::PAPER
     };
 
     /// Checks every setting ([`RansacConfig::first_invalid`]). [`estimate`] runs it first; the

@@ -324,7 +324,9 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         .window(&a.window)
         .build()?;
     let features = a.net.source(&config)?;
-    let window = a.window.mode_or(crate::common::default_window(&features, &config));
+    let window = a
+        .window
+        .mode_or(crate::common::default_window(&features, &config));
     crate::common::check_window_source(window, &features)?;
     let objective = match a.refine {
         RefineMode::Off => None,

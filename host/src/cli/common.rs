@@ -304,7 +304,6 @@ impl WindowArgs {
     pub fn mode_or(&self, default: WindowMode) -> WindowMode {
         self.window.unwrap_or(default)
     }
-
 }
 
 /// Refuses `--window model` with oracle features: they have no view head, so the window would
@@ -320,17 +319,19 @@ pub fn check_window_source(window: WindowMode, features: &FeatureSource) -> Resu
 }
 
 /// RANSAC settings: one set of flags for every command that runs it (`register`, `eval`,
-/// `calibrate`, `demo`, the pose benchmarks), defaults the paper's ([`RansacConfig::PAPER`]).
+/// `calibrate`, `demo`, the pose benchmarks), defaults the pipeline's
+/// ([`RansacConfig::GUIDED`] for `--pipeline geometry`, else [`RansacConfig::PAPER`]).
 #[derive(clap::Args, Debug, Clone)]
 pub struct RansacArgs {
     /// RANSAC inlier threshold, full-resolution pixels.
     #[arg(long, default_value_t = RansacConfig::PAPER.threshold_px)]
     pub threshold_px: f64,
-    /// RANSAC iteration cap, 1 to 100000 (OpenCV's default is 100; fewer are drawn when the
-    /// inlier share found allows).
-    #[arg(long, default_value_t = RansacConfig::PAPER.max_iterations,
-          value_parser = count_u32::<1, MAX_FRAME_ITERATIONS>)]
-    pub max_iterations: u32,
+    /// RANSAC iteration cap, 1 to 100000 (fewer are drawn when the inlier share found
+    /// allows). Default: 500 with `--pipeline geometry` (it starts from the prior; measured no
+    /// loss against 2000 on the training drive), 2000 with `--pipeline paper` and the pose
+    /// benchmarks; OpenCV's is 100.
+    #[arg(long, value_parser = count_u32::<1, MAX_FRAME_ITERATIONS>)]
+    pub max_iterations: Option<u32>,
     /// Points per RANSAC sample, 4 (EPnP's least) to 8; OpenCV draws 5.
     #[arg(long, default_value_t = RansacConfig::PAPER.sample_size)]
     pub sample_size: usize,
@@ -344,12 +345,13 @@ pub struct RansacArgs {
 }
 
 impl RansacArgs {
-    /// Writes these settings into `r` (the core checks them: [`RansacConfig::first_invalid`]).
+    /// Writes these settings into `r` (the core checks them: [`RansacConfig::first_invalid`]);
+    /// `r`'s own iteration cap stays unless `--max-iterations` is given.
     pub fn apply(&self, r: &mut RansacConfig) {
         r.threshold_px = self.threshold_px;
-        r.max_iterations = self.max_iterations;
+        r.max_iterations = self.max_iterations.unwrap_or(r.max_iterations);
         r.sample_size = self.sample_size;
-        let growth = self.prosac_growth.unwrap_or(self.max_iterations);
+        let growth = self.prosac_growth.unwrap_or(r.max_iterations);
         r.sampling = self.sampling.sampling(growth);
         r.min_inliers = r.min_inliers.max(self.sample_size + 1);
     }
@@ -439,9 +441,13 @@ impl SamplingArg {
 impl PoseArgs {
     /// Writes these settings into `config` ([`ConfigBuilder::build`] checks them).
     fn apply(&self, config: &mut Config) {
+        let geometry = self.pipeline == PipelineArg::Geometry;
+        if !geometry {
+            config.ransac = RansacConfig::PAPER;
+        }
         self.ransac.apply(&mut config.ransac);
         config.prior = PriorConfig {
-            enabled: self.pipeline == PipelineArg::Geometry,
+            enabled: geometry,
             tilt_tolerance_deg: self.tilt_tolerance,
             corridor_px: self.corridor_px,
             corridor_distance_weight: self.corridor_weight,

@@ -81,8 +81,7 @@ fn print(what: &str, a: &DemoArgs, config: &Config, s: &Sample, o: &FrameOutcome
 pub fn demo(a: &DemoArgs) -> Result<()> {
     eepnet_io::files::check_output_dir(&a.out, "--out")?;
     // The geometry-first pipeline, as `register` and `eval` run it by default.
-    let (config, features, window) =
-        run_setup(ConfigBuilder::new(), &a.net, &a.window)?;
+    let (config, features, window) = run_setup(ConfigBuilder::new(), &a.net, &a.window)?;
     let (what, sample) = load(a)?;
     for w in &sample.warnings {
         errln!("warning: {w}");
@@ -109,10 +108,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         let mut j = text::outcome_json(&o);
         j.insert("scene".into(), json!(what));
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
-        j.insert(
-            "features".into(),
-            json!(a.net.features().name()),
-        );
+        j.insert("features".into(), json!(a.net.features().name()));
         j.insert("picture".into(), json!(path.display().to_string()));
         outln!("{}", serde_json::Value::Object(j))?;
     }

@@ -18,8 +18,7 @@ use serde_json::{json, Value};
 use eepnet_io::outln;
 
 use crate::common::{
-    check_cases, check_threads, run_setup, ConfigBuilder, FeatureArgs, PoseArgs,
-    WindowArgs,
+    check_cases, check_threads, run_setup, ConfigBuilder, FeatureArgs, PoseArgs, WindowArgs,
 };
 
 /// Arguments of `eepnet eval`.
@@ -103,11 +102,8 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
         eepnet_io::files::check_output_file(path, "--json")?;
     }
     // Frames run in parallel, each CNN on `--cnn-threads` (default 1).
-    let (config, features, window) = run_setup(
-        ConfigBuilder::new().pose(&a.pose),
-        &a.net,
-        &a.window,
-    )?;
+    let (config, features, window) =
+        run_setup(ConfigBuilder::new().pose(&a.pose), &a.net, &a.window)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let mut ids = data.frame_ids()?;
     anyhow::ensure!(!ids.is_empty(), "{}: no frames", a.data.display());

@@ -17,9 +17,7 @@ use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
-use crate::common::{
-    run_setup, ConfigBuilder, FeatureArgs, NoPose, PoseArgs, WindowArgs,
-};
+use crate::common::{run_setup, ConfigBuilder, FeatureArgs, NoPose, PoseArgs, WindowArgs};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -94,11 +92,8 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(path) = &a.dump_matching {
         eepnet_io::files::check_output_file(path, "--dump-matching")?;
     }
-    let (config, features, window) = run_setup(
-        ConfigBuilder::new().pose(&a.pose),
-        &a.net,
-        &a.window,
-    )?;
+    let (config, features, window) =
+        run_setup(ConfigBuilder::new().pose(&a.pose), &a.net, &a.window)?;
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {
@@ -151,10 +146,7 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
         j.insert("frame".into(), json!(a.frame));
         j.insert("camera".into(), json!(a.camera));
         j.insert("perturb_seed".into(), json!(a.perturb_seed));
-        j.insert(
-            "features".into(),
-            json!(a.net.features().name()),
-        );
+        j.insert("features".into(), json!(a.net.features().name()));
         j.insert("points".into(), json!(sample.points.len()));
         j.insert("ring_field".into(), json!(sample.rings.is_some()));
         outln!("{}", serde_json::Value::Object(j))?;
