@@ -30,7 +30,7 @@ use nalgebra::{Rotation3, Vector3};
 use std::path::Path;
 use texture::{gauss, hash};
 
-pub use lidar::LidarConfig;
+pub use lidar::{LidarConfig, LidarModel};
 pub use scene::Layout;
 
 /// The KITTI calibration the synthetic rig starts from (object benchmark frame 000000).
@@ -67,6 +67,9 @@ pub struct SynthOptions {
     pub width: usize,
     /// Image height, pixels (KITTI: 375).
     pub height: usize,
+    /// Focal length relative to KITTI's camera at this image size (1: KITTI's 721.5 px at 1242
+    /// wide; 0.5: a lens of twice the field of view), principal point kept.
+    pub focal_scale: f64,
     /// The LiDAR.
     pub lidar: LidarConfig,
     /// Standard deviation of the per-frame rotation jitter of `Tr_velo_to_cam`, degrees per axis
@@ -119,6 +122,7 @@ impl Default for SynthOptions {
         Self {
             width: 1242,
             height: 375,
+            focal_scale: 1.0,
             lidar: LidarConfig::KITTI,
             jitter_deg: 0.0,
             jitter_m: 0.0,
@@ -192,7 +196,8 @@ pub fn render_frame(seed: u64, index: u32, opts: &SynthOptions) -> Result<SynthF
     let k = calib.intrinsics(2)?;
     // The image is rendered at the size asked; the intrinsics scale with it.
     let (sx, sy) = (opts.width as f64 / 1242.0, opts.height as f64 / 375.0);
-    let k_img = eepnet_core::Intrinsics::new(k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
+    let f = opts.focal_scale;
+    let k_img = eepnet_core::Intrinsics::new(k.fx * sx * f, k.fy * sy * f, k.cx * sx, k.cy * sy);
     let (sweep, data) = rayon::join(
         || lidar::sweep(&scene, &opts.lidar, key),
         || camera::render(&scene, &k_img, &pose, opts.width, opts.height, key ^ 0xC4),
@@ -211,6 +216,18 @@ pub fn render_frame(seed: u64, index: u32, opts: &SynthOptions) -> Result<SynthF
                 (7, sy),
             ] {
                 p[c] *= s;
+            }
+        }
+    }
+    if f != 1.0 {
+        // P' = diag(f, f, 1) about the principal point: row_i' = f (row_i - c_i row_2) + c_i
+        // row_2 (rows 0 and 1; row 2 is `[0, 0, 1, t_z]` in KITTI's P matrices).
+        for p in calib.p.iter_mut() {
+            let (cx, cy) = (p[2], p[6]);
+            for (row, c) in [(0, cx), (4, cy)] {
+                for j in 0..4 {
+                    p[row + j] = f * (p[row + j] - c * p[8 + j]) + c * p[8 + j];
+                }
             }
         }
     }
@@ -300,6 +317,7 @@ pub fn write_frame(dir: &Path, id: &str, frame: &SynthFrame) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lidar::{HDL32_ELEVATIONS_DEG, OS128_ELEVATIONS_DEG};
     use eepnet_core::frontend::{recover_laser_ids, LaserIdConfig, LaserIdMethod};
 
     #[test]
@@ -330,6 +348,67 @@ mod tests {
         let c = got.inverse().translation;
         let turned = Vector3::new(-c0.y, c0.x, c0.z) + Vector3::new(0.3, -0.5, 0.2);
         assert!((c - turned).norm() < 1e-9, "{c:?}");
+    }
+
+    /// Each LiDAR model fires exactly its rings, each point along its ring's elevation (the
+    /// range noise is along the beam), and a scale of 255 writes whole numbers above 1.
+    #[test]
+    fn every_lidar_model_fires_its_rings_at_its_elevations() {
+        for model in [
+            LidarModel::Hdl64,
+            LidarModel::Vlp16,
+            LidarModel::Hdl32,
+            LidarModel::Os128,
+        ] {
+            let opts = SynthOptions {
+                lidar: LidarConfig {
+                    intensity_scale: 255.0,
+                    ..LidarConfig::of(model)
+                },
+                ..small()
+            };
+            let f = render_frame(5, 0, &opts).unwrap();
+            let table = model.elevations();
+            let mut seen = vec![false; table.len()];
+            for (p, &r) in f.points.iter().zip(&f.rings) {
+                let r = usize::from(r);
+                seen[r] = true;
+                let elev = p[2].atan2(p[0].hypot(p[1])).to_degrees();
+                assert!((elev - table[r]).abs() < 0.01, "{model:?} ring {r}: {elev}");
+                assert_eq!(p[3], p[3].round(), "{model:?}: intensity {}", p[3]);
+            }
+            assert!(seen.iter().all(|&s| s), "{model:?}: a ring never fired");
+            assert!(
+                f.points.iter().any(|p| p[3] > 1.0),
+                "{model:?}: 8-bit scale"
+            );
+        }
+        assert_eq!(LidarModel::Os128.elevations().len(), 128);
+        assert!((OS128_ELEVATIONS_DEG[127] + 22.5).abs() < 1e-4);
+        assert!((HDL32_ELEVATIONS_DEG[31] + 30.67).abs() < 0.01);
+    }
+
+    /// `focal_scale` scales fx and fy about a fixed principal point and leaves the pose alone.
+    #[test]
+    fn focal_scale_keeps_the_principal_point_and_the_pose() {
+        let base = render_frame(3, 0, &small()).unwrap();
+        let wide = SynthOptions {
+            focal_scale: 0.5,
+            ..small()
+        };
+        let f = render_frame(3, 0, &wide).unwrap();
+        let (k0, k1) = (
+            base.calib.intrinsics(2).unwrap(),
+            f.calib.intrinsics(2).unwrap(),
+        );
+        assert!((k1.fx - 0.5 * k0.fx).abs() < 1e-9 && (k1.fy - 0.5 * k0.fy).abs() < 1e-9);
+        assert!((k1.cx - k0.cx).abs() < 1e-9 && (k1.cy - k0.cy).abs() < 1e-9);
+        let (t0, t1) = (
+            base.calib.velo_to_cam(2).unwrap(),
+            f.calib.velo_to_cam(2).unwrap(),
+        );
+        assert!((t0.translation - t1.translation).norm() < 1e-9);
+        assert!(eepnet_core::protocol::metrics::geodesic_deg(&t0, &t1) < 1e-9);
     }
 
     fn small() -> SynthOptions {

@@ -1,4 +1,6 @@
-//! A simulated Velodyne HDL-64E as KITTI recorded it.
+//! A simulated spinning LiDAR: by default the Velodyne HDL-64E as KITTI recorded it; also a
+//! VLP-16, an HDL-32E and an Ouster OS1-128 ([`LidarModel`]: their laser elevations and azimuth
+//! steps, the rest of the model alike), with the intensity on another scale if asked.
 //!
 //! - 64 lasers in two blocks. The elevations are the median per-ring elevations measured on the
 //!   real sweeps in `../shared/data/kitti` (points beyond 5 m, ring from point order): the upper
@@ -40,9 +42,87 @@ pub const KITTI_ELEVATIONS_DEG: [f32; 64] = [
     -20.197, -20.817, -21.347, -21.762, -22.209, -22.853, -23.694, -24.268,
 ];
 
+/// Velodyne VLP-16: 16 lasers from +15 to -15 deg in 2-degree steps (data sheet), top first.
+pub const VLP16_ELEVATIONS_DEG: [f32; 16] = [
+    15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0, -1.0, -3.0, -5.0, -7.0, -9.0, -11.0, -13.0, -15.0,
+];
+
+/// Velodyne HDL-32E: 32 lasers from +10.67 to -30.67 deg in steps of 4/3 deg (data sheet).
+pub const HDL32_ELEVATIONS_DEG: [f32; 32] = {
+    let mut e = [0.0f32; 32];
+    let mut i = 0;
+    while i < 32 {
+        e[i] = 10.67 - 1.333_333 * i as f32;
+        i += 1;
+    }
+    e
+};
+
+/// Ouster OS1-128 (uniform beam spacing): 128 beams over +22.5 .. -22.5 deg (data sheet).
+pub const OS128_ELEVATIONS_DEG: [f32; 128] = {
+    let mut e = [0.0f32; 128];
+    let mut i = 0;
+    while i < 128 {
+        e[i] = 22.5 - 45.0 * i as f32 / 127.0;
+        i += 1;
+    }
+    e
+};
+
+/// Which spinning LiDAR is simulated: its laser elevations and azimuth step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LidarModel {
+    /// Velodyne HDL-64E, as KITTI's files show it ([`KITTI_ELEVATIONS_DEG`], 0.1795 deg).
+    #[default]
+    Hdl64,
+    /// Velodyne VLP-16 at 10 Hz: 16 lasers, 0.2 deg.
+    Vlp16,
+    /// Velodyne HDL-32E at 10 Hz: 32 lasers, 0.16 deg.
+    Hdl32,
+    /// Ouster OS1-128 in its 1024 x 10 mode: 128 beams, 360 / 1024 deg.
+    Os128,
+}
+
+impl LidarModel {
+    /// The laser elevations, degrees, top first: ring `i` is `elevations()[i]`.
+    pub fn elevations(self) -> &'static [f32] {
+        match self {
+            Self::Hdl64 => &KITTI_ELEVATIONS_DEG,
+            Self::Vlp16 => &VLP16_ELEVATIONS_DEG,
+            Self::Hdl32 => &HDL32_ELEVATIONS_DEG,
+            Self::Os128 => &OS128_ELEVATIONS_DEG,
+        }
+    }
+
+    /// Azimuth step between firings, degrees.
+    pub fn azimuth_step_deg(self) -> f32 {
+        match self {
+            Self::Hdl64 => 0.1795,
+            Self::Vlp16 => 0.2,
+            Self::Hdl32 => 0.16,
+            Self::Os128 => 360.0 / 1024.0,
+        }
+    }
+
+    /// The model's name, as `eepnet synth --lidar` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hdl64 => "hdl64",
+            Self::Vlp16 => "vlp16",
+            Self::Hdl32 => "hdl32",
+            Self::Os128 => "os128",
+        }
+    }
+}
+
 /// LiDAR settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LidarConfig {
+    /// The sensor: its laser elevations (the ring count) and its usual azimuth step.
+    pub model: LidarModel,
+    /// Intensity written per unit of the 0..1 scale: 1 as KITTI's files; 255 as most
+    /// Velodyne, Hesai and Ouster drivers' 8-bit intensity (written rounded to integers).
+    pub intensity_scale: f32,
     /// Azimuth step between firings, degrees.
     pub azimuth_step_deg: f32,
     /// Range noise standard deviation, metres.
@@ -64,6 +144,8 @@ pub struct LidarConfig {
 impl LidarConfig {
     /// KITTI's HDL-64E as its files show it (module doc).
     pub const KITTI: Self = Self {
+        model: LidarModel::Hdl64,
+        intensity_scale: 1.0,
         azimuth_step_deg: 0.1795,
         range_sigma_m: 0.02,
         max_range_m: 120.0,
@@ -73,12 +155,22 @@ impl LidarConfig {
         intensity_floor: 0.08,
         glass_interior: 0.75,
     };
+
+    /// [`LidarConfig::KITTI`]'s noise and returns with `model`'s lasers and azimuth step.
+    pub fn of(model: LidarModel) -> Self {
+        Self {
+            model,
+            azimuth_step_deg: model.azimuth_step_deg(),
+            ..Self::KITTI
+        }
+    }
 }
 
 /// One simulated sweep.
 #[derive(Debug, Clone, Default)]
 pub struct Sweep {
-    /// `[x, y, z, intensity]`, LiDAR frame, metres and 0..1, KITTI order.
+    /// `[x, y, z, intensity]`, LiDAR frame, metres and 0..1 (times
+    /// [`LidarConfig::intensity_scale`]), KITTI order.
     pub points: Vec<[f32; 4]>,
     /// Laser (ring) of each point, 0 = top beam.
     pub rings: Vec<u16>,
@@ -109,10 +201,11 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
     let step = std::f32::consts::TAU / n as f32;
     let [sx, sy, yaw] = scene.sensor;
     let (cy, sn) = (yaw.cos(), yaw.sin());
-    let rings: Vec<Vec<[f32; 4]>> = (0..64usize)
+    let elevations = cfg.model.elevations();
+    let rings: Vec<Vec<[f32; 4]>> = (0..elevations.len())
         .into_par_iter()
         .map(|ring| {
-            let elev = KITTI_ELEVATIONS_DEG[ring];
+            let elev = elevations[ring];
             let (ce, se) = (elev.to_radians().cos(), elev.to_radians().sin());
             let offset = unit(hash(key ^ 0xA11, ring as u64)) * step;
             // Each laser has its own intensity calibration (horizontal bands in real maps).
@@ -183,7 +276,7 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
                 let raw =
                     gain * nir * shape * fall + bias + cfg.intensity_sigma * gauss(hash(h, 79))
                         - cfg.intensity_floor;
-                let intensity = (raw.clamp(0.0, 1.0) * 100.0).round() / 100.0;
+                let intensity = quantise(raw.clamp(0.0, 1.0), cfg.intensity_scale);
                 let r = t + cfg.range_sigma_m * gauss(hash(h, 80));
                 out.push([d_l[0] * r, d_l[1] * r, d_l[2] * r, intensity]);
             }
@@ -196,6 +289,16 @@ pub fn sweep(scene: &Scene, cfg: &LidarConfig, key: u64) -> Sweep {
         s.points.extend(pts);
     }
     s
+}
+
+/// `v` (0..1) on the `scale`: KITTI's 2 decimals at scale 1, whole numbers at 255 (and any
+/// scale above 1).
+fn quantise(v: f32, scale: f32) -> f32 {
+    if scale > 1.0 {
+        (v * scale).round()
+    } else {
+        (v * scale * 100.0).round() / 100.0
+    }
 }
 
 /// A point's direction `d` (unit, LiDAR frame) in KITTI azimuth (radians).

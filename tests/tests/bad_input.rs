@@ -321,4 +321,38 @@ fn rings_beyond_the_map_rows() {
         last.contains("calib.pcd: point") && last.contains("the map has 64 rows"),
         "{err}"
     );
+    assert!(last.contains("--map-rows"), "{err}");
+    // With rows for every ring it registers (oracle features and the paper's pipeline: the
+    // check is the map, not a network trained on 64 rows or the prior's full-circle search).
+    let out = eepnet(&[
+        "register",
+        "--pipeline",
+        "paper",
+        "--data",
+        t.s(),
+        "--frame",
+        "calib",
+        "--features",
+        "oracle",
+        "--map-rows",
+        "128",
+        "--json",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let j = last_json(&out);
+    assert!(j["rre_deg"].as_f64().unwrap() < 2.0, "{j}");
+    // Not a multiple of the CNN's stride, or out of range: a usage error.
+    for rows in ["18", "8", "256"] {
+        let out = eepnet(&[
+            "register",
+            "--data",
+            t.s(),
+            "--frame",
+            "calib",
+            "--map-rows",
+            rows,
+        ]);
+        assert_eq!(out.status.code(), Some(2), "--map-rows {rows}");
+    }
 }

@@ -234,3 +234,36 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
         Some(300)
     );
 }
+
+/// `synth --lidar` writes other sensors (16 and 128 rings), and `--map-rows` gives the map one row
+/// a ring: both register with oracle features.
+#[test]
+fn other_lidars_register_with_their_map_rows() {
+    let t = TempDir::new("cli-lidars");
+    for (lidar, rows) in [("os128", "128"), ("vlp16", "16")] {
+        let out = t.join(lidar);
+        let o = eepnet(&[
+            "synth",
+            "--out",
+            out.to_str().unwrap(),
+            "--frames",
+            "1",
+            "--seed",
+            "31",
+            "--lidar",
+            lidar,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mark: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("synth.json")).unwrap())
+                .unwrap();
+        assert_eq!(mark["lidar"], lidar);
+        assert_eq!(mark["rings"].as_u64().unwrap().to_string(), rows);
+        let j = register_ok(
+            out.to_str().unwrap(),
+            "000000",
+            &["--map-rows", rows, "--perturb-seed", "3"],
+        );
+        assert!(j["rre_deg"].as_f64().unwrap() < 1.5, "{lidar}: {j}");
+    }
+}

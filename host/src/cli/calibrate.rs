@@ -324,9 +324,15 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         .window(&a.window)
         .build()?;
     let features = a.net.source(&config)?;
-    let window = a
-        .window
-        .mode_or(crate::common::default_window(&features, &config));
+    // `model` only for a network with its own view head. The shipped micro model's window (its
+    // matching layer's matchability) is KITTI's forward camera: on a side camera every frame's
+    // prior then agrees on one wrong azimuth, and the pooled verdict called a pose 72.6 deg
+    // off `good` (synthetic side43, 20 frames, tools/calibrate_vs_frames.sh); with the whole
+    // map the frames disagree and the full-circle scan decides (docs/calibrate.md).
+    let window = a.window.mode_or(match &features {
+        FeatureSource::Model(net) if net.view_weights().1 => WindowMode::Model,
+        _ => WindowMode::Off,
+    });
     crate::common::check_window_source(window, &features)?;
     let objective = match a.refine {
         RefineMode::Off => None,

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use anyhow::{bail, ensure, Result};
+use anyhow::{bail, ensure, Context, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::{Config, ConfigField};
 use eepnet_core::pose::ransac::{RansacConfig, RansacSetting};
@@ -138,7 +138,10 @@ pub fn load_model(model: Option<&Path>, map_height: usize, map_width: usize) -> 
     let path = match model {
         Some(p) => p.to_path_buf(),
         None if std::env::var_os("EEPNET_MODEL").is_some() => default_model_path(),
-        None => return Network::load_default(map_height, map_width),
+        None => {
+            return Network::load_default(map_height, map_width)
+                .with_context(|| rows_hint(map_height))
+        }
     };
     // A FIFO or a device in place of the model would block or never end.
     if let Some(why) = eepnet_io::files::describe_path(&path) {
@@ -152,7 +155,14 @@ pub fn load_model(model: Option<&Path>, map_height: usize, map_width: usize) -> 
         path.display()
     );
     eepnet_io::output::note_input(&path);
-    Network::load(&path, map_height, map_width)
+    Network::load(&path, map_height, map_width).with_context(|| rows_hint(map_height))
+}
+
+/// What a network that cannot take the map says beside its error.
+fn rows_hint(map_height: usize) -> String {
+    format!(
+        "the network on a {map_height}-row map (--map-rows; the shipped model needs at least 32)"
+    )
 }
 
 /// `n`, or one per core when `n` is 0.
@@ -284,7 +294,8 @@ pub struct WindowArgs {
     /// Spend the LiDAR edge pixels inside the azimuth window the camera sees: `model` (the
     /// network's view head; the whole map when unsure), `oracle` (the true window, a check) or
     /// `off` (the whole map, as the paper). Default: `model` with `--features model` and
-    /// `--pipeline geometry`, else `off`.
+    /// `--pipeline geometry`, else `off`; `calibrate`: `model` only for a model with its own
+    /// view head (the shipped one has none).
     #[arg(long, value_enum)]
     pub window: Option<WindowMode>,
     /// Columns of the window (of the map's 1024).
@@ -405,6 +416,20 @@ pub struct PoseArgs {
     /// a large loss).
     #[arg(long)]
     pub no_dense_fallback: bool,
+    /// Rows of the reflectance map: the LiDAR's ring count, 16 to 128 and a multiple of 4 (the
+    /// CNN's stride): 64 for KITTI's HDL-64E (the default), 128 for a 128-beam sensor. A sweep
+    /// whose ring field holds a ring at or above it is refused; fewer rings leave rows empty.
+    #[arg(long, default_value_t = 64, value_parser = map_rows)]
+    pub map_rows: usize,
+}
+
+/// `--map-rows`: 16 to 128, a multiple of 4.
+fn map_rows(s: &str) -> Result<usize, String> {
+    let n = count::<16, 128>(s)?;
+    if n % 4 != 0 {
+        return Err(format!("{n} is not a multiple of 4 (the CNN's stride)"));
+    }
+    Ok(n)
 }
 
 /// `--pipeline`.
@@ -442,6 +467,13 @@ impl PoseArgs {
     /// Writes these settings into `config` ([`ConfigBuilder::build`] checks them).
     fn apply(&self, config: &mut Config) {
         let geometry = self.pipeline == PipelineArg::Geometry;
+        if self.map_rows != config.projection.height {
+            config.projection.height = self.map_rows;
+            config.projection.rings = self.map_rows;
+            config.laser_ids.rings = self.map_rows;
+            // Room for the sweep: about 2400 points a ring (a 2048-column sensor's).
+            config.max_points = config.max_points.max(self.map_rows * 2400);
+        }
         if !geometry {
             config.ransac = RansacConfig::PAPER;
         }

@@ -57,6 +57,23 @@ pub struct SynthArgs {
     /// Rig: lever arm added to the camera centre, `x,y,z` in the LiDAR frame, metres.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub rig_lever_m: Option<Vec<f64>>,
+    /// The simulated LiDAR: its laser elevations (the ring count) and azimuth step.
+    #[arg(long, value_enum, default_value_t = LidarArg::Hdl64)]
+    pub lidar: LidarArg,
+    /// Intensity written per unit of reflectance: 1 as KITTI's files (0..1, two decimals), 255
+    /// as most drivers' 8-bit intensity (whole numbers); 1 to 65535.
+    #[arg(long, default_value_t = 1.0)]
+    pub intensity_scale: f32,
+    /// Image width, pixels, 64 to 4096 (KITTI: 1242); the intrinsics scale with it.
+    #[arg(long, default_value_t = 1242)]
+    pub image_width: usize,
+    /// Image height, pixels, 64 to 4096 (KITTI: 375).
+    #[arg(long, default_value_t = 375)]
+    pub image_height: usize,
+    /// Focal length relative to KITTI's at this image size, 0.2 to 5 (0.5: twice the field of
+    /// view); the principal point is kept.
+    #[arg(long, default_value_t = 1.0)]
+    pub focal_scale: f64,
     /// Print a statistics table of the synthetic frames beside the real frames of --real
     /// (renders in memory; writes nothing unless --out is given).
     #[arg(long)]
@@ -74,6 +91,31 @@ pub struct SynthArgs {
     /// Render the frames and report the time per frame, writing nothing.
     #[arg(long)]
     pub time_only: bool,
+}
+
+/// `--lidar`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LidarArg {
+    /// Velodyne HDL-64E as KITTI recorded it (64 rings).
+    Hdl64,
+    /// Velodyne VLP-16 (16 rings, +-15 deg).
+    Vlp16,
+    /// Velodyne HDL-32E (32 rings, +10.7 to -30.7 deg).
+    Hdl32,
+    /// Ouster OS1-128 (128 rings, +-22.5 deg, 1024 columns); register it with `--map-rows 128`.
+    Os128,
+}
+
+impl LidarArg {
+    fn model(self) -> eepnet_synth::LidarModel {
+        use eepnet_synth::LidarModel as M;
+        match self {
+            Self::Hdl64 => M::Hdl64,
+            Self::Vlp16 => M::Vlp16,
+            Self::Hdl32 => M::Hdl32,
+            Self::Os128 => M::Os128,
+        }
+    }
 }
 
 /// One past the last frame index (ids are six digits).
@@ -113,11 +155,34 @@ fn options(a: &SynthArgs) -> Result<SynthOptions> {
     {
         bail!("--rig-azimuth-deg, --rig-pitch-deg and --rig-roll-deg must be finite, at most 360 in size; --rig-lever-m three finite numbers of at most 10 m");
     }
+    let sizes = [a.image_width, a.image_height];
+    if !sizes.iter().all(|n| (64..=4096).contains(n)) {
+        bail!(
+            "--image-width {} and --image-height {}: each must be 64 to 4096 pixels",
+            a.image_width,
+            a.image_height
+        );
+    }
+    if !(a.focal_scale.is_finite() && (0.2..=5.0).contains(&a.focal_scale)) {
+        bail!("--focal-scale {}: must be 0.2 to 5", a.focal_scale);
+    }
+    if !(a.intensity_scale.is_finite() && (1.0..=65535.0).contains(&a.intensity_scale)) {
+        bail!(
+            "--intensity-scale {}: must be 1 to 65535",
+            a.intensity_scale
+        );
+    }
     Ok(SynthOptions {
+        width: a.image_width,
+        height: a.image_height,
+        focal_scale: a.focal_scale,
+        lidar: eepnet_synth::LidarConfig {
+            intensity_scale: a.intensity_scale,
+            ..eepnet_synth::LidarConfig::of(a.lidar.model())
+        },
         jitter_deg: a.jitter_deg,
         jitter_m: a.jitter_m,
         rig,
-        ..SynthOptions::default()
     })
 }
 
@@ -211,6 +276,11 @@ pub fn synth(a: &SynthArgs) -> Result<()> {
             "frames": a.frames,
             "jitter_deg": a.jitter_deg,
             "jitter_m": a.jitter_m,
+            "lidar": opts.lidar.model.name(),
+            "rings": opts.lidar.model.elevations().len(),
+            "intensity_scale": opts.lidar.intensity_scale,
+            "image": [opts.width, opts.height],
+            "focal_scale": opts.focal_scale,
             "rig": {
                 "azimuth_deg": opts.rig.azimuth_deg,
                 "pitch_deg": opts.rig.pitch_deg,

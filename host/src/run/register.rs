@@ -382,7 +382,8 @@ pub fn run_sample(
             .find(|(_, &r)| usize::from(r) >= max)
         {
             bail!(
-                "{}: point {i} has ring {r}, but the map has {max} rows (a sensor with more beams?)",
+                "{}: point {i} has ring {r}, but the map has {max} rows (a sensor with more beams? \
+                 --map-rows sets them, up to 128)",
                 sample.sweep_path.display()
             );
         }
