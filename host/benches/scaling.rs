@@ -3,14 +3,16 @@
 //!
 //! One real KITTI frame (`../shared/data/kitti`, 000000), the shipped model
 //! (`models/eepnet-micro.onnx`, one thread) and the fastest score kernel this CPU has
-//! (`eepnet_kernels::best`). For each map size (32 x 512, 64 x 1024, 128 x 2048) and each
-//! `N_r = N_c = N` (500 to 6000 asked; what the edge stage found is reported), every stage runs
-//! `REPEATS` times and its median is kept: front end, CNN, matching (sampling and the matching
-//! layer), correspondences, pose (EPnP + LO-RANSAC + LM on the model's correspondences, which on
-//! an unseen frame are mostly wrong: RANSAC near its cap, the pose stage's worst case). Workspace
-//! bytes are `Config::workspace_lengths().bytes()`, the core's whole per-frame memory (the CNN's
-//! own is the runtime's). Prints a Markdown table; `--out` also writes the rows as JSON
-//! (`tools/plot_scaling.py` draws them).
+//! (`eepnet_kernels::best`), through the default pipeline (`Config::KITTI_GEOMETRY` with the
+//! view head's window, as `eepnet register` runs it). For each map width (64 x 1024, 2048, 4096;
+//! the window keeps its 90 degrees) and each `N_r = N_c = N` (1000 to 6000 asked; what the edge
+//! stage found is reported), and at 64 x 1024, N = 3000 for each corridor radius (4 to 32 crop
+//! px, and 0: dense matching), every stage runs `REPEATS` times and its median is kept: front
+//! end, CNN, window, azimuth, prior, matching (guided, plus dense when the azimuth is unsure),
+//! correspondences, pose (RANSAC at most 500 draws, on the model's mostly wrong
+//! correspondences) and select. Workspace bytes are `Config::workspace_lengths().bytes()`, the
+//! core's whole per-frame memory (the CNN's own is the runtime's). Prints a Markdown table;
+//! `--out` also writes the rows as JSON (`tools/plot_scaling.py` draws them).
 
 use eepnet_core::pipeline::{CameraFrame, Config, Frame, RegisterError, Registrar, Stage, Sweep};
 use eepnet_host::run::network::{CnnFeatures, Network};
@@ -20,8 +22,10 @@ use eepnet_host::run::workspace::HostWorkspace;
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti");
 const MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/eepnet-micro.onnx");
 const REPEATS: usize = 5;
-const MAPS: [(usize, usize); 3] = [(32, 512), (64, 1024), (128, 2048)];
-const EDGES: [usize; 6] = [500, 1000, 2000, 3000, 4000, 6000];
+const MAPS: [(usize, usize); 3] = [(64, 1024), (64, 2048), (64, 4096)];
+const EDGES: [usize; 5] = [1000, 2000, 3000, 4000, 6000];
+/// Corridor radii (crop px) run at 64 x 1024, N = 3000; 0 is dense matching.
+const CORRIDORS: [f32; 7] = [0.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0];
 
 fn sweep() -> Vec<[f32; 4]> {
     let bytes = std::fs::read(format!("{DATA}/velodyne/000000.bin")).expect("velodyne file");
@@ -56,27 +60,40 @@ fn intrinsics() -> eepnet_core::Intrinsics {
 struct Row {
     map: (usize, usize),
     asked: usize,
+    corridor_px: f32,
     edges: (usize, usize),
     matches: usize,
     workspace_bytes: usize,
-    ms: [f64; 5],
+    ms: [f64; STAGES.len()],
 }
 
-const STAGES: [&str; 5] = ["front end", "CNN", "matching", "correspondences", "pose"];
+const STAGES: [&str; 9] = [
+    "front end",
+    "CNN",
+    "window",
+    "azimuth",
+    "prior",
+    "matching",
+    "correspondences",
+    "pose",
+    "select",
+];
 
 fn run(
-    map: (usize, usize),
-    asked: usize,
+    (map, asked, corridor_px): ((usize, usize), usize, f32),
     net: &Network,
     pts: &[[f32; 4]],
     img: &image::RgbImage,
 ) -> Row {
-    let mut cfg = Config::KITTI;
+    let mut cfg = Config::KITTI_GEOMETRY;
     cfg.projection.height = map.0;
     cfg.projection.width = map.1;
     cfg.reflectance_edges.max_pixels = asked;
     cfg.camera_edges.max_pixels = asked;
+    // The same 90 degrees at every width.
+    cfg.window.width = cfg.window.width * map.1 / 1024;
     cfg.window.max_edges = cfg.window.max_edges.min(asked);
+    cfg.prior.corridor_px = corridor_px;
     let registrar = Registrar::new(cfg).expect("config");
     let mut host = HostWorkspace::new(&cfg);
     let camera = CameraFrame {
@@ -91,8 +108,8 @@ fn run(
     };
     let registrar = registrar.with_kernel(eepnet_kernels::best());
     let frame = Frame::recorded(sweep, camera);
-    let mut network = CnnFeatures::new(net);
-    let mut times: [Vec<f64>; 5] = Default::default();
+    let mut network = CnnFeatures::new(net).with_view_head();
+    let mut times: [Vec<f64>; STAGES.len()] = Default::default();
     let (mut edges, mut matches) = ((0, 0), 0);
     for _ in 0..REPEATS {
         let mut ws = host.view().expect("workspace");
@@ -107,22 +124,27 @@ fn run(
         edges = (front.edges_r.selected, front.edges_c.selected);
         matches = ws.matches().len();
         let ms = &clock.ms;
-        for (k, v) in [
-            *ms.stage(Stage::FrontEnd),
-            *ms.stage(Stage::Features),
-            *ms.stage(Stage::Matching),
-            *ms.stage(Stage::Correspondences),
-            *ms.stage(Stage::Pose),
+        for (k, stage) in [
+            Stage::FrontEnd,
+            Stage::Features,
+            Stage::Window,
+            Stage::Azimuth,
+            Stage::Prior,
+            Stage::Matching,
+            Stage::Correspondences,
+            Stage::Pose,
+            Stage::Select,
         ]
         .into_iter()
         .enumerate()
         {
-            times[k].push(v);
+            times[k].push(*ms.stage(stage));
         }
     }
     Row {
         map,
         asked,
+        corridor_px,
         edges,
         matches,
         workspace_bytes: cfg.workspace_lengths().bytes(),
@@ -149,24 +171,34 @@ fn main() {
         eepnet_kernels::best().name()
     );
     let mut rows = Vec::new();
+    let corridor = Config::KITTI_GEOMETRY.prior.corridor_px;
     for map in MAPS {
         let net = Network::load(std::path::Path::new(MODEL), map.0, map.1).expect("model");
         for asked in EDGES {
-            rows.push(run(map, asked, &net, &pts, &img));
+            rows.push(run((map, asked, corridor), &net, &pts, &img));
+        }
+        if map == MAPS[0] {
+            for c in CORRIDORS.into_iter().filter(|&c| c != corridor) {
+                rows.push(run((map, 3000, c), &net, &pts, &img));
+            }
         }
     }
-    print!("| map | N asked | N_r, N_c found | matches | workspace |");
+    print!("| map | N asked | corridor px | N_r, N_c found | matches | workspace |");
     for s in STAGES {
         print!(" {s} ms |");
     }
     println!(" total ms |");
-    println!("|---|---|---|---|---|{}---|", "---|".repeat(STAGES.len()));
+    println!(
+        "|---|---|---|---|---|---|{}---|",
+        "---|".repeat(STAGES.len())
+    );
     for r in &rows {
         print!(
-            "| {} x {} | {} | {}, {} | {} | {:.2} MB |",
+            "| {} x {} | {} | {} | {}, {} | {} | {:.2} MB |",
             r.map.0,
             r.map.1,
             r.asked,
+            r.corridor_px,
             r.edges.0,
             r.edges.1,
             r.matches,
@@ -189,6 +221,7 @@ fn main() {
                 serde_json::json!({
                     "map": [r.map.0, r.map.1],
                     "asked": r.asked,
+                    "corridor_px": r.corridor_px,
                     "edges": [r.edges.0, r.edges.1],
                     "matches": r.matches,
                     "workspace_bytes": r.workspace_bytes,

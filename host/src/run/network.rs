@@ -24,7 +24,7 @@ use std::sync::Arc;
 use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::frontend::{CropConfig, DenseDescriptors, ViewHead};
 use eepnet_core::pipeline::{
-    DenseFeatures, FeatureNetwork, NetworkInputs, NetworkOutput, RegisterError,
+    DenseFeatures, FeatureNetwork, NetworkInputs, NetworkOutput, RegisterError, WindowSource,
 };
 
 /// The model's camera input height: the paper's crop, which the shipped model is trained on.
@@ -432,6 +432,8 @@ impl Network {
 pub struct CnnFeatures<'n> {
     net: &'n Network,
     maps: Option<DenseMaps>,
+    /// Whether the output carries the view head's window source ([`CnnFeatures::with_view_head`]).
+    view_head: bool,
     /// Why the last run failed, for the caller's message (the core's error only says
     /// `RegisterError::Network`).
     pub last_error: Option<String>,
@@ -443,8 +445,16 @@ impl<'n> CnnFeatures<'n> {
         Self {
             net,
             maps: None,
+            view_head: false,
             last_error: None,
         }
+    }
+
+    /// The same, with the network's view head as the window stage's source
+    /// ([`Network::view_weights`]): what `--window model` runs.
+    pub fn with_view_head(mut self) -> Self {
+        self.view_head = true;
+        self
     }
 }
 
@@ -462,25 +472,33 @@ impl FeatureNetwork for CnnFeatures<'_> {
             })?;
         let maps = self.maps.insert(maps);
         let (cfg, s, c) = (inputs.config, self.net.stride, self.net.dim());
+        let features = DenseFeatures {
+            reflectance: DenseDescriptors::new(
+                &maps.reflectance,
+                c,
+                cfg.projection.height / s,
+                cfg.projection.width / s,
+                s,
+            )?,
+            camera: DenseDescriptors::new(
+                &maps.camera,
+                c,
+                cfg.crop.height / s,
+                cfg.crop.width / s,
+                s,
+            )?,
+        };
+        let window = match self.view_head {
+            true => Some(WindowSource::Head {
+                reflectance: features.reflectance,
+                head: ViewHead::new(c, self.net.view_weights().0)?,
+            }),
+            false => None,
+        };
         Ok(NetworkOutput {
-            features: DenseFeatures {
-                reflectance: DenseDescriptors::new(
-                    &maps.reflectance,
-                    c,
-                    cfg.projection.height / s,
-                    cfg.projection.width / s,
-                    s,
-                )?,
-                camera: DenseDescriptors::new(
-                    &maps.camera,
-                    c,
-                    cfg.crop.height / s,
-                    cfg.crop.width / s,
-                    s,
-                )?,
-            },
+            features,
             weights: self.net.matching_weights(),
-            window: None,
+            window,
         })
     }
 }
