@@ -532,6 +532,9 @@ impl Registrar {
                 SearchRange::Around {
                     centre: -yaw,
                     half_width: half,
+                    // The confidence over the whole window plus the margin, as when the
+                    // search covered it: is this peak alone in all the window could mean?
+                    context: w.window.width as f64 / mw * core::f64::consts::PI + half,
                 }
             }
             _ => SearchRange::Full,

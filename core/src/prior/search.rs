@@ -199,6 +199,10 @@ pub enum SearchRange {
         centre: f64,
         /// Half width, radians.
         half_width: f64,
+        /// Half width of the span the confidence is judged over, radians (at least
+        /// `half_width`; more: the coarse scan goes on to it for the confidence's `S_2` only,
+        /// so that a lone peak in a narrow range is not called certain).
+        context: f64,
     },
 }
 
@@ -341,6 +345,40 @@ impl Scorer<'_, '_> {
     }
 }
 
+/// The best level coarse score beyond the searched range but inside its `context`, more than
+/// `far` from `psi` (0 when the context adds nothing).
+fn context_second(
+    scorer: &Scorer<'_, '_>,
+    range: SearchRange,
+    step: f64,
+    psi: f64,
+    far: f64,
+) -> f64 {
+    let SearchRange::Around {
+        centre,
+        half_width,
+        context,
+    } = range
+    else {
+        return 0.0;
+    };
+    let (hw, ctx) = (
+        half_width.clamp(step, core::f64::consts::PI),
+        context.min(core::f64::consts::PI),
+    );
+    let n = libm::ceil((ctx - hw).max(0.0) / step) as usize;
+    let mut best = 0.0f64;
+    for k in 1..=n {
+        for side in [-1.0, 1.0] {
+            let a = wrap(centre + side * (hw + k as f64 * step));
+            if libm::fabs(wrap(a - psi)) > far {
+                best = best.max(scorer.probe([a, 0.0, 0.0]).score);
+            }
+        }
+    }
+    best
+}
+
 /// The coarse and fine steps, radians.
 fn steps(cfg: &PriorConfig) -> (f64, f64) {
     (
@@ -398,7 +436,9 @@ pub fn search_azimuth(
     let step = f64::from(cfg.coarse_step_deg).to_radians();
     let (start, span, full) = match range {
         SearchRange::Full => (-core::f64::consts::PI, core::f64::consts::TAU, true),
-        SearchRange::Around { centre, half_width } => {
+        SearchRange::Around {
+            centre, half_width, ..
+        } => {
             let hw = half_width.clamp(step, core::f64::consts::PI);
             (centre - hw, 2.0 * hw, hw >= core::f64::consts::PI)
         }
@@ -456,7 +496,8 @@ pub fn search_azimuth(
         .flatten()
         .filter(|p| libm::fabs(wrap(p.angles[0] - psi)) > far)
         .map(|p| p.score)
-        .fold(0.0f64, f64::max);
+        .fold(0.0f64, f64::max)
+        .max(context_second(&scorer, range, step, psi, far));
     Some(AzimuthEstimate {
         psi,
         pitch: best.angles[1],
@@ -566,10 +607,26 @@ mod tests {
         let off = SearchRange::Around {
             centre: truth + 1.6,
             half_width: 0.3,
+            context: 0.3,
         };
         if let Some(e) = search_azimuth(&pts, &k_crop, &field, off, &cfg) {
             assert!(libm::fabs(wrap(e.psi - truth)) > 1.0, "{e:?}");
         }
+        // A range too narrow to hold a rival is certain on its own; judged over the whole
+        // circle (`context`), the same peak is as confident as the full-circle search says.
+        let narrow = |context| SearchRange::Around {
+            centre: truth,
+            half_width: 0.05,
+            context,
+        };
+        let lone = search_azimuth(&pts, &k_crop, &field, narrow(0.05), &cfg).unwrap();
+        assert!(lone.confidence > 0.99, "{lone:?}");
+        let judged =
+            search_azimuth(&pts, &k_crop, &field, narrow(core::f64::consts::PI), &cfg).unwrap();
+        assert!(
+            (judged.confidence - est.confidence).abs() < 0.05,
+            "{judged:?} against {est:?}"
+        );
     }
 
     /// The columns a level probe scores hold every point it can see: for points all around
