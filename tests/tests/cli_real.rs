@@ -267,3 +267,46 @@ fn other_lidars_register_with_their_map_rows() {
         assert!(j["rre_deg"].as_f64().unwrap() < 1.5, "{lidar}: {j}");
     }
 }
+
+/// A camera pitched 8 deg and rolled -4 deg breaks the level assumption: the prior says it is
+/// doubtful (its edges stand below chance there), in the JSON and in the text; on a real KITTI
+/// frame it does not.
+#[test]
+fn a_pitched_camera_makes_the_level_prior_say_it_is_doubtful() {
+    let t = TempDir::new("cli-pitched");
+    let out = t.join("pitched");
+    let o = eepnet(&[
+        "synth",
+        "--out",
+        out.to_str().unwrap(),
+        "--frames",
+        "1",
+        "--seed",
+        "31",
+        "--rig-pitch-deg",
+        "8",
+        "--rig-roll-deg=-4",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = |data: &str, frame: &str| {
+        let o = eepnet(&[
+            "register",
+            "--data",
+            data,
+            "--frame",
+            frame,
+            "--perturb-seed",
+            "1",
+            "--json",
+        ]);
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        (last_json(&o), text)
+    };
+    let (j, text) = run(out.to_str().unwrap(), "000000");
+    assert_eq!(j["prior"]["level_doubtful"], true, "{j}");
+    assert!(j["prior"]["standing"].as_f64().unwrap() < 1.0, "{j}");
+    assert!(text.contains("doubtful: the edges stand only"), "{text}");
+    let (j, text) = run(shared("kitti").to_str().unwrap(), "000000");
+    assert_eq!(j["prior"]["level_doubtful"], false, "{j}");
+    assert!(!text.contains("doubtful:"), "{text}");
+}

@@ -36,6 +36,15 @@ use super::PriorConfig;
 use crate::frontend::{AzimuthWindow, EdgePixel};
 use crate::{Intrinsics, Pose};
 
+/// Below this [`AzimuthEstimate::standing`] the level prior is doubtful: its best azimuth lays
+/// the LiDAR edges on the camera's edges hardly better than chance, as when the camera is
+/// pitched or rolled beyond what is searched, or the azimuth is wrong. Chosen on training and
+/// synthetic data (K = 4 of `train/kitti_raw`, `kitti`, and the synthetic drives of
+/// `tools/calibrate_vs_frames.sh`): it flags 66 % of the wrong azimuths on the training drive
+/// and 24 % of the right ones, all right ones on a rig pitched 4 deg and rolled -2 deg, 46 % of
+/// the wrong ones on a side camera, and 0-4 % of the right ones on `kitti` and a level
+/// synthetic rig (docs/prior.md).
+pub const LEVEL_DOUBT_STANDING: f64 = 1.0;
 /// Points nearer than this are not scored, metres.
 pub const MIN_RANGE_M: f64 = 3.0;
 /// Coarse candidates refined.
@@ -220,6 +229,9 @@ pub struct AzimuthEstimate {
     pub score: f64,
     /// LiDAR edge pixels in view at the estimate.
     pub in_view: usize,
+    /// The standardised score `z` at the level estimate: how many standard errors the field
+    /// under the LiDAR edge pixels stands above the field's mean (chance is 0).
+    pub standing: f64,
     /// `1 - S_2 / S_1`, 0..1 ([module docs](self)).
     pub confidence: f32,
     /// Whether the full circle was searched.
@@ -227,6 +239,12 @@ pub struct AzimuthEstimate {
 }
 
 impl AzimuthEstimate {
+    /// Whether the level prior is doubtful here ([`LEVEL_DOUBT_STANDING`]): the result should
+    /// say so rather than hand out a confident prior.
+    pub fn level_doubtful(&self) -> bool {
+        !(self.standing >= LEVEL_DOUBT_STANDING)
+    }
+
     /// The rotation of the estimate ([`level_rotation`]).
     pub fn rotation(&self) -> Rotation3<f64> {
         level_rotation(self.psi, self.pitch, self.roll)
@@ -487,7 +505,7 @@ pub fn search_azimuth(
     if best.score <= 0.0 {
         return None;
     }
-    let level_score = best.score;
+    let (level_score, standing) = (best.score, best.z);
     let best = scorer.refine_tilt(best, cfg);
     let psi = wrap(best.angles[0]);
     let far = SECTOR_DEG.to_radians();
@@ -504,6 +522,7 @@ pub fn search_azimuth(
         roll: best.angles[2],
         score: best.score,
         in_view: best.in_view,
+        standing,
         // Against the level score: the sectors' maxima are level too.
         confidence: (1.0 - second / level_score).clamp(0.0, 1.0) as f32,
         full_circle: full,
@@ -619,6 +638,11 @@ mod tests {
             half_width: 0.05,
             context,
         };
+        // The true azimuth stands well above chance; the clean scene is not doubtful.
+        assert!(
+            est.standing > 3.0 * LEVEL_DOUBT_STANDING && !est.level_doubtful(),
+            "{est:?}"
+        );
         let lone = search_azimuth(&pts, &k_crop, &field, narrow(0.05), &cfg).unwrap();
         assert!(lone.confidence > 0.99, "{lone:?}");
         let judged =

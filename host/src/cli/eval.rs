@@ -217,6 +217,16 @@ fn print_summary(
             100.0 * w.used_within_32
         )?;
     }
+    if let Some(d) = &s.level_doubtful {
+        let pct = |a: Option<f64>| a.map_or("-".to_string(), |a| format!("{:.1} %", 100.0 * a));
+        outln!(
+            "level prior doubtful in {:.1} % of {} cases: Acc {} among them, {} among the rest",
+            100.0 * d.share,
+            d.cases,
+            pct(d.acc_flagged),
+            pct(d.acc_unflagged)
+        )?;
+    }
     outln!("latency per stage (ms)   median       p99")?;
     for span in Span::ALL {
         outln!("  {}", lat(span.name(), s.latency_ms.get(span)))?;
@@ -242,6 +252,7 @@ fn summary_json(
         "rte": s.rte, "rre": s.rre, "geodesic": s.geodesic,
         "pipeline": a.pose.pipeline, "from_matching": s.from_matching,
         "improved_on_prior": s.improved_on_prior, "psi": s.psi, "prior": s.prior,
+        "level_doubtful": s.level_doubtful,
         "corridors": {"radius_px": config.prior.corridor_px,
                       "distance_weight": config.prior.corridor_distance_weight,
                       "rounds": config.prior.corridor_rounds, "summary": s.corridors},

@@ -235,6 +235,8 @@ pub struct Summary {
     pub improved_on_prior: Option<f64>,
     /// The azimuth search's error against the truth, over the cases with a prior.
     pub psi: Option<PsiSummary>,
+    /// How often the level prior said it was doubtful, and Acc on each side of that flag.
+    pub level_doubtful: Option<DoubtSummary>,
     /// The same figures for the prior pose alone (`None` without a prior).
     pub prior: Option<Box<Summary>>,
     /// Guided matching over the cases where it ran (`None`: it never did).
@@ -309,6 +311,43 @@ impl PsiSummary {
             p90_deg: quantile(&e, 0.9),
             within_1deg: within(1.0),
             within_2deg: within(2.0),
+        })
+    }
+}
+
+/// The level prior's doubt flag (`PriorReport::level_doubtful`) against the outcome: a flag
+/// that is worth reading flags the wrong cases and spares the right ones.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct DoubtSummary {
+    /// Cases with a prior.
+    pub cases: usize,
+    /// Share of them flagged doubtful.
+    pub share: f64,
+    /// Acc (final pose) among the flagged cases (`None`: none flagged).
+    pub acc_flagged: Option<f64>,
+    /// Acc among the others (`None`: all flagged).
+    pub acc_unflagged: Option<f64>,
+}
+
+impl DoubtSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let with: Vec<(bool, bool)> = cases
+            .iter()
+            .filter_map(|c| c.prior.map(|p| (p.level_doubtful, c.accurate())))
+            .collect();
+        if with.is_empty() {
+            return None;
+        }
+        let acc = |flag: bool| {
+            let side: Vec<bool> = with.iter().filter(|w| w.0 == flag).map(|w| w.1).collect();
+            (!side.is_empty())
+                .then(|| side.iter().filter(|a| **a).count() as f64 / side.len() as f64)
+        };
+        Some(Self {
+            cases: with.len(),
+            share: with.iter().filter(|w| w.0).count() as f64 / with.len() as f64,
+            acc_flagged: acc(true),
+            acc_unflagged: acc(false),
         })
     }
 }
@@ -391,6 +430,7 @@ impl Summary {
             from_matching: share(&|c| c.source == Some(PoseSource::Matching)),
             improved_on_prior: improved_on_prior(cases),
             psi: PsiSummary::of(cases),
+            level_doubtful: DoubtSummary::of(cases),
             prior: cases.iter().any(|c| c.prior.is_some()).then(|| {
                 let p: Vec<CaseResult> = cases.iter().map(|c| c.prior_only(c.fallback)).collect();
                 Box::new(Self::of(&p, frames, perturbations, seed))

@@ -94,6 +94,14 @@ pub fn print_outcome(
             p.in_view,
             if p.full_circle { ", full-circle search" } else { "" }
         )?;
+        if p.level_doubtful {
+            outln!(
+                "  doubtful: the edges stand only {:.2} standard errors above chance there (below {}): \
+                 the camera may be pitched or rolled beyond --tilt-tolerance, or the azimuth wrong",
+                p.standing,
+                eepnet_core::prior::search::LEVEL_DOUBT_STANDING
+            )?;
+        }
         if let Some(e) = &p.error {
             outln!(
                 "  prior alone: RRE {:.4} deg (geodesic {:.4}), RTE {:.4} m{}",

@@ -234,6 +234,12 @@ pub struct PriorReport {
     pub full_circle: bool,
     /// LiDAR edge pixels in view at the estimate.
     pub in_view: usize,
+    /// The azimuth's standardised edge score (0: chance; `AzimuthEstimate::standing`).
+    pub standing: f64,
+    /// Whether the level prior is doubtful (`standing` below
+    /// `eepnet_core::prior::search::LEVEL_DOUBT_STANDING`): the camera may be pitched or rolled
+    /// beyond the tolerance, or the azimuth wrong.
+    pub level_doubtful: bool,
     /// Edge score of `T0`.
     pub score: f64,
     /// Edge score of the matching pose, when there was one.
@@ -266,6 +272,8 @@ impl PriorReport {
             confidence: az.confidence,
             full_circle: az.full_circle,
             in_view: az.in_view,
+            standing: az.standing,
+            level_doubtful: az.level_doubtful(),
             score: p.score,
             matching_score: p.matching_score,
             error,
