@@ -242,7 +242,8 @@ impl AzimuthEstimate {
     /// Whether the level prior is doubtful here ([`LEVEL_DOUBT_STANDING`]): the result should
     /// say so rather than hand out a confident prior.
     pub fn level_doubtful(&self) -> bool {
-        !(self.standing >= LEVEL_DOUBT_STANDING)
+        // NaN (no score) is doubtful too.
+        self.standing.is_nan() || self.standing < LEVEL_DOUBT_STANDING
     }
 
     /// The rotation of the estimate ([`level_rotation`]).
