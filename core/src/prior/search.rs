@@ -26,8 +26,10 @@
 //! step over one coarse step each side). The best refined one then has its pitch and roll
 //! searched inside the tolerance (coarse, then fine, on `z`) and `psi` once more. The
 //! confidence is `1 - S_2 / S_1`: `S_1` the best refined level score, `S_2` the best coarse
-//! score more than 10 degrees away from it (0: two directions fit as well; near 1: one stands
-//! out).
+//! score more than 10 degrees away from it over the range's `context` (the whole view-head
+//! window, wider than the range searched) (0: two directions fit as well; near 1: one stands
+//! out). [`AzimuthEstimate::standing`] is `z` at the level estimate; below
+//! [`LEVEL_DOUBT_STANDING`] the estimate says the level prior is doubtful.
 
 use nalgebra::{Rotation3, Vector3};
 
