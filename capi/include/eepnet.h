@@ -8,6 +8,20 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// `prior_flags`: the rig prior ran (its figures are in `prior`).
+#define PRIOR_RAN 1
+
+// `prior_flags`: the pose is the prior's (matching did not beat it).
+#define PRIOR_CHOSEN 2
+
+// `prior_flags`: the level prior is doubtful (its edges stand below
+// `LEVEL_DOUBT_STANDING` above chance): the camera may be pitched or rolled beyond the
+// tolerance, or the azimuth wrong. Treat the pose with suspicion.
+#define PRIOR_LEVEL_DOUBTFUL 4
+
+// `prior_flags`: the azimuth was searched over the full circle (no window).
+#define PRIOR_FULL_CIRCLE 8
+
 // The result of every `eepnet_*` call that can fail. `EEPNET_STATUS_OK` is 0; the boundary's
 // own codes are 1 to 19; `RegisterError` 20 to 39; `FrontendError` 40 to 59; `MatchError` 60
 // to 79; `PoseError` 80 to 99. `detail[0..3]` of the result holds the error's numbers where it
@@ -240,6 +254,20 @@ typedef struct EepnetWeights {
   size_t len;
 } EepnetWeights;
 
+// The rig prior's azimuth estimate (`eepnet_core::prior::AzimuthEstimate`).
+typedef struct EepnetPrior {
+  // The camera's azimuth in the LiDAR frame as the map shows it, radians.
+  double psi_rad;
+  // Pitch, radians (0 unless a tilt tolerance is searched).
+  double pitch_rad;
+  // Roll, radians.
+  double roll_rad;
+  // `1 - S_2 / S_1`, 0..1: how far the best azimuth stands above the best other one.
+  double confidence;
+  // The standardised edge score at the estimate (chance is 0).
+  double standing;
+} EepnetPrior;
+
 // What `eepnet_register` found (all zeros except `status` and `detail` on failure).
 typedef struct EepnetResult {
   // LiDAR -> camera extrinsic, 4 x 4 row-major (`p_cam = R p_lidar + t`, metres).
@@ -256,10 +284,13 @@ typedef struct EepnetResult {
   uint32_t iterations;
   // The call's status (also its return value).
   EepnetStatus status;
-  // Reserved, zero.
-  uint32_t reserved;
+  // What the rig prior did, bits: [`PRIOR_RAN`], [`PRIOR_CHOSEN`], [`PRIOR_LEVEL_DOUBTFUL`],
+  // [`PRIOR_FULL_CIRCLE`] (0: no prior ran).
+  uint32_t prior_flags;
   // The error's numbers (see each status), zeros on success.
   uint64_t detail[3];
+  // The rig prior's azimuth estimate (zeros when [`PRIOR_RAN`] is not set).
+  struct EepnetPrior prior;
 } EepnetResult;
 
 // What the network callback sees: the front end's outputs, valid during the callback.

@@ -1,8 +1,11 @@
 //! # eepnet-capi
 //!
 //! A C ABI for [`eepnet_core`], built as a static library (`libeepnet_capi.a`) with the header
-//! `include/eepnet.h` generated from this file by cbindgen. It serves the paper's KITTI
-//! configuration ([`Config::KITTI`]); the RANSAC seed is a per-call argument.
+//! `include/eepnet.h` generated from this file by cbindgen. It serves the default pipeline on
+//! KITTI's geometry ([`Config::KITTI_GEOMETRY`]: the level rig prior, guided matching, RANSAC
+//! capped at 500, as `eepnet register` and the firmware image run it); the RANSAC seed is a
+//! per-call argument. The result says where the pose came from and what the prior found
+//! (`prior_flags`, `prior`).
 //!
 //! ## Call sequence
 //!
@@ -61,8 +64,8 @@ use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
 use eepnet_core::matching::{weights_len, Match};
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, NetworkInputs, NetworkOutput,
-    RegisterError, Registrar, Registration, Sweep, Workspace, WorkspaceBuffers, WorkspaceLengths,
-    WorkspaceParts, BUFFERS,
+    PoseSource, RegisterError, Registrar, Registration, Sweep, Workspace, WorkspaceBuffers,
+    WorkspaceLengths, WorkspaceParts, BUFFERS,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -71,8 +74,8 @@ pub mod status;
 pub use status::EepnetStatus;
 use status::Failure;
 
-/// The configuration this library serves: the paper's KITTI setup.
-pub const CONFIG: Config = Config::KITTI;
+/// The configuration this library serves: the default geometry-first pipeline on KITTI's setup.
+pub const CONFIG: Config = Config::KITTI_GEOMETRY;
 
 /// First 8 bytes of an initialised workspace ("EEPNETWS" in ASCII, little-endian).
 const MAGIC: u64 = u64::from_le_bytes(*b"EEPNETWS");
@@ -268,10 +271,40 @@ pub struct EepnetResult {
     pub iterations: u32,
     /// The call's status (also its return value).
     pub status: EepnetStatus,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// What the rig prior did, bits: [`PRIOR_RAN`], [`PRIOR_CHOSEN`], [`PRIOR_LEVEL_DOUBTFUL`],
+    /// [`PRIOR_FULL_CIRCLE`] (0: no prior ran).
+    pub prior_flags: u32,
     /// The error's numbers (see each status), zeros on success.
     pub detail: [u64; 3],
+    /// The rig prior's azimuth estimate (zeros when [`PRIOR_RAN`] is not set).
+    pub prior: EepnetPrior,
+}
+
+/// `prior_flags`: the rig prior ran (its figures are in `prior`).
+pub const PRIOR_RAN: u32 = 1;
+/// `prior_flags`: the pose is the prior's (matching did not beat it).
+pub const PRIOR_CHOSEN: u32 = 2;
+/// `prior_flags`: the level prior is doubtful (its edges stand below
+/// `LEVEL_DOUBT_STANDING` above chance): the camera may be pitched or rolled beyond the
+/// tolerance, or the azimuth wrong. Treat the pose with suspicion.
+pub const PRIOR_LEVEL_DOUBTFUL: u32 = 4;
+/// `prior_flags`: the azimuth was searched over the full circle (no window).
+pub const PRIOR_FULL_CIRCLE: u32 = 8;
+
+/// The rig prior's azimuth estimate (`eepnet_core::prior::AzimuthEstimate`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EepnetPrior {
+    /// The camera's azimuth in the LiDAR frame as the map shows it, radians.
+    pub psi_rad: f64,
+    /// Pitch, radians (0 unless a tilt tolerance is searched).
+    pub pitch_rad: f64,
+    /// Roll, radians.
+    pub roll_rad: f64,
+    /// `1 - S_2 / S_1`, 0..1: how far the best azimuth stands above the best other one.
+    pub confidence: f64,
+    /// The standardised edge score at the estimate (chance is 0).
+    pub standing: f64,
 }
 
 impl EepnetResult {
@@ -284,8 +317,9 @@ impl EepnetResult {
             inliers: 0,
             iterations: 0,
             status: f.status,
-            reserved: 0,
+            prior_flags: 0,
             detail: f.detail,
+            prior: EepnetPrior::default(),
         }
     }
 
@@ -309,8 +343,29 @@ impl EepnetResult {
             inliers: u32_sat(r.ransac.map_or(0, |x| x.inliers)),
             iterations: r.ransac.map_or(0, |x| x.iterations),
             status: EepnetStatus::Ok,
-            reserved: 0,
+            prior_flags: r.prior.map_or(0, |p| {
+                let a = &p.azimuth;
+                PRIOR_RAN
+                    | if r.source == PoseSource::Prior {
+                        PRIOR_CHOSEN
+                    } else {
+                        0
+                    }
+                    | if a.level_doubtful() {
+                        PRIOR_LEVEL_DOUBTFUL
+                    } else {
+                        0
+                    }
+                    | if a.full_circle { PRIOR_FULL_CIRCLE } else { 0 }
+            }),
             detail: [0; 3],
+            prior: r.prior.map_or(EepnetPrior::default(), |p| EepnetPrior {
+                psi_rad: p.azimuth.psi,
+                pitch_rad: p.azimuth.pitch,
+                roll_rad: p.azimuth.roll,
+                confidence: f64::from(p.azimuth.confidence),
+                standing: p.azimuth.standing,
+            }),
         }
     }
 }

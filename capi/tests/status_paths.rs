@@ -321,11 +321,19 @@ fn every_reachable_status_on_a_real_frame() {
     expect(&p, ws, S::MatchNonFiniteDescriptor, None, |i| {
         i.features.camera.data = bad_feat.as_ptr()
     });
-    // Zero reflectance descriptors: all scores tie, too few matches survive for a pose.
+    // Zero reflectance descriptors: all scores tie. Where the paper's pipeline found too few
+    // matches for a pose (EEPNET_STATUS_POSE_TOO_FEW_POINTS), the geometry-first one has its
+    // rig prior (a no-pose outcome of matching is not a caller's error): success, with the
+    // prior's figures and flags (no window through this call: the full circle).
     let zeros_r = vec![0f32; p.feat_r.len()];
-    expect(&p, ws, S::PoseTooFewPoints, None, |i| {
-        i.features.reflectance.data = zeros_r.as_ptr()
-    });
+    let mut i = p.c_inputs();
+    i.features.reflectance.data = zeros_r.as_ptr();
+    let r = run(ws, &i);
+    assert_eq!(r.status, S::Ok);
+    let (ran, full) = (eepnet_capi::PRIOR_RAN, eepnet_capi::PRIOR_FULL_CIRCLE);
+    assert_eq!(r.prior_flags & (ran | full), ran | full, "{r:?}");
+    assert!(r.prior.standing.is_finite() && r.prior.psi_rad.abs() <= std::f64::consts::PI);
+    assert!((0.0..=1.0).contains(&r.prior.confidence), "{r:?}");
 
     // Weights.
     let nw = p.weights.len() as u64;

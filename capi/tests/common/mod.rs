@@ -213,7 +213,14 @@ pub fn poisoned_result() -> EepnetResult {
         inliers: 7,
         iterations: 7,
         status: EepnetStatus::Panic,
-        reserved: 7,
+        prior_flags: 7,
         detail: [7; 3],
+        prior: eepnet_capi::EepnetPrior {
+            psi_rad: f64::NAN,
+            pitch_rad: f64::NAN,
+            roll_rad: f64::NAN,
+            confidence: f64::NAN,
+            standing: f64::NAN,
+        },
     }
 }

@@ -47,6 +47,21 @@ pub enum RegisterError {
     },
 }
 
+impl RegisterError {
+    /// Whether the frame's data, not the caller, gave no pose: too few, degenerate or
+    /// inconsistent correspondences. Only these let the geometry-first pipeline keep its prior
+    /// pose; a bad input (features of the wrong shape, weights one short, a workspace or
+    /// configuration that does not fit) is the caller's error and is reported, never covered.
+    pub fn is_no_pose_outcome(&self) -> bool {
+        matches!(
+            self,
+            RegisterError::Pose(
+                PoseError::TooFewPoints { .. } | PoseError::Degenerate | PoseError::NoConsensus
+            )
+        )
+    }
+}
+
 impl fmt::Display for RegisterError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -625,7 +625,8 @@ impl Registrar {
     /// The body of [`Stage::Select`]: the matching pose replaces the prior when its edge
     /// score over the posed points beats the prior's by `Config::prior.replace_factor`, or
     /// when the azimuth search had no clear winner (`Config::prior.min_confidence`); a frame
-    /// whose matching failed keeps the prior.
+    /// whose matching found no pose ([`RegisterError::is_no_pose_outcome`]) keeps the prior,
+    /// and any other back-end error (a caller's) is returned.
     #[inline(never)]
     fn stage_select(
         &self,
@@ -656,6 +657,9 @@ impl Registrar {
                 ransac,
             };
         let r = match back {
+            // A caller's error (features or weights that do not fit) is reported, not covered
+            // by the prior.
+            Err(e) if !e.is_no_pose_outcome() => return Err(e),
             Err(_) => from_prior(prior, ws.n_matches, None, ws.n_corr, None),
             Ok(r) => {
                 let (s1, _) = edge_score(&self.edge_points(ws, posed), &r.pose, &k_crop, &field);
