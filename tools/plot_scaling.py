@@ -19,7 +19,7 @@ DEFAULT_CORRIDOR = 12.0
 
 def main(src, dst):
     rows = json.load(open(src))
-    by_n = [r for r in rows if r.get("corridor_px", DEFAULT_CORRIDOR) == DEFAULT_CORRIDOR]
+    by_n = [r for r in rows if not r.get("corridor_sweep", False)]
     maps = sorted({tuple(r["map"]) for r in by_n}, key=lambda m: m[0] * m[1])
     fig, (ax, ax_c, ax_mem) = plt.subplots(1, 3, figsize=(16, 4.5))
     styles = ["-", "--", ":"]
@@ -36,8 +36,8 @@ def main(src, dst):
             ax.plot(n, y, style, color=colour, marker="o", ms=3, label=label)
         ax_mem.plot(n, [r["workspace_bytes"] / 1e6 for r in rs], style, marker="o", ms=3,
                     color="k", label=f"map {m[0]} x {m[1]}")
-    sweep = sorted((r for r in rows if tuple(r["map"]) == maps[0] and r["asked"] == 3000),
-                   key=lambda r: r.get("corridor_px", DEFAULT_CORRIDOR))
+    sweep = sorted((r for r in rows if r.get("corridor_sweep", False)),
+                   key=lambda r: r["corridor_px"])
     radius = [r.get("corridor_px", DEFAULT_CORRIDOR) for r in sweep]
     for stage, colour in zip(["matching", "pose", "total"], colours[3:]):
         y = [sum(r["ms"].values()) if stage == "total" else r["ms"][stage] for r in sweep]
@@ -50,7 +50,8 @@ def main(src, dst):
     ax.legend(fontsize=8)
     ax_c.set_xlabel("corridor radius, crop px (0: dense matching)")
     ax_c.set_ylabel("ms, one core (median)")
-    ax_c.set_title(f"64 x {maps[0][1]}, N = 3000", fontsize=9)
+    ax_c.set_title(f"64 x {maps[0][1]}, N = 3000: guided matching alone (0: dense alone)",
+                   fontsize=9)
     ax_c.grid(True, alpha=0.3)
     ax_c.legend(fontsize=8)
     ax_mem.set_xlabel("edge pixels found per side, min(N_r, N_c)")

@@ -7,7 +7,7 @@
 //! view head's window, as `eepnet register` runs it). For each map width (64 x 1024, 2048, 4096;
 //! the window keeps its 90 degrees) and each `N_r = N_c = N` (1000 to 6000 asked; what the edge
 //! stage found is reported), and at 64 x 1024, N = 3000 for each corridor radius (4 to 32 crop
-//! px, and 0: dense matching), every stage runs `REPEATS` times and its median is kept: front
+//! px, guided matching alone; and 0: dense matching alone), every stage runs `REPEATS` times and its median is kept: front
 //! end, CNN, window, azimuth, prior, matching (guided, plus dense when the azimuth is unsure),
 //! correspondences, pose (RANSAC at most 500 draws, on the model's mostly wrong
 //! correspondences) and select. Workspace bytes are `Config::workspace_lengths().bytes()`, the
@@ -61,6 +61,8 @@ struct Row {
     map: (usize, usize),
     asked: usize,
     corridor_px: f32,
+    /// A row of the corridor sweep (dense matching only at radius 0, never beside).
+    sweep: bool,
     edges: (usize, usize),
     matches: usize,
     workspace_bytes: usize,
@@ -80,7 +82,7 @@ const STAGES: [&str; 9] = [
 ];
 
 fn run(
-    (map, asked, corridor_px): ((usize, usize), usize, f32),
+    (map, asked, corridor_px, in_sweep): ((usize, usize), usize, f32, bool),
     net: &Network,
     pts: &[[f32; 4]],
     img: &image::RgbImage,
@@ -94,6 +96,9 @@ fn run(
     cfg.window.width = cfg.window.width * map.1 / 1024;
     cfg.window.max_edges = cfg.window.max_edges.min(asked);
     cfg.prior.corridor_px = corridor_px;
+    // The corridor sweep times guided matching alone (radius 0: dense alone), not the dense
+    // run the default adds beside it when the azimuth is unsure.
+    cfg.prior.dense_when_weak = !in_sweep;
     let registrar = Registrar::new(cfg).expect("config");
     let mut host = HostWorkspace::new(&cfg);
     let camera = CameraFrame {
@@ -145,6 +150,7 @@ fn run(
         map,
         asked,
         corridor_px,
+        sweep: in_sweep,
         edges,
         matches,
         workspace_bytes: cfg.workspace_lengths().bytes(),
@@ -175,11 +181,11 @@ fn main() {
     for map in MAPS {
         let net = Network::load(std::path::Path::new(MODEL), map.0, map.1).expect("model");
         for asked in EDGES {
-            rows.push(run((map, asked, corridor), &net, &pts, &img));
+            rows.push(run((map, asked, corridor, false), &net, &pts, &img));
         }
         if map == MAPS[0] {
-            for c in CORRIDORS.into_iter().filter(|&c| c != corridor) {
-                rows.push(run((map, 3000, c), &net, &pts, &img));
+            for c in CORRIDORS {
+                rows.push(run((map, 3000, c, true), &net, &pts, &img));
             }
         }
     }
@@ -222,6 +228,7 @@ fn main() {
                     "map": [r.map.0, r.map.1],
                     "asked": r.asked,
                     "corridor_px": r.corridor_px,
+                    "corridor_sweep": r.sweep,
                     "edges": [r.edges.0, r.edges.1],
                     "matches": r.matches,
                     "workspace_bytes": r.workspace_bytes,
