@@ -69,17 +69,19 @@ struct Row {
     ms: [f64; STAGES.len()],
 }
 
-const STAGES: [&str; 9] = [
-    "front end",
-    "CNN",
-    "window",
-    "azimuth",
-    "prior",
-    "matching",
-    "correspondences",
-    "pose",
-    "select",
-];
+/// Column names: the core's stage names, the CNN's as the reports call it.
+const STAGES: [&str; Stage::COUNT] = {
+    let mut names = [""; Stage::COUNT];
+    let mut i = 0;
+    while i < Stage::COUNT {
+        names[i] = match Stage::ALL[i] {
+            Stage::Features => "CNN",
+            s => s.name(),
+        };
+        i += 1;
+    }
+    names
+};
 
 fn run(
     (map, asked, corridor_px, in_sweep): ((usize, usize), usize, f32, bool),
@@ -129,20 +131,7 @@ fn run(
         edges = (front.edges_r.selected, front.edges_c.selected);
         matches = ws.matches().len();
         let ms = &clock.ms;
-        for (k, stage) in [
-            Stage::FrontEnd,
-            Stage::Features,
-            Stage::Window,
-            Stage::Azimuth,
-            Stage::Prior,
-            Stage::Matching,
-            Stage::Correspondences,
-            Stage::Pose,
-            Stage::Select,
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        for (k, stage) in Stage::ALL.into_iter().enumerate() {
             times[k].push(*ms.stage(stage));
         }
     }

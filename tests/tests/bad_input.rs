@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{copy_object_frame, eepnet, last_json, shared, write_pcd, TempDir};
+use common::{copy_object_frame, eepnet, last_json, read_json, shared, write_pcd, TempDir};
 use std::path::Path;
 
 const ID: &str = "000000";
@@ -286,8 +286,7 @@ fn no_pose_is_a_result() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let j: serde_json::Value = read_json(&json);
     assert_eq!(
         (j["cases"].as_u64(), j["acc"].as_f64()),
         (Some(2), Some(0.0))

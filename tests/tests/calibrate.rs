@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use common::{eepnet, shared, TempDir};
+use common::{eepnet, read_json, shared, TempDir};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
 use eepnet_io::dataset::Dataset;
@@ -196,10 +196,6 @@ fn run_ok(args: &[&str]) -> String {
     );
     assert!(out.status.success(), "eepnet {args:?} failed:\n{text}");
     text
-}
-
-fn read_json(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 #[test]

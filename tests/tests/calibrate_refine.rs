@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{eepnet, TempDir};
+use common::{eepnet, read_json as json, TempDir};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::{Intrinsics, Pose};
 use eepnet_host::run::refine::{
@@ -165,10 +165,6 @@ fn the_curvature_report_flags_the_axes_a_striped_wall_does_not_constrain() {
             by("rx").curvature
         );
     }
-}
-
-fn json(p: &std::path::Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 fn pose16(v: &Value) -> Pose {

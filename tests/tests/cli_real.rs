@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{eepnet, last_json, shared, TempDir};
+use common::{eepnet, last_json, read_json, shared, TempDir};
 
 fn register_ok(data: &str, frame: &str, extra: &[&str]) -> serde_json::Value {
     let mut args = vec![
@@ -89,8 +89,7 @@ fn dataset_reads_every_layout_eval_reads() {
         "4",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value = read_json(&out.join("manifest.json"));
     let samples = m["samples"].as_array().unwrap();
     assert_eq!(samples.len(), 2);
     assert!(samples.iter().all(|s| s["frame"] == "calib"), "{m}");
@@ -121,8 +120,7 @@ fn eval_over_the_kitti_frames() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(text.contains("| EEPNet-rs (oracle)"), "{text}");
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let j: serde_json::Value = read_json(&json);
     assert_eq!(j["cases"].as_u64(), Some(28));
     assert_eq!(j["seed"].as_u64(), Some(3));
     assert_eq!(j["acc"].as_f64(), Some(1.0), "{}", j["acc"]);
@@ -168,35 +166,19 @@ fn eval_over_the_kitti_frames() {
 #[test]
 fn eval_defaults_to_the_built_in_model_and_its_window() {
     let t = TempDir::new("cli-eval-defaults");
+    let kitti = std::fs::canonicalize(shared("kitti")).unwrap();
     let run = |extra: &[&str]| {
-        let json = t.join("eval.json");
-        let mut args = vec![
-            "eval",
-            "--data",
-            "KITTI",
-            "--frames",
-            "2",
-            "--perturbations",
-            "1",
-            "--threads",
-            "1",
-            "--json",
-            "eval.json",
-        ];
-        args.extend_from_slice(extra);
-        let kitti = std::fs::canonicalize(shared("kitti")).unwrap();
-        let args: Vec<&str> = args
-            .into_iter()
-            .map(|a| {
-                if a == "KITTI" {
-                    kitti.to_str().unwrap()
-                } else {
-                    a
-                }
-            })
-            .collect();
         let out = std::process::Command::new(common::eepnet_bin())
-            .args(&args)
+            .args(["eval", "--data", kitti.to_str().unwrap(), "--frames", "2"])
+            .args([
+                "--perturbations",
+                "1",
+                "--threads",
+                "1",
+                "--json",
+                "eval.json",
+            ])
+            .args(extra)
             .current_dir(&t.0)
             .env_remove("EEPNET_MODEL")
             .output()
@@ -206,9 +188,7 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let j: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        j
+        read_json(&t.join("eval.json"))
     };
     let j = run(&[]);
     assert_eq!(j["features"], "model", "{}", j["features"]);
@@ -235,6 +215,15 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
     );
 }
 
+/// Writes one synthetic frame (seed 31) into `out` with the extra `synth` flags.
+fn synth_one(out: &std::path::Path, extra: &[&str]) {
+    let mut args = vec!["synth", "--out", out.to_str().unwrap(), "--frames", "1"];
+    args.extend_from_slice(&["--seed", "31"]);
+    args.extend_from_slice(extra);
+    let o = eepnet(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// `synth --lidar` writes other sensors (16 and 128 rings), and `--map-rows` gives the map one row
 /// a ring: both register with oracle features.
 #[test]
@@ -242,21 +231,8 @@ fn other_lidars_register_with_their_map_rows() {
     let t = TempDir::new("cli-lidars");
     for (lidar, rows) in [("os128", "128"), ("vlp16", "16")] {
         let out = t.join(lidar);
-        let o = eepnet(&[
-            "synth",
-            "--out",
-            out.to_str().unwrap(),
-            "--frames",
-            "1",
-            "--seed",
-            "31",
-            "--lidar",
-            lidar,
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let mark: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("synth.json")).unwrap())
-                .unwrap();
+        synth_one(&out, &["--lidar", lidar]);
+        let mark: serde_json::Value = read_json(&out.join("synth.json"));
         assert_eq!(mark["lidar"], lidar);
         assert_eq!(mark["rings"].as_u64().unwrap().to_string(), rows);
         let j = register_ok(
@@ -275,19 +251,7 @@ fn other_lidars_register_with_their_map_rows() {
 fn a_pitched_camera_makes_the_level_prior_say_it_is_doubtful() {
     let t = TempDir::new("cli-pitched");
     let out = t.join("pitched");
-    let o = eepnet(&[
-        "synth",
-        "--out",
-        out.to_str().unwrap(),
-        "--frames",
-        "1",
-        "--seed",
-        "31",
-        "--rig-pitch-deg",
-        "8",
-        "--rig-roll-deg=-4",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    synth_one(&out, &["--rig-pitch-deg", "8", "--rig-roll-deg=-4"]);
     let run = |data: &str, frame: &str| {
         let o = eepnet(&[
             "register",
@@ -309,4 +273,26 @@ fn a_pitched_camera_makes_the_level_prior_say_it_is_doubtful() {
     let (j, text) = run(shared("kitti").to_str().unwrap(), "000000");
     assert_eq!(j["prior"]["level_doubtful"], false, "{j}");
     assert!(!text.contains("doubtful:"), "{text}");
+}
+
+/// `synth`'s sensor and camera values out of range are usage errors that name the flag, and
+/// nothing is written.
+#[test]
+fn synth_refuses_sensor_and_camera_values_out_of_range() {
+    let t = TempDir::new("cli-synth-bounds");
+    let out = t.join("never");
+    for (flag, value) in [
+        ("--focal-scale", "9"),
+        ("--image-width", "10"),
+        ("--image-height", "5000"),
+        ("--intensity-scale", "0"),
+    ] {
+        let o = eepnet(&["synth", "--out", out.to_str().unwrap(), flag, value]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+        assert!(err.contains(flag), "{flag} {value}: {err}");
+        assert!(!out.exists(), "{flag} {value}: something was written");
+    }
+    let o = eepnet(&["synth", "--out", out.to_str().unwrap(), "--lidar", "hdl16"]);
+    assert_eq!(o.status.code(), Some(2));
 }

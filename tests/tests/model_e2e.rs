@@ -6,7 +6,7 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{eepnet, shared, TempDir};
+use common::{eepnet, read_json, shared, TempDir};
 use eepnet_core::pipeline::Config;
 use eepnet_host::run::network::{default_model_path, Network};
 use eepnet_host::run::register::{run_sample, FeatureSource, RunOptions};
@@ -89,8 +89,7 @@ fn every_real_kitti_frame_goes_through_eval_with_the_model() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let j: serde_json::Value = read_json(&json);
     assert_eq!(j["cases"].as_u64(), Some(28), "{j}");
     let acc = j["acc"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&acc), "{j}");

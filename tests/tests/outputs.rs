@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{copy_object_frame, eepnet_bin, shared, write_pcd, TempDir};
+use common::{copy_object_frame, eepnet_bin, read_json, shared, write_pcd, TempDir};
 use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -210,8 +210,7 @@ fn fifos_and_stdout_are_written_through_and_links_followed() {
         .unwrap()
         .file_type()
         .is_symlink());
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&target).unwrap()).unwrap();
+    let j: serde_json::Value = read_json(&target);
     assert!(j.is_object());
     assert!(partials(&t.0).is_empty(), "{:?}", partials(&t.0));
 }
@@ -373,10 +372,6 @@ fn calibrate(d: &str, out: &Path, extra: &[&str]) -> Output {
     run(&a)
 }
 
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-}
-
 const DEPLOYABLE: [&str; 4] = [
     "calibration.urdf",
     "calibration.yaml",
@@ -397,7 +392,7 @@ fn a_failed_calibration_ships_nothing_deployable_and_a_doubtful_one_says_so() {
     let out = t.join("doubtful");
     let o = calibrate(d, &out, &["--frames", "0,13"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let cal = json(&out.join("calibration.json"));
+    let cal = read_json(&out.join("calibration.json"));
     assert_eq!(cal["verdict"], "doubtful", "{}", cal["quality"]);
     for f in DEPLOYABLE {
         let text = std::fs::read_to_string(out.join(f)).unwrap();
@@ -424,7 +419,7 @@ fn a_failed_calibration_ships_nothing_deployable_and_a_doubtful_one_says_so() {
     let out = t.join("failed");
     let o = calibrate(d, &out, &["--frames", "0,13", "--threshold-px", "0.01"]);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
-    let cal = json(&out.join("calibration.json"));
+    let cal = read_json(&out.join("calibration.json"));
     assert_eq!(cal["verdict"], "failed");
     assert!(!cal["why"].as_str().unwrap().is_empty(), "{cal}");
     for f in DEPLOYABLE {

@@ -127,17 +127,18 @@ const COMPLETE_MARK: &str = "synth.json";
 /// replaced whole).
 const OUTPUT_NAMES: &[&str] = &["velodyne", "image_2", "calib", COMPLETE_MARK];
 
+/// The rig and sensor `a` asks for; a value out of its range is a usage error (exit status 2).
 fn options(a: &SynthArgs) -> Result<SynthOptions> {
     if !(a.jitter_deg.is_finite()
         && a.jitter_deg >= 0.0
         && a.jitter_m.is_finite()
         && a.jitter_m >= 0.0)
     {
-        bail!("--jitter-deg and --jitter-m must be finite and not negative");
+        crate::usage!("--jitter-deg and --jitter-m must be finite and not negative");
     }
     let lever = a.rig_lever_m.clone().unwrap_or_else(|| vec![0.0; 3]);
     if lever.len() != 3 {
-        bail!(
+        crate::usage!(
             "--rig-lever-m takes three numbers, x,y,z (metres), not {}",
             lever.len()
         );
@@ -153,21 +154,21 @@ fn options(a: &SynthArgs) -> Result<SynthOptions> {
         .all(|v| v.is_finite() && v.abs() <= 360.0)
         && rig.lever_m.iter().all(|v| v.is_finite() && v.abs() <= 10.0))
     {
-        bail!("--rig-azimuth-deg, --rig-pitch-deg and --rig-roll-deg must be finite, at most 360 in size; --rig-lever-m three finite numbers of at most 10 m");
+        crate::usage!("--rig-azimuth-deg, --rig-pitch-deg and --rig-roll-deg must be finite, at most 360 in size; --rig-lever-m three finite numbers of at most 10 m");
     }
     let sizes = [a.image_width, a.image_height];
     if !sizes.iter().all(|n| (64..=4096).contains(n)) {
-        bail!(
+        crate::usage!(
             "--image-width {} and --image-height {}: each must be 64 to 4096 pixels",
             a.image_width,
             a.image_height
         );
     }
     if !(a.focal_scale.is_finite() && (0.2..=5.0).contains(&a.focal_scale)) {
-        bail!("--focal-scale {}: must be 0.2 to 5", a.focal_scale);
+        crate::usage!("--focal-scale {}: must be 0.2 to 5", a.focal_scale);
     }
     if !(a.intensity_scale.is_finite() && (1.0..=65535.0).contains(&a.intensity_scale)) {
-        bail!(
+        crate::usage!(
             "--intensity-scale {}: must be 1 to 65535",
             a.intensity_scale
         );

@@ -221,8 +221,8 @@ impl Network {
     /// The default model: `$EEPNET_MODEL` when set, else the one built into the binary
     /// ([`SHIPPED_MODEL`]).
     pub fn load_default(map_height: usize, map_width: usize) -> Result<Self> {
-        if let Some(p) = std::env::var_os("EEPNET_MODEL") {
-            return Self::load(Path::new(&p), map_height, map_width);
+        if std::env::var_os("EEPNET_MODEL").is_some() {
+            return Self::load(&default_model_path(), map_height, map_width);
         }
         let proto = tract_onnx::onnx()
             .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))

@@ -78,6 +78,12 @@ pub fn copy_object_frame(dir: &Path, id: &str) {
     }
 }
 
+/// The JSON file at `p` (a report the binary wrote), panicking with its path if unreadable.
+pub fn read_json(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON ({e})", p.display()))
+}
+
 /// The last stdout line as JSON.
 pub fn last_json(out: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&out.stdout);
