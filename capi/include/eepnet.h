@@ -52,6 +52,9 @@ enum EepnetStatus
   EEPNET_STATUS_IMAGE_STRIDE = 7,
   // The library panicked (a bug); the call was abandoned and the workspace may be reused.
   EEPNET_STATUS_PANIC = 8,
+  // The features' azimuth window does not fit the map: its first column is not a column of
+  // the map, or it is wider than the map; detail: start, width, map width.
+  EEPNET_STATUS_WINDOW_OUT_OF_MAP = 9,
   // `RegisterError::WorkspaceTooSmall`: more points than the configuration holds; detail:
   // needed, available.
   EEPNET_STATUS_WORKSPACE_TOO_SMALL = 20,
@@ -243,6 +246,13 @@ typedef struct EepnetFeatures {
   struct EepnetFeatureMap reflectance;
   // Over the 160 x 512 camera crop.
   struct EepnetFeatureMap camera;
+  // The azimuth window the camera sees (a view head's, or known from the rig), map columns
+  // from `window_start` (wrapping past the last); the LiDAR edge pixels are selected again
+  // inside it and the azimuth is searched around its centre. `window_width` 0: no window
+  // (the azimuth search covers the full circle).
+  uint32_t window_start;
+  // Columns of the window (0: none), at most the map's width.
+  uint32_t window_width;
 } EepnetFeatures;
 
 // The matching layer's weights: `weights_len` floats in the core's layout (`W_r, b_r, w_zr,

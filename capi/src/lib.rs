@@ -60,12 +60,12 @@ use core::sync::atomic::{AtomicU32, Ordering};
 #[cfg(feature = "std")]
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use eepnet_core::frontend::{DenseDescriptors, EdgePixel};
+use eepnet_core::frontend::{AzimuthWindow, DenseDescriptors, EdgePixel};
 use eepnet_core::matching::{weights_len, Match};
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, NetworkInputs, NetworkOutput,
-    PoseSource, RegisterError, Registrar, Registration, Sweep, Workspace, WorkspaceBuffers,
-    WorkspaceLengths, WorkspaceParts, BUFFERS,
+    PoseSource, RegisterError, Registrar, Registration, Sweep, WindowSource, Workspace,
+    WorkspaceBuffers, WorkspaceLengths, WorkspaceParts, BUFFERS,
 };
 use eepnet_core::{Correspondence, Intrinsics};
 
@@ -240,6 +240,13 @@ pub struct EepnetFeatures {
     pub reflectance: EepnetFeatureMap,
     /// Over the 160 x 512 camera crop.
     pub camera: EepnetFeatureMap,
+    /// The azimuth window the camera sees (a view head's, or known from the rig), map columns
+    /// from `window_start` (wrapping past the last); the LiDAR edge pixels are selected again
+    /// inside it and the azimuth is searched around its centre. `window_width` 0: no window
+    /// (the azimuth search covers the full circle).
+    pub window_start: u32,
+    /// Columns of the window (0: none), at most the map's width.
+    pub window_width: u32,
 }
 
 /// The matching layer's weights: `weights_len` floats in the core's layout (`W_r, b_r, w_zr,
@@ -724,7 +731,7 @@ unsafe fn network_output<'s>(
                     camera: feature_map(&features.camera)?,
                 },
                 weights: slice(weights.data, weights.len)?,
-                window: None,
+                window: known_window(features)?.map(WindowSource::Known),
             })
         })()
     };
@@ -732,6 +739,24 @@ unsafe fn network_output<'s>(
         *failure = Some(f);
         RegisterError::Network
     })
+}
+
+/// The features' window over the reflectance map's columns, checked (`None`: width 0).
+fn known_window(f: &EepnetFeatures) -> Result<Option<AzimuthWindow>, Failure> {
+    let (start, width) = (f.window_start as usize, f.window_width as usize);
+    if width == 0 {
+        return Ok(None);
+    }
+    let columns = f.reflectance.width as usize;
+    if start >= columns || width > columns {
+        return Err(Failure::with(
+            EepnetStatus::WindowOutOfMap,
+            [start, width, columns],
+        ));
+    }
+    AzimuthWindow::new(start, width, columns)
+        .map(Some)
+        .map_err(|_| Failure::new(EepnetStatus::WindowOutOfMap))
 }
 
 /// Features the caller computed before the call ([`eepnet_register`]).
@@ -794,6 +819,8 @@ impl FeatureNetwork for Callback {
         let mut features = EepnetFeatures {
             reflectance: null_map,
             camera: null_map,
+            window_start: 0,
+            window_width: 0,
         };
         let mut weights = EepnetWeights {
             data: core::ptr::null(),

@@ -41,6 +41,9 @@ pub enum EepnetStatus {
     ImageStride = 7,
     /// The library panicked (a bug); the call was abandoned and the workspace may be reused.
     Panic = 8,
+    /// The features' azimuth window does not fit the map: its first column is not a column of
+    /// the map, or it is wider than the map; detail: start, width, map width.
+    WindowOutOfMap = 9,
     /// `RegisterError::WorkspaceTooSmall`: more points than the configuration holds; detail:
     /// needed, available.
     WorkspaceTooSmall = 20,
@@ -137,7 +140,7 @@ pub enum EepnetStatus {
 }
 
 /// Every status, in code order (for `eepnet_status_str` and the tests).
-pub const ALL: [EepnetStatus; 48] = {
+pub const ALL: [EepnetStatus; 49] = {
     use EepnetStatus::*;
     [
         Ok,
@@ -149,6 +152,7 @@ pub const ALL: [EepnetStatus; 48] = {
         LengthOverflow,
         ImageStride,
         Panic,
+        WindowOutOfMap,
         WorkspaceTooSmall,
         InvalidConfig,
         NoReflectanceEdges,
@@ -218,6 +222,9 @@ impl EepnetStatus {
             }
             ImageStride => c"EEPNET_STATUS_IMAGE_STRIDE: image stride is not 3 * width bytes",
             Panic => c"EEPNET_STATUS_PANIC: internal panic caught at the C boundary (a bug)",
+            WindowOutOfMap => {
+                c"EEPNET_STATUS_WINDOW_OUT_OF_MAP: the azimuth window does not fit the map"
+            }
             WorkspaceTooSmall => {
                 c"EEPNET_STATUS_WORKSPACE_TOO_SMALL: more points than the configuration holds"
             }
@@ -588,7 +595,7 @@ mod tests {
             assert_eq!(EepnetStatus::from_code(s as i32), Some(s));
             assert!(s.message().to_str().unwrap().starts_with("EEPNET_STATUS_"));
         }
-        assert_eq!(EepnetStatus::from_code(9), None);
+        assert_eq!(EepnetStatus::from_code(10), None);
         assert_eq!(EepnetStatus::from_code(-1), None);
     }
 }

@@ -154,7 +154,7 @@ fn run_c_program(variant: &str, lib: &Path, libs: &[&str]) {
     let gt = pose_matrix(&p.gt);
     let gt_text: Vec<String> = gt.iter().map(|x| format!("{x:e}")).collect();
     let meta = format!(
-        "{} {} {} {:e} {:e} {:e} {:e} {}\n{} {} {} 1 {} {} 1 {}\n{}\n{} {}\n",
+        "{} {} {} {:e} {:e} {:e} {:e} {}\n{} {} {} 1 {} {} 1 {}\n{}\n{} {}\n{} {}\n",
         p.projected.len(),
         p.frame.image.width,
         p.frame.image.height,
@@ -172,6 +172,8 @@ fn run_c_program(variant: &str, lib: &Path, libs: &[&str]) {
         gt_text.join(" "),
         MAX_RRE_DEG,
         MAX_RTE_M,
+        p.window.start,
+        p.window.width,
     );
     std::fs::write(dir.join("meta.txt"), meta).unwrap();
 

@@ -316,6 +316,16 @@ fn every_reachable_status_on_a_real_frame() {
     expect(&p, ws, S::FeatureShape, None, |i| {
         i.features.reflectance.channels = 32
     });
+    // The window: its first column past the map, or wider than the map.
+    let w = p.window.map_width as u64;
+    expect(&p, ws, S::WindowOutOfMap, Some([w, 1, w]), |i| {
+        i.features.window_start = w as u32;
+        i.features.window_width = 1;
+    });
+    expect(&p, ws, S::WindowOutOfMap, Some([0, w + 1, w]), |i| {
+        i.features.window_start = 0;
+        i.features.window_width = w as u32 + 1;
+    });
     let mut bad_feat = p.feat_c.to_vec();
     bad_feat.iter_mut().for_each(|x| *x = f32::INFINITY);
     expect(&p, ws, S::MatchNonFiniteDescriptor, None, |i| {
@@ -324,13 +334,17 @@ fn every_reachable_status_on_a_real_frame() {
     // Zero reflectance descriptors: all scores tie. Where the paper's pipeline found too few
     // matches for a pose (EEPNET_STATUS_POSE_TOO_FEW_POINTS), the geometry-first one has its
     // rig prior (a no-pose outcome of matching is not a caller's error): success, with the
-    // prior's figures and flags (no window through this call: the full circle).
+    // prior's figures and flags (searched around the window; without one, the full circle).
     let zeros_r = vec![0f32; p.feat_r.len()];
     let mut i = p.c_inputs();
     i.features.reflectance.data = zeros_r.as_ptr();
     let r = run(ws, &i);
     assert_eq!(r.status, S::Ok);
     let (ran, full) = (eepnet_capi::PRIOR_RAN, eepnet_capi::PRIOR_FULL_CIRCLE);
+    assert_eq!(r.prior_flags & (ran | full), ran, "{r:?}");
+    i.features.window_width = 0;
+    let r = run(ws, &i);
+    assert_eq!(r.status, S::Ok);
     assert_eq!(r.prior_flags & (ran | full), ran | full, "{r:?}");
     assert!(r.prior.standing.is_finite() && r.prior.psi_rad.abs() <= std::f64::consts::PI);
     assert!((0.0..=1.0).contains(&r.prior.confidence), "{r:?}");

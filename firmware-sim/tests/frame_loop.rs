@@ -7,7 +7,7 @@ use std::sync::{Mutex, OnceLock};
 use eepnet_core::frontend::CameraCrop;
 use eepnet_core::matching::MAX_CANDIDATES;
 use eepnet_core::pipeline::NoProbe;
-use eepnet_core::pipeline::{PoseSource, RegisterError, Registrar, Stage};
+use eepnet_core::pipeline::{Chosen, PoseSource, PriorOutcome, RegisterError, Registrar, Stage};
 use eepnet_core::PoseError;
 use eepnet_firmware_sim::frame::{process_frame, slot, FrameOutcome, STAGES};
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
@@ -16,22 +16,40 @@ use eepnet_firmware_sim::harness::measure::{measure_frame, RecordedSource};
 use eepnet_firmware_sim::harness::scenarios::{prepare, Scenario};
 use eepnet_firmware_sim::{InputStorage, Storage, CONFIG};
 
-/// Stages a frame of the image runs when its azimuth search finds a prior: every core stage
-/// (the image runs the geometry-first pipeline, the rig prior on) but the window, which runs
-/// only when the inputs carry one.
+/// Stages a frame of the image runs when its azimuth search finds a prior and its inputs carry
+/// no window: every core stage (the image runs the geometry-first pipeline, the rig prior on)
+/// but the window.
 const RUN_STAGES: usize = STAGES.len() - 1;
 const _: () = assert!(eepnet_firmware_sim::CONFIG.prior.enabled);
-const _: () = assert!(eepnet_firmware_sim::CONFIG.prior.dense_when_weak);
+// The model's defaults: a weak azimuth tests its runners-up in corridors, never dense matching.
+const _: () = assert!(!eepnet_firmware_sim::CONFIG.prior.dense_when_weak);
+const _: () = assert!(eepnet_firmware_sim::CONFIG.prior.hypotheses == 3);
 
-/// Entries into each stage ([`STAGES`] order) of a frame with a prior and no window: every
-/// stage once, the back end (matching, correspondences, pose) twice when dense matching ran
-/// beside the guided one.
-fn entries_with_prior(dense_too: bool) -> [u8; STAGES.len()] {
-    let back = if dense_too { 2 } else { 1 };
+/// Entries into each stage ([`STAGES`] order) of a frame with prior `p` (the window stage once
+/// when `windowed`): every stage once with a clear winner. With none, the prior stage once more per alternative
+/// tried, and the back end (matching, correspondences, pose) once per hypothesis tested, and
+/// once more when the one that went on did not run last (the alternatives run first, then the
+/// estimate, then dense matching when on).
+fn entries_with_prior(p: &PriorOutcome, windowed: bool) -> [u8; STAGES.len()] {
+    let h = &p.hypotheses;
+    let tested = h.tested.iter().flatten().count() + usize::from(h.dense.is_some());
+    let (tried, back) = if tested == 0 {
+        (0, 1)
+    } else {
+        let n = usize::from(CONFIG.prior.hypotheses) - 1;
+        let tried = p.azimuth.alternatives.iter().take(n).flatten().count();
+        let last = if h.dense.is_some() {
+            Chosen::Dense
+        } else {
+            Chosen::Azimuth(0)
+        };
+        (tried, tested + usize::from(h.chosen != last))
+    };
     let mut e = [1; STAGES.len()];
-    e[slot(Stage::Window)] = 0;
+    e[slot(Stage::Window)] = u8::from(windowed);
+    e[slot(Stage::Prior)] = 1 + tried as u8;
     for st in [Stage::Matching, Stage::Correspondences, Stage::Pose] {
-        e[slot(st)] = back;
+        e[slot(st)] = back as u8;
     }
     e
 }
@@ -95,13 +113,13 @@ fn the_loop_on_simulated_pins_registers_a_recorded_frame_without_heap() {
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
     // No window in a recording: the window stage does not run; the prior's stages do.
-    assert_eq!(run.outcome.stages_run, RUN_STAGES);
-    assert_eq!(run.outcome.entries[slot(Stage::Window)], 0);
-    assert_eq!(run.outcome.entries[slot(Stage::Azimuth)], 1);
-    assert_eq!(run.outcome.entries[slot(Stage::Prior)], 1);
-    assert_eq!(run.outcome.entries[slot(Stage::Select)], 1);
-    assert_eq!(run.stage_stack_bytes[slot(Stage::Window)], 0);
-    assert!(r.prior.is_some(), "the azimuth search found a prior: {r:?}");
+    assert_eq!(run.outcome.stages_run, STAGES.len());
+    // The recording's true window: the window stage runs, then the prior's stages.
+    assert!(meta.window.is_some());
+    let p = r.prior.expect("the azimuth search found a prior");
+    assert_eq!(run.outcome.entries, entries_with_prior(&p, true), "{p:?}");
+    assert!(r.window.is_some_and(|w| w.used), "{r:?}");
+    assert!(run.stage_stack_bytes[slot(Stage::Window)] > 0);
     // The loop waited for two rising edges (one per run), sleeping between polls.
     assert!(run.trigger_reads >= 2 * 90, "{}", run.trigger_reads);
     assert!(run.slept_ns > 0);
@@ -208,15 +226,17 @@ fn the_corridor_scenarios_fill_every_corridor_and_run_ransac_to_its_cap() {
     for (s, weak) in [(Scenario::WorstCorridor, false), (Scenario::Worst, true)] {
         let (o, short, of) = run_and_count_short_corridors(s);
         assert_eq!(o.edges, (nr, nc), "{s:?}");
-        // Guided matching once; with a weak azimuth, dense matching beside it.
-        assert_eq!(o.entries, entries_with_prior(weak), "{s:?}");
+        let r = o.result.unwrap_or_else(|e| panic!("{s:?}: {e}"));
+        let p = r.prior.expect("a prior");
+        // Guided matching once; with a weak azimuth, once per hypothesis (all three tested).
+        assert_eq!(o.entries, entries_with_prior(&p, false), "{s:?}: {p:?}");
+        let tested = p.hypotheses.tested.iter().flatten().count();
+        assert_eq!(tested, if weak { 3 } else { 0 }, "{s:?}: {p:?}");
         assert_eq!(
             (short, of),
             (0, nr),
             "{s:?}: corridors short of {MAX_CANDIDATES}"
         );
-        let r = o.result.unwrap_or_else(|e| panic!("{s:?}: {e}"));
-        let p = r.prior.expect("a prior");
         assert_eq!(
             p.azimuth.confidence < CONFIG.prior.min_confidence,
             weak,

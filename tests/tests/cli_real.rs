@@ -296,3 +296,60 @@ fn synth_refuses_sensor_and_camera_values_out_of_range() {
     let o = eepnet(&["synth", "--out", out.to_str().unwrap(), "--lidar", "hdl16"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// With no clear winner, the runners-up of the azimuth search are tested too: on a validation
+/// frame whose best edge score looks 12.9 deg off (`kitti_raw` 0000000071, perturbation 60), the
+/// second hypothesis (0.2 deg off) carries the higher merit and the frame registers; with the
+/// estimate alone (`--hypotheses 1`) it does not. The hypothesis that went on is the one of the
+/// highest merit among those tested.
+#[test]
+fn a_runner_up_azimuth_rescues_a_wrong_estimate() {
+    let data = shared("kitti_raw");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["register", "--data", data.to_str().unwrap()];
+        args.extend_from_slice(&["--frame", "0000000071"]);
+        args.extend_from_slice(&["--perturb-seed", "60", "--json"]);
+        args.extend_from_slice(extra);
+        let out = eepnet(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        last_json(&out)
+    };
+    let j = run(&[]);
+    let prior = &j["prior"];
+    let tested: Vec<&serde_json::Value> = prior["hypotheses"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|h| !h.is_null())
+        .collect();
+    assert_eq!(tested.len(), 3, "{prior}");
+    let merit = |h: &serde_json::Value| h["merit"].as_f64().unwrap();
+    let chosen = prior["chosen_hypothesis"].as_u64().unwrap() as usize;
+    assert_eq!(chosen, 1, "{prior}");
+    let best_other = tested
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != chosen)
+        .map(|(_, h)| merit(h))
+        .chain(
+            prior["dense_hypothesis"]
+                .as_object()
+                .map(|_| merit(&prior["dense_hypothesis"])),
+        )
+        .fold(0.0, f64::max);
+    assert!(merit(tested[chosen]) > best_other, "{prior}");
+    assert!(
+        prior["psi_error_deg"].as_f64().unwrap().abs() < 1.0,
+        "{prior}"
+    );
+    assert!(j["rre_deg"].as_f64().unwrap() < 5.0, "{j}");
+    assert!(j["rte_m"].as_f64().unwrap() < 2.0, "{j}");
+    // The estimate alone looks the wrong way.
+    let j = run(&["--hypotheses", "1"]);
+    assert!(j["rre_deg"].as_f64().unwrap() > 5.0, "{j}");
+    assert!(j["prior"]["psi_error_deg"].as_f64().unwrap().abs() > 10.0);
+}

@@ -6,6 +6,7 @@
  *                    C Hr Wr stride_r Hc Wc stride_c weights_len
  *                    gt pose (16 doubles, row-major LiDAR -> camera)
  *                    max_rre_deg max_rte_m
+ *                    window_start window_width (the true azimuth window, map columns)
  *   points.f32       n_points x 4 (the sweep the map is projected from)
  *   pose_points.f32  n_points x 4 (the same points as the pose sees them)
  *   image.rgb        width x height x 3
@@ -177,6 +178,7 @@ int main(int argc, char **argv) {
     unsigned width, height, dim, hr, wr, sr, hc, wc, sc;
     double fx, fy, cx, cy, gt[16], max_rre, max_rte;
     unsigned long long seed;
+    unsigned window_start, window_width;
     int got = fscanf(meta, "%zu %u %u %lf %lf %lf %lf %llu %u %u %u %u %u %u %u %zu", &n_points,
                      &width, &height, &fx, &fy, &cx, &cy, &seed, &dim, &hr, &wr, &sr, &hc, &wc,
                      &sc, &weights_len);
@@ -184,9 +186,10 @@ int main(int argc, char **argv) {
         got += fscanf(meta, "%lf", &gt[i]);
     }
     got += fscanf(meta, "%lf %lf", &max_rre, &max_rte);
+    got += fscanf(meta, "%u %u", &window_start, &window_width);
     fclose(meta);
-    if (got != 16 + 16 + 2) {
-        fprintf(stderr, "%s: expected 34 numbers, read %d\n", path, got);
+    if (got != 16 + 16 + 2 + 2) {
+        fprintf(stderr, "%s: expected 36 numbers, read %d\n", path, got);
         return 2;
     }
     size_t n_pts4, n_pose4, n_rgb, n_fr, n_fc, n_w;
@@ -231,6 +234,8 @@ int main(int argc, char **argv) {
                                                 .height = hr, .width = wr, .stride = sr};
     c.features.camera = (EepnetFeatureMap){.data = feat_c, .len = n_fc, .channels = dim,
                                            .height = hc, .width = wc, .stride = sc};
+    c.features.window_start = window_start;
+    c.features.window_width = window_width;
     c.weights = (EepnetWeights){.data = weights, .len = n_w};
     c.seed = seed;
 
@@ -288,9 +293,20 @@ int main(int argc, char **argv) {
     run_call(&bad);
     check_status(bad.status, EEPNET_STATUS_FRONTEND_BUFFER_TOO_SMALL,
                  "reflectance features one short");
+    bad = c;
+    bad.features.window_start = wr;
+    bad.features.window_width = 1;
+    run_call(&bad);
+    check_status(bad.status, EEPNET_STATUS_WINDOW_OUT_OF_MAP, "window starting past the map");
+    check(bad.result.detail[0] == wr && bad.result.detail[2] == wr,
+          "the window's result carries start and map width");
+    bad = c;
+    bad.features.window_width = wr + 1;
+    run_call(&bad);
+    check_status(bad.status, EEPNET_STATUS_WINDOW_OUT_OF_MAP, "window wider than the map");
     check_status(eepnet_register(ws, &c.sweep, &c.image, &c.features, &c.weights, seed, NULL),
                  EEPNET_STATUS_NULL_POINTER, "NULL result");
-    check(strcmp(eepnet_status_str(9), "unknown status") == 0, "status 9 is unknown");
+    check(strcmp(eepnet_status_str(10), "unknown status") == 0, "status 10 is unknown");
 
     /* The frame, on a painted stack. */
     size_t idle = painted_run(run_nothing, NULL);

@@ -1,6 +1,7 @@
 //! A recorded KITTI frame prepared for the C ABI: the paper's perturbation, the core's front
-//! end (for the index map the oracle reads), oracle features and weights, and the registration
-//! the Rust API gives for the same inputs.
+//! end (for the index map the oracle reads), oracle features and weights, the true azimuth
+//! window (what a view head would hand the ABI; oracle features have none of their own), and
+//! the registration the Rust API gives for the same inputs under the ABI's configuration.
 
 #![allow(dead_code)]
 
@@ -11,15 +12,16 @@ use eepnet_capi::{
     EepnetFeatureMap, EepnetFeatures, EepnetImage, EepnetResult, EepnetStatus, EepnetSweep,
     EepnetWeights,
 };
-use eepnet_core::frontend::DenseDescriptors;
+use eepnet_core::frontend::{AzimuthWindow, DenseDescriptors};
 use eepnet_core::pipeline::{
     CameraFrame, Config, DenseFeatures, Frame, KnownFeatures, NetworkOutput, Registrar,
-    Registration, Sweep,
+    Registration, Sweep, WindowSource,
 };
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
 use eepnet_core::{Intrinsics, Pose};
 use eepnet_host::run::oracle::{oracle_features, oracle_weights, OracleScene};
+use eepnet_host::run::register::oracle_window;
 use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_io::kitti::{load_frame, KittiFrame};
 
@@ -41,6 +43,8 @@ pub struct Prepared {
     pub feat_r: Vec<f32>,
     pub feat_c: Arc<Vec<f32>>,
     pub weights: Vec<f32>,
+    /// The true azimuth window (first column, width).
+    pub window: AzimuthWindow,
     /// What the core's Rust API gives for these inputs and [`RANSAC_SEED`].
     pub reference: Registration,
 }
@@ -68,7 +72,7 @@ pub fn prepare() -> Prepared {
     p.translate(&mut posed);
     let gt = p.ground_truth(&calib);
 
-    let mut config = Config::KITTI;
+    let mut config = eepnet_capi::CONFIG;
     config.ransac.seed = RANSAC_SEED;
     let registrar = Registrar::new(config).unwrap();
     let mut host_ws = HostWorkspace::new(&config);
@@ -102,6 +106,16 @@ pub fn prepare() -> Prepared {
         },
     );
     let weights = oracle_weights(c);
+    let window = oracle_window(
+        ws.reflectance_edges(),
+        ws.index_map(),
+        &posed,
+        &gt,
+        &k,
+        &front.crop,
+        &config,
+    )
+    .expect("the camera sees LiDAR edge pixels");
     let dense = DenseFeatures {
         reflectance: DenseDescriptors::new(&feats.reflectance, c, h, w, 1).unwrap(),
         camera: DenseDescriptors::new(&feats.camera, c, config.crop.height, config.crop.width, 1)
@@ -111,7 +125,7 @@ pub fn prepare() -> Prepared {
     let mut network = KnownFeatures(NetworkOutput {
         features: dense,
         weights: &weights,
-        window: None,
+        window: Some(WindowSource::Known(window)),
     });
     let input = Frame {
         sweep,
@@ -128,6 +142,7 @@ pub fn prepare() -> Prepared {
         feat_r: feats.reflectance,
         feat_c: feats.camera,
         weights,
+        window,
         reference,
     }
 }
@@ -193,6 +208,8 @@ impl Prepared {
                     width: Config::KITTI.crop.width as u32,
                     stride: 1,
                 },
+                window_start: self.window.start as u32,
+                window_width: self.window.width as u32,
             },
             weights: EepnetWeights {
                 data: self.weights.as_ptr(),

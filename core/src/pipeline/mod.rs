@@ -35,7 +35,9 @@ pub use correspondences::{build_correspondences, MatchSources};
 pub use error::{ConfigField, RegisterError};
 pub use frame::{CameraFrame, DenseFeatures, Frame, Sweep, WindowSource};
 pub use network::{FeatureNetwork, KnownFeatures, NetworkInputs, NetworkOutput};
-pub use outcome::{FrontEnd, PoseSource, PriorOutcome, Registration, WindowOutcome};
+pub use outcome::{
+    Chosen, FrontEnd, Hypotheses, Hypothesis, PoseSource, PriorOutcome, Registration, WindowOutcome,
+};
 pub use registrar::Registrar;
 pub use stage::{NoProbe, Stage, StageProbe};
 pub use workspace::{Workspace, WorkspaceStorage};

@@ -7,6 +7,7 @@ use crate::frontend::{
 };
 use crate::matching::CorridorStats;
 use crate::pose::ransac::RansacOutcome;
+use crate::prior::search::CANDIDATES;
 use crate::prior::AzimuthEstimate;
 use crate::{Intrinsics, Pose};
 
@@ -54,6 +55,69 @@ pub struct PriorOutcome {
     pub score: f64,
     /// Edge score of the matching pose, when there is one.
     pub matching_score: Option<f64>,
+    /// The azimuth hypotheses tested ([`crate::prior::PriorConfig::hypotheses`]; the
+    /// estimate's first), and which of them this prior is.
+    pub hypotheses: Hypotheses,
+}
+
+/// The hypotheses a frame tested when its azimuth had no clear winner (none recorded
+/// otherwise: the estimate alone went on).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Hypotheses {
+    /// The azimuths' guided runs, in the order tested (the estimate first, then
+    /// [`crate::prior::AzimuthEstimate::alternatives`]).
+    pub tested: [Option<Hypothesis>; CANDIDATES],
+    /// The dense run, when it ran (`PriorConfig::dense_when_weak`).
+    pub dense: Option<Hypothesis>,
+    /// The one that went on.
+    pub chosen: Chosen,
+}
+
+/// Which tested hypothesis went on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Chosen {
+    /// The guided run of [`Hypotheses::tested`]`[i]` (0: the estimate).
+    Azimuth(u8),
+    /// The dense run.
+    Dense,
+}
+
+impl Default for Chosen {
+    /// The estimate.
+    fn default() -> Self {
+        Self::Azimuth(0)
+    }
+}
+
+/// What one azimuth hypothesis gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Hypothesis {
+    /// Its azimuth, radians (the dense run's: the azimuth its pose looks along; `None` when it
+    /// found no pose).
+    pub psi: Option<f64>,
+    /// Edge score of its prior pose.
+    pub prior_score: f64,
+    /// RANSAC inliers of its matching (0: no pose).
+    pub inliers: usize,
+    /// The sum of those inliers' match probabilities (0: no pose).
+    pub inlier_mass: f64,
+    /// Edge score of its matching pose (`None`: no pose).
+    pub matching_score: Option<f64>,
+}
+
+impl Hypothesis {
+    /// What hypotheses are compared by: `inlier_mass` times the matching pose's edge score
+    /// (0 without a pose), the learned evidence times the geometric. Chosen on the training
+    /// drive (`train/kitti_raw`, K = 4, seed 100; docs/prior.md): of the 179 cases with more
+    /// than one hypothesis, the one it picks is within 4 deg of the true azimuth in 148, against
+    /// 141 for the inlier mass alone, 142 for the inlier count, 123 for the edge score alone,
+    /// 120 for the estimate alone, and 161 for the best of the tested.
+    pub fn merit(&self) -> f64 {
+        self.inlier_mass * self.matching_score.map_or(0.0, |s| s.max(0.0))
+    }
 }
 
 /// The result of a frame.

@@ -45,7 +45,9 @@ use crate::pose::epnp;
 use crate::pose::ransac::{self, RansacOutcome};
 use crate::pose::refine::{refine_lm, LmConfig};
 use crate::prior::search::{edge_score, MIN_RANGE_M};
-use crate::prior::{search_azimuth, AzimuthEstimate, EdgeField, EdgePoints, SearchRange};
+use crate::prior::{
+    search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgeField, EdgePoints, SearchRange,
+};
 use crate::{Correspondence, Intrinsics, Pose};
 use nalgebra::Vector3;
 
@@ -54,7 +56,9 @@ use super::correspondences::{build_correspondences, MatchSources};
 use super::error::RegisterError;
 use super::frame::{CameraFrame, DenseFeatures, Frame, Sweep, WindowSource};
 use super::network::{FeatureNetwork, NetworkInputs, NetworkOutput};
-use super::outcome::{FrontEnd, PoseSource, PriorOutcome, Registration, WindowOutcome};
+use super::outcome::{
+    Chosen, FrontEnd, Hypotheses, Hypothesis, PoseSource, PriorOutcome, Registration, WindowOutcome,
+};
 use super::stage::{NoProbe, Stage, StageProbe};
 use super::workspace::Workspace;
 
@@ -172,44 +176,199 @@ impl Registrar {
             None
         };
         ws.prior = prior;
-        let pc = &self.config.prior;
-        let guide = prior.filter(|_| pc.corridor_px > 0.0);
-        // A prior with no clear winner may look the wrong way, where no corridor holds a
-        // partner: dense matching runs too (`dense_when_weak`), and the pose with more RANSAC
-        // inliers goes on.
-        let weak =
-            pc.dense_when_weak && guide.is_some_and(|p| p.azimuth.confidence < pc.min_confidence);
-        let back = self.matching_layer(&net).and_then(|layer| {
-            let mut m = BackEnd {
-                points: frame.posed,
-                front: &front,
-                features: &net.features,
-                layer: &layer,
-                guide: None,
-            };
-            let r = match guide {
-                None => self.back_end_with(ws, &m, probe),
-                Some(p) => {
-                    // Guided first: when dense matching runs too, the workspace keeps its
-                    // matches and correspondences (the ones that can hold true partners of a
-                    // prior looking the wrong way).
-                    m.guide = Some(p.pose);
-                    let guided = self.back_end_with(ws, &m, probe);
-                    m.guide = None;
-                    match weak.then(|| self.back_end_with(ws, &m, probe)) {
-                        Some(dense) => more_inliers(dense, guided),
-                        None => guided,
+        let guide = prior.filter(|_| self.config.prior.corridor_px > 0.0);
+        let (prior, back) = match self.matching_layer(&net) {
+            Err(e) => (prior, Err(e)),
+            Ok(layer) => {
+                let m = BackEnd {
+                    points: frame.posed,
+                    front: &front,
+                    features: &net.features,
+                    layer: &layer,
+                    guide: None,
+                };
+                match guide {
+                    None => (prior, self.back_end_with(ws, &m, probe)),
+                    Some(p) => {
+                        let (p, r) = self.guided_hypotheses(ws, frame, &m, p, probe);
+                        (Some(p), r)
                     }
                 }
-            }?;
-            Ok(Registration { window, ..r })
-        });
+            }
+        };
+        let back = back.map(|r| Registration { window, ..r });
         match prior {
             None => back,
             Some(p) => staged(probe, Stage::Select, || {
                 self.stage_select(ws, frame.posed, &front, window, p, back)
             }),
         }
+    }
+
+    /// Guided matching from the prior `p`; when the azimuth had no clear winner, the search's
+    /// alternatives too ([`crate::prior::PriorConfig::hypotheses`]), each with its own prior
+    /// pose and guided matching, and dense matching when `dense_when_weak` (it finds partners
+    /// no prior looking the wrong way can). The result of the highest [`Hypothesis::merit`]
+    /// goes on, with its prior (the estimate's for the dense run). The workspace keeps the
+    /// matches and correspondences of the run that went on: the alternatives run first, then
+    /// the estimate (the likeliest winner), then dense; a winner that did not run last runs
+    /// again (the back end is deterministic: the same pose).
+    fn guided_hypotheses(
+        &self,
+        ws: &mut Workspace<'_>,
+        frame: &Frame<'_>,
+        m: &BackEnd<'_, '_>,
+        p: PriorOutcome,
+        probe: &mut impl StageProbe,
+    ) -> (PriorOutcome, Result<Registration, RegisterError>) {
+        let pc = &self.config.prior;
+        if p.azimuth.confidence >= pc.min_confidence {
+            return (p, self.guided_back_end(ws, m, &p, probe).0);
+        }
+        let mut tested = Hypotheses::default();
+        let mut runner_up: Option<Lead> = None;
+        let n = usize::from(pc.hypotheses).saturating_sub(1);
+        for (k, alt) in p.azimuth.alternatives.iter().take(n).enumerate() {
+            let Some(q) = alt.and_then(|alt| self.alternative_prior(ws, frame, m, &p, alt, probe))
+            else {
+                continue;
+            };
+            let (r, h) = self.guided_back_end(ws, m, &q, probe);
+            tested.tested[k + 1] = Some(h);
+            let lead = Lead(q, r, h.merit(), Chosen::Azimuth((k + 1) as u8));
+            // On a tie the better edge score (the earlier alternative) stays.
+            runner_up = Some(match runner_up {
+                Some(u) => u.or(Some(lead)),
+                None => lead,
+            });
+        }
+        let (r, h) = self.guided_back_end(ws, m, &p, probe);
+        tested.tested[0] = Some(h);
+        // On a tie the estimate wins over an alternative.
+        let mut lead = Lead(p, r, h.merit(), Chosen::Azimuth(0)).or(runner_up);
+        let mut last = Chosen::Azimuth(0);
+        if pc.dense_when_weak {
+            let (r, h) = self.dense_back_end(ws, m, &p, probe);
+            tested.dense = Some(h);
+            lead = lead.or(Some(Lead(p, r, h.merit(), Chosen::Dense)));
+            last = Chosen::Dense;
+        }
+        let Lead(mut q, mut r, _, chosen) = lead;
+        if chosen != last {
+            r = match chosen {
+                Chosen::Dense => self.dense_back_end(ws, m, &q, probe).0,
+                Chosen::Azimuth(_) => self.guided_back_end(ws, m, &q, probe).0,
+            };
+        }
+        tested.chosen = chosen;
+        q.hypotheses = tested;
+        (q, r)
+    }
+
+    /// The prior pose of alternative azimuth `alt` of `p`'s search (level), through
+    /// [`Stage::Prior`]; `None` when it has too few pairs or a degenerate set.
+    fn alternative_prior(
+        &self,
+        ws: &mut Workspace<'_>,
+        frame: &Frame<'_>,
+        m: &BackEnd<'_, '_>,
+        p: &PriorOutcome,
+        alt: AzimuthCandidate,
+        probe: &mut impl StageProbe,
+    ) -> Option<PriorOutcome> {
+        let az = AzimuthEstimate {
+            psi: alt.psi,
+            score: alt.score,
+            pitch: 0.0,
+            roll: 0.0,
+            ..p.azimuth
+        };
+        staged(probe, Stage::Prior, || {
+            self.stage_prior(ws, frame, m.front, az)
+        })
+        .ok()
+        .flatten()
+    }
+
+    /// Guided matching from `p`'s pose, and what it gave as a [`Hypothesis`].
+    fn guided_back_end(
+        &self,
+        ws: &mut Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        p: &PriorOutcome,
+        probe: &mut impl StageProbe,
+    ) -> (Result<Registration, RegisterError>, Hypothesis) {
+        let r = self.back_end_with(
+            ws,
+            &BackEnd {
+                guide: Some(p.pose),
+                ..*m
+            },
+            probe,
+        );
+        let h = self.hypothesis(ws, m, p, Some(p.azimuth.psi), &r);
+        (r, h)
+    }
+
+    /// Dense matching (no guide), and what it gave as a [`Hypothesis`] (its `psi` the azimuth
+    /// its pose looks along).
+    fn dense_back_end(
+        &self,
+        ws: &mut Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        p: &PriorOutcome,
+        probe: &mut impl StageProbe,
+    ) -> (Result<Registration, RegisterError>, Hypothesis) {
+        let r = self.back_end_with(ws, &BackEnd { guide: None, ..*m }, probe);
+        let psi = r.as_ref().ok().map(|r| {
+            let axis = r.pose.rotation.inverse() * Vector3::z();
+            libm::atan2(axis.y, axis.x)
+        });
+        let h = self.hypothesis(ws, m, p, psi, &r);
+        (r, h)
+    }
+
+    /// What a back-end run `r` (the one the workspace holds) from prior `p` gave.
+    fn hypothesis(
+        &self,
+        ws: &Workspace<'_>,
+        m: &BackEnd<'_, '_>,
+        p: &PriorOutcome,
+        psi: Option<f64>,
+        r: &Result<Registration, RegisterError>,
+    ) -> Hypothesis {
+        let mut h = Hypothesis {
+            psi,
+            prior_score: p.score,
+            inliers: 0,
+            inlier_mass: 0.0,
+            matching_score: None,
+        };
+        if let Ok(r) = r {
+            h.inliers = r.ransac.map_or(0, |x| x.inliers);
+            h.inlier_mass = inlier_mass(ws);
+            h.matching_score = self.pose_edge_score(ws, m.points, m.front, &r.pose).ok();
+        }
+        h
+    }
+
+    /// `S(pose)` over the edge pixels' points in `points` against the camera edge field the
+    /// azimuth stage left in the scratch.
+    fn pose_edge_score(
+        &self,
+        ws: &Workspace<'_>,
+        points: &[[f32; 4]],
+        front: &FrontEnd,
+        pose: &Pose,
+    ) -> Result<f64, RegisterError> {
+        let field = EdgeField::view(
+            ws.p.scratch,
+            self.config.crop.width,
+            self.config.crop.height,
+        )
+        .ok_or(RegisterError::WorkspaceMismatch)?;
+        let k_crop = front.crop.intrinsics(&front.intrinsics);
+        Ok(edge_score(&self.edge_points(ws, points), pose, &k_crop, &field).0)
     }
 
     /// [`Stage::FrontEnd`] alone: laser ids, projection, wavelet filter and edge pixels of the
@@ -619,6 +778,7 @@ impl Registrar {
             pairs: n,
             score,
             matching_score: None,
+            hypotheses: Hypotheses::default(),
         }))
     }
 
@@ -866,6 +1026,7 @@ impl Registrar {
 
 /// What the back end runs on: the posed points, the front end's outcome, the network's
 /// features, the matching layer, and the prior pose when the matching is guided.
+#[derive(Clone, Copy)]
 struct BackEnd<'a, 'l> {
     points: &'a [[f32; 4]],
     front: &'a FrontEnd,
@@ -874,20 +1035,34 @@ struct BackEnd<'a, 'l> {
     guide: Option<Pose>,
 }
 
-/// Of two back-end results, the one whose RANSAC pose has more inliers (the guided one on a
-/// tie, `b`); a failure loses to a pose.
-fn more_inliers(
-    a: Result<Registration, RegisterError>,
-    b: Result<Registration, RegisterError>,
-) -> Result<Registration, RegisterError> {
-    let inliers = |r: &Result<Registration, RegisterError>| {
-        r.as_ref().ok().and_then(|r| r.ransac).map(|x| x.inliers)
-    };
-    match (inliers(&a), inliers(&b)) {
-        (Some(x), Some(y)) if x > y => a,
-        (Some(_), None) => a,
-        _ => b,
+/// A tested hypothesis: its prior, its back end's result, its merit, which it is.
+struct Lead(
+    PriorOutcome,
+    Result<Registration, RegisterError>,
+    f64,
+    Chosen,
+);
+
+impl Lead {
+    /// `self`, unless `other` has a strictly higher merit (ties stay with `self`).
+    fn or(self, other: Option<Lead>) -> Lead {
+        match other {
+            Some(o) if o.2 > self.2 => o,
+            _ => self,
+        }
     }
+}
+
+/// The sum of the match probabilities of the workspace's RANSAC inliers.
+fn inlier_mass(ws: &Workspace<'_>) -> f64 {
+    let n = ws.n_corr;
+    ws.p.inliers[..n]
+        .iter()
+        .zip(&ws.p.origin[..n])
+        .filter(|(&inlier, _)| inlier)
+        .filter_map(|(_, &o)| ws.p.matches.get(o as usize))
+        .map(|m| f64::from(m.score))
+        .sum()
 }
 
 /// Runs `body` as `stage`: `probe.enter`, the stage, `probe.exit` (also when it fails).

@@ -30,7 +30,9 @@ pub mod field;
 pub mod search;
 
 pub use field::EdgeField;
-pub use search::{level_rotation, search_azimuth, AzimuthEstimate, EdgePoints, SearchRange};
+pub use search::{
+    level_rotation, search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgePoints, SearchRange,
+};
 
 /// Settings of the rig prior.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,15 +75,24 @@ pub struct PriorConfig {
     /// pose when its RANSAC succeeds.
     pub corridor_rounds: u8,
     /// Whether dense matching runs beside the guided one when the azimuth search had no clear
-    /// winner (confidence below `min_confidence`): it finds partners a prior looking the wrong
-    /// way cannot, at the dense layer's cost (`N_r N_c C`); off, a frame's matching cost is
-    /// bounded by the corridors. On in [`PriorConfig::LEVEL`]: matches confined to the
-    /// corridors of a prior that looks the wrong way agree with that prior, so RANSAC finds a
-    /// consensus there (KITTI frame 000000 with oracle features: 175 inliers, none true, 61 deg
-    /// off), and only dense matching can rescue the frame (228 inliers, 0.25 deg). With the
-    /// shipped model it changes no result on the validation drive and costs about 10x the
-    /// matching time (docs/matching.md); `--no-dense-fallback` turns it off.
+    /// winner (confidence below `min_confidence`), as one more hypothesis compared by
+    /// [`crate::pipeline::Hypothesis::merit`]: it finds partners a prior looking the wrong way
+    /// cannot, at the dense layer's cost (`N_r N_c C`); off, a frame's matching cost is bounded
+    /// by the corridors. Matches confined to the corridors of a prior that looks the wrong way
+    /// agree with that prior (KITTI frame 000000 with oracle features: 175 inliers, none true,
+    /// 61 deg off), and with descriptors that single out the partner in the whole image (the
+    /// oracle's) only dense matching rescues the frame (228 inliers, 0.25 deg). Off in
+    /// [`PriorConfig::LEVEL`]: with the shipped model the dense run won none of the 179
+    /// training cases with more than one hypothesis (`train/kitti_raw`, K = 4, seed 100) and
+    /// none of the 112 such validation cases, at about 10x the matching time
+    /// (docs/matching.md); `eepnet --features oracle` turns it on, `--dense-fallback` always.
     pub dense_when_weak: bool,
+    /// Azimuth hypotheses tested when the search had no clear winner (confidence below
+    /// `min_confidence`), 1 to [`search::CANDIDATES`]: the estimate and then its
+    /// [`AzimuthEstimate::alternatives`], each with its own prior pose and guided matching;
+    /// the one of the highest [`crate::pipeline::Hypothesis::merit`] goes on to the select
+    /// stage (1: the estimate alone).
+    pub hypotheses: u8,
 }
 
 impl PriorConfig {
@@ -101,7 +112,8 @@ impl PriorConfig {
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
-        dense_when_weak: true,
+        dense_when_weak: false,
+        hypotheses: 3,
     };
 
     /// No prior: the paper's pipeline.
@@ -148,6 +160,10 @@ impl PriorConfig {
                 S::CorridorWeight,
             ),
             ((1..=4).contains(&self.corridor_rounds), S::CorridorRounds),
+            (
+                (1..=search::CANDIDATES).contains(&usize::from(self.hypotheses)),
+                S::Hypotheses,
+            ),
         ];
         checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
     }
@@ -179,11 +195,13 @@ pub enum PriorSetting {
     CorridorWeight,
     /// [`PriorConfig::corridor_rounds`].
     CorridorRounds,
+    /// [`PriorConfig::hypotheses`].
+    Hypotheses,
 }
 
 impl PriorSetting {
     /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
-    pub const ALL: [Self; 11] = [
+    pub const ALL: [Self; 12] = [
         Self::TiltTolerance,
         Self::FieldRadius,
         Self::CoarseStep,
@@ -195,6 +213,7 @@ impl PriorSetting {
         Self::CorridorRadius,
         Self::CorridorWeight,
         Self::CorridorRounds,
+        Self::Hypotheses,
     ];
 
     /// The field's name in [`PriorConfig`].
@@ -211,6 +230,7 @@ impl PriorSetting {
             Self::CorridorRadius => "corridor_px",
             Self::CorridorWeight => "corridor_distance_weight",
             Self::CorridorRounds => "corridor_rounds",
+            Self::Hypotheses => "hypotheses",
         }
     }
 
@@ -228,6 +248,7 @@ impl PriorSetting {
             Self::CorridorRadius => "0 to 64 crop pixels",
             Self::CorridorWeight => "0 to 1000",
             Self::CorridorRounds => "1 to 4",
+            Self::Hypotheses => "1 to 3",
         }
     }
 }

@@ -238,7 +238,25 @@ pub struct AzimuthEstimate {
     pub confidence: f32,
     /// Whether the full circle was searched.
     pub full_circle: bool,
+    /// The other refined candidates more than [`ALTERNATIVE_APART_DEG`] from `psi`, best
+    /// score first: the azimuths that fit almost as well (level), for a caller that tests more
+    /// than one hypothesis when the confidence is low.
+    pub alternatives: [Option<AzimuthCandidate>; CANDIDATES - 1],
 }
+
+/// A refined azimuth candidate of the search (level).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct AzimuthCandidate {
+    /// Azimuth, radians in `(-pi, pi]`.
+    pub psi: f64,
+    /// `S` there.
+    pub score: f64,
+}
+
+/// Least distance of an [`AzimuthEstimate::alternatives`] entry from the estimate, degrees
+/// (nearer ones are the same peak).
+pub const ALTERNATIVE_APART_DEG: f64 = 1.0;
 
 impl AzimuthEstimate {
     /// Whether the level prior is doubtful here ([`LEVEL_DOUBT_STANDING`]): the result should
@@ -499,15 +517,19 @@ pub fn search_azimuth(
         cands.offer_peak(None, first[0].as_ref(), first[1].as_ref());
         cands.offer_peak(prev[0].as_ref(), prev[1].as_ref(), None);
     }
-    let best = cands
-        .best
+    let mut refined = [None::<Probe>; CANDIDATES];
+    for (slot, c) in refined.iter_mut().zip(cands.best.iter()) {
+        *slot = c.map(|c| scorer.refine_azimuth(c, cfg));
+    }
+    let best = refined
         .iter()
         .flatten()
-        .map(|c| scorer.refine_azimuth(*c, cfg))
+        .copied()
         .max_by(|a, b| a.score.total_cmp(&b.score))?;
     if best.score <= 0.0 {
         return None;
     }
+    let alternatives = alternatives_to(&refined, best.angles[0]);
     let (level_score, standing) = (best.score, best.z);
     let best = scorer.refine_tilt(best, cfg);
     let psi = wrap(best.angles[0]);
@@ -529,7 +551,41 @@ pub fn search_azimuth(
         // Against the level score: the sectors' maxima are level too.
         confidence: (1.0 - second / level_score).clamp(0.0, 1.0) as f32,
         full_circle: full,
+        alternatives,
     })
+}
+
+/// The refined candidates more than [`ALTERNATIVE_APART_DEG`] from `psi` and from each other,
+/// best score first.
+fn alternatives_to(
+    refined: &[Option<Probe>; CANDIDATES],
+    psi: f64,
+) -> [Option<AzimuthCandidate>; CANDIDATES - 1] {
+    let mut sorted = *refined;
+    sorted.sort_unstable_by(|a, b| {
+        let s = |p: &Option<Probe>| p.map_or(f64::NEG_INFINITY, |p| p.score);
+        s(b).total_cmp(&s(a))
+    });
+    let apart = ALTERNATIVE_APART_DEG.to_radians();
+    let mut out = [None; CANDIDATES - 1];
+    let mut n = 0;
+    for p in sorted.iter().flatten().filter(|p| p.score > 0.0) {
+        let a = wrap(p.angles[0]);
+        let near = |b: f64| libm::fabs(wrap(a - b)) <= apart;
+        let taken = out[..n]
+            .iter()
+            .flatten()
+            .any(|c: &AzimuthCandidate| near(c.psi));
+        if near(psi) || taken || n == out.len() {
+            continue;
+        }
+        out[n] = Some(AzimuthCandidate {
+            psi: a,
+            score: p.score,
+        });
+        n += 1;
+    }
+    out
 }
 
 #[cfg(test)]
@@ -622,6 +678,11 @@ mod tests {
             libm::fabs(wrap(est.psi - truth)) < 0.2f64.to_radians(),
             "{est:?}"
         );
+        // The runners-up are other directions that fit less well.
+        for a in est.alternatives.iter().flatten() {
+            assert!(libm::fabs(wrap(a.psi - est.psi)) > ALTERNATIVE_APART_DEG.to_radians());
+            assert!(a.score > 0.0 && a.score <= est.score, "{est:?}");
+        }
         // The true direction stands out, but not by much: on this clean scene the best other
         // direction scores about 90 % of it (confidence about 0.1; see the module docs).
         assert!(est.confidence > 0.05, "{est:?}");
@@ -692,6 +753,32 @@ mod tests {
             seen > 1000 && skipped > 20_000,
             "{seen} seen, {skipped} skipped"
         );
+    }
+
+    /// The alternatives: the other refined candidates, best first, each more than
+    /// [`ALTERNATIVE_APART_DEG`] from the estimate and from each other, none with no score.
+    #[test]
+    fn alternatives_are_the_other_peaks_best_first() {
+        let probe = |deg: f64, score: f64| {
+            Some(Probe {
+                angles: [deg.to_radians(), 0.0, 0.0],
+                score,
+                z: 0.0,
+                in_view: 100,
+            })
+        };
+        let psi = |c: Option<AzimuthCandidate>| c.map(|c| (c.psi.to_degrees() * 10.0).round());
+        // Sorted by score; the estimate itself is left out.
+        let alt = alternatives_to(&[probe(10.0, 5.0), probe(20.0, 7.0), probe(0.0, 9.0)], 0.0);
+        assert_eq!(alt.map(psi), [Some(200.0), Some(100.0)]);
+        assert_eq!(alt[0].unwrap().score, 7.0);
+        // Within a degree of the estimate: the same peak; two near each other: the better one.
+        let alt = alternatives_to(&[probe(0.5, 8.0), probe(30.0, 6.0), probe(30.8, 6.5)], 0.0);
+        assert_eq!(alt.map(psi), [Some(308.0), None]);
+        // No score, or no candidate: none; across the seam at 180 deg the distance wraps.
+        let half_turn = core::f64::consts::PI;
+        let alt = alternatives_to(&[probe(-179.5, 4.0), probe(50.0, 0.0), None], half_turn);
+        assert_eq!(alt, [None, None]);
     }
 
     #[test]

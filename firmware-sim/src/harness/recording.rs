@@ -1,4 +1,4 @@
-//! Reads an `EEPREC02` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
+//! Reads an `EEPREC03` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
 //! into the image's static input buffers.
 
 #[allow(unused_imports)]
@@ -117,8 +117,8 @@ fn expect(what: &str, got: usize, want: usize) -> Result<(), String> {
 /// weights. Errors name the field that is wrong; `inputs` may be partly written then.
 pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
     let mut c = Cursor { b: bytes, at: 0 };
-    if c.take(8)? != b"EEPREC02" {
-        return Err("not an EEPREC02 recording (bad magic; record it again)".into());
+    if c.take(8)? != b"EEPREC03" {
+        return Err("not an EEPREC03 recording (bad magic; record it again)".into());
     }
     let n_points = c.usize()?;
     let (width, height) = (c.usize()?, c.usize()?);
@@ -170,6 +170,19 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         c.usize()?,
         usize::from(prior.dense_when_weak),
     )?;
+    expect(
+        "azimuth hypotheses",
+        c.usize()?,
+        usize::from(prior.hypotheses),
+    )?;
+    let (start, columns) = (c.usize()?, c.usize()?);
+    let window = match columns {
+        0 => None,
+        _ => Some(
+            AzimuthWindow::new(start, columns, CONFIG.projection.width)
+                .map_err(|e| format!("window at {start}, {columns} columns: {e:?}"))?,
+        ),
+    };
     let host_ok = c.u32()? == 1;
     let mut host_pose = [0.0; 12];
     for g in host_pose.iter_mut() {
@@ -214,6 +227,6 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         host_pose,
         host_inliers,
         host_matches,
-        window: None,
+        window,
     })
 }

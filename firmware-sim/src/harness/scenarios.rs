@@ -4,9 +4,9 @@
 //!
 //! | scenario | what it is | what it drives |
 //! |---|---|---|
-//! | `recorded` | the recording as it is (real or synthetic frame, oracle features) | the normal path: every stage but the window, guided matching (dense too when the azimuth is weak) |
-//! | `worst` | built by [`super::guided`]: three level-camera directions 120 deg apart each see a patch of LiDAR edges land on one block of 3000 camera edge pixels, so the azimuth search has no clear winner; every LiDAR edge pixel's predicted pixel under the prior pose inside that block | guided matching with every corridor full (64 candidates a row), then dense matching beside it, each followed by RANSAC at its cap: the frame's worst case |
-//! | `worst-corridor` | the same with one direction: a confident azimuth | every corridor full, RANSAC at its cap, no dense matching: the worst case while the azimuth is sure |
+//! | `recorded` | the recording as it is (real frame, oracle features, its true azimuth window) | the normal path: every stage, guided matching (each azimuth hypothesis when the azimuth is weak) |
+//! | `worst` | built by [`super::guided`]: three level-camera directions 120 deg apart each see a patch of LiDAR edges land on one block of 3000 camera edge pixels, so the azimuth search has no clear winner; every LiDAR edge pixel's predicted pixel under the prior pose inside that block | guided matching for each of the three azimuth hypotheses, every corridor of the estimate's full (64 candidates a row), each followed by RANSAC at its cap, and the winner's run again when it did not run last: the frame's worst case |
+//! | `worst-corridor` | the same with one direction: a confident azimuth | every corridor full, RANSAC at its cap, one hypothesis: the worst case while the azimuth is sure |
 //! | `worst-prior` | random reflectance only where a level camera sees, a noise image | every LiDAR edge pixel in view, so the prior pose is solved on 3000 pairs |
 //! | `worst-dense` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m; the front end's sweep shrunk by 1/64 (the map, its edges and the laser ids unchanged: exact in binary floating point), so every LiDAR edge point is nearer than the azimuth search's 3 m and no prior is found | the paper's pipeline inside the image: dense matching of 3000 x 3000, RANSAC at its cap |
 //! | `worst-window` | `worst-dense` with the frame's true azimuth window in its inputs | the window stage (1000 LiDAR edge pixels inside 256 columns), then dense matching on them |
@@ -41,9 +41,10 @@ use crate::{InputStorage, Storage, CONFIG};
 pub enum Scenario {
     /// The recording as it is.
     Recorded,
-    /// Weak azimuth: every corridor full, guided and dense matching, RANSAC at its cap twice.
+    /// Weak azimuth: every corridor full, guided matching for each hypothesis, RANSAC at its
+    /// cap each time.
     Worst,
-    /// Confident azimuth: every corridor full, RANSAC at its cap, no dense matching.
+    /// Confident azimuth: every corridor full, RANSAC at its cap, one hypothesis.
     WorstCorridor,
     /// Every LiDAR edge pixel in the camera's view: the prior pose on 3000 pairs.
     WorstPrior,
@@ -99,6 +100,10 @@ pub fn prepare(
     storage: &mut Storage,
 ) -> Result<RecordMeta, String> {
     let mut meta = load(bytes, inputs)?;
+    // The recording's window goes with its frame only; a built scenario brings its own.
+    if s != Scenario::Recorded {
+        meta.window = None;
+    }
     match s {
         Scenario::Recorded => {}
         Scenario::Empty => {

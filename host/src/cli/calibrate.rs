@@ -322,6 +322,7 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
     let config = ConfigBuilder::new()
         .pose(&a.pose)
         .window(&a.window)
+        .features(a.net.features())
         .build()?;
     let features = a.net.source(&config)?;
     // `model` only for a network with its own view head. The shipped micro model's window (its

@@ -76,7 +76,7 @@ pub fn run_setup(
     net: &FeatureArgs,
     window: &WindowArgs,
 ) -> Result<(Config, FeatureSource, WindowMode)> {
-    let config = builder.window(window).build()?;
+    let config = builder.window(window).features(net.features()).build()?;
     let features = net.source(&config)?;
     let mode = window.mode_or(default_window(&features, &config));
     check_window_source(mode, &features)?;
@@ -410,12 +410,22 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
           value_parser = clap::value_parser!(u8).range(1..=4))]
     pub corridor_rounds: u8,
-    /// Do not run dense matching beside the guided one when the azimuth search had no clear
-    /// winner: about a tenth of the matching time, and with today's shipped model no loss; but
-    /// a prior that looks the wrong way then cannot be rescued by matching (with oracle features
-    /// a large loss).
-    #[arg(long)]
+    /// Run dense matching beside the guided one when the azimuth search had no clear winner,
+    /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
+    /// dense layer's cost. The default with `--features oracle` (globally distinctive
+    /// descriptors); off with the model, whose dense run never won on the training drive
+    /// (docs/matching.md).
+    #[arg(long, overrides_with = "no_dense_fallback")]
+    pub dense_fallback: bool,
+    /// Never run dense matching beside the guided one (the default with the model).
+    #[arg(long, overrides_with = "dense_fallback")]
     pub no_dense_fallback: bool,
+    /// Azimuth hypotheses tested when the search had no clear winner, 1 to 3: the best and
+    /// the runners-up, each with its own prior pose and guided matching; the one whose RANSAC
+    /// inliers carry the most match probability goes on.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.hypotheses,
+          value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub hypotheses: u8,
     /// Rows of the reflectance map: the LiDAR's ring count, 16 to 128 and a multiple of 4 (the
     /// CNN's stride): 64 for KITTI's HDL-64E (the default), 128 for a 128-beam sensor. A sweep
     /// whose ring field holds a ring at or above it is refused; fewer rings leave rows empty.
@@ -484,7 +494,8 @@ impl PoseArgs {
             corridor_px: self.corridor_px,
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
-            dense_when_weak: !self.no_dense_fallback,
+            dense_when_weak: self.dense_fallback,
+            hypotheses: self.hypotheses,
             ..config.prior
         };
     }
@@ -496,6 +507,9 @@ impl PoseArgs {
 #[derive(Debug, Clone, Copy)]
 pub struct ConfigBuilder {
     config: Config,
+    /// Neither `--dense-fallback` nor `--no-dense-fallback` was given: the feature source
+    /// decides ([`ConfigBuilder::features`]).
+    dense_auto: bool,
 }
 
 impl Default for ConfigBuilder {
@@ -509,12 +523,25 @@ impl ConfigBuilder {
     pub fn new() -> Self {
         Self {
             config: Config::KITTI_GEOMETRY,
+            dense_auto: true,
         }
     }
 
     /// The pose-stage flags (`PoseArgs`: RANSAC, `--pipeline`, the prior and its corridors).
     pub fn pose(mut self, args: &PoseArgs) -> Self {
         args.apply(&mut self.config);
+        self.dense_auto = !(args.dense_fallback || args.no_dense_fallback);
+        self
+    }
+
+    /// The defaults that follow the descriptor source: dense matching beside the guided one
+    /// for a weak azimuth with oracle features (their position codes single out the partner in
+    /// the whole image, so the dense run rescues a prior looking the wrong way; the model's
+    /// dense run never won on the training drive, docs/matching.md), unless a flag said.
+    pub fn features(mut self, features: Features) -> Self {
+        if self.dense_auto {
+            self.config.prior.dense_when_weak = features == Features::Oracle;
+        }
         self
     }
 
@@ -589,6 +616,7 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
             ("--corridor-weight", p.corridor_distance_weight.to_string())
         }
         F::Prior(P::CorridorRounds) => ("--corridor-rounds", p.corridor_rounds.to_string()),
+        F::Prior(P::Hypotheses) => ("--hypotheses", p.hypotheses.to_string()),
         _ => return None,
     })
 }

@@ -7,18 +7,22 @@
 //! host's own result for the frame, so a replay can be checked bit for bit.
 //!
 //! The host's result is that of [`CONFIG`], the host's default pipeline (`eepnet register`
-//! without flags: geometry first, oracle features, no window stage), which is the firmware
-//! image's configuration too. Its rig-prior stages need nothing beyond the sweep, the image and
-//! the features: the azimuth search runs over the full circle (no window, so no view head output
-//! is recorded; oracle features have none), the prior pose and the corridors come from the
-//! sweep and the intrinsics. The header names the prior's settings, so that a replay under
+//! without flags: geometry first), which is the firmware image's configuration too, with
+//! oracle features and the true azimuth window (`eepnet register --features oracle --window
+//! oracle --no-dense-fallback`): the window stands in for the view head's, which oracle
+//! features have none of; the image runs the window stage on it as on the head's. Without a
+//! window the full-circle azimuth search on oracle features looks the wrong way on most
+//! perturbations of a frame (KITTI 000000: 10 of the seeds 0-11), and only dense matching,
+//! which the image does not run, could rescue it. The rig-prior stages need nothing beyond the
+//! sweep, the image, the features and the window: the prior pose and the corridors come from
+//! the sweep and the intrinsics. The header names the prior's settings, so that a replay under
 //! another configuration is refused instead of failing the bit-for-bit check.
 //!
-//! ## Format `EEPREC02` (all numbers little-endian, no padding)
+//! ## Format `EEPREC03` (all numbers little-endian, no padding)
 //!
 //! | field | type | meaning |
 //! |---|---|---|
-//! | magic | 8 bytes | `EEPREC02` |
+//! | magic | 8 bytes | `EEPREC03` |
 //! | n_points | u32 | points in the sweep |
 //! | image_width, image_height | u32, u32 | camera image, pixels |
 //! | fx, fy, cx, cy | 4 x f64 | full-resolution intrinsics, pixels |
@@ -33,6 +37,8 @@
 //! | corridor_px | f32 | guided matching's corridor radius, crop pixels (`PriorConfig::corridor_px`) |
 //! | corridor_rounds | u32 | rounds of guided matching (`PriorConfig::corridor_rounds`) |
 //! | dense_when_weak | u32 | 1 when dense matching runs beside guided for a weak azimuth |
+//! | hypotheses | u32 | azimuth hypotheses tested for a weak azimuth (`PriorConfig::hypotheses`) |
+//! | window_start, window_width | u32, u32 | the true azimuth window handed to the window stage, map columns (width 0: none) |
 //! | host_ok | u32 | 1 when the host registered the frame |
 //! | host_pose | 12 x f64 | the host's estimate (zeros when it failed), 3 x 4 row-major |
 //! | host_inliers, host_matches | u32, u32 | the host's inlier and match counts |
@@ -58,7 +64,7 @@ use crate::run::workspace::HostWorkspace;
 use eepnet_io::kitti;
 
 /// The file's first 8 bytes.
-pub const MAGIC: &[u8; 8] = b"EEPREC02";
+pub const MAGIC: &[u8; 8] = b"EEPREC03";
 
 /// The configuration the host's result is recorded with: the host's default pipeline
 /// ([`Config::KITTI_GEOMETRY`], what `eepnet register` and `eval` run with their default
@@ -110,7 +116,7 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
         perturb_seed,
         corrupt: None,
         features: FeatureSource::Oracle,
-        window: WindowMode::Off,
+        window: WindowMode::Oracle,
         keep_matching_input: false,
     };
     let host = run_frame(&frame, &config, &mut ws, &opts)?;
@@ -192,8 +198,11 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
         &[
             u32::from(config.prior.corridor_rounds),
             u32::from(config.prior.dense_when_weak),
+            u32::from(config.prior.hypotheses),
         ],
     );
+    let window = host.window.as_ref().map_or((0, 0), |w| (w.start, w.width));
+    u32s(&mut b, &[window.0 as u32, window.1 as u32]);
     match &host.result {
         Ok(r) => {
             u32s(&mut b, &[1]);

@@ -10,10 +10,11 @@ use eepnet_core::frontend::{
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{
-    CameraFrame, Config, DenseFeatures, FeatureNetwork, Frame, FrontEnd, NetworkInputs,
-    NetworkOutput, PoseSource, PriorOutcome, RegisterError, Registrar, Registration, Stage,
-    StageProbe, Sweep, WindowSource, Workspace,
+    CameraFrame, Chosen, Config, DenseFeatures, FeatureNetwork, Frame, FrontEnd, Hypothesis,
+    NetworkInputs, NetworkOutput, PoseSource, PriorOutcome, RegisterError, Registrar, Registration,
+    Stage, StageProbe, Sweep, WindowSource, Workspace,
 };
+use eepnet_core::prior::search::CANDIDATES;
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::protocol::Perturbation;
 use eepnet_core::rng::SplitMix64;
@@ -255,6 +256,69 @@ pub struct PriorReport {
     pub geodesic_deg: Option<f64>,
     /// Signed azimuth error against the ground truth's optical axis, degrees.
     pub psi_error_deg: Option<f64>,
+    /// The azimuth hypotheses' guided runs (`PriorConfig::hypotheses`; the estimate first;
+    /// empty slots `null`): only when the azimuth had no clear winner.
+    pub hypotheses: [Option<HypothesisReport>; CANDIDATES],
+    /// The dense run tested beside them (`PriorConfig::dense_when_weak`).
+    pub dense_hypothesis: Option<HypothesisReport>,
+    /// Which went on: the index in `hypotheses`, or `"dense"`; `null` when none was tested.
+    pub chosen_hypothesis: Option<ChosenReport>,
+}
+
+/// One azimuth hypothesis a frame tested ([`eepnet_core::pipeline::Hypothesis`]), for reports.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct HypothesisReport {
+    /// Its azimuth, degrees (`null`: the dense run found no pose).
+    pub psi_deg: Option<f64>,
+    /// Signed error against the ground truth's optical axis, degrees.
+    pub psi_error_deg: Option<f64>,
+    /// Edge score of its prior pose.
+    pub prior_score: f64,
+    /// RANSAC inliers of its guided matching.
+    pub inliers: usize,
+    /// Their summed match probability.
+    pub inlier_mass: f64,
+    /// What the hypotheses are compared by (`Hypothesis::merit`).
+    pub merit: f64,
+    /// Edge score of its matching pose.
+    pub matching_score: Option<f64>,
+}
+
+/// Which hypothesis went on, for reports: its index, or `"dense"`.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[serde(untagged)]
+pub enum ChosenReport {
+    /// Index in `PriorReport::hypotheses`.
+    Azimuth(u8),
+    /// The dense run (the string `"dense"`).
+    Dense(&'static str),
+}
+
+impl HypothesisReport {
+    fn of(h: &Hypothesis, gt: Option<&Pose>) -> Self {
+        Self {
+            psi_deg: h.psi.map(f64::to_degrees),
+            psi_error_deg: h.psi.zip(gt).map(|(psi, g)| psi_error_deg(psi, g)),
+            prior_score: h.prior_score,
+            inliers: h.inliers,
+            inlier_mass: h.inlier_mass,
+            merit: h.merit(),
+            matching_score: h.matching_score,
+        }
+    }
+}
+
+/// Signed `psi - truth` (degrees, in `(-180, 180]`), `truth` the azimuth of `gt`'s optical axis.
+fn psi_error_deg(psi: f64, gt: &Pose) -> f64 {
+    let axis = gt.rotation.inverse() * Vector3::z();
+    let truth = axis.y.atan2(axis.x);
+    let d = (psi - truth).rem_euclid(std::f64::consts::TAU);
+    (if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    })
+    .to_degrees()
 }
 
 impl PriorReport {
@@ -277,16 +341,15 @@ impl PriorReport {
             score: p.score,
             matching_score: p.matching_score,
             error,
-            psi_error_deg: gt.map(|g| {
-                let axis = g.rotation.inverse() * Vector3::z();
-                let truth = axis.y.atan2(axis.x);
-                let d = (az.psi - truth).rem_euclid(std::f64::consts::TAU);
-                (if d > std::f64::consts::PI {
-                    d - std::f64::consts::TAU
-                } else {
-                    d
-                })
-                .to_degrees()
+            psi_error_deg: gt.map(|g| psi_error_deg(az.psi, g)),
+            hypotheses: p
+                .hypotheses
+                .tested
+                .map(|h| h.map(|h| HypothesisReport::of(&h, gt))),
+            dense_hypothesis: p.hypotheses.dense.map(|h| HypothesisReport::of(&h, gt)),
+            chosen_hypothesis: p.hypotheses.tested[0].map(|_| match p.hypotheses.chosen {
+                Chosen::Azimuth(i) => ChosenReport::Azimuth(i),
+                Chosen::Dense => ChosenReport::Dense("dense"),
             }),
         }
     }
