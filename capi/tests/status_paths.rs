@@ -101,7 +101,7 @@ fn workspace_init_checks_its_arguments() {
     assert_eq!(s, EepnetStatus::Ok);
     assert_eq!(ws.cast::<u8>(), mem.ptr());
     // The sizes: at least the core's count of the buffers, and little more.
-    let core = Config::KITTI.workspace_bytes();
+    let core = eepnet_capi::CONFIG.workspace_bytes();
     println!("workspace: {size} bytes, core buffers {core} bytes");
     assert!(size >= core && size < core + 1024, "{size} vs {core}");
     let cfg = eepnet_config();

@@ -7,7 +7,7 @@ use std::sync::{Mutex, OnceLock};
 use eepnet_core::frontend::CameraCrop;
 use eepnet_core::matching::MAX_CANDIDATES;
 use eepnet_core::pipeline::NoProbe;
-use eepnet_core::pipeline::{Chosen, PoseSource, PriorOutcome, RegisterError, Registrar, Stage};
+use eepnet_core::pipeline::{PoseSource, PriorOutcome, RegisterError, Registrar, Stage};
 use eepnet_core::PoseError;
 use eepnet_firmware_sim::frame::{process_frame, slot, FrameOutcome, STAGES};
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
@@ -38,12 +38,7 @@ fn entries_with_prior(p: &PriorOutcome, windowed: bool) -> [u8; STAGES.len()] {
     } else {
         let n = usize::from(CONFIG.prior.hypotheses) - 1;
         let tried = p.azimuth.alternatives.iter().take(n).flatten().count();
-        let last = if h.dense.is_some() {
-            Chosen::Dense
-        } else {
-            Chosen::Azimuth(0)
-        };
-        (tried, tested + usize::from(h.chosen != last))
+        (tried, tested)
     };
     let mut e = [1; STAGES.len()];
     e[slot(Stage::Window)] = u8::from(windowed);
@@ -137,6 +132,13 @@ fn run_and_count_short_corridors(s: Scenario) -> (FrameOutcome, usize, usize) {
     let mut ws = storage.workspace(&CONFIG).unwrap();
     let registrar = Registrar::new(CONFIG).unwrap();
     let o = process_frame(&registrar, &mut ws, &meta.inputs(&inputs), &mut NoProbe);
+    // The workspace ends with the matches and inlier mask of the run that went on (with a weak
+    // azimuth, the leader's kept aside while the others ran).
+    if let Ok(r) = &o.result {
+        assert_eq!(ws.matches().len(), r.matches, "{s:?}");
+        let inliers = ws.inliers().iter().filter(|&&b| b).count();
+        assert_eq!(Some(inliers), r.ransac.map(|x| x.inliers), "{s:?}");
+    }
     let prior = ws.prior().expect("the frame has a prior");
     let m = prior.pose.to_row_major_4x4();
     let crop = CameraCrop::centred(

@@ -69,6 +69,10 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
     // The workspace's lengths are the functions', buffer by buffer.
     let n = c.workspace_lengths();
     let m = c.max_matches();
+    // Room for a second back-end run only where a frame can test more than one hypothesis.
+    let several = c.prior.enabled && (c.prior.hypotheses > 1 || c.prior.dense_when_weak);
+    let kept = if several { m } else { 0 };
+    prop_assert_eq!(c.kept_len(), kept);
     let expected = [
         c.max_points,
         map,
@@ -85,6 +89,10 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
         m,
         m,
         m,
+        kept,
+        kept,
+        kept,
+        kept,
     ];
     let lengths = n.into_array();
     prop_assert_eq!(lengths, expected);

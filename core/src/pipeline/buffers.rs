@@ -74,6 +74,17 @@ macro_rules! workspace_table {
             origin / ORIGIN: u32 = 0, |c| c.max_matches();
             /// RANSAC inlier mask over the correspondences, `min(N_r, N_c)`.
             inliers / INLIERS: bool = false, |c| c.max_matches();
+            /// The leading hypothesis's matches, kept while the next one runs,
+            /// [`Config::kept_len`].
+            kept_matches / KEPT_MATCHES: $crate::matching::Match = $crate::matching::Match::ZERO,
+                |c| c.kept_len();
+            /// Its correspondences, [`Config::kept_len`].
+            kept_correspondences / KEPT_CORRESPONDENCES: $crate::Correspondence =
+                $crate::Correspondence::ZERO, |c| c.kept_len();
+            /// Their match indices, [`Config::kept_len`].
+            kept_origin / KEPT_ORIGIN: u32 = 0, |c| c.kept_len();
+            /// Its inlier mask, [`Config::kept_len`].
+            kept_inliers / KEPT_INLIERS: bool = false, |c| c.kept_len();
         }
     };
 }
@@ -92,6 +103,7 @@ macro_rules! buffer_lists {
         /// [`Config::desc_c_len`]: super::Config::desc_c_len
         /// [`Config::match_scratch_len`]: super::Config::match_scratch_len
         /// [`Config::match_index_len`]: super::Config::match_index_len
+        /// [`Config::kept_len`]: super::Config::kept_len
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
         pub struct WorkspaceBuffers<T> {
             $( $(#[$doc])* pub $name: T, )*

@@ -189,6 +189,19 @@ impl Config {
         }
     }
 
+    /// Room for one back-end run's matches, correspondences and inlier mask beside the
+    /// workspace's own: `min(N_r, N_c)` when a frame can test more than one hypothesis (the
+    /// prior on, with `prior.hypotheses` above 1 or dense matching beside the guided one), so
+    /// that the leading one's results survive the next run; else 0.
+    pub const fn kept_len(&self) -> usize {
+        let p = &self.prior;
+        if p.enabled && (p.hypotheses > 1 || p.dense_when_weak) {
+            self.max_matches()
+        } else {
+            0
+        }
+    }
+
     /// `f32` of the reflectance descriptor buffer `d_r`: `N_r x C`, `N_r` rounded up to the
     /// matcher's tile rows, because the matching layer packs its projections into it in place.
     pub const fn desc_r_len(&self) -> usize {

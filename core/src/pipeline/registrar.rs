@@ -209,10 +209,11 @@ impl Registrar {
     /// alternatives too ([`crate::prior::PriorConfig::hypotheses`]), each with its own prior
     /// pose and guided matching, and dense matching when `dense_when_weak` (it finds partners
     /// no prior looking the wrong way can). The result of the highest [`Hypothesis::merit`]
-    /// goes on, with its prior (the estimate's for the dense run). The workspace keeps the
-    /// matches and correspondences of the run that went on: the alternatives run first, then
-    /// the estimate (the likeliest winner), then dense; a winner that did not run last runs
-    /// again (the back end is deterministic: the same pose).
+    /// goes on, with its prior (the estimate's for the dense run; ties stay with the one tested
+    /// first: the estimate, then the alternatives best first, then dense). The leader's
+    /// matches and correspondences are kept aside ([`Workspace::keep`]) while the next run
+    /// overwrites them, and put back when it stays ahead, so that the workspace ends with the
+    /// winner's.
     fn guided_hypotheses(
         &self,
         ws: &mut Workspace<'_>,
@@ -222,44 +223,41 @@ impl Registrar {
         probe: &mut impl StageProbe,
     ) -> (PriorOutcome, Result<Registration, RegisterError>) {
         let pc = &self.config.prior;
+        let (r, h) = self.guided_back_end(ws, m, &p, probe);
         if p.azimuth.confidence >= pc.min_confidence {
-            return (p, self.guided_back_end(ws, m, &p, probe).0);
+            return (p, r);
         }
         let mut tested = Hypotheses::default();
-        let mut runner_up: Option<Lead> = None;
+        tested.tested[0] = Some(h);
+        let mut lead = Lead(p, r, h.merit(), Chosen::Azimuth(0));
+        // Whether the workspace's buffers hold the leader's results (else the kept ones do).
+        let mut live = true;
         let n = usize::from(pc.hypotheses).saturating_sub(1);
         for (k, alt) in p.azimuth.alternatives.iter().take(n).enumerate() {
-            let Some(q) = alt.and_then(|alt| self.alternative_prior(ws, frame, m, &p, alt, probe))
-            else {
+            let Some(alt) = alt else { continue };
+            // Aside before the prior stage overwrites the buffers.
+            if let Err(e) = keep_if(ws, &mut live) {
+                return (p, Err(e));
+            }
+            let Some(q) = self.alternative_prior(ws, frame, m, &p, *alt, probe) else {
                 continue;
             };
             let (r, h) = self.guided_back_end(ws, m, &q, probe);
             tested.tested[k + 1] = Some(h);
-            let lead = Lead(q, r, h.merit(), Chosen::Azimuth((k + 1) as u8));
-            // On a tie the better edge score (the earlier alternative) stays.
-            runner_up = Some(match runner_up {
-                Some(u) => u.or(Some(lead)),
-                None => lead,
-            });
+            (lead, live) = lead.or(Lead(q, r, h.merit(), Chosen::Azimuth((k + 1) as u8)));
         }
-        let (r, h) = self.guided_back_end(ws, m, &p, probe);
-        tested.tested[0] = Some(h);
-        // On a tie the estimate wins over an alternative.
-        let mut lead = Lead(p, r, h.merit(), Chosen::Azimuth(0)).or(runner_up);
-        let mut last = Chosen::Azimuth(0);
         if pc.dense_when_weak {
+            if let Err(e) = keep_if(ws, &mut live) {
+                return (p, Err(e));
+            }
             let (r, h) = self.dense_back_end(ws, m, &p, probe);
             tested.dense = Some(h);
-            lead = lead.or(Some(Lead(p, r, h.merit(), Chosen::Dense)));
-            last = Chosen::Dense;
+            (lead, live) = lead.or(Lead(p, r, h.merit(), Chosen::Dense));
         }
-        let Lead(mut q, mut r, _, chosen) = lead;
-        if chosen != last {
-            r = match chosen {
-                Chosen::Dense => self.dense_back_end(ws, m, &q, probe).0,
-                Chosen::Azimuth(_) => self.guided_back_end(ws, m, &q, probe).0,
-            };
+        if !live {
+            ws.restore_kept();
         }
+        let Lead(mut q, r, _, chosen) = lead;
         tested.chosen = chosen;
         q.hypotheses = tested;
         (q, r)
@@ -1044,13 +1042,25 @@ struct Lead(
 );
 
 impl Lead {
-    /// `self`, unless `other` has a strictly higher merit (ties stay with `self`).
-    fn or(self, other: Option<Lead>) -> Lead {
-        match other {
-            Some(o) if o.2 > self.2 => o,
-            _ => self,
+    /// `self`, unless `other` has a strictly higher merit (ties stay with `self`); and whether
+    /// `other` (the run just made, whose results the workspace holds) took the lead.
+    fn or(self, other: Lead) -> (Lead, bool) {
+        if other.2 > self.2 {
+            (other, true)
+        } else {
+            (self, false)
         }
     }
+}
+
+/// Keeps the workspace's back-end results aside when they are the leader's (`live`); after
+/// it, the buffers are free for the next run (`live` false).
+fn keep_if(ws: &mut Workspace<'_>, live: &mut bool) -> Result<(), RegisterError> {
+    if *live {
+        ws.keep()?;
+        *live = false;
+    }
+    Ok(())
 }
 
 /// The sum of the match probabilities of the workspace's RANSAC inliers.

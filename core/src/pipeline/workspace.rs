@@ -28,6 +28,8 @@ pub struct Workspace<'a> {
     pub(crate) n_edges_c: usize,
     pub(crate) n_matches: usize,
     pub(crate) n_corr: usize,
+    /// Counts of the kept back-end run ([`Workspace::keep`]).
+    pub(crate) kept: (usize, usize),
     /// What the front end and the window stage of the last frame did.
     pub(crate) front: Option<FrontEnd>,
     pub(crate) window: Option<WindowOutcome>,
@@ -45,6 +47,7 @@ impl<'a> Workspace<'a> {
             n_edges_c: 0,
             n_matches: 0,
             n_corr: 0,
+            kept: (0, 0),
             front: None,
             window: None,
             prior: None,
@@ -121,6 +124,35 @@ impl<'a> Workspace<'a> {
     /// RANSAC's inlier mask over [`Workspace::correspondences`].
     pub fn inliers(&self) -> &[bool] {
         &self.p.inliers[..self.n_corr]
+    }
+
+    /// Copies the back end's matches, correspondences, their origins and the inlier mask
+    /// aside (the `kept_*` buffers), so that another run may overwrite them;
+    /// `WorkspaceMismatch` when the kept buffers are too short (a configuration that tests one
+    /// hypothesis has none).
+    pub(crate) fn keep(&mut self) -> Result<(), RegisterError> {
+        let (m, c) = (self.n_matches, self.n_corr);
+        let p = &mut self.p;
+        if p.kept_matches.len() < m || p.kept_correspondences.len() < c {
+            return Err(RegisterError::WorkspaceMismatch);
+        }
+        p.kept_matches[..m].copy_from_slice(&p.matches[..m]);
+        p.kept_correspondences[..c].copy_from_slice(&p.correspondences[..c]);
+        p.kept_origin[..c].copy_from_slice(&p.origin[..c]);
+        p.kept_inliers[..c].copy_from_slice(&p.inliers[..c]);
+        self.kept = (m, c);
+        Ok(())
+    }
+
+    /// Puts the run [`Workspace::keep`] copied aside back.
+    pub(crate) fn restore_kept(&mut self) {
+        let (m, c) = self.kept;
+        let p = &mut self.p;
+        p.matches[..m].copy_from_slice(&p.kept_matches[..m]);
+        p.correspondences[..c].copy_from_slice(&p.kept_correspondences[..c]);
+        p.origin[..c].copy_from_slice(&p.kept_origin[..c]);
+        p.inliers[..c].copy_from_slice(&p.kept_inliers[..c]);
+        (self.n_matches, self.n_corr) = (m, c);
     }
 }
 

@@ -437,7 +437,6 @@ pub fn run_sample(
     ws: &mut HostWorkspace,
     opts: &RunOptions,
 ) -> Result<FrameOutcome> {
-    let k = sample.intrinsics;
     let calib = sample.calib;
     if matches!(opts.features, FeatureSource::Oracle) && calib.is_none() {
         bail!(
@@ -469,15 +468,11 @@ pub fn run_sample(
         clock: StageClock::default(),
         corrupt: opts.corrupt,
         image_size: (sample.image.width, sample.image.height),
-        truth: gt.map(|gt| (gt, k)),
-        threshold_px: config.ransac.threshold_px,
-        true_correspondences: None,
     };
     let base = (gt, calib, sweep.perturbation);
     let mut out = register_frame(&registrar, ws, sample, &sweep, opts, &mut probe, base);
     out.timings_ms = probe.clock.ms;
     out.timings_ms.total = ms_since(t_all);
-    out.true_correspondences = probe.true_correspondences;
     if let (Ok(r), Some(gt)) = (&out.result, &gt) {
         out.error = Some(RegistrationError::between(gt, &r.pose));
     }
@@ -485,18 +480,14 @@ pub fn run_sample(
 }
 
 /// What the host hangs on the core's stage sequence: a clock around each stage, and, between
-/// the correspondences and the pose, the `--corrupt` robustness check and the count of the
-/// true correspondences (after the corruption: the ones RANSAC can still find).
+/// the correspondences and the pose, the `--corrupt` robustness check (the true
+/// correspondences are counted after the frame, on the run that went on: after the
+/// corruption, the ones RANSAC can still find).
 struct FrameProbe {
     clock: StageClock,
     corrupt: Option<(f64, u64)>,
     /// Width and height of the full-resolution image, pixels.
     image_size: (usize, usize),
-    /// Ground truth (LiDAR as posed -> camera) and intrinsics, when the calibration is known.
-    truth: Option<(Pose, Intrinsics)>,
-    /// RANSAC's inlier threshold, pixels.
-    threshold_px: f64,
-    true_correspondences: Option<usize>,
 }
 
 impl StageProbe for FrameProbe {
@@ -512,13 +503,6 @@ impl StageProbe for FrameProbe {
         if let Some((share, seed)) = self.corrupt {
             corrupt(correspondences, share, seed, self.image_size);
         }
-        let thr2 = self.threshold_px * self.threshold_px;
-        self.true_correspondences = self.truth.map(|(gt, k)| {
-            correspondences
-                .iter()
-                .filter(|c| c.squared_error(&gt, &k).is_some_and(|e| e < thr2))
-                .count()
-        });
     }
 }
 
@@ -690,6 +674,15 @@ fn register_frame(
     out.prior = ws.prior().map(|p| PriorReport::of(p, out.gt.as_ref()));
     out.matches = ws.matches().len();
     out.correspondences = ws.correspondences().len();
+    // Of the run that went on (the workspace ends with its correspondences, also when
+    // several hypotheses ran), within RANSAC's threshold of the ground truth's projection.
+    let thr2 = cfg.ransac.threshold_px * cfg.ransac.threshold_px;
+    out.true_correspondences = out.gt.map(|gt| {
+        ws.correspondences()
+            .iter()
+            .filter(|c| c.squared_error(&gt, &k).is_some_and(|e| e < thr2))
+            .count()
+    });
     if let Some(stage) = ws.window() {
         // Oracle features have no view head: a `Model` window was the true one, and says so.
         let mode = match (opts.window, &opts.features) {
