@@ -7,9 +7,9 @@
 //! view head's window, as `eepnet register` runs it). For each map width (64 x 1024, 2048, 4096;
 //! the window keeps its 90 degrees) and each `N_r = N_c = N` (1000 to 6000 asked; what the edge
 //! stage found is reported), and at 64 x 1024, N = 3000 for each corridor radius (4 to 32 crop
-//! px, guided matching alone; and 0: dense matching alone), every stage runs `REPEATS` times and its median is kept: front
-//! end, CNN, window, azimuth, prior, matching (guided, plus dense when the azimuth is unsure),
-//! correspondences, pose (RANSAC at most 500 draws, on the model's mostly wrong
+//! px, one guided matching alone; and 0: dense matching alone), every stage runs `REPEATS` times
+//! and its median is kept: front end, CNN, window, azimuth, prior, matching (guided, once per
+//! azimuth hypothesis when the azimuth is unsure), correspondences, pose (RANSAC at most 500 draws, on the model's mostly wrong
 //! correspondences) and select. Workspace bytes are `Config::workspace_lengths().bytes()`, the
 //! core's whole per-frame memory (the CNN's own is the runtime's). Prints a Markdown table;
 //! `--out` also writes the rows as JSON (`tools/plot_scaling.py` draws them).
@@ -98,9 +98,12 @@ fn run(
     cfg.window.width = cfg.window.width * map.1 / 1024;
     cfg.window.max_edges = cfg.window.max_edges.min(asked);
     cfg.prior.corridor_px = corridor_px;
-    // The corridor sweep times guided matching alone (radius 0: dense alone), not the dense
-    // run the default adds beside it when the azimuth is unsure.
-    cfg.prior.dense_when_weak = !in_sweep;
+    // The corridor sweep times one guided matching alone (radius 0: dense alone), not the
+    // runs of the azimuth's runners-up the default adds when it is unsure.
+    if in_sweep {
+        cfg.prior.dense_when_weak = false;
+        cfg.prior.hypotheses = 1;
+    }
     let registrar = Registrar::new(cfg).expect("config");
     let mut host = HostWorkspace::new(&cfg);
     let camera = CameraFrame {

@@ -224,7 +224,10 @@ impl Registrar {
     ) -> (PriorOutcome, Result<Registration, RegisterError>) {
         let pc = &self.config.prior;
         let (r, h) = self.guided_back_end(ws, m, &p, probe);
-        if p.azimuth.confidence >= pc.min_confidence {
+        // A caller's error (features or weights that do not fit) ends the frame: every other
+        // hypothesis would meet it too.
+        let callers = matches!(&r, Err(e) if !e.is_no_pose_outcome());
+        if callers || p.azimuth.confidence >= pc.min_confidence {
             return (p, r);
         }
         let mut tested = Hypotheses::default();

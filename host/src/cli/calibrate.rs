@@ -322,7 +322,10 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
     let config = ConfigBuilder::new()
         .pose(&a.pose)
         .window(&a.window)
-        .features(a.net.features())
+        // Dense matching beside the guided runs: calibrate runs without a window (full-circle
+        // azimuth search) and offline; on the side camera side43 it is what registers the
+        // frames (50 frames: good at 0.12 deg with it, doubtful at 46 deg without).
+        .dense_by_default(true)
         .build()?;
     let features = a.net.source(&config)?;
     // `model` only for a network with its own view head. The shipped micro model's window (its

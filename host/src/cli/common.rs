@@ -76,11 +76,23 @@ pub fn run_setup(
     net: &FeatureArgs,
     window: &WindowArgs,
 ) -> Result<(Config, FeatureSource, WindowMode)> {
-    let config = builder.window(window).features(net.features()).build()?;
+    let config = builder
+        .window(window)
+        .dense_by_default(dense_for(net.features()))
+        .build()?;
     let features = net.source(&config)?;
     let mode = window.mode_or(default_window(&features, &config));
     check_window_source(mode, &features)?;
     Ok((config, features, mode))
+}
+
+/// Whether a frame of `register`, `eval` or `demo` runs dense matching beside the guided runs
+/// for a weak azimuth by default: with oracle features (their position codes single out the
+/// partner in the whole image, so the dense run rescues a prior looking the wrong way), not
+/// with the model (its dense run won none of the weak cases of the training drive,
+/// docs/matching.md).
+pub fn dense_for(features: Features) -> bool {
+    features == Features::Oracle
 }
 
 /// The window mode when `--window` is not given: `model` for a network in the geometry-first
@@ -413,16 +425,17 @@ pub struct PoseArgs {
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,
     /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
     /// dense layer's cost. The default with `--features oracle` (globally distinctive
-    /// descriptors); off with the model, whose dense run never won on the training drive
-    /// (docs/matching.md).
+    /// descriptors) and in `calibrate` (no window, offline); off with the model in `register`,
+    /// `eval` and `demo`, whose dense run never won on the training drive (docs/matching.md).
     #[arg(long, overrides_with = "no_dense_fallback")]
     pub dense_fallback: bool,
-    /// Never run dense matching beside the guided one (the default with the model).
+    /// Never run dense matching beside the guided one (the default of `register`, `eval` and
+    /// `demo` with the model).
     #[arg(long, overrides_with = "dense_fallback")]
     pub no_dense_fallback: bool,
     /// Azimuth hypotheses tested when the search had no clear winner, 1 to 3: the best and
     /// the runners-up, each with its own prior pose and guided matching; the one whose RANSAC
-    /// inliers carry the most match probability goes on.
+    /// inliers carry the most match probability times edge score goes on.
     #[arg(long, default_value_t = PriorConfig::LEVEL.hypotheses,
           value_parser = clap::value_parser!(u8).range(1..=3))]
     pub hypotheses: u8,
@@ -534,13 +547,13 @@ impl ConfigBuilder {
         self
     }
 
-    /// The defaults that follow the descriptor source: dense matching beside the guided one
-    /// for a weak azimuth with oracle features (their position codes single out the partner in
-    /// the whole image, so the dense run rescues a prior looking the wrong way; the model's
-    /// dense run never won on the training drive, docs/matching.md), unless a flag said.
-    pub fn features(mut self, features: Features) -> Self {
+    /// Dense matching beside the guided runs for a weak azimuth (`dense`), unless
+    /// `--dense-fallback` or `--no-dense-fallback` said. `register`, `eval` and `demo` turn it
+    /// on for oracle features only ([`dense_for`]); `calibrate` always, since it runs without a
+    /// window and offline (docs/calibrate.md).
+    pub fn dense_by_default(mut self, dense: bool) -> Self {
         if self.dense_auto {
-            self.config.prior.dense_when_weak = features == Features::Oracle;
+            self.config.prior.dense_when_weak = dense;
         }
         self
     }
