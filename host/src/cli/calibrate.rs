@@ -322,10 +322,13 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
     let config = ConfigBuilder::new()
         .pose(&a.pose)
         .window(&a.window)
-        // Dense matching beside the guided runs: calibrate runs without a window (full-circle
-        // azimuth search) and offline; on the side camera side43 it is what registers the
-        // frames (50 frames: good at 0.12 deg with it, doubtful at 46 deg without).
-        .dense_by_default(true)
+        // As `register`: with the azimuth hypotheses the dense run beside them changed no
+        // calibration of tools/calibrate_vs_frames.sh and doubled the time (docs/calibrate.md).
+        .dense_by_default(crate::common::dense_for(a.net.features()))
+        // One hypothesis: the runners-up win some frames with a wrong direction, and the pooled
+        // frames then disagree (side43, 50 frames: good at 0.120 deg with one, doubtful at
+        // 45.8 deg with three; the other sets within 0.01 deg; docs/calibrate.md).
+        .hypotheses_by_default(1)
         .build()?;
     let features = a.net.source(&config)?;
     // `model` only for a network with its own view head. The shipped micro model's window (its

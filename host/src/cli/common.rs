@@ -86,8 +86,7 @@ pub fn run_setup(
     Ok((config, features, mode))
 }
 
-/// Whether a frame of `register`, `eval` or `demo` runs dense matching beside the guided runs
-/// for a weak azimuth by default: with oracle features (their position codes single out the
+/// Whether a frame runs dense matching beside the guided runs for a weak azimuth by default: with oracle features (their position codes single out the
 /// partner in the whole image, so the dense run rescues a prior looking the wrong way), not
 /// with the model (its dense run won none of the weak cases of the training drive,
 /// docs/matching.md).
@@ -425,20 +424,19 @@ pub struct PoseArgs {
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,
     /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
     /// dense layer's cost. The default with `--features oracle` (globally distinctive
-    /// descriptors) and in `calibrate` (no window, offline); off with the model in `register`,
-    /// `eval` and `demo`, whose dense run never won on the training drive (docs/matching.md).
+    /// descriptors); off with the model, whose dense run never won on the training drive
+    /// (docs/matching.md).
     #[arg(long, overrides_with = "no_dense_fallback")]
     pub dense_fallback: bool,
-    /// Never run dense matching beside the guided one (the default of `register`, `eval` and
-    /// `demo` with the model).
+    /// Never run dense matching beside the guided one (the default with the model).
     #[arg(long, overrides_with = "dense_fallback")]
     pub no_dense_fallback: bool,
     /// Azimuth hypotheses tested when the search had no clear winner, 1 to 3: the best and
     /// the runners-up, each with its own prior pose and guided matching; the one whose RANSAC
-    /// inliers carry the most match probability times edge score goes on.
-    #[arg(long, default_value_t = PriorConfig::LEVEL.hypotheses,
-          value_parser = clap::value_parser!(u8).range(1..=3))]
-    pub hypotheses: u8,
+    /// inliers carry the most match probability times edge score goes on. Default: 3; 1 in
+    /// `calibrate`, whose pooled frames agree best on the estimate alone (docs/calibrate.md).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub hypotheses: Option<u8>,
     /// Rows of the reflectance map: the LiDAR's ring count, 16 to 128 and a multiple of 4 (the
     /// CNN's stride): 64 for KITTI's HDL-64E (the default), 128 for a 128-beam sensor. A sweep
     /// whose ring field holds a ring at or above it is refused; fewer rings leave rows empty.
@@ -508,7 +506,7 @@ impl PoseArgs {
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
             dense_when_weak: self.dense_fallback,
-            hypotheses: self.hypotheses,
+            hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
             ..config.prior
         };
     }
@@ -520,9 +518,11 @@ impl PoseArgs {
 #[derive(Debug, Clone, Copy)]
 pub struct ConfigBuilder {
     config: Config,
-    /// Neither `--dense-fallback` nor `--no-dense-fallback` was given: the feature source
-    /// decides ([`ConfigBuilder::features`]).
+    /// Neither `--dense-fallback` nor `--no-dense-fallback` was given: the command decides
+    /// ([`ConfigBuilder::dense_by_default`]).
     dense_auto: bool,
+    /// `--hypotheses` was not given ([`ConfigBuilder::hypotheses_by_default`]).
+    hypotheses_auto: bool,
 }
 
 impl Default for ConfigBuilder {
@@ -537,6 +537,7 @@ impl ConfigBuilder {
         Self {
             config: Config::KITTI_GEOMETRY,
             dense_auto: true,
+            hypotheses_auto: true,
         }
     }
 
@@ -544,13 +545,21 @@ impl ConfigBuilder {
     pub fn pose(mut self, args: &PoseArgs) -> Self {
         args.apply(&mut self.config);
         self.dense_auto = !(args.dense_fallback || args.no_dense_fallback);
+        self.hypotheses_auto = args.hypotheses.is_none();
+        self
+    }
+
+    /// The azimuth hypotheses of a weak azimuth (`n`), unless `--hypotheses` said.
+    pub fn hypotheses_by_default(mut self, n: u8) -> Self {
+        if self.hypotheses_auto {
+            self.config.prior.hypotheses = n;
+        }
         self
     }
 
     /// Dense matching beside the guided runs for a weak azimuth (`dense`), unless
-    /// `--dense-fallback` or `--no-dense-fallback` said. `register`, `eval` and `demo` turn it
-    /// on for oracle features only ([`dense_for`]); `calibrate` always, since it runs without a
-    /// window and offline (docs/calibrate.md).
+    /// `--dense-fallback` or `--no-dense-fallback` said: every command turns it on for oracle
+    /// features only ([`dense_for`]).
     pub fn dense_by_default(mut self, dense: bool) -> Self {
         if self.dense_auto {
             self.config.prior.dense_when_weak = dense;

@@ -5,7 +5,7 @@ use eepnet_core::pipeline::{Config, PoseSource, Stage};
 use eepnet_core::Pose;
 use serde_json::{json, Map, Value};
 
-use crate::run::register::{source_name, FrameOutcome};
+use crate::run::register::{source_name, ChosenReport, FrameOutcome, PriorReport};
 use eepnet_io::outln;
 
 /// A pose as three indented rows `[R | t]` (rotation to 5 decimals, translation in metres to 4).
@@ -94,6 +94,9 @@ pub fn print_outcome(
             p.in_view,
             if p.full_circle { ", full-circle search" } else { "" }
         )?;
+        if let Some(line) = hypotheses_line(p) {
+            outln!("{line}")?;
+        }
         if p.level_doubtful {
             outln!(
                 "  doubtful: the edges stand only {:.2} standard errors above chance there (below {}): \
@@ -199,4 +202,38 @@ pub fn outcome_json(o: &FrameOutcome) -> Map<String, Value> {
     put("edges_camera", json!(o.front.map(|f| f.edges_c.selected)));
     put("rings", json!(o.front.map(|f| f.laser_ids.rings)));
     m
+}
+
+/// The azimuth hypotheses a weak azimuth tested, one line: each one's azimuth and merit, and
+/// which went on; `None` when the estimate alone ran (a clear winner).
+fn hypotheses_line(p: &PriorReport) -> Option<String> {
+    let chosen = p.chosen_hypothesis?;
+    let mut parts: Vec<String> = p
+        .hypotheses
+        .iter()
+        .enumerate()
+        .filter_map(|(i, h)| h.map(|h| (i, h)))
+        .map(|(i, h)| {
+            let psi = h.psi_deg.map_or("-".to_string(), |d| format!("{d:.2}"));
+            let mark = matches!(chosen, ChosenReport::Azimuth(c) if usize::from(c) == i);
+            format!(
+                "{psi} deg merit {:.1}{}",
+                h.merit,
+                if mark { " (chosen)" } else { "" }
+            )
+        })
+        .collect();
+    if let Some(d) = &p.dense_hypothesis {
+        let mark = matches!(chosen, ChosenReport::Dense(_));
+        parts.push(format!(
+            "dense merit {:.1}{}",
+            d.merit,
+            if mark { " (chosen)" } else { "" }
+        ));
+    }
+    Some(format!(
+        "  no clear winner: {} hypotheses tested: {}",
+        parts.len(),
+        parts.join(", ")
+    ))
 }
