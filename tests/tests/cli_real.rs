@@ -353,3 +353,100 @@ fn a_runner_up_azimuth_rescues_a_wrong_estimate() {
     assert!(j["rre_deg"].as_f64().unwrap() > 5.0, "{j}");
     assert!(j["prior"]["psi_error_deg"].as_f64().unwrap().abs() > 10.0);
 }
+
+/// `register --prior FILE`: a nominal extrinsic instead of the level prior's search. The true
+/// one is kept as it is; one turned 1 deg in azimuth (and 0.5 deg in pitch, 0.1 m off) is turned
+/// back within `--prior-deg` and ends nearer the truth than it started (KITTI 000000 as
+/// recorded: 1.50 -> 1.00 deg measured). With `--perturb-seed` or `--pipeline paper` it is a
+/// usage error (exit 2), and a file that is not an extrinsic is an error naming the file.
+#[test]
+fn a_nominal_extrinsic_is_the_prior_and_is_turned_within_its_tolerance() {
+    let t = TempDir::new("cli-nominal");
+    let kitti = shared("kitti");
+    let data = kitti.to_str().unwrap();
+    let truth = register_ok(data, "000000", &[]);
+    let gt: Vec<f64> = truth["gt_pose"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let write = |name: &str, m: &[f64]| {
+        let text: Vec<String> = m.iter().map(|v| format!("{v:.12}")).collect();
+        let p = t.join(name);
+        std::fs::write(&p, text.join(" ")).unwrap();
+        p
+    };
+    let run = |prior: &std::path::Path, extra: &[&str]| {
+        let mut args = vec!["register", "--data", data, "--frame", "000000", "--json"];
+        args.extend_from_slice(&["--prior", prior.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        eepnet(&args)
+    };
+    let exact = write("exact.txt", &gt);
+    let out = run(&exact, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("the nominal extrinsic of --prior"));
+    let j = last_json(&out);
+    assert!(j["rre_deg"].as_f64().unwrap() < 0.05, "{j}");
+    assert!(j["rte_m"].as_f64().unwrap() < 0.01, "{j}");
+    assert_eq!(j["prior"]["confidence"].as_f64(), Some(1.0), "{j}");
+    // Turned 1 deg about the camera's y axis (the LiDAR's z, near enough), 0.5 deg about its x.
+    let (a, b) = (1f64.to_radians(), 0.5f64.to_radians());
+    let ry = [
+        [a.cos(), 0.0, a.sin()],
+        [0.0, 1.0, 0.0],
+        [-a.sin(), 0.0, a.cos()],
+    ];
+    let rx = [
+        [1.0, 0.0, 0.0],
+        [0.0, b.cos(), -b.sin()],
+        [0.0, b.sin(), b.cos()],
+    ];
+    let mul = |p: &[[f64; 3]; 3], q: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
+        std::array::from_fn(|i| std::array::from_fn(|k| (0..3).map(|j| p[i][j] * q[j][k]).sum()))
+    };
+    let r = mul(
+        &mul(&ry, &rx),
+        &std::array::from_fn(|i| std::array::from_fn(|k| gt[4 * i + k])),
+    );
+    let mut off = gt.clone();
+    for i in 0..3 {
+        off[4 * i..4 * i + 3].copy_from_slice(&r[i]);
+        off[4 * i + 3] += [0.1, -0.1, 0.05][i];
+    }
+    let off = write("off.txt", &off);
+    let as_is = last_json(&run(&off, &["--prior-deg", "0"]));
+    let turned = last_json(&run(&off, &[]));
+    let (e0, e1) = (
+        as_is["rre_deg"].as_f64().unwrap(),
+        turned["rre_deg"].as_f64().unwrap(),
+    );
+    assert!(
+        e0 > 1.0 && e1 < e0 - 0.2,
+        "as given {e0} deg, turned {e1} deg"
+    );
+    // Refused combinations and files.
+    for extra in [&["--perturb-seed", "1"][..], &["--pipeline", "paper"][..]] {
+        let o = run(&exact, extra);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{extra:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--prior"));
+    }
+    let junk = t.join("junk.txt");
+    std::fs::write(&junk, "not an extrinsic").unwrap();
+    let o = run(&junk, &[]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("junk.txt"),
+        "{o:?}"
+    );
+}

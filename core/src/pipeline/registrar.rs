@@ -44,7 +44,9 @@ use crate::matching::{CorridorStats, Corridors, Match, MatchingLayer, ScoreKerne
 use crate::pose::epnp;
 use crate::pose::ransac::{self, RansacOutcome};
 use crate::pose::refine::{refine_lm, LmConfig};
-use crate::prior::search::{edge_score, MIN_RANGE_M};
+use crate::prior::search::{
+    edge_score, nominal_estimate, nominal_turn, optical_azimuth, turned, MIN_RANGE_M,
+};
 use crate::prior::{
     search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgeField, EdgePoints, SearchRange,
 };
@@ -664,7 +666,9 @@ impl Registrar {
     /// The body of [`Stage::Azimuth`]: the camera edge field (in the shared scratch, where it
     /// stays until [`Stage::Select`]) and the search for `psi`, pitch and roll on the points
     /// the map shows; over the window the window stage used (plus the margin), else the full
-    /// circle. `None` when no direction sees `Config::prior.min_points` edge pixels.
+    /// circle. `None` when no direction sees `Config::prior.min_points` edge pixels. With a
+    /// nominal extrinsic (`Config::prior.nominal`) no search: its own azimuth
+    /// ([`nominal_estimate`]).
     #[inline(never)]
     fn stage_azimuth(
         &self,
@@ -684,6 +688,12 @@ impl Registrar {
         )?;
         let field =
             EdgeField::view(ws.p.scratch, cw, ch).ok_or(RegisterError::WorkspaceMismatch)?;
+        let k_crop = front.crop.intrinsics(&front.intrinsics);
+        if let Some(t) = &cfg.prior.nominal {
+            let pts = self.edge_points(ws, points);
+            let d = nominal_turn(&pts, t, &k_crop, &field, &cfg.prior);
+            return Ok(Some(nominal_estimate(&pts, &turned(t, d), &k_crop, &field)));
+        }
         let range = match window {
             Some(w) if w.used => {
                 let mw = cfg.projection.width as f64;
@@ -699,7 +709,6 @@ impl Registrar {
             }
             _ => SearchRange::Full,
         };
-        let k_crop = front.crop.intrinsics(&front.intrinsics);
         Ok(search_azimuth(
             &self.edge_points(ws, points),
             &k_crop,
@@ -712,7 +721,8 @@ impl Registrar {
     /// The body of [`Stage::Prior`]: the pairs the azimuth predicts (the point as the pose sees
     /// it, the full-resolution pixel of the sensor-centred point under the estimate's rotation)
     /// in the correspondence buffer, then EPnP + LM on all of them. `None` when too few pairs or
-    /// a degenerate set.
+    /// a degenerate set. With a nominal extrinsic (`Config::prior.nominal`) the prior pose is
+    /// that one, scored.
     #[inline(never)]
     fn stage_prior(
         &self,
@@ -721,6 +731,21 @@ impl Registrar {
         front: &FrontEnd,
         az: AzimuthEstimate,
     ) -> Result<Option<PriorOutcome>, RegisterError> {
+        if let Some(nominal) = self.config.prior.nominal {
+            ws.n_matches = 0;
+            ws.n_corr = 0;
+            // The turn the azimuth stage found: the estimate's azimuth against the nominal's.
+            let t = turned(&nominal, az.psi - optical_azimuth(&nominal));
+            let score = self.pose_edge_score(ws, frame.posed, front, &t)?;
+            return Ok(Some(PriorOutcome {
+                azimuth: az,
+                pose: t,
+                pairs: 0,
+                score,
+                matching_score: None,
+                hypotheses: Hypotheses::default(),
+            }));
+        }
         let rot = Pose::new(az.rotation(), Vector3::zeros());
         let k = front.intrinsics;
         let k_crop = front.crop.intrinsics(&k);

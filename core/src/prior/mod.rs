@@ -29,6 +29,8 @@
 pub mod field;
 pub mod search;
 
+use crate::Pose;
+
 pub use field::EdgeField;
 pub use search::{
     level_rotation, search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgePoints, SearchRange,
@@ -50,7 +52,8 @@ pub struct PriorConfig {
     /// Step of the fine searches (azimuth, pitch, roll), degrees (> 0, at most the coarse one).
     pub fine_step_deg: f32,
     /// Half-width of the azimuth range searched around the view head's window centre, degrees
-    /// (>= 0). The default, 8 deg, is the 95th percentile of that centre's error on the 760
+    /// (>= 0); with a nominal extrinsic (`nominal`), how far it is turned. The default, 8 deg,
+    /// is the 95th percentile of that centre's error on the 760
     /// training cases (`train/kitti_raw` and `kitti`, K = 10, shipped model): searching the
     /// whole 90-degree window (the setting before) let facades and repeated structure 10-35 deg
     /// off win, on unseen `kitti_raw` Acc 76.4 % against 85.7 % with this range.
@@ -93,6 +96,13 @@ pub struct PriorConfig {
     /// the one of the highest [`crate::pipeline::Hypothesis::merit`] goes on to the select
     /// stage (1: the estimate alone).
     pub hypotheses: u8,
+    /// A nominal extrinsic (LiDAR as the pose sees it -> camera: from CAD, the last
+    /// calibration, a `/tf_static`), finite: the azimuth is not searched, the prior pose is
+    /// this one (its azimuth, pitch and roll reported as the estimate's, confidence 1), and
+    /// guided matching runs in corridors around its predictions. Only for a sweep as recorded:
+    /// the paper's perturbation turns the sweep by an unknown yaw, so no nominal holds there.
+    /// `None` (the default): the level prior's search.
+    pub nominal: Option<Pose>,
 }
 
 impl PriorConfig {
@@ -114,6 +124,7 @@ impl PriorConfig {
         corridor_rounds: 1,
         dense_when_weak: false,
         hypotheses: 3,
+        nominal: None,
     };
 
     /// No prior: the paper's pipeline.
@@ -164,6 +175,7 @@ impl PriorConfig {
                 (1..=search::CANDIDATES).contains(&usize::from(self.hypotheses)),
                 S::Hypotheses,
             ),
+            (self.nominal.is_none_or(|t| t.is_finite()), S::Nominal),
         ];
         checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
     }
@@ -197,11 +209,13 @@ pub enum PriorSetting {
     CorridorRounds,
     /// [`PriorConfig::hypotheses`].
     Hypotheses,
+    /// [`PriorConfig::nominal`].
+    Nominal,
 }
 
 impl PriorSetting {
     /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
-    pub const ALL: [Self; 12] = [
+    pub const ALL: [Self; 13] = [
         Self::TiltTolerance,
         Self::FieldRadius,
         Self::CoarseStep,
@@ -214,6 +228,7 @@ impl PriorSetting {
         Self::CorridorWeight,
         Self::CorridorRounds,
         Self::Hypotheses,
+        Self::Nominal,
     ];
 
     /// The field's name in [`PriorConfig`].
@@ -231,6 +246,7 @@ impl PriorSetting {
             Self::CorridorWeight => "corridor_distance_weight",
             Self::CorridorRounds => "corridor_rounds",
             Self::Hypotheses => "hypotheses",
+            Self::Nominal => "nominal",
         }
     }
 
@@ -249,6 +265,7 @@ impl PriorSetting {
             Self::CorridorWeight => "0 to 1000",
             Self::CorridorRounds => "1 to 4",
             Self::Hypotheses => "1 to 3",
+            Self::Nominal => "a finite rigid transform",
         }
     }
 }

@@ -555,6 +555,86 @@ pub fn search_azimuth(
     })
 }
 
+/// The azimuth of `pose`'s optical axis in the LiDAR frame, radians (counter-clockwise from +x).
+pub fn optical_azimuth(pose: &Pose) -> f64 {
+    let axis = pose.rotation.inverse() * Vector3::z();
+    libm::atan2(axis.y, axis.x)
+}
+
+/// The azimuth estimate a nominal extrinsic `pose` stands for (`PriorConfig::nominal`): `psi`
+/// the azimuth of its optical axis, pitch and roll read from its axes (exact for a camera at
+/// pitch or roll alone: `pitch = asin(-a_z)`, `a` the optical axis in the LiDAR frame; `roll =
+/// asin(x_z)`, `x` the camera's x axis), the score, standing and points in view of `pose`'s own
+/// rotation at the sensor's origin (as the search scores a probe), confidence 1 (the caller's
+/// prior is not in doubt), no alternatives.
+pub fn nominal_estimate(
+    points: &EdgePoints<'_>,
+    pose: &Pose,
+    k_crop: &Intrinsics,
+    field: &EdgeField<'_>,
+) -> AzimuthEstimate {
+    let rt = pose.rotation.inverse();
+    let axis = rt * Vector3::z();
+    let x = rt * Vector3::x();
+    let psi = optical_azimuth(pose);
+    let probe = Pose::new(pose.rotation, Vector3::zeros());
+    let (score, in_view) = edge_score(points, &probe, k_crop, field);
+    let (mean, std) = field.moments();
+    let standing = if in_view > 0 && std > 0.0 {
+        (score - libm::sqrt(in_view as f64) * mean) / std
+    } else {
+        f64::NAN
+    };
+    AzimuthEstimate {
+        psi,
+        pitch: libm::asin((-axis.z).clamp(-1.0, 1.0)),
+        roll: libm::asin(x.z.clamp(-1.0, 1.0)),
+        score,
+        in_view,
+        standing,
+        confidence: 1.0,
+        full_circle: false,
+        alternatives: [None; CANDIDATES - 1],
+    }
+}
+
+/// `nominal` turned about the LiDAR's z axis by `delta` (radians): the same camera looking
+/// `delta` further counter-clockwise, its translation kept (`R Rz(-delta)`, `t`).
+pub fn turned(nominal: &Pose, delta: f64) -> Pose {
+    let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), -delta);
+    Pose::new(nominal.rotation * yaw, nominal.translation)
+}
+
+/// The azimuth correction of a nominal extrinsic (`PriorConfig::nominal`): the turn `delta`
+/// (radians, within `+- cfg.window_margin_deg`) of [`turned`] whose edge score `S` over the
+/// posed points is best, coarse then fine as the level search; pitch, roll and translation stay
+/// the nominal's. Returns `delta`.
+pub fn nominal_turn(
+    points: &EdgePoints<'_>,
+    nominal: &Pose,
+    k_crop: &Intrinsics,
+    field: &EdgeField<'_>,
+    cfg: &PriorConfig,
+) -> f64 {
+    let (coarse, fine) = steps(cfg);
+    let half = f64::from(cfg.window_margin_deg).to_radians();
+    let score = |d: f64| edge_score(points, &turned(nominal, d), k_crop, field).0;
+    let best_on = |from: f64, half: f64, step: f64| {
+        let n = libm::ceil(half / step) as i64;
+        (-n..=n)
+            .map(|k| from + k as f64 * step)
+            .filter(|d| libm::fabs(*d) <= half + 1e-12)
+            .map(|d| (d, score(d)))
+            .fold(
+                (from, f64::NEG_INFINITY),
+                |b, x| if x.1 > b.1 { x } else { b },
+            )
+            .0
+    };
+    let d = best_on(0.0, half, coarse);
+    best_on(d, coarse, fine).clamp(-half, half)
+}
+
 /// The refined candidates more than [`ALTERNATIVE_APART_DEG`] from `psi` and from each other,
 /// best score first.
 fn alternatives_to(
@@ -779,6 +859,47 @@ mod tests {
         let half_turn = core::f64::consts::PI;
         let alt = alternatives_to(&[probe(-179.5, 4.0), probe(50.0, 0.0), None], half_turn);
         assert_eq!(alt, [None, None]);
+    }
+
+    /// A nominal extrinsic turned by `delta` looks `delta` further counter-clockwise, keeps its
+    /// translation, and its estimate reads its pitch and roll back.
+    #[test]
+    fn a_turned_nominal_looks_further_round_and_keeps_its_tilt() {
+        let (pitch, roll) = (0.03f64, -0.02f64);
+        let nominal = Pose::new(
+            level_rotation(0.4, pitch, 0.0),
+            Vector3::new(0.1, -0.2, 0.3),
+        );
+        for delta in [-0.1f64, 0.0, 0.05] {
+            let t = turned(&nominal, delta);
+            let got = wrap(optical_azimuth(&t) - optical_azimuth(&nominal));
+            assert!((got - delta).abs() < 1e-12, "{delta}: {got}");
+            assert_eq!(t.translation, nominal.translation);
+        }
+        let edges = [EdgePixel::ZERO; 0];
+        let pts = EdgePoints {
+            edges: &edges,
+            index: &[],
+            map_width: 1,
+            points: &[],
+        };
+        let mut buf = [0.0f32; 16 * 8];
+        let field = EdgeField::build(&mut buf, 16, 8, &[], 2.0).unwrap();
+        let k = Intrinsics::new(10.0, 10.0, 8.0, 4.0);
+        for (p, r) in [(pitch, 0.0), (0.0, roll)] {
+            let e = nominal_estimate(
+                &pts,
+                &Pose::new(level_rotation(0.4, p, r), Vector3::zeros()),
+                &k,
+                &field,
+            );
+            assert!(
+                (e.psi - 0.4).abs() < 1e-9 && (e.pitch - p).abs() < 1e-9,
+                "{e:?}"
+            );
+            assert!((e.roll - r).abs() < 1e-9 && e.confidence == 1.0, "{e:?}");
+            assert_eq!(e.in_view, 0);
+        }
     }
 
     #[test]

@@ -10,6 +10,7 @@ use eepnet_core::pipeline::{Config, ConfigField};
 use eepnet_core::pose::ransac::{RansacConfig, RansacSetting};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
+use eepnet_core::Pose;
 use eepnet_host::run::network::{default_model_path, Network};
 use eepnet_host::run::register::FeatureSource;
 use eepnet_host::run::register::WindowMode;
@@ -546,6 +547,16 @@ impl ConfigBuilder {
         args.apply(&mut self.config);
         self.dense_auto = !(args.dense_fallback || args.no_dense_fallback);
         self.hypotheses_auto = args.hypotheses.is_none();
+        self
+    }
+
+    /// A nominal extrinsic as the prior (`PriorConfig::nominal`; `register --prior`), turned
+    /// within `+- turn_deg` (`PriorConfig::window_margin_deg`).
+    pub fn nominal(mut self, pose: Option<Pose>, turn_deg: f32) -> Self {
+        if pose.is_some() {
+            self.config.prior.nominal = pose;
+            self.config.prior.window_margin_deg = turn_deg;
+        }
         self
     }
 

@@ -10,6 +10,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
+use eepnet_core::Pose;
 use eepnet_host::report::figure::{outcome_panels, registration_figure};
 use eepnet_host::report::{picture, text};
 use eepnet_host::run::register::{posed_points, run_sample, FrameOutcome, RunOptions};
@@ -17,7 +18,9 @@ use eepnet_host::run::workspace::HostWorkspace;
 use eepnet_io::dataset::{Dataset, Sample};
 use serde_json::json;
 
-use crate::common::{run_setup, ConfigBuilder, FeatureArgs, NoPose, PoseArgs, WindowArgs};
+use crate::common::{
+    run_setup, ConfigBuilder, FeatureArgs, NoPose, PipelineArg, PoseArgs, Usage, WindowArgs,
+};
 
 /// Arguments of `eepnet register`.
 #[derive(Args, Debug)]
@@ -56,6 +59,19 @@ pub struct RegisterArgs {
     /// `bench/matching_vs_numpy.py --input`.
     #[arg(long)]
     pub dump_matching: Option<PathBuf>,
+    /// A nominal extrinsic to start from instead of the level prior's azimuth search: a
+    /// `calibration.json` (its `T_lidar_to_camera`), a KITTI calibration file, or 12 / 16
+    /// numbers (LiDAR -> camera, row-major). Guided matching runs around its predictions and
+    /// replaces it only when its edge score is better. For a frame as recorded (not with
+    /// `--perturb-seed`: the perturbation turns the sweep by an unknown yaw); the whole map is
+    /// used unless `--window` says.
+    #[arg(long, value_name = "FILE")]
+    pub prior: Option<PathBuf>,
+    /// How far off in azimuth `--prior` may be, degrees (0 to 30): the prior is turned about
+    /// the LiDAR's z axis within this to lay the LiDAR edges on the camera's best (0: taken as
+    /// it is).
+    #[arg(long, default_value_t = 2.0, value_name = "DEG")]
+    pub prior_deg: f32,
 }
 
 fn print_human(a: &RegisterArgs, config: &Config, s: &Sample, o: &FrameOutcome) -> Result<()> {
@@ -79,6 +95,32 @@ fn print_human(a: &RegisterArgs, config: &Config, s: &Sample, o: &FrameOutcome) 
     text::print_outcome(o, config, a.perturb_seed)
 }
 
+/// `--prior`, read and checked against the other flags (usage errors: with `--perturb-seed`
+/// or `--pipeline paper`, or `tf_static`, which only a recording has).
+fn read_nominal(a: &RegisterArgs) -> Result<Option<Pose>> {
+    let Some(path) = &a.prior else {
+        return Ok(None);
+    };
+    let usage = |m: &str| anyhow::Error::new(Usage(format!("--prior {}: {m}", path.display())));
+    if a.perturb_seed.is_some() {
+        return Err(usage(
+            "not with --perturb-seed: the paper's perturbation turns the sweep by an unknown yaw,              so no nominal extrinsic holds (register the frame as recorded)",
+        ));
+    }
+    if a.pose.pipeline == PipelineArg::Paper {
+        return Err(usage(
+            "needs --pipeline geometry (the paper's pipeline has no prior)",
+        ));
+    }
+    let spec = path.to_string_lossy();
+    if spec == "tf_static" {
+        return Err(usage(
+            "tf_static is a recording's: use eepnet calibrate --bag",
+        ));
+    }
+    crate::calibrate::read_prior(&spec, a.camera, None).map(Some)
+}
+
 /// `eepnet register`.
 pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(c) = a.corrupt_matches {
@@ -92,8 +134,19 @@ pub fn register(a: &RegisterArgs) -> Result<()> {
     if let Some(path) = &a.dump_matching {
         eepnet_io::files::check_output_file(path, "--dump-matching")?;
     }
-    let (config, features, window) =
-        run_setup(ConfigBuilder::new().pose(&a.pose), &a.net, &a.window)?;
+    let nominal = read_nominal(a)?;
+    if !(0.0..=30.0).contains(&a.prior_deg) {
+        return Err(Usage(format!("--prior-deg must be 0 to 30, got {}", a.prior_deg)).into());
+    }
+    let builder = ConfigBuilder::new()
+        .pose(&a.pose)
+        .nominal(nominal, a.prior_deg);
+    let (config, features, window) = run_setup(builder, &a.net, &a.window)?;
+    // A nominal extrinsic sees where it looks, not where the view head says.
+    let window = match (nominal, a.window.window) {
+        (Some(_), None) => eepnet_host::run::register::WindowMode::Off,
+        _ => window,
+    };
     let data = Dataset::open(&a.data, a.camera)?;
     let sample = data.load(&a.frame)?;
     for w in &sample.warnings {

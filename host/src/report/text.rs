@@ -86,7 +86,12 @@ pub fn print_outcome(
     }
     if let Some(p) = &o.prior {
         outln!(
-            "rig prior: camera azimuth {:.2} deg, pitch {:.2}, roll {:.2} (confidence {:.2}, {} LiDAR edges in view{})",
+            "rig prior{}: camera azimuth {:.2} deg, pitch {:.2}, roll {:.2} (confidence {:.2}, {} LiDAR edges in view{})",
+            if config.prior.nominal.is_some() {
+                " (the nominal extrinsic of --prior)"
+            } else {
+                ""
+            },
             p.psi_deg,
             p.pitch_deg,
             p.roll_deg,
