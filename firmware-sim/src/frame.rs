@@ -5,10 +5,11 @@
 //! Registrar::stage_features         the accelerator's features (inputs here), checked
 //! Registrar::stage_window           when the inputs carry a window: LiDAR edges again inside it
 //! Registrar::stage_azimuth          camera edge field, search for the level camera's azimuth
-//! Registrar::stage_prior            EPnP + LM on the pairs the azimuth predicts -> T0
+//! Registrar::stage_prior            EPnP + LM on the pairs the azimuth predicts -> T0 (once per
+//!                                   azimuth hypothesis when the azimuth is weak)
 //! Registrar::stage_matching         descriptor sampling, matching in corridors around T0's
-//!                                   predictions; dense as well when the azimuth is weak, dense
-//!                                   alone when there is no prior
+//!                                   predictions (once per hypothesis); dense alone when there
+//!                                   is no prior
 //! Registrar::stage_correspondences  matches -> 3D-2D through the index map (once per matching)
 //! Registrar::stage_pose             EPnP + LO-RANSAC + LM (once per matching)
 //! Registrar::stage_select           the matching pose or T0, by the edge score
@@ -104,8 +105,8 @@ pub struct FrameOutcome {
     /// Features or weights that the checks refuse fail [`Stage::Features`], whose outputs they
     /// are; a window the check refuses fails it too (the window comes with the features).
     pub stages_run: usize,
-    /// How many times the frame entered each stage ([`STAGES`] order): matching,
-    /// correspondences and pose twice when guided and dense matching both ran (a prior whose
+    /// How many times the frame entered each stage ([`STAGES`] order): prior, matching,
+    /// correspondences and pose once per azimuth hypothesis tested (up to three, when the
     /// azimuth search had no clear winner).
     pub entries: [u8; STAGES.len()],
     /// Reflectance and camera edge pixels (0 when the front end failed): the reflectance count

@@ -42,12 +42,12 @@ use eepnet_core::pipeline::Config;
 
 /// The production configuration: the host's default pipeline (`eepnet register` and `eval`,
 /// `--pipeline geometry` with its default flags), the paper's KITTI sizes (64 x 1024 map,
-/// 160 x 512 crop, `N_r = N_c = 3000`, `C = 64`, RANSAC capped at 2000 iterations) with the
+/// 160 x 512 crop, `N_r = N_c = 3000`, `C = 64`, RANSAC capped at 500 iterations) with the
 /// level rig prior on ([`eepnet_core::prior::PriorConfig::LEVEL`]): the azimuth search, the
 /// prior pose, guided matching in corridors of 12 crop pixels (one round, at most
-/// [`eepnet_core::matching::MAX_CANDIDATES`] candidates a row), dense matching beside it when
-/// the azimuth search has no clear winner, and the selection between the prior and the
-/// matching pose: [`Config::KITTI_GEOMETRY`], which `eepnet record` records with too.
+/// [`eepnet_core::matching::MAX_CANDIDATES`] candidates a row), the search's two runners-up
+/// with their own prior and guided matching when it has no clear winner (no dense matching
+/// beside them), and the selection between the prior and the matching pose: [`Config::KITTI_GEOMETRY`], which `eepnet record` records with too.
 pub const CONFIG: Config = Config::KITTI_GEOMETRY;
 
 /// The firmware's budget for the per-frame working memory (the [`Storage`]): 4 MiB.

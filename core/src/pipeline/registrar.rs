@@ -7,10 +7,13 @@
 //!   Features:         network.run(map, crop, ...) -> D_r, D_c, matching weights, window source
 //!   Window:           view head (or a known window) -> O_r again, inside it     (when named)
 //!   Azimuth:          camera edge field, search for psi over the window or 360 deg (Config::prior)
-//!   Prior:            EPnP + LM on the pairs psi predicts -> T0
+//!   Prior:            EPnP + LM on the pairs psi predicts -> T0 (a nominal extrinsic: itself)
 //!   Matching:         d_r, d_c sampled at O_r, O_c -> matching layer -> matches: in corridors
-//!                     around T0's predictions (Config::prior.corridor_px), dense as well when the
-//!                     azimuth had no clear winner, dense alone without a prior
+//!                     around T0's predictions (Config::prior.corridor_px); dense alone without
+//!                     a prior
+//!   (hypotheses)      no clear winner: Prior and the back end again for each of the search's
+//!                     runners-up (Config::prior.hypotheses), dense beside them when
+//!                     Config::prior.dense_when_weak; the highest merit goes on
 //!   Correspondences:  matches -> 3D-2D through the index map into frame.posed
 //!   Pose:             EPnP + LO-RANSAC + LM -> pose
 //!   Select:           the matching pose, if its edge score beats T0's; else T0     (with a prior)
