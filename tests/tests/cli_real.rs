@@ -197,6 +197,17 @@ fn eval_defaults_to_the_built_in_model_and_its_window() {
     assert_eq!(cases.len(), 2);
     assert!(cases.iter().all(|c| c["window"]["mode"] == "model"), "{j}");
     assert_eq!(j["ransac"]["max_iterations"].as_u64(), Some(500));
+    // The hypotheses' summary: the cases with a prior, and shares that add up.
+    let h = &j["hypotheses"];
+    assert_eq!(h["cases"].as_u64(), Some(2), "{h}");
+    let f = |k: &str| h[k].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&f("tested")), "{h}");
+    assert!(f("runner_up") + f("dense") <= 1.0 + 1e-9, "{h}");
+    let weak = cases
+        .iter()
+        .filter(|c| !c["prior"]["chosen_hypothesis"].is_null())
+        .count();
+    assert!((f("tested") - weak as f64 / 2.0).abs() < 1e-9, "{h}");
     // The paper's pipeline: no window, and the paper's 2000-iteration cap.
     let j = run(&["--pipeline", "paper"]);
     let cases = j["per_case"].as_array().unwrap();

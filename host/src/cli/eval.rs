@@ -227,6 +227,21 @@ fn print_summary(
             pct(d.acc_unflagged)
         )?;
     }
+    if let Some(h) = &s.hypotheses {
+        let pct = |a: Option<f64>| a.map_or("-".to_string(), |a| format!("{:.1} %", 100.0 * a));
+        outln!(
+            "azimuth hypotheses tested in {:.1} % of {} cases: the estimate went on in {:.1} % of \
+             them (Acc {}), a runner-up in {:.1} % (Acc {}), dense matching in {:.1} % (Acc {})",
+            100.0 * h.tested,
+            h.cases,
+            100.0 * (1.0 - h.runner_up - h.dense),
+            pct(h.acc_estimate),
+            100.0 * h.runner_up,
+            pct(h.acc_runner_up),
+            100.0 * h.dense,
+            pct(h.acc_dense)
+        )?;
+    }
     outln!("latency per stage (ms)   median       p99")?;
     for span in Span::ALL {
         outln!("  {}", lat(span.name(), s.latency_ms.get(span)))?;
@@ -243,7 +258,7 @@ fn summary_json(
     cases: &[CaseResult],
     wall: f64,
 ) -> Value {
-    json!({
+    let mut v = json!({
         "acc": s.acc, "acc_ci95": [s.acc_ci95.0, s.acc_ci95.1], "bad_rate": s.bad_rate, "failed_rate": s.failed_rate,
         "rte_mean": s.rte.mean, "rte_std": s.rte.std,
         "rre_mean": s.rre.mean, "rre_std": s.rre.std,
@@ -279,5 +294,8 @@ fn summary_json(
         "data": a.data.display().to_string(),
         "latency_ms": s.latency_ms, "wall_s": wall,
         "per_case": cases,
-    })
+    });
+    // Beside the macro's (its recursion limit is reached with every key in one call).
+    v["hypotheses"] = json!(s.hypotheses);
+    v
 }

@@ -20,7 +20,8 @@ use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
 
 use crate::run::register::{
-    run_sample, source_name, FeatureSource, PriorReport, RunOptions, WindowMode, WindowReport,
+    run_sample, source_name, ChosenReport, FeatureSource, PriorReport, RunOptions, WindowMode,
+    WindowReport,
 };
 use crate::run::timing::{StageTimes, StageTimings};
 use crate::run::workspace::HostWorkspace;
@@ -237,6 +238,8 @@ pub struct Summary {
     pub psi: Option<PsiSummary>,
     /// How often the level prior said it was doubtful, and Acc on each side of that flag.
     pub level_doubtful: Option<DoubtSummary>,
+    /// How often the azimuth hypotheses were tested, which went on, and Acc after each.
+    pub hypotheses: Option<HypothesisSummary>,
     /// The same figures for the prior pose alone (`None` without a prior).
     pub prior: Option<Box<Summary>>,
     /// Guided matching over the cases where it ran (`None`: it never did).
@@ -352,6 +355,65 @@ impl DoubtSummary {
     }
 }
 
+/// The azimuth hypotheses over the cases with a prior (`PriorReport::chosen_hypothesis`): how
+/// often the azimuth had no clear winner, so that its runners-up (and dense matching, when on)
+/// were tested too, which one went on, and Acc after each choice.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct HypothesisSummary {
+    /// Cases with a prior.
+    pub cases: usize,
+    /// Share of them where more than the estimate was tested.
+    pub tested: f64,
+    /// Of those, the share where a runner-up went on, and where the dense run did.
+    pub runner_up: f64,
+    /// See `runner_up`.
+    pub dense: f64,
+    /// Acc among the tested cases where the estimate went on, a runner-up did, the dense run did
+    /// (`None`: no such case).
+    pub acc_estimate: Option<f64>,
+    /// See `acc_estimate`.
+    pub acc_runner_up: Option<f64>,
+    /// See `acc_estimate`.
+    pub acc_dense: Option<f64>,
+}
+
+impl HypothesisSummary {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let with: Vec<&CaseResult> = cases.iter().filter(|c| c.prior.is_some()).collect();
+        if with.is_empty() {
+            return None;
+        }
+        // 0: the estimate, 1: a runner-up, 2: dense; per tested case, with its accuracy.
+        let tested: Vec<(u8, bool)> = with
+            .iter()
+            .filter_map(|c| {
+                let which = match c.prior?.chosen_hypothesis? {
+                    ChosenReport::Azimuth(0) => 0,
+                    ChosenReport::Azimuth(_) => 1,
+                    ChosenReport::Dense(_) => 2,
+                };
+                Some((which, c.accurate()))
+            })
+            .collect();
+        let n = tested.len().max(1) as f64;
+        let share = |w: u8| tested.iter().filter(|t| t.0 == w).count() as f64 / n;
+        let acc = |w: u8| {
+            let side: Vec<bool> = tested.iter().filter(|t| t.0 == w).map(|t| t.1).collect();
+            (!side.is_empty())
+                .then(|| side.iter().filter(|a| **a).count() as f64 / side.len() as f64)
+        };
+        Some(Self {
+            cases: with.len(),
+            tested: tested.len() as f64 / with.len() as f64,
+            runner_up: share(1),
+            dense: share(2),
+            acc_estimate: acc(0),
+            acc_runner_up: acc(1),
+            acc_dense: acc(2),
+        })
+    }
+}
+
 /// How the window stage did over the cases where it ran.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct WindowSummary {
@@ -431,6 +493,7 @@ impl Summary {
             improved_on_prior: improved_on_prior(cases),
             psi: PsiSummary::of(cases),
             level_doubtful: DoubtSummary::of(cases),
+            hypotheses: HypothesisSummary::of(cases),
             prior: cases.iter().any(|c| c.prior.is_some()).then(|| {
                 let p: Vec<CaseResult> = cases.iter().map(|c| c.prior_only(c.fallback)).collect();
                 Box::new(Self::of(&p, frames, perturbations, seed))
