@@ -666,7 +666,7 @@ fn settings_the_core_refuses_name_their_flag() {
     let t = TempDir::new("hostile-settings");
     copy_object_frame(&t.0, ID);
     let d = t.s();
-    let cases: [(&[&str], &str, F); 6] = [
+    let cases: [(&[&str], &str, F); 7] = [
         (
             &["--threshold-px=-1"],
             "--threshold-px -1",
@@ -691,6 +691,11 @@ fn settings_the_core_refuses_name_their_flag() {
             &["--tilt-tolerance", "50"],
             "--tilt-tolerance 50",
             F::Prior(P::TiltTolerance),
+        ),
+        (
+            &["--replace-factor", "0.5"],
+            "--replace-factor 0.5",
+            F::Prior(P::ReplaceFactor),
         ),
         (
             &["--window-width", "2000"],

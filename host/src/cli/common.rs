@@ -438,6 +438,10 @@ pub struct PoseArgs {
     /// `calibrate`, whose pooled frames agree best on the estimate alone (docs/calibrate.md).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub hypotheses: Option<u8>,
+    /// The matching pose replaces the prior only when its edge score beats the prior's by this
+    /// factor (at least 1; a weak azimuth's prior yields to any matching pose).
+    #[arg(long, default_value_t = PriorConfig::LEVEL.replace_factor)]
+    pub replace_factor: f32,
     /// Rows of the reflectance map: the LiDAR's ring count, 16 to 128 and a multiple of 4 (the
     /// CNN's stride): 64 for KITTI's HDL-64E (the default), 128 for a 128-beam sensor. A sweep
     /// whose ring field holds a ring at or above it is refused; fewer rings leave rows empty.
@@ -508,6 +512,7 @@ impl PoseArgs {
             corridor_rounds: self.corridor_rounds,
             dense_when_weak: self.dense_fallback,
             hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
+            replace_factor: self.replace_factor,
             ..config.prior
         };
     }
@@ -650,6 +655,7 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
         }
         F::Prior(P::CorridorRounds) => ("--corridor-rounds", p.corridor_rounds.to_string()),
         F::Prior(P::Hypotheses) => ("--hypotheses", p.hypotheses.to_string()),
+        F::Prior(P::ReplaceFactor) => ("--replace-factor", p.replace_factor.to_string()),
         _ => return None,
     })
 }
