@@ -794,13 +794,7 @@ impl Registrar {
         };
         let pose = refine_lm(corr, Subset::All, &k, &init.pose, &LmConfig::DEFAULT)
             .map_or(init.pose, |r| r.pose);
-        let field = EdgeField::view(
-            ws.p.scratch,
-            self.config.crop.width,
-            self.config.crop.height,
-        )
-        .ok_or(RegisterError::WorkspaceMismatch)?;
-        let (score, _) = edge_score(&self.edge_points(ws, frame.posed), &pose, &k_crop, &field);
+        let score = self.pose_edge_score(ws, frame.posed, front, &pose)?;
         Ok(Some(PriorOutcome {
             azimuth: az,
             pose,
@@ -826,13 +820,6 @@ impl Registrar {
         mut prior: PriorOutcome,
         back: Result<Registration, RegisterError>,
     ) -> Result<Registration, RegisterError> {
-        let field = EdgeField::view(
-            ws.p.scratch,
-            self.config.crop.width,
-            self.config.crop.height,
-        )
-        .ok_or(RegisterError::WorkspaceMismatch)?;
-        let k_crop = front.crop.intrinsics(&front.intrinsics);
         let from_prior =
             |prior: PriorOutcome, m: usize, corridors, c: usize, ransac| Registration {
                 pose: prior.pose,
@@ -851,7 +838,7 @@ impl Registrar {
             Err(e) if !e.is_no_pose_outcome() => return Err(e),
             Err(_) => from_prior(prior, ws.n_matches, None, ws.n_corr, None),
             Ok(r) => {
-                let (s1, _) = edge_score(&self.edge_points(ws, posed), &r.pose, &k_crop, &field);
+                let s1 = self.pose_edge_score(ws, posed, front, &r.pose)?;
                 prior.matching_score = Some(s1);
                 let margin =
                     libm::fabs(prior.score) * f64::from(self.config.prior.replace_factor - 1.0);

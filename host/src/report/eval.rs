@@ -318,6 +318,12 @@ impl PsiSummary {
     }
 }
 
+/// The share of `true` among `flags` (`None` when there are none): Acc over one side of a split.
+fn share_true(flags: impl Iterator<Item = bool>) -> Option<f64> {
+    let (n, yes) = flags.fold((0usize, 0usize), |(n, y), f| (n + 1, y + usize::from(f)));
+    (n > 0).then(|| yes as f64 / n as f64)
+}
+
 /// The level prior's doubt flag (`PriorReport::level_doubtful`) against the outcome: a flag
 /// that is worth reading flags the wrong cases and spares the right ones.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
@@ -341,11 +347,7 @@ impl DoubtSummary {
         if with.is_empty() {
             return None;
         }
-        let acc = |flag: bool| {
-            let side: Vec<bool> = with.iter().filter(|w| w.0 == flag).map(|w| w.1).collect();
-            (!side.is_empty())
-                .then(|| side.iter().filter(|a| **a).count() as f64 / side.len() as f64)
-        };
+        let acc = |flag: bool| share_true(with.iter().filter(|w| w.0 == flag).map(|w| w.1));
         Some(Self {
             cases: with.len(),
             share: with.iter().filter(|w| w.0).count() as f64 / with.len() as f64,
@@ -397,11 +399,7 @@ impl HypothesisSummary {
             .collect();
         let n = tested.len().max(1) as f64;
         let share = |w: u8| tested.iter().filter(|t| t.0 == w).count() as f64 / n;
-        let acc = |w: u8| {
-            let side: Vec<bool> = tested.iter().filter(|t| t.0 == w).map(|t| t.1).collect();
-            (!side.is_empty())
-                .then(|| side.iter().filter(|a| **a).count() as f64 / side.len() as f64)
-        };
+        let acc = |w: u8| share_true(tested.iter().filter(|t| t.0 == w).map(|t| t.1));
         Some(Self {
             cases: with.len(),
             tested: tested.len() as f64 / with.len() as f64,
