@@ -60,7 +60,7 @@ enum EepnetStatus
   EEPNET_STATUS_WORKSPACE_TOO_SMALL = 20,
   // `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
   // detail: the `ConfigField` code (`ConfigField::code` in `eepnet-core`: 1 max_points .. 12
-  // match_threshold, 13 .. 23 a prior setting, 30 .. 35 a RANSAC setting).
+  // match_threshold, 13 .. 26 a prior setting, 30 .. 35 a RANSAC setting).
   EEPNET_STATUS_INVALID_CONFIG = 21,
   // `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
   EEPNET_STATUS_NO_REFLECTANCE_EDGES = 22,
@@ -75,6 +75,10 @@ enum EepnetStatus
   EEPNET_STATUS_POSED_SWEEP_LENGTH = 26,
   // `RegisterError::WorkspaceMismatch`: the workspace was made for another configuration.
   EEPNET_STATUS_WORKSPACE_MISMATCH = 27,
+  // `RegisterError::NoPrior`: the rig prior found no pose (too few LiDAR edge points at
+  // reach of the azimuth search) and the image runs no dense matching without one: the
+  // frame's data gave no pose.
+  EEPNET_STATUS_NO_PRIOR = 28,
   // `FrontendError::EmptyInput`: no points, or no pixels.
   EEPNET_STATUS_FRONTEND_EMPTY_INPUT = 40,
   // `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims

@@ -49,7 +49,7 @@ pub enum EepnetStatus {
     WorkspaceTooSmall = 20,
     /// `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
     /// detail: the `ConfigField` code (`ConfigField::code` in `eepnet-core`: 1 max_points .. 12
-    /// match_threshold, 13 .. 23 a prior setting, 30 .. 35 a RANSAC setting).
+    /// match_threshold, 13 .. 26 a prior setting, 30 .. 35 a RANSAC setting).
     InvalidConfig = 21,
     /// `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
     NoReflectanceEdges = 22,
@@ -64,6 +64,10 @@ pub enum EepnetStatus {
     PosedSweepLength = 26,
     /// `RegisterError::WorkspaceMismatch`: the workspace was made for another configuration.
     WorkspaceMismatch = 27,
+    /// `RegisterError::NoPrior`: the rig prior found no pose (too few LiDAR edge points at
+    /// reach of the azimuth search) and the image runs no dense matching without one: the
+    /// frame's data gave no pose.
+    NoPrior = 28,
     /// `FrontendError::EmptyInput`: no points, or no pixels.
     FrontendEmptyInput = 40,
     /// `FrontendError::BufferTooSmall`: an input (image, feature map) is shorter than its dims
@@ -140,7 +144,7 @@ pub enum EepnetStatus {
 }
 
 /// Every status, in code order (for `eepnet_status_str` and the tests).
-pub const ALL: [EepnetStatus; 49] = {
+pub const ALL: [EepnetStatus; 50] = {
     use EepnetStatus::*;
     [
         Ok,
@@ -161,6 +165,7 @@ pub const ALL: [EepnetStatus; 49] = {
         NetworkFailed,
         PosedSweepLength,
         WorkspaceMismatch,
+        NoPrior,
         FrontendEmptyInput,
         FrontendBufferTooSmall,
         FrontendNonFinite,
@@ -244,6 +249,9 @@ impl EepnetStatus {
             }
             WorkspaceMismatch => {
                 c"EEPNET_STATUS_WORKSPACE_MISMATCH: the workspace was made for another configuration"
+            }
+            NoPrior => {
+                c"EEPNET_STATUS_NO_PRIOR: the rig prior found no pose (too few LiDAR edges in reach)"
             }
             FrontendEmptyInput => c"EEPNET_STATUS_FRONTEND_EMPTY_INPUT: empty input",
             FrontendBufferTooSmall => {
@@ -485,6 +493,7 @@ impl From<RegisterError> for Failure {
             RegisterError::PosedSweepLength { points, posed } => {
                 Failure::with(S::PosedSweepLength, [points, posed, 0])
             }
+            RegisterError::NoPrior => Failure::new(S::NoPrior),
         }
     }
 }
@@ -494,7 +503,7 @@ mod tests {
     use super::*;
 
     /// One value of every leaf of the core's error enums.
-    fn every_core_error() -> [RegisterError; 39] {
+    fn every_core_error() -> [RegisterError; 40] {
         use FrontendError as F;
         use MatchError as M;
         use PoseError as P;
@@ -512,6 +521,7 @@ mod tests {
                 points: 1,
                 posed: 2,
             },
+            R::NoPrior,
             R::Frontend(F::EmptyInput),
             R::Frontend(F::BufferTooSmall { needed: 1, got: 2 }),
             R::Frontend(F::NonFinite { index: 1 }),

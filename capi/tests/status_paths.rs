@@ -246,6 +246,16 @@ fn every_reachable_status_on_a_real_frame() {
     });
     let odd_rings = unsafe { rings.as_ptr().cast::<u8>().add(1).cast::<u16>() };
     expect(&p, ws, S::Misaligned, None, |i| i.sweep.rings = odd_rings);
+    // Every point nearer than the azimuth search's 3 m (scaled by 1/64, exactly: the map is
+    // the same): no prior, and the library runs no dense matching without one.
+    let near: Vec<[f32; 4]> = p
+        .projected
+        .iter()
+        .map(|q| [q[0] / 64.0, q[1] / 64.0, q[2] / 64.0, q[3]])
+        .collect();
+    expect(&p, ws, S::NoPrior, None, |i| {
+        i.sweep.points = near.as_ptr().cast()
+    });
     // Image.
     let (w, h) = (p.frame.image.width as u64, p.frame.image.height as u64);
     expect(&p, ws, S::NullPointer, None, |i| i.image.rgb = ptr::null());

@@ -405,8 +405,8 @@ fn report_jobs(recs: &[PathBuf]) -> Vec<(Scenario, PathBuf)> {
         Scenario::Worst,
         Scenario::WorstCorridor,
         Scenario::WorstPrior,
-        Scenario::WorstDense,
-        Scenario::WorstWindow,
+        Scenario::NoPrior,
+        Scenario::NoPriorWindow,
         Scenario::Empty,
         Scenario::Nan,
     ] {

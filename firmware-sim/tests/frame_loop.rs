@@ -8,7 +8,6 @@ use eepnet_core::frontend::CameraCrop;
 use eepnet_core::matching::MAX_CANDIDATES;
 use eepnet_core::pipeline::NoProbe;
 use eepnet_core::pipeline::{PoseSource, PriorOutcome, RegisterError, Registrar, Stage};
-use eepnet_core::PoseError;
 use eepnet_firmware_sim::frame::{process_frame, slot, FrameOutcome, STAGES};
 use eepnet_firmware_sim::hal::{FrameLoop, LoopError, SimDelay, SimTrigger};
 use eepnet_firmware_sim::harness::alloc::{thread_calls, total_calls, CountingAlloc};
@@ -49,12 +48,13 @@ fn entries_with_prior(p: &PriorOutcome, windowed: bool) -> [u8; STAGES.len()] {
     e
 }
 
-/// Entries of a frame whose azimuth search found no prior: the paper's pipeline (dense
-/// matching once), the window stage when `windowed`.
+/// Entries of a frame whose azimuth search found no prior: front end, features, the window
+/// stage when `windowed`, the azimuth search; then `RegisterError::NoPrior` (no dense
+/// matching in the image).
 fn entries_without_prior(windowed: bool) -> [u8; STAGES.len()] {
-    let mut e = [1; STAGES.len()];
-    for st in [Stage::Prior, Stage::Select] {
-        e[slot(st)] = 0;
+    let mut e = [0; STAGES.len()];
+    for st in [Stage::FrontEnd, Stage::Features, Stage::Azimuth] {
+        e[slot(st)] = 1;
     }
     e[slot(Stage::Window)] = u8::from(windowed);
     e
@@ -184,11 +184,10 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
         let o = run.outcome;
         assert_eq!(run.heap_allocations, 0, "{s:?}");
         assert_eq!(run.stage_allocations, [0; STAGES.len()], "{s:?}");
-        let no_consensus = matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus)));
         match s {
             Scenario::Recorded => assert!(o.result.is_ok()),
             // Checked in detail on their own below.
-            Scenario::Worst | Scenario::WorstCorridor | Scenario::WorstWindow => {}
+            Scenario::Worst | Scenario::WorstCorridor | Scenario::NoPriorWindow => {}
             Scenario::WorstPrior => {
                 // Every LiDAR edge pixel in view: the prior is solved on (nearly) all of them.
                 assert_eq!(o.edges, (nr, nc));
@@ -199,15 +198,13 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
                 assert!(p.pairs * 10 >= 9 * nr, "{} pairs of {nr}", p.pairs);
                 assert_eq!(o.stages_run, RUN_STAGES, "{:?}", o.entries);
             }
-            Scenario::WorstDense => {
-                // The paper's pipeline inside the image: no prior (every LiDAR edge point nearer
-                // than the search's 3 m), both edge sets full, (nearly) every edge matched,
-                // RANSAC without consensus.
+            Scenario::NoPrior => {
+                // No prior (every LiDAR edge point nearer than the search's 3 m), both edge
+                // sets full: the frame ends after the azimuth search, nothing matched.
                 assert_eq!(o.edges, (nr, nc));
-                assert!(o.matches * 10 >= 9 * nr.min(nc), "{} matches", o.matches);
-                assert_eq!(o.correspondences, o.matches);
+                assert_eq!((o.matches, o.correspondences), (0, 0));
                 assert_eq!(o.entries, entries_without_prior(false));
-                assert!(no_consensus, "{:?}", o.result);
+                assert_eq!(o.result.err(), Some(RegisterError::NoPrior));
             }
             Scenario::Empty | Scenario::Nan => {
                 assert!(
@@ -221,7 +218,7 @@ fn every_scenario_returns_a_result_or_a_typed_error() {
 }
 
 #[test]
-fn the_corridor_scenarios_fill_every_corridor_and_run_ransac_to_its_cap() {
+fn the_corridor_scenarios_spend_the_pair_budget_and_the_sure_one_runs_ransac_to_its_cap() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (nr, nc) = (CONFIG.max_reflectance_edges(), CONFIG.max_camera_edges());
     let cap = CONFIG.ransac.max_iterations;
@@ -244,35 +241,46 @@ fn the_corridor_scenarios_fill_every_corridor_and_run_ransac_to_its_cap() {
             weak,
             "{s:?}: {p:?}"
         );
-        // RANSAC ran to its cap on the matching it kept (the pose may still be the prior's).
+        // Every row stopped at its share of the pair budget: the run scored (nearly) all of it.
+        let budget = CONFIG.prior.corridor_pairs as usize;
+        let cs = r.corridors.unwrap_or_else(|| panic!("{s:?}: {r:?}"));
+        assert_eq!((cs.rows, cs.capped), (nr, nr), "{s:?}: {cs:?}");
+        assert!(cs.candidates <= budget, "{s:?}: {cs:?}");
+        assert!(cs.candidates * 10 >= 9 * budget, "{s:?}: {cs:?}");
+        // RANSAC ran on the matching it kept (the pose may still be the prior's); to its cap
+        // with a sure azimuth (the weak one's capped corridors line the partners up along a
+        // row, so its RANSAC finds a consensus early).
         let ransac = r.ransac.unwrap_or_else(|| panic!("{s:?}: {r:?}"));
-        assert_eq!(ransac.iterations, cap, "{s:?}: {ransac:?}");
-        assert!(o.matches * 2 >= nr, "{s:?}: {} matches", o.matches);
+        if !weak {
+            assert_eq!(ransac.iterations, cap, "{s:?}: {ransac:?}");
+        }
+        assert!(o.matches * 3 >= nr, "{s:?}: {} matches", o.matches);
         assert!(matches!(r.source, PoseSource::Prior | PoseSource::Matching));
     }
 }
 
 #[test]
-fn the_worst_window_scenario_runs_the_window_stage_and_dense_matching_on_its_edge_pixels() {
+fn the_no_prior_window_scenario_runs_the_window_stage_then_ends_without_a_prior() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let worst = measure_frame(&WORKSPACE, &INPUTS, prepared(Scenario::WorstDense)).unwrap();
-    let meta = prepared(Scenario::WorstWindow);
-    let w = meta.window.expect("worst-window hands the frame a window");
+    let worst = measure_frame(&WORKSPACE, &INPUTS, prepared(Scenario::NoPrior)).unwrap();
+    let meta = prepared(Scenario::NoPriorWindow);
+    let w = meta
+        .window
+        .expect("no-prior-window hands the frame a window");
     assert_eq!(w.width, CONFIG.window.width);
     assert_eq!(w.map_width, CONFIG.projection.width);
     let run = measure_frame(&WORKSPACE, &INPUTS, meta).unwrap();
     let o = run.outcome;
     assert_eq!(run.heap_allocations, 0);
     assert_eq!(run.stage_allocations, [0; STAGES.len()]);
-    // The window stage, then no prior (every LiDAR edge point nearer than 3 m): dense matching.
+    // The window stage, then no prior (every LiDAR edge point nearer than 3 m): the end.
     assert_eq!(o.entries, entries_without_prior(true));
     // Every stage that runs uses stack; the two it does not enter none.
     for (i, st) in STAGES.iter().enumerate() {
         let used = run.stage_stack_bytes[i] > 0;
         assert_eq!(used, o.entries[i] > 0, "{st:?}: {run:?}");
     }
-    // The window's edge pixels: fewer than the whole map's, at most its budget; every one
-    // matched (one exact partner each), and still no pose explains them.
+    // The window's edge pixels: fewer than the whole map's, at most its budget; none matched.
     let (nr, nc) = o.edges;
     assert!(
         nr > 0 && nr < worst.outcome.edges.0,
@@ -281,13 +289,8 @@ fn the_worst_window_scenario_runs_the_window_stage_and_dense_matching_on_its_edg
     );
     assert!(nr <= CONFIG.window.max_edges, "{nr}");
     assert_eq!(nc, CONFIG.max_camera_edges());
-    assert!(o.matches * 10 >= 9 * nr, "{} matches of {nr}", o.matches);
-    assert_eq!(o.correspondences, o.matches);
-    assert!(
-        matches!(o.result, Err(RegisterError::Pose(PoseError::NoConsensus))),
-        "{:?}",
-        o.result
-    );
+    assert_eq!((o.matches, o.correspondences), (0, 0));
+    assert_eq!(o.result.err(), Some(RegisterError::NoPrior));
 }
 
 #[test]

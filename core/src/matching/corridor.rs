@@ -33,21 +33,38 @@ use crate::frontend::EdgePixel;
 /// radius (12 crop pixels, about 450 pixels of area) the KITTI validation frames put 19.3
 /// candidates in a corridor on average (`eepnet eval --data ../shared/data/kitti_raw
 /// --perturbations 10 --seed 0 --features model --window model --json F`: `corridors`), and
-/// no row reaches 64; the bound is what the firmware budget rests on
-/// (`N_r x MAX_CANDIDATES x C` multiply-adds at most).
+/// no row reaches 64. A run's pairs are bounded by [`Corridors::max_pairs`] too, which is what
+/// the firmware budget rests on.
 pub const MAX_CANDIDATES: usize = 64;
 
 /// Largest descriptor width the row-major projection supports (one stack row).
 pub const MAX_DIM: usize = 256;
 
-/// `f32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 N_r + 4 N_c`.
+/// `f32` of statistics [`MatchingLayer::match_in_corridors`] needs: `3 N_r + 4 N_c` (of
+/// them `N_r + N_c` matchabilities kept across [`Descriptors::Reused`] calls).
 pub const fn corridor_f32_len(n_r: usize, n_c: usize) -> usize {
-    2 * n_r + 4 * n_c
+    3 * n_r + 4 * n_c
 }
 
-/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `N_r + N_c`.
+/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 (N_r + N_c)` (of them
+/// `N_r + N_c` marks of the rows and columns projected, kept across [`Descriptors::Reused`]
+/// calls).
 pub const fn corridor_u32_len(n_r: usize, n_c: usize) -> usize {
-    n_r + n_c
+    2 * (n_r + n_c)
+}
+
+/// What the descriptor buffers hold when [`MatchingLayer::match_in_corridors`] is called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Descriptors {
+    /// Freshly sampled descriptors `d_k`: every row and column is raw.
+    Raw,
+    /// What the previous call left in the same descriptor buffers and scratch, for the same
+    /// edge pixels: the rows and columns it projected hold `m_k` (marked in the `u32`
+    /// scratch), and the matchabilities are in the `f32` scratch. Another corridor run on the
+    /// same descriptors (an azimuth hypothesis, a later round) then projects each row and
+    /// column at most once per frame, not once per run.
+    Reused,
 }
 
 /// Camera edge pixels sorted by row `v`, then column `u` (the order the corridor search needs);
@@ -92,7 +109,7 @@ pub struct CorridorStats {
     pub rows: usize,
     /// Candidate pairs scored.
     pub candidates: usize,
-    /// Rows whose scan stopped at [`MAX_CANDIDATES`].
+    /// Rows whose scan stopped at their cap ([`Corridors::max_pairs`], [`MAX_CANDIDATES`]).
     pub capped: usize,
     /// Mutual matches above the threshold (written to the output).
     pub matches: usize,
@@ -107,8 +124,36 @@ pub struct Corridors<'p> {
     /// `S_ij - lambda (d_ij / radius)^2` (0: the descriptors alone; large: the nearest edge
     /// pixel wins, chamfer matching). The log of a Gaussian prior on where the partner is.
     pub distance_weight: f32,
+    /// Most candidate pairs scored in one run, over all rows (at least 1): each row with a
+    /// prediction may take `max_pairs / rows` candidates (at most [`MAX_CANDIDATES`], at
+    /// least 1), the nearest rows of its corridor first. The bound on the pair work of a run
+    /// (`max_pairs x C` multiply-adds) whatever the frame.
+    pub max_pairs: usize,
     /// Predicted crop pixel `[u, v]` of reflectance edge pixel `i`.
     pub predict: &'p dyn Fn(usize) -> Option<[f32; 2]>,
+}
+
+impl Corridors<'_> {
+    /// Candidates each of `n_r` rows may take: [`Corridors::max_pairs`] shared among the rows
+    /// that can have one (predicted within the radius of the camera edge pixels' bounding
+    /// box), at most [`MAX_CANDIDATES`], at least 1.
+    pub fn row_cap(&self, n_r: usize, edges: SortedEdges<'_>) -> usize {
+        let px = edges.pixels();
+        let (Some(first), Some(last)) = (px.first(), px.last()) else {
+            return 1;
+        };
+        let (u0, u1) = px
+            .iter()
+            .fold((u16::MAX, 0), |(a, b), e| (a.min(e.u), b.max(e.u)));
+        let r = self.radius_px;
+        let (umin, umax) = (f32::from(u0) - r, f32::from(u1) + r);
+        let (vmin, vmax) = (f32::from(first.v) - r, f32::from(last.v) + r);
+        let rows = (0..n_r)
+            .filter_map(|i| (self.predict)(i))
+            .filter(|p| (umin..=umax).contains(&p[0]) && (vmin..=vmax).contains(&p[1]))
+            .count();
+        (self.max_pairs / rows.max(1)).clamp(1, MAX_CANDIDATES)
+    }
 }
 
 /// Per-row and per-column statistics, split from the caller's scratch.
@@ -121,6 +166,12 @@ struct Stats<'s> {
     row_j: &'s mut [u32],
     /// `logsigmoid(z_c,j)` per column.
     ls_c: &'s mut [f32],
+    /// `logsigmoid(z_r,i)` per row, kept across calls.
+    ls_r: &'s mut [f32],
+    /// Whether row `i` holds its projection (nonzero), kept across calls.
+    done_r: &'s mut [u32],
+    /// Whether column `j` holds its projection (nonzero), kept across calls.
+    done_c: &'s mut [u32],
     /// Running maximum of `S_ij` per column (for its `lse`).
     col_m: &'s mut [f32],
     /// Running `sum exp(S_ij - col_m)` per column.
@@ -137,14 +188,20 @@ fn split_stats<'s>(f: &'s mut [f32], u: &'s mut [u32], n_r: usize, n_c: usize) -
     let (ls_c, f) = f.split_at_mut(n_c);
     let (col_m, f) = f.split_at_mut(n_c);
     let (col_z, f) = f.split_at_mut(n_c);
-    let (col_v, _) = f.split_at_mut(n_c);
+    let (col_v, f) = f.split_at_mut(n_c);
+    let (ls_r, _) = f.split_at_mut(n_r);
     let (row_j, u) = u.split_at_mut(n_r);
-    let (col_i, _) = u.split_at_mut(n_c);
+    let (col_i, u) = u.split_at_mut(n_c);
+    let (done_r, u) = u.split_at_mut(n_r);
+    let (done_c, _) = u.split_at_mut(n_c);
     Stats {
         row_a,
         row_s,
         row_j,
         ls_c,
+        ls_r,
+        done_r,
+        done_c,
         col_m,
         col_z,
         col_v,
@@ -156,7 +213,9 @@ impl MatchingLayer<'_> {
     /// Matches `n_r` reflectance descriptors (`d_r`, row-major `n_r x C`) against the camera
     /// descriptors of `edges` (`d_c`, `N_c x C` in `edges`' order) inside `corridors`, writes
     /// the mutual matches above the threshold into `out` in increasing `r`, and returns what it
-    /// did. Both descriptor buffers are overwritten with their projections `m_k` (row-major).
+    /// did. The rows and columns that are candidates are overwritten with their projections
+    /// `m_k` (row-major), once: `descriptors` says whether the buffers are fresh or what the
+    /// previous call on the same edge pixels left ([`Descriptors`]).
     ///
     /// `f32s` needs [`corridor_f32_len`]`(n_r, N_c)` values, `u32s`
     /// [`corridor_u32_len`]`(n_r, N_c)`, `out` `min(n_r, N_c)` entries; `C` at most
@@ -170,6 +229,7 @@ impl MatchingLayer<'_> {
         edges: SortedEdges<'_>,
         d_c: &mut [f32],
         corridors: &Corridors<'_>,
+        descriptors: Descriptors,
         f32s: &mut [f32],
         u32s: &mut [u32],
         out: &mut [Match],
@@ -179,17 +239,22 @@ impl MatchingLayer<'_> {
         self.check_corridor_buffers((d_r.len(), n_r), (d_c.len(), n_c), f32s, u32s, out)?;
         let radius_ok = corridors.radius_px > 0.0 && corridors.radius_px.is_finite();
         let weight_ok = corridors.distance_weight >= 0.0 && corridors.distance_weight.is_finite();
-        if c > MAX_DIM || !radius_ok || !weight_ok {
+        if c > MAX_DIM || !radius_ok || !weight_ok || corridors.max_pairs == 0 {
             return Err(MatchError::InvalidCorridor);
         }
         let (d_r, d_c) = (&mut d_r[..n_r * c], &mut d_c[..n_c * c]);
-        check_finite(d_r, c, Side::Reflectance)?;
-        check_finite(d_c, c, Side::Camera)?;
         let mut st = split_stats(f32s, u32s, n_r, n_c);
-        // Matchabilities from the raw descriptors, then the projections over them.
         let (r, cam) = (self.side(Side::Reflectance), self.side(Side::Camera));
-        matchability(d_r, r.2, r.3, st.row_a);
-        matchability(d_c, cam.2, cam.3, st.ls_c);
+        if descriptors == Descriptors::Raw {
+            check_finite(d_r, c, Side::Reflectance)?;
+            check_finite(d_c, c, Side::Camera)?;
+            // Matchabilities from the raw descriptors, then the projections over them.
+            matchability(d_r, r.2, r.3, st.ls_r);
+            matchability(d_c, cam.2, cam.3, st.ls_c);
+            st.done_r.fill(0);
+            st.done_c.fill(0);
+        }
+        st.row_a.copy_from_slice(st.ls_r);
         let mut stats = CorridorStats::default();
         let sides = Projections {
             m_r: d_r,
@@ -268,8 +333,8 @@ fn project_row(d: &mut [f32], (w, b): (&[f32], &[f32])) {
 }
 
 /// Pass 1: each row's candidates, its `lse`, its best column; each column's running `lse` and
-/// best row. Only the rows with a candidate and the columns that are one are projected (a
-/// column's running maximum is `-inf` until its first candidate pair: then it is projected).
+/// best row. Only the rows with a candidate and the columns that are one are projected, each
+/// once (its mark in `done_r` / `done_c`).
 fn score_rows(
     sides: Projections<'_, '_>,
     edges: SortedEdges<'_>,
@@ -287,6 +352,7 @@ fn score_rows(
     let mut cand_s = [0.0f32; MAX_CANDIDATES];
     let lambda = corridors.distance_weight / (corridors.radius_px * corridors.radius_px);
     let px = edges.pixels();
+    let cap = corridors.row_cap(st.row_a.len(), edges);
     for i in 0..st.row_a.len() {
         st.row_j[i] = u32::MAX;
         let ls_r = st.row_a[i];
@@ -294,17 +360,21 @@ fn score_rows(
         let Some(p) = (corridors.predict)(i) else {
             continue;
         };
-        let (n, capped) = candidates(edges, p, corridors.radius_px, &mut cand_j);
+        let (n, capped) = candidates(edges, p, corridors.radius_px, &mut cand_j[..cap]);
         if n == 0 {
             continue;
         }
         let mr = &mut m_r[i * c..(i + 1) * c];
-        project_row(mr, w[0]);
+        if st.done_r[i] == 0 {
+            project_row(mr, w[0]);
+            st.done_r[i] = 1;
+        }
         let mut best = (f32::NEG_INFINITY, u32::MAX);
         for (s, &j) in cand_s[..n].iter_mut().zip(&cand_j[..n]) {
             let mc = &mut m_c[j as usize * c..(j as usize + 1) * c];
-            if st.col_m[j as usize] == f32::NEG_INFINITY {
+            if st.done_c[j as usize] == 0 {
                 project_row(mc, w[1]);
+                st.done_c[j as usize] = 1;
             }
             let e = px[j as usize];
             let (du, dv) = (f32::from(e.u) - p[0], f32::from(e.v) - p[1]);
@@ -471,6 +541,13 @@ mod tests {
     }
 
     fn run(distance_weight: f32) -> ([Match; 4], usize, CorridorStats) {
+        let r = run_with(distance_weight, 1 << 16);
+        (r[0].0, r[0].1.matches, r[0].1)
+    }
+
+    /// Three corridor runs on the same buffers (the first on raw descriptors, the others
+    /// reusing them) with pair budget `max_pairs`; each run's matches and statistics.
+    fn run_with(distance_weight: f32, max_pairs: usize) -> [([Match; 4], CorridorStats); 3] {
         // Camera edge pixels (sorted by row): A (10, 10) and B (14, 10) near row 0's prediction,
         // C (41, 40) near row 1's, D (100, 100) far from every prediction.
         let mut cam = [px(10, 10), px(14, 10), px(41, 40), px(100, 100)];
@@ -494,18 +571,58 @@ mod tests {
         let corridors = Corridors {
             radius_px: 5.0,
             distance_weight,
+            max_pairs,
             predict: &predict,
         };
         let w = identity_weights(4);
         let layer = MatchingLayer::new(4, &w).unwrap();
-        let (mut f, mut u) = ([0.0f32; 32], [0u32; 8]);
-        let mut out = [Match::default(); 4];
-        let st = layer
-            .match_in_corridors(
-                &mut d_r, 4, edges, &mut d_c, &corridors, &mut f, &mut u, &mut out,
-            )
-            .unwrap();
-        (out, st.matches, st)
+        let (mut f, mut u) = ([0.0f32; 28], [0u32; 16]);
+        core::array::from_fn(|k| {
+            let mut out = [Match::default(); 4];
+            let descriptors = if k == 0 {
+                Descriptors::Raw
+            } else {
+                Descriptors::Reused
+            };
+            let st = layer
+                .match_in_corridors(
+                    &mut d_r,
+                    4,
+                    edges,
+                    &mut d_c,
+                    &corridors,
+                    descriptors,
+                    &mut f,
+                    &mut u,
+                    &mut out,
+                )
+                .unwrap();
+            (out, st)
+        })
+    }
+
+    #[test]
+    fn a_run_on_reused_descriptors_projects_nothing_twice() {
+        // A second projection of the same row would scale it by C^(-1/4) once more and change
+        // every score; reused, the runs agree exactly.
+        let r = run_with(0.0, 1 << 16);
+        assert_eq!(r[0], r[1]);
+        assert_eq!(r[0], r[2]);
+        assert_eq!(r[0].1.matches, 2);
+    }
+
+    #[test]
+    fn the_pair_budget_is_shared_among_the_rows_that_can_have_candidates() {
+        // Rows 0 and 1 can have candidates (row 3 is predicted far outside the camera edges'
+        // box, row 2 nowhere): a budget of 2 gives each one, the nearest row of its corridor
+        // first and in it the leftmost, so row 0 takes A (index 0) where it took B.
+        let (out, st) = run_with(0.0, 2)[0];
+        assert_eq!((st.rows, st.candidates, st.capped), (2, 2, 1), "{st:?}");
+        assert_eq!((out[0].r, out[0].c), (0, 0), "{out:?}");
+        assert_eq!((out[1].r, out[1].c), (1, 2), "{out:?}");
+        // A budget of 1 still gives each row one candidate (the share is at least 1).
+        let (_, st) = run_with(0.0, 1)[0];
+        assert_eq!((st.rows, st.candidates), (2, 2), "{st:?}");
     }
 
     #[test]
@@ -539,32 +656,52 @@ mod tests {
         let mut c = Corridors {
             radius_px: 3.0,
             distance_weight: 0.0,
+            max_pairs: 1 << 16,
             predict: &predict,
         };
         let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
-        let (mut f, mut u, mut out) = ([0.0f32; 6], [0u32; 2], [Match::default(); 1]);
+        let (mut f, mut u, mut out) = ([0.0f32; 7], [0u32; 4], [Match::default(); 1]);
         let e = layer.match_in_corridors(
             &mut d_r,
             1,
             edges,
             &mut d_c,
             &c,
-            &mut f[..5],
+            Descriptors::Raw,
+            &mut f[..6],
             &mut u,
             &mut out,
         );
         assert!(matches!(
             e,
-            Err(MatchError::ScratchTooSmall { needed: 6, got: 5 })
+            Err(MatchError::ScratchTooSmall { needed: 7, got: 6 })
         ));
         c.radius_px = f32::NAN;
-        let e =
-            layer.match_in_corridors(&mut d_r, 1, edges, &mut d_c, &c, &mut f, &mut u, &mut out);
+        let e = layer.match_in_corridors(
+            &mut d_r,
+            1,
+            edges,
+            &mut d_c,
+            &c,
+            Descriptors::Raw,
+            &mut f,
+            &mut u,
+            &mut out,
+        );
         assert_eq!(e, Err(MatchError::InvalidCorridor));
         c.radius_px = 3.0;
         c.distance_weight = -1.0;
-        let e =
-            layer.match_in_corridors(&mut d_r, 1, edges, &mut d_c, &c, &mut f, &mut u, &mut out);
+        let e = layer.match_in_corridors(
+            &mut d_r,
+            1,
+            edges,
+            &mut d_c,
+            &c,
+            Descriptors::Raw,
+            &mut f,
+            &mut u,
+            &mut out,
+        );
         assert_eq!(e, Err(MatchError::InvalidCorridor));
     }
 

@@ -74,7 +74,8 @@ pub enum MatchError {
         got: usize,
     },
     /// Guided matching's corridors cannot be used: the radius is not positive and finite, the
-    /// distance weight not finite and `>= 0`, or `C` is above the corridor matcher's
+    /// distance weight not finite and `>= 0`, the pair budget 0, or `C` is above the corridor
+    /// matcher's
     /// [`MAX_DIM`](super::corridor::MAX_DIM).
     InvalidCorridor,
     /// The `f32` scratch is shorter than [`scratch_f32_len`](super::scratch_f32_len).
@@ -134,7 +135,7 @@ impl fmt::Display for MatchError {
             }
             MatchError::InvalidCorridor => f.write_str(
                 "corridors: radius not positive and finite, distance weight negative or not \
-                 finite, or descriptor width above 256",
+                 finite, pair budget 0, or descriptor width above 256",
             ),
             MatchError::ScratchTooSmall { needed, got } => {
                 write!(

@@ -215,18 +215,38 @@ impl Config {
     }
 
     /// `f32` scratch the matching layer needs beside the descriptor buffers it packs in place
-    /// ([`matching::scratch_f32_len_in_place`]).
+    /// ([`matching::scratch_f32_len_in_place`]), or the corridors' statistics
+    /// ([`matching::corridor_f32_len`]) when larger.
     pub const fn match_scratch_len(&self) -> usize {
-        matching::scratch_f32_len_in_place(
-            self.max_reflectance_edges(),
-            self.max_camera_edges(),
-            self.descriptor_dim,
-        )
+        self.match_f32_len()
     }
 
-    /// `u32` scratch the matching layer needs.
+    /// `u32` scratch the matching layer needs: the dense layer's or the corridors', the
+    /// larger.
     pub const fn match_index_len(&self) -> usize {
-        matching::scratch_u32_len(self.max_reflectance_edges(), self.max_camera_edges())
+        let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
+        let (dense, guided) = (
+            matching::scratch_u32_len(r, c),
+            matching::corridor_u32_len(r, c),
+        );
+        if dense > guided {
+            dense
+        } else {
+            guided
+        }
+    }
+
+    /// `f32` scratch of the matching layer: the dense layer's (in place) or the corridors',
+    /// the larger.
+    const fn match_f32_len(&self) -> usize {
+        let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
+        let dense = matching::scratch_f32_len_in_place(r, c, self.descriptor_dim);
+        let guided = matching::corridor_f32_len(r, c);
+        if dense > guided {
+            dense
+        } else {
+            guided
+        }
     }
 
     /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment

@@ -45,6 +45,10 @@ pub enum RegisterError {
         /// Points of the posed copy.
         posed: usize,
     },
+    /// The rig prior found no pose (too few LiDAR edge points at reach of the azimuth search,
+    /// or too few pairs for the prior pose), and dense matching without one is off
+    /// (`PriorConfig::dense_when_weak`): the frame's data gave no pose.
+    NoPrior,
 }
 
 impl RegisterError {
@@ -57,7 +61,7 @@ impl RegisterError {
             self,
             RegisterError::Pose(
                 PoseError::TooFewPoints { .. } | PoseError::Degenerate | PoseError::NoConsensus
-            )
+            ) | RegisterError::NoPrior
         )
     }
 }
@@ -88,6 +92,10 @@ impl fmt::Display for RegisterError {
             RegisterError::PosedSweepLength { points, posed } => write!(
                 f,
                 "the posed sweep has {posed} points, the sweep {points}: they must be the same points"
+            ),
+            RegisterError::NoPrior => f.write_str(
+                "no rig prior: too few LiDAR edge points at reach of the azimuth search (3 m and \
+                 beyond), and dense matching without a prior is off",
             ),
         }
     }

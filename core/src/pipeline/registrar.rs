@@ -43,7 +43,9 @@ use crate::frontend::{
     DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, ReflectanceMap, ViewHead, WindowEstimate,
 };
 use crate::geometry::Subset;
-use crate::matching::{CorridorStats, Corridors, Match, MatchingLayer, ScoreKernel, SortedEdges};
+use crate::matching::{
+    CorridorStats, Corridors, Descriptors, Match, MatchingLayer, ScoreKernel, SortedEdges,
+};
 use crate::pose::epnp;
 use crate::pose::ransac::{self, RansacOutcome};
 use crate::pose::refine::{refine_lm, LmConfig};
@@ -149,11 +151,16 @@ impl Registrar {
         ws.front = None;
         ws.window = None;
         ws.prior = None;
+        ws.guided_descriptors = false;
         if frame.posed.len() != frame.sweep.points.len() {
             return Err(RegisterError::PosedSweepLength {
                 points: frame.sweep.points.len(),
                 posed: frame.posed.len(),
             });
+        }
+        // Intrinsics no stage can use: the caller's error, said before any stage runs.
+        if !frame.camera.intrinsics.is_valid() {
+            return Err(RegisterError::Pose(crate::PoseError::NonFinite));
         }
         let front = self.run_front_end(ws, &frame.sweep, &frame.camera, probe)?;
         let net = staged(probe, Stage::Features, || {
@@ -181,6 +188,14 @@ impl Registrar {
             None
         };
         ws.prior = prior;
+        if self.config.prior.enabled && prior.is_none() && !self.config.prior.dense_when_weak {
+            // An empty side says more than "no prior" (the search had nothing to lay).
+            return Err(match (ws.n_edges_r, ws.n_edges_c) {
+                (0, _) => RegisterError::NoReflectanceEdges,
+                (_, 0) => RegisterError::NoCameraEdges,
+                _ => RegisterError::NoPrior,
+            });
+        }
         let guide = prior.filter(|_| self.config.prior.corridor_px > 0.0);
         let (prior, back) = match self.matching_layer(&net) {
             Err(e) => (prior, Err(e)),
@@ -913,6 +928,7 @@ impl Registrar {
         layer: &MatchingLayer<'_>,
     ) -> Result<usize, RegisterError> {
         let (nr, nc, c) = self.matching_inputs(ws, features, layer)?;
+        ws.guided_descriptors = false;
         sample_descriptors(
             &features.reflectance,
             &ws.p.edges_r[..nr],
@@ -954,10 +970,16 @@ impl Registrar {
     ) -> Result<(usize, Option<CorridorStats>), RegisterError> {
         let f = m.features;
         let (nr, nc, c) = self.matching_inputs(ws, f, m.layer)?;
+        let reused = ws.guided_descriptors;
         let edges_c = SortedEdges::sort(&mut ws.p.edges_c[..nc]);
         let edges_r = &ws.p.edges_r[..nr];
-        sample_descriptors(&f.reflectance, edges_r, &mut ws.p.desc_r[..nr * c])?;
-        sample_descriptors(&f.camera, edges_c.pixels(), &mut ws.p.desc_c[..nc * c])?;
+        let descriptors = if reused {
+            Descriptors::Reused
+        } else {
+            sample_descriptors(&f.reflectance, edges_r, &mut ws.p.desc_r[..nr * c])?;
+            sample_descriptors(&f.camera, edges_c.pixels(), &mut ws.p.desc_c[..nc * c])?;
+            Descriptors::Raw
+        };
         let k_crop = m.front.crop.intrinsics(&m.front.intrinsics);
         let pts = EdgePoints {
             edges: edges_r,
@@ -976,6 +998,7 @@ impl Registrar {
         let corridors = Corridors {
             radius_px: self.config.prior.corridor_radius(round),
             distance_weight: self.config.prior.corridor_distance_weight,
+            max_pairs: self.config.prior.corridor_pairs as usize,
             predict: &predict,
         };
         let stats = m.layer.match_in_corridors(
@@ -984,10 +1007,14 @@ impl Registrar {
             edges_c,
             ws.p.desc_c,
             &corridors,
+            descriptors,
             ws.p.match_scratch,
             ws.p.match_index,
             ws.p.matches,
-        )?;
+        );
+        // Whatever the call did to the buffers, only a completed run leaves them reusable.
+        ws.guided_descriptors = stats.is_ok();
+        let stats = stats?;
         let n = stats.matches;
         sort_by_score(&mut ws.p.matches[..n]);
         ws.n_matches = n;

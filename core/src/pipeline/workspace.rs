@@ -30,6 +30,10 @@ pub struct Workspace<'a> {
     pub(crate) n_corr: usize,
     /// Counts of the kept back-end run ([`Workspace::keep`]).
     pub(crate) kept: (usize, usize),
+    /// Whether the descriptor buffers hold this frame's guided-matching descriptors, sampled
+    /// and partly projected ([`crate::matching::Descriptors::Reused`]): set by the first guided
+    /// run of a frame, cleared when a frame starts and by the dense layer (which packs them).
+    pub(crate) guided_descriptors: bool,
     /// What the front end and the window stage of the last frame did.
     pub(crate) front: Option<FrontEnd>,
     pub(crate) window: Option<WindowOutcome>,
@@ -48,6 +52,7 @@ impl<'a> Workspace<'a> {
             n_matches: 0,
             n_corr: 0,
             kept: (0, 0),
+            guided_descriptors: false,
             front: None,
             window: None,
             prior: None,

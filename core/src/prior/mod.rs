@@ -77,6 +77,13 @@ pub struct PriorConfig {
     /// the round before, at half its radius ([`PriorConfig::corridor_radius`]), and keeps its
     /// pose when its RANSAC succeeds.
     pub corridor_rounds: u8,
+    /// Most candidate pairs one guided-matching run scores, over all its rows
+    /// ([`crate::matching::Corridors::max_pairs`]), 1024 to 1 048 576: the bound of the
+    /// matching stage's work on any frame. 32 768 is 3.4 times the most a training case of
+    /// the KITTI drive took (9 573 pairs of at most 574 rows), so the per-row share (at least
+    /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
+    /// corridors is held to 10 candidates a row.
+    pub corridor_pairs: u32,
     /// Whether dense matching runs beside the guided one when the azimuth search had no clear
     /// winner (confidence below `min_confidence`), as one more hypothesis compared by
     /// [`crate::pipeline::Hypothesis::merit`]: it finds partners a prior looking the wrong way
@@ -89,6 +96,10 @@ pub struct PriorConfig {
     /// training cases with more than one hypothesis (`train/kitti_raw`, K = 4, seed 100) and
     /// none of the 112 such validation cases, at about 10x the matching time
     /// (docs/matching.md); `eepnet --features oracle` turns it on, `--dense-fallback` always.
+    /// It also decides a frame the azimuth search found no prior for (too few LiDAR edge
+    /// points in reach): on, dense matching alone (the paper's pipeline); off, the frame ends
+    /// with [`crate::pipeline::RegisterError::NoPrior`], so that no frame runs the dense layer
+    /// and the matching stage's work is bounded by the corridors on every frame.
     pub dense_when_weak: bool,
     /// Azimuth hypotheses tested when the search had no clear winner (confidence below
     /// `min_confidence`), 1 to [`search::CANDIDATES`]: the estimate and then its
@@ -122,6 +133,7 @@ impl PriorConfig {
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
+        corridor_pairs: 32_768,
         dense_when_weak: false,
         hypotheses: 3,
         nominal: None,
@@ -176,6 +188,10 @@ impl PriorConfig {
                 S::Hypotheses,
             ),
             (self.nominal.is_none_or(|t| t.is_finite()), S::Nominal),
+            (
+                (1024..=1 << 20).contains(&self.corridor_pairs),
+                S::CorridorPairs,
+            ),
         ];
         checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
     }
@@ -211,11 +227,13 @@ pub enum PriorSetting {
     Hypotheses,
     /// [`PriorConfig::nominal`].
     Nominal,
+    /// [`PriorConfig::corridor_pairs`].
+    CorridorPairs,
 }
 
 impl PriorSetting {
     /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
-    pub const ALL: [Self; 13] = [
+    pub const ALL: [Self; 14] = [
         Self::TiltTolerance,
         Self::FieldRadius,
         Self::CoarseStep,
@@ -229,6 +247,7 @@ impl PriorSetting {
         Self::CorridorRounds,
         Self::Hypotheses,
         Self::Nominal,
+        Self::CorridorPairs,
     ];
 
     /// The field's name in [`PriorConfig`].
@@ -245,6 +264,7 @@ impl PriorSetting {
             Self::CorridorRadius => "corridor_px",
             Self::CorridorWeight => "corridor_distance_weight",
             Self::CorridorRounds => "corridor_rounds",
+            Self::CorridorPairs => "corridor_pairs",
             Self::Hypotheses => "hypotheses",
             Self::Nominal => "nominal",
         }
@@ -264,6 +284,7 @@ impl PriorSetting {
             Self::CorridorRadius => "0 to 64 crop pixels",
             Self::CorridorWeight => "0 to 1000",
             Self::CorridorRounds => "1 to 4",
+            Self::CorridorPairs => "1024 to 1048576",
             Self::Hypotheses => "1 to 3",
             Self::Nominal => "a finite rigid transform",
         }

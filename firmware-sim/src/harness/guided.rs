@@ -24,7 +24,9 @@
 //! posed sweep moved onto a ray of `T0` through a random pixel of the block's centre. So `T0`
 //! (solved on the pairs, whose points did not move) predicts every LiDAR edge pixel inside the
 //! block, and each corridor holds at least [`eepnet_core::matching::MAX_CANDIDATES`] camera
-//! edge pixels: the scan stops at the cap on every row. The features give each LiDAR edge pixel
+//! edge pixels: the scan stops at its cap on every row (the row's share of the pair budget,
+//! `PriorConfig::corridor_pairs / rows`, [`Corridors::row_cap`]: 10 of 3000 rows at the
+//! default 32 768, so the run scores the whole budget). The features give each LiDAR edge pixel
 //! the code of one of the camera edge pixels its corridor scan visits, at random, at least 4
 //! crop pixels from the prediction (outside RANSAC's 6 px threshold at full resolution): the
 //! partners spread over the corridor's 13 or so rows, so no pose explains more than a small
@@ -34,7 +36,7 @@
 //! random reflectance only for the points a level camera looking along +x sees in the crop:
 //! the search's score (mean field times the square root of the count in view) is highest where
 //! most edges are in view, so the prior stage pairs (nearly) every LiDAR edge pixel and solves
-//! EPnP and LM on 3000 pairs. The features pair the edges at random (as `worst-dense`).
+//! EPnP and LM on 3000 pairs. The features pair the edges at random (as `no-prior`).
 
 #[allow(unused_imports)]
 use std::prelude::rust_2021::*;
@@ -42,7 +44,7 @@ use std::prelude::rust_2021::*;
 use std::{format, vec};
 
 use eepnet_core::frontend::{CameraCrop, EdgePixel};
-use eepnet_core::matching::MAX_CANDIDATES;
+use eepnet_core::matching::{Corridors, SortedEdges, MAX_CANDIDATES};
 use eepnet_core::pipeline::{Registrar, Workspace};
 use eepnet_core::prior::search::MIN_RANGE_M;
 use eepnet_core::rng::SplitMix64;
@@ -327,9 +329,14 @@ fn in_disc(ec: &[EdgePixel], q: [f64; 2], radius: f64) -> usize {
 
 /// The candidates guided matching scores for a prediction `q` (crop pixels) among the camera
 /// edge pixels `rows` (their columns by row): the disc of `radius` visited row by row from
-/// `q`'s outwards, stopping at [`MAX_CANDIDATES`], as the core's corridor scan does; as
-/// (row, position in the row).
-fn scanned(rows: &[Vec<(u16, bool)>], q: [f64; 2], radius: f64, out: &mut Vec<(usize, usize)>) {
+/// `q`'s outwards, stopping at `cap` (the core's share of its pair budget a row,
+/// [`Corridors::row_cap`]), as the core's corridor scan does; as (row, position in the row).
+fn scanned(
+    rows: &[Vec<(u16, bool)>],
+    q: [f64; 2],
+    (radius, cap): (f64, usize),
+    out: &mut Vec<(usize, usize)>,
+) {
     out.clear();
     let reach = radius.floor() as i64;
     let v0 = q[1].round() as i64;
@@ -347,7 +354,7 @@ fn scanned(rows: &[Vec<(u16, bool)>], q: [f64; 2], radius: f64, out: &mut Vec<(u
         let half = rem.sqrt();
         for (i, &(u, _)) in row.iter().enumerate() {
             if (q[0] - half..=q[0] + half).contains(&f64::from(u)) {
-                if out.len() == MAX_CANDIDATES {
+                if out.len() == cap {
                     return;
                 }
                 out.push((v as usize, i));
@@ -378,10 +385,11 @@ fn fill_corridor_partners(
         }
     }
     let mut v = vec![0.0f32; c];
+    let cap = row_cap(ec, predicted, radius);
     let (mut cands, mut pool) = (Vec::new(), Vec::new());
     for (e, q) in er.iter().zip(predicted) {
         let Some(q) = *q else { continue };
-        scanned(&rows, q, radius, &mut cands);
+        scanned(&rows, q, (radius, cap), &mut cands);
         cands.retain(|&(r, i)| {
             let (du, dv) = (f64::from(rows[r][i].0) - q[0], r as f64 - q[1]);
             du * du + dv * dv >= 16.0
@@ -402,6 +410,21 @@ fn fill_corridor_partners(
             feat_r[k * plane + pix] = val;
         }
     }
+}
+
+/// The candidates a row may take in the core's scan for these predictions: its
+/// [`Corridors::row_cap`] under [`CONFIG`]'s pair budget.
+fn row_cap(ec: &[EdgePixel], predicted: &[Option<[f64; 2]>], radius: f64) -> usize {
+    let mut sorted = ec.to_vec();
+    let edges = SortedEdges::sort(&mut sorted);
+    let predict = |i: usize| predicted[i].map(|q| [q[0] as f32, q[1] as f32]);
+    let corridors = Corridors {
+        radius_px: radius as f32,
+        distance_weight: CONFIG.prior.corridor_distance_weight,
+        max_pairs: CONFIG.prior.corridor_pairs as usize,
+        predict: &predict,
+    };
+    corridors.row_cap(predicted.len(), edges)
 }
 
 /// The inputs of `worst-prior` (module doc).

@@ -5,11 +5,11 @@
 //! | scenario | what it is | what it drives |
 //! |---|---|---|
 //! | `recorded` | the recording as it is (real frame, oracle features, its true azimuth window) | the normal path: every stage, guided matching (each azimuth hypothesis when the azimuth is weak) |
-//! | `worst` | built by [`super::guided`]: three level-camera directions 120 deg apart each see a patch of LiDAR edges land on one block of 3000 camera edge pixels, so the azimuth search has no clear winner; every LiDAR edge pixel's predicted pixel under the prior pose inside that block | guided matching for each of the three azimuth hypotheses, every corridor of the estimate's full (64 candidates a row), each followed by RANSAC at its cap, and the winner's run again when it did not run last: the frame's worst case |
-//! | `worst-corridor` | the same with one direction: a confident azimuth | every corridor full, RANSAC at its cap, one hypothesis: the worst case while the azimuth is sure |
+//! | `worst` | built by [`super::guided`]: three level-camera directions 120 deg apart each see a patch of LiDAR edges land on one block of 3000 camera edge pixels, so the azimuth search has no clear winner; every LiDAR edge pixel's predicted pixel under the prior pose inside that block | guided matching for each of the three azimuth hypotheses, every row of every run at its share of the pair budget (`PriorConfig::corridor_pairs`: 10 candidates a row of 3000), each followed by RANSAC: the matching stage's worst case (the candidates are the nearest two rows of each corridor, so the random partners lie along one row and RANSAC finds a consensus early: its cap is reached in `worst-corridor` and `worst-prior`) |
+//! | `worst-corridor` | the same with one direction: a confident azimuth | every corridor at its share of the budget, RANSAC at its cap, one hypothesis: the worst case while the azimuth is sure |
 //! | `worst-prior` | random reflectance only where a level camera sees, a noise image | every LiDAR edge pixel in view, so the prior pose is solved on 3000 pairs |
-//! | `worst-dense` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m; the front end's sweep shrunk by 1/64 (the map, its edges and the laser ids unchanged: exact in binary floating point), so every LiDAR edge point is nearer than the azimuth search's 3 m and no prior is found | the paper's pipeline inside the image: dense matching of 3000 x 3000, RANSAC at its cap |
-//! | `worst-window` | `worst-dense` with the frame's true azimuth window in its inputs | the window stage (1000 LiDAR edge pixels inside 256 columns), then dense matching on them |
+//! | `no-prior` | the recording's geometry with random reflectance per point and a random-noise image (both edge sets full, `N_r = N_c = 3000`); features built so that every reflectance edge pixel has one exact camera partner (the most mutual matches the layer can give); partners paired at random, so no pose explains them (RANSAC runs to its iteration cap without consensus); every point of the posed sweep placed inside the camera view at 3 to 60 m; the front end's sweep shrunk by 1/64 (the map, its edges and the laser ids unchanged: exact in binary floating point), so every LiDAR edge point is nearer than the azimuth search's 3 m and no prior is found | the front end at its worst (both edge sets full), the azimuth search finding nothing in reach, and the frame's end with `RegisterError::NoPrior`: the image runs no dense matching (`PriorConfig::dense_when_weak` off), so a frame without a prior costs no matching |
+//! | `no-prior-window` | `no-prior` with the frame's true azimuth window in its inputs | the window stage (1000 LiDAR edge pixels inside 256 columns), then no prior |
 //! | `empty` | no points, a black image, zero features | the early exits |
 //! | `nan` | every point and every feature NaN, the recorded image | rejection of non-finite data |
 //!
@@ -48,10 +48,11 @@ pub enum Scenario {
     WorstCorridor,
     /// Every LiDAR edge pixel in the camera's view: the prior pose on 3000 pairs.
     WorstPrior,
-    /// No prior (every LiDAR edge point nearer than 3 m): dense matching, RANSAC at its cap.
-    WorstDense,
-    /// [`Scenario::WorstDense`] with a known window: the window stage, then dense matching.
-    WorstWindow,
+    /// No prior (every LiDAR edge point nearer than 3 m): the frame ends after the azimuth
+    /// search.
+    NoPrior,
+    /// [`Scenario::NoPrior`] with a known window: the window stage, then no prior.
+    NoPriorWindow,
     /// No points, a black image.
     Empty,
     /// NaN points and features.
@@ -65,8 +66,8 @@ impl Scenario {
         Scenario::Worst,
         Scenario::WorstCorridor,
         Scenario::WorstPrior,
-        Scenario::WorstDense,
-        Scenario::WorstWindow,
+        Scenario::NoPrior,
+        Scenario::NoPriorWindow,
         Scenario::Empty,
         Scenario::Nan,
     ];
@@ -78,8 +79,8 @@ impl Scenario {
             Scenario::Worst => "worst",
             Scenario::WorstCorridor => "worst-corridor",
             Scenario::WorstPrior => "worst-prior",
-            Scenario::WorstDense => "worst-dense",
-            Scenario::WorstWindow => "worst-window",
+            Scenario::NoPrior => "no-prior",
+            Scenario::NoPriorWindow => "no-prior-window",
             Scenario::Empty => "empty",
             Scenario::Nan => "nan",
         }
@@ -122,15 +123,15 @@ pub fn prepare(
         Scenario::Worst => guided::corridors(&meta, inputs, storage, true)?,
         Scenario::WorstCorridor => guided::corridors(&meta, inputs, storage, false)?,
         Scenario::WorstPrior => guided::all_in_view(&meta, inputs, storage)?,
-        Scenario::WorstDense => {
+        Scenario::NoPrior => {
             worst(&meta, inputs, storage, false)?;
         }
-        Scenario::WorstWindow => meta.window = worst(&meta, inputs, storage, true)?,
+        Scenario::NoPriorWindow => meta.window = worst(&meta, inputs, storage, true)?,
     }
     Ok(meta)
 }
 
-/// The `worst-dense` scenario's inputs (module doc); with `windowed`, those of `worst-window`,
+/// The `no-prior` scenario's inputs (module doc); with `windowed`, those of `no-prior-window`,
 /// whose window it returns.
 fn worst(
     meta: &RecordMeta,
@@ -139,9 +140,9 @@ fn worst(
     windowed: bool,
 ) -> Result<Option<AzimuthWindow>, String> {
     let name = if windowed {
-        "worst-window"
+        "no-prior-window"
     } else {
-        "worst-dense"
+        "no-prior"
     };
     let mut rng = SplitMix64::new(0x00F1_4D5E);
     fill_noise(meta, inputs, &mut rng);
@@ -164,7 +165,7 @@ fn worst(
             meta,
             &front.crop,
         )
-        .ok_or("worst-window: no reflectance edge pixel in the camera's view")?;
+        .ok_or("no-prior-window: no reflectance edge pixel in the camera's view")?;
         select_in_window(&registrar, &mut ws, &probe_inputs, w)?;
         Some(w)
     } else {
@@ -206,9 +207,9 @@ fn select_in_window(
     run_to_matching(registrar, ws, inputs, Some(WindowSource::Known(w)))?;
     let stage = ws
         .window()
-        .ok_or("worst-window: the window stage did not run")?;
+        .ok_or("no-prior-window: the window stage did not run")?;
     if !stage.used {
-        return Err("worst-window: the window stage did not use the known window".into());
+        return Err("no-prior-window: the window stage did not use the known window".into());
     }
     Ok(())
 }

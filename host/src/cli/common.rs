@@ -422,6 +422,11 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
           value_parser = clap::value_parser!(u8).range(1..=4))]
     pub corridor_rounds: u8,
+    /// Most candidate pairs one guided-matching run scores, 1024 to 1048576: each LiDAR edge
+    /// pixel in view may take its share (at most 64), nearest first. The bound on the
+    /// matching stage's work on any frame.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_pairs)]
+    pub corridor_pairs: u32,
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,
     /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
     /// dense layer's cost. The default with `--features oracle` (globally distinctive
@@ -510,6 +515,7 @@ impl PoseArgs {
             corridor_px: self.corridor_px,
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
+            corridor_pairs: self.corridor_pairs,
             dense_when_weak: self.dense_fallback,
             hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
             replace_factor: self.replace_factor,
@@ -654,6 +660,7 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
             ("--corridor-weight", p.corridor_distance_weight.to_string())
         }
         F::Prior(P::CorridorRounds) => ("--corridor-rounds", p.corridor_rounds.to_string()),
+        F::Prior(P::CorridorPairs) => ("--corridor-pairs", p.corridor_pairs.to_string()),
         F::Prior(P::Hypotheses) => ("--hypotheses", p.hypotheses.to_string()),
         F::Prior(P::ReplaceFactor) => ("--replace-factor", p.replace_factor.to_string()),
         _ => return None,
