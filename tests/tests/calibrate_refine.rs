@@ -98,6 +98,46 @@ fn refinement_recovers_a_known_perturbation_on_a_pitched_rolled_lever_armed_rig(
         .all(|u| u.sigma.is_finite() && u.sigma > 0.0));
 }
 
+/// A side camera with the LiDAR 0.94 m behind it along its axis (synthetic drive `side43`'s
+/// rig), and a start looking the opposite way: only the full-circle scan can find it, and at the
+/// coarse blur the true rotation with the camera at the LiDAR's origin scores below a wrong
+/// direction; the scan's forward offsets (`RefineConfig::scan_forward_m`) land a hypothesis in
+/// its basin.
+#[test]
+fn the_scan_finds_a_side_camera_ahead_of_the_lidar_from_a_start_looking_the_other_way() {
+    let rig = Rig {
+        azimuth_deg: 90.0,
+        pitch_deg: 3.0,
+        roll_deg: 0.0,
+        lever_m: [0.2, 0.6, -0.1],
+    };
+    let (mut frames, truth) = rig_frames(43, 20, rig);
+    assert!(truth.translation.z < -0.8, "{truth:?}");
+    let wrong = Pose::new(
+        eepnet_core::prior::level_rotation(-90f64.to_radians(), 0.0, 0.0),
+        Vector3::zeros(),
+    );
+    let cfg = RefineConfig::default();
+    assert_eq!(cfg.scan_forward_m, vec![0.0, -0.5, -1.0]);
+    for f in &mut frames {
+        // As `calibrate` does with the scan on: every direction.
+        f.restrict(&[], cfg.max_points);
+    }
+    let mut lines = Vec::new();
+    let r = refine::refine(&frames, &[wrong], &cfg, None, &mut |l| lines.push(l)).unwrap();
+    let e = RegistrationError::between(&truth, &r.pose);
+    assert!(
+        e.geodesic_deg < 0.3 && e.rte_m < 0.05,
+        "{e:?}\n{}",
+        lines.join("\n")
+    );
+    assert!(
+        lines.iter().any(|l| l.contains("16200 poses")),
+        "{}",
+        lines.join("\n")
+    );
+}
+
 /// A wall 10 m ahead of the camera painted with horizontal stripes: LiDAR edge points along the
 /// stripes, image edges on the stripes' rows. Sliding along the stripes (pan, and the camera's
 /// own x) changes nothing.

@@ -104,6 +104,16 @@ pub struct RefineConfig {
     /// rolled by the offsets) pooled over all frames at the coarsest blur: the frames' own
     /// coarse poses are often wrong where the rig is not level.
     pub scan_azimuth_step_deg: Option<f64>,
+    /// Where the full-circle scan puts the camera along its own optical axis, metres (0: at the
+    /// LiDAR's origin; negative: ahead of it, toward the scene). Each scanned rotation is scored
+    /// at each of these. A camera on the vehicle's skin looking out has the LiDAR (on the roof,
+    /// near the middle) behind it along its axis, by up to about a metre for a side or rear
+    /// camera; at the coarse blur the true rotation scored with the camera at the origin can
+    /// fall below a wrong direction (synthetic drive `side43`, the LiDAR 0.94 m behind the
+    /// camera: 2.87 at the origin against 4.31 at the true pose and 3.83 for the best wrong
+    /// direction). Only offsets `<= 0`: moving the camera forward only narrows the azimuth band
+    /// a point in view can lie in, so the scan's band (computed at the origin) stays a superset.
+    pub scan_forward_m: Vec<f64>,
     /// Most edge points per frame.
     pub max_points: usize,
     /// Least edge points in view of a frame for it to count.
@@ -138,6 +148,7 @@ impl Default for RefineConfig {
             roll_offsets_deg: vec![-3.0, 0.0, 3.0],
             keep_starts: 8,
             scan_azimuth_step_deg: Some(1.0),
+            scan_forward_m: vec![0.0, -0.5, -1.0],
             max_points: 4000,
             min_points: 50,
             max_rotation_deg: 10.0,
@@ -860,6 +871,16 @@ pub fn refine(
         ));
         let n = (360.0 / step).round() as usize;
         let mut scan = 0;
+        // Offsets ahead of the origin only (the field's doc); none given: the origin.
+        let mut forward: Vec<f64> = cfg
+            .scan_forward_m
+            .iter()
+            .copied()
+            .filter(|z| *z <= 0.0)
+            .collect();
+        if forward.is_empty() {
+            forward.push(0.0);
+        }
         let index: Vec<AzimuthIndex> = match obj {
             Objective::Edges => frames
                 .iter()
@@ -873,15 +894,17 @@ pub fn refine(
                 for &r in &cfg.roll_offsets_deg {
                     let rot =
                         eepnet_core::prior::level_rotation(psi, p.to_radians(), r.to_radians());
-                    let pose = Pose::new(rot, Vector3::zeros());
-                    let sc = match obj {
-                        Objective::Edges => {
-                            scan_score(frames, &coarse, &index, &pose, psi, p.to_radians())
-                        }
-                        Objective::Mi => score(frames, &coarse, obj, &pose, SCAN_THIN),
-                    };
-                    cands.push((sc, si, pose));
-                    scan += 1;
+                    for &tz in &forward {
+                        let pose = Pose::new(rot, Vector3::new(0.0, 0.0, tz));
+                        let sc = match obj {
+                            Objective::Edges => {
+                                scan_score(frames, &coarse, &index, &pose, psi, p.to_radians())
+                            }
+                            Objective::Mi => score(frames, &coarse, obj, &pose, SCAN_THIN),
+                        };
+                        cands.push((sc, si, pose));
+                        scan += 1;
+                    }
                 }
             }
         }
@@ -1787,19 +1810,23 @@ mod tests {
                         pitch.to_radians(),
                         roll.to_radians(),
                     );
-                    let pose = Pose::new(rot, Vector3::zeros());
-                    let full = score(&frames, &level, Objective::Edges, &pose, 3);
-                    let banded =
-                        scan_score(&frames, &level, &index, &pose, psi, pitch.to_radians());
-                    assert!(
-                        (full - banded).abs() <= 1e-9 * full.abs().max(1.0),
-                        "{full} {banded}"
-                    );
-                    compared += usize::from(full != 0.0);
+                    // At the origin and ahead of it along the axis (the scan's forward
+                    // offsets): the band computed at the origin holds every point in view.
+                    for tz in [0.0, -0.5, -1.0] {
+                        let pose = Pose::new(rot, Vector3::new(0.0, 0.0, tz));
+                        let full = score(&frames, &level, Objective::Edges, &pose, 3);
+                        let banded =
+                            scan_score(&frames, &level, &index, &pose, psi, pitch.to_radians());
+                        assert!(
+                            (full - banded).abs() <= 1e-9 * full.abs().max(1.0),
+                            "{full} {banded} at {tz} m"
+                        );
+                        compared += usize::from(full != 0.0);
+                    }
                 }
             }
         }
-        assert!(compared > 400, "{compared}");
+        assert!(compared > 1200, "{compared}");
         // And it scores only a band of them.
         let band = index[0].band(0.0);
         for psi in [-3.0, -1.0, 0.0, 2.0, 3.1] {
