@@ -1397,6 +1397,34 @@ pub const GOOD_MAX_RESIDUAL_PX: f64 = 3.0;
 /// The refined score must exceed the chance score (the pose panned by 5 and 10 deg each way)
 /// by this factor, or the calibration fails: no alignment was found.
 pub const MIN_SCORE_RATIO: f64 = 1.1;
+/// `good` needs the refined score at least this many times the chance score: a clear
+/// alignment. Every right answer of docs/calibrate.md's table scores 2.4 to 22.9 times chance
+/// (the real validation drive 2.4-2.6, the synthetic drives 8.6 and more); a wrong one that
+/// passed every other test (a side camera pitched 5 deg, 20 frames, 43.7 deg off) scored 1.15,
+/// and the other wrong answers 1.2 to 2.3.
+pub const GOOD_MIN_SCORE_RATIO: f64 = 1.5;
+
+/// How clearly the refined pose stands above chance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Alignment {
+    /// Under [`MIN_SCORE_RATIO`] (or no score): the calibration failed.
+    None,
+    /// Under [`GOOD_MIN_SCORE_RATIO`]: at best doubtful.
+    Weak,
+    /// Clear.
+    Clear,
+}
+
+/// The [`Alignment`] of a refined score `ratio` times the chance score.
+fn alignment(ratio: f64) -> Alignment {
+    if ratio.is_nan() || ratio < MIN_SCORE_RATIO {
+        Alignment::None
+    } else if ratio < GOOD_MIN_SCORE_RATIO {
+        Alignment::Weak
+    } else {
+        Alignment::Clear
+    }
+}
 /// The coarse stage's uncertainty: a refined pose further than this from the coarse one
 /// (geodesic, degrees: the level prior's 2 deg plus the largest tilt offset the multi-start
 /// searches, 6 deg)...
@@ -1525,7 +1553,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// The rule of the refined verdict, in words.
 pub fn rule() -> String {
     format!(
-        "failed: no refined pose, or its score under {MIN_SCORE_RATIO} x the chance score (the pose panned 5 and 10 deg);          good: every axis a clear optimum (score drops >= {:.0} % at +-1 deg / +-0.2 m, no sample above it),          >= {GOOD_MIN_AGREEING} frames and >= {:.0} % of the frames in view agree (own refinement within {AGREE_DEG} deg and {AGREE_M} m),          median overlay residual <= {GOOD_MAX_RESIDUAL_PX} px, within the coarse stage's uncertainty ({COARSE_UNCERTAINTY_DEG} deg, {COARSE_UNCERTAINTY_M} m; when the frames' coarse estimates agree, {COARSE_SPREAD_FACTOR} x their spread about the pooled one, at least {COARSE_MIN_UNCERTAINTY_DEG} deg and {COARSE_MIN_UNCERTAINTY_M} m; a prior's own when given)          and of the prior, if any; doubtful: otherwise, with the reasons",
+        "failed: no refined pose, or its score under {MIN_SCORE_RATIO} x the chance score (the pose panned 5 and 10 deg);          good: the score at least {GOOD_MIN_SCORE_RATIO} x the chance score, every axis a clear optimum (score drops >= {:.0} % at +-1 deg / +-0.2 m, no sample above it),          >= {GOOD_MIN_AGREEING} frames and >= {:.0} % of the frames in view agree (own refinement within {AGREE_DEG} deg and {AGREE_M} m),          median overlay residual <= {GOOD_MAX_RESIDUAL_PX} px, within the coarse stage's uncertainty ({COARSE_UNCERTAINTY_DEG} deg, {COARSE_UNCERTAINTY_M} m; when the frames' coarse estimates agree, {COARSE_SPREAD_FACTOR} x their spread about the pooled one, at least {COARSE_MIN_UNCERTAINTY_DEG} deg and {COARSE_MIN_UNCERTAINTY_M} m; a prior's own when given)          and of the prior, if any; doubtful: otherwise, with the reasons",
         MIN_OUTER_DROP * 100.0,
         GOOD_MIN_AGREE_SHARE * 100.0
     )
@@ -1661,11 +1689,15 @@ pub fn assess(
         (r.coarse.translation - r.pose.translation).norm(),
     );
     let mut reasons = Vec::new();
-    let failed = ratio.is_nan() || ratio < MIN_SCORE_RATIO;
-    if failed {
-        reasons.push(format!(
+    let failed = alignment(ratio) == Alignment::None;
+    match alignment(ratio) {
+        Alignment::None => reasons.push(format!(
             "no alignment: the refined score is {ratio:.3} x the chance score (needs {MIN_SCORE_RATIO})"
-        ));
+        )),
+        Alignment::Weak => reasons.push(format!(
+            "weak alignment: the refined score is {ratio:.3} x the chance score (good: >= {GOOD_MIN_SCORE_RATIO})"
+        )),
+        Alignment::Clear => {}
     }
     if !unconstrained.is_empty() {
         reasons.push(format!(
@@ -1859,6 +1891,17 @@ mod tests {
             (loose.uncertainty_deg, loose.uncertainty_m),
             (COARSE_UNCERTAINTY_DEG, COARSE_UNCERTAINTY_M)
         );
+    }
+
+    #[test]
+    fn a_weak_alignment_is_never_good() {
+        // The measured cases (docs/calibrate.md): a wrong answer at 1.149 x chance that passed
+        // every other test, the real validation drive's right ones at 2.4-2.6.
+        assert_eq!(alignment(f64::NAN), Alignment::None);
+        assert_eq!(alignment(1.05), Alignment::None);
+        assert_eq!(alignment(1.149), Alignment::Weak);
+        assert_eq!(alignment(2.427), Alignment::Clear);
+        assert_eq!(alignment(f64::INFINITY), Alignment::Clear);
     }
 
     #[test]
