@@ -46,11 +46,12 @@ pub const fn corridor_f32_len(n_r: usize, n_c: usize) -> usize {
     3 * n_r + 4 * n_c
 }
 
-/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 (N_r + N_c)` (of them
-/// `N_r + N_c` marks of the rows and columns projected, kept across [`Descriptors::Reused`]
-/// calls).
+/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 (N_r + N_c) + N_c + 1`
+/// (of them `N_r + N_c` marks of the rows and columns projected, kept across
+/// [`Descriptors::Reused`] calls, and `N_c + 1` for the index of the camera edge pixels' rows,
+/// [`RowIndex`]).
 pub const fn corridor_u32_len(n_r: usize, n_c: usize) -> usize {
-    2 * (n_r + n_c)
+    2 * (n_r + n_c) + n_c + 1
 }
 
 /// What the descriptor buffers hold when [`MatchingLayer::match_in_corridors`] is called.
@@ -98,6 +99,51 @@ impl<'a> SortedEdges<'a> {
         let lo = self.0.partition_point(|e| (e.v, e.u) < (v, u0));
         let hi = self.0.partition_point(|e| (e.v, e.u) <= (v, u1));
         lo..hi.max(lo)
+    }
+}
+
+/// The sorted camera edge pixels with, where it fits the caller's scratch, the first index of
+/// each row `v` (`starts[v]`, `v` up to the last row plus one): a corridor row is then a search
+/// among that row's pixels only, not among all `N_c`. The same spans either way.
+#[derive(Debug, Clone, Copy)]
+pub struct RowIndex<'a> {
+    edges: SortedEdges<'a>,
+    starts: Option<&'a [u32]>,
+}
+
+impl<'a> RowIndex<'a> {
+    /// Indexes `edges` in `scratch` when the rows fit (`last v + 2` entries), else searches
+    /// them whole.
+    pub fn new(edges: SortedEdges<'a>, scratch: &'a mut [u32]) -> Self {
+        let px = edges.pixels();
+        let rows = px.last().map_or(0, |e| usize::from(e.v) + 2);
+        let starts = scratch.get_mut(..rows).map(|starts| {
+            let mut j = 0;
+            for (v, s) in starts.iter_mut().enumerate() {
+                while j < px.len() && usize::from(px[j].v) < v {
+                    j += 1;
+                }
+                *s = j as u32;
+            }
+            &*starts
+        });
+        Self { edges, starts }
+    }
+
+    /// Index range of the pixels on row `v` with `u` in `u0..=u1`.
+    fn span(&self, v: u16, u0: u16, u1: u16) -> core::ops::Range<usize> {
+        let Some(starts) = self.starts else {
+            return self.edges.row_span(v, u0, u1);
+        };
+        let v = usize::from(v);
+        let (Some(&a), Some(&b)) = (starts.get(v), starts.get(v + 1)) else {
+            return 0..0;
+        };
+        let (a, b) = (a as usize, b as usize);
+        let row = &self.edges.pixels()[a..b];
+        let lo = row.partition_point(|e| e.u < u0);
+        let hi = row.partition_point(|e| e.u <= u1);
+        a + lo..a + hi.max(lo)
     }
 }
 
@@ -243,6 +289,8 @@ impl MatchingLayer<'_> {
             return Err(MatchError::InvalidCorridor);
         }
         let (d_r, d_c) = (&mut d_r[..n_r * c], &mut d_c[..n_c * c]);
+        let (u32s, index) = u32s.split_at_mut(2 * (n_r + n_c));
+        let rows = RowIndex::new(edges, &mut index[..n_c + 1]);
         let mut st = split_stats(f32s, u32s, n_r, n_c);
         let (r, cam) = (self.side(Side::Reflectance), self.side(Side::Camera));
         if descriptors == Descriptors::Raw {
@@ -261,7 +309,7 @@ impl MatchingLayer<'_> {
             m_c: d_c,
             w: [(r.0, r.1), (cam.0, cam.1)],
         };
-        score_rows(sides, edges, corridors, &mut st, &mut stats);
+        score_rows(sides, rows, corridors, &mut st, &mut stats);
         stats.matches = mutual(self.threshold, &st, out);
         Ok(stats)
     }
@@ -337,7 +385,7 @@ fn project_row(d: &mut [f32], (w, b): (&[f32], &[f32])) {
 /// once (its mark in `done_r` / `done_c`).
 fn score_rows(
     sides: Projections<'_, '_>,
-    edges: SortedEdges<'_>,
+    rows: RowIndex<'_>,
     corridors: &Corridors<'_>,
     st: &mut Stats<'_>,
     stats: &mut CorridorStats,
@@ -351,6 +399,7 @@ fn score_rows(
     let mut cand_j = [0u32; MAX_CANDIDATES];
     let mut cand_s = [0.0f32; MAX_CANDIDATES];
     let lambda = corridors.distance_weight / (corridors.radius_px * corridors.radius_px);
+    let edges = rows.edges;
     let px = edges.pixels();
     let cap = corridors.row_cap(st.row_a.len(), edges);
     for i in 0..st.row_a.len() {
@@ -360,7 +409,7 @@ fn score_rows(
         let Some(p) = (corridors.predict)(i) else {
             continue;
         };
-        let (n, capped) = candidates(edges, p, corridors.radius_px, &mut cand_j[..cap]);
+        let (n, capped) = candidates(&rows, p, corridors.radius_px, &mut cand_j[..cap]);
         if n == 0 {
             continue;
         }
@@ -445,7 +494,7 @@ fn log_sum_exp(s: &[f32], m: f32) -> f32 {
 
 /// The camera edge pixels within `radius` of `p` (crop pixels), rows visited from `p`'s
 /// outwards, at most `out.len()`; returns their number and whether the scan stopped early.
-fn candidates(edges: SortedEdges<'_>, p: [f32; 2], radius: f32, out: &mut [u32]) -> (usize, bool) {
+fn candidates(rows: &RowIndex<'_>, p: [f32; 2], radius: f32, out: &mut [u32]) -> (usize, bool) {
     let (pu, pv) = (p[0], p[1]);
     if !(pu.is_finite() && pv.is_finite() && radius.is_finite()) {
         return (0, false);
@@ -472,7 +521,7 @@ fn candidates(edges: SortedEdges<'_>, p: [f32; 2], radius: f32, out: &mut [u32])
             continue;
         }
         let (u0, u1) = (u0.max(0.0) as u16, u1.min(f32::from(u16::MAX)) as u16);
-        for j in edges.row_span(v as u16, u0, u1) {
+        for j in rows.span(v as u16, u0, u1) {
             if n == out.len() {
                 return (n, true);
             }
@@ -500,11 +549,24 @@ mod tests {
         let mut e = [px(5, 5), px(9, 5), px(5, 9), px(6, 6), px(0, 0), px(5, 2)];
         let sorted = SortedEdges::sort(&mut e);
         let mut out = [0u32; 8];
+        // Indexed (the rows fit 12 entries) and searched whole (no scratch): the same.
+        let mut index = [0u32; 12];
+        let indexed = RowIndex::new(sorted, &mut index);
+        assert!(indexed.starts.is_some());
+        let whole = RowIndex::new(sorted, &mut []);
+        assert!(whole.starts.is_none());
+        for p in [[5.0, 5.0], [0.0, 0.0], [9.5, 4.6], [3.0, 11.0], [5.0, 40.0]] {
+            let (mut a, mut b) = ([0u32; 8], [0u32; 8]);
+            let na = candidates(&indexed, p, 3.0, &mut a);
+            let nb = candidates(&whole, p, 3.0, &mut b);
+            assert_eq!((na, a), (nb, b), "{p:?}");
+        }
+        let sorted = &indexed;
         let (n, capped) = candidates(sorted, [5.0, 5.0], 3.0, &mut out);
         assert!(!capped);
         let mut got: [(u16, u16); 8] = [(0, 0); 8];
         for (g, &j) in got.iter_mut().zip(&out[..n]) {
-            let p = sorted.pixels()[j as usize];
+            let p = sorted.edges.pixels()[j as usize];
             *g = (p.u, p.v);
         }
         let got = &mut got[..n];
@@ -514,7 +576,7 @@ mod tests {
         let (n, capped) = candidates(sorted, [5.0, 5.0], 3.0, &mut out[..1]);
         assert_eq!((n, capped), (1, true));
         // The nearest row comes first.
-        assert_eq!(sorted.pixels()[out[0] as usize].v, 5);
+        assert_eq!(sorted.edges.pixels()[out[0] as usize].v, 5);
         // A prediction far outside the image has none, and does not panic.
         assert_eq!(candidates(sorted, [-1e9, 1e9], 3.0, &mut out).0, 0);
         assert_eq!(candidates(sorted, [f32::NAN, 3.0], 3.0, &mut out).0, 0);
@@ -576,7 +638,7 @@ mod tests {
         };
         let w = identity_weights(4);
         let layer = MatchingLayer::new(4, &w).unwrap();
-        let (mut f, mut u) = ([0.0f32; 28], [0u32; 16]);
+        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
         core::array::from_fn(|k| {
             let mut out = [Match::default(); 4];
             let descriptors = if k == 0 {
@@ -660,7 +722,7 @@ mod tests {
             predict: &predict,
         };
         let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
-        let (mut f, mut u, mut out) = ([0.0f32; 7], [0u32; 4], [Match::default(); 1]);
+        let (mut f, mut u, mut out) = ([0.0f32; 7], [0u32; 6], [Match::default(); 1]);
         let e = layer.match_in_corridors(
             &mut d_r,
             1,
