@@ -58,14 +58,17 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
             dim
         );
     }
-    // Matching in place needs no more scratch than matching into a copy; its index scratch
-    // holds one entry a row and a column at least.
+    // The matching scratch serves the dense layer in place or the corridors, whichever needs
+    // more (matching in place needs no more than matching into a copy); its index scratch
+    // holds one entry a row and a column at least, and the corridors' marks and row index.
+    let guided = matching::corridor_f32_len(nr, nc);
     prop_assert_eq!(
         c.match_scratch_len(),
-        matching::scratch_f32_len_in_place(nr, nc, dim)
+        matching::scratch_f32_len_in_place(nr, nc, dim).max(guided)
     );
-    prop_assert!(c.match_scratch_len() <= matching::scratch_f32_len(nr, nc, dim));
+    prop_assert!(c.match_scratch_len() <= matching::scratch_f32_len(nr, nc, dim).max(guided));
     prop_assert!(wide(c.match_index_len()) >= wide(nr) + wide(nc));
+    prop_assert!(c.match_index_len() >= matching::corridor_u32_len(nr, nc));
     // The workspace's lengths are the functions', buffer by buffer.
     let n = c.workspace_lengths();
     let m = c.max_matches();
