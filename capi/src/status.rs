@@ -251,7 +251,7 @@ impl EepnetStatus {
                 c"EEPNET_STATUS_WORKSPACE_MISMATCH: the workspace was made for another configuration"
             }
             NoPrior => {
-                c"EEPNET_STATUS_NO_PRIOR: the rig prior found no pose (too few LiDAR edges in reach)"
+                c"EEPNET_STATUS_NO_PRIOR: the rig prior found no pose (too few LiDAR edges in reach, or pairs)"
             }
             FrontendEmptyInput => c"EEPNET_STATUS_FRONTEND_EMPTY_INPUT: empty input",
             FrontendBufferTooSmall => {

@@ -55,6 +55,11 @@ pub const fn corridor_u32_len(n_r: usize, n_c: usize) -> usize {
 }
 
 /// What the descriptor buffers hold when [`MatchingLayer::match_in_corridors`] is called.
+///
+/// Nothing checks [`Descriptors::Reused`]: the caller promises the same `n_r`, the same camera
+/// edge pixels in the same order, the same layer (weights) and the same buffers and scratch as
+/// the previous call, and that the previous call succeeded. Broken, the matches are silently
+/// wrong (never a panic).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Descriptors {
@@ -170,10 +175,10 @@ pub struct Corridors<'p> {
     /// `S_ij - lambda (d_ij / radius)^2` (0: the descriptors alone; large: the nearest edge
     /// pixel wins, chamfer matching). The log of a Gaussian prior on where the partner is.
     pub distance_weight: f32,
-    /// Most candidate pairs scored in one run, over all rows (at least 1): each row with a
-    /// prediction may take `max_pairs / rows` candidates (at most [`MAX_CANDIDATES`], at
-    /// least 1), the nearest rows of its corridor first. The bound on the pair work of a run
-    /// (`max_pairs x C` multiply-adds) whatever the frame.
+    /// Pair budget of one run, over all rows (at least 1): each row that can have candidates
+    /// may take `max_pairs / rows` of them (at most [`MAX_CANDIDATES`], at least 1), the
+    /// nearest rows of its corridor first. A run then scores at most `max(max_pairs, rows)`
+    /// pairs (`C` multiply-adds each) whatever the frame.
     pub max_pairs: usize,
     /// Predicted crop pixel `[u, v]` of reflectance edge pixel `i`.
     pub predict: &'p dyn Fn(usize) -> Option<[f32; 2]>,
@@ -661,6 +666,88 @@ mod tests {
                 .unwrap();
             (out, st)
         })
+    }
+
+    #[test]
+    fn a_reused_run_in_other_corridors_matches_as_a_fresh_one() {
+        // The second hypothesis' corridors: other predictions and radius on the descriptors a
+        // first run left projected, against the same corridors on fresh descriptors.
+        let mut cam = [px(10, 10), px(14, 10), px(41, 40), px(100, 100)];
+        let edges = SortedEdges::sort(&mut cam);
+        let fresh = |d: &mut [f32; 16], which: [usize; 4]| {
+            for (j, k) in which.iter().enumerate() {
+                d[j * 4..j * 4 + 4].copy_from_slice(&unit(*k));
+            }
+        };
+        let (first, second) = (
+            |i: usize| [Some([11.0, 10.0]), Some([40.0, 40.0]), None, None][i],
+            |i: usize| {
+                [
+                    Some([99.0, 99.0]),
+                    Some([13.0, 11.0]),
+                    Some([42.0, 39.0]),
+                    None,
+                ][i]
+            },
+        );
+        let w = identity_weights(4);
+        let layer = MatchingLayer::new(4, &w).unwrap();
+        let run = |d_r: &mut [f32; 16],
+                   d_c: &mut [f32; 16],
+                   f: &mut [f32; 28],
+                   u: &mut [u32; 21],
+                   predict: &dyn Fn(usize) -> Option<[f32; 2]>,
+                   radius_px: f32,
+                   descriptors| {
+            let corridors = Corridors {
+                radius_px,
+                distance_weight: 1.0,
+                max_pairs: 2,
+                predict,
+            };
+            let mut out = [Match::default(); 4];
+            let st = layer
+                .match_in_corridors(d_r, 4, edges, d_c, &corridors, descriptors, f, u, &mut out)
+                .unwrap();
+            (out, st)
+        };
+        let (mut d_r, mut d_c) = ([0.0f32; 16], [0.0f32; 16]);
+        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
+        fresh(&mut d_r, [0, 2, 1, 0]);
+        fresh(&mut d_c, [1, 0, 2, 2]);
+        run(
+            &mut d_r,
+            &mut d_c,
+            &mut f,
+            &mut u,
+            &first,
+            5.0,
+            Descriptors::Raw,
+        );
+        let reused = run(
+            &mut d_r,
+            &mut d_c,
+            &mut f,
+            &mut u,
+            &second,
+            6.0,
+            Descriptors::Reused,
+        );
+        let (mut d_r, mut d_c) = ([0.0f32; 16], [0.0f32; 16]);
+        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
+        fresh(&mut d_r, [0, 2, 1, 0]);
+        fresh(&mut d_c, [1, 0, 2, 2]);
+        let raw = run(
+            &mut d_r,
+            &mut d_c,
+            &mut f,
+            &mut u,
+            &second,
+            6.0,
+            Descriptors::Raw,
+        );
+        assert_eq!(reused, raw);
+        assert!(raw.1.matches >= 1, "{raw:?}");
     }
 
     #[test]

@@ -322,6 +322,15 @@ mod tests {
             refused(|c| c.prior.fine_step_deg = 1.0),
             Some(F::Prior(PriorSetting::FineStep))
         );
+        for pairs in [0, 1023, (1 << 20) + 1] {
+            assert_eq!(
+                refused(|c| c.prior.corridor_pairs = pairs),
+                Some(F::Prior(PriorSetting::CorridorPairs)),
+                "{pairs}"
+            );
+        }
+        assert_eq!(refused(|c| c.prior.corridor_pairs = 1024), None);
+        assert_eq!(refused(|c| c.prior.corridor_pairs = 1 << 20), None);
         assert_eq!(
             refused(|c| c.ransac.sample_size = 3),
             Some(F::Ransac(RansacSetting::SampleSize))

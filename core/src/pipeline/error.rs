@@ -95,7 +95,8 @@ impl fmt::Display for RegisterError {
             ),
             RegisterError::NoPrior => f.write_str(
                 "no rig prior: too few LiDAR edge points at reach of the azimuth search (3 m and \
-                 beyond), and dense matching without a prior is off",
+                 beyond) or too few pairs for the prior pose, and dense matching without a \
+                 prior is off",
             ),
         }
     }
@@ -139,7 +140,7 @@ pub enum ConfigField {
 
 impl ConfigField {
     /// The field's number (the C API's detail): 1 `max_points` to 12 `match_threshold`, 13 to
-    /// 23 the prior's settings in [`PriorSetting::ALL`]'s order, 30 to 35 RANSAC's in
+    /// 26 the prior's settings in [`PriorSetting::ALL`]'s order, 30 to 35 RANSAC's in
     /// [`RansacSetting::ALL`]'s order.
     pub const fn code(self) -> u32 {
         match self {

@@ -125,10 +125,13 @@ impl Registrar {
     /// source, then matching (with the network's weights and `Config::match_threshold`),
     /// correspondences through the index map into `frame.posed`, and EPnP + LO-RANSAC + LM.
     ///
+    /// A frame the rig prior finds no pose for ends with [`RegisterError::NoPrior`] unless
+    /// `Config::prior.dense_when_weak` (then dense matching runs alone, the paper's pipeline).
+    ///
     /// What each stage left stays in the workspace, also when a later stage fails:
     /// [`Workspace::front_end`], [`Workspace::window`], the edge pixels, matches,
-    /// correspondences and inlier mask (of the dense run when both guided and dense matching
-    /// ran, whichever pose won).
+    /// correspondences and inlier mask (of the hypothesis that went on when several were
+    /// tested).
     pub fn register(
         &self,
         ws: &mut Workspace<'_>,

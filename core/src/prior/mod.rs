@@ -78,8 +78,9 @@ pub struct PriorConfig {
     /// pose when its RANSAC succeeds.
     pub corridor_rounds: u8,
     /// Most candidate pairs one guided-matching run scores, over all its rows
-    /// ([`crate::matching::Corridors::max_pairs`]), 1024 to 1 048 576: the bound of the
-    /// matching stage's work on any frame. 32 768 is 3.4 times the most a training case of
+    /// ([`crate::matching::Corridors::max_pairs`]), 1024 to 1 048 576: with the rows (each
+    /// takes at least one), `max(corridor_pairs, N_r)` pairs a run bound the matching stage's
+    /// work on any frame. 32 768 is 3.4 times the most a training case of
     /// the KITTI drive took (9 573 pairs of at most 574 rows), so the per-row share (at least
     /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
     /// corridors is held to 10 candidates a row.

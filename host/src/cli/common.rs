@@ -422,9 +422,9 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rounds,
           value_parser = clap::value_parser!(u8).range(1..=4))]
     pub corridor_rounds: u8,
-    /// Most candidate pairs one guided-matching run scores, 1024 to 1048576: each LiDAR edge
-    /// pixel in view may take its share (at most 64), nearest first. The bound on the
-    /// matching stage's work on any frame.
+    /// Pair budget of one guided-matching run, 1024 to 1048576: each LiDAR edge pixel in view
+    /// may take its share (at most 64, at least 1), nearest first, so a run scores at most
+    /// the larger of this and the number of those pixels.
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_pairs)]
     pub corridor_pairs: u32,
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,

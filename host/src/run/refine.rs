@@ -1401,7 +1401,7 @@ pub const MIN_SCORE_RATIO: f64 = 1.1;
 /// alignment. Every right answer of docs/calibrate.md's table scores 2.4 to 22.9 times chance
 /// (the real validation drive 2.4-2.6, the synthetic drives 8.6 and more); a wrong one that
 /// passed every other test (a side camera pitched 5 deg, 20 frames, 43.7 deg off) scored 1.15,
-/// and the other wrong answers 1.2 to 2.3.
+/// and the other wrong answers 1.0 to 2.3.
 pub const GOOD_MIN_SCORE_RATIO: f64 = 1.5;
 
 /// How clearly the refined pose stands above chance.
