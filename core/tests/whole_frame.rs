@@ -355,26 +355,68 @@ fn scene() -> Scene {
 
 /// Registers the scene's frame with an oracle built from `oracle_pose`.
 fn register(scene: &Scene, oracle_pose: Pose) -> (Result<Registration, RegisterError>, usize) {
-    let config = Config::KITTI;
-    let registrar = Registrar::new(config).expect("the KITTI config is valid");
+    register_with(scene, oracle_pose, Config::KITTI, &scene.points)
+}
+
+/// [`register`] under `config`, the front end projecting `projected` (the pose sees the
+/// scene's points).
+fn register_with(
+    scene: &Scene,
+    oracle_pose: Pose,
+    config: Config,
+    projected: &[[f32; 4]],
+) -> (Result<Registration, RegisterError>, usize) {
+    let registrar = Registrar::new(config).expect("the config is valid");
     let mut storage = Storage::new(&config);
     let mut ws = Workspace::from_parts(&config, eepnet_core::workspace_parts!(&mut storage))
         .expect("storage sized by the config");
-    let frame = Frame::recorded(
-        Sweep {
-            points: &scene.points,
+    let frame = Frame {
+        sweep: Sweep {
+            points: projected,
             rings: Some(&scene.rings),
         },
-        CameraFrame {
+        posed: &scene.points,
+        camera: CameraFrame {
             rgb: &scene.rgb,
             width: WIDTH,
             height: HEIGHT,
             intrinsics: intrinsics(),
         },
-    );
+    };
     let mut oracle = Oracle::new(oracle_pose, &scene.points);
     let result = registrar.register(&mut ws, &frame, &mut oracle);
     (result, oracle.calls)
+}
+
+#[test]
+fn a_frame_without_a_prior_ends_there_unless_dense_matching_may_run() {
+    let scene = scene();
+    let gt = truth();
+    // The front end's sweep scaled by 1/64 (exact: the map, its edges and the ring order stay
+    // the same), so every point is nearer than the azimuth search's 3 m: no prior. The pose
+    // still sees the scene's points through the index map.
+    let near: Vec<[f32; 4]> = scene
+        .points
+        .iter()
+        .map(|p| [p[0] / 64.0, p[1] / 64.0, p[2] / 64.0, p[3]])
+        .collect();
+    let geometry = Config::KITTI_GEOMETRY;
+    assert!(!geometry.prior.dense_when_weak);
+    let (result, _) = register_with(&scene, gt, geometry, &near);
+    assert_eq!(result.err(), Some(RegisterError::NoPrior));
+    // With dense matching allowed, the frame is the paper's pipeline: the oracle's partners
+    // over the whole image, and the true pose.
+    let mut dense = geometry;
+    dense.prior.dense_when_weak = true;
+    let (result, _) = register_with(&scene, gt, dense, &near);
+    let r = result.expect("dense matching registers the oracle frame");
+    assert!(r.prior.is_none(), "{:?}", r.prior);
+    assert!(r.ransac.is_some());
+    let (rot, trans) = (geodesic_deg(&gt, &r.pose), rte(&gt, &r.pose));
+    assert!(
+        rot < ROT_TOL_DEG && trans < TRANS_TOL_M,
+        "pose off the truth by {rot:.3} deg, {trans:.3} m"
+    );
 }
 
 #[test]
