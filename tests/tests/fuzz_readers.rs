@@ -415,18 +415,18 @@ fn fuzz_mcap_reader() {
     });
 }
 
-/// The firmware image's recording reader (`EEPREC01`, what `eepnet record` writes and the
+/// The firmware image's recording reader (`EEPREC04`, what `eepnet record` writes and the
 /// simulator loads into its static buffers). The seed is a real recording of KITTI frame
-/// 000000; the mutations fall on its 308-byte header (counts, dims, intrinsics, perturbation,
-/// poses, the host's result) and on its length, and the reader must refuse or load without a
-/// panic.
+/// 000000; the mutations fall on its 340-byte header (counts, dims, intrinsics, perturbation,
+/// poses, the prior's settings, the window, the host's result) and on its length, and the
+/// reader must refuse or load without a panic.
 #[test]
 fn fuzz_firmware_recording() {
     use eepnet_firmware_sim::harness::recording::load;
     use eepnet_firmware_sim::InputStorage;
     use std::sync::Mutex;
     static INPUTS: Mutex<InputStorage> = Mutex::new(InputStorage::new());
-    const HEADER: usize = 308;
+    const HEADER: usize = 340;
     let rec = eepnet_host::run::record::record_frame(&shared("kitti"), "000000", Some(7))
         .expect("recording KITTI frame 000000")
         .bytes;

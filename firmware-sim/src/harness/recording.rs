@@ -1,4 +1,4 @@
-//! Reads an `EEPREC03` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
+//! Reads an `EEPREC04` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
 //! into the image's static input buffers.
 
 #[allow(unused_imports)]
@@ -117,8 +117,8 @@ fn expect(what: &str, got: usize, want: usize) -> Result<(), String> {
 /// weights. Errors name the field that is wrong; `inputs` may be partly written then.
 pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
     let mut c = Cursor { b: bytes, at: 0 };
-    if c.take(8)? != b"EEPREC03" {
-        return Err("not an EEPREC03 recording (bad magic; record it again)".into());
+    if c.take(8)? != b"EEPREC04" {
+        return Err("not an EEPREC04 recording (bad magic; record it again)".into());
     }
     let n_points = c.usize()?;
     let (width, height) = (c.usize()?, c.usize()?);
@@ -174,6 +174,11 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         "azimuth hypotheses",
         c.usize()?,
         usize::from(prior.hypotheses),
+    )?;
+    expect(
+        "corridor pair budget",
+        c.usize()?,
+        prior.corridor_pairs as usize,
     )?;
     let (start, columns) = (c.usize()?, c.usize()?);
     let window = match columns {
