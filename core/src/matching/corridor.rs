@@ -810,48 +810,33 @@ mod tests {
         };
         let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
         let (mut f, mut u, mut out) = ([0.0f32; 7], [0u32; 6], [Match::default(); 1]);
-        let e = layer.match_in_corridors(
-            &mut d_r,
-            1,
-            edges,
-            &mut d_c,
-            &c,
-            Descriptors::Raw,
-            &mut f[..6],
-            &mut u,
-            &mut out,
-        );
+        let mut call = |c: &Corridors<'_>, f_len: usize| {
+            layer.match_in_corridors(
+                &mut d_r,
+                1,
+                edges,
+                &mut d_c,
+                c,
+                Descriptors::Raw,
+                &mut f[..f_len],
+                &mut u,
+                &mut out,
+            )
+        };
         assert!(matches!(
-            e,
+            call(&c, 6),
             Err(MatchError::ScratchTooSmall { needed: 7, got: 6 })
         ));
         c.radius_px = f32::NAN;
-        let e = layer.match_in_corridors(
-            &mut d_r,
-            1,
-            edges,
-            &mut d_c,
-            &c,
-            Descriptors::Raw,
-            &mut f,
-            &mut u,
-            &mut out,
-        );
-        assert_eq!(e, Err(MatchError::InvalidCorridor));
+        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
         c.radius_px = 3.0;
         c.distance_weight = -1.0;
-        let e = layer.match_in_corridors(
-            &mut d_r,
-            1,
-            edges,
-            &mut d_c,
-            &c,
-            Descriptors::Raw,
-            &mut f,
-            &mut u,
-            &mut out,
-        );
-        assert_eq!(e, Err(MatchError::InvalidCorridor));
+        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
+        c.distance_weight = 0.0;
+        c.max_pairs = 0;
+        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
+        c.max_pairs = 1;
+        assert!(call(&c, 7).is_ok());
     }
 
     #[test]
