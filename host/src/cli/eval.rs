@@ -297,5 +297,6 @@ fn summary_json(
     });
     // Beside the macro's (its recursion limit is reached with every key in one call).
     v["hypotheses"] = json!(s.hypotheses);
+    v["rotation_axes"] = json!(s.rotation_axes);
     v
 }

@@ -213,6 +213,7 @@ mod tests {
             rre_deg: rre,
             rte_m: rte,
             geodesic_deg: rre,
+            rotation_error_camera_deg: None,
             inliers: 0,
             matches: 0,
             correspondences: 0,

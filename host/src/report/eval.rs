@@ -20,8 +20,8 @@ use eepnet_core::protocol::metrics::RegistrationError;
 use rayon::prelude::*;
 
 use crate::run::register::{
-    run_sample, source_name, ChosenReport, FeatureSource, PriorReport, RunOptions, WindowMode,
-    WindowReport,
+    rotation_error_camera_deg, run_sample, source_name, ChosenReport, FeatureSource, PriorReport,
+    RunOptions, WindowMode, WindowReport,
 };
 use crate::run::timing::{StageTimes, StageTimings};
 use crate::run::workspace::HostWorkspace;
@@ -44,6 +44,9 @@ pub struct CaseResult {
     pub rte_m: f64,
     /// Geodesic rotation error, degrees (same rule).
     pub geodesic_deg: f64,
+    /// The estimate's rotation error in the camera's axes (pitch, azimuth, roll), degrees,
+    /// when a pose came out (`run::register::rotation_error_camera_deg`).
+    pub rotation_error_camera_deg: Option<[f64; 3]>,
     /// RANSAC inliers (0 without a pose).
     pub inliers: usize,
     /// Matches of the matching layer.
@@ -87,6 +90,7 @@ impl CaseResult {
             rre_deg: e2.rre_deg,
             rte_m: e2.rte_m,
             geodesic_deg: e2.geodesic_deg,
+            rotation_error_camera_deg: self.prior.and_then(|p| p.rotation_error_camera_deg),
             source: e.map(|_| PoseSource::Prior),
             prior: None,
             ..self.clone()
@@ -244,6 +248,9 @@ pub struct Summary {
     pub prior: Option<Box<Summary>>,
     /// Guided matching over the cases where it ran (`None`: it never did).
     pub corridors: Option<CorridorSummary>,
+    /// Median absolute rotation error per camera axis over the cases with a pose (`None`:
+    /// none), degrees: which axis the error lies in.
+    pub rotation_axes: Option<AxisErrors>,
 }
 
 /// What the guided matching's corridors held, over the cases where it ran: the figures the
@@ -497,7 +504,38 @@ impl Summary {
                 Box::new(Self::of(&p, frames, perturbations, seed))
             }),
             corridors: CorridorSummary::of(cases),
+            rotation_axes: AxisErrors::of(cases),
         }
+    }
+}
+
+/// Median absolute rotation error about each camera axis ([`CaseResult::rotation_error_camera_deg`]),
+/// degrees.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct AxisErrors {
+    /// About the camera's x axis: the optical axis up or down.
+    pub pitch_median_deg: f64,
+    /// About the camera's y axis: the azimuth.
+    pub azimuth_median_deg: f64,
+    /// About the optical axis.
+    pub roll_median_deg: f64,
+}
+
+impl AxisErrors {
+    fn of(cases: &[CaseResult]) -> Option<Self> {
+        let v: Vec<[f64; 3]> = cases
+            .iter()
+            .filter_map(|c| c.rotation_error_camera_deg)
+            .collect();
+        if v.is_empty() {
+            return None;
+        }
+        let axis = |i: usize| Latency::of(&v.iter().map(|e| e[i].abs()).collect::<Vec<_>>()).median;
+        Some(Self {
+            pitch_median_deg: axis(0),
+            azimuth_median_deg: axis(1),
+            roll_median_deg: axis(2),
+        })
     }
 }
 
@@ -596,6 +634,11 @@ pub fn evaluate(
                             rre_deg: e.rre_deg,
                             rte_m: e.rte_m,
                             geodesic_deg: e.geodesic_deg,
+                            rotation_error_camera_deg: o
+                                .gt
+                                .as_ref()
+                                .zip(o.result.as_ref().ok())
+                                .map(|(g, r)| rotation_error_camera_deg(g, &r.pose)),
                             inliers: o.result.as_ref().map_or(0, |r| r.inliers),
                             matches: o.matches,
                             correspondences: o.correspondences,
@@ -678,6 +721,7 @@ mod tests {
             rre_deg: rre,
             rte_m: rte,
             geodesic_deg: rre,
+            rotation_error_camera_deg: None,
             inliers: 0,
             matches: 0,
             correspondences: 0,

@@ -256,6 +256,8 @@ pub struct PriorReport {
     pub geodesic_deg: Option<f64>,
     /// Signed azimuth error against the ground truth's optical axis, degrees.
     pub psi_error_deg: Option<f64>,
+    /// `T0`'s rotation error in the camera's axes ([`rotation_error_camera_deg`]).
+    pub rotation_error_camera_deg: Option<[f64; 3]>,
     /// The azimuth hypotheses' guided runs (`PriorConfig::hypotheses`; the estimate first;
     /// empty slots `null`): only when the azimuth had no clear winner.
     pub hypotheses: [Option<HypothesisReport>; CANDIDATES],
@@ -308,6 +310,16 @@ impl HypothesisReport {
     }
 }
 
+/// The rotation error of `est` against `gt` as a rotation vector in the camera's axes, degrees:
+/// `log(R_est R_gt^T)` = (x: pitch, the optical axis up or down; y: the azimuth about the
+/// camera's vertical; z: roll about the optical axis). A diagnostic of which axis a stage
+/// gets wrong; its norm is the geodesic error.
+pub fn rotation_error_camera_deg(gt: &Pose, est: &Pose) -> [f64; 3] {
+    let d = est.rotation * gt.rotation.inverse();
+    let v = d.scaled_axis();
+    [v.x.to_degrees(), v.y.to_degrees(), v.z.to_degrees()]
+}
+
 /// Signed `psi - truth` (degrees, in `(-180, 180]`), `truth` the azimuth of `gt`'s optical axis.
 fn psi_error_deg(psi: f64, gt: &Pose) -> f64 {
     let axis = gt.rotation.inverse() * Vector3::z();
@@ -342,6 +354,7 @@ impl PriorReport {
             matching_score: p.matching_score,
             error,
             psi_error_deg: gt.map(|g| psi_error_deg(az.psi, g)),
+            rotation_error_camera_deg: gt.map(|g| rotation_error_camera_deg(g, &p.pose)),
             hypotheses: p
                 .hypotheses
                 .tested
