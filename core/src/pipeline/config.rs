@@ -16,7 +16,7 @@ use crate::frontend::{
 };
 use crate::matching::{self, DEFAULT_THRESHOLD};
 use crate::pose::ransac::RansacConfig;
-use crate::prior::PriorConfig;
+use crate::prior::{level_points, PriorConfig};
 
 /// Everything that decides what the pipeline does and how much memory it needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -216,24 +216,26 @@ impl Config {
 
     /// `f32` scratch the matching layer needs beside the descriptor buffers it packs in place
     /// ([`matching::scratch_f32_len_in_place`]), or the corridors' statistics
-    /// ([`matching::corridor_f32_len`]) when larger.
+    /// ([`matching::corridor_f32_len`]), or the azimuth search's packed points
+    /// ([`level_points::xyz_len`], before matching runs), the largest.
     pub const fn match_scratch_len(&self) -> usize {
         self.match_f32_len()
     }
 
-    /// `u32` scratch the matching layer needs: the dense layer's or the corridors', the
-    /// larger.
+    /// `u32` scratch the matching layer needs: the dense layer's or the corridors', or the
+    /// azimuth search's column index ([`level_points::column_index_len`], before matching
+    /// runs), the largest.
     pub const fn match_index_len(&self) -> usize {
         let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
         let (dense, guided) = (
             matching::scratch_u32_len(r, c),
             matching::corridor_u32_len(r, c),
         );
-        if dense > guided {
-            dense
-        } else {
-            guided
-        }
+        max3(
+            dense,
+            guided,
+            level_points::column_index_len(self.projection.width),
+        )
     }
 
     /// `f32` scratch of the matching layer: the dense layer's (in place) or the corridors',
@@ -242,11 +244,7 @@ impl Config {
         let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
         let dense = matching::scratch_f32_len_in_place(r, c, self.descriptor_dim);
         let guided = matching::corridor_f32_len(r, c);
-        if dense > guided {
-            dense
-        } else {
-            guided
-        }
+        max3(dense, guided, level_points::xyz_len(r))
     }
 
     /// Bytes of every buffer of a [`super::Workspace`] for this configuration (alignment
@@ -275,6 +273,16 @@ crate::workspace_table!(lengths);
 impl Default for Config {
     fn default() -> Self {
         Self::KITTI
+    }
+}
+
+/// The largest of three lengths (`const`: the workspace's lengths are).
+const fn max3(a: usize, b: usize, c: usize) -> usize {
+    let ab = if a > b { a } else { b };
+    if ab > c {
+        ab
+    } else {
+        c
     }
 }
 

@@ -53,7 +53,8 @@ use crate::prior::search::{
     edge_score, nominal_estimate, nominal_turn, optical_azimuth, turned, MIN_RANGE_M,
 };
 use crate::prior::{
-    search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgeField, EdgePoints, SearchRange,
+    search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgeField, EdgePoints, LevelPoints,
+    SearchRange,
 };
 use crate::{Correspondence, Intrinsics, Pose};
 use nalgebra::Vector3;
@@ -730,12 +731,18 @@ impl Registrar {
             }
             _ => SearchRange::Full,
         };
+        // The matching scratch is free until this frame's first guided run.
+        ws.guided_descriptors = false;
+        let pts = EdgePoints {
+            edges: &ws.p.edges_r[..ws.n_edges_r],
+            index: &ws.p.index[..cfg.map_len()],
+            map_width: cfg.projection.width,
+            points,
+        };
+        let level = LevelPoints::pack(&pts, ws.p.match_scratch, ws.p.match_index)
+            .ok_or(RegisterError::WorkspaceMismatch)?;
         Ok(search_azimuth(
-            &self.edge_points(ws, points),
-            &k_crop,
-            &field,
-            range,
-            &cfg.prior,
+            &pts, &level, &k_crop, &field, range, &cfg.prior,
         ))
     }
 
@@ -806,7 +813,7 @@ impl Registrar {
         if n < self.config.prior.min_points {
             return Ok(None);
         }
-        let corr = &ws.p.correspondences[..n];
+        let corr = evenly_spaced(&mut ws.p.correspondences[..n], PRIOR_POSE_PAIRS);
         let Ok(init) = epnp::solve(corr, Subset::All, &k) else {
             return Ok(None);
         };
@@ -1141,4 +1148,23 @@ fn sort_by_score(matches: &mut [Match]) {
             .then(a.r.cmp(&b.r))
             .then(a.c.cmp(&b.c))
     });
+}
+
+/// The prior pose is solved on at most this many of the predicted pairs, evenly spaced
+/// through them. The pairs are exact (a point and its own pixel under the azimuth's rotation),
+/// so any few dozen in general position give the same pose; 256 keep it to rounding while
+/// EPnP and LM cost a twelfth of what all 3000 did (the firmware's `worst-prior`: three prior
+/// poses on about 3000 pairs each, 31.2 M instructions).
+pub const PRIOR_POSE_PAIRS: usize = 256;
+
+/// Moves every `ceil(len / most)`-th item of `items` to its front and returns those (all of
+/// them when there are at most `most`).
+fn evenly_spaced<T: Copy>(items: &mut [T], most: usize) -> &[T] {
+    let step = items.len().div_ceil(most.max(1)).max(1);
+    let mut kept = 0;
+    for i in (0..items.len()).step_by(step) {
+        items[kept] = items[i];
+        kept += 1;
+    }
+    &items[..kept]
 }

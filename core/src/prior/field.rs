@@ -79,7 +79,9 @@ impl<'a> EdgeField<'a> {
         if !(x >= 0.0 && y >= 0.0) {
             return 0.0;
         }
-        let (x, y) = (x as usize, y as usize);
+        // Through `u32` (saturating, like `usize`, for the huge ones): a third of the
+        // instructions of the `f64 -> usize` conversion on x86-64.
+        let (x, y) = (x as u32 as usize, y as u32 as usize);
         if x >= self.width || y >= self.height {
             return 0.0;
         }

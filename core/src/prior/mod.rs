@@ -27,11 +27,13 @@
 //! translated sweep) and on a real sweep alike.
 
 pub mod field;
+pub mod level_points;
 pub mod search;
 
 use crate::Pose;
 
 pub use field::EdgeField;
+pub use level_points::LevelPoints;
 pub use search::{
     level_rotation, search_azimuth, AzimuthCandidate, AzimuthEstimate, EdgePoints, SearchRange,
 };

@@ -34,6 +34,7 @@
 use nalgebra::{Rotation3, Vector3};
 
 use super::field::EdgeField;
+use super::level_points::LevelPoints;
 use super::PriorConfig;
 use crate::frontend::{AzimuthWindow, EdgePixel};
 use crate::{Intrinsics, Pose};
@@ -118,36 +119,11 @@ pub fn edge_score(
     k_crop: &Intrinsics,
     field: &EdgeField<'_>,
 ) -> (f64, usize) {
-    edge_score_in(points, pose, k_crop, field, None)
-}
-
-/// [`edge_score`] over the edge pixels in the map columns `columns` only (all when `None`):
-/// the caller's promise that no point in another column can be in view under `pose`.
-fn edge_score_in(
-    points: &EdgePoints<'_>,
-    pose: &Pose,
-    k_crop: &Intrinsics,
-    field: &EdgeField<'_>,
-    columns: Option<&AzimuthWindow>,
-) -> (f64, usize) {
     let m = pose.rotation.matrix();
     let t = &pose.translation;
     let (w, h) = field.size();
     let (mut sum, mut n) = (0.0f64, 0usize);
-    // The columns as one or two plain ranges: no division per edge pixel.
-    let (a, b) = match columns {
-        None => (0..usize::MAX, 0..0),
-        Some(c) if c.start + c.width <= c.map_width => (c.start..c.start + c.width, 0..0),
-        Some(c) => (c.start..usize::MAX, 0..c.start + c.width - c.map_width),
-    };
-    for (i, e) in points.edges.iter().enumerate() {
-        let u = usize::from(e.u);
-        if !a.contains(&u) && !b.contains(&u) {
-            continue;
-        }
-        let Some(x) = points.point(i) else {
-            continue;
-        };
+    for (_, x) in points.iter() {
         if x.norm_squared() < MIN_RANGE_M * MIN_RANGE_M {
             continue;
         }
@@ -297,6 +273,8 @@ struct Probe {
 
 struct Scorer<'s, 'a> {
     points: &'s EdgePoints<'a>,
+    /// The same points packed by column, for the level probes.
+    level: &'s LevelPoints<'a>,
     k: &'s Intrinsics,
     field: &'s EdgeField<'a>,
     min_points: usize,
@@ -310,19 +288,20 @@ impl Scorer<'_, '_> {
             level_rotation(angles[0], angles[1], angles[2]),
             Vector3::zeros(),
         );
-        // A level probe sees only the columns around its azimuth: the others are skipped
-        // before their points are fetched (most of the circle, for a 70-degree crop).
-        let columns = (angles[1] == 0.0 && angles[2] == 0.0)
-            .then(|| {
-                level_view_columns(
-                    angles[0],
-                    self.k,
-                    self.field.size().0,
-                    self.points.map_width,
-                )
-            })
-            .flatten();
-        let (s, n) = edge_score_in(self.points, &pose, self.k, self.field, columns.as_ref());
+        // A level probe sees only the columns around its azimuth: it reads only their packed
+        // points (most of the circle is skipped, for a 70-degree crop).
+        let (s, n) = if angles[1] == 0.0 && angles[2] == 0.0 {
+            let columns = level_view_columns(
+                angles[0],
+                self.k,
+                self.field.size().0,
+                self.points.map_width,
+            );
+            self.level
+                .score(&pose, self.k, self.field, columns.as_ref())
+        } else {
+            edge_score(self.points, &pose, self.k, self.field)
+        };
         let enough = n >= self.min_points;
         let (mean, std) = self.chance;
         let z = if enough && std > 0.0 {
@@ -460,6 +439,7 @@ impl Candidates {
 /// no direction sees `cfg.min_points` edge pixels.
 pub fn search_azimuth(
     points: &EdgePoints<'_>,
+    level: &LevelPoints<'_>,
     k_crop: &Intrinsics,
     field: &EdgeField<'_>,
     range: SearchRange,
@@ -467,6 +447,7 @@ pub fn search_azimuth(
 ) -> Option<AzimuthEstimate> {
     let scorer = Scorer {
         points,
+        level,
         k: k_crop,
         field,
         min_points: cfg.min_points,
@@ -751,8 +732,11 @@ mod tests {
             map_width: n,
             points: &points,
         };
+        let (mut xyz, mut starts) = ([0.0f32; 3 * 720], [0u32; 721]);
+        let level = LevelPoints::pack(&pts, &mut xyz, &mut starts).unwrap();
         let cfg = PriorConfig::LEVEL;
-        let est = search_azimuth(&pts, &k_crop, &field, SearchRange::Full, &cfg).unwrap();
+        let search = |range| search_azimuth(&pts, &level, &k_crop, &field, range, &cfg);
+        let est = search(SearchRange::Full).unwrap();
         assert!(est.full_circle);
         assert!(
             libm::fabs(wrap(est.psi - truth)) < 0.2f64.to_radians(),
@@ -772,7 +756,7 @@ mod tests {
             half_width: 0.3,
             context: 0.3,
         };
-        if let Some(e) = search_azimuth(&pts, &k_crop, &field, off, &cfg) {
+        if let Some(e) = search(off) {
             assert!(libm::fabs(wrap(e.psi - truth)) > 1.0, "{e:?}");
         }
         // A range too narrow to hold a rival is certain on its own; judged over the whole
@@ -787,10 +771,9 @@ mod tests {
             est.standing > 3.0 * LEVEL_DOUBT_STANDING && !est.level_doubtful(),
             "{est:?}"
         );
-        let lone = search_azimuth(&pts, &k_crop, &field, narrow(0.05), &cfg).unwrap();
+        let lone = search(narrow(0.05)).unwrap();
         assert!(lone.confidence > 0.99, "{lone:?}");
-        let judged =
-            search_azimuth(&pts, &k_crop, &field, narrow(core::f64::consts::PI), &cfg).unwrap();
+        let judged = search(narrow(core::f64::consts::PI)).unwrap();
         assert!(
             (judged.confidence - est.confidence).abs() < 0.05,
             "{judged:?} against {est:?}"

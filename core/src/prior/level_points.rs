@@ -1,0 +1,286 @@
+//! The LiDAR edge pixels' points packed by map column, for the azimuth search's level probes.
+//!
+//! A level probe (pitch and roll 0, at the sensor's origin) sees only the map columns around
+//! its azimuth ([`super::search`]). Scanning every edge pixel to test its column, then fetching
+//! its point through the index map and testing its range, cost most of the search (about 17 of
+//! the azimuth stage's 116 M instructions went to the column test alone on the firmware's
+//! `worst-prior` scenario). Here the points at [`MIN_RANGE_M`] or beyond are copied once per
+//! frame, in column order, with the index of where each column's points start, so that a probe
+//! reads only its columns' points, contiguous. The arithmetic of a probe is unchanged; only the
+//! order of its sum is (column order, not the edge buffer's).
+
+use super::field::EdgeField;
+use super::search::{EdgePoints, MIN_RANGE_M};
+use crate::frontend::AzimuthWindow;
+use crate::{Intrinsics, Pose};
+
+/// `f32` of the packed points for at most `max_edges` edge pixels (`x, y, z` each, metres).
+pub const fn xyz_len(max_edges: usize) -> usize {
+    3 * max_edges
+}
+
+/// `u32` of the column index of a map `map_width` columns wide (one start per column and the
+/// end).
+pub const fn column_index_len(map_width: usize) -> usize {
+    map_width + 1
+}
+
+/// The points behind the LiDAR edge pixels at [`MIN_RANGE_M`] or beyond, in map column order.
+#[derive(Debug, Clone, Copy)]
+pub struct LevelPoints<'a> {
+    /// `x, y, z` per point, metres (the sweep's `f32`).
+    xyz: &'a [f32],
+    /// Point index where each column starts; `starts[map_width]` is the number of points.
+    starts: &'a [u32],
+    map_width: usize,
+}
+
+impl<'a> LevelPoints<'a> {
+    /// Packs `points` into `xyz` ([`xyz_len`] of the edge pixels) and `starts`
+    /// ([`column_index_len`] of the map width) by a counting sort on the column. `None` when
+    /// either buffer is too short.
+    pub fn pack(
+        points: &EdgePoints<'_>,
+        xyz: &'a mut [f32],
+        starts: &'a mut [u32],
+    ) -> Option<Self> {
+        let w = points.map_width;
+        let starts = starts.get_mut(..column_index_len(w))?;
+        let xyz = xyz.get_mut(..xyz_len(points.edges.len()))?;
+        starts.fill(0);
+        let far = |i: usize| {
+            points
+                .point(i)
+                .filter(|x| x.norm_squared() >= MIN_RANGE_M * MIN_RANGE_M)
+        };
+        for (i, e) in points.edges.iter().enumerate() {
+            if usize::from(e.u) < w && far(i).is_some() {
+                starts[usize::from(e.u) + 1] += 1;
+            }
+        }
+        for c in 0..w {
+            starts[c + 1] += starts[c];
+        }
+        // `starts[c]` is the next free slot of column `c` while filling, so afterwards it is
+        // the start of column `c + 1`; shifted back below.
+        for (i, e) in points.edges.iter().enumerate() {
+            let c = usize::from(e.u);
+            let Some(x) = far(i).filter(|_| c < w) else {
+                continue;
+            };
+            let at = starts[c] as usize * 3;
+            // Exact: the point was an `f32` in the sweep.
+            xyz[at..at + 3].copy_from_slice(&[x.x as f32, x.y as f32, x.z as f32]);
+            starts[c] += 1;
+        }
+        for c in (1..=w).rev() {
+            starts[c] = starts[c - 1];
+        }
+        starts[0] = 0;
+        Some(Self {
+            xyz,
+            starts,
+            map_width: w,
+        })
+    }
+
+    /// Points packed.
+    pub fn len(&self) -> usize {
+        self.starts.last().map_or(0, |&n| n as usize)
+    }
+
+    /// Whether no point was packed.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The packed points of the columns `[from, to)` (clamped to the map).
+    fn columns(&self, from: usize, to: usize) -> &[f32] {
+        let (from, to) = (from.min(self.map_width), to.min(self.map_width));
+        if from >= to {
+            return &[];
+        }
+        let (a, b) = (self.starts[from] as usize, self.starts[to] as usize);
+        &self.xyz[a * 3..b * 3]
+    }
+
+    /// `S(T)` over the points in the map columns `columns` (all when `None`) and the number in
+    /// view: the search's [`super::search::edge_score`] for a pose whose view those columns
+    /// hold.
+    pub fn score(
+        &self,
+        pose: &Pose,
+        k_crop: &Intrinsics,
+        field: &EdgeField<'_>,
+        columns: Option<&AzimuthWindow>,
+    ) -> (f64, usize) {
+        let w = self.map_width;
+        let (a, b) = match columns {
+            None => ((0, w), (0, 0)),
+            Some(c) if c.start + c.width <= c.map_width => ((c.start, c.start + c.width), (0, 0)),
+            Some(c) => ((c.start, w), (0, c.start + c.width - c.map_width)),
+        };
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for run in [self.columns(a.0, a.1), self.columns(b.0, b.1)] {
+            let (s, k) = score_run(run, pose, k_crop, field);
+            sum += s;
+            n += k;
+        }
+        if n == 0 {
+            return (0.0, 0);
+        }
+        (sum / libm::sqrt(n as f64), n)
+    }
+}
+
+/// The field summed over the points of `xyz` in view under `pose`, and their number.
+fn score_run(xyz: &[f32], pose: &Pose, k: &Intrinsics, field: &EdgeField<'_>) -> (f64, usize) {
+    let m = pose.rotation.matrix();
+    let t = &pose.translation;
+    let (w, h) = field.size();
+    let (wf, hf) = (w as f64 - 0.5, h as f64 - 0.5);
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for p in xyz.chunks_exact(3) {
+        let x = nalgebra::Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let c = m * x + t;
+        if c.z <= MIN_RANGE_M * 0.5 {
+            continue;
+        }
+        let u = k.fx * c.x / c.z + k.cx;
+        let v = k.fy * c.y / c.z + k.cy;
+        if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
+            continue;
+        }
+        sum += f64::from(field.at(u, v));
+        n += 1;
+    }
+    (sum, n)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::frontend::EdgePixel;
+    use crate::prior::search::{edge_score, level_rotation};
+    use nalgebra::Vector3;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// A map 64 columns wide with edge pixels in every column, some points nearer than the
+    /// least range, some pixels without a point.
+    fn scene() -> (Vec<EdgePixel>, Vec<u32>, Vec<[f32; 4]>) {
+        let w = 64;
+        let mut edges = Vec::new();
+        let mut index = vec![u32::MAX; 4 * w];
+        let mut points = Vec::new();
+        for k in 0..200usize {
+            let (u, v) = ((k * 37) % w, (k * 11) % 4);
+            if index[v * w + u] != u32::MAX {
+                continue;
+            }
+            edges.push(EdgePixel {
+                u: u as u16,
+                v: v as u16,
+                ..EdgePixel::ZERO
+            });
+            if k % 13 == 0 {
+                continue; // no point behind this pixel
+            }
+            // Column u looks along azimuth (1 - 2 (u + 0.5) / w) pi.
+            let a = (1.0 - 2.0 * (u as f64 + 0.5) / w as f64) * core::f64::consts::PI;
+            let r = if k % 7 == 0 {
+                2.0
+            } else {
+                5.0 + k as f64 * 0.1
+            };
+            index[v * w + u] = points.len() as u32;
+            points.push([
+                (r * a.cos()) as f32,
+                (r * a.sin()) as f32,
+                (v as f32 - 1.5) * 0.4,
+                0.5,
+            ]);
+        }
+        (edges, index, points)
+    }
+
+    #[test]
+    fn packing_keeps_every_far_point_once_in_column_order() {
+        let (edges, index, points) = scene();
+        let pts = EdgePoints {
+            edges: &edges,
+            index: &index,
+            map_width: 64,
+            points: &points,
+        };
+        let (mut xyz, mut starts) = (vec![0.0; xyz_len(edges.len())], vec![0; 65]);
+        let packed = LevelPoints::pack(&pts, &mut xyz, &mut starts).unwrap();
+        let far: Vec<(u16, [f32; 3])> = edges
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| {
+                let x = pts.point(i)?;
+                (x.norm_squared() >= MIN_RANGE_M * MIN_RANGE_M)
+                    .then(|| (e.u, [x.x as f32, x.y as f32, x.z as f32]))
+            })
+            .collect();
+        assert!(far.len() > 50 && far.len() < edges.len(), "{}", far.len());
+        assert_eq!(packed.len(), far.len());
+        for c in 0..64u16 {
+            let mut want: Vec<[f32; 3]> = far
+                .iter()
+                .filter(|(u, _)| *u == c)
+                .map(|(_, x)| *x)
+                .collect();
+            let mut got: Vec<[f32; 3]> = packed
+                .columns(usize::from(c), usize::from(c) + 1)
+                .chunks_exact(3)
+                .map(|p| [p[0], p[1], p[2]])
+                .collect();
+            want.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            got.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            assert_eq!(got, want, "column {c}");
+        }
+        // Too short a buffer is refused, not overrun.
+        let mut short = vec![0; 64];
+        assert!(LevelPoints::pack(&pts, &mut xyz, &mut short).is_none());
+        let mut few = vec![0.0; 3];
+        assert!(LevelPoints::pack(&pts, &mut few, &mut starts).is_none());
+    }
+
+    #[test]
+    fn a_packed_score_equals_the_edge_pixels_score() {
+        let (edges, index, points) = scene();
+        let pts = EdgePoints {
+            edges: &edges,
+            index: &index,
+            map_width: 64,
+            points: &points,
+        };
+        let (mut xyz, mut starts) = (vec![0.0; xyz_len(edges.len())], vec![0; 65]);
+        let packed = LevelPoints::pack(&pts, &mut xyz, &mut starts).unwrap();
+        let (w, h) = (64usize, 32usize);
+        let values: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+            .collect();
+        let field = EdgeField::view(&values, w, h).unwrap();
+        let k = Intrinsics {
+            fx: 30.0,
+            fy: 30.0,
+            cx: 32.0,
+            cy: 16.0,
+        };
+        let mut seen = 0;
+        for step in 0..36 {
+            let psi = (step as f64 * 10.0 - 180.0).to_radians();
+            let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
+            let (s0, n0) = edge_score(&pts, &pose, &k, &field);
+            let (s1, n1) = packed.score(&pose, &k, &field, None);
+            assert_eq!(n0, n1, "psi {psi}");
+            assert!((s0 - s1).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s1}");
+            seen += n0;
+        }
+        assert!(seen > 0);
+    }
+}
