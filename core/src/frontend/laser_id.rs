@@ -230,16 +230,42 @@ fn from_ring_field(
 
 /// Elevation binning over `[fov_down, fov_up]`; returns the configured ring count.
 fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> usize {
-    let up = cfg.fov_up_deg.to_radians();
-    let span = up - cfg.fov_down_deg.to_radians();
-    let top = (cfg.rings - 1) as f32;
+    // Row `r >= 1` starts below the elevation `e_r = up - r (up - down) / rings`, so a point's
+    // row is the number of those edges at or above its elevation: a binary search on
+    // [`elevation_key`] (monotone in the elevation), with no `atan2`, `sqrt` or `floor` per
+    // point (they were two thirds of the front end's laser ids on KITTI frames).
+    let up = f64::from(cfg.fov_up_deg).to_radians();
+    let step = (up - f64::from(cfg.fov_down_deg).to_radians()) / cfg.rings as f64;
+    let mut keys = [0.0f32; MAX_RINGS];
+    let keys = &mut keys[..cfg.rings - 1];
+    for (r, k) in keys.iter_mut().enumerate() {
+        *k = angle_key(up - (r + 1) as f64 * step);
+    }
     for (p, id) in points.iter().zip(out.iter_mut()) {
-        let rho = libm::sqrtf(p[0] * p[0] + p[1] * p[1]);
-        let elev = libm::atan2f(p[2], rho);
-        let row = libm::floorf((up - elev) / span * cfg.rings as f32);
-        *id = row.clamp(0.0, top) as u16;
+        let key = elevation_key(p).unwrap_or(if p[2] > 0.0 {
+            f32::INFINITY
+        } else if p[2] < 0.0 {
+            f32::NEG_INFINITY
+        } else {
+            0.0
+        });
+        *id = keys.partition_point(|&k| k >= key) as u16;
     }
     cfg.rings
+}
+
+/// [`elevation_key`] of the elevation `e` (radians): `tan(e) |tan(e)|`, infinite at and
+/// beyond the poles.
+fn angle_key(e: f64) -> f32 {
+    let half_pi = core::f64::consts::FRAC_PI_2;
+    if e >= half_pi {
+        return f32::INFINITY;
+    }
+    if e <= -half_pi {
+        return f32::NEG_INFINITY;
+    }
+    let t = libm::tan(e);
+    (t * libm::fabs(t)) as f32
 }
 
 enum RowOrder {
@@ -429,6 +455,62 @@ mod tests {
         let mut ids = [0u16; 3];
         recover_laser_ids(&pts, None, &cfg, &mut ids).unwrap();
         assert_eq!(ids, [1, 27, 27]);
+    }
+
+    /// The binary search on elevation keys gives the row of the formula
+    /// `floor((up - elev) / (up - down) * rings)`, clamped, except for points within a hair of a
+    /// row's edge (where the formula's own rounding decides), and never more than one row off.
+    #[test]
+    fn elevation_bins_follow_the_formula() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        for cfg in [
+            LaserIdConfig::HDL64,
+            LaserIdConfig {
+                rings: 16,
+                fov_up_deg: 15.0,
+                fov_down_deg: -15.0,
+                ..LaserIdConfig::HDL64
+            },
+            LaserIdConfig {
+                rings: 128,
+                fov_up_deg: 22.5,
+                fov_down_deg: -22.5,
+                ..LaserIdConfig::HDL64
+            },
+        ] {
+            let mut pts = [[0.0f32; 4]; 4096];
+            for p in pts.iter_mut() {
+                let (a, e) = (rng.uniform(-3.1, 3.1), rng.uniform(-0.7, 0.4));
+                let r = rng.uniform(1.0, 80.0);
+                *p = [
+                    (r * libm::cos(e) * libm::cos(a)) as f32,
+                    (r * libm::cos(e) * libm::sin(a)) as f32,
+                    (r * libm::sin(e)) as f32,
+                    0.5,
+                ];
+            }
+            pts[0] = [0.0, 0.0, 3.0, 0.5];
+            pts[1] = [0.0, 0.0, -3.0, 0.5];
+            let mut ids = [0u16; 4096];
+            assert_eq!(from_elevation(&pts, &cfg, &mut ids), cfg.rings);
+            let (up, down) = (cfg.fov_up_deg.to_radians(), cfg.fov_down_deg.to_radians());
+            let top = (cfg.rings - 1) as f32;
+            let mut off = 0;
+            for (p, &id) in pts.iter().zip(&ids) {
+                let elev = libm::atan2f(p[2], libm::sqrtf(p[0] * p[0] + p[1] * p[1]));
+                let x = (up - elev) / (up - down) * cfg.rings as f32;
+                let want = libm::floorf(x).clamp(0.0, top) as u16;
+                if id != want {
+                    off += 1;
+                    assert!(
+                        id.abs_diff(want) == 1 && (x - libm::roundf(x)).abs() < 1e-3,
+                        "{p:?}: {id} {want}"
+                    );
+                }
+            }
+            assert!(off <= 4, "{off} of 4096 points off");
+            assert_eq!((ids[0], ids[1]), (0, cfg.rings as u16 - 1));
+        }
     }
 
     #[test]
