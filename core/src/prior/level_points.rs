@@ -9,8 +9,8 @@
 //! reads only its columns' points, contiguous. The arithmetic of a probe is unchanged; only the
 //! order of its sum is (column order, not the edge buffer's).
 
+use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
-use super::search::{EdgePoints, MIN_RANGE_M};
 use crate::frontend::AzimuthWindow;
 use crate::{Intrinsics, Pose};
 
@@ -158,18 +158,16 @@ fn score_run(xyz: &[f32], pose: &Pose, k: &Intrinsics, field: &EdgeField<'_>) ->
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     extern crate std;
     use super::*;
     use crate::frontend::EdgePixel;
-    use crate::prior::search::{edge_score, level_rotation};
-    use nalgebra::Vector3;
     use std::vec;
     use std::vec::Vec;
 
     /// A map 64 columns wide with edge pixels in every column, some points nearer than the
     /// least range, some pixels without a point.
-    fn scene() -> (Vec<EdgePixel>, Vec<u32>, Vec<[f32; 4]>) {
+    pub(crate) fn scene() -> (Vec<EdgePixel>, Vec<u32>, Vec<[f32; 4]>) {
         let w = 64;
         let mut edges = Vec::new();
         let mut index = vec![u32::MAX; 4 * w];
@@ -247,40 +245,5 @@ mod tests {
         assert!(LevelPoints::pack(&pts, &mut xyz, &mut short).is_none());
         let mut few = vec![0.0; 3];
         assert!(LevelPoints::pack(&pts, &mut few, &mut starts).is_none());
-    }
-
-    #[test]
-    fn a_packed_score_equals_the_edge_pixels_score() {
-        let (edges, index, points) = scene();
-        let pts = EdgePoints {
-            edges: &edges,
-            index: &index,
-            map_width: 64,
-            points: &points,
-        };
-        let (mut xyz, mut starts) = (vec![0.0; xyz_len(edges.len())], vec![0; 65]);
-        let packed = LevelPoints::pack(&pts, &mut xyz, &mut starts).unwrap();
-        let (w, h) = (64usize, 32usize);
-        let values: Vec<f32> = (0..w * h)
-            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
-            .collect();
-        let field = EdgeField::view(&values, w, h).unwrap();
-        let k = Intrinsics {
-            fx: 30.0,
-            fy: 30.0,
-            cx: 32.0,
-            cy: 16.0,
-        };
-        let mut seen = 0;
-        for step in 0..36 {
-            let psi = (step as f64 * 10.0 - 180.0).to_radians();
-            let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
-            let (s0, n0) = edge_score(&pts, &pose, &k, &field);
-            let (s1, n1) = packed.score(&pose, &k, &field, None);
-            assert_eq!(n0, n1, "psi {psi}");
-            assert!((s0 - s1).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s1}");
-            seen += n0;
-        }
-        assert!(seen > 0);
     }
 }

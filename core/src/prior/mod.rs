@@ -26,6 +26,7 @@
 //! it, the pixel the prior predicts), so it holds under the protocol (where the pose sees the
 //! translated sweep) and on a real sweep alike.
 
+pub mod edge_points;
 pub mod field;
 pub mod level_points;
 pub mod search;

@@ -33,6 +33,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 
+pub use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
 use super::level_points::LevelPoints;
 use super::PriorConfig;
@@ -48,54 +49,11 @@ use crate::{Intrinsics, Pose};
 /// the wrong ones on a side camera, and 0-4 % of the right ones on `kitti` and a level
 /// synthetic rig (docs/prior.md).
 pub const LEVEL_DOUBT_STANDING: f64 = 1.0;
-/// Points nearer than this are not scored, metres.
-pub const MIN_RANGE_M: f64 = 3.0;
 /// Coarse candidates refined.
 pub const CANDIDATES: usize = 3;
 /// Width of the sectors whose best coarse scores are the candidates, degrees.
 const SECTOR_DEG: f64 = 10.0;
 const SECTORS: usize = 36;
-
-/// The LiDAR edge pixels with the points behind them (through the index map).
-#[derive(Debug, Clone, Copy)]
-pub struct EdgePoints<'a> {
-    /// The edge pixels (map coordinates).
-    pub edges: &'a [EdgePixel],
-    /// The index map (`H x map_width`).
-    pub index: &'a [u32],
-    /// Columns of the map.
-    pub map_width: usize,
-    /// The points the index map indexes, `[x, y, z, reflectance]`, metres.
-    pub points: &'a [[f32; 4]],
-}
-
-impl EdgePoints<'_> {
-    /// The point behind edge pixel `i` (`None`: no such pixel, or no point behind it).
-    pub fn point(&self, i: usize) -> Option<Vector3<f64>> {
-        let e = self.edges.get(i)?;
-        let at = usize::from(e.v) * self.map_width + usize::from(e.u);
-        let p = self.points.get(*self.index.get(at)? as usize)?;
-        Some(Vector3::new(
-            f64::from(p[0]),
-            f64::from(p[1]),
-            f64::from(p[2]),
-        ))
-    }
-
-    /// The point behind each edge pixel, with the point's index (pixels without a point
-    /// skipped).
-    pub fn iter(&self) -> impl Iterator<Item = (usize, Vector3<f64>)> + '_ {
-        self.edges.iter().filter_map(move |e| {
-            let at = usize::from(e.v) * self.map_width + usize::from(e.u);
-            let i = *self.index.get(at)? as usize;
-            let p = self.points.get(i)?;
-            Some((
-                i,
-                Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
-            ))
-        })
-    }
-}
 
 /// The LiDAR -> camera rotation of a camera looking along azimuth `psi` (radians, LiDAR frame,
 /// counter-clockwise from +x), pitched by `pitch` (about the camera's x, positive: looking
@@ -892,5 +850,50 @@ mod tests {
             assert!(w > -core::f64::consts::PI - 1e-12 && w <= core::f64::consts::PI);
             assert!((w.cos() - a.cos()).abs() < 1e-9 && (w.sin() - a.sin()).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_packed_level_probe_scores_as_the_edge_pixels_do() {
+        extern crate std;
+        let (edges, index, points) = crate::prior::level_points::tests::scene();
+        let pts = EdgePoints {
+            edges: &edges,
+            index: &index,
+            map_width: 64,
+            points: &points,
+        };
+        let (mut xyz, mut starts) = (
+            std::vec![0.0; crate::prior::level_points::xyz_len(edges.len())],
+            std::vec![0; 65],
+        );
+        let packed = LevelPoints::pack(&pts, &mut xyz, &mut starts).unwrap();
+        let (w, h) = (64usize, 32usize);
+        let values: std::vec::Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+            .collect();
+        let field = EdgeField::view(&values, w, h).unwrap();
+        let k = Intrinsics {
+            fx: 30.0,
+            fy: 30.0,
+            cx: 32.0,
+            cy: 16.0,
+        };
+        let mut seen = 0;
+        for step in 0..36 {
+            let psi = (step as f64 * 10.0 - 180.0).to_radians();
+            let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
+            let (s0, n0) = edge_score(&pts, &pose, &k, &field);
+            let (s1, n1) = packed.score(&pose, &k, &field, None);
+            assert_eq!(n0, n1, "psi {psi}");
+            assert!((s0 - s1).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s1}");
+            // Only the columns the probe can see: the same points in view, the same score.
+            let cols = level_view_columns(psi, &k, w, 64).unwrap();
+            let (s2, n2) = packed.score(&pose, &k, &field, Some(&cols));
+            assert!(cols.width < 64);
+            assert_eq!(n0, n2, "psi {psi}");
+            assert!((s0 - s2).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s2}");
+            seen += n0;
+        }
+        assert!(seen > 0);
     }
 }
