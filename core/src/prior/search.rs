@@ -37,7 +37,7 @@ pub use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
 use super::level_points::LevelPoints;
 use super::PriorConfig;
-use crate::frontend::{AzimuthWindow, EdgePixel};
+use crate::frontend::AzimuthWindow;
 use crate::{Intrinsics, Pose};
 
 /// Below this [`AzimuthEstimate::standing`] the level prior is doubtful: its best azimuth lays
@@ -610,6 +610,7 @@ fn alternatives_to(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frontend::EdgePixel;
 
     #[test]
     fn level_rotation_looks_along_psi() {
