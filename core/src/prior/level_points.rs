@@ -121,8 +121,12 @@ impl<'a> LevelPoints<'a> {
             Some(c) => ((c.start, w), (0, c.start + c.width - c.map_width)),
         };
         let (mut sum, mut n) = (0.0f64, 0usize);
+        let level = LevelRows::of(pose);
         for run in [self.columns(a.0, a.1), self.columns(b.0, b.1)] {
-            let (s, k) = score_run(run, pose, k_crop, field);
+            let (s, k) = match &level {
+                Some(l) => score_run_level(run, l, k_crop, field),
+                None => score_run(run, pose, k_crop, field),
+            };
             sum += s;
             n += k;
         }
@@ -131,6 +135,52 @@ impl<'a> LevelPoints<'a> {
         }
         (sum / libm::sqrt(n as f64), n)
     }
+}
+
+/// The rows of a level rotation at the origin (`prior::level_rotation(psi, 0, 0)`, no
+/// translation): `[m00 m01 0; 0 0 -1; m20 m21 0]`, so that the camera point is
+/// `(m00 x + m01 y, -z, m20 x + m21 y)`, the same values the full product gives (its other
+/// terms are exact zeros), in a third of the multiply-adds.
+struct LevelRows([f64; 4]);
+
+impl LevelRows {
+    /// `pose`'s rows when it has that shape exactly, else `None`.
+    fn of(pose: &Pose) -> Option<Self> {
+        let m = pose.rotation.matrix();
+        let zeros = [m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(2, 2)]];
+        let level = zeros.iter().all(|&v| v == 0.0)
+            && m[(1, 2)] == -1.0
+            && pose.translation.iter().all(|&v| v == 0.0);
+        level.then(|| Self([m[(0, 0)], m[(0, 1)], m[(2, 0)], m[(2, 1)]]))
+    }
+}
+
+/// [`score_run`] for a [`LevelRows`] pose.
+fn score_run_level(
+    xyz: &[f32],
+    rows: &LevelRows,
+    k: &Intrinsics,
+    field: &EdgeField<'_>,
+) -> (f64, usize) {
+    let [m00, m01, m20, m21] = rows.0;
+    let (w, h) = field.size();
+    let (wf, hf) = (w as f64 - 0.5, h as f64 - 0.5);
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for p in xyz.chunks_exact(3) {
+        let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let cz = m20 * x + m21 * y;
+        if cz <= MIN_RANGE_M * 0.5 {
+            continue;
+        }
+        let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
+        let v = k.fy * -z / cz + k.cy;
+        if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
+            continue;
+        }
+        sum += f64::from(field.at(u, v));
+        n += 1;
+    }
+    (sum, n)
 }
 
 /// The field summed over the points of `xyz` in view under `pose`, and their number.
@@ -201,6 +251,19 @@ pub(crate) mod tests {
             ]);
         }
         (edges, index, points)
+    }
+
+    #[test]
+    fn only_a_level_pose_at_the_origin_takes_the_short_product() {
+        let (s, c) = (libm::sin(0.7), libm::cos(0.7));
+        let level = nalgebra::Matrix3::new(s, -c, 0.0, 0.0, 0.0, -1.0, c, s, 0.0);
+        let pose = |m, t| Pose::new(nalgebra::Rotation3::from_matrix_unchecked(m), t);
+        let zero = nalgebra::Vector3::zeros();
+        let rows = LevelRows::of(&pose(level, zero)).unwrap();
+        assert_eq!(rows.0, [s, -c, c, s]);
+        let tilted = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.01);
+        assert!(LevelRows::of(&pose(tilted.matrix() * level, zero)).is_none());
+        assert!(LevelRows::of(&pose(level, nalgebra::Vector3::new(0.0, 0.0, 0.5))).is_none());
     }
 
     #[test]
