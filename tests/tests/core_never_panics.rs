@@ -61,7 +61,7 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
     // The matching scratch serves the dense layer in place or the corridors, whichever needs
     // more (matching in place needs no more than matching into a copy); its index scratch
     // holds one entry a row and a column at least, and the corridors' marks and row index.
-    let guided = matching::corridor_f32_len(nr, nc);
+    let guided = matching::corridor_f32_len(nr, nc, dim);
     prop_assert_eq!(
         c.match_scratch_len(),
         matching::scratch_f32_len_in_place(nr, nc, dim).max(guided)

@@ -8,6 +8,8 @@
 //! ```text
 //! m_k   = (W_k d_k + b_k) / C^(1/4)                      (row-major here, not packed)
 //! S_ij  = m_r,i . m_c,j                                  j in corridor(i)
+//!       = q_i . d_c,j + s_i,   q_i = (A d_r,i + W_c^T b_r) / C^(1/2),   A = W_c^T W_r,
+//!                              s_i = (W_r^T b_c . d_r,i + b_r . b_c) / C^(1/2)
 //! lse_r,i = log sum_{j in corridor(i)} exp(S_ij)         lse_c,j = log sum_{i: j in corridor(i)} exp(S_ij)
 //! log P_ij = 2 S_ij - lse_r,i - lse_c,j + logsigmoid(z_r,i) + logsigmoid(z_c,j)
 //! match (i, j)  iff  j = argmax over corridor(i) of log P_i.  and  i = argmax over the rows
@@ -15,9 +17,12 @@
 //! ```
 //!
 //! which is the dense layer's dual softmax and mutual check restricted to the pairs the prior
-//! allows (every other `S_ij` taken as `-inf`). Work: `C^2 (N_r + N_c)` for the projections
-//! plus `C` per candidate pair, at most [`MAX_CANDIDATES`] a row: `N_r x 64 x C` in the worst
-//! case (12 M multiply-adds at 3000 x 64), against `2 N_r N_c C` (1152 M) for the dense layer.
+//! allows (every other `S_ij` taken as `-inf`). The two projections are folded into one
+//! (`A`, made once per frame from the weights, `C^3` multiply-adds): each row that has a
+//! candidate becomes `q_i` and `s_i`, and the camera descriptors are read raw, so no column
+//! is ever projected. Work: `C^3 + C^2 N_r` for the fold, plus `C` per candidate pair, at most
+//! [`MAX_CANDIDATES`] a row: `N_r x 64 x C` in the worst case (12 M multiply-adds at 3000 x
+//! 64), against `2 N_r N_c C` (1152 M) for the dense layer.
 //!
 //! The camera edge pixels must be sorted by row, then column ([`SortedEdges`]), so that each
 //! corridor row is found by binary search: no index structure, no memory beyond the
@@ -40,18 +45,29 @@ pub const MAX_CANDIDATES: usize = 64;
 /// Largest descriptor width the row-major projection supports (one stack row).
 pub const MAX_DIM: usize = 256;
 
-/// `f32` of statistics [`MatchingLayer::match_in_corridors`] needs: `3 N_r + 4 N_c` (of
-/// them `N_r + N_c` matchabilities kept across [`Descriptors::Reused`] calls).
-pub const fn corridor_f32_len(n_r: usize, n_c: usize) -> usize {
-    3 * n_r + 4 * n_c
+/// `f32` of statistics [`MatchingLayer::match_in_corridors`] needs for descriptors of `C`
+/// values: `4 N_r + 4 N_c + C^2 + 2 C + 1` (of them `N_r + N_c` matchabilities, the rows'
+/// `s_i` and the fold, `C^2 + 2 C + 1`, kept across [`Descriptors::Reused`] calls).
+pub const fn corridor_f32_len(n_r: usize, n_c: usize, c: usize) -> usize {
+    4 * n_r + 4 * n_c + fold_len(c)
 }
 
-/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 (N_r + N_c) + N_c + 1`
-/// (of them `N_r + N_c` marks of the rows and columns projected, kept across
-/// [`Descriptors::Reused`] calls, and `N_c + 1` for the index of the camera edge pixels' rows,
-/// [`RowIndex`]).
+/// `f32` of the fold of the two projections: `A` (`C x C`), `W_c^T b_r`, `W_r^T b_c` (both
+/// already scaled by `C^(-1/2)`) and `b_r . b_c / C^(1/2)`.
+const fn fold_len(c: usize) -> usize {
+    c * c + 2 * c + 1
+}
+
+/// `u32` of statistics [`MatchingLayer::match_in_corridors`] needs: `2 N_r + 2 N_c + 1` (of
+/// them `N_r` marks of the rows folded, kept across [`Descriptors::Reused`] calls, and
+/// `N_c + 1` for the index of the camera edge pixels' rows, [`RowIndex`]).
 pub const fn corridor_u32_len(n_r: usize, n_c: usize) -> usize {
-    2 * (n_r + n_c) + n_c + 1
+    2 * n_r + 2 * n_c + 1
+}
+
+/// `u32` of the per-row and per-column statistics before the row index.
+const fn stats_u32_len(n_r: usize, n_c: usize) -> usize {
+    2 * n_r + n_c
 }
 
 /// What the descriptor buffers hold when [`MatchingLayer::match_in_corridors`] is called.
@@ -66,10 +82,10 @@ pub enum Descriptors {
     /// Freshly sampled descriptors `d_k`: every row and column is raw.
     Raw,
     /// What the previous call left in the same descriptor buffers and scratch, for the same
-    /// edge pixels: the rows and columns it projected hold `m_k` (marked in the `u32`
-    /// scratch), and the matchabilities are in the `f32` scratch. Another corridor run on the
-    /// same descriptors (an azimuth hypothesis, a later round) then projects each row and
-    /// column at most once per frame, not once per run.
+    /// edge pixels: the rows it folded hold `q_i` (marked in the `u32` scratch, their `s_i` in
+    /// the `f32` scratch), and the matchabilities and the fold are in the `f32` scratch.
+    /// Another corridor run on the same descriptors (an azimuth hypothesis, a later round) then
+    /// folds each row at most once per frame, not once per run.
     Reused,
 }
 
@@ -219,10 +235,12 @@ struct Stats<'s> {
     ls_c: &'s mut [f32],
     /// `logsigmoid(z_r,i)` per row, kept across calls.
     ls_r: &'s mut [f32],
-    /// Whether row `i` holds its projection (nonzero), kept across calls.
+    /// `s_i` of each folded row, kept across calls.
+    row_b: &'s mut [f32],
+    /// The fold ([`fold_len`]), kept across calls.
+    fold: &'s mut [f32],
+    /// Whether row `i` holds its `q_i` (nonzero), kept across calls.
     done_r: &'s mut [u32],
-    /// Whether column `j` holds its projection (nonzero), kept across calls.
-    done_c: &'s mut [u32],
     /// Running maximum of `S_ij` per column (for its `lse`).
     col_m: &'s mut [f32],
     /// Running `sum exp(S_ij - col_m)` per column.
@@ -233,26 +251,32 @@ struct Stats<'s> {
     col_i: &'s mut [u32],
 }
 
-fn split_stats<'s>(f: &'s mut [f32], u: &'s mut [u32], n_r: usize, n_c: usize) -> Stats<'s> {
+fn split_stats<'s>(
+    f: &'s mut [f32],
+    u: &'s mut [u32],
+    (n_r, n_c, c): (usize, usize, usize),
+) -> Stats<'s> {
     let (row_a, f) = f.split_at_mut(n_r);
     let (row_s, f) = f.split_at_mut(n_r);
     let (ls_c, f) = f.split_at_mut(n_c);
     let (col_m, f) = f.split_at_mut(n_c);
     let (col_z, f) = f.split_at_mut(n_c);
     let (col_v, f) = f.split_at_mut(n_c);
-    let (ls_r, _) = f.split_at_mut(n_r);
+    let (ls_r, f) = f.split_at_mut(n_r);
+    let (row_b, f) = f.split_at_mut(n_r);
+    let (fold, _) = f.split_at_mut(fold_len(c));
     let (row_j, u) = u.split_at_mut(n_r);
     let (col_i, u) = u.split_at_mut(n_c);
-    let (done_r, u) = u.split_at_mut(n_r);
-    let (done_c, _) = u.split_at_mut(n_c);
+    let (done_r, _) = u.split_at_mut(n_r);
     Stats {
         row_a,
         row_s,
         row_j,
         ls_c,
         ls_r,
+        row_b,
+        fold,
         done_r,
-        done_c,
         col_m,
         col_z,
         col_v,
@@ -264,11 +288,11 @@ impl MatchingLayer<'_> {
     /// Matches `n_r` reflectance descriptors (`d_r`, row-major `n_r x C`) against the camera
     /// descriptors of `edges` (`d_c`, `N_c x C` in `edges`' order) inside `corridors`, writes
     /// the mutual matches above the threshold into `out` in increasing `r`, and returns what it
-    /// did. The rows and columns that are candidates are overwritten with their projections
-    /// `m_k` (row-major), once: `descriptors` says whether the buffers are fresh or what the
-    /// previous call on the same edge pixels left ([`Descriptors`]).
+    /// did. The rows that have candidates are overwritten with their folds `q_i` (row-major),
+    /// once; the camera descriptors are only read. `descriptors` says whether the buffers are
+    /// fresh or what the previous call on the same edge pixels left ([`Descriptors`]).
     ///
-    /// `f32s` needs [`corridor_f32_len`]`(n_r, N_c)` values, `u32s`
+    /// `f32s` needs [`corridor_f32_len`]`(n_r, N_c, C)` values, `u32s`
     /// [`corridor_u32_len`]`(n_r, N_c)`, `out` `min(n_r, N_c)` entries; `C` at most
     /// [`MAX_DIM`], the radius positive and finite and the weight finite and `>= 0` (else
     /// [`MatchError::InvalidCorridor`]).
@@ -278,7 +302,7 @@ impl MatchingLayer<'_> {
         d_r: &mut [f32],
         n_r: usize,
         edges: SortedEdges<'_>,
-        d_c: &mut [f32],
+        d_c: &[f32],
         corridors: &Corridors<'_>,
         descriptors: Descriptors,
         f32s: &mut [f32],
@@ -293,28 +317,23 @@ impl MatchingLayer<'_> {
         if c > MAX_DIM || !radius_ok || !weight_ok || corridors.max_pairs == 0 {
             return Err(MatchError::InvalidCorridor);
         }
-        let (d_r, d_c) = (&mut d_r[..n_r * c], &mut d_c[..n_c * c]);
-        let (u32s, index) = u32s.split_at_mut(2 * (n_r + n_c));
+        let (d_r, d_c) = (&mut d_r[..n_r * c], &d_c[..n_c * c]);
+        let (u32s, index) = u32s.split_at_mut(stats_u32_len(n_r, n_c));
         let rows = RowIndex::new(edges, &mut index[..n_c + 1]);
-        let mut st = split_stats(f32s, u32s, n_r, n_c);
-        let (r, cam) = (self.side(Side::Reflectance), self.side(Side::Camera));
+        let mut st = split_stats(f32s, u32s, (n_r, n_c, c));
         if descriptors == Descriptors::Raw {
+            let (r, cam) = (self.side(Side::Reflectance), self.side(Side::Camera));
             check_finite(d_r, c, Side::Reflectance)?;
             check_finite(d_c, c, Side::Camera)?;
-            // Matchabilities from the raw descriptors, then the projections over them.
+            // Matchabilities from the raw descriptors; the rows are folded over them later.
             matchability(d_r, r.2, r.3, st.ls_r);
             matchability(d_c, cam.2, cam.3, st.ls_c);
+            fold_weights((r.0, r.1), (cam.0, cam.1), st.fold);
             st.done_r.fill(0);
-            st.done_c.fill(0);
         }
         st.row_a.copy_from_slice(st.ls_r);
         let mut stats = CorridorStats::default();
-        let sides = Projections {
-            m_r: d_r,
-            m_c: d_c,
-            w: [(r.0, r.1), (cam.0, cam.1)],
-        };
-        score_rows(sides, rows, corridors, &mut st, &mut stats);
+        score_rows((d_r, d_c), rows, corridors, &mut st, &mut stats);
         stats.matches = mutual(self.threshold, &st, out);
         Ok(stats)
     }
@@ -341,7 +360,7 @@ impl MatchingLayer<'_> {
                 });
             }
         }
-        let needed = corridor_f32_len(n_r, n_c);
+        let needed = corridor_f32_len(n_r, n_c, c);
         if f32s.len() < needed {
             return Err(MatchError::ScratchTooSmall {
                 needed,
@@ -366,37 +385,64 @@ impl MatchingLayer<'_> {
     }
 }
 
-/// The descriptors of both sides, projected lazily in place (a row when it first has a
-/// candidate, a column when it is first a candidate), with each side's `(W, b)`.
-struct Projections<'d, 'w> {
-    m_r: &'d mut [f32],
-    m_c: &'d mut [f32],
-    w: [(&'w [f32], &'w [f32]); 2],
+/// The fold of the two projections into `fold` ([`fold_len`]; module doc): `A = W_c^T W_r`
+/// row-major, `u = W_c^T b_r / C^(1/2)`, `e = W_r^T b_c / C^(1/2)`, `b_r . b_c / C^(1/2)`, so
+/// that `m_r . m_c = (A d_r / C^(1/2) + u) . d_c + e . d_r + b_r . b_c / C^(1/2)`.
+fn fold_weights((w_r, b_r): (&[f32], &[f32]), (w_c, b_c): (&[f32], &[f32]), fold: &mut [f32]) {
+    let c = b_r.len();
+    let scale = 1.0 / libm::sqrtf(c as f32);
+    let (a, rest) = fold.split_at_mut(c * c);
+    let (u, rest) = rest.split_at_mut(c);
+    let (e, beta) = rest.split_at_mut(c);
+    a.fill(0.0);
+    u.fill(0.0);
+    e.fill(0.0);
+    // A[p] += W_c[k][p] W_r[k]; u[p] += W_c[k][p] b_r[k]; e[q] += b_c[k] W_r[k][q].
+    for k in 0..c {
+        let (wr, wc) = (&w_r[k * c..(k + 1) * c], &w_c[k * c..(k + 1) * c]);
+        for (p, &wc_kp) in wc.iter().enumerate() {
+            for (x, &y) in a[p * c..(p + 1) * c].iter_mut().zip(wr) {
+                *x += wc_kp * y;
+            }
+            u[p] += wc_kp * b_r[k];
+        }
+        for (x, &y) in e.iter_mut().zip(wr) {
+            *x += b_c[k] * y;
+        }
+    }
+    for v in a.iter_mut().chain(u.iter_mut()).chain(e.iter_mut()) {
+        *v *= scale;
+    }
+    beta[0] = dot8(b_r, b_c) * scale;
 }
 
-/// `m = (W d + b) / C^(1/4)` of one row `d` (`C` values), in place.
-fn project_row(d: &mut [f32], (w, b): (&[f32], &[f32])) {
-    let c = b.len();
-    let scale = 1.0 / libm::sqrtf(libm::sqrtf(c as f32));
+/// Row `d` (`C` values) folded in place into `q = A d / C^(1/2) + u`; returns
+/// `s = e . d + b_r . b_c / C^(1/2)`, so that `S = q . d_c + s` for every column.
+fn fold_row(d: &mut [f32], fold: &[f32]) -> f32 {
+    let c = d.len();
+    let (a, rest) = fold.split_at(c * c);
+    let (u, rest) = rest.split_at(c);
+    let (e, beta) = rest.split_at(c);
     let mut row = [0.0f32; MAX_DIM];
     row[..c].copy_from_slice(d);
-    for (k, (o, bk)) in d.iter_mut().zip(b).enumerate() {
-        *o = (bk + dot8(&w[k * c..(k + 1) * c], &row[..c])) * scale;
+    let s = dot8(e, &row[..c]) + beta[0];
+    for (p, (o, up)) in d.iter_mut().zip(u).enumerate() {
+        *o = dot8(&a[p * c..(p + 1) * c], &row[..c]) + up;
     }
+    s
 }
 
 /// Pass 1: each row's candidates, its `lse`, its best column; each column's running `lse` and
-/// best row. Only the rows with a candidate and the columns that are one are projected, each
-/// once (its mark in `done_r` / `done_c`).
+/// best row. Only the rows with a candidate are folded, each once (its mark in `done_r`); the
+/// camera descriptors are read raw.
 fn score_rows(
-    sides: Projections<'_, '_>,
+    (q_r, d_c): (&mut [f32], &[f32]),
     rows: RowIndex<'_>,
     corridors: &Corridors<'_>,
     st: &mut Stats<'_>,
     stats: &mut CorridorStats,
 ) {
-    let Projections { m_r, m_c, w } = sides;
-    let c = w[0].1.len();
+    let c = q_r.len() / st.row_a.len().max(1);
     st.col_m.fill(f32::NEG_INFINITY);
     st.col_z.fill(0.0);
     st.col_v.fill(f32::NEG_INFINITY);
@@ -418,21 +464,18 @@ fn score_rows(
         if n == 0 {
             continue;
         }
-        let mr = &mut m_r[i * c..(i + 1) * c];
+        let qi = &mut q_r[i * c..(i + 1) * c];
         if st.done_r[i] == 0 {
-            project_row(mr, w[0]);
+            st.row_b[i] = fold_row(qi, st.fold);
             st.done_r[i] = 1;
         }
+        let si = st.row_b[i];
         let mut best = (f32::NEG_INFINITY, u32::MAX);
         for (s, &j) in cand_s[..n].iter_mut().zip(&cand_j[..n]) {
-            let mc = &mut m_c[j as usize * c..(j as usize + 1) * c];
-            if st.done_c[j as usize] == 0 {
-                project_row(mc, w[1]);
-                st.done_c[j as usize] = 1;
-            }
+            let dc = &d_c[j as usize * c..(j as usize + 1) * c];
             let e = px[j as usize];
             let (du, dv) = (f32::from(e.u) - p[0], f32::from(e.v) - p[1]);
-            *s = dot8(mr, mc) - lambda * (du * du + dv * dv);
+            *s = dot8(qi, dc) + si - lambda * (du * du + dv * dv);
             if *s > best.0 || (*s == best.0 && j < best.1) {
                 best = (*s, j);
             }
@@ -643,7 +686,7 @@ mod tests {
         };
         let w = identity_weights(4);
         let layer = MatchingLayer::new(4, &w).unwrap();
-        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
+        let (mut f, mut u) = ([0.0f32; 57], [0u32; 17]);
         core::array::from_fn(|k| {
             let mut out = [Match::default(); 4];
             let descriptors = if k == 0 {
@@ -694,8 +737,8 @@ mod tests {
         let layer = MatchingLayer::new(4, &w).unwrap();
         let run = |d_r: &mut [f32; 16],
                    d_c: &mut [f32; 16],
-                   f: &mut [f32; 28],
-                   u: &mut [u32; 21],
+                   f: &mut [f32; 57],
+                   u: &mut [u32; 17],
                    predict: &dyn Fn(usize) -> Option<[f32; 2]>,
                    radius_px: f32,
                    descriptors| {
@@ -712,7 +755,7 @@ mod tests {
             (out, st)
         };
         let (mut d_r, mut d_c) = ([0.0f32; 16], [0.0f32; 16]);
-        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
+        let (mut f, mut u) = ([0.0f32; 57], [0u32; 17]);
         fresh(&mut d_r, [0, 2, 1, 0]);
         fresh(&mut d_c, [1, 0, 2, 2]);
         run(
@@ -734,7 +777,7 @@ mod tests {
             Descriptors::Reused,
         );
         let (mut d_r, mut d_c) = ([0.0f32; 16], [0.0f32; 16]);
-        let (mut f, mut u) = ([0.0f32; 28], [0u32; 21]);
+        let (mut f, mut u) = ([0.0f32; 57], [0u32; 17]);
         fresh(&mut d_r, [0, 2, 1, 0]);
         fresh(&mut d_c, [1, 0, 2, 2]);
         let raw = run(
@@ -752,8 +795,8 @@ mod tests {
 
     #[test]
     fn a_run_on_reused_descriptors_projects_nothing_twice() {
-        // A second projection of the same row would scale it by C^(-1/4) once more and change
-        // every score; reused, the runs agree exactly.
+        // A second fold of the same row would scale it by C^(-1/2) once more and change every
+        // score; reused, the runs agree exactly.
         let r = run_with(0.0, 1 << 16);
         assert_eq!(r[0], r[1]);
         assert_eq!(r[0], r[2]);
@@ -809,7 +852,7 @@ mod tests {
             predict: &predict,
         };
         let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
-        let (mut f, mut u, mut out) = ([0.0f32; 7], [0u32; 6], [Match::default(); 1]);
+        let (mut f, mut u, mut out) = ([0.0f32; 33], [0u32; 5], [Match::default(); 1]);
         let mut call = |c: &Corridors<'_>, f_len: usize| {
             layer.match_in_corridors(
                 &mut d_r,
@@ -824,19 +867,59 @@ mod tests {
             )
         };
         assert!(matches!(
-            call(&c, 6),
-            Err(MatchError::ScratchTooSmall { needed: 7, got: 6 })
+            call(&c, 32),
+            Err(MatchError::ScratchTooSmall {
+                needed: 33,
+                got: 32
+            })
         ));
         c.radius_px = f32::NAN;
-        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
+        assert_eq!(call(&c, 33), Err(MatchError::InvalidCorridor));
         c.radius_px = 3.0;
         c.distance_weight = -1.0;
-        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
+        assert_eq!(call(&c, 33), Err(MatchError::InvalidCorridor));
         c.distance_weight = 0.0;
         c.max_pairs = 0;
-        assert_eq!(call(&c, 7), Err(MatchError::InvalidCorridor));
+        assert_eq!(call(&c, 33), Err(MatchError::InvalidCorridor));
         c.max_pairs = 1;
-        assert!(call(&c, 7).is_ok());
+        assert!(call(&c, 33).is_ok());
+    }
+
+    /// The fold gives the score of the two projections, `m_r . m_c`, for any weights.
+    #[test]
+    fn the_folded_score_is_the_projected_one() {
+        const C: usize = 8;
+        let mut rng = crate::rng::SplitMix64::new(3);
+        let mut v = |n: usize| -> [f32; 64] {
+            let mut a = [0.0f32; 64];
+            for x in &mut a[..n] {
+                *x = rng.uniform(-1.0, 1.0) as f32;
+            }
+            a
+        };
+        let (w_r, w_c) = (v(C * C), v(C * C));
+        let (b_r, b_c) = (v(C), v(C));
+        let mut fold = [0.0f32; C * C + 2 * C + 1];
+        fold_weights((&w_r, &b_r[..C]), (&w_c, &b_c[..C]), &mut fold);
+        let project = |w: &[f32], b: &[f32], d: &[f32]| -> [f32; C] {
+            core::array::from_fn(|k| {
+                (b[k] + (0..C).map(|q| w[k * C + q] * d[q]).sum::<f32>())
+                    / libm::sqrtf(libm::sqrtf(C as f32))
+            })
+        };
+        for _ in 0..20 {
+            let (d_r, d_c) = (v(C), v(C));
+            let (m_r, m_c) = (project(&w_r, &b_r, &d_r), project(&w_c, &b_c, &d_c));
+            let want: f32 = m_r.iter().zip(&m_c).map(|(a, b)| a * b).sum();
+            let mut q = [0.0f32; C];
+            q.copy_from_slice(&d_r[..C]);
+            let s = fold_row(&mut q, &fold);
+            let got = dot8(&q, &d_c[..C]) + s;
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "{got} {want}"
+            );
+        }
     }
 
     #[test]

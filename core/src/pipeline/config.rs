@@ -243,7 +243,7 @@ impl Config {
     const fn match_f32_len(&self) -> usize {
         let (r, c) = (self.max_reflectance_edges(), self.max_camera_edges());
         let dense = matching::scratch_f32_len_in_place(r, c, self.descriptor_dim);
-        let guided = matching::corridor_f32_len(r, c);
+        let guided = matching::corridor_f32_len(r, c, self.descriptor_dim);
         max3(dense, guided, level_points::xyz_len(r))
     }
 
