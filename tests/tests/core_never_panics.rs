@@ -59,8 +59,9 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
         );
     }
     // The matching scratch serves the dense layer in place or the corridors, whichever needs
-    // more (matching in place needs no more than matching into a copy); its index scratch
-    // holds one entry a row and a column at least, and the corridors' marks and row index.
+    // more (matching in place needs no more than matching into a copy), and before matching
+    // the azimuth search's packed points; its index scratch holds one entry a row and a column
+    // at least, the corridors' marks and row index, and the packed points' column index.
     let guided = matching::corridor_f32_len(nr, nc, dim);
     prop_assert_eq!(
         c.match_scratch_len(),
@@ -69,6 +70,11 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
     prop_assert!(c.match_scratch_len() <= matching::scratch_f32_len(nr, nc, dim).max(guided));
     prop_assert!(wide(c.match_index_len()) >= wide(nr) + wide(nc));
     prop_assert!(c.match_index_len() >= matching::corridor_u32_len(nr, nc));
+    prop_assert!(c.match_scratch_len() >= eepnet_core::prior::level_points::xyz_len(nr));
+    prop_assert!(
+        c.match_index_len()
+            >= eepnet_core::prior::level_points::column_index_len(c.projection.width)
+    );
     // The workspace's lengths are the functions', buffer by buffer.
     let n = c.workspace_lengths();
     let m = c.max_matches();

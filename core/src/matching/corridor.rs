@@ -699,7 +699,7 @@ mod tests {
                     &mut d_r,
                     4,
                     edges,
-                    &mut d_c,
+                    &d_c,
                     &corridors,
                     descriptors,
                     &mut f,
@@ -714,7 +714,7 @@ mod tests {
     #[test]
     fn a_reused_run_in_other_corridors_matches_as_a_fresh_one() {
         // The second hypothesis' corridors: other predictions and radius on the descriptors a
-        // first run left projected, against the same corridors on fresh descriptors.
+        // first run left folded, against the same corridors on fresh descriptors.
         let mut cam = [px(10, 10), px(14, 10), px(41, 40), px(100, 100)];
         let edges = SortedEdges::sort(&mut cam);
         let fresh = |d: &mut [f32; 16], which: [usize; 4]| {
@@ -851,14 +851,14 @@ mod tests {
             max_pairs: 1 << 16,
             predict: &predict,
         };
-        let (mut d_r, mut d_c) = ([1.0f32; 4], [1.0f32; 4]);
+        let (mut d_r, d_c) = ([1.0f32; 4], [1.0f32; 4]);
         let (mut f, mut u, mut out) = ([0.0f32; 33], [0u32; 5], [Match::default(); 1]);
         let mut call = |c: &Corridors<'_>, f_len: usize| {
             layer.match_in_corridors(
                 &mut d_r,
                 1,
                 edges,
-                &mut d_c,
+                &d_c,
                 c,
                 Descriptors::Raw,
                 &mut f[..f_len],

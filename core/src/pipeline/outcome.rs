@@ -49,7 +49,8 @@ pub struct PriorOutcome {
     pub azimuth: AzimuthEstimate,
     /// The prior pose `T0` (LiDAR as posed -> camera).
     pub pose: Pose,
-    /// Predicted pairs `T0` was estimated on.
+    /// Pairs the azimuth predicted in the crop; `T0` was estimated on at most
+    /// [`PRIOR_POSE_PAIRS`](super::registrar::PRIOR_POSE_PAIRS) of them, evenly spaced.
     pub pairs: usize,
     /// Edge score of `T0` over the posed points.
     pub score: f64,

@@ -7,7 +7,7 @@
 //!   Features:         network.run(map, crop, ...) -> D_r, D_c, matching weights, window source
 //!   Window:           view head (or a known window) -> O_r again, inside it     (when named)
 //!   Azimuth:          camera edge field, search for psi over the window or 360 deg (Config::prior)
-//!   Prior:            EPnP + LM on the pairs psi predicts -> T0 (a nominal extrinsic: itself)
+//!   Prior:            EPnP + LM on (256 of) the pairs psi predicts -> T0 (a nominal: itself)
 //!   Matching:         d_r, d_c sampled at O_r, O_c -> matching layer -> matches: in corridors
 //!                     around T0's predictions (Config::prior.corridor_px); dense alone without
 //!                     a prior
@@ -748,8 +748,8 @@ impl Registrar {
 
     /// The body of [`Stage::Prior`]: the pairs the azimuth predicts (the point as the pose sees
     /// it, the full-resolution pixel of the sensor-centred point under the estimate's rotation)
-    /// in the correspondence buffer, then EPnP + LM on all of them. `None` when too few pairs or
-    /// a degenerate set. With a nominal extrinsic (`Config::prior.nominal`) the prior pose is
+    /// in the correspondence buffer, then EPnP + LM on at most [`PRIOR_POSE_PAIRS`] of them,
+    /// evenly spaced. `None` when too few pairs or a degenerate set. With a nominal extrinsic (`Config::prior.nominal`) the prior pose is
     /// that one, scored.
     #[inline(never)]
     fn stage_prior(

@@ -31,8 +31,9 @@ pub struct Workspace<'a> {
     /// Counts of the kept back-end run ([`Workspace::keep`]).
     pub(crate) kept: (usize, usize),
     /// Whether the descriptor buffers hold this frame's guided-matching descriptors, sampled
-    /// and partly projected ([`crate::matching::Descriptors::Reused`]): set by the first guided
-    /// run of a frame, cleared when a frame starts and by the dense layer (which packs them).
+    /// and their rows partly folded ([`crate::matching::Descriptors::Reused`]): set by the first
+    /// guided run of a frame; cleared when a frame starts, by the azimuth stage (which packs
+    /// its points into the matching scratch) and by the dense layer (which packs them).
     pub(crate) guided_descriptors: bool,
     /// What the front end and the window stage of the last frame did.
     pub(crate) front: Option<FrontEnd>,

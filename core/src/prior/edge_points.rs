@@ -22,10 +22,18 @@ pub struct EdgePoints<'a> {
 }
 
 impl EdgePoints<'_> {
-    /// The point behind edge pixel `i` (`None`: no such pixel, or no point behind it).
+    /// The index-map entry of `e` (`None`: a column outside the map, which would alias into
+    /// the next row).
+    fn at(&self, e: &EdgePixel) -> Option<usize> {
+        (usize::from(e.u) < self.map_width)
+            .then(|| usize::from(e.v) * self.map_width + usize::from(e.u))
+    }
+
+    /// The point behind edge pixel `i` (`None`: no such pixel, a column outside the map, or
+    /// no point behind it).
     pub fn point(&self, i: usize) -> Option<Vector3<f64>> {
         let e = self.edges.get(i)?;
-        let at = usize::from(e.v) * self.map_width + usize::from(e.u);
+        let at = self.at(e)?;
         let p = self.points.get(*self.index.get(at)? as usize)?;
         Some(Vector3::new(
             f64::from(p[0]),
@@ -38,8 +46,7 @@ impl EdgePoints<'_> {
     /// skipped).
     pub fn iter(&self) -> impl Iterator<Item = (usize, Vector3<f64>)> + '_ {
         self.edges.iter().filter_map(move |e| {
-            let at = usize::from(e.v) * self.map_width + usize::from(e.u);
-            let i = *self.index.get(at)? as usize;
+            let i = *self.index.get(self.at(e)?)? as usize;
             let p = self.points.get(i)?;
             Some((
                 i,

@@ -6,8 +6,9 @@
 //! the azimuth stage's 116 M instructions went to the column test alone on the firmware's
 //! `worst-prior` scenario). Here the points at [`MIN_RANGE_M`] or beyond are copied once per
 //! frame, in column order, with the index of where each column's points start, so that a probe
-//! reads only its columns' points, contiguous. The arithmetic of a probe is unchanged; only the
-//! order of its sum is (column order, not the edge buffer's).
+//! reads only its columns' points, contiguous. A probe computes the same values as before (a
+//! level rotation at the origin by its four nonzero products, [`LevelRows`]); only the order
+//! of its sum changed (column order, not the edge buffer's).
 
 use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
@@ -115,10 +116,21 @@ impl<'a> LevelPoints<'a> {
         columns: Option<&AzimuthWindow>,
     ) -> (f64, usize) {
         let w = self.map_width;
+        if w == 0 {
+            return (0.0, 0);
+        }
+        // Any window's fields (they are public): its start reduced to the map, at most the
+        // whole map wide, wrapping round the seam as one or two runs.
         let (a, b) = match columns {
             None => ((0, w), (0, 0)),
-            Some(c) if c.start + c.width <= c.map_width => ((c.start, c.start + c.width), (0, 0)),
-            Some(c) => ((c.start, w), (0, c.start + c.width - c.map_width)),
+            Some(c) => {
+                let (s, width) = (c.start % w, c.width.min(w));
+                if s + width <= w {
+                    ((s, s + width), (0, 0))
+                } else {
+                    ((s, w), (0, s + width - w))
+                }
+            }
         };
         let (mut sum, mut n) = (0.0f64, 0usize);
         let level = LevelRows::of(pose);

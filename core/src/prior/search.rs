@@ -893,6 +893,15 @@ mod tests {
             assert!(cols.width < 64);
             assert_eq!(n0, n2, "psi {psi}");
             assert!((s0 - s2).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s2}");
+            // A window whose (public) fields make no sense reads the whole map once.
+            let odd = AzimuthWindow {
+                start: usize::MAX,
+                width: usize::MAX,
+                map_width: 0,
+            };
+            let (s3, n3) = packed.score(&pose, &k, &field, Some(&odd));
+            assert_eq!(n0, n3, "psi {psi}");
+            assert!((s0 - s3).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s3}");
             seen += n0;
         }
         assert!(seen > 0);
