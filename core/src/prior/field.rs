@@ -88,6 +88,19 @@ impl<'a> EdgeField<'a> {
         self.values[y * self.width + x]
     }
 
+    /// [`EdgeField::at`] for a pixel the caller has already found inside the crop
+    /// (`-0.5 <= u < width - 0.5`, the same for `v`): the same value with fewer tests (the
+    /// column's, as `u + 0.5` may round up to the width, and the slice's own; 0 outside, as
+    /// `at`, should the promise be broken).
+    #[inline]
+    pub fn at_inside(&self, u: f64, v: f64) -> f32 {
+        let (x, y) = ((u + 0.5) as u32 as usize, (v + 0.5) as u32 as usize);
+        if x >= self.width {
+            return 0.0;
+        }
+        self.values.get(y * self.width + x).copied().unwrap_or(0.0)
+    }
+
     /// Mean and standard deviation of the field over the crop: the score a point scattered at
     /// random would get, and its spread (for the tilt search's standardised score).
     pub fn moments(&self) -> (f64, f64) {
@@ -172,6 +185,35 @@ mod tests {
         assert_eq!(f.at(15.0, 5.0), 0.0);
         assert_eq!(f.at(-3.0, 5.0), 0.0);
         assert_eq!(f.at(5.0, 10.0), 0.0);
+    }
+
+    /// Inside the crop (as the scorers test it) `at_inside` is `at`, up to the last pixel's
+    /// rounding; a broken promise reads 0, never out of bounds.
+    #[test]
+    fn at_inside_is_at_inside_the_crop() {
+        let mut buf = [0.0f32; 20 * 10];
+        let edges = [
+            EdgePixel {
+                u: 19,
+                v: 9,
+                response: 1.0,
+            },
+            EdgePixel {
+                u: 0,
+                v: 0,
+                response: 1.0,
+            },
+        ];
+        let f = EdgeField::build(&mut buf, 20, 10, &edges, 6.0).unwrap();
+        let below = |x: f64| x - x.abs().max(1.0) * f64::EPSILON;
+        for u in [-0.5, 0.0, 3.3, 18.9, below(19.5), 19.4999999999] {
+            for v in [-0.5, 0.2, 4.5, below(9.5), 9.49999] {
+                assert_eq!(f.at_inside(u, v), f.at(u, v), "{u} {v}");
+            }
+        }
+        assert_eq!(f.at_inside(19.5, 3.0), 0.0);
+        assert_eq!(f.at_inside(3.0, 9.5), 0.0);
+        assert_eq!(f.at_inside(1e30, 1e30), 0.0);
     }
 
     #[test]

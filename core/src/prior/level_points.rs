@@ -189,7 +189,7 @@ fn score_run_level(
         if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
             continue;
         }
-        sum += f64::from(field.at(u, v));
+        sum += f64::from(field.at_inside(u, v));
         n += 1;
     }
     (sum, n)
@@ -213,7 +213,7 @@ fn score_run(xyz: &[f32], pose: &Pose, k: &Intrinsics, field: &EdgeField<'_>) ->
         if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
             continue;
         }
-        sum += f64::from(field.at(u, v));
+        sum += f64::from(field.at_inside(u, v));
         n += 1;
     }
     (sum, n)

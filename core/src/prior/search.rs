@@ -94,7 +94,7 @@ pub fn edge_score(
         if u < -0.5 || v < -0.5 || u >= w as f64 - 0.5 || v >= h as f64 - 0.5 {
             continue;
         }
-        sum += f64::from(field.at(u, v));
+        sum += f64::from(field.at_inside(u, v));
         n += 1;
     }
     if n == 0 {
