@@ -140,6 +140,30 @@ fn eval_over_the_kitti_frames() {
     assert_eq!(r["sampling"]["kind"], "prosac", "{r}");
     assert_eq!(r["sampling"]["growth_samples"].as_u64(), Some(500), "{r}");
     assert!(j["rre_mean"].as_f64().unwrap() < 0.5 && j["rte_mean"].as_f64().unwrap() < 0.1);
+    // The rotation error about the camera's axes: a rotation vector whose norm is the
+    // geodesic error, and its medians, small with oracle features and printed.
+    for c in j["per_case"].as_array().unwrap() {
+        let v: Vec<f64> = c["rotation_error_camera_deg"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let geo = c["geodesic_deg"].as_f64().unwrap();
+        assert!(
+            (norm - geo).abs() < 1e-6 * geo.max(1.0),
+            "{v:?} against {geo}"
+        );
+    }
+    let axes = &j["rotation_axes"];
+    for k in ["pitch_median_deg", "azimuth_median_deg", "roll_median_deg"] {
+        assert!((0.0..0.5).contains(&axes[k].as_f64().unwrap()), "{axes}");
+    }
+    assert!(
+        text.contains("rotation error about the camera's axes, median |deg|: pitch "),
+        "{text}"
+    );
     // Oracle features: about half the correspondences are true (52.8 % on frame 000000); a
     // broken ground truth or count would give 0.
     let true_share = j["true_share"].as_f64().unwrap();

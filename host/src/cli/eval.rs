@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
 use eepnet_core::pose::sampler::Sampling;
-use eepnet_host::report::eval::{evaluate, CaseResult, EvalOptions, Latency, Summary};
+use eepnet_host::report::eval::{evaluate, AxisErrors, CaseResult, EvalOptions, Latency, Summary};
 use eepnet_host::run::register::WindowMode;
 use eepnet_host::run::timing::Span;
 use eepnet_io::dataset::Dataset;
@@ -240,6 +240,20 @@ fn print_summary(
             pct(h.acc_runner_up),
             100.0 * h.dense,
             pct(h.acc_dense)
+        )?;
+    }
+    if let Some(r) = &s.rotation_axes {
+        let prior = s.prior.as_ref().and_then(|p| p.rotation_axes);
+        let axes = |r: &AxisErrors| {
+            format!(
+                "pitch {:.2}, azimuth {:.2}, roll {:.2}",
+                r.pitch_median_deg, r.azimuth_median_deg, r.roll_median_deg
+            )
+        };
+        outln!(
+            "rotation error about the camera's axes, median |deg|: {}{}",
+            axes(r),
+            prior.map_or(String::new(), |p| format!("; the prior's: {}", axes(&p)))
         )?;
     }
     outln!("latency per stage (ms)   median       p99")?;
