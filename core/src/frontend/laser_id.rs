@@ -231,9 +231,10 @@ fn from_ring_field(
 /// Elevation binning over `[fov_down, fov_up]`; returns the configured ring count.
 fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> usize {
     // Row `r >= 1` starts below the elevation `e_r = up - r (up - down) / rings`, so a point's
-    // row is the number of those edges at or above its elevation: a binary search on
-    // [`elevation_key`] (monotone in the elevation), with no `atan2`, `sqrt` or `floor` per
-    // point (they were two thirds of the front end's laser ids on KITTI frames).
+    // row is the number of those edges at or above its elevation: where a binary search on
+    // [`elevation_key`] (monotone in the elevation) ends, found from a table ([`RowEdges`]),
+    // with no `atan2` or `floor` per point (they were two thirds of the front end's laser ids
+    // on KITTI frames).
     let up = f64::from(cfg.fov_up_deg).to_radians();
     let step = (up - f64::from(cfg.fov_down_deg).to_radians()) / cfg.rings as f64;
     let mut keys = [0.0f32; MAX_RINGS];
@@ -241,6 +242,7 @@ fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> 
     for (r, k) in keys.iter_mut().enumerate() {
         *k = angle_key(up - (r + 1) as f64 * step);
     }
+    let table = RowEdges::new(keys);
     for (p, id) in points.iter().zip(out.iter_mut()) {
         let key = elevation_key(p).unwrap_or(if p[2] > 0.0 {
             f32::INFINITY
@@ -249,9 +251,76 @@ fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> 
         } else {
             0.0
         });
-        *id = keys.partition_point(|&k| k >= key) as u16;
+        *id = match &table {
+            Some(t) => t.row(key),
+            None => keys.partition_point(|&k| k >= key),
+        } as u16;
     }
     cfg.rings
+}
+
+/// Buckets of [`RowEdges`] over the rows' span of `tan(elevation)`.
+const ROW_BUCKETS: usize = 512;
+
+/// Where the binary search over the row edges' keys would end, found from a table over
+/// `tan(elevation)` (nearly uniform in the row edges, unlike the keys) and a step or two:
+/// the same comparisons as the search, so the same row.
+struct RowEdges<'k> {
+    keys: &'k [f32],
+    lo: f32,
+    scale: f32,
+    /// Keys at or above the top of the bucket after the next: at most the count of any key
+    /// in the bucket (one bucket of slack for rounding).
+    start: [u16; ROW_BUCKETS],
+}
+
+impl<'k> RowEdges<'k> {
+    /// `None` without keys or with a key at a pole (infinite).
+    fn new(keys: &'k [f32]) -> Option<Self> {
+        let (&top, &bottom) = (keys.first()?, keys.last()?);
+        if !(top.is_finite() && bottom.is_finite()) {
+            return None;
+        }
+        let (lo, hi) = (tan_of(bottom), tan_of(top));
+        let scale = ROW_BUCKETS as f32 / (hi - lo).max(1e-6);
+        let mut start = [0u16; ROW_BUCKETS];
+        for (b, s) in start.iter_mut().enumerate() {
+            let upper = lo + (b + 2) as f32 / scale;
+            let k = upper * libm::fabsf(upper);
+            *s = keys.partition_point(|&x| x >= k) as u16;
+        }
+        scale.is_finite().then_some(Self {
+            keys,
+            lo,
+            scale,
+            start,
+        })
+    }
+
+    /// The number of keys at or above `key` (the row).
+    #[inline]
+    fn row(&self, key: f32) -> usize {
+        let x = (tan_of(key) - self.lo) * self.scale;
+        if !(x >= 0.0 && x < ROW_BUCKETS as f32) {
+            return self.keys.partition_point(|&k| k >= key);
+        }
+        let mut r = usize::from(self.start[x as usize]);
+        while r < self.keys.len() && self.keys[r] >= key {
+            r += 1;
+        }
+        r
+    }
+}
+
+/// `tan(e)` from [`elevation_key`]'s `tan(e) |tan(e)|`.
+#[inline]
+fn tan_of(key: f32) -> f32 {
+    let t = libm::sqrtf(libm::fabsf(key));
+    if key < 0.0 {
+        -t
+    } else {
+        t
+    }
 }
 
 /// [`elevation_key`] of the elevation `e` (radians): `tan(e) |tan(e)|`, infinite at and
@@ -363,6 +432,7 @@ impl RowElevation {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     /// Three rings of four points each, stored ring by ring, top ring first.
@@ -511,6 +581,53 @@ mod tests {
             assert!(off <= 4, "{off} of 4096 points off");
             assert_eq!((ids[0], ids[1]), (0, cfg.rings as u16 - 1));
         }
+    }
+
+    /// The table's row is the binary search's, for keys all over (and beyond) the rows' span,
+    /// at the edges themselves, and without a table (one ring, or a key at a pole).
+    #[test]
+    fn the_row_table_ends_where_the_binary_search_does() {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        for (rings, up, down) in [
+            (64, 3.0, -25.0),
+            (16, 15.0, -15.0),
+            (128, 22.5, -22.5),
+            (2, 1.0, -1.0),
+        ] {
+            let step = (f64::from(up) - f64::from(down)).to_radians() / rings as f64;
+            let keys: std::vec::Vec<f32> = (1..rings)
+                .map(|r| angle_key(f64::from(up).to_radians() - r as f64 * step))
+                .collect();
+            let table = RowEdges::new(&keys).unwrap();
+            let mut probe = |key: f32| {
+                assert_eq!(
+                    table.row(key),
+                    keys.partition_point(|&k| k >= key),
+                    "{key} with {rings} rings"
+                );
+            };
+            for &k in &keys {
+                probe(k);
+                probe(f32::from_bits(k.to_bits() + 1));
+                probe(f32::from_bits(k.to_bits().wrapping_sub(1)));
+            }
+            for _ in 0..20_000 {
+                probe(rng.uniform(-0.6, 0.4) as f32);
+            }
+            for k in [
+                0.0,
+                -0.0,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::NAN,
+                1e30,
+                -1e30,
+            ] {
+                probe(k);
+            }
+        }
+        assert!(RowEdges::new(&[]).is_none());
+        assert!(RowEdges::new(&[f32::INFINITY, 0.0]).is_none());
     }
 
     #[test]
