@@ -599,7 +599,7 @@ mod tests {
                 .map(|r| angle_key(f64::from(up).to_radians() - r as f64 * step))
                 .collect();
             let table = RowEdges::new(&keys).unwrap();
-            let mut probe = |key: f32| {
+            let probe = |key: f32| {
                 assert_eq!(
                     table.row(key),
                     keys.partition_point(|&k| k >= key),
