@@ -589,14 +589,14 @@ mod tests {
     fn the_row_table_ends_where_the_binary_search_does() {
         let mut rng = crate::rng::SplitMix64::new(7);
         for (rings, up, down) in [
-            (64, 3.0, -25.0),
+            (64, 3.0f64, -25.0f64),
             (16, 15.0, -15.0),
             (128, 22.5, -22.5),
             (2, 1.0, -1.0),
         ] {
-            let step = (f64::from(up) - f64::from(down)).to_radians() / rings as f64;
+            let step = (up - down).to_radians() / rings as f64;
             let keys: std::vec::Vec<f32> = (1..rings)
-                .map(|r| angle_key(f64::from(up).to_radians() - r as f64 * step))
+                .map(|r| angle_key(up.to_radians() - r as f64 * step))
                 .collect();
             let table = RowEdges::new(&keys).unwrap();
             let probe = |key: f32| {
