@@ -275,14 +275,21 @@ struct RowEdges<'k> {
 }
 
 impl<'k> RowEdges<'k> {
-    /// `None` without keys or with a key at a pole (infinite).
+    /// `None` without keys, with a key at a pole (infinite), or when the keys span too little
+    /// of `tan` for the table's slack (one key; a field of about a thousandth of a degree).
     fn new(keys: &'k [f32]) -> Option<Self> {
         let (&top, &bottom) = (keys.first()?, keys.last()?);
         if !(top.is_finite() && bottom.is_finite()) {
             return None;
         }
         let (lo, hi) = (tan_of(bottom), tan_of(top));
-        let scale = ROW_BUCKETS as f32 / (hi - lo).max(1e-6);
+        // Buckets far wider than an f32 step of `tan` there, or no table (a single key, a
+        // field of a thousandth of a degree): the slack of one bucket must cover the rounding.
+        // (`lo` and `hi` are finite: the keys are.)
+        if hi - lo < 4096.0 * f32::EPSILON * libm::fabsf(lo).max(libm::fabsf(hi)) {
+            return None;
+        }
+        let scale = ROW_BUCKETS as f32 / (hi - lo);
         let mut start = [0u16; ROW_BUCKETS];
         for (b, s) in start.iter_mut().enumerate() {
             let upper = lo + (b + 2) as f32 / scale;
@@ -593,23 +600,37 @@ mod tests {
             (16, 15.0, -15.0),
             (128, 22.5, -22.5),
             (2, 1.0, -1.0),
+            (2, 17.0, 10.0),
+            (3, 20.00001, 20.0),
+            (16, 20.0002, 20.0),
+            (9, 30.0001, 30.0),
+            (256, 3.0, 2.99),
         ] {
             let step = (up - down).to_radians() / rings as f64;
             let keys: std::vec::Vec<f32> = (1..rings)
                 .map(|r| angle_key(up.to_radians() - r as f64 * step))
                 .collect();
-            let table = RowEdges::new(&keys).unwrap();
+            // Too narrow a span has no table: the binary search itself.
+            let table = RowEdges::new(&keys);
+            if rings >= 16 && up - down >= 10.0 {
+                assert!(table.is_some(), "{rings} {up} {down}");
+            }
+            let row = |key: f32| match &table {
+                Some(t) => t.row(key),
+                None => keys.partition_point(|&k| k >= key),
+            };
             let probe = |key: f32| {
                 assert_eq!(
-                    table.row(key),
+                    row(key),
                     keys.partition_point(|&k| k >= key),
                     "{key} with {rings} rings"
                 );
             };
             for &k in &keys {
-                probe(k);
-                probe(f32::from_bits(k.to_bits() + 1));
-                probe(f32::from_bits(k.to_bits().wrapping_sub(1)));
+                for d in 0..4u32 {
+                    probe(f32::from_bits(k.to_bits().wrapping_add(d)));
+                    probe(f32::from_bits(k.to_bits().wrapping_sub(d)));
+                }
             }
             for _ in 0..20_000 {
                 probe(rng.uniform(-0.6, 0.4) as f32);

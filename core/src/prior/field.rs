@@ -89,9 +89,9 @@ impl<'a> EdgeField<'a> {
     }
 
     /// [`EdgeField::at`] for a pixel the caller has already found inside the crop
-    /// (`-0.5 <= u < width - 0.5`, the same for `v`): the same value with fewer tests (the
-    /// column's, as `u + 0.5` may round up to the width, and the slice's own; 0 outside, as
-    /// `at`, should the promise be broken).
+    /// (`-0.5 <= u < width - 0.5`, the same for `v`, which NaN fails: test it in that form): the
+    /// same value with fewer tests (the column's, as `u + 0.5` may round up to the width, and
+    /// the slice's own). Never out of bounds; a finite pixel outside reads 0, as `at`.
     #[inline]
     pub fn at_inside(&self, u: f64, v: f64) -> f32 {
         let (x, y) = ((u + 0.5) as u32 as usize, (v + 0.5) as u32 as usize);

@@ -186,7 +186,8 @@ fn score_run_level(
         }
         let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
         let v = k.fy * -z / cz + k.cy;
-        if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
+        // Written so that NaN fails it too (`at_inside`'s promise).
+        if !(u >= -0.5 && v >= -0.5 && u < wf && v < hf) {
             continue;
         }
         sum += f64::from(field.at_inside(u, v));
@@ -210,7 +211,8 @@ fn score_run(xyz: &[f32], pose: &Pose, k: &Intrinsics, field: &EdgeField<'_>) ->
         }
         let u = k.fx * c.x / c.z + k.cx;
         let v = k.fy * c.y / c.z + k.cy;
-        if u < -0.5 || v < -0.5 || u >= wf || v >= hf {
+        // Written so that NaN fails it too (`at_inside`'s promise).
+        if !(u >= -0.5 && v >= -0.5 && u < wf && v < hf) {
             continue;
         }
         sum += f64::from(field.at_inside(u, v));

@@ -91,7 +91,8 @@ pub fn edge_score(
         }
         let u = k_crop.fx * c.x / c.z + k_crop.cx;
         let v = k_crop.fy * c.y / c.z + k_crop.cy;
-        if u < -0.5 || v < -0.5 || u >= w as f64 - 0.5 || v >= h as f64 - 0.5 {
+        // Written so that NaN fails it too (`at_inside`'s promise).
+        if !(u >= -0.5 && v >= -0.5 && u < w as f64 - 0.5 && v < h as f64 - 0.5) {
             continue;
         }
         sum += f64::from(field.at_inside(u, v));
