@@ -731,7 +731,9 @@ impl Registrar {
             }
             _ => SearchRange::Full,
         };
-        // The matching scratch is free until this frame's first guided run.
+        // The matching scratch is free until this frame's first guided run. The points are
+        // built from the workspace's fields (not `edge_points`, which borrows all of it) so
+        // that the scratch can be lent beside them.
         ws.guided_descriptors = false;
         let pts = EdgePoints {
             edges: &ws.p.edges_r[..ws.n_edges_r],
@@ -749,7 +751,8 @@ impl Registrar {
     /// The body of [`Stage::Prior`]: the pairs the azimuth predicts (the point as the pose sees
     /// it, the full-resolution pixel of the sensor-centred point under the estimate's rotation)
     /// in the correspondence buffer, then EPnP + LM on at most [`PRIOR_POSE_PAIRS`] of them,
-    /// evenly spaced. `None` when too few pairs or a degenerate set. With a nominal extrinsic (`Config::prior.nominal`) the prior pose is
+    /// evenly spaced. `None` when too few pairs or a degenerate set. With a nominal extrinsic
+    /// (`Config::prior.nominal`) the prior pose is
     /// that one, scored.
     #[inline(never)]
     fn stage_prior(

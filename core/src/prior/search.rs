@@ -880,7 +880,7 @@ mod tests {
             cx: 32.0,
             cy: 16.0,
         };
-        let mut seen = 0;
+        let (mut seen, mut seen_tilted) = (0, 0);
         for step in 0..36 {
             let psi = (step as f64 * 10.0 - 180.0).to_radians();
             let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
@@ -903,8 +903,19 @@ mod tests {
             let (s3, n3) = packed.score(&pose, &k, &field, Some(&odd));
             assert_eq!(n0, n3, "psi {psi}");
             assert!((s0 - s3).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s3}");
+            // A pose that is not level at the origin takes the full product: the same score
+            // over the whole map.
+            let tilted = Pose::new(
+                level_rotation(psi, 0.05, -0.03),
+                Vector3::new(0.1, 0.0, 0.2),
+            );
+            let (s4, n4) = edge_score(&pts, &tilted, &k, &field);
+            let (s5, n5) = packed.score(&tilted, &k, &field, None);
+            assert_eq!(n4, n5, "psi {psi}");
+            assert!((s4 - s5).abs() <= 1e-12 * s4.abs().max(1.0), "{s4} {s5}");
+            seen_tilted += n4;
             seen += n0;
         }
-        assert!(seen > 0);
+        assert!(seen > 0 && seen_tilted > 0);
     }
 }
