@@ -494,7 +494,7 @@ impl Registrar {
         })?;
         probe.on_correspondences(ws.correspondences_mut());
         let ransac = staged(probe, Stage::Pose, || {
-            self.stage_pose(ws, &front.intrinsics)
+            self.stage_pose(ws, &front.intrinsics, guide.map(|g| g.0))
         })?;
         Ok(Registration {
             pose: ransac.pose,
@@ -1061,19 +1061,23 @@ impl Registrar {
         Ok(n)
     }
 
-    /// The body of [`Stage::Pose`]: EPnP + LO-RANSAC + LM on the workspace's correspondences
-    /// with the full-resolution intrinsics; the inlier mask lands in [`Workspace::inliers`].
+    /// The body of [`Stage::Pose`]: LO-RANSAC + LM on the workspace's correspondences with the
+    /// full-resolution intrinsics, its hypotheses from the guide pose the matching was guided by
+    /// (when there is one and [`RansacConfig::hypotheses`](ransac::RansacConfig::hypotheses)
+    /// says so), else by EPnP; the inlier mask lands in [`Workspace::inliers`].
     #[inline(never)]
     fn stage_pose(
         &self,
         ws: &mut Workspace<'_>,
         intrinsics: &Intrinsics,
+        guide: Option<Pose>,
     ) -> Result<RansacOutcome, RegisterError> {
         let n = ws.n_corr;
-        let out = ransac::estimate(
+        let out = ransac::estimate_near(
             &ws.p.correspondences[..n],
             intrinsics,
             &self.config.ransac,
+            guide.as_ref(),
             &mut ws.p.inliers[..n],
         )?;
         Ok(out)

@@ -37,7 +37,7 @@
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector3, SVD};
 
 use crate::geometry::{Correspondence, Intrinsics, Pose, Subset};
-use crate::pose::refine::{self, LmConfig};
+use crate::pose::refine;
 use crate::pose::PoseError;
 
 /// Fewest correspondences EPnP accepts.
@@ -159,58 +159,12 @@ pub fn solve_minimal(
     };
     // The N = 2 pose projects its sample exactly only before Procrustes makes it rigid (mean
     // squared errors of 10-300 px^2 at 1 px noise): LM brings it to the sample's least-squares
-    // fit. That fit lets a sample with one outlier pull the pose off its four inliers, which
-    // costs local optimisation its start at low inlier ratios, so LM then refits on the four
-    // points that fit best.
-    let pose = lm_or_keep(&pts, Subset::All, k, pose, &MINIMAL_LM);
-    let mut worst = (0usize, f64::NEG_INFINITY);
-    for (i, c) in pts.iter().enumerate() {
-        let e = c.squared_error(&pose, k).unwrap_or(f64::INFINITY);
-        if e > worst.1 {
-            worst = (i, e);
-        }
-    }
-    let mut four = [0usize; KERNEL_POINTS - 1];
-    for (slot, i) in four
-        .iter_mut()
-        .zip((0..KERNEL_POINTS).filter(|&i| i != worst.0))
-    {
-        *slot = i;
-    }
-    let pose = lm_or_keep(&pts, Subset::Indices(&four), k, pose, &TRIM_LM);
+    // fit, then refits on the four points that fit best (`refine::fit_sample`).
+    let pose = refine::fit_sample(&pts, k, &pose);
     Ok(EpnpSolution {
         pose,
         mean_sq_error_px2: mean_sq_error(&pts, Subset::All, k, &pose),
     })
-}
-
-/// LM on the sample after the kernel pose (two steps, then two on the best four: tested in
-/// `minimal_solver_fits_like_the_full_one_under_noise`).
-const MINIMAL_LM: LmConfig = LmConfig {
-    max_iterations: 2,
-    relative_tolerance: 1e-6,
-    initial_lambda: 1e-4,
-};
-
-/// LM on the four best-fitting points of the sample.
-const TRIM_LM: LmConfig = LmConfig {
-    max_iterations: 2,
-    relative_tolerance: 1e-6,
-    initial_lambda: 1e-4,
-};
-
-/// `pose` refined by LM on the selection, or `pose` itself when LM fails.
-fn lm_or_keep(
-    pts: &[Correspondence],
-    subset: Subset<'_>,
-    k: &Intrinsics,
-    pose: Pose,
-    cfg: &LmConfig,
-) -> Pose {
-    match refine::refine_lm(pts, subset, k, &pose, cfg) {
-        Ok(r) if r.pose.is_finite() => r.pose,
-        _ => pose,
-    }
 }
 
 /// The N = 2 pose of five points from the kernel of `M`, with the sign of the betas that puts

@@ -6,7 +6,9 @@
 //! seeded [`Sampler`] (by default PROSAC, which draws first from the best-ranked
 //! correspondences: the caller's order, by match score in the pipeline), solves it with
 //! [`epnp::solve_minimal`] (five points: the null space of `M` by elimination, then LM on the
-//! sample; other sizes: [`epnp::solve`]), and counts the correspondences whose squared
+//! sample; other sizes: [`epnp::solve`]) or, in the guided pipeline, by LM on the sample from
+//! the prior pose the correspondences were matched around ([`Hypotheses::FromGuide`],
+//! [`estimate_near`]), and counts the correspondences whose squared
 //! reprojection error is below `threshold_px^2`. The iteration count adapts to the best inlier
 //! ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s (1 - 1/A))` (Hartley and
 //! Zisserman Eq. 4.18, with the SPRT's loss of good models, `1/A`), under the cap
@@ -30,7 +32,21 @@ use crate::pose::PoseError;
 use crate::rng::SplitMix64;
 
 /// Largest minimal sample the estimator accepts.
-pub const MAX_SAMPLE: usize = 8;
+pub const MAX_SAMPLE: usize = refine::MAX_SAMPLE_POINTS;
+
+/// How a minimal sample becomes a hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Hypotheses {
+    /// EPnP on the sample ([`epnp::solve_minimal`]), as the paper: no start needed.
+    Epnp,
+    /// LM on the sample from the guide pose that [`estimate_near`] is given
+    /// ([`refine::fit_sample`]); EPnP when it is given none. The guided pipeline's
+    /// correspondences were matched in corridors around that pose, so their truth lies within
+    /// its uncertainty (about a degree and 0.3 m on KITTI), where two LM steps reach the
+    /// sample's fit: 11 000 instructions a hypothesis instead of EPnP's 28 000.
+    FromGuide,
+}
 
 /// RANSAC settings. `Default` gives the paper's threshold with a cap well above OpenCV's 100.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,6 +76,8 @@ pub struct RansacConfig {
     /// Early rejection of hypotheses by Wald's sequential probability ratio test ([`Sprt`]);
     /// `None` scores every hypothesis on every correspondence (until it cannot beat the best).
     pub sprt: Option<Sprt>,
+    /// How each sample becomes a hypothesis.
+    pub hypotheses: Hypotheses,
 }
 
 /// Settings of the sequential probability ratio test (Matas and Chum 2005, "Randomized RANSAC
@@ -121,6 +139,7 @@ impl RansacConfig {
         refine: true,
         lm: LmConfig::DEFAULT,
         sprt: Some(Sprt::DEFAULT),
+        hypotheses: Hypotheses::Epnp,
     };
 
     /// [`RansacConfig::PAPER`] with a 500-iteration cap (and PROSAC `T_N` 500): the
@@ -136,6 +155,7 @@ impl RansacConfig {
         sampling: Sampling::Prosac {
             growth_samples: GUIDED_MAX_ITERATIONS,
         },
+        hypotheses: Hypotheses::FromGuide,
         ..Self::PAPER
     };
 
@@ -288,7 +308,24 @@ pub fn estimate(
     cfg: &RansacConfig,
     inliers: &mut [bool],
 ) -> Result<RansacOutcome, PoseError> {
+    estimate_near(corr, k, cfg, None, inliers)
+}
+
+/// [`estimate`] with the pose the correspondences were found around (the guided pipeline's
+/// prior): with [`Hypotheses::FromGuide`] every hypothesis starts from it. Errors as
+/// [`estimate`], and [`PoseError::NonFinite`] for a guide that is not finite.
+pub fn estimate_near(
+    corr: &[Correspondence],
+    k: &Intrinsics,
+    cfg: &RansacConfig,
+    guide: Option<&Pose>,
+    inliers: &mut [bool],
+) -> Result<RansacOutcome, PoseError> {
     cfg.validate()?;
+    if guide.is_some_and(|g| !g.is_finite()) {
+        return Err(PoseError::NonFinite);
+    }
+    let start = guide.filter(|_| cfg.hypotheses == Hypotheses::FromGuide);
     if inliers.len() < corr.len() {
         return Err(PoseError::BufferTooSmall {
             needed: corr.len(),
@@ -307,7 +344,8 @@ pub fn estimate(
     }
     let mask = &mut inliers[..corr.len()];
     let thr2 = cfg.threshold_px * cfg.threshold_px;
-    let (best, iterations) = search(corr, k, cfg, thr2, mask).ok_or(PoseError::NoConsensus)?;
+    let (best, iterations) =
+        search(corr, k, cfg, start, thr2, mask).ok_or(PoseError::NoConsensus)?;
     let mut count = mark_inliers(corr, k, &best, thr2, mask);
     if count < min_inliers {
         return Err(PoseError::NoConsensus);
@@ -333,6 +371,7 @@ fn search(
     corr: &[Correspondence],
     k: &Intrinsics,
     cfg: &RansacConfig,
+    start: Option<&Pose>,
     thr2: f64,
     mask: &mut [bool],
 ) -> Option<(Pose, u32)> {
@@ -354,12 +393,12 @@ fn search(
         if !sampler.draw(sample) {
             return None;
         }
-        let Ok(sol) = epnp::solve_minimal(corr, Subset::Indices(sample), k) else {
+        let Ok(pose) = hypothesis(corr, sample, k, start) else {
             continue;
         };
         let floor = best.map_or(cfg.sample_size, |b| b.1);
         let offset = if sprt.is_some() { offsets.below(n) } else { 0 };
-        let scorer = Scorer::new(&sol.pose, k, thr2);
+        let scorer = Scorer::new(&pose, k, thr2);
         let count = match score(corr, &scorer, floor, offset, sprt.as_ref()) {
             Score::Count(c) => c,
             Score::Beaten => continue,
@@ -370,7 +409,7 @@ fn search(
                 continue;
             }
         };
-        let improved = local_optimisation(corr, k, thr2, sol.pose, count, mask);
+        let improved = local_optimisation(corr, k, thr2, pose, count, mask);
         best = Some(improved);
         let w = improved.1 as f64 / n as f64;
         let accept = match sprt.as_mut() {
@@ -389,6 +428,24 @@ fn search(
         );
     }
     best.map(|b| (b.0, it))
+}
+
+/// The hypothesis of the sample at indices `sample`: LM from `start` when there is one
+/// ([`Hypotheses::FromGuide`]), else EPnP.
+fn hypothesis(
+    corr: &[Correspondence],
+    sample: &[usize],
+    k: &Intrinsics,
+    start: Option<&Pose>,
+) -> Result<Pose, PoseError> {
+    let Some(start) = start else {
+        return epnp::solve_minimal(corr, Subset::Indices(sample), k).map(|s| s.pose);
+    };
+    let mut pts = [Correspondence::default(); MAX_SAMPLE];
+    for (p, &i) in pts.iter_mut().zip(sample) {
+        *p = *corr.get(i).ok_or(PoseError::Degenerate)?;
+    }
+    Ok(refine::fit_sample(&pts[..sample.len()], k, start))
 }
 
 /// The first `delta`: `initial_delta_factor` times the chance `pi thr^2 / (2 c_x 2 c_y)` that a
@@ -918,6 +975,57 @@ mod tests {
             "{} vs {}",
             a.inliers,
             c.inliers
+        );
+    }
+
+    /// `gt` turned by 1.5 deg and moved by 0.3 m: a prior's error on KITTI.
+    fn guide_near(gt: &Pose) -> Pose {
+        let turn = nalgebra::Rotation3::new(Vector3::new(0.015, -0.018, 0.01));
+        Pose::new(
+            turn * gt.rotation,
+            gt.translation + Vector3::new(0.2, -0.1, 0.2),
+        )
+    }
+
+    #[test]
+    fn hypotheses_from_the_guide_find_the_pose() {
+        let (gt, corr) = scene(3000, 0.7, 1.0, 8);
+        let k = kitti_k();
+        let mut mask = std::vec![false; corr.len()];
+        let cfg = RansacConfig::GUIDED;
+        let guide = guide_near(&gt);
+        // The guide alone is about 19 px off at the image centre: no consensus of its own.
+        assert!(crate::protocol::metrics::geodesic_deg(&gt, &guide) > 1.4);
+        let near = estimate_near(&corr, &k, &cfg, Some(&guide), &mut mask).unwrap();
+        assert!(crate::protocol::metrics::geodesic_deg(&gt, &near.pose) < 0.5);
+        assert!(crate::protocol::metrics::rte(&gt, &near.pose) < 0.05);
+        // Without a guide the same settings draw EPnP hypotheses.
+        let alone = estimate_near(&corr, &k, &cfg, None, &mut mask).unwrap();
+        assert_eq!(alone, estimate(&corr, &k, &cfg, &mut mask).unwrap());
+        // The hypotheses do come from the guide: from one that puts every point behind the
+        // camera, LM has nothing to fit and no hypothesis has any inlier.
+        let behind = Pose::new(
+            nalgebra::Rotation3::new(Vector3::new(0.0, core::f64::consts::PI, 0.0)) * gt.rotation,
+            gt.translation,
+        );
+        assert_eq!(
+            estimate_near(&corr, &k, &cfg, Some(&behind), &mut mask),
+            Err(PoseError::NoConsensus)
+        );
+        // EPnP hypotheses ignore a guide.
+        let epnp = RansacConfig {
+            hypotheses: Hypotheses::Epnp,
+            ..cfg
+        };
+        assert_eq!(
+            estimate_near(&corr, &k, &epnp, Some(&guide), &mut mask).unwrap(),
+            estimate(&corr, &k, &epnp, &mut mask).unwrap()
+        );
+        let mut bad = guide;
+        bad.translation.y = f64::NAN;
+        assert_eq!(
+            estimate_near(&corr, &k, &cfg, Some(&bad), &mut mask),
+            Err(PoseError::NonFinite)
         );
     }
 

@@ -107,6 +107,56 @@ pub fn refine_lm(
     })
 }
 
+/// Most points [`fit_sample`] trims: RANSAC's largest sample.
+pub const MAX_SAMPLE_POINTS: usize = 8;
+
+/// LM settings of [`fit_sample`], for each of its two fits: two steps, damping 1e-4 (tested in
+/// `epnp`'s `minimal_solver_fits_like_the_full_one_under_noise`).
+const SAMPLE_LM: LmConfig = LmConfig {
+    max_iterations: 2,
+    relative_tolerance: 1e-6,
+    initial_lambda: 1e-4,
+};
+
+/// A minimal sample's hypothesis from `start`: two LM steps on the whole sample (its
+/// least-squares fit), then two on all but the point that fits worst, so that one outlier among
+/// them does not pull the pose off the others (that keeps the start local optimisation needs at
+/// low inlier ratios). A fit that fails keeps the pose it started from. Samples of more than
+/// [`MAX_SAMPLE_POINTS`] get the first fit only.
+///
+/// `start` is EPnP's kernel pose of the sample ([`crate::pose::epnp::solve_minimal`]) or, in
+/// the guided pipeline, the prior pose the correspondences were matched around
+/// ([`crate::pose::ransac::Hypotheses::FromGuide`]): near the truth, so two Gauss-Newton-like
+/// steps from it reach the sample's fit without solving EPnP.
+pub fn fit_sample(pts: &[Correspondence], k: &Intrinsics, start: &Pose) -> Pose {
+    let pose = lm_or_keep(pts, Subset::All, k, *start);
+    if pts.len() > MAX_SAMPLE_POINTS {
+        return pose;
+    }
+    let mut worst = (0usize, f64::NEG_INFINITY);
+    for (i, c) in pts.iter().enumerate() {
+        let e = c.squared_error(&pose, k).unwrap_or(f64::INFINITY);
+        if e > worst.1 {
+            worst = (i, e);
+        }
+    }
+    let mut rest = [0usize; MAX_SAMPLE_POINTS];
+    let mut n = 0;
+    for i in (0..pts.len()).filter(|&i| i != worst.0) {
+        rest[n] = i;
+        n += 1;
+    }
+    lm_or_keep(pts, Subset::Indices(&rest[..n]), k, pose)
+}
+
+/// `pose` refined by [`SAMPLE_LM`] on the selection, or `pose` itself when LM fails.
+fn lm_or_keep(pts: &[Correspondence], subset: Subset<'_>, k: &Intrinsics, pose: Pose) -> Pose {
+    match refine_lm(pts, subset, k, &pose, &SAMPLE_LM) {
+        Ok(r) if r.pose.is_finite() => r.pose,
+        _ => pose,
+    }
+}
+
 /// Sum of squared reprojection errors (pixels^2) and the number of points in front.
 fn sum_sq_error(
     corr: &[Correspondence],
@@ -222,6 +272,37 @@ mod tests {
         assert!(r.rms_px < 1e-6, "rms {}", r.rms_px);
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &r.pose) < 1e-7);
         assert!(crate::protocol::metrics::rte(&gt, &r.pose) < 1e-7);
+    }
+
+    #[test]
+    fn a_sample_fit_from_a_near_start_reaches_the_samples_pose() {
+        let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
+        let gt =
+            Pose::from_axis_angle(Vector3::new(0.05, 1.5, -0.02), Vector3::new(0.3, -0.1, 0.8));
+        let inv = gt.inverse();
+        let mut rng = SplitMix64::new(11);
+        let pts: [Correspondence; 5] = core::array::from_fn(|_| {
+            let z = rng.uniform(5.0, 40.0);
+            let pc = Vector3::new(rng.uniform(-0.8, 0.8) * z, rng.uniform(-0.2, 0.2) * z, z);
+            let pw = inv.transform(&pc);
+            Correspondence::new([pw.x, pw.y, pw.z], k.project(&pc).unwrap())
+        });
+        // A prior's error: 1.2 deg and 0.3 m.
+        let start = Pose::new(
+            Rotation3::new(Vector3::new(0.012, -0.015, 0.008)) * gt.rotation,
+            gt.translation + Vector3::new(0.2, -0.1, 0.2),
+        );
+        let fit = fit_sample(&pts, &k, &start);
+        assert!(crate::protocol::metrics::geodesic_deg(&gt, &fit) < 1e-8);
+        assert!(crate::protocol::metrics::rte(&gt, &fit) < 1e-8);
+        // A start that puts every point behind the camera gives LM nothing: the start comes
+        // back, and RANSAC's scoring rejects it.
+        let behind = Pose::new(
+            Rotation3::new(Vector3::new(0.0, core::f64::consts::PI, 0.0)) * gt.rotation,
+            gt.translation,
+        );
+        assert!(pts.iter().all(|c| c.squared_error(&behind, &k).is_none()));
+        assert_eq!(fit_sample(&pts, &k, &behind), behind);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{bail, ensure, Context, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::{Config, ConfigField};
-use eepnet_core::pose::ransac::{RansacConfig, RansacSetting};
+use eepnet_core::pose::ransac::{Hypotheses, RansacConfig, RansacSetting};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
 use eepnet_core::Pose;
@@ -365,6 +365,11 @@ pub struct RansacArgs {
     /// (default: the iteration cap).
     #[arg(long)]
     pub prosac_growth: Option<u32>,
+    /// How a RANSAC sample becomes a hypothesis. Default: `guide` with `--pipeline geometry`
+    /// (LM from the prior pose the matches were found around; EPnP where there is no prior),
+    /// `epnp` with `--pipeline paper` and the pose benchmarks.
+    #[arg(long = "ransac-hypotheses", value_enum)]
+    pub ransac_hypotheses: Option<HypothesesArg>,
 }
 
 impl RansacArgs {
@@ -377,6 +382,9 @@ impl RansacArgs {
         let growth = self.prosac_growth.unwrap_or(r.max_iterations);
         r.sampling = self.sampling.sampling(growth);
         r.min_inliers = r.min_inliers.max(self.sample_size + 1);
+        if let Some(h) = self.ransac_hypotheses {
+            r.hypotheses = h.hypotheses();
+        }
     }
 }
 
@@ -480,6 +488,25 @@ pub enum SamplingArg {
     Prosac,
     /// Uniform over all correspondences, as OpenCV's solvePnPRansac.
     Uniform,
+}
+
+/// `--ransac-hypotheses`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HypothesesArg {
+    /// LM on the sample from the prior pose (`Hypotheses::FromGuide`).
+    Guide,
+    /// EPnP on the sample, as the paper.
+    Epnp,
+}
+
+impl HypothesesArg {
+    /// The core's setting.
+    pub fn hypotheses(self) -> Hypotheses {
+        match self {
+            Self::Guide => Hypotheses::FromGuide,
+            Self::Epnp => Hypotheses::Epnp,
+        }
+    }
 }
 
 impl SamplingArg {

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
+use eepnet_core::pose::ransac::{Hypotheses, RansacConfig};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_host::report::eval::{evaluate, AxisErrors, CaseResult, EvalOptions, Latency, Summary};
 use eepnet_host::run::register::WindowMode;
@@ -264,6 +265,25 @@ fn print_summary(
 }
 
 /// `--json`: the summary, the settings of the run, and every case.
+/// The RANSAC settings the run used.
+fn ransac_json(r: &RansacConfig) -> Value {
+    json!({
+        "threshold_px": r.threshold_px,
+        "max_iterations": r.max_iterations,
+        "sample_size": r.sample_size,
+        "hypotheses": match r.hypotheses {
+            Hypotheses::FromGuide => "guide",
+            Hypotheses::Epnp => "epnp",
+        },
+        "sampling": match r.sampling {
+            Sampling::Uniform => json!({"kind": "uniform"}),
+            Sampling::Prosac { growth_samples } =>
+                json!({"kind": "prosac", "growth_samples": growth_samples}),
+        },
+        "min_inliers": r.min_inliers,
+    })
+}
+
 fn summary_json(
     a: &EvalArgs,
     config: &Config,
@@ -294,17 +314,7 @@ fn summary_json(
                    "min_confidence": config.window.min_confidence, "summary": s.window},
         "cases": s.cases, "frames": s.frames, "perturbations": s.perturbations,
         "seed": s.seed, "camera": a.camera, "features": a.net.features().name(),
-        "ransac": {
-            "threshold_px": config.ransac.threshold_px,
-            "max_iterations": config.ransac.max_iterations,
-            "sample_size": config.ransac.sample_size,
-            "sampling": match config.ransac.sampling {
-                Sampling::Uniform => json!({"kind": "uniform"}),
-                Sampling::Prosac { growth_samples } =>
-                    json!({"kind": "prosac", "growth_samples": growth_samples}),
-            },
-            "min_inliers": config.ransac.min_inliers,
-        },
+        "ransac": ransac_json(&config.ransac),
         "data": a.data.display().to_string(),
         "latency_ms": s.latency_ms, "wall_s": wall,
         "per_case": cases,
