@@ -5,7 +5,7 @@
 //! `--camera` `160 x 512`, `--reflectance` `64 x 1024` (zeros when omitted);
 //! `OUT.camera.f32` `C x 40 x 128` and `OUT.reflectance.f32` `C x 16 x 256`.
 
-use eepnet_io::outln;
+use eepnet_io::{errln, outln};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -36,6 +36,10 @@ pub struct FeaturesArgs {
     /// Threads for one run (0: one per core; at most 4 per core).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Also time every node of tract's plan over the repeats (median ms each): the slowest
+    /// nodes and the time per op kind go to stderr, every node into the JSON's `profile`.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 fn read_f32(path: &Path, n: usize) -> Result<Vec<f32>> {
@@ -60,6 +64,38 @@ fn write_f32(path: &Path, v: &[f32]) -> Result<()> {
 
 fn out_path(o: &Path, ext: &str) -> PathBuf {
     PathBuf::from(format!("{}.{ext}", o.display()))
+}
+
+/// The ten slowest nodes and the time per op kind, to stderr.
+fn print_profile(nodes: &[(String, String, f64)]) {
+    let total: f64 = nodes.iter().map(|n| n.2).sum();
+    let mut by_op: Vec<(String, f64, usize)> = Vec::new();
+    for (_, op, ms) in nodes {
+        match by_op.iter_mut().find(|b| &b.0 == op) {
+            Some(b) => {
+                b.1 += ms;
+                b.2 += 1;
+            }
+            None => by_op.push((op.clone(), *ms, 1)),
+        }
+    }
+    by_op.sort_by(|a, b| b.1.total_cmp(&a.1));
+    errln!(
+        "tract plan: {} nodes, {total:.2} ms summed (medians)",
+        nodes.len()
+    );
+    for (op, ms, n) in &by_op {
+        errln!(
+            "  {op:<24} {n:>4} nodes {ms:>8.2} ms {:>5.1} %",
+            100.0 * ms / total
+        );
+    }
+    let mut slow: Vec<&(String, String, f64)> = nodes.iter().collect();
+    slow.sort_by(|a, b| b.2.total_cmp(&a.2));
+    errln!("slowest nodes:");
+    for (n, op, ms) in slow.iter().take(10) {
+        errln!("  {ms:>7.3} ms  {op:<16} {n}");
+    }
 }
 
 /// Runs `eepnet features`.
@@ -97,6 +133,16 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
     times.sort_by(f64::total_cmp);
+    let profile = if a.profile {
+        let nodes = net.profile(&cam, &refl, a.repeats)?;
+        print_profile(&nodes);
+        nodes
+            .iter()
+            .map(|(n, o, ms)| json!({"node": n, "op": o, "ms": ms}))
+            .collect()
+    } else {
+        Vec::new()
+    };
     if let Some(o) = &a.out {
         write_f32(&out_path(o, "camera.f32"), &out.camera)?;
         write_f32(&out_path(o, "reflectance.f32"), &out.reflectance)?;
@@ -113,6 +159,7 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
             "threads": net.threads(),
             "ms_min": times.first(),
             "ms_median": times.get(times.len() / 2),
+            "profile": profile,
         })
     )?;
     Ok(())

@@ -3,6 +3,7 @@
 //! calibrated, the oracle features, and the firmware simulator's recordings.
 
 pub mod calibrate;
+pub mod l2_tail;
 pub mod network;
 pub mod oracle;
 pub mod record;

@@ -20,6 +20,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::Instant;
 
 use anyhow::{bail, ensure, Context, Result};
 use eepnet_core::frontend::{CropConfig, DenseDescriptors, ViewHead};
@@ -31,10 +32,13 @@ use eepnet_core::pipeline::{
 const CROP_HEIGHT: usize = CropConfig::PAPER.height;
 /// The model's camera input width (see [`CROP_HEIGHT`]).
 const CROP_WIDTH: usize = CropConfig::PAPER.width;
+use crate::run::l2_tail;
 use eepnet_core::matching::weights_len;
 use tract_linalg::multithread::{multithread_tract_scope, Executor};
 use tract_onnx::pb::ModelProto;
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::ops::OpState;
+use tract_onnx::tract_core::plan::EvalContext;
 
 /// Name of the initializer that carries the matching layer's weights.
 pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
@@ -71,6 +75,8 @@ type Plan = Arc<TypedRunnableModel>;
 #[derive(Debug, Clone)]
 pub struct Network {
     plan: Plan,
+    /// `eps` of each output's L2 normalisation when it runs beside tract ([`l2_tail`]).
+    tails: [Option<f32>; 2],
     weights: Vec<f32>,
     view: Option<Vec<f32>>,
     dim: usize,
@@ -215,7 +221,7 @@ impl Network {
             .proto_model_for_path(path)
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
-        Self::from_proto(&proto, path, map_height, map_width)
+        Self::from_proto(&proto, path, map_height, map_width, true)
     }
 
     /// The default model: `$EEPNET_MODEL` when set, else the one built into the binary
@@ -228,15 +234,23 @@ impl Network {
             .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))
             .map_err(|e| anyhow::anyhow!("{e}"))
             .context("the built-in model: not a readable ONNX file")?;
-        Self::from_proto(&proto, Path::new(SHIPPED_MODEL_NAME), map_height, map_width)
+        Self::from_proto(
+            &proto,
+            Path::new(SHIPPED_MODEL_NAME),
+            map_height,
+            map_width,
+            true,
+        )
     }
 
-    /// [`Network::load`] from the parsed file; `path` names it in errors.
+    /// [`Network::load`] from the parsed file; `path` names it in errors. With `split_tails` the
+    /// outputs' L2 normalisation runs beside tract ([`l2_tail`]).
     fn from_proto(
         proto: &tract_onnx::pb::ModelProto,
         path: &Path,
         map_height: usize,
         map_width: usize,
+        split_tails: bool,
     ) -> Result<Self> {
         let ctx = || format!("model {}", path.display());
         let onnx = tract_onnx::onnx();
@@ -260,6 +274,11 @@ impl Network {
             model.inputs.len(),
             model.outputs.len()
         );
+        let (model, tails) = if split_tails {
+            move_tails_out(model, proto).with_context(ctx)?
+        } else {
+            (model, [None, None])
+        };
         let model = model
             .with_input_fact(0, f32::fact([1, 1, CROP_HEIGHT, CROP_WIDTH]).into())
             .and_then(|m| m.with_input_fact(1, f32::fact([1, 1, map_height, map_width]).into()))
@@ -274,6 +293,7 @@ impl Network {
             })?;
         let mut net = Self {
             plan: model,
+            tails,
             weights,
             view,
             dim: 0,
@@ -381,6 +401,52 @@ impl Network {
         Ok(self.run_raw(camera, reflectance)?.1)
     }
 
+    /// Times every node of the plan over `repeats` runs (after one warm-up) on these inputs:
+    /// `(node name, op name, median ms)`, in plan order. For `eepnet features --profile`.
+    pub fn profile(
+        &self,
+        camera: &[f32],
+        reflectance: &[f32],
+        repeats: usize,
+    ) -> Result<Vec<(String, String, f64)>> {
+        let (mh, mw) = self.map_shape;
+        let mut state = tract_onnx::tract_core::plan::SimpleState::new(&self.plan)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mut times: Vec<Vec<f64>> = Vec::new();
+        let mut names: Vec<(String, String)> = Vec::new();
+        for r in 0..=repeats.max(1) {
+            let cam = Tensor::from_shape(&[1, 1, CROP_HEIGHT, CROP_WIDTH], camera)?;
+            let refl = Tensor::from_shape(&[1, 1, mh, mw], reflectance)?;
+            let mut k = 0;
+            let eval = timed_eval(|ctx, st, node, input| {
+                let t = Instant::now();
+                let out = tract_onnx::tract_core::plan::eval(ctx, st, node, input);
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                if r > 0 {
+                    if times.len() <= k {
+                        times.push(Vec::new());
+                        names.push((node.name.clone(), node.op().name().to_string()));
+                    }
+                    times[k].push(ms);
+                }
+                k += 1;
+                out
+            });
+            multithread_tract_scope(self.executor.clone(), || {
+                state.run_plan_with_eval(tvec!(cam.into(), refl.into()), eval)
+            })
+            .map_err(|e| anyhow::anyhow!("{}: inference failed: {e:?}", self.path.display()))?;
+        }
+        Ok(names
+            .into_iter()
+            .zip(times)
+            .map(|((n, o), mut t)| {
+                t.sort_by(f64::total_cmp);
+                (n, o, t[t.len() / 2])
+            })
+            .collect())
+    }
+
     fn run_raw(&self, camera: &[f32], reflectance: &[f32]) -> Result<(usize, DenseMaps)> {
         let (mh, mw) = self.map_shape;
         let cam = Tensor::from_shape(&[1, 1, CROP_HEIGHT, CROP_WIDTH], camera)
@@ -407,22 +473,68 @@ impl Network {
             "{}: descriptor widths differ ({cc} and {rc})",
             self.path.display()
         );
-        let data = |t: &TValue| -> Result<Vec<f32>> {
+        let data = |t: &TValue, tail: Option<f32>| -> Result<Vec<f32>> {
             let a = t
                 .to_plain_array_view::<f32>()
                 .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?;
-            Ok(a.iter().copied().collect())
+            let mut v: Vec<f32> = a.iter().copied().collect();
+            if let Some(eps) = tail {
+                l2_tail::normalise(&mut v, cc, eps);
+            }
+            Ok(v)
         };
         Ok((
             cc,
             DenseMaps {
-                camera: data(&out[0])?,
-                reflectance: data(&out[1])?,
+                camera: data(&out[0], self.tails[0])?,
+                reflectance: data(&out[1], self.tails[1])?,
                 camera_shape: (ch, cw),
                 reflectance_shape: (rh, rw),
             },
         ))
     }
+}
+
+/// `model` with each graph output that is an L2-normalisation tail ([`l2_tail::find`]) replaced
+/// by the tensor it normalises, and the tails' `eps` by output.
+fn move_tails_out(
+    model: InferenceModel,
+    proto: &ModelProto,
+) -> Result<(InferenceModel, [Option<f32>; 2])> {
+    let graph = proto.graph.as_ref().context("no graph")?;
+    let tails: Vec<Option<l2_tail::L2Tail>> = graph
+        .output
+        .iter()
+        .map(|o| l2_tail::find(graph, &o.name))
+        .collect();
+    if tails.len() != 2 || tails.iter().all(Option::is_none) {
+        return Ok((model, [None, None]));
+    }
+    let names: Vec<&str> = graph
+        .output
+        .iter()
+        .zip(&tails)
+        .map(|(o, t)| t.as_ref().map_or(o.name.as_str(), |t| t.input.as_str()))
+        .collect();
+    let model = model
+        .with_outputs_by_name(names)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))
+        .context("moving the L2 normalisation out of the plan")?;
+    Ok((model, [0, 1].map(|i| tails[i].as_ref().map(|t| t.eps))))
+}
+
+/// `f`, typed as the evaluation hook `SimpleState::run_plan_with_eval` takes (a closure's
+/// lifetimes are not inferred that general on their own).
+fn timed_eval<F>(f: F) -> F
+where
+    F: for<'a, 'b, 'c> FnMut(
+        &'a EvalContext<'a>,
+        Option<&'b mut (dyn OpState + 'static)>,
+        &'c TypedNode,
+        TVec<TValue>,
+    ) -> TractResult<TVec<TValue>>,
+{
+    f
 }
 
 /// A [`Network`] as the core's [`FeatureNetwork`]: the CNN on the frame's front-end outputs,
@@ -500,5 +612,52 @@ impl FeatureNetwork for CnnFeatures<'_> {
             weights: self.net.matching_weights(),
             window,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use eepnet_core::rng::SplitMix64;
+
+    #[test]
+    fn the_tails_beside_tract_give_tracts_descriptors() {
+        let proto = tract_onnx::onnx()
+            .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))
+            .unwrap();
+        let graph = proto.graph.as_ref().unwrap();
+        // The shipped model's two heads end in the tail.
+        for o in &graph.output {
+            assert!(l2_tail::find(graph, &o.name).is_some(), "{}", o.name);
+        }
+        let path = Path::new(SHIPPED_MODEL_NAME);
+        let split = Network::from_proto(&proto, path, 64, 1024, true).unwrap();
+        let whole = Network::from_proto(&proto, path, 64, 1024, false).unwrap();
+        assert!(split.tails.iter().all(Option::is_some));
+        assert!(whole.tails.iter().all(Option::is_none));
+        let mut rng = SplitMix64::new(5);
+        let cam: Vec<f32> = (0..CROP_HEIGHT * CROP_WIDTH)
+            .map(|_| rng.uniform(0.0, 1.0) as f32)
+            .collect();
+        let refl: Vec<f32> = (0..64 * 1024)
+            .map(|_| rng.uniform(0.0, 1.0) as f32)
+            .collect();
+        let (a, b) = (
+            split.run(&cam, &refl).unwrap(),
+            whole.run(&cam, &refl).unwrap(),
+        );
+        assert_eq!(
+            (a.camera_shape, a.reflectance_shape),
+            (b.camera_shape, b.reflectance_shape)
+        );
+        for (x, y) in [(&a.camera, &b.camera), (&a.reflectance, &b.reflectance)] {
+            assert_eq!(x.len(), y.len());
+            let worst = x
+                .iter()
+                .zip(y)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "largest difference {worst}");
+        }
     }
 }
