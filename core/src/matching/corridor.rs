@@ -540,6 +540,29 @@ fn log_sum_exp(s: &[f32], m: f32) -> f32 {
     m + libm::logf(z)
 }
 
+/// `ceil(x)` of a finite `x`, saturated to `i32` (libm's `ceilf` is a call on the firmware's
+/// baseline x86-64; this is two instructions and a compare).
+#[inline(always)]
+fn ceil_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) < x {
+        t.saturating_add(1)
+    } else {
+        t
+    }
+}
+
+/// `floor(x)` of a finite `x`, saturated to `i32`.
+#[inline(always)]
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// The camera edge pixels within `radius` of `p` (crop pixels), rows visited from `p`'s
 /// outwards, at most `out.len()`; returns their number and whether the scan stopped early.
 fn candidates(rows: &RowIndex<'_>, p: [f32; 2], radius: f32, out: &mut [u32]) -> (usize, bool) {
@@ -564,11 +587,11 @@ fn candidates(rows: &RowIndex<'_>, p: [f32; 2], radius: f32, out: &mut [u32]) ->
             continue;
         }
         let half = libm::sqrtf(rem);
-        let (u0, u1) = (libm::ceilf(pu - half), libm::floorf(pu + half));
-        if u1 < 0.0 || u0 > f32::from(u16::MAX) || u0 > u1 {
+        let (u0, u1) = (ceil_i32(pu - half), floor_i32(pu + half));
+        if u1 < 0 || u0 > i32::from(u16::MAX) || u0 > u1 {
             continue;
         }
-        let (u0, u1) = (u0.max(0.0) as u16, u1.min(f32::from(u16::MAX)) as u16);
+        let (u0, u1) = (u0.max(0) as u16, u1.min(i32::from(u16::MAX)) as u16);
         for j in rows.span(v as u16, u0, u1) {
             if n == out.len() {
                 return (n, true);
@@ -589,6 +612,36 @@ mod tests {
             u,
             v,
             response: 1.0,
+        }
+    }
+
+    #[test]
+    fn integer_ceil_and_floor_are_libms() {
+        let xs = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1.25,
+            -1.75,
+            2.999_999_8,
+            -2.999_999_8,
+            65535.5,
+            -12.0,
+            1e-30,
+            -1e-30,
+            16_777_215.0,
+            3e9,
+            -3e9,
+            1e30,
+            -1e30,
+        ];
+        let sat = |v: f32| v.clamp(i32::MIN as f32, i32::MAX as f32) as i32;
+        for x in xs {
+            assert_eq!(ceil_i32(x), sat(libm::ceilf(x)), "ceil {x}");
+            assert_eq!(floor_i32(x), sat(libm::floorf(x)), "floor {x}");
         }
     }
 

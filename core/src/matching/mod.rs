@@ -787,7 +787,7 @@ fn check_finite(d: &[f32], c: usize, side: Side) -> Result<(), MatchError> {
     }
 }
 
-/// Dot product with 8 lane accumulators (vectorisable; order fixed).
+/// Dot product with 8 lane accumulators (vectorised by the compiler; order fixed).
 #[inline(always)]
 pub(super) fn dot8(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
@@ -799,7 +799,13 @@ pub(super) fn dot8(a: &[f32], b: &[f32]) -> f32 {
             acc[l] += x[l] * y[l];
         }
     }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    // Summed lane by lane, in order: a pairwise tree here makes LLVM lay the lanes out two
+    // to a vector, with shuffles in the loop (twice the instructions on x86-64-v3); in order,
+    // the loop is one 8-wide multiply and add per chunk.
+    let mut s = 0.0;
+    for v in acc {
+        s += v;
+    }
     for (x, y) in ra.iter().zip(rb) {
         s += x * y;
     }
