@@ -265,10 +265,7 @@ impl Grid {
                 let c = &mut cell[..n];
                 // With fewer than `top` candidates all are taken whole: no order needed.
                 if top <= n {
-                    for r in 0..top {
-                        let best = (r..n).fold(r, |b, k| if c[k] > c[b] { k } else { b });
-                        c.swap(r, best);
-                    }
+                    best_first(c, top);
                 }
                 f(&c[..top.min(n)]);
             }
@@ -290,6 +287,29 @@ impl Grid {
             }
         }
         n
+    }
+}
+
+/// Puts the `top` largest of the distinct keys `c` into `c[..top]`, largest first (`top <=
+/// c.len()`; the rest of `c` is left unspecified). By insertion: a key that does not beat the
+/// `top`-th best so far costs one compare, so a cell of `n` costs about `n` compares rather
+/// than the `top n` of a selection sort.
+fn best_first(c: &mut [u64], top: usize) {
+    if top == 0 {
+        return;
+    }
+    for k in 0..c.len() {
+        let v = c[k];
+        let filled = k.min(top);
+        if filled == top && v <= c[top - 1] {
+            continue;
+        }
+        let mut p = filled.min(top - 1);
+        while p > 0 && c[p - 1] < v {
+            c[p] = c[p - 1];
+            p -= 1;
+        }
+        c[p] = v;
     }
 }
 
@@ -468,6 +488,24 @@ mod tests {
         let narrow = AzimuthWindow::new(0, 4, 16).unwrap();
         let e = edge_pixels_in_window(img, None, &narrow, &cfg, &mut scratch, &mut out);
         assert_eq!(e, Err(FrontendError::ShapeMismatch));
+    }
+
+    #[test]
+    fn best_first_is_a_partial_sort() {
+        let mut rng = crate::rng::SplitMix64::new(4);
+        for n in [1usize, 2, 5, 64, 256] {
+            for top in [0usize, 1, 2, 3, n / 2, n] {
+                let top = top.min(n);
+                let keys: std::vec::Vec<u64> = (0..n as u64)
+                    .map(|i| (rng.next_u64() >> 40 << 32) | (i ^ 0xffff_ffff))
+                    .collect();
+                let mut c = keys.clone();
+                best_first(&mut c, top);
+                let mut want = keys;
+                want.sort_unstable_by(|a, b| b.cmp(a));
+                assert_eq!(c[..top], want[..top], "n {n} top {top}");
+            }
+        }
     }
 
     #[test]

@@ -23,6 +23,10 @@ pub enum Features {
     Oracle,
     /// The shipped CNN (ONNX, run by tract), or the one given with `--model`.
     Model,
+    /// An ablation: the CNN with its camera descriptors set to zero, so that guided matching
+    /// pairs each LiDAR edge with the nearest camera edge in its corridor (the distance term
+    /// alone); the reflectance side and the view head as `model`.
+    ModelNoCamera,
 }
 
 impl Features {
@@ -31,6 +35,7 @@ impl Features {
         match self {
             Self::Oracle => "oracle",
             Self::Model => "model",
+            Self::ModelNoCamera => "model-no-camera",
         }
     }
 }
@@ -38,8 +43,9 @@ impl Features {
 /// Where the descriptors come from: the flags shared by every command that runs the CNN.
 #[derive(clap::Args, Debug, Clone)]
 pub struct FeatureArgs {
-    /// Descriptor source: `model` (the CNN; the default) or `oracle` (ground-truth position
-    /// codes, a check of the pipeline and of a dataset's calibration, not a product).
+    /// Descriptor source: `model` (the CNN; the default), `oracle` (ground-truth position
+    /// codes, a check of the pipeline and of a dataset's calibration, not a product) or
+    /// `model-no-camera` (an ablation: the CNN's camera descriptors zeroed).
     #[arg(long, value_enum)]
     pub features: Option<Features>,
     /// ONNX model for `--features model` (default: `$EEPNET_MODEL`, else the shipped one,
@@ -126,11 +132,12 @@ pub fn feature_source(
             }
             Ok(FeatureSource::Oracle)
         }
-        Features::Model => {
+        Features::Model | Features::ModelNoCamera => {
             check_threads("--cnn-threads", cnn_threads)?;
             let cfg = config;
             let net = load_model(model, cfg.projection.height, cfg.projection.width)?
-                .with_threads(resolve_threads(cnn_threads));
+                .with_threads(resolve_threads(cnn_threads))
+                .with_camera_ablated(features == Features::ModelNoCamera);
             anyhow::ensure!(
                 net.dim() == cfg.descriptor_dim,
                 "{}: {}-d descriptors, the pipeline is built for {}",

@@ -77,6 +77,8 @@ pub struct Network {
     plan: Plan,
     /// `eps` of each output's L2 normalisation when it runs beside tract ([`l2_tail`]).
     tails: [Option<f32>; 2],
+    /// Camera descriptors set to zero (an ablation, [`Network::with_camera_ablated`]).
+    camera_ablated: bool,
     weights: Vec<f32>,
     view: Option<Vec<f32>>,
     dim: usize,
@@ -294,6 +296,7 @@ impl Network {
         let mut net = Self {
             plan: model,
             tails,
+            camera_ablated: false,
             weights,
             view,
             dim: 0,
@@ -350,6 +353,13 @@ impl Network {
             );
         }
         Ok(net)
+    }
+
+    /// With `ablated`, every camera descriptor this network returns is zero: the ablation of
+    /// `--features model-no-camera` (what guided matching does with geometry alone).
+    pub fn with_camera_ablated(mut self, ablated: bool) -> Self {
+        self.camera_ablated = ablated;
+        self
     }
 
     /// Runs each frame on `threads` threads (a pool of its own; 0 or 1: the calling thread).
@@ -486,7 +496,11 @@ impl Network {
         Ok((
             cc,
             DenseMaps {
-                camera: data(&out[0], self.tails[0])?,
+                camera: if self.camera_ablated {
+                    vec![0.0; out[0].len()]
+                } else {
+                    data(&out[0], self.tails[0])?
+                },
                 reflectance: data(&out[1], self.tails[1])?,
                 camera_shape: (ch, cw),
                 reflectance_shape: (rh, rw),
