@@ -48,7 +48,8 @@ def main():
             sys.exit(f"{e.filename}: missing (run tools/stage_table.sh {out})")
         label = f"{label}, {geo['cases']} cases"
         print(row(label, "paper pipeline", paper))
-        print(row(label, "prior (of the hypothesis that went on)", geo["prior"], geo.get("psi")))
+        if geo.get("prior"):
+            print(row(label, "prior (of the hypothesis that went on)", geo["prior"], geo.get("psi")))
         print(row(label, "final (+ guided matching)", geo, geo.get("psi"),
                   geo.get("improved_on_prior")))
 

@@ -18,6 +18,7 @@ bin="${EEPNET_BIN:-${CARGO_TARGET_DIR:-$HOME/.cache/eepnet-rs/target}/debug/eepn
 one_core=()
 command -v taskset >/dev/null && one_core=(taskset -c 0)
 mkdir -p "$out"
+# The synthetic sets are made once per OUT (delete them after changing `synth`).
 [[ -f "$out/s31/synth.json" ]] || "$bin" synth --out "$out/s31" --frames 10 --seed 31 >&2
 [[ -f "$out/r42/synth.json" ]] || "$bin" synth --out "$out/r42" --frames 50 --seed 42 \
     --rig-pitch-deg 4 --rig-roll-deg=-2 --rig-lever-m 0.3,-0.4,0.2 >&2
@@ -25,8 +26,10 @@ run() { # name data k extra...
     local name=$1 data=$2 k=$3; shift 3
     for p in geometry paper; do
         echo "$name, pipeline $p" >&2
-        "${one_core[@]}" "$bin" eval --data "$data" --perturbations "$k" --seed 0 --threads 1 \
-            --pipeline "$p" "$@" --json "$out/$name-$p.json" > "$out/$name-$p.log" 2>&1
+        local log="$out/$name-$p.log"
+        ${one_core[@]+"${one_core[@]}"} "$bin" eval --data "$data" --perturbations "$k" --seed 0 \
+            --threads 1 --pipeline "$p" "$@" --json "$out/$name-$p.json" > "$log" 2>&1 \
+            || { echo "eval failed ($log):" >&2; tail -n 20 "$log" >&2; exit 1; }
     done
 }
 run kitti_raw "$root/../shared/data/kitti_raw" 10

@@ -417,16 +417,24 @@ proptest! {
         let _ = layer.match_in_place(&mut pr, n_r, &mut pc, n_c, &mut scratch, &mut index, &mut out);
     }
 
-    /// RANSAC on arbitrary correspondences, intrinsics, settings and inlier buffers.
+    /// RANSAC on arbitrary correspondences, intrinsics, settings and inlier buffers, with EPnP
+    /// hypotheses or with hypotheses from an arbitrary (finite) guide pose.
     #[test]
     fn ransac_on_any_correspondences(
         corr in correspondences(400),
         k in intrinsics(),
         cfg in ransac_config(),
         short in 0usize..2,
+        guide in prop::option::of(prop::collection::vec(wild_f64(), 12)),
     ) {
         let mut inliers = vec![false; corr.len().saturating_sub(short)];
         if let Ok(out) = ransac::estimate(&corr, &k, &cfg, &mut inliers) {
+            prop_assert!(out.pose.is_finite());
+            prop_assert!(out.inliers <= corr.len());
+        }
+        let guided = RansacConfig { hypotheses: ransac::HypothesisSource::FromGuide, ..cfg };
+        let guide = guide.and_then(|g| Pose::from_row_major_3x4(&g.try_into().unwrap()));
+        if let Ok(out) = ransac::estimate_near(&corr, &k, &guided, guide.as_ref(), &mut inliers) {
             prop_assert!(out.pose.is_finite());
             prop_assert!(out.inliers <= corr.len());
         }

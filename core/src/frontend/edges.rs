@@ -255,7 +255,7 @@ impl Grid {
     }
 
     /// Calls `f` with the first `top` of each cell's candidate keys ([`key`]), best
-    /// first (partial selection sort: `top` is small), or with all of them in raster order when
+    /// first (a partial insertion sort, [`best_first`]), or with all of them in raster order when
     /// the cell has fewer than `top`.
     fn for_each_cell(&self, resp: &[f32], top: usize, mut f: impl FnMut(&[u64])) {
         let mut cell = [0u64; MAX_CELL_PIXELS];

@@ -540,8 +540,8 @@ fn log_sum_exp(s: &[f32], m: f32) -> f32 {
     m + libm::logf(z)
 }
 
-/// `ceil(x)` of a finite `x`, saturated to `i32` (libm's `ceilf` is a call on the firmware's
-/// baseline x86-64; this is two instructions and a compare).
+/// `ceil(x)` of a finite `x`, saturated to `i32` (libm's `ceilf` is a call in the `x86-64-v3`
+/// build the firmware's counts come from; this is a conversion, a compare and an add).
 #[inline(always)]
 fn ceil_i32(x: f32) -> i32 {
     let t = x as i32;

@@ -37,7 +37,7 @@ pub struct FrontEnd {
 pub enum PoseSource {
     /// The rig prior `T0` (the matching pose failed or did not score better).
     Prior,
-    /// Matching, EPnP + LO-RANSAC + LM.
+    /// Matching, then LO-RANSAC + LM (EPnP or guide hypotheses).
     Matching,
 }
 
@@ -110,14 +110,16 @@ pub struct Hypothesis {
 }
 
 impl Hypothesis {
-    /// What hypotheses are compared by: `inlier_mass` times the matching pose's edge score
-    /// (0 without a pose), the learned evidence times the geometric. Chosen on the training
-    /// drive (`train/kitti_raw`, K = 4, seed 100; docs/prior.md): of the 179 cases with more
-    /// than one hypothesis, the one it picks is within 4 deg of the true azimuth in 148, against
-    /// 141 for the inlier mass alone, 142 for the inlier count, 123 for the edge score alone,
-    /// 120 for the estimate alone, and 161 for the best of the tested.
+    /// What hypotheses are compared by: `inlier_mass` times the fourth power of the matching
+    /// pose's edge score (0 without a pose), the learned evidence times the geometric, the
+    /// geometric weighted up. Chosen on the training drive (`train/kitti_raw`, K = 10, seed 100;
+    /// docs/prior.md, "Azimuth hypotheses"): of its 438 cases with more than one hypothesis, the
+    /// one it picks is within 1 deg of the true azimuth in 291 and within 4 deg in 359, against
+    /// 262 and 346 for the edge score to the first power (the rule before, session 5), 263 and
+    /// 321 for the estimate alone, and 349 and 401 for the best of the tested.
     pub fn merit(&self) -> f64 {
-        self.inlier_mass * self.matching_score.map_or(0.0, |s| s.max(0.0))
+        let s = self.matching_score.map_or(0.0, |s| s.max(0.0));
+        self.inlier_mass * (s * s) * (s * s)
     }
 }
 

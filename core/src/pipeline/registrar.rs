@@ -15,7 +15,7 @@
 //!                     runners-up (Config::prior.hypotheses), dense beside them when
 //!                     Config::prior.dense_when_weak; the highest merit goes on
 //!   Correspondences:  matches -> 3D-2D through the index map into frame.posed
-//!   Pose:             EPnP + LO-RANSAC + LM -> pose
+//!   Pose:             LO-RANSAC + LM -> pose (hypotheses: LM from the guide pose, else EPnP)
 //!   Select:           the matching pose, if its edge score beats T0's; else T0     (with a prior)
 //! ```
 //!
@@ -124,7 +124,8 @@ impl Registrar {
     /// The whole frame, every stage in order ([`Stage::ALL`]): the front end, the CNN through
     /// `network` ([`Stage::Features`]), the window stage when the network names a window
     /// source, then matching (with the network's weights and `Config::match_threshold`),
-    /// correspondences through the index map into `frame.posed`, and EPnP + LO-RANSAC + LM.
+    /// correspondences through the index map into `frame.posed`, and LO-RANSAC + LM (hypotheses
+    /// by LM from the guide pose when matching was guided, else by EPnP).
     ///
     /// A frame the rig prior finds no pose for ends with [`RegisterError::NoPrior`] unless
     /// `Config::prior.dense_when_weak` (then dense matching runs alone, the paper's pipeline).
@@ -454,8 +455,8 @@ impl Registrar {
 
     /// [`Stage::Matching`], [`Stage::Correspondences`] and [`Stage::Pose`]: `d_r` and `d_c`
     /// sampled at the edge pixels, the matching layer, 3D-2D correspondences through the index
-    /// map into `points` (the sweep as the pose should see it), EPnP + LO-RANSAC + LM with the
-    /// full-resolution intrinsics.
+    /// map into `points` (the sweep as the pose should see it), LO-RANSAC + LM with the
+    /// full-resolution intrinsics (hypotheses from `guide`'s pose, else EPnP).
     #[inline(never)]
     fn back_end_with(
         &self,

@@ -36,7 +36,8 @@ pub enum Stage {
     Matching,
     /// Matches to 3D-2D correspondences through the index map (section 3.5).
     Correspondences,
-    /// EPnP + LO-RANSAC + LM (section 3.5).
+    /// LO-RANSAC + LM (section 3.5): hypotheses by EPnP, or in the guided pipeline by LM from
+    /// the prior pose (`RansacConfig::hypotheses`).
     Pose,
     /// Beyond the paper, when `Config::prior` is on: the matching pose replaces `T0` only
     /// when the edge score says it is better.

@@ -7,7 +7,7 @@
 //! correspondences: the caller's order, by match score in the pipeline), solves it with
 //! [`epnp::solve_minimal`] (five points: the null space of `M` by elimination, then LM on the
 //! sample; other sizes: [`epnp::solve`]) or, in the guided pipeline, by LM on the sample from
-//! the prior pose the correspondences were matched around ([`Hypotheses::FromGuide`],
+//! the prior pose the correspondences were matched around ([`HypothesisSource::FromGuide`],
 //! [`estimate_near`]), and counts the correspondences whose squared
 //! reprojection error is below `threshold_px^2`. The iteration count adapts to the best inlier
 //! ratio `w` found so far: `N = log(1 - confidence) / log(1 - w^s (1 - 1/A))` (Hartley and
@@ -37,14 +37,16 @@ pub const MAX_SAMPLE: usize = refine::MAX_SAMPLE_POINTS;
 /// How a minimal sample becomes a hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum Hypotheses {
+pub enum HypothesisSource {
     /// EPnP on the sample ([`epnp::solve_minimal`]), as the paper: no start needed.
     Epnp,
     /// LM on the sample from the guide pose that [`estimate_near`] is given
     /// ([`refine::fit_sample`]); EPnP when it is given none. The guided pipeline's
     /// correspondences were matched in corridors around that pose, so their truth lies within
     /// its uncertainty (about a degree and 0.3 m on KITTI), where two LM steps reach the
-    /// sample's fit: 11 000 instructions a hypothesis instead of EPnP's 28 000.
+    /// sample's fit: 12 700 instructions a hypothesis instead of EPnP's 28 000 (the firmware's
+    /// count). Unlike EPnP it never declares a sample degenerate: a collinear or repeated
+    /// sample yields a hypothesis (at worst the guide itself) that scoring then judges.
     FromGuide,
 }
 
@@ -77,7 +79,7 @@ pub struct RansacConfig {
     /// `None` scores every hypothesis on every correspondence (until it cannot beat the best).
     pub sprt: Option<Sprt>,
     /// How each sample becomes a hypothesis.
-    pub hypotheses: Hypotheses,
+    pub hypotheses: HypothesisSource,
 }
 
 /// Settings of the sequential probability ratio test (Matas and Chum 2005, "Randomized RANSAC
@@ -139,23 +141,26 @@ impl RansacConfig {
         refine: true,
         lm: LmConfig::DEFAULT,
         sprt: Some(Sprt::DEFAULT),
-        hypotheses: Hypotheses::Epnp,
+        hypotheses: HypothesisSource::Epnp,
     };
 
-    /// [`RansacConfig::PAPER`] with a 500-iteration cap (and PROSAC `T_N` 500): the
-    /// geometry-first pipeline's ([`crate::pipeline::Config::KITTI_GEOMETRY`]). Measured on the
+    /// [`RansacConfig::PAPER`] with a 500-iteration cap (and PROSAC `T_N` 500) and hypotheses
+    /// from the guide ([`HypothesisSource::FromGuide`]: LM on each sample from the prior pose;
+    /// docs/prior.md, "RANSAC from the guide"): the geometry-first pipeline's
+    /// ([`crate::pipeline::Config::KITTI_GEOMETRY`]). Measured on the
     /// training drive (`train/kitti_raw`, K = 4, seed 100; 2-core AMD EPYC): against the
     /// 2000 cap, Acc unchanged with the shipped model (69.27 % both) and with oracle features
     /// (72.40 % -> 72.92 %), the pose stage's median 13.2 -> 4.3 ms with the model. With 5 %
     /// true correspondences (the shipped model's share in corridors) no cap finds an all-true
     /// 5-point sample by chance (PROSAC's order is what finds one), and at oracle-like 50 %,
-    /// 145 draws reach 99 % confidence. The firmware's worst case runs RANSAC twice at this cap.
+    /// 145 draws reach 99 % confidence. The firmware's worst case runs RANSAC three times at this
+    /// cap (one run for each azimuth hypothesis).
     pub const GUIDED: Self = Self {
         max_iterations: GUIDED_MAX_ITERATIONS,
         sampling: Sampling::Prosac {
             growth_samples: GUIDED_MAX_ITERATIONS,
         },
-        hypotheses: Hypotheses::FromGuide,
+        hypotheses: HypothesisSource::FromGuide,
         ..Self::PAPER
     };
 
@@ -312,8 +317,9 @@ pub fn estimate(
 }
 
 /// [`estimate`] with the pose the correspondences were found around (the guided pipeline's
-/// prior): with [`Hypotheses::FromGuide`] every hypothesis starts from it. Errors as
-/// [`estimate`], and [`PoseError::NonFinite`] for a guide that is not finite.
+/// prior): with [`HypothesisSource::FromGuide`] every hypothesis starts from it. A guide that
+/// is not finite is no guide (EPnP hypotheses), so a bad guide never costs the frame its pose.
+/// Errors as [`estimate`].
 pub fn estimate_near(
     corr: &[Correspondence],
     k: &Intrinsics,
@@ -322,10 +328,7 @@ pub fn estimate_near(
     inliers: &mut [bool],
 ) -> Result<RansacOutcome, PoseError> {
     cfg.validate()?;
-    if guide.is_some_and(|g| !g.is_finite()) {
-        return Err(PoseError::NonFinite);
-    }
-    let start = guide.filter(|_| cfg.hypotheses == Hypotheses::FromGuide);
+    let start = guide.filter(|g| cfg.hypotheses == HypothesisSource::FromGuide && g.is_finite());
     if inliers.len() < corr.len() {
         return Err(PoseError::BufferTooSmall {
             needed: corr.len(),
@@ -431,7 +434,7 @@ fn search(
 }
 
 /// The hypothesis of the sample at indices `sample`: LM from `start` when there is one
-/// ([`Hypotheses::FromGuide`]), else EPnP.
+/// ([`HypothesisSource::FromGuide`]), else EPnP.
 fn hypothesis(
     corr: &[Correspondence],
     sample: &[usize],
@@ -996,12 +999,31 @@ mod tests {
         let guide = guide_near(&gt);
         // The guide alone is about 19 px off at the image centre: no consensus of its own.
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &guide) > 1.4);
+        let thr2 = cfg.threshold_px * cfg.threshold_px;
+        let own = count_inliers(&corr, &k, &guide, thr2, 0).unwrap_or(0);
+        assert!(own < 100, "the guide has {own} inliers of 900");
         let near = estimate_near(&corr, &k, &cfg, Some(&guide), &mut mask).unwrap();
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &near.pose) < 0.5);
         assert!(crate::protocol::metrics::rte(&gt, &near.pose) < 0.05);
-        // Without a guide the same settings draw EPnP hypotheses.
+        // Without a guide the same settings draw EPnP hypotheses: the result of an EPnP
+        // configuration.
+        let epnp = RansacConfig {
+            hypotheses: HypothesisSource::Epnp,
+            ..cfg
+        };
         let alone = estimate_near(&corr, &k, &cfg, None, &mut mask).unwrap();
-        assert_eq!(alone, estimate(&corr, &k, &cfg, &mut mask).unwrap());
+        assert_eq!(alone, estimate(&corr, &k, &epnp, &mut mask).unwrap());
+        // EPnP hypotheses ignore a guide, and a guide that is not finite is none.
+        assert_eq!(
+            estimate_near(&corr, &k, &epnp, Some(&guide), &mut mask).unwrap(),
+            alone
+        );
+        let mut bad = guide;
+        bad.translation.y = f64::NAN;
+        assert_eq!(
+            estimate_near(&corr, &k, &cfg, Some(&bad), &mut mask).unwrap(),
+            alone
+        );
         // The hypotheses do come from the guide: from one that puts every point behind the
         // camera, LM has nothing to fit and no hypothesis has any inlier.
         let behind = Pose::new(
@@ -1011,21 +1033,6 @@ mod tests {
         assert_eq!(
             estimate_near(&corr, &k, &cfg, Some(&behind), &mut mask),
             Err(PoseError::NoConsensus)
-        );
-        // EPnP hypotheses ignore a guide.
-        let epnp = RansacConfig {
-            hypotheses: Hypotheses::Epnp,
-            ..cfg
-        };
-        assert_eq!(
-            estimate_near(&corr, &k, &epnp, Some(&guide), &mut mask).unwrap(),
-            estimate(&corr, &k, &epnp, &mut mask).unwrap()
-        );
-        let mut bad = guide;
-        bad.translation.y = f64::NAN;
-        assert_eq!(
-            estimate_near(&corr, &k, &cfg, Some(&bad), &mut mask),
-            Err(PoseError::NonFinite)
         );
     }
 

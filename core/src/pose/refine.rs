@@ -126,7 +126,7 @@ const SAMPLE_LM: LmConfig = LmConfig {
 ///
 /// `start` is EPnP's kernel pose of the sample ([`crate::pose::epnp::solve_minimal`]) or, in
 /// the guided pipeline, the prior pose the correspondences were matched around
-/// ([`crate::pose::ransac::Hypotheses::FromGuide`]): near the truth, so two Gauss-Newton-like
+/// ([`crate::pose::ransac::HypothesisSource::FromGuide`]): near the truth, so two Gauss-Newton-like
 /// steps from it reach the sample's fit without solving EPnP.
 pub fn fit_sample(pts: &[Correspondence], k: &Intrinsics, start: &Pose) -> Pose {
     let pose = lm_or_keep(pts, Subset::All, k, *start);

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{bail, ensure, Context, Result};
 use clap::ValueEnum;
 use eepnet_core::pipeline::{Config, ConfigField};
-use eepnet_core::pose::ransac::{Hypotheses, RansacConfig, RansacSetting};
+use eepnet_core::pose::ransac::{HypothesisSource, RansacConfig, RansacSetting};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
 use eepnet_core::Pose;
@@ -48,7 +48,7 @@ pub struct FeatureArgs {
     /// `model-no-camera` (an ablation: the CNN's camera descriptors zeroed).
     #[arg(long, value_enum)]
     pub features: Option<Features>,
-    /// ONNX model for `--features model` (default: `$EEPNET_MODEL`, else the shipped one,
+    /// ONNX model for `--features model` or `model-no-camera` (default: `$EEPNET_MODEL`, else the shipped one,
     /// built into this binary).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
@@ -500,7 +500,7 @@ pub enum SamplingArg {
 /// `--ransac-hypotheses`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum HypothesesArg {
-    /// LM on the sample from the prior pose (`Hypotheses::FromGuide`).
+    /// LM on the sample from the prior pose (`HypothesisSource::FromGuide`).
     Guide,
     /// EPnP on the sample, as the paper.
     Epnp,
@@ -508,10 +508,10 @@ pub enum HypothesesArg {
 
 impl HypothesesArg {
     /// The core's setting.
-    pub fn hypotheses(self) -> Hypotheses {
+    pub fn hypotheses(self) -> HypothesisSource {
         match self {
-            Self::Guide => Hypotheses::FromGuide,
-            Self::Epnp => Hypotheses::Epnp,
+            Self::Guide => HypothesisSource::FromGuide,
+            Self::Epnp => HypothesisSource::Epnp,
         }
     }
 }

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
-use eepnet_core::pose::ransac::{Hypotheses, RansacConfig};
+use eepnet_core::pose::ransac::{HypothesisSource, RansacConfig};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_host::report::eval::{evaluate, AxisErrors, CaseResult, EvalOptions, Latency, Summary};
 use eepnet_host::run::register::WindowMode;
@@ -264,16 +264,16 @@ fn print_summary(
     Ok(())
 }
 
-/// `--json`: the summary, the settings of the run, and every case.
-/// The RANSAC settings the run used.
+/// The RANSAC settings the run used (`hypotheses`: `guide` means LM from the prior pose where a
+/// frame has one, EPnP elsewhere).
 fn ransac_json(r: &RansacConfig) -> Value {
     json!({
         "threshold_px": r.threshold_px,
         "max_iterations": r.max_iterations,
         "sample_size": r.sample_size,
         "hypotheses": match r.hypotheses {
-            Hypotheses::FromGuide => "guide",
-            Hypotheses::Epnp => "epnp",
+            HypothesisSource::FromGuide => "guide",
+            HypothesisSource::Epnp => "epnp",
         },
         "sampling": match r.sampling {
             Sampling::Uniform => json!({"kind": "uniform"}),
@@ -284,6 +284,7 @@ fn ransac_json(r: &RansacConfig) -> Value {
     })
 }
 
+/// `--json`: the summary, the settings of the run, and every case.
 fn summary_json(
     a: &EvalArgs,
     config: &Config,

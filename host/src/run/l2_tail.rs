@@ -115,7 +115,7 @@ fn tensor<'g>(graph: &'g GraphProto, name: &str) -> Option<&'g TensorProto> {
 fn scalar(graph: &GraphProto, name: &str) -> Option<f32> {
     let t = tensor(graph, name)?;
     const FLOAT: i32 = 1;
-    if t.data_type != FLOAT || t.dims.iter().product::<i64>() != 1 {
+    if t.data_type != FLOAT || t.dims.len() > 1 || t.dims.iter().product::<i64>() != 1 {
         return None;
     }
     match (t.float_data.as_slice(), t.raw_data.as_slice()) {
@@ -215,6 +215,25 @@ mod tests {
         let mut two = graph(&[1]);
         two.node[1].input[1] = "f".into();
         assert_eq!(find(&two, "desc"), None);
+        // The Div's operands swapped (the norm over x), the sum's dimension dropped, a
+        // negative eps: none is the tail.
+        let mut swapped = graph(&[1]);
+        swapped.node[6].input.reverse();
+        assert_eq!(find(&swapped, "desc"), None);
+        let mut flat = graph(&[1]);
+        flat.node[2].attribute.push(tract_onnx::pb::AttributeProto {
+            name: "keepdims".into(),
+            i: 0,
+            ..Default::default()
+        });
+        assert_eq!(find(&flat, "desc"), None);
+        let mut negative = graph(&[1]);
+        negative.node[3] = constant_f32("eps", -1.0);
+        assert_eq!(find(&negative, "desc"), None);
+        // eps on the other side of the Add is still the tail.
+        let mut other = graph(&[1]);
+        other.node[4].input.reverse();
+        assert_eq!(find(&other, "desc").map(|t| t.eps), Some(1e-6));
     }
 
     #[test]

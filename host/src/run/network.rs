@@ -223,7 +223,7 @@ impl Network {
             .proto_model_for_path(path)
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
-        Self::from_proto(&proto, path, map_height, map_width, true)
+        Self::from_proto_tails_first(&proto, path, map_height, map_width)
     }
 
     /// The default model: `$EEPNET_MODEL` when set, else the one built into the binary
@@ -243,6 +243,18 @@ impl Network {
             map_width,
             true,
         )
+    }
+
+    /// [`Network::from_proto`] with the L2 tails beside tract, else (any error on that road) the
+    /// plan as the file has it, whose error is the one reported.
+    fn from_proto_tails_first(
+        proto: &tract_onnx::pb::ModelProto,
+        path: &Path,
+        map_height: usize,
+        map_width: usize,
+    ) -> Result<Self> {
+        Self::from_proto(proto, path, map_height, map_width, true)
+            .or_else(|_| Self::from_proto(proto, path, map_height, map_width, false))
     }
 
     /// [`Network::load`] from the parsed file; `path` names it in errors. With `split_tails` the
