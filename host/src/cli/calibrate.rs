@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use eepnet_core::pipeline::Config;
-use eepnet_core::pose::ransac::RansacConfig;
+use eepnet_core::pose::ransac::{HypothesisSource, RansacConfig};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::Pose;
 use eepnet_core::{Intrinsics, PoseError};
@@ -329,6 +329,11 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         // frames then disagree (side43, 50 frames: good at 0.120 deg with one, doubtful at
         // 45.8 deg with three; the other sets within 0.01 deg; docs/calibrate.md).
         .hypotheses_by_default(1)
+        // EPnP hypotheses: a frame's level prior may be far off on a rig that breaks the level
+        // assumption, and hypotheses from it cannot leave it (side43, 20 frames: good at 0.049
+        // deg / 0.011 m with EPnP, doubtful at 66.3 deg with hypotheses from the prior;
+        // docs/calibrate.md). The per-frame pose is a small part of calibrate's time.
+        .ransac_hypotheses_by_default(HypothesisSource::Epnp)
         .build()?;
     let features = a.net.source(&config)?;
     // `model` only for a network with its own view head. The shipped micro model's window (its
@@ -1156,6 +1161,10 @@ impl Run<'_> {
 
     fn settings_json(&self) -> Value {
         let (a, c) = (self.a, &self.plan.config);
+        let hypotheses = match c.ransac.hypotheses {
+            HypothesisSource::FromGuide => "guide",
+            HypothesisSource::Epnp => "epnp",
+        };
         json!({
             "features": a.net.features().name(),
             "model": a.net.model,
@@ -1164,6 +1173,7 @@ impl Run<'_> {
             "threshold_px": c.ransac.threshold_px,
             "sample_size": c.ransac.sample_size,
             "frame_iterations": c.ransac.max_iterations,
+            "frame_hypotheses": hypotheses,
             "pool_iterations": a.pool_iterations,
             "pool_min_inliers": self.coarse.pool_cfg.min_inliers,
             "min_inliers": c.ransac.min_inliers,

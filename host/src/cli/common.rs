@@ -569,6 +569,8 @@ pub struct ConfigBuilder {
     dense_auto: bool,
     /// `--hypotheses` was not given ([`ConfigBuilder::hypotheses_by_default`]).
     hypotheses_auto: bool,
+    /// `--ransac-hypotheses` was not given ([`ConfigBuilder::ransac_hypotheses_by_default`]).
+    ransac_hypotheses_auto: bool,
 }
 
 impl Default for ConfigBuilder {
@@ -584,6 +586,7 @@ impl ConfigBuilder {
             config: Config::KITTI_GEOMETRY,
             dense_auto: true,
             hypotheses_auto: true,
+            ransac_hypotheses_auto: true,
         }
     }
 
@@ -592,6 +595,15 @@ impl ConfigBuilder {
         args.apply(&mut self.config);
         self.dense_auto = !(args.dense_fallback || args.no_dense_fallback);
         self.hypotheses_auto = args.hypotheses.is_none();
+        self.ransac_hypotheses_auto = args.ransac.ransac_hypotheses.is_none();
+        self
+    }
+
+    /// How RANSAC's samples become hypotheses (`source`), unless `--ransac-hypotheses` said.
+    pub fn ransac_hypotheses_by_default(mut self, source: HypothesisSource) -> Self {
+        if self.ransac_hypotheses_auto {
+            self.config.ransac.hypotheses = source;
+        }
         self
     }
 
