@@ -223,6 +223,8 @@ fn calibrate_writes_formats_that_scipy_reads_back_as_the_same_transform() {
     assert_eq!(cal["lidar_frame"], "velo_link");
     assert_eq!(cal["frames"].as_array().unwrap().len(), 3);
     assert_eq!(cal["source"]["pairs"], 14);
+    // Per-frame RANSAC hypotheses by EPnP, not from the level prior (docs/calibrate.md).
+    assert_eq!(cal["settings"]["frame_hypotheses"], "epnp");
     let est = pose16(&cal["T_lidar_to_camera"]);
     let inv = pose16(&cal["T_camera_to_lidar"]);
     assert!(est.compose(&inv).translation.norm() < 1e-9);
