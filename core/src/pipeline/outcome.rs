@@ -113,7 +113,7 @@ impl Hypothesis {
     /// What hypotheses are compared by: `inlier_mass` times the fourth power of the matching
     /// pose's edge score (0 without a pose), the learned evidence times the geometric, the
     /// geometric weighted up. Chosen on the training drive (`train/kitti_raw`, K = 10, seed 100;
-    /// docs/prior.md, "Azimuth hypotheses"): of its 438 cases with more than one hypothesis, the
+    /// docs/prior.md, "The merit reweighted"): of its 438 cases with more than one hypothesis, the
     /// one it picks is within 1 deg of the true azimuth in 291 and within 4 deg in 359, against
     /// 262 and 346 for the edge score to the first power (the rule before, session 5), 263 and
     /// 321 for the estimate alone, and 349 and 401 for the best of the tested.

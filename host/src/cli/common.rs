@@ -374,7 +374,8 @@ pub struct RansacArgs {
     pub prosac_growth: Option<u32>,
     /// How a RANSAC sample becomes a hypothesis. Default: `guide` with `--pipeline geometry`
     /// (LM from the prior pose the matches were found around; EPnP where there is no prior),
-    /// `epnp` with `--pipeline paper` and the pose benchmarks.
+    /// `epnp` with `--pipeline paper`, the pose benchmarks and `calibrate` (whose per-frame
+    /// level prior may be far off on a side camera: docs/calibrate.md).
     #[arg(long = "ransac-hypotheses", value_enum)]
     pub ransac_hypotheses: Option<HypothesesArg>,
 }
@@ -454,7 +455,8 @@ pub struct PoseArgs {
     pub no_dense_fallback: bool,
     /// Azimuth hypotheses tested when the search had no clear winner, 1 to 3: the best and
     /// the runners-up, each with its own prior pose and guided matching; the one whose RANSAC
-    /// inliers carry the most match probability times edge score goes on. Default: 3; 1 in
+    /// inliers carry the most match probability times the fourth power of its matching pose's
+    /// edge score goes on. Default: 3; 1 in
     /// `calibrate`, whose pooled frames agree best on the estimate alone (docs/calibrate.md).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub hypotheses: Option<u8>,
