@@ -593,7 +593,7 @@ fn score(
     let mut seen = 0usize;
     let (tail, head) = corr.split_at(offset);
     for block in head.chunks(SCORE_BLOCK).chain(tail.chunks(SCORE_BLOCK)) {
-        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        count += scorer.count(block);
         seen += block.len();
         if count + (n - seen) <= floor {
             return Score::Beaten;
@@ -643,6 +643,9 @@ fn local_optimisation(
     (pose, count)
 }
 
+/// Correspondences a [`Scorer`] tests at once ([`Scorer::mark`]).
+const LANES: usize = 16;
+
 /// A pose flattened for the scoring loop, with the inlier test written without a division:
 /// `|K (R X + t) - z x|^2 < thr^2 z^2` for `z > 0`.
 struct Scorer {
@@ -673,7 +676,45 @@ impl Scorer {
         }
     }
 
+    /// `out[i] = is_inlier(&block[i])` for the first `block.len()` (at most [`LANES`]) entries,
+    /// and their count. The correspondences are copied into columns first, so that the test
+    /// runs lane by lane (four to a 256-bit vector) with [`Scorer::is_inlier`]'s arithmetic in
+    /// its order: the same decisions bit for bit (test
+    /// `the_lane_wise_test_is_the_inlier_test`), at about a third of the instructions.
     #[inline(always)]
+    fn mark(&self, block: &[Correspondence], out: &mut [bool; LANES]) -> usize {
+        let n = block.len().min(LANES);
+        let mut col = [[0.0f64; LANES]; 5];
+        for (i, c) in block[..n].iter().enumerate() {
+            col[0][i] = c.point[0];
+            col[1][i] = c.point[1];
+            col[2][i] = c.point[2];
+            col[3][i] = c.pixel[0];
+            col[4][i] = c.pixel[1];
+        }
+        let (r, t, k) = (&self.r, &self.t, &self.k);
+        let [x, y, z, u, v] = &col;
+        for i in 0..LANES {
+            let px = r[0] * x[i] + r[1] * y[i] + r[2] * z[i] + t[0];
+            let py = r[3] * x[i] + r[4] * y[i] + r[5] * z[i] + t[1];
+            let pz = r[6] * x[i] + r[7] * y[i] + r[8] * z[i] + t[2];
+            let du = k.fx * px + (k.cx - u[i]) * pz;
+            let dv = k.fy * py + (k.cy - v[i]) * pz;
+            out[i] = (pz > MIN_DEPTH_M) & (du * du + dv * dv < self.thr2 * pz * pz);
+        }
+        out[..n].iter().filter(|&&m| m).count()
+    }
+
+    /// Inliers among `corr`, [`LANES`] at a time ([`Scorer::mark`]).
+    #[inline(always)]
+    fn count(&self, corr: &[Correspondence]) -> usize {
+        let mut out = [false; LANES];
+        corr.chunks(LANES).map(|b| self.mark(b, &mut out)).sum()
+    }
+
+    /// The reference inlier test: `|K (R X + t) - z x|^2 < thr^2 z^2` with `z > MIN_DEPTH_M`.
+    #[inline(always)]
+    #[cfg_attr(not(test), allow(dead_code))]
     fn is_inlier(&self, c: &Correspondence) -> bool {
         let [x, y, z] = c.point;
         let r = &self.r;
@@ -699,7 +740,7 @@ fn count_inliers(
     let mut count = 0usize;
     // Blocks of 64 keep the loop branch-free inside and the early exit cheap.
     for (b, block) in corr.chunks(64).enumerate() {
-        count += block.iter().filter(|c| scorer.is_inlier(c)).count();
+        count += scorer.count(block);
         let seen = (b * 64 + block.len()).min(n);
         if count + (n - seen) <= floor {
             return None;
@@ -718,9 +759,11 @@ fn mark_inliers(
 ) -> usize {
     let scorer = Scorer::new(pose, k, thr2);
     let mut count = 0;
-    for (m, c) in mask.iter_mut().zip(corr) {
-        *m = scorer.is_inlier(c);
-        count += usize::from(*m);
+    let mut out = [false; LANES];
+    for (m, c) in mask.chunks_mut(LANES).zip(corr.chunks(LANES)) {
+        count += scorer.mark(c, &mut out);
+        let n = m.len().min(c.len());
+        m[..n].copy_from_slice(&out[..n]);
     }
     count
 }
@@ -1034,6 +1077,32 @@ mod tests {
             estimate_near(&corr, &k, &cfg, Some(&behind), &mut mask),
             Err(PoseError::NoConsensus)
         );
+    }
+
+    #[test]
+    fn the_lane_wise_test_is_the_inlier_test() {
+        let (gt, mut corr) = scene(300, 0.5, 4.0, 21);
+        let k = kitti_k();
+        // Points behind the camera, on its plane, not finite, and at the threshold's edge.
+        corr[3].point = [f64::NAN, 1.0, 2.0];
+        corr[5].pixel[1] = f64::INFINITY;
+        corr[7].point = [0.0, 0.0, 0.0];
+        let behind = gt.inverse().transform(&Vector3::new(1.0, 0.5, -8.0));
+        corr[9].point = [behind.x, behind.y, behind.z];
+        for pose in [gt, Pose::identity()] {
+            for thr in [1.0, 6.0, 40.0] {
+                let scorer = Scorer::new(&pose, &k, thr * thr);
+                for len in [0usize, 1, 7, 31, 32, 33, 64, 300] {
+                    let block = &corr[..len];
+                    let want: Vec<bool> = block.iter().map(|c| scorer.is_inlier(c)).collect();
+                    assert_eq!(scorer.count(block), want.iter().filter(|&&b| b).count());
+                    let mut mask = std::vec![true; len];
+                    let n = mark_inliers(block, &k, &pose, thr * thr, &mut mask);
+                    assert_eq!(mask, want, "len {len} thr {thr}");
+                    assert_eq!(n, want.iter().filter(|&&b| b).count());
+                }
+            }
+        }
     }
 
     #[test]
