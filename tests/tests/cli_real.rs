@@ -9,6 +9,12 @@ mod common;
 
 use common::{eepnet, last_json, read_json, shared, TempDir};
 
+/// A JSON array of numbers.
+fn f64s(v: &serde_json::Value) -> Vec<f64> {
+    let a = v.as_array().unwrap_or_else(|| panic!("not an array: {v}"));
+    a.iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
 fn register_ok(data: &str, frame: &str, extra: &[&str]) -> serde_json::Value {
     let mut args = vec![
         "register",
@@ -143,12 +149,7 @@ fn eval_over_the_kitti_frames() {
     // The rotation error about the camera's axes: a rotation vector whose norm is the
     // geodesic error, and its medians, small with oracle features and printed.
     for c in j["per_case"].as_array().unwrap() {
-        let v: Vec<f64> = c["rotation_error_camera_deg"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let v = f64s(&c["rotation_error_camera_deg"]);
         let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let geo = c["geodesic_deg"].as_f64().unwrap();
         assert!(
@@ -400,12 +401,7 @@ fn a_nominal_extrinsic_is_the_prior_and_is_turned_within_its_tolerance() {
     let kitti = shared("kitti");
     let data = kitti.to_str().unwrap();
     let truth = register_ok(data, "000000", &[]);
-    let gt: Vec<f64> = truth["gt_pose"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let gt = f64s(&truth["gt_pose"]);
     let write = |name: &str, m: &[f64]| {
         let text: Vec<String> = m.iter().map(|v| format!("{v:.12}")).collect();
         let p = t.join(name);

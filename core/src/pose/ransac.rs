@@ -712,9 +712,9 @@ impl Scorer {
         corr.chunks(LANES).map(|b| self.mark(b, &mut out)).sum()
     }
 
-    /// The reference inlier test: `|K (R X + t) - z x|^2 < thr^2 z^2` with `z > MIN_DEPTH_M`.
-    #[inline(always)]
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// The reference inlier test, one correspondence at a time: `|K (R X + t) - z x|^2 < thr^2
+    /// z^2` with `z > MIN_DEPTH_M`. [`Scorer::mark`] is its lane-wise form, tested against it.
+    #[cfg(test)]
     fn is_inlier(&self, c: &Correspondence) -> bool {
         let [x, y, z] = c.point;
         let r = &self.r;

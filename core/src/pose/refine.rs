@@ -251,19 +251,31 @@ mod tests {
     use super::*;
     use crate::rng::SplitMix64;
 
+    /// `N` exact correspondences under `gt`: camera points at depths `depth`, within `spread`
+    /// (x, y) of the optical axis per metre of depth.
+    fn exact<const N: usize>(
+        k: &Intrinsics,
+        gt: &Pose,
+        seed: u64,
+        depth: (f64, f64),
+        spread: (f64, f64),
+    ) -> [Correspondence; N] {
+        let inv = gt.inverse();
+        let mut rng = SplitMix64::new(seed);
+        core::array::from_fn(|_| {
+            let z = rng.uniform(depth.0, depth.1);
+            let (sx, sy) = spread;
+            let pc = Vector3::new(rng.uniform(-sx, sx) * z, rng.uniform(-sy, sy) * z, z);
+            let pw = inv.transform(&pc);
+            Correspondence::new([pw.x, pw.y, pw.z], k.project(&pc).unwrap())
+        })
+    }
+
     #[test]
     fn recovers_from_a_perturbed_start() {
         let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
         let gt = Pose::from_axis_angle(Vector3::new(1.2, -0.3, 0.2), Vector3::new(0.3, -0.1, 0.8));
-        let inv = gt.inverse();
-        let mut rng = SplitMix64::new(3);
-        let corr: [Correspondence; 30] = core::array::from_fn(|_| {
-            let z = rng.uniform(3.0, 50.0);
-            let pc = Vector3::new(rng.uniform(-1.0, 1.0) * z, rng.uniform(-0.3, 0.3) * z, z);
-            let pw = inv.transform(&pc);
-            let uv = k.project(&pc).unwrap();
-            Correspondence::new([pw.x, pw.y, pw.z], uv)
-        });
+        let corr: [Correspondence; 30] = exact(&k, &gt, 3, (3.0, 50.0), (1.0, 0.3));
         let start = Pose::new(
             gt.rotation * Rotation3::new(Vector3::new(0.03, -0.02, 0.04)),
             gt.translation + Vector3::new(0.2, -0.1, 0.3),
@@ -279,14 +291,7 @@ mod tests {
         let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
         let gt =
             Pose::from_axis_angle(Vector3::new(0.05, 1.5, -0.02), Vector3::new(0.3, -0.1, 0.8));
-        let inv = gt.inverse();
-        let mut rng = SplitMix64::new(11);
-        let pts: [Correspondence; 5] = core::array::from_fn(|_| {
-            let z = rng.uniform(5.0, 40.0);
-            let pc = Vector3::new(rng.uniform(-0.8, 0.8) * z, rng.uniform(-0.2, 0.2) * z, z);
-            let pw = inv.transform(&pc);
-            Correspondence::new([pw.x, pw.y, pw.z], k.project(&pc).unwrap())
-        });
+        let pts: [Correspondence; 5] = exact(&k, &gt, 11, (5.0, 40.0), (0.8, 0.2));
         // A prior's error: 1.2 deg and 0.3 m.
         let start = Pose::new(
             Rotation3::new(Vector3::new(0.012, -0.015, 0.008)) * gt.rotation,

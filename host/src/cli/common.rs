@@ -377,7 +377,7 @@ pub struct RansacArgs {
     /// `epnp` with `--pipeline paper`, the pose benchmarks and `calibrate` (whose per-frame
     /// level prior may be far off on a side camera: docs/calibrate.md).
     #[arg(long = "ransac-hypotheses", value_enum)]
-    pub ransac_hypotheses: Option<HypothesesArg>,
+    pub ransac_hypotheses: Option<HypothesisSourceArg>,
 }
 
 impl RansacArgs {
@@ -501,14 +501,14 @@ pub enum SamplingArg {
 
 /// `--ransac-hypotheses`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum HypothesesArg {
+pub enum HypothesisSourceArg {
     /// LM on the sample from the prior pose (`HypothesisSource::FromGuide`).
     Guide,
     /// EPnP on the sample, as the paper.
     Epnp,
 }
 
-impl HypothesesArg {
+impl HypothesisSourceArg {
     /// The core's setting.
     pub fn hypotheses(self) -> HypothesisSource {
         match self {
