@@ -46,6 +46,14 @@ class NetConfig:
     head: int
     dec: int = 64
     dim: int = 64
+    # CPU shaping (issue 26), defaults as the paper's branch: the stem's kernel (7: 7x7 stride 2
+    # and 3x3 max pooling; 4: one 4x4 stride-4 patch convolution, no pooling) and the fusion
+    # head's depth (3: local+global, c2, c3; 2: local+global, c3).
+    stem_k: int = 7
+    head_depth: int = 3
+    # False: no 3x3 smoothing convolution at stride 4 (the upsampled path plus the lateral 1x1
+    # only), the decoder's costliest layer on a CPU.
+    smooth4: bool = True
 
 
 CONFIGS = {
@@ -53,6 +61,10 @@ CONFIGS = {
     "small": NetConfig("small", (2, 2, 2, 2), (32, 64, 128, 256), 32, 128, 48),
     "tiny": NetConfig("tiny", (1, 1, 1, 1), (24, 48, 96, 192), 24, 96, 32),
     "micro": NetConfig("micro", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24),
+    # micro shaped for one CPU core (issue 26): a 4x4 patch stem, no 3x3 convolution at stride 4
+    # in the decoder, a two-layer head (0.217 GMAC against micro's 0.329).
+    "micro-cpu": NetConfig("micro-cpu", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24, stem_k=4, head_depth=2,
+                           smooth4=False),
     # ALIKE's widths per scale (c1..c4) and descriptor width; `dim` is the core's C = 64 for all.
     "alike-t": NetConfig("alike-t", (1, 1, 1, 1), (8, 16, 32, 64), 0, 64, 64),
     "alike-s": NetConfig("alike-s", (1, 1, 1, 1), (8, 16, 48, 96), 0, 64, 96),
@@ -97,12 +109,17 @@ class Branch(nn.Module):
     def __init__(self, cfg: NetConfig):
         super().__init__()
         w = cfg.widths
-        self.stem = nn.Sequential(
-            nn.Conv2d(1, cfg.stem, 7, 2, 3, bias=False),
-            nn.BatchNorm2d(cfg.stem),
-            nn.ReLU(inplace=True),
-            nn.MaxPool2d(3, 2, 1),
-        )
+        if cfg.stem_k == 4:
+            self.stem = nn.Sequential(
+                nn.Conv2d(1, cfg.stem, 4, 4, 0, bias=False), nn.BatchNorm2d(cfg.stem), nn.ReLU(inplace=True)
+            )
+        else:
+            self.stem = nn.Sequential(
+                nn.Conv2d(1, cfg.stem, cfg.stem_k, 2, cfg.stem_k // 2, bias=False),
+                nn.BatchNorm2d(cfg.stem),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(3, 2, 1),
+            )
         layers, cin = [], cfg.stem
         for i, (n, cout) in enumerate(zip(cfg.blocks, w)):
             stride = 1 if i == 0 else 2
@@ -113,6 +130,8 @@ class Branch(nn.Module):
         d = cfg.dec
         self.lat = nn.ModuleList([nn.Conv2d(c, d, 1) for c in w])
         self.smooth = nn.ModuleList([conv_bn_relu(d, d) for _ in range(3)])
+        if not cfg.smooth4:
+            self.smooth[0] = nn.ReLU()
 
     def forward(self, x):
         feats = []
@@ -136,12 +155,14 @@ class FusionHead(nn.Module):
         super().__init__()
         self.local = nn.Conv2d(cfg.dec, cfg.head, 1)
         self.glob = nn.Linear(cfg.widths[-1], cfg.head, bias=False)
-        self.c2 = nn.Conv2d(cfg.head, cfg.dim, 1)
-        self.c3 = nn.Conv2d(cfg.dim, cfg.dim, 1)
+        self.c2 = nn.Conv2d(cfg.head, cfg.dim, 1) if cfg.head_depth == 3 else None
+        self.c3 = nn.Conv2d(cfg.dim if cfg.head_depth == 3 else cfg.head, cfg.dim, 1)
 
     def forward(self, local, other_global):
-        y = self.local(local) + self.glob(other_global)[:, :, None, None]
-        y = self.c3(F.relu(self.c2(F.relu(y))))
+        y = F.relu(self.local(local) + self.glob(other_global)[:, :, None, None])
+        if self.c2 is not None:
+            y = F.relu(self.c2(y))
+        y = self.c3(y)
         return y / torch.sqrt((y * y).sum(dim=1, keepdim=True) + 1e-12)
 
 

@@ -1,0 +1,66 @@
+"""Distillation (`train/distill.py`): the loss, a few steps with a resume, the teacher's matching
+layer carried over, export of the CPU-shaped student and its parity in tract (`eepnet features`)."""
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import torch
+from onnx import numpy_helper
+
+HERE = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(HERE))
+import distill  # noqa: E402
+import export  # noqa: E402
+
+TEACHER = HERE.parent / "models" / "eepnet-micro.onnx"
+
+
+def test_the_loss_is_zero_for_the_teacher_and_positive_otherwise():
+    t = torch.nn.functional.normalize(torch.randn(2, 64, 5, 7), dim=1)
+    assert float(distill.cosine_loss(3.0 * t, t, 1)) < 1e-6
+    assert float(distill.cosine_loss(-t, t, 1)) > 1.99
+    other = torch.nn.functional.normalize(torch.randn(2, 64, 5, 7), dim=1)
+    assert 0.5 < float(distill.cosine_loss(other, t, 1)) < 1.5
+
+
+def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
+    out = tmp_path / "run"
+    common = ["--teacher", str(TEACHER), "--data", str(tiny_dataset), "--val", str(tiny_dataset),
+              "--config", "micro-cpu", "--batch", "2", "--out", str(out), "--ckpt-every", "2",
+              "--val-every", "4", "--threads", "1"]
+    distill.main(common + ["--steps", "2"])
+    assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == 2
+    distill.main(common + ["--steps", "4", "--resume"])
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 4 and ck["config"] == "micro-cpu"
+    rows = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if r["kind"] == "val"] == [2, 4]
+    assert all(np.isfinite(r["edge"]) and r["edge"] > 0 for r in rows if r["kind"] == "train")
+    assert (out / "loss.png").stat().st_size > 1000
+
+    onnx_path = tmp_path / "student.onnx"
+    _, net, matcher = export.load(str(out / "ckpt.pt"))
+    export.export(net, matcher, onnx_path, {"config": "micro-cpu", "dim": 64, "stride": 4})
+    weights = {}
+    for path in (TEACHER, onnx_path):
+        init = {i.name: numpy_helper.to_array(i) for i in onnx.load(str(path)).graph.initializer}
+        weights[path] = init["eepnet.matching_weights"]
+    assert np.array_equal(weights[TEACHER], weights[onnx_path]), "the student must keep the teacher's matching layer"
+
+    rng = np.random.default_rng(2)
+    cam = (rng.random((160, 512)) * 255).astype(np.float32)
+    refl = (rng.random((64, 1024)) * 255 * (rng.random((64, 1024)) < 0.6)).astype(np.float32)
+    (tmp_path / "cam.f32").write_bytes(cam.astype("<f4").tobytes())
+    (tmp_path / "refl.f32").write_bytes(refl.astype("<f4").tobytes())
+    subprocess.run([eepnet, "features", "--model", str(onnx_path), "--camera", str(tmp_path / "cam.f32"),
+                    "--reflectance", str(tmp_path / "refl.f32"), "--out", str(tmp_path / "o")],
+                   check=True, capture_output=True, text=True)
+    tc = np.frombuffer((tmp_path / "o.camera.f32").read_bytes(), "<f4").reshape(1, 64, 40, 128)
+    tr = np.frombuffer((tmp_path / "o.reflectance.f32").read_bytes(), "<f4").reshape(1, 64, 16, 256)
+    with torch.no_grad():
+        pc, pr = net(torch.from_numpy(cam)[None, None], torch.from_numpy(refl)[None, None])
+    d = max(np.abs(tc - pc.numpy()).max(), np.abs(tr - pr.numpy()).max())
+    assert d < 1e-4, f"tract differs from PyTorch by {d}"
