@@ -57,7 +57,7 @@ pub use error::FrontendError;
 pub use image::{CameraImage, Grey, IndexMap, ReflectanceMap};
 pub use laser_id::{recover_laser_ids, LaserIdConfig, LaserIdMethod, LaserIds, MAX_RINGS};
 pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, ProjectionStats};
-pub use sampling::{sample_descriptors, DenseDescriptors};
+pub use sampling::{sample_descriptors, DenseDescriptors, DescriptorLayout};
 pub use wavelet::{wavelet_denoise, WaveletConfig, WaveletStats};
 pub use window::{
     centred_on, circular_mean_column, estimate_window, ViewHead, WindowConfig, WindowEstimate,

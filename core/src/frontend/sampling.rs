@@ -11,8 +11,20 @@
 use super::edges::EdgePixel;
 use super::error::FrontendError;
 
-/// A dense descriptor map, channel-major (`C x Hf x Wf`, as an ONNX `NCHW` output with N = 1),
-/// at `stride` input pixels per feature cell.
+/// How a dense map's values are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum DescriptorLayout {
+    /// `C x Hf x Wf`, as an ONNX `NCHW` output with N = 1: one plane per channel.
+    ChannelMajor,
+    /// `Hf x Wf x C`: each cell's `C` values side by side. Sampling reads four contiguous rows
+    /// a pixel (vectorised); channel-major reads `4 C` values spread over `C` planes, which
+    /// lie a multiple of 4 KiB apart at the shipped shapes.
+    PixelMajor,
+}
+
+/// A dense descriptor map (`C` channels over `Hf x Wf` cells, [`DescriptorLayout`]), at `stride`
+/// input pixels per feature cell.
 #[derive(Debug, Clone, Copy)]
 pub struct DenseDescriptors<'a> {
     data: &'a [f32],
@@ -20,10 +32,27 @@ pub struct DenseDescriptors<'a> {
     height: usize,
     width: usize,
     stride: usize,
+    layout: DescriptorLayout,
 }
 
 impl<'a> DenseDescriptors<'a> {
-    /// Wraps the first `channels * height * width` values of `data`.
+    /// Wraps the first `channels * height * width` values of `data`, pixel-major
+    /// ([`DescriptorLayout::PixelMajor`]).
+    pub fn pixel_major(
+        data: &'a [f32],
+        channels: usize,
+        height: usize,
+        width: usize,
+        stride: usize,
+    ) -> Result<Self, FrontendError> {
+        Self::new(data, channels, height, width, stride).map(|m| Self {
+            layout: DescriptorLayout::PixelMajor,
+            ..m
+        })
+    }
+
+    /// Wraps the first `channels * height * width` values of `data`, channel-major
+    /// ([`DescriptorLayout::ChannelMajor`]).
     pub fn new(
         data: &'a [f32],
         channels: usize,
@@ -50,7 +79,13 @@ impl<'a> DenseDescriptors<'a> {
             height,
             width,
             stride,
+            layout: DescriptorLayout::ChannelMajor,
         })
+    }
+
+    /// The map's layout.
+    pub fn layout(&self) -> DescriptorLayout {
+        self.layout
     }
 
     /// Descriptor length `C`.
@@ -85,13 +120,27 @@ impl<'a> DenseDescriptors<'a> {
             y1 * self.width + x0,
             y1 * self.width + x1,
         ];
-        let plane = self.height * self.width;
         let mut norm2 = 0.0f32;
-        for (c, o) in out.iter_mut().enumerate() {
-            let ch = &self.data[c * plane..][..plane];
-            let d: f32 = w.iter().zip(&at).map(|(w, &i)| w * ch[i]).sum();
-            *o = d;
-            norm2 += d * d;
+        match self.layout {
+            DescriptorLayout::ChannelMajor => {
+                let plane = self.height * self.width;
+                for (c, o) in out.iter_mut().enumerate() {
+                    let ch = &self.data[c * plane..][..plane];
+                    let d: f32 = w.iter().zip(&at).map(|(w, &i)| w * ch[i]).sum();
+                    *o = d;
+                    norm2 += d * d;
+                }
+            }
+            DescriptorLayout::PixelMajor => {
+                // The same products, summed in the same order, as the channel-major arm.
+                let c = self.channels;
+                let [r0, r1, r2, r3] = at.map(|i| &self.data[i * c..][..c]);
+                let rows = r0.iter().zip(r1).zip(r2).zip(r3);
+                for (o, (((a, b), d), e)) in out.iter_mut().zip(rows) {
+                    *o = w[0] * a + w[1] * b + w[2] * d + w[3] * e;
+                }
+                norm2 = out.iter().fold(norm2, |n, d| n + d * d);
+            }
         }
         if norm2 > 0.0 {
             let inv = 1.0 / libm::sqrtf(norm2);
@@ -162,5 +211,37 @@ mod tests {
         assert_eq!(e, Err(FrontendError::PixelOutOfBounds { index: 0 }));
         let e = sample_descriptors(&m, &[px(0, 0); 4], &mut out);
         assert_eq!(e, Err(FrontendError::BufferTooSmall { needed: 8, got: 6 }));
+    }
+
+    #[test]
+    fn both_layouts_sample_the_same_bits() {
+        // 16 channels over 5 x 7 cells at stride 4, values from a fixed LCG; the pixel-major
+        // copy is the same map transposed.
+        const C: usize = 16;
+        const H: usize = 5;
+        const W: usize = 7;
+        let mut state = 12345u32;
+        let mut next = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        let cm: [f32; C * H * W] = core::array::from_fn(|_| next());
+        let mut pm = [0.0f32; C * H * W];
+        for c in 0..C {
+            for p in 0..H * W {
+                pm[p * C + c] = cm[c * H * W + p];
+            }
+        }
+        let a = DenseDescriptors::new(&cm, C, H, W, 4).unwrap();
+        let b = DenseDescriptors::pixel_major(&pm, C, H, W, 4).unwrap();
+        assert_eq!(b.layout(), DescriptorLayout::PixelMajor);
+        let pixels: [EdgePixel; 40] =
+            core::array::from_fn(|k| px((k * 5 % 28) as u16, (k * 3 % 20) as u16));
+        let (mut da, mut db) = ([0.0f32; 40 * C], [1.0f32; 40 * C]);
+        sample_descriptors(&a, &pixels, &mut da).unwrap();
+        sample_descriptors(&b, &pixels, &mut db).unwrap();
+        assert!(da.iter().zip(&db).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let n: f32 = da[..C].iter().map(|d| d * d).sum();
+        assert!((n - 1.0).abs() < 1e-5, "samples are unit vectors");
     }
 }

@@ -74,6 +74,48 @@ pub fn normalise(data: &mut [f32], channels: usize, eps: f32) {
     }
 }
 
+/// `src`, a channel-major map (`C x H x W`, `src.len()` a multiple of `channels`), into `dst`
+/// pixel-major (`H x W x C`: each cell's vector side by side, the layout the core samples
+/// fastest, `eepnet_core::frontend::DescriptorLayout`), each vector scaled as [`normalise`]
+/// scales it when `eps` is given (the same operations, so the same bits), copied as it is when
+/// not. `dst` is left empty for a length that is not a multiple of `channels`.
+pub fn to_pixel_major(src: &[f32], channels: usize, eps: Option<f32>, dst: &mut Vec<f32>) {
+    dst.clear();
+    if channels == 0 || !src.len().is_multiple_of(channels) {
+        return;
+    }
+    let plane = src.len() / channels;
+    let scale = match eps {
+        Some(eps) => {
+            let mut scale = vec![eps; plane];
+            for c in src.chunks_exact(plane) {
+                for (s, &v) in scale.iter_mut().zip(c) {
+                    *s += v * v;
+                }
+            }
+            scale.iter_mut().for_each(|s| *s = 1.0 / s.sqrt());
+            Some(scale)
+        }
+        None => None,
+    };
+    dst.resize(src.len(), 0.0);
+    // Plane by plane: the reads stream, and the rows that 16 channels in a row write stay in
+    // L2. Reading 16 cells across all 64 planes at a time was slower (64 interleaved streams,
+    // the planes a multiple of 4 KiB apart); tiles of 16 cells x 16 channels measured the same
+    // as this (`perf` on `eval`, 2-core AMD EPYC).
+    for (c, ch) in src.chunks_exact(plane).enumerate() {
+        let cells = dst.chunks_exact_mut(channels).zip(ch);
+        match &scale {
+            Some(scale) => {
+                for ((row, &v), &s) in cells.zip(scale) {
+                    row[c] = v * s;
+                }
+            }
+            None => cells.for_each(|(row, &v)| row[c] = v),
+        }
+    }
+}
+
 /// The node of type `op` that outputs `tensor`.
 fn producer<'g>(graph: &'g GraphProto, tensor: &str, op: &str) -> Option<&'g NodeProto> {
     graph
@@ -234,6 +276,31 @@ mod tests {
         let mut other = graph(&[1]);
         other.node[4].input.reverse();
         assert_eq!(find(&other, "desc").map(|t| t.eps), Some(1e-6));
+    }
+
+    #[test]
+    fn the_pixel_major_copy_is_the_normalised_map_transposed() {
+        // 3 channels over 37 cells (more than two blocks of 16, the last one short).
+        let src: Vec<f32> = (0..3 * 37)
+            .map(|k| ((k * 7919) % 101) as f32 * 0.1 - 5.0)
+            .collect();
+        let mut normalised = src.clone();
+        normalise(&mut normalised, 3, 1e-12);
+        let (mut pm, mut copy) = (Vec::new(), Vec::new());
+        to_pixel_major(&src, 3, Some(1e-12), &mut pm);
+        to_pixel_major(&src, 3, None, &mut copy);
+        assert_eq!(pm.len(), src.len());
+        for p in 0..37 {
+            for c in 0..3 {
+                assert_eq!(pm[p * 3 + c].to_bits(), normalised[c * 37 + p].to_bits());
+                assert_eq!(copy[p * 3 + c], src[c * 37 + p]);
+            }
+        }
+        to_pixel_major(&src[..7], 3, None, &mut copy);
+        assert!(
+            copy.is_empty(),
+            "a length that is not a multiple of the channels"
+        );
     }
 
     #[test]

@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, ensure, Context, Result};
-use eepnet_core::frontend::{CropConfig, DenseDescriptors, ViewHead};
+use eepnet_core::frontend::{CropConfig, DenseDescriptors, DescriptorLayout, ViewHead};
 use eepnet_core::pipeline::{
     DenseFeatures, FeatureNetwork, NetworkInputs, NetworkOutput, RegisterError, WindowSource,
 };
@@ -93,9 +93,12 @@ pub struct Network {
     threads: usize,
 }
 
-/// Dense descriptor maps of one frame, channel-major (`C x H x W`).
+/// Dense descriptor maps of one frame: channel-major (`C x H x W`) from [`Network::run`],
+/// pixel-major (`H x W x C`) from [`Network::run_pixel_major`] (`layout` says which).
 #[derive(Debug, Clone)]
 pub struct DenseMaps {
+    /// How `camera` and `reflectance` are laid out.
+    pub layout: DescriptorLayout,
     /// Camera branch, `C x 40 x 128`.
     pub camera: Vec<f32>,
     /// Reflectance branch, `C x 16 x 256`.
@@ -322,6 +325,7 @@ impl Network {
         let probe = net.run_raw(
             &vec![0.0; CROP_HEIGHT * CROP_WIDTH],
             &vec![0.0; map_height * map_width],
+            DescriptorLayout::ChannelMajor,
         )?;
         net.dim = probe.0;
         if let Some(d) = meta.dim {
@@ -420,7 +424,18 @@ impl Network {
 
     /// Runs the CNN on the core's camera crop (`160 x 512`) and reflectance map.
     pub fn run(&self, camera: &[f32], reflectance: &[f32]) -> Result<DenseMaps> {
-        Ok(self.run_raw(camera, reflectance)?.1)
+        Ok(self
+            .run_raw(camera, reflectance, DescriptorLayout::ChannelMajor)?
+            .1)
+    }
+
+    /// [`Network::run`] with the maps pixel-major (each cell's descriptor contiguous), what the
+    /// core samples fastest: the heads' L2 tail and the transposition are one pass
+    /// ([`l2_tail::to_pixel_major`]), the values the same bits as [`Network::run`]'s.
+    pub fn run_pixel_major(&self, camera: &[f32], reflectance: &[f32]) -> Result<DenseMaps> {
+        Ok(self
+            .run_raw(camera, reflectance, DescriptorLayout::PixelMajor)?
+            .1)
     }
 
     /// Times every node of the plan over `repeats` runs (after one warm-up) on these inputs:
@@ -469,7 +484,12 @@ impl Network {
             .collect())
     }
 
-    fn run_raw(&self, camera: &[f32], reflectance: &[f32]) -> Result<(usize, DenseMaps)> {
+    fn run_raw(
+        &self,
+        camera: &[f32],
+        reflectance: &[f32],
+        layout: DescriptorLayout,
+    ) -> Result<(usize, DenseMaps)> {
         let (mh, mw) = self.map_shape;
         let cam = Tensor::from_shape(&[1, 1, CROP_HEIGHT, CROP_WIDTH], camera)
             .map_err(|e| anyhow::anyhow!("camera input: {e}"))?;
@@ -499,15 +519,29 @@ impl Network {
             let a = t
                 .to_plain_array_view::<f32>()
                 .map_err(|e| anyhow::anyhow!("{}: output is not f32: {e}", self.path.display()))?;
-            let mut v: Vec<f32> = a.iter().copied().collect();
-            if let Some(eps) = tail {
-                l2_tail::normalise(&mut v, cc, eps);
+            match (layout, a.as_slice()) {
+                (DescriptorLayout::PixelMajor, Some(src)) => {
+                    let mut v = Vec::new();
+                    l2_tail::to_pixel_major(src, cc, tail, &mut v);
+                    Ok(v)
+                }
+                _ => {
+                    let mut v: Vec<f32> = a.iter().copied().collect();
+                    if let Some(eps) = tail {
+                        l2_tail::normalise(&mut v, cc, eps);
+                    }
+                    if layout == DescriptorLayout::PixelMajor {
+                        let src = std::mem::take(&mut v);
+                        l2_tail::to_pixel_major(&src, cc, None, &mut v);
+                    }
+                    Ok(v)
+                }
             }
-            Ok(v)
         };
         Ok((
             cc,
             DenseMaps {
+                layout,
                 camera: if self.camera_ablated {
                     vec![0.0; out[0].len()]
                 } else {
@@ -569,6 +603,7 @@ where
 #[derive(Debug)]
 pub struct CnnFeatures<'n> {
     net: &'n Network,
+    /// The last run's maps, pixel-major ([`Network::run_pixel_major`]).
     maps: Option<DenseMaps>,
     /// Whether the output carries the view head's window source ([`CnnFeatures::with_view_head`]).
     view_head: bool,
@@ -603,7 +638,7 @@ impl FeatureNetwork for CnnFeatures<'_> {
     ) -> std::result::Result<NetworkOutput<'s>, RegisterError> {
         let maps = self
             .net
-            .run(inputs.camera_crop, inputs.reflectance_map)
+            .run_pixel_major(inputs.camera_crop, inputs.reflectance_map)
             .map_err(|e| {
                 self.last_error = Some(format!("{e:#}"));
                 RegisterError::Network
@@ -611,14 +646,14 @@ impl FeatureNetwork for CnnFeatures<'_> {
         let maps = self.maps.insert(maps);
         let (cfg, s, c) = (inputs.config, self.net.stride, self.net.dim());
         let features = DenseFeatures {
-            reflectance: DenseDescriptors::new(
+            reflectance: DenseDescriptors::pixel_major(
                 &maps.reflectance,
                 c,
                 cfg.projection.height / s,
                 cfg.projection.width / s,
                 s,
             )?,
-            camera: DenseDescriptors::new(
+            camera: DenseDescriptors::pixel_major(
                 &maps.camera,
                 c,
                 cfg.crop.height / s,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use eepnet_core::frontend::{
     centred_on, circular_mean_column, sample_descriptors, AzimuthWindow, CameraCrop,
-    DenseDescriptors, EdgePixel, ViewHead,
+    DenseDescriptors, DescriptorLayout, EdgePixel, ViewHead,
 };
 use eepnet_core::geometry::MIN_DEPTH_M;
 use eepnet_core::pipeline::{
@@ -531,6 +531,9 @@ struct HostNetwork<'a> {
     intrinsics: Intrinsics,
     dense_r: Vec<f32>,
     dense_c: Arc<Vec<f32>>,
+    /// The layout of `dense_r` and `dense_c`: pixel-major from the CNN (sampled fastest),
+    /// channel-major from the oracle.
+    layout: DescriptorLayout,
     stride: usize,
     weights: Vec<f32>,
     /// The true window, when the window stage is on and the ground truth is known.
@@ -546,6 +549,7 @@ impl<'a> HostNetwork<'a> {
             intrinsics: k,
             dense_r: Vec::new(),
             dense_c: Arc::new(Vec::new()),
+            layout: DescriptorLayout::ChannelMajor,
             stride: 1,
             weights: Vec::new(),
             oracle_window: None,
@@ -560,15 +564,13 @@ impl<'a> HostNetwork<'a> {
             self.stride,
             cfg.descriptor_dim,
         );
+        let dense = match self.layout {
+            DescriptorLayout::ChannelMajor => DenseDescriptors::new,
+            DescriptorLayout::PixelMajor => DenseDescriptors::pixel_major,
+        };
         Ok(DenseFeatures {
-            reflectance: DenseDescriptors::new(&self.dense_r, c, h / s, w / s, s)?,
-            camera: DenseDescriptors::new(
-                &self.dense_c,
-                c,
-                cfg.crop.height / s,
-                cfg.crop.width / s,
-                s,
-            )?,
+            reflectance: dense(&self.dense_r, c, h / s, w / s, s)?,
+            camera: dense(&self.dense_c, c, cfg.crop.height / s, cfg.crop.width / s, s)?,
         })
     }
 }
@@ -602,13 +604,15 @@ impl FeatureNetwork for HostNetwork<'_> {
                     },
                 );
                 (self.dense_r, self.dense_c, self.stride) = (feats.reflectance, feats.camera, 1);
+                self.layout = DescriptorLayout::ChannelMajor;
                 self.weights = oracle_weights(c);
             }
             FeatureSource::Model(net) => {
                 let maps = net
-                    .run(inputs.camera_crop, inputs.reflectance_map)
+                    .run_pixel_major(inputs.camera_crop, inputs.reflectance_map)
                     .map_err(|_| RegisterError::Network)?;
                 (self.dense_r, self.dense_c) = (maps.reflectance, Arc::new(maps.camera));
+                self.layout = maps.layout;
                 self.stride = net.stride;
                 self.weights = net.matching_weights().to_vec();
             }
