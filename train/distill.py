@@ -52,6 +52,10 @@ def parse(argv=None):
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--edge-weight", type=float, default=1.0,
                    help="weight of the loss at edge pixels against the loss over all cells")
+    p.add_argument("--match-weight", type=float, default=0.0,
+                   help="weight of the matching term: KL of the teacher's row and column softmax of the "
+                        "matching layer's scores S between the batch's edge pixels against the student's")
+    p.add_argument("--init", default="", help="start the student from this distillation checkpoint's weights")
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="continue from OUT/ckpt.pt when present")
     p.add_argument("--ckpt-every", type=int, default=100)
@@ -60,8 +64,8 @@ def parse(argv=None):
     p.add_argument("--threads", type=int, default=1, help="torch and onnxruntime threads")
     p.add_argument("--max-minutes", type=float, default=0, help="stop (with a checkpoint) after this long")
     a = p.parse_args(argv)
-    if a.steps < 1 or a.batch < 1 or not a.lr > 0 or a.edge_weight < 0:
-        p.error("--steps and --batch must be at least 1, --lr positive, --edge-weight non-negative")
+    if a.steps < 1 or a.batch < 1 or not a.lr > 0 or a.edge_weight < 0 or a.match_weight < 0:
+        p.error("--steps and --batch must be at least 1, --lr positive, the weights non-negative")
     return a
 
 
@@ -112,16 +116,37 @@ def cosine_loss(student: torch.Tensor, teacher: torch.Tensor, dim: int) -> torch
     return (1.0 - (s * teacher).sum(dim)).mean()
 
 
-def losses(net: FeatureNet, teacher: Teacher, batch) -> dict[str, torch.Tensor]:
+def match_kl(matcher: MatchingLayer, student: tuple, teacher: tuple) -> torch.Tensor:
+    """KL(teacher || student) of the matching layer's softmax over each row and each column of
+    `S = m_r m_c^T` (the dual softmax's two factors), averaged over rows and columns: the
+    student learns which camera edge the teacher ranks first, not only its descriptors."""
+    def scores(d_r, d_c):
+        s = matcher.dim ** 0.25
+        return (matcher.proj_r(d_r) / s) @ (matcher.proj_c(d_c) / s).transpose(1, 2)
+
+    with torch.no_grad():
+        st = scores(*teacher)
+    ss = scores(*student)
+    kl = 0.0
+    for dim in (2, 1):
+        pt = torch.log_softmax(st, dim=dim)
+        kl = kl + (pt.exp() * (pt - torch.log_softmax(ss, dim=dim))).sum(dim).mean()
+    return kl
+
+
+def losses(net: FeatureNet, teacher: Teacher, batch, matcher: MatchingLayer | None = None) -> dict[str, torch.Tensor]:
     cam, refl, px_r, px_c = batch
     with torch.no_grad():
         tc, tr = teacher(cam, refl)
     sc, sr = net(torch.from_numpy(cam)[:, None], torch.from_numpy(refl)[:, None])
     dense = cosine_loss(sc, tc, 1) + cosine_loss(sr, tr, 1)
     s = FeatureNet.STRIDE
-    edge = (cosine_loss(sample_descriptors(sc, px_c, s), sample_descriptors(tc, px_c, s), 2)
-            + cosine_loss(sample_descriptors(sr, px_r, s), sample_descriptors(tr, px_r, s), 2))
-    return {"dense": dense, "edge": edge}
+    s_c, t_c = sample_descriptors(sc, px_c, s), sample_descriptors(tc, px_c, s)
+    s_r, t_r = sample_descriptors(sr, px_r, s), sample_descriptors(tr, px_r, s)
+    out = {"dense": dense, "edge": cosine_loss(s_c, t_c, 2) + cosine_loss(s_r, t_r, 2)}
+    if matcher is not None:
+        out["match"] = match_kl(matcher, (s_r, s_c), (t_r, t_c))
+    return out
 
 
 def learning_rate(a, step: int) -> float:
@@ -133,14 +158,15 @@ def learning_rate(a, step: int) -> float:
 
 
 @torch.no_grad()
-def validate(net: FeatureNet, teacher: Teacher, val: Shards, rng_seed: int = 12345) -> dict[str, float]:
-    """Mean cosine with the teacher at edge pixels over up to 32 held-out samples (no augmentation)."""
+def validate(net: FeatureNet, teacher: Teacher, val: Shards, matcher: MatchingLayer,
+             rng_seed: int = 12345) -> dict[str, float]:
+    """The losses against the teacher over up to 32 held-out samples (no augmentation)."""
     net.eval()
     rng = np.random.default_rng(rng_seed)
     idx = np.arange(len(val))[: 32]
-    out = {"dense": 0.0, "edge": 0.0}
+    out = {"dense": 0.0, "edge": 0.0, "match": 0.0}
     for k in range(0, len(idx), 8):
-        r = losses(net, teacher, batch_of(val, idx[k:k + 8], rng, False))
+        r = losses(net, teacher, batch_of(val, idx[k:k + 8], rng, False), matcher)
         for key in out:
             out[key] += float(r[key]) * len(idx[k:k + 8])
     net.train()
@@ -187,7 +213,7 @@ def main(argv=None):
     val = Shards(a.val) if a.val else None
     cfg = CONFIGS[a.config]
     net = FeatureNet(cfg)
-    matcher = MatchingLayer(cfg.dim)
+    matcher = MatchingLayer(cfg.dim).requires_grad_(False)
     matcher.load_flat(teacher.matching)
     view = None
     if teacher.view is not None:
@@ -206,6 +232,12 @@ def main(argv=None):
         opt.load_state_dict(ck["opt"])
         step, log, elapsed0 = ck["step"], ck["log"], ck.get("elapsed_s", 0.0)
         print(f"resumed {ckpt_path} at step {step}", flush=True)
+    elif a.init:
+        ck = torch.load(a.init, map_location="cpu", weights_only=False)
+        if ck["config"] != a.config:
+            raise SystemExit(f"{a.init} holds config {ck['config']!r}, not {a.config!r}")
+        net.load_state_dict({k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")})
+        print(f"student starts from {a.init} (step {ck['step']})", flush=True)
     print(f"student {a.config}: {sum(p.numel() for p in net.parameters()) / 1e6:.3f} M parameters; "
           f"teacher {a.teacher}; {len(train)} training samples", flush=True)
     rng = np.random.default_rng(a.seed * 1000 + 7919 * step)
@@ -228,8 +260,11 @@ def main(argv=None):
     while step < a.steps:
         for g in opt.param_groups:
             g["lr"] = learning_rate(a, step)
-        res = losses(net, teacher, batch_of(train, train.draw(a.batch, rng), rng, True))
+        res = losses(net, teacher, batch_of(train, train.draw(a.batch, rng), rng, True),
+                     matcher if a.match_weight > 0 else None)
         loss = res["dense"] + a.edge_weight * res["edge"]
+        if "match" in res:
+            loss = loss + a.match_weight * res["match"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -240,12 +275,14 @@ def main(argv=None):
                    "lr": learning_rate(a, step - 1), **{k: float(np.mean([w[k] for w in window])) for k in window[0]}}
             window = []
             log.append(row)
-            print(f"step {step}/{a.steps} 1-cos: cells {row['dense']:.4f} edges {row['edge']:.4f} "
+            kl = f" match KL {row['match']:.4f}" if "match" in row else ""
+            print(f"step {step}/{a.steps} 1-cos: cells {row['dense']:.4f} edges {row['edge']:.4f}{kl} "
                   f"lr {row['lr']:.2e} [{row['time_s'] / 60:.1f} min]", flush=True)
         if val is not None and (step % a.val_every == 0 or step == a.steps):
-            v = validate(net, teacher, val)
+            v = validate(net, teacher, val, matcher)
             log.append({"kind": "val", "step": step, "time_s": elapsed0 + time.time() - t0, **v})
-            print(f"  held out 1-cos: cells {v['val_dense']:.4f} edges {v['val_edge']:.4f}", flush=True)
+            print(f"  held out 1-cos: cells {v['val_dense']:.4f} edges {v['val_edge']:.4f}; "
+                  f"match KL {v['val_match']:.4f}", flush=True)
         if step % a.ckpt_every == 0:
             checkpoint()
         if a.max_minutes and time.time() - t0 > a.max_minutes * 60:

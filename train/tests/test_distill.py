@@ -18,6 +18,18 @@ import export  # noqa: E402
 TEACHER = HERE.parent / "models" / "eepnet-micro.onnx"
 
 
+def test_the_match_kl_is_zero_for_the_teachers_descriptors():
+    m = distill.MatchingLayer(64).requires_grad_(False)
+    for proj in (m.proj_r, m.proj_c):  # peaked scores, as a trained layer gives
+        proj.weight.copy_(4.0 * torch.eye(64))
+        proj.bias.zero_()
+    d_r = torch.nn.functional.normalize(torch.randn(2, 30, 64), dim=2)
+    d_c = torch.nn.functional.normalize(torch.randn(2, 40, 64), dim=2)
+    assert abs(float(distill.match_kl(m, (d_r, d_c), (d_r, d_c)))) < 1e-5
+    other = torch.nn.functional.normalize(torch.randn(2, 40, 64), dim=2)
+    assert float(distill.match_kl(m, (d_r, other), (d_r, d_c))) > 1e-3
+
+
 def test_the_loss_is_zero_for_the_teacher_and_positive_otherwise():
     t = torch.nn.functional.normalize(torch.randn(2, 64, 5, 7), dim=1)
     assert float(distill.cosine_loss(3.0 * t, t, 1)) < 1e-6
@@ -30,7 +42,7 @@ def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
     out = tmp_path / "run"
     common = ["--teacher", str(TEACHER), "--data", str(tiny_dataset), "--val", str(tiny_dataset),
               "--config", "micro-cpu", "--batch", "2", "--out", str(out), "--ckpt-every", "2",
-              "--val-every", "4", "--threads", "1"]
+              "--val-every", "4", "--threads", "1", "--match-weight", "0.5"]
     distill.main(common + ["--steps", "2"])
     assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == 2
     distill.main(common + ["--steps", "4", "--resume"])
@@ -39,6 +51,7 @@ def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
     rows = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows if r["kind"] == "val"] == [2, 4]
     assert all(np.isfinite(r["edge"]) and r["edge"] > 0 for r in rows if r["kind"] == "train")
+    assert all(np.isfinite(r["match"]) and r["match"] > 0 for r in rows if r["kind"] == "train")
     assert (out / "loss.png").stat().st_size > 1000
 
     onnx_path = tmp_path / "student.onnx"
