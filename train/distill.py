@@ -9,14 +9,14 @@ the shards' edge pixels (bilinear, as the core samples them), the loss is `1 - c
 student's and the teacher's unit descriptors. No labels are read, so any input serves: each item
 is augmented (the map rolled in yaw, both inputs mirrored, random gains and gamma;
 `eepnet_train.data.augmented`) and the teacher sees the same augmented input. The student keeps
-the teacher's matching layer and view head as they are (copied from the teacher's
-`eepnet.matching_weights` and `eepnet.view_weights`), so it slots into the pipeline in the
+the teacher's matching layer, and its view head when it has one, as they are (copied from the
+teacher's `eepnet.matching_weights` and `eepnet.view_weights`), so it slots into the pipeline in the
 teacher's place; `train/export.py --ckpt OUT/ckpt.pt` exports it.
 
 Checkpoints (`ckpt.pt`, atomic, every `--ckpt-every` steps and at the end) resume with
 `--resume`; `log.jsonl` gets a row every 10 steps, `loss.png` is redrawn at each checkpoint.
-Validation (`--val`): the mean cosine on held-out samples at their edge pixels, every
-`--val-every` steps.
+Validation (`--val`): the mean `1 - cos` (cells and edge pixels) and the matching KL on up to 32
+held-out samples, every `--val-every` steps.
 """
 from __future__ import annotations
 
@@ -99,6 +99,10 @@ class Teacher:
 def batch_of(shards: Shards, idx, rng: np.random.Generator, augment: bool):
     """Inputs (B x 1 x H x W, 0..255) and up to 512 edge pixels a side of samples `idx`."""
     items = [shards.item(int(i), 512, rng, "natural", False, 0) for i in idx]
+    # A sample with no edge pixels on a side has nothing to compare there: skip it.
+    items = [it for it in items if len(it["px_r"]) and len(it["px_c"])] or items[:0]
+    if not items:
+        raise ValueError("no sample in the batch has edge pixels on both sides")
     if augment:
         items = [augmented(it, rng) for it in items]
     cam = np.stack([it["camera"].reshape(it["camera"].shape[-2:]) for it in items]).astype(np.float32)
@@ -150,8 +154,8 @@ def losses(net: FeatureNet, teacher: Teacher, batch, matcher: MatchingLayer | No
 
 
 def learning_rate(a, step: int) -> float:
-    """Linear warm-up over 100 steps, then a cosine to zero at `--steps` (a function of the
-    step alone, so a resumed run follows it)."""
+    """Linear warm-up over 100 steps, then a cosine to zero at `--steps` (a function of the step
+    and `--steps` only, so a run resumed with the same `--steps` follows it)."""
     if step < 100:
         return a.lr * (step + 1) / 100
     return 0.5 * a.lr * (1.0 + math.cos(math.pi * min(1.0, (step - 100) / max(1, a.steps - 100))))
@@ -228,6 +232,10 @@ def main(argv=None):
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         if ck["config"] != a.config:
             raise SystemExit(f"{ckpt_path} holds config {ck['config']!r}, not {a.config!r}")
+        if "opt" not in ck:
+            raise SystemExit(f"{ckpt_path} has no optimiser state (a shipped checkpoint): start from it with --init")
+        if ck.get("teacher") not in (None, a.teacher):
+            raise SystemExit(f"{ckpt_path} was distilled from {ck['teacher']}, not {a.teacher}")
         net.load_state_dict({k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")})
         opt.load_state_dict(ck["opt"])
         step, log, elapsed0 = ck["step"], ck["log"], ck.get("elapsed_s", 0.0)

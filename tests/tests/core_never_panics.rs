@@ -318,6 +318,7 @@ proptest! {
         ],
         desc_value in wild_f32(),
         weight_value in wild_f32(),
+        pixel_major in any::<bool>(),
     ) {
         let config = Config::KITTI;
         let registrar = Registrar::new(config).unwrap();
@@ -342,8 +343,12 @@ proptest! {
         let mut data_c: Vec<f32> = (0..n_c).map(|i| ((i % 5) as f32 - 2.0) * 0.1).collect();
         if let Some(v) = data_r.get_mut(n_r / 2) { *v = desc_value; }
         if let Some(v) = data_c.get_mut(n_c / 3) { *v = desc_value; }
-        let refl = DenseDescriptors::new(&data_r, fc, 16, 256, fs);
-        let cam = DenseDescriptors::new(&data_c, fc, fh, fw, fs);
+        // Either layout: the pixel-major one is what the host's CNN hands the core.
+        let (refl, cam) = if pixel_major {
+            (DenseDescriptors::pixel_major(&data_r, fc, 16, 256, fs), DenseDescriptors::pixel_major(&data_c, fc, fh, fw, fs))
+        } else {
+            (DenseDescriptors::new(&data_r, fc, 16, 256, fs), DenseDescriptors::new(&data_c, fc, fh, fw, fs))
+        };
         let mut weights = vec![0.01f32; matching::weights_len(config.descriptor_dim)];
         weights[3] = weight_value;
         if let (Ok(reflectance), Ok(camera_desc)) = (refl, cam) {

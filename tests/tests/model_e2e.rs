@@ -17,8 +17,9 @@ use eepnet_synth::{render_frame, SynthOptions};
 /// Frame-stream seed of the held-out synthetic test set (training used seeds 1, 2, 3 and 9).
 const HELD_OUT_SEED: u64 = 31;
 
-/// The target is 18 of 20 cases accurate; the shipped model (trained about 3.4 hours on
-/// two CPU cores) reaches 1 of these 20 with PROSAC sampling, 2 with uniform sampling: at this
+/// The target is 18 of 20 cases accurate (the paper's pipeline); micro, the shipped
+/// model's teacher (trained about 3.4 hours on two CPU cores), reached 1 of these 20 with PROSAC
+/// sampling, 2 with uniform sampling: at this
 /// count the difference is noise (models/README.md measures on 150 cases). What this test
 /// holds it to instead: every case runs to a result (a pose or a typed "no pose"), and the model gives at least this
 /// many mutual matches in every case (the trained model gives 40..55; an untrained or broken one,

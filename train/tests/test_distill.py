@@ -54,6 +54,12 @@ def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
     assert all(np.isfinite(r["match"]) and r["match"] > 0 for r in rows if r["kind"] == "train")
     assert (out / "loss.png").stat().st_size > 1000
 
+    init = tmp_path / "init"
+    distill.main(common[:common.index("--out")] + ["--out", str(init)] + common[common.index("--out") + 2:]
+                 + ["--steps", "1", "--init", str(out / "ckpt.pt")])
+    ck_init = torch.load(init / "ckpt.pt", weights_only=False)
+    assert ck_init["step"] == 1, "--init starts a new run at step 0"
+
     onnx_path = tmp_path / "student.onnx"
     _, net, matcher = export.load(str(out / "ckpt.pt"))
     export.export(net, matcher, onnx_path, {"config": "micro-cpu", "dim": 64, "stride": 4})

@@ -126,7 +126,9 @@ impl<'a> DenseDescriptors<'a> {
                 let plane = self.height * self.width;
                 for (c, o) in out.iter_mut().enumerate() {
                     let ch = &self.data[c * plane..][..plane];
-                    let d: f32 = w.iter().zip(&at).map(|(w, &i)| w * ch[i]).sum();
+                    // The pixel-major arm's expression: the same products in the same order.
+                    let d =
+                        w[0] * ch[at[0]] + w[1] * ch[at[1]] + w[2] * ch[at[2]] + w[3] * ch[at[3]];
                     *o = d;
                     norm2 += d * d;
                 }

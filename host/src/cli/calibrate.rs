@@ -336,7 +336,7 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         .ransac_hypotheses_by_default(HypothesisSource::Epnp)
         .build()?;
     let features = a.net.source(&config)?;
-    // `model` only for a network with its own view head. The shipped micro model's window (its
+    // `model` only for a network with its own view head. The shipped model's window (its
     // matching layer's matchability) is KITTI's forward camera: on a side camera every frame's
     // prior then agrees on one wrong azimuth, and the pooled verdict called a pose 72.6 deg
     // off `good` (synthetic side43, 20 frames, tools/calibrate_vs_frames.sh); with the whole

@@ -53,7 +53,7 @@ pub struct FeatureArgs {
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Threads the CNN runs a frame on (0: one per core). One is as fast for the shipped
-    /// micro model; the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    /// micro models (micro-cpu and micro); the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
     #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
 }

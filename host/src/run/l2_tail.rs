@@ -81,7 +81,7 @@ pub fn normalise(data: &mut [f32], channels: usize, eps: f32) {
 /// not. `dst` is left empty for a length that is not a multiple of `channels`.
 pub fn to_pixel_major(src: &[f32], channels: usize, eps: Option<f32>, dst: &mut Vec<f32>) {
     dst.clear();
-    if channels == 0 || !src.len().is_multiple_of(channels) {
+    if channels == 0 || src.is_empty() || !src.len().is_multiple_of(channels) {
         return;
     }
     let plane = src.len() / channels;
@@ -280,7 +280,7 @@ mod tests {
 
     #[test]
     fn the_pixel_major_copy_is_the_normalised_map_transposed() {
-        // 3 channels over 37 cells (more than two blocks of 16, the last one short).
+        // 3 channels over 37 cells, values of both signs.
         let src: Vec<f32> = (0..3 * 37)
             .map(|k| ((k * 7919) % 101) as f32 * 0.1 - 5.0)
             .collect();

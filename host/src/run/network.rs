@@ -99,9 +99,9 @@ pub struct Network {
 pub struct DenseMaps {
     /// How `camera` and `reflectance` are laid out.
     pub layout: DescriptorLayout,
-    /// Camera branch, `C x 40 x 128`.
+    /// Camera branch, `C x 40 x 128` (`40 x 128 x C` when `layout` is pixel-major).
     pub camera: Vec<f32>,
-    /// Reflectance branch, `C x 16 x 256`.
+    /// Reflectance branch, `C x 16 x 256` (`16 x 256 x C` when `layout` is pixel-major).
     pub reflectance: Vec<f32>,
     /// Camera map (height, width).
     pub camera_shape: (usize, usize),
@@ -719,6 +719,22 @@ mod tests {
                 .map(|(p, q)| (p - q).abs())
                 .fold(0.0f32, f32::max);
             assert!(worst < 1e-5, "largest difference {worst}");
+        }
+        // Pixel-major is the same map transposed, to the bit, with the tail beside tract or not.
+        for (net, cm) in [(&split, &a), (&whole, &b)] {
+            let pm = net.run_pixel_major(&cam, &refl).unwrap();
+            assert_eq!(pm.layout, DescriptorLayout::PixelMajor);
+            let c = net.dim();
+            for (x, y) in [(&cm.camera, &pm.camera), (&cm.reflectance, &pm.reflectance)] {
+                let plane = x.len() / c;
+                assert_eq!(x.len(), y.len());
+                let same = (0..plane)
+                    .all(|p| (0..c).all(|k| x[k * plane + p].to_bits() == y[p * c + k].to_bits()));
+                assert!(
+                    same,
+                    "the pixel-major map is not the channel-major one transposed"
+                );
+            }
         }
     }
 }
