@@ -36,6 +36,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.data import Shards  # noqa: E402
 from eepnet_train.data import augmented  # noqa: E402
 from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, ViewHead, sample_descriptors  # noqa: E402
+from train import save_atomic  # noqa: E402
 
 MATCHING_WEIGHTS = "eepnet.matching_weights"
 VIEW_WEIGHTS = "eepnet.view_weights"
@@ -100,7 +101,7 @@ def batch_of(shards: Shards, idx, rng: np.random.Generator, augment: bool):
     """Inputs (B x 1 x H x W, 0..255) and up to 512 edge pixels a side of samples `idx`."""
     items = [shards.item(int(i), 512, rng, "natural", False, 0) for i in idx]
     # A sample with no edge pixels on a side has nothing to compare there: skip it.
-    items = [it for it in items if len(it["px_r"]) and len(it["px_c"])] or items[:0]
+    items = [it for it in items if len(it["px_r"]) and len(it["px_c"])]
     if not items:
         raise ValueError("no sample in the batch has edge pixels on both sides")
     if augment:
@@ -175,12 +176,6 @@ def validate(net: FeatureNet, teacher: Teacher, val: Shards, matcher: MatchingLa
             out[key] += float(r[key]) * len(idx[k:k + 8])
     net.train()
     return {f"val_{k}": v / len(idx) for k, v in out.items()}
-
-
-def save_atomic(obj, path: pathlib.Path):
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
-    tmp.replace(path)
 
 
 def plot(log: list[dict], path: pathlib.Path):

@@ -38,3 +38,28 @@ def tiny_dataset(tmp_path_factory, eepnet) -> pathlib.Path:
         check=True, capture_output=True, text=True,
     )
     return out
+
+
+def tract_against_pytorch(eepnet: str, onnx_path: pathlib.Path, net, tmp_path: pathlib.Path) -> float:
+    """Runs `onnx_path` in tract (`eepnet features`) and `net` in PyTorch on one seeded input
+    pair; checks the output shapes and returns the largest difference of the descriptors."""
+    import json
+
+    import numpy as np
+    import torch
+
+    rng = np.random.default_rng(1)
+    cam = (rng.random((160, 512)) * 255).astype(np.float32)
+    refl = (rng.random((64, 1024)) * 255 * (rng.random((64, 1024)) < 0.6)).astype(np.float32)
+    (tmp_path / "cam.f32").write_bytes(cam.astype("<f4").tobytes())
+    (tmp_path / "refl.f32").write_bytes(refl.astype("<f4").tobytes())
+    p = subprocess.run([eepnet, "features", "--model", str(onnx_path), "--camera", str(tmp_path / "cam.f32"),
+                        "--reflectance", str(tmp_path / "refl.f32"), "--out", str(tmp_path / "o")],
+                       check=True, capture_output=True, text=True)
+    info = json.loads(p.stdout.strip().splitlines()[-1])
+    assert info["camera_shape"] == [40, 128] and info["reflectance_shape"] == [16, 256]
+    tc = np.frombuffer((tmp_path / "o.camera.f32").read_bytes(), "<f4").reshape(1, 64, 40, 128)
+    tr = np.frombuffer((tmp_path / "o.reflectance.f32").read_bytes(), "<f4").reshape(1, 64, 16, 256)
+    with torch.no_grad():
+        pc, pr = net(torch.from_numpy(cam)[None, None], torch.from_numpy(refl)[None, None])
+    return float(max(np.abs(tc - pc.numpy()).max(), np.abs(tr - pr.numpy()).max()))

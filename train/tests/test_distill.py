@@ -2,7 +2,6 @@
 layer carried over, export of the CPU-shaped student and its parity in tract (`eepnet features`)."""
 import json
 import pathlib
-import subprocess
 import sys
 
 import numpy as np
@@ -13,6 +12,7 @@ from onnx import numpy_helper
 HERE = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(HERE))
 import distill  # noqa: E402
+from conftest import tract_against_pytorch  # noqa: E402
 import export  # noqa: E402
 
 TEACHER = HERE.parent / "models" / "eepnet-micro.onnx"
@@ -69,17 +69,5 @@ def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
         weights[path] = init["eepnet.matching_weights"]
     assert np.array_equal(weights[TEACHER], weights[onnx_path]), "the student must keep the teacher's matching layer"
 
-    rng = np.random.default_rng(2)
-    cam = (rng.random((160, 512)) * 255).astype(np.float32)
-    refl = (rng.random((64, 1024)) * 255 * (rng.random((64, 1024)) < 0.6)).astype(np.float32)
-    (tmp_path / "cam.f32").write_bytes(cam.astype("<f4").tobytes())
-    (tmp_path / "refl.f32").write_bytes(refl.astype("<f4").tobytes())
-    subprocess.run([eepnet, "features", "--model", str(onnx_path), "--camera", str(tmp_path / "cam.f32"),
-                    "--reflectance", str(tmp_path / "refl.f32"), "--out", str(tmp_path / "o")],
-                   check=True, capture_output=True, text=True)
-    tc = np.frombuffer((tmp_path / "o.camera.f32").read_bytes(), "<f4").reshape(1, 64, 40, 128)
-    tr = np.frombuffer((tmp_path / "o.reflectance.f32").read_bytes(), "<f4").reshape(1, 64, 16, 256)
-    with torch.no_grad():
-        pc, pr = net(torch.from_numpy(cam)[None, None], torch.from_numpy(refl)[None, None])
-    d = max(np.abs(tc - pc.numpy()).max(), np.abs(tr - pr.numpy()).max())
+    d = tract_against_pytorch(eepnet, onnx_path, net, tmp_path)
     assert d < 1e-4, f"tract differs from PyTorch by {d}"

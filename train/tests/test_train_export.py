@@ -1,6 +1,5 @@
 """Smoke test: a few training steps on a handful of samples, resume, export, and parity of the
 exported model in onnxruntime and in tract (through `eepnet features`) with PyTorch."""
-import json
 import os
 import pathlib
 import subprocess
@@ -11,6 +10,7 @@ import torch
 
 HERE = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(HERE))
+from conftest import tract_against_pytorch  # noqa: E402
 import export  # noqa: E402
 import train  # noqa: E402
 
@@ -31,21 +31,7 @@ def test_train_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
     _, net, matcher = export.load(str(out / "ckpt.pt"))
     export.export(net, matcher, onnx_path, {"config": "micro", "dim": 64, "stride": 4})
 
-    rng = np.random.default_rng(1)
-    cam = (rng.random((160, 512)) * 255).astype(np.float32)
-    refl = (rng.random((64, 1024)) * 255 * (rng.random((64, 1024)) < 0.6)).astype(np.float32)
-    (tmp_path / "cam.f32").write_bytes(cam.astype("<f4").tobytes())
-    (tmp_path / "refl.f32").write_bytes(refl.astype("<f4").tobytes())
-    p = subprocess.run([eepnet, "features", "--model", str(onnx_path), "--camera", str(tmp_path / "cam.f32"),
-                        "--reflectance", str(tmp_path / "refl.f32"), "--out", str(tmp_path / "o")],
-                       check=True, capture_output=True, text=True)
-    info = json.loads(p.stdout.strip().splitlines()[-1])
-    assert info["camera_shape"] == [40, 128] and info["reflectance_shape"] == [16, 256]
-    tc = np.frombuffer((tmp_path / "o.camera.f32").read_bytes(), "<f4").reshape(1, 64, 40, 128)
-    tr = np.frombuffer((tmp_path / "o.reflectance.f32").read_bytes(), "<f4").reshape(1, 64, 16, 256)
-    with torch.no_grad():
-        pc, pr = net(torch.from_numpy(cam)[None, None], torch.from_numpy(refl)[None, None])
-    d = max(np.abs(tc - pc.numpy()).max(), np.abs(tr - pr.numpy()).max())
+    d = tract_against_pytorch(eepnet, onnx_path, net, tmp_path)
     assert d < 1e-4, f"tract differs from PyTorch by {d}"
 
 
