@@ -526,7 +526,12 @@ impl Network {
                     Ok(v)
                 }
                 _ => {
-                    let mut v: Vec<f32> = a.iter().copied().collect();
+                    // One copy; element by element only for a strided view (about 2 ms a
+                    // frame for the shipped model's maps when it was the only way).
+                    let mut v: Vec<f32> = match a.as_slice() {
+                        Some(src) => src.to_vec(),
+                        None => a.iter().copied().collect(),
+                    };
                     if let Some(eps) = tail {
                         l2_tail::normalise(&mut v, cc, eps);
                     }
