@@ -57,6 +57,8 @@ def parse(argv=None):
                    help="weight of the matching term: KL of the teacher's row and column softmax of the "
                         "matching layer's scores S between the batch's edge pixels against the student's")
     p.add_argument("--init", default="", help="start the student from this distillation checkpoint's weights")
+    p.add_argument("--init-matching", action="store_true",
+                   help="with --init from another config: take only the tensors whose name and shape match (a warm start)")
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true", help="continue from OUT/ckpt.pt when present")
     p.add_argument("--ckpt-every", type=int, default=100)
@@ -237,10 +239,19 @@ def main(argv=None):
         print(f"resumed {ckpt_path} at step {step}", flush=True)
     elif a.init:
         ck = torch.load(a.init, map_location="cpu", weights_only=False)
-        if ck["config"] != a.config:
-            raise SystemExit(f"{a.init} holds config {ck['config']!r}, not {a.config!r}")
-        net.load_state_dict({k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")})
-        print(f"student starts from {a.init} (step {ck['step']})", flush=True)
+        if ck["config"] != a.config and not a.init_matching:
+            raise SystemExit(f"{a.init} holds config {ck['config']!r}, not {a.config!r} (--init-matching takes what fits)")
+        weights = {k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")}
+        if a.init_matching:
+            mine = net.state_dict()
+            fit = {k: v for k, v in weights.items() if k in mine and mine[k].shape == v.shape}
+            mine.update(fit)
+            net.load_state_dict(mine)
+            print(f"student starts from {len(fit)} of its {len(mine)} tensors in {a.init} "
+                  f"({ck['config']}, step {ck['step']}); the rest as initialised", flush=True)
+        else:
+            net.load_state_dict(weights)
+            print(f"student starts from {a.init} (step {ck['step']})", flush=True)
     print(f"student {a.config}: {sum(p.numel() for p in net.parameters()) / 1e6:.3f} M parameters; "
           f"teacher {a.teacher}; {len(train)} training samples", flush=True)
     rng = np.random.default_rng(a.seed * 1000 + 7919 * step)

@@ -54,6 +54,10 @@ class NetConfig:
     # False: no 3x3 smoothing convolution at stride 4 (the upsampled path plus the lateral 1x1
     # only), the decoder's costliest layer on a CPU.
     smooth4: bool = True
+    # The first `sep_stages` encoder stages of depthwise-separable blocks ([`SepBlock`]): tract
+    # runs a 3x3 convolution of few channels through an im2col gather that costs as much as the
+    # products; a depthwise 3x3 and a 1x1 need none (issue 26).
+    sep_stages: int = 0
 
 
 CONFIGS = {
@@ -65,6 +69,12 @@ CONFIGS = {
     # in the decoder, a two-layer head (0.217 GMAC against micro's 0.329).
     "micro-cpu": NetConfig("micro-cpu", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24, stem_k=4, head_depth=2,
                            smooth4=False),
+    # micro-cpu with depthwise-separable encoder blocks (issue 26: no im2col gather in tract);
+    # `-h32` also halves the fusion head's hidden width.
+    "micro-sep": NetConfig("micro-sep", (1, 1, 1, 1), (16, 32, 64, 128), 16, 64, 24, stem_k=4, head_depth=2,
+                           smooth4=False, sep_stages=4),
+    "micro-sep-h32": NetConfig("micro-sep-h32", (1, 1, 1, 1), (16, 32, 64, 128), 16, 32, 24, stem_k=4,
+                               head_depth=2, smooth4=False, sep_stages=4),
     # ALIKE's widths per scale (c1..c4) and descriptor width; `dim` is the core's C = 64 for all.
     "alike-t": NetConfig("alike-t", (1, 1, 1, 1), (8, 16, 32, 64), 0, 64, 64),
     "alike-s": NetConfig("alike-s", (1, 1, 1, 1), (8, 16, 48, 96), 0, 64, 96),
@@ -97,6 +107,29 @@ class BasicBlock(nn.Module):
         return F.relu(y + (x if self.down is None else self.down(x)))
 
 
+class SepBlock(nn.Module):
+    """`BasicBlock` with each 3x3 convolution a depthwise 3x3 and a pointwise 1x1."""
+
+    def __init__(self, cin: int, cout: int, stride: int):
+        super().__init__()
+        self.d1 = nn.Conv2d(cin, cin, 3, stride, 1, groups=cin, bias=False)
+        self.c1 = nn.Conv2d(cin, cout, 1, bias=False)
+        self.b1 = nn.BatchNorm2d(cout)
+        self.d2 = nn.Conv2d(cout, cout, 3, 1, 1, groups=cout, bias=False)
+        self.c2 = nn.Conv2d(cout, cout, 1, bias=False)
+        self.b2 = nn.BatchNorm2d(cout)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout)
+            )
+
+    def forward(self, x):
+        y = F.relu(self.b1(self.c1(self.d1(x))))
+        y = self.b2(self.c2(self.d2(y)))
+        return F.relu(y + (x if self.down is None else self.down(x)))
+
+
 def conv_bn_relu(cin: int, cout: int, k: int = 3) -> nn.Sequential:
     return nn.Sequential(
         nn.Conv2d(cin, cout, k, 1, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
@@ -123,7 +156,8 @@ class Branch(nn.Module):
         layers, cin = [], cfg.stem
         for i, (n, cout) in enumerate(zip(cfg.blocks, w)):
             stride = 1 if i == 0 else 2
-            blocks = [BasicBlock(cin, cout, stride)] + [BasicBlock(cout, cout, 1) for _ in range(n - 1)]
+            block = SepBlock if i < cfg.sep_stages else BasicBlock
+            blocks = [block(cin, cout, stride)] + [block(cout, cout, 1) for _ in range(n - 1)]
             layers.append(nn.Sequential(*blocks))
             cin = cout
         self.layers = nn.ModuleList(layers)

@@ -71,3 +71,33 @@ def test_distil_resume_export_and_tract_parity(tiny_dataset, tmp_path, eepnet):
 
     d = tract_against_pytorch(eepnet, onnx_path, net, tmp_path)
     assert d < 1e-4, f"tract differs from PyTorch by {d}"
+
+
+def test_init_matching_warm_starts_another_config_and_tract_runs_it(tiny_dataset, tmp_path, eepnet):
+    """`--init-matching` takes the tensors that fit from a micro-cpu run into a micro-sep student
+    (depthwise-separable encoder), and tract runs the separable student as PyTorch does."""
+    common = ["--teacher", str(TEACHER), "--data", str(tiny_dataset), "--batch", "2", "--threads", "1",
+              "--ckpt-every", "1", "--val-every", "100"]
+    src = tmp_path / "src"
+    distill.main(common + ["--config", "micro-cpu", "--out", str(src), "--steps", "1"])
+    dst = tmp_path / "dst"
+    args = common + ["--config", "micro-sep", "--out", str(dst), "--steps", "1", "--lr", "1e-30",
+                     "--init", str(src / "ckpt.pt")]
+    try:
+        distill.main(args)
+        raise AssertionError("--init from another config must be refused without --init-matching")
+    except SystemExit as e:
+        assert "--init-matching" in str(e)
+    distill.main(args + ["--init-matching"])
+    a = torch.load(src / "ckpt.pt", weights_only=False)["model"]
+    b = torch.load(dst / "ckpt.pt", weights_only=False)["model"]
+    same = [k for k in b if k in a and a[k].shape == b[k].shape and k.endswith("weight")]
+    assert "net.cam.stem.0.weight" in same and "net.refl_head.c3.weight" in same
+    assert all(torch.equal(a[k], b[k]) for k in same), "at lr 1e-30 the taken tensors stay the source's"
+    assert "net.cam.layers.0.0.d1.weight" in b and "net.cam.layers.0.0.d1.weight" not in a
+
+    onnx_path = tmp_path / "sep.onnx"
+    _, net, matcher = export.load(str(dst / "ckpt.pt"))
+    export.export(net, matcher, onnx_path, {"config": "micro-sep", "dim": 64, "stride": 4})
+    d = tract_against_pytorch(eepnet, onnx_path, net, tmp_path)
+    assert d < 1e-4, f"tract differs from PyTorch by {d}"
