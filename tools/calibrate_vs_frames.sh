@@ -19,7 +19,7 @@ set -uo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 out="${1:-/tmp/eepnet-calibrate-vs-frames}"
 bin="${EEPNET_BIN:-${CARGO_TARGET_DIR:-$HOME/.cache/eepnet-rs/target}/debug/eepnet}"
-model="${MODEL:-$root/models/eepnet-micro-cpu.onnx}"
+model="${MODEL:-$root/models/eepnet-micro-sep-h32.onnx}"
 refine="${REFINE:-edges}"
 drive="$root/../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0005_sync"
 [[ -x "$bin" ]] || { echo "no eepnet at $bin (cargo build -p eepnet-host, or set EEPNET_BIN)" >&2; exit 1; }

@@ -49,14 +49,14 @@ pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
 pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
 
 /// The shipped model, relative to the workspace root.
-pub const DEFAULT_MODEL: &str = "models/eepnet-micro-cpu.onnx";
+pub const DEFAULT_MODEL: &str = "models/eepnet-micro-sep-h32.onnx";
 
 /// The shipped model's bytes, built into the binary: `eepnet` runs its default model wherever
 /// the binary is copied or installed, with no source tree beside it.
-pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/eepnet-micro-cpu.onnx");
+pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/eepnet-micro-sep-h32.onnx");
 
 /// How [`Network::load_default`] names the built-in model in messages and reports.
-pub const SHIPPED_MODEL_NAME: &str = "models/eepnet-micro-cpu.onnx (built in)";
+pub const SHIPPED_MODEL_NAME: &str = "models/eepnet-micro-sep-h32.onnx (built in)";
 
 /// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
 /// binary was built from (what the tests read; the commands load [`Network::load_default`]).
