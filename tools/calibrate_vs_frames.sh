@@ -19,7 +19,9 @@ set -uo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 out="${1:-/tmp/eepnet-calibrate-vs-frames}"
 bin="${EEPNET_BIN:-${CARGO_TARGET_DIR:-$HOME/.cache/eepnet-rs/target}/debug/eepnet}"
-model="${MODEL:-$root/models/eepnet-micro-sep-h32.onnx}"
+# No --model unless MODEL names one: calibrate's own built-in default (models/eepnet-micro-cpu.onnx).
+model_args=()
+[[ -n "${MODEL:-}" ]] && model_args=(--model "$MODEL")
 refine="${REFINE:-edges}"
 drive="$root/../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0005_sync"
 [[ -x "$bin" ]] || { echo "no eepnet at $bin (cargo build -p eepnet-host, or set EEPNET_BIN)" >&2; exit 1; }
@@ -67,7 +69,7 @@ run() { # NAME N SOURCE-ARGS...
     local name="$1" n="$2"; shift 2
     local dir="$out/$name-$n"
     local t0; t0=$(date +%s.%N)
-    "${one_core[@]}" "$bin" calibrate "$@" --max-frames "$n" --out "$dir" --features model --model "$model" \
+    "${one_core[@]}" "$bin" calibrate "$@" --max-frames "$n" --out "$dir" --features model "${model_args[@]}" \
         --refine "$refine" --cnn-threads 1 > "$dir.log" 2>&1
     local dt; dt=$(python3 -c "import sys; print(f'{float(sys.argv[2]) - float(sys.argv[1]):.1f}')" "$t0" "$(date +%s.%N)")
     python3 - "$dir/calibration.json" "$name" "$n" "$dt" >> "$table" <<'PY'

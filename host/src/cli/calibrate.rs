@@ -26,6 +26,7 @@ use eepnet_host::run::calibrate::{
     assess, check_frame_name, pool, run_frame, ErrorReport, FrameReport, FrameRun, Outputs, Pooled,
     Quality, Verdict, AGREE_DEG, AGREE_M,
 };
+use eepnet_host::run::network::BuiltInModel;
 use eepnet_host::run::refine::{self, FrameEdges, Objective, PriorInfo, RefineConfig};
 use eepnet_host::run::register::{FeatureSource, RunOptions, WindowMode};
 use eepnet_host::run::workspace::HostWorkspace;
@@ -335,7 +336,7 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         // docs/calibrate.md). The per-frame pose is a small part of calibrate's time.
         .ransac_hypotheses_by_default(HypothesisSource::Epnp)
         .build()?;
-    let features = a.net.source(&config)?;
+    let features = a.net.source_with(&config, BuiltInModel::Calibration)?;
     // `model` only for a network with its own view head. The shipped model's window (its
     // matching layer's matchability) is KITTI's forward camera: on a side camera every frame's
     // prior then agrees on one wrong azimuth, and the pooled verdict called a pose 72.6 deg
@@ -1167,7 +1168,12 @@ impl Run<'_> {
         };
         json!({
             "features": a.net.features().name(),
-            "model": a.net.model,
+            // The file the run's network came from (the built-in one's name when none was
+            // named), null without a network.
+            "model": match &self.plan.features {
+                FeatureSource::Model(net) => Some(net.path().display().to_string()),
+                _ => None,
+            },
             "window": self.plan.window,
             "pipeline": a.pose.pipeline,
             "threshold_px": c.ransac.threshold_px,

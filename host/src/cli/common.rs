@@ -11,7 +11,7 @@ use eepnet_core::pose::ransac::{HypothesisSource, RansacConfig, RansacSetting};
 use eepnet_core::pose::sampler::Sampling;
 use eepnet_core::prior::PriorConfig;
 use eepnet_core::Pose;
-use eepnet_host::run::network::{default_model_path, Network};
+use eepnet_host::run::network::{default_model_path, BuiltInModel, Network};
 use eepnet_host::run::register::FeatureSource;
 use eepnet_host::run::register::WindowMode;
 use std::sync::Arc;
@@ -48,8 +48,9 @@ pub struct FeatureArgs {
     /// `model-no-camera` (an ablation: the CNN's camera descriptors zeroed).
     #[arg(long, value_enum)]
     pub features: Option<Features>,
-    /// ONNX model for `--features model` or `model-no-camera` (default: `$EEPNET_MODEL`, else the shipped one,
-    /// built into this binary).
+    /// ONNX model for `--features model` or `model-no-camera` (default: `$EEPNET_MODEL`, else the
+    /// one built into this binary for the command: models/eepnet-micro-cpu.onnx for `calibrate`,
+    /// models/eepnet-micro-sep-h32.onnx for the others).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Threads the CNN runs a frame on (0: one per core). One is as fast for the shipped
@@ -64,13 +65,20 @@ impl FeatureArgs {
         self.features.unwrap_or(Features::Model)
     }
 
-    /// The feature source ([`feature_source`]) for the run's `config`.
+    /// The feature source ([`feature_source`]) for the run's `config`, with the per-frame
+    /// built-in model unless `--model` or `$EEPNET_MODEL` names one.
     pub fn source(&self, config: &Config) -> Result<FeatureSource> {
+        self.source_with(config, BuiltInModel::Registration)
+    }
+
+    /// [`FeatureArgs::source`] with `built_in` as the model when none is named.
+    pub fn source_with(&self, config: &Config, built_in: BuiltInModel) -> Result<FeatureSource> {
         feature_source(
             self.features(),
             self.model.as_deref(),
             self.cnn_threads,
             config,
+            built_in,
         )
     }
 }
@@ -121,6 +129,7 @@ pub fn feature_source(
     model: Option<&Path>,
     cnn_threads: usize,
     config: &Config,
+    built_in: BuiltInModel,
 ) -> Result<FeatureSource> {
     match features {
         Features::Oracle => {
@@ -135,7 +144,7 @@ pub fn feature_source(
         Features::Model | Features::ModelNoCamera => {
             check_threads("--cnn-threads", cnn_threads)?;
             let cfg = config;
-            let net = load_model(model, cfg.projection.height, cfg.projection.width)?
+            let net = load_model(model, cfg.projection.height, cfg.projection.width, built_in)?
                 .with_threads(resolve_threads(cnn_threads))
                 .with_camera_ablated(features == Features::ModelNoCamera);
             anyhow::ensure!(
@@ -152,13 +161,18 @@ pub fn feature_source(
 
 /// The network for a `map_height x map_width` map: `model` when given (else `$EEPNET_MODEL`
 /// when set), checked first as a file (no FIFO or device, at most
-/// [`eepnet_io::files::MAX_MODEL_BYTES`]); else the model built into the binary.
-pub fn load_model(model: Option<&Path>, map_height: usize, map_width: usize) -> Result<Network> {
+/// [`eepnet_io::files::MAX_MODEL_BYTES`]); else the built-in model `built_in`.
+pub fn load_model(
+    model: Option<&Path>,
+    map_height: usize,
+    map_width: usize,
+    built_in: BuiltInModel,
+) -> Result<Network> {
     let path = match model {
         Some(p) => p.to_path_buf(),
         None if std::env::var_os("EEPNET_MODEL").is_some() => default_model_path(),
         None => {
-            return Network::load_default(map_height, map_width)
+            return Network::load_built_in(built_in, map_height, map_width)
                 .with_context(|| rows_hint(map_height))
         }
     };

@@ -114,8 +114,13 @@ pub fn features(a: &FeaturesArgs) -> Result<()> {
         }
     }
     let t = Instant::now();
-    let net = crate::common::load_model(a.model.as_deref(), mh, mw)?
-        .with_threads(resolve_threads(a.threads));
+    let net = crate::common::load_model(
+        a.model.as_deref(),
+        mh,
+        mw,
+        eepnet_host::run::network::BuiltInModel::Registration,
+    )?
+    .with_threads(resolve_threads(a.threads));
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let cam = match &a.camera {
         Some(p) => read_f32(p, CropConfig::PAPER.pixels())?,

@@ -48,15 +48,54 @@ pub const WEIGHTS_INITIALIZER: &str = "eepnet.matching_weights";
 /// matching layer's reflectance matchability (`w_zr`, `b_zr`).
 pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
 
-/// The shipped model, relative to the workspace root.
+/// The shipped model, relative to the workspace root: the one every per-frame command runs
+/// (`register`, `eval`, `demo`, the firmware's recordings).
 pub const DEFAULT_MODEL: &str = "models/eepnet-micro-sep-h32.onnx";
 
 /// The shipped model's bytes, built into the binary: `eepnet` runs its default model wherever
 /// the binary is copied or installed, with no source tree beside it.
 pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/eepnet-micro-sep-h32.onnx");
 
-/// How [`Network::load_default`] names the built-in model in messages and reports.
-pub const SHIPPED_MODEL_NAME: &str = "models/eepnet-micro-sep-h32.onnx (built in)";
+/// The model `calibrate` runs by default, relative to the workspace root: offline, a recording's
+/// pooled coarse stage gains more from descriptors that match better than from a faster CNN
+/// (models/README.md: with the shipped per-frame model the rig-varied synthetic drives at 20
+/// frames end `doubtful`, 14.5 and 70.7 deg off; with this one `good`, 0.055 and 0.049 deg).
+pub const CALIBRATION_MODEL: &str = "models/eepnet-micro-cpu.onnx";
+
+/// [`CALIBRATION_MODEL`]'s bytes, built into the binary.
+pub static CALIBRATION_MODEL_BYTES: &[u8] = include_bytes!("../../../models/eepnet-micro-cpu.onnx");
+
+/// Which of the two built-in models a command runs when no `--model` or `$EEPNET_MODEL` says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BuiltInModel {
+    /// [`SHIPPED_MODEL`]: per-frame registration.
+    Registration,
+    /// [`CALIBRATION_MODEL_BYTES`]: `calibrate`.
+    Calibration,
+}
+
+impl BuiltInModel {
+    /// The ONNX bytes.
+    pub fn bytes(self) -> &'static [u8] {
+        match self {
+            Self::Registration => SHIPPED_MODEL,
+            Self::Calibration => CALIBRATION_MODEL_BYTES,
+        }
+    }
+
+    /// The file it was built from, relative to the workspace root.
+    pub fn file(self) -> &'static str {
+        match self {
+            Self::Registration => DEFAULT_MODEL,
+            Self::Calibration => CALIBRATION_MODEL,
+        }
+    }
+
+    /// How messages and reports name it.
+    pub fn name(self) -> String {
+        format!("{} (built in)", self.file())
+    }
+}
 
 /// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
 /// binary was built from (what the tests read; the commands load [`Network::load_default`]).
@@ -235,13 +274,23 @@ impl Network {
         if std::env::var_os("EEPNET_MODEL").is_some() {
             return Self::load(&default_model_path(), map_height, map_width);
         }
+        Self::load_built_in(BuiltInModel::Registration, map_height, map_width)
+    }
+
+    /// One of the models built into the binary (`$EEPNET_MODEL` does not apply here).
+    pub fn load_built_in(which: BuiltInModel, map_height: usize, map_width: usize) -> Result<Self> {
         let proto = tract_onnx::onnx()
-            .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))
+            .proto_model_for_read(&mut std::io::Cursor::new(which.bytes()))
             .map_err(|e| anyhow::anyhow!("{e}"))
-            .context("the built-in model: not a readable ONNX file")?;
+            .with_context(|| {
+                format!(
+                    "the built-in model {}: not a readable ONNX file",
+                    which.file()
+                )
+            })?;
         Self::from_proto(
             &proto,
-            Path::new(SHIPPED_MODEL_NAME),
+            Path::new(&which.name()),
             map_height,
             map_width,
             true,
@@ -687,6 +736,16 @@ mod tests {
     use eepnet_core::rng::SplitMix64;
 
     #[test]
+    fn both_built_in_models_load_and_calibrate_has_its_own() {
+        let reg = Network::load_built_in(BuiltInModel::Registration, 64, 1024).unwrap();
+        let cal = Network::load_built_in(BuiltInModel::Calibration, 64, 1024).unwrap();
+        assert_eq!((reg.dim(), cal.dim()), (64, 64));
+        assert!(reg.path().display().to_string().contains("micro-sep-h32"));
+        assert!(cal.path().display().to_string().contains("micro-cpu"));
+        assert_ne!(SHIPPED_MODEL, CALIBRATION_MODEL_BYTES);
+    }
+
+    #[test]
     fn the_tails_beside_tract_give_tracts_descriptors() {
         let proto = tract_onnx::onnx()
             .proto_model_for_read(&mut std::io::Cursor::new(SHIPPED_MODEL))
@@ -696,7 +755,8 @@ mod tests {
         for o in &graph.output {
             assert!(l2_tail::find(graph, &o.name).is_some(), "{}", o.name);
         }
-        let path = Path::new(SHIPPED_MODEL_NAME);
+        let name = BuiltInModel::Registration.name();
+        let path = Path::new(&name);
         let split = Network::from_proto(&proto, path, 64, 1024, true).unwrap();
         let whole = Network::from_proto(&proto, path, 64, 1024, false).unwrap();
         assert!(split.tails.iter().all(Option::is_some));
