@@ -20,6 +20,8 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 out="${1:-/tmp/eepnet-calibrate-vs-frames}"
 bin="${EEPNET_BIN:-${CARGO_TARGET_DIR:-$HOME/.cache/eepnet-rs/target}/debug/eepnet}"
 # No --model unless MODEL names one: calibrate's own built-in default (models/eepnet-micro-cpu.onnx).
+# $EEPNET_MODEL would replace that default too: unset for the runs.
+unset EEPNET_MODEL
 model_args=()
 [[ -n "${MODEL:-}" ]] && model_args=(--model "$MODEL")
 refine="${REFINE:-edges}"

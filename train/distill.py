@@ -67,6 +67,8 @@ def parse(argv=None):
     p.add_argument("--threads", type=int, default=1, help="torch and onnxruntime threads")
     p.add_argument("--max-minutes", type=float, default=0, help="stop (with a checkpoint) after this long")
     a = p.parse_args(argv)
+    if a.init_matching and not a.init:
+        p.error("--init-matching needs --init CHECKPOINT")
     if a.steps < 1 or a.batch < 1 or not a.lr > 0 or a.edge_weight < 0 or a.match_weight < 0:
         p.error("--steps and --batch must be at least 1, --lr positive, the weights non-negative")
     return a

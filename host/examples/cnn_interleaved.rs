@@ -10,6 +10,7 @@
 //! CNN's cost does not depend on them). Prints each model's median, 25th percentile and minimum,
 //! milliseconds, and each one's median over the first's.
 use anyhow::{bail, Context, Result};
+use eepnet_core::pipeline::Config;
 use eepnet_host::run::network::Network;
 use std::path::Path;
 use std::time::Instant;
@@ -23,14 +24,16 @@ fn main() -> Result<()> {
     if repeats == 0 || models.is_empty() {
         bail!("usage: cnn_interleaved REPEATS MODEL.onnx [MODEL.onnx ...] (REPEATS at least 1)");
     }
+    // The shipped configuration's crop and map.
+    let cfg = Config::KITTI;
+    let (mh, mw) = (cfg.projection.height, cfg.projection.width);
     let nets = models
         .iter()
-        .map(|m| Network::load(Path::new(m), 64, 1024).with_context(|| m.clone()))
+        .map(|m| Network::load(Path::new(m), mh, mw).with_context(|| m.clone()))
         .collect::<Result<Vec<_>>>()?;
-    let camera: Vec<f32> = (0..160 * 512).map(|i| ((i * 7919) % 255) as f32).collect();
-    let map: Vec<f32> = (0..64 * 1024)
-        .map(|i| ((i * 104_729) % 255) as f32)
-        .collect();
+    let crop = cfg.crop.width * cfg.crop.height;
+    let camera: Vec<f32> = (0..crop).map(|i| ((i * 7919) % 255) as f32).collect();
+    let map: Vec<f32> = (0..mh * mw).map(|i| ((i * 104_729) % 255) as f32).collect();
     for net in &nets {
         net.run(&camera, &map)?; // warm-up
     }

@@ -401,3 +401,39 @@ fn every_truncation_of_a_bag_is_an_error_not_a_panic() {
         let _ = Bag::open(&p, &opts()).and_then(|b| b.for_each_pair(&[0, 1], |_, _| Ok(())));
     }
 }
+
+/// With no `--model` and no `$EEPNET_MODEL`, `calibrate` runs its own built-in model
+/// (`eepnet-micro-cpu`: the pooled coarse stage needs its better matches; docs/calibrate.md),
+/// not the per-frame default, and `calibration.json` names the one it ran.
+#[test]
+fn calibrate_runs_its_own_built_in_model_and_records_it() {
+    let out = TempDir::new("calibrate-built-in");
+    let run = Command::new(common::eepnet_bin())
+        .args([
+            "calibrate",
+            "--data",
+            drive().to_str().unwrap(),
+            "--frames",
+            "0,13",
+            "--refine",
+            "off",
+            "--out",
+            out.s(),
+        ])
+        .env_remove("EEPNET_MODEL")
+        .output()
+        .expect("run eepnet");
+    // Two frames may well be `doubtful` (exit 0) or `failed` (exit 3); either writes the JSON.
+    assert!(
+        matches!(run.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let cal = read_json(&out.join("calibration.json"));
+    assert_eq!(
+        cal["settings"]["model"], "models/eepnet-micro-cpu.onnx (built in)",
+        "{}",
+        cal["settings"]
+    );
+    assert_eq!(cal["settings"]["features"], "model");
+}

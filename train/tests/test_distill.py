@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import onnx
+import pytest
 import torch
 from onnx import numpy_helper
 
@@ -83,11 +84,10 @@ def test_init_matching_warm_starts_another_config_and_tract_runs_it(tiny_dataset
     dst = tmp_path / "dst"
     args = common + ["--config", "micro-sep", "--out", str(dst), "--steps", "1", "--lr", "1e-30",
                      "--init", str(src / "ckpt.pt")]
-    try:
-        distill.main(args)
-        raise AssertionError("--init from another config must be refused without --init-matching")
-    except SystemExit as e:
-        assert "--init-matching" in str(e)
+    with pytest.raises(SystemExit, match="--init-matching"):
+        distill.main(args)  # another config, refused without --init-matching
+    with pytest.raises(SystemExit):
+        distill.main(common + ["--config", "micro-sep", "--out", str(dst), "--steps", "1", "--init-matching"])
     distill.main(args + ["--init-matching"])
     a = torch.load(src / "ckpt.pt", weights_only=False)["model"]
     b = torch.load(dst / "ckpt.pt", weights_only=False)["model"]

@@ -21,7 +21,8 @@ use std::sync::Arc;
 pub enum Features {
     /// Ground-truth position codes: checks the pipeline and the calibration, not a network.
     Oracle,
-    /// The shipped CNN (ONNX, run by tract), or the one given with `--model`.
+    /// The built-in CNN (ONNX, run by tract; `calibrate` has its own), or the one given with
+    /// `--model`.
     Model,
     /// An ablation: the CNN with its camera descriptors set to zero, so that guided matching
     /// pairs each LiDAR edge with the nearest camera edge in its corridor (the distance term
@@ -53,8 +54,9 @@ pub struct FeatureArgs {
     /// models/eepnet-micro-sep-h32.onnx for the others).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
-    /// Threads the CNN runs a frame on (0: one per core). One is as fast for the shipped
-    /// micro models (micro-cpu and micro); the larger configs gain from more (bench/tract_vs_onnxruntime.last.txt).
+    /// Threads the CNN runs a frame on (0: one per core). One is as fast for the built-in
+    /// micro models (micro-sep-h32, micro-cpu, micro); the larger configs gain from more
+    /// (bench/tract_vs_onnxruntime.last.txt).
     #[arg(long, default_value_t = 1)]
     pub cnn_threads: usize,
 }

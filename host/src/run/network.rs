@@ -98,7 +98,8 @@ impl BuiltInModel {
 }
 
 /// The default model's path: `$EEPNET_MODEL`, else [`DEFAULT_MODEL`] under the source tree this
-/// binary was built from (what the tests read; the commands load [`Network::load_default`]).
+/// binary was built from (what the tests read; the commands load the built-in bytes,
+/// [`Network::load_built_in`], unless `$EEPNET_MODEL` is set).
 pub fn default_model_path() -> PathBuf {
     if let Some(p) = std::env::var_os("EEPNET_MODEL") {
         return PathBuf::from(p);
@@ -266,15 +267,6 @@ impl Network {
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(|| format!("{}: not a readable ONNX file", path.display()))?;
         Self::from_proto_tails_first(&proto, path, map_height, map_width)
-    }
-
-    /// The default model: `$EEPNET_MODEL` when set, else the one built into the binary
-    /// ([`SHIPPED_MODEL`]).
-    pub fn load_default(map_height: usize, map_width: usize) -> Result<Self> {
-        if std::env::var_os("EEPNET_MODEL").is_some() {
-            return Self::load(&default_model_path(), map_height, map_width);
-        }
-        Self::load_built_in(BuiltInModel::Registration, map_height, map_width)
     }
 
     /// One of the models built into the binary (`$EEPNET_MODEL` does not apply here).
@@ -574,10 +566,10 @@ impl Network {
                     l2_tail::to_pixel_major(src, cc, tail, &mut v);
                     Ok(v)
                 }
-                _ => {
+                (_, contiguous) => {
                     // One copy; element by element only for a strided view (about 2 ms a
                     // frame for the shipped model's maps when it was the only way).
-                    let mut v: Vec<f32> = match a.as_slice() {
+                    let mut v: Vec<f32> = match contiguous {
                         Some(src) => src.to_vec(),
                         None => a.iter().copied().collect(),
                     };
@@ -740,9 +732,9 @@ mod tests {
         let reg = Network::load_built_in(BuiltInModel::Registration, 64, 1024).unwrap();
         let cal = Network::load_built_in(BuiltInModel::Calibration, 64, 1024).unwrap();
         assert_eq!((reg.dim(), cal.dim()), (64, 64));
-        assert!(reg.path().display().to_string().contains("micro-sep-h32"));
-        assert!(cal.path().display().to_string().contains("micro-cpu"));
-        assert_ne!(SHIPPED_MODEL, CALIBRATION_MODEL_BYTES);
+        // The files' own metadata, not the names given to them.
+        assert_eq!(reg.config, "micro-sep-h32");
+        assert_eq!(cal.config, "micro-cpu");
     }
 
     #[test]
