@@ -103,31 +103,27 @@ class BasicBlock(nn.Module):
 
     def forward(self, x):
         y = F.relu(self.b1(self.c1(x)))
-        y = self.b2(self.c2(y))
+        return self.residual(x, self.b2(self.c2(y)))
+
+    def residual(self, x, y):
+        """`relu(y + x)`, `x` through the 1x1 projection when the shape changes."""
         return F.relu(y + (x if self.down is None else self.down(x)))
 
 
-class SepBlock(nn.Module):
-    """`BasicBlock` with each 3x3 convolution a depthwise 3x3 and a pointwise 1x1."""
+class SepBlock(BasicBlock):
+    """`BasicBlock` with each 3x3 convolution a depthwise 3x3 (`d1`, `d2`) and a pointwise 1x1
+    (`c1`, `c2`); the batch norms and the residual are the basic block's."""
 
     def __init__(self, cin: int, cout: int, stride: int):
-        super().__init__()
+        super().__init__(cin, cout, stride)
         self.d1 = nn.Conv2d(cin, cin, 3, stride, 1, groups=cin, bias=False)
         self.c1 = nn.Conv2d(cin, cout, 1, bias=False)
-        self.b1 = nn.BatchNorm2d(cout)
         self.d2 = nn.Conv2d(cout, cout, 3, 1, 1, groups=cout, bias=False)
         self.c2 = nn.Conv2d(cout, cout, 1, bias=False)
-        self.b2 = nn.BatchNorm2d(cout)
-        self.down = None
-        if stride != 1 or cin != cout:
-            self.down = nn.Sequential(
-                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout)
-            )
 
     def forward(self, x):
         y = F.relu(self.b1(self.c1(self.d1(x))))
-        y = self.b2(self.c2(self.d2(y)))
-        return F.relu(y + (x if self.down is None else self.down(x)))
+        return self.residual(x, self.b2(self.c2(self.d2(y))))
 
 
 def conv_bn_relu(cin: int, cout: int, k: int = 3) -> nn.Sequential:
