@@ -241,10 +241,14 @@ fn the_corridor_scenarios_spend_the_pair_budget_and_the_sure_one_runs_ransac_to_
             weak,
             "{s:?}: {p:?}"
         );
-        // Every row stopped at its share of the pair budget: the run scored (nearly) all of it.
+        // Every row in reach (all 3000) is over the row budget, so every k-th is matched; each
+        // of those stopped at its share of the pair budget: the run scored (nearly) all of it.
         let budget = CONFIG.prior.corridor_pairs as usize;
+        let stride = nr.div_ceil(CONFIG.prior.corridor_rows as usize);
+        let matched = nr.div_ceil(stride);
+        assert!(stride > 1 && matched <= CONFIG.prior.corridor_rows as usize);
         let cs = r.corridors.unwrap_or_else(|| panic!("{s:?}: {r:?}"));
-        assert_eq!((cs.rows, cs.capped), (nr, nr), "{s:?}: {cs:?}");
+        assert_eq!((cs.rows, cs.capped), (matched, matched), "{s:?}: {cs:?}");
         assert!(cs.candidates <= budget, "{s:?}: {cs:?}");
         assert!(cs.candidates * 10 >= 9 * budget, "{s:?}: {cs:?}");
         // RANSAC ran on the matching it kept (the pose may still be the prior's); to its cap
@@ -254,7 +258,7 @@ fn the_corridor_scenarios_spend_the_pair_budget_and_the_sure_one_runs_ransac_to_
         if !weak {
             assert_eq!(ransac.iterations, cap, "{s:?}: {ransac:?}");
         }
-        assert!(o.matches * 3 >= nr, "{s:?}: {} matches", o.matches);
+        assert!(o.matches * 3 >= matched, "{s:?}: {} matches", o.matches);
         assert!(matches!(r.source, PoseSource::Prior | PoseSource::Matching));
     }
 }

@@ -415,7 +415,7 @@ fn fuzz_mcap_reader() {
     });
 }
 
-/// The firmware image's recording reader (`EEPREC04`, what `eepnet record` writes and the
+/// The firmware image's recording reader (`EEPREC05`, what `eepnet record` writes and the
 /// simulator loads into its static buffers). The seed is a real recording of KITTI frame
 /// 000000; the mutations fall on its 340-byte header (counts, dims, intrinsics, perturbation,
 /// poses, the prior's settings, the window, the host's result) and on its length, and the

@@ -94,6 +94,35 @@ pub fn recover_laser_ids(
     out: &mut [u16],
 ) -> Result<LaserIds, FrontendError> {
     check_input(points, cfg, out)?;
+    first_non_finite(points)?;
+    recover_checked(points, ring_field, cfg, out)
+}
+
+/// [`recover_laser_ids`] for a caller that tests the points' finiteness itself, after: the
+/// front end, whose projection tests every point anyway (the separate scan was 2.3 M of its
+/// 33 M instructions on a KITTI sweep in the firmware image). Non-finite points give
+/// meaningless ids here, never a panic; any error is [`FrontendError::NonFinite`] of the first
+/// such point when there is one, so the caller sees what [`recover_laser_ids`] would say.
+pub(crate) fn recover_laser_ids_finite_later(
+    points: &[[f32; 4]],
+    ring_field: Option<&[u16]>,
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<LaserIds, FrontendError> {
+    check_input(points, cfg, out)?;
+    recover_checked(points, ring_field, cfg, out).map_err(|e| match first_non_finite(points) {
+        Err(nf) => nf,
+        Ok(()) => e,
+    })
+}
+
+/// The ids once the input's shape is checked.
+fn recover_checked(
+    points: &[[f32; 4]],
+    ring_field: Option<&[u16]>,
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<LaserIds, FrontendError> {
     let out = &mut out[..points.len()];
     let method = match (cfg.method, ring_field) {
         (LaserIdMethod::Auto, Some(_)) => LaserIdMethod::RingField,
@@ -135,6 +164,11 @@ fn check_input(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &[u16]) -> Result<
             got: out.len(),
         });
     }
+    Ok(())
+}
+
+/// [`FrontendError::NonFinite`] of the first point with a NaN or infinite value.
+fn first_non_finite(points: &[[f32; 4]]) -> Result<(), FrontendError> {
     match points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
         Some(index) => Err(FrontendError::NonFinite { index }),
         None => Ok(()),
@@ -673,5 +707,39 @@ mod tests {
             recover_laser_ids(&pts[..2], Some(&[0, 70]), &cfg, &mut ids),
             Err(FrontendError::RingOutOfRange { index: 1, ring: 70 })
         );
+    }
+
+    /// The front end's variant leaves the finiteness test to the projection: non-finite points
+    /// give ids (no panic, within the rings), and any error it does return names the first
+    /// non-finite point, as the checked one would; on finite points the two agree.
+    #[test]
+    fn the_deferred_finiteness_test_still_names_the_first_bad_point() {
+        let cfg = LaserIdConfig::HDL64;
+        let mut ids = [0u16; 12];
+        let mut bad = three_rings();
+        bad[4][2] = f32::NAN;
+        bad[7][0] = f32::INFINITY;
+        let got = recover_laser_ids_finite_later(&bad, None, &cfg, &mut ids).unwrap();
+        assert!(ids
+            .iter()
+            .all(|&r| usize::from(r) < got.rings.max(cfg.rings)));
+        // A method that fails on them reports the first non-finite point, not its own error.
+        let order = LaserIdConfig {
+            method: LaserIdMethod::PointOrder,
+            ..cfg
+        };
+        let want = recover_laser_ids(&bad, None, &order, &mut ids);
+        assert_eq!(want, Err(FrontendError::NonFinite { index: 4 }));
+        assert_eq!(
+            recover_laser_ids_finite_later(&bad, Some(&[99; 12]), &cfg, &mut ids),
+            Err(FrontendError::NonFinite { index: 4 })
+        );
+        let good = three_rings();
+        let (mut a, mut b) = ([0u16; 12], [0u16; 12]);
+        assert_eq!(
+            recover_laser_ids_finite_later(&good, None, &cfg, &mut a),
+            recover_laser_ids(&good, None, &cfg, &mut b)
+        );
+        assert_eq!(a, b);
     }
 }

@@ -55,6 +55,7 @@ pub use camera::{preprocess_camera, CameraCrop, CropConfig};
 pub use edges::{edge_pixels, edge_pixels_in_window, sobel_left, EdgeConfig, EdgePixel, EdgeStats};
 pub use error::FrontendError;
 pub use image::{CameraImage, Grey, IndexMap, ReflectanceMap};
+pub(crate) use laser_id::recover_laser_ids_finite_later;
 pub use laser_id::{recover_laser_ids, LaserIdConfig, LaserIdMethod, LaserIds, MAX_RINGS};
 pub use projection::{column_of, project, rows_of, MapMode, ProjectionConfig, ProjectionStats};
 pub use sampling::{sample_descriptors, DenseDescriptors, DescriptorLayout};

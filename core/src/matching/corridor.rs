@@ -196,31 +196,84 @@ pub struct Corridors<'p> {
     /// nearest rows of its corridor first. A run then scores at most `max(max_pairs, rows)`
     /// pairs (`C` multiply-adds each) whatever the frame.
     pub max_pairs: usize,
+    /// Most rows one run matches (at least 1): when more can have candidates, every `k`-th
+    /// of them, `k` the least that leaves at most this many ([`Corridors::plan`]).
+    pub max_rows: usize,
     /// Predicted crop pixel `[u, v]` of reflectance edge pixel `i`.
     pub predict: &'p dyn Fn(usize) -> Option<[f32; 2]>,
 }
 
 impl Corridors<'_> {
-    /// Candidates each of `n_r` rows may take: [`Corridors::max_pairs`] shared among the rows
-    /// that can have one (predicted within the radius of the camera edge pixels' bounding
-    /// box), at most [`MAX_CANDIDATES`], at least 1.
-    pub fn row_cap(&self, n_r: usize, edges: SortedEdges<'_>) -> usize {
-        let px = edges.pixels();
-        let (Some(first), Some(last)) = (px.first(), px.last()) else {
-            return 1;
+    /// How a run over `n_r` rows shares its budgets: the rows that can have a candidate
+    /// (predicted within the radius of the camera edge pixels' bounding box) are counted;
+    /// when there are more than [`Corridors::max_rows`], every `stride`-th of them is matched;
+    /// the matched rows share [`Corridors::max_pairs`] (at most [`MAX_CANDIDATES`] a row, at
+    /// least 1).
+    pub fn plan(&self, n_r: usize, edges: SortedEdges<'_>) -> RowPlan {
+        let Some(reach) = Reach::of(edges, self.radius_px) else {
+            return RowPlan {
+                per_row: 1,
+                stride: 1,
+                reach: None,
+            };
         };
+        let rows = (0..n_r)
+            .filter_map(|i| (self.predict)(i))
+            .filter(|&p| reach.contains(p))
+            .count();
+        let max_rows = self.max_rows.max(1);
+        let stride = rows.div_ceil(max_rows).max(1);
+        let matched = rows.div_ceil(stride);
+        RowPlan {
+            per_row: (self.max_pairs / matched.max(1)).clamp(1, MAX_CANDIDATES),
+            stride,
+            reach: Some(reach),
+        }
+    }
+
+    /// Candidates each matched row may take ([`Corridors::plan`]).
+    pub fn row_cap(&self, n_r: usize, edges: SortedEdges<'_>) -> usize {
+        self.plan(n_r, edges).per_row
+    }
+}
+
+/// The crop region a predicted pixel must lie in for its corridor to hold a camera edge pixel:
+/// their bounding box grown by the radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    u: (f32, f32),
+    v: (f32, f32),
+}
+
+impl Reach {
+    /// `None` without camera edge pixels.
+    fn of(edges: SortedEdges<'_>, radius: f32) -> Option<Self> {
+        let px = edges.pixels();
+        let (first, last) = (px.first()?, px.last()?);
         let (u0, u1) = px
             .iter()
             .fold((u16::MAX, 0), |(a, b), e| (a.min(e.u), b.max(e.u)));
-        let r = self.radius_px;
-        let (umin, umax) = (f32::from(u0) - r, f32::from(u1) + r);
-        let (vmin, vmax) = (f32::from(first.v) - r, f32::from(last.v) + r);
-        let rows = (0..n_r)
-            .filter_map(|i| (self.predict)(i))
-            .filter(|p| (umin..=umax).contains(&p[0]) && (vmin..=vmax).contains(&p[1]))
-            .count();
-        (self.max_pairs / rows.max(1)).clamp(1, MAX_CANDIDATES)
+        Some(Self {
+            u: (f32::from(u0) - radius, f32::from(u1) + radius),
+            v: (f32::from(first.v) - radius, f32::from(last.v) + radius),
+        })
     }
+
+    /// Whether `p` lies inside (NaN does not).
+    fn contains(&self, p: [f32; 2]) -> bool {
+        (self.u.0..=self.u.1).contains(&p[0]) && (self.v.0..=self.v.1).contains(&p[1])
+    }
+}
+
+/// How one guided run shares its budgets among its rows ([`Corridors::plan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowPlan {
+    /// Candidates each matched row may take.
+    pub per_row: usize,
+    /// Every `stride`-th row that can have a candidate is matched (1: every one).
+    pub stride: usize,
+    /// Where a row's prediction must lie to have a candidate (`None`: no camera edge pixels).
+    pub reach: Option<Reach>,
 }
 
 /// Per-row and per-column statistics, split from the caller's scratch.
@@ -452,14 +505,23 @@ fn score_rows(
     let lambda = corridors.distance_weight / (corridors.radius_px * corridors.radius_px);
     let edges = rows.edges;
     let px = edges.pixels();
-    let cap = corridors.row_cap(st.row_a.len(), edges);
+    let plan = corridors.plan(st.row_a.len(), edges);
+    let (cap, reach) = (plan.per_row, plan.reach);
+    // Ordinal of the next row that can have a candidate (only every `stride`-th is matched).
+    let mut ordinal = 0usize;
     for i in 0..st.row_a.len() {
         st.row_j[i] = u32::MAX;
         let ls_r = st.row_a[i];
         st.row_a[i] = f32::NAN;
-        let Some(p) = (corridors.predict)(i) else {
+        let Some(p) = (corridors.predict)(i).filter(|&p| reach.is_some_and(|r| r.contains(p)))
+        else {
             continue;
         };
+        let matched = ordinal.is_multiple_of(plan.stride);
+        ordinal += 1;
+        if !matched {
+            continue;
+        }
         let (n, capped) = candidates(&rows, p, corridors.radius_px, &mut cand_j[..cap]);
         if n == 0 {
             continue;
@@ -711,6 +773,15 @@ mod tests {
     /// Three corridor runs on the same buffers (the first on raw descriptors, the others
     /// reusing them) with pair budget `max_pairs`; each run's matches and statistics.
     fn run_with(distance_weight: f32, max_pairs: usize) -> [([Match; 4], CorridorStats); 3] {
+        run_rows(distance_weight, max_pairs, 1 << 16)
+    }
+
+    /// [`run_with`] with at most `max_rows` rows matched a run.
+    fn run_rows(
+        distance_weight: f32,
+        max_pairs: usize,
+        max_rows: usize,
+    ) -> [([Match; 4], CorridorStats); 3] {
         // Camera edge pixels (sorted by row): A (10, 10) and B (14, 10) near row 0's prediction,
         // C (41, 40) near row 1's, D (100, 100) far from every prediction.
         let mut cam = [px(10, 10), px(14, 10), px(41, 40), px(100, 100)];
@@ -735,6 +806,7 @@ mod tests {
             radius_px: 5.0,
             distance_weight,
             max_pairs,
+            max_rows,
             predict: &predict,
         };
         let w = identity_weights(4);
@@ -799,6 +871,7 @@ mod tests {
                 radius_px,
                 distance_weight: 1.0,
                 max_pairs: 2,
+                max_rows: 1 << 16,
                 predict,
             };
             let mut out = [Match::default(); 4];
@@ -871,6 +944,17 @@ mod tests {
     }
 
     #[test]
+    fn beyond_the_row_budget_every_kth_row_that_can_have_candidates_is_matched() {
+        // Rows 0 and 1 can have candidates: with room for one, every second is matched (row
+        // 0), and it takes the whole pair budget; row 1 matches nothing.
+        let (out, st) = run_rows(0.0, 2, 1)[0];
+        assert_eq!((st.rows, st.candidates, st.capped), (1, 2, 0), "{st:?}");
+        assert_eq!((st.matches, out[0].r, out[0].c), (1, 0, 1), "{out:?}");
+        // Room for both: the same as no row budget.
+        assert_eq!(run_rows(0.0, 2, 2), run_with(0.0, 2));
+    }
+
+    #[test]
     fn each_row_matches_its_best_partner_inside_its_corridor_only() {
         let (out, n, st) = run(0.0);
         assert_eq!(st.rows, 2, "rows 2 and 3 have no candidate: {st:?}");
@@ -902,6 +986,7 @@ mod tests {
             radius_px: 3.0,
             distance_weight: 0.0,
             max_pairs: 1 << 16,
+            max_rows: 1 << 16,
             predict: &predict,
         };
         let (mut d_r, d_c) = ([1.0f32; 4], [1.0f32; 4]);

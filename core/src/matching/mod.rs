@@ -99,8 +99,8 @@ mod projection;
 mod tests;
 
 pub use corridor::{
-    corridor_f32_len, corridor_u32_len, CorridorStats, Corridors, Descriptors, RowIndex,
-    SortedEdges, MAX_CANDIDATES,
+    corridor_f32_len, corridor_u32_len, CorridorStats, Corridors, Descriptors, Reach, RowIndex,
+    RowPlan, SortedEdges, MAX_CANDIDATES,
 };
 pub use error::{MatchError, Side};
 pub use kernel::{exp_approx, ExpApprox, PortableExp, PortableKernel, ScoreKernel, STRIP_ROWS};

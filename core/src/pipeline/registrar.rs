@@ -39,8 +39,9 @@
 
 use crate::frontend::{
     edge_pixels, edge_pixels_in_window, estimate_window, preprocess_camera, project,
-    recover_laser_ids, sample_descriptors, wavelet_denoise, AzimuthWindow, CameraImage,
-    DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, ReflectanceMap, ViewHead, WindowEstimate,
+    recover_laser_ids_finite_later, sample_descriptors, wavelet_denoise, AzimuthWindow,
+    CameraImage, DenseDescriptors, EdgeConfig, EdgeStats, IndexMap, ReflectanceMap, ViewHead,
+    WindowEstimate,
 };
 use crate::geometry::Subset;
 use crate::matching::{
@@ -211,6 +212,7 @@ impl Registrar {
                     features: &net.features,
                     layer: &layer,
                     guide: None,
+                    max_iterations: None,
                 };
                 match guide {
                     None => (prior, self.back_end_with(ws, &m, probe)),
@@ -261,16 +263,21 @@ impl Registrar {
         // Whether the workspace's buffers hold the leader's results (else the kept ones do).
         let mut live = true;
         let n = usize::from(pc.hypotheses).saturating_sub(1);
+        // The runners-up's RANSAC at their own cap.
+        let runner_up = BackEnd {
+            max_iterations: Some(pc.alternative_iterations),
+            ..*m
+        };
         for (k, alt) in p.azimuth.alternatives.iter().take(n).enumerate() {
             let Some(alt) = alt else { continue };
             // Aside before the prior stage overwrites the buffers.
             if let Err(e) = keep_if(ws, &mut live) {
                 return (p, Err(e));
             }
-            let Some(q) = self.alternative_prior(ws, frame, m, &p, *alt, probe) else {
+            let Some(q) = self.alternative_prior(ws, frame, &runner_up, &p, *alt, probe) else {
                 continue;
             };
-            let (r, h) = self.guided_back_end(ws, m, &q, probe);
+            let (r, h) = self.guided_back_end(ws, &runner_up, &q, probe);
             tested.tested[k + 1] = Some(h);
             (lead, live) = lead.or(Lead(q, r, h.merit(), Chosen::Azimuth((k + 1) as u8)));
         }
@@ -495,7 +502,7 @@ impl Registrar {
         })?;
         probe.on_correspondences(ws.correspondences_mut());
         let ransac = staged(probe, Stage::Pose, || {
-            self.stage_pose(ws, &front.intrinsics, guide.map(|g| g.0))
+            self.stage_pose(ws, &front.intrinsics, guide.map(|g| g.0), m.max_iterations)
         })?;
         Ok(Registration {
             pose: ransac.pose,
@@ -552,7 +559,9 @@ impl Registrar {
         }
         let (h, w) = (cfg.projection.height, cfg.projection.width);
         let ids = &mut ws.p.laser_ids[..n];
-        let laser_ids = recover_laser_ids(sweep.points, sweep.rings, &cfg.laser_ids, ids)?;
+        // Finiteness is the projection's test (it reads every point anyway).
+        let laser_ids =
+            recover_laser_ids_finite_later(sweep.points, sweep.rings, &cfg.laser_ids, ids)?;
         let mut map = ReflectanceMap::new(ws.p.map, h, w)?;
         let mut index = IndexMap::new(ws.p.index, h, w)?;
         let projection = project(sweep.points, ids, &cfg.projection, &mut map, &mut index)?;
@@ -1013,6 +1022,7 @@ impl Registrar {
             radius_px: self.config.prior.corridor_radius(round),
             distance_weight: self.config.prior.corridor_distance_weight,
             max_pairs: self.config.prior.corridor_pairs as usize,
+            max_rows: self.config.prior.corridor_rows as usize,
             predict: &predict,
         };
         let stats = m.layer.match_in_corridors(
@@ -1072,12 +1082,17 @@ impl Registrar {
         ws: &mut Workspace<'_>,
         intrinsics: &Intrinsics,
         guide: Option<Pose>,
+        max_iterations: Option<u32>,
     ) -> Result<RansacOutcome, RegisterError> {
         let n = ws.n_corr;
+        let mut cfg = self.config.ransac;
+        if let Some(cap) = max_iterations {
+            cfg.max_iterations = cfg.max_iterations.min(cap);
+        }
         let out = ransac::estimate_near(
             &ws.p.correspondences[..n],
             intrinsics,
-            &self.config.ransac,
+            &cfg,
             guide.as_ref(),
             &mut ws.p.inliers[..n],
         )?;
@@ -1094,6 +1109,8 @@ struct BackEnd<'a, 'l> {
     features: &'a DenseFeatures<'l>,
     layer: &'a MatchingLayer<'l>,
     guide: Option<Pose>,
+    /// RANSAC's iteration cap when below the configuration's (an azimuth's runner-up).
+    max_iterations: Option<u32>,
 }
 
 /// A tested hypothesis: its prior, its back end's result, its merit, which it is.

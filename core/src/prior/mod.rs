@@ -54,6 +54,15 @@ pub struct PriorConfig {
     pub coarse_step_deg: f32,
     /// Step of the fine searches (azimuth, pitch, roll), degrees (> 0, at most the coarse one).
     pub fine_step_deg: f32,
+    /// Step of the coarse scan when it spans the whole circle (no view-head window, or one
+    /// too unsure to use), degrees, from `coarse_step_deg` to 10: each local maximum of
+    /// that scan is searched again at `coarse_step_deg` within one step either side before
+    /// the fine search. 1 deg (0.5 before 2026-12-21, the coarse step): on the training
+    /// drive with no window (`eval --window off`, every case a full-circle search; K = 4,
+    /// seed 100) 23 of 192 registered against 22 at 0.5 deg and 17 at 2 deg, the azimuth
+    /// stage's median 5.3 -> 3.5 ms; 360 + 3 x (4 + 20) level probes against 720 + 3 x 20.
+    /// KITTI's validation cases all have a window, so none of them changes.
+    pub full_circle_step_deg: f32,
     /// Half-width of the azimuth range searched around the view head's window centre, degrees
     /// (>= 0); with a nominal extrinsic (`nominal`), how far it is turned. The default, 8 deg,
     /// is the 95th percentile of that centre's error on the 760
@@ -88,6 +97,16 @@ pub struct PriorConfig {
     /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
     /// corridors is held to 10 candidates a row.
     pub corridor_pairs: u32,
+    /// Most LiDAR edge pixels one guided-matching run matches, 64 to 65 536: when more rows
+    /// can have candidates (predicted within reach of the camera edge pixels,
+    /// [`crate::matching::Corridors::row_cap`]), every `k`-th of them is matched, `k` the
+    /// least that leaves at most this many. With the pair budget it bounds the matching
+    /// stage's per-row work (the corridor scans, the folds, the `lse`s) and RANSAC's
+    /// correspondences, whatever the frame. 1024 is 1.8 times the most a training case of
+    /// the KITTI drive had (574), so it binds on none of KITTI's frames (the validation and
+    /// training drives' results are the same with it and without), while a frame whose 3000
+    /// LiDAR edge pixels all lie in the camera's view is matched on every third.
+    pub corridor_rows: u32,
     /// Whether dense matching runs beside the guided one when the azimuth search had no clear
     /// winner (confidence below `min_confidence`), as one more hypothesis compared by
     /// [`crate::pipeline::Hypothesis::merit`]: it finds partners a prior looking the wrong way
@@ -111,6 +130,16 @@ pub struct PriorConfig {
     /// the one of the highest [`crate::pipeline::Hypothesis::merit`] goes on to the select
     /// stage (1: the estimate alone).
     pub hypotheses: u8,
+    /// RANSAC's iteration cap in the guided runs of the azimuth's runners-up (the second and
+    /// third hypotheses), 1 to 100 000, at most `RansacConfig::max_iterations` in effect (the
+    /// estimate's run keeps that cap). A runner-up that looks the wrong way finds no consensus
+    /// and runs to its cap, so this bounds what a weak azimuth adds to the pose stage: with
+    /// three hypotheses, `max_iterations + 2 x` this a frame. 150 (against 500, the
+    /// estimate's cap, before 2026-12-21): on the training drive 164 of 192 registered at
+    /// K = 4 (165 at 500, 164 at 250, 156 at 80) and 407 of 480 at K = 10 (401 at 500, 405 at
+    /// 250), the pose stage's median 5.2 -> 3.3 ms; chosen there, then on the validation drive
+    /// 134 of 140 as at 500, the same RRE median (1.06 deg).
+    pub alternative_iterations: u32,
     /// A nominal extrinsic (LiDAR as the pose sees it -> camera: from CAD, the last
     /// calibration, a `/tf_static`), finite: the azimuth is not searched, the prior pose is
     /// this one (its azimuth, pitch and roll reported as the estimate's, confidence 1), and
@@ -130,6 +159,7 @@ impl PriorConfig {
         field_radius_px: 8.0,
         coarse_step_deg: 0.5,
         fine_step_deg: 0.05,
+        full_circle_step_deg: 1.0,
         window_margin_deg: 8.0,
         min_points: 30,
         replace_factor: 1.02,
@@ -138,8 +168,10 @@ impl PriorConfig {
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
         corridor_pairs: 32_768,
+        corridor_rows: 1024,
         dense_when_weak: false,
         hypotheses: 3,
+        alternative_iterations: 150,
         nominal: None,
     };
 
@@ -175,6 +207,10 @@ impl PriorConfig {
                 S::FineStep,
             ),
             (within(self.window_margin_deg, 0.0, 180.0), S::WindowMargin),
+            (
+                within(self.full_circle_step_deg, self.coarse_step_deg, 10.0),
+                S::FullCircleStep,
+            ),
             (self.min_points >= 6, S::MinPoints),
             (
                 self.replace_factor.is_finite() && self.replace_factor >= 1.0,
@@ -195,6 +231,14 @@ impl PriorConfig {
             (
                 (1024..=1 << 20).contains(&self.corridor_pairs),
                 S::CorridorPairs,
+            ),
+            (
+                (64..=1 << 16).contains(&self.corridor_rows),
+                S::CorridorRows,
+            ),
+            (
+                (1..=100_000).contains(&self.alternative_iterations),
+                S::AlternativeIterations,
             ),
         ];
         checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
@@ -233,16 +277,23 @@ pub enum PriorSetting {
     Nominal,
     /// [`PriorConfig::corridor_pairs`].
     CorridorPairs,
+    /// [`PriorConfig::corridor_rows`].
+    CorridorRows,
+    /// [`PriorConfig::alternative_iterations`].
+    AlternativeIterations,
+    /// [`PriorConfig::full_circle_step_deg`].
+    FullCircleStep,
 }
 
 impl PriorSetting {
     /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
-    pub const ALL: [Self; 14] = [
+    pub const ALL: [Self; 17] = [
         Self::TiltTolerance,
         Self::FieldRadius,
         Self::CoarseStep,
         Self::FineStep,
         Self::WindowMargin,
+        Self::FullCircleStep,
         Self::MinPoints,
         Self::ReplaceFactor,
         Self::MinConfidence,
@@ -252,6 +303,8 @@ impl PriorSetting {
         Self::Hypotheses,
         Self::Nominal,
         Self::CorridorPairs,
+        Self::CorridorRows,
+        Self::AlternativeIterations,
     ];
 
     /// The field's name in [`PriorConfig`].
@@ -269,6 +322,9 @@ impl PriorSetting {
             Self::CorridorWeight => "corridor_distance_weight",
             Self::CorridorRounds => "corridor_rounds",
             Self::CorridorPairs => "corridor_pairs",
+            Self::CorridorRows => "corridor_rows",
+            Self::AlternativeIterations => "alternative_iterations",
+            Self::FullCircleStep => "full_circle_step_deg",
             Self::Hypotheses => "hypotheses",
             Self::Nominal => "nominal",
         }
@@ -289,6 +345,9 @@ impl PriorSetting {
             Self::CorridorWeight => "0 to 1000",
             Self::CorridorRounds => "1 to 4",
             Self::CorridorPairs => "1024 to 1048576",
+            Self::CorridorRows => "64 to 65536",
+            Self::AlternativeIterations => "1 to 100000",
+            Self::FullCircleStep => "prior.coarse_step_deg to 10 degrees",
             Self::Hypotheses => "1 to 3",
             Self::Nominal => "a finite rigid transform",
         }

@@ -412,9 +412,13 @@ pub fn search_azimuth(
         min_points: cfg.min_points,
         chance: field.moments(),
     };
-    let step = f64::from(cfg.coarse_step_deg).to_radians();
+    let coarse = f64::from(cfg.coarse_step_deg).to_radians();
+    let mut step = coarse;
     let (start, span, full) = match range {
-        SearchRange::Full => (-core::f64::consts::PI, core::f64::consts::TAU, true),
+        SearchRange::Full => {
+            step = f64::from(cfg.full_circle_step_deg).to_radians().max(coarse);
+            (-core::f64::consts::PI, core::f64::consts::TAU, true)
+        }
         SearchRange::Around {
             centre, half_width, ..
         } => {
@@ -459,7 +463,16 @@ pub fn search_azimuth(
     }
     let mut refined = [None::<Probe>; CANDIDATES];
     for (slot, c) in refined.iter_mut().zip(cands.best.iter()) {
-        *slot = c.map(|c| scorer.refine_azimuth(c, cfg));
+        // A scan coarser than the coarse step: that step first, within one of its own.
+        *slot = c
+            .map(|c| {
+                if step > coarse {
+                    scorer.line(c, 0, step, coarse, 0.0)
+                } else {
+                    c
+                }
+            })
+            .map(|c| scorer.refine_azimuth(c, cfg));
     }
     let best = refined
         .iter()

@@ -422,6 +422,7 @@ fn row_cap(ec: &[EdgePixel], predicted: &[Option<[f64; 2]>], radius: f64) -> usi
         radius_px: radius as f32,
         distance_weight: CONFIG.prior.corridor_distance_weight,
         max_pairs: CONFIG.prior.corridor_pairs as usize,
+        max_rows: CONFIG.prior.corridor_rows as usize,
         predict: &predict,
     };
     corridors.row_cap(predicted.len(), edges)

@@ -1,4 +1,4 @@
-//! Reads an `EEPREC04` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
+//! Reads an `EEPREC05` recording (written by `eepnet record`; format in `host/src/run/record.rs`)
 //! into the image's static input buffers.
 
 #[allow(unused_imports)]
@@ -117,8 +117,8 @@ fn expect(what: &str, got: usize, want: usize) -> Result<(), String> {
 /// weights. Errors name the field that is wrong; `inputs` may be partly written then.
 pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
     let mut c = Cursor { b: bytes, at: 0 };
-    if c.take(8)? != b"EEPREC04" {
-        return Err("not an EEPREC04 recording (bad magic; record it again)".into());
+    if c.take(8)? != b"EEPREC05" {
+        return Err("not an EEPREC05 recording (bad magic; record it again)".into());
     }
     let n_points = c.usize()?;
     let (width, height) = (c.usize()?, c.usize()?);
@@ -180,6 +180,23 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         c.usize()?,
         prior.corridor_pairs as usize,
     )?;
+    expect(
+        "corridor row budget",
+        c.usize()?,
+        prior.corridor_rows as usize,
+    )?;
+    expect(
+        "RANSAC cap of the azimuth's runners-up",
+        c.usize()?,
+        prior.alternative_iterations as usize,
+    )?;
+    let step = c.f32()?;
+    if step.to_bits() != prior.full_circle_step_deg.to_bits() {
+        return Err(format!(
+            "recorded with a full-circle azimuth step of {step} deg, the image runs {}",
+            prior.full_circle_step_deg
+        ));
+    }
     let (start, columns) = (c.usize()?, c.usize()?);
     let window = match columns {
         0 => None,

@@ -459,6 +459,19 @@ pub struct PoseArgs {
     /// the larger of this and the number of those pixels.
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_pairs)]
     pub corridor_pairs: u32,
+    /// Row budget of one guided-matching run, 64 to 65536: when more LiDAR edge pixels are in
+    /// reach of the camera edges, every k-th of them is matched (k the least that leaves at
+    /// most this many).
+    #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rows)]
+    pub corridor_rows: u32,
+    /// RANSAC's iteration cap for the azimuth's runners-up (the second and third hypotheses
+    /// of a weak azimuth), 1 to 100000; the estimate's run keeps --ransac-iterations.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.alternative_iterations)]
+    pub alternative_iterations: u32,
+    /// Step of the azimuth search's coarse scan when it spans the whole circle (no usable
+    /// view-head window), degrees, 0.5 to 10; its peaks are searched again at 0.5 deg.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.full_circle_step_deg)]
+    pub full_circle_step: f32,
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,
     /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
     /// dense layer's cost. The default with `--features oracle` (globally distinctive
@@ -568,6 +581,9 @@ impl PoseArgs {
             corridor_distance_weight: self.corridor_weight,
             corridor_rounds: self.corridor_rounds,
             corridor_pairs: self.corridor_pairs,
+            corridor_rows: self.corridor_rows,
+            alternative_iterations: self.alternative_iterations,
+            full_circle_step_deg: self.full_circle_step,
             dense_when_weak: self.dense_fallback,
             hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
             replace_factor: self.replace_factor,
@@ -725,6 +741,12 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
         }
         F::Prior(P::CorridorRounds) => ("--corridor-rounds", p.corridor_rounds.to_string()),
         F::Prior(P::CorridorPairs) => ("--corridor-pairs", p.corridor_pairs.to_string()),
+        F::Prior(P::CorridorRows) => ("--corridor-rows", p.corridor_rows.to_string()),
+        F::Prior(P::FullCircleStep) => ("--full-circle-step", p.full_circle_step_deg.to_string()),
+        F::Prior(P::AlternativeIterations) => (
+            "--alternative-iterations",
+            p.alternative_iterations.to_string(),
+        ),
         F::Prior(P::Hypotheses) => ("--hypotheses", p.hypotheses.to_string()),
         F::Prior(P::ReplaceFactor) => ("--replace-factor", p.replace_factor.to_string()),
         _ => return None,

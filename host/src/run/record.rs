@@ -18,11 +18,11 @@
 //! the sweep and the intrinsics. The header names the prior's settings, so that a replay under
 //! another configuration is refused instead of failing the bit-for-bit check.
 //!
-//! ## Format `EEPREC04` (all numbers little-endian, no padding)
+//! ## Format `EEPREC05` (all numbers little-endian, no padding)
 //!
 //! | field | type | meaning |
 //! |---|---|---|
-//! | magic | 8 bytes | `EEPREC04` |
+//! | magic | 8 bytes | `EEPREC05` |
 //! | n_points | u32 | points in the sweep |
 //! | image_width, image_height | u32, u32 | camera image, pixels |
 //! | fx, fy, cx, cy | 4 x f64 | full-resolution intrinsics, pixels |
@@ -39,6 +39,9 @@
 //! | dense_when_weak | u32 | 1 when dense matching runs beside guided for a weak azimuth |
 //! | hypotheses | u32 | azimuth hypotheses tested for a weak azimuth (`PriorConfig::hypotheses`) |
 //! | corridor_pairs | u32 | guided matching's pair budget a run (`PriorConfig::corridor_pairs`; since `EEPREC04`) |
+//! | corridor_rows | u32 | guided matching's row budget a run (`PriorConfig::corridor_rows`; since `EEPREC05`) |
+//! | alternative_iterations | u32 | RANSAC's cap for the azimuth's runners-up (`PriorConfig::alternative_iterations`; since `EEPREC05`) |
+//! | full_circle_step | f32 | the full-circle azimuth scan's step, degrees (`PriorConfig::full_circle_step_deg`; since `EEPREC05`) |
 //! | window_start, window_width | u32, u32 | the true azimuth window handed to the window stage, map columns (width 0: none) |
 //! | host_ok | u32 | 1 when the host registered the frame |
 //! | host_pose | 12 x f64 | the host's estimate (zeros when it failed), 3 x 4 row-major |
@@ -65,7 +68,7 @@ use crate::run::workspace::HostWorkspace;
 use eepnet_io::kitti;
 
 /// The file's first 8 bytes.
-pub const MAGIC: &[u8; 8] = b"EEPREC04";
+pub const MAGIC: &[u8; 8] = b"EEPREC05";
 
 /// The configuration the host's result is recorded with: the host's default pipeline
 /// ([`Config::KITTI_GEOMETRY`], what `eepnet register` and `eval` run with their default
@@ -201,8 +204,11 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
             u32::from(config.prior.dense_when_weak),
             u32::from(config.prior.hypotheses),
             config.prior.corridor_pairs,
+            config.prior.corridor_rows,
+            config.prior.alternative_iterations,
         ],
     );
+    b.extend(config.prior.full_circle_step_deg.to_le_bytes());
     let window = host.window.as_ref().map_or((0, 0), |w| (w.start, w.width));
     u32s(&mut b, &[window.0 as u32, window.1 as u32]);
     match &host.result {
