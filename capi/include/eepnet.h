@@ -60,7 +60,7 @@ enum EepnetStatus
   EEPNET_STATUS_WORKSPACE_TOO_SMALL = 20,
   // `RegisterError::InvalidConfig`: a setting of the pipeline configuration is out of range;
   // detail: the `ConfigField` code (`ConfigField::code` in `eepnet-core`: 1 max_points .. 12
-  // match_threshold, 13 .. 26 a prior setting, 30 .. 35 a RANSAC setting).
+  // match_threshold, 13 .. 29 and 36 a prior setting, 30 .. 35 a RANSAC setting).
   EEPNET_STATUS_INVALID_CONFIG = 21,
   // `RegisterError::NoReflectanceEdges`: the reflectance map has no edge pixels.
   EEPNET_STATUS_NO_REFLECTANCE_EDGES = 22,

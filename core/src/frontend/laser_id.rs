@@ -179,24 +179,51 @@ fn first_non_finite(points: &[[f32; 4]]) -> Result<(), FrontendError> {
 const BLOCK: usize = 64;
 
 /// The azimuth-jump rule; validated. Returns the ring count.
+///
+/// Two passes: the jumps alone first (the ids, and [`FrontendError::TooManyRings`] as soon as
+/// there are too many: a sweep turned by the evaluation protocol's yaw wraps inside every ring
+/// and fails there, about half way through), then the rows' mean elevations for the
+/// validation, only for a sweep that got that far. The sums are the same, in the same order,
+/// as one pass with a run per ring made.
 fn from_point_order(
+    points: &[[f32; 4]],
+    cfg: &LaserIdConfig,
+    out: &mut [u16],
+) -> Result<usize, FrontendError> {
+    let rings = point_order_jumps(points, cfg, out)?;
+    if 2 * rings < cfg.rings {
+        return Err(FrontendError::TooFewRings {
+            found: rings,
+            max: cfg.rings,
+        });
+    }
+    let mut rows = RowElevation::new();
+    for (p, &id) in points.iter().zip(out.iter()) {
+        rows.add(p, usize::from(id));
+    }
+    match rows.order(rings) {
+        RowOrder::Falling => Ok(rings),
+        RowOrder::Rising => Err(FrontendError::RingOrder { row: 0 }),
+        RowOrder::Broken(row) => Err(FrontendError::RingOrder { row }),
+    }
+}
+
+/// The ring of each point by the jump rule into `out`; the ring count, or
+/// [`FrontendError::TooManyRings`] at the first jump too many.
+fn point_order_jumps(
     points: &[[f32; 4]],
     cfg: &LaserIdConfig,
     out: &mut [u16],
 ) -> Result<usize, FrontendError> {
     let mut ring = 0usize;
     let mut prev = f32::NEG_INFINITY;
-    let mut rows = RowElevation::new();
-    // The current ring's sums live in registers (rings arrive one after the other).
-    let mut run = RingSums::default();
     // atan2(y, -x) a block at a time (vectorised), then the sequential jump rule.
     let mut atan = [0.0f32; BLOCK];
     for (chunk, ids) in points.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
         atan2_block(chunk, 1.0, -1.0, &mut atan);
-        for ((p, id), &t) in chunk.iter().zip(ids.iter_mut()).zip(&atan) {
+        for (id, &t) in ids.iter_mut().zip(&atan[..chunk.len()]) {
             let a = -t;
             if a - prev < -cfg.jump_rad {
-                rows.flush(ring, &mut run);
                 ring += 1;
                 if ring >= cfg.rings {
                     return Err(FrontendError::TooManyRings {
@@ -207,22 +234,9 @@ fn from_point_order(
             }
             prev = a;
             *id = ring as u16;
-            run.add(p);
         }
     }
-    rows.flush(ring, &mut run);
-    let rings = ring + 1;
-    if 2 * rings < cfg.rings {
-        return Err(FrontendError::TooFewRings {
-            found: rings,
-            max: cfg.rings,
-        });
-    }
-    match rows.order(rings) {
-        RowOrder::Falling => Ok(rings),
-        RowOrder::Rising => Err(FrontendError::RingOrder { row: 0 }),
-        RowOrder::Broken(row) => Err(FrontendError::RingOrder { row }),
-    }
+    Ok(ring + 1)
 }
 
 /// The driver's ring field, flipped when ring 0 is the bottom beam.
@@ -384,22 +398,6 @@ enum RowOrder {
     Broken(usize),
 }
 
-/// Sums over a run of consecutive points of one ring (see [`elevation_key`]).
-#[derive(Default)]
-struct RingSums {
-    key: f32,
-    count: f32,
-}
-
-impl RingSums {
-    #[inline]
-    fn add(&mut self, p: &[f32; 4]) {
-        let k = elevation_key(p);
-        self.key += k.unwrap_or(0.0);
-        self.count += if k.is_some() { 1.0 } else { 0.0 };
-    }
-}
-
 /// `tan(e) |tan(e)| = z |z| / (x^2 + y^2)` of a point at elevation `e`: monotone in `e`, with no
 /// `sqrt` (libm's is a legacy-SSE instruction that stalls next to AVX code) and no `atan`.
 /// `None` on the z axis.
@@ -431,14 +429,6 @@ impl RowElevation {
             self.key[r] += k;
             self.count[r] += 1.0;
         }
-    }
-
-    /// Adds a run of points of one row and clears the run.
-    fn flush(&mut self, row: usize, run: &mut RingSums) {
-        let r = row.min(MAX_RINGS - 1);
-        self.key[r] += run.key;
-        self.count[r] += run.count;
-        *run = RingSums::default();
     }
 
     fn order(&self, rings: usize) -> RowOrder {

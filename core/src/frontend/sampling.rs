@@ -124,8 +124,15 @@ impl<'a> DenseDescriptors<'a> {
         match self.layout {
             DescriptorLayout::ChannelMajor => {
                 let plane = self.height * self.width;
-                for (c, o) in out.iter_mut().enumerate() {
-                    let ch = &self.data[c * plane..][..plane];
+                // The four taps lie in the plane (their coordinates are clamped to the map);
+                // with that said once, and the planes taken whole, the loop has no bounds
+                // tests (they were about half of its instructions).
+                if at.iter().any(|&i| i >= plane) {
+                    return;
+                }
+                let planes = self.data.chunks_exact(plane);
+                for (o, ch) in out.iter_mut().zip(planes) {
+                    let ch = &ch[..plane];
                     // The pixel-major arm's expression: the same products in the same order.
                     let d =
                         w[0] * ch[at[0]] + w[1] * ch[at[1]] + w[2] * ch[at[2]] + w[3] * ch[at[3]];

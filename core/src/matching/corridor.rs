@@ -163,8 +163,9 @@ impl<'a> RowIndex<'a> {
         let (a, b) = (a as usize, b as usize);
         let row = &self.edges.pixels()[a..b];
         let lo = row.partition_point(|e| e.u < u0);
-        let hi = row.partition_point(|e| e.u <= u1);
-        a + lo..a + hi.max(lo)
+        // A corridor's span of a row holds a pixel or two: walked, not searched again.
+        let hi = lo + row[lo..].iter().take_while(|e| e.u <= u1).count();
+        a + lo..a + hi
     }
 }
 

@@ -339,6 +339,27 @@ mod tests {
         }
         assert_eq!(refused(|c| c.prior.corridor_pairs = 1024), None);
         assert_eq!(refused(|c| c.prior.corridor_pairs = 1 << 20), None);
+        // The per-frame bounds of issue 26.
+        fn prior(f: impl FnOnce(&mut Config)) -> Option<&'static str> {
+            refused(f).map(|field| field.path().1)
+        }
+        assert_eq!(prior(|c| c.prior.corridor_rows = 63), Some("corridor_rows"));
+        assert_eq!(
+            prior(|c| c.prior.alternative_iterations = 0),
+            Some("alternative_iterations")
+        );
+        assert_eq!(
+            prior(|c| c.prior.alternative_pairs = 1023),
+            Some("alternative_pairs")
+        );
+        for step in [0.4, 10.5, f32::NAN] {
+            assert_eq!(
+                prior(|c| c.prior.full_circle_step_deg = step),
+                Some("full_circle_step_deg"),
+                "{step}"
+            );
+        }
+        assert_eq!(refused(|c| c.prior.full_circle_step_deg = 0.5), None);
         assert_eq!(
             refused(|c| c.ransac.sample_size = 3),
             Some(F::Ransac(RansacSetting::SampleSize))

@@ -140,8 +140,9 @@ pub enum ConfigField {
 
 impl ConfigField {
     /// The field's number (the C API's detail): 1 `max_points` to 12 `match_threshold`, 13 to
-    /// 26 the prior's settings in [`PriorSetting::ALL`]'s order, 30 to 35 RANSAC's in
-    /// [`RansacSetting::ALL`]'s order.
+    /// 29 the first 17 of the prior's settings in [`PriorSetting::ALL`]'s order, 30 to 35
+    /// RANSAC's in [`RansacSetting::ALL`]'s order, 36 on the prior's later ones (36
+    /// `alternative_pairs`).
     pub const fn code(self) -> u32 {
         match self {
             Self::MaxPoints => 1,
@@ -156,7 +157,10 @@ impl ConfigField {
             Self::WindowEdges => 10,
             Self::WindowMinConfidence => 11,
             Self::MatchThreshold => 12,
-            Self::Prior(s) => 13 + s as u32,
+            Self::Prior(s) => match s as u32 {
+                k @ 0..=16 => 13 + k,
+                k => 36 + (k - 17),
+            },
             Self::Ransac(s) => 30 + s as u32,
         }
     }

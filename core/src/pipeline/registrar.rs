@@ -213,6 +213,7 @@ impl Registrar {
                     layer: &layer,
                     guide: None,
                     max_iterations: None,
+                    max_pairs: None,
                 };
                 match guide {
                     None => (prior, self.back_end_with(ws, &m, probe)),
@@ -263,9 +264,10 @@ impl Registrar {
         // Whether the workspace's buffers hold the leader's results (else the kept ones do).
         let mut live = true;
         let n = usize::from(pc.hypotheses).saturating_sub(1);
-        // The runners-up's RANSAC at their own cap.
+        // The runners-up's RANSAC and guided matching at their own caps.
         let runner_up = BackEnd {
             max_iterations: Some(pc.alternative_iterations),
+            max_pairs: Some(pc.alternative_pairs),
             ..*m
         };
         for (k, alt) in p.azimuth.alternatives.iter().take(n).enumerate() {
@@ -1021,7 +1023,9 @@ impl Registrar {
         let corridors = Corridors {
             radius_px: self.config.prior.corridor_radius(round),
             distance_weight: self.config.prior.corridor_distance_weight,
-            max_pairs: self.config.prior.corridor_pairs as usize,
+            max_pairs: m.max_pairs.map_or(self.config.prior.corridor_pairs, |p| {
+                p.min(self.config.prior.corridor_pairs)
+            }) as usize,
             max_rows: self.config.prior.corridor_rows as usize,
             predict: &predict,
         };
@@ -1111,6 +1115,8 @@ struct BackEnd<'a, 'l> {
     guide: Option<Pose>,
     /// RANSAC's iteration cap when below the configuration's (an azimuth's runner-up).
     max_iterations: Option<u32>,
+    /// Guided matching's pair budget when below the configuration's (an azimuth's runner-up).
+    max_pairs: Option<u32>,
 }
 
 /// A tested hypothesis: its prior, its back end's result, its merit, which it is.

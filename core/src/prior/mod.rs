@@ -140,6 +140,13 @@ pub struct PriorConfig {
     /// 250), the pose stage's median 5.2 -> 3.3 ms; chosen there, then on the validation drive
     /// 134 of 140 as at 500, the same RRE median (1.06 deg).
     pub alternative_iterations: u32,
+    /// Guided matching's pair budget in the runs of the azimuth's runners-up, 1024 to
+    /// 1 048 576, at most `corridor_pairs` in effect (the estimate's run keeps that).
+    /// 16 384, half the estimate's (2026-12-21): on the training drive 166 of 192 registered
+    /// at K = 4 (164 at 32 768, 159 at 8192) and 406 of 480 at K = 10 (407 at 32 768, 377 at
+    /// 8192); chosen there, then on the validation drive 134 of 140 as at 32 768, the same
+    /// RRE median, the azimuth within 1 deg in 130 cases against 131.
+    pub alternative_pairs: u32,
     /// A nominal extrinsic (LiDAR as the pose sees it -> camera: from CAD, the last
     /// calibration, a `/tf_static`), finite: the azimuth is not searched, the prior pose is
     /// this one (its azimuth, pitch and roll reported as the estimate's, confidence 1), and
@@ -172,6 +179,7 @@ impl PriorConfig {
         dense_when_weak: false,
         hypotheses: 3,
         alternative_iterations: 150,
+        alternative_pairs: 16_384,
         nominal: None,
     };
 
@@ -207,10 +215,6 @@ impl PriorConfig {
                 S::FineStep,
             ),
             (within(self.window_margin_deg, 0.0, 180.0), S::WindowMargin),
-            (
-                within(self.full_circle_step_deg, self.coarse_step_deg, 10.0),
-                S::FullCircleStep,
-            ),
             (self.min_points >= 6, S::MinPoints),
             (
                 self.replace_factor.is_finite() && self.replace_factor >= 1.0,
@@ -239,6 +243,14 @@ impl PriorConfig {
             (
                 (1..=100_000).contains(&self.alternative_iterations),
                 S::AlternativeIterations,
+            ),
+            (
+                within(self.full_circle_step_deg, self.coarse_step_deg, 10.0),
+                S::FullCircleStep,
+            ),
+            (
+                (1024..=1 << 20).contains(&self.alternative_pairs),
+                S::AlternativePairs,
             ),
         ];
         checks.iter().find(|(ok, _)| !ok).map(|&(_, s)| s)
@@ -283,17 +295,18 @@ pub enum PriorSetting {
     AlternativeIterations,
     /// [`PriorConfig::full_circle_step_deg`].
     FullCircleStep,
+    /// [`PriorConfig::alternative_pairs`].
+    AlternativePairs,
 }
 
 impl PriorSetting {
     /// Every setting, in the order [`PriorConfig::first_invalid`] checks them.
-    pub const ALL: [Self; 17] = [
+    pub const ALL: [Self; 18] = [
         Self::TiltTolerance,
         Self::FieldRadius,
         Self::CoarseStep,
         Self::FineStep,
         Self::WindowMargin,
-        Self::FullCircleStep,
         Self::MinPoints,
         Self::ReplaceFactor,
         Self::MinConfidence,
@@ -305,6 +318,8 @@ impl PriorSetting {
         Self::CorridorPairs,
         Self::CorridorRows,
         Self::AlternativeIterations,
+        Self::FullCircleStep,
+        Self::AlternativePairs,
     ];
 
     /// The field's name in [`PriorConfig`].
@@ -324,6 +339,7 @@ impl PriorSetting {
             Self::CorridorPairs => "corridor_pairs",
             Self::CorridorRows => "corridor_rows",
             Self::AlternativeIterations => "alternative_iterations",
+            Self::AlternativePairs => "alternative_pairs",
             Self::FullCircleStep => "full_circle_step_deg",
             Self::Hypotheses => "hypotheses",
             Self::Nominal => "nominal",
@@ -347,6 +363,7 @@ impl PriorSetting {
             Self::CorridorPairs => "1024 to 1048576",
             Self::CorridorRows => "64 to 65536",
             Self::AlternativeIterations => "1 to 100000",
+            Self::AlternativePairs => "1024 to 1048576",
             Self::FullCircleStep => "prior.coarse_step_deg to 10 degrees",
             Self::Hypotheses => "1 to 3",
             Self::Nominal => "a finite rigid transform",

@@ -190,6 +190,11 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
         c.usize()?,
         prior.alternative_iterations as usize,
     )?;
+    expect(
+        "pair budget of the azimuth's runners-up",
+        c.usize()?,
+        prior.alternative_pairs as usize,
+    )?;
     let step = c.f32()?;
     if step.to_bits() != prior.full_circle_step_deg.to_bits() {
         return Err(format!(

@@ -468,6 +468,10 @@ pub struct PoseArgs {
     /// of a weak azimuth), 1 to 100000; the estimate's run keeps --ransac-iterations.
     #[arg(long, default_value_t = PriorConfig::LEVEL.alternative_iterations)]
     pub alternative_iterations: u32,
+    /// Guided matching's pair budget for the azimuth's runners-up, 1024 to 1048576; the
+    /// estimate's run keeps --corridor-pairs.
+    #[arg(long, default_value_t = PriorConfig::LEVEL.alternative_pairs)]
+    pub alternative_pairs: u32,
     /// Step of the azimuth search's coarse scan when it spans the whole circle (no usable
     /// view-head window), degrees, 0.5 to 10; its peaks are searched again at 0.5 deg.
     #[arg(long, default_value_t = PriorConfig::LEVEL.full_circle_step_deg)]
@@ -583,6 +587,7 @@ impl PoseArgs {
             corridor_pairs: self.corridor_pairs,
             corridor_rows: self.corridor_rows,
             alternative_iterations: self.alternative_iterations,
+            alternative_pairs: self.alternative_pairs,
             full_circle_step_deg: self.full_circle_step,
             dense_when_weak: self.dense_fallback,
             hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
@@ -743,6 +748,7 @@ fn flag_of(config: &Config, field: ConfigField) -> Option<(&'static str, String)
         F::Prior(P::CorridorPairs) => ("--corridor-pairs", p.corridor_pairs.to_string()),
         F::Prior(P::CorridorRows) => ("--corridor-rows", p.corridor_rows.to_string()),
         F::Prior(P::FullCircleStep) => ("--full-circle-step", p.full_circle_step_deg.to_string()),
+        F::Prior(P::AlternativePairs) => ("--alternative-pairs", p.alternative_pairs.to_string()),
         F::Prior(P::AlternativeIterations) => (
             "--alternative-iterations",
             p.alternative_iterations.to_string(),

@@ -41,6 +41,7 @@
 //! | corridor_pairs | u32 | guided matching's pair budget a run (`PriorConfig::corridor_pairs`; since `EEPREC04`) |
 //! | corridor_rows | u32 | guided matching's row budget a run (`PriorConfig::corridor_rows`; since `EEPREC05`) |
 //! | alternative_iterations | u32 | RANSAC's cap for the azimuth's runners-up (`PriorConfig::alternative_iterations`; since `EEPREC05`) |
+//! | alternative_pairs | u32 | guided matching's pair budget for the azimuth's runners-up (`PriorConfig::alternative_pairs`; since `EEPREC05`) |
 //! | full_circle_step | f32 | the full-circle azimuth scan's step, degrees (`PriorConfig::full_circle_step_deg`; since `EEPREC05`) |
 //! | window_start, window_width | u32, u32 | the true azimuth window handed to the window stage, map columns (width 0: none) |
 //! | host_ok | u32 | 1 when the host registered the frame |
@@ -206,6 +207,7 @@ pub fn record_frame(data: &Path, id: &str, perturb_seed: Option<u64>) -> Result<
             config.prior.corridor_pairs,
             config.prior.corridor_rows,
             config.prior.alternative_iterations,
+            config.prior.alternative_pairs,
         ],
     );
     b.extend(config.prior.full_circle_step_deg.to_le_bytes());
