@@ -124,50 +124,128 @@ impl<'a> EdgeField<'a> {
 /// Two-pass chamfer distance transform in place (forward: left, up-left, up, up-right;
 /// backward: the mirror), weights 1 and sqrt 2.
 fn chamfer(d: &mut [f32], w: usize, h: usize) {
-    const DIAG: f32 = core::f32::consts::SQRT_2;
+    if w == 0 || h == 0 || d.len() < w * h {
+        return;
+    }
+    let d = &mut d[..w * h];
+    // Each pass: the terms from the row before (independent across the row, so the loop
+    // vectorises), then the one from the pixel before in the row (a running minimum). The
+    // minimum of the same candidates as the one-pixel-at-a-time form, in another order: the
+    // same value (`min` of non-NaN floats is one of them).
     for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let mut m = d[i];
-            if x > 0 {
-                m = m.min(d[i - 1] + 1.0);
-            }
-            if y > 0 {
-                m = m.min(d[i - w] + 1.0);
-                if x > 0 {
-                    m = m.min(d[i - w - 1] + DIAG);
-                }
-                if x + 1 < w {
-                    m = m.min(d[i - w + 1] + DIAG);
-                }
-            }
-            d[i] = m;
+        let (done, rest) = d.split_at_mut(y * w);
+        let row = &mut rest[..w];
+        if y > 0 {
+            from_row(row, &done[(y - 1) * w..]);
+        }
+        for x in 1..w {
+            row[x] = row[x].min(row[x - 1] + 1.0);
         }
     }
     for y in (0..h).rev() {
-        for x in (0..w).rev() {
-            let i = y * w + x;
-            let mut m = d[i];
-            if x + 1 < w {
-                m = m.min(d[i + 1] + 1.0);
-            }
-            if y + 1 < h {
-                m = m.min(d[i + w] + 1.0);
-                if x + 1 < w {
-                    m = m.min(d[i + w + 1] + DIAG);
-                }
-                if x > 0 {
-                    m = m.min(d[i + w - 1] + DIAG);
-                }
-            }
-            d[i] = m;
+        let (head, done) = d.split_at_mut((y + 1) * w);
+        let row = &mut head[y * w..];
+        if let Some(down) = done.get(..w) {
+            from_row(row, down);
         }
+        for x in (0..w - 1).rev() {
+            row[x] = row[x].min(row[x + 1] + 1.0);
+        }
+    }
+}
+
+/// `row[x] = min(row[x], other[x] + 1, other[x - 1] + sqrt 2, other[x + 1] + sqrt 2)`: the
+/// chamfer terms from the row above (forward pass) or below (backward pass), which that row
+/// holds already.
+fn from_row(row: &mut [f32], other: &[f32]) {
+    const DIAG: f32 = core::f32::consts::SQRT_2;
+    let w = row.len().min(other.len());
+    let (row, other) = (&mut row[..w], &other[..w]);
+    for (r, &o) in row.iter_mut().zip(other) {
+        *r = r.min(o + 1.0);
+    }
+    if w < 2 {
+        return;
+    }
+    // Diagonals: from x - 1 (for x >= 1) and from x + 1 (for x + 1 < w).
+    for (r, &o) in row[1..].iter_mut().zip(&other[..w - 1]) {
+        *r = r.min(o + DIAG);
+    }
+    for (r, &o) in row[..w - 1].iter_mut().zip(&other[1..]) {
+        *r = r.min(o + DIAG);
     }
 }
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
+
+    /// The chamfer transform one pixel at a time, as the passes are usually written.
+    fn chamfer_by_pixel(d: &mut [f32], w: usize, h: usize) {
+        const DIAG: f32 = core::f32::consts::SQRT_2;
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let mut m = d[i];
+                if x > 0 {
+                    m = m.min(d[i - 1] + 1.0);
+                }
+                if y > 0 {
+                    m = m.min(d[i - w] + 1.0);
+                    if x > 0 {
+                        m = m.min(d[i - w - 1] + DIAG);
+                    }
+                    if x + 1 < w {
+                        m = m.min(d[i - w + 1] + DIAG);
+                    }
+                }
+                d[i] = m;
+            }
+        }
+        for y in (0..h).rev() {
+            for x in (0..w).rev() {
+                let i = y * w + x;
+                let mut m = d[i];
+                if x + 1 < w {
+                    m = m.min(d[i + 1] + 1.0);
+                }
+                if y + 1 < h {
+                    m = m.min(d[i + w] + 1.0);
+                    if x + 1 < w {
+                        m = m.min(d[i + w + 1] + DIAG);
+                    }
+                    if x > 0 {
+                        m = m.min(d[i + w - 1] + DIAG);
+                    }
+                }
+                d[i] = m;
+            }
+        }
+    }
+
+    #[test]
+    fn the_row_passes_are_the_pixel_passes_bit_for_bit() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        for (w, h) in [(1, 1), (1, 7), (9, 1), (2, 2), (37, 23), (64, 40)] {
+            for density in [1u64, 5, 40] {
+                let mut a = std::vec![8.0f32; w * h];
+                for v in a.iter_mut() {
+                    if rng.below(100) < density as usize {
+                        *v = 0.0;
+                    }
+                }
+                let mut b = a.clone();
+                chamfer(&mut a, w, h);
+                chamfer_by_pixel(&mut b, w, h);
+                let (a, b): (std::vec::Vec<u32>, std::vec::Vec<u32>) = (
+                    a.iter().map(|v| v.to_bits()).collect(),
+                    b.iter().map(|v| v.to_bits()).collect(),
+                );
+                assert_eq!(a, b, "{w} x {h}, {density} %");
+            }
+        }
+    }
 
     #[test]
     fn one_on_edges_falling_to_zero_at_the_radius() {

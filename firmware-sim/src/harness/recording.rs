@@ -112,45 +112,9 @@ fn expect(what: &str, got: usize, want: usize) -> Result<(), String> {
     }
 }
 
-/// Parses `bytes` into `inputs`: the sweep rotated by the perturbation (for the front end),
-/// the same rotated and translated (for the back end), the image, both feature maps and the
-/// weights. Errors name the field that is wrong; `inputs` may be partly written then.
-pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
-    let mut c = Cursor { b: bytes, at: 0 };
-    if c.take(8)? != b"EEPREC05" {
-        return Err("not an EEPREC05 recording (bad magic; record it again)".into());
-    }
-    let n_points = c.usize()?;
-    let (width, height) = (c.usize()?, c.usize()?);
-    if n_points > MAX_POINTS {
-        return Err(format!("{n_points} points, the image holds {MAX_POINTS}"));
-    }
-    let image_bytes = width.checked_mul(height).and_then(|n| n.checked_mul(3));
-    if image_bytes.is_none_or(|n| n > IMAGE_BYTES) {
-        return Err(format!(
-            "{width} x {height} image, the image buffer holds {IMAGE_BYTES} bytes"
-        ));
-    }
-    let intrinsics = Intrinsics {
-        fx: c.f64()?,
-        fy: c.f64()?,
-        cx: c.f64()?,
-        cy: c.f64()?,
-    };
-    let perturbed = c.u32()? == 1;
-    let (yaw_rad, tx_m, ty_m) = (c.f64()?, c.f64()?, c.f64()?);
-    let mut gt = [0.0; 12];
-    for g in gt.iter_mut() {
-        *g = c.f64()?;
-    }
-    let gt = Pose::from_row_major_3x4(&gt).ok_or("ground-truth pose is not a rigid motion")?;
-    expect("descriptor width", c.usize()?, CONFIG.descriptor_dim)?;
-    expect("map height", c.usize()?, CONFIG.projection.height)?;
-    expect("map width", c.usize()?, CONFIG.projection.width)?;
-    expect("crop height", c.usize()?, CONFIG.crop.height)?;
-    expect("crop width", c.usize()?, CONFIG.crop.width)?;
-    expect("weight count", c.usize()?, WEIGHTS_LEN)?;
-    // The host's result is replayed bit for bit: it must come from the image's pipeline.
+/// The rig prior's settings the recording was made with, each against the image's
+/// ([`CONFIG`]'s): the host's result is replayed bit for bit only under the same pipeline.
+fn expect_prior(c: &mut Cursor<'_>) -> Result<(), String> {
     let prior = &CONFIG.prior;
     expect("rig prior (1: on)", c.usize()?, usize::from(prior.enabled))?;
     let corridor = c.f32()?;
@@ -202,6 +166,49 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
             prior.full_circle_step_deg
         ));
     }
+    Ok(())
+}
+
+/// Parses `bytes` into `inputs`: the sweep rotated by the perturbation (for the front end),
+/// the same rotated and translated (for the back end), the image, both feature maps and the
+/// weights. Errors name the field that is wrong; `inputs` may be partly written then.
+pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, String> {
+    let mut c = Cursor { b: bytes, at: 0 };
+    if c.take(8)? != b"EEPREC05" {
+        return Err("not an EEPREC05 recording (bad magic; record it again)".into());
+    }
+    let n_points = c.usize()?;
+    let (width, height) = (c.usize()?, c.usize()?);
+    if n_points > MAX_POINTS {
+        return Err(format!("{n_points} points, the image holds {MAX_POINTS}"));
+    }
+    let image_bytes = width.checked_mul(height).and_then(|n| n.checked_mul(3));
+    if image_bytes.is_none_or(|n| n > IMAGE_BYTES) {
+        return Err(format!(
+            "{width} x {height} image, the image buffer holds {IMAGE_BYTES} bytes"
+        ));
+    }
+    let intrinsics = Intrinsics {
+        fx: c.f64()?,
+        fy: c.f64()?,
+        cx: c.f64()?,
+        cy: c.f64()?,
+    };
+    let perturbed = c.u32()? == 1;
+    let (yaw_rad, tx_m, ty_m) = (c.f64()?, c.f64()?, c.f64()?);
+    let mut gt = [0.0; 12];
+    for g in gt.iter_mut() {
+        *g = c.f64()?;
+    }
+    let gt = Pose::from_row_major_3x4(&gt).ok_or("ground-truth pose is not a rigid motion")?;
+    expect("descriptor width", c.usize()?, CONFIG.descriptor_dim)?;
+    expect("map height", c.usize()?, CONFIG.projection.height)?;
+    expect("map width", c.usize()?, CONFIG.projection.width)?;
+    expect("crop height", c.usize()?, CONFIG.crop.height)?;
+    expect("crop width", c.usize()?, CONFIG.crop.width)?;
+    expect("weight count", c.usize()?, WEIGHTS_LEN)?;
+    // The host's result is replayed bit for bit: it must come from the image's pipeline.
+    expect_prior(&mut c)?;
     let (start, columns) = (c.usize()?, c.usize()?);
     let window = match columns {
         0 => None,
