@@ -243,7 +243,14 @@ fn the_corridor_scenarios_spend_the_pair_budget_and_the_sure_one_runs_ransac_to_
         );
         // Every row in reach (all 3000) is over the row budget, so every k-th is matched; each
         // of those stopped at its share of the pair budget: the run scored (nearly) all of it.
-        let budget = CONFIG.prior.corridor_pairs as usize;
+        // The run kept is the estimate's (the whole budget) or a runner-up's (its own).
+        let budget = match p.hypotheses.chosen {
+            eepnet_core::pipeline::Chosen::Azimuth(0) => CONFIG.prior.corridor_pairs,
+            _ => CONFIG
+                .prior
+                .alternative_pairs
+                .min(CONFIG.prior.corridor_pairs),
+        } as usize;
         let stride = nr.div_ceil(CONFIG.prior.corridor_rows as usize);
         let matched = nr.div_ceil(stride);
         assert!(stride > 1 && matched <= CONFIG.prior.corridor_rows as usize);

@@ -417,7 +417,7 @@ fn fuzz_mcap_reader() {
 
 /// The firmware image's recording reader (`EEPREC05`, what `eepnet record` writes and the
 /// simulator loads into its static buffers). The seed is a real recording of KITTI frame
-/// 000000; the mutations fall on its 340-byte header (counts, dims, intrinsics, perturbation,
+/// 000000; the mutations fall on its 356-byte header (counts, dims, intrinsics, perturbation,
 /// poses, the prior's settings, the window, the host's result) and on its length, and the
 /// reader must refuse or load without a panic.
 #[test]
@@ -426,7 +426,7 @@ fn fuzz_firmware_recording() {
     use eepnet_firmware_sim::InputStorage;
     use std::sync::Mutex;
     static INPUTS: Mutex<InputStorage> = Mutex::new(InputStorage::new());
-    const HEADER: usize = 340;
+    const HEADER: usize = 356;
     let rec = eepnet_host::run::record::record_frame(&shared("kitti"), "000000", Some(7))
         .expect("recording KITTI frame 000000")
         .bytes;

@@ -192,8 +192,8 @@ pub struct Corridors<'p> {
     /// `S_ij - lambda (d_ij / radius)^2` (0: the descriptors alone; large: the nearest edge
     /// pixel wins, chamfer matching). The log of a Gaussian prior on where the partner is.
     pub distance_weight: f32,
-    /// Pair budget of one run, over all rows (at least 1): each row that can have candidates
-    /// may take `max_pairs / rows` of them (at most [`MAX_CANDIDATES`], at least 1), the
+    /// Pair budget of one run, over all rows (at least 1): each matched row ([`Corridors::plan`])
+    /// may take `max_pairs / matched rows` of them (at most [`MAX_CANDIDATES`], at least 1), the
     /// nearest rows of its corridor first. A run then scores at most `max(max_pairs, rows)`
     /// pairs (`C` multiply-adds each) whatever the frame.
     pub max_pairs: usize,
@@ -514,14 +514,20 @@ fn score_rows(
         st.row_j[i] = u32::MAX;
         let ls_r = st.row_a[i];
         st.row_a[i] = f32::NAN;
-        let Some(p) = (corridors.predict)(i).filter(|&p| reach.is_some_and(|r| r.contains(p)))
-        else {
+        let Some(p) = (corridors.predict)(i) else {
             continue;
         };
-        let matched = ordinal.is_multiple_of(plan.stride);
-        ordinal += 1;
-        if !matched {
-            continue;
+        // Over the row budget: only every `stride`-th row in reach (with it, every row; the
+        // scan finds none for a row out of reach anyway).
+        if plan.stride > 1 {
+            if !reach.is_some_and(|r| r.contains(p)) {
+                continue;
+            }
+            let matched = ordinal.is_multiple_of(plan.stride);
+            ordinal += 1;
+            if !matched {
+                continue;
+            }
         }
         let (n, capped) = candidates(&rows, p, corridors.radius_px, &mut cand_j[..cap]);
         if n == 0 {

@@ -352,14 +352,15 @@ mod tests {
             prior(|c| c.prior.alternative_pairs = 1023),
             Some("alternative_pairs")
         );
-        for step in [0.4, 10.5, f32::NAN] {
+        for step in [0.0, 10.5, f32::NAN] {
             assert_eq!(
                 prior(|c| c.prior.full_circle_step_deg = step),
                 Some("full_circle_step_deg"),
                 "{step}"
             );
         }
-        assert_eq!(refused(|c| c.prior.full_circle_step_deg = 0.5), None);
+        // Below the coarse step is allowed: the scan runs at the coarse step then.
+        assert_eq!(refused(|c| c.prior.full_circle_step_deg = 0.1), None);
         assert_eq!(
             refused(|c| c.ransac.sample_size = 3),
             Some(F::Ransac(RansacSetting::SampleSize))

@@ -168,30 +168,41 @@ impl LevelRows {
 }
 
 /// [`score_run`] for a [`LevelRows`] pose.
+///
+/// A block of points at a time: their pixels first, branch-free (the divisions vectorise; a
+/// point too near the camera gets a NaN column, which the view test rejects), then the view
+/// test, the field and the sum in point order. The same operations on each point in view as
+/// one point at a time, so the same sum.
 fn score_run_level(
     xyz: &[f32],
     rows: &LevelRows,
     k: &Intrinsics,
     field: &EdgeField<'_>,
 ) -> (f64, usize) {
+    const BLOCK: usize = 32;
     let [m00, m01, m20, m21] = rows.0;
     let (w, h) = field.size();
     let (wf, hf) = (w as f64 - 0.5, h as f64 - 0.5);
     let (mut sum, mut n) = (0.0f64, 0usize);
-    for p in xyz.chunks_exact(3) {
-        let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        let cz = m20 * x + m21 * y;
-        if cz <= MIN_RANGE_M * 0.5 {
-            continue;
+    let (mut us, mut vs) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
+    for block in xyz.chunks(3 * BLOCK) {
+        let pts = block.chunks_exact(3);
+        let m = pts.len();
+        for ((uo, vo), p) in us.iter_mut().zip(vs.iter_mut()).zip(pts) {
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let cz = m20 * x + m21 * y;
+            let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
+            *uo = if cz <= MIN_RANGE_M * 0.5 { f64::NAN } else { u };
+            *vo = k.fy * -z / cz + k.cy;
         }
-        let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
-        let v = k.fy * -z / cz + k.cy;
-        // Written so that NaN fails it too (`at_inside`'s promise).
-        if !(u >= -0.5 && v >= -0.5 && u < wf && v < hf) {
-            continue;
+        for (&u, &v) in us[..m].iter().zip(&vs[..m]) {
+            // Written so that NaN fails it too (`at_inside`'s promise).
+            if !(u >= -0.5 && v >= -0.5 && u < wf && v < hf) {
+                continue;
+            }
+            sum += f64::from(field.at_inside(u, v));
+            n += 1;
         }
-        sum += f64::from(field.at_inside(u, v));
-        n += 1;
     }
     (sum, n)
 }
@@ -278,6 +289,57 @@ pub(crate) mod tests {
         let tilted = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.01);
         assert!(LevelRows::of(&pose(tilted.matrix() * level, zero)).is_none());
         assert!(LevelRows::of(&pose(level, nalgebra::Vector3::new(0.0, 0.0, 0.5))).is_none());
+    }
+
+    /// The block form of the level probe against one point at a time: the same sum, bit for
+    /// bit, and the same count, for points near, behind, beside and in front of the camera.
+    #[test]
+    fn the_block_level_probe_is_the_point_by_point_one() {
+        let k = Intrinsics {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 256.0,
+            cy: 80.0,
+        };
+        let mut buf = vec![0.0f32; 512 * 160];
+        let edges: Vec<EdgePixel> = (0..400u16)
+            .map(|i| EdgePixel {
+                u: (i * 37) % 512,
+                v: (i * 11) % 160,
+                response: 1.0,
+            })
+            .collect();
+        let field = EdgeField::build(&mut buf, 512, 160, &edges, 8.0).unwrap();
+        let mut rng = crate::rng::SplitMix64::new(3);
+        let xyz: Vec<f32> = (0..3 * 1001)
+            .map(|_| rng.uniform(-40.0, 40.0) as f32)
+            .collect();
+        for psi in [-3.0, -1.0, 0.0, 0.4, 2.5] {
+            let pose = Pose::new(
+                crate::prior::level_rotation(psi, 0.0, 0.0),
+                nalgebra::Vector3::zeros(),
+            );
+            let rows = LevelRows::of(&pose).unwrap();
+            let [m00, m01, m20, m21] = rows.0;
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for p in xyz.chunks_exact(3) {
+                let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                let cz = m20 * x + m21 * y;
+                if cz <= MIN_RANGE_M * 0.5 {
+                    continue;
+                }
+                let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
+                let v = k.fy * -z / cz + k.cy;
+                if !(u >= -0.5 && v >= -0.5 && u < 511.5 && v < 159.5) {
+                    continue;
+                }
+                sum += f64::from(field.at_inside(u, v));
+                n += 1;
+            }
+            let (s, m) = score_run_level(&xyz, &rows, &k, &field);
+            assert!(n > 20, "{n}");
+            assert_eq!((s.to_bits(), m), (sum.to_bits(), n), "psi {psi}");
+        }
     }
 
     #[test]

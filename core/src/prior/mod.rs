@@ -55,13 +55,15 @@ pub struct PriorConfig {
     /// Step of the fine searches (azimuth, pitch, roll), degrees (> 0, at most the coarse one).
     pub fine_step_deg: f32,
     /// Step of the coarse scan when it spans the whole circle (no view-head window, or one
-    /// too unsure to use), degrees, from `coarse_step_deg` to 10: each local maximum of
-    /// that scan is searched again at `coarse_step_deg` within one step either side before
-    /// the fine search. 1 deg (0.5 before 2026-12-21, the coarse step): on the training
+    /// too unsure to use), degrees, above 0 and at most 10 (a step below `coarse_step_deg`
+    /// scans at that): each local maximum of that scan is searched again at
+    /// `coarse_step_deg` between its neighbours before the fine search. 1 deg (0.5 before 2026-12-21, the coarse step): on the training
     /// drive with no window (`eval --window off`, every case a full-circle search; K = 4,
     /// seed 100) 23 of 192 registered against 22 at 0.5 deg and 17 at 2 deg, the azimuth
-    /// stage's median 5.3 -> 3.5 ms; 360 + 3 x (4 + 20) level probes against 720 + 3 x 20.
-    /// KITTI's validation cases all have a window, so none of them changes.
+    /// stage's median 5.3 -> 3.5 ms; 360 + 3 x (2 + 20) level probes against 720 + 3 x 20.
+    /// KITTI's validation cases all have a window, so none of them changes. `calibrate`
+    /// keeps 0.5: at 1 deg its synthetic side43 at 20 frames went from `good` (0.049 deg) to
+    /// `doubtful` (13.3 deg) and rig42 at 50 from `good` to `doubtful` (6.7 deg).
     pub full_circle_step_deg: f32,
     /// Half-width of the azimuth range searched around the view head's window centre, degrees
     /// (>= 0); with a nominal extrinsic (`nominal`), how far it is turned. The default, 8 deg,
@@ -95,11 +97,12 @@ pub struct PriorConfig {
     /// work on any frame. 32 768 is 3.4 times the most a training case of
     /// the KITTI drive took (9 573 pairs of at most 574 rows), so the per-row share (at least
     /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
-    /// corridors is held to 10 candidates a row.
+    /// corridors matches every third of them ([`PriorConfig::corridor_rows`]) with 32
+    /// candidates each (16 in a runner-up's run).
     pub corridor_pairs: u32,
     /// Most LiDAR edge pixels one guided-matching run matches, 64 to 65 536: when more rows
     /// can have candidates (predicted within reach of the camera edge pixels,
-    /// [`crate::matching::Corridors::row_cap`]), every `k`-th of them is matched, `k` the
+    /// [`crate::matching::Corridors::plan`]), every `k`-th of them is matched, `k` the
     /// least that leaves at most this many. With the pair budget it bounds the matching
     /// stage's per-row work (the corridor scans, the folds, the `lse`s) and RANSAC's
     /// correspondences, whatever the frame. 1024 is 1.8 times the most a training case of
@@ -134,7 +137,9 @@ pub struct PriorConfig {
     /// third hypotheses), 1 to 100 000, at most `RansacConfig::max_iterations` in effect (the
     /// estimate's run keeps that cap). A runner-up that looks the wrong way finds no consensus
     /// and runs to its cap, so this bounds what a weak azimuth adds to the pose stage: with
-    /// three hypotheses, `max_iterations + 2 x` this a frame. 150 (against 500, the
+    /// three hypotheses, `max_iterations + 2 x` this a frame. PROSAC's growth stays the
+    /// configuration's (`Sampling::Prosac::growth_samples`, 500), so a runner-up draws its
+    /// samples from the best-ranked correspondences only: the setting as measured. 150 (against 500, the
     /// estimate's cap, before 2026-12-21): on the training drive 164 of 192 registered at
     /// K = 4 (165 at 500, 164 at 250, 156 at 80) and 407 of 480 at K = 10 (401 at 500, 405 at
     /// 250), the pose stage's median 5.2 -> 3.3 ms; chosen there, then on the validation drive
@@ -245,7 +250,7 @@ impl PriorConfig {
                 S::AlternativeIterations,
             ),
             (
-                within(self.full_circle_step_deg, self.coarse_step_deg, 10.0),
+                pos(self.full_circle_step_deg) && self.full_circle_step_deg <= 10.0,
                 S::FullCircleStep,
             ),
             (
@@ -364,7 +369,7 @@ impl PriorSetting {
             Self::CorridorRows => "64 to 65536",
             Self::AlternativeIterations => "1 to 100000",
             Self::AlternativePairs => "1024 to 1048576",
-            Self::FullCircleStep => "prior.coarse_step_deg to 10 degrees",
+            Self::FullCircleStep => "above 0 and at most 10 degrees",
             Self::Hypotheses => "1 to 3",
             Self::Nominal => "a finite rigid transform",
         }

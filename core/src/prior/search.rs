@@ -21,9 +21,10 @@
 //! front end gives edges that constrain pitch. Points nearer than [`MIN_RANGE_M`] are left
 //! out: their pixel moves most with the lever arm the prior ignores.
 //!
-//! The search: `psi` over the range at `coarse_step` with the camera level; the local maxima of
-//! that scan are the candidates, and the [`CANDIDATES`] best are refined in `psi` (at the fine
-//! step over one coarse step each side). The best refined one then has its pitch and roll
+//! The search: `psi` over the range at `coarse_step` with the camera level (the whole circle at
+//! `full_circle_step`, whose peaks are searched again at `coarse_step` between their
+//! neighbours); the local maxima of that scan are the candidates, and the [`CANDIDATES`] best
+//! are refined in `psi` (at the fine step over one coarse step each side). The best refined one then has its pitch and roll
 //! searched inside the tolerance (coarse, then fine, on `z`) and `psi` once more. The
 //! confidence is `1 - S_2 / S_1`: `S_1` the best refined level score, `S_2` the best coarse
 //! score more than 10 degrees away from it over the range's `context` (the whole view-head
@@ -413,18 +414,20 @@ pub fn search_azimuth(
         chance: field.moments(),
     };
     let coarse = f64::from(cfg.coarse_step_deg).to_radians();
-    let mut step = coarse;
     let (start, span, full) = match range {
-        SearchRange::Full => {
-            step = f64::from(cfg.full_circle_step_deg).to_radians().max(coarse);
-            (-core::f64::consts::PI, core::f64::consts::TAU, true)
-        }
+        SearchRange::Full => (-core::f64::consts::PI, core::f64::consts::TAU, true),
         SearchRange::Around {
             centre, half_width, ..
         } => {
-            let hw = half_width.clamp(step, core::f64::consts::PI);
+            let hw = half_width.clamp(coarse, core::f64::consts::PI);
             (centre - hw, 2.0 * hw, hw >= core::f64::consts::PI)
         }
+    };
+    // The whole circle (however it was asked for) at its own step, never finer than coarse.
+    let step = if full {
+        f64::from(cfg.full_circle_step_deg).to_radians().max(coarse)
+    } else {
+        coarse
     };
     let n = (libm::ceil(span / step) as usize).max(1);
     let mut sectors = [None::<Probe>; SECTORS];
@@ -467,7 +470,8 @@ pub fn search_azimuth(
         *slot = c
             .map(|c| {
                 if step > coarse {
-                    scorer.line(c, 0, step, coarse, 0.0)
+                    // Within the scan's neighbours (themselves probed already).
+                    scorer.line(c, 0, step - coarse, coarse, 0.0)
                 } else {
                     c
                 }

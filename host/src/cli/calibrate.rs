@@ -335,6 +335,10 @@ fn plan(a: &CalibrateArgs) -> Result<Plan> {
         // deg / 0.011 m with EPnP, doubtful at 66.3 deg with hypotheses from the prior;
         // docs/calibrate.md). The per-frame pose is a small part of calibrate's time.
         .ransac_hypotheses_by_default(HypothesisSource::Epnp)
+        // The full-circle scan at 0.5 deg (the per-frame default, 1 deg, is a bound for the
+        // firmware): at 1 deg side43 at 20 frames went from good (0.049 deg) to doubtful (13.3
+        // deg), rig42 at 50 from good (0.040) to doubtful (6.7; tools/calibrate_vs_frames.sh).
+        .full_circle_step_by_default(0.5)
         .build()?;
     let features = a.net.source_with(&config, BuiltInModel::Calibration)?;
     // `model` only for a network with its own view head. The shipped model's window (its

@@ -473,9 +473,10 @@ pub struct PoseArgs {
     #[arg(long, default_value_t = PriorConfig::LEVEL.alternative_pairs)]
     pub alternative_pairs: u32,
     /// Step of the azimuth search's coarse scan when it spans the whole circle (no usable
-    /// view-head window), degrees, 0.5 to 10; its peaks are searched again at 0.5 deg.
-    #[arg(long, default_value_t = PriorConfig::LEVEL.full_circle_step_deg)]
-    pub full_circle_step: f32,
+    /// view-head window), degrees, above 0 and at most 10; its peaks are searched again at
+    /// the coarse step (0.5 deg). Default 1; `calibrate` 0.5.
+    #[arg(long)]
+    pub full_circle_step: Option<f32>,
     /// Run dense matching beside the guided one when the azimuth search had no clear winner,
     /// as one more hypothesis: it finds partners no prior looking the wrong way can, at the
     /// dense layer's cost. The default with `--features oracle` (globally distinctive
@@ -588,7 +589,9 @@ impl PoseArgs {
             corridor_rows: self.corridor_rows,
             alternative_iterations: self.alternative_iterations,
             alternative_pairs: self.alternative_pairs,
-            full_circle_step_deg: self.full_circle_step,
+            full_circle_step_deg: self
+                .full_circle_step
+                .unwrap_or(config.prior.full_circle_step_deg),
             dense_when_weak: self.dense_fallback,
             hypotheses: self.hypotheses.unwrap_or(config.prior.hypotheses),
             replace_factor: self.replace_factor,
@@ -610,6 +613,8 @@ pub struct ConfigBuilder {
     hypotheses_auto: bool,
     /// `--ransac-hypotheses` was not given ([`ConfigBuilder::ransac_hypotheses_by_default`]).
     ransac_hypotheses_auto: bool,
+    /// `--full-circle-step` was not given ([`ConfigBuilder::full_circle_step_by_default`]).
+    full_circle_step_auto: bool,
 }
 
 impl Default for ConfigBuilder {
@@ -626,6 +631,7 @@ impl ConfigBuilder {
             dense_auto: true,
             hypotheses_auto: true,
             ransac_hypotheses_auto: true,
+            full_circle_step_auto: true,
         }
     }
 
@@ -635,6 +641,16 @@ impl ConfigBuilder {
         self.dense_auto = !(args.dense_fallback || args.no_dense_fallback);
         self.hypotheses_auto = args.hypotheses.is_none();
         self.ransac_hypotheses_auto = args.ransac.ransac_hypotheses.is_none();
+        self.full_circle_step_auto = args.full_circle_step.is_none();
+        self
+    }
+
+    /// The full-circle azimuth scan's step (`PriorConfig::full_circle_step_deg`), unless
+    /// `--full-circle-step` said.
+    pub fn full_circle_step_by_default(mut self, deg: f32) -> Self {
+        if self.full_circle_step_auto {
+            self.config.prior.full_circle_step_deg = deg;
+        }
         self
     }
 
