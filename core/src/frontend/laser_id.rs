@@ -709,10 +709,9 @@ mod tests {
         let mut bad = three_rings();
         bad[4][2] = f32::NAN;
         bad[7][0] = f32::INFINITY;
+        // The NaN point's elevation breaks the point-order check, so Auto falls back to bins.
         let got = recover_laser_ids_finite_later(&bad, None, &cfg, &mut ids).unwrap();
-        assert!(ids
-            .iter()
-            .all(|&r| usize::from(r) < got.rings.max(cfg.rings)));
+        assert_eq!(got.method, LaserIdMethod::ElevationBins);
         // A method that fails on them reports the first non-finite point, not its own error.
         let order = LaserIdConfig {
             method: LaserIdMethod::PointOrder,

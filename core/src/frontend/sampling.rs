@@ -128,6 +128,7 @@ impl<'a> DenseDescriptors<'a> {
                 // with that said once, and the planes taken whole, the loop has no bounds
                 // tests (they were about half of its instructions).
                 if at.iter().any(|&i| i >= plane) {
+                    out.fill(0.0);
                     return;
                 }
                 let planes = self.data.chunks_exact(plane);

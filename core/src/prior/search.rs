@@ -24,11 +24,11 @@
 //! The search: `psi` over the range at `coarse_step` with the camera level (the whole circle at
 //! `full_circle_step`, whose peaks are searched again at `coarse_step` between their
 //! neighbours); the local maxima of that scan are the candidates, and the [`CANDIDATES`] best
-//! are refined in `psi` (at the fine step over one coarse step each side). The best refined one then has its pitch and roll
-//! searched inside the tolerance (coarse, then fine, on `z`) and `psi` once more. The
-//! confidence is `1 - S_2 / S_1`: `S_1` the best refined level score, `S_2` the best coarse
-//! score more than 10 degrees away from it over the range's `context` (the whole view-head
-//! window, wider than the range searched) (0: two directions fit as well; near 1: one stands
+//! are refined in `psi` (at the fine step over one coarse step each side). The best refined
+//! one then has its pitch and roll searched inside the tolerance (coarse, then fine, on `z`)
+//! and `psi` once more. The confidence is `1 - S_2 / S_1`: `S_1` the best refined level
+//! score, `S_2` the best coarse score more than 10 degrees away from it over the range's
+//! `context` (the whole view-head window, wider than the range searched) (0: two directions fit as well; near 1: one stands
 //! out). [`AzimuthEstimate::standing`] is `z` at the level estimate; below
 //! [`LEVEL_DOUBT_STANDING`] the estimate says the level prior is doubtful.
 
@@ -466,7 +466,8 @@ pub fn search_azimuth(
     }
     let mut refined = [None::<Probe>; CANDIDATES];
     for (slot, c) in refined.iter_mut().zip(cands.best.iter()) {
-        // A scan coarser than the coarse step: that step first, within one of its own.
+        // A scan coarser than the coarse step: a pass at the coarse step between the peak's
+        // neighbours first.
         *slot = c
             .map(|c| {
                 if step > coarse {
