@@ -101,6 +101,12 @@ impl<'a> EdgeField<'a> {
         self.values.get(y * self.width + x).copied().unwrap_or(0.0)
     }
 
+    /// The field at the row-major cell `cell` (`v * width + u`), 0 past the crop.
+    #[inline(always)]
+    pub fn at_cell(&self, cell: usize) -> f32 {
+        self.values.get(cell).copied().unwrap_or(0.0)
+    }
+
     /// Mean and standard deviation of the field over the crop: the score a point scattered at
     /// random would get, and its spread (for the tilt search's standardised score).
     pub fn moments(&self) -> (f64, f64) {

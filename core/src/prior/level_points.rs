@@ -156,6 +156,16 @@ impl<'a> LevelPoints<'a> {
 struct LevelRows([f64; 4]);
 
 impl LevelRows {
+    /// The pose these rows are the rotation of (no translation).
+    fn pose(&self) -> Pose {
+        let [m00, m01, m20, m21] = self.0;
+        let m = nalgebra::Matrix3::new(m00, m01, 0.0, 0.0, 0.0, -1.0, m20, m21, 0.0);
+        Pose::new(
+            nalgebra::Rotation3::from_matrix_unchecked(m),
+            nalgebra::Vector3::zeros(),
+        )
+    }
+
     /// `pose`'s rows when it has that shape exactly, else `None`.
     fn of(pose: &Pose) -> Option<Self> {
         let m = pose.rotation.matrix();
@@ -169,10 +179,12 @@ impl LevelRows {
 
 /// [`score_run`] for a [`LevelRows`] pose.
 ///
-/// A block of points at a time: their pixels first, branch-free (the divisions vectorise; a
-/// point too near the camera gets a NaN column, which the view test rejects), then the view
-/// test, the field and the sum in point order. The same operations on each point in view as
-/// one point at a time, so the same sum.
+/// A block of points at a time: their field cells first, branch-free (the divisions, the view
+/// test and the conversions vectorise; a point too near the camera gets a NaN column, which the
+/// view test rejects; a point out of view gets [`OUT_OF_VIEW`]), then the field and the sum in
+/// point order. The same operations on each point in view as one point at a time
+/// ([`EdgeField::at_inside`]'s nearest pixel of the same `f64` pixel), so the same sum. A crop
+/// whose cells do not fit a `u32` takes [`score_run`].
 fn score_run_level(
     xyz: &[f32],
     rows: &LevelRows,
@@ -182,30 +194,61 @@ fn score_run_level(
     const BLOCK: usize = 32;
     let [m00, m01, m20, m21] = rows.0;
     let (w, h) = field.size();
+    if w.checked_mul(h).is_none_or(|n| n >= OUT_OF_VIEW as usize) {
+        return score_run(xyz, &rows.pose(), k, field);
+    }
     let (wf, hf) = (w as f64 - 0.5, h as f64 - 0.5);
+    let w32 = w as u32;
     let (mut sum, mut n) = (0.0f64, 0usize);
-    let (mut us, mut vs) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
+    let mut cells = [OUT_OF_VIEW; BLOCK];
     for block in xyz.chunks(3 * BLOCK) {
         let pts = block.chunks_exact(3);
         let m = pts.len();
-        for ((uo, vo), p) in us.iter_mut().zip(vs.iter_mut()).zip(pts) {
+        for (cell, p) in cells.iter_mut().zip(pts) {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let cz = m20 * x + m21 * y;
             let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
-            *uo = if cz <= MIN_RANGE_M * 0.5 { f64::NAN } else { u };
-            *vo = k.fy * -z / cz + k.cy;
-        }
-        for (&u, &v) in us[..m].iter().zip(&vs[..m]) {
+            let u = if cz <= MIN_RANGE_M * 0.5 { f64::NAN } else { u };
+            let v = k.fy * -z / cz + k.cy;
             // Written so that NaN fails it too (`at_inside`'s promise).
-            if !(u >= -0.5 && v >= -0.5 && u < wf && v < hf) {
-                continue;
+            let inside = u >= -0.5 && v >= -0.5 && u < wf && v < hf;
+            // In view, `u + 0.5` is in `[0, w)` and `v + 0.5` in `[0, h)`: their floors are
+            // the truncations `at_inside` takes, and the cell is below `w h`.
+            let (col, row) = (floor_small(u + 0.5), floor_small(v + 0.5));
+            *cell = if inside {
+                row.wrapping_mul(w32).wrapping_add(col)
+            } else {
+                OUT_OF_VIEW
+            };
+        }
+        for &cell in &cells[..m] {
+            if cell != OUT_OF_VIEW {
+                sum += f64::from(field.at_cell(cell as usize));
+                n += 1;
             }
-            sum += f64::from(field.at_inside(u, v));
-            n += 1;
         }
     }
     (sum, n)
 }
+
+/// `2^52 + 2^51`: added to an `f64` of magnitude below `2^51`, it leaves the nearest integer
+/// in the low bits of the mantissa.
+const ROUNDING: f64 = 6_755_399_441_055_744.0;
+
+/// `floor(x)` as a `u32` for `x` in `[0, 2^31)` (any other `x`, NaN too: some `u32`), in `f64`
+/// arithmetic alone, so that a block of them vectorises (Rust's saturating `as` is a
+/// scalar conversion and its fixups on x86-64, 13 instructions a point here): `r`, `x`
+/// rounded to the nearest integer by [`ROUNDING`], is the floor unless it lies above `x`, and
+/// then the floor is `r - 1`; the integer is then read from the bits.
+#[inline(always)]
+fn floor_small(x: f64) -> u32 {
+    let r = (x + ROUNDING) - ROUNDING;
+    let f = if r > x { r - 1.0 } else { r };
+    (f + ROUNDING).to_bits() as u32
+}
+
+/// The cell of a point out of view in [`score_run_level`].
+const OUT_OF_VIEW: u32 = u32::MAX;
 
 /// The field summed over the points of `xyz` in view under `pose`, and their number.
 fn score_run(xyz: &[f32], pose: &Pose, k: &Intrinsics, field: &EdgeField<'_>) -> (f64, usize) {
@@ -289,6 +332,44 @@ pub(crate) mod tests {
         let tilted = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.01);
         assert!(LevelRows::of(&pose(tilted.matrix() * level, zero)).is_none());
         assert!(LevelRows::of(&pose(level, nalgebra::Vector3::new(0.0, 0.0, 0.5))).is_none());
+    }
+
+    /// `floor_small` is the truncation `as u32` on `[0, 2^31)`: at and beside every integer
+    /// and half integer of the crop's range, the largest values, and a random spread.
+    #[test]
+    fn floor_small_is_the_truncation() {
+        let mut xs: Vec<f64> = vec![
+            0.0,
+            f64::MIN_POSITIVE,
+            0.5,
+            2_147_483_647.0,
+            2_147_483_647.75,
+        ];
+        for k in 0..70_000u32 {
+            for base in [f64::from(k), f64::from(k) + 0.5] {
+                xs.extend([base, next_down(base), next_up(base)]);
+            }
+        }
+        let mut rng = crate::rng::SplitMix64::new(9);
+        xs.extend((0..100_000).map(|_| rng.uniform(0.0, 2_147_483_647.0)));
+        for x in xs
+            .into_iter()
+            .filter(|&x| (0.0..2_147_483_648.0).contains(&x))
+        {
+            assert_eq!(floor_small(x), x as u32, "x = {x:e}");
+        }
+    }
+
+    fn next_up(x: f64) -> f64 {
+        f64::from_bits(x.to_bits() + 1)
+    }
+
+    fn next_down(x: f64) -> f64 {
+        if x == 0.0 {
+            0.0
+        } else {
+            f64::from_bits(x.to_bits() - 1)
+        }
     }
 
     /// The block form of the level probe against one point at a time: the same sum, bit for
