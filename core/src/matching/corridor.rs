@@ -30,7 +30,7 @@
 
 use super::error::{MatchError, Side};
 use super::projection::matchability;
-use super::{check_finite, dot8, Match, MatchingLayer};
+use super::{check_finite, dot8, exp_approx, Match, MatchingLayer};
 use crate::frontend::EdgePixel;
 
 /// Most candidates scored per reflectance edge pixel: the corridor's rows are visited from its
@@ -568,10 +568,10 @@ fn score_rows(
 fn add_to_column(st: &mut Stats<'_>, j: usize, i: u32, s: f32, a: f32) {
     let m = st.col_m[j];
     if s > m {
-        st.col_z[j] = st.col_z[j] * libm::expf(m - s) + 1.0;
+        st.col_z[j] = st.col_z[j] * exp_approx(m - s) + 1.0;
         st.col_m[j] = s;
     } else {
-        st.col_z[j] += libm::expf(s - m);
+        st.col_z[j] += exp_approx(s - m);
     }
     let v = s + a;
     if v > st.col_v[j] || (v == st.col_v[j] && i < st.col_i[j]) {
@@ -603,9 +603,12 @@ fn mutual(threshold: f32, st: &Stats<'_>, out: &mut [Match]) -> usize {
     n
 }
 
-/// `log sum exp(s)` with its maximum `m` known.
+/// `log sum exp(s)` with its maximum `m` known. The exponentials here and in the columns'
+/// running sums are [`exp_approx`] (the dense layer's, within 2 ulp of `expf`, inline: 1.7 M
+/// fewer instructions than `libm::expf` in the firmware's `worst-prior`; the poses of the
+/// validation drive and of the training drive at K = 4 the same to 1e-6).
 fn log_sum_exp(s: &[f32], m: f32) -> f32 {
-    let z: f32 = s.iter().map(|&x| libm::expf(x - m)).sum();
+    let z: f32 = s.iter().map(|&x| exp_approx(x - m)).sum();
     m + libm::logf(z)
 }
 
