@@ -49,9 +49,9 @@ pub struct FrameInputs<'a> {
     pub height: usize,
     /// Full-resolution intrinsics, pixels.
     pub intrinsics: Intrinsics,
-    /// Reflectance-branch dense features, `C x H x W` at stride 1.
+    /// Reflectance-branch dense features, `H x W x C` (pixel-major) at stride 1.
     pub feat_r: &'a [f32],
-    /// Camera-branch dense features, `C x 160 x 512` at stride 1.
+    /// Camera-branch dense features, `160 x 512 x C` (pixel-major) at stride 1.
     pub feat_c: &'a [f32],
     /// Matching-layer weights (`eepnet_core::matching::weights_len(C)`).
     pub weights: &'a [f32],
@@ -155,8 +155,8 @@ impl FeatureNetwork for RecordedFeatures<'_> {
         let c = cfg.descriptor_dim;
         let (h, w) = (cfg.projection.height, cfg.projection.width);
         let features = DenseFeatures {
-            reflectance: DenseDescriptors::new(i.feat_r, c, h, w, 1)?,
-            camera: DenseDescriptors::new(i.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
+            reflectance: DenseDescriptors::pixel_major(i.feat_r, c, h, w, 1)?,
+            camera: DenseDescriptors::pixel_major(i.feat_c, c, cfg.crop.height, cfg.crop.width, 1)?,
         };
         // The caller's window, checked every frame (start reduced to the map, a window of no
         // columns refused).

@@ -75,6 +75,14 @@ pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CONFIG.crop.pixels();
 /// `f32` of the matching layer's weights.
 pub const WEIGHTS_LEN: usize = weights_len(CONFIG.descriptor_dim);
 
+/// Where channel `k` of map cell `cell` (`y * width + x`) lies in [`InputStorage::feat_r`] and
+/// [`InputStorage::feat_c`]: pixel-major, `cell * C + k`, the layout of the host's CNN maps
+/// (`DescriptorLayout::PixelMajor`), so that the image's descriptor sampling reads a cell's
+/// channels side by side (a recording's channel-major maps are laid out so on loading).
+pub const fn feature_index(k: usize, cell: usize) -> usize {
+    cell * CONFIG.descriptor_dim + k
+}
+
 /// The frame's input buffers, as the ECU's drivers would fill them (DMA targets): the sweep as
 /// the front end sees it, the sweep as the pose sees it (the same points, after the evaluation
 /// protocol's translation; a car without the protocol points both at one buffer), the camera
@@ -90,9 +98,9 @@ pub struct InputStorage {
     pub posed: [[f32; 4]; MAX_POINTS],
     /// Interleaved RGB8.
     pub rgb: [u8; IMAGE_BYTES],
-    /// Reflectance-branch features, channel-major.
+    /// Reflectance-branch features, pixel-major ([`feature_index`]).
     pub feat_r: [f32; FEAT_R_LEN],
-    /// Camera-branch features, channel-major.
+    /// Camera-branch features, pixel-major ([`feature_index`]).
     pub feat_c: [f32; FEAT_C_LEN],
     /// Matching weights.
     pub weights: [f32; WEIGHTS_LEN],

@@ -13,7 +13,7 @@ use eepnet_core::rng::SplitMix64;
 
 use super::recording::RecordMeta;
 use crate::frame::FrameInputs;
-use crate::{InputStorage, CONFIG};
+use crate::{feature_index, InputStorage, CONFIG};
 
 /// The position code of crop pixel `q`: `C / 2` (cos, sin) pairs over wavelengths log-spaced
 /// from 3 to 800 px at golden-angle directions, unit length (the oracle's code).
@@ -74,12 +74,11 @@ pub fn camera_of<'a>(inputs: &FrameInputs<'a>) -> CameraFrame<'a> {
 pub fn fill_camera_codes(feat_c: &mut [f32]) {
     let c = CONFIG.descriptor_dim;
     let mut v = vec![0.0f32; c];
-    let plane_c = CONFIG.crop.pixels();
     for y in 0..CONFIG.crop.height {
         for x in 0..CONFIG.crop.width {
             code([x as f64, y as f64], &mut v);
             for (k, &val) in v.iter().enumerate() {
-                feat_c[k * plane_c + y * CONFIG.crop.width + x] = val;
+                feat_c[feature_index(k, y * CONFIG.crop.width + x)] = val;
             }
         }
     }
@@ -91,8 +90,7 @@ pub fn fill_camera_codes(feat_c: &mut [f32]) {
 pub fn fill_partner_codes(er: &[EdgePixel], ec: &[EdgePixel], feat_r: &mut [f32]) {
     let c = CONFIG.descriptor_dim;
     let mut v = vec![0.0f32; c];
-    let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
-    let plane_r = h * w;
+    let w = CONFIG.projection.width;
     feat_r.fill(0.0);
     let nc = ec.len();
     let mut stride = 1103 % nc.max(1);
@@ -104,7 +102,7 @@ pub fn fill_partner_codes(er: &[EdgePixel], ec: &[EdgePixel], feat_r: &mut [f32]
         code([f64::from(partner.u), f64::from(partner.v)], &mut v);
         let pix = usize::from(e.v) * w + usize::from(e.u);
         for (k, &val) in v.iter().enumerate() {
-            feat_r[k * plane_r + pix] = val;
+            feat_r[feature_index(k, pix)] = val;
         }
     }
 }
@@ -128,7 +126,8 @@ pub fn run_to_matching(
     window: Option<WindowSource<'_>>,
 ) -> Result<(), String> {
     let c = CONFIG.descriptor_dim;
-    let dense = |data, hh, ww| DenseDescriptors::new(data, c, hh, ww, 1).map_err(|e| e.to_string());
+    let dense =
+        |data, hh, ww| DenseDescriptors::pixel_major(data, c, hh, ww, 1).map_err(|e| e.to_string());
     let (h, w) = (CONFIG.projection.height, CONFIG.projection.width);
     let mut network = KnownFeatures(NetworkOutput {
         features: DenseFeatures {

@@ -56,7 +56,7 @@ use super::fill::{
 };
 use super::recording::RecordMeta;
 use crate::frame::FrameInputs;
-use crate::{InputStorage, Storage, CONFIG};
+use crate::{feature_index, InputStorage, Storage, CONFIG};
 
 /// The block of camera edge pixels, crop pixels: columns `[0, 1)`, rows `[2, 3)` (below the
 /// horizon of a level camera, where the sweep has returns in every direction). About 2600 of
@@ -376,7 +376,6 @@ fn fill_corridor_partners(
     rng: &mut SplitMix64,
 ) {
     let c = CONFIG.descriptor_dim;
-    let plane = CONFIG.map_len();
     let w = CONFIG.projection.width;
     let radius = f64::from(CONFIG.prior.corridor_radius(0));
     let mut rows: Vec<Vec<(u16, bool)>> = vec![Vec::new(); CONFIG.crop.height];
@@ -408,7 +407,7 @@ fn fill_corridor_partners(
         code([f64::from(rows[r][i].0), r as f64], &mut v);
         let pix = usize::from(e.v) * w + usize::from(e.u);
         for (k, &val) in v.iter().enumerate() {
-            feat_r[k * plane + pix] = val;
+            feat_r[feature_index(k, pix)] = val;
         }
     }
 }

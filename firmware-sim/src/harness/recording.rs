@@ -95,6 +95,20 @@ impl<'a> Cursor<'a> {
         a.copy_from_slice(s);
         Ok(f64::from_le_bytes(a))
     }
+    /// A recorded channel-major map (`C` planes of `out.len() / C` cells, as the recorder
+    /// writes them) into `out` pixel-major ([`crate::feature_index`]).
+    fn channel_major_f32s(&mut self, out: &mut [f32], channels: usize) -> Result<(), String> {
+        let s = self.take(out.len() * 4)?;
+        let cells = out.len() / channels.max(1);
+        for (i, v) in s.chunks_exact(4).enumerate() {
+            let (k, cell) = (i / cells.max(1), i % cells.max(1));
+            if let Some(o) = out.get_mut(crate::feature_index(k, cell)) {
+                *o = f32::from_le_bytes([v[0], v[1], v[2], v[3]]);
+            }
+        }
+        Ok(())
+    }
+
     fn f32s(&mut self, out: &mut [f32]) -> Result<(), String> {
         let s = self.take(out.len() * 4)?;
         for (o, c) in out.iter_mut().zip(s.chunks_exact(4)) {
@@ -228,8 +242,8 @@ pub fn load(bytes: &[u8], inputs: &mut InputStorage) -> Result<RecordMeta, Strin
     }
     let rgb = c.take(width * height * 3)?;
     inputs.rgb[..rgb.len()].copy_from_slice(rgb);
-    c.f32s(&mut inputs.feat_r)?;
-    c.f32s(&mut inputs.feat_c)?;
+    c.channel_major_f32s(&mut inputs.feat_r, CONFIG.descriptor_dim)?;
+    c.channel_major_f32s(&mut inputs.feat_c, CONFIG.descriptor_dim)?;
     c.f32s(&mut inputs.weights)?;
     if c.at != bytes.len() {
         return Err(format!(
