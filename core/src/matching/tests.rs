@@ -483,3 +483,31 @@ fn exp_approx_error_bound() {
     assert!(exp_approx(-1.0e30) > 0.0 && exp_approx(-1.0e30) < 2e-38);
     assert!(exp_approx(1.0e30).is_finite());
 }
+
+/// `check_finite`'s blocks name the same first bad row as a search value by value: NaN and
+/// both infinities at a block's first and last value, mid-block, in the short last block, and
+/// a second bad value after the first.
+#[test]
+fn the_block_finiteness_test_names_the_first_bad_row() {
+    let c = 24;
+    let n = 64 * 5 + 17;
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        for at in [0, 1, 63, 64, 65, 127, 200, 64 * 5, n - 1] {
+            let mut d = vec![0.5f32; n];
+            d[at] = bad;
+            if at + 70 < n {
+                d[at + 70] = f32::NAN;
+            }
+            let want = d.iter().position(|v| !v.is_finite()).map(|p| p / c);
+            match check_finite(&d, c, Side::Camera) {
+                Err(MatchError::NonFiniteDescriptor { side, index }) => {
+                    assert_eq!(side, Side::Camera);
+                    assert_eq!(Some(index), want, "bad {bad} at {at}");
+                }
+                other => panic!("bad {bad} at {at}: {other:?}"),
+            }
+        }
+    }
+    assert!(check_finite(&vec![1.0f32; n], c, Side::Reflectance).is_ok());
+    assert!(check_finite(&[], c, Side::Reflectance).is_ok());
+}
