@@ -50,6 +50,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+mod floor;
 pub mod frontend;
 pub mod geometry;
 pub mod matching;

@@ -19,6 +19,7 @@
 
 use super::angle::atan2_block;
 use super::error::FrontendError;
+use crate::floor::floor_f32;
 
 /// The most rings (rows of laser ids) the front end handles.
 pub const MAX_RINGS: usize = 256;
@@ -359,7 +360,9 @@ impl<'k> RowEdges<'k> {
         if !(x >= 0.0 && x < ROW_BUCKETS as f32) {
             return self.keys.partition_point(|&k| k >= key);
         }
-        let mut r = usize::from(self.start[x as usize]);
+        // In `[0, ROW_BUCKETS)`: `floor_f32` is the truncation `as` takes, without its
+        // saturation's fixups.
+        let mut r = usize::from(self.start[floor_f32(x) as usize]);
         while r < self.keys.len() && self.keys[r] >= key {
             r += 1;
         }

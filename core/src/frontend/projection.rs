@@ -21,6 +21,7 @@ use super::angle::{atan2_block, fast_atan2};
 use super::error::FrontendError;
 use super::image::{IndexMap, ReflectanceMap};
 use super::laser_id::MAX_RINGS;
+use crate::floor::floor_f32;
 use core::f32::consts::FRAC_1_PI;
 
 /// What each pixel of the projection map shows.
@@ -96,12 +97,12 @@ const BLOCK: usize = 64;
 fn column_from_atan2(atan2: f32, width: usize) -> usize {
     let yaw = -atan2;
     let c = (yaw * FRAC_1_PI + 1.0) * (0.5 * width as f32);
-    // For c >= 0 truncation is floor; `as` saturates (NaN to 0), and the clamp to [0, W-1]
-    // does the rest (yaw = pi is kept off the end). Through `i32` (`width` is at most 4096),
-    // one conversion instruction that vectorises; `as usize` from `f32` is a branchy sequence
-    // on x86-64 (1.6 M of the projection's 9.9 M instructions on a KITTI sweep).
-    let last = width.saturating_sub(1).min(i32::MAX as usize) as i32;
-    (c as i32).clamp(0, last) as usize
+    // The column is `(c as i32).clamp(0, W - 1)`: clamped first in `f32` (NaN to 0, as `as`
+    // does; yaw = pi is kept off the end), then floored by `floor_f32` (truncation, for
+    // `c >= 0`), without `as`'s saturating conversion (a scalar sequence on x86-64). `width`
+    // is at most 4096, below `floor_f32`'s 2^22.
+    let last = width.saturating_sub(1).min((1 << 22) - 1) as f32;
+    floor_f32(c.max(0.0).min(last)) as usize
 }
 
 /// The band of map rows `[first, end)` that laser id `ring` owns (see the module doc).

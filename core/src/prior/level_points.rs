@@ -12,6 +12,7 @@
 
 use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
+use crate::floor::floor_f64;
 use crate::frontend::AzimuthWindow;
 use crate::{Intrinsics, Pose};
 
@@ -214,7 +215,7 @@ fn score_run_level(
             let inside = u >= -0.5 && v >= -0.5 && u < wf && v < hf;
             // In view, `u + 0.5` is in `[0, w)` and `v + 0.5` in `[0, h)`: their floors are
             // the truncations `at_inside` takes, and the cell is below `w h`.
-            let (col, row) = (floor_small(u + 0.5), floor_small(v + 0.5));
+            let (col, row) = (floor_f64(u + 0.5), floor_f64(v + 0.5));
             *cell = if inside {
                 row.wrapping_mul(w32).wrapping_add(col)
             } else {
@@ -229,22 +230,6 @@ fn score_run_level(
         }
     }
     (sum, n)
-}
-
-/// `2^52 + 2^51`: added to an `f64` of magnitude below `2^51`, it leaves the nearest integer
-/// in the low bits of the mantissa.
-const ROUNDING: f64 = 6_755_399_441_055_744.0;
-
-/// `floor(x)` as a `u32` for `x` in `[0, 2^31)` (any other `x`, NaN too: some `u32`), in `f64`
-/// arithmetic alone, so that a block of them vectorises (Rust's saturating `as` is a
-/// scalar conversion and its fixups on x86-64, 13 instructions a point here): `r`, `x`
-/// rounded to the nearest integer by [`ROUNDING`], is the floor unless it lies above `x`, and
-/// then the floor is `r - 1`; the integer is then read from the bits.
-#[inline(always)]
-fn floor_small(x: f64) -> u32 {
-    let r = (x + ROUNDING) - ROUNDING;
-    let f = if r > x { r - 1.0 } else { r };
-    (f + ROUNDING).to_bits() as u32
 }
 
 /// The cell of a point out of view in [`score_run_level`].
@@ -332,44 +317,6 @@ pub(crate) mod tests {
         let tilted = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.01);
         assert!(LevelRows::of(&pose(tilted.matrix() * level, zero)).is_none());
         assert!(LevelRows::of(&pose(level, nalgebra::Vector3::new(0.0, 0.0, 0.5))).is_none());
-    }
-
-    /// `floor_small` is the truncation `as u32` on `[0, 2^31)`: at and beside every integer
-    /// and half integer of the crop's range, the largest values, and a random spread.
-    #[test]
-    fn floor_small_is_the_truncation() {
-        let mut xs: Vec<f64> = vec![
-            0.0,
-            f64::MIN_POSITIVE,
-            0.5,
-            2_147_483_647.0,
-            2_147_483_647.75,
-        ];
-        for k in 0..70_000u32 {
-            for base in [f64::from(k), f64::from(k) + 0.5] {
-                xs.extend([base, next_down(base), next_up(base)]);
-            }
-        }
-        let mut rng = crate::rng::SplitMix64::new(9);
-        xs.extend((0..100_000).map(|_| rng.uniform(0.0, 2_147_483_647.0)));
-        for x in xs
-            .into_iter()
-            .filter(|&x| (0.0..2_147_483_648.0).contains(&x))
-        {
-            assert_eq!(floor_small(x), x as u32, "x = {x:e}");
-        }
-    }
-
-    fn next_up(x: f64) -> f64 {
-        f64::from_bits(x.to_bits() + 1)
-    }
-
-    fn next_down(x: f64) -> f64 {
-        if x == 0.0 {
-            0.0
-        } else {
-            f64::from_bits(x.to_bits() - 1)
-        }
     }
 
     /// The block form of the level probe against one point at a time: the same sum, bit for
