@@ -97,18 +97,21 @@ pub struct PriorConfig {
     /// work on any frame. 32 768 is 3.4 times the most a training case of
     /// the KITTI drive took (9 573 pairs of at most 574 rows), so the per-row share (at least
     /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
-    /// corridors matches every third of them ([`PriorConfig::corridor_rows`]) with 32
-    /// candidates each (16 in a runner-up's run).
+    /// corridors matches every fifth of them ([`PriorConfig::corridor_rows`]) with 54
+    /// candidates each (27 in a runner-up's run).
     pub corridor_pairs: u32,
     /// Most LiDAR edge pixels one guided-matching run matches, 64 to 65 536: when more rows
     /// can have candidates (predicted within reach of the camera edge pixels,
     /// [`crate::matching::Corridors::plan`]), every `k`-th of them is matched, `k` the
     /// least that leaves at most this many. With the pair budget it bounds the matching
     /// stage's per-row work (the corridor scans, the folds, the `lse`s) and RANSAC's
-    /// correspondences, whatever the frame. 1024 is 1.8 times the most a training case of
-    /// the KITTI drive had (574), so it binds on none of KITTI's frames (the validation and
-    /// training drives' results are the same with it and without), while a frame whose 3000
-    /// LiDAR edge pixels all lie in the camera's view is matched on every third.
+    /// correspondences, whatever the frame. 640 is above the most a case of the KITTI drives
+    /// had (574 training, 580 validation), so it binds on none of KITTI's frames (the
+    /// training drive's 480 cases at K = 10 and 192 at K = 4 give the same results at 640 and
+    /// at 1024, field for field; the validation drive's the same poses, one runner-up's
+    /// figures moved), while a frame whose 3000 LiDAR edge pixels all lie in the camera's view
+    /// is matched on every fifth (session 12: 1024 before, every third; the firmware's
+    /// `worst-prior` 115.1 -> 100.1 M).
     pub corridor_rows: u32,
     /// Whether dense matching runs beside the guided one when the azimuth search had no clear
     /// winner (confidence below `min_confidence`), as one more hypothesis compared by
@@ -180,7 +183,7 @@ impl PriorConfig {
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
         corridor_pairs: 32_768,
-        corridor_rows: 1024,
+        corridor_rows: 640,
         dense_when_weak: false,
         hypotheses: 3,
         alternative_iterations: 150,
