@@ -1,4 +1,4 @@
-//! Integer floors of small non-negative floats in float arithmetic alone.
+//! The integer floor of a small non-negative `f32` in float arithmetic alone.
 //!
 //! Rust's `as` conversions saturate (NaN to 0, out of range to the bounds); on x86-64 that is a
 //! scalar conversion with fixups, 12-14 instructions a value, and it keeps a loop from
@@ -8,18 +8,8 @@
 //! stated range (tested against `as` there); any other value gives some integer, which the
 //! callers only use after testing the range themselves.
 
-/// `2^52 + 2^51`.
-const ROUNDING_F64: f64 = 6_755_399_441_055_744.0;
 /// `2^23 + 2^22`.
 const ROUNDING_F32: f32 = 12_582_912.0;
-
-/// `floor(x)` as a `u32` for `x` in `[0, 2^31)` (`x as u32` there).
-#[inline(always)]
-pub(crate) fn floor_f64(x: f64) -> u32 {
-    let r = (x + ROUNDING_F64) - ROUNDING_F64;
-    let f = if r > x { r - 1.0 } else { r };
-    (f + ROUNDING_F64).to_bits() as u32
-}
 
 /// `floor(x)` as a `u32` for `x` in `[0, 2^22)` (`x as u32` there).
 #[inline(always)]
@@ -33,39 +23,6 @@ pub(crate) fn floor_f32(x: f32) -> u32 {
 mod tests {
     extern crate std;
     use super::*;
-    use std::vec::Vec;
-
-    fn next_up(x: f64) -> f64 {
-        f64::from_bits(x.to_bits() + 1)
-    }
-
-    fn next_down(x: f64) -> f64 {
-        if x == 0.0 {
-            0.0
-        } else {
-            f64::from_bits(x.to_bits() - 1)
-        }
-    }
-
-    /// At and beside every integer and half integer up to 70 000, the range's ends, and a
-    /// random spread over the whole range: the truncation `as u32`.
-    #[test]
-    fn floor_f64_is_the_truncation() {
-        let mut xs: Vec<f64> = std::vec![0.0, f64::MIN_POSITIVE, 2_147_483_647.0, 2_147_483_647.75];
-        for k in 0..70_000u32 {
-            for base in [f64::from(k), f64::from(k) + 0.5] {
-                xs.extend([base, next_down(base), next_up(base)]);
-            }
-        }
-        let mut rng = crate::rng::SplitMix64::new(9);
-        xs.extend((0..100_000).map(|_| rng.uniform(0.0, 2_147_483_647.0)));
-        for x in xs
-            .into_iter()
-            .filter(|&x| (0.0..2_147_483_648.0).contains(&x))
-        {
-            assert_eq!(floor_f64(x), x as u32, "x = {x:e}");
-        }
-    }
 
     /// Every `f32` in `[0, 2^22)` whose bits are a multiple of 7 (and all of `[0, 4096)` at
     /// every step of 1/64 and its neighbours): the truncation `as u32`.

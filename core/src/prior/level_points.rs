@@ -6,13 +6,14 @@
 //! the azimuth stage's 116 M instructions went to the column test alone on the firmware's
 //! `worst-prior` scenario). Here the points at [`MIN_RANGE_M`] or beyond are copied once per
 //! frame, in column order, with the index of where each column's points start, so that a probe
-//! reads only its columns' points, contiguous. A probe computes the same values as before (a
-//! level rotation at the origin by its four nonzero products, [`LevelRows`]); only the order
-//! of its sum changed (column order, not the edge buffer's).
+//! reads only its columns' points, contiguous. A probe applies a level rotation at the origin
+//! by its four nonzero products ([`LevelRows`]), in `f32` (the sweep's precision; session 12:
+//! `f64` before, the same cell for all but a point a rounding step from a cell's edge), and
+//! sums in column order (not the edge buffer's).
 
 use super::edge_points::{EdgePoints, MIN_RANGE_M};
 use super::field::EdgeField;
-use crate::floor::floor_f64;
+use crate::floor::floor_f32;
 use crate::frontend::AzimuthWindow;
 use crate::{Intrinsics, Pose};
 
@@ -180,12 +181,16 @@ impl LevelRows {
 
 /// [`score_run`] for a [`LevelRows`] pose.
 ///
-/// A block of points at a time: their field cells first, branch-free (the divisions, the view
-/// test and the conversions vectorise; a point too near the camera gets a NaN column, which the
-/// view test rejects; a point out of view gets [`OUT_OF_VIEW`]), then the field and the sum in
-/// point order. The same operations on each point in view as one point at a time
-/// ([`EdgeField::at_inside`]'s nearest pixel of the same `f64` pixel), so the same sum. A crop
-/// whose cells do not fit a `u32` takes [`score_run`].
+/// A block of points at a time: their field cells first, branch-free in `f32` (the divisions,
+/// the view test and the floors vectorise, eight to a 256-bit vector; a point too near the
+/// camera gets a NaN column, which the view test rejects; a point out of view gets
+/// [`OUT_OF_VIEW`]), then the field and the sum (`f64`) in point order. The pixel is the
+/// `f64` one rounded to `f32` precision (relative 6e-8: 4e-5 px across a 600 px crop), so a
+/// point takes another cell than [`score_run`] would only within that of a cell's edge. On the
+/// firmware's `worst-prior` the probes took 12.6 M instructions in `f64`, 8.6 M in `f32`;
+/// the training drive (K = 4 and 10, with and without the view head's window) registers the
+/// same cases with the same medians, and `calibrate`'s table is unchanged (docs/firmware.md,
+/// session 12). A crop whose cells do not fit a `u32` takes [`score_run`].
 fn score_run_level(
     xyz: &[f32],
     rows: &LevelRows,
@@ -198,24 +203,28 @@ fn score_run_level(
     if w.checked_mul(h).is_none_or(|n| n >= OUT_OF_VIEW as usize) {
         return score_run(xyz, &rows.pose(), k, field);
     }
-    let (wf, hf) = (w as f64 - 0.5, h as f64 - 0.5);
+    let (wf, hf) = (w as f32 - 0.5, h as f32 - 0.5);
     let w32 = w as u32;
     let (mut sum, mut n) = (0.0f64, 0usize);
     let mut cells = [OUT_OF_VIEW; BLOCK];
+    let [m00, m01, m20, m21] = [m00 as f32, m01 as f32, m20 as f32, m21 as f32];
+    let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
+    let near = (MIN_RANGE_M * 0.5) as f32;
+    // In view, `u + 0.5` is in `[0, w)` and `v + 0.5` in `[0, h)` (both below 2^22: the crop's
+    // sides are `u16`): their floors are the truncations `at_inside` takes, and the cell is
+    // below `w h`.
     for block in xyz.chunks(3 * BLOCK) {
         let pts = block.chunks_exact(3);
         let m = pts.len();
         for (cell, p) in cells.iter_mut().zip(pts) {
-            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let (x, y, z) = (p[0], p[1], p[2]);
             let cz = m20 * x + m21 * y;
-            let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
-            let u = if cz <= MIN_RANGE_M * 0.5 { f64::NAN } else { u };
-            let v = k.fy * -z / cz + k.cy;
-            // Written so that NaN fails it too (`at_inside`'s promise).
+            let u = fx * (m00 * x + m01 * y) / cz + cx;
+            let u = if cz <= near { f32::NAN } else { u };
+            let v = fy * -z / cz + cy;
+            // Written so that NaN fails it too.
             let inside = u >= -0.5 && v >= -0.5 && u < wf && v < hf;
-            // In view, `u + 0.5` is in `[0, w)` and `v + 0.5` in `[0, h)`: their floors are
-            // the truncations `at_inside` takes, and the cell is below `w h`.
-            let (col, row) = (floor_f64(u + 0.5), floor_f64(v + 0.5));
+            let (col, row) = (floor_f32(u + 0.5), floor_f32(v + 0.5));
             *cell = if inside {
                 row.wrapping_mul(w32).wrapping_add(col)
             } else {
@@ -319,8 +328,9 @@ pub(crate) mod tests {
         assert!(LevelRows::of(&pose(level, nalgebra::Vector3::new(0.0, 0.0, 0.5))).is_none());
     }
 
-    /// The block form of the level probe against one point at a time: the same sum, bit for
-    /// bit, and the same count, for points near, behind, beside and in front of the camera.
+    /// The block form of the level probe against one point at a time in the same `f32`
+    /// arithmetic: the same sum, bit for bit, and the same count, for points near, behind,
+    /// beside and in front of the camera; and close to the general `f64` probe.
     #[test]
     fn the_block_level_probe_is_the_point_by_point_one() {
         let k = Intrinsics {
@@ -348,25 +358,34 @@ pub(crate) mod tests {
                 nalgebra::Vector3::zeros(),
             );
             let rows = LevelRows::of(&pose).unwrap();
-            let [m00, m01, m20, m21] = rows.0;
+            let [m00, m01, m20, m21] = rows.0.map(|v| v as f32);
+            let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
             let (mut sum, mut n) = (0.0f64, 0usize);
             for p in xyz.chunks_exact(3) {
-                let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                let (x, y, z) = (p[0], p[1], p[2]);
                 let cz = m20 * x + m21 * y;
-                if cz <= MIN_RANGE_M * 0.5 {
+                if cz <= (MIN_RANGE_M * 0.5) as f32 {
                     continue;
                 }
-                let u = k.fx * (m00 * x + m01 * y) / cz + k.cx;
-                let v = k.fy * -z / cz + k.cy;
+                let u = fx * (m00 * x + m01 * y) / cz + cx;
+                let v = fy * -z / cz + cy;
                 if !(u >= -0.5 && v >= -0.5 && u < 511.5 && v < 159.5) {
                     continue;
                 }
-                sum += f64::from(field.at_inside(u, v));
+                sum += f64::from(field.at_inside(f64::from(u), f64::from(v)));
                 n += 1;
             }
             let (s, m) = score_run_level(&xyz, &rows, &k, &field);
             assert!(n > 20, "{n}");
             assert_eq!((s.to_bits(), m), (sum.to_bits(), n), "psi {psi}");
+            // Against the general `f64` probe: the same points in view but for a rounding
+            // step at the crop's edge, the sum within what a few cells' differences make.
+            let (s64, m64) = score_run(&xyz, &pose, &k, &field);
+            assert!(m.abs_diff(m64) <= 2, "psi {psi}: {m} in view against {m64}");
+            assert!(
+                (s - s64).abs() <= 0.02 * s64.abs().max(1.0),
+                "psi {psi}: {s} against {s64}"
+            );
         }
     }
 
