@@ -68,9 +68,11 @@ pub const MAX_IMAGE_HEIGHT: usize = 400;
 pub const IMAGE_BYTES: usize = MAX_IMAGE_WIDTH * MAX_IMAGE_HEIGHT * 3;
 /// Most points of a sweep.
 pub const MAX_POINTS: usize = CONFIG.max_points;
-/// `f32` of the reflectance-branch feature map at stride 1 (`C x H x W`).
+/// `f32` of the reflectance-branch feature map at stride 1 (`C` values for each of `H x W`
+/// cells, pixel-major: [`feature_index`]).
 pub const FEAT_R_LEN: usize = CONFIG.descriptor_dim * CONFIG.map_len();
-/// `f32` of the camera-branch feature map at stride 1 (`C x 160 x 512`).
+/// `f32` of the camera-branch feature map at stride 1 (`C` values for each of `160 x 512`
+/// cells, pixel-major: [`feature_index`]).
 pub const FEAT_C_LEN: usize = CONFIG.descriptor_dim * CONFIG.crop.pixels();
 /// `f32` of the matching layer's weights.
 pub const WEIGHTS_LEN: usize = weights_len(CONFIG.descriptor_dim);

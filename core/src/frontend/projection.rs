@@ -95,13 +95,32 @@ const BLOCK: usize = 64;
 /// [`column_of`] from `atan2(y, x)` already computed.
 #[inline]
 fn column_from_atan2(atan2: f32, width: usize) -> usize {
+    let c = map_coordinate(atan2, width);
+    if width > MAX_FLOOR_WIDTH {
+        let last = width.saturating_sub(1).min(i32::MAX as usize) as i32;
+        return (c as i32).clamp(0, last) as usize;
+    }
+    column_in_floor_range(c, width)
+}
+
+/// The map coordinate `0.5 (-atan2 / pi + 1) W` of a point whose `atan2(y, x)` is `atan2`.
+#[inline]
+fn map_coordinate(atan2: f32, width: usize) -> f32 {
     let yaw = -atan2;
-    let c = (yaw * FRAC_1_PI + 1.0) * (0.5 * width as f32);
-    // The column is `(c as i32).clamp(0, W - 1)`: clamped first in `f32` (NaN to 0, as `as`
-    // does; yaw = pi is kept off the end), then floored by `floor_f32` (truncation, for
-    // `c >= 0`), without `as`'s saturating conversion (a scalar sequence on x86-64). `width`
-    // is at most 4096, below `floor_f32`'s 2^22.
-    let last = width.saturating_sub(1).min((1 << 22) - 1) as f32;
+    (yaw * FRAC_1_PI + 1.0) * (0.5 * width as f32)
+}
+
+/// Widest map whose columns [`column_in_floor_range`] takes (`floor_f32`'s 2^22; `Config`
+/// allows 4096, and [`project`] refuses wider).
+const MAX_FLOOR_WIDTH: usize = 1 << 22;
+
+/// The column of map coordinate `c` in a map at most [`MAX_FLOOR_WIDTH`] wide:
+/// `(c as i32).clamp(0, W - 1)`, clamped first in `f32` (NaN to 0, as `as` does; yaw = pi is
+/// kept off the end), then floored by `floor_f32` (truncation, for `c >= 0`), without `as`'s
+/// saturating conversion (a scalar sequence on x86-64, and it kept the block from vectorising).
+#[inline]
+fn column_in_floor_range(c: f32, width: usize) -> usize {
+    let last = width.saturating_sub(1) as f32;
     floor_f32(c.max(0.0).min(last)) as usize
 }
 
@@ -118,7 +137,8 @@ pub fn rows_of(ring: usize, rings: usize, height: usize) -> (usize, usize) {
 /// `points` are `[x, y, z, reflectance]` (metres, reflectance 0..1), `laser_ids` one per point
 /// from [`super::laser_id::recover_laser_ids`]. Errors: empty sweep, non-finite point, laser id
 /// not below `cfg.rings`, short `laser_ids`, map shapes unlike `cfg`, more than `u32::MAX - 1`
-/// points, `cfg.rings` above [`MAX_RINGS`].
+/// points, `cfg.rings` above [`MAX_RINGS`], a map of `u32::MAX` cells or more or wider than
+/// 2^22 columns ([`FrontendError::InvalidConfig`]).
 pub fn project(
     points: &[[f32; 4]],
     laser_ids: &[u16],
@@ -156,7 +176,7 @@ pub fn project(
         }
         atan2_block(chunk, 1.0, 1.0, &mut atan);
         for ((c, r), (&a, p)) in cols.iter_mut().zip(&mut r2s).zip(atan.iter().zip(chunk)) {
-            *c = column_from_atan2(a, cfg.width) as u32;
+            *c = column_in_floor_range(map_coordinate(a, cfg.width), cfg.width) as u32;
             *r = range2(p);
         }
         let per_point = ids.iter().zip(cols.iter().zip(&r2s));
@@ -207,7 +227,10 @@ fn check(
     if points.is_empty() {
         return Err(FrontendError::EmptyInput);
     }
-    if points.len() >= IndexMap::EMPTY as usize || cfg.height * cfg.width >= u32::MAX as usize {
+    if points.len() >= IndexMap::EMPTY as usize
+        || cfg.height * cfg.width >= u32::MAX as usize
+        || cfg.width > MAX_FLOOR_WIDTH
+    {
         return Err(FrontendError::InvalidConfig);
     }
     if laser_ids.len() < points.len() {

@@ -782,7 +782,8 @@ fn count(d: &[f32], c: usize, side: Side) -> Result<usize, MatchError> {
 
 /// The first non-finite value of `d` as the row (`C` values each) it lies in. Blocks of 64
 /// are tested whole (a branch-free fold, vectorised) and only a failing block is searched:
-/// the same first index as a search value by value, at a fifth of the instructions.
+/// the same first index as a search value by value, at a ninth of the instructions (1.34 ->
+/// 0.15 M in the firmware's `worst-prior`).
 fn check_finite(d: &[f32], c: usize, side: Side) -> Result<(), MatchError> {
     const BLOCK: usize = 64;
     for (b, block) in d.chunks(BLOCK).enumerate() {

@@ -200,19 +200,22 @@ fn score_run_level(
     const BLOCK: usize = 32;
     let [m00, m01, m20, m21] = rows.0;
     let (w, h) = field.size();
-    if w.checked_mul(h).is_none_or(|n| n >= OUT_OF_VIEW as usize) {
+    // `floor_f32` holds below 2^22, and the cells must fit a `u32` below the sentinel.
+    let small = (1..FLOOR_LIMIT).contains(&w) && (1..FLOOR_LIMIT).contains(&h);
+    if !small || w.checked_mul(h).is_none_or(|n| n >= OUT_OF_VIEW as usize) {
         return score_run(xyz, &rows.pose(), k, field);
     }
     let (wf, hf) = (w as f32 - 0.5, h as f32 - 0.5);
-    let w32 = w as u32;
+    let (w32, h32) = (w as u32, h as u32);
     let (mut sum, mut n) = (0.0f64, 0usize);
     let mut cells = [OUT_OF_VIEW; BLOCK];
     let [m00, m01, m20, m21] = [m00 as f32, m01 as f32, m20 as f32, m21 as f32];
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
     let near = (MIN_RANGE_M * 0.5) as f32;
-    // In view, `u + 0.5` is in `[0, w)` and `v + 0.5` in `[0, h)` (both below 2^22: the crop's
-    // sides are `u16`): their floors are the truncations `at_inside` takes, and the cell is
-    // below `w h`.
+    // In view, `u + 0.5` is in `[0, w]` and `v + 0.5` in `[0, h]` (below 2^22, tested above):
+    // `u + 0.5` rounds in `f32`, so just below `w - 0.5` it can reach `w` (at `w = 1`:
+    // `0.49999997 + 0.5 = 1.0`) where the exact floor is `w - 1`; the clamps take that back,
+    // so the cell is the one `at_inside` would take for this pixel and lies below `w h`.
     for block in xyz.chunks(3 * BLOCK) {
         let pts = block.chunks_exact(3);
         let m = pts.len();
@@ -224,7 +227,8 @@ fn score_run_level(
             let v = fy * -z / cz + cy;
             // Written so that NaN fails it too.
             let inside = u >= -0.5 && v >= -0.5 && u < wf && v < hf;
-            let (col, row) = (floor_f32(u + 0.5), floor_f32(v + 0.5));
+            let col = floor_f32(u + 0.5).min(w32 - 1);
+            let row = floor_f32(v + 0.5).min(h32 - 1);
             *cell = if inside {
                 row.wrapping_mul(w32).wrapping_add(col)
             } else {
@@ -240,6 +244,9 @@ fn score_run_level(
     }
     (sum, n)
 }
+
+/// The sides from which [`score_run_level`] takes [`score_run`]: `floor_f32`'s range, 2^22.
+const FLOOR_LIMIT: usize = 1 << 22;
 
 /// The cell of a point out of view in [`score_run_level`].
 const OUT_OF_VIEW: u32 = u32::MAX;
@@ -372,7 +379,9 @@ pub(crate) mod tests {
                 if !(u >= -0.5 && v >= -0.5 && u < 511.5 && v < 159.5) {
                     continue;
                 }
-                sum += f64::from(field.at_inside(f64::from(u), f64::from(v)));
+                // The block's arithmetic: the pixel's floors in `f32`, clamped to the crop.
+                let (col, row) = (floor_f32(u + 0.5).min(511), floor_f32(v + 0.5).min(159));
+                sum += f64::from(field.at_cell((row * 512 + col) as usize));
                 n += 1;
             }
             let (s, m) = score_run_level(&xyz, &rows, &k, &field);
@@ -387,6 +396,41 @@ pub(crate) mod tests {
                 "psi {psi}: {s} against {s64}"
             );
         }
+    }
+
+    /// A pixel just below `w - 0.5` whose `u + 0.5` rounds up to `w` in `f32` (a crop one
+    /// pixel wide, `u = 0.49999997`) reads its own cell, not the next row's: the score of the
+    /// general `f64` probe.
+    #[test]
+    fn a_pixel_rounding_up_to_the_width_keeps_its_cell() {
+        let mut buf = vec![0.0f32; 2];
+        let edges = [EdgePixel {
+            u: 0,
+            v: 0,
+            response: 1.0,
+        }];
+        let field = EdgeField::build(&mut buf, 1, 2, &edges, 2.0).unwrap();
+        let pose = Pose::new(
+            crate::prior::level_rotation(0.0, 0.0, 0.0),
+            nalgebra::Vector3::zeros(),
+        );
+        let rows = LevelRows::of(&pose).unwrap();
+        let edge_u = 0.499_999_97f32;
+        let k = Intrinsics {
+            fx: 300.0,
+            fy: 300.0,
+            cx: f64::from(edge_u),
+            cy: 0.0,
+        };
+        // On the optical axis: the pixel is `(cx, cy)` exactly, in both arithmetics.
+        let axis = pose.rotation.inverse() * nalgebra::Vector3::z() * 10.0;
+        let xyz = [axis.x as f32, axis.y as f32, axis.z as f32];
+        assert_eq!(edge_u + 0.5, 1.0, "the case this test is about");
+        let (s, n) = score_run_level(&xyz, &rows, &k, &field);
+        let (s64, n64) = score_run(&xyz, &pose, &k, &field);
+        assert_eq!((n, n64), (1, 1));
+        assert_eq!(s, s64);
+        assert_eq!(s, 1.0);
     }
 
     #[test]

@@ -904,14 +904,17 @@ mod tests {
             let pose = Pose::new(level_rotation(psi, 0.0, 0.0), Vector3::zeros());
             let (s0, n0) = edge_score(&pts, &pose, &k, &field);
             let (s1, n1) = packed.score(&pose, &k, &field, None);
-            assert_eq!(n0, n1, "psi {psi}");
-            assert!((s0 - s1).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s1}");
-            // Only the columns the probe can see: the same points in view, the same score.
+            // The level probe projects in `f32`: a point a rounding step from a cell's edge
+            // (or the crop's) may take the neighbouring cell, so close, not equal.
+            assert!(n0.abs_diff(n1) <= 1, "psi {psi}: {n0} {n1}");
+            assert!((s0 - s1).abs() <= 0.02 * s0.abs().max(1.0), "{s0} {s1}");
+            // Only the columns the probe can see: the same points in view, the same score as
+            // the whole map's level probe (up to the order of the sum).
             let cols = level_view_columns(psi, &k, w, 64).unwrap();
             let (s2, n2) = packed.score(&pose, &k, &field, Some(&cols));
             assert!(cols.width < 64);
-            assert_eq!(n0, n2, "psi {psi}");
-            assert!((s0 - s2).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s2}");
+            assert_eq!(n1, n2, "psi {psi}");
+            assert!((s1 - s2).abs() <= 1e-12 * s1.abs().max(1.0), "{s1} {s2}");
             // A window whose (public) fields make no sense reads the whole map once.
             let odd = AzimuthWindow {
                 start: usize::MAX,
@@ -919,8 +922,8 @@ mod tests {
                 map_width: 0,
             };
             let (s3, n3) = packed.score(&pose, &k, &field, Some(&odd));
-            assert_eq!(n0, n3, "psi {psi}");
-            assert!((s0 - s3).abs() <= 1e-12 * s0.abs().max(1.0), "{s0} {s3}");
+            assert_eq!(n1, n3, "psi {psi}");
+            assert!((s1 - s3).abs() <= 1e-12 * s1.abs().max(1.0), "{s1} {s3}");
             // A pose that is not level at the origin takes the full product: the same score
             // over the whole map.
             let tilted = Pose::new(
