@@ -239,11 +239,29 @@ fn apply(pose: &Pose, xi: &Vec6) -> Pose {
     let omega = Vector3::new(xi[0], xi[1], xi[2]);
     let rho = Vector3::new(xi[3], xi[4], xi[5]);
     let dr = Rotation3::new(omega);
-    let rotation = dr * pose.rotation;
-    // Re-orthonormalise to stop drift over many iterations.
-    let m: Matrix3<f64> = *rotation.matrix();
-    let rotation = Rotation3::from_matrix_eps(&m, 1e-15, 8, rotation);
+    let rotation = renormalise(dr * pose.rotation);
     Pose::new(rotation, dr * pose.translation + rho)
+}
+
+/// `r` made orthonormal again after a product's rounding: its rows Gram-Schmidt'ed (the
+/// third the cross product of the first two), so that drift cannot build up over many steps.
+/// A product of two rotations is orthonormal to rounding (about 1e-16), so this moves it by
+/// about that much; it replaces nalgebra's iterative `from_matrix_eps` (about 500
+/// instructions a step, 1.6 M of the firmware's `worst-prior`).
+fn renormalise(r: Rotation3<f64>) -> Rotation3<f64> {
+    let m = r.matrix();
+    let x = m.row(0).transpose();
+    let y = m.row(1).transpose();
+    let x = x / x.norm();
+    let y = y - x * x.dot(&y);
+    let y = y / y.norm();
+    let z = x.cross(&y);
+    let m = Matrix3::from_rows(&[x.transpose(), y.transpose(), z.transpose()]);
+    if m.iter().all(|v| v.is_finite()) {
+        Rotation3::from_matrix_unchecked(m)
+    } else {
+        r
+    }
 }
 
 #[cfg(test)]
@@ -308,6 +326,29 @@ mod tests {
         );
         assert!(pts.iter().all(|c| c.squared_error(&behind, &k).is_none()));
         assert_eq!(fit_sample(&pts, &k, &behind), behind);
+    }
+
+    /// `renormalise` gives an orthonormal, proper matrix within rounding of its input: a
+    /// thousand products of random small rotations drift no further than one product does.
+    #[test]
+    fn renormalised_products_stay_rotations() {
+        let mut rng = SplitMix64::new(4);
+        let mut r = Rotation3::identity();
+        for _ in 0..1000 {
+            let w = Vector3::new(
+                rng.uniform(-0.1, 0.1),
+                rng.uniform(-0.1, 0.1),
+                rng.uniform(-0.1, 0.1),
+            );
+            let product = Rotation3::new(w) * r;
+            r = renormalise(product);
+            let m = r.matrix();
+            let off = (m.transpose() * m - Matrix3::identity()).abs().max();
+            assert!(off < 1e-15, "{off}");
+            assert!((m.determinant() - 1.0).abs() < 1e-15);
+            assert!((m - product.matrix()).abs().max() < 1e-14);
+        }
+        assert_eq!(renormalise(Rotation3::identity()), Rotation3::identity());
     }
 
     #[test]
