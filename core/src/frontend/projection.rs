@@ -280,6 +280,7 @@ fn fill_values(points: &[[f32; 4]], mode: MapMode, idx: &[u32], pixels: &mut [f3
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
 
     #[test]
@@ -357,5 +358,28 @@ mod tests {
         let wide = ProjectionConfig { width: 8, ..cfg };
         let e = project(&pts[..1], &[0], &wide, &mut map, &mut index);
         assert_eq!(e, Err(FrontendError::ShapeMismatch));
+        // Wider than the block pass's floor handles (2^22 columns): refused, not misplaced.
+        let w = MAX_FLOOR_WIDTH + 1;
+        let (mut m, mut ix) = (std::vec![0.0f32; w], std::vec![0u32; w]);
+        let mut map = ReflectanceMap::new(&mut m, 1, w).unwrap();
+        let mut index = IndexMap::new(&mut ix, 1, w).unwrap();
+        let huge = ProjectionConfig {
+            height: 1,
+            width: w,
+            rings: 1,
+            mode: MapMode::Reflectance,
+        };
+        let e = project(&pts[..1], &[0], &huge, &mut map, &mut index);
+        assert_eq!(e, Err(FrontendError::InvalidConfig));
+    }
+
+    /// `column_of` on a map wider than 2^22 takes the saturating conversion: the same ends
+    /// and middle as a narrow map's.
+    #[test]
+    fn columns_of_a_very_wide_map() {
+        let w = MAX_FLOOR_WIDTH + 10;
+        assert_eq!(column_of(1.0, 0.0, w), w / 2);
+        assert_eq!(column_of(-1.0, -1e-6, w), w - 1);
+        assert_eq!(column_of(-1.0, 1e-6, w), 0);
     }
 }

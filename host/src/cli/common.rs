@@ -461,7 +461,7 @@ pub struct PoseArgs {
     pub corridor_pairs: u32,
     /// Row budget of one guided-matching run, 64 to 65536: when more LiDAR edge pixels are in
     /// reach of the camera edges, every k-th of them is matched (k the least that leaves at
-    /// most this many).
+    /// most this many). A wider --corridor-px reaches more rows: widen this with it.
     #[arg(long, default_value_t = PriorConfig::LEVEL.corridor_rows)]
     pub corridor_rows: u32,
     /// RANSAC's iteration cap for the azimuth's runners-up (the second and third hypotheses
