@@ -5,7 +5,7 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use eepnet_core::geometry::{Correspondence, Intrinsics, Pose, Subset};
 use eepnet_core::pose::epnp;
-use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{columns_len, estimate, RansacConfig};
 use eepnet_core::rng::SplitMix64;
 use nalgebra::Vector3;
 
@@ -46,9 +46,10 @@ fn bench(c: &mut Criterion) {
     });
     let (k, noisy) = matches(3000, 0.5, 2);
     let mut mask = vec![false; noisy.len()];
+    let mut columns = vec![0.0; columns_len(noisy.len())];
     let default = RansacConfig::default();
     c.bench_function("ransac/3000_matches_50pct/default", |b| {
-        b.iter(|| estimate(black_box(&noisy), &k, &default, &mut mask))
+        b.iter(|| estimate(black_box(&noisy), &k, &default, &mut mask, &mut columns))
     });
     let capped = RansacConfig {
         max_iterations: 100,
@@ -56,7 +57,7 @@ fn bench(c: &mut Criterion) {
         ..RansacConfig::default()
     };
     c.bench_function("ransac/3000_matches_50pct/cap_100", |b| {
-        b.iter(|| estimate(black_box(&noisy), &k, &capped, &mut mask))
+        b.iter(|| estimate(black_box(&noisy), &k, &capped, &mut mask, &mut columns))
     });
 }
 

@@ -3,7 +3,7 @@
 
 use eepnet_core::geometry::{Correspondence, Intrinsics, Pose, Subset};
 use eepnet_core::pose::epnp;
-use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{columns_len, estimate, RansacConfig};
 use eepnet_core::pose::refine::{refine_lm, LmConfig};
 use eepnet_core::protocol::metrics::{geodesic_deg, rte, RegistrationError};
 use eepnet_core::rng::SplitMix64;
@@ -86,7 +86,8 @@ fn scene(spec: Spec, k: &Intrinsics) -> (Pose, Vec<Correspondence>, Vec<bool>) {
 
 fn run(corr: &[Correspondence], k: &Intrinsics, cfg: &RansacConfig) -> Result<Pose, PoseError> {
     let mut mask = vec![false; corr.len()];
-    estimate(corr, k, cfg, &mut mask).map(|o| o.pose)
+    let mut columns = vec![0.0; columns_len(corr.len())];
+    estimate(corr, k, cfg, &mut mask, &mut columns).map(|o| o.pose)
 }
 
 #[test]
@@ -102,7 +103,8 @@ fn noise_free_to_1e6() {
         };
         let (gt, corr, _) = scene(spec, &k);
         let mut mask = vec![false; corr.len()];
-        let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask).unwrap();
+        let mut columns = vec![0.0; columns_len(corr.len())];
+        let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask, &mut columns).unwrap();
         assert_eq!(out.inliers, corr.len());
         assert!(geodesic_deg(&gt, &out.pose) < 1e-6, "seed {seed}");
         assert!(rte(&gt, &out.pose) < 1e-6, "seed {seed}");
@@ -123,7 +125,8 @@ fn one_pixel_noise() {
         };
         let (gt, corr, _) = scene(spec, &k);
         let mut mask = vec![false; corr.len()];
-        let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask).unwrap();
+        let mut columns = vec![0.0; columns_len(corr.len())];
+        let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask, &mut columns).unwrap();
         let e = RegistrationError::between(&gt, &out.pose);
         assert!(e.rre_deg < 0.05 && e.rte_m < 0.05, "seed {seed}: {e:?}");
         // 1 px Gaussian noise per axis: RMS of the 2-D residual is about sqrt(2).
@@ -155,7 +158,8 @@ fn outliers_up_to_seventy_percent() {
                 ..Default::default()
             };
             let mut mask = vec![false; corr.len()];
-            let out = estimate(&corr, &k, &cfg, &mut mask).unwrap();
+            let mut columns = vec![0.0; columns_len(corr.len())];
+            let out = estimate(&corr, &k, &cfg, &mut mask, &mut columns).unwrap();
             let e = RegistrationError::between(&gt, &out.pose);
             assert!(
                 e.geodesic_deg < 0.5 && e.rte_m < 0.05,
@@ -296,7 +300,8 @@ fn points_behind_the_camera_never_count() {
         c.point = [pw.x, pw.y, pw.z];
     }
     let mut mask = vec![false; corr.len()];
-    let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask).unwrap();
+    let mut columns = vec![0.0; columns_len(corr.len())];
+    let out = estimate(&corr, &k, &RansacConfig::default(), &mut mask, &mut columns).unwrap();
     assert!(geodesic_deg(&gt, &out.pose) < 0.1);
     for (i, c) in corr.iter().enumerate() {
         if mask[i] {

@@ -98,6 +98,7 @@ fn check_sizes(c: &Config) -> Result<(), TestCaseError> {
         m,
         m,
         m,
+        5 * m,
         kept,
         kept,
         kept,
@@ -433,13 +434,14 @@ proptest! {
         guide in prop::option::of(prop::collection::vec(wild_f64(), 12)),
     ) {
         let mut inliers = vec![false; corr.len().saturating_sub(short)];
-        if let Ok(out) = ransac::estimate(&corr, &k, &cfg, &mut inliers) {
+        let mut columns = vec![0.0; ransac::columns_len(corr.len()).saturating_sub(short)];
+        if let Ok(out) = ransac::estimate(&corr, &k, &cfg, &mut inliers, &mut columns) {
             prop_assert!(out.pose.is_finite());
             prop_assert!(out.inliers <= corr.len());
         }
         let guided = RansacConfig { hypotheses: ransac::HypothesisSource::FromGuide, ..cfg };
         let guide = guide.and_then(|g| Pose::from_row_major_3x4(&g.try_into().unwrap()));
-        if let Ok(out) = ransac::estimate_near(&corr, &k, &guided, guide.as_ref(), &mut inliers) {
+        if let Ok(out) = ransac::estimate_near(&corr, &k, &guided, guide.as_ref(), &mut inliers, &mut columns) {
             prop_assert!(out.pose.is_finite());
             prop_assert!(out.inliers <= corr.len());
         }

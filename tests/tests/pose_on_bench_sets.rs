@@ -2,7 +2,7 @@
 //! success target of the pose-estimation issue, at least 99 % Acc at 50 % outliers, and the
 //! correct handling of a set with no true matches at all.
 
-use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{columns_len, estimate, RansacConfig};
 use eepnet_core::protocol::metrics::RegistrationError;
 use eepnet_core::PoseError;
 use eepnet_synth::pnp_scene::{generate, SceneSpec};
@@ -19,11 +19,13 @@ fn ninety_nine_percent_at_half_outliers() {
             seed: 10_000 + seed,
         });
         let mut mask = vec![false; set.corr.len()];
+        let mut columns = vec![0.0; columns_len(set.corr.len())];
         if let Ok(out) = estimate(
             &set.corr,
             &set.intrinsics,
             &RansacConfig::default(),
             &mut mask,
+            &mut columns,
         ) {
             let e = RegistrationError::between(&set.gt, &out.pose);
             accurate += usize::from(e.is_accurate());
@@ -48,12 +50,13 @@ fn pure_outliers_give_no_accurate_pose() {
         seed: 5,
     });
     let mut mask = vec![false; set.corr.len()];
+    let mut columns = vec![0.0; columns_len(set.corr.len())];
     let cfg = RansacConfig {
         max_iterations: 300,
         min_inliers: 50,
         ..RansacConfig::default()
     };
-    match estimate(&set.corr, &set.intrinsics, &cfg, &mut mask) {
+    match estimate(&set.corr, &set.intrinsics, &cfg, &mut mask, &mut columns) {
         Err(e) => assert_eq!(e, PoseError::NoConsensus),
         Ok(out) => {
             // Random pixels can line up by chance; such a pose must not look like the truth.

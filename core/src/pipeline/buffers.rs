@@ -74,6 +74,10 @@ macro_rules! workspace_table {
             origin / ORIGIN: u32 = 0, |c| c.max_matches();
             /// RANSAC inlier mask over the correspondences, `min(N_r, N_c)`.
             inliers / INLIERS: bool = false, |c| c.max_matches();
+            /// RANSAC's scoring columns (the correspondences' coordinates column by column),
+            /// `5 min(N_r, N_c)` ([`ransac::columns_len`](crate::pose::ransac::columns_len)).
+            ransac_columns / RANSAC_COLUMNS: f64 = 0.0,
+                |c| $crate::pose::ransac::columns_len(c.max_matches());
             /// The leading hypothesis's matches, kept while the next one runs,
             /// [`Config::kept_len`].
             kept_matches / KEPT_MATCHES: $crate::matching::Match = $crate::matching::Match::ZERO,

@@ -1099,6 +1099,7 @@ impl Registrar {
             &cfg,
             guide.as_ref(),
             &mut ws.p.inliers[..n],
+            ws.p.ransac_columns,
         )?;
         Ok(out)
     }

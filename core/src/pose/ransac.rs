@@ -22,7 +22,11 @@
 //!
 //! After the loop: an EPnP refit on all inliers, LM refinement on them, re-selection of the
 //! inliers under the refined pose, and (if the set changed) another refinement, up to three rounds.
-//! The caller owns the inlier mask; nothing else is stored, so memory is O(1) beyond the input.
+//! The caller owns the inlier mask and the scoring's columns ([`columns_len`]: the
+//! correspondences' coordinates laid out column by column once per call); nothing else is
+//! stored, so memory is O(1) beyond the input and those two.
+
+use core::ops::Range;
 
 use crate::geometry::{Correspondence, Intrinsics, Pose, Subset, MIN_DEPTH_M};
 use crate::pose::epnp;
@@ -302,9 +306,11 @@ fn required_iterations_accepting(w: f64, s: usize, accept: f64, confidence: f64,
 }
 
 /// Estimates the pose from `corr` with RANSAC, writing the final inlier mask into `inliers`
-/// (`inliers.len() >= corr.len()`).
+/// (`inliers.len() >= corr.len()`); `columns` is scratch of at least [`columns_len`]`(N)`
+/// values (the correspondences' coordinates column by column, for the scoring).
 ///
-/// Errors: [`PoseError::InvalidConfig`], [`PoseError::BufferTooSmall`],
+/// Errors: [`PoseError::InvalidConfig`], [`PoseError::BufferTooSmall`] (the mask or the
+/// columns),
 /// [`PoseError::NonFinite`] (any non-finite correspondence or intrinsic),
 /// [`PoseError::TooFewPoints`] (fewer than `min_inliers`), [`PoseError::NoConsensus`].
 pub fn estimate(
@@ -312,8 +318,17 @@ pub fn estimate(
     k: &Intrinsics,
     cfg: &RansacConfig,
     inliers: &mut [bool],
+    columns: &mut [f64],
 ) -> Result<RansacOutcome, PoseError> {
-    estimate_near(corr, k, cfg, None, inliers)
+    estimate_near(corr, k, cfg, None, inliers, columns)
+}
+
+/// `f64` of the scratch [`estimate`] and [`estimate_near`] need for `n` correspondences: their
+/// five coordinates (`X`, `Y`, `Z`, `u`, `v`) column by column, so that the scoring reads them
+/// four to a vector where it copied each block into columns before (2.7 M instructions of the
+/// firmware's worst frame).
+pub const fn columns_len(n: usize) -> usize {
+    5 * n
 }
 
 /// [`estimate`] with the pose the correspondences were found around (the guided pipeline's
@@ -326,14 +341,17 @@ pub fn estimate_near(
     cfg: &RansacConfig,
     guide: Option<&Pose>,
     inliers: &mut [bool],
+    columns: &mut [f64],
 ) -> Result<RansacOutcome, PoseError> {
     cfg.validate()?;
     let start = guide.filter(|g| cfg.hypotheses == HypothesisSource::FromGuide && g.is_finite());
-    if inliers.len() < corr.len() {
-        return Err(PoseError::BufferTooSmall {
-            needed: corr.len(),
-            got: inliers.len(),
-        });
+    for (needed, got) in [
+        (corr.len(), inliers.len()),
+        (columns_len(corr.len()), columns.len()),
+    ] {
+        if got < needed {
+            return Err(PoseError::BufferTooSmall { needed, got });
+        }
     }
     if !k.is_valid() || corr.iter().any(|c| !c.is_finite()) {
         return Err(PoseError::NonFinite);
@@ -346,16 +364,18 @@ pub fn estimate_near(
         });
     }
     let mask = &mut inliers[..corr.len()];
+    let cols = Columns::fill(corr, columns);
+    let set = (corr, &cols);
     let thr2 = cfg.threshold_px * cfg.threshold_px;
     let (best, iterations) =
-        search(corr, k, cfg, start, thr2, mask).ok_or(PoseError::NoConsensus)?;
-    let mut count = mark_inliers(corr, k, &best, thr2, mask);
+        search(set, k, cfg, start, thr2, mask).ok_or(PoseError::NoConsensus)?;
+    let mut count = mark_inliers(&cols, k, &best, thr2, mask);
     if count < min_inliers {
         return Err(PoseError::NoConsensus);
     }
     let mut pose = best;
     if cfg.refine {
-        (pose, count) = polish(corr, k, cfg, thr2, pose, count, mask);
+        (pose, count) = polish(set, k, cfg, thr2, pose, count, mask);
         if count < min_inliers {
             return Err(PoseError::NoConsensus);
         }
@@ -371,7 +391,7 @@ pub fn estimate_near(
 /// The hypothesis loop with local optimisation: the best pose by inlier count and the
 /// iterations drawn. `mask` is scratch here (its contents on return are unspecified).
 fn search(
-    corr: &[Correspondence],
+    (corr, cols): Set<'_>,
     k: &Intrinsics,
     cfg: &RansacConfig,
     start: Option<&Pose>,
@@ -402,7 +422,7 @@ fn search(
         let floor = best.map_or(cfg.sample_size, |b| b.1);
         let offset = if sprt.is_some() { offsets.below(n) } else { 0 };
         let scorer = Scorer::new(&pose, k, thr2);
-        let count = match score(corr, &scorer, floor, offset, sprt.as_ref()) {
+        let count = match score(cols, &scorer, floor, offset, sprt.as_ref()) {
             Score::Count(c) => c,
             Score::Beaten => continue,
             Score::Rejected { tested, agreeing } => {
@@ -412,7 +432,7 @@ fn search(
                 continue;
             }
         };
-        let improved = local_optimisation(corr, k, thr2, pose, count, mask);
+        let improved = local_optimisation((corr, cols), k, thr2, pose, count, mask);
         best = Some(improved);
         let w = improved.1 as f64 / n as f64;
         let accept = match sprt.as_mut() {
@@ -577,24 +597,23 @@ enum Score {
 /// at block ends, which rejects no more often than testing after every correspondence would).
 const SCORE_BLOCK: usize = 32;
 
-/// Scores `scorer` on `corr` in the order `offset, offset + 1, .., N - 1, 0, .., offset - 1`:
+/// Scores `scorer` on `cols` in the order `offset, offset + 1, .., N - 1, 0, .., offset - 1`:
 /// the inlier count if it beats `floor`, stopping once it cannot, or once the SPRT rejects.
 fn score(
-    corr: &[Correspondence],
+    cols: &Columns<'_>,
     scorer: &Scorer,
     floor: usize,
     offset: usize,
     sprt: Option<&SprtState>,
 ) -> Score {
-    let n = corr.len();
+    let n = cols.len();
     let offset = offset.min(n);
     let test = sprt.filter(|t| t.active);
     let mut count = 0usize;
     let mut seen = 0usize;
-    let (tail, head) = corr.split_at(offset);
-    for block in head.chunks(SCORE_BLOCK).chain(tail.chunks(SCORE_BLOCK)) {
-        count += scorer.count(block);
+    for block in blocks(offset..n, SCORE_BLOCK).chain(blocks(0..offset, SCORE_BLOCK)) {
         seen += block.len();
+        count += scorer.count(cols, block);
         if count + (n - seen) <= floor {
             return Score::Beaten;
         }
@@ -620,7 +639,7 @@ fn score(
 /// with one outlier among five still lands near the truth, and the refit pulls it in, so far
 /// fewer samples are needed at low inlier ratios.
 fn local_optimisation(
-    corr: &[Correspondence],
+    (corr, cols): Set<'_>,
     k: &Intrinsics,
     thr2: f64,
     mut pose: Pose,
@@ -628,11 +647,11 @@ fn local_optimisation(
     mask: &mut [bool],
 ) -> (Pose, usize) {
     for _ in 0..4 {
-        mark_inliers(corr, k, &pose, thr2, mask);
+        mark_inliers(cols, k, &pose, thr2, mask);
         let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) else {
             break;
         };
-        match count_inliers(corr, k, &sol.pose, thr2, count) {
+        match count_inliers(cols, k, &sol.pose, thr2, count) {
             Some(c) => {
                 pose = sol.pose;
                 count = c;
@@ -643,8 +662,58 @@ fn local_optimisation(
     (pose, count)
 }
 
+/// The correspondences and their [`Columns`].
+type Set<'a> = (&'a [Correspondence], &'a Columns<'a>);
+
+/// The correspondences' coordinates column by column, in the caller's scratch
+/// ([`columns_len`]): what the scoring reads.
+struct Columns<'a> {
+    x: &'a [f64],
+    y: &'a [f64],
+    z: &'a [f64],
+    u: &'a [f64],
+    v: &'a [f64],
+}
+
+impl<'a> Columns<'a> {
+    /// Lays `corr` out in `buf` (at least [`columns_len`]`(corr.len())` values; checked by the
+    /// caller, a shorter one gives shorter columns).
+    fn fill(corr: &[Correspondence], buf: &'a mut [f64]) -> Self {
+        let n = corr.len().min(buf.len() / 5);
+        let (x, rest) = buf.split_at_mut(n);
+        let (y, rest) = rest.split_at_mut(n);
+        let (z, rest) = rest.split_at_mut(n);
+        let (u, rest) = rest.split_at_mut(n);
+        let v = &mut rest[..n];
+        for (i, c) in corr[..n].iter().enumerate() {
+            x[i] = c.point[0];
+            y[i] = c.point[1];
+            z[i] = c.point[2];
+            u[i] = c.pixel[0];
+            v[i] = c.pixel[1];
+        }
+        Self { x, y, z, u, v }
+    }
+
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+}
+
+/// `c[range]` as [`LANES`] values, when it is that long.
+#[inline(always)]
+fn lane_ref(c: &[f64], range: Range<usize>) -> Option<&[f64; LANES]> {
+    c.get(range)?.try_into().ok()
+}
+
+/// `range` in consecutive blocks of `size` (the last one shorter), as `chunks` would cut it.
+fn blocks(range: Range<usize>, size: usize) -> impl Iterator<Item = Range<usize>> {
+    let end = range.end;
+    range.step_by(size).map(move |s| s..(s + size).min(end))
+}
+
 /// Correspondences a [`Scorer`] tests at once ([`Scorer::mark`]).
-const LANES: usize = 16;
+const LANES: usize = 32;
 
 /// A pose flattened for the scoring loop, with the inlier test written without a division:
 /// `|K (R X + t) - z x|^2 < thr^2 z^2` for `z > 0`.
@@ -676,24 +745,40 @@ impl Scorer {
         }
     }
 
-    /// `out[i] = is_inlier(&block[i])` for the first `block.len()` (at most [`LANES`]) entries,
-    /// and their count. The correspondences are copied into columns first, so that the test
-    /// runs lane by lane (four to a 256-bit vector) with [`Scorer::is_inlier`]'s arithmetic in
-    /// its order: the same decisions bit for bit (test
-    /// `the_lane_wise_test_is_the_inlier_test`), at about a third of the instructions.
+    /// `out[i] = is_inlier(&corr[range.start + i])` for the first `range.len()` (at most
+    /// [`LANES`]) entries, and their count. The test runs lane by lane on the columns (four to
+    /// a 256-bit vector) with [`Scorer::is_inlier`]'s arithmetic in its order: the same
+    /// decisions bit for bit (test `the_lane_wise_test_is_the_inlier_test`). A short block (the
+    /// columns' tail) is copied into zero-padded lanes first.
     #[inline(always)]
-    fn mark(&self, block: &[Correspondence], out: &mut [bool; LANES]) -> usize {
-        let n = block.len().min(LANES);
-        let mut col = [[0.0f64; LANES]; 5];
-        for (i, c) in block[..n].iter().enumerate() {
-            col[0][i] = c.point[0];
-            col[1][i] = c.point[1];
-            col[2][i] = c.point[2];
-            col[3][i] = c.pixel[0];
-            col[4][i] = c.pixel[1];
+    fn mark(&self, cols: &Columns<'_>, range: Range<usize>, out: &mut [bool; LANES]) -> usize {
+        let n = range.len().min(LANES);
+        let full = |c| lane_ref(c, range.clone());
+        match (
+            full(cols.x),
+            full(cols.y),
+            full(cols.z),
+            full(cols.u),
+            full(cols.v),
+        ) {
+            (Some(x), Some(y), Some(z), Some(u), Some(v)) => self.lanes([x, y, z, u, v], out),
+            _ => {
+                let mut pad = [[0.0f64; LANES]; 5];
+                for (p, c) in pad.iter_mut().zip([cols.x, cols.y, cols.z, cols.u, cols.v]) {
+                    let src = c.get(range.start..range.start + n).unwrap_or(&[]);
+                    p[..src.len()].copy_from_slice(src);
+                }
+                let [x, y, z, u, v] = &pad;
+                self.lanes([x, y, z, u, v], out);
+            }
         }
+        out[..n].iter().filter(|&&m| m).count()
+    }
+
+    /// The inlier test on [`LANES`] correspondences given column by column.
+    #[inline(always)]
+    fn lanes(&self, [x, y, z, u, v]: [&[f64; LANES]; 5], out: &mut [bool; LANES]) {
         let (r, t, k) = (&self.r, &self.t, &self.k);
-        let [x, y, z, u, v] = &col;
         for i in 0..LANES {
             let px = r[0] * x[i] + r[1] * y[i] + r[2] * z[i] + t[0];
             let py = r[3] * x[i] + r[4] * y[i] + r[5] * z[i] + t[1];
@@ -702,14 +787,15 @@ impl Scorer {
             let dv = k.fy * py + (k.cy - v[i]) * pz;
             out[i] = (pz > MIN_DEPTH_M) & (du * du + dv * dv < self.thr2 * pz * pz);
         }
-        out[..n].iter().filter(|&&m| m).count()
     }
 
-    /// Inliers among `corr`, [`LANES`] at a time ([`Scorer::mark`]).
+    /// Inliers among the correspondences in `range`, [`LANES`] at a time ([`Scorer::mark`]).
     #[inline(always)]
-    fn count(&self, corr: &[Correspondence]) -> usize {
+    fn count(&self, cols: &Columns<'_>, range: Range<usize>) -> usize {
         let mut out = [false; LANES];
-        corr.chunks(LANES).map(|b| self.mark(b, &mut out)).sum()
+        blocks(range, LANES)
+            .map(|b| self.mark(cols, b, &mut out))
+            .sum()
     }
 
     /// The reference inlier test, one correspondence at a time: `|K (R X + t) - z x|^2 < thr^2
@@ -729,19 +815,19 @@ impl Scorer {
 
 /// Inlier count if it beats `floor`, stopping early once it cannot.
 fn count_inliers(
-    corr: &[Correspondence],
+    cols: &Columns<'_>,
     k: &Intrinsics,
     pose: &Pose,
     thr2: f64,
     floor: usize,
 ) -> Option<usize> {
     let scorer = Scorer::new(pose, k, thr2);
-    let n = corr.len();
+    let n = cols.len();
     let mut count = 0usize;
     // Blocks of 64 keep the loop branch-free inside and the early exit cheap.
-    for (b, block) in corr.chunks(64).enumerate() {
-        count += scorer.count(block);
-        let seen = (b * 64 + block.len()).min(n);
+    for block in blocks(0..n, 64) {
+        let seen = block.end;
+        count += scorer.count(cols, block);
         if count + (n - seen) <= floor {
             return None;
         }
@@ -751,7 +837,7 @@ fn count_inliers(
 
 /// Writes the inlier mask of `pose` and returns its count.
 fn mark_inliers(
-    corr: &[Correspondence],
+    cols: &Columns<'_>,
     k: &Intrinsics,
     pose: &Pose,
     thr2: f64,
@@ -760,9 +846,9 @@ fn mark_inliers(
     let scorer = Scorer::new(pose, k, thr2);
     let mut count = 0;
     let mut out = [false; LANES];
-    for (m, c) in mask.chunks_mut(LANES).zip(corr.chunks(LANES)) {
-        count += scorer.mark(c, &mut out);
-        let n = m.len().min(c.len());
+    for (m, b) in mask.chunks_mut(LANES).zip(blocks(0..cols.len(), LANES)) {
+        let n = m.len().min(b.len());
+        count += scorer.mark(cols, b, &mut out);
         m[..n].copy_from_slice(&out[..n]);
     }
     count
@@ -771,7 +857,7 @@ fn mark_inliers(
 /// Refit on the inliers, refine, re-select; repeat while the inlier set grows (at most 3 rounds).
 /// Keeps the previous pose whenever a step would lose inliers.
 fn polish(
-    corr: &[Correspondence],
+    (corr, cols): Set<'_>,
     k: &Intrinsics,
     cfg: &RansacConfig,
     thr2: f64,
@@ -780,23 +866,23 @@ fn polish(
     mask: &mut [bool],
 ) -> (Pose, usize) {
     if let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) {
-        let refit_count = count_inliers(corr, k, &sol.pose, thr2, 0).unwrap_or(0);
+        let refit_count = count_inliers(cols, k, &sol.pose, thr2, 0).unwrap_or(0);
         if refit_count >= count {
             pose = sol.pose;
-            count = mark_inliers(corr, k, &pose, thr2, mask);
+            count = mark_inliers(cols, k, &pose, thr2, mask);
         }
     }
     for _ in 0..3 {
         let Ok(r) = refine::refine_lm(corr, Subset::Mask(mask), k, &pose, &cfg.lm) else {
             break;
         };
-        let new_count = count_inliers(corr, k, &r.pose, thr2, 0).unwrap_or(0);
+        let new_count = count_inliers(cols, k, &r.pose, thr2, 0).unwrap_or(0);
         if new_count < count {
             break;
         }
         pose = r.pose;
         let grew = new_count > count;
-        count = mark_inliers(corr, k, &pose, thr2, mask);
+        count = mark_inliers(cols, k, &pose, thr2, mask);
         if !grew {
             break;
         }
@@ -840,6 +926,11 @@ mod tests {
     use crate::rng::SplitMix64;
     use nalgebra::Vector3;
     use std::vec::Vec;
+
+    /// Scratch for [`estimate`]'s columns.
+    fn scratch(n: usize) -> Vec<f64> {
+        std::vec![0.0; columns_len(n)]
+    }
 
     fn kitti_k() -> Intrinsics {
         Intrinsics::new(721.5377, 721.5377, 609.5593, 172.854)
@@ -905,13 +996,15 @@ mod tests {
     #[test]
     fn sprt_rejects_a_bad_hypothesis_early() {
         let (gt, corr) = scene(3000, 0.0, 0.0, 3);
+        let mut buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut buf);
         let k = kitti_k();
         // One metre off: no correspondence within 6 px.
         let bad = Pose::new(gt.rotation, gt.translation + Vector3::new(1.0, 0.0, 0.0));
         let scorer = Scorer::new(&bad, &k, 36.0);
         for (epsilon, most) in [(0.0, 1000), (0.2, 64), (0.5, 32)] {
             let t = test_for(3000, epsilon);
-            match score(&corr, &scorer, 5, 1234, Some(&t)) {
+            match score(&cols, &scorer, 5, 1234, Some(&t)) {
                 Score::Rejected { tested, agreeing } => {
                     assert_eq!(agreeing, 0);
                     assert!(tested <= most, "epsilon {epsilon}: {tested} tested");
@@ -920,13 +1013,15 @@ mod tests {
             }
         }
         // Without the test the same hypothesis is scored until it cannot beat the floor.
-        assert_eq!(score(&corr, &scorer, 5, 0, None), Score::Beaten);
+        assert_eq!(score(&cols, &scorer, 5, 0, None), Score::Beaten);
     }
 
     #[test]
     fn sprt_rejects_random_models_after_a_fraction_of_the_points() {
         // The firmware's worst case: random pairs, so every hypothesis is bad.
         let (_, corr) = scene(3000, 1.0, 0.0, 9);
+        let mut buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut buf);
         let k = kitti_k();
         let t = test_for(3000, 0.0);
         let mut rng = SplitMix64::new(5);
@@ -939,7 +1034,7 @@ mod tests {
             };
             let scorer = Scorer::new(&sol.pose, &k, 36.0);
             models += 1;
-            tested += match score(&corr, &scorer, 5, rng.below(corr.len()), Some(&t)) {
+            tested += match score(&cols, &scorer, 5, rng.below(corr.len()), Some(&t)) {
                 Score::Rejected { tested, .. } => tested,
                 _ => corr.len(),
             };
@@ -952,12 +1047,14 @@ mod tests {
     #[test]
     fn sprt_never_rejects_the_true_model_on_noise_free_data() {
         let (gt, corr) = scene(3000, 0.0, 0.0, 4);
+        let mut buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut buf);
         let scorer = Scorer::new(&gt, &kitti_k(), 36.0);
         for epsilon in [0.0, 0.2, 0.5, 0.99] {
             let t = test_for(3000, epsilon);
             for offset in (0..3000).step_by(97) {
                 assert_eq!(
-                    score(&corr, &scorer, 5, offset, Some(&t)),
+                    score(&cols, &scorer, 5, offset, Some(&t)),
                     Score::Count(3000),
                     "epsilon {epsilon}, offset {offset}"
                 );
@@ -968,13 +1065,15 @@ mod tests {
     #[test]
     fn rotated_scoring_counts_like_the_plain_one() {
         let (gt, corr) = scene(1000, 0.4, 1.0, 6);
+        let mut buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut buf);
         let k = kitti_k();
         let scorer = Scorer::new(&gt, &k, 36.0);
-        let want = count_inliers(&corr, &k, &gt, 36.0, 0).unwrap();
+        let want = count_inliers(&cols, &k, &gt, 36.0, 0).unwrap();
         for offset in [0, 1, 31, 32, 500, 999, 1000] {
-            assert_eq!(score(&corr, &scorer, 0, offset, None), Score::Count(want));
+            assert_eq!(score(&cols, &scorer, 0, offset, None), Score::Count(want));
         }
-        assert_eq!(score(&corr, &scorer, want, 17, None), Score::Beaten);
+        assert_eq!(score(&cols, &scorer, want, 17, None), Score::Beaten);
     }
 
     #[test]
@@ -1003,14 +1102,15 @@ mod tests {
         let (gt, corr) = scene(3000, 0.7, 1.0, 8);
         let k = kitti_k();
         let mut m1 = std::vec![false; corr.len()];
+        let mut buf = scratch(corr.len());
         let mut m2 = m1.clone();
         let cfg = RansacConfig::default();
-        let a = estimate(&corr, &k, &cfg, &mut m1).unwrap();
-        let b = estimate(&corr, &k, &cfg, &mut m2).unwrap();
+        let a = estimate(&corr, &k, &cfg, &mut m1, &mut buf).unwrap();
+        let b = estimate(&corr, &k, &cfg, &mut m2, &mut buf).unwrap();
         assert_eq!(a, b);
         assert_eq!(m1, m2);
         let plain = RansacConfig { sprt: None, ..cfg };
-        let c = estimate(&corr, &k, &plain, &mut m2).unwrap();
+        let c = estimate(&corr, &k, &plain, &mut m2, &mut buf).unwrap();
         for o in [a, c] {
             assert!(crate::protocol::metrics::geodesic_deg(&gt, &o.pose) < 0.5);
             assert!(crate::protocol::metrics::rte(&gt, &o.pose) < 0.05);
@@ -1038,14 +1138,17 @@ mod tests {
         let (gt, corr) = scene(3000, 0.7, 1.0, 8);
         let k = kitti_k();
         let mut mask = std::vec![false; corr.len()];
+        let mut buf = scratch(corr.len());
+        let mut own_buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut own_buf);
         let cfg = RansacConfig::GUIDED;
         let guide = guide_near(&gt);
         // The guide alone is about 19 px off at the image centre: no consensus of its own.
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &guide) > 1.4);
         let thr2 = cfg.threshold_px * cfg.threshold_px;
-        let own = count_inliers(&corr, &k, &guide, thr2, 0).unwrap_or(0);
+        let own = count_inliers(&cols, &k, &guide, thr2, 0).unwrap_or(0);
         assert!(own < 100, "the guide has {own} inliers of 900");
-        let near = estimate_near(&corr, &k, &cfg, Some(&guide), &mut mask).unwrap();
+        let near = estimate_near(&corr, &k, &cfg, Some(&guide), &mut mask, &mut buf).unwrap();
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &near.pose) < 0.5);
         assert!(crate::protocol::metrics::rte(&gt, &near.pose) < 0.05);
         // Without a guide the same settings draw EPnP hypotheses: the result of an EPnP
@@ -1054,17 +1157,20 @@ mod tests {
             hypotheses: HypothesisSource::Epnp,
             ..cfg
         };
-        let alone = estimate_near(&corr, &k, &cfg, None, &mut mask).unwrap();
-        assert_eq!(alone, estimate(&corr, &k, &epnp, &mut mask).unwrap());
+        let alone = estimate_near(&corr, &k, &cfg, None, &mut mask, &mut buf).unwrap();
+        assert_eq!(
+            alone,
+            estimate(&corr, &k, &epnp, &mut mask, &mut buf).unwrap()
+        );
         // EPnP hypotheses ignore a guide, and a guide that is not finite is none.
         assert_eq!(
-            estimate_near(&corr, &k, &epnp, Some(&guide), &mut mask).unwrap(),
+            estimate_near(&corr, &k, &epnp, Some(&guide), &mut mask, &mut buf).unwrap(),
             alone
         );
         let mut bad = guide;
         bad.translation.y = f64::NAN;
         assert_eq!(
-            estimate_near(&corr, &k, &cfg, Some(&bad), &mut mask).unwrap(),
+            estimate_near(&corr, &k, &cfg, Some(&bad), &mut mask, &mut buf).unwrap(),
             alone
         );
         // The hypotheses do come from the guide: from one that puts every point behind the
@@ -1074,7 +1180,7 @@ mod tests {
             gt.translation,
         );
         assert_eq!(
-            estimate_near(&corr, &k, &cfg, Some(&behind), &mut mask),
+            estimate_near(&corr, &k, &cfg, Some(&behind), &mut mask, &mut buf),
             Err(PoseError::NoConsensus)
         );
     }
@@ -1089,15 +1195,28 @@ mod tests {
         corr[7].point = [0.0, 0.0, 0.0];
         let behind = gt.inverse().transform(&Vector3::new(1.0, 0.5, -8.0));
         corr[9].point = [behind.x, behind.y, behind.z];
+        let mut buf = scratch(corr.len());
+        let cols = Columns::fill(&corr, &mut buf);
         for pose in [gt, Pose::identity()] {
             for thr in [1.0, 6.0, 40.0] {
                 let scorer = Scorer::new(&pose, &k, thr * thr);
-                for len in [0usize, 1, 7, 31, 32, 33, 64, 300] {
+                for len in [0usize, 1, 7, 15, 16, 17, 31, 32, 33, 64, 300] {
+                    // Full blocks read the columns in place, short ones through padding; a
+                    // range that starts inside the columns reads the same values.
+                    for start in [0usize, 3] {
+                        let end = (start + len).min(corr.len());
+                        let want = corr[start..end]
+                            .iter()
+                            .filter(|c| scorer.is_inlier(c))
+                            .count();
+                        assert_eq!(scorer.count(&cols, start..end), want, "{start}..{end}");
+                    }
                     let block = &corr[..len];
                     let want: Vec<bool> = block.iter().map(|c| scorer.is_inlier(c)).collect();
-                    assert_eq!(scorer.count(block), want.iter().filter(|&&b| b).count());
+                    let mut part_buf = scratch(len);
+                    let part = Columns::fill(block, &mut part_buf);
                     let mut mask = std::vec![true; len];
-                    let n = mark_inliers(block, &k, &pose, thr * thr, &mut mask);
+                    let n = mark_inliers(&part, &k, &pose, thr * thr, &mut mask);
                     assert_eq!(mask, want, "len {len} thr {thr}");
                     assert_eq!(n, want.iter().filter(|&&b| b).count());
                 }
@@ -1110,6 +1229,7 @@ mod tests {
         let k = Intrinsics::new(700.0, 700.0, 600.0, 180.0);
         let corr = [Correspondence::default(); 20];
         let mut mask = [false; 20];
+        let mut buf = scratch(20);
         let bad = [
             RansacConfig {
                 threshold_px: 0.0,
@@ -1144,15 +1264,34 @@ mod tests {
         ];
         for cfg in bad {
             assert_eq!(
-                estimate(&corr, &k, &cfg, &mut mask),
+                estimate(&corr, &k, &cfg, &mut mask, &mut buf),
                 Err(PoseError::InvalidConfig)
             );
         }
         assert_eq!(
-            estimate(&corr, &k, &RansacConfig::default(), &mut mask[..10]),
+            estimate(
+                &corr,
+                &k,
+                &RansacConfig::default(),
+                &mut mask[..10],
+                &mut buf
+            ),
             Err(PoseError::BufferTooSmall {
                 needed: 20,
                 got: 10
+            })
+        );
+        assert_eq!(
+            estimate(
+                &corr,
+                &k,
+                &RansacConfig::default(),
+                &mut mask,
+                &mut buf[..99]
+            ),
+            Err(PoseError::BufferTooSmall {
+                needed: 100,
+                got: 99
             })
         );
     }

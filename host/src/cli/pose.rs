@@ -105,8 +105,9 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     });
     let cfg = a.ransac.config()?;
     let mut mask = vec![false; set.corr.len()];
+    let mut columns = vec![0.0; ransac::columns_len(set.corr.len())];
     let t0 = Instant::now();
-    let out = ransac::estimate(&set.corr, &set.intrinsics, &cfg, &mut mask);
+    let out = ransac::estimate(&set.corr, &set.intrinsics, &cfg, &mut mask, &mut columns);
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     let true_inliers = set.is_inlier.iter().filter(|b| **b).count();
     outln!(
@@ -150,10 +151,11 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
 
 fn solve_timed(set: &PnpSet, cfg: &RansacConfig, repeats: usize) -> serde_json::Value {
     let mut mask = vec![false; set.corr.len()];
+    let mut columns = vec![0.0; ransac::columns_len(set.corr.len())];
     let mut times = Vec::with_capacity(repeats.max(1));
     let mut solve = || {
         let t0 = Instant::now();
-        let r = ransac::estimate(&set.corr, &set.intrinsics, cfg, &mut mask);
+        let r = ransac::estimate(&set.corr, &set.intrinsics, cfg, &mut mask, &mut columns);
         times.push(t0.elapsed().as_secs_f64() * 1e3);
         r
     };

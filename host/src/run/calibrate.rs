@@ -150,7 +150,8 @@ pub fn pool(frames: &[FrameRun], k: &Intrinsics, cfg: &RansacConfig) -> Result<P
     all.sort_by(|a, b| b.0.total_cmp(&a.0));
     let corr: Vec<Correspondence> = all.iter().map(|a| a.2).collect();
     let mut mask = vec![false; corr.len()];
-    let outcome = ransac::estimate(&corr, k, cfg, &mut mask)?;
+    let mut columns = vec![0.0; ransac::columns_len(corr.len())];
+    let outcome = ransac::estimate(&corr, k, cfg, &mut mask, &mut columns)?;
     let mut inliers_per_frame = vec![0; frames.len()];
     for (a, &m) in all.iter().zip(&mask) {
         if m {
