@@ -209,10 +209,24 @@ fn normal_equations(
             k.fy * iz,
             -k.fy * y * iz,
         ];
+        // `ju[4]` and `jv[3]` are zero: their products are left out (for finite values the
+        // same sums bit for bit, as `x + 0 = x` and a sum that starts at `+0` never turns
+        // `-0`), 26 of the 69 multiplies and adds. The tests of `a` and `b` are constants once
+        // the loops are unrolled.
         for a in 0..6 {
-            jtr[a] += ju[a] * r[0] + jv[a] * r[1];
+            jtr[a] += match a {
+                3 => ju[3] * r[0],
+                4 => jv[4] * r[1],
+                _ => ju[a] * r[0] + jv[a] * r[1],
+            };
             for b in a..6 {
-                jtj[(a, b)] += ju[a] * ju[b] + jv[a] * jv[b];
+                let (with_u, with_v) = (a != 4 && b != 4, a != 3 && b != 3);
+                match (with_u, with_v) {
+                    (true, true) => jtj[(a, b)] += ju[a] * ju[b] + jv[a] * jv[b],
+                    (true, false) => jtj[(a, b)] += ju[a] * ju[b],
+                    (false, true) => jtj[(a, b)] += jv[a] * jv[b],
+                    (false, false) => {}
+                }
             }
         }
     }
@@ -330,6 +344,66 @@ mod tests {
 
     /// `renormalise` gives an orthonormal, proper matrix within rounding of its input: a
     /// thousand products of random small rotations drift no further than one product does.
+    /// The normal equations without the zero products are the full sums, bit for bit.
+    #[test]
+    fn the_normal_equations_leave_out_only_zero_products() {
+        let k = Intrinsics::new(718.0, 718.0, 607.0, 185.0);
+        let gt = Pose::from_axis_angle(Vector3::new(0.4, -0.2, 0.1), Vector3::new(0.3, -0.1, 0.8));
+        let corr: [Correspondence; 40] = exact(&k, &gt, 5, (0.5, 80.0), (1.5, 0.6));
+        let mut rng = SplitMix64::new(6);
+        let noisy = corr.map(|mut c| {
+            c.pixel[0] += rng.uniform(-30.0, 30.0);
+            c.pixel[1] += rng.uniform(-30.0, 30.0);
+            c
+        });
+        let start = Pose::new(
+            gt.rotation * Rotation3::new(Vector3::new(0.05, -0.03, 0.02)),
+            gt.translation + Vector3::new(0.3, 0.1, -0.2),
+        );
+        // The sums with every product, as before the zeros were left out.
+        let mut jtj = Mat6::zeros();
+        let mut jtr = Vec6::zeros();
+        for c in &noisy {
+            let p = start.transform(&c.point_vec());
+            if p.z <= MIN_DEPTH_M {
+                continue;
+            }
+            let iz = 1.0 / p.z;
+            let (x, y) = (p.x * iz, p.y * iz);
+            let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
+            let ju = [
+                -k.fx * x * y,
+                k.fx * (1.0 + x * x),
+                -k.fx * y,
+                k.fx * iz,
+                0.0,
+                -k.fx * x * iz,
+            ];
+            let jv = [
+                -k.fy * (1.0 + y * y),
+                k.fy * x * y,
+                k.fy * x,
+                0.0,
+                k.fy * iz,
+                -k.fy * y * iz,
+            ];
+            for a in 0..6 {
+                jtr[a] += ju[a] * r[0] + jv[a] * r[1];
+                for b in 0..6 {
+                    jtj[(a, b)] += ju[a] * ju[b] + jv[a] * jv[b];
+                }
+            }
+        }
+        let (got_jtj, got_jtr) = normal_equations(&noisy, Subset::All, &k, &start);
+        for (g, w) in got_jtj.iter().zip(jtj.iter()) {
+            assert_eq!(g.to_bits(), w.to_bits(), "{g} {w}");
+        }
+        for (g, w) in got_jtr.iter().zip(jtr.iter()) {
+            assert_eq!(g.to_bits(), w.to_bits(), "{g} {w}");
+        }
+        assert!(jtj[(0, 0)] > 0.0 && jtr.iter().all(|v| *v != 0.0));
+    }
+
     #[test]
     fn renormalised_products_stay_rotations() {
         let mut rng = SplitMix64::new(4);
