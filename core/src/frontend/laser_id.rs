@@ -292,20 +292,49 @@ fn from_elevation(points: &[[f32; 4]], cfg: &LaserIdConfig, out: &mut [u16]) -> 
         *k = angle_key(up - (r + 1) as f64 * step);
     }
     let table = RowEdges::new(keys);
-    for (p, id) in points.iter().zip(out.iter_mut()) {
-        let key = elevation_key(p).unwrap_or(if p[2] > 0.0 {
-            f32::INFINITY
-        } else if p[2] < 0.0 {
-            f32::NEG_INFINITY
-        } else {
-            0.0
-        });
-        *id = match &table {
-            Some(t) => t.row(key),
-            None => keys.partition_point(|&k| k >= key),
-        } as u16;
+    // Each block's keys first, in a loop that vectorises (the division, the selects); then
+    // the rows, one point at a time (the bucket's `sqrt` and the walk do not).
+    let mut block = [0.0f32; BLOCK];
+    let mut buckets = [0u32; BLOCK];
+    for (chunk, ids) in points.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
+        for (k, p) in block.iter_mut().zip(chunk) {
+            *k = point_key(p);
+        }
+        let Some(t) = &table else {
+            for (id, &key) in ids.iter_mut().zip(&block) {
+                *id = keys.partition_point(|&k| k >= key) as u16;
+            }
+            continue;
+        };
+        for (b, &key) in buckets.iter_mut().zip(&block) {
+            *b = t.bucket(key);
+        }
+        for ((id, &key), &b) in ids.iter_mut().zip(&block).zip(&buckets) {
+            *id = t.row_from(key, b) as u16;
+        }
     }
     cfg.rings
+}
+
+/// [`elevation_key`], or on the z axis (and for a point that is not finite, where `x^2 + y^2 >
+/// 0` fails) `+inf` above the sensor, `-inf` below it, 0 at it. Branch-free, so that a block
+/// of points vectorises.
+#[inline(always)]
+fn point_key(p: &[f32; 4]) -> f32 {
+    let rho2 = p[0] * p[0] + p[1] * p[1];
+    let key = p[2] * libm::fabsf(p[2]) / rho2;
+    let axis = if p[2] > 0.0 {
+        f32::INFINITY
+    } else if p[2] < 0.0 {
+        f32::NEG_INFINITY
+    } else {
+        0.0
+    };
+    if rho2 > 0.0 {
+        key
+    } else {
+        axis
+    }
 }
 
 /// Buckets of [`RowEdges`] over the rows' span of `tan(elevation)`.
@@ -332,10 +361,11 @@ impl<'k> RowEdges<'k> {
             return None;
         }
         let (lo, hi) = (tan_of(bottom), tan_of(top));
-        // Buckets far wider than an f32 step of `tan` there, or no table (a single key, a
-        // field of a thousandth of a degree): the slack of one bucket must cover the rounding.
+        // Buckets far wider than an f32 step of `tan` there (at least 32 eps |tan|max, 16
+        // ulp), or no table (a single key, a field of a few thousandths of a degree): the
+        // slack of one bucket must cover the rounding and `approx_sqrt`'s few ulp.
         // (`lo` and `hi` are finite: the keys are.)
-        if hi - lo < 4096.0 * f32::EPSILON * libm::fabsf(lo).max(libm::fabsf(hi)) {
+        if hi - lo < 16384.0 * f32::EPSILON * libm::fabsf(lo).max(libm::fabsf(hi)) {
             return None;
         }
         let scale = ROW_BUCKETS as f32 / (hi - lo);
@@ -354,20 +384,66 @@ impl<'k> RowEdges<'k> {
     }
 
     /// The number of keys at or above `key` (the row).
-    #[inline]
+    #[cfg(test)]
     fn row(&self, key: f32) -> usize {
-        let x = (tan_of(key) - self.lo) * self.scale;
-        if !(x >= 0.0 && x < ROW_BUCKETS as f32) {
-            return self.keys.partition_point(|&k| k >= key);
+        self.row_from(key, self.bucket(key))
+    }
+
+    /// The bucket of `key`'s `tan(elevation)`, clamped to the table (a key below the span
+    /// takes the first bucket, one above it the last), or [`ROW_BUCKETS`] where that is not
+    /// finite (a NaN, a pole).
+    /// Branch-free, in float arithmetic alone (so a block of keys vectorises): `tan` by
+    /// [`approx_sqrt`], within a few ulp.
+    ///
+    /// Any bucket whose start is at most the row gives the row, the walk adding the rest: the
+    /// table's bucket of slack covers the few ulp (a bucket is at least `16384 eps |tan|max /
+    /// 512`, 16 ulp of the largest `tan`, [`RowEdges::new`]); a bucket too high only
+    /// lengthens the walk; below the span the first bucket's start leaves out only keys above
+    /// it, and the last bucket's start is 0.
+    #[inline(always)]
+    fn bucket(&self, key: f32) -> u32 {
+        let t = approx_sqrt(libm::fabsf(key));
+        let t = if key < 0.0 { -t } else { t };
+        let x = (t - self.lo) * self.scale;
+        // `max` and `min` take the number over a NaN: tested first. (`approx_sqrt` of an
+        // infinity is not `inf`: the poles take the search too.)
+        let search = !x.is_finite();
+        let b = floor_f32(x.max(0.0).min(ROW_BUCKETS as f32 - 1.0));
+        if search {
+            ROW_BUCKETS as u32
+        } else {
+            b
         }
-        // In `[0, ROW_BUCKETS)`: `floor_f32` is the truncation `as` takes, without its
-        // saturation's fixups.
-        let mut r = usize::from(self.start[floor_f32(x) as usize]);
+    }
+
+    /// The row of `key` from its [`RowEdges::bucket`]: the keys at or above the bucket's
+    /// slack, then a step or two; for a NaN or a pole, the binary search.
+    #[inline]
+    fn row_from(&self, key: f32, bucket: u32) -> usize {
+        let Some(&start) = self.start.get(bucket as usize) else {
+            return self.keys.partition_point(|&k| k >= key);
+        };
+        let mut r = usize::from(start);
         while r < self.keys.len() && self.keys[r] >= key {
             r += 1;
         }
         r
     }
+}
+
+/// `sqrt(a)` for `a >= 0` within a few ulp (0 at 0; not finite, of either sign, for an
+/// infinite or NaN `a`; subnormals imprecise but tiny), in float arithmetic and bit operations alone:
+/// `libm::sqrtf` is a scalar instruction, which keeps a loop from vectorising. The inverse
+/// square root from its bits' first guess, three Newton steps (relative error 3.4 % ->
+/// 1.8e-3 -> 4.6e-6 -> rounding), times `a`.
+#[inline(always)]
+fn approx_sqrt(a: f32) -> f32 {
+    let h = 0.5 * a;
+    let mut y = f32::from_bits(0x5f37_59df_u32.wrapping_sub(a.to_bits() >> 1));
+    for _ in 0..3 {
+        y *= 1.5 - h * y * y;
+    }
+    a * y
 }
 
 /// `tan(e)` from [`elevation_key`]'s `tan(e) |tan(e)|`.
@@ -617,6 +693,24 @@ mod tests {
         }
     }
 
+    /// `approx_sqrt` is within 4 ulp of `sqrtf` on normal values, 0 at 0, not finite at
+    /// infinity and NaN.
+    #[test]
+    fn the_approximate_square_root_is_within_four_ulp() {
+        let mut worst = 0.0f32;
+        for bits in (f32::MIN_POSITIVE.to_bits()..f32::INFINITY.to_bits()).step_by(4099) {
+            let a = f32::from_bits(bits);
+            let (got, want) = (approx_sqrt(a), libm::sqrtf(a));
+            let ulp = f32::from_bits(want.to_bits() + 1) - want;
+            worst = worst.max((got - want).abs() / ulp);
+        }
+        assert!(worst <= 4.0, "{worst} ulp");
+        assert_eq!(approx_sqrt(0.0), 0.0);
+        assert!(!approx_sqrt(f32::INFINITY).is_finite());
+        assert!(approx_sqrt(f32::NAN).is_nan());
+        assert!(approx_sqrt(1e-40) < 1e-19);
+    }
+
     /// The table's row is the binary search's, for keys all over (and beyond) the rows' span,
     /// at the edges themselves, and without a table (one ring, or a key at a pole).
     #[test]
@@ -632,6 +726,10 @@ mod tests {
             (16, 20.0002, 20.0),
             (9, 30.0001, 30.0),
             (256, 3.0, 2.99),
+            // Narrow fields that still get a table: buckets of a few tens of ulp of `tan`.
+            (16, 20.05, 20.0),
+            (64, 45.1, 45.0),
+            (8, -30.0, -30.2),
         ] {
             let step = (up - down).to_radians() / rings as f64;
             let keys: std::vec::Vec<f32> = (1..rings)
@@ -639,7 +737,8 @@ mod tests {
                 .collect();
             // Too narrow a span has no table: the binary search itself.
             let table = RowEdges::new(&keys);
-            if rings >= 16 && up - down >= 10.0 {
+            let narrow = (0.04..0.5).contains(&(up - down));
+            if (rings >= 16 && up - down >= 10.0) || narrow {
                 assert!(table.is_some(), "{rings} {up} {down}");
             }
             let row = |key: f32| match &table {
@@ -661,6 +760,11 @@ mod tests {
             }
             for _ in 0..20_000 {
                 probe(rng.uniform(-0.6, 0.4) as f32);
+            }
+            // Keys inside the rows' span, where the buckets decide.
+            let (lo, hi) = (keys[keys.len() - 1] as f64, keys[0] as f64);
+            for _ in 0..20_000 {
+                probe(rng.uniform(lo, hi) as f32);
             }
             for k in [
                 0.0,
