@@ -47,9 +47,9 @@ pub enum HypothesisSource {
     /// LM on the sample from the guide pose that [`estimate_near`] is given
     /// ([`refine::fit_sample`]); EPnP when it is given none. The guided pipeline's
     /// correspondences were matched in corridors around that pose, so their truth lies within
-    /// its uncertainty (about a degree and 0.3 m on KITTI), where two LM steps reach the
-    /// sample's fit: 12 700 instructions a hypothesis instead of EPnP's 28 000 (the firmware's
-    /// count). Unlike EPnP it never declares a sample degenerate: a collinear or repeated
+    /// its uncertainty (about a degree and 0.3 m on KITTI), where an LM step on the sample and
+    /// one on its four best points reach the sample's fit: about 5 900 instructions a
+    /// hypothesis instead of EPnP's 28 000 (the firmware's count; 12 700 with two steps each). Unlike EPnP it never declares a sample degenerate: a collinear or repeated
     /// sample yields a hypothesis (at worst the guide itself) that scoring then judges.
     FromGuide,
 }
@@ -453,6 +453,14 @@ fn search(
     best.map(|b| (b.0, it))
 }
 
+/// LM steps in each of the two fits of a sample from the guide ([`refine::fit_sample_steps`]):
+/// one. EPnP's minimal solver takes two from its kernel pose; the guide is nearer the sample's
+/// fit, and one step each (5.9 k instructions a hypothesis against 10.7 k in the firmware's
+/// `worst-prior`) registered 169 of 192 training cases at K = 4 (166 with two) and 407 of 480
+/// at K = 10 (406); the validation drive 134 of 140 either way, median RRE 1.042 deg
+/// against 1.056 (docs/prior.md, "RANSAC from the guide").
+const GUIDE_SAMPLE_STEPS: u32 = 1;
+
 /// The hypothesis of the sample at indices `sample`: LM from `start` when there is one
 /// ([`HypothesisSource::FromGuide`]), else EPnP.
 fn hypothesis(
@@ -468,7 +476,12 @@ fn hypothesis(
     for (p, &i) in pts.iter_mut().zip(sample) {
         *p = *corr.get(i).ok_or(PoseError::Degenerate)?;
     }
-    Ok(refine::fit_sample(&pts[..sample.len()], k, start))
+    Ok(refine::fit_sample_steps(
+        &pts[..sample.len()],
+        k,
+        start,
+        GUIDE_SAMPLE_STEPS,
+    ))
 }
 
 /// The first `delta`: `initial_delta_factor` times the chance `pi thr^2 / (2 c_x 2 c_y)` that a

@@ -110,13 +110,15 @@ pub fn refine_lm(
 /// Most points [`fit_sample`] trims: RANSAC's largest sample.
 pub const MAX_SAMPLE_POINTS: usize = 8;
 
-/// LM settings of [`fit_sample`], for each of its two fits: two steps, damping 1e-4 (tested in
-/// `epnp`'s `minimal_solver_fits_like_the_full_one_under_noise`).
-const SAMPLE_LM: LmConfig = LmConfig {
-    max_iterations: 2,
-    relative_tolerance: 1e-6,
-    initial_lambda: 1e-4,
-};
+/// LM settings of [`fit_sample`]'s two fits, `steps` steps each, damping 1e-4 (two steps
+/// tested in `epnp`'s `minimal_solver_fits_like_the_full_one_under_noise`).
+const fn sample_lm(steps: u32) -> LmConfig {
+    LmConfig {
+        max_iterations: steps,
+        relative_tolerance: 1e-6,
+        initial_lambda: 1e-4,
+    }
+}
 
 /// A minimal sample's hypothesis from `start`: two LM steps on the whole sample (its
 /// least-squares fit), then two on all but the point that fits worst, so that one outlier among
@@ -126,10 +128,17 @@ const SAMPLE_LM: LmConfig = LmConfig {
 ///
 /// `start` is EPnP's kernel pose of the sample ([`crate::pose::epnp::solve_minimal`]) or, in
 /// the guided pipeline, the prior pose the correspondences were matched around
-/// ([`crate::pose::ransac::HypothesisSource::FromGuide`]): near the truth, so two Gauss-Newton-like
-/// steps from it reach the sample's fit without solving EPnP.
+/// ([`crate::pose::ransac::HypothesisSource::FromGuide`], which takes one step a fit:
+/// [`fit_sample_steps`]): near the truth, so Gauss-Newton-like steps from it reach the
+/// sample's fit without solving EPnP.
 pub fn fit_sample(pts: &[Correspondence], k: &Intrinsics, start: &Pose) -> Pose {
-    let pose = lm_or_keep(pts, Subset::All, k, *start);
+    fit_sample_steps(pts, k, start, 2)
+}
+
+/// [`fit_sample`] with `steps` LM steps in each of its two fits (at least one is taken).
+pub fn fit_sample_steps(pts: &[Correspondence], k: &Intrinsics, start: &Pose, steps: u32) -> Pose {
+    let lm = sample_lm(steps.max(1));
+    let pose = lm_or_keep(pts, Subset::All, k, *start, &lm);
     if pts.len() > MAX_SAMPLE_POINTS {
         return pose;
     }
@@ -146,12 +155,18 @@ pub fn fit_sample(pts: &[Correspondence], k: &Intrinsics, start: &Pose) -> Pose 
         rest[n] = i;
         n += 1;
     }
-    lm_or_keep(pts, Subset::Indices(&rest[..n]), k, pose)
+    lm_or_keep(pts, Subset::Indices(&rest[..n]), k, pose, &lm)
 }
 
-/// `pose` refined by [`SAMPLE_LM`] on the selection, or `pose` itself when LM fails.
-fn lm_or_keep(pts: &[Correspondence], subset: Subset<'_>, k: &Intrinsics, pose: Pose) -> Pose {
-    match refine_lm(pts, subset, k, &pose, &SAMPLE_LM) {
+/// `pose` refined by `lm` on the selection, or `pose` itself when LM fails.
+fn lm_or_keep(
+    pts: &[Correspondence],
+    subset: Subset<'_>,
+    k: &Intrinsics,
+    pose: Pose,
+    lm: &LmConfig,
+) -> Pose {
+    match refine_lm(pts, subset, k, &pose, lm) {
         Ok(r) if r.pose.is_finite() => r.pose,
         _ => pose,
     }
@@ -332,6 +347,14 @@ mod tests {
         let fit = fit_sample(&pts, &k, &start);
         assert!(crate::protocol::metrics::geodesic_deg(&gt, &fit) < 1e-8);
         assert!(crate::protocol::metrics::rte(&gt, &fit) < 1e-8);
+        // One step a fit (the guided hypotheses') from a start a degree and 0.3 m off.
+        let one = fit_sample_steps(&pts, &k, &start, 1);
+        let (deg, m) = (
+            crate::protocol::metrics::geodesic_deg(&gt, &one),
+            crate::protocol::metrics::rte(&gt, &one),
+        );
+        // (3.6e-5 deg and 1.7e-5 m; the start's error is 1.2 deg and 0.3 m.)
+        assert!(deg < 1e-4 && m < 1e-4, "{deg} deg, {m} m");
         // A start that puts every point behind the camera gives LM nothing: the start comes
         // back, and RANSAC's scoring rejects it.
         let behind = Pose::new(
