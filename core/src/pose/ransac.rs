@@ -647,10 +647,16 @@ fn score(
     }
 }
 
+/// Rounds of [`local_optimisation`]: two. Four before; two registered 168 of 192 training
+/// cases at K = 4 (169), 407 of 480 at K = 10 (407), the validation drive 133 of 140 (134)
+/// with median RRE 1.040 deg (1.042) and RTE 0.273 m (0.276), and took the firmware's
+/// `worst-prior` 86.1 -> 83.4 M (three rounds: 167 and 409, 84.9 M).
+const LO_ROUNDS: usize = 2;
+
 /// Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a new best hypothesis is
-/// refitted by EPnP on its own inliers while that gains inliers (at most four rounds). A sample
-/// with one outlier among five still lands near the truth, and the refit pulls it in, so far
-/// fewer samples are needed at low inlier ratios.
+/// refitted by EPnP on its own inliers while that gains inliers (at most [`LO_ROUNDS`]
+/// rounds). A sample with one outlier among five still lands near the truth, and the refit
+/// pulls it in, so far fewer samples are needed at low inlier ratios.
 fn local_optimisation(
     (corr, cols): Set<'_>,
     k: &Intrinsics,
@@ -659,7 +665,7 @@ fn local_optimisation(
     mut count: usize,
     mask: &mut [bool],
 ) -> (Pose, usize) {
-    for _ in 0..4 {
+    for _ in 0..LO_ROUNDS {
         mark_inliers(cols, k, &pose, thr2, mask);
         let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) else {
             break;
