@@ -432,7 +432,12 @@ fn search(
                 continue;
             }
         };
-        let improved = local_optimisation((corr, cols), k, thr2, pose, count, mask);
+        let rounds = if start.is_some() {
+            LO_ROUNDS_FROM_GUIDE
+        } else {
+            LO_ROUNDS
+        };
+        let improved = local_optimisation((corr, cols), k, thr2, (pose, count), rounds, mask);
         best = Some(improved);
         let w = improved.1 as f64 / n as f64;
         let accept = match sprt.as_mut() {
@@ -647,25 +652,33 @@ fn score(
     }
 }
 
-/// Rounds of [`local_optimisation`]: two. Four before; two registered 168 of 192 training
-/// cases at K = 4 (169), 407 of 480 at K = 10 (407), the validation drive 133 of 140 (134)
-/// with median RRE 1.040 deg (1.042) and RTE 0.273 m (0.276), and took the firmware's
+/// Rounds of [`local_optimisation`] when the hypotheses come from a guide
+/// ([`HypothesisSource::FromGuide`] with a guide): two. Four before; two registered 168 of 192
+/// training cases at K = 4 (169), 407 of 480 at K = 10 (407), the validation drive 133 of 140
+/// (134) with median RRE 1.040 deg (1.042) and RTE 0.273 m (0.276), and took the firmware's
 /// `worst-prior` 86.1 -> 83.4 M (three rounds: 167 and 409, 84.9 M).
-const LO_ROUNDS: usize = 2;
+const LO_ROUNDS_FROM_GUIDE: usize = 2;
+
+/// Rounds of [`local_optimisation`] with EPnP's hypotheses: four. `calibrate` (its frames' runs
+/// and its pooled RANSAC over thousands of correspondences at a few percent inliers) and the
+/// paper's pipeline draw these; at two rounds `tools/calibrate_vs_frames.sh` lost rig42 and
+/// side43 at 20 frames (`doubtful`, 14.9 and 29.9 deg off, against `good` at 0.055 and 0.049).
+const LO_ROUNDS: usize = 4;
 
 /// Local optimisation (LO-RANSAC, Chum, Matas and Kittler 2003): a new best hypothesis is
-/// refitted by EPnP on its own inliers while that gains inliers (at most [`LO_ROUNDS`]
-/// rounds). A sample with one outlier among five still lands near the truth, and the refit
-/// pulls it in, so far fewer samples are needed at low inlier ratios.
+/// refitted by EPnP on its own inliers while that gains inliers (at most `rounds` rounds:
+/// [`LO_ROUNDS_FROM_GUIDE`] or [`LO_ROUNDS`]). A sample with one outlier among five still lands
+/// near the truth, and the refit pulls it in, so far fewer samples are needed at low inlier
+/// ratios.
 fn local_optimisation(
     (corr, cols): Set<'_>,
     k: &Intrinsics,
     thr2: f64,
-    mut pose: Pose,
-    mut count: usize,
+    (mut pose, mut count): (Pose, usize),
+    rounds: usize,
     mask: &mut [bool],
 ) -> (Pose, usize) {
-    for _ in 0..LO_ROUNDS {
+    for _ in 0..rounds {
         mark_inliers(cols, k, &pose, thr2, mask);
         let Ok(sol) = epnp::solve(corr, Subset::Mask(mask), k) else {
             break;
