@@ -45,12 +45,13 @@ pub enum HypothesisSource {
     /// EPnP on the sample ([`epnp::solve_minimal`]), as the paper: no start needed.
     Epnp,
     /// LM on the sample from the guide pose that [`estimate_near`] is given
-    /// ([`refine::fit_sample`]); EPnP when it is given none. The guided pipeline's
+    /// ([`refine::fit_sample_steps`]); EPnP when it is given none. The guided pipeline's
     /// correspondences were matched in corridors around that pose, so their truth lies within
     /// its uncertainty (about a degree and 0.3 m on KITTI), where an LM step on the sample and
     /// one on its four best points reach the sample's fit: about 5 900 instructions a
-    /// hypothesis instead of EPnP's 28 000 (the firmware's count; 12 700 with two steps each). Unlike EPnP it never declares a sample degenerate: a collinear or repeated
-    /// sample yields a hypothesis (at worst the guide itself) that scoring then judges.
+    /// hypothesis instead of EPnP's 28 000 (the firmware's count; 12 700 with two steps each).
+    /// Unlike EPnP it never declares a sample degenerate: a collinear or repeated sample
+    /// yields a hypothesis (at worst the guide itself) that scoring then judges.
     FromGuide,
 }
 
