@@ -8,7 +8,7 @@
 use core::panic::PanicInfo;
 
 use eepnet_core::pipeline::{Config, Registrar};
-use eepnet_core::pose::ransac::{estimate, RansacConfig};
+use eepnet_core::pose::ransac::{columns_len, estimate, RansacConfig};
 use eepnet_core::{Correspondence, Intrinsics};
 
 #[panic_handler]
@@ -26,7 +26,8 @@ pub extern "C" fn eepnet_nostd_entry() -> i32 {
         Correspondence::new([x, 0.5 * x, 10.0 + x], [600.0 + 7.0 * x, 180.0 + 3.0 * x])
     });
     let mut inliers = [false; 16];
-    let pose_ok = estimate(&corr, &k, &RansacConfig::PAPER, &mut inliers).is_ok();
+    let mut columns = [0.0f64; columns_len(16)];
+    let pose_ok = estimate(&corr, &k, &RansacConfig::PAPER, &mut inliers, &mut columns).is_ok();
     let pipeline_ok = Registrar::new(Config::KITTI).is_ok();
     i32::from(pose_ok) + i32::from(pipeline_ok)
 }
