@@ -120,7 +120,6 @@ impl<'a> DenseDescriptors<'a> {
             y1 * self.width + x0,
             y1 * self.width + x1,
         ];
-        let mut norm2 = 0.0f32;
         match self.layout {
             DescriptorLayout::ChannelMajor => {
                 let plane = self.height * self.width;
@@ -135,10 +134,7 @@ impl<'a> DenseDescriptors<'a> {
                 for (o, ch) in out.iter_mut().zip(planes) {
                     let ch = &ch[..plane];
                     // The pixel-major arm's expression: the same products in the same order.
-                    let d =
-                        w[0] * ch[at[0]] + w[1] * ch[at[1]] + w[2] * ch[at[2]] + w[3] * ch[at[3]];
-                    *o = d;
-                    norm2 += d * d;
+                    *o = w[0] * ch[at[0]] + w[1] * ch[at[1]] + w[2] * ch[at[2]] + w[3] * ch[at[3]];
                 }
             }
             DescriptorLayout::PixelMajor => {
@@ -149,14 +145,37 @@ impl<'a> DenseDescriptors<'a> {
                 for (o, (((a, b), d), e)) in out.iter_mut().zip(rows) {
                     *o = w[0] * a + w[1] * b + w[2] * d + w[3] * e;
                 }
-                norm2 = out.iter().fold(norm2, |n, d| n + d * d);
             }
         }
+        let norm2 = sum_of_squares(out);
         if norm2 > 0.0 {
             let inv = 1.0 / libm::sqrtf(norm2);
             out.iter_mut().for_each(|o| *o *= inv);
         }
     }
+}
+
+/// `sum v_k^2` in eight running sums (`k mod 8`, over the whole chunks in order), added in
+/// order, then the remainder: vectorised (one multiply and add per eight values), where a
+/// sum in channel order is a chain of `C` scalar adds. Both layouts' descriptors go through it,
+/// so they stay equal bit for bit.
+fn sum_of_squares(v: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &x) in acc.iter_mut().zip(c) {
+            *a += x * x;
+        }
+    }
+    let mut s = 0.0;
+    for a in acc {
+        s += a;
+    }
+    for &x in rest {
+        s += x * x;
+    }
+    s
 }
 
 /// Samples one L2-normalised descriptor per edge pixel into `out` (row-major `N x C`).
@@ -221,6 +240,22 @@ mod tests {
         assert_eq!(e, Err(FrontendError::PixelOutOfBounds { index: 0 }));
         let e = sample_descriptors(&m, &[px(0, 0); 4], &mut out);
         assert_eq!(e, Err(FrontendError::BufferTooSmall { needed: 8, got: 6 }));
+    }
+
+    /// The lane-wise sum of squares is the sum, to rounding, on lengths with and without a
+    /// remainder.
+    #[test]
+    fn the_sum_of_squares_is_the_sum() {
+        let mut rng = crate::rng::SplitMix64::new(2);
+        for n in [0usize, 1, 7, 8, 9, 64, 67] {
+            let v: [f32; 67] = core::array::from_fn(|_| rng.uniform(-2.0, 2.0) as f32);
+            let want: f64 = v[..n].iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+            let got = f64::from(sum_of_squares(&v[..n]));
+            assert!(
+                (got - want).abs() <= 1e-6 * want.max(1.0),
+                "{n}: {got} {want}"
+            );
+        }
     }
 
     #[test]
