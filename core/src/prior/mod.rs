@@ -94,14 +94,11 @@ pub struct PriorConfig {
     /// Most candidate pairs one guided-matching run scores, over all its rows
     /// ([`crate::matching::Corridors::max_pairs`]), 1024 to 1 048 576: with the rows (each
     /// takes at least one), `max(corridor_pairs, N_r)` pairs a run bound the matching stage's
-    /// work on any frame. 16 384 since session 13 (32 768 before): 1.7 times the most a
-    /// training case of the KITTI drive took (9 573 pairs of at most 574 rows), so the
-    /// per-row share (at least 28) binds only on a row with more candidates than that in its
-    /// disc; the training drive registers 168 of 192 at K = 4 and 407 of 480 at K = 10 (168 and
-    /// 406 at 32 768), the validation drive 133 of 140 at both, the same median RRE (1.040
-    /// deg; RTE 0.276 against 0.273 m). A frame whose 3000 LiDAR edge pixels all fall in
-    /// crowded corridors matches every fifth of them ([`PriorConfig::corridor_rows`]) with 27
-    /// candidates each (54 at 32 768): the firmware's `worst` 84.5 -> 80.9 M.
+    /// work on any frame. 32 768 is 3.4 times the most a training case of
+    /// the KITTI drive took (9 573 pairs of at most 574 rows), so the per-row share (at least
+    /// 57) never binds there, while a frame whose 3000 LiDAR edge pixels all fall in crowded
+    /// corridors matches every fifth of them ([`PriorConfig::corridor_rows`]) with 54
+    /// candidates each (27 in a runner-up's run).
     pub corridor_pairs: u32,
     /// Most LiDAR edge pixels one guided-matching run matches, 64 to 65 536: when more rows
     /// can have candidates (predicted within reach of the camera edge pixels,
@@ -153,7 +150,7 @@ pub struct PriorConfig {
     pub alternative_iterations: u32,
     /// Guided matching's pair budget in the runs of the azimuth's runners-up, 1024 to
     /// 1 048 576, at most `corridor_pairs` in effect (the estimate's run keeps that).
-    /// 16 384, half the estimate's then (2026-12-21; the estimate's too since session 13): on the training drive 166 of 192 registered
+    /// 16 384, half the estimate's (2026-12-21): on the training drive 166 of 192 registered
     /// at K = 4 (164 at 32 768, 159 at 8192) and 406 of 480 at K = 10 (407 at 32 768, 377 at
     /// 8192); chosen there, then on the validation drive 134 of 140 as at 32 768, the same
     /// RRE median, the azimuth within 1 deg in 130 cases against 131.
@@ -185,7 +182,7 @@ impl PriorConfig {
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
         corridor_rounds: 1,
-        corridor_pairs: 16_384,
+        corridor_pairs: 32_768,
         corridor_rows: 640,
         dense_when_weak: false,
         hypotheses: 3,

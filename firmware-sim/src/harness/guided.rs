@@ -26,8 +26,8 @@
 //! block, and each corridor holds at least [`eepnet_core::matching::MAX_CANDIDATES`] camera
 //! edge pixels: the scan stops at its cap on every matched row (every fifth of the 3000, by
 //! the row budget `PriorConfig::corridor_rows` = 640; the row's share of the pair budget,
-//! [`Corridors::row_cap`]: 27 of 600 matched rows at the default 16 384, so the run scores
-//! nearly the whole budget; a runner-up's the same). The features give each LiDAR edge pixel
+//! [`Corridors::row_cap`]: 54 of 600 matched rows at the default 32 768, so the run scores
+//! nearly the whole budget; a runner-up's half, 27). The features give each LiDAR edge pixel
 //! the code of one of the camera edge pixels its corridor scan visits, at random, at least 4
 //! crop pixels from the prediction (outside RANSAC's 6 px threshold at full resolution): the
 //! partners spread over the corridor's 13 or so rows, so no pose explains more than a small
