@@ -391,7 +391,7 @@ impl<'k> RowEdges<'k> {
 
     /// The bucket of `key`'s `tan(elevation)`, clamped to the table (a key below the span
     /// takes the first bucket, one above it the last), or [`ROW_BUCKETS`] where that is not
-    /// finite (a NaN, a pole).
+    /// finite (a NaN, a pole) or the key is subnormal.
     /// Branch-free, in float arithmetic alone (so a block of keys vectorises): `tan` by
     /// [`approx_sqrt`], within a few ulp.
     ///
@@ -406,8 +406,10 @@ impl<'k> RowEdges<'k> {
         let t = if key < 0.0 { -t } else { t };
         let x = (t - self.lo) * self.scale;
         // `max` and `min` take the number over a NaN: tested first. (`approx_sqrt` of an
-        // infinity is not `inf`: the poles take the search too.)
-        let search = !x.is_finite();
+        // infinity is not `inf`: the poles take the search too; nor is it within a few ulp of a
+        // subnormal, which a field of 1e-18 deg could tell apart: those take the search.)
+        let subnormal = key != 0.0 && libm::fabsf(key) < f32::MIN_POSITIVE;
+        let search = !x.is_finite() || subnormal;
         let b = floor_f32(x.max(0.0).min(ROW_BUCKETS as f32 - 1.0));
         if search {
             ROW_BUCKETS as u32
@@ -417,7 +419,7 @@ impl<'k> RowEdges<'k> {
     }
 
     /// The row of `key` from its [`RowEdges::bucket`]: the keys at or above the bucket's
-    /// slack, then a step or two; for a NaN or a pole, the binary search.
+    /// slack, then a step or two; for a NaN, a pole or a subnormal key, the binary search.
     #[inline]
     fn row_from(&self, key: f32, bucket: u32) -> usize {
         let Some(&start) = self.start.get(bucket as usize) else {
@@ -730,6 +732,9 @@ mod tests {
             (16, 20.05, 20.0),
             (64, 45.1, 45.0),
             (8, -30.0, -30.2),
+            // A field of 1.7e-18 deg (nonsense, but accepted): its keys are subnormal, where
+            // `approx_sqrt` is not within a few ulp (a review's counterexample).
+            (64, 1.7e-18, 0.0),
         ] {
             let step = (up - down).to_radians() / rings as f64;
             let keys: std::vec::Vec<f32> = (1..rings)
@@ -765,6 +770,10 @@ mod tests {
             let (lo, hi) = (keys[keys.len() - 1] as f64, keys[0] as f64);
             for _ in 0..20_000 {
                 probe(rng.uniform(lo, hi) as f32);
+            }
+            for bits in (1..0x0080_0000u32).step_by(4099) {
+                probe(f32::from_bits(bits));
+                probe(-f32::from_bits(bits));
             }
             for k in [
                 0.0,
