@@ -190,6 +190,41 @@ fn sum_sq_error(
     (sum, n)
 }
 
+/// The two rows of the reprojection Jacobian of `c` under `pose` for the left-perturbation
+/// parameters `(omega, rho)`, `dpi/dp * [ -[p]x | I ]` (`du/drho_y` and `dv/drho_x` are 0),
+/// and its residual in pixels; `None` for a point behind the camera (or NaN depth).
+#[inline(always)]
+fn jacobian(
+    c: &Correspondence,
+    k: &Intrinsics,
+    pose: &Pose,
+) -> Option<([f64; 6], [f64; 6], [f64; 2])> {
+    let p = pose.transform(&c.point_vec());
+    if p.z.is_nan() || p.z <= MIN_DEPTH_M {
+        return None;
+    }
+    let iz = 1.0 / p.z;
+    let (x, y) = (p.x * iz, p.y * iz);
+    let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
+    let ju = [
+        -k.fx * x * y,
+        k.fx * (1.0 + x * x),
+        -k.fx * y,
+        k.fx * iz,
+        0.0,
+        -k.fx * x * iz,
+    ];
+    let jv = [
+        -k.fy * (1.0 + y * y),
+        k.fy * x * y,
+        k.fy * x,
+        0.0,
+        k.fy * iz,
+        -k.fy * y * iz,
+    ];
+    Some((ju, jv, r))
+}
+
 /// `J^T J` and `J^T r` for the left-perturbation parameters `(omega, rho)`.
 fn normal_equations(
     corr: &[Correspondence],
@@ -200,30 +235,9 @@ fn normal_equations(
     let mut jtj = Mat6::zeros();
     let mut jtr = Vec6::zeros();
     for c in subset.iter(corr) {
-        let p = pose.transform(&c.point_vec());
-        if p.z.is_nan() || p.z <= MIN_DEPTH_M {
+        let Some((ju, jv, r)) = jacobian(c, k, pose) else {
             continue;
-        }
-        let iz = 1.0 / p.z;
-        let (x, y) = (p.x * iz, p.y * iz);
-        let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
-        // Rows of dpi/dp * [ -[p]x | I ].
-        let ju = [
-            -k.fx * x * y,
-            k.fx * (1.0 + x * x),
-            -k.fx * y,
-            k.fx * iz,
-            0.0,
-            -k.fx * x * iz,
-        ];
-        let jv = [
-            -k.fy * (1.0 + y * y),
-            k.fy * x * y,
-            k.fy * x,
-            0.0,
-            k.fy * iz,
-            -k.fy * y * iz,
-        ];
+        };
         // `ju[4]` and `jv[3]` are zero: their products are left out (for finite values the
         // same sums bit for bit, as `x + 0 = x` and a sum that starts at `+0` never turns
         // `-0`), 26 of the 69 multiplies and adds. The tests of `a` and `b` are constants once
@@ -387,29 +401,9 @@ mod tests {
         let mut jtj = Mat6::zeros();
         let mut jtr = Vec6::zeros();
         for c in &noisy {
-            let p = start.transform(&c.point_vec());
-            if p.z <= MIN_DEPTH_M {
+            let Some((ju, jv, r)) = jacobian(c, &k, &start) else {
                 continue;
-            }
-            let iz = 1.0 / p.z;
-            let (x, y) = (p.x * iz, p.y * iz);
-            let r = [k.fx * x + k.cx - c.pixel[0], k.fy * y + k.cy - c.pixel[1]];
-            let ju = [
-                -k.fx * x * y,
-                k.fx * (1.0 + x * x),
-                -k.fx * y,
-                k.fx * iz,
-                0.0,
-                -k.fx * x * iz,
-            ];
-            let jv = [
-                -k.fy * (1.0 + y * y),
-                k.fy * x * y,
-                k.fy * x,
-                0.0,
-                k.fy * iz,
-                -k.fy * y * iz,
-            ];
+            };
             for a in 0..6 {
                 jtr[a] += ju[a] * r[0] + jv[a] * r[1];
                 for b in 0..6 {
