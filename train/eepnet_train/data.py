@@ -35,6 +35,9 @@ import numpy as np
 import torch
 
 KEYS = ("camera", "reflectance", "edges_r", "edges_c", "n_r", "n_c", "labels", "proj_r")
+#: The geometry a shard also holds (`trainset.rs`), loaded on request (`Shards(..., geometry=True)`):
+#: what a simulated prior pose needs to predict each LiDAR edge's pixel (`train/corridor.py`).
+GEOMETRY_KEYS = ("points_r", "gt", "intrinsics", "crop_origin")
 
 #: Width of the azimuth window, map columns (90 deg of a 1024-column map; the core's
 #: `WindowConfig::KITTI.width`).
@@ -48,8 +51,9 @@ CROP_W, CROP_H = 512, 160
 class Shards:
     """Every shard of one or more dataset directories, concatenated in memory."""
 
-    def __init__(self, dirs: list[str | pathlib.Path]):
-        parts: dict[str, list[np.ndarray]] = {k: [] for k in KEYS}
+    def __init__(self, dirs: list[str | pathlib.Path], geometry: bool = False):
+        keys = KEYS + (GEOMETRY_KEYS if geometry else ())
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
         self.frames: list[str] = []
         #: `(first, end)` sample indices of each directory, in the order given.
         self.ranges: list[tuple[int, int]] = []
@@ -63,7 +67,7 @@ class Shards:
                 raise ValueError(f"{man}: unknown format {m.get('format')!r}")
             for shard in m["shards"]:
                 with np.load(d / shard) as z:
-                    for k in KEYS:
+                    for k in keys:
                         parts[k].append(z[k])
             first = len(self.frames)
             self.frames += [f"{d.name}/{s['frame']}" for s in m["samples"]]
