@@ -207,21 +207,30 @@ def losses(net: FeatureNet, matcher: MatchingLayer, batch, a) -> dict[str, torch
     bce_r = F.binary_cross_entropy_with_logits(z_v, batch["has_partner"], reduction="none")[batch["mask_v"]].mean()
     bce_c = F.binary_cross_entropy_with_logits(z_c, batch["partner_c"], reduction="none")[batch["mask_c"]].mean()
     out = {"loss": l_p + bce_r + bce_c, "l_p": l_p.detach(), "l_sigma": (bce_r + bce_c).detach()}
-    out.update(indicators(score.detach(), cand, logp.detach(), lab))
+    out.update(indicators(score.detach(), cand, logp.detach(), lab, batch["px_c"]))
     return out
 
 
 @torch.no_grad()
-def indicators(score, cand, logp, lab) -> dict[str, torch.Tensor]:
+def indicators(score, cand, logp, lab, px_c=None) -> dict[str, torch.Tensor]:
     """The issue's leading indicators on one batch: the share of labelled rows whose partner is a
     candidate, the partner's rank among the candidates by the corridor score (median; share
-    first), and the mutual matches of `log P` (per item, and the share whose column is the label)."""
+    first), and the mutual matches of `log P` (per item, and the share whose column is the label).
+    With the camera edges' pixels `px_c`, also `near_miss_2px`: of the rows whose best candidate
+    is not the partner, the share whose best lies within 2 crop pixels of it (what descriptors of
+    stride 4 cannot tell apart)."""
     b_idx, r_idx = torch.nonzero(lab >= 0, as_tuple=True)
     c_idx = lab[b_idx, r_idx]
     inside = cand[b_idx, r_idx, c_idx]
     sm = score.masked_fill(~cand, -1e9)
     true = sm[b_idx, r_idx, c_idx]
     rank = (sm[b_idx, r_idx] > true[:, None]).sum(1)[inside].float()
+    near = {}
+    if px_c is not None:
+        best = sm[b_idx, r_idx].argmax(1)
+        wrong = inside & (best != c_idx)
+        gap = (px_c[b_idx, best] - px_c[b_idx, c_idx]).norm(dim=1)[wrong]
+        near["near_miss_2px"] = (gap <= 2.0).float().mean() if len(gap) else torch.tensor(float("nan"))
     has = cand.any(2)
     j_of_i = logp.argmax(2)
     i_of_j = logp.argmax(1)
@@ -235,6 +244,7 @@ def indicators(score, cand, logp, lab) -> dict[str, torch.Tensor]:
         "rank_first": (rank == 0).float().mean() if len(rank) else torch.tensor(float("nan")),
         "matches": mutual.sum(1).float().mean(),
         "true_share": correct.sum() / mutual.sum().clamp_min(1),
+        **near,
     }
 
 
