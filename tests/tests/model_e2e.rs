@@ -101,10 +101,11 @@ fn every_real_kitti_frame_goes_through_eval_with_the_model() {
 /// of LiDAR edge points and camera edge pixels is true well under 0.1 % of the time (a 6 px disc
 /// against the ~330 k px^2 the camera edges cover, and most LiDAR edges outside the view).
 /// This is the paper's pipeline (dense mutual matching over all 3000 x 3000 edge pixels), the
-/// hardest test of the descriptors: measured 0.040 (25 of 618) with the shipped
+/// hardest test of the descriptors: measured 0.027 (17 of 632) with the shipped
+/// `eepnet-micro-sep-h32-corridor` (fine-tuned for guided matching, which it does better: the
+/// dense question is not the one it was trained on), 0.040 (25 of 618) with its start
 /// `eepnet-micro-sep-h32` and 0.037 (24 of 650) with `eepnet-micro-cpu`, both distilled from
-/// `eepnet-micro` (0.090, 46 of 509), whose guided matching they equal (models/README.md); 20
-/// times chance is the bound.
+/// `eepnet-micro` (0.090, 46 of 509; models/README.md); 20 times chance is the bound.
 const MIN_TRUE_SHARE: f64 = 0.02;
 
 #[test]
