@@ -75,7 +75,11 @@ pub struct PriorConfig {
     /// Least LiDAR edge pixels in view for a prior (>= 6: EPnP and LM need them).
     pub min_points: usize,
     /// The matching pose replaces the prior only when its edge score exceeds the prior's by
-    /// this factor (>= 1).
+    /// this factor (>= 1). 1 since session 14 (1.02 before): with descriptors trained for the
+    /// corridors the matching pose is the better one more often, and on the training drive
+    /// (`train/kitti_raw`, seed 100) the median RRE fell 0.996 -> 0.916 deg at K = 4 and 0.891 ->
+    /// 0.861 at K = 10 with the same cases registered (167 of 192, 433 of 480); 1.05 gave 1.008
+    /// and 0.925.
     pub replace_factor: f32,
     /// Below this azimuth confidence (0..1) the prior yields to any pose matching found: a
     /// full-circle search with no clear winner is no evidence against a RANSAC consensus.
@@ -177,7 +181,7 @@ impl PriorConfig {
         full_circle_step_deg: 1.0,
         window_margin_deg: 8.0,
         min_points: 30,
-        replace_factor: 1.02,
+        replace_factor: 1.0,
         min_confidence: 0.1,
         corridor_px: 12.0,
         corridor_distance_weight: 4.0,
