@@ -101,11 +101,16 @@ pub fn sobel_left(image: Grey<'_>, response: &mut [f32]) -> Result<(), FrontendE
     }
     let px = image.pixels();
     let out = &mut response[..h * w];
-    out.fill(0.0);
     if h < 3 || w < 3 {
+        out.fill(0.0);
         return Ok(());
     }
+    // Only the border has no response: every other pixel is written below.
+    out[..w].fill(0.0);
+    out[(h - 1) * w..].fill(0.0);
     for y in 1..h - 1 {
+        out[y * w] = 0.0;
+        out[y * w + w - 1] = 0.0;
         let a = &px[(y - 1) * w..][..w];
         let b = &px[y * w..][..w];
         let c = &px[(y + 1) * w..][..w];
