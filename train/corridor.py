@@ -45,6 +45,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.data import CROP_H, CROP_W, Shards, augmented  # noqa: E402
 from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, sample_descriptors  # noqa: E402
+import export  # noqa: E402
 from train import save_atomic  # noqa: E402
 
 #: `PriorConfig::LEVEL.corridor_px`, crop pixels.
@@ -270,12 +271,11 @@ def validate(net, matcher, val: Shards, a) -> dict:
 
 
 def load(path: str):
-    ck = torch.load(path, map_location="cpu", weights_only=False)
-    cfg = CONFIGS[ck["config"]]
-    net, matcher = FeatureNet(cfg), MatchingLayer(cfg.dim)
-    net.load_state_dict({k[4:]: v for k, v in ck["model"].items() if k.startswith("net.")})
-    matcher.load_state_dict({k[8:]: v for k, v in ck["model"].items() if k.startswith("matcher.")})
+    """`(checkpoint, net, matcher, view)`: a checkpoint as `train/export.py` reads it, with the view
+    head's tensors (if any) kept under their checkpoint names, to be written back unchanged."""
+    ck, net, matcher = export.load(path)
     view = {k: v for k, v in ck["model"].items() if k.startswith("view.")}
+    matcher.view = None
     return ck, net, matcher, view
 
 
