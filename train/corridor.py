@@ -144,28 +144,29 @@ def corridor_item(sh: Shards, i: int, rng: np.random.Generator, a, augment: bool
 
 
 def collate(items: list[dict]) -> dict[str, torch.Tensor]:
-    """Stacks items, padding the rows, camera edges and BCE draws with masks."""
-    b = len(items)
+    """Stacks items, padding each edge set to its longest in the batch: the rows (`px_r`, with
+    their `pred` and `labels`), the camera edges (`px_c`, `partner_c`) and the BCE draw (`px_v`,
+    `has_partner`), each with a mask."""
     out = {k: torch.from_numpy(np.stack([x[k] for x in items])) for k in ("camera", "reflectance")}
-    for key, mask, fill in (("px_r", "mask_r", 0.0), ("px_c", "mask_c", 0.0), ("px_v", "mask_v", 0.0),
-                            ("pred", None, 0.0)):
+    # (pixels, mask, per-entry arrays with their dtype and padding)
+    sets = (("px_r", "mask_r", (("pred", torch.float32, 0.0), ("labels", torch.long, -1))),
+            ("px_c", "mask_c", (("partner_c", torch.float32, 0.0),)),
+            ("px_v", "mask_v", (("has_partner", torch.float32, 0.0),)))
+    for key, mask, extra in sets:
         n = max([1] + [len(x[key]) for x in items])
-        t = torch.full((b, n, 2), fill)
-        m = torch.zeros(b, n, dtype=torch.bool)
-        for k, x in enumerate(items):
-            t[k, : len(x[key])] = torch.from_numpy(x[key])
-            m[k, : len(x[key])] = True
-        out[key] = t
-        if mask:
-            out[mask] = m
-    for key, src, dtype, fill in (("labels", "labels", torch.long, -1), ("has_partner", "has_partner", torch.float32, 0),
-                                  ("partner_c", "partner_c", torch.float32, 0)):
-        n = out["px_r" if key == "labels" else ("px_v" if key == "has_partner" else "px_c")].shape[1]
-        t = torch.full((b, n), fill, dtype=dtype)
-        for k, x in enumerate(items):
-            t[k, : len(x[src])] = torch.from_numpy(x[src])
-        out[key] = t
+        out[key] = padded([x[key] for x in items], n, torch.float32, 0.0)
+        out[mask] = padded([np.ones(len(x[key]), bool) for x in items], n, torch.bool, False)
+        for name, dtype, fill in extra:
+            out[name] = padded([x[name] for x in items], n, dtype, fill)
     return out
+
+
+def padded(arrays: list[np.ndarray], n: int, dtype, fill) -> torch.Tensor:
+    """`arrays` (each `len <= n` along the first axis) stacked into one `B x n x ...` tensor."""
+    t = torch.full((len(arrays), n, *arrays[0].shape[1:]), fill, dtype=dtype)
+    for k, x in enumerate(arrays):
+        t[k, : len(x)] = torch.from_numpy(np.asarray(x)).to(dtype)
+    return t
 
 
 def corridor_scores(matcher: MatchingLayer, d_r, d_c, batch, radius: float, weight: float):
