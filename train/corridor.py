@@ -44,7 +44,7 @@ import torch.nn.functional as F
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.data import CROP_H, CROP_W, Shards, augmented  # noqa: E402
-from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, sample_descriptors  # noqa: E402
+from eepnet_train.model import FeatureNet, MatchingLayer, sample_descriptors  # noqa: E402
 import export  # noqa: E402
 from train import save_atomic  # noqa: E402
 
@@ -82,7 +82,23 @@ def parse(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1: leave the other core free)")
     p.add_argument("--max-minutes", type=float, default=0, help="stop (with a checkpoint) after this long")
-    return p.parse_args(argv)
+    a = p.parse_args(argv)
+    checks = (
+        (a.steps >= 1, "--steps must be at least 1"),
+        (a.batch >= 1, "--batch must be at least 1"),
+        (a.lr > 0 and math.isfinite(a.lr), "--lr must be a positive number"),
+        (a.warmup >= 0, "--warmup must not be negative"),
+        (a.radius > 0 and math.isfinite(a.radius), "--radius must be a positive number of crop pixels"),
+        (a.distance_weight >= 0 and math.isfinite(a.distance_weight), "--distance-weight must be >= 0"),
+        (a.prior_deg >= 0 and a.prior_m >= 0, "--prior-deg and --prior-m must not be negative"),
+        (a.bce_budget >= 1 and a.val_items >= 1, "--bce-budget and --val-items must be at least 1"),
+        (a.ckpt_every >= 1 and a.val_every >= 1, "--ckpt-every and --val-every must be at least 1"),
+        (pathlib.Path(a.init).is_file(), f"--init {a.init}: no such checkpoint"),
+    )
+    for ok, why in checks:
+        if not ok:
+            p.error(why)
+    return a
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:

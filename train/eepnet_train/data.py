@@ -67,6 +67,10 @@ class Shards:
                 raise ValueError(f"{man}: unknown format {m.get('format')!r}")
             for shard in m["shards"]:
                 with np.load(d / shard) as z:
+                    missing = [k for k in keys if k not in z.files]
+                    if missing:
+                        raise ValueError(f"{d / shard}: no {', '.join(missing)} (rebuild it with this "
+                                         f"`eepnet dataset`)")
                     for k in keys:
                         parts[k].append(z[k])
             first = len(self.frames)

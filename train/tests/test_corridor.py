@@ -1,12 +1,16 @@
 """`train/corridor.py`: the simulated prior's pixels, the corridor's candidates, a short run."""
 import argparse
+import json
 import math
 
 import numpy as np
 import torch
 
+import pytest
+
 import corridor
 from eepnet_train.data import Shards
+from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer
 
 
 def test_an_exact_prior_predicts_the_true_projection(tiny_dataset):
@@ -30,7 +34,7 @@ def test_an_exact_prior_predicts_the_true_projection(tiny_dataset):
 
 def test_candidates_are_the_nearest_inside_the_radius():
     torch.manual_seed(0)
-    matcher = corridor.MatchingLayer(8)
+    matcher = MatchingLayer(8)
     nc = 200
     px_c = torch.stack([torch.arange(nc, dtype=torch.float32) % 20, torch.arange(nc, dtype=torch.float32) // 20], 1)
     batch = {
@@ -56,10 +60,10 @@ def test_candidates_are_the_nearest_inside_the_radius():
     assert (logp[0, 0][~cand[0, 0]] <= corridor.NEG).all()
 
 
-def test_a_short_run_lowers_nothing_to_nan_and_checkpoints(tiny_dataset, tmp_path):
+def test_a_short_run_stays_finite_checkpoints_and_resumes(tiny_dataset, tmp_path):
     init = tmp_path / "init.pt"
     cfg = "micro-sep-h32"
-    net, matcher = corridor.FeatureNet(corridor.CONFIGS[cfg]), corridor.MatchingLayer(corridor.CONFIGS[cfg].dim)
+    net, matcher = FeatureNet(CONFIGS[cfg]), MatchingLayer(CONFIGS[cfg].dim)
     model = {f"net.{k}": v for k, v in net.state_dict().items()}
     model.update({f"matcher.{k}": v for k, v in matcher.state_dict().items()})
     torch.save({"config": cfg, "model": model, "step": 0}, init)
@@ -83,3 +87,26 @@ def test_the_learning_rate_warms_up_then_decays():
     assert corridor.learning_rate(a, 0) == 1e-4
     assert abs(corridor.learning_rate(a, 10) - 1e-3) < 1e-12
     assert corridor.learning_rate(a, 110) < 1e-12
+
+
+def test_bad_arguments_and_old_shards_are_refused_with_a_reason(tiny_dataset, tmp_path, capsys):
+    base = ["--data", str(tiny_dataset), "--out", str(tmp_path / "run")]
+    for bad, why in ((["--init", str(tmp_path / "none.pt")], "no such checkpoint"),
+                     (["--init", __file__, "--radius", "0"], "--radius"),
+                     (["--init", __file__, "--steps", "0"], "--steps"),
+                     (["--init", __file__, "--prior-deg", "-1"], "--prior-deg")):
+        with pytest.raises(SystemExit) as e:
+            corridor.parse(base + bad)
+        assert e.value.code == 2
+        assert why in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+    # A shard without the geometry (an older `eepnet dataset`) names itself and what it lacks.
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "manifest.json").write_text((tiny_dataset / "manifest.json").read_text())
+    for shard in json.loads((old / "manifest.json").read_text())["shards"]:
+        with np.load(tiny_dataset / shard) as z:
+            np.savez(old / shard, **{k: z[k] for k in z.files if k != "points_r"})
+    Shards([old])  # without the geometry it still loads
+    with pytest.raises(ValueError, match="no points_r"):
+        Shards([old], geometry=True)
