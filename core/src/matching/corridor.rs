@@ -440,7 +440,8 @@ impl MatchingLayer<'_> {
 }
 
 /// The fold of the two projections into `fold` ([`fold_len`]; module doc): `A = W_c^T W_r`
-/// row-major, `u = W_c^T b_r / C^(1/2)`, `e = W_r^T b_c / C^(1/2)`, `b_r . b_c / C^(1/2)`, so
+/// column-major (`A^T` row-major, so that a row folds by one scaled column of `A` after
+/// another), `u = W_c^T b_r / C^(1/2)`, `e = W_r^T b_c / C^(1/2)`, `b_r . b_c / C^(1/2)`, so
 /// that `m_r . m_c = (A d_r / C^(1/2) + u) . d_c + e . d_r + b_r . b_c / C^(1/2)`.
 fn fold_weights((w_r, b_r): (&[f32], &[f32]), (w_c, b_c): (&[f32], &[f32]), fold: &mut [f32]) {
     let c = b_r.len();
@@ -451,14 +452,16 @@ fn fold_weights((w_r, b_r): (&[f32], &[f32]), (w_c, b_c): (&[f32], &[f32]), fold
     a.fill(0.0);
     u.fill(0.0);
     e.fill(0.0);
-    // A[p] += W_c[k][p] W_r[k]; u[p] += W_c[k][p] b_r[k]; e[q] += b_c[k] W_r[k][q].
+    // A^T[q] += W_r[k][q] W_c[k]; u[p] += W_c[k][p] b_r[k]; e[q] += b_c[k] W_r[k][q].
     for k in 0..c {
         let (wr, wc) = (&w_r[k * c..(k + 1) * c], &w_c[k * c..(k + 1) * c]);
-        for (p, &wc_kp) in wc.iter().enumerate() {
-            for (x, &y) in a[p * c..(p + 1) * c].iter_mut().zip(wr) {
-                *x += wc_kp * y;
+        for (q, &wr_kq) in wr.iter().enumerate() {
+            for (x, &y) in a[q * c..(q + 1) * c].iter_mut().zip(wc) {
+                *x += wr_kq * y;
             }
-            u[p] += wc_kp * b_r[k];
+        }
+        for (x, &y) in u.iter_mut().zip(wc) {
+            *x += y * b_r[k];
         }
         for (x, &y) in e.iter_mut().zip(wr) {
             *x += b_c[k] * y;
@@ -470,6 +473,12 @@ fn fold_weights((w_r, b_r): (&[f32], &[f32]), (w_c, b_c): (&[f32], &[f32]), fold
     beta[0] = dot8(b_r, b_c) * scale;
 }
 
+/// `C` that a row's fold is compiled for with the length known (`Config::KITTI.descriptor_dim`):
+/// the same sums in the same order, but `q` stays in registers (2.3 M fewer instructions in the
+/// firmware's `worst`). Any other `C` takes the general loop. The candidates' dot products stay
+/// general: at a known length LLVM lays [`dot8`]'s lanes out two to a vector (3 M more).
+const FIXED_DIM: usize = 64;
+
 /// Row `d` (`C` values) folded in place into `q = A d / C^(1/2) + u`; returns
 /// `s = e . d + b_r . b_c / C^(1/2)`, so that `S = q . d_c + s` for every column.
 fn fold_row(d: &mut [f32], fold: &[f32]) -> f32 {
@@ -477,13 +486,56 @@ fn fold_row(d: &mut [f32], fold: &[f32]) -> f32 {
     let (a, rest) = fold.split_at(c * c);
     let (u, rest) = rest.split_at(c);
     let (e, beta) = rest.split_at(c);
-    let mut row = [0.0f32; MAX_DIM];
-    row[..c].copy_from_slice(d);
-    let s = dot8(e, &row[..c]) + beta[0];
-    for (p, (o, up)) in d.iter_mut().zip(u).enumerate() {
-        *o = dot8(&a[p * c..(p + 1) * c], &row[..c]) + up;
+    let s = dot8(e, d) + beta[0];
+    if let (Ok(d), Ok(u)) = (
+        <&mut [f32; FIXED_DIM]>::try_from(&mut *d),
+        <&[f32; FIXED_DIM]>::try_from(u),
+    ) {
+        let mut q = *u;
+        fold_columns(&mut q, d, a);
+        *d = q;
+    } else {
+        let mut q = [0.0f32; MAX_DIM];
+        let q = &mut q[..c];
+        q.copy_from_slice(u);
+        fold_columns(q, d, a);
+        d.copy_from_slice(q);
     }
     s
+}
+
+/// `q += sum_k d_k A[:, k]`, column by column (`a` is `A^T` row-major): 8-wide multiply-adds
+/// with no horizontal sums (one dot product per output costs `C/8` of them plus a reduction).
+#[inline(always)]
+fn fold_columns(q: &mut [f32], d: &[f32], a: &[f32]) {
+    for (&dk, col) in d.iter().zip(a.chunks_exact(q.len())) {
+        for (x, &y) in q.iter_mut().zip(col) {
+            *x += dk * y;
+        }
+    }
+}
+
+/// `S_ij = q_i . d_c,j + s_i - lambda d^2` of each candidate `js` into `ss`, and the best
+/// `(S, j)` (ties: the lower column). `q` is the row's fold; `at` its predicted pixel.
+#[inline(always)]
+fn score_candidates(
+    (q, s_i): (&[f32], f32),
+    (d_c, px): (&[f32], &[EdgePixel]),
+    (at, lambda): ([f32; 2], f32),
+    (js, ss): (&[u32], &mut [f32]),
+) -> (f32, u32) {
+    let c = q.len();
+    let mut best = (f32::NEG_INFINITY, u32::MAX);
+    for (s, &j) in ss.iter_mut().zip(js) {
+        let dc = &d_c[j as usize * c..(j as usize + 1) * c];
+        let e = px[j as usize];
+        let (du, dv) = (f32::from(e.u) - at[0], f32::from(e.v) - at[1]);
+        *s = dot8(q, dc) + s_i - lambda * (du * du + dv * dv);
+        if *s > best.0 || (*s == best.0 && j < best.1) {
+            best = (*s, j);
+        }
+    }
+    best
 }
 
 /// Pass 1: each row's candidates, its `lse`, its best column; each column's running `lse` and
@@ -538,45 +590,63 @@ fn score_rows(
             st.row_b[i] = fold_row(qi, st.fold);
             st.done_r[i] = 1;
         }
-        let si = st.row_b[i];
-        let mut best = (f32::NEG_INFINITY, u32::MAX);
-        for (s, &j) in cand_s[..n].iter_mut().zip(&cand_j[..n]) {
-            let dc = &d_c[j as usize * c..(j as usize + 1) * c];
-            let e = px[j as usize];
-            let (du, dv) = (f32::from(e.u) - p[0], f32::from(e.v) - p[1]);
-            *s = dot8(qi, dc) + si - lambda * (du * du + dv * dv);
-            if *s > best.0 || (*s == best.0 && j < best.1) {
-                best = (*s, j);
-            }
-        }
-        let a = ls_r - log_sum_exp(&cand_s[..n], best.0);
+        let best = score_candidates(
+            (qi, st.row_b[i]),
+            (d_c, px),
+            (p, lambda),
+            (&cand_j[..n], &mut cand_s[..n]),
+        );
+        let mut e = [0.0f32; MAX_CANDIDATES];
+        let a = ls_r - log_sum_exp(&cand_s[..n], best.0, &mut e[..n]);
         st.row_a[i] = a;
         st.row_s[i] = best.0;
         st.row_j[i] = best.1;
-        for (&s, &j) in cand_s[..n].iter().zip(&cand_j[..n]) {
-            add_to_column(st, j as usize, i as u32, s, a);
-        }
+        add_to_columns(st, (&cand_j[..n], &cand_s[..n]), &mut e[..n], (i as u32, a));
         stats.rows += 1;
         stats.candidates += n;
         stats.capped += usize::from(capped);
     }
 }
 
-/// Adds `S_ij` to column `j`'s running `lse` and offers row `i` (with `S_ij + a_i`) as its
-/// best (ties: the lower row, as the dense layer).
+/// Adds each candidate's `S_ij` (`js`, `ss`) to its column's running `lse` and offers row `i`
+/// (with `S_ij + a_i`) as the column's best (ties: the lower row, as the dense layer). `e` is
+/// scratch of `js.len()`.
+///
+/// A row's candidates are distinct columns, so every column's running maximum is read before
+/// any is updated and the exponentials, `exp(-|S_ij - m_j|)`, are taken a block at a time
+/// (vectorised); the running sums are then updated in the candidates' order. Exactly the
+/// values of updating one column after the other: `m - s` and `-(s - m)` are the same float.
 #[inline(always)]
-fn add_to_column(st: &mut Stats<'_>, j: usize, i: u32, s: f32, a: f32) {
-    let m = st.col_m[j];
-    if s > m {
-        st.col_z[j] = st.col_z[j] * exp_approx(m - s) + 1.0;
-        st.col_m[j] = s;
-    } else {
-        st.col_z[j] += exp_approx(s - m);
+fn add_to_columns(
+    st: &mut Stats<'_>,
+    (js, ss): (&[u32], &[f32]),
+    e: &mut [f32],
+    (i, a): (u32, f32),
+) {
+    for (m, &j) in e.iter_mut().zip(js) {
+        *m = st
+            .col_m
+            .get(j as usize)
+            .copied()
+            .unwrap_or(f32::NEG_INFINITY);
     }
-    let v = s + a;
-    if v > st.col_v[j] || (v == st.col_v[j] && i < st.col_i[j]) {
-        st.col_v[j] = v;
-        st.col_i[j] = i;
+    for (x, &s) in e.iter_mut().zip(ss) {
+        *x = exp_approx(f32::from_bits((s - *x).to_bits() | 0x8000_0000));
+    }
+    for ((&j, &s), &f) in js.iter().zip(ss).zip(e.iter()) {
+        let j = j as usize;
+        let m = st.col_m[j];
+        if s > m {
+            st.col_z[j] = st.col_z[j] * f + 1.0;
+            st.col_m[j] = s;
+        } else {
+            st.col_z[j] += f;
+        }
+        let v = s + a;
+        if v > st.col_v[j] || (v == st.col_v[j] && i < st.col_i[j]) {
+            st.col_v[j] = v;
+            st.col_i[j] = i;
+        }
     }
 }
 
@@ -607,8 +677,13 @@ fn mutual(threshold: f32, st: &Stats<'_>, out: &mut [Match]) -> usize {
 /// running sums are [`exp_approx`] (the dense layer's, within 2 ulp of `expf`, inline: 1.7 M
 /// fewer instructions than `libm::expf` in the firmware's `worst-prior`; the poses of the
 /// validation drive and of the training drive at K = 4 the same to 1e-6).
-fn log_sum_exp(s: &[f32], m: f32) -> f32 {
-    let z: f32 = s.iter().map(|&x| exp_approx(x - m)).sum();
+/// `e` is scratch of `s.len()`: the exponentials are taken a block at a time (vectorised) and
+/// summed in order afterwards, the same sum as one after the other.
+fn log_sum_exp(s: &[f32], m: f32, e: &mut [f32]) -> f32 {
+    for (x, &v) in e.iter_mut().zip(s) {
+        *x = exp_approx(v - m);
+    }
+    let z: f32 = e.iter().sum();
     m + libm::logf(z)
 }
 
