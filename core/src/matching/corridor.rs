@@ -123,49 +123,89 @@ impl<'a> SortedEdges<'a> {
     }
 }
 
-/// The sorted camera edge pixels with, where it fits the caller's scratch, the first index of
-/// each row `v` (`starts[v]`, `v` up to the last row plus one): a corridor row is then a search
-/// among that row's pixels only, not among all `N_c`. The same spans either way.
+/// The sorted camera edge pixels with, where it fits the caller's scratch, a table of cells:
+/// for each row `v` and each band of `2^shift` columns, the first index of the row's pixels at
+/// or right of the band's first column (the last entry of a row: its end). A corridor row is
+/// then found by a table lookup and a walk over the pixels of one band, not by a binary search
+/// among the row's pixels (about 60 of the 100 instructions a corridor row took in the
+/// firmware's `worst-prior`). The same spans as searching all `N_c` pixels, whatever fits.
 #[derive(Debug, Clone, Copy)]
 pub struct RowIndex<'a> {
     edges: SortedEdges<'a>,
-    starts: Option<&'a [u32]>,
+    cells: Option<Cells<'a>>,
+}
+
+/// [`RowIndex`]'s table: `first[v * per_row + b]`, rows `0..rows`.
+#[derive(Debug, Clone, Copy)]
+struct Cells<'a> {
+    first: &'a [u32],
+    shift: u32,
+    per_row: usize,
+    rows: usize,
 }
 
 impl<'a> RowIndex<'a> {
-    /// Indexes `edges` in `scratch` when the rows fit (`last v + 2` entries), else searches
-    /// them whole.
+    /// Indexes `edges` in `scratch` with the narrowest bands whose table fits (`rows x
+    /// (max u / 2^shift + 2)` entries), else searches them whole.
     pub fn new(edges: SortedEdges<'a>, scratch: &'a mut [u32]) -> Self {
         let px = edges.pixels();
-        let rows = px.last().map_or(0, |e| usize::from(e.v) + 2);
-        let starts = scratch.get_mut(..rows).map(|starts| {
+        let rows = px.last().map_or(0, |e| usize::from(e.v) + 1);
+        let max_u = px.iter().map(|e| e.u).max().unwrap_or(0);
+        let fits = (0..16u32).find_map(|shift| {
+            let per_row = usize::from(max_u >> shift) + 2;
+            scratch
+                .len()
+                .checked_div(per_row)
+                .filter(|&r| r >= rows)
+                .map(|_| (shift, per_row))
+        });
+        let cells = fits.map(|(shift, per_row)| {
+            let first = &mut scratch[..rows * per_row];
             let mut j = 0;
-            for (v, s) in starts.iter_mut().enumerate() {
-                while j < px.len() && usize::from(px[j].v) < v {
+            for (k, f) in first.iter_mut().enumerate() {
+                let (v, b) = (k / per_row, k % per_row);
+                let starts_at = |e: &EdgePixel| {
+                    let before = usize::from(e.v) < v;
+                    let row = usize::from(e.v) == v;
+                    before || (row && (b + 1 == per_row || usize::from(e.u) >> shift < b))
+                };
+                while j < px.len() && starts_at(&px[j]) {
                     j += 1;
                 }
-                *s = j as u32;
+                *f = j as u32;
             }
-            &*starts
+            Cells {
+                first: &*first,
+                shift,
+                per_row,
+                rows,
+            }
         });
-        Self { edges, starts }
+        Self { edges, cells }
     }
 
     /// Index range of the pixels on row `v` with `u` in `u0..=u1`.
     fn span(&self, v: u16, u0: u16, u1: u16) -> core::ops::Range<usize> {
-        let Some(starts) = self.starts else {
+        let Some(t) = self.cells else {
             return self.edges.row_span(v, u0, u1);
         };
         let v = usize::from(v);
-        let (Some(&a), Some(&b)) = (starts.get(v), starts.get(v + 1)) else {
+        if v >= t.rows {
             return 0..0;
-        };
-        let (a, b) = (a as usize, b as usize);
-        let row = &self.edges.pixels()[a..b];
-        let lo = row.partition_point(|e| e.u < u0);
-        // A corridor's span of a row holds a pixel or two: walked, not searched again.
-        let hi = lo + row[lo..].iter().take_while(|e| e.u <= u1).count();
-        a + lo..a + hi
+        }
+        let row = &t.first[v * t.per_row..(v + 1) * t.per_row];
+        let b = (usize::from(u0) >> t.shift).min(t.per_row - 1);
+        let (mut lo, end) = (row[b] as usize, row[t.per_row - 1] as usize);
+        let px = self.edges.pixels();
+        // A band holds a pixel or two, and a corridor's span of a row as few: walked.
+        while lo < end && px[lo].u < u0 {
+            lo += 1;
+        }
+        let mut hi = lo;
+        while hi < end && px[hi].u <= u1 {
+            hi += 1;
+        }
+        lo..hi
     }
 }
 
@@ -540,7 +580,9 @@ fn score_candidates(
 
 /// Pass 1: each row's candidates, its `lse`, its best column; each column's running `lse` and
 /// best row. Only the rows with a candidate are folded, each once (its mark in `done_r`); the
-/// camera descriptors are read raw.
+/// camera descriptors are read raw. Out of line: inlined into its caller, LLVM laid the
+/// exponentials' loops out in scalars (7 M more instructions in the firmware's `worst`).
+#[inline(never)]
 fn score_rows(
     (q_r, d_c): (&mut [f32], &[f32]),
     rows: RowIndex<'_>,
@@ -793,16 +835,49 @@ mod tests {
     }
 
     #[test]
+    fn indexed_spans_are_the_whole_search_s_at_every_band_width() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut e = [px(0, 0); 300];
+        for p in &mut e {
+            *p = px(rng.below(400) as u16, rng.below(50) as u16);
+        }
+        let sorted = SortedEdges::sort(&mut e);
+        let whole = RowIndex::new(sorted, &mut []);
+        let mut shifts = [false; 16];
+        for len in [0, 40, 60, 120, 500, 2000, 30_000] {
+            let mut scratch = [0u32; 30_000];
+            let indexed = RowIndex::new(sorted, &mut scratch[..len]);
+            if let Some(t) = indexed.cells {
+                shifts[t.shift as usize] = true;
+            }
+            for _ in 0..2000 {
+                let v = rng.below(60) as u16;
+                let u0 = rng.below(450) as u16;
+                let u1 = u0.saturating_add(rng.below(30) as u16);
+                // Empty spans may sit anywhere.
+                let same = |r: core::ops::Range<usize>| if r.is_empty() { 0..0 } else { r };
+                let (a, b) = (same(indexed.span(v, u0, u1)), same(whole.span(v, u0, u1)));
+                assert_eq!(a, b, "{len} {v} {u0} {u1}");
+            }
+        }
+        // Bands of 1 px (30 000 entries), of 8 or 16 (500, 2000) and none (0, 40): all seen.
+        assert!(
+            shifts[0] && shifts.iter().filter(|&&s| s).count() >= 3,
+            "{shifts:?}"
+        );
+    }
+
+    #[test]
     fn candidates_are_the_pixels_inside_the_disc() {
         let mut e = [px(5, 5), px(9, 5), px(5, 9), px(6, 6), px(0, 0), px(5, 2)];
         let sorted = SortedEdges::sort(&mut e);
         let mut out = [0u32; 8];
-        // Indexed (the rows fit 12 entries) and searched whole (no scratch): the same.
-        let mut index = [0u32; 12];
+        // Indexed (the rows fit 64 entries) and searched whole (no scratch): the same.
+        let mut index = [0u32; 64];
         let indexed = RowIndex::new(sorted, &mut index);
-        assert!(indexed.starts.is_some());
+        assert!(indexed.cells.is_some());
         let whole = RowIndex::new(sorted, &mut []);
-        assert!(whole.starts.is_none());
+        assert!(whole.cells.is_none());
         for p in [[5.0, 5.0], [0.0, 0.0], [9.5, 4.6], [3.0, 11.0], [5.0, 40.0]] {
             let (mut a, mut b) = ([0u32; 8], [0u32; 8]);
             let na = candidates(&indexed, p, 3.0, &mut a);
