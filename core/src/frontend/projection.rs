@@ -153,6 +153,7 @@ pub fn project(
     // point so far (no second buffer, no reads of the old winner); the values come after.
     let nearest = map.pixels_mut();
     nearest.fill(f32::INFINITY);
+    let len = idx.len().min(nearest.len());
     let width = cfg.width as u32;
     // Row bands per ring, computed once (an integer division per point costs more than the
     // rest of its projection).
@@ -186,17 +187,18 @@ pub fn project(
             let Some(&(first, end)) = bands.get(ring).filter(|_| ring < cfg.rings) else {
                 return Err(FrontendError::RingOutOfRange { index: i, ring });
             };
-            let mut at = first + col;
+            // The band's rows inside both buffers (they are the map's size, checked): the
+            // loop's reads then carry no bounds tests of their own.
+            let (mut at, end) = ((first + col) as usize, (end as usize).min(len));
             while at < end {
-                let (slot, best) = (idx.get_mut(at as usize), nearest.get_mut(at as usize));
-                if let (Some(slot), Some(best)) = (slot, best) {
-                    // Branch-free: which point wins is data, not a predictable pattern.
-                    // (the compiler turns an `if` back into a branch; masks it cannot).
-                    let mask = u32::from(r2 < *best).wrapping_neg();
-                    *slot = (i as u32 & mask) | (*slot & !mask);
-                    *best = best.min(r2);
-                }
-                at += width;
+                // Selects, not branches: which point wins is data, not a predictable pattern.
+                // `r2` is finite and `nearest` holds infinity or finite ranges, so the select
+                // is `min` (without its NaN handling).
+                let best = nearest[at];
+                let closer = r2 < best;
+                nearest[at] = if closer { r2 } else { best };
+                idx[at] = if closer { i as u32 } else { idx[at] };
+                at += width as usize;
             }
         }
     }
