@@ -47,7 +47,7 @@ def ort_ms(path, cam, refl, threads, repeats):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--models", nargs="+", default=[str(ROOT / "models" / "eepnet-micro-sep-h32-corridor.onnx"), str(ROOT / "models" / "eepnet-micro-cpu.onnx"), str(ROOT / "models" / "eepnet-micro.onnx")])
+    p.add_argument("--models", nargs="+", default=[str(ROOT / "models" / "eepnet-micro-sep-h32-corridor2.onnx"), str(ROOT / "models" / "eepnet-micro-cpu.onnx"), str(ROOT / "models" / "eepnet-micro.onnx")])
     p.add_argument("--repeats", type=int, default=20)
     a = p.parse_args()
     rng = np.random.default_rng(0)

@@ -2,7 +2,7 @@
 //! user can size an ECU: `cargo bench -p eepnet-host --bench scaling [-- --out FILE.json]`.
 //!
 //! One real KITTI frame (`../shared/data/kitti`, 000000), the shipped model
-//! (`models/eepnet-micro-sep-h32-corridor.onnx`, one thread) and the fastest score kernel this CPU has
+//! (`models/eepnet-micro-sep-h32-corridor2.onnx`, one thread) and the fastest score kernel this CPU has
 //! (`eepnet_kernels::best`), through the default pipeline (`Config::KITTI_GEOMETRY` with the
 //! view head's window, as `eepnet register` runs it). For each map width (64 x 1024, 2048, 4096;
 //! the window keeps its 90 degrees) and each `N_r = N_c = N` (1000 to 6000 asked; what the edge
@@ -22,7 +22,7 @@ use eepnet_host::run::workspace::HostWorkspace;
 const DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data/kitti");
 const MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../models/eepnet-micro-sep-h32-corridor.onnx"
+    "/../models/eepnet-micro-sep-h32-corridor2.onnx"
 );
 const REPEATS: usize = 5;
 const MAPS: [(usize, usize); 3] = [(64, 1024), (64, 2048), (64, 4096)];

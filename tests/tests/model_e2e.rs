@@ -101,7 +101,8 @@ fn every_real_kitti_frame_goes_through_eval_with_the_model() {
 /// of LiDAR edge points and camera edge pixels is true well under 0.1 % of the time (a 6 px disc
 /// against the ~330 k px^2 the camera edges cover, and most LiDAR edges outside the view).
 /// This is the paper's pipeline (dense mutual matching over all 3000 x 3000 edge pixels), the
-/// hardest test of the descriptors: measured 0.027 (17 of 632) with the shipped
+/// hardest test of the descriptors: measured 0.037 (23 of 628) with the shipped
+/// `eepnet-micro-sep-h32-corridor2` (session 15), 0.027 (17 of 632) with its start
 /// `eepnet-micro-sep-h32-corridor` (fine-tuned for guided matching, which it does better: the
 /// dense question is not the one it was trained on), 0.040 (25 of 618) with its start
 /// `eepnet-micro-sep-h32` and 0.037 (24 of 650) with `eepnet-micro-cpu`, both distilled from

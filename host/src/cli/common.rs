@@ -51,7 +51,7 @@ pub struct FeatureArgs {
     pub features: Option<Features>,
     /// ONNX model for `--features model` or `model-no-camera` (default: `$EEPNET_MODEL`, else the
     /// one built into this binary for the command: models/eepnet-micro-cpu.onnx for `calibrate`,
-    /// models/eepnet-micro-sep-h32-corridor.onnx for the others).
+    /// models/eepnet-micro-sep-h32-corridor2.onnx for the others).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Threads the CNN runs a frame on (0: one per core). One is as fast for the built-in

@@ -50,12 +50,12 @@ pub const VIEW_INITIALIZER: &str = "eepnet.view_weights";
 
 /// The shipped model, relative to the workspace root: the one every per-frame command runs
 /// (`register`, `eval`, `demo`, the firmware's recordings).
-pub const DEFAULT_MODEL: &str = "models/eepnet-micro-sep-h32-corridor.onnx";
+pub const DEFAULT_MODEL: &str = "models/eepnet-micro-sep-h32-corridor2.onnx";
 
 /// The shipped model's bytes, built into the binary: `eepnet` runs its default model wherever
 /// the binary is copied or installed, with no source tree beside it.
 pub static SHIPPED_MODEL: &[u8] =
-    include_bytes!("../../../models/eepnet-micro-sep-h32-corridor.onnx");
+    include_bytes!("../../../models/eepnet-micro-sep-h32-corridor2.onnx");
 
 /// The model `calibrate` runs by default, relative to the workspace root: offline, a recording's
 /// pooled coarse stage gains more from descriptors that match better than from a faster CNN
