@@ -192,7 +192,7 @@ pub fn project(
             let (mut at, end) = ((first + col) as usize, (end as usize).min(len));
             while at < end {
                 // Selects, not branches: which point wins is data, not a predictable pattern.
-                // `r2` is finite and `nearest` holds infinity or finite ranges, so the select
+                // The points are finite, so `r2` and `nearest` are never NaN and the select
                 // is `min` (without its NaN handling).
                 let best = nearest[at];
                 let closer = r2 < best;

@@ -516,7 +516,7 @@ fn fold_weights((w_r, b_r): (&[f32], &[f32]), (w_c, b_c): (&[f32], &[f32]), fold
 /// `C` that a row's fold is compiled for with the length known (`Config::KITTI.descriptor_dim`):
 /// the same sums in the same order, but `q` stays in registers (2.3 M fewer instructions in the
 /// firmware's `worst`). Any other `C` takes the general loop. The candidates' dot products stay
-/// general: at a known length LLVM lays [`dot8`]'s lanes out two to a vector (3 M more).
+/// general: at a known length LLVM lays [`dot8`]'s lanes out two to a vector (5 M more).
 const FIXED_DIM: usize = 64;
 
 /// Row `d` (`C` values) folded in place into `q = A d / C^(1/2) + u`; returns
