@@ -412,6 +412,9 @@ fn search(
     let mut best: Option<(Pose, usize)> = None;
     let mut needed = cfg.max_iterations;
     let mut it = 0;
+    // New best hypotheses so far: each is refitted by local optimisation (at most
+    // MAX_REFITS_FROM_GUIDE of them with a guide).
+    let mut refits = 0usize;
     while it < needed {
         it += 1;
         if !sampler.draw(sample) {
@@ -433,11 +436,8 @@ fn search(
                 continue;
             }
         };
-        let rounds = if start.is_some() {
-            LO_ROUNDS_FROM_GUIDE
-        } else {
-            LO_ROUNDS
-        };
+        let rounds = lo_rounds(start.is_some(), refits);
+        refits += 1;
         let improved = local_optimisation((corr, cols), k, thr2, (pose, count), rounds, mask);
         best = Some(improved);
         let w = improved.1 as f64 / n as f64;
@@ -659,6 +659,28 @@ fn score(
 /// (134) with median RRE 1.040 deg (1.042) and RTE 0.273 m (0.276), and took the firmware's
 /// `worst-prior` 86.1 -> 83.4 M (three rounds: 167 and 409, 84.9 M).
 const LO_ROUNDS_FROM_GUIDE: usize = 2;
+
+/// New best hypotheses that [`local_optimisation`] refits in one run from a guide: twelve; a
+/// later new best is kept as drawn. Each refit is up to [`LO_ROUNDS_FROM_GUIDE`] EPnP solves on
+/// the inliers (linear in the correspondences: about 243 k x86-64 instructions at 500), so this
+/// and the iteration cap bound the pose stage on any frame, where only the cap did before (a run
+/// could refit at every draw). Never reached on KITTI: at most 11 refits in any of the training
+/// drive's 1311 guided runs at K = 10 and 9 in the validation drive's (mostly 3-5; session 15,
+/// 2026-12-22), so no result changed; the firmware's scenarios refit 3-4 times a run.
+const MAX_REFITS_FROM_GUIDE: usize = 12;
+
+/// Rounds of [`local_optimisation`] for the new best hypothesis after `refits` earlier ones:
+/// [`LO_ROUNDS_FROM_GUIDE`] from a guide until [`MAX_REFITS_FROM_GUIDE`], then none;
+/// [`LO_ROUNDS`] without one.
+fn lo_rounds(from_guide: bool, refits: usize) -> usize {
+    if !from_guide {
+        LO_ROUNDS
+    } else if refits < MAX_REFITS_FROM_GUIDE {
+        LO_ROUNDS_FROM_GUIDE
+    } else {
+        0
+    }
+}
 
 /// Rounds of [`local_optimisation`] with EPnP's hypotheses: four. `calibrate` (its frames' runs
 /// and its pooled RANSAC over thousands of correspondences at a few percent inliers) and the
@@ -943,6 +965,17 @@ fn rms(corr: &[Correspondence], k: &Intrinsics, pose: &Pose, mask: &[bool]) -> f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_guided_run_refits_at_most_its_cap_of_new_bests() {
+        let rounds: [usize; 14] = core::array::from_fn(|r| lo_rounds(true, r));
+        assert!(rounds[..MAX_REFITS_FROM_GUIDE]
+            .iter()
+            .all(|&n| n == LO_ROUNDS_FROM_GUIDE));
+        assert!(rounds[MAX_REFITS_FROM_GUIDE..].iter().all(|&n| n == 0));
+        // EPnP's hypotheses (the paper's pipeline, `calibrate`) keep refitting every new best.
+        assert_eq!(lo_rounds(false, 1000), LO_ROUNDS);
+    }
 
     #[test]
     fn iteration_formula() {
