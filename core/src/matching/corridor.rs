@@ -24,9 +24,10 @@
 //! [`MAX_CANDIDATES`] a row: `N_r x 64 x C` in the worst case (12 M multiply-adds at 3000 x
 //! 64), against `2 N_r N_c C` (1152 M) for the dense layer.
 //!
-//! The camera edge pixels must be sorted by row, then column ([`SortedEdges`]), so that each
-//! corridor row is found by binary search: no index structure, no memory beyond the
-//! statistics ([`corridor_f32_len`], [`corridor_u32_len`]).
+//! The camera edge pixels must be sorted by row, then column ([`SortedEdges`]); a table of
+//! column bands ([`RowIndex`], in the `N_c + 1` indices of the `u32` scratch when it fits, else
+//! a binary search over all of them) finds each corridor row: no memory beyond the statistics
+//! ([`corridor_f32_len`], [`corridor_u32_len`]).
 
 use super::error::{MatchError, Side};
 use super::projection::matchability;
@@ -126,7 +127,7 @@ impl<'a> SortedEdges<'a> {
 /// The sorted camera edge pixels with, where it fits the caller's scratch, a table of cells:
 /// for each row `v` and each band of `2^shift` columns, the first index of the row's pixels at
 /// or right of the band's first column (the last entry of a row: its end). A corridor row is
-/// then found by a table lookup and a walk over the pixels of one band, not by a binary search
+/// then found by a table lookup and a search among the pixels of one band, not by a binary search
 /// among the row's pixels (about 60 of the 100 instructions a corridor row took in the
 /// firmware's `worst-prior`). The same spans as searching all `N_c` pixels, whatever fits.
 #[derive(Debug, Clone, Copy)]
@@ -195,12 +196,13 @@ impl<'a> RowIndex<'a> {
         }
         let row = &t.first[v * t.per_row..(v + 1) * t.per_row];
         let b = (usize::from(u0) >> t.shift).min(t.per_row - 1);
-        let (mut lo, end) = (row[b] as usize, row[t.per_row - 1] as usize);
+        let end = row[t.per_row - 1] as usize;
+        let (band, band_end) = (row[b] as usize, row[(b + 1).min(t.per_row - 1)] as usize);
         let px = self.edges.pixels();
-        // A band holds a pixel or two, and a corridor's span of a row as few: walked.
-        while lo < end && px[lo].u < u0 {
-            lo += 1;
-        }
+        // A band holds a pixel or two on a full crop, but a whole row when the scratch is short:
+        // searched, so that no band costs more than its logarithm.
+        let lo = band + px[band..band_end].partition_point(|e| e.u < u0);
+        // The span itself holds at most one pixel a column of the corridor's line: walked.
         let mut hi = lo;
         while hi < end && px[hi].u <= u1 {
             hi += 1;
@@ -849,6 +851,19 @@ mod tests {
             let indexed = RowIndex::new(sorted, &mut scratch[..len]);
             if let Some(t) = indexed.cells {
                 shifts[t.shift as usize] = true;
+                // Each entry is the first pixel of its row at or right of its band (the row's
+                // last entry: the row's end), not merely a place the search starts from.
+                let px = sorted.pixels();
+                for (k, &f) in t.first.iter().enumerate() {
+                    let (v, b) = (k / t.per_row, k % t.per_row);
+                    let want = if b + 1 == t.per_row {
+                        px.partition_point(|e| usize::from(e.v) <= v)
+                    } else {
+                        let key = |e: &EdgePixel| (usize::from(e.v), usize::from(e.u) >> t.shift);
+                        px.partition_point(|e| key(e) < (v, b))
+                    };
+                    assert_eq!(f as usize, want, "{len}: row {v}, band {b}");
+                }
             }
             for _ in 0..2000 {
                 let v = rng.below(60) as u16;
@@ -860,7 +875,7 @@ mod tests {
                 assert_eq!(a, b, "{len} {v} {u0} {u1}");
             }
         }
-        // Bands of 1 px (30 000 entries), of 8 or 16 (500, 2000) and none (0, 40): all seen.
+        // From no table (0, 40, 60 entries) to bands of 1 px (30 000) and of a whole row (120).
         assert!(
             shifts[0] && shifts.iter().filter(|&&s| s).count() >= 3,
             "{shifts:?}"

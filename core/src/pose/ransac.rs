@@ -412,9 +412,9 @@ fn search(
     let mut best: Option<(Pose, usize)> = None;
     let mut needed = cfg.max_iterations;
     let mut it = 0;
-    // New best hypotheses so far: each is refitted by local optimisation (at most
-    // MAX_REFITS_FROM_GUIDE of them with a guide).
-    let mut refits = 0usize;
+    // New best hypotheses so far: each is refitted by local optimisation (with a guide, the
+    // first MAX_REFITS_FROM_GUIDE of them only).
+    let mut new_bests = 0usize;
     while it < needed {
         it += 1;
         if !sampler.draw(sample) {
@@ -436,8 +436,8 @@ fn search(
                 continue;
             }
         };
-        let rounds = lo_rounds(start.is_some(), refits);
-        refits += 1;
+        let rounds = lo_rounds(start.is_some(), new_bests);
+        new_bests += 1;
         let improved = local_optimisation((corr, cols), k, thr2, (pose, count), rounds, mask);
         best = Some(improved);
         let w = improved.1 as f64 / n as f64;
@@ -669,13 +669,13 @@ const LO_ROUNDS_FROM_GUIDE: usize = 2;
 /// 2026-12-22), so no result changed; the firmware's scenarios refit 3-4 times a run.
 const MAX_REFITS_FROM_GUIDE: usize = 12;
 
-/// Rounds of [`local_optimisation`] for the new best hypothesis after `refits` earlier ones:
+/// Rounds of [`local_optimisation`] for the new best hypothesis after `earlier` ones:
 /// [`LO_ROUNDS_FROM_GUIDE`] from a guide until [`MAX_REFITS_FROM_GUIDE`], then none;
 /// [`LO_ROUNDS`] without one.
-fn lo_rounds(from_guide: bool, refits: usize) -> usize {
+fn lo_rounds(from_guide: bool, earlier: usize) -> usize {
     if !from_guide {
         LO_ROUNDS
-    } else if refits < MAX_REFITS_FROM_GUIDE {
+    } else if earlier < MAX_REFITS_FROM_GUIDE {
         LO_ROUNDS_FROM_GUIDE
     } else {
         0
