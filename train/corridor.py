@@ -46,7 +46,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.data import CROP_H, CROP_W, Shards, augmented  # noqa: E402
 from eepnet_train.model import FeatureNet, MatchingLayer, sample_descriptors  # noqa: E402
 import export  # noqa: E402
-from train import save_atomic  # noqa: E402
+from train import cpu_run, save_atomic  # noqa: E402
 
 #: `PriorConfig::LEVEL.corridor_px`, crop pixels.
 RADIUS_PX = 12.0
@@ -322,10 +322,7 @@ def plot(log: list[dict], path: pathlib.Path):
 
 def main(argv=None):
     a = parse(argv)
-    torch.set_num_threads(a.threads)
-    torch.manual_seed(a.seed)
-    out = pathlib.Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = cpu_run(a)
     ck_path = out / "ckpt.pt"
     resume = a.resume and ck_path.exists()
     ck, net, matcher, view = load(str(ck_path) if resume else a.init)

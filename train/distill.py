@@ -36,7 +36,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from eepnet_train.data import Shards  # noqa: E402
 from eepnet_train.data import augmented  # noqa: E402
 from eepnet_train.model import CONFIGS, FeatureNet, MatchingLayer, ViewHead, sample_descriptors  # noqa: E402
-from train import save_atomic  # noqa: E402
+from train import cpu_run, save_atomic  # noqa: E402
 
 MATCHING_WEIGHTS = "eepnet.matching_weights"
 VIEW_WEIGHTS = "eepnet.view_weights"
@@ -207,10 +207,7 @@ def plot(log: list[dict], path: pathlib.Path):
 
 def main(argv=None):
     a = parse(argv)
-    torch.set_num_threads(a.threads)
-    torch.manual_seed(a.seed)
-    out = pathlib.Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = cpu_run(a)
     teacher = Teacher(a.teacher, a.threads)
     train = Shards(a.data)
     val = Shards(a.val) if a.val else None

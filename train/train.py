@@ -113,6 +113,16 @@ def train_mode(model, frozen: list):
         m.eval()
 
 
+def cpu_run(a) -> pathlib.Path:
+    """The start of a one-process CPU run (`distill.py`, `corridor.py`): `a.threads` torch threads,
+    the seed `a.seed`, and the output directory `a.out`, made if missing and returned."""
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    out = pathlib.Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def save_atomic(obj, path: pathlib.Path):
     tmp = path.with_suffix(".tmp")
     torch.save(obj, tmp)
